@@ -1,0 +1,404 @@
+//! The puppet configuration: TOML → raw serde structs (`raw`) → a validated [`Config`].
+//!
+//! A puppet file names its skeleton, its bus, its control rate, body radii and its servo table.
+//! A joint's servos are listed proximal-first; that order is the joint's Euler decomposition.
+
+mod error;
+mod raw;
+pub mod source;
+
+use std::path::{Path, PathBuf};
+
+use glam::DVec3;
+
+pub use error::{ConfigError, ConfigErrorKind};
+use raw::{RawPuppet, RawServo};
+use source::{KeyPath, SourceMap, line_col};
+
+use crate::servo::{Model, ServoSpec, model::VELOCITY_UNIT_RPM, model::rpm_to_rad_s};
+use crate::skeleton::{Body, JOINT_COUNT, Joint, Segment, Skeleton};
+
+/// The default puppet, compiled in so `flinch check` works from any directory.
+pub const DEFAULT_PUPPET_TOML: &str = include_str!("../../config/loa1-puppet.toml");
+/// The name the default puppet's errors are reported under.
+pub const DEFAULT_PUPPET_PATH: &str = "config/loa1-puppet.toml";
+
+/// Baud rates the X-series Baud Rate register (8) can select.
+pub const X_SERIES_BAUD_RATES: [u32; 8] =
+    [9_600, 57_600, 115_200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000];
+
+/// The serial bus.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BusConfig {
+    /// Serial device, e.g. `/dev/ttyUSB0`.
+    pub port: String,
+    pub baud_rate: u32,
+    /// Return Delay Time to program into every servo, µs (even, 0–508).
+    pub return_delay_us: u32,
+}
+
+/// Up to three servos driving one joint, proximal-first (indices into [`Config::servos`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct JointServos {
+    idx: [usize; 3],
+    len: usize,
+}
+
+impl JointServos {
+    #[must_use]
+    pub fn as_slice(&self) -> &[usize] {
+        &self.idx[..self.len]
+    }
+
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+}
+
+/// A validated puppet.
+#[derive(Debug, Clone)]
+pub struct Config {
+    /// The file it was read from.
+    pub file: PathBuf,
+    pub name: String,
+    pub skeleton: Skeleton,
+    pub body: Body,
+    /// Servos in file order.
+    pub servos: Vec<ServoSpec>,
+    /// Per LOA-1 joint, its servos proximal-first; empty for passive joints.
+    pub joint_servos: [JointServos; JOINT_COUNT],
+    pub bus: BusConfig,
+    pub rate_hz: f64,
+    /// Capsule radius per LOA-1 segment, metres.
+    pub radius_m: [f64; JOINT_COUNT],
+}
+
+/// Default segment radii for the default (1.75 m) body, metres; scaled with the body.
+const DEFAULT_RADIUS_M: [(Segment, f64); JOINT_COUNT] = [
+    (Segment::Sacrum, 0.10),
+    (Segment::Pelvis, 0.11),
+    (Segment::LThigh, 0.075),
+    (Segment::LCalf, 0.05),
+    (Segment::LHindfoot, 0.04),
+    (Segment::LMiddistal, 0.03),
+    (Segment::RThigh, 0.075),
+    (Segment::RCalf, 0.05),
+    (Segment::RHindfoot, 0.04),
+    (Segment::RMiddistal, 0.03),
+    (Segment::L5, 0.13),
+    (Segment::Skull, 0.10),
+    (Segment::LUpperarm, 0.045),
+    (Segment::LForearm, 0.037),
+    (Segment::LHand, 0.04),
+    (Segment::RUpperarm, 0.045),
+    (Segment::RForearm, 0.037),
+    (Segment::RHand, 0.04),
+];
+
+/// Axes closer than this to parallel (sine of the angle) cannot make two independent rotations.
+const PARALLEL_SINE: f64 = 1e-3;
+
+impl Config {
+    /// The built-in default puppet (`config/loa1-puppet.toml`), optionally on another skeleton.
+    pub fn default_puppet(skeleton_override: Option<&Path>) -> Result<Config, ConfigError> {
+        let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("config");
+        Config::parse(DEFAULT_PUPPET_TOML, Path::new(DEFAULT_PUPPET_PATH), &base, skeleton_override)
+    }
+
+    /// Reads and validates a puppet file. `skeleton_override` replaces its skeleton source.
+    pub fn load(path: &Path, skeleton_override: Option<&Path>) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            file: path.to_path_buf(),
+            line: 0,
+            column: 0,
+            key: KeyPath::root(),
+            kind: ConfigErrorKind::Io(e),
+        })?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        Config::parse(&text, path, base, skeleton_override)
+    }
+
+    /// Validates puppet TOML. Relative model paths resolve against `base_dir`.
+    pub fn parse(
+        text: &str,
+        file: &Path,
+        base_dir: &Path,
+        skeleton_override: Option<&Path>,
+    ) -> Result<Config, ConfigError> {
+        let map = SourceMap::new(text);
+        let at = |key: KeyPath, kind: ConfigErrorKind| {
+            let offset = map.span_of(&key).map_or(0, |s| s.start);
+            let (line, column) = line_col(text, offset);
+            ConfigError { file: file.to_path_buf(), line, column, key, kind }
+        };
+        let raw: RawPuppet = match toml::from_str(text) {
+            Ok(raw) => raw,
+            Err(e) => {
+                let offset = e.span().map_or(0, |s| s.start);
+                let (line, column) = line_col(text, offset);
+                let syntax = toml::de::DeTable::parse(text).is_err();
+                let message = e.message().to_owned();
+                return Err(ConfigError {
+                    file: file.to_path_buf(),
+                    line,
+                    column,
+                    key: map.path_at(offset),
+                    kind: if syntax {
+                        ConfigErrorKind::Syntax(message)
+                    } else {
+                        ConfigErrorKind::Schema(message)
+                    },
+                });
+            }
+        };
+        Validator { raw: &raw, file, base_dir, skeleton_override, at: &at }.run()
+    }
+
+    /// The servos of a joint, proximal-first.
+    pub fn servos_of(&self, joint: Joint) -> impl Iterator<Item = &ServoSpec> {
+        self.joint_servos[joint.index()].as_slice().iter().map(|&i| &self.servos[i])
+    }
+
+    /// Joints with no servo (kept at rest).
+    #[must_use]
+    pub fn passive_joints(&self) -> Vec<Joint> {
+        Joint::ALL.into_iter().filter(|j| self.joint_servos[j.index()].is_empty()).collect()
+    }
+
+    /// The servo with this ID.
+    #[must_use]
+    pub fn servo(&self, id: u8) -> Option<&ServoSpec> {
+        self.servos.iter().find(|s| s.id == id)
+    }
+
+    /// Control period, seconds.
+    #[must_use]
+    pub fn period_s(&self) -> f64 {
+        1.0 / self.rate_hz
+    }
+}
+
+struct Validator<'a, F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> {
+    raw: &'a RawPuppet,
+    file: &'a Path,
+    base_dir: &'a Path,
+    skeleton_override: Option<&'a Path>,
+    at: &'a F,
+}
+
+impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
+    fn run(&self) -> Result<Config, ConfigError> {
+        let at = self.at;
+        let root = KeyPath::root();
+        let skeleton = self.skeleton()?;
+        let body = Body::from_skeleton(&skeleton)
+            .map_err(|e| at(root.key("skeleton").key("source"), ConfigErrorKind::Body(e)))?;
+        let bus = self.bus()?;
+        let rate_hz = self.raw.control.rate_hz.unwrap_or(100.0);
+        if !(rate_hz > 0.0 && rate_hz <= 10_000.0) {
+            return Err(at(root.key("control").key("rate_hz"), ConfigErrorKind::Rate(rate_hz)));
+        }
+        if self.raw.servo.is_empty() {
+            return Err(at(root, ConfigErrorKind::NoServos));
+        }
+        let mut servos: Vec<ServoSpec> = Vec::with_capacity(self.raw.servo.len());
+        for (i, rs) in self.raw.servo.iter().enumerate() {
+            let key = KeyPath::root().key("servo").index(i);
+            if let Some(first) = self.raw.servo[..i].iter().position(|o| o.id == rs.id) {
+                return Err(at(key.key("id"), ConfigErrorKind::DuplicateId { id: rs.id, first }));
+            }
+            let spec = self.servo(&key, rs)?;
+            if body.is_synthesized(spec.joint) {
+                return Err(at(
+                    key.key("joint"),
+                    ConfigErrorKind::MissingJoint { joint: spec.joint.name(), model: skeleton_label(&skeleton) },
+                ));
+            }
+            servos.push(spec);
+        }
+        let joint_servos = self.group(&servos)?;
+        let radius_m = self.radii(&body)?;
+        Ok(Config {
+            file: self.file.to_path_buf(),
+            name: self.raw.name.clone().unwrap_or_else(|| {
+                self.file.file_stem().map_or_else(|| "puppet".into(), |s| s.to_string_lossy().into_owned())
+            }),
+            skeleton,
+            body,
+            servos,
+            joint_servos,
+            bus,
+            rate_hz,
+            radius_m,
+        })
+    }
+
+    fn skeleton(&self) -> Result<Skeleton, ConfigError> {
+        let key = KeyPath::root().key("skeleton").key("source");
+        let scale_key = KeyPath::root().key("skeleton").key("scale");
+        let scale = self.raw.skeleton.scale.unwrap_or(1.0);
+        if !(scale.is_finite() && scale > 0.0) {
+            return Err((self.at)(scale_key, ConfigErrorKind::Scale(scale)));
+        }
+        let path = match (self.skeleton_override, self.raw.skeleton.source.as_deref()) {
+            (Some(p), _) => p.to_path_buf(),
+            (None, None | Some("builtin")) => return Ok(Skeleton::builtin().scaled(scale)),
+            (None, Some(rel)) => self.base_dir.join(rel),
+        };
+        let skeleton = Skeleton::from_file(&path).map_err(|e| (self.at)(key, ConfigErrorKind::Model(e)))?;
+        Ok(skeleton.scaled(scale))
+    }
+
+    fn bus(&self) -> Result<BusConfig, ConfigError> {
+        let key = KeyPath::root().key("bus");
+        let b = &self.raw.bus;
+        let baud = b.baud_rate.unwrap_or(1_000_000);
+        let baud_rate = u32::try_from(baud)
+            .ok()
+            .filter(|r| X_SERIES_BAUD_RATES.contains(r))
+            .ok_or_else(|| (self.at)(key.key("baud_rate"), ConfigErrorKind::BaudRate(baud)))?;
+        let delay = b.return_delay_us.unwrap_or(0);
+        if !(0..=508).contains(&delay) || delay % 2 != 0 {
+            return Err((self.at)(key.key("return_delay_us"), ConfigErrorKind::ReturnDelay(delay)));
+        }
+        Ok(BusConfig {
+            port: b.port.clone().unwrap_or_else(|| "/dev/ttyUSB0".into()),
+            baud_rate,
+            return_delay_us: delay as u32,
+        })
+    }
+
+    fn servo(&self, key: &KeyPath, rs: &RawServo) -> Result<ServoSpec, ConfigError> {
+        let at = self.at;
+        let id = u8::try_from(rs.id)
+            .ok()
+            .filter(|&id| id <= 252)
+            .ok_or_else(|| at(key.key("id"), ConfigErrorKind::IdOutOfRange(rs.id)))?;
+        let model: Model =
+            rs.model.parse().map_err(|_| at(key.key("model"), ConfigErrorKind::UnknownModel(rs.model.clone())))?;
+        let joint = match crate::skeleton::names::canonical(&rs.joint) {
+            None => return Err(at(key.key("joint"), ConfigErrorKind::UnknownJoint(rs.joint.clone()))),
+            Some(c) => Joint::from_canonical(c).ok_or_else(|| {
+                at(key.key("joint"), ConfigErrorKind::NotLoa1 { name: rs.joint.clone(), canonical: c })
+            })?,
+        };
+        let axis = match rs.axis[..] {
+            [x, y, z] => DVec3::new(x, y, z),
+            _ => return Err(at(key.key("axis"), ConfigErrorKind::AxisArity(rs.axis.len()))),
+        };
+        if !(axis.is_finite() && axis.length() > 1e-9) {
+            return Err(at(key.key("axis"), ConfigErrorKind::ZeroAxis(axis.x, axis.y, axis.z)));
+        }
+        let sign = rs.sign.unwrap_or(1);
+        if sign != 1 && sign != -1 {
+            return Err(at(key.key("sign"), ConfigErrorKind::BadSign(sign)));
+        }
+        let max_ticks = model.max_position_ticks();
+        let offset = rs.offset_ticks.unwrap_or(i64::from(model.ticks_per_rev() / 2));
+        if !(0..=i64::from(max_ticks)).contains(&offset) {
+            return Err(at(key.key("offset_ticks"), ConfigErrorKind::OffsetOutOfRange { value: offset, max: max_ticks }));
+        }
+        if rs.min_deg > rs.max_deg || !rs.min_deg.is_finite() || !rs.max_deg.is_finite() {
+            return Err(at(key.key("min_deg"), ConfigErrorKind::MinAboveMax { min: rs.min_deg, max: rs.max_deg }));
+        }
+        let max_units = model.velocity_limit_register_max();
+        let max_deg_s = rpm_to_rad_s(f64::from(max_units) * VELOCITY_UNIT_RPM).to_degrees();
+        let vel = rs.velocity_limit_deg_s.unwrap_or_else(|| model.max_speed_rad_s().to_degrees());
+        if !(vel > 0.0 && vel <= max_deg_s) {
+            return Err(at(
+                key.key("velocity_limit_deg_s"),
+                ConfigErrorKind::VelocityLimit { value: vel, max: max_deg_s, model: model.name() },
+            ));
+        }
+        let spec = ServoSpec {
+            id,
+            model,
+            joint,
+            axis: axis.normalize(),
+            sign: sign as i8,
+            offset_ticks: offset as i32,
+            min_rad: rs.min_deg.to_radians(),
+            max_rad: rs.max_deg.to_radians(),
+            velocity_limit_rad_s: vel.to_radians(),
+        };
+        for (name, deg, rad) in [("min_deg", rs.min_deg, spec.min_rad), ("max_deg", rs.max_deg, spec.max_rad)] {
+            let ticks = spec.ticks_from_angle(rad);
+            if !(0..=i64::from(max_ticks)).contains(&ticks) {
+                return Err(at(
+                    key.key(name),
+                    ConfigErrorKind::LimitOutsideRange {
+                        angle_deg: deg,
+                        ticks,
+                        offset,
+                        sign,
+                        model: model.name(),
+                        max_ticks,
+                    },
+                ));
+            }
+        }
+        Ok(spec)
+    }
+
+    fn group(&self, servos: &[ServoSpec]) -> Result<[JointServos; JOINT_COUNT], ConfigError> {
+        let mut groups = [JointServos::default(); JOINT_COUNT];
+        for (i, s) in servos.iter().enumerate() {
+            let key = KeyPath::root().key("servo").index(i);
+            let g = &mut groups[s.joint.index()];
+            for &j in g.as_slice() {
+                let other = &servos[j];
+                let sine = s.axis.cross(other.axis).length();
+                if sine < PARALLEL_SINE {
+                    return Err((self.at)(
+                        key.key("axis"),
+                        ConfigErrorKind::ParallelAxes {
+                            other_id: other.id,
+                            joint: s.joint.name(),
+                            angle_deg: sine.asin().to_degrees(),
+                        },
+                    ));
+                }
+            }
+            if g.len == 3 {
+                let count = servos.iter().filter(|o| o.joint == s.joint).count();
+                return Err((self.at)(
+                    key.key("joint"),
+                    ConfigErrorKind::TooManyServos { joint: s.joint.name(), count },
+                ));
+            }
+            g.idx[g.len] = i;
+            g.len += 1;
+        }
+        Ok(groups)
+    }
+
+    fn radii(&self, body: &Body) -> Result<[f64; JOINT_COUNT], ConfigError> {
+        let mut radius = [0.0; JOINT_COUNT];
+        for (segment, r) in DEFAULT_RADIUS_M {
+            radius[segment.index()] = r * body.scale();
+        }
+        let key = KeyPath::root().key("body").key("radius_m");
+        for (name, &r) in &self.raw.body.radius_m {
+            let segment = Segment::from_name(name)
+                .ok_or_else(|| (self.at)(key.key(name), ConfigErrorKind::UnknownSegment(name.clone())))?;
+            if !(r.is_finite() && r > 0.0) {
+                return Err((self.at)(key.key(name), ConfigErrorKind::Radius(r)));
+            }
+            radius[segment.index()] = r;
+        }
+        Ok(radius)
+    }
+}
+
+fn skeleton_label(skeleton: &Skeleton) -> String {
+    match &skeleton.source {
+        crate::skeleton::SkeletonSource::Builtin => "builtin".into(),
+        crate::skeleton::SkeletonSource::File(p) => {
+            p.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned())
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

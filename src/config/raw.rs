@@ -1,0 +1,66 @@
+//! The puppet file as written: serde structs that mirror the TOML, no validation.
+
+use std::collections::BTreeMap;
+
+use serde::Deserialize;
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawPuppet {
+    pub name: Option<String>,
+    #[serde(default)]
+    pub skeleton: RawSkeleton,
+    #[serde(default)]
+    pub bus: RawBus,
+    #[serde(default)]
+    pub control: RawControl,
+    #[serde(default)]
+    pub body: RawBody,
+    #[serde(default)]
+    pub servo: Vec<RawServo>,
+}
+
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSkeleton {
+    /// `"builtin"` or a path to an X3D/VRML model, relative to the puppet file.
+    pub source: Option<String>,
+    /// Uniform scale applied to the skeleton's joint centres (about the origin).
+    pub scale: Option<f64>,
+}
+
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawBus {
+    pub port: Option<String>,
+    pub baud_rate: Option<i64>,
+    pub return_delay_us: Option<i64>,
+}
+
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawControl {
+    pub rate_hz: Option<f64>,
+}
+
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawBody {
+    /// Capsule radius per LOA-1 segment name, metres.
+    #[serde(default)]
+    pub radius_m: BTreeMap<String, f64>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawServo {
+    pub id: i64,
+    pub model: String,
+    pub joint: String,
+    pub axis: Vec<f64>,
+    pub sign: Option<i64>,
+    pub offset_ticks: Option<i64>,
+    pub min_deg: f64,
+    pub max_deg: f64,
+    pub velocity_limit_deg_s: Option<f64>,
+}

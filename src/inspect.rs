@@ -1,0 +1,280 @@
+//! What `flinch check` and `flinch skeleton` print: serializable reports and their tables.
+//!
+//! The JSON is the documented interface for external tools: joint centres are world positions
+//! at rest (metres, humanoid frame), joint frames at rest are aligned with the humanoid frame,
+//! and a servo's joint angle is `sign × (ticks − offset_ticks) × 2π / ticks_per_rev`.
+
+use std::fmt::Write as _;
+
+use serde::Serialize;
+
+use crate::config::Config;
+use crate::skeleton::{Joint, Segment, Skeleton, SkeletonSource};
+
+/// One joint of the puppet's LOA-1 body.
+#[derive(Debug, Clone, Serialize)]
+pub struct JointReport {
+    /// Canonical HAnim 2.0 name.
+    pub name: &'static str,
+    pub parent: Option<&'static str>,
+    /// World centre at rest, metres.
+    pub center: [f64; 3],
+    /// Servo IDs driving it, proximal-first (empty = passive).
+    pub servos: Vec<u8>,
+    /// True when the model lacks this joint and it was placed at its default offset.
+    pub synthesized: bool,
+}
+
+/// One servo of the puppet.
+#[derive(Debug, Clone, Serialize)]
+pub struct ServoReport {
+    pub id: u8,
+    pub model: &'static str,
+    pub model_number: u16,
+    pub joint: &'static str,
+    pub axis: [f64; 3],
+    pub sign: i8,
+    pub offset_ticks: i32,
+    pub ticks_per_rev: u32,
+    pub min_rad: f64,
+    pub max_rad: f64,
+    /// The limits in ticks, low <= high.
+    pub min_ticks: i64,
+    pub max_ticks: i64,
+    pub velocity_limit_rad_s: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SegmentReport {
+    pub name: &'static str,
+    pub joint: &'static str,
+    pub radius_m: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct BusReport {
+    pub port: String,
+    pub baud_rate: u32,
+    pub return_delay_us: u32,
+}
+
+/// `flinch check --json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct CheckReport {
+    pub puppet: String,
+    pub file: String,
+    /// `builtin` or the model file path.
+    pub skeleton: String,
+    pub rate_hz: f64,
+    pub bus: BusReport,
+    pub joints: Vec<JointReport>,
+    pub servos: Vec<ServoReport>,
+    pub passive_joints: Vec<&'static str>,
+    pub segments: Vec<SegmentReport>,
+}
+
+fn source_label(source: &SkeletonSource) -> String {
+    match source {
+        SkeletonSource::Builtin => "builtin".to_owned(),
+        SkeletonSource::File(p) => p.display().to_string(),
+    }
+}
+
+impl CheckReport {
+    #[must_use]
+    pub fn new(config: &Config) -> CheckReport {
+        let body = &config.body;
+        let joints = body
+            .order()
+            .iter()
+            .map(|&j| JointReport {
+                name: j.name(),
+                parent: body.parent(j).map(Joint::name),
+                center: body.rest_center(j).to_array(),
+                servos: config.servos_of(j).map(|s| s.id).collect(),
+                synthesized: body.is_synthesized(j),
+            })
+            .collect();
+        let servos = config
+            .servos
+            .iter()
+            .map(|s| {
+                let (min_ticks, max_ticks) = s.limit_ticks();
+                ServoReport {
+                    id: s.id,
+                    model: s.model.name(),
+                    model_number: s.model.model_number(),
+                    joint: s.joint.name(),
+                    axis: s.axis.to_array(),
+                    sign: s.sign,
+                    offset_ticks: s.offset_ticks,
+                    ticks_per_rev: s.model.ticks_per_rev(),
+                    min_rad: s.min_rad,
+                    max_rad: s.max_rad,
+                    min_ticks,
+                    max_ticks,
+                    velocity_limit_rad_s: s.velocity_limit_rad_s,
+                }
+            })
+            .collect();
+        let segments = Segment::ALL
+            .into_iter()
+            .map(|s| SegmentReport { name: s.name(), joint: s.joint().name(), radius_m: config.radius_m[s.index()] })
+            .collect();
+        CheckReport {
+            puppet: config.name.clone(),
+            file: config.file.display().to_string(),
+            skeleton: source_label(&config.skeleton.source),
+            rate_hz: config.rate_hz,
+            bus: BusReport {
+                port: config.bus.port.clone(),
+                baud_rate: config.bus.baud_rate,
+                return_delay_us: config.bus.return_delay_us,
+            },
+            joints,
+            servos,
+            passive_joints: config.passive_joints().into_iter().map(Joint::name).collect(),
+            segments,
+        }
+    }
+
+    /// The human-readable table.
+    #[must_use]
+    pub fn to_table(&self) -> String {
+        let mut out = String::new();
+        let _ = writeln!(
+            out,
+            "puppet {} ({}): skeleton {}, bus {} at {} baud, {} Hz, {} servos",
+            self.puppet,
+            self.file,
+            self.skeleton,
+            self.bus.port,
+            self.bus.baud_rate,
+            self.rate_hz,
+            self.servos.len()
+        );
+        let _ = writeln!(
+            out,
+            "\n{:>3}  {:<10}  {:<24}  {:<20}  {:>4}  {:>6}  {:>8}  {:>8}  {:>9}  {:>9}  {:>8}",
+            "id", "model", "joint", "axis", "sign", "offset", "min °", "max °", "min tick", "max tick", "max °/s"
+        );
+        for s in &self.servos {
+            let axis = format!("({:.3}, {:.3}, {:.3})", s.axis[0], s.axis[1], s.axis[2]);
+            let _ = writeln!(
+                out,
+                "{:>3}  {:<10}  {:<24}  {:<20}  {:>+4}  {:>6}  {:>8.1}  {:>8.1}  {:>9}  {:>9}  {:>8.1}",
+                s.id,
+                s.model,
+                s.joint,
+                axis,
+                s.sign,
+                s.offset_ticks,
+                s.min_rad.to_degrees(),
+                s.max_rad.to_degrees(),
+                s.min_ticks,
+                s.max_ticks,
+                s.velocity_limit_rad_s.to_degrees()
+            );
+        }
+        let _ = writeln!(out, "\npassive joints (kept at rest): {}", self.passive_joints.join(", "));
+        let synthesized: Vec<_> = self.joints.iter().filter(|j| j.synthesized).map(|j| j.name).collect();
+        if !synthesized.is_empty() {
+            let _ = writeln!(
+                out,
+                "not in the model, placed at their default offsets: {}",
+                synthesized.join(", ")
+            );
+        }
+        out
+    }
+}
+
+/// One joint of `flinch skeleton`.
+#[derive(Debug, Clone, Serialize)]
+pub struct SkeletonJointReport {
+    /// As spelled in the model file.
+    pub name: String,
+    /// Canonical HAnim 2.0 name (null when the name is not an H-Anim joint).
+    pub canonical: Option<&'static str>,
+    /// The parent as spelled in the file.
+    pub parent: Option<String>,
+    pub parent_canonical: Option<&'static str>,
+    /// World centre at rest, metres.
+    pub center: [f64; 3],
+    /// Whether the joint is one of the 18 LOA-1 joints.
+    pub loa1: bool,
+    /// For LOA-1 joints, the nearest LOA-1 ancestor (canonical name).
+    pub loa1_parent: Option<&'static str>,
+    /// 1-based line and column of the joint in the file.
+    pub line: u32,
+    pub column: u32,
+}
+
+/// `flinch skeleton --json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct SkeletonReport {
+    pub model: String,
+    pub file: String,
+    pub joints: Vec<SkeletonJointReport>,
+    /// LOA-1 joints the model lacks.
+    pub missing_loa1: Vec<&'static str>,
+}
+
+impl SkeletonReport {
+    #[must_use]
+    pub fn new(skeleton: &Skeleton) -> SkeletonReport {
+        let joints = skeleton
+            .joints
+            .iter()
+            .enumerate()
+            .map(|(i, j)| {
+                let parent = j.parent.map(|p| &skeleton.joints[p]);
+                SkeletonJointReport {
+                    name: j.name.clone(),
+                    canonical: j.canonical,
+                    parent: parent.map(|p| p.name.clone()),
+                    parent_canonical: parent.and_then(|p| p.canonical),
+                    center: j.center.to_array(),
+                    loa1: j.loa1.is_some(),
+                    loa1_parent: j.loa1.and(skeleton.loa1_ancestor(i)).map(Joint::name),
+                    line: j.pos.line,
+                    column: j.pos.column,
+                }
+            })
+            .collect();
+        SkeletonReport {
+            model: skeleton.name.clone(),
+            file: source_label(&skeleton.source),
+            joints,
+            missing_loa1: skeleton.missing_loa1().into_iter().map(Joint::name).collect(),
+        }
+    }
+
+    #[must_use]
+    pub fn to_table(&self) -> String {
+        let mut out = String::new();
+        let _ = writeln!(out, "model {:?} ({}): {} joints", self.model, self.file, self.joints.len());
+        let _ = writeln!(
+            out,
+            "\n{:<28}  {:<36}  {:<28}  {:>9}  {:>9}  {:>9}  {}",
+            "name", "HAnim 2.0 name", "parent", "x m", "y m", "z m", "LOA-1"
+        );
+        for j in &self.joints {
+            let _ = writeln!(
+                out,
+                "{:<28}  {:<36}  {:<28}  {:>9.4}  {:>9.4}  {:>9.4}  {}",
+                j.name,
+                j.canonical.unwrap_or("-"),
+                j.parent.as_deref().unwrap_or("-"),
+                j.center[0],
+                j.center[1],
+                j.center[2],
+                if j.loa1 { "yes" } else { "" }
+            );
+        }
+        if !self.missing_loa1.is_empty() {
+            let _ = writeln!(out, "\nLOA-1 joints missing: {}", self.missing_loa1.join(", "));
+        }
+        out
+    }
+}

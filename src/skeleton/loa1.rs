@@ -1,0 +1,389 @@
+//! The 18 joints and segments of H-Anim LOA-1, and the four limbs.
+//!
+//! Joints are a closed enum indexing fixed-size arrays, so poses and frames never allocate.
+
+use std::fmt;
+
+use glam::DVec3;
+
+/// An LOA-1 joint. Declaration order is a valid parent-first order of the standard LOA-1 tree.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[repr(u8)]
+pub enum Joint {
+    HumanoidRoot,
+    Sacroiliac,
+    LHip,
+    LKnee,
+    LTalocrural,
+    LMetatarsophalangeal2,
+    RHip,
+    RKnee,
+    RTalocrural,
+    RMetatarsophalangeal2,
+    Vl5,
+    Skullbase,
+    LShoulder,
+    LElbow,
+    LRadiocarpal,
+    RShoulder,
+    RElbow,
+    RRadiocarpal,
+}
+
+/// Number of LOA-1 joints.
+pub const JOINT_COUNT: usize = 18;
+
+impl Joint {
+    /// All LOA-1 joints in declaration (parent-first) order.
+    pub const ALL: [Joint; JOINT_COUNT] = [
+        Joint::HumanoidRoot,
+        Joint::Sacroiliac,
+        Joint::LHip,
+        Joint::LKnee,
+        Joint::LTalocrural,
+        Joint::LMetatarsophalangeal2,
+        Joint::RHip,
+        Joint::RKnee,
+        Joint::RTalocrural,
+        Joint::RMetatarsophalangeal2,
+        Joint::Vl5,
+        Joint::Skullbase,
+        Joint::LShoulder,
+        Joint::LElbow,
+        Joint::LRadiocarpal,
+        Joint::RShoulder,
+        Joint::RElbow,
+        Joint::RRadiocarpal,
+    ];
+
+    /// Index into per-joint arrays.
+    #[must_use]
+    pub const fn index(self) -> usize {
+        self as usize
+    }
+
+    /// The canonical HAnim 2.0 name.
+    #[must_use]
+    pub const fn name(self) -> &'static str {
+        match self {
+            Joint::HumanoidRoot => "humanoid_root",
+            Joint::Sacroiliac => "sacroiliac",
+            Joint::LHip => "l_hip",
+            Joint::LKnee => "l_knee",
+            Joint::LTalocrural => "l_talocrural",
+            Joint::LMetatarsophalangeal2 => "l_metatarsophalangeal_2",
+            Joint::RHip => "r_hip",
+            Joint::RKnee => "r_knee",
+            Joint::RTalocrural => "r_talocrural",
+            Joint::RMetatarsophalangeal2 => "r_metatarsophalangeal_2",
+            Joint::Vl5 => "vl5",
+            Joint::Skullbase => "skullbase",
+            Joint::LShoulder => "l_shoulder",
+            Joint::LElbow => "l_elbow",
+            Joint::LRadiocarpal => "l_radiocarpal",
+            Joint::RShoulder => "r_shoulder",
+            Joint::RElbow => "r_elbow",
+            Joint::RRadiocarpal => "r_radiocarpal",
+        }
+    }
+
+    /// The LOA-1 joint for a canonical HAnim 2.0 name.
+    #[must_use]
+    pub fn from_canonical(name: &str) -> Option<Joint> {
+        Joint::ALL.into_iter().find(|j| j.name() == name)
+    }
+
+    /// The LOA-1 joint for any accepted spelling (canonical name or 1.x/200x alias).
+    #[must_use]
+    pub fn from_name(name: &str) -> Option<Joint> {
+        super::names::canonical(name).and_then(Joint::from_canonical)
+    }
+
+    /// Parent in the standard LOA-1 tree (ISO/IEC 19774-1 Figure 4.10). A model file may
+    /// differ; [`super::Body`] keeps the model's own tree.
+    #[must_use]
+    pub const fn standard_parent(self) -> Option<Joint> {
+        use Joint::*;
+        match self {
+            HumanoidRoot => None,
+            Sacroiliac | Vl5 => Some(HumanoidRoot),
+            LHip | RHip => Some(Sacroiliac),
+            LKnee => Some(LHip),
+            LTalocrural => Some(LKnee),
+            LMetatarsophalangeal2 => Some(LTalocrural),
+            RKnee => Some(RHip),
+            RTalocrural => Some(RKnee),
+            RMetatarsophalangeal2 => Some(RTalocrural),
+            Skullbase | LShoulder | RShoulder => Some(Vl5),
+            LElbow => Some(LShoulder),
+            LRadiocarpal => Some(LElbow),
+            RElbow => Some(RShoulder),
+            RRadiocarpal => Some(RElbow),
+        }
+    }
+
+    /// The segment this joint moves (the joint's child segment in H-Anim terms).
+    #[must_use]
+    pub const fn segment(self) -> Segment {
+        Segment::ALL[self.index()]
+    }
+
+    /// Default centre from the HAnim 2.0 tables, metres.
+    #[must_use]
+    pub fn default_center(self) -> DVec3 {
+        let c = super::names::resolve(self.name())
+            .and_then(|j| j.default_center)
+            .expect("every LOA-1 joint has a default centre in the HAnim 2.0 table");
+        DVec3::from_array(c)
+    }
+}
+
+impl fmt::Display for Joint {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// An LOA-1 segment: the body part a joint moves. Same indexing as [`Joint`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[repr(u8)]
+pub enum Segment {
+    Sacrum,
+    Pelvis,
+    LThigh,
+    LCalf,
+    LHindfoot,
+    LMiddistal,
+    RThigh,
+    RCalf,
+    RHindfoot,
+    RMiddistal,
+    L5,
+    Skull,
+    LUpperarm,
+    LForearm,
+    LHand,
+    RUpperarm,
+    RForearm,
+    RHand,
+}
+
+impl Segment {
+    /// All LOA-1 segments, indexed like [`Joint::ALL`].
+    pub const ALL: [Segment; JOINT_COUNT] = [
+        Segment::Sacrum,
+        Segment::Pelvis,
+        Segment::LThigh,
+        Segment::LCalf,
+        Segment::LHindfoot,
+        Segment::LMiddistal,
+        Segment::RThigh,
+        Segment::RCalf,
+        Segment::RHindfoot,
+        Segment::RMiddistal,
+        Segment::L5,
+        Segment::Skull,
+        Segment::LUpperarm,
+        Segment::LForearm,
+        Segment::LHand,
+        Segment::RUpperarm,
+        Segment::RForearm,
+        Segment::RHand,
+    ];
+
+    #[must_use]
+    pub const fn index(self) -> usize {
+        self as usize
+    }
+
+    /// The joint that moves this segment.
+    #[must_use]
+    pub const fn joint(self) -> Joint {
+        Joint::ALL[self.index()]
+    }
+
+    /// The segment name of the LOA-1 hierarchy figure (ISO/IEC 19774-1 Figure 4.10).
+    #[must_use]
+    pub const fn name(self) -> &'static str {
+        match self {
+            Segment::Sacrum => "sacrum",
+            Segment::Pelvis => "pelvis",
+            Segment::LThigh => "l_thigh",
+            Segment::LCalf => "l_calf",
+            Segment::LHindfoot => "l_hindfoot",
+            Segment::LMiddistal => "l_middistal",
+            Segment::RThigh => "r_thigh",
+            Segment::RCalf => "r_calf",
+            Segment::RHindfoot => "r_hindfoot",
+            Segment::RMiddistal => "r_middistal",
+            Segment::L5 => "l5",
+            Segment::Skull => "skull",
+            Segment::LUpperarm => "l_upperarm",
+            Segment::LForearm => "l_forearm",
+            Segment::LHand => "l_hand",
+            Segment::RUpperarm => "r_upperarm",
+            Segment::RForearm => "r_forearm",
+            Segment::RHand => "r_hand",
+        }
+    }
+
+    /// Other accepted spellings: the HAnim 2.0 segment names of the alias table.
+    #[must_use]
+    pub const fn aliases(self) -> &'static [&'static str] {
+        match self {
+            Segment::LHindfoot => &["l_talus"],
+            Segment::RHindfoot => &["r_talus"],
+            Segment::LMiddistal => &["l_tarsal_proximal_phalanx_2"],
+            Segment::RMiddistal => &["r_tarsal_proximal_phalanx_2"],
+            Segment::Skull => &["head"],
+            Segment::LHand => &["l_carpal"],
+            Segment::RHand => &["r_carpal"],
+            _ => &[],
+        }
+    }
+
+    /// The segment for a name or alias.
+    #[must_use]
+    pub fn from_name(name: &str) -> Option<Segment> {
+        Segment::ALL
+            .into_iter()
+            .find(|s| s.name() == name || s.aliases().contains(&name))
+    }
+
+    /// The limb this segment belongs to and whether it is the limb's upper part (between root
+    /// and middle joint) or lower part (middle joint and beyond).
+    #[must_use]
+    pub const fn limb_part(self) -> Option<(Limb, LimbPart)> {
+        use Segment::*;
+        Some(match self {
+            LUpperarm => (Limb::LArm, LimbPart::Upper),
+            LForearm | LHand => (Limb::LArm, LimbPart::Lower),
+            RUpperarm => (Limb::RArm, LimbPart::Upper),
+            RForearm | RHand => (Limb::RArm, LimbPart::Lower),
+            LThigh => (Limb::LLeg, LimbPart::Upper),
+            LCalf | LHindfoot | LMiddistal => (Limb::LLeg, LimbPart::Lower),
+            RThigh => (Limb::RLeg, LimbPart::Upper),
+            RCalf | RHindfoot | RMiddistal => (Limb::RLeg, LimbPart::Lower),
+            Sacrum | Pelvis | L5 | Skull => return None,
+        })
+    }
+}
+
+impl fmt::Display for Segment {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A root–middle–end limb.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Limb {
+    LArm,
+    RArm,
+    LLeg,
+    RLeg,
+}
+
+/// Which part of a limb a segment is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum LimbPart {
+    /// Between the root and middle joints (upper arm, thigh).
+    Upper,
+    /// The middle joint and beyond (forearm, hand, shank, foot).
+    Lower,
+}
+
+impl Limb {
+    pub const ALL: [Limb; 4] = [Limb::LArm, Limb::RArm, Limb::LLeg, Limb::RLeg];
+
+    /// `l_arm`, `r_arm`, `l_leg`, `r_leg`.
+    #[must_use]
+    pub const fn name(self) -> &'static str {
+        match self {
+            Limb::LArm => "l_arm",
+            Limb::RArm => "r_arm",
+            Limb::LLeg => "l_leg",
+            Limb::RLeg => "r_leg",
+        }
+    }
+
+    #[must_use]
+    pub fn from_name(name: &str) -> Option<Limb> {
+        Limb::ALL.into_iter().find(|l| l.name() == name)
+    }
+
+    /// (root, middle, end): shoulder–elbow–wrist or hip–knee–ankle.
+    #[must_use]
+    pub const fn joints(self) -> (Joint, Joint, Joint) {
+        match self {
+            Limb::LArm => (Joint::LShoulder, Joint::LElbow, Joint::LRadiocarpal),
+            Limb::RArm => (Joint::RShoulder, Joint::RElbow, Joint::RRadiocarpal),
+            Limb::LLeg => (Joint::LHip, Joint::LKnee, Joint::LTalocrural),
+            Limb::RLeg => (Joint::RHip, Joint::RKnee, Joint::RTalocrural),
+        }
+    }
+
+    #[must_use]
+    pub const fn is_arm(self) -> bool {
+        matches!(self, Limb::LArm | Limb::RArm)
+    }
+}
+
+impl fmt::Display for Limb {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn declaration_order_is_parent_first() {
+        for j in Joint::ALL {
+            assert_eq!(Joint::ALL[j.index()], j);
+            if let Some(p) = j.standard_parent() {
+                assert!(p.index() < j.index(), "{p} must precede {j}");
+            }
+        }
+    }
+
+    #[test]
+    fn standard_parents_match_the_hanim_table() {
+        // The table's parents are the full hierarchy; LOA-1's parent is the nearest LOA<=1
+        // ancestor in it.
+        for j in Joint::ALL {
+            let mut up = super::super::names::resolve(j.name()).unwrap().parent;
+            let loa1_parent = loop {
+                match up {
+                    None => break None,
+                    Some(p) => {
+                        if let Some(pj) = Joint::from_canonical(p) {
+                            break Some(pj);
+                        }
+                        up = super::super::names::resolve(p).unwrap().parent;
+                    }
+                }
+            };
+            assert_eq!(loa1_parent, j.standard_parent(), "{j}");
+        }
+    }
+
+    #[test]
+    fn names_round_trip_and_aliases_resolve() {
+        for j in Joint::ALL {
+            assert_eq!(Joint::from_canonical(j.name()), Some(j));
+            assert_eq!(Joint::from_name(j.name()), Some(j));
+        }
+        assert_eq!(Joint::from_name("HumanoidRoot"), Some(Joint::HumanoidRoot));
+        assert_eq!(Joint::from_name("r_wrist"), Some(Joint::RRadiocarpal));
+        assert_eq!(Joint::from_name("l_midtarsal"), Some(Joint::LMetatarsophalangeal2));
+        assert_eq!(Joint::from_name("vl1"), None, "vl1 is a real joint, but not LOA-1");
+        for s in Segment::ALL {
+            assert_eq!(Segment::from_name(s.name()), Some(s));
+            assert_eq!(s.joint().segment(), s);
+        }
+        assert_eq!(Segment::from_name("l_carpal"), Some(Segment::LHand));
+    }
+}

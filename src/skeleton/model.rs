@@ -1,0 +1,115 @@
+//! A humanoid as read from a model file (X3D or VRML97), before H-Anim name resolution.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use glam::DVec3;
+
+/// Where something is in a source text: 1-based line and column (columns count characters).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct SourcePos {
+    pub line: u32,
+    pub column: u32,
+}
+
+impl fmt::Display for SourcePos {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}:{}", self.line, self.column)
+    }
+}
+
+/// The encoding a model was read from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ModelFormat {
+    X3d,
+    Vrml97,
+}
+
+/// One joint of a model file, with its world centre at rest.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelJoint {
+    /// The name as spelled in the file (`l_ankle`, `HumanoidRoot`, …).
+    pub name: String,
+    /// Index of the parent joint in [`Model::joints`]; parents always come before children.
+    pub parent: Option<usize>,
+    /// World centre in metres: the joint's `translation + center` carried through the
+    /// transforms of every ancestor joint and of the humanoid itself.
+    pub center: DVec3,
+    /// Where the joint is defined in the file.
+    pub pos: SourcePos,
+}
+
+/// A humanoid read from a file: its joints in depth-first order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Model {
+    /// The humanoid's `name` field (may be empty).
+    pub name: String,
+    pub format: ModelFormat,
+    pub joints: Vec<ModelJoint>,
+}
+
+/// Why a model file could not be read. Every variant but `Io` carries a position in the file.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    #[error("cannot read {}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// The text is not well-formed XML or VRML.
+    #[error("{pos}: syntax error: {message}")]
+    Syntax { pos: SourcePos, message: String },
+    /// Well-formed, but not a usable humanoid (bad field value, dangling USE, duplicate joint…).
+    #[error("{pos}: {message}")]
+    Invalid { pos: SourcePos, message: String },
+    /// No HAnimHumanoid / Humanoid node with a skeleton was found.
+    #[error("{pos}: no H-Anim humanoid found ({message})")]
+    NoHumanoid { pos: SourcePos, message: String },
+}
+
+impl ModelError {
+    /// The position in the file the error refers to, when it has one.
+    #[must_use]
+    pub fn pos(&self) -> Option<SourcePos> {
+        match self {
+            Self::Io { .. } => None,
+            Self::Syntax { pos, .. } | Self::Invalid { pos, .. } | Self::NoHumanoid { pos, .. } => {
+                Some(*pos)
+            }
+        }
+    }
+}
+
+/// A model error with the file it came from, printed as `file:line:column: message`.
+#[derive(Debug, thiserror::Error)]
+#[error("{}:{err}", path.display())]
+pub struct ModelFileError {
+    pub path: PathBuf,
+    #[source]
+    pub err: ModelError,
+}
+
+/// Reads a model file, choosing the parser by extension (`.x3d`, `.wrl`) or, failing that, by
+/// the first bytes (`<` for XML, `#VRML` for VRML97).
+pub fn load_model_file(path: &Path) -> Result<Model, ModelFileError> {
+    let wrap = |err| ModelFileError { path: path.to_path_buf(), err };
+    let text = std::fs::read_to_string(path)
+        .map_err(|source| wrap(ModelError::Io { path: path.to_path_buf(), source }))?;
+    let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+    let format = match ext.as_deref() {
+        Some("x3d" | "xml") => ModelFormat::X3d,
+        Some("wrl" | "vrml") => ModelFormat::Vrml97,
+        _ if text.trim_start().starts_with("#VRML") => ModelFormat::Vrml97,
+        _ => ModelFormat::X3d,
+    };
+    parse_model(&text, format).map_err(wrap)
+}
+
+/// Parses model text in the given encoding.
+pub fn parse_model(text: &str, format: ModelFormat) -> Result<Model, ModelError> {
+    match format {
+        ModelFormat::X3d => super::x3d::parse_x3d(text),
+        ModelFormat::Vrml97 => super::vrml::parse_vrml(text),
+    }
+}
