@@ -24,14 +24,26 @@ pub enum ConfigErrorKind {
     UnknownModel(String),
     #[error("unknown joint `{0}` (not an HAnim 2.0 joint name or alias)")]
     UnknownJoint(String),
-    #[error("joint `{name}` ({canonical}) is not an LOA-1 joint; flinch actuates LOA-1 joints only")]
-    NotLoa1 { name: String, canonical: &'static str },
+    #[error(
+        "joint `{name}` ({canonical}) is not an LOA-1 joint; flinch actuates LOA-1 joints only"
+    )]
+    NotLoa1 {
+        name: String,
+        canonical: &'static str,
+    },
     #[error("min_deg {min} is greater than max_deg {max}")]
     MinAboveMax { min: f64, max: f64 },
     #[error(
         "limit {angle_deg}° is tick {ticks} with offset_ticks {offset} and sign {sign}, outside the {model}'s 0–{max_ticks}"
     )]
-    LimitOutsideRange { angle_deg: f64, ticks: i64, offset: i64, sign: i64, model: &'static str, max_ticks: u32 },
+    LimitOutsideRange {
+        angle_deg: f64,
+        ticks: i64,
+        offset: i64,
+        sign: i64,
+        model: &'static str,
+        max_ticks: u32,
+    },
     #[error("offset_ticks {value} is outside 0–{max}")]
     OffsetOutOfRange { value: i64, max: u32 },
     #[error("sign must be 1 or -1, not {0}")]
@@ -40,19 +52,35 @@ pub enum ConfigErrorKind {
     AxisArity(usize),
     #[error("axis [{0}, {1}, {2}] has zero length")]
     ZeroAxis(f64, f64, f64),
-    #[error("axis is parallel to servo id {other_id}'s axis on the same joint {joint} (angle {angle_deg:.3}°)")]
-    ParallelAxes { other_id: u8, joint: &'static str, angle_deg: f64 },
+    #[error(
+        "axis is parallel to servo id {other_id}'s axis on the same joint {joint} (angle {angle_deg:.3}°)"
+    )]
+    ParallelAxes {
+        other_id: u8,
+        joint: &'static str,
+        angle_deg: f64,
+    },
     #[error("joint {joint} has {count} servos; at most 3 rotations make a joint")]
     TooManyServos { joint: &'static str, count: usize },
-    #[error("velocity limit {value} °/s must be positive and at most {max:.1} °/s (the {model}'s register range)")]
-    VelocityLimit { value: f64, max: f64, model: &'static str },
-    #[error("baud rate {0} is not an X-series rate (9600, 57600, 115200, 1000000, 2000000, 3000000, 4000000, 4500000)")]
+    #[error(
+        "velocity limit {value} °/s must be positive and at most {max:.1} °/s (the {model}'s register range)"
+    )]
+    VelocityLimit {
+        value: f64,
+        max: f64,
+        model: &'static str,
+    },
+    #[error(
+        "baud rate {0} is not an X-series rate (9600, 57600, 115200, 1000000, 2000000, 3000000, 4000000, 4500000)"
+    )]
     BaudRate(i64),
     #[error("return delay {0} µs must be an even number of µs in 0–508")]
     ReturnDelay(i64),
     #[error("control rate {0} Hz must be in (0, 10000]")]
     Rate(f64),
-    #[error("unknown segment `{0}` (LOA-1 segments: sacrum, pelvis, l_thigh, l_calf, l_hindfoot, l_middistal, l5, skull, l_upperarm, l_forearm, l_hand and the r_ ones)")]
+    #[error(
+        "unknown segment `{0}` (LOA-1 segments: sacrum, pelvis, l_thigh, l_calf, l_hindfoot, l_middistal, l5, skull, l_upperarm, l_forearm, l_hand and the r_ ones)"
+    )]
     UnknownSegment(String),
     #[error("skeleton scale {0} must be positive and finite")]
     Scale(f64),
@@ -83,7 +111,15 @@ impl fmt::Display for ConfigError {
         if let ConfigErrorKind::Io(_) = self.kind {
             return write!(f, "{}: {}", self.file.display(), self.kind);
         }
-        write!(f, "{}:{}:{}: {}: {}", self.file.display(), self.line, self.column, self.key, self.kind)
+        write!(
+            f,
+            "{}:{}:{}: {}: {}",
+            self.file.display(),
+            self.line,
+            self.column,
+            self.key,
+            self.kind
+        )
     }
 }
 

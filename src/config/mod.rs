@@ -24,8 +24,9 @@ pub const DEFAULT_PUPPET_TOML: &str = include_str!("../../config/loa1-puppet.tom
 pub const DEFAULT_PUPPET_PATH: &str = "config/loa1-puppet.toml";
 
 /// Baud rates the X-series Baud Rate register (8) can select.
-pub const X_SERIES_BAUD_RATES: [u32; 8] =
-    [9_600, 57_600, 115_200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000];
+pub const X_SERIES_BAUD_RATES: [u32; 8] = [
+    9_600, 57_600, 115_200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000,
+];
 
 /// The serial bus.
 #[derive(Debug, Clone, PartialEq)]
@@ -103,7 +104,12 @@ impl Config {
     /// The built-in default puppet (`config/loa1-puppet.toml`), optionally on another skeleton.
     pub fn default_puppet(skeleton_override: Option<&Path>) -> Result<Config, ConfigError> {
         let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("config");
-        Config::parse(DEFAULT_PUPPET_TOML, Path::new(DEFAULT_PUPPET_PATH), &base, skeleton_override)
+        Config::parse(
+            DEFAULT_PUPPET_TOML,
+            Path::new(DEFAULT_PUPPET_PATH),
+            &base,
+            skeleton_override,
+        )
     }
 
     /// Reads and validates a puppet file. `skeleton_override` replaces its skeleton source.
@@ -130,7 +136,13 @@ impl Config {
         let at = |key: KeyPath, kind: ConfigErrorKind| {
             let offset = map.span_of(&key).map_or(0, |s| s.start);
             let (line, column) = line_col(text, offset);
-            ConfigError { file: file.to_path_buf(), line, column, key, kind }
+            ConfigError {
+                file: file.to_path_buf(),
+                line,
+                column,
+                key,
+                kind,
+            }
         };
         let raw: RawPuppet = match toml::from_str(text) {
             Ok(raw) => raw,
@@ -152,18 +164,31 @@ impl Config {
                 });
             }
         };
-        Validator { raw: &raw, file, base_dir, skeleton_override, at: &at }.run()
+        Validator {
+            raw: &raw,
+            file,
+            base_dir,
+            skeleton_override,
+            at: &at,
+        }
+        .run()
     }
 
     /// The servos of a joint, proximal-first.
     pub fn servos_of(&self, joint: Joint) -> impl Iterator<Item = &ServoSpec> {
-        self.joint_servos[joint.index()].as_slice().iter().map(|&i| &self.servos[i])
+        self.joint_servos[joint.index()]
+            .as_slice()
+            .iter()
+            .map(|&i| &self.servos[i])
     }
 
     /// Joints with no servo (kept at rest).
     #[must_use]
     pub fn passive_joints(&self) -> Vec<Joint> {
-        Joint::ALL.into_iter().filter(|j| self.joint_servos[j.index()].is_empty()).collect()
+        Joint::ALL
+            .into_iter()
+            .filter(|j| self.joint_servos[j.index()].is_empty())
+            .collect()
     }
 
     /// The servo with this ID.
@@ -197,7 +222,10 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
         let bus = self.bus()?;
         let rate_hz = self.raw.control.rate_hz.unwrap_or(100.0);
         if !(rate_hz > 0.0 && rate_hz <= 10_000.0) {
-            return Err(at(root.key("control").key("rate_hz"), ConfigErrorKind::Rate(rate_hz)));
+            return Err(at(
+                root.key("control").key("rate_hz"),
+                ConfigErrorKind::Rate(rate_hz),
+            ));
         }
         if self.raw.servo.is_empty() {
             return Err(at(root, ConfigErrorKind::NoServos));
@@ -206,13 +234,19 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
         for (i, rs) in self.raw.servo.iter().enumerate() {
             let key = KeyPath::root().key("servo").index(i);
             if let Some(first) = self.raw.servo[..i].iter().position(|o| o.id == rs.id) {
-                return Err(at(key.key("id"), ConfigErrorKind::DuplicateId { id: rs.id, first }));
+                return Err(at(
+                    key.key("id"),
+                    ConfigErrorKind::DuplicateId { id: rs.id, first },
+                ));
             }
             let spec = self.servo(&key, rs)?;
             if body.is_synthesized(spec.joint) {
                 return Err(at(
                     key.key("joint"),
-                    ConfigErrorKind::MissingJoint { joint: spec.joint.name(), model: skeleton_label(&skeleton) },
+                    ConfigErrorKind::MissingJoint {
+                        joint: spec.joint.name(),
+                        model: skeleton_label(&skeleton),
+                    },
                 ));
             }
             servos.push(spec);
@@ -222,7 +256,9 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
         Ok(Config {
             file: self.file.to_path_buf(),
             name: self.raw.name.clone().unwrap_or_else(|| {
-                self.file.file_stem().map_or_else(|| "puppet".into(), |s| s.to_string_lossy().into_owned())
+                self.file
+                    .file_stem()
+                    .map_or_else(|| "puppet".into(), |s| s.to_string_lossy().into_owned())
             }),
             skeleton,
             body,
@@ -246,7 +282,8 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
             (None, None | Some("builtin")) => return Ok(Skeleton::builtin().scaled(scale)),
             (None, Some(rel)) => self.base_dir.join(rel),
         };
-        let skeleton = Skeleton::from_file(&path).map_err(|e| (self.at)(key, ConfigErrorKind::Model(e)))?;
+        let skeleton =
+            Skeleton::from_file(&path).map_err(|e| (self.at)(key, ConfigErrorKind::Model(e)))?;
         Ok(skeleton.scaled(scale))
     }
 
@@ -260,7 +297,10 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
             .ok_or_else(|| (self.at)(key.key("baud_rate"), ConfigErrorKind::BaudRate(baud)))?;
         let delay = b.return_delay_us.unwrap_or(0);
         if !(0..=508).contains(&delay) || delay % 2 != 0 {
-            return Err((self.at)(key.key("return_delay_us"), ConfigErrorKind::ReturnDelay(delay)));
+            return Err((self.at)(
+                key.key("return_delay_us"),
+                ConfigErrorKind::ReturnDelay(delay),
+            ));
         }
         Ok(BusConfig {
             port: b.port.clone().unwrap_or_else(|| "/dev/ttyUSB0".into()),
@@ -275,40 +315,83 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
             .ok()
             .filter(|&id| id <= 252)
             .ok_or_else(|| at(key.key("id"), ConfigErrorKind::IdOutOfRange(rs.id)))?;
-        let model: Model =
-            rs.model.parse().map_err(|_| at(key.key("model"), ConfigErrorKind::UnknownModel(rs.model.clone())))?;
+        let model: Model = rs.model.parse().map_err(|_| {
+            at(
+                key.key("model"),
+                ConfigErrorKind::UnknownModel(rs.model.clone()),
+            )
+        })?;
         let joint = match crate::skeleton::names::canonical(&rs.joint) {
-            None => return Err(at(key.key("joint"), ConfigErrorKind::UnknownJoint(rs.joint.clone()))),
+            None => {
+                return Err(at(
+                    key.key("joint"),
+                    ConfigErrorKind::UnknownJoint(rs.joint.clone()),
+                ));
+            }
             Some(c) => Joint::from_canonical(c).ok_or_else(|| {
-                at(key.key("joint"), ConfigErrorKind::NotLoa1 { name: rs.joint.clone(), canonical: c })
+                at(
+                    key.key("joint"),
+                    ConfigErrorKind::NotLoa1 {
+                        name: rs.joint.clone(),
+                        canonical: c,
+                    },
+                )
             })?,
         };
         let axis = match rs.axis[..] {
             [x, y, z] => DVec3::new(x, y, z),
-            _ => return Err(at(key.key("axis"), ConfigErrorKind::AxisArity(rs.axis.len()))),
+            _ => {
+                return Err(at(
+                    key.key("axis"),
+                    ConfigErrorKind::AxisArity(rs.axis.len()),
+                ));
+            }
         };
         if !(axis.is_finite() && axis.length() > 1e-9) {
-            return Err(at(key.key("axis"), ConfigErrorKind::ZeroAxis(axis.x, axis.y, axis.z)));
+            return Err(at(
+                key.key("axis"),
+                ConfigErrorKind::ZeroAxis(axis.x, axis.y, axis.z),
+            ));
         }
         let sign = rs.sign.unwrap_or(1);
         if sign != 1 && sign != -1 {
             return Err(at(key.key("sign"), ConfigErrorKind::BadSign(sign)));
         }
         let max_ticks = model.max_position_ticks();
-        let offset = rs.offset_ticks.unwrap_or(i64::from(model.ticks_per_rev() / 2));
+        let offset = rs
+            .offset_ticks
+            .unwrap_or(i64::from(model.ticks_per_rev() / 2));
         if !(0..=i64::from(max_ticks)).contains(&offset) {
-            return Err(at(key.key("offset_ticks"), ConfigErrorKind::OffsetOutOfRange { value: offset, max: max_ticks }));
+            return Err(at(
+                key.key("offset_ticks"),
+                ConfigErrorKind::OffsetOutOfRange {
+                    value: offset,
+                    max: max_ticks,
+                },
+            ));
         }
         if rs.min_deg > rs.max_deg || !rs.min_deg.is_finite() || !rs.max_deg.is_finite() {
-            return Err(at(key.key("min_deg"), ConfigErrorKind::MinAboveMax { min: rs.min_deg, max: rs.max_deg }));
+            return Err(at(
+                key.key("min_deg"),
+                ConfigErrorKind::MinAboveMax {
+                    min: rs.min_deg,
+                    max: rs.max_deg,
+                },
+            ));
         }
         let max_units = model.velocity_limit_register_max();
         let max_deg_s = rpm_to_rad_s(f64::from(max_units) * VELOCITY_UNIT_RPM).to_degrees();
-        let vel = rs.velocity_limit_deg_s.unwrap_or_else(|| model.max_speed_rad_s().to_degrees());
+        let vel = rs
+            .velocity_limit_deg_s
+            .unwrap_or_else(|| model.max_speed_rad_s().to_degrees());
         if !(vel > 0.0 && vel <= max_deg_s) {
             return Err(at(
                 key.key("velocity_limit_deg_s"),
-                ConfigErrorKind::VelocityLimit { value: vel, max: max_deg_s, model: model.name() },
+                ConfigErrorKind::VelocityLimit {
+                    value: vel,
+                    max: max_deg_s,
+                    model: model.name(),
+                },
             ));
         }
         let spec = ServoSpec {
@@ -322,7 +405,10 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
             max_rad: rs.max_deg.to_radians(),
             velocity_limit_rad_s: vel.to_radians(),
         };
-        for (name, deg, rad) in [("min_deg", rs.min_deg, spec.min_rad), ("max_deg", rs.max_deg, spec.max_rad)] {
+        for (name, deg, rad) in [
+            ("min_deg", rs.min_deg, spec.min_rad),
+            ("max_deg", rs.max_deg, spec.max_rad),
+        ] {
             let ticks = spec.ticks_from_angle(rad);
             if !(0..=i64::from(max_ticks)).contains(&ticks) {
                 return Err(at(
@@ -364,7 +450,10 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
                 let count = servos.iter().filter(|o| o.joint == s.joint).count();
                 return Err((self.at)(
                     key.key("joint"),
-                    ConfigErrorKind::TooManyServos { joint: s.joint.name(), count },
+                    ConfigErrorKind::TooManyServos {
+                        joint: s.joint.name(),
+                        count,
+                    },
                 ));
             }
             g.idx[g.len] = i;
@@ -380,8 +469,9 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
         }
         let key = KeyPath::root().key("body").key("radius_m");
         for (name, &r) in &self.raw.body.radius_m {
-            let segment = Segment::from_name(name)
-                .ok_or_else(|| (self.at)(key.key(name), ConfigErrorKind::UnknownSegment(name.clone())))?;
+            let segment = Segment::from_name(name).ok_or_else(|| {
+                (self.at)(key.key(name), ConfigErrorKind::UnknownSegment(name.clone()))
+            })?;
             if !(r.is_finite() && r > 0.0) {
                 return Err((self.at)(key.key(name), ConfigErrorKind::Radius(r)));
             }
@@ -394,9 +484,10 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
 fn skeleton_label(skeleton: &Skeleton) -> String {
     match &skeleton.source {
         crate::skeleton::SkeletonSource::Builtin => "builtin".into(),
-        crate::skeleton::SkeletonSource::File(p) => {
-            p.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned())
-        }
+        crate::skeleton::SkeletonSource::File(p) => p.file_name().map_or_else(
+            || p.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        ),
     }
 }
 

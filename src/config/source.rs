@@ -78,12 +78,18 @@ impl fmt::Display for KeyPath {
 #[must_use]
 pub fn line_col(text: &str, offset: usize) -> (u32, u32) {
     let offset = offset.min(text.len());
-    let offset = (0..=offset).rev().find(|&o| text.is_char_boundary(o)).unwrap_or(0);
+    let offset = (0..=offset)
+        .rev()
+        .find(|&o| text.is_char_boundary(o))
+        .unwrap_or(0);
     let before = &text[..offset];
     let line = before.matches('\n').count() + 1;
     let line_start = before.rfind('\n').map_or(0, |i| i + 1);
     let column = before[line_start..].chars().count() + 1;
-    (u32::try_from(line).unwrap_or(u32::MAX), u32::try_from(column).unwrap_or(u32::MAX))
+    (
+        u32::try_from(line).unwrap_or(u32::MAX),
+        u32::try_from(column).unwrap_or(u32::MAX),
+    )
 }
 
 /// A parsed TOML document kept for locating keys.
@@ -95,7 +101,9 @@ impl<'a> SourceMap<'a> {
     /// Parses `text`; a document that does not parse maps nothing.
     #[must_use]
     pub fn new(text: &'a str) -> SourceMap<'a> {
-        SourceMap { doc: DeTable::parse(text).ok() }
+        SourceMap {
+            doc: DeTable::parse(text).ok(),
+        }
     }
 
     /// The span of the value at `path`, or of the deepest ancestor that exists.
@@ -108,7 +116,10 @@ impl<'a> SourceMap<'a> {
         for seg in &path.0 {
             let value: &Spanned<DeValue<'a>> = match (seg, table, array) {
                 (PathSeg::Key(k), Some(t), _) => {
-                    match t.iter().find(|(key, _)| key.get_ref().as_ref() == k.as_str()) {
+                    match t
+                        .iter()
+                        .find(|(key, _)| key.get_ref().as_ref() == k.as_str())
+                    {
                         Some((_, v)) => v,
                         None => break,
                     }
@@ -129,27 +140,42 @@ impl<'a> SourceMap<'a> {
     /// The key path of the innermost key or value whose span contains `offset`.
     #[must_use]
     pub fn path_at(&self, offset: usize) -> KeyPath {
-        let mut path = KeyPath::root();
-        let Some(doc) = &self.doc else { return path };
-        let mut table: Option<&DeTable<'a>> = Some(doc.get_ref());
-        let mut array: Option<&[Spanned<DeValue<'a>>]> = None;
-        loop {
-            let next = if let Some(t) = table {
-                t.iter()
-                    .find(|(k, v)| k.span().contains(&offset) || v.span().contains(&offset))
-                    .map(|(k, v)| (PathSeg::Key(k.get_ref().to_string()), v))
-            } else if let Some(a) = array {
-                a.iter()
-                    .enumerate()
-                    .find(|(_, v)| v.span().contains(&offset))
-                    .map(|(i, v)| (PathSeg::Index(i), v))
-            } else {
-                None
-            };
-            let Some((seg, value)) = next else { return path };
-            path.0.push(seg);
-            table = value.get_ref().as_table();
-            array = value.get_ref().as_array().map(AsRef::as_ref);
+        let mut best = KeyPath::root();
+        if let Some(doc) = &self.doc {
+            let mut path = KeyPath::root();
+            deepest_in_table(doc.get_ref(), offset, &mut path, &mut best);
+        }
+        best
+    }
+}
+
+// Containers' spans do not always cover their entries (an array of tables spans its first
+// header only), so every child is searched and the deepest match wins.
+fn deepest_in_table(table: &DeTable<'_>, offset: usize, path: &mut KeyPath, best: &mut KeyPath) {
+    for (k, v) in table.iter() {
+        path.0.push(PathSeg::Key(k.get_ref().to_string()));
+        deepest_in_value(v, k.span().contains(&offset), offset, path, best);
+        path.0.pop();
+    }
+}
+
+fn deepest_in_value(
+    value: &Spanned<DeValue<'_>>,
+    key_hit: bool,
+    offset: usize,
+    path: &mut KeyPath,
+    best: &mut KeyPath,
+) {
+    if (key_hit || value.span().contains(&offset)) && path.0.len() > best.0.len() {
+        *best = path.clone();
+    }
+    if let Some(t) = value.get_ref().as_table() {
+        deepest_in_table(t, offset, path, best);
+    } else if let Some(a) = value.get_ref().as_array() {
+        for (i, v) in a.iter().enumerate() {
+            path.0.push(PathSeg::Index(i));
+            deepest_in_value(v, false, offset, path, best);
+            path.0.pop();
         }
     }
 }
@@ -179,7 +205,8 @@ mod tests {
         let baud = map.span_of(&KeyPath::parse("bus.baud_rate")).unwrap();
         assert_eq!(&DOC[baud], "57600");
         // A missing key falls back to its deepest existing ancestor.
+        // (A table in an array of tables spans its header.)
         let fallback = map.span_of(&KeyPath::parse("servo[0].axis")).unwrap();
-        assert!(DOC[fallback].contains("id = 1"));
+        assert_eq!(line_col(DOC, fallback.start).0, 5, "{:?}", &DOC[fallback]);
     }
 }

@@ -1,1 +1,299 @@
+//! Every invalid-config case names file, line, column and key; the shipped puppets validate.
 
+use std::path::Path;
+
+use super::*;
+
+const BASE: &str = r#"name = "t"
+
+[bus]
+baud_rate = 1_000_000
+
+[[servo]]
+id = 1
+model = "XM430-W350"
+joint = "l_elbow"
+axis = [-1, 0, 0]
+min_deg = 0
+max_deg = 150
+
+[[servo]]
+id = 2
+model = "XL430-W250"
+joint = "l_wrist"
+axis = [1, 0, 0]
+min_deg = -60
+max_deg = 60
+
+[[servo]]
+id = 3
+model = "XL430-W250"
+joint = "l_radiocarpal"
+axis = [0, 0, 1]
+min_deg = -20
+max_deg = 30
+"#;
+
+fn parse(text: &str) -> Result<Config, ConfigError> {
+    Config::parse(text, Path::new("puppet.toml"), Path::new("."), None)
+}
+
+/// Replaces the first occurrence of `from` (which must exist) and expects an error.
+fn error_with(from: &str, to: &str) -> ConfigError {
+    assert!(BASE.contains(from), "fixture lacks {from:?}");
+    let text = BASE.replacen(from, to, 1);
+    match parse(&text) {
+        Ok(_) => panic!("config with {to:?} was accepted"),
+        Err(e) => e,
+    }
+}
+
+fn assert_at(err: &ConfigError, line: u32, column: u32, key: &str) {
+    assert_eq!(
+        (err.line, err.column, err.key.to_string().as_str()),
+        (line, column, key),
+        "{err}"
+    );
+    let text = err.to_string();
+    assert!(
+        text.starts_with(&format!("puppet.toml:{line}:{column}: {key}: ")),
+        "{text}"
+    );
+}
+
+#[test]
+fn the_fixture_is_valid_and_aliases_resolve() {
+    let c = parse(BASE).unwrap();
+    assert_eq!(c.servos.len(), 3);
+    assert_eq!(c.servos[1].joint, Joint::LRadiocarpal);
+    let wrist: Vec<u8> = c.servos_of(Joint::LRadiocarpal).map(|s| s.id).collect();
+    assert_eq!(wrist, [2, 3], "proximal-first in file order");
+    assert_eq!(c.rate_hz, 100.0);
+    assert_eq!(c.servos[0].offset_ticks, 2048);
+    assert!((c.servos[0].velocity_limit_rad_s - Model::Xm430W350.max_speed_rad_s()).abs() < 1e-12);
+    assert!(c.passive_joints().contains(&Joint::LShoulder));
+}
+
+#[test]
+fn toml_syntax_error() {
+    let e = error_with("id = 2\n", "id = = 2\n");
+    assert!(matches!(e.kind, ConfigErrorKind::Syntax(_)), "{e}");
+    assert_eq!(e.line, 15, "{e}");
+}
+
+#[test]
+fn unknown_key() {
+    let e = error_with("min_deg = -60", "min_degree = -60");
+    assert!(
+        matches!(&e.kind, ConfigErrorKind::Schema(m) if m.contains("min_degree")),
+        "{e}"
+    );
+    assert_at(&e, 19, 1, "servo[1].min_degree");
+    let e = error_with("[bus]", "[buss]");
+    assert!(
+        matches!(&e.kind, ConfigErrorKind::Schema(m) if m.contains("buss")),
+        "{e}"
+    );
+    assert_eq!(e.line, 3);
+}
+
+#[test]
+fn wrong_type() {
+    let e = error_with("max_deg = 150", "max_deg = \"150\"");
+    assert!(matches!(e.kind, ConfigErrorKind::Schema(_)), "{e}");
+    assert_eq!(e.line, 12);
+}
+
+#[test]
+fn duplicate_servo_id() {
+    let e = error_with("id = 3", "id = 1");
+    assert!(
+        matches!(e.kind, ConfigErrorKind::DuplicateId { id: 1, first: 0 }),
+        "{e}"
+    );
+    assert_at(&e, 23, 6, "servo[2].id");
+}
+
+#[test]
+fn id_outside_0_to_252() {
+    let e = error_with("id = 2", "id = 253");
+    assert!(matches!(e.kind, ConfigErrorKind::IdOutOfRange(253)), "{e}");
+    assert_at(&e, 15, 6, "servo[1].id");
+    let e = error_with("id = 2", "id = -1");
+    assert!(matches!(e.kind, ConfigErrorKind::IdOutOfRange(-1)), "{e}");
+}
+
+#[test]
+fn unknown_joint_name() {
+    let e = error_with("\"l_elbow\"", "\"l_elbw\"");
+    assert!(
+        matches!(&e.kind, ConfigErrorKind::UnknownJoint(n) if n == "l_elbw"),
+        "{e}"
+    );
+    assert_at(&e, 9, 9, "servo[0].joint");
+}
+
+#[test]
+fn non_loa1_joint() {
+    let e = error_with("\"l_elbow\"", "\"vl1\"");
+    assert!(
+        matches!(
+            e.kind,
+            ConfigErrorKind::NotLoa1 {
+                canonical: "vl1",
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert_at(&e, 9, 9, "servo[0].joint");
+}
+
+#[test]
+fn unknown_model() {
+    let e = error_with("\"XM430-W350\"", "\"MX-28\"");
+    assert!(matches!(e.kind, ConfigErrorKind::UnknownModel(_)), "{e}");
+    assert_at(&e, 8, 9, "servo[0].model");
+}
+
+#[test]
+fn min_above_max() {
+    let e = error_with("min_deg = -20", "min_deg = 40");
+    assert!(
+        matches!(
+            e.kind,
+            ConfigErrorKind::MinAboveMax {
+                min: 40.0,
+                max: 30.0
+            }
+        ),
+        "{e}"
+    );
+    assert_at(&e, 27, 11, "servo[2].min_deg");
+}
+
+#[test]
+fn limits_outside_the_servo_range() {
+    // 190° from the centre is tick 2048 + 2162 = 4210 > 4095.
+    let e = error_with("max_deg = 150", "max_deg = 190");
+    match e.kind {
+        ConfigErrorKind::LimitOutsideRange {
+            ticks, max_ticks, ..
+        } => {
+            assert_eq!((ticks, max_ticks), (4210, 4095));
+        }
+        ref k => panic!("{k}"),
+    }
+    assert_at(&e, 12, 11, "servo[0].max_deg");
+    // The same limit is fine with the zero moved.
+    let ok = BASE.replacen("max_deg = 150", "max_deg = 190\noffset_ticks = 1000", 1);
+    assert!(parse(&ok).is_ok());
+    // A negative sign flips which tick limit overflows.
+    let e = error_with("min_deg = 0\n", "min_deg = -190\n");
+    assert!(
+        matches!(
+            e.kind,
+            ConfigErrorKind::LimitOutsideRange { ticks: -114, .. }
+        ),
+        "{e}"
+    );
+}
+
+#[test]
+fn zero_axis() {
+    let e = error_with("axis = [1, 0, 0]", "axis = [0, 0, 0]");
+    assert!(matches!(e.kind, ConfigErrorKind::ZeroAxis(..)), "{e}");
+    assert_at(&e, 18, 8, "servo[1].axis");
+    let e = error_with("axis = [1, 0, 0]", "axis = [1, 0]");
+    assert!(matches!(e.kind, ConfigErrorKind::AxisArity(2)), "{e}");
+}
+
+#[test]
+fn parallel_axes_on_one_joint() {
+    let e = error_with("axis = [0, 0, 1]", "axis = [-2, 0, 0.0005]");
+    assert!(
+        matches!(
+            e.kind,
+            ConfigErrorKind::ParallelAxes {
+                other_id: 2,
+                joint: "l_radiocarpal",
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert_at(&e, 26, 8, "servo[2].axis");
+    // Parallel axes on different joints are fine.
+    assert!(parse(&BASE.replacen("axis = [0, 0, 1]", "axis = [-1, 0, 0.5]", 1)).is_ok());
+}
+
+#[test]
+fn bus_and_rate_values() {
+    let e = error_with("baud_rate = 1_000_000", "baud_rate = 250000");
+    assert!(matches!(e.kind, ConfigErrorKind::BaudRate(250_000)), "{e}");
+    assert_at(&e, 4, 13, "bus.baud_rate");
+    let e = error_with("[bus]", "[control]\nrate_hz = 0\n[bus]");
+    assert!(matches!(e.kind, ConfigErrorKind::Rate(_)), "{e}");
+    assert_at(&e, 4, 11, "control.rate_hz");
+}
+
+#[test]
+fn segment_radii() {
+    let e = error_with("[bus]", "[body.radius_m]\nl_uperarm = 0.04\n[bus]");
+    assert!(matches!(e.kind, ConfigErrorKind::UnknownSegment(_)), "{e}");
+    assert_at(&e, 4, 13, "body.radius_m.l_uperarm");
+    let c = parse(&BASE.replacen("[bus]", "[body.radius_m]\nl_carpal = 0.05\n[bus]", 1)).unwrap();
+    assert_eq!(c.radius_m[Segment::LHand.index()], 0.05);
+}
+
+#[test]
+fn missing_file_names_it() {
+    let e = Config::load(Path::new("/nonexistent/p.toml"), None).unwrap_err();
+    assert!(matches!(e.kind, ConfigErrorKind::Io(_)));
+    assert!(
+        e.to_string()
+            .starts_with("/nonexistent/p.toml: cannot read"),
+        "{e}"
+    );
+}
+
+#[test]
+fn shipped_puppets_validate() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let default = Config::default_puppet(None).unwrap();
+    assert_eq!(default.servos.len(), 23);
+    assert_eq!(default.bus.baud_rate, 1_000_000);
+    let count = |c: &Config, j| c.servos_of(j).count();
+    for (j, n) in [
+        (Joint::LShoulder, 3),
+        (Joint::RShoulder, 3),
+        (Joint::LElbow, 1),
+        (Joint::RElbow, 1),
+        (Joint::LHip, 3),
+        (Joint::RHip, 3),
+        (Joint::LKnee, 1),
+        (Joint::RKnee, 1),
+        (Joint::LTalocrural, 2),
+        (Joint::RTalocrural, 2),
+        (Joint::Vl5, 1),
+        (Joint::Skullbase, 2),
+    ] {
+        assert_eq!(count(&default, j), n, "{j}");
+    }
+    let from_file = Config::load(&root.join("config/loa1-puppet.toml"), None).unwrap();
+    assert_eq!(from_file.servos, default.servos);
+
+    let op3 = Config::load(&root.join("config/robotis-op3.toml"), None).unwrap();
+    assert_eq!(op3.servos.len(), 20);
+    assert!(op3.servos.iter().all(|s| s.model == Model::Xm430W350));
+    let ids = |j| op3.servos_of(j).map(|s| s.id).collect::<Vec<_>>();
+    assert_eq!(ids(Joint::RShoulder), [1, 3]);
+    assert_eq!(ids(Joint::LShoulder), [2, 4]);
+    assert_eq!(ids(Joint::RElbow), [5]);
+    assert_eq!(ids(Joint::RHip), [7, 9, 11]);
+    assert_eq!(ids(Joint::LHip), [8, 10, 12]);
+    assert_eq!(ids(Joint::LKnee), [14]);
+    assert_eq!(ids(Joint::RTalocrural), [15, 17]);
+    assert_eq!(ids(Joint::Skullbase), [19, 20]);
+    assert!((op3.body.scale() - 0.29).abs() < 1e-12);
+}
