@@ -119,7 +119,11 @@ impl CheckReport {
             .collect();
         let segments = Segment::ALL
             .into_iter()
-            .map(|s| SegmentReport { name: s.name(), joint: s.joint().name(), radius_m: config.radius_m[s.index()] })
+            .map(|s| SegmentReport {
+                name: s.name(),
+                joint: s.joint().name(),
+                radius_m: config.radius_m[s.index()],
+            })
             .collect();
         CheckReport {
             puppet: config.name.clone(),
@@ -133,7 +137,11 @@ impl CheckReport {
             },
             joints,
             servos,
-            passive_joints: config.passive_joints().into_iter().map(Joint::name).collect(),
+            passive_joints: config
+                .passive_joints()
+                .into_iter()
+                .map(Joint::name)
+                .collect(),
             segments,
         }
     }
@@ -156,7 +164,17 @@ impl CheckReport {
         let _ = writeln!(
             out,
             "\n{:>3}  {:<10}  {:<24}  {:<20}  {:>4}  {:>6}  {:>8}  {:>8}  {:>9}  {:>9}  {:>8}",
-            "id", "model", "joint", "axis", "sign", "offset", "min °", "max °", "min tick", "max tick", "max °/s"
+            "id",
+            "model",
+            "joint",
+            "axis",
+            "sign",
+            "offset",
+            "min °",
+            "max °",
+            "min tick",
+            "max tick",
+            "max °/s"
         );
         for s in &self.servos {
             let axis = format!("({:.3}, {:.3}, {:.3})", s.axis[0], s.axis[1], s.axis[2]);
@@ -176,8 +194,17 @@ impl CheckReport {
                 s.velocity_limit_rad_s.to_degrees()
             );
         }
-        let _ = writeln!(out, "\npassive joints (kept at rest): {}", self.passive_joints.join(", "));
-        let synthesized: Vec<_> = self.joints.iter().filter(|j| j.synthesized).map(|j| j.name).collect();
+        let _ = writeln!(
+            out,
+            "\npassive joints (kept at rest): {}",
+            self.passive_joints.join(", ")
+        );
+        let synthesized: Vec<_> = self
+            .joints
+            .iter()
+            .filter(|j| j.synthesized)
+            .map(|j| j.name)
+            .collect();
         if !synthesized.is_empty() {
             let _ = writeln!(
                 out,
@@ -246,14 +273,24 @@ impl SkeletonReport {
             model: skeleton.name.clone(),
             file: source_label(&skeleton.source),
             joints,
-            missing_loa1: skeleton.missing_loa1().into_iter().map(Joint::name).collect(),
+            missing_loa1: skeleton
+                .missing_loa1()
+                .into_iter()
+                .map(Joint::name)
+                .collect(),
         }
     }
 
     #[must_use]
     pub fn to_table(&self) -> String {
         let mut out = String::new();
-        let _ = writeln!(out, "model {:?} ({}): {} joints", self.model, self.file, self.joints.len());
+        let _ = writeln!(
+            out,
+            "model {:?} ({}): {} joints",
+            self.model,
+            self.file,
+            self.joints.len()
+        );
         let _ = writeln!(
             out,
             "\n{:<28}  {:<36}  {:<28}  {:>9}  {:>9}  {:>9}  {}",
@@ -273,7 +310,11 @@ impl SkeletonReport {
             );
         }
         if !self.missing_loa1.is_empty() {
-            let _ = writeln!(out, "\nLOA-1 joints missing: {}", self.missing_loa1.join(", "));
+            let _ = writeln!(
+                out,
+                "\nLOA-1 joints missing: {}",
+                self.missing_loa1.join(", ")
+            );
         }
         out
     }

@@ -10,7 +10,11 @@ use flinch::inspect::{CheckReport, SkeletonReport};
 use flinch::skeleton::Skeleton;
 
 #[derive(Parser)]
-#[command(name = "flinch", version, about = "Real-time controller giving servo humanoid puppets human reflexes")]
+#[command(
+    name = "flinch",
+    version,
+    about = "Real-time controller giving servo humanoid puppets human reflexes"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -51,7 +55,11 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Check { config, skeleton, json } => {
+        Command::Check {
+            config,
+            skeleton,
+            json,
+        } => {
             let config = match config {
                 Some(path) => Config::load(&path, skeleton.as_deref())?,
                 None => Config::default_puppet(skeleton.as_deref())?,

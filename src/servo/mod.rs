@@ -1,5 +1,6 @@
-//! Servos: models, the joint-axis ↔ servo mapping, and (later) the bus.
+//! Servos: models, the joint-axis ↔ servo mapping, and the bus.
 
+pub mod mapping;
 pub mod model;
 mod spec;
 

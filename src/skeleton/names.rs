@@ -75,14 +75,25 @@ mod tests {
         assert_eq!(JOINTS.len(), 146);
         for j in &JOINTS {
             if let Some(p) = j.parent {
-                assert!(JOINTS.iter().any(|k| k.name == p), "{} has unknown parent {p}", j.name);
+                assert!(
+                    JOINTS.iter().any(|k| k.name == p),
+                    "{} has unknown parent {p}",
+                    j.name
+                );
             }
             for a in j.aliases {
-                assert_eq!(resolve(a).map(|k| k.name), Some(j.name), "alias {a} is ambiguous");
+                assert_eq!(
+                    resolve(a).map(|k| k.name),
+                    Some(j.name),
+                    "alias {a} is ambiguous"
+                );
             }
         }
         let loa1 = JOINTS.iter().filter(|j| j.loa <= 1).count();
         assert_eq!(loa1, 18);
-        assert_eq!(resolve("l_talocrural").unwrap().default_center, Some([0.1101, 0.0656, -0.0736]));
+        assert_eq!(
+            resolve("l_talocrural").unwrap().default_center,
+            Some([0.1101, 0.0656, -0.0736])
+        );
     }
 }

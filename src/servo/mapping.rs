@@ -1,0 +1,82 @@
+//! Servo angles ↔ joint rotations: a joint driven by servos 1..k has the local rotation
+//! `R(axis₁, θ₁) · … · R(axisₖ, θₖ)` (proximal-first), passive joints stay at rest.
+
+use glam::DQuat;
+
+use crate::config::Config;
+use crate::skeleton::{Joint, Pose};
+
+/// The local rotation of `joint` for per-servo angles (`angles[i]` belongs to
+/// `config.servos[i]`).
+#[must_use]
+pub fn joint_rotation(config: &Config, joint: Joint, angles: &[f64]) -> DQuat {
+    config.joint_servos[joint.index()]
+        .as_slice()
+        .iter()
+        .fold(DQuat::IDENTITY, |q, &i| {
+            q * config.servos[i].rotation(angles[i])
+        })
+}
+
+/// Writes every joint's rotation for per-servo angles into `pose` (the root translation is
+/// left as it is). Allocation-free.
+pub fn pose_from_servo_angles(config: &Config, angles: &[f64], pose: &mut Pose) {
+    debug_assert_eq!(angles.len(), config.servos.len());
+    for j in Joint::ALL {
+        pose.rotation[j.index()] = joint_rotation(config, j, angles);
+    }
+}
+
+/// Per-servo joint angles from tick readings (`ticks[i]` belongs to `config.servos[i]`).
+pub fn angles_from_ticks(config: &Config, ticks: &[i32], angles: &mut [f64]) {
+    for ((a, &t), s) in angles.iter_mut().zip(ticks).zip(&config.servos) {
+        *a = s.angle_from_ticks(t);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::f64::consts::FRAC_PI_2;
+
+    use glam::DVec3;
+
+    use super::*;
+
+    #[test]
+    fn elbow_servo_ticks_flex_the_forearm_forward() {
+        let config = Config::default_puppet(None).unwrap();
+        let elbow = config.servos.iter().position(|s| s.id == 4).unwrap();
+        let mut ticks: Vec<i32> = config.servos.iter().map(|s| s.offset_ticks).collect();
+        ticks[elbow] = 2048 + 1024; // +90° of flexion
+        let mut angles = vec![0.0; ticks.len()];
+        angles_from_ticks(&config, &ticks, &mut angles);
+        assert!((angles[elbow] - FRAC_PI_2).abs() < 1e-15);
+        let mut pose = Pose::rest();
+        pose_from_servo_angles(&config, &angles, &mut pose);
+        let f = config.body.frames(&pose);
+        let forearm = f.position(Joint::LRadiocarpal) - f.position(Joint::LElbow);
+        // At rest the forearm points down (-Y); flexed 90° it points forward (+Z).
+        assert!(forearm.normalize().dot(DVec3::Z) > 0.99, "{forearm}");
+    }
+
+    #[test]
+    fn a_joints_servos_compose_proximal_first() {
+        let config = Config::default_puppet(None).unwrap();
+        let mut angles = vec![0.0; config.servos.len()];
+        let idx = |id| config.servos.iter().position(|s| s.id == id).unwrap();
+        angles[idx(1)] = 0.3; // flexion about -X
+        angles[idx(2)] = 0.5; // abduction about +Z
+        angles[idx(3)] = -0.2; // rotation about -Y
+        let q = joint_rotation(&config, Joint::LShoulder, &angles);
+        let expected = DQuat::from_axis_angle(DVec3::NEG_X, 0.3)
+            * DQuat::from_axis_angle(DVec3::Z, 0.5)
+            * DQuat::from_axis_angle(DVec3::NEG_Y, -0.2);
+        // q and -q are the same rotation; compare up to sign.
+        assert!(1.0 - q.dot(expected).abs() < 1e-15, "{q} vs {expected}");
+        assert!(
+            q.angle_between(
+                DQuat::from_axis_angle(DVec3::Z, 0.5) * DQuat::from_axis_angle(DVec3::NEG_X, 0.3)
+            ) > 1e-3
+        );
+    }
+}

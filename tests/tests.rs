@@ -1,0 +1,4 @@
+//! flinch's integration tests: one binary, one module per area.
+
+mod cli;
+mod support;
