@@ -1,8 +1,13 @@
-//! Servos: models, the joint-axis ↔ servo mapping, and the bus.
+//! Servos: models, the joint-axis ↔ servo mapping, the bus and its Dynamixel backend.
 
+pub mod bus;
+pub mod dynamixel;
 pub mod mapping;
 pub mod model;
+pub mod reg;
 mod spec;
 
+pub use bus::{Bus, BusError, ErrorKind, Reading, ServoInfo};
+pub use dynamixel::DynamixelBus;
 pub use model::{Model, UnknownModel};
 pub use spec::ServoSpec;

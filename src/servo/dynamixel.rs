@@ -1,0 +1,459 @@
+//! The Dynamixel Protocol 2.0 backend: `rustypot` over any `serialport::SerialPort` — a real
+//! U2D2 on `/dev/ttyUSB0`, a pseudo-terminal served by `flinch sim --pty`, or the simulator's
+//! in-process port. Goals are clamped to the configured limits here, so none leaves the
+//! controller outside them.
+
+use std::io;
+use std::path::Path;
+use std::time::Duration;
+
+use rustypot::{
+    CommunicationErrorKind, DynamixelProtocolHandler, StatusPacketError, SyncReadError,
+};
+use serialport::SerialPort;
+
+use super::bus::{Bus, BusError, ErrorKind, Reading, ServoInfo};
+use super::reg;
+
+/// Protocol 2.0 broadcast ID.
+const BROADCAST_ID: u8 = 0xFE;
+/// Consecutive Fast Sync Reads with no answer at all before trying plain Sync Read.
+const FAST_READ_SILENCE_LIMIT: u32 = 3;
+
+/// A Dynamixel bus on one serial port.
+pub struct DynamixelBus {
+    port: Box<dyn SerialPort>,
+    dph: DynamixelProtocolHandler,
+    /// Goal limits in ticks per ID; a servo without limits gets no goal.
+    limits: Box<[Option<(i32, i32)>; 253]>,
+    fast_sync_read: bool,
+    fast_silences: u32,
+    /// Fast Sync Read was abandoned for Sync Read at runtime.
+    fell_back: bool,
+}
+
+impl DynamixelBus {
+    /// A bus over an open port.
+    #[must_use]
+    pub fn new(port: Box<dyn SerialPort>) -> DynamixelBus {
+        DynamixelBus {
+            port,
+            dph: DynamixelProtocolHandler::v2().with_fast_sync_read(),
+            limits: Box::new([None; 253]),
+            fast_sync_read: true,
+            fast_silences: 0,
+            fell_back: false,
+        }
+    }
+
+    /// Opens a serial device at `baud_rate`.
+    pub fn open(
+        path: &str,
+        baud_rate: u32,
+        read_timeout: Duration,
+    ) -> Result<DynamixelBus, BusError> {
+        let port = serialport::new(path, baud_rate)
+            .timeout(read_timeout)
+            .open()
+            .map_err(|e| classify_serial(&format!("open {path} at {baud_rate} baud"), &e))?;
+        Ok(DynamixelBus::new(port))
+    }
+
+    /// Sets the tick range goals for `id` are clamped to (inclusive, low <= high).
+    pub fn set_limits(&mut self, id: u8, low: i32, high: i32) {
+        if let Some(slot) = self.limits.get_mut(usize::from(id)) {
+            *slot = Some((low.min(high), low.max(high)));
+        }
+    }
+
+    /// The clamp range of `id`, if configured.
+    #[must_use]
+    pub fn limits(&self, id: u8) -> Option<(i32, i32)> {
+        self.limits.get(usize::from(id)).copied().flatten()
+    }
+
+    /// Chooses Fast Sync Read (firmware v45+/v46+) or plain Sync Read for position reads.
+    pub fn set_fast_sync_read(&mut self, enabled: bool) {
+        self.fast_sync_read = enabled;
+        self.dph.set_fast_sync_read(enabled);
+    }
+
+    /// Whether position reads use Fast Sync Read.
+    #[must_use]
+    pub fn fast_sync_read(&self) -> bool {
+        self.fast_sync_read
+    }
+
+    /// True once Fast Sync Read went unanswered and reads moved to Sync Read.
+    #[must_use]
+    pub fn fell_back_to_sync_read(&self) -> bool {
+        self.fell_back
+    }
+
+    /// The port, e.g. to change its baud rate.
+    pub fn port_mut(&mut self) -> &mut dyn SerialPort {
+        self.port.as_mut()
+    }
+
+    fn read_name(&self, n: usize) -> String {
+        let kind = if self.fast_sync_read {
+            "fast sync read"
+        } else {
+            "sync read"
+        };
+        format!("{kind} of {n} servos")
+    }
+}
+
+impl Bus for DynamixelBus {
+    fn read_positions(&mut self, ids: &[u8], out: &mut [Reading]) -> Result<(), BusError> {
+        debug_assert_eq!(ids.len(), out.len());
+        let op = self.read_name(ids.len());
+        let result =
+            self.dph
+                .sync_read_with_error(self.port.as_mut(), ids, reg::PRESENT_POSITION, 4);
+        let replies = match result {
+            Ok(r) => {
+                self.fast_silences = 0;
+                r
+            }
+            Err(e) => {
+                let err = classify(&op, e.as_ref());
+                let silent = err.kind() == ErrorKind::Timeout && err.id == ids.first().copied();
+                if self.fast_sync_read && silent {
+                    self.fast_silences += 1;
+                    if self.fast_silences >= FAST_READ_SILENCE_LIMIT
+                        && self.try_sync_read_fallback(ids)
+                    {
+                        tracing::warn!(
+                            "Fast Sync Read went unanswered {FAST_READ_SILENCE_LIMIT} times but Sync Read works: \
+                             reading positions with Sync Read from now on (update the servos' firmware)"
+                        );
+                    }
+                }
+                return Err(err);
+            }
+        };
+        for ((slot, (bytes, status)), &id) in out.iter_mut().zip(&replies).zip(ids) {
+            let code = status.v2_instruction_error();
+            if code != 0 {
+                return Err(BusError::new(ErrorKind::Status { code }, op, Some(id), ""));
+            }
+            let Ok(raw) = <[u8; 4]>::try_from(bytes.as_slice()) else {
+                return Err(BusError::new(
+                    ErrorKind::Malformed,
+                    op,
+                    Some(id),
+                    format!("{} data bytes", bytes.len()),
+                ));
+            };
+            *slot = Reading {
+                ticks: i32::from_le_bytes(raw),
+                alert: status.v2_alert(),
+            };
+        }
+        Ok(())
+    }
+
+    fn write_goals(&mut self, ids: &[u8], goals: &[i32]) -> Result<(), BusError> {
+        debug_assert_eq!(ids.len(), goals.len());
+        let mut data = Vec::with_capacity(ids.len());
+        for (&id, &goal) in ids.iter().zip(goals) {
+            let Some((low, high)) = self.limits(id) else {
+                return Err(BusError::new(
+                    ErrorKind::Invalid,
+                    "sync write goals",
+                    Some(id),
+                    "no limits configured",
+                ));
+            };
+            data.push(goal.clamp(low, high).to_le_bytes().to_vec());
+        }
+        self.dph
+            .sync_write(self.port.as_mut(), ids, reg::GOAL_POSITION, &data)
+            .map_err(|e| {
+                classify_write(
+                    &format!("sync write goals of {} servos", ids.len()),
+                    e.as_ref(),
+                )
+            })
+    }
+
+    fn ping(&mut self, id: u8) -> Result<Option<ServoInfo>, BusError> {
+        let answered = self
+            .dph
+            .ping(self.port.as_mut(), id)
+            .map_err(|e| classify(&format!("ping {id}"), e.as_ref()))?;
+        if !answered {
+            return Ok(None);
+        }
+        self.identify(id).map(Some)
+    }
+
+    fn scan(&mut self) -> Result<Vec<ServoInfo>, BusError> {
+        let ids = self
+            .dph
+            .broadcast_ping(self.port.as_mut())
+            .map_err(|e| classify("broadcast ping", e.as_ref()))?;
+        let mut found = Vec::with_capacity(ids.len());
+        for id in ids {
+            found.push(self.identify(id)?);
+        }
+        found.sort_by_key(|s| s.id);
+        found.dedup_by_key(|s| s.id);
+        Ok(found)
+    }
+
+    fn read_register(&mut self, id: u8, addr: u8, len: u8) -> Result<u32, BusError> {
+        let op = format!("read {len} bytes at {addr}");
+        let (bytes, status) = self
+            .dph
+            .read_with_error(self.port.as_mut(), id, addr, len)
+            .map_err(|e| with_id(classify(&op, e.as_ref()), id))?;
+        let code = status.v2_instruction_error();
+        if code != 0 {
+            return Err(BusError::new(ErrorKind::Status { code }, op, Some(id), ""));
+        }
+        if bytes.len() != usize::from(len) {
+            return Err(BusError::new(
+                ErrorKind::Malformed,
+                op,
+                Some(id),
+                format!("{} data bytes", bytes.len()),
+            ));
+        }
+        let mut raw = [0u8; 4];
+        raw[..bytes.len().min(4)].copy_from_slice(&bytes[..bytes.len().min(4)]);
+        Ok(u32::from_le_bytes(raw))
+    }
+
+    fn write_register(&mut self, id: u8, addr: u8, len: u8, value: u32) -> Result<(), BusError> {
+        let op = format!("write {value} ({len} bytes) at {addr}");
+        let bytes = &value.to_le_bytes()[..usize::from(len.min(4))];
+        let status = self
+            .dph
+            .write_with_error(self.port.as_mut(), id, addr, bytes)
+            .map_err(|e| with_id(classify(&op, e.as_ref()), id))?;
+        match status.v2_instruction_error() {
+            0 => Ok(()),
+            code => Err(BusError::new(ErrorKind::Status { code }, op, Some(id), "")),
+        }
+    }
+
+    fn sync_write_register(
+        &mut self,
+        ids: &[u8],
+        addr: u8,
+        len: u8,
+        values: &[u32],
+    ) -> Result<(), BusError> {
+        let data: Vec<Vec<u8>> = values
+            .iter()
+            .map(|v| v.to_le_bytes()[..usize::from(len.min(4))].to_vec())
+            .collect();
+        self.dph
+            .sync_write(self.port.as_mut(), ids, addr, &data)
+            .map_err(|e| {
+                classify_write(
+                    &format!("sync write at {addr} to {} servos", ids.len()),
+                    e.as_ref(),
+                )
+            })
+    }
+
+    fn torque_off_all(&mut self) -> Result<(), BusError> {
+        // A broadcast Write gets no status, so the read that follows it times out: that is the
+        // expected outcome, not a failure.
+        let timeout = self.port.timeout();
+        let _ = self.port.set_timeout(Duration::from_millis(1));
+        let result = self
+            .dph
+            .write(self.port.as_mut(), BROADCAST_ID, reg::TORQUE_ENABLE, &[0]);
+        let _ = self.port.set_timeout(timeout);
+        match result {
+            Ok(()) => Ok(()),
+            Err(e) => {
+                let err = classify("broadcast torque off", e.as_ref());
+                if err.kind() == ErrorKind::Timeout {
+                    Ok(())
+                } else {
+                    Err(err)
+                }
+            }
+        }
+    }
+
+    fn reboot(&mut self, id: u8) -> Result<(), BusError> {
+        match self.dph.reboot(self.port.as_mut(), id) {
+            Ok(true) => Ok(()),
+            Ok(false) => Err(BusError::new(
+                ErrorKind::Timeout,
+                "reboot",
+                Some(id),
+                "no status",
+            )),
+            Err(e) => Err(with_id(classify("reboot", e.as_ref()), id)),
+        }
+    }
+
+    fn set_read_timeout(&mut self, timeout: Duration) -> Result<(), BusError> {
+        self.port
+            .set_timeout(timeout)
+            .map_err(|e| classify_serial("set read timeout", &e))
+    }
+}
+
+impl DynamixelBus {
+    /// Model number and firmware of a servo that answered a ping (one Read of addresses 0–6:
+    /// rustypot's ping reports only whether a status came back).
+    fn identify(&mut self, id: u8) -> Result<ServoInfo, BusError> {
+        let op = format!("read model of {id}");
+        let (bytes, status) = self
+            .dph
+            .read_with_error(self.port.as_mut(), id, reg::MODEL_NUMBER, 7)
+            .map_err(|e| with_id(classify(&op, e.as_ref()), id))?;
+        let code = status.v2_instruction_error();
+        if code != 0 {
+            return Err(BusError::new(ErrorKind::Status { code }, op, Some(id), ""));
+        }
+        if bytes.len() != 7 {
+            return Err(BusError::new(
+                ErrorKind::Malformed,
+                op,
+                Some(id),
+                format!("{} data bytes", bytes.len()),
+            ));
+        }
+        Ok(ServoInfo {
+            id,
+            model_number: u16::from_le_bytes([bytes[0], bytes[1]]),
+            firmware: bytes[usize::from(reg::FIRMWARE_VERSION)],
+        })
+    }
+
+    fn try_sync_read_fallback(&mut self, ids: &[u8]) -> bool {
+        self.dph.set_fast_sync_read(false);
+        let ok = self
+            .dph
+            .sync_read_with_error(self.port.as_mut(), ids, reg::PRESENT_POSITION, 4)
+            .is_ok();
+        if ok {
+            self.fast_sync_read = false;
+            self.fell_back = true;
+        } else {
+            self.dph.set_fast_sync_read(true);
+        }
+        self.fast_silences = 0;
+        ok
+    }
+}
+
+fn with_id(mut e: BusError, id: u8) -> BusError {
+    e.id.get_or_insert(id);
+    e
+}
+
+/// Maps a rustypot error (boxed) onto a [`BusError`].
+fn classify(op: &str, err: &(dyn std::error::Error + 'static)) -> BusError {
+    if let Some(e) = err.downcast_ref::<SyncReadError>() {
+        return with_id(classify(op, e.cause.as_ref()), e.id);
+    }
+    if let Some(k) = err.downcast_ref::<CommunicationErrorKind>() {
+        let kind = match k {
+            CommunicationErrorKind::ChecksumError => ErrorKind::Checksum,
+            CommunicationErrorKind::ParsingError | CommunicationErrorKind::IncorrectId(..) => {
+                ErrorKind::Malformed
+            }
+            CommunicationErrorKind::TimeoutError => ErrorKind::Timeout,
+            CommunicationErrorKind::Unsupported => ErrorKind::Invalid,
+        };
+        return BusError::new(kind, op, None, k.to_string());
+    }
+    if let Some(e) = err.downcast_ref::<StatusPacketError>() {
+        let code = e.status.v2_instruction_error();
+        return BusError::new(ErrorKind::Status { code }, op, Some(e.id), "");
+    }
+    if let Some(e) = err.downcast_ref::<io::Error>() {
+        return BusError::new(io_kind(e), op, None, e.to_string());
+    }
+    if let Some(e) = err.downcast_ref::<serialport::Error>() {
+        return classify_serial(op, e);
+    }
+    BusError::new(ErrorKind::Io, op, None, err.to_string())
+}
+
+/// rustypot reports a failed port write as a timeout; for an instruction that expects no reply
+/// (Sync Write) a "timeout" can only be the port refusing the bytes.
+fn classify_write(op: &str, err: &(dyn std::error::Error + 'static)) -> BusError {
+    let e = classify(op, err);
+    if e.kind() == ErrorKind::Timeout {
+        BusError::new(
+            ErrorKind::Disconnected,
+            op,
+            e.id,
+            "the port refused the write",
+        )
+    } else {
+        e
+    }
+}
+
+fn classify_serial(op: &str, e: &serialport::Error) -> BusError {
+    let kind = match e.kind() {
+        serialport::ErrorKind::NoDevice => ErrorKind::Disconnected,
+        serialport::ErrorKind::Io(k) => io_kind(&io::Error::from(k)),
+        serialport::ErrorKind::InvalidInput | serialport::ErrorKind::Unknown => ErrorKind::Io,
+    };
+    BusError::new(kind, op, None, e.to_string())
+}
+
+fn io_kind(e: &io::Error) -> ErrorKind {
+    // EIO: a pty whose master closed or an unplugged USB adapter; ENXIO/ENODEV: device gone.
+    const EIO: i32 = 5;
+    const ENXIO: i32 = 6;
+    const ENODEV: i32 = 19;
+    match e.kind() {
+        io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock => ErrorKind::Timeout,
+        io::ErrorKind::BrokenPipe
+        | io::ErrorKind::NotConnected
+        | io::ErrorKind::UnexpectedEof
+        | io::ErrorKind::ConnectionAborted
+        | io::ErrorKind::ConnectionReset => ErrorKind::Disconnected,
+        _ if matches!(e.raw_os_error(), Some(EIO | ENXIO | ENODEV)) => ErrorKind::Disconnected,
+        _ => ErrorKind::Io,
+    }
+}
+
+/// The USB latency timer of the serial adapter behind `port_path`, in ms, when the kernel
+/// exposes it (`/sys/bus/usb-serial/devices/<tty>/latency_timer`, FTDI adapters such as the
+/// U2D2).
+#[must_use]
+pub fn usb_latency_timer_ms(port_path: &Path) -> Option<u32> {
+    let real = std::fs::canonicalize(port_path).ok()?;
+    let tty = real.file_name()?.to_str()?;
+    let text =
+        std::fs::read_to_string(format!("/sys/bus/usb-serial/devices/{tty}/latency_timer")).ok()?;
+    text.trim().parse().ok()
+}
+
+/// A warning with the fix when the adapter's latency timer is above 1 ms, else `None`.
+#[must_use]
+pub fn latency_timer_warning(port_path: &Path) -> Option<String> {
+    let ms = usb_latency_timer_ms(port_path)?;
+    (ms > 1).then(|| {
+        let tty = std::fs::canonicalize(port_path)
+            .ok()
+            .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+            .unwrap_or_else(|| "ttyUSB0".into());
+        format!(
+            "{}: the USB latency timer is {ms} ms, so every read waits up to {ms} ms; set it to 1 ms with \
+             `echo 1 | sudo tee /sys/bus/usb-serial/devices/{tty}/latency_timer`, or permanently with the udev \
+             rule in config/system/ (ACTION==\"add\", SUBSYSTEM==\"usb-serial\", DRIVER==\"ftdi_sio\", \
+             ATTR{{latency_timer}}=\"1\")",
+            port_path.display()
+        )
+    })
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,485 @@
+//! Conformance: the reference's vectors (ROBOTIS e-manual, Protocol 2.0) against what the
+//! backend sends and accepts, over a scripted port that plays canned replies.
+
+use std::collections::VecDeque;
+use std::io::{self, Read, Write};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use serialport::{ClearBuffer, DataBits, FlowControl, Parity, SerialPort, StopBits};
+
+use super::*;
+
+fn hex(s: &str) -> Vec<u8> {
+    s.split_whitespace()
+        .map(|b| u8::from_str_radix(b, 16).unwrap())
+        .collect()
+}
+
+/// CRC-16/BUYPASS (poly 0x8005), to build replies the reference has no vector for.
+fn crc16(data: &[u8]) -> u16 {
+    let mut crc: u16 = 0;
+    for &b in data {
+        crc ^= u16::from(b) << 8;
+        for _ in 0..8 {
+            crc = if crc & 0x8000 != 0 {
+                (crc << 1) ^ 0x8005
+            } else {
+                crc << 1
+            };
+        }
+    }
+    crc
+}
+
+/// A status packet from `id` with `err` and `params` (no stuffing needed for these tests).
+fn status(id: u8, err: u8, params: &[u8]) -> Vec<u8> {
+    let len = (params.len() + 4) as u16;
+    let mut p = vec![
+        0xFF,
+        0xFF,
+        0xFD,
+        0x00,
+        id,
+        len as u8,
+        (len >> 8) as u8,
+        0x55,
+        err,
+    ];
+    p.extend_from_slice(params);
+    let c = crc16(&p);
+    p.extend_from_slice(&c.to_le_bytes());
+    p
+}
+
+#[derive(Default)]
+struct Script {
+    written: Vec<Vec<u8>>,
+    /// One reply per write, in order; `None` answers nothing.
+    replies: VecDeque<Option<Vec<u8>>>,
+    rx: VecDeque<u8>,
+}
+
+/// A port that records every write and answers each with the next scripted reply.
+#[derive(Clone)]
+struct ScriptedPort {
+    script: Arc<Mutex<Script>>,
+    timeout: Duration,
+}
+
+impl ScriptedPort {
+    fn new(replies: Vec<Option<Vec<u8>>>) -> (ScriptedPort, Arc<Mutex<Script>>) {
+        let script = Arc::new(Mutex::new(Script {
+            replies: replies.into(),
+            ..Script::default()
+        }));
+        (
+            ScriptedPort {
+                script: script.clone(),
+                timeout: Duration::from_millis(5),
+            },
+            script,
+        )
+    }
+}
+
+impl Read for ScriptedPort {
+    fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+        let mut s = self.script.lock().unwrap();
+        if s.rx.is_empty() {
+            return Err(io::Error::new(io::ErrorKind::TimedOut, "scripted timeout"));
+        }
+        let n = buf.len().min(s.rx.len());
+        for b in buf.iter_mut().take(n) {
+            *b = s.rx.pop_front().unwrap();
+        }
+        Ok(n)
+    }
+}
+
+impl Write for ScriptedPort {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        let mut s = self.script.lock().unwrap();
+        s.written.push(buf.to_vec());
+        if let Some(Some(reply)) = s.replies.pop_front() {
+            s.rx.extend(reply);
+        }
+        Ok(buf.len())
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        Ok(())
+    }
+}
+
+impl SerialPort for ScriptedPort {
+    fn name(&self) -> Option<String> {
+        Some("scripted".into())
+    }
+    fn baud_rate(&self) -> serialport::Result<u32> {
+        Ok(1_000_000)
+    }
+    fn data_bits(&self) -> serialport::Result<DataBits> {
+        Ok(DataBits::Eight)
+    }
+    fn flow_control(&self) -> serialport::Result<FlowControl> {
+        Ok(FlowControl::None)
+    }
+    fn parity(&self) -> serialport::Result<Parity> {
+        Ok(Parity::None)
+    }
+    fn stop_bits(&self) -> serialport::Result<StopBits> {
+        Ok(StopBits::One)
+    }
+    fn timeout(&self) -> Duration {
+        self.timeout
+    }
+    fn set_baud_rate(&mut self, _: u32) -> serialport::Result<()> {
+        Ok(())
+    }
+    fn set_data_bits(&mut self, _: DataBits) -> serialport::Result<()> {
+        Ok(())
+    }
+    fn set_flow_control(&mut self, _: FlowControl) -> serialport::Result<()> {
+        Ok(())
+    }
+    fn set_parity(&mut self, _: Parity) -> serialport::Result<()> {
+        Ok(())
+    }
+    fn set_stop_bits(&mut self, _: StopBits) -> serialport::Result<()> {
+        Ok(())
+    }
+    fn set_timeout(&mut self, timeout: Duration) -> serialport::Result<()> {
+        self.timeout = timeout;
+        Ok(())
+    }
+    fn write_request_to_send(&mut self, _: bool) -> serialport::Result<()> {
+        Ok(())
+    }
+    fn write_data_terminal_ready(&mut self, _: bool) -> serialport::Result<()> {
+        Ok(())
+    }
+    fn read_clear_to_send(&mut self) -> serialport::Result<bool> {
+        Ok(true)
+    }
+    fn read_data_set_ready(&mut self) -> serialport::Result<bool> {
+        Ok(true)
+    }
+    fn read_ring_indicator(&mut self) -> serialport::Result<bool> {
+        Ok(false)
+    }
+    fn read_carrier_detect(&mut self) -> serialport::Result<bool> {
+        Ok(true)
+    }
+    fn bytes_to_read(&self) -> serialport::Result<u32> {
+        Ok(self.script.lock().unwrap().rx.len() as u32)
+    }
+    fn bytes_to_write(&self) -> serialport::Result<u32> {
+        Ok(0)
+    }
+    fn clear(&self, _: ClearBuffer) -> serialport::Result<()> {
+        self.script.lock().unwrap().rx.clear();
+        Ok(())
+    }
+    fn try_clone(&self) -> serialport::Result<Box<dyn SerialPort>> {
+        Ok(Box::new(self.clone()))
+    }
+    fn set_break(&self) -> serialport::Result<()> {
+        Ok(())
+    }
+    fn clear_break(&self) -> serialport::Result<()> {
+        Ok(())
+    }
+}
+
+fn scripted(replies: Vec<Option<Vec<u8>>>) -> (DynamixelBus, Arc<Mutex<Script>>) {
+    let (port, script) = ScriptedPort::new(replies);
+    let mut bus = DynamixelBus::new(Box::new(port));
+    for id in 0..=252 {
+        bus.set_limits(id, 0, 4095);
+    }
+    (bus, script)
+}
+
+fn written(script: &Arc<Mutex<Script>>) -> Vec<Vec<u8>> {
+    script.lock().unwrap().written.clone()
+}
+
+#[test]
+fn crc_of_the_reference_check_value() {
+    assert_eq!(crc16(b"123456789"), 0xFEE8);
+    // The helper reproduces a vector: the Write goal status.
+    assert_eq!(status(1, 0, &[]), hex("FF FF FD 00 01 04 00 55 00 A1 0C"));
+}
+
+#[test]
+fn ping_sends_the_vector_and_accepts_its_status() {
+    let model_read = status(1, 0, &[0x06, 0x04, 0, 0, 0, 0, 52]);
+    let (mut bus, script) = scripted(vec![
+        Some(hex("FF FF FD 00 01 07 00 55 00 06 04 26 65 5D")),
+        Some(model_read),
+    ]);
+    let info = bus.ping(1).unwrap().unwrap();
+    assert_eq!(
+        info,
+        ServoInfo {
+            id: 1,
+            model_number: 1030,
+            firmware: 52
+        }
+    );
+    assert_eq!(written(&script)[0], hex("FF FF FD 00 01 03 00 01 19 4E"));
+    // The follow-up read of addresses 0-6.
+    assert_eq!(
+        written(&script)[1][..12],
+        hex("FF FF FD 00 01 07 00 02 00 00 07 00")[..]
+    );
+}
+
+#[test]
+fn ping_without_reply_is_none() {
+    let (mut bus, _) = scripted(vec![None]);
+    assert_eq!(bus.ping(9).unwrap(), None);
+}
+
+#[test]
+fn broadcast_ping_sends_the_vector_and_finds_id_2() {
+    let model_read = status(2, 0, &[0x06, 0x04, 0, 0, 0, 0, 46]);
+    let (mut bus, script) = scripted(vec![
+        Some(hex("FF FF FD 00 02 07 00 55 00 06 04 26 6F 6D")),
+        Some(model_read),
+    ]);
+    bus.port_mut()
+        .set_timeout(Duration::from_millis(1))
+        .unwrap();
+    let found = bus.scan().unwrap();
+    assert_eq!(
+        found,
+        [ServoInfo {
+            id: 2,
+            model_number: 1030,
+            firmware: 46
+        }]
+    );
+    assert_eq!(written(&script)[0], hex("FF FF FD 00 FE 03 00 01 31 42"));
+}
+
+#[test]
+fn read_present_position_vector() {
+    let (mut bus, script) = scripted(vec![Some(hex(
+        "FF FF FD 00 01 08 00 55 00 A6 00 00 00 8C C0",
+    ))]);
+    assert_eq!(bus.read_register(1, reg::PRESENT_POSITION, 4).unwrap(), 166);
+    assert_eq!(
+        written(&script)[0],
+        hex("FF FF FD 00 01 07 00 02 84 00 04 00 1D 15")
+    );
+}
+
+#[test]
+fn write_goal_vector() {
+    let (mut bus, script) = scripted(vec![Some(hex("FF FF FD 00 01 04 00 55 00 A1 0C"))]);
+    bus.write_register(1, reg::GOAL_POSITION, 4, 512).unwrap();
+    assert_eq!(
+        written(&script)[0],
+        hex("FF FF FD 00 01 09 00 03 74 00 00 02 00 00 CA 89")
+    );
+}
+
+#[test]
+fn stuffed_write_vector() {
+    let (mut bus, script) = scripted(vec![Some(hex("FF FF FD 00 01 04 00 55 00 A1 0C"))]);
+    bus.write_register(
+        1,
+        reg::GOAL_POSITION,
+        4,
+        u32::from_le_bytes([0xFF, 0xFF, 0xFD, 0x00]),
+    )
+    .unwrap();
+    assert_eq!(
+        written(&script)[0],
+        hex("FF FF FD 00 01 0A 00 03 74 00 FF FF FD FD 00 21 E7")
+    );
+}
+
+#[test]
+fn sync_write_goals_vector() {
+    let (mut bus, script) = scripted(vec![None]);
+    bus.write_goals(&[1, 2], &[150, 170]).unwrap();
+    assert_eq!(
+        written(&script)[0],
+        hex("FF FF FD 00 FE 11 00 83 74 00 04 00 01 96 00 00 00 02 AA 00 00 00 82 87")
+    );
+}
+
+#[test]
+fn goals_are_clamped_to_the_configured_limits() {
+    let (mut bus, script) = scripted(vec![None, None]);
+    bus.set_limits(1, 1000, 3000);
+    bus.set_limits(2, 3000, 1000); // order does not matter
+    bus.write_goals(&[1, 2], &[-5, 9999]).unwrap();
+    let w = &written(&script)[0];
+    // params: addr(2) len(2) then id + 4 bytes per servo, after the 8-byte header
+    assert_eq!(i32::from_le_bytes(w[13..17].try_into().unwrap()), 1000);
+    assert_eq!(i32::from_le_bytes(w[18..22].try_into().unwrap()), 3000);
+    // A servo with no limits gets no goal at all.
+    let (mut bare, script) = {
+        let (port, script) = ScriptedPort::new(vec![None]);
+        (DynamixelBus::new(Box::new(port)), script)
+    };
+    let e = bare.write_goals(&[7], &[2048]).unwrap_err();
+    assert_eq!((e.kind(), e.id), (ErrorKind::Invalid, Some(7)));
+    assert!(written(&script).is_empty());
+}
+
+#[test]
+fn sync_read_vector_and_replies() {
+    let (mut bus, script) = scripted(vec![Some(
+        [
+            hex("FF FF FD 00 01 08 00 55 00 A6 00 00 00 8C C0"),
+            hex("FF FF FD 00 02 08 00 55 00 1F 08 00 00 BA BE"),
+        ]
+        .concat(),
+    )]);
+    bus.set_fast_sync_read(false);
+    let mut out = [Reading::default(); 2];
+    bus.read_positions(&[1, 2], &mut out).unwrap();
+    assert_eq!(out.map(|r| r.ticks), [166, 2079]);
+    assert_eq!(
+        written(&script)[0],
+        hex("FF FF FD 00 FE 09 00 82 84 00 04 00 01 02 CE FA")
+    );
+}
+
+#[test]
+fn fast_sync_read_vector_and_reply() {
+    let (mut bus, script) = scripted(vec![Some(hex(
+        "FF FF FD 00 FE 19 00 55 00 03 A6 00 00 00 84 08 00 07 1F 08 00 00 16 CA 00 04 FF 03 00 00 D1 9E",
+    ))]);
+    let mut out = [Reading::default(); 3];
+    bus.read_positions(&[3, 7, 4], &mut out).unwrap();
+    assert_eq!(out.map(|r| r.ticks), [166, 2079, 1023]);
+    assert!(out.iter().all(|r| !r.alert));
+    assert_eq!(
+        written(&script)[0],
+        hex("FF FF FD 00 FE 0A 00 8A 84 00 04 00 03 07 04 20 F2")
+    );
+}
+
+#[test]
+fn reboot_vector() {
+    let (mut bus, script) = scripted(vec![Some(hex("FF FF FD 00 01 04 00 55 00 A1 0C"))]);
+    bus.reboot(1).unwrap();
+    assert_eq!(written(&script)[0], hex("FF FF FD 00 01 03 00 08 2F 4E"));
+}
+
+#[test]
+fn broadcast_torque_off_vector() {
+    let (mut bus, script) = scripted(vec![None]);
+    bus.torque_off_all().unwrap();
+    assert_eq!(
+        written(&script)[0],
+        hex("FF FF FD 00 FE 06 00 03 40 00 00 2E 16")
+    );
+}
+
+#[test]
+fn alert_bit_is_a_fault_not_an_error() {
+    let (mut bus, _) = scripted(vec![Some(
+        [
+            status(1, 0x80, &166i32.to_le_bytes()),
+            status(2, 0, &2079i32.to_le_bytes()),
+        ]
+        .concat(),
+    )]);
+    bus.set_fast_sync_read(false);
+    let mut out = [Reading::default(); 2];
+    bus.read_positions(&[1, 2], &mut out).unwrap();
+    assert_eq!(
+        out,
+        [
+            Reading {
+                ticks: 166,
+                alert: true
+            },
+            Reading {
+                ticks: 2079,
+                alert: false
+            }
+        ]
+    );
+    // A register read with the alert bit still returns the value.
+    let (mut b, _) = scripted(vec![Some(status(5, 0x80, &[0x20]))]);
+    assert_eq!(b.hardware_error_status(5).unwrap(), 0x20);
+}
+
+#[test]
+fn error_kinds() {
+    // A servo refusing a write: Data Limit Error.
+    let (mut b, _) = scripted(vec![Some(status(1, 0x06, &[]))]);
+    let e = b
+        .write_register(1, reg::GOAL_POSITION, 4, 5000)
+        .unwrap_err();
+    assert_eq!((e.kind(), e.id), (ErrorKind::Status { code: 6 }, Some(1)));
+    // A corrupted CRC.
+    let mut bad = hex("FF FF FD 00 01 08 00 55 00 A6 00 00 00 8C C0");
+    *bad.last_mut().unwrap() ^= 0xFF;
+    let (mut b, _) = scripted(vec![Some(bad)]);
+    assert_eq!(
+        b.read_register(1, reg::PRESENT_POSITION, 4)
+            .unwrap_err()
+            .kind(),
+        ErrorKind::Checksum
+    );
+    // Garbage instead of a header.
+    let (mut b, _) = scripted(vec![Some(hex("00 11 22 33 44 55 66 77 88 99 AA BB CC DD"))]);
+    assert_eq!(
+        b.read_register(1, reg::PRESENT_POSITION, 4)
+            .unwrap_err()
+            .kind(),
+        ErrorKind::Malformed
+    );
+    // Silence.
+    let (mut b, _) = scripted(vec![None]);
+    let mut out = [Reading::default(); 2];
+    let e = b.read_positions(&[1, 2], &mut out).unwrap_err();
+    assert_eq!((e.kind(), e.id), (ErrorKind::Timeout, Some(1)));
+    // A fast sync read cut short after the first servo's block names the second.
+    let (mut b, _) = scripted(vec![Some(hex(
+        "FF FF FD 00 FE 19 00 55 00 03 A6 00 00 00 84 08",
+    ))]);
+    let mut out = [Reading::default(); 3];
+    let e = b.read_positions(&[3, 7, 4], &mut out).unwrap_err();
+    assert_eq!((e.kind(), e.id), (ErrorKind::Timeout, Some(7)));
+}
+
+#[test]
+fn silent_fast_sync_read_falls_back_to_sync_read() {
+    let sync_reply = [
+        status(1, 0, &100i32.to_le_bytes()),
+        status(2, 0, &200i32.to_le_bytes()),
+    ]
+    .concat();
+    // Three unanswered fast reads, then the probing Sync Read is answered.
+    let (mut b, script) = scripted(vec![
+        None,
+        None,
+        None,
+        Some(sync_reply.clone()),
+        Some(sync_reply),
+    ]);
+    let mut out = [Reading::default(); 2];
+    for _ in 0..3 {
+        assert_eq!(
+            b.read_positions(&[1, 2], &mut out).unwrap_err().kind(),
+            ErrorKind::Timeout
+        );
+    }
+    assert!(b.fell_back_to_sync_read() && !b.fast_sync_read());
+    b.read_positions(&[1, 2], &mut out).unwrap();
+    assert_eq!(out.map(|r| r.ticks), [100, 200]);
+    let w = written(&script);
+    assert_eq!(w[0][7], 0x8A);
+    assert_eq!(w[3][7], 0x82);
+    assert_eq!(w[4][7], 0x82);
+}
