@@ -171,6 +171,10 @@ pub trait Bus {
     /// Sets the time a read waits for a reply.
     fn set_read_timeout(&mut self, timeout: Duration) -> Result<(), BusError>;
 
+    /// Chooses Fast Sync Read (when every servo's firmware has it) or Sync Read for
+    /// [`Bus::read_positions`]. Buses with only one way of reading ignore it.
+    fn use_fast_sync_read(&mut self, _enabled: bool) {}
+
     /// Torque on or off for each of `ids`.
     fn set_torque(&mut self, ids: &[u8], on: bool) -> Result<(), BusError> {
         for &id in ids {

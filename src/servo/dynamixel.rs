@@ -296,6 +296,10 @@ impl Bus for DynamixelBus {
         }
     }
 
+    fn use_fast_sync_read(&mut self, enabled: bool) {
+        self.set_fast_sync_read(enabled);
+    }
+
     fn set_read_timeout(&mut self, timeout: Duration) -> Result<(), BusError> {
         self.port
             .set_timeout(timeout)

@@ -6,6 +6,7 @@ pub mod mapping;
 pub mod model;
 pub mod reg;
 mod spec;
+pub mod startup;
 
 pub use bus::{Bus, BusError, ErrorKind, Reading, ServoInfo};
 pub use dynamixel::DynamixelBus;

@@ -1,0 +1,152 @@
+//! Bringing a bus up: find every configured servo, check its model, program its EEPROM from the
+//! configuration with torque off, hold it where it stands (or at its nearest limit), torque on.
+
+use std::time::Duration;
+
+use super::bus::{Bus, BusError, Reading, ServoInfo};
+use super::model::{Model, rad_s_to_velocity_units};
+use super::reg;
+use crate::config::Config;
+
+/// Why the bus could not be brought up.
+#[derive(Debug, thiserror::Error)]
+pub enum StartupError {
+    #[error("servo id {} did not answer a ping (is it powered, on this bus, at {baud_rate} baud?)", ids.iter().map(u8::to_string).collect::<Vec<_>>().join(", "))]
+    Missing { ids: Vec<u8>, baud_rate: u32 },
+    #[error("servo id {id} is model number {found} ({}), but the config says {expected} ({})", Model::from_model_number(*found).map_or("unknown model", Model::name), expected.model_number())]
+    ModelMismatch { id: u8, expected: Model, found: u16 },
+    #[error(transparent)]
+    Bus(#[from] BusError),
+}
+
+/// What start-up found and did.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    /// What each configured servo reported, in config order.
+    pub servos: Vec<ServoInfo>,
+    /// Whether every servo's firmware supports Fast Sync Read.
+    pub fast_sync_read: bool,
+    /// Present positions read before torque went on, in config order.
+    pub present: Vec<i32>,
+    /// Servos found outside their configured limits: (id, present ticks, goal ticks).
+    pub outside_limits: Vec<(u8, i32, i32)>,
+}
+
+/// Start-up settings beyond the config.
+#[derive(Debug, Clone, Copy)]
+pub struct StartupOptions {
+    /// Speed of the first move, as a fraction of each servo's velocity limit: a servo found
+    /// outside its limits walks to the nearest one this slowly.
+    pub initial_speed_fraction: f64,
+    /// Read timeout for the setup transactions.
+    pub timeout: Duration,
+}
+
+impl Default for StartupOptions {
+    fn default() -> Self {
+        StartupOptions {
+            initial_speed_fraction: 0.1,
+            timeout: Duration::from_millis(20),
+        }
+    }
+}
+
+/// Prepares every servo of `config` on `bus` and enables torque. On return each servo holds its
+/// present position (clamped into its limits) at a low Profile Velocity.
+pub fn prepare(
+    bus: &mut dyn Bus,
+    config: &Config,
+    options: StartupOptions,
+) -> Result<Prepared, StartupError> {
+    bus.set_read_timeout(options.timeout)?;
+    let mut servos = Vec::with_capacity(config.servos.len());
+    let mut missing = Vec::new();
+    for spec in &config.servos {
+        match bus.ping(spec.id)? {
+            None => missing.push(spec.id),
+            Some(info) if info.model_number != spec.model.model_number() => {
+                return Err(StartupError::ModelMismatch {
+                    id: spec.id,
+                    expected: spec.model,
+                    found: info.model_number,
+                });
+            }
+            Some(info) => servos.push(info),
+        }
+    }
+    if !missing.is_empty() {
+        return Err(StartupError::Missing {
+            ids: missing,
+            baud_rate: config.bus.baud_rate,
+        });
+    }
+    let fast_sync_read = config
+        .servos
+        .iter()
+        .zip(&servos)
+        .all(|(spec, info)| info.firmware >= spec.model.fast_sync_read_firmware());
+
+    bus.use_fast_sync_read(fast_sync_read);
+    let ids: Vec<u8> = config.servos.iter().map(|s| s.id).collect();
+    bus.set_torque(&ids, false)?;
+    let return_delay_units = config.bus.return_delay_us / 2;
+    for spec in &config.servos {
+        let id = spec.id;
+        let (low, high) = spec.limit_ticks();
+        bus.write_register(
+            id,
+            reg::STATUS_RETURN_LEVEL,
+            1,
+            u32::from(reg::STATUS_RETURN_ALL),
+        )?;
+        bus.write_register(id, reg::OPERATING_MODE, 1, u32::from(reg::MODE_POSITION))?;
+        bus.write_register(id, reg::RETURN_DELAY_TIME, 1, return_delay_units)?;
+        bus.write_register(id, reg::MIN_POSITION_LIMIT, 4, low as u32)?;
+        bus.write_register(id, reg::MAX_POSITION_LIMIT, 4, high as u32)?;
+        let units = rad_s_to_velocity_units(spec.velocity_limit_rad_s)
+            .min(spec.model.velocity_limit_register_max());
+        bus.write_register(id, reg::VELOCITY_LIMIT, 4, units)?;
+    }
+
+    // Hold each servo where it is: goal = present, clamped into its limits, reached slowly.
+    let mut readings = vec![Reading::default(); ids.len()];
+    read_positions_retrying(bus, &ids, &mut readings, 3)?;
+    let mut present = Vec::with_capacity(ids.len());
+    let mut outside_limits = Vec::new();
+    for (spec, r) in config.servos.iter().zip(&readings) {
+        let (low, high) = spec.limit_ticks();
+        let goal = i64::from(r.ticks).clamp(low, high) as i32;
+        if goal != r.ticks {
+            outside_limits.push((spec.id, r.ticks, goal));
+        }
+        let slow =
+            rad_s_to_velocity_units(spec.velocity_limit_rad_s * options.initial_speed_fraction);
+        bus.write_register(spec.id, reg::PROFILE_VELOCITY, 4, slow)?;
+        bus.write_register(spec.id, reg::GOAL_POSITION, 4, goal as u32)?;
+        present.push(r.ticks);
+    }
+    bus.set_torque(&ids, true)?;
+    Ok(Prepared {
+        servos,
+        fast_sync_read,
+        present,
+        outside_limits,
+    })
+}
+
+/// A position read tried up to `attempts` times (start-up tolerates a transient fault).
+pub fn read_positions_retrying(
+    bus: &mut dyn Bus,
+    ids: &[u8],
+    out: &mut [Reading],
+    attempts: u32,
+) -> Result<(), BusError> {
+    let mut last = None;
+    for _ in 0..attempts.max(1) {
+        match bus.read_positions(ids, out) {
+            Ok(()) => return Ok(()),
+            Err(e) => last = Some(e),
+        }
+    }
+    Err(last.expect("at least one attempt"))
+}
