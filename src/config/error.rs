@@ -60,6 +60,14 @@ pub enum ConfigErrorKind {
         joint: &'static str,
         angle_deg: f64,
     },
+    #[error(
+        "axis is at {angle_deg:.3}° to servo id {other_id}'s axis, the previous one of joint {joint}; consecutive servo axes of a joint must be perpendicular"
+    )]
+    NotPerpendicular {
+        other_id: u8,
+        joint: &'static str,
+        angle_deg: f64,
+    },
     #[error("joint {joint} has {count} servos; at most 3 rotations make a joint")]
     TooManyServos { joint: &'static str, count: usize },
     #[error(

@@ -99,6 +99,9 @@ const DEFAULT_RADIUS_M: [(Segment, f64); JOINT_COUNT] = [
 
 /// Axes closer than this to parallel (sine of the angle) cannot make two independent rotations.
 const PARALLEL_SINE: f64 = 1e-3;
+/// Consecutive axes of a joint must be perpendicular to this (cosine), for the closed-form
+/// decomposition of joint rotations onto servo angles.
+const PERPENDICULAR_COSINE: f64 = 1e-6;
 
 impl Config {
     /// The built-in default puppet (`config/loa1-puppet.toml`), optionally on another skeleton.
@@ -442,6 +445,20 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
                             other_id: other.id,
                             joint: s.joint.name(),
                             angle_deg: sine.asin().to_degrees(),
+                        },
+                    ));
+                }
+            }
+            if let Some(&prev) = g.as_slice().last() {
+                let other = &servos[prev];
+                let cosine = s.axis.dot(other.axis);
+                if cosine.abs() > PERPENDICULAR_COSINE {
+                    return Err((self.at)(
+                        key.key("axis"),
+                        ConfigErrorKind::NotPerpendicular {
+                            other_id: other.id,
+                            joint: s.joint.name(),
+                            angle_deg: cosine.clamp(-1.0, 1.0).acos().to_degrees(),
                         },
                     ));
                 }

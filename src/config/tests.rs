@@ -224,7 +224,23 @@ fn parallel_axes_on_one_joint() {
     );
     assert_at(&e, 26, 8, "servo[2].axis");
     // Parallel axes on different joints are fine.
-    assert!(parse(&BASE.replacen("axis = [0, 0, 1]", "axis = [-1, 0, 0.5]", 1)).is_ok());
+    assert!(parse(&BASE.replacen("axis = [0, 0, 1]", "axis = [0, 1, 0]", 1)).is_ok());
+    let other_joint = BASE.replacen("joint = \"l_radiocarpal\"", "joint = \"r_wrist\"", 1);
+    assert!(parse(&other_joint.replacen("axis = [0, 0, 1]", "axis = [1, 0, 0]", 1)).is_ok());
+}
+
+#[test]
+fn consecutive_axes_must_be_perpendicular() {
+    let e = error_with("axis = [0, 0, 1]", "axis = [1, 0, 1]");
+    match e.kind {
+        ConfigErrorKind::NotPerpendicular {
+            other_id: 2,
+            angle_deg,
+            ..
+        } => assert!((angle_deg - 45.0).abs() < 1e-9),
+        ref k => panic!("{k}"),
+    }
+    assert_at(&e, 26, 8, "servo[2].axis");
 }
 
 #[test]

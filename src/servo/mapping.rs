@@ -1,7 +1,9 @@
 //! Servo angles ↔ joint rotations: a joint driven by servos 1..k has the local rotation
 //! `R(axis₁, θ₁) · … · R(axisₖ, θₖ)` (proximal-first), passive joints stay at rest.
 
-use glam::DQuat;
+use glam::{DQuat, DVec3};
+
+use super::decompose::decompose;
 
 use crate::config::Config;
 use crate::skeleton::{Joint, Pose};
@@ -27,6 +29,26 @@ pub fn pose_from_servo_angles(config: &Config, angles: &[f64], pose: &mut Pose) 
     }
 }
 
+/// The servo angles of `joint` that make the local rotation `q` (proximal-first Euler
+/// decomposition onto the servos' axes), written into `angles` at the servos' indices; the
+/// branch nearest the angles already there is chosen. Returns the residual rotation angle the
+/// servos cannot make (0 for a fully actuated joint; passive joints return the whole angle).
+pub fn decompose_joint(config: &Config, joint: Joint, q: DQuat, angles: &mut [f64]) -> f64 {
+    let idx = config.joint_servos[joint.index()].as_slice();
+    let mut axes = [DVec3::ZERO; 3];
+    let mut hint = [0.0; 3];
+    for (k, &i) in idx.iter().enumerate() {
+        axes[k] = config.servos[i].axis;
+        hint[k] = angles[i];
+    }
+    let mut out = [0.0; 3];
+    let residual = decompose(q, &axes[..idx.len()], &hint[..idx.len()], &mut out);
+    for (k, &i) in idx.iter().enumerate() {
+        angles[i] = out[k];
+    }
+    residual
+}
+
 /// Per-servo joint angles from tick readings (`ticks[i]` belongs to `config.servos[i]`).
 pub fn angles_from_ticks(config: &Config, ticks: &[i32], angles: &mut [f64]) {
     for ((a, &t), s) in angles.iter_mut().zip(ticks).zip(&config.servos) {
@@ -37,8 +59,6 @@ pub fn angles_from_ticks(config: &Config, ticks: &[i32], angles: &mut [f64]) {
 #[cfg(test)]
 mod tests {
     use std::f64::consts::FRAC_PI_2;
-
-    use glam::DVec3;
 
     use super::*;
 

@@ -1,6 +1,7 @@
 //! Servos: models, the joint-axis ↔ servo mapping, the bus and its Dynamixel backend.
 
 pub mod bus;
+pub mod decompose;
 pub mod dynamixel;
 pub mod mapping;
 pub mod model;
