@@ -9,6 +9,11 @@
 //! humanoid's joints come from its `humanoidBody` (H-Anim 1.1) and `skeleton` (200x) fields.
 //! Humanoids, joints, sites and `Transform`s transform their children as a VRML Transform does;
 //! a field left out takes the PROTO's declared default, else the Transform default.
+//!
+//! Only the first humanoid (in pre-order) is read. Its flat `joints`/`segments`/`sites` lists
+//! are parsed, so a USE there must name an earlier DEF, but they do not shape the tree. PROTO
+//! bodies are parsed in their own DEF scope and then ignored. A joint's position is that of its
+//! node statement: the `DEF` keyword if it has one, else its type name.
 
 use std::collections::HashMap;
 
@@ -22,6 +27,7 @@ const MAX_DEPTH: usize = 256;
 
 /// Parses VRML97 text and returns its first humanoid.
 pub fn parse_vrml(text: &str) -> Result<Model, ModelError> {
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text); // a UTF-8 byte-order mark
     if text.starts_with("#VRML V1.0") {
         return Err(ModelError::Syntax {
             pos: SourcePos { line: 1, column: 1 },
@@ -1386,6 +1392,13 @@ mod tests {
         assert_eq!(model.format, ModelFormat::Vrml97);
         assert_eq!(model.joints.len(), 17);
         assert_joints(&model, DIAMOND_MAN_JOINTS);
+        let parent = |name: &str| {
+            let j = model.joints.iter().find(|j| j.name == name).unwrap();
+            model.joints[j.parent.unwrap()].name.as_str()
+        };
+        assert_eq!(parent("l_shoulder"), "vl1");
+        assert_eq!(parent("skullbase"), "vc4");
+        assert_eq!(parent("vl1"), "HumanoidRoot");
         // Positions are the DEF keywords; tabs count as one column.
         assert_eq!(model.joints[0].pos, at(203, 5));
         assert_eq!(model.joints[9].pos, at(296, 6));
@@ -1481,6 +1494,15 @@ mod tests {
         );
         let model = parse_vrml(&text).unwrap();
         assert_eq!(model.joints.len(), 1);
+    }
+
+    #[test]
+    fn byte_order_mark_is_skipped() {
+        let model = parse_vrml(
+            "\u{feff}#VRML V2.0 utf8\nHAnimHumanoid { skeleton HAnimJoint { name \"r\" } }",
+        )
+        .unwrap();
+        assert_eq!(model.joints[0].pos, at(2, 26));
     }
 
     #[test]

@@ -5,6 +5,11 @@
 //! the tree. Below a joint, joints nested in `HAnimSegment`, `HAnimSite`, `Transform`, `Group`…
 //! are its children, with the transforms in between applied. Transforms above the humanoid in
 //! the scene are applied too. Prototype instances (`ProtoInstance name='Joint'`) are not expanded.
+//!
+//! Only the first humanoid in document order is read. A USE refers to the latest element before
+//! it with that DEF (outside prototype bodies); a joint's position is its DEF element's `<`.
+//! Only the fields that place a joint are read, so a bad attribute on a joint-free segment
+//! Transform or site is not an error.
 
 use std::collections::HashMap;
 
@@ -760,6 +765,14 @@ mod tests {
         // 18 joints: the flat `joints` list of 18 USEs adds none.
         assert_eq!(model.joints.len(), 18);
         assert_joints(&model, JIN_JOINTS);
+        // Jin's own tree (not the spec's): hips under the root, shoulders and vl5 under sacroiliac.
+        let parent = |name: &str| {
+            let j = model.joints.iter().find(|j| j.name == name).unwrap();
+            model.joints[j.parent.unwrap()].name.as_str()
+        };
+        assert_eq!(parent("l_hip"), "humanoid_root");
+        assert_eq!(parent("l_shoulder"), "sacroiliac");
+        assert_eq!(parent("vl5"), "sacroiliac");
         // `<HAnimJoint DEF='hanim_humanoid_root'` is line 37, indented six spaces.
         assert_eq!(model.joints[0].pos, at(37, 7));
         let l_hip = model.joints.iter().find(|j| j.name == "l_hip").unwrap();
