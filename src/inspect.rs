@@ -293,8 +293,8 @@ impl SkeletonReport {
         );
         let _ = writeln!(
             out,
-            "\n{:<28}  {:<36}  {:<28}  {:>9}  {:>9}  {:>9}  {}",
-            "name", "HAnim 2.0 name", "parent", "x m", "y m", "z m", "LOA-1"
+            "\n{:<28}  {:<36}  {:<28}  {:>9}  {:>9}  {:>9}  LOA-1",
+            "name", "HAnim 2.0 name", "parent", "x m", "y m", "z m"
         );
         for j in &self.joints {
             let _ = writeln!(

@@ -102,6 +102,29 @@ pub enum ConfigErrorKind {
     Body(#[source] BodyError),
     #[error("the puppet has no servos")]
     NoServos,
+    #[error("duration {0} s must be positive and finite")]
+    Duration(f64),
+    #[error("{value} is out of range ({range})")]
+    OutOfRange { value: f64, range: &'static str },
+    #[error("a clip needs at least one keyframe")]
+    NoKeyframes,
+    #[error("time {t_s} s must be after the previous one ({previous} s) and not negative")]
+    KeyframeTime { t_s: f64, previous: f64 },
+    #[error("joint {joint} has {expected} servos, so it takes {expected} angles, not {found}")]
+    AngleCount {
+        joint: &'static str,
+        expected: usize,
+        found: usize,
+    },
+    #[error("name `{name}` is already used by entry {first}")]
+    DuplicateName { name: String, first: usize },
+    #[error("the name must not be empty")]
+    EmptyName,
+    #[error("`{value}` is not one of {choices}")]
+    Choice {
+        value: String,
+        choices: &'static str,
+    },
 }
 
 /// A configuration error at a place in a file.

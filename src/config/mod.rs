@@ -5,6 +5,7 @@
 
 mod error;
 mod raw;
+pub mod scenario;
 pub mod source;
 
 use std::path::{Path, PathBuf};
@@ -147,26 +148,7 @@ impl Config {
                 kind,
             }
         };
-        let raw: RawPuppet = match toml::from_str(text) {
-            Ok(raw) => raw,
-            Err(e) => {
-                let offset = e.span().map_or(0, |s| s.start);
-                let (line, column) = line_col(text, offset);
-                let syntax = toml::de::DeTable::parse(text).is_err();
-                let message = e.message().to_owned();
-                return Err(ConfigError {
-                    file: file.to_path_buf(),
-                    line,
-                    column,
-                    key: map.path_at(offset),
-                    kind: if syntax {
-                        ConfigErrorKind::Syntax(message)
-                    } else {
-                        ConfigErrorKind::Schema(message)
-                    },
-                });
-            }
-        };
+        let raw: RawPuppet = deserialize(text, file, &map)?;
         Validator {
             raw: &raw,
             file,
@@ -205,6 +187,31 @@ impl Config {
     pub fn period_s(&self) -> f64 {
         1.0 / self.rate_hz
     }
+}
+
+/// Deserializes TOML into a raw struct, mapping syntax and schema errors to their position.
+fn deserialize<T: serde::de::DeserializeOwned>(
+    text: &str,
+    file: &Path,
+    map: &SourceMap<'_>,
+) -> Result<T, ConfigError> {
+    toml::from_str(text).map_err(|e| {
+        let offset = e.span().map_or(0, |s| s.start);
+        let (line, column) = line_col(text, offset);
+        let message = e.message().to_owned();
+        let kind = if toml::de::DeTable::parse(text).is_err() {
+            ConfigErrorKind::Syntax(message)
+        } else {
+            ConfigErrorKind::Schema(message)
+        };
+        ConfigError {
+            file: file.to_path_buf(),
+            line,
+            column,
+            key: map.path_at(offset),
+            kind,
+        }
+    })
 }
 
 struct Validator<'a, F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> {

@@ -39,6 +39,14 @@ impl KeyPath {
         p
     }
 
+    /// This path followed by `rest`.
+    #[must_use]
+    pub fn join(&self, rest: &KeyPath) -> KeyPath {
+        let mut p = self.clone();
+        p.0.extend(rest.0.iter().cloned());
+        p
+    }
+
     /// Parses a path written as `a.b[2].c`.
     #[must_use]
     pub fn parse(text: &str) -> KeyPath {

@@ -1,0 +1,534 @@
+//! Scenario files: which puppet, which main motion, which hazards and personality, for how long,
+//! with which seed. TOML → raw serde structs → validated [`Scenario`]; errors name file, line,
+//! column and key like the puppet file's.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::source::{KeyPath, SourceMap, line_col};
+use super::{Config, ConfigError, ConfigErrorKind};
+use crate::skeleton::Joint;
+
+/// The default scenario, compiled in.
+pub const DEFAULT_SCENARIO_TOML: &str = include_str!("../../config/scenarios/default.toml");
+pub const DEFAULT_SCENARIO_PATH: &str = "config/scenarios/default.toml";
+
+/// How a keyframed clip interpolates between keyframes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Interpolation {
+    Linear,
+    /// Catmull-Rom: continuous velocity through the keyframes.
+    #[default]
+    Cubic,
+}
+
+/// One keyframe: joint angles in degrees per joint, in the order of that joint's servos.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct KeyframeSpec {
+    pub t_s: f64,
+    pub joints_deg: std::collections::BTreeMap<String, Vec<f64>>,
+}
+
+/// The main motion as written in a scenario or sent over the control socket.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum MotionSpec {
+    /// Standing at rest (every joint angle zero, within limits).
+    Rest,
+    /// Keyframed joint angles over time.
+    Clip {
+        #[serde(default)]
+        interpolation: Interpolation,
+        /// Repeat from the start after the last keyframe.
+        #[serde(default, rename = "loop")]
+        looping: bool,
+        keyframe: Vec<KeyframeSpec>,
+    },
+    /// The built-in in-place walk cycle in joint space.
+    Walk {
+        /// Duration of one full stride (two steps), seconds.
+        #[serde(default = "default_walk_period")]
+        period_s: f64,
+        /// Scale of the hip/knee/ankle swing (1 = a normal walk).
+        #[serde(default = "one")]
+        stride: f64,
+        /// Scale of the arm swing.
+        #[serde(default = "one")]
+        arm_swing: f64,
+    },
+}
+
+fn default_walk_period() -> f64 {
+    1.1
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+/// What a hazard is, for the reflex's latency and style.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HazardKind {
+    #[default]
+    Heat,
+    Sharp,
+    Cold,
+    Electric,
+    Impact,
+    Other,
+}
+
+/// A hazard's shape, in the humanoid frame at rest (metres).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ShapeSpec {
+    Sphere {
+        center: [f64; 3],
+        radius_m: f64,
+    },
+    /// An oriented box: centre, half extents, and a rotation (axis, degrees).
+    Box {
+        center: [f64; 3],
+        half_extents_m: [f64; 3],
+        #[serde(default)]
+        axis: Option<[f64; 3]>,
+        #[serde(default)]
+        angle_deg: f64,
+    },
+    Capsule {
+        a: [f64; 3],
+        b: [f64; 3],
+        radius_m: f64,
+    },
+    /// A triangle mesh from an OBJ file (relative to the scenario), placed by translation and scale.
+    Mesh {
+        file: String,
+        #[serde(default)]
+        translation: [f64; 3],
+        #[serde(default = "one")]
+        scale: f64,
+    },
+}
+
+/// A point of a hazard's path: where its reference point is at `t_s`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PathPoint {
+    pub t_s: f64,
+    pub offset: [f64; 3],
+}
+
+/// A hazard as written in a scenario or sent over the control socket.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HazardSpec {
+    pub name: String,
+    #[serde(default)]
+    pub kind: HazardKind,
+    /// 0 (harmless) to 1; scales the escape distance.
+    pub danger: f64,
+    /// Contact is declared when the signed distance falls below this, metres.
+    #[serde(default)]
+    pub margin_m: f64,
+    /// Surface temperature for heat hazards, °C (hotter is felt sooner).
+    #[serde(default)]
+    pub temperature_c: Option<f64>,
+    pub shape: ShapeSpec,
+    /// Optional motion: offsets of the shape over time (linear between points).
+    #[serde(default)]
+    pub path: Vec<PathPoint>,
+    #[serde(default, rename = "loop")]
+    pub path_loop: bool,
+}
+
+/// A character's idle personality (used by the idle behaviours).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PersonalitySpec {
+    /// Mean seconds between idle behaviours.
+    #[serde(default = "default_idle_interval")]
+    pub interval_s: f64,
+    /// Scale of weight shifts and scratching strokes.
+    #[serde(default = "one")]
+    pub amplitude: f64,
+    /// `left`, `right` or `either`.
+    #[serde(default = "either")]
+    pub preferred_hand: String,
+    /// 0 (calm) to 1 (fidgety).
+    #[serde(default)]
+    pub nervousness: f64,
+    /// Scale of reflex escape distance and speed.
+    #[serde(default = "one")]
+    pub reflex_vigour: f64,
+}
+
+fn default_idle_interval() -> f64 {
+    8.0
+}
+
+fn either() -> String {
+    "either".into()
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawScenario {
+    name: Option<String>,
+    /// Puppet file, relative to the scenario; default: the built-in default puppet.
+    puppet: Option<String>,
+    duration_s: Option<f64>,
+    seed: Option<u64>,
+    motion: Option<MotionSpec>,
+    #[serde(default)]
+    hazard: Vec<HazardSpec>,
+    personality: Option<PersonalitySpec>,
+}
+
+/// A validated scenario.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    pub file: PathBuf,
+    pub name: String,
+    pub config: Config,
+    pub duration_s: f64,
+    pub seed: u64,
+    pub motion: MotionSpec,
+    pub hazards: Vec<HazardSpec>,
+    pub personality: Option<PersonalitySpec>,
+    /// Directory relative paths in the scenario resolve against.
+    pub base_dir: PathBuf,
+}
+
+impl Scenario {
+    /// The built-in default scenario (`config/scenarios/default.toml`).
+    pub fn default_scenario(config_override: Option<&Path>) -> Result<Scenario, ConfigError> {
+        let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/scenarios");
+        Scenario::parse(
+            DEFAULT_SCENARIO_TOML,
+            Path::new(DEFAULT_SCENARIO_PATH),
+            &base,
+            config_override,
+        )
+    }
+
+    /// Reads and validates a scenario file; `config_override` replaces its puppet.
+    pub fn load(path: &Path, config_override: Option<&Path>) -> Result<Scenario, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            file: path.to_path_buf(),
+            line: 0,
+            column: 0,
+            key: KeyPath::root(),
+            kind: ConfigErrorKind::Io(e),
+        })?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        Scenario::parse(&text, path, base, config_override)
+    }
+
+    /// Validates scenario TOML.
+    pub fn parse(
+        text: &str,
+        file: &Path,
+        base_dir: &Path,
+        config_override: Option<&Path>,
+    ) -> Result<Scenario, ConfigError> {
+        let map = SourceMap::new(text);
+        let at = |key: KeyPath, kind: ConfigErrorKind| {
+            let offset = map.span_of(&key).map_or(0, |s| s.start);
+            let (line, column) = line_col(text, offset);
+            ConfigError {
+                file: file.to_path_buf(),
+                line,
+                column,
+                key,
+                kind,
+            }
+        };
+        let raw: RawScenario = super::deserialize(text, file, &map)?;
+        let root = KeyPath::root();
+        let config = match (config_override, raw.puppet.as_deref()) {
+            (Some(p), _) => Config::load(p, None)?,
+            (None, Some(rel)) => Config::load(&base_dir.join(rel), None)?,
+            (None, None) => Config::default_puppet(None)?,
+        };
+        let duration_s = raw.duration_s.unwrap_or(10.0);
+        if !(duration_s.is_finite() && duration_s > 0.0) {
+            return Err(at(
+                root.key("duration_s"),
+                ConfigErrorKind::Duration(duration_s),
+            ));
+        }
+        let motion = raw.motion.unwrap_or(MotionSpec::Rest);
+        validate_motion(&motion, &config)
+            .map_err(|(key, kind)| at(root.key("motion").join(&key), kind))?;
+        for (i, h) in raw.hazard.iter().enumerate() {
+            validate_hazard(h)
+                .map_err(|(key, kind)| at(root.key("hazard").index(i).join(&key), kind))?;
+            if let Some(j) = raw.hazard[..i].iter().position(|o| o.name == h.name) {
+                return Err(at(
+                    root.key("hazard").index(i).key("name"),
+                    ConfigErrorKind::DuplicateName {
+                        name: h.name.clone(),
+                        first: j,
+                    },
+                ));
+            }
+        }
+        if let Some(p) = &raw.personality {
+            validate_personality(p)
+                .map_err(|(key, kind)| at(root.key("personality").join(&key), kind))?;
+        }
+        Ok(Scenario {
+            file: file.to_path_buf(),
+            name: raw.name.clone().unwrap_or_else(|| {
+                file.file_stem()
+                    .map_or_else(|| "scenario".into(), |s| s.to_string_lossy().into_owned())
+            }),
+            config,
+            duration_s,
+            seed: raw.seed.unwrap_or(1),
+            motion,
+            hazards: raw.hazard,
+            personality: raw.personality,
+            base_dir: base_dir.to_path_buf(),
+        })
+    }
+}
+
+/// A validation failure inside a structure: the key path below it and what is wrong.
+pub type Invalid = (KeyPath, ConfigErrorKind);
+
+/// Checks a main motion against the puppet (keyframe joints exist and are actuated, angle counts
+/// match, times increase).
+pub fn validate_motion(motion: &MotionSpec, config: &Config) -> Result<(), Invalid> {
+    let root = KeyPath::root();
+    match motion {
+        MotionSpec::Rest => Ok(()),
+        MotionSpec::Walk {
+            period_s,
+            stride,
+            arm_swing,
+        } => {
+            if !(period_s.is_finite() && *period_s >= 0.2) {
+                return Err((
+                    root.key("period_s"),
+                    ConfigErrorKind::OutOfRange {
+                        value: *period_s,
+                        range: "≥ 0.2 s",
+                    },
+                ));
+            }
+            for (key, v) in [("stride", stride), ("arm_swing", arm_swing)] {
+                if !(v.is_finite() && (0.0..=2.0).contains(v)) {
+                    return Err((
+                        root.key(key),
+                        ConfigErrorKind::OutOfRange {
+                            value: *v,
+                            range: "0–2",
+                        },
+                    ));
+                }
+            }
+            Ok(())
+        }
+        MotionSpec::Clip { keyframe, .. } => {
+            if keyframe.is_empty() {
+                return Err((root.key("keyframe"), ConfigErrorKind::NoKeyframes));
+            }
+            let mut last = f64::NEG_INFINITY;
+            for (i, k) in keyframe.iter().enumerate() {
+                let key = root.key("keyframe").index(i);
+                if !(k.t_s.is_finite() && k.t_s >= 0.0 && k.t_s > last) {
+                    return Err((
+                        key.key("t_s"),
+                        ConfigErrorKind::KeyframeTime {
+                            t_s: k.t_s,
+                            previous: last,
+                        },
+                    ));
+                }
+                last = k.t_s;
+                for (name, angles) in &k.joints_deg {
+                    let jkey = key.key("joints_deg").key(name);
+                    let joint = Joint::from_name(name)
+                        .ok_or((jkey.clone(), ConfigErrorKind::UnknownJoint(name.clone())))?;
+                    let n = config.servos_of(joint).count();
+                    if angles.len() != n {
+                        return Err((
+                            jkey,
+                            ConfigErrorKind::AngleCount {
+                                joint: joint.name(),
+                                expected: n,
+                                found: angles.len(),
+                            },
+                        ));
+                    }
+                    if let Some(a) = angles.iter().find(|a| !a.is_finite()) {
+                        return Err((
+                            jkey,
+                            ConfigErrorKind::OutOfRange {
+                                value: *a,
+                                range: "finite degrees",
+                            },
+                        ));
+                    }
+                }
+            }
+            Ok(())
+        }
+    }
+}
+
+fn positive(key: KeyPath, v: f64) -> Result<(), Invalid> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err((
+            key,
+            ConfigErrorKind::OutOfRange {
+                value: v,
+                range: "> 0",
+            },
+        ))
+    }
+}
+
+/// Checks a hazard's numbers.
+pub fn validate_hazard(h: &HazardSpec) -> Result<(), Invalid> {
+    let root = KeyPath::root();
+    if h.name.is_empty() {
+        return Err((root.key("name"), ConfigErrorKind::EmptyName));
+    }
+    if !(0.0..=1.0).contains(&h.danger) {
+        return Err((
+            root.key("danger"),
+            ConfigErrorKind::OutOfRange {
+                value: h.danger,
+                range: "0–1",
+            },
+        ));
+    }
+    if !(h.margin_m.is_finite() && h.margin_m >= 0.0) {
+        return Err((
+            root.key("margin_m"),
+            ConfigErrorKind::OutOfRange {
+                value: h.margin_m,
+                range: "≥ 0 m",
+            },
+        ));
+    }
+    let shape = root.key("shape");
+    let finite = |key: KeyPath, v: &[f64]| match v.iter().find(|x| !x.is_finite()) {
+        Some(x) => Err((
+            key,
+            ConfigErrorKind::OutOfRange {
+                value: *x,
+                range: "finite",
+            },
+        )),
+        None => Ok(()),
+    };
+    match &h.shape {
+        ShapeSpec::Sphere { center, radius_m } => {
+            finite(shape.key("center"), center)?;
+            positive(shape.key("radius_m"), *radius_m)?;
+        }
+        ShapeSpec::Box {
+            center,
+            half_extents_m,
+            axis,
+            angle_deg,
+        } => {
+            finite(shape.key("center"), center)?;
+            for v in half_extents_m {
+                positive(shape.key("half_extents_m"), *v)?;
+            }
+            if let Some(a) = axis {
+                let len = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+                if !(len.is_finite() && len > 1e-9) {
+                    return Err((
+                        shape.key("axis"),
+                        ConfigErrorKind::ZeroAxis(a[0], a[1], a[2]),
+                    ));
+                }
+            }
+            finite(shape.key("angle_deg"), &[*angle_deg])?;
+        }
+        ShapeSpec::Capsule { a, b, radius_m } => {
+            finite(shape.key("a"), a)?;
+            finite(shape.key("b"), b)?;
+            positive(shape.key("radius_m"), *radius_m)?;
+        }
+        ShapeSpec::Mesh {
+            file,
+            translation,
+            scale,
+        } => {
+            if file.is_empty() {
+                return Err((shape.key("file"), ConfigErrorKind::EmptyName));
+            }
+            finite(shape.key("translation"), translation)?;
+            positive(shape.key("scale"), *scale)?;
+        }
+    }
+    let mut last = f64::NEG_INFINITY;
+    for (i, p) in h.path.iter().enumerate() {
+        if !(p.t_s.is_finite() && p.t_s > last) {
+            return Err((
+                root.key("path").index(i).key("t_s"),
+                ConfigErrorKind::KeyframeTime {
+                    t_s: p.t_s,
+                    previous: last,
+                },
+            ));
+        }
+        last = p.t_s;
+        finite(root.key("path").index(i).key("offset"), &p.offset)?;
+    }
+    Ok(())
+}
+
+fn validate_personality(p: &PersonalitySpec) -> Result<(), Invalid> {
+    let root = KeyPath::root();
+    positive(root.key("interval_s"), p.interval_s)?;
+    if !(p.amplitude.is_finite() && (0.0..=3.0).contains(&p.amplitude)) {
+        return Err((
+            root.key("amplitude"),
+            ConfigErrorKind::OutOfRange {
+                value: p.amplitude,
+                range: "0–3",
+            },
+        ));
+    }
+    if !matches!(p.preferred_hand.as_str(), "left" | "right" | "either") {
+        return Err((
+            root.key("preferred_hand"),
+            ConfigErrorKind::Choice {
+                value: p.preferred_hand.clone(),
+                choices: "left, right, either",
+            },
+        ));
+    }
+    if !(0.0..=1.0).contains(&p.nervousness) {
+        return Err((
+            root.key("nervousness"),
+            ConfigErrorKind::OutOfRange {
+                value: p.nervousness,
+                range: "0–1",
+            },
+        ));
+    }
+    if !(p.reflex_vigour.is_finite() && (0.0..=3.0).contains(&p.reflex_vigour)) {
+        return Err((
+            root.key("reflex_vigour"),
+            ConfigErrorKind::OutOfRange {
+                value: p.reflex_vigour,
+                range: "0–3",
+            },
+        ));
+    }
+    Ok(())
+}
