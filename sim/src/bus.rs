@@ -592,6 +592,10 @@ impl Sim {
         t_ns: u64,
     ) -> Vec<Reply> {
         let broadcast = packet.id == BROADCAST_ID;
+        if broadcast && *request == (Request::FactoryReset { option: 0xFF }) {
+            // X-series firmware 42+ refuses a broadcast "reset all" (it would reset every ID).
+            return Vec::new();
+        }
         let mut targets: Vec<usize> = if broadcast {
             (0..self.servos.len())
                 .filter(|&i| self.hears(&self.servos[i]))

@@ -971,7 +971,9 @@ impl Servo {
         let velocity = i64::from(self.present_velocity());
         let value = match address {
             addr::REGISTERED_INSTRUCTION => i64::from(self.registered.is_some()),
-            addr::REALTIME_TICK => ((self.now_ns - self.boot_ns) / 1_000_000 % 32_768) as i64,
+            addr::REALTIME_TICK => {
+                (self.now_ns.saturating_sub(self.boot_ns) / 1_000_000 % 32_768) as i64
+            }
             addr::MOVING => i64::from(self.moving()),
             addr::MOVING_STATUS => i64::from(self.moving_status()),
             addr::PRESENT_PWM | addr::PRESENT_CURRENT => 0,
