@@ -25,6 +25,8 @@
 //! keyframed clip, a walk cycle, mocap), and behaviours layer on top of them kinematically.
 
 pub mod config;
+pub mod control;
 pub mod inspect;
+pub mod record;
 pub mod servo;
 pub mod skeleton;

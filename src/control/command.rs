@@ -1,0 +1,325 @@
+//! The control socket's protocol: JSON lines in ([`Command`]), JSON lines out ([`Reply`]).
+//!
+//! The socket thread parses and validates a command against the puppet, turns it into a
+//! [`Request`] the control loop can apply without allocating, and waits for the loop's answer.
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::Config;
+use crate::config::scenario::{HazardSpec, MotionSpec, validate_hazard, validate_motion};
+use crate::record::sample::Behaviors;
+
+/// Lines longer than this are refused.
+pub const MAX_LINE_BYTES: usize = 64 * 1024;
+
+/// A command as sent by a client, e.g. `{"cmd": "estop"}`.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(tag = "cmd", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Command {
+    /// The loop's state.
+    Status,
+    /// Latch the e-stop (hold or torque off, as configured).
+    Estop,
+    /// Clear a latched e-stop; the puppet ramps from where it is to the commanded pose.
+    Reset,
+    /// Replace the main motion.
+    SetMotion {
+        motion: MotionSpec,
+    },
+    AddHazard {
+        hazard: HazardSpec,
+    },
+    /// Move a hazard so its reference point is at `position` (metres, humanoid frame).
+    MoveHazard {
+        name: String,
+        position: [f64; 3],
+    },
+    RemoveHazard {
+        name: String,
+    },
+    /// Start an idle behaviour now: `weight_shift` or `scratch`, optionally on a side.
+    Trigger {
+        behavior: String,
+        #[serde(default)]
+        side: Option<String>,
+    },
+    /// End the run as a signal would: ramp to rest, torque off.
+    Shutdown,
+}
+
+/// What the loop is asked to do: validated, owning everything it needs.
+#[derive(Debug, Clone)]
+pub enum Request {
+    Status,
+    Estop,
+    Reset,
+    SetMotion(MotionSpec),
+    AddHazard(HazardSpec),
+    MoveHazard {
+        name: String,
+        position: [f64; 3],
+    },
+    RemoveHazard {
+        name: String,
+    },
+    Trigger {
+        behavior: IdleKind,
+        side: Option<Side>,
+    },
+    Shutdown,
+}
+
+/// Idle behaviours that can be triggered.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum IdleKind {
+    WeightShift,
+    Scratch,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Side {
+    Left,
+    Right,
+}
+
+/// Why a command was refused before reaching the loop.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum CommandError {
+    #[error("line is longer than {MAX_LINE_BYTES} bytes")]
+    TooLong,
+    #[error("not valid JSON for a command: {0}")]
+    Parse(String),
+    #[error("{key}: {message}")]
+    Invalid { key: String, message: String },
+    #[error("the control loop is busy; try again")]
+    Busy,
+    #[error("the control loop did not answer")]
+    NoAnswer,
+}
+
+impl Command {
+    /// Parses one line.
+    pub fn parse(line: &str) -> Result<Command, CommandError> {
+        if line.len() > MAX_LINE_BYTES {
+            return Err(CommandError::TooLong);
+        }
+        serde_json::from_str(line).map_err(|e| CommandError::Parse(e.to_string()))
+    }
+
+    /// Validates against the puppet and converts to a request for the loop.
+    pub fn into_request(self, config: &Config) -> Result<Request, CommandError> {
+        let invalid =
+            |prefix: &str, (key, kind): crate::config::scenario::Invalid| CommandError::Invalid {
+                key: format!(
+                    "{prefix}{}",
+                    if key.0.is_empty() {
+                        String::new()
+                    } else {
+                        format!(".{key}")
+                    }
+                ),
+                message: kind.to_string(),
+            };
+        Ok(match self {
+            Command::Status => Request::Status,
+            Command::Estop => Request::Estop,
+            Command::Reset => Request::Reset,
+            Command::Shutdown => Request::Shutdown,
+            Command::SetMotion { motion } => {
+                validate_motion(&motion, config).map_err(|e| invalid("motion", e))?;
+                Request::SetMotion(motion)
+            }
+            Command::AddHazard { hazard } => {
+                validate_hazard(&hazard).map_err(|e| invalid("hazard", e))?;
+                Request::AddHazard(hazard)
+            }
+            Command::MoveHazard { name, position } => {
+                if position.iter().any(|v| !v.is_finite()) {
+                    return Err(CommandError::Invalid {
+                        key: "position".into(),
+                        message: "must be finite".into(),
+                    });
+                }
+                Request::MoveHazard { name, position }
+            }
+            Command::RemoveHazard { name } => Request::RemoveHazard { name },
+            Command::Trigger { behavior, side } => {
+                let behavior = match behavior.as_str() {
+                    "weight_shift" => IdleKind::WeightShift,
+                    "scratch" => IdleKind::Scratch,
+                    other => {
+                        return Err(CommandError::Invalid {
+                            key: "behavior".into(),
+                            message: format!("`{other}` is not weight_shift or scratch"),
+                        });
+                    }
+                };
+                let side = match side.as_deref() {
+                    None => None,
+                    Some("left") => Some(Side::Left),
+                    Some("right") => Some(Side::Right),
+                    Some(other) => {
+                        return Err(CommandError::Invalid {
+                            key: "side".into(),
+                            message: format!("`{other}` is not left or right"),
+                        });
+                    }
+                };
+                Request::Trigger { behavior, side }
+            }
+        })
+    }
+}
+
+/// The loop's state, as `status` reports it. Plain data: the loop fills it without allocating.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Status {
+    pub tick: u64,
+    pub t_s: f64,
+    pub rate_hz: f64,
+    #[serde(serialize_with = "behaviors_as_string")]
+    pub behaviors: Behaviors,
+    pub estop: bool,
+    pub shutting_down: bool,
+    pub overruns: u64,
+    pub dropped_samples: u64,
+    pub read_faults: u64,
+    pub consecutive_read_faults: u32,
+    pub hazards: usize,
+    pub min_hazard_distance_m: Option<f64>,
+}
+
+fn behaviors_as_string<S: serde::Serializer>(b: &Behaviors, s: S) -> Result<S::Ok, S::Error> {
+    s.collect_str(b)
+}
+
+/// The loop's answer to a request.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Outcome {
+    Done,
+    Status(Status),
+    Refused(&'static str),
+}
+
+/// One reply line: `{"ok": true, ...}` or `{"ok": false, "error": "..."}`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Reply {
+    pub ok: bool,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub status: Option<Status>,
+}
+
+impl Reply {
+    #[must_use]
+    pub fn from_outcome(outcome: Outcome) -> Reply {
+        match outcome {
+            Outcome::Done => Reply {
+                ok: true,
+                error: None,
+                status: None,
+            },
+            Outcome::Status(s) => Reply {
+                ok: true,
+                error: None,
+                status: Some(s),
+            },
+            Outcome::Refused(why) => Reply {
+                ok: false,
+                error: Some(why.to_owned()),
+                status: None,
+            },
+        }
+    }
+
+    #[must_use]
+    pub fn from_error(e: &CommandError) -> Reply {
+        Reply {
+            ok: false,
+            error: Some(e.to_string()),
+            status: None,
+        }
+    }
+
+    /// The reply as one JSON line (with the newline).
+    #[must_use]
+    pub fn to_line(&self) -> String {
+        let mut s = serde_json::to_string(self)
+            .unwrap_or_else(|_| r#"{"ok":false,"error":"unserializable reply"}"#.into());
+        s.push('\n');
+        s
+    }
+}
+
+/// A request on its way to the loop, with where to send the answer. The loop answers with
+/// `try_send` on a channel of capacity one, so it never blocks.
+#[derive(Debug)]
+pub struct Envelope {
+    pub request: Request,
+    pub reply: crossbeam_channel::Sender<Outcome>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn commands_parse_and_validate() {
+        let config = Config::default_puppet(None).unwrap();
+        assert_eq!(
+            Command::parse(r#"{"cmd":"estop"}"#).unwrap(),
+            Command::Estop
+        );
+        let walk =
+            Command::parse(r#"{"cmd":"set_motion","motion":{"kind":"walk","period_s":1.5}}"#)
+                .unwrap();
+        assert!(matches!(
+            walk.into_request(&config).unwrap(),
+            Request::SetMotion(MotionSpec::Walk { .. })
+        ));
+        let bad =
+            Command::parse(r#"{"cmd":"set_motion","motion":{"kind":"walk","period_s":0.01}}"#)
+                .unwrap();
+        let e = bad.into_request(&config).unwrap_err();
+        assert!(e.to_string().starts_with("motion.period_s:"), "{e}");
+        assert!(matches!(
+            Command::parse(r#"{"cmd":"dance"}"#),
+            Err(CommandError::Parse(_))
+        ));
+        assert!(matches!(Command::parse("{"), Err(CommandError::Parse(_))));
+        assert_eq!(
+            Command::parse(&"x".repeat(MAX_LINE_BYTES + 1)),
+            Err(CommandError::TooLong)
+        );
+        let hazard = r#"{"cmd":"add_hazard","hazard":{"name":"stove","kind":"heat","danger":2.0,
+            "shape":{"type":"sphere","center":[0.3,1.0,0.3],"radius_m":0.1}}}"#;
+        let e = Command::parse(hazard)
+            .unwrap()
+            .into_request(&config)
+            .unwrap_err();
+        assert!(e.to_string().starts_with("hazard.danger:"), "{e}");
+        let t = Command::parse(r#"{"cmd":"trigger","behavior":"scratch","side":"left"}"#).unwrap();
+        assert!(matches!(
+            t.into_request(&config).unwrap(),
+            Request::Trigger {
+                behavior: IdleKind::Scratch,
+                side: Some(Side::Left)
+            }
+        ));
+    }
+
+    #[test]
+    fn replies_are_json_lines() {
+        assert_eq!(
+            Reply::from_outcome(Outcome::Done).to_line(),
+            "{\"ok\":true}\n"
+        );
+        assert_eq!(
+            Reply::from_outcome(Outcome::Refused("no such hazard")).to_line(),
+            "{\"ok\":false,\"error\":\"no such hazard\"}\n"
+        );
+    }
+}

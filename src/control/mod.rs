@@ -1,0 +1,3 @@
+//! The control loop: clocks, the pure tick, safety, commands and the control socket.
+
+pub mod command;
