@@ -1,9 +1,21 @@
 #!/usr/bin/env bash
-# The test command: everything the tests need, then the whole workspace's tests.
-# Needs only the Rust toolchain (and python3 for the interop tests, once they exist).
-# FLINCH_SKIP_LINT=1 skips the rustfmt/clippy checks.
+# The test command: sets up what the tests need, then runs the whole workspace's tests.
+#
+# - A Python virtual environment in .venv with the pinned packages of
+#   tests/python/requirements.txt (the official ROBOTIS SDK, the MCAP reader), for the interop
+#   tests; they find it through FLINCH_PYTHON.
+# - rustfmt and clippy checks (FLINCH_SKIP_LINT=1 skips them).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+
+venv=.venv
+req=tests/python/requirements.txt
+if [ ! -x "$venv/bin/python" ] || ! cmp -s "$req" "$venv/requirements.txt"; then
+    python3 -m venv "$venv"
+    "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r "$req"
+    cp "$req" "$venv/requirements.txt"
+fi
+export FLINCH_PYTHON="$PWD/$venv/bin/python"
 
 if [ "${FLINCH_SKIP_LINT:-0}" != 1 ]; then
     cargo fmt --all -- --check
