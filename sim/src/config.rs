@@ -15,15 +15,15 @@ pub const DEFAULT_PUPPET_TOML: &str = include_str!("../../config/loa1-puppet.tom
 /// A config the simulator cannot use.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("cannot read {path}: {source}")]
+    #[error("cannot read {path}: {error}")]
     Read {
         path: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
-    #[error("{origin}: {source}")]
+    #[error("{origin}: {error}")]
     Toml {
         origin: String,
-        source: Box<toml::de::Error>,
+        error: Box<toml::de::Error>,
     },
     #[error("{origin}: [[servo]] #{index}: id {id} is outside 0..=252")]
     BadId {
@@ -79,7 +79,7 @@ impl PuppetBus {
     pub fn from_toml(text: &str, origin: &str) -> Result<PuppetBus, ConfigError> {
         let raw: RawPuppet = toml::from_str(text).map_err(|e| ConfigError::Toml {
             origin: origin.to_string(),
-            source: Box::new(e),
+            error: Box::new(e),
         })?;
         if raw.servo.is_empty() {
             return Err(ConfigError::NoServos {
@@ -116,9 +116,9 @@ impl PuppetBus {
 
     /// Reads a puppet TOML file.
     pub fn from_path(path: &Path) -> Result<PuppetBus, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+        let text = std::fs::read_to_string(path).map_err(|error| ConfigError::Read {
             path: path.to_path_buf(),
-            source,
+            error,
         })?;
         PuppetBus::from_toml(&text, &path.display().to_string())
     }

@@ -27,11 +27,10 @@ const MAX_PENDING_OUTPUT: usize = 64 * 1024;
 /// A pty server failed.
 #[derive(Debug, thiserror::Error)]
 pub enum PtyError {
-    #[error("{call} failed: {source}")]
+    #[error("{call} failed: {error}")]
     Sys {
         call: &'static str,
-        #[source]
-        source: io::Error,
+        error: io::Error,
     },
     #[error(transparent)]
     Sim(#[from] SimError),
@@ -70,7 +69,7 @@ fn sys(call: &'static str, ret: c_int) -> Result<c_int, PtyError> {
     if ret < 0 {
         Err(PtyError::Sys {
             call,
-            source: io::Error::last_os_error(),
+            error: io::Error::last_os_error(),
         })
     } else {
         Ok(ret)
@@ -98,7 +97,7 @@ impl PtyServer {
         let c_path =
             CString::new(slave_path.as_os_str().as_bytes()).map_err(|_| PtyError::Sys {
                 call: "ptsname",
-                source: io::Error::new(io::ErrorKind::InvalidData, "slave path contains NUL"),
+                error: io::Error::new(io::ErrorKind::InvalidData, "slave path contains NUL"),
             })?;
         // SAFETY: `c_path` is a valid NUL-terminated path.
         let slave_fd = sys("open(pty slave)", unsafe {
@@ -175,7 +174,7 @@ impl PtyServer {
                 }
                 return Err(PtyError::Sys {
                     call: "poll",
-                    source: error,
+                    error,
                 });
             }
             if pfd.revents & libc::POLLIN != 0 {
@@ -233,7 +232,7 @@ impl PtyServer {
                 _ => {
                     return Err(PtyError::Sys {
                         call: "read(pty master)",
-                        source: error,
+                        error,
                     });
                 }
             }
@@ -261,7 +260,7 @@ fn write_pending(master: RawFd, pending: &mut VecDeque<u8>) -> Result<(), PtyErr
             _ => {
                 return Err(PtyError::Sys {
                     call: "write(pty master)",
-                    source: error,
+                    error,
                 });
             }
         }
@@ -299,7 +298,7 @@ fn slave_name(master: RawFd) -> Result<PathBuf, PtyError> {
     if ret != 0 {
         return Err(PtyError::Sys {
             call: "ptsname_r",
-            source: io::Error::from_raw_os_error(ret),
+            error: io::Error::from_raw_os_error(ret),
         });
     }
     let len = buf.iter().position(|&b| b == 0).unwrap_or(buf.len());
@@ -320,7 +319,7 @@ fn slave_name(master: RawFd) -> Result<PathBuf, PtyError> {
     if name.is_null() {
         return Err(PtyError::Sys {
             call: "ptsname",
-            source: io::Error::last_os_error(),
+            error: io::Error::last_os_error(),
         });
     }
     // SAFETY: ptsname returned a valid NUL-terminated string.
