@@ -1,0 +1,67 @@
+//! Behaviours: main motions (rest, keyframed clip, walk) and, layered on them, idle motions
+//! and reflexes. Each writes target joint angles per servo; the controller's guard makes them
+//! safe.
+
+pub mod clip;
+pub mod walk;
+
+use crate::config::Config;
+use crate::config::scenario::MotionSpec;
+use crate::record::sample::Behaviors;
+
+pub use clip::Clip;
+pub use walk::Walk;
+
+/// A main motion, ready to sample without allocating.
+#[derive(Debug, Clone, PartialEq)]
+pub enum MainMotion {
+    Rest,
+    Clip(Clip),
+    Walk(Walk),
+}
+
+impl MainMotion {
+    /// Builds a validated motion for the puppet.
+    #[must_use]
+    pub fn new(spec: &MotionSpec, config: &Config) -> MainMotion {
+        match spec {
+            MotionSpec::Rest => MainMotion::Rest,
+            MotionSpec::Clip {
+                interpolation,
+                looping,
+                keyframe,
+            } => MainMotion::Clip(Clip::new(config, keyframe, *interpolation, *looping)),
+            MotionSpec::Walk {
+                period_s,
+                stride,
+                arm_swing,
+            } => MainMotion::Walk(Walk {
+                period_s: *period_s,
+                stride: *stride,
+                arm_swing: *arm_swing,
+            }),
+        }
+    }
+
+    /// Target angle per servo at motion time `t_s` (seconds since the motion started).
+    pub fn sample(&self, config: &Config, t_s: f64, out: &mut [f64]) {
+        match self {
+            MainMotion::Rest => out.fill(0.0),
+            MainMotion::Clip(c) => c.sample(t_s, out),
+            MainMotion::Walk(w) => {
+                out.fill(0.0);
+                w.sample(config, t_s, out);
+            }
+        }
+    }
+
+    /// The behaviour flag of this motion.
+    #[must_use]
+    pub fn flag(&self) -> Behaviors {
+        match self {
+            MainMotion::Rest => Behaviors::REST,
+            MainMotion::Clip(_) => Behaviors::CLIP,
+            MainMotion::Walk(_) => Behaviors::WALK,
+        }
+    }
+}
