@@ -5,6 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::behavior::MainMotion;
 use crate::config::Config;
 use crate::config::scenario::{HazardSpec, MotionSpec, validate_hazard, validate_motion};
 use crate::record::sample::Behaviors;
@@ -53,7 +54,8 @@ pub enum Request {
     Status,
     Estop,
     Reset,
-    SetMotion(MotionSpec),
+    /// Built in the socket thread, so the loop does not allocate for it.
+    SetMotion(Box<MainMotion>),
     AddHazard(HazardSpec),
     MoveHazard {
         name: String,
@@ -129,7 +131,7 @@ impl Command {
             Command::Shutdown => Request::Shutdown,
             Command::SetMotion { motion } => {
                 validate_motion(&motion, config).map_err(|e| invalid("motion", e))?;
-                Request::SetMotion(motion)
+                Request::SetMotion(Box::new(MainMotion::new(&motion, config)))
             }
             Command::AddHazard { hazard } => {
                 validate_hazard(&hazard).map_err(|e| invalid("hazard", e))?;
@@ -276,10 +278,12 @@ mod tests {
         let walk =
             Command::parse(r#"{"cmd":"set_motion","motion":{"kind":"walk","period_s":1.5}}"#)
                 .unwrap();
-        assert!(matches!(
-            walk.into_request(&config).unwrap(),
-            Request::SetMotion(MotionSpec::Walk { .. })
-        ));
+        match walk.into_request(&config).unwrap() {
+            Request::SetMotion(m) => {
+                assert!(matches!(*m, MainMotion::Walk(w) if w.period_s == 1.5))
+            }
+            other => panic!("{other:?}"),
+        }
         let bad =
             Command::parse(r#"{"cmd":"set_motion","motion":{"kind":"walk","period_s":0.01}}"#)
                 .unwrap();
