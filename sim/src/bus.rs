@@ -24,7 +24,7 @@ use crate::packet::{
     self, BROADCAST_ID, ErrorCode, FastSlot, Frame, Instruction, InstructionPacket, Parser,
     ParserStats, Request,
 };
-use crate::servo::{Servo, ServoSetup};
+use crate::servo::{STEP_NS, Servo, ServoSetup};
 
 /// Largest Fast Sync/Bulk Read reply the bus builds; a request for more gets no reply.
 const MAX_FAST_REPLY_BYTES: usize = 4096;
@@ -148,6 +148,8 @@ pub struct Sim {
     rx_free_ns: u64,
     faults: FaultInjector,
     stats: BusStats,
+    /// The servos have been advanced through the motion step before this time.
+    servos_next_step_ns: u64,
 }
 
 impl Sim {
@@ -182,6 +184,7 @@ impl Sim {
             rx_free_ns: 0,
             faults: FaultInjector::new(&config.faults, config.seed),
             stats: BusStats::default(),
+            servos_next_step_ns: 0,
         })
     }
 
@@ -197,6 +200,7 @@ impl Sim {
     /// Earlier times are ignored: the simulation never runs backwards.
     pub fn advance_to(&mut self, t: Duration) {
         self.advance_to_ns(to_ns(t));
+        self.advance_servos(self.now_ns);
     }
 
     /// The next time something happens on the bus by itself: a request byte arrives, a reply
@@ -231,8 +235,10 @@ impl Sim {
                 }
             }
         }
-        for servo in &mut self.servos {
-            servo.advance_to(t_ns);
+        // Motion only changes at step boundaries: between them the servos need no visit
+        // (the port reads byte by byte, and this is its hot path).
+        if t_ns >= self.servos_next_step_ns {
+            self.advance_servos(t_ns);
         }
         self.now_ns = t_ns;
     }
@@ -241,6 +247,7 @@ impl Sim {
         for servo in &mut self.servos {
             servo.advance_to(t_ns);
         }
+        self.servos_next_step_ns = (t_ns / STEP_NS + 1) * STEP_NS;
     }
 
     fn run_due(&mut self, t_ns: u64) {
@@ -401,6 +408,7 @@ impl Sim {
 
     /// Servo `id` raises an overload now. Returns whether a servo had that id.
     pub fn inject_alert(&mut self, id: u8) -> bool {
+        self.advance_servos(self.now_ns);
         self.raise_alert(id, self.now_ns);
         self.servos.iter().any(|s| s.id() == id)
     }
@@ -448,6 +456,7 @@ impl Sim {
 
     /// Mutable access for tests (poke registers, move a shaft by hand).
     pub fn servo_mut(&mut self, id: u8) -> Option<&mut Servo> {
+        self.advance_servos(self.now_ns);
         self.servos.iter_mut().find(|s| s.id() == id)
     }
 

@@ -277,6 +277,10 @@ impl Parser {
 }
 
 fn find_header(buf: &[u8]) -> Option<usize> {
+    // A packet being received already starts with its header: no scan per byte.
+    if buf.starts_with(&HEADER) {
+        return Some(0);
+    }
     buf.windows(HEADER.len()).position(|w| w == HEADER)
 }
 

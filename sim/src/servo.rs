@@ -35,6 +35,22 @@ const DRIVE_MODE_TORQUE_ON_BY_GOAL: i64 = 0x08;
 /// Startup Configuration (60) bits.
 const STARTUP_TORQUE_ON: i64 = 0x01;
 const STARTUP_RESTORE_RAM: i64 = 0x02;
+/// Items computed from the servo's state rather than stored (see `live_value`).
+const LIVE_ITEMS: [u16; 13] = [
+    addr::REGISTERED_INSTRUCTION,
+    addr::REALTIME_TICK,
+    addr::MOVING,
+    addr::MOVING_STATUS,
+    addr::PRESENT_PWM,
+    addr::PRESENT_CURRENT,
+    addr::PRESENT_VELOCITY,
+    addr::PRESENT_POSITION,
+    addr::VELOCITY_TRAJECTORY,
+    addr::POSITION_TRAJECTORY,
+    addr::PRESENT_INPUT_VOLTAGE,
+    addr::PRESENT_TEMPERATURE,
+    addr::BACKUP_READY,
+];
 /// RAM items a Control Table Backup keeps besides the EEPROM (e-manual, Backup 0x20).
 const BACKED_UP_RAM: [u16; 9] = [76, 78, 80, 82, 84, 88, 90, 108, 112];
 
@@ -458,9 +474,7 @@ impl Servo {
         if usize::from(address) + usize::from(len) > usize::from(self.table.len()) {
             return Err(ErrorCode::AccessError);
         }
-        let mut mem = self.mem.clone();
-        self.write_live(&mut mem);
-        self.mem = mem;
+        self.refresh_live();
         Ok((address..address + len)
             .map(|a| self.mem[self.resolve(a)])
             .collect())
@@ -968,7 +982,6 @@ impl Servo {
     }
 
     fn live_value(&self, address: u16) -> Option<i64> {
-        let velocity = i64::from(self.present_velocity());
         let value = match address {
             addr::REGISTERED_INSTRUCTION => i64::from(self.registered.is_some()),
             addr::REALTIME_TICK => {
@@ -977,7 +990,9 @@ impl Servo {
             addr::MOVING => i64::from(self.moving()),
             addr::MOVING_STATUS => i64::from(self.moving_status()),
             addr::PRESENT_PWM | addr::PRESENT_CURRENT => 0,
-            addr::PRESENT_VELOCITY | addr::VELOCITY_TRAJECTORY => velocity,
+            addr::PRESENT_VELOCITY | addr::VELOCITY_TRAJECTORY => {
+                i64::from(self.present_velocity())
+            }
             addr::PRESENT_POSITION | addr::POSITION_TRAJECTORY => {
                 i64::from(self.present_position())
             }
@@ -1004,9 +1019,22 @@ impl Servo {
     }
 
     fn write_live(&self, mem: &mut [u8]) {
-        for item in self.table.items() {
-            if let Some(value) = self.live_value(item.addr) {
-                mem[span(item)].copy_from_slice(&item.encode(value));
+        for &address in &LIVE_ITEMS {
+            if let (Some(item), Some(value)) = (self.table.item(address), self.live_value(address))
+            {
+                mem[span(item)].copy_from_slice(&value.to_le_bytes()[..usize::from(item.size)]);
+            }
+        }
+    }
+
+    /// Writes the live items into the table before a read.
+    fn refresh_live(&mut self) {
+        for &address in &LIVE_ITEMS {
+            if let (Some(item), Some(value)) = (self.table.item(address), self.live_value(address))
+            {
+                let s = span(item);
+                let size = usize::from(item.size);
+                self.mem[s].copy_from_slice(&value.to_le_bytes()[..size]);
             }
         }
     }
