@@ -100,6 +100,8 @@ pub enum ConfigErrorKind {
     MissingJoint { joint: &'static str, model: String },
     #[error("the skeleton cannot make an LOA-1 body: {0}")]
     Body(#[source] BodyError),
+    #[error("{count} servos is more than one run can record ({max})")]
+    PuppetTooLarge { count: usize, max: usize },
     #[error("the puppet has no servos")]
     NoServos,
     #[error("duration {0} s must be positive and finite")]

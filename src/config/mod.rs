@@ -39,6 +39,75 @@ pub struct BusConfig {
     pub return_delay_us: u32,
 }
 
+/// What an e-stop does to the servos.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EstopMode {
+    /// Hold the last commanded pose with torque on.
+    Hold,
+    /// Turn torque off (the puppet goes limp).
+    TorqueOff,
+}
+
+/// What repeated failed reads lead to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ReadFailurePolicy {
+    /// Keep the last commanded pose until reads recover, then ramp on.
+    Hold,
+    /// Turn torque off until reads recover.
+    TorqueOff,
+    /// End the run (ramp to rest, torque off).
+    Stop,
+}
+
+/// What a servo Alert (latched hardware error) leads to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AlertPolicy {
+    /// That servo goes limp; the others carry on.
+    ServoLimp,
+    /// Every servo goes limp.
+    AllLimp,
+    /// End the run.
+    Stop,
+}
+
+/// Safety settings (`[safety]`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Safety {
+    /// Fraction of each velocity limit used while ramping from the measured pose at start.
+    pub start_speed: f64,
+    pub estop: EstopMode,
+    /// Time allowed to ramp to rest after a signal, before torque goes off.
+    pub shutdown_time_s: f64,
+    /// Consecutive failed reads before `on_read_failure` applies.
+    pub max_failed_reads: u32,
+    pub on_read_failure: ReadFailurePolicy,
+    pub on_alert: AlertPolicy,
+    /// Bus Watchdog period programmed into the servos; 0 = off.
+    pub watchdog_ms: u32,
+}
+
+impl Default for Safety {
+    fn default() -> Self {
+        Safety {
+            start_speed: 0.25,
+            estop: EstopMode::Hold,
+            shutdown_time_s: 2.0,
+            max_failed_reads: 5,
+            on_read_failure: ReadFailurePolicy::Hold,
+            on_alert: AlertPolicy::ServoLimp,
+            watchdog_ms: 200,
+        }
+    }
+}
+
+/// Real-time settings of the control thread (`[control]`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Realtime {
+    pub priority: Option<u8>,
+    pub cpu: Option<usize>,
+    pub lock_memory: bool,
+}
+
 /// Up to three servos driving one joint, proximal-first (indices into [`Config::servos`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct JointServos {
@@ -72,6 +141,8 @@ pub struct Config {
     pub joint_servos: [JointServos; JOINT_COUNT],
     pub bus: BusConfig,
     pub rate_hz: f64,
+    pub realtime: Realtime,
+    pub safety: Safety,
     /// Capsule radius per LOA-1 segment, metres.
     pub radius_m: [f64; JOINT_COUNT],
 }
@@ -261,8 +332,19 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
             }
             servos.push(spec);
         }
+        if servos.len() > crate::record::sample::MAX_SERVOS {
+            return Err(at(
+                root.key("servo"),
+                ConfigErrorKind::PuppetTooLarge {
+                    count: servos.len(),
+                    max: crate::record::sample::MAX_SERVOS,
+                },
+            ));
+        }
         let joint_servos = self.group(&servos)?;
         let radius_m = self.radii(&body)?;
+        let realtime = self.realtime()?;
+        let safety = self.safety()?;
         Ok(Config {
             file: self.file.to_path_buf(),
             name: self.raw.name.clone().unwrap_or_else(|| {
@@ -276,7 +358,151 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
             joint_servos,
             bus,
             rate_hz,
+            realtime,
+            safety,
             radius_m,
+        })
+    }
+
+    fn realtime(&self) -> Result<Realtime, ConfigError> {
+        let key = KeyPath::root().key("control");
+        let c = &self.raw.control;
+        let priority = match c.realtime_priority {
+            None => None,
+            Some(p @ 1..=99) => Some(p as u8),
+            Some(p) => {
+                return Err((self.at)(
+                    key.key("realtime_priority"),
+                    ConfigErrorKind::OutOfRange {
+                        value: p as f64,
+                        range: "1–99",
+                    },
+                ));
+            }
+        };
+        let cpu = match c.cpu {
+            None => None,
+            Some(n) if n >= 0 && (n as usize) < 1024 => Some(n as usize),
+            Some(n) => {
+                return Err((self.at)(
+                    key.key("cpu"),
+                    ConfigErrorKind::OutOfRange {
+                        value: n as f64,
+                        range: "0–1023",
+                    },
+                ));
+            }
+        };
+        Ok(Realtime {
+            priority,
+            cpu,
+            lock_memory: c.lock_memory.unwrap_or(false),
+        })
+    }
+
+    fn safety(&self) -> Result<Safety, ConfigError> {
+        let key = KeyPath::root().key("safety");
+        let r = &self.raw.safety;
+        let d = Safety::default();
+        let at = self.at;
+        let start_speed = r.start_speed.unwrap_or(d.start_speed);
+        if !(start_speed > 0.0 && start_speed <= 1.0) {
+            return Err(at(
+                key.key("start_speed"),
+                ConfigErrorKind::OutOfRange {
+                    value: start_speed,
+                    range: "(0, 1]",
+                },
+            ));
+        }
+        let estop = match r.estop.as_deref() {
+            None => d.estop,
+            Some("hold") => EstopMode::Hold,
+            Some("torque_off") => EstopMode::TorqueOff,
+            Some(v) => {
+                return Err(at(
+                    key.key("estop"),
+                    ConfigErrorKind::Choice {
+                        value: v.into(),
+                        choices: "hold, torque_off",
+                    },
+                ));
+            }
+        };
+        let shutdown_time_s = r.shutdown_time_s.unwrap_or(d.shutdown_time_s);
+        if !(shutdown_time_s.is_finite() && (0.0..=60.0).contains(&shutdown_time_s)) {
+            return Err(at(
+                key.key("shutdown_time_s"),
+                ConfigErrorKind::OutOfRange {
+                    value: shutdown_time_s,
+                    range: "0–60 s",
+                },
+            ));
+        }
+        let max_failed_reads = match r.max_failed_reads {
+            None => d.max_failed_reads,
+            Some(n @ 1..=100_000) => n as u32,
+            Some(n) => {
+                return Err(at(
+                    key.key("max_failed_reads"),
+                    ConfigErrorKind::OutOfRange {
+                        value: n as f64,
+                        range: "1–100000",
+                    },
+                ));
+            }
+        };
+        let on_read_failure = match r.on_read_failure.as_deref() {
+            None => d.on_read_failure,
+            Some("hold") => ReadFailurePolicy::Hold,
+            Some("torque_off") => ReadFailurePolicy::TorqueOff,
+            Some("stop") => ReadFailurePolicy::Stop,
+            Some(v) => {
+                return Err(at(
+                    key.key("on_read_failure"),
+                    ConfigErrorKind::Choice {
+                        value: v.into(),
+                        choices: "hold, torque_off, stop",
+                    },
+                ));
+            }
+        };
+        let on_alert = match r.on_alert.as_deref() {
+            None => d.on_alert,
+            Some("servo_limp") => AlertPolicy::ServoLimp,
+            Some("all_limp") => AlertPolicy::AllLimp,
+            Some("stop") => AlertPolicy::Stop,
+            Some(v) => {
+                return Err(at(
+                    key.key("on_alert"),
+                    ConfigErrorKind::Choice {
+                        value: v.into(),
+                        choices: "servo_limp, all_limp, stop",
+                    },
+                ));
+            }
+        };
+        let watchdog_ms = match r.watchdog_ms {
+            None => d.watchdog_ms,
+            Some(n @ 0..=2540) => n as u32,
+            Some(n) => {
+                return Err(at(
+                    key.key("watchdog_ms"),
+                    ConfigErrorKind::OutOfRange {
+                        value: n as f64,
+                        range: "0–2540 ms (20 ms units, at most 127)",
+                    },
+                ));
+            }
+        };
+        Ok(Safety {
+            start_speed,
+            estop,
+            shutdown_time_s,
+            max_failed_reads,
+            on_read_failure,
+            on_alert,
+            watchdog_ms,
         })
     }
 

@@ -17,6 +17,8 @@ pub struct RawPuppet {
     #[serde(default)]
     pub body: RawBody,
     #[serde(default)]
+    pub safety: RawSafety,
+    #[serde(default)]
     pub servo: Vec<RawServo>,
 }
 
@@ -41,6 +43,24 @@ pub struct RawBus {
 #[serde(deny_unknown_fields)]
 pub struct RawControl {
     pub rate_hz: Option<f64>,
+    /// SCHED_FIFO priority of the control thread, 1–99.
+    pub realtime_priority: Option<i64>,
+    /// CPU the control thread is pinned to.
+    pub cpu: Option<i64>,
+    /// mlockall the process.
+    pub lock_memory: Option<bool>,
+}
+
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSafety {
+    pub start_speed: Option<f64>,
+    pub estop: Option<String>,
+    pub shutdown_time_s: Option<f64>,
+    pub max_failed_reads: Option<i64>,
+    pub on_read_failure: Option<String>,
+    pub on_alert: Option<String>,
+    pub watchdog_ms: Option<i64>,
 }
 
 #[derive(Debug, Clone, Default, Deserialize)]

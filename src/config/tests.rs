@@ -313,3 +313,28 @@ fn shipped_puppets_validate() {
     assert_eq!(ids(Joint::Skullbase), [19, 20]);
     assert!((op3.body.scale() - 0.29).abs() < 1e-12);
 }
+
+#[test]
+fn safety_and_realtime_settings() {
+    let c = parse(BASE).unwrap();
+    assert_eq!(c.safety, Safety::default());
+    assert_eq!(c.realtime, Realtime::default());
+    let text = BASE.replacen("[bus]", "[safety]\nestop = \"torque_off\"\non_alert = \"all_limp\"\nmax_failed_reads = 3\n[control]\nrealtime_priority = 80\ncpu = 1\n[bus]", 1);
+    let c = parse(&text).unwrap();
+    assert_eq!(c.safety.estop, EstopMode::TorqueOff);
+    assert_eq!(c.safety.on_alert, AlertPolicy::AllLimp);
+    assert_eq!(c.safety.max_failed_reads, 3);
+    assert_eq!(
+        c.realtime,
+        Realtime {
+            priority: Some(80),
+            cpu: Some(1),
+            lock_memory: false
+        }
+    );
+    let e = error_with("[bus]", "[safety]\non_read_failure = \"panic\"\n[bus]");
+    assert!(matches!(e.kind, ConfigErrorKind::Choice { .. }), "{e}");
+    assert_at(&e, 4, 19, "safety.on_read_failure");
+    let e = error_with("[bus]", "[control]\nrealtime_priority = 120\n[bus]");
+    assert_at(&e, 4, 21, "control.realtime_priority");
+}
