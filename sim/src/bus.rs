@@ -6,7 +6,8 @@
 //! A servo acts on a packet when its last byte has arrived. Its reply goes on the RX line after
 //! its Return Delay Time, byte by byte at the same rate; replies of several servos (Sync Read,
 //! Bulk Read, broadcast Ping) follow one another, each servo waiting its own Return Delay Time
-//! after the previous reply. With the model off every reply is readable the moment its request
+//! after the previous reply. A Sync or Bulk Read stops at the first listed servo that does not
+//! answer, as on hardware. With the model off every reply is readable the moment its request
 //! was written. [`Sim::read_bytes`] takes the bytes readable by a given time.
 //!
 //! Time only moves when a caller says so ([`Sim::advance_to`], or the time passed to a read or a
@@ -637,11 +638,21 @@ impl Sim {
         replies
     }
 
-    /// Sync Read and Bulk Read: one status packet per listed servo, in list order.
+    /// Sync Read and Bulk Read: one status packet per listed servo, in list order. Each servo
+    /// answers after the one before it, so the chain stops at the first listed servo that is
+    /// absent or silent: "if one device does not respond in the middle, all IDs do not respond
+    /// after that" (ROBOTIS, DynamixelSDK#364).
     fn read_each(&mut self, entries: impl Iterator<Item = (u8, u16, u16)>) -> Vec<Reply> {
         let mut replies = Vec::new();
         for (id, address, len) in entries {
-            for i in self.listeners(id) {
+            let listeners = self.listeners(id);
+            if !listeners
+                .iter()
+                .any(|&i| self.servos[i].status_return_level() >= 1)
+            {
+                break;
+            }
+            for i in listeners {
                 let servo = &mut self.servos[i];
                 if servo.status_return_level() < 1 {
                     continue;

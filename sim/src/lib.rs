@@ -32,7 +32,8 @@
 //!   Reg Write + Action, Factory Reset (`FF`, `01`, `02`), Reboot, Clear (multi-turn), Control
 //!   Table Backup/Restore, Sync Read/Write, Bulk Read/Write, Fast Sync Read and Fast Bulk Read
 //!   (one reply from ID `FE`, inner CRCs running, no stuffing; ignored by firmware older than
-//!   v45 on X430, v46 on X330, so a client must fall back to Sync Read).
+//!   v45 on X430, v46 on X330, so a client must fall back to Sync Read). Sync, Bulk and Fast
+//!   reads stop at the first listed servo that does not answer, as ROBOTIS describes.
 //! - Status Return Level, the Alert bit while Hardware Error Status ≠ 0, and every error
 //!   number: Result Fail, Instruction Error, CRC Error (a packet with a bad CRC addressed to a
 //!   servo is answered with it), Data Range, Data Length (writing part of an item), Data Limit

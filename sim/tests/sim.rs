@@ -494,6 +494,31 @@ mod protocol {
     }
 
     #[test]
+    fn sync_read_stops_at_the_first_servo_that_does_not_answer() {
+        let mut bus = bus(&[1, 2, 3], Model::Xm430W350);
+        bus.send(
+            0xFE,
+            0x82,
+            &sync_read_params(addr::PRESENT_POSITION, 4, &[1, 9, 2]),
+        );
+        assert_eq!(bus.status().unwrap().id, 1);
+        assert!(
+            bus.drain().is_empty(),
+            "ID 9 is absent, so ID 2 waits for it forever"
+        );
+        bus.write(2, addr::STATUS_RETURN_LEVEL, &[0]).unwrap();
+        let mut params = Vec::new();
+        for id in [3u8, 2, 1] {
+            params.push(id);
+            params.extend(addr::PRESENT_POSITION.to_le_bytes());
+            params.extend(4u16.to_le_bytes());
+        }
+        bus.send(0xFE, 0x92, &params); // Bulk Read 3, 2 (silent), 1
+        assert_eq!(bus.status().unwrap().id, 3);
+        assert!(bus.drain().is_empty());
+    }
+
+    #[test]
     fn crc_error_is_answered_by_the_addressed_servo() {
         let mut bus = bus(&[1, 2], Model::Xm430W350);
         let mut bad = flinch_sim::packet::encode_instruction(2, 0x02, &[0x84, 0, 4, 0]);
