@@ -1380,6 +1380,36 @@ mod pty {
     }
 
     #[test]
+    fn binary_prints_the_path_serves_and_stops_on_sigterm() {
+        use std::io::BufRead;
+        use std::process::{Command, Stdio};
+        let mut child = Command::new(env!("CARGO_BIN_EXE_flinch-sim"))
+            .args(["--pty", "--servos", "1-3:XL330-M288", "--firmware", "46"])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        std::io::BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        let path = line.trim_end();
+        assert!(path.starts_with("/dev/"), "first line `{line}`");
+        let reply = ping(path, 3);
+        assert_eq!(
+            reply,
+            flinch_sim::packet::encode_status(3, 0, &[0xB0, 0x04, 46])
+        );
+        // SAFETY: sending a signal to our own child.
+        assert_eq!(
+            unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) },
+            0
+        );
+        let status = child.wait().unwrap();
+        assert!(status.success(), "{status:?}");
+    }
+
+    #[test]
     fn ping_close_reopen_ping() {
         let config = SimConfig {
             servos: vec![
