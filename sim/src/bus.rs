@@ -543,8 +543,14 @@ impl Sim {
     fn handle_packet(&mut self, packet: &InstructionPacket, t_ns: u64) {
         self.stats.by_code[usize::from(packet.instruction)] += 1;
         let broadcast = packet.id == BROADCAST_ID;
+        // Any valid instruction packet for the servo's id or the broadcast id feeds its Bus
+        // Watchdog; a status packet on the host's line is not an instruction.
+        let instruction = packet.instruction != Instruction::Status.code();
         for i in 0..self.servos.len() {
-            if self.hears(&self.servos[i]) && (broadcast || self.servos[i].id() == packet.id) {
+            if instruction
+                && self.hears(&self.servos[i])
+                && (broadcast || self.servos[i].id() == packet.id)
+            {
                 self.servos[i].note_instruction(t_ns);
             }
         }

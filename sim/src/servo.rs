@@ -1249,6 +1249,34 @@ mod tests {
     }
 
     #[test]
+    fn torque_on_by_goal_update_needs_new_firmware() {
+        for (firmware, expect_torque) in [(45, true), (44, false)] {
+            let mut s = Servo::new(
+                &ServoSetup {
+                    firmware,
+                    ..ServoSetup::default()
+                },
+                3,
+                0,
+            );
+            write(&mut s, addr::DRIVE_MODE, 0x08, 0).unwrap();
+            write(&mut s, addr::GOAL_POSITION, 3000, 0).unwrap();
+            assert_eq!(s.torque_enabled(), expect_torque, "firmware {firmware}");
+        }
+    }
+
+    #[test]
+    fn startup_configuration_turns_torque_on_at_reboot() {
+        let mut s = servo(Model::Xm430W350);
+        write(&mut s, addr::STARTUP_CONFIGURATION, 1, 0).unwrap();
+        s.execute(&Request::Reboot, 1_000_000);
+        assert!(s.torque_enabled());
+        assert_eq!(s.register(addr::REALTIME_TICK), Some(0));
+        s.advance_to(6_000_000);
+        assert_eq!(s.register(addr::REALTIME_TICK), Some(5));
+    }
+
+    #[test]
     fn clear_resets_multi_turn_only_when_stopped() {
         let mut s = servo(Model::Xm430W350);
         s.set_present_position(3.0 * 4096.0 + 100.0);
