@@ -1,0 +1,493 @@
+//! The tick: a pure step from measured servo ticks to safe goal ticks.
+//!
+//! `measured ticks → joint angles → pose → behaviours → target angles → guard → goals`. No I/O,
+//! no clock, no heap allocation once built: the same code runs at 1 kHz on hardware, in
+//! lock-step with the simulator, and faster than real time.
+
+use std::sync::Arc;
+
+use crate::behavior::MainMotion;
+use crate::config::{AlertPolicy, Config, EstopMode, ReadFailurePolicy};
+use crate::record::sample::{Behaviors, Event, FaultKind, MAX_EVENTS, ShutdownReason};
+use crate::servo::Reading;
+use crate::servo::mapping::{angles_from_ticks, pose_from_servo_angles};
+use crate::skeleton::{Frames, Pose};
+
+/// This cycle's measurement.
+#[derive(Debug, Clone, Copy)]
+pub struct Measured<'a> {
+    /// Present Position per servo, config order. Ignored when `ok` is false.
+    pub readings: &'a [Reading],
+    /// Whether the read succeeded. A failed read never becomes a goal.
+    pub ok: bool,
+}
+
+/// The tick's result.
+#[derive(Debug)]
+pub struct Output<'a> {
+    /// Goal per servo (config order); `None` = send nothing to it this cycle.
+    pub goals: &'a [Option<i32>],
+    /// Commanded joint angle per servo, radians.
+    pub commanded: &'a [f64],
+    /// Servos that must have torque off (the runner switches them as this changes).
+    pub limp: &'a [bool],
+    pub behaviors: Behaviors,
+    /// Events of this cycle.
+    pub events: &'a [Option<Event>],
+    /// The run is over: shutdown finished, torque is to go off.
+    pub finished: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Mode {
+    /// No good reading yet: nothing is commanded.
+    WaitingForFirstRead,
+    /// Ramping from the measured pose toward the behaviour targets at reduced speed.
+    Startup,
+    Running,
+    /// Reads keep failing: holding (or limp) until they recover.
+    FaultHold,
+    EStop,
+    /// Ramping to rest; torque off at `deadline_s`.
+    Shutdown {
+        deadline_s: f64,
+    },
+    Finished,
+}
+
+/// Consecutive good reads after a fault hold before the puppet ramps on again.
+const RECOVER_READS: u32 = 10;
+
+/// The controller: configuration, behaviours and safety state, all preallocated.
+pub struct Controller {
+    config: Arc<Config>,
+    motion: MainMotion,
+    motion_t0: f64,
+    mode: Mode,
+    last_t: Option<f64>,
+    period_s: f64,
+    // Per servo, config order.
+    measured_ticks: Vec<i32>,
+    measured: Vec<f64>,
+    target: Vec<f64>,
+    commanded: Vec<f64>,
+    goals: Vec<Option<i32>>,
+    limp: Vec<bool>,
+    shutdown_speed: Vec<f64>,
+    rest: Vec<f64>,
+    pose: Pose,
+    frames: Frames,
+    have_measurement: bool,
+    failed_reads: u32,
+    good_reads_since_fault: u32,
+    total_failed_reads: u64,
+    /// Events since the last tick's output (pushed by the tick or by requests between ticks).
+    events: [Option<Event>; MAX_EVENTS],
+    /// The last tick's events, as handed out.
+    emitted: [Option<Event>; MAX_EVENTS],
+    events_lost: u32,
+    behaviors: Behaviors,
+    shutdown_reason: Option<ShutdownReason>,
+}
+
+impl Controller {
+    #[must_use]
+    pub fn new(config: Arc<Config>, motion: MainMotion) -> Controller {
+        let n = config.servos.len();
+        let rest = config.servos.iter().map(|s| s.clamp_angle(0.0)).collect();
+        let period_s = config.period_s();
+        Controller {
+            motion,
+            motion_t0: 0.0,
+            mode: Mode::WaitingForFirstRead,
+            last_t: None,
+            period_s,
+            measured_ticks: vec![0; n],
+            measured: vec![0.0; n],
+            target: vec![0.0; n],
+            commanded: vec![0.0; n],
+            goals: vec![None; n],
+            limp: vec![false; n],
+            shutdown_speed: vec![0.0; n],
+            rest,
+            pose: Pose::rest(),
+            frames: Frames::default(),
+            have_measurement: false,
+            failed_reads: 0,
+            good_reads_since_fault: 0,
+            total_failed_reads: 0,
+            events: [None; MAX_EVENTS],
+            emitted: [None; MAX_EVENTS],
+            events_lost: 0,
+            behaviors: Behaviors::default(),
+            shutdown_reason: None,
+            config,
+        }
+    }
+
+    /// The puppet.
+    #[must_use]
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// One control step at scheduled time `now_s` (seconds since the run started).
+    pub fn tick(&mut self, now_s: f64, measured: Measured<'_>) -> Output<'_> {
+        let dt = self.last_t.map_or(self.period_s, |t| {
+            (now_s - t).clamp(0.0, 2.0 * self.period_s)
+        });
+        self.last_t = Some(now_s);
+
+        self.estimate(measured);
+        if self.mode == Mode::WaitingForFirstRead && self.have_measurement {
+            // Start from where the puppet is, clamped into its limits.
+            for (c, (m, s)) in self
+                .commanded
+                .iter_mut()
+                .zip(self.measured.iter().zip(&self.config.servos))
+            {
+                *c = s.clamp_angle(*m);
+            }
+            self.set_mode(Mode::Startup);
+            self.motion_t0 = now_s;
+        }
+
+        // Behaviours: the main motion (idle and reflex layers will modify the targets here).
+        self.motion
+            .sample(&self.config, now_s - self.motion_t0, &mut self.target);
+        self.guard(now_s, dt);
+        self.write_goals();
+
+        let mut behaviors = self.behaviors;
+        behaviors.insert(self.motion.flag());
+        self.emitted = std::mem::replace(&mut self.events, [None; MAX_EVENTS]);
+        Output {
+            goals: &self.goals,
+            commanded: &self.commanded,
+            limp: &self.limp,
+            behaviors,
+            events: &self.emitted,
+            finished: self.mode == Mode::Finished,
+        }
+    }
+
+    fn estimate(&mut self, measured: Measured<'_>) {
+        if measured.ok && measured.readings.len() == self.measured_ticks.len() {
+            for (t, r) in self.measured_ticks.iter_mut().zip(measured.readings) {
+                *t = r.ticks;
+            }
+            angles_from_ticks(&self.config, &self.measured_ticks, &mut self.measured);
+            pose_from_servo_angles(&self.config, &self.measured, &mut self.pose);
+            self.config.body.fk(&self.pose, &mut self.frames);
+            self.have_measurement = true;
+            self.failed_reads = 0;
+            if self.mode == Mode::FaultHold {
+                self.good_reads_since_fault += 1;
+                if self.good_reads_since_fault >= RECOVER_READS {
+                    self.release_limp_all();
+                    self.restart_from_measured();
+                }
+            }
+        } else {
+            self.failed_reads = self.failed_reads.saturating_add(1);
+            self.total_failed_reads += 1;
+            self.good_reads_since_fault = 0;
+            let max = self.config.safety.max_failed_reads;
+            if self.failed_reads == max && self.is_active() {
+                self.push(Event::Fault {
+                    kind: FaultKind::Timeout,
+                    id: None,
+                    code: 0,
+                });
+                match self.config.safety.on_read_failure {
+                    ReadFailurePolicy::Hold => self.set_mode(Mode::FaultHold),
+                    ReadFailurePolicy::TorqueOff => {
+                        self.limp.fill(true);
+                        self.set_mode(Mode::FaultHold);
+                    }
+                    ReadFailurePolicy::Stop => {
+                        self.begin_shutdown(self.last_t.unwrap_or(0.0), ShutdownReason::Fault)
+                    }
+                }
+            }
+        }
+    }
+
+    /// Limits, velocity limits, start ramp, e-stop and shutdown: from targets to commanded angles.
+    fn guard(&mut self, now_s: f64, dt: f64) {
+        let servos = &self.config.servos;
+        match self.mode {
+            Mode::WaitingForFirstRead | Mode::FaultHold | Mode::EStop | Mode::Finished => {}
+            Mode::Startup | Mode::Running => {
+                let fraction = if self.mode == Mode::Startup {
+                    self.config.safety.start_speed
+                } else {
+                    1.0
+                };
+                let mut converged = true;
+                for ((c, &t), s) in self.commanded.iter_mut().zip(&self.target).zip(servos) {
+                    let goal = if t.is_finite() { s.clamp_angle(t) } else { *c };
+                    let step = s.velocity_limit_rad_s * fraction * dt;
+                    let delta = (goal - *c).clamp(-step, step);
+                    if (goal - *c).abs() > step {
+                        converged = false;
+                    }
+                    *c = s.clamp_angle(*c + delta);
+                }
+                if self.mode == Mode::Startup && converged {
+                    self.set_mode(Mode::Running);
+                }
+            }
+            Mode::Shutdown { deadline_s } => {
+                let mut done = true;
+                for (((c, &r), &v), s) in self
+                    .commanded
+                    .iter_mut()
+                    .zip(&self.rest)
+                    .zip(&self.shutdown_speed)
+                    .zip(servos)
+                {
+                    let step = v * dt;
+                    let delta = (r - *c).clamp(-step, step);
+                    *c = s.clamp_angle(*c + delta);
+                    if (r - *c).abs() > 1e-12 {
+                        done = false;
+                    }
+                }
+                if done || now_s >= deadline_s {
+                    self.finish();
+                }
+            }
+        }
+    }
+
+    fn write_goals(&mut self) {
+        let send = self.mode != Mode::WaitingForFirstRead && self.mode != Mode::Finished;
+        for (i, (g, s)) in self.goals.iter_mut().zip(&self.config.servos).enumerate() {
+            *g = if send && !self.limp[i] {
+                let (low, high) = s.limit_ticks();
+                Some(s.ticks_from_angle(self.commanded[i]).clamp(low, high) as i32)
+            } else {
+                None
+            };
+        }
+    }
+
+    fn is_active(&self) -> bool {
+        matches!(self.mode, Mode::Startup | Mode::Running)
+    }
+
+    fn set_mode(&mut self, mode: Mode) {
+        let flag = |m: Mode| match m {
+            Mode::Startup => Behaviors::STARTUP,
+            Mode::FaultHold => Behaviors::FAULT_HOLD,
+            Mode::EStop => Behaviors::ESTOP,
+            Mode::Shutdown { .. } | Mode::Finished => Behaviors::SHUTDOWN,
+            Mode::WaitingForFirstRead | Mode::Running => Behaviors::default(),
+        };
+        let (old, new) = (flag(self.mode), flag(mode));
+        if old != new {
+            if old != Behaviors::default() {
+                self.behaviors.remove(old);
+                self.push(Event::BehaviorStop(old));
+            }
+            if new != Behaviors::default() {
+                self.behaviors.insert(new);
+                self.push(Event::BehaviorStart(new));
+            }
+        }
+        self.mode = mode;
+    }
+
+    fn push(&mut self, event: Event) {
+        match self.events.iter_mut().find(|e| e.is_none()) {
+            Some(slot) => *slot = Some(event),
+            None => self.events_lost += 1,
+        }
+    }
+
+    fn restart_from_measured(&mut self) {
+        for (c, (m, s)) in self
+            .commanded
+            .iter_mut()
+            .zip(self.measured.iter().zip(&self.config.servos))
+        {
+            *c = s.clamp_angle(*m);
+        }
+        self.set_mode(Mode::Startup);
+    }
+
+    fn release_limp_all(&mut self) {
+        self.limp.fill(false);
+    }
+
+    fn finish(&mut self) {
+        self.limp.fill(true);
+        self.set_mode(Mode::Finished);
+        self.push(Event::TorqueOff);
+    }
+
+    // ---- requests from outside the tick (socket, signals, the runner's fault handling) ----
+
+    /// Latches the e-stop.
+    pub fn estop(&mut self) {
+        if matches!(
+            self.mode,
+            Mode::EStop | Mode::Shutdown { .. } | Mode::Finished
+        ) {
+            return;
+        }
+        let torque_off = self.config.safety.estop == EstopMode::TorqueOff;
+        if torque_off {
+            self.limp.fill(true);
+        }
+        self.push(Event::EStop { torque_off });
+        self.set_mode(Mode::EStop);
+    }
+
+    /// Clears a latched e-stop or a limp servo: ramps on from the measured pose. Returns false
+    /// when there was nothing to reset or the run is shutting down.
+    pub fn reset(&mut self) -> bool {
+        if matches!(
+            self.mode,
+            Mode::Shutdown { .. } | Mode::Finished | Mode::WaitingForFirstRead
+        ) {
+            return false;
+        }
+        let had_limp = self.limp.iter().any(|&l| l);
+        if self.mode != Mode::EStop && !had_limp {
+            return false;
+        }
+        self.release_limp_all();
+        self.push(Event::Reset);
+        self.restart_from_measured();
+        true
+    }
+
+    /// Starts the ramp to rest; torque goes off when it ends or after the configured time.
+    pub fn begin_shutdown(&mut self, now_s: f64, reason: ShutdownReason) {
+        if matches!(self.mode, Mode::Shutdown { .. } | Mode::Finished) {
+            return;
+        }
+        self.shutdown_reason = Some(reason);
+        self.push(Event::ShutdownStart { reason });
+        if self.mode == Mode::WaitingForFirstRead || self.limp.iter().all(|&l| l) {
+            self.finish();
+            return;
+        }
+        let t = self.config.safety.shutdown_time_s;
+        for (((v, &c), &r), s) in self
+            .shutdown_speed
+            .iter_mut()
+            .zip(&self.commanded)
+            .zip(&self.rest)
+            .zip(&self.config.servos)
+        {
+            // Cover the distance in ~80 % of the time allowed, never faster than the limit.
+            let needed = if t > 0.0 {
+                (r - c).abs() / (0.8 * t)
+            } else {
+                f64::INFINITY
+            };
+            *v = needed
+                .max(0.05 * s.velocity_limit_rad_s)
+                .min(s.velocity_limit_rad_s);
+        }
+        self.set_mode(Mode::Shutdown {
+            deadline_s: now_s + t,
+        });
+    }
+
+    /// Ends at once: torque off (a second signal).
+    pub fn stop_now(&mut self, reason: ShutdownReason) {
+        if self.shutdown_reason.is_none() {
+            self.shutdown_reason = Some(reason);
+        }
+        if self.mode != Mode::Finished {
+            self.finish();
+        }
+    }
+
+    /// A servo reported a latched hardware error (read after its Alert bit); applies the policy.
+    /// Returns true when the servo was made limp.
+    pub fn on_hardware_error(&mut self, now_s: f64, index: usize, status: u8) -> bool {
+        let id = self.config.servos[index].id;
+        let limp = match self.config.safety.on_alert {
+            AlertPolicy::ServoLimp => {
+                self.limp[index] = true;
+                true
+            }
+            AlertPolicy::AllLimp => {
+                self.limp.fill(true);
+                true
+            }
+            AlertPolicy::Stop => {
+                self.begin_shutdown(now_s, ShutdownReason::Fault);
+                false
+            }
+        };
+        self.push(Event::HardwareError { id, status, limp });
+        limp
+    }
+
+    /// Replaces the main motion; it starts from its beginning at `now_s`, reached through the
+    /// velocity guard.
+    pub fn set_motion(&mut self, motion: MainMotion, now_s: f64) -> MainMotion {
+        self.motion_t0 = now_s;
+        std::mem::replace(&mut self.motion, motion)
+    }
+
+    /// Adds an event from outside the tick (bus faults seen by the runner) to the next output.
+    pub fn note(&mut self, event: Event) {
+        self.push(event);
+    }
+
+    // ---- state for status and tests ----
+
+    #[must_use]
+    pub fn is_estopped(&self) -> bool {
+        self.mode == Mode::EStop
+    }
+
+    #[must_use]
+    pub fn is_shutting_down(&self) -> bool {
+        matches!(self.mode, Mode::Shutdown { .. } | Mode::Finished)
+    }
+
+    #[must_use]
+    pub fn is_finished(&self) -> bool {
+        self.mode == Mode::Finished
+    }
+
+    #[must_use]
+    pub fn shutdown_reason(&self) -> Option<ShutdownReason> {
+        self.shutdown_reason
+    }
+
+    #[must_use]
+    pub fn consecutive_failed_reads(&self) -> u32 {
+        self.failed_reads
+    }
+
+    #[must_use]
+    pub fn total_failed_reads(&self) -> u64 {
+        self.total_failed_reads
+    }
+
+    /// Forward kinematics of the last good measurement.
+    #[must_use]
+    pub fn measured_frames(&self) -> &Frames {
+        &self.frames
+    }
+
+    /// Active behaviour flags (without the main motion's).
+    #[must_use]
+    pub fn behaviors(&self) -> Behaviors {
+        let mut b = self.behaviors;
+        b.insert(self.motion.flag());
+        b
+    }
+}
+
+#[cfg(test)]
+mod tests;
