@@ -6,6 +6,7 @@ pub mod dynamixel;
 pub mod mapping;
 pub mod model;
 pub mod reg;
+pub mod sim;
 mod spec;
 pub mod startup;
 

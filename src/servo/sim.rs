@@ -1,0 +1,204 @@
+//! The in-process simulated bus: flinch-sim's servos behind its `SimPort`, driven by the same
+//! Dynamixel backend as hardware, in lock-step with a simulated clock.
+
+use flinch_sim::{
+    FaultSpec, Model as SimModel, ServoSetup, SharedSim, Sim, SimClock, SimConfig, SimPort,
+};
+
+use super::dynamixel::DynamixelBus;
+use super::model::Model;
+use crate::config::Config;
+
+/// Options of the simulated bus.
+#[derive(Debug, Clone)]
+pub struct SimOptions {
+    /// Model wire time (bytes at the baud rate, Return Delay Time).
+    pub wire_time: bool,
+    pub faults: FaultSpec,
+    pub seed: u64,
+    /// Firmware every simulated servo reports (below 45/46 there is no Fast Sync Read).
+    pub firmware: u8,
+    /// Present Position each servo starts at, by config index; default 2048 (centre).
+    pub initial_ticks: Option<Vec<i32>>,
+}
+
+impl Default for SimOptions {
+    fn default() -> Self {
+        SimOptions {
+            wire_time: true,
+            faults: FaultSpec::none(),
+            seed: 1,
+            firmware: 52,
+            initial_ticks: None,
+        }
+    }
+}
+
+/// A simulated puppet: the bus flinch talks to, the servos tests inspect, the shared clock.
+pub struct SimBackend {
+    pub bus: DynamixelBus,
+    pub sim: SharedSim,
+    pub clock: SimClock,
+}
+
+fn sim_model(m: Model) -> SimModel {
+    match m {
+        Model::Xm430W350 => SimModel::Xm430W350,
+        Model::Xl430W250 => SimModel::Xl430W250,
+        Model::Xl330M288 => SimModel::Xl330M288,
+    }
+}
+
+/// Builds the simulated servos of `config` at its baud rate.
+pub fn sim_backend(
+    config: &Config,
+    options: &SimOptions,
+) -> Result<SimBackend, flinch_sim::SimError> {
+    let servos = config
+        .servos
+        .iter()
+        .enumerate()
+        .map(|(i, s)| ServoSetup {
+            id: s.id,
+            model: sim_model(s.model),
+            initial_position_ticks: options
+                .initial_ticks
+                .as_ref()
+                .and_then(|t| t.get(i).copied())
+                .unwrap_or(2048),
+            firmware: options.firmware,
+            ..ServoSetup::default()
+        })
+        .collect();
+    let sim = Sim::new(SimConfig {
+        servos,
+        baud_rate: config.bus.baud_rate,
+        wire_time: options.wire_time,
+        faults: options.faults.clone(),
+        seed: options.seed,
+    })?;
+    let shared = SharedSim::new(sim);
+    let clock = SimClock::new();
+    let port = SimPort::new(shared.clone(), clock.clone());
+    let mut bus = DynamixelBus::new(Box::new(port));
+    for s in &config.servos {
+        let (low, high) = s.limit_ticks();
+        bus.set_limits(s.id, low as i32, high as i32);
+    }
+    Ok(SimBackend {
+        bus,
+        sim: shared,
+        clock,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use std::time::Duration;
+
+    use super::*;
+    use crate::servo::bus::{Bus, Reading};
+    use crate::servo::reg;
+    use crate::servo::startup::{StartupError, StartupOptions, prepare};
+
+    #[test]
+    fn startup_programs_every_servo_and_holds_it() {
+        let config = Config::default_puppet(None).unwrap();
+        let elbow = config.servos.iter().position(|s| s.id == 4).unwrap();
+        let mut initial = vec![2048; config.servos.len()];
+        initial[elbow] = 1500; // outside the elbow's 2048..=3755
+        let options = SimOptions {
+            initial_ticks: Some(initial),
+            ..SimOptions::default()
+        };
+        let mut b = sim_backend(&config, &options).unwrap();
+        let prepared = prepare(&mut b.bus, &config, StartupOptions::default()).unwrap();
+        assert!(prepared.fast_sync_read);
+        assert_eq!(prepared.outside_limits, [(4, 1500, 2048)]);
+        let sim = b.sim.lock();
+        let reg_of = |id: u8, addr: u8| sim.servo(id).unwrap().register(u16::from(addr)).unwrap();
+        for s in &config.servos {
+            let servo = sim.servo(s.id).unwrap();
+            let (low, high) = s.limit_ticks();
+            assert!(servo.torque_enabled(), "servo {}", s.id);
+            assert_eq!(reg_of(s.id, reg::MIN_POSITION_LIMIT), low, "servo {}", s.id);
+            assert_eq!(reg_of(s.id, reg::MAX_POSITION_LIMIT), high);
+            assert_eq!(reg_of(s.id, reg::RETURN_DELAY_TIME), 0);
+            assert_eq!(reg_of(s.id, reg::OPERATING_MODE), 3);
+            assert_eq!(reg_of(s.id, reg::STATUS_RETURN_LEVEL), 2);
+            // Every servo holds where it stood (the elbow: at its nearest limit).
+            assert_eq!(i64::from(servo.goal_position()), 2048, "servo {}", s.id);
+        }
+        drop(sim);
+        // The out-of-limits elbow walks slowly to its limit.
+        b.clock.advance(Duration::from_secs(3));
+        b.sim.lock().advance_to(b.clock.now());
+        let mut out = vec![Reading::default(); config.servos.len()];
+        let ids: Vec<u8> = config.servos.iter().map(|s| s.id).collect();
+        b.bus.read_positions(&ids, &mut out).unwrap();
+        assert!((out[elbow].ticks - 2048).abs() <= 2, "{}", out[elbow].ticks);
+    }
+
+    #[test]
+    fn a_wrong_model_is_named() {
+        let config = Config::default_puppet(None).unwrap();
+        let mut b = sim_backend(&config, &SimOptions::default()).unwrap();
+        // Pretend servo 4 is an XL330 by rewriting its model number in the sim.
+        b.sim
+            .lock()
+            .servo_mut(4)
+            .unwrap()
+            .poke(u16::from(reg::MODEL_NUMBER), &1200u16.to_le_bytes());
+        match prepare(&mut b.bus, &config, StartupOptions::default()) {
+            Err(
+                e @ StartupError::ModelMismatch {
+                    id: 4, found: 1200, ..
+                },
+            ) => {
+                assert!(
+                    e.to_string()
+                        .contains("servo id 4 is model number 1200 (XL330-M288)"),
+                    "{e}"
+                );
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn missing_servos_are_listed() {
+        let mut config = Config::default_puppet(None).unwrap();
+        let sim_config = config.clone();
+        let mut b = sim_backend(&sim_config, &SimOptions::default()).unwrap();
+        config.servos[0].id = 40;
+        config.servos[1].id = 41;
+        match prepare(&mut b.bus, &config, StartupOptions::default()) {
+            Err(e @ StartupError::Missing { .. }) => {
+                assert!(
+                    e.to_string().starts_with("servo id 40, 41 did not answer"),
+                    "{e}"
+                );
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn old_firmware_reads_with_sync_read() {
+        let config = Config::default_puppet(None).unwrap();
+        let options = SimOptions {
+            firmware: 44,
+            ..SimOptions::default()
+        };
+        let mut b = sim_backend(&config, &options).unwrap();
+        let prepared = prepare(&mut b.bus, &config, StartupOptions::default()).unwrap();
+        assert!(!prepared.fast_sync_read);
+        assert!(!b.bus.fast_sync_read());
+        assert_eq!(
+            b.sim
+                .lock()
+                .instruction_count(flinch_sim::Instruction::FastSyncRead),
+            0
+        );
+    }
+}
