@@ -1,3 +1,708 @@
 //! The recorder: a thread fed by a bounded channel, writing a run directory.
+//!
+//! The control loop hands each [`Record`] over with `try_send` and never waits: a full channel
+//! is a dropped sample, which the loop counts and reports in [`RunEnd`]. The recorder writes:
+//!
+//! - `trajectory.csv` ([`csv`]): one row per executed cycle;
+//! - `trajectory.mcap` ([`mcap`]): the same data as JSON messages on named channels, plus events;
+//! - `summary.json` ([`summary`]): counts, latency percentiles, events, how the run ended.
+//!
+//! The two trajectory files hold only what the samples carry (times are the cycles' scheduled
+//! times), so the same samples give the same bytes; wall-clock facts go to `summary.json` only.
+//!
+//! If writing fails, the thread logs the error and ends: the receiver goes away, the loop's
+//! `try_send` fails from then on (counted as dropped), and [`RecorderHandle::finish`] returns
+//! the error.
 
+pub mod csv;
+pub mod mcap;
 pub mod sample;
+pub mod summary;
+
+use std::fs::File;
+use std::io::{self, BufWriter};
+use std::path::{Path, PathBuf};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use crossbeam_channel::{Receiver, Sender};
+
+use self::csv::CsvWriter;
+use self::mcap::McapWriter;
+use self::sample::{MAX_SERVOS, Record, RunEnd, RunInfo, Sample};
+pub use self::summary::RunSummary;
+use self::summary::{RecorderStats, SummaryBuilder};
+
+pub const CSV_FILE: &str = "trajectory.csv";
+pub const MCAP_FILE: &str = "trajectory.mcap";
+pub const SUMMARY_FILE: &str = "summary.json";
+
+/// Output buffer per trajectory file.
+const BUFFER_BYTES: usize = 256 * 1024;
+
+/// Why recording failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    #[error("cannot create run directory {}", path.display())]
+    CreateDir {
+        path: PathBuf,
+        #[source]
+        source: io::Error,
+    },
+    #[error("cannot create {}", path.display())]
+    Create {
+        path: PathBuf,
+        #[source]
+        source: io::Error,
+    },
+    #[error("cannot write {}", path.display())]
+    Write {
+        path: PathBuf,
+        #[source]
+        source: io::Error,
+    },
+    #[error("cannot write {}", path.display())]
+    Mcap {
+        path: PathBuf,
+        #[source]
+        source: ::mcap::McapError,
+    },
+    #[error("cannot write {}", path.display())]
+    Json {
+        path: PathBuf,
+        #[source]
+        source: serde_json::Error,
+    },
+    #[error("{}: column name {name:?} would need quoting", path.display())]
+    BadColumnName { path: PathBuf, name: String },
+    #[error("{}: column {name:?} appears twice", path.display())]
+    DuplicateColumn { path: PathBuf, name: String },
+    #[error("the run has {axes} axis names for {servos} servos")]
+    AxisCount { axes: usize, servos: usize },
+    #[error("the run has {servos} servos, at most {MAX_SERVOS} can be recorded")]
+    TooManyServos { servos: usize },
+    #[error("the sample of tick {tick} has {got} servos, the run has {expected}")]
+    ServoCount {
+        tick: u64,
+        got: u16,
+        expected: usize,
+    },
+    #[error("the sample of tick {tick} arrived before the run's start record")]
+    SampleBeforeStart { tick: u64 },
+    #[error("a second start record arrived")]
+    SecondStart,
+    #[error("cannot start the recorder thread")]
+    Spawn {
+        #[source]
+        source: io::Error,
+    },
+    #[error("the recorder thread panicked")]
+    Panicked,
+}
+
+/// Writes one run directory, record by record, on the calling thread. [`spawn`] runs one on
+/// the recorder thread.
+pub struct RunWriter {
+    dir: PathBuf,
+    csv: CsvWriter<BufWriter<File>>,
+    mcap: McapWriter<BufWriter<File>>,
+    summary: SummaryBuilder,
+    /// Servos of the run, once started.
+    n_servos: Option<usize>,
+    created: Instant,
+    /// Time spent in this writer's methods.
+    busy: Duration,
+}
+
+fn create_file(path: PathBuf) -> Result<(BufWriter<File>, PathBuf), RecordError> {
+    match File::create(&path) {
+        Ok(f) => Ok((BufWriter::with_capacity(BUFFER_BYTES, f), path)),
+        Err(source) => Err(RecordError::Create { path, source }),
+    }
+}
+
+impl RunWriter {
+    /// Creates `dir` (and its parents) and the trajectory files in it.
+    pub fn create(dir: &Path) -> Result<RunWriter, RecordError> {
+        let created = Instant::now();
+        std::fs::create_dir_all(dir).map_err(|source| RecordError::CreateDir {
+            path: dir.to_path_buf(),
+            source,
+        })?;
+        let (csv_out, csv_path) = create_file(dir.join(CSV_FILE))?;
+        let (mcap_out, mcap_path) = create_file(dir.join(MCAP_FILE))?;
+        Ok(RunWriter {
+            dir: dir.to_path_buf(),
+            csv: CsvWriter::new(csv_out, csv_path),
+            mcap: McapWriter::new(mcap_out, mcap_path)?,
+            summary: SummaryBuilder::new(),
+            n_servos: None,
+            created,
+            busy: created.elapsed(),
+        })
+    }
+
+    /// The run directory.
+    #[must_use]
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Writes the headers and channels of the run.
+    pub fn start(&mut self, info: &RunInfo) -> Result<(), RecordError> {
+        let t = Instant::now();
+        if self.n_servos.is_some() {
+            return Err(RecordError::SecondStart);
+        }
+        let servos = info.servo_ids.len();
+        if servos > MAX_SERVOS {
+            return Err(RecordError::TooManyServos { servos });
+        }
+        self.csv.write_header(info)?;
+        self.mcap.start(info)?;
+        self.summary.start(info);
+        self.n_servos = Some(servos);
+        self.busy += t.elapsed();
+        Ok(())
+    }
+
+    /// Writes one cycle.
+    pub fn sample(&mut self, s: &Sample) -> Result<(), RecordError> {
+        let t = Instant::now();
+        let Some(expected) = self.n_servos else {
+            return Err(RecordError::SampleBeforeStart { tick: s.tick });
+        };
+        if usize::from(s.n_servos) != expected {
+            return Err(RecordError::ServoCount {
+                tick: s.tick,
+                got: s.n_servos,
+                expected,
+            });
+        }
+        self.csv.write_row(s)?;
+        self.mcap.sample(s)?;
+        self.summary.sample(s);
+        self.busy += t.elapsed();
+        Ok(())
+    }
+
+    /// Completes the trajectory files and writes `summary.json`; `end` is `None` when the run
+    /// stopped without a [`RunEnd`].
+    pub fn finish(self, end: Option<&RunEnd>) -> Result<RunSummary, RecordError> {
+        let t = Instant::now();
+        drop(self.csv.finish()?);
+        drop(self.mcap.finish()?);
+        let busy = self.busy + t.elapsed();
+        let summary = self.summary.finish(
+            end,
+            RecorderStats {
+                busy_s: busy.as_secs_f64(),
+                wall_s: self.created.elapsed().as_secs_f64(),
+            },
+        );
+        let path = self.dir.join(SUMMARY_FILE);
+        let mut text =
+            serde_json::to_string_pretty(&summary).map_err(|source| RecordError::Json {
+                path: path.clone(),
+                source,
+            })?;
+        text.push('\n');
+        std::fs::write(&path, text).map_err(|source| RecordError::Write { path, source })?;
+        Ok(summary)
+    }
+}
+
+/// The recorder thread, running until its run ends.
+pub struct RecorderHandle {
+    dir: PathBuf,
+    thread: JoinHandle<Result<RunSummary, RecordError>>,
+}
+
+impl RecorderHandle {
+    /// The run directory.
+    #[must_use]
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Whether the thread has ended (after `End`, after every sender was dropped, or on error).
+    #[must_use]
+    pub fn is_finished(&self) -> bool {
+        self.thread.is_finished()
+    }
+
+    /// Waits for the thread and returns the summary it wrote. Blocks until `End` was sent or
+    /// every [`Sender`] was dropped.
+    pub fn finish(self) -> Result<RunSummary, RecordError> {
+        self.thread.join().map_err(|_| RecordError::Panicked)?
+    }
+}
+
+/// Creates the run directory and its files and starts the `flinch-recorder` thread, which
+/// consumes records until `End` or until every sender is dropped. `capacity` is the channel's
+/// size in records (at least 1).
+pub fn spawn(dir: &Path, capacity: usize) -> Result<(Sender<Record>, RecorderHandle), RecordError> {
+    let writer = RunWriter::create(dir)?;
+    let (tx, rx) = crossbeam_channel::bounded(capacity.max(1));
+    let thread = std::thread::Builder::new()
+        .name("flinch-recorder".to_owned())
+        .spawn(move || {
+            let result = run(&rx, writer);
+            // Hang up before writing the summary, so the loop's sends fail fast from now on.
+            drop(rx);
+            let result = result.and_then(|(writer, end)| writer.finish(end.as_deref()));
+            if let Err(err) = &result {
+                tracing::error!("recorder stopped: {}", error_chain(err));
+            }
+            result
+        })
+        .map_err(|source| RecordError::Spawn { source })?;
+    Ok((
+        tx,
+        RecorderHandle {
+            dir: dir.to_path_buf(),
+            thread,
+        },
+    ))
+}
+
+/// Consumes records until `End` (returned) or until every sender is gone (`None`).
+fn run(
+    rx: &Receiver<Record>,
+    mut writer: RunWriter,
+) -> Result<(RunWriter, Option<Box<RunEnd>>), RecordError> {
+    while let Ok(record) = rx.recv() {
+        match record {
+            Record::Start(info) => writer.start(&info)?,
+            Record::Sample(s) => writer.sample(&s)?,
+            Record::End(end) => return Ok((writer, Some(end))),
+        }
+    }
+    Ok((writer, None))
+}
+
+fn error_chain(err: &dyn std::error::Error) -> String {
+    let mut text = err.to_string();
+    let mut source = err.source();
+    while let Some(e) = source {
+        text.push_str(": ");
+        text.push_str(&e.to_string());
+        source = e.source();
+    }
+    text
+}
+
+/// A fresh run directory under `base` named by the current UTC time, `base/20261213T221530Z`;
+/// if that exists, `…Z-2`, `…Z-3` and so on. Not created.
+#[must_use]
+pub fn default_run_dir(base: &Path) -> PathBuf {
+    let secs = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    unused_dir(base, &utc_stamp(secs))
+}
+
+fn unused_dir(base: &Path, stamp: &str) -> PathBuf {
+    let mut dir = base.join(stamp);
+    let mut n = 2;
+    while dir.exists() {
+        dir = base.join(format!("{stamp}-{n}"));
+        n += 1;
+    }
+    dir
+}
+
+/// `YYYYMMDDTHHMMSSZ` of a Unix time.
+fn utc_stamp(unix_s: u64) -> String {
+    let (days, secs) = (unix_s / 86_400, unix_s % 86_400);
+    let (y, m, d) = civil_from_days(days as i64);
+    format!(
+        "{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z",
+        secs / 3600,
+        secs / 60 % 60,
+        secs % 60
+    )
+}
+
+/// The proleptic Gregorian date of a day count since 1970-01-01 (H. Hinnant, "chrono-Compatible
+/// Low-Level Date Algorithms", `civil_from_days`): shift to eras of 400 years starting on
+/// 0000-03-01, so the leap day ends each year.
+fn civil_from_days(days: i64) -> (i64, u32, u32) {
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097); // day of era, [0, 146096]
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365; // [0, 399]
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100); // day of year from March 1, [0, 365]
+    let mp = (5 * doy + 2) / 153; // month from March, [0, 11]
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    (y, m as u32, d as u32)
+}
+
+/// A synthetic run for the recorder's tests.
+#[cfg(test)]
+pub(crate) mod synthetic {
+    use super::sample::{Behaviors, Event, FaultKind, RunEnd, RunInfo, Sample, ShutdownReason};
+
+    /// A run of `n` servos at 500 Hz; the first six are named like a puppet's arms.
+    pub fn info(n: usize) -> RunInfo {
+        const ARMS: [(&str, &str, u8); 6] = [
+            ("l_shoulder_0", "l_shoulder", 11),
+            ("l_shoulder_1", "l_shoulder", 12),
+            ("l_elbow_0", "l_elbow", 13),
+            ("r_shoulder_0", "r_shoulder", 21),
+            ("r_shoulder_1", "r_shoulder", 22),
+            ("r_elbow_0", "r_elbow", 23),
+        ];
+        let (mut axis_names, mut joints, mut servo_ids) = (Vec::new(), Vec::new(), Vec::new());
+        for k in 0..n {
+            match ARMS.get(k) {
+                Some(&(axis, joint, id)) => {
+                    axis_names.push(axis.to_owned());
+                    joints.push(joint.to_owned());
+                    servo_ids.push(id);
+                }
+                None => {
+                    axis_names.push(format!("joint{k}_0"));
+                    joints.push(format!("joint{k}"));
+                    servo_ids.push(100 + k as u8);
+                }
+            }
+        }
+        RunInfo {
+            puppet: "test-puppet".into(),
+            scenario: "synthetic".into(),
+            rate_hz: 500.0,
+            seed: 42,
+            backend: "sim".into(),
+            simulated_clock: true,
+            servo_ids,
+            axis_names,
+            joints,
+        }
+    }
+
+    /// `ticks` samples: an overrun skipping 2 cycles every 250, a read timeout at 700, an
+    /// e-stop (no goals) over 1000..1100, a reflex over 1500..1600, no hazards before 500, a
+    /// cycle with one event too many at 1800, and a 200-cycle shutdown ending in torque off.
+    pub fn samples(info: &RunInfo, ticks: u64) -> Vec<Sample> {
+        let n = info.servo_ids.len();
+        let period = 1.0 / info.rate_hz;
+        let mut slot = 0u64;
+        let shutdown_from = ticks.saturating_sub(200);
+        (0..ticks)
+            .map(|tick| {
+                let mut s = Sample {
+                    tick,
+                    n_servos: n as u16,
+                    read_ok: true,
+                    ..Sample::default()
+                };
+                if tick % 250 == 249 {
+                    slot += 2;
+                    s.push_event(Event::Overrun {
+                        skipped: 2,
+                        late_us: 2.0 * period * 1e6 + 17.5,
+                    });
+                }
+                s.t_s = slot as f64 * period;
+                slot += 1;
+                s.lateness_us = 3.0 + (tick % 17) as f64 * 1.37;
+                s.phase_us = [120.0 + (tick % 5) as f64, 40.5, 80.0 + (tick % 3) as f64];
+                let estop = (1000..1100).contains(&tick);
+                let shutdown = tick >= shutdown_from;
+                for k in 0..n {
+                    let rad = (s.t_s * (k + 1) as f64).sin() * 0.5;
+                    s.commanded_rad[k] = rad;
+                    let goal = 2048 + (rad * 651.898_646_904_403_8).round() as i32;
+                    s.goal[k] = (!estop && !(shutdown && tick + 1 == ticks)).then_some(goal);
+                    s.present[k] = goal - 3 + (tick % 7) as i32;
+                }
+                s.min_hazard_distance_m = if tick < 500 {
+                    f64::INFINITY
+                } else {
+                    0.3 - 0.0001 * (tick % 1000) as f64
+                };
+                s.behaviors = Behaviors::WALK;
+                if estop {
+                    s.behaviors = Behaviors::ESTOP;
+                }
+                if (1500..1600).contains(&tick) {
+                    s.behaviors.insert(Behaviors::REFLEX);
+                }
+                if shutdown {
+                    s.behaviors = Behaviors::SHUTDOWN;
+                }
+                match tick {
+                    700 => {
+                        s.read_ok = false;
+                        s.push_event(Event::Fault {
+                            kind: FaultKind::Timeout,
+                            id: Some(12),
+                            code: 0,
+                        });
+                    }
+                    1000 => s.push_event(Event::EStop { torque_off: false }),
+                    1100 => s.push_event(Event::Reset),
+                    1500 => s.push_event(Event::BehaviorStart(Behaviors::REFLEX)),
+                    1600 => s.push_event(Event::BehaviorStop(Behaviors::REFLEX)),
+                    1800 => {
+                        for hazard in 0..9 {
+                            s.push_event(Event::Reflex { limb: 1, hazard });
+                        }
+                    }
+                    _ => {}
+                }
+                if tick == shutdown_from {
+                    s.push_event(Event::ShutdownStart {
+                        reason: ShutdownReason::Signal,
+                    });
+                }
+                if tick + 1 == ticks {
+                    s.push_event(Event::TorqueOff);
+                }
+                s
+            })
+            .collect()
+    }
+
+    pub fn end() -> RunEnd {
+        let mut extra = serde_json::Map::new();
+        extra.insert(
+            "reflexes".into(),
+            serde_json::json!([{"tick": 1500, "limb": "r_arm"}]),
+        );
+        RunEnd {
+            reason: ShutdownReason::Signal,
+            torque_off: true,
+            dropped_samples: 0,
+            overruns: 24,
+            extra,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::sample::MAX_SERVOS;
+    use super::*;
+
+    fn temp_dir(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("flinch-record-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        dir
+    }
+
+    fn record_run(dir: &Path, n: usize, ticks: u64) -> RunSummary {
+        let info = synthetic::info(n);
+        let (tx, handle) = spawn(dir, 64).unwrap();
+        tx.send(Record::Start(Box::new(info.clone()))).unwrap();
+        for s in synthetic::samples(&info, ticks) {
+            tx.send(Record::Sample(s)).unwrap();
+        }
+        tx.send(Record::End(Box::new(synthetic::end()))).unwrap();
+        handle.finish().unwrap()
+    }
+
+    #[test]
+    fn a_run_writes_three_files() {
+        let base = temp_dir("three");
+        let dir = base.join("nested/run");
+        let summary = record_run(&dir, 6, 3000);
+        assert_eq!(summary.ticks, 3000);
+        assert_eq!(summary.overruns, 24);
+        assert_eq!(summary.overrun_events.count, 12);
+        assert_eq!(summary.faults["timeout"], 1);
+        assert_eq!(summary.failed_reads, 1);
+        assert_eq!(summary.estop_events.count, 2);
+        assert_eq!(summary.behavior_event_count, 2);
+        assert_eq!(summary.events_lost, 1);
+        let shutdown = summary.shutdown.as_ref().unwrap();
+        assert_eq!(
+            (shutdown.reason.as_str(), shutdown.torque_off),
+            ("signal", true)
+        );
+        assert_eq!(shutdown.start_tick, Some(2800));
+        assert_eq!(shutdown.torque_off_tick, Some(2999));
+        assert_eq!(summary.extra["reflexes"][0]["limb"], "r_arm");
+
+        let text = std::fs::read_to_string(dir.join(SUMMARY_FILE)).unwrap();
+        assert_eq!(
+            text,
+            serde_json::to_string_pretty(&summary).unwrap() + "\n",
+            "summary.json is the returned summary"
+        );
+        let on_disk: serde_json::Value = serde_json::from_str(&text).unwrap();
+        for key in [
+            "ticks",
+            "rate_hz",
+            "dropped_samples",
+            "overruns",
+            "lateness_us",
+            "phase_us",
+            "faults",
+            "behavior_events",
+            "shutdown",
+            "reflexes",
+        ] {
+            assert!(on_disk.get(key).is_some(), "summary.json lacks {key}");
+        }
+        assert_eq!(summary.lateness_us.max, 3.0 + 16.0 * 1.37);
+        assert_eq!(summary.phase_us.compute.p50, 40.5);
+        let back: RunSummary = serde_json::from_str(&text).unwrap();
+        assert_eq!(back.extra.len(), 1);
+
+        let csv = std::fs::read_to_string(dir.join(CSV_FILE)).unwrap();
+        assert_eq!(csv.lines().count(), 3001);
+        let mcap = std::fs::read(dir.join(MCAP_FILE)).unwrap();
+        let stats = ::mcap::Summary::read(&mcap)
+            .unwrap()
+            .unwrap()
+            .stats
+            .unwrap();
+        assert_eq!(stats.channel_count, 7);
+        std::fs::remove_dir_all(base).unwrap();
+    }
+
+    #[test]
+    fn the_same_run_twice_gives_identical_trajectories() {
+        let (a, b) = (temp_dir("det-a"), temp_dir("det-b"));
+        record_run(&a, MAX_SERVOS, 2500);
+        record_run(&b, MAX_SERVOS, 2500);
+        for file in [CSV_FILE, MCAP_FILE] {
+            let (x, y) = (
+                std::fs::read(a.join(file)).unwrap(),
+                std::fs::read(b.join(file)).unwrap(),
+            );
+            assert!(x == y, "{file} differs between identical runs");
+        }
+        std::fs::remove_dir_all(a).unwrap();
+        std::fs::remove_dir_all(b).unwrap();
+    }
+
+    #[test]
+    fn dropping_every_sender_ends_the_run_without_shutdown() {
+        let dir = temp_dir("dropped");
+        let info = synthetic::info(3);
+        let (tx, handle) = spawn(&dir, 16).unwrap();
+        tx.send(Record::Start(Box::new(info.clone()))).unwrap();
+        for s in synthetic::samples(&info, 300) {
+            tx.send(Record::Sample(s)).unwrap();
+        }
+        drop(tx);
+        let summary = handle.finish().unwrap();
+        assert_eq!(summary.ticks, 300);
+        assert!(summary.shutdown.is_none());
+        assert_eq!(summary.overruns, 2, "from the overrun event");
+        assert!(dir.join(SUMMARY_FILE).exists());
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    #[test]
+    fn a_recorder_error_ends_the_thread_and_disconnects_the_channel() {
+        let dir = temp_dir("error");
+        let info = synthetic::info(3);
+        let (tx, handle) = spawn(&dir, 16).unwrap();
+        tx.send(Record::Start(Box::new(info.clone()))).unwrap();
+        let mut bad = synthetic::samples(&info, 1)[0];
+        bad.n_servos = 4;
+        tx.send(Record::Sample(bad)).unwrap();
+        // The loop's view: once the thread is gone, try_send reports a disconnection.
+        while !handle.is_finished() {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        assert!(matches!(
+            tx.try_send(Record::Sample(bad)),
+            Err(crossbeam_channel::TrySendError::Disconnected(_))
+        ));
+        let err = handle.finish().unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "the sample of tick 0 has 4 servos, the run has 3"
+        );
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    #[test]
+    fn samples_before_start_and_a_second_start_are_errors() {
+        let dir = temp_dir("order");
+        let mut w = RunWriter::create(&dir).unwrap();
+        assert!(matches!(
+            w.sample(&Sample::default()),
+            Err(RecordError::SampleBeforeStart { tick: 0 })
+        ));
+        let info = synthetic::info(2);
+        w.start(&info).unwrap();
+        assert!(matches!(w.start(&info), Err(RecordError::SecondStart)));
+        let mut info = synthetic::info(2);
+        info.servo_ids = vec![1; MAX_SERVOS + 1];
+        let mut w = RunWriter::create(&dir).unwrap();
+        assert_eq!(
+            w.start(&info).unwrap_err().to_string(),
+            "the run has 65 servos, at most 64 can be recorded"
+        );
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    #[test]
+    fn an_uncreatable_directory_names_the_path() {
+        let dir = temp_dir("blocked");
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("file");
+        std::fs::write(&file, "").unwrap();
+        let Err(err) = spawn(&file.join("run"), 4) else {
+            panic!("a directory under a file was created");
+        };
+        assert_eq!(
+            err.to_string(),
+            format!("cannot create run directory {}", file.join("run").display())
+        );
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    #[test]
+    fn a_run_without_start_writes_an_empty_run() {
+        let dir = temp_dir("empty");
+        let (tx, handle) = spawn(&dir, 4).unwrap();
+        drop(tx);
+        let summary = handle.finish().unwrap();
+        assert_eq!(summary.ticks, 0);
+        assert!(summary.run.is_none());
+        assert_eq!(std::fs::read(dir.join(CSV_FILE)).unwrap(), b"");
+        let mcap = std::fs::read(dir.join(MCAP_FILE)).unwrap();
+        assert_eq!(::mcap::MessageStream::new(&mcap).unwrap().count(), 0);
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    #[test]
+    fn utc_stamps() {
+        // Cross-checked with Python's datetime.utcfromtimestamp.
+        for (secs, stamp) in [
+            (0, "19700101T000000Z"),
+            (951_782_400, "20000229T000000Z"),
+            (951_955_199, "20000301T235959Z"),
+            (1_709_251_199, "20240229T235959Z"),
+            (1_797_200_130, "20261213T221530Z"),
+            (4_102_444_799, "20991231T235959Z"),
+            (4_107_456_000, "21000228T000000Z"),
+            (4_107_542_400, "21000301T000000Z"),
+        ] {
+            assert_eq!(utc_stamp(secs), stamp, "{secs}");
+        }
+    }
+
+    #[test]
+    fn run_dirs_get_a_suffix_when_taken() {
+        let base = temp_dir("dirs");
+        assert_eq!(unused_dir(&base, "X"), base.join("X"));
+        std::fs::create_dir_all(base.join("X")).unwrap();
+        std::fs::create_dir_all(base.join("X-2")).unwrap();
+        assert_eq!(unused_dir(&base, "X"), base.join("X-3"));
+        let dir = default_run_dir(&base);
+        let name = dir.file_name().unwrap().to_str().unwrap();
+        assert_eq!(name.len(), 16, "{name}");
+        assert!(name.starts_with("20") && name.ends_with('Z'), "{name}");
+        std::fs::remove_dir_all(base).unwrap();
+    }
+}

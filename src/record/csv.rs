@@ -1,0 +1,339 @@
+//! `trajectory.csv`: one row per executed cycle.
+//!
+//! Columns, in order: `tick`, `t_s`, `lateness_us`, `<axis>_rad` per servo axis (commanded
+//! angle), `goal_<id>` per servo, `present_<id>` per servo (ticks), `behaviors` (active layers
+//! joined with `+`), `min_hazard_distance_m`. Servos are in config order.
+//!
+//! Numbers are written with Rust's `Display`: integers plainly, floats as the shortest decimal
+//! that parses back to the same `f64`, never in exponent form (`0.0005`, `-0`, `NaN`), so equal
+//! samples give equal bytes on every platform. A cell is empty for a servo without a goal and for
+//! a non-finite hazard distance (no hazards). No field is quoted: the header refuses names with
+//! commas, quotes or line breaks, and nothing else written contains them.
+
+use std::fmt::Write as _;
+use std::io::Write;
+use std::path::PathBuf;
+
+use super::RecordError;
+use super::sample::{RunInfo, Sample};
+
+/// The column names of a run, in order.
+#[must_use]
+pub fn columns(info: &RunInfo) -> Vec<String> {
+    let mut cols = vec![
+        "tick".to_owned(),
+        "t_s".to_owned(),
+        "lateness_us".to_owned(),
+    ];
+    cols.extend(info.axis_names.iter().map(|a| format!("{a}_rad")));
+    cols.extend(info.servo_ids.iter().map(|id| format!("goal_{id}")));
+    cols.extend(info.servo_ids.iter().map(|id| format!("present_{id}")));
+    cols.push("behaviors".to_owned());
+    cols.push("min_hazard_distance_m".to_owned());
+    cols
+}
+
+/// Writes `trajectory.csv` to `out`. Call [`CsvWriter::write_header`] once, then
+/// [`CsvWriter::write_row`] per sample; [`CsvWriter::finish`] flushes.
+pub struct CsvWriter<W: Write> {
+    out: W,
+    /// The file, for error messages.
+    path: PathBuf,
+    /// The row being formatted, reused so a row allocates nothing once it has grown.
+    line: String,
+    /// Servos per row, once the header is written.
+    n_servos: Option<usize>,
+}
+
+impl<W: Write> CsvWriter<W> {
+    pub fn new(out: W, path: impl Into<PathBuf>) -> CsvWriter<W> {
+        CsvWriter {
+            out,
+            path: path.into(),
+            line: String::with_capacity(4096),
+            n_servos: None,
+        }
+    }
+
+    /// Writes the header. Fails on a column name that would need quoting, on a duplicate
+    /// column, or on as many axis names as servos.
+    pub fn write_header(&mut self, info: &RunInfo) -> Result<(), RecordError> {
+        if info.axis_names.len() != info.servo_ids.len() {
+            return Err(RecordError::AxisCount {
+                axes: info.axis_names.len(),
+                servos: info.servo_ids.len(),
+            });
+        }
+        let cols = columns(info);
+        if let Some(bad) = cols
+            .iter()
+            .find(|c| c.is_empty() || c.contains([',', '"', '\n', '\r']))
+        {
+            return Err(RecordError::BadColumnName {
+                path: self.path.clone(),
+                name: bad.clone(),
+            });
+        }
+        let mut sorted: Vec<&String> = cols.iter().collect();
+        sorted.sort();
+        if let Some(w) = sorted.windows(2).find(|w| w[0] == w[1]) {
+            return Err(RecordError::DuplicateColumn {
+                path: self.path.clone(),
+                name: w[0].clone(),
+            });
+        }
+        self.line.clear();
+        self.line.push_str(&cols.join(","));
+        self.line.push('\n');
+        self.flush_line()?;
+        self.n_servos = Some(info.servo_ids.len());
+        Ok(())
+    }
+
+    /// Writes one row.
+    pub fn write_row(&mut self, s: &Sample) -> Result<(), RecordError> {
+        let Some(n) = self.n_servos else {
+            return Err(RecordError::SampleBeforeStart { tick: s.tick });
+        };
+        if usize::from(s.n_servos) != n {
+            return Err(RecordError::ServoCount {
+                tick: s.tick,
+                got: s.n_servos,
+                expected: n,
+            });
+        }
+        let line = &mut self.line;
+        line.clear();
+        // Writing to a String cannot fail.
+        let _ = write!(line, "{},{},{}", s.tick, s.t_s, s.lateness_us);
+        for rad in &s.commanded_rad[..n] {
+            let _ = write!(line, ",{rad}");
+        }
+        for goal in &s.goal[..n] {
+            line.push(',');
+            if let Some(goal) = goal {
+                let _ = write!(line, "{goal}");
+            }
+        }
+        for present in &s.present[..n] {
+            let _ = write!(line, ",{present}");
+        }
+        let _ = write!(line, ",{},", s.behaviors);
+        if s.min_hazard_distance_m.is_finite() {
+            let _ = write!(line, "{}", s.min_hazard_distance_m);
+        }
+        line.push('\n');
+        self.flush_line()
+    }
+
+    fn flush_line(&mut self) -> Result<(), RecordError> {
+        self.out
+            .write_all(self.line.as_bytes())
+            .map_err(|source| RecordError::Write {
+                path: self.path.clone(),
+                source,
+            })
+    }
+
+    /// Flushes and hands back the output.
+    pub fn finish(mut self) -> Result<W, RecordError> {
+        self.out.flush().map_err(|source| RecordError::Write {
+            path: self.path.clone(),
+            source,
+        })?;
+        Ok(self.out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::record::sample::{Behaviors, MAX_SERVOS};
+    use crate::record::synthetic;
+
+    fn write(info: &RunInfo, samples: &[Sample]) -> Vec<u8> {
+        let mut w = CsvWriter::new(Vec::new(), "trajectory.csv");
+        w.write_header(info).unwrap();
+        for s in samples {
+            w.write_row(s).unwrap();
+        }
+        w.finish().unwrap()
+    }
+
+    /// Parses a cell the way a reader would: empty is `None`.
+    fn cell(row: &[&str], col: usize) -> Option<f64> {
+        let c = row[col];
+        (!c.is_empty()).then(|| c.parse().unwrap())
+    }
+
+    #[test]
+    fn header_and_values_read_back() {
+        let info = synthetic::info(6);
+        let samples = synthetic::samples(&info, 3000);
+        let text = String::from_utf8(write(&info, &samples)).unwrap();
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        assert_eq!(
+            header,
+            [
+                "tick",
+                "t_s",
+                "lateness_us",
+                "l_shoulder_0_rad",
+                "l_shoulder_1_rad",
+                "l_elbow_0_rad",
+                "r_shoulder_0_rad",
+                "r_shoulder_1_rad",
+                "r_elbow_0_rad",
+                "goal_11",
+                "goal_12",
+                "goal_13",
+                "goal_21",
+                "goal_22",
+                "goal_23",
+                "present_11",
+                "present_12",
+                "present_13",
+                "present_21",
+                "present_22",
+                "present_23",
+                "behaviors",
+                "min_hazard_distance_m",
+            ]
+        );
+        let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+        assert_eq!(rows.len(), samples.len());
+        let (mut gaps, mut empty_goals, mut empty_distances) = (0, 0, 0);
+        let period = 1.0 / info.rate_hz;
+        for (i, (row, s)) in rows.iter().zip(&samples).enumerate() {
+            assert_eq!(row.len(), header.len(), "row {i}");
+            assert_eq!(row[0], i.to_string(), "tick never skips");
+            assert_eq!(cell(row, 1), Some(s.t_s), "t_s round-trips exactly");
+            assert_eq!(cell(row, 2), Some(s.lateness_us));
+            for k in 0..6 {
+                assert_eq!(cell(row, 3 + k), Some(s.commanded_rad[k]));
+                assert_eq!(cell(row, 9 + k), s.goal[k].map(f64::from));
+                assert_eq!(cell(row, 15 + k), Some(f64::from(s.present[k])));
+            }
+            assert_eq!(row[21], s.behaviors.to_string());
+            let d = cell(row, 22);
+            if s.min_hazard_distance_m.is_finite() {
+                assert_eq!(d, Some(s.min_hazard_distance_m));
+            } else {
+                assert_eq!(d, None);
+                empty_distances += 1;
+            }
+            empty_goals += row[9..15].iter().filter(|c| c.is_empty()).count();
+            if i > 0 && cell(row, 1).unwrap() - cell(&rows[i - 1], 1).unwrap() > 1.5 * period {
+                gaps += 1;
+            }
+        }
+        assert!(gaps > 5, "overruns show as gaps in t_s: {gaps}");
+        assert!(empty_goals > 100, "{empty_goals} empty goal cells");
+        assert!(empty_distances > 100, "{empty_distances} empty distances");
+        let last = rows.last().unwrap();
+        assert_eq!(last[21], "shutdown");
+        assert!(last[9..15].iter().all(|c| c.is_empty()), "torque off");
+    }
+
+    #[test]
+    fn rows_are_formatted_exactly() {
+        let info = synthetic::info(2);
+        let mut s = Sample {
+            tick: 7,
+            t_s: 0.0035,
+            lateness_us: 12.25,
+            n_servos: 2,
+            read_ok: true,
+            behaviors: Behaviors(Behaviors::WALK.0 | Behaviors::REFLEX.0),
+            min_hazard_distance_m: -0.015,
+            ..Sample::default()
+        };
+        s.commanded_rad[0] = -0.0;
+        s.commanded_rad[1] = 1e-7;
+        s.goal[0] = Some(-12);
+        s.present[0] = 2048;
+        s.present[1] = 4095;
+        let text = String::from_utf8(write(&info, &[s])).unwrap();
+        assert_eq!(
+            text.lines().nth(1).unwrap(),
+            "7,0.0035,12.25,-0,0.0000001,-12,,2048,4095,walk+reflex,-0.015"
+        );
+        s.behaviors = Behaviors::default();
+        s.min_hazard_distance_m = f64::INFINITY;
+        let text = String::from_utf8(write(&info, &[s])).unwrap();
+        assert!(text.ends_with(",2048,4095,,\n"), "{text}");
+    }
+
+    #[test]
+    fn same_stream_gives_same_bytes() {
+        let info = synthetic::info(MAX_SERVOS);
+        let samples = synthetic::samples(&info, 2000);
+        assert_eq!(write(&info, &samples), write(&info, &samples));
+    }
+
+    #[test]
+    fn refuses_names_that_need_quoting() {
+        let mut info = synthetic::info(2);
+        info.axis_names[1] = "l_shoulder,1".into();
+        let err = CsvWriter::new(Vec::new(), "runs/x/trajectory.csv")
+            .write_header(&info)
+            .unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "runs/x/trajectory.csv: column name \"l_shoulder,1_rad\" would need quoting"
+        );
+    }
+
+    #[test]
+    fn refuses_duplicate_columns_and_wrong_counts() {
+        let mut info = synthetic::info(2);
+        info.servo_ids[1] = info.servo_ids[0];
+        let err = CsvWriter::new(Vec::new(), "t.csv")
+            .write_header(&info)
+            .unwrap_err();
+        assert_eq!(err.to_string(), "t.csv: column \"goal_11\" appears twice");
+
+        let mut info = synthetic::info(2);
+        info.axis_names.pop();
+        let err = CsvWriter::new(Vec::new(), "t.csv")
+            .write_header(&info)
+            .unwrap_err();
+        assert_eq!(err.to_string(), "the run has 1 axis names for 2 servos");
+
+        let info = synthetic::info(2);
+        let mut w = CsvWriter::new(Vec::new(), "t.csv");
+        let s = Sample {
+            tick: 3,
+            n_servos: 3,
+            ..Sample::default()
+        };
+        assert!(matches!(
+            w.write_row(&s),
+            Err(RecordError::SampleBeforeStart { tick: 3 })
+        ));
+        w.write_header(&info).unwrap();
+        let err = w.write_row(&s).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "the sample of tick 3 has 3 servos, the run has 2"
+        );
+    }
+
+    /// How long formatting takes for 64 servos (run with `--nocapture` to see it).
+    #[test]
+    fn throughput_64_servos() {
+        let info = synthetic::info(MAX_SERVOS);
+        let samples = synthetic::samples(&info, 4000);
+        let t = std::time::Instant::now();
+        let bytes = write(&info, &samples);
+        let dt = t.elapsed().as_secs_f64();
+        println!(
+            "csv: {} rows of 64 servos in {:.1} ms ({:.0} rows/s, {} bytes)",
+            samples.len(),
+            dt * 1e3,
+            samples.len() as f64 / dt,
+            bytes.len()
+        );
+    }
+}

@@ -1,0 +1,614 @@
+//! `trajectory.mcap`: the trajectory as JSON messages (schemas in JSON Schema), zstd-compressed
+//! chunks, readable by the Foxglove tools and the Python `mcap` reader.
+//!
+//! Channels, one message per sample unless noted (`timestamp` is `{sec, nsec}` of `t_s`):
+//!
+//! | topic | schema | members |
+//! |---|---|---|
+//! | `/joint_states` | `flinch.JointStates` | `timestamp`, `tick`, `name[]` (axis names), `position[]` (commanded rad) |
+//! | `/servo/goal` | `flinch.ServoGoals` | `timestamp`, `tick`, `id[]`, `goal[]` (ticks, `null` without a goal) |
+//! | `/servo/present` | `flinch.ServoPresent` | `timestamp`, `tick`, `id[]`, `present[]` (ticks), `read_ok` |
+//! | `/behaviors` | `flinch.Behaviors` | `timestamp`, `tick`, `behaviors` (`walk+reflex`), `active[]` |
+//! | `/hazard_distance` | `flinch.HazardDistance` | `timestamp`, `tick`, `min_distance_m` (`null` without hazards) |
+//! | `/timing` | `flinch.Timing` | `timestamp`, `tick`, `t_s`, `lateness_us` |
+//! | `/events` | `flinch.Event` | one per event: `timestamp`, `tick`, `t_s`, `type`, the event's fields |
+//!
+//! A metadata record `run` holds the [`RunInfo`] (lists as JSON text). Log and publish times are
+//! `t_s` in ns, and nothing else time-dependent is written, so the same samples give the same
+//! bytes. Phase times are left out: they are the only per-sample values not fixed by the
+//! scenario and seed.
+
+use std::collections::BTreeMap;
+use std::io::{Seek, Write};
+use std::path::PathBuf;
+
+use ::mcap::records::{MessageHeader, Metadata};
+use ::mcap::{McapError, WriteOptions, Writer};
+use serde::Serialize;
+use serde::ser::{SerializeSeq, Serializer};
+
+use super::RecordError;
+use super::sample::{Behaviors, RunInfo, Sample};
+use super::summary::EventData;
+
+/// The topics, in the order their channels are created.
+pub const TOPICS: [&str; 7] = [
+    "/joint_states",
+    "/servo/goal",
+    "/servo/present",
+    "/behaviors",
+    "/hazard_distance",
+    "/timing",
+    "/events",
+];
+
+const TIME: &str = r#"{"type":"object","title":"time","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}}}"#;
+
+/// Schema name and the members besides `timestamp` and `tick`, as JSON Schema properties.
+const SCHEMAS: [(&str, &str); 7] = [
+    (
+        "flinch.JointStates",
+        r#""name":{"type":"array","items":{"type":"string"},"description":"axis names"},"position":{"type":"array","items":{"type":["number","null"]},"description":"commanded angles, rad"}"#,
+    ),
+    (
+        "flinch.ServoGoals",
+        r#""id":{"type":"array","items":{"type":"integer"}},"goal":{"type":"array","items":{"type":["integer","null"]},"description":"Goal Position written, ticks; null without a goal"}"#,
+    ),
+    (
+        "flinch.ServoPresent",
+        r#""id":{"type":"array","items":{"type":"integer"}},"present":{"type":"array","items":{"type":"integer"},"description":"last good Present Position, ticks"},"read_ok":{"type":"boolean"}"#,
+    ),
+    (
+        "flinch.Behaviors",
+        r#""behaviors":{"type":"string","description":"active layers joined with +"},"active":{"type":"array","items":{"type":"string"}}"#,
+    ),
+    (
+        "flinch.HazardDistance",
+        r#""min_distance_m":{"type":["number","null"],"description":"smallest signed body-hazard distance, m; null without hazards"}"#,
+    ),
+    (
+        "flinch.Timing",
+        r#""t_s":{"type":"number","description":"scheduled time, s"},"lateness_us":{"type":["number","null"]}"#,
+    ),
+    (
+        "flinch.Event",
+        r#""t_s":{"type":"number"},"type":{"type":"string","enum":["behavior_start","behavior_stop","fault","hardware_error","overrun","estop","reset","shutdown_start","torque_off","reflex","events_lost"]}"#,
+    ),
+];
+
+/// JSON text of a list, for metadata values.
+fn json<T: Serialize>(list: &[T]) -> String {
+    serde_json::to_string(list).expect("a list serializes to JSON")
+}
+
+fn schema_json(name: &str, members: &str) -> String {
+    format!(
+        r#"{{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"{name}","type":"object","properties":{{"timestamp":{TIME},"tick":{{"type":"integer","minimum":0}},{members}}}}}"#
+    )
+}
+
+#[derive(Serialize, Clone, Copy)]
+struct Time {
+    sec: u32,
+    nsec: u32,
+}
+
+/// `t_s` in ns, rounded; negative times clamp to 0.
+fn time_ns(t_s: f64) -> u64 {
+    // `as` saturates (and maps NaN to 0).
+    (t_s * 1e9).round() as u64
+}
+
+fn time(ns: u64) -> Time {
+    Time {
+        sec: u32::try_from(ns / 1_000_000_000).unwrap_or(u32::MAX),
+        nsec: (ns % 1_000_000_000) as u32,
+    }
+}
+
+#[derive(Serialize)]
+struct JointStatesMsg<'a> {
+    timestamp: Time,
+    tick: u64,
+    name: &'a [String],
+    position: &'a [f64],
+}
+
+#[derive(Serialize)]
+struct GoalsMsg<'a> {
+    timestamp: Time,
+    tick: u64,
+    id: &'a [u8],
+    goal: &'a [Option<i32>],
+}
+
+#[derive(Serialize)]
+struct PresentMsg<'a> {
+    timestamp: Time,
+    tick: u64,
+    id: &'a [u8],
+    present: &'a [i32],
+    read_ok: bool,
+}
+
+/// Serializes the flags as their names, without allocating.
+struct Active(Behaviors);
+
+impl Serialize for Active {
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        let mut seq = serializer.serialize_seq(None)?;
+        for b in self.0.iter() {
+            seq.serialize_element(b.name())?;
+        }
+        seq.end()
+    }
+}
+
+/// Serializes through `Display`, without allocating.
+struct Joined(Behaviors);
+
+impl Serialize for Joined {
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.collect_str(&self.0)
+    }
+}
+
+#[derive(Serialize)]
+struct BehaviorsMsg {
+    timestamp: Time,
+    tick: u64,
+    behaviors: Joined,
+    active: Active,
+}
+
+#[derive(Serialize)]
+struct HazardMsg {
+    timestamp: Time,
+    tick: u64,
+    /// serde_json writes a non-finite value as `null`.
+    min_distance_m: f64,
+}
+
+#[derive(Serialize)]
+struct TimingMsg {
+    timestamp: Time,
+    tick: u64,
+    t_s: f64,
+    lateness_us: f64,
+}
+
+#[derive(Serialize)]
+struct EventMsg<'a> {
+    timestamp: Time,
+    tick: u64,
+    t_s: f64,
+    #[serde(flatten)]
+    data: &'a EventData,
+}
+
+/// The MCAP writer and what encoding a message needs.
+struct Out<W: Write + Seek> {
+    writer: Writer<W>,
+    /// The file, for error messages.
+    path: PathBuf,
+    /// Channel IDs, in [`TOPICS`] order.
+    channels: [u16; 7],
+    /// Next sequence number per channel.
+    sequence: [u32; 7],
+    /// The message being encoded, reused.
+    buf: Vec<u8>,
+}
+
+impl<W: Write + Seek> Out<W> {
+    fn err(&self) -> impl Fn(McapError) -> RecordError + '_ {
+        |source| RecordError::Mcap {
+            path: self.path.clone(),
+            source,
+        }
+    }
+
+    fn put<T: Serialize>(&mut self, channel: usize, ns: u64, msg: &T) -> Result<(), RecordError> {
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, msg).expect("messages serialize to JSON");
+        let header = MessageHeader {
+            channel_id: self.channels[channel],
+            sequence: self.sequence[channel],
+            log_time: ns,
+            publish_time: ns,
+        };
+        self.sequence[channel] = self.sequence[channel].wrapping_add(1);
+        self.writer
+            .write_to_known_channel(&header, &self.buf)
+            .map_err(|source| RecordError::Mcap {
+                path: self.path.clone(),
+                source,
+            })
+    }
+}
+
+/// Writes `trajectory.mcap` to `out`: [`McapWriter::start`] once, [`McapWriter::sample`] per
+/// sample, then [`McapWriter::finish`].
+pub struct McapWriter<W: Write + Seek> {
+    out: Out<W>,
+    /// Whether the channels exist.
+    started: bool,
+    names: Vec<String>,
+    ids: Vec<u8>,
+}
+
+impl<W: Write + Seek> McapWriter<W> {
+    /// Writes the MCAP header to `out`.
+    pub fn new(out: W, path: impl Into<PathBuf>) -> Result<McapWriter<W>, RecordError> {
+        let path = path.into();
+        let writer = WriteOptions::new()
+            .compression(Some(::mcap::Compression::Zstd))
+            // Single-threaded: no worker threads beside the control loop, and the output does
+            // not depend on the machine's core count.
+            .compression_threads(0)
+            .profile("")
+            .create(out)
+            .map_err(|source| RecordError::Mcap {
+                path: path.clone(),
+                source,
+            })?;
+        Ok(McapWriter {
+            out: Out {
+                writer,
+                path,
+                channels: [0; 7],
+                sequence: [0; 7],
+                buf: Vec::with_capacity(8192),
+            },
+            started: false,
+            names: Vec::new(),
+            ids: Vec::new(),
+        })
+    }
+
+    /// Creates the schemas and channels and writes the `run` metadata.
+    pub fn start(&mut self, info: &RunInfo) -> Result<(), RecordError> {
+        let out = &mut self.out;
+        for (i, (topic, (name, members))) in TOPICS.iter().zip(SCHEMAS).enumerate() {
+            let schema = schema_json(name, members);
+            let schema_id = out
+                .writer
+                .add_schema(name, "jsonschema", schema.as_bytes())
+                .map_err(out.err())?;
+            out.channels[i] = out
+                .writer
+                .add_channel(schema_id, topic, "json", &BTreeMap::new())
+                .map_err(out.err())?;
+        }
+        let metadata = BTreeMap::from([
+            ("puppet".to_owned(), info.puppet.clone()),
+            ("scenario".to_owned(), info.scenario.clone()),
+            ("rate_hz".to_owned(), info.rate_hz.to_string()),
+            ("seed".to_owned(), info.seed.to_string()),
+            ("backend".to_owned(), info.backend.clone()),
+            (
+                "simulated_clock".to_owned(),
+                info.simulated_clock.to_string(),
+            ),
+            ("servo_ids".to_owned(), json(&info.servo_ids)),
+            ("axis_names".to_owned(), json(&info.axis_names)),
+            ("joints".to_owned(), json(&info.joints)),
+        ]);
+        out.writer
+            .write_metadata(&Metadata {
+                name: "run".to_owned(),
+                metadata,
+            })
+            .map_err(out.err())?;
+        self.started = true;
+        self.names.clone_from(&info.axis_names);
+        self.ids.clone_from(&info.servo_ids);
+        Ok(())
+    }
+
+    /// Writes one sample's messages.
+    pub fn sample(&mut self, s: &Sample) -> Result<(), RecordError> {
+        if !self.started {
+            return Err(RecordError::SampleBeforeStart { tick: s.tick });
+        }
+        let n = self.ids.len();
+        if usize::from(s.n_servos) != n {
+            return Err(RecordError::ServoCount {
+                tick: s.tick,
+                got: s.n_servos,
+                expected: n,
+            });
+        }
+        let ns = time_ns(s.t_s);
+        let (timestamp, tick) = (time(ns), s.tick);
+        let out = &mut self.out;
+        out.put(
+            0,
+            ns,
+            &JointStatesMsg {
+                timestamp,
+                tick,
+                name: &self.names,
+                position: &s.commanded_rad[..n],
+            },
+        )?;
+        out.put(
+            1,
+            ns,
+            &GoalsMsg {
+                timestamp,
+                tick,
+                id: &self.ids,
+                goal: &s.goal[..n],
+            },
+        )?;
+        out.put(
+            2,
+            ns,
+            &PresentMsg {
+                timestamp,
+                tick,
+                id: &self.ids,
+                present: &s.present[..n],
+                read_ok: s.read_ok,
+            },
+        )?;
+        out.put(
+            3,
+            ns,
+            &BehaviorsMsg {
+                timestamp,
+                tick,
+                behaviors: Joined(s.behaviors),
+                active: Active(s.behaviors),
+            },
+        )?;
+        out.put(
+            4,
+            ns,
+            &HazardMsg {
+                timestamp,
+                tick,
+                min_distance_m: s.min_hazard_distance_m,
+            },
+        )?;
+        out.put(
+            5,
+            ns,
+            &TimingMsg {
+                timestamp,
+                tick,
+                t_s: s.t_s,
+                lateness_us: s.lateness_us,
+            },
+        )?;
+        let lost = (s.events_lost > 0).then_some(EventData::EventsLost {
+            count: s.events_lost,
+        });
+        for data in s.events().map(EventData::from_event).chain(lost) {
+            out.put(
+                6,
+                ns,
+                &EventMsg {
+                    timestamp,
+                    tick,
+                    t_s: s.t_s,
+                    data: &data,
+                },
+            )?;
+        }
+        Ok(())
+    }
+
+    /// Writes the summary section and footer, flushes, and hands back the output.
+    pub fn finish(self) -> Result<W, RecordError> {
+        let mut out = self.out;
+        out.writer.finish().map_err(out.err())?;
+        let mut inner = out.writer.into_inner();
+        inner.flush().map_err(|source| RecordError::Write {
+            path: out.path,
+            source,
+        })?;
+        Ok(inner)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::io::Cursor;
+
+    use super::*;
+    use crate::record::sample::MAX_SERVOS;
+    use crate::record::synthetic;
+
+    fn write(info: &RunInfo, samples: &[Sample]) -> Vec<u8> {
+        let mut w = McapWriter::new(Cursor::new(Vec::new()), "trajectory.mcap").unwrap();
+        w.start(info).unwrap();
+        for s in samples {
+            w.sample(s).unwrap();
+        }
+        w.finish().unwrap().into_inner()
+    }
+
+    fn json(data: &[u8]) -> serde_json::Value {
+        serde_json::from_slice(data).unwrap()
+    }
+
+    /// Whether a JSON number is `x`. serde_json writes the shortest round-trip decimal, but its
+    /// default parser may land one ULP off, so allow that.
+    fn is(v: &serde_json::Value, x: f64) -> bool {
+        v.as_f64()
+            .is_some_and(|y| y == x || (y - x).abs() <= f64::EPSILON * x.abs())
+    }
+
+    #[test]
+    fn channels_counts_and_payloads_read_back() {
+        let info = synthetic::info(6);
+        let samples = synthetic::samples(&info, 3000);
+        let bytes = write(&info, &samples);
+        let n_events: usize = samples
+            .iter()
+            .map(|s| s.events().count() + usize::from(s.events_lost > 0))
+            .sum();
+        assert!(n_events > 20);
+
+        let summary = ::mcap::Summary::read(&bytes).unwrap().unwrap();
+        let mut topics: Vec<&str> = summary.channels.values().map(|c| &*c.topic).collect();
+        topics.sort_unstable();
+        let mut expected = TOPICS.to_vec();
+        expected.sort_unstable();
+        assert_eq!(topics, expected);
+        for c in summary.channels.values() {
+            assert_eq!(c.message_encoding, "json");
+            let schema = c.schema.as_ref().unwrap();
+            assert_eq!(schema.encoding, "jsonschema");
+            let parsed = json(&schema.data);
+            assert_eq!(parsed["title"], *schema.name);
+            assert!(parsed["properties"]["timestamp"].is_object());
+        }
+        let stats = summary.stats.unwrap();
+        assert_eq!(stats.message_count, (6 * samples.len() + n_events) as u64);
+        assert_eq!(stats.message_start_time, 0);
+        assert_eq!(stats.message_end_time, time_ns(samples.last().unwrap().t_s));
+        assert!(stats.chunk_count >= 1);
+        assert_eq!(summary.metadata_indexes.len(), 1);
+        let run = ::mcap::read::metadata(&bytes, &summary.metadata_indexes[0]).unwrap();
+        assert_eq!(run.name, "run");
+        assert_eq!(run.metadata["servo_ids"], "[11,12,13,21,22,23]");
+        assert_eq!(run.metadata["seed"], "42");
+
+        let mut counts: BTreeMap<String, usize> = BTreeMap::new();
+        let mut events = Vec::new();
+        for m in ::mcap::MessageStream::new(&bytes).unwrap() {
+            let m = m.unwrap();
+            let topic = m.channel.topic.clone();
+            let seq = counts.entry(topic.clone()).or_default();
+            assert_eq!(m.sequence as usize, *seq, "{topic}");
+            *seq += 1;
+            let v = json(&m.data);
+            let s = &samples[v["tick"].as_u64().unwrap() as usize];
+            assert_eq!(m.log_time, time_ns(s.t_s));
+            assert_eq!(
+                v["timestamp"]["sec"].as_u64().unwrap() * 1_000_000_000
+                    + v["timestamp"]["nsec"].as_u64().unwrap(),
+                m.log_time
+            );
+            match &*topic {
+                "/joint_states" => {
+                    assert_eq!(v["name"][0], "l_shoulder_0");
+                    assert_eq!(v["name"].as_array().unwrap().len(), 6);
+                    assert!(is(&v["position"][2], s.commanded_rad[2]));
+                }
+                "/servo/goal" => {
+                    assert_eq!(v["id"][3], 21);
+                    for k in 0..6 {
+                        assert_eq!(v["goal"][k].as_i64(), s.goal[k].map(i64::from));
+                    }
+                }
+                "/servo/present" => {
+                    assert_eq!(v["present"][5].as_i64().unwrap(), i64::from(s.present[5]));
+                    assert_eq!(v["read_ok"], s.read_ok);
+                }
+                "/behaviors" => {
+                    assert_eq!(v["behaviors"], s.behaviors.to_string());
+                    let active: Vec<&str> = s.behaviors.iter().map(|b| b.name()).collect();
+                    assert_eq!(v["active"], serde_json::json!(active));
+                }
+                "/hazard_distance" => {
+                    if s.min_hazard_distance_m.is_finite() {
+                        assert!(is(&v["min_distance_m"], s.min_hazard_distance_m));
+                    } else {
+                        assert!(v["min_distance_m"].is_null());
+                    }
+                }
+                "/timing" => {
+                    assert!(is(&v["t_s"], s.t_s));
+                    assert!(is(&v["lateness_us"], s.lateness_us));
+                }
+                "/events" => events.push(v),
+                other => panic!("unexpected topic {other}"),
+            }
+        }
+        for topic in &TOPICS[..6] {
+            assert_eq!(counts[*topic], samples.len(), "{topic}");
+        }
+        assert_eq!(events.len(), n_events);
+        let first_overrun = events.iter().find(|e| e["type"] == "overrun").unwrap();
+        assert_eq!(first_overrun["skipped"], 2);
+        assert!(first_overrun["late_us"].as_f64().unwrap() > 1000.0);
+        let estop = events.iter().find(|e| e["type"] == "estop").unwrap();
+        assert_eq!(estop["torque_off"], false);
+        let fault = events.iter().find(|e| e["type"] == "fault").unwrap();
+        assert_eq!(fault["kind"], "timeout");
+        assert_eq!(fault["id"], 12);
+        let start = events
+            .iter()
+            .find(|e| e["type"] == "behavior_start")
+            .unwrap();
+        assert_eq!(start["behavior"], "reflex");
+        assert!(
+            events
+                .iter()
+                .any(|e| e["type"] == "shutdown_start" && e["reason"] == "signal")
+        );
+        assert!(events.iter().any(|e| e["type"] == "torque_off"));
+        assert!(
+            events
+                .iter()
+                .any(|e| e["type"] == "events_lost" && e["count"] == 1)
+        );
+    }
+
+    #[test]
+    fn same_stream_gives_same_bytes() {
+        let info = synthetic::info(MAX_SERVOS);
+        let samples = synthetic::samples(&info, 2000);
+        let a = write(&info, &samples);
+        assert_eq!(a, write(&info, &samples));
+        // The data section is compressed.
+        let summary = ::mcap::Summary::read(&a).unwrap().unwrap();
+        assert!(
+            summary
+                .chunk_indexes
+                .iter()
+                .all(|c| c.compression == "zstd" && c.compressed_size < c.uncompressed_size)
+        );
+    }
+
+    #[test]
+    fn a_run_without_start_is_still_a_valid_file() {
+        let w = McapWriter::new(Cursor::new(Vec::new()), "t.mcap").unwrap();
+        let bytes = w.finish().unwrap().into_inner();
+        assert_eq!(::mcap::MessageStream::new(&bytes).unwrap().count(), 0);
+        let mut w = McapWriter::new(Cursor::new(Vec::new()), "t.mcap").unwrap();
+        assert!(matches!(
+            w.sample(&Sample::default()),
+            Err(RecordError::SampleBeforeStart { tick: 0 })
+        ));
+    }
+
+    #[test]
+    fn times() {
+        assert_eq!(time_ns(0.0005), 500_000);
+        assert_eq!(time_ns(-1.0), 0);
+        assert_eq!(time_ns(f64::NAN), 0);
+        let t = time(time_ns(12.000_000_5));
+        assert_eq!((t.sec, t.nsec), (12, 500));
+    }
+
+    /// How long encoding takes for 64 servos (run with `--nocapture` to see it).
+    #[test]
+    fn throughput_64_servos() {
+        let info = synthetic::info(MAX_SERVOS);
+        let samples = synthetic::samples(&info, 4000);
+        let t = std::time::Instant::now();
+        let bytes = write(&info, &samples);
+        let dt = t.elapsed().as_secs_f64();
+        println!(
+            "mcap: {} samples of 64 servos in {:.1} ms ({:.0} samples/s, {} bytes)",
+            samples.len(),
+            dt * 1e3,
+            samples.len() as f64 / dt,
+            bytes.len()
+        );
+    }
+}
