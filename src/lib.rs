@@ -27,6 +27,7 @@
 pub mod behavior;
 pub mod config;
 pub mod control;
+pub mod daemon;
 pub mod inspect;
 pub mod record;
 pub mod servo;

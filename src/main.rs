@@ -1,13 +1,25 @@
 //! The `flinch` command: parse arguments, load, dispatch, map errors to exit codes.
 
-use std::path::PathBuf;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
 
-use clap::{Parser, Subcommand};
+use anyhow::{Context, bail};
+use clap::{Args, Parser, Subcommand};
 
 use flinch::config::Config;
+use flinch::config::scenario::Scenario;
+use flinch::control::socket;
+use flinch::daemon::{Backend, DaemonOptions, run_daemon};
 use flinch::inspect::{CheckReport, SkeletonReport};
+use flinch::servo::bus::Bus;
+use flinch::servo::sim::SimOptions;
+use flinch::servo::{DynamixelBus, Model};
 use flinch::skeleton::Skeleton;
+use flinch_sim::FaultSpec;
 
 #[derive(Parser)]
 #[command(
@@ -22,6 +34,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run a scenario: the control loop on the simulated bus (default), a pty or hardware.
+    Run(RunArgs),
     /// Validate a puppet configuration and print its servo mapping.
     Check {
         /// Puppet file (default: the built-in config/loa1-puppet.toml).
@@ -40,12 +54,100 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// List the servos answering on a serial port, at each baud rate tried.
+    Scan {
+        #[arg(long)]
+        port: PathBuf,
+        /// Baud rates to try, comma-separated (default: the X-series rates, 1 Mbps first).
+        #[arg(long, value_delimiter = ',')]
+        baud: Vec<u32>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Serve simulated servos on a pseudo-terminal (prints its path on the first line).
+    Sim {
+        /// Serve on a new pseudo-terminal (the only mode).
+        #[arg(long)]
+        pty: bool,
+        /// Puppet whose servos to simulate (default: the built-in default puppet).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Fault injection, e.g. `timeout=0.02,crc=0.01,garbage=0.01,alert=5@3s,disconnect=4s..5s`.
+        #[arg(long, default_value = "")]
+        faults: FaultSpec,
+        /// Model wire time at the rate the client sets.
+        #[arg(long)]
+        wire_time: bool,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Firmware version the servos report (below 45 there is no Fast Sync Read).
+        #[arg(long)]
+        firmware: Option<u8>,
+    },
+    /// Send one JSON command to a running flinch, e.g. `flinch ctl '{"cmd":"estop"}'`.
+    Ctl {
+        /// The command line, JSON.
+        json: String,
+        /// The control socket (default: $FLINCH_SOCKET, else $XDG_RUNTIME_DIR/flinch/flinch.sock).
+        #[arg(long)]
+        socket: Option<PathBuf>,
+    },
+}
+
+#[derive(Args)]
+struct RunArgs {
+    /// Scenario file (default: the built-in config/scenarios/default.toml).
+    scenario: Option<PathBuf>,
+    /// Puppet file, replacing the scenario's.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Drive hardware on this serial device.
+    #[arg(long, conflicts_with_all = ["sim", "sim_pty"])]
+    port: Option<PathBuf>,
+    /// The in-process simulated bus (the default).
+    #[arg(long)]
+    sim: bool,
+    /// A simulator served on this pty by `flinch sim --pty`.
+    #[arg(long, conflicts_with = "sim")]
+    sim_pty: Option<PathBuf>,
+    /// Run on the simulator's clock as fast as possible (in-process simulator only).
+    #[arg(long)]
+    fast: bool,
+    /// Seconds of motion (overrides the scenario's), e.g. 60 or 2.5.
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Control rate in Hz (overrides the puppet's).
+    #[arg(long)]
+    rate: Option<f64>,
+    /// Run directory (default: runs/<UTC timestamp>).
+    #[arg(long)]
+    log: Option<PathBuf>,
+    /// Faults to inject into the in-process simulator.
+    #[arg(long, default_value = "")]
+    faults: FaultSpec,
+    /// Model no wire time in the in-process simulator.
+    #[arg(long)]
+    no_wire_time: bool,
+    /// Do not serve the control socket.
+    #[arg(long)]
+    no_socket: bool,
+    /// Directory for the control socket (default: $XDG_RUNTIME_DIR/flinch, else the run directory).
+    #[arg(long)]
+    socket_dir: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("FLINCH_LOG")
+                .unwrap_or_else(|_| "info".into()),
+        )
+        .with_target(false)
+        .init();
     let cli = Cli::parse();
-    match run(cli) {
-        Ok(()) => ExitCode::SUCCESS,
+    match dispatch(cli) {
+        Ok(code) => code,
         Err(err) => {
             eprintln!("flinch: {err:#}");
             ExitCode::from(2)
@@ -53,8 +155,9 @@ fn main() -> ExitCode {
     }
 }
 
-fn run(cli: Cli) -> anyhow::Result<()> {
+fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
+        Command::Run(args) => run(args),
         Command::Check {
             config,
             skeleton,
@@ -70,6 +173,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             } else {
                 print!("{}", report.to_table());
             }
+            Ok(ExitCode::SUCCESS)
         }
         Command::Skeleton { file, json } => {
             let skeleton = Skeleton::from_file(&file)?;
@@ -79,7 +183,218 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             } else {
                 print!("{}", report.to_table());
             }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Scan { port, baud, json } => scan(&port, &baud, json),
+        Command::Sim {
+            pty,
+            config,
+            faults,
+            wire_time,
+            seed,
+            firmware,
+        } => {
+            if !pty {
+                bail!("nothing to do: pass --pty to serve simulated servos on a pseudo-terminal");
+            }
+            let config = match config {
+                Some(path) => Config::load(&path, None)?,
+                None => Config::default_puppet(None)?,
+            };
+            serve_pty(&config, faults, wire_time, seed, firmware)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Ctl {
+            json,
+            socket: explicit,
+        } => {
+            let path = socket::socket_path(explicit.as_deref()).context(
+                "no control socket: pass --socket, or set FLINCH_SOCKET or XDG_RUNTIME_DIR",
+            )?;
+            let reply = socket::request(&path, &json, Duration::from_secs(3))?;
+            print!("{reply}");
+            Ok(if socket::reply_ok(&reply) {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
+            })
         }
     }
+}
+
+fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
+    let mut scenario = match &args.scenario {
+        Some(path) => Scenario::load(path, args.config.as_deref())?,
+        None => Scenario::default_scenario(args.config.as_deref())?,
+    };
+    if let Some(rate) = args.rate {
+        if !(rate > 0.0 && rate <= 10_000.0) {
+            bail!("--rate {rate}: must be in (0, 10000] Hz");
+        }
+        scenario.config.rate_hz = rate;
+    }
+    if let Some(d) = args.duration
+        && !(d.is_finite() && d > 0.0)
+    {
+        bail!("--duration {d}: must be a positive number of seconds");
+    }
+    let backend = match (&args.port, &args.sim_pty) {
+        (Some(path), _) => Backend::Port { path: path.clone() },
+        (None, Some(path)) => Backend::SimPty { path: path.clone() },
+        (None, None) => Backend::Sim {
+            fast: args.fast,
+            options: SimOptions {
+                wire_time: !args.no_wire_time,
+                faults: args.faults.clone(),
+                ..SimOptions::default()
+            },
+        },
+    };
+    if args.fast && !matches!(backend, Backend::Sim { .. }) {
+        bail!("--fast runs on the in-process simulator's clock; it cannot drive a pty or hardware");
+    }
+    let options = DaemonOptions {
+        duration_s: args.duration,
+        log_dir: args.log.clone(),
+        socket: !args.no_socket,
+        socket_dir: args.socket_dir.clone(),
+        signals: true,
+    };
+    let mut say = |line: &str| eprintln!("flinch: {line}");
+    let report = run_daemon(&scenario, &backend, &options, &mut say)?;
+    let s = &report.summary;
+    println!(
+        "{} ticks in {:.2} s at {} Hz on {}: {} overruns, {} dropped samples, {} failed reads",
+        report.ticks,
+        s.duration_s,
+        s.rate_hz,
+        backend.name(),
+        report.overruns,
+        report.dropped_samples,
+        s.failed_reads
+    );
+    println!(
+        "lateness p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; ended: {}, torque {}",
+        s.lateness_us.p50,
+        s.lateness_us.p99,
+        s.lateness_us.max,
+        report.reason.name(),
+        if report.torque_off {
+            "off"
+        } else {
+            "NOT confirmed off"
+        }
+    );
+    println!("run directory: {}", report.dir.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn serve_pty(
+    config: &Config,
+    faults: FaultSpec,
+    wire_time: bool,
+    seed: u64,
+    firmware: Option<u8>,
+) -> anyhow::Result<()> {
+    let mut options = SimOptions {
+        wire_time,
+        faults,
+        seed,
+        ..SimOptions::default()
+    };
+    if let Some(f) = firmware {
+        options.firmware = f;
+    }
+    let sim_config = flinch::servo::sim::sim_config(config, &options);
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&stop))
+            .with_context(|| format!("cannot handle signal {signal}"))?;
+    }
+    let n = config.servos.len();
+    flinch_sim::pty::serve(
+        sim_config,
+        flinch_sim::pty::PtyOptions {
+            wire_time,
+            ..flinch_sim::pty::PtyOptions::default()
+        },
+        &stop,
+        |path| {
+            let mut out = std::io::stdout().lock();
+            let _ = writeln!(out, "{}", path.display());
+            let _ = out.flush();
+            eprintln!(
+                "flinch: {n} simulated servos of {} on {}",
+                config.name,
+                path.display()
+            );
+        },
+    )?;
     Ok(())
+}
+
+/// The X-series rates, fastest common ones first.
+const SCAN_RATES: [u32; 8] = [
+    1_000_000, 57_600, 2_000_000, 3_000_000, 4_000_000, 115_200, 4_500_000, 9_600,
+];
+
+#[derive(serde::Serialize)]
+struct Found {
+    id: u8,
+    model: Option<&'static str>,
+    model_number: u16,
+    firmware: u8,
+    baud: u32,
+}
+
+fn scan(port: &Path, rates: &[u32], json: bool) -> anyhow::Result<ExitCode> {
+    let rates = if rates.is_empty() {
+        &SCAN_RATES[..]
+    } else {
+        rates
+    };
+    if let Some(w) = flinch::servo::dynamixel::latency_timer_warning(port) {
+        eprintln!("flinch: warning: {w}");
+    }
+    let mut bus = DynamixelBus::open(&port.to_string_lossy(), rates[0], Duration::from_millis(20))?;
+    let mut found = Vec::new();
+    for &baud in rates {
+        bus.port_mut()
+            .set_baud_rate(baud)
+            .with_context(|| format!("set {} to {baud} baud", port.display()))?;
+        let servos = bus
+            .scan()
+            .with_context(|| format!("broadcast ping at {baud} baud"))?;
+        if !json {
+            eprintln!("flinch: {baud} baud: {} servo(s)", servos.len());
+        }
+        for s in servos {
+            found.push(Found {
+                id: s.id,
+                model: Model::from_model_number(s.model_number).map(Model::name),
+                model_number: s.model_number,
+                firmware: s.firmware,
+                baud,
+            });
+        }
+    }
+    if json {
+        println!("{}", serde_json::to_string_pretty(&found)?);
+    } else {
+        println!(
+            "{:>4}  {:<12}  {:>6}  {:>8}  {:>9}",
+            "id", "model", "number", "firmware", "baud"
+        );
+        for f in &found {
+            println!(
+                "{:>4}  {:<12}  {:>6}  {:>8}  {:>9}",
+                f.id,
+                f.model.unwrap_or("unknown"),
+                f.model_number,
+                f.firmware,
+                f.baud
+            );
+        }
+    }
+    Ok(ExitCode::SUCCESS)
 }

@@ -444,6 +444,12 @@ impl Controller {
 
     // ---- state for status and tests ----
 
+    /// Which servos must have torque off.
+    #[must_use]
+    pub fn limp(&self) -> &[bool] {
+        &self.limp
+    }
+
     #[must_use]
     pub fn is_estopped(&self) -> bool {
         self.mode == Mode::EStop

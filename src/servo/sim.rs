@@ -49,11 +49,9 @@ fn sim_model(m: Model) -> SimModel {
     }
 }
 
-/// Builds the simulated servos of `config` at its baud rate.
-pub fn sim_backend(
-    config: &Config,
-    options: &SimOptions,
-) -> Result<SimBackend, flinch_sim::SimError> {
+/// The simulator configuration for `config`'s servos at its baud rate.
+#[must_use]
+pub fn sim_config(config: &Config, options: &SimOptions) -> SimConfig {
     let servos = config
         .servos
         .iter()
@@ -70,13 +68,21 @@ pub fn sim_backend(
             ..ServoSetup::default()
         })
         .collect();
-    let sim = Sim::new(SimConfig {
+    SimConfig {
         servos,
         baud_rate: config.bus.baud_rate,
         wire_time: options.wire_time,
         faults: options.faults.clone(),
         seed: options.seed,
-    })?;
+    }
+}
+
+/// Builds the simulated servos of `config` at its baud rate.
+pub fn sim_backend(
+    config: &Config,
+    options: &SimOptions,
+) -> Result<SimBackend, flinch_sim::SimError> {
+    let sim = Sim::new(sim_config(config, options))?;
     let shared = SharedSim::new(sim);
     let clock = SimClock::new();
     let port = SimPort::new(shared.clone(), clock.clone());

@@ -1,0 +1,122 @@
+//! Clocks for the loop: the monotonic clock (absolute-deadline sleeps), and the simulator's
+//! virtual clock, which jumps to each deadline (`--fast`: as fast as possible, deterministic).
+
+use std::time::Duration;
+
+use flinch_sim::{SharedSim, SimClock};
+
+use super::rt::{monotonic_now, sleep_until_monotonic};
+
+/// Time for the control loop: durations since the clock's own start.
+pub trait Clock {
+    fn now(&self) -> Duration;
+    /// Waits until `t`; returns at once when `t` has passed.
+    fn sleep_until(&mut self, t: Duration);
+    /// True when times are simulated rather than measured.
+    fn is_simulated(&self) -> bool;
+}
+
+/// CLOCK_MONOTONIC, counted from when the clock was made.
+pub struct MonotonicClock {
+    epoch: Duration,
+    /// An in-process simulator to keep in step with real time, if any.
+    sim: Option<(SharedSim, SimClock)>,
+}
+
+impl MonotonicClock {
+    #[must_use]
+    pub fn new() -> MonotonicClock {
+        MonotonicClock {
+            epoch: monotonic_now(),
+            sim: None,
+        }
+    }
+
+    /// A real-time clock that also drags an in-process simulator's virtual clock along, so the
+    /// simulated servos move in real time.
+    #[must_use]
+    pub fn with_sim(sim: SharedSim, clock: SimClock) -> MonotonicClock {
+        MonotonicClock {
+            epoch: monotonic_now(),
+            sim: Some((sim, clock)),
+        }
+    }
+}
+
+impl Default for MonotonicClock {
+    fn default() -> Self {
+        MonotonicClock::new()
+    }
+}
+
+impl Clock for MonotonicClock {
+    fn now(&self) -> Duration {
+        monotonic_now().saturating_sub(self.epoch)
+    }
+
+    fn sleep_until(&mut self, t: Duration) {
+        sleep_until_monotonic(self.epoch + t);
+        if let Some((sim, clock)) = &self.sim {
+            let now = self.now();
+            clock.advance_to(now);
+            sim.lock().advance_to(clock.now());
+        }
+    }
+
+    fn is_simulated(&self) -> bool {
+        false
+    }
+}
+
+/// The simulator's virtual clock: sleeping jumps to the deadline and brings the servos there.
+pub struct SimulatedClock {
+    clock: SimClock,
+    sim: SharedSim,
+}
+
+impl SimulatedClock {
+    #[must_use]
+    pub fn new(sim: SharedSim, clock: SimClock) -> SimulatedClock {
+        SimulatedClock { clock, sim }
+    }
+}
+
+impl Clock for SimulatedClock {
+    fn now(&self) -> Duration {
+        self.clock.now()
+    }
+
+    fn sleep_until(&mut self, t: Duration) {
+        self.clock.advance_to(t);
+        self.sim.lock().advance_to(self.clock.now());
+    }
+
+    fn is_simulated(&self) -> bool {
+        true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn simulated_sleep_jumps_and_never_goes_back() {
+        let sim = SharedSim::new(flinch_sim::Sim::new(flinch_sim::SimConfig::default()).unwrap());
+        let mut c = SimulatedClock::new(sim.clone(), SimClock::new());
+        c.sleep_until(Duration::from_millis(10));
+        assert_eq!(c.now(), Duration::from_millis(10));
+        c.sleep_until(Duration::from_millis(5));
+        assert_eq!(c.now(), Duration::from_millis(10));
+        assert_eq!(sim.lock().now(), Duration::from_millis(10));
+        assert!(c.is_simulated());
+    }
+
+    #[test]
+    fn monotonic_sleep_reaches_its_deadline() {
+        let mut c = MonotonicClock::new();
+        let deadline = c.now() + Duration::from_millis(3);
+        c.sleep_until(deadline);
+        assert!(c.now() >= deadline);
+    }
+}

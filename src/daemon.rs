@@ -1,0 +1,201 @@
+//! `flinch run` as a library call: pick the backend and clock, start the control socket,
+//! signals and real-time settings, run the loop.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::AtomicUsize;
+use std::time::Duration;
+
+use crate::config::scenario::Scenario;
+use crate::control::clock::{Clock, MonotonicClock, SimulatedClock};
+use crate::control::run::{Inputs, RunError, RunOptions, RunReport, run};
+use crate::control::{notify, rt, socket};
+use crate::servo::DynamixelBus;
+use crate::servo::bus::BusError;
+use crate::servo::dynamixel::latency_timer_warning;
+use crate::servo::sim::{SimOptions, sim_backend};
+
+/// Where the servos are.
+#[derive(Debug, Clone)]
+pub enum Backend {
+    /// The in-process simulator; `fast` runs it on its virtual clock as fast as possible.
+    Sim { fast: bool, options: SimOptions },
+    /// A pseudo-terminal served by `flinch sim --pty`.
+    SimPty { path: PathBuf },
+    /// A real serial device (a U2D2).
+    Port { path: PathBuf },
+}
+
+impl Backend {
+    #[must_use]
+    pub fn name(&self) -> &'static str {
+        match self {
+            Backend::Sim { .. } => "sim",
+            Backend::SimPty { .. } => "sim-pty",
+            Backend::Port { .. } => "hardware",
+        }
+    }
+}
+
+/// Daemon settings beyond the scenario.
+#[derive(Debug, Clone)]
+pub struct DaemonOptions {
+    pub duration_s: Option<f64>,
+    pub log_dir: Option<PathBuf>,
+    /// Serve the control socket (in this directory, or the default one).
+    pub socket: bool,
+    pub socket_dir: Option<PathBuf>,
+    /// Handle SIGINT/SIGTERM (ramp to rest, torque off; a second one: torque off at once).
+    pub signals: bool,
+}
+
+impl Default for DaemonOptions {
+    fn default() -> Self {
+        DaemonOptions {
+            duration_s: None,
+            log_dir: None,
+            socket: true,
+            socket_dir: None,
+            signals: true,
+        }
+    }
+}
+
+/// Why `flinch run` failed.
+#[derive(Debug, thiserror::Error)]
+pub enum DaemonError {
+    #[error(transparent)]
+    Run(#[from] RunError),
+    #[error("opening the bus: {0}")]
+    Open(#[from] BusError),
+    #[error("simulator: {0}")]
+    Sim(#[from] flinch_sim::SimError),
+    #[error("control socket: {0}")]
+    Socket(#[from] socket::SocketError),
+    #[error("cannot handle signal {signal}: {source}")]
+    Signal { signal: i32, source: std::io::Error },
+}
+
+/// What the daemon prints at start.
+pub trait Reporter {
+    fn line(&mut self, text: &str);
+}
+
+impl<F: FnMut(&str)> Reporter for F {
+    fn line(&mut self, text: &str) {
+        self(text);
+    }
+}
+
+/// Runs a scenario on a backend until it ends.
+pub fn run_daemon(
+    scenario: &Scenario,
+    backend: &Backend,
+    options: &DaemonOptions,
+    report: &mut dyn Reporter,
+) -> Result<RunReport, DaemonError> {
+    let config = &scenario.config;
+    let log_dir = options
+        .log_dir
+        .clone()
+        .unwrap_or_else(crate::control::run::default_log_dir);
+    let duration_s = options.duration_s.unwrap_or(scenario.duration_s);
+    let mut run_options = RunOptions::new(duration_s, log_dir.clone(), backend.name());
+
+    let signals = Arc::new(AtomicUsize::new(0));
+    if options.signals {
+        for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+            let count = Arc::clone(&signals);
+            // SAFETY: the handler only increments an atomic, which is async-signal-safe.
+            unsafe {
+                signal_hook::low_level::register(signal, move || {
+                    count.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                })
+            }
+            .map_err(|source| DaemonError::Signal { signal, source })?;
+        }
+    }
+
+    let rt_report = rt::apply(&rt::RtOptions {
+        priority: config.realtime.priority,
+        cpu: config.realtime.cpu,
+        lock_memory: config.realtime.lock_memory,
+    });
+    for warning in &rt_report.warnings {
+        tracing::warn!("{warning}");
+    }
+
+    let (command_tx, command_rx) = crossbeam_channel::bounded(64);
+    let server = if options.socket {
+        let dir = options
+            .socket_dir
+            .clone()
+            .unwrap_or_else(|| socket::default_dir(&log_dir));
+        let server = socket::spawn(&dir, Arc::new(config.clone()), command_tx)?;
+        report.line(&format!("control socket: {}", server.path().display()));
+        Some(server)
+    } else {
+        drop(command_tx);
+        None
+    };
+    let inputs = Inputs {
+        signals,
+        commands: options.socket.then_some(command_rx),
+    };
+    report.line(&format!("run directory: {}", log_dir.display()));
+
+    let result = match backend {
+        Backend::Sim {
+            fast,
+            options: sim_options,
+        } => {
+            let mut sim_options = sim_options.clone();
+            sim_options.seed = scenario.seed;
+            let mut b = sim_backend(config, &sim_options)?;
+            let mut clock: Box<dyn Clock> = if *fast {
+                Box::new(SimulatedClock::new(b.sim.clone(), b.clock.clone()))
+            } else {
+                Box::new(MonotonicClock::with_sim(b.sim.clone(), b.clock.clone()))
+            };
+            // The in-process wire model is exact: no OS latency to allow for.
+            run_options.read_margin = Duration::from_micros(200);
+            let _ = notify::ready();
+            run(scenario, &mut b.bus, clock.as_mut(), &run_options, inputs)
+        }
+        Backend::SimPty { path } | Backend::Port { path } => {
+            if matches!(backend, Backend::Port { .. })
+                && let Some(w) = latency_timer_warning(path)
+            {
+                tracing::warn!("{w}");
+                report.line(&format!("warning: {w}"));
+            }
+            let mut bus = open_port(path, config)?;
+            if matches!(backend, Backend::SimPty { .. }) {
+                // A pty has no line rate, but it does have scheduling latency on both sides.
+                run_options.read_margin = Duration::from_millis(3);
+            }
+            let mut clock = MonotonicClock::new();
+            let _ = notify::ready();
+            run(scenario, &mut bus, &mut clock, &run_options, inputs)
+        }
+    };
+    let _ = notify::stopping();
+    if let Some(server) = server {
+        server.stop();
+    }
+    Ok(result?)
+}
+
+/// Opens a serial device for the puppet's bus, with every servo's goal clamp set.
+pub fn open_port(path: &Path, config: &crate::config::Config) -> Result<DynamixelBus, BusError> {
+    let mut bus = DynamixelBus::open(
+        &path.to_string_lossy(),
+        config.bus.baud_rate,
+        Duration::from_millis(20),
+    )?;
+    for s in &config.servos {
+        let (low, high) = s.limit_ticks();
+        bus.set_limits(s.id, low as i32, high as i32);
+    }
+    Ok(bus)
+}
