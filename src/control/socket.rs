@@ -2,8 +2,9 @@
 //!
 //! The socket lives in a directory only its owner can enter (0700), so the socket's own mode
 //! (0600) is not the only guard. One thread accepts, one thread serves each connection. A line
-//! is parsed and validated on the connection's thread; only a validated [`Request`] reaches the
-//! control loop, through a `try_send` that never blocks either side.
+//! is parsed and validated on the connection's thread; only a validated
+//! [`Request`](super::command::Request) reaches the control loop, through a `try_send` that
+//! never blocks either side.
 //!
 //! [`request`] and [`socket_path`] are the client side, used by `flinch ctl`.
 
