@@ -543,7 +543,8 @@ pub enum CtlError {
     },
 }
 
-/// Sends one command line to the socket and returns the reply line (without its newline).
+/// Sends one command line to the socket and returns the reply line, with its newline (as
+/// [`Reply::to_line`] wrote it).
 ///
 /// Newlines in `line` are sent as spaces: outside strings they are JSON whitespace, and inside
 /// strings they are not valid JSON anyway, so pretty-printed JSON works as one command.
@@ -608,8 +609,8 @@ pub fn request(socket: &Path, line: &str, timeout: Duration) -> Result<String, C
         };
         let got = &chunk[..n];
         let end = got.iter().position(|&b| b == b'\n');
-        reply.extend_from_slice(&got[..end.unwrap_or(n)]);
-        if reply.len() > MAX_LINE_BYTES {
+        reply.extend_from_slice(&got[..end.map_or(n, |i| i + 1)]);
+        if reply.len() > MAX_LINE_BYTES + 1 {
             return Err(CtlError::ReplyTooLong { path: path() });
         }
         if end.is_some() {
@@ -1176,8 +1177,9 @@ mod tests {
         let start = Instant::now();
         loop {
             let mut c = Client::connect(server.path());
-            c.send(b"{\"cmd\":\"status\"}\n");
-            if c.line().starts_with(r#"{"ok":true"#) {
+            // While the slot is taken, the server refuses and closes: the write may then fail.
+            let sent = c.stream.write_all(b"{\"cmd\":\"status\"}\n").is_ok();
+            if sent && c.try_line().is_some_and(|l| l.starts_with(r#"{"ok":true"#)) {
                 break;
             }
             assert!(start.elapsed() < PATIENCE, "the slot was never freed");
@@ -1190,12 +1192,12 @@ mod tests {
         let tmp = TempDir::new("client");
         let (server, seen) = serve_fake(&tmp.0);
         let reply = request(server.path(), r#"{"cmd":"estop"}"#, PATIENCE).unwrap();
-        assert_eq!(reply, r#"{"ok":true}"#);
+        assert_eq!(reply, "{\"ok\":true}\n");
         assert!(reply_ok(&reply));
         // Pretty-printed JSON is one command.
         let pretty = "{\n  \"cmd\": \"remove_hazard\",\n  \"name\": \"kettle\"\n}\n";
         let reply = request(server.path(), pretty, PATIENCE).unwrap();
-        assert_eq!(reply, r#"{"ok":false,"error":"no such hazard"}"#);
+        assert_eq!(reply, "{\"ok\":false,\"error\":\"no such hazard\"}\n");
         assert!(!reply_ok(&reply));
         assert!(!reply_ok("not json"));
         assert_eq!(seen.try_iter().count(), 2);
