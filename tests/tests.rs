@@ -1,4 +1,5 @@
 //! flinch's integration tests: one binary, one module per area.
 
 mod cli;
+mod record;
 mod support;

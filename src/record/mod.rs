@@ -412,11 +412,13 @@ pub(crate) mod synthetic {
                 s.phase_us = [120.0 + (tick % 5) as f64, 40.5, 80.0 + (tick % 3) as f64];
                 let estop = (1000..1100).contains(&tick);
                 let shutdown = tick >= shutdown_from;
+                // E-stop with torque off, and the torque-off cycle at the end.
+                let no_goal = estop || tick + 1 == ticks;
                 for k in 0..n {
                     let rad = (s.t_s * (k + 1) as f64).sin() * 0.5;
                     s.commanded_rad[k] = rad;
                     let goal = 2048 + (rad * 651.898_646_904_403_8).round() as i32;
-                    s.goal[k] = (!estop && !(shutdown && tick + 1 == ticks)).then_some(goal);
+                    s.goal[k] = (!no_goal).then_some(goal);
                     s.present[k] = goal - 3 + (tick % 7) as i32;
                 }
                 s.min_hazard_distance_m = if tick < 500 {
