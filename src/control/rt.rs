@@ -184,6 +184,36 @@ fn set_fifo_priority(priority: u8) -> Result<(), i32> {
     if rc == 0 { Ok(()) } else { Err(rc) }
 }
 
+/// Puts the calling thread back on the normal scheduler if it runs under a real-time policy.
+///
+/// New threads inherit their creator's policy and priority, so a helper thread spawned after
+/// [`apply`] would compete with the control loop at its priority; helpers call this first.
+/// Lowering needs no privilege.
+pub fn demote_current_thread() {
+    let mut policy = 0;
+    let mut param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: both out-pointers are valid; pthread_self() is the calling thread.
+    unsafe {
+        if libc::pthread_getschedparam(libc::pthread_self(), &mut policy, &mut param) == 0
+            && (policy == libc::SCHED_FIFO || policy == libc::SCHED_RR)
+        {
+            let normal = libc::sched_param { sched_priority: 0 };
+            libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_OTHER, &normal);
+        }
+    }
+}
+
+/// The calling thread's scheduling policy and priority.
+#[cfg(test)]
+fn current_policy() -> (i32, i32) {
+    let mut policy = 0;
+    let mut param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: as in demote_current_thread.
+    let rc = unsafe { libc::pthread_getschedparam(libc::pthread_self(), &mut policy, &mut param) };
+    assert_eq!(rc, 0);
+    (policy, param.sched_priority)
+}
+
 /// Now on CLOCK_MONOTONIC (the clock [`sleep_until_monotonic`] sleeps on).
 #[must_use]
 pub fn monotonic_now() -> Duration {
@@ -256,6 +286,28 @@ mod tests {
             }
             _ => panic!("neither applied nor warned: {report:?}"),
         }
+    }
+
+    #[test]
+    fn helper_threads_leave_an_inherited_fifo_priority() {
+        std::thread::spawn(|| {
+            let report = apply(&RtOptions {
+                priority: Some(10),
+                ..RtOptions::default()
+            });
+            let inherited = report.applied == [RtStep::Priority(10)];
+            std::thread::spawn(move || {
+                if inherited {
+                    assert_eq!(current_policy(), (libc::SCHED_FIFO, 10));
+                }
+                demote_current_thread();
+                assert_eq!(current_policy(), (libc::SCHED_OTHER, 0));
+            })
+            .join()
+            .unwrap();
+        })
+        .join()
+        .unwrap();
     }
 
     #[test]

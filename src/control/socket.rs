@@ -148,7 +148,10 @@ pub fn spawn(
         thread::Builder::new()
             .name("flinch-ctl-accept".into())
             .stack_size(THREAD_STACK_BYTES)
-            .spawn(move || accept_loop(&listener, &shared, &stop_rx))
+            .spawn(move || {
+                super::rt::demote_current_thread();
+                accept_loop(&listener, &shared, &stop_rx);
+            })
     };
     let accept = match accept {
         Ok(handle) => handle,
@@ -380,6 +383,9 @@ fn admit(
             .name("flinch-ctl".into())
             .stack_size(THREAD_STACK_BYTES)
             .spawn(move || {
+                // Inherited from the accept thread, which has already left any real-time
+                // priority; cheap, and keeps this true however the thread came to be.
+                super::rt::demote_current_thread();
                 let _registered = Registered {
                     shared: &shared,
                     id,
