@@ -58,3 +58,62 @@ impl Rng {
         lo + (hi - lo) * (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
     }
 }
+
+/// The Python interpreter of the test venv (set by scripts/test.sh).
+pub fn python() -> String {
+    std::env::var("FLINCH_PYTHON").unwrap_or_else(|_| {
+        panic!("FLINCH_PYTHON is not set: run the tests with scripts/test.sh, which creates the Python venv")
+    })
+}
+
+/// A `flinch sim --pty` server, killed on drop.
+pub struct SimServer {
+    pub child: std::process::Child,
+    pub path: PathBuf,
+}
+
+impl SimServer {
+    /// Starts `flinch sim --pty` with extra arguments and waits for its path.
+    pub fn start(extra: &[&str]) -> SimServer {
+        use std::io::BufRead;
+        let mut child = Command::new(env!("CARGO_BIN_EXE_flinch"))
+            .args(["sim", "--pty"])
+            .args(extra)
+            .current_dir(root())
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("start flinch sim --pty");
+        let stdout = child.stdout.take().unwrap();
+        let mut line = String::new();
+        std::io::BufReader::new(stdout)
+            .read_line(&mut line)
+            .expect("read the pty path");
+        let path = PathBuf::from(line.trim());
+        assert!(path.exists(), "flinch sim printed {line:?}");
+        SimServer { child, path }
+    }
+
+    /// Sends a signal to the server.
+    pub fn signal(&self, sig: i32) {
+        // SAFETY: kill on our own child's pid.
+        unsafe {
+            libc::kill(self.child.id() as i32, sig);
+        }
+    }
+}
+
+impl Drop for SimServer {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// A fresh empty directory under the system temp dir.
+pub fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("flinch-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}

@@ -1,5 +1,6 @@
 //! flinch's integration tests: one binary, one module per area.
 
+mod bus;
 mod cli;
 mod record;
 mod support;

@@ -403,9 +403,15 @@ fn classify_write(op: &str, err: &(dyn std::error::Error + 'static)) -> BusError
 }
 
 fn classify_serial(op: &str, e: &serialport::Error) -> BusError {
+    // serialport turns most errnos into `Unknown` with nix's description as the only trace, so
+    // the device-gone ones (EIO, ENXIO, ENODEV) are recognised by that text.
+    const GONE: [&str; 3] = ["I/O error", "No such device or address", "No such device"];
     let kind = match e.kind() {
         serialport::ErrorKind::NoDevice => ErrorKind::Disconnected,
         serialport::ErrorKind::Io(k) => io_kind(&io::Error::from(k)),
+        serialport::ErrorKind::Unknown if GONE.contains(&e.description.as_str()) => {
+            ErrorKind::Disconnected
+        }
         serialport::ErrorKind::InvalidInput | serialport::ErrorKind::Unknown => ErrorKind::Io,
     };
     BusError::new(kind, op, None, e.to_string())

@@ -483,3 +483,25 @@ fn silent_fast_sync_read_falls_back_to_sync_read() {
     assert_eq!(w[3][7], 0x82);
     assert_eq!(w[4][7], 0x82);
 }
+
+#[test]
+fn device_gone_errors_are_disconnections() {
+    for (kind, desc) in [
+        (serialport::ErrorKind::Unknown, "I/O error"),
+        (serialport::ErrorKind::Unknown, "No such device"),
+        (serialport::ErrorKind::NoDevice, "busy"),
+        (serialport::ErrorKind::Io(io::ErrorKind::BrokenPipe), "pipe"),
+    ] {
+        let e = classify_serial("read", &serialport::Error::new(kind, desc));
+        assert_eq!(e.kind(), ErrorKind::Disconnected, "{desc}");
+    }
+    let e = classify_serial(
+        "read",
+        &serialport::Error::new(serialport::ErrorKind::Unknown, "Invalid argument"),
+    );
+    assert_eq!(e.kind(), ErrorKind::Io);
+    let t = classify("read", &io::Error::new(io::ErrorKind::TimedOut, "t"));
+    assert_eq!(t.kind(), ErrorKind::Timeout);
+    let eof = classify("read", &io::Error::from(io::ErrorKind::UnexpectedEof));
+    assert_eq!(eof.kind(), ErrorKind::Disconnected);
+}
