@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::AtomicUsize;
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::time::Duration;
 
 use crate::config::scenario::Scenario;
@@ -116,14 +116,11 @@ pub fn run_daemon(
         }
     }
 
-    let rt_report = rt::apply(&rt::RtOptions {
+    run_options.realtime = rt::RtOptions {
         priority: config.realtime.priority,
         cpu: config.realtime.cpu,
         lock_memory: config.realtime.lock_memory,
-    });
-    for warning in &rt_report.warnings {
-        tracing::warn!("{warning}");
-    }
+    };
 
     let (command_tx, command_rx) = crossbeam_channel::bounded(64);
     let server = if options.socket {
@@ -138,9 +135,12 @@ pub fn run_daemon(
         drop(command_tx);
         None
     };
+    let heartbeat = Arc::new(AtomicU64::new(0));
+    let watchdog = spawn_watchdog(heartbeat.clone());
     let inputs = Inputs {
         signals,
         commands: options.socket.then_some(command_rx),
+        heartbeat: Some(heartbeat),
     };
     report.line(&format!("run directory: {}", log_dir.display()));
 
@@ -180,10 +180,39 @@ pub fn run_daemon(
         }
     };
     let _ = notify::stopping();
+    if let Some((stop, thread)) = watchdog {
+        stop.store(true, Ordering::SeqCst);
+        let _ = thread.join();
+    }
     if let Some(server) = server {
         server.stop();
     }
     Ok(result?)
+}
+
+/// Under systemd with `WatchdogSec`, pings the watchdog at half its period, but only while the
+/// loop's heartbeat advances: a hung loop is restarted, a busy one is not.
+fn spawn_watchdog(
+    heartbeat: Arc<AtomicU64>,
+) -> Option<(Arc<AtomicBool>, std::thread::JoinHandle<()>)> {
+    let period = notify::watchdog_period()?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    let thread = std::thread::Builder::new()
+        .name("flinch-watchdog".into())
+        .spawn(move || {
+            let mut last = u64::MAX;
+            while !flag.load(Ordering::SeqCst) {
+                let now = heartbeat.load(Ordering::Relaxed);
+                if now != last {
+                    let _ = notify::watchdog();
+                    last = now;
+                }
+                std::thread::sleep(period / 4);
+            }
+        })
+        .ok()?;
+    Some((stop, thread))
 }
 
 /// Opens a serial device for the puppet's bus, with every servo's goal clamp set.

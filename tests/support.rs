@@ -93,14 +93,6 @@ impl SimServer {
         assert!(path.exists(), "flinch sim printed {line:?}");
         SimServer { child, path }
     }
-
-    /// Sends a signal to the server.
-    pub fn signal(&self, sig: i32) {
-        // SAFETY: kill on our own child's pid.
-        unsafe {
-            libc::kill(self.child.id() as i32, sig);
-        }
-    }
 }
 
 impl Drop for SimServer {

@@ -3,4 +3,5 @@
 mod bus;
 mod cli;
 mod record;
+mod run;
 mod support;

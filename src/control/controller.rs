@@ -152,7 +152,11 @@ impl Controller {
             self.motion_t0 = now_s;
         }
 
-        // Behaviours: the main motion (idle and reflex layers will modify the targets here).
+        // Behaviours: the main motion (idle and reflex layers will modify the targets here). Its
+        // clock waits at 0 while the start ramp brings the puppet to the motion's first pose.
+        if self.mode == Mode::Startup {
+            self.motion_t0 = now_s;
+        }
         self.motion
             .sample(&self.config, now_s - self.motion_t0, &mut self.target);
         self.guard(now_s, dt);
@@ -400,9 +404,7 @@ impl Controller {
 
     /// Ends at once: torque off (a second signal).
     pub fn stop_now(&mut self, reason: ShutdownReason) {
-        if self.shutdown_reason.is_none() {
-            self.shutdown_reason = Some(reason);
-        }
+        self.shutdown_reason = Some(reason);
         if self.mode != Mode::Finished {
             self.finish();
         }

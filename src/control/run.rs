@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::time::Duration;
 
 use crossbeam_channel::{Receiver, Sender, TrySendError};
@@ -36,6 +36,9 @@ pub struct RunOptions {
     pub backend: String,
     /// Extra margin for a reply beyond its wire time (USB latency, scheduling).
     pub read_margin: Duration,
+    /// SCHED_FIFO, CPU pinning and mlockall for the loop thread, applied after the helper
+    /// threads exist so they do not inherit them.
+    pub realtime: super::rt::RtOptions,
 }
 
 impl RunOptions {
@@ -47,6 +50,7 @@ impl RunOptions {
             recorder_capacity: 4096,
             backend: backend.to_owned(),
             read_margin: Duration::from_micros(500),
+            realtime: super::rt::RtOptions::default(),
         }
     }
 }
@@ -81,6 +85,8 @@ pub struct Inputs {
     pub signals: Arc<AtomicUsize>,
     /// Requests from the control socket.
     pub commands: Option<Receiver<Envelope>>,
+    /// Set to the tick count every cycle, for a watchdog outside the loop.
+    pub heartbeat: Option<Arc<AtomicU64>>,
 }
 
 impl Default for Inputs {
@@ -88,6 +94,7 @@ impl Default for Inputs {
         Inputs {
             signals: Arc::new(AtomicUsize::new(0)),
             commands: None,
+            heartbeat: None,
         }
     }
 }
@@ -173,6 +180,10 @@ pub fn run(
             .collect(),
     };
     let _ = tx.send(Record::Start(Box::new(info)));
+    let rt_report = super::rt::apply(&options.realtime);
+    for w in &rt_report.warnings {
+        tracing::warn!("{w}");
+    }
 
     let mut lp = Loop {
         controller: Controller::new(config.clone(), MainMotion::new(&scenario.motion, &config)),
@@ -437,6 +448,9 @@ impl Loop {
             }
             self.tick += 1;
             slot += 1;
+            if let Some(h) = &inputs.heartbeat {
+                h.store(self.tick, Ordering::Relaxed);
+            }
             if finished {
                 return Ok(());
             }

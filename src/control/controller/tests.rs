@@ -149,7 +149,10 @@ fn a_servo_outside_its_limits_gets_the_nearest_limit_and_does_not_block_the_othe
     assert!(moved);
 }
 
-fn clip_of(frames: &[(f64, Vec<(String, Vec<f64>)>)]) -> MotionSpec {
+/// Keyframes as (time, [(joint, angles in degrees)]).
+type KeyframeList = [(f64, Vec<(String, Vec<f64>)>)];
+
+fn clip_of(frames: &KeyframeList) -> MotionSpec {
     MotionSpec::Clip {
         interpolation: Interpolation::Cubic,
         looping: true,
@@ -173,7 +176,7 @@ proptest! {
         start in prop::collection::vec(-3.0f64..3.0, 23),
     ) {
         let config = config_with(Safety::default());
-        let frames: Vec<(f64, Vec<(String, Vec<f64>)>)> = keys
+        let frames: Vec<_> = keys
             .iter()
             .enumerate()
             .map(|(k, angles)| {
