@@ -11,7 +11,7 @@ use crate::control::clock::{Clock, MonotonicClock, SimulatedClock};
 use crate::control::run::{Inputs, RunError, RunOptions, RunReport, run};
 use crate::control::{notify, rt, socket};
 use crate::servo::DynamixelBus;
-use crate::servo::bus::BusError;
+use crate::servo::bus::{Bus, BusError};
 use crate::servo::dynamixel::latency_timer_warning;
 use crate::servo::sim::{SimOptions, sim_backend};
 
@@ -66,11 +66,11 @@ impl Default for DaemonOptions {
 pub enum DaemonError {
     #[error(transparent)]
     Run(#[from] RunError),
-    #[error("opening the bus: {0}")]
+    #[error("opening the bus")]
     Open(#[from] BusError),
-    #[error("simulator: {0}")]
+    #[error("simulator")]
     Sim(#[from] flinch_sim::SimError),
-    #[error("control socket: {0}")]
+    #[error("control socket")]
     Socket(#[from] socket::SocketError),
     #[error("cannot handle signal {signal}: {source}")]
     Signal { signal: i32, source: std::io::Error },
@@ -122,6 +122,42 @@ pub fn run_daemon(
         lock_memory: config.realtime.lock_memory,
     };
 
+    // Open the bus first: nothing else starts (socket, run directory) if the servos are not there.
+    let (mut bus, mut clock): (Box<dyn Bus>, Box<dyn Clock>) = match backend {
+        Backend::Sim {
+            fast,
+            options: sim_options,
+        } => {
+            let mut sim_options = sim_options.clone();
+            sim_options.seed = scenario.seed;
+            let b = sim_backend(config, &sim_options)?;
+            let clock: Box<dyn Clock> = if *fast {
+                Box::new(SimulatedClock::new(b.sim.clone(), b.clock.clone()))
+            } else {
+                Box::new(MonotonicClock::with_sim(b.sim.clone(), b.clock.clone()))
+            };
+            // The in-process wire model is exact: no OS latency to allow for.
+            run_options.read_margin = Duration::from_micros(200);
+            (Box::new(b.bus), clock)
+        }
+        Backend::SimPty { path } | Backend::Port { path } => {
+            if matches!(backend, Backend::Port { .. })
+                && let Some(w) = latency_timer_warning(path)
+            {
+                tracing::warn!("{w}");
+                report.line(&format!("warning: {w}"));
+            }
+            if matches!(backend, Backend::SimPty { .. }) {
+                // A pty has no line rate, but it does have scheduling latency on both sides.
+                run_options.read_margin = Duration::from_millis(3);
+            }
+            (
+                Box::new(open_port(path, config)?),
+                Box::new(MonotonicClock::new()),
+            )
+        }
+    };
+
     let (command_tx, command_rx) = crossbeam_channel::bounded(64);
     let server = if options.socket {
         let dir = options
@@ -143,42 +179,8 @@ pub fn run_daemon(
         heartbeat: Some(heartbeat),
     };
     report.line(&format!("run directory: {}", log_dir.display()));
-
-    let result = match backend {
-        Backend::Sim {
-            fast,
-            options: sim_options,
-        } => {
-            let mut sim_options = sim_options.clone();
-            sim_options.seed = scenario.seed;
-            let mut b = sim_backend(config, &sim_options)?;
-            let mut clock: Box<dyn Clock> = if *fast {
-                Box::new(SimulatedClock::new(b.sim.clone(), b.clock.clone()))
-            } else {
-                Box::new(MonotonicClock::with_sim(b.sim.clone(), b.clock.clone()))
-            };
-            // The in-process wire model is exact: no OS latency to allow for.
-            run_options.read_margin = Duration::from_micros(200);
-            let _ = notify::ready();
-            run(scenario, &mut b.bus, clock.as_mut(), &run_options, inputs)
-        }
-        Backend::SimPty { path } | Backend::Port { path } => {
-            if matches!(backend, Backend::Port { .. })
-                && let Some(w) = latency_timer_warning(path)
-            {
-                tracing::warn!("{w}");
-                report.line(&format!("warning: {w}"));
-            }
-            let mut bus = open_port(path, config)?;
-            if matches!(backend, Backend::SimPty { .. }) {
-                // A pty has no line rate, but it does have scheduling latency on both sides.
-                run_options.read_margin = Duration::from_millis(3);
-            }
-            let mut clock = MonotonicClock::new();
-            let _ = notify::ready();
-            run(scenario, &mut bus, &mut clock, &run_options, inputs)
-        }
-    };
+    let _ = notify::ready();
+    let result = run(scenario, bus.as_mut(), clock.as_mut(), &run_options, inputs);
     let _ = notify::stopping();
     if let Some((stop, thread)) = watchdog {
         stop.store(true, Ordering::SeqCst);

@@ -5,3 +5,4 @@ mod cli;
 mod record;
 mod run;
 mod support;
+mod tick;

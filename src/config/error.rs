@@ -156,8 +156,6 @@ impl fmt::Display for ConfigError {
     }
 }
 
-impl std::error::Error for ConfigError {
-    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
-        self.kind.source()
-    }
-}
+// The message already includes the underlying error (a model file's own position, an I/O
+// error), so it is not repeated as a source.
+impl std::error::Error for ConfigError {}

@@ -18,7 +18,10 @@ use crate::record::sample::{
     Event, FaultKind, MAX_SERVOS, Record, RunEnd, RunInfo, Sample, ShutdownReason,
 };
 use crate::record::{self, RecordError, RunSummary};
-use crate::servo::bus::{Bus, BusError, ErrorKind, Reading};
+use crate::servo::bus::{Bus, BusError, ErrorKind, Reading, retry};
+
+/// Attempts for setup and torque transactions outside the per-cycle read and write.
+const SETUP_ATTEMPTS: u32 = 4;
 use crate::servo::model::rad_s_to_velocity_units;
 use crate::servo::reg;
 use crate::servo::startup::{Prepared, StartupError, StartupOptions, prepare};
@@ -58,11 +61,11 @@ impl RunOptions {
 /// Why a run could not be carried out.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
-    #[error("start-up: {0}")]
+    #[error("start-up")]
     Startup(#[from] StartupError),
-    #[error("bus: {0}")]
+    #[error("bus")]
     Bus(#[from] BusError),
-    #[error("recorder: {0}")]
+    #[error("recorder")]
     Record(#[from] RecordError),
 }
 
@@ -157,10 +160,10 @@ pub fn run(
         .collect();
     bus.sync_write_register(&ids, reg::PROFILE_VELOCITY, 4, &profile)?;
     if config.safety.watchdog_ms > 0 {
-        bus.set_bus_watchdog(
-            &ids,
-            Duration::from_millis(u64::from(config.safety.watchdog_ms)),
-        )?;
+        let period = Duration::from_millis(u64::from(config.safety.watchdog_ms));
+        for &id in &ids {
+            retry(SETUP_ATTEMPTS, || bus.set_bus_watchdog(&[id], period))?;
+        }
     }
 
     let (tx, recorder) = record::spawn(&options.log_dir, options.recorder_capacity)?;
@@ -483,7 +486,9 @@ impl Loop {
     fn apply_torque(&mut self, bus: &mut dyn Bus) {
         for i in 0..self.ids.len() {
             let wanted = self.controller.limp()[i];
-            if wanted != self.limp[i] && bus.set_torque(&[self.ids[i]], !wanted).is_ok() {
+            if wanted != self.limp[i]
+                && retry(SETUP_ATTEMPTS, || bus.set_torque(&[self.ids[i]], !wanted)).is_ok()
+            {
                 self.limp[i] = wanted;
             }
         }
@@ -562,17 +567,13 @@ impl Loop {
     /// Re-programs what a Reboot resets (RAM): Profile Velocity and the Bus Watchdog.
     fn rearm(&self, bus: &mut dyn Bus, i: usize) -> Result<(), BusError> {
         let s = &self.config.servos[i];
-        bus.write_register(
-            s.id,
-            reg::PROFILE_VELOCITY,
-            4,
-            rad_s_to_velocity_units(s.velocity_limit_rad_s),
-        )?;
+        let units = rad_s_to_velocity_units(s.velocity_limit_rad_s);
+        retry(SETUP_ATTEMPTS, || {
+            bus.write_register(s.id, reg::PROFILE_VELOCITY, 4, units)
+        })?;
         if self.config.safety.watchdog_ms > 0 {
-            bus.set_bus_watchdog(
-                &[s.id],
-                Duration::from_millis(u64::from(self.config.safety.watchdog_ms)),
-            )?;
+            let period = Duration::from_millis(u64::from(self.config.safety.watchdog_ms));
+            retry(SETUP_ATTEMPTS, || bus.set_bus_watchdog(&[s.id], period))?;
         }
         Ok(())
     }

@@ -200,6 +200,26 @@ pub trait Bus {
     }
 }
 
+/// Whether an error may go away by itself on a second try (a dropped or corrupted reply).
+#[must_use]
+pub fn is_transient(e: &BusError) -> bool {
+    matches!(
+        e.kind(),
+        ErrorKind::Timeout | ErrorKind::Checksum | ErrorKind::Malformed
+    )
+}
+
+/// Runs `f` until it succeeds, fails with a non-transient error, or `attempts` are used up.
+pub fn retry<T>(attempts: u32, mut f: impl FnMut() -> Result<T, BusError>) -> Result<T, BusError> {
+    let mut n = 1;
+    loop {
+        match f() {
+            Err(e) if is_transient(&e) && n < attempts => n += 1,
+            other => return other,
+        }
+    }
+}
+
 /// Bus Watchdog register value for a period: 20 ms units, rounded up, 1–127 (0 for zero).
 #[must_use]
 pub fn watchdog_units(period: Duration) -> u32 {

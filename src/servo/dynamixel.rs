@@ -131,7 +131,7 @@ impl Bus for DynamixelBus {
                         );
                     }
                 }
-                return Err(err);
+                return Err(self.settle(err));
             }
         };
         for ((slot, (bytes, status)), &id) in out.iter_mut().zip(&replies).zip(ids) {
@@ -209,7 +209,8 @@ impl Bus for DynamixelBus {
         let (bytes, status) = self
             .dph
             .read_with_error(self.port.as_mut(), id, addr, len)
-            .map_err(|e| with_id(classify(&op, e.as_ref()), id))?;
+            .map_err(|e| with_id(classify(&op, e.as_ref()), id))
+            .map_err(|e| self.settle(e))?;
         let code = status.v2_instruction_error();
         if code != 0 {
             return Err(BusError::new(ErrorKind::Status { code }, op, Some(id), ""));
@@ -233,7 +234,8 @@ impl Bus for DynamixelBus {
         let status = self
             .dph
             .write_with_error(self.port.as_mut(), id, addr, bytes)
-            .map_err(|e| with_id(classify(&op, e.as_ref()), id))?;
+            .map_err(|e| with_id(classify(&op, e.as_ref()), id))
+            .map_err(|e| self.settle(e))?;
         match status.v2_instruction_error() {
             0 => Ok(()),
             code => Err(BusError::new(ErrorKind::Status { code }, op, Some(id), "")),
@@ -315,7 +317,8 @@ impl DynamixelBus {
         let (bytes, status) = self
             .dph
             .read_with_error(self.port.as_mut(), id, reg::MODEL_NUMBER, 7)
-            .map_err(|e| with_id(classify(&op, e.as_ref()), id))?;
+            .map_err(|e| with_id(classify(&op, e.as_ref()), id))
+            .map_err(|e| self.settle(e))?;
         let code = status.v2_instruction_error();
         if code != 0 {
             return Err(BusError::new(ErrorKind::Status { code }, op, Some(id), ""));
@@ -333,6 +336,25 @@ impl DynamixelBus {
             model_number: u16::from_le_bytes([bytes[0], bytes[1]]),
             firmware: bytes[usize::from(reg::FIRMWARE_VERSION)],
         })
+    }
+
+    /// After a reply that did not parse or failed its CRC, the rest of it (and any junk) may
+    /// still be arriving: wait for the line to go quiet, so the next transaction does not read
+    /// the leftovers as its own reply.
+    fn settle(&mut self, err: BusError) -> BusError {
+        if matches!(err.kind(), ErrorKind::Malformed | ErrorKind::Checksum) {
+            let timeout = self.port.timeout();
+            let _ = self.port.set_timeout(Duration::from_millis(2));
+            let mut junk = [0u8; 256];
+            for _ in 0..64 {
+                match self.port.read(&mut junk) {
+                    Ok(n) if n > 0 => {}
+                    _ => break,
+                }
+            }
+            let _ = self.port.set_timeout(timeout);
+        }
+        err
     }
 
     fn try_sync_read_fallback(&mut self, ids: &[u8]) -> bool {

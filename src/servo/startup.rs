@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use super::bus::{Bus, BusError, Reading, ServoInfo};
+use super::bus::{Bus, BusError, ErrorKind, Reading, ServoInfo};
 use super::model::{Model, rad_s_to_velocity_units};
 use super::reg;
 use crate::config::Config;
@@ -51,6 +51,14 @@ impl Default for StartupOptions {
     }
 }
 
+/// Transactions during start-up are retried this many times on transient faults (a dropped or
+/// corrupted reply), so a noisy bus does not abort the start.
+const ATTEMPTS: u32 = 4;
+
+fn retry<T>(f: impl FnMut() -> Result<T, BusError>) -> Result<T, BusError> {
+    super::bus::retry(ATTEMPTS, f)
+}
+
 /// Prepares every servo of `config` on `bus` and enables torque. On return each servo holds its
 /// present position (clamped into its limits) at a low Profile Velocity.
 pub fn prepare(
@@ -62,7 +70,21 @@ pub fn prepare(
     let mut servos = Vec::with_capacity(config.servos.len());
     let mut missing = Vec::new();
     for spec in &config.servos {
-        match bus.ping(spec.id)? {
+        // A ping without an answer is tried again too before the servo counts as missing.
+        let info = retry(|| match bus.ping(spec.id)? {
+            None => Err(BusError::new(
+                ErrorKind::Timeout,
+                "ping",
+                Some(spec.id),
+                "no status",
+            )),
+            Some(info) => Ok(Some(info)),
+        });
+        let info = match info {
+            Err(e) if e.kind() == ErrorKind::Timeout => None,
+            other => other?,
+        };
+        match info {
             None => missing.push(spec.id),
             Some(info) if info.model_number != spec.model.model_number() => {
                 return Err(StartupError::ModelMismatch {
@@ -88,29 +110,35 @@ pub fn prepare(
 
     bus.use_fast_sync_read(fast_sync_read);
     let ids: Vec<u8> = config.servos.iter().map(|s| s.id).collect();
-    bus.set_torque(&ids, false)?;
+    for &id in &ids {
+        retry(|| bus.write_register(id, reg::TORQUE_ENABLE, 1, 0))?;
+    }
     let return_delay_units = config.bus.return_delay_us / 2;
     for spec in &config.servos {
         let id = spec.id;
         let (low, high) = spec.limit_ticks();
-        bus.write_register(
-            id,
-            reg::STATUS_RETURN_LEVEL,
-            1,
-            u32::from(reg::STATUS_RETURN_ALL),
-        )?;
-        bus.write_register(id, reg::OPERATING_MODE, 1, u32::from(reg::MODE_POSITION))?;
-        bus.write_register(id, reg::RETURN_DELAY_TIME, 1, return_delay_units)?;
-        bus.write_register(id, reg::MIN_POSITION_LIMIT, 4, low as u32)?;
-        bus.write_register(id, reg::MAX_POSITION_LIMIT, 4, high as u32)?;
+        let settings: [(u8, u8, u32); 5] = [
+            (
+                reg::STATUS_RETURN_LEVEL,
+                1,
+                u32::from(reg::STATUS_RETURN_ALL),
+            ),
+            (reg::OPERATING_MODE, 1, u32::from(reg::MODE_POSITION)),
+            (reg::RETURN_DELAY_TIME, 1, return_delay_units),
+            (reg::MIN_POSITION_LIMIT, 4, low as u32),
+            (reg::MAX_POSITION_LIMIT, 4, high as u32),
+        ];
+        for (addr, len, value) in settings {
+            retry(|| bus.write_register(id, addr, len, value))?;
+        }
         let units = rad_s_to_velocity_units(spec.velocity_limit_rad_s)
             .min(spec.model.velocity_limit_register_max());
-        bus.write_register(id, reg::VELOCITY_LIMIT, 4, units)?;
+        retry(|| bus.write_register(id, reg::VELOCITY_LIMIT, 4, units))?;
     }
 
     // Hold each servo where it is: goal = present, clamped into its limits, reached slowly.
     let mut readings = vec![Reading::default(); ids.len()];
-    read_positions_retrying(bus, &ids, &mut readings, 3)?;
+    read_positions_retrying(bus, &ids, &mut readings, ATTEMPTS)?;
     let mut present = Vec::with_capacity(ids.len());
     let mut outside_limits = Vec::new();
     for (spec, r) in config.servos.iter().zip(&readings) {
@@ -121,11 +149,13 @@ pub fn prepare(
         }
         let slow =
             rad_s_to_velocity_units(spec.velocity_limit_rad_s * options.initial_speed_fraction);
-        bus.write_register(spec.id, reg::PROFILE_VELOCITY, 4, slow)?;
-        bus.write_register(spec.id, reg::GOAL_POSITION, 4, goal as u32)?;
+        retry(|| bus.write_register(spec.id, reg::PROFILE_VELOCITY, 4, slow))?;
+        retry(|| bus.write_register(spec.id, reg::GOAL_POSITION, 4, goal as u32))?;
         present.push(r.ticks);
     }
-    bus.set_torque(&ids, true)?;
+    for &id in &ids {
+        retry(|| bus.write_register(id, reg::TORQUE_ENABLE, 1, 1))?;
+    }
     Ok(Prepared {
         servos,
         fast_sync_read,

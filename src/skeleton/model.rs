@@ -81,14 +81,24 @@ impl ModelError {
     }
 }
 
-/// A model error with the file it came from, printed as `file:line:column: message`.
-#[derive(Debug, thiserror::Error)]
-#[error("{}:{err}", path.display())]
+/// A model error with the file it came from, printed as `file:line:column: message` (an I/O
+/// error names the file itself).
+#[derive(Debug)]
 pub struct ModelFileError {
     pub path: PathBuf,
-    #[source]
     pub err: ModelError,
 }
+
+impl fmt::Display for ModelFileError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match &self.err {
+            ModelError::Io { .. } => write!(f, "{}", self.err),
+            err => write!(f, "{}:{err}", self.path.display()),
+        }
+    }
+}
+
+impl std::error::Error for ModelFileError {}
 
 /// Reads a model file, choosing the parser by extension (`.x3d`, `.wrl`) or, failing that, by
 /// the first bytes (`<` for XML, `#VRML` for VRML97).

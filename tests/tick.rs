@@ -1,0 +1,279 @@
+//! The tick allocates nothing, and faults on the bus are tolerated without a goal from a failed
+//! read; the servos' Bus Watchdog stops them when flinch dies.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use crate::support::{SimServer, root, temp_dir};
+use flinch::behavior::MainMotion;
+use flinch::config::Config;
+use flinch::config::scenario::{Interpolation, KeyframeSpec, MotionSpec};
+use flinch::control::controller::{Controller, Measured};
+use flinch::servo::Reading;
+
+/// Counts allocations made by a thread while it is counting (other threads are not affected).
+struct Counting;
+
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+    static COUNT: Cell<u64> = const { Cell::new(0) };
+}
+
+// SAFETY: forwards to the system allocator; the bookkeeping touches only thread-locals whose
+// initialisers are const, so it does not allocate.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.with(Cell::get) {
+            COUNT.with(|c| c.set(c.get() + 1));
+        }
+        // SAFETY: same layout contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: `ptr` came from `alloc` above with this layout.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.with(Cell::get) {
+            COUNT.with(|c| c.set(c.get() + 1));
+        }
+        // SAFETY: as for `alloc`/`dealloc`.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static ALLOCATOR: Counting = Counting;
+
+fn allocations_during(f: impl FnOnce()) -> u64 {
+    COUNT.with(|c| c.set(0));
+    COUNTING.with(|c| c.set(true));
+    f();
+    COUNTING.with(|c| c.set(false));
+    COUNT.with(Cell::get)
+}
+
+fn readings(config: &Config) -> Vec<Reading> {
+    config
+        .servos
+        .iter()
+        .map(|s| Reading {
+            ticks: s.offset_ticks + 37,
+            alert: false,
+        })
+        .collect()
+}
+
+#[test]
+fn the_tick_allocates_nothing() {
+    let config = Arc::new(Config::default_puppet(None).unwrap());
+    let clip = MotionSpec::Clip {
+        interpolation: Interpolation::Cubic,
+        looping: true,
+        keyframe: (0..4)
+            .map(|k| KeyframeSpec {
+                t_s: f64::from(k) * 0.5,
+                joints_deg: [
+                    ("l_elbow".to_owned(), vec![f64::from(k) * 20.0]),
+                    ("r_knee".to_owned(), vec![30.0]),
+                ]
+                .into(),
+            })
+            .collect(),
+    };
+    for spec in [
+        MotionSpec::Walk {
+            period_s: 1.0,
+            stride: 1.0,
+            arm_swing: 1.0,
+        },
+        clip,
+        MotionSpec::Rest,
+    ] {
+        let mut c = Controller::new(config.clone(), MainMotion::new(&spec, &config));
+        let r = readings(&config);
+        let dt = config.period_s();
+        // Warm up (the first good read starts the ramp).
+        for k in 0..10 {
+            c.tick(
+                f64::from(k) * dt,
+                Measured {
+                    readings: &r,
+                    ok: true,
+                },
+            );
+        }
+        let n = allocations_during(|| {
+            for k in 10..2000 {
+                let ok = k % 97 != 0; // an occasional failed read too
+                let out = c.tick(f64::from(k) * dt, Measured { readings: &r, ok });
+                std::hint::black_box(out.goals);
+            }
+            c.estop();
+            c.tick(
+                20.0,
+                Measured {
+                    readings: &r,
+                    ok: true,
+                },
+            );
+            c.reset();
+            c.begin_shutdown(20.01, flinch::record::sample::ShutdownReason::Signal);
+            for k in 0..300 {
+                c.tick(
+                    20.02 + f64::from(k) * dt,
+                    Measured {
+                        readings: &r,
+                        ok: true,
+                    },
+                );
+            }
+        });
+        assert_eq!(n, 0, "{spec:?}: the tick allocated {n} times");
+    }
+    // The counter works.
+    assert!(allocations_during(|| drop(std::hint::black_box(vec![1u8; 16]))) > 0);
+}
+
+fn csv_rows(path: &std::path::Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .map(str::to_owned)
+        .collect();
+    (
+        header,
+        lines
+            .map(|l| l.split(',').map(str::to_owned).collect())
+            .collect(),
+    )
+}
+
+#[test]
+fn bus_faults_are_tolerated_and_never_become_goals() {
+    let dir = temp_dir("faults");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_flinch"))
+        .args([
+            "run",
+            "--fast",
+            "--no-socket",
+            "--duration",
+            "6",
+            "--faults",
+            "timeout=0.03,crc=0.02,garbage=0.02,alert=5@3s",
+            "--log",
+        ])
+        .arg(&dir)
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let faults = &summary["faults"];
+    let failed = summary["failed_reads"].as_u64().unwrap();
+    assert!(failed > 5, "faults were injected: {summary}");
+    assert!(faults["alert"].as_u64().unwrap() >= 1, "{faults}");
+    assert_eq!(summary["shutdown"]["reason"], "completed");
+    let config = Config::default_puppet(None).unwrap();
+    let (header, rows) = csv_rows(&dir.join("trajectory.csv"));
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    let (tick, behaviors) = (col("tick"), col("behaviors"));
+    for (k, row) in rows.iter().enumerate() {
+        assert_eq!(row[tick].parse::<usize>().unwrap(), k);
+    }
+    // Goals stay in the limits through every fault.
+    for s in &config.servos {
+        let (low, high) = s.limit_ticks();
+        let g = col(&format!("goal_{}", s.id));
+        for row in &rows {
+            if let Ok(goal) = row[g].parse::<i64>() {
+                assert!((low..=high).contains(&goal), "servo {} goal {goal}", s.id);
+            }
+        }
+    }
+    // Servo 5's overload alert at 3 s made it limp (no goals), while the others carried on.
+    let g5 = col("goal_5");
+    let g6 = col("goal_6");
+    let t_col = col("t_s");
+    let after: Vec<&Vec<String>> = rows
+        .iter()
+        .filter(|r| r[t_col].parse::<f64>().unwrap() > 3.2 && !r[behaviors].contains("shutdown"))
+        .collect();
+    assert!(!after.is_empty());
+    assert!(
+        after.iter().all(|r| r[g5].is_empty()),
+        "servo 5 got goals after its alert"
+    );
+    assert!(
+        after.iter().all(|r| !r[g6].is_empty()),
+        "servo 6 lost its goals"
+    );
+    assert!(rows.iter().any(|r| r[behaviors].contains("walk")));
+}
+
+#[test]
+fn the_bus_watchdog_stops_the_servos_when_flinch_dies() {
+    let config = Config::default_puppet(None).unwrap();
+    let sim = SimServer::start(&[]);
+    let dir = temp_dir("watchdog");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_flinch"))
+        .args([
+            "run",
+            "--sim-pty",
+            sim.path.to_str().unwrap(),
+            "--duration",
+            "60",
+            "--no-socket",
+            "--log",
+        ])
+        .arg(&dir)
+        .current_dir(root())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while std::fs::read_to_string(dir.join("trajectory.csv"))
+        .map(|t| t.lines().count())
+        .unwrap_or(0)
+        < 100
+    {
+        assert!(Instant::now() < deadline, "the run did not start");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    child.kill().unwrap(); // SIGKILL: no shutdown ramp, no torque off
+    child.wait().unwrap();
+    // The default Bus Watchdog is 200 ms; give it time to expire.
+    std::thread::sleep(Duration::from_millis(600));
+    let mut bus = flinch::daemon::open_port(&sim.path, &config).unwrap();
+    bus.set_read_timeout(Duration::from_millis(50)).unwrap();
+    use flinch::servo::bus::Bus;
+    for s in &config.servos {
+        let wd = bus
+            .read_register(s.id, flinch::servo::reg::BUS_WATCHDOG, 1)
+            .unwrap();
+        assert_eq!(
+            wd, 0xFF,
+            "servo {}'s watchdog has expired (it stopped by itself)",
+            s.id
+        );
+        let torque = bus
+            .read_register(s.id, flinch::servo::reg::TORQUE_ENABLE, 1)
+            .unwrap();
+        assert_eq!(torque, 1, "a watchdog stop holds position with torque on");
+    }
+    let moving = bus.read_register(1, flinch::servo::reg::MOVING, 1).unwrap();
+    assert_eq!(moving, 0);
+}
