@@ -51,13 +51,7 @@ pub struct DaemonOptions {
 
 impl Default for DaemonOptions {
     fn default() -> Self {
-        DaemonOptions {
-            duration_s: None,
-            log_dir: None,
-            socket: true,
-            socket_dir: None,
-            signals: true,
-        }
+        DaemonOptions { duration_s: None, log_dir: None, socket: true, socket_dir: None, signals: true }
     }
 }
 
@@ -95,10 +89,7 @@ pub fn run_daemon(
     report: &mut dyn Reporter,
 ) -> Result<RunReport, DaemonError> {
     let config = &scenario.config;
-    let log_dir = options
-        .log_dir
-        .clone()
-        .unwrap_or_else(crate::control::run::default_log_dir);
+    let log_dir = options.log_dir.clone().unwrap_or_else(crate::control::run::default_log_dir);
     let duration_s = options.duration_s.unwrap_or(scenario.duration_s);
     let mut run_options = RunOptions::new(duration_s, log_dir.clone(), backend.name());
 
@@ -124,10 +115,7 @@ pub fn run_daemon(
 
     // Open the bus first: nothing else starts (socket, run directory) if the servos are not there.
     let (mut bus, mut clock): (Box<dyn Bus>, Box<dyn Clock>) = match backend {
-        Backend::Sim {
-            fast,
-            options: sim_options,
-        } => {
+        Backend::Sim { fast, options: sim_options } => {
             let mut sim_options = sim_options.clone();
             sim_options.seed = scenario.seed;
             let b = sim_backend(config, &sim_options)?;
@@ -151,19 +139,13 @@ pub fn run_daemon(
                 // A pty has no line rate, but it does have scheduling latency on both sides.
                 run_options.read_margin = Duration::from_millis(3);
             }
-            (
-                Box::new(open_port(path, config)?),
-                Box::new(MonotonicClock::new()),
-            )
+            (Box::new(open_port(path, config)?), Box::new(MonotonicClock::new()))
         }
     };
 
     let (command_tx, command_rx) = crossbeam_channel::bounded(64);
     let server = if options.socket {
-        let dir = options
-            .socket_dir
-            .clone()
-            .unwrap_or_else(|| socket::default_dir(&log_dir));
+        let dir = options.socket_dir.clone().unwrap_or_else(|| socket::default_dir(&log_dir));
         let server = socket::spawn(&dir, Arc::new(config.clone()), command_tx)?;
         report.line(&format!("control socket: {}", server.path().display()));
         Some(server)
@@ -173,11 +155,8 @@ pub fn run_daemon(
     };
     let heartbeat = Arc::new(AtomicU64::new(0));
     let watchdog = spawn_watchdog(heartbeat.clone());
-    let inputs = Inputs {
-        signals,
-        commands: options.socket.then_some(command_rx),
-        heartbeat: Some(heartbeat),
-    };
+    let inputs =
+        Inputs { signals, commands: options.socket.then_some(command_rx), heartbeat: Some(heartbeat) };
     report.line(&format!("run directory: {}", log_dir.display()));
     let _ = notify::ready();
     let result = run(scenario, bus.as_mut(), clock.as_mut(), &run_options, inputs);
@@ -194,9 +173,7 @@ pub fn run_daemon(
 
 /// Under systemd with `WatchdogSec`, pings the watchdog at half its period, but only while the
 /// loop's heartbeat advances: a hung loop is restarted, a busy one is not.
-fn spawn_watchdog(
-    heartbeat: Arc<AtomicU64>,
-) -> Option<(Arc<AtomicBool>, std::thread::JoinHandle<()>)> {
+fn spawn_watchdog(heartbeat: Arc<AtomicU64>) -> Option<(Arc<AtomicBool>, std::thread::JoinHandle<()>)> {
     let period = notify::watchdog_period()?;
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
@@ -219,11 +196,8 @@ fn spawn_watchdog(
 
 /// Opens a serial device for the puppet's bus, with every servo's goal clamp set.
 pub fn open_port(path: &Path, config: &crate::config::Config) -> Result<DynamixelBus, BusError> {
-    let mut bus = DynamixelBus::open(
-        &path.to_string_lossy(),
-        config.bus.baud_rate,
-        Duration::from_millis(20),
-    )?;
+    let mut bus =
+        DynamixelBus::open(&path.to_string_lossy(), config.bus.baud_rate, Duration::from_millis(20))?;
     for s in &config.servos {
         let (low, high) = s.limit_ticks();
         bus.set_limits(s.id, low as i32, high as i32);

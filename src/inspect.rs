@@ -137,11 +137,7 @@ impl CheckReport {
             },
             joints,
             servos,
-            passive_joints: config
-                .passive_joints()
-                .into_iter()
-                .map(Joint::name)
-                .collect(),
+            passive_joints: config.passive_joints().into_iter().map(Joint::name).collect(),
             segments,
         }
     }
@@ -194,17 +190,8 @@ impl CheckReport {
                 s.velocity_limit_rad_s.to_degrees()
             );
         }
-        let _ = writeln!(
-            out,
-            "\npassive joints (kept at rest): {}",
-            self.passive_joints.join(", ")
-        );
-        let synthesized: Vec<_> = self
-            .joints
-            .iter()
-            .filter(|j| j.synthesized)
-            .map(|j| j.name)
-            .collect();
+        let _ = writeln!(out, "\npassive joints (kept at rest): {}", self.passive_joints.join(", "));
+        let synthesized: Vec<_> = self.joints.iter().filter(|j| j.synthesized).map(|j| j.name).collect();
         if !synthesized.is_empty() {
             let _ = writeln!(
                 out,
@@ -273,24 +260,14 @@ impl SkeletonReport {
             model: skeleton.name.clone(),
             file: source_label(&skeleton.source),
             joints,
-            missing_loa1: skeleton
-                .missing_loa1()
-                .into_iter()
-                .map(Joint::name)
-                .collect(),
+            missing_loa1: skeleton.missing_loa1().into_iter().map(Joint::name).collect(),
         }
     }
 
     #[must_use]
     pub fn to_table(&self) -> String {
         let mut out = String::new();
-        let _ = writeln!(
-            out,
-            "model {:?} ({}): {} joints",
-            self.model,
-            self.file,
-            self.joints.len()
-        );
+        let _ = writeln!(out, "model {:?} ({}): {} joints", self.model, self.file, self.joints.len());
         let _ = writeln!(
             out,
             "\n{:<28}  {:<36}  {:<28}  {:>9}  {:>9}  {:>9}  LOA-1",
@@ -310,11 +287,7 @@ impl SkeletonReport {
             );
         }
         if !self.missing_loa1.is_empty() {
-            let _ = writeln!(
-                out,
-                "\nLOA-1 joints missing: {}",
-                self.missing_loa1.join(", ")
-            );
+            let _ = writeln!(out, "\nLOA-1 joints missing: {}", self.missing_loa1.join(", "));
         }
         out
     }

@@ -140,8 +140,7 @@ fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_env("FLINCH_LOG")
-                .unwrap_or_else(|_| "info".into()),
+            tracing_subscriber::EnvFilter::try_from_env("FLINCH_LOG").unwrap_or_else(|_| "info".into()),
         )
         .with_target(false)
         .init();
@@ -158,11 +157,7 @@ fn main() -> ExitCode {
 fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Run(args) => run(args),
-        Command::Check {
-            config,
-            skeleton,
-            json,
-        } => {
+        Command::Check { config, skeleton, json } => {
             let config = match config {
                 Some(path) => Config::load(&path, skeleton.as_deref())?,
                 None => Config::default_puppet(skeleton.as_deref())?,
@@ -186,14 +181,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Scan { port, baud, json } => scan(&port, &baud, json),
-        Command::Sim {
-            pty,
-            config,
-            faults,
-            wire_time,
-            seed,
-            firmware,
-        } => {
+        Command::Sim { pty, config, faults, wire_time, seed, firmware } => {
             if !pty {
                 bail!("nothing to do: pass --pty to serve simulated servos on a pseudo-terminal");
             }
@@ -204,20 +192,12 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             serve_pty(&config, faults, wire_time, seed, firmware)?;
             Ok(ExitCode::SUCCESS)
         }
-        Command::Ctl {
-            json,
-            socket: explicit,
-        } => {
-            let path = socket::socket_path(explicit.as_deref()).context(
-                "no control socket: pass --socket, or set FLINCH_SOCKET or XDG_RUNTIME_DIR",
-            )?;
+        Command::Ctl { json, socket: explicit } => {
+            let path = socket::socket_path(explicit.as_deref())
+                .context("no control socket: pass --socket, or set FLINCH_SOCKET or XDG_RUNTIME_DIR")?;
             let reply = socket::request(&path, &json, Duration::from_secs(3))?;
             print!("{reply}");
-            Ok(if socket::reply_ok(&reply) {
-                ExitCode::SUCCESS
-            } else {
-                ExitCode::from(1)
-            })
+            Ok(if socket::reply_ok(&reply) { ExitCode::SUCCESS } else { ExitCode::from(1) })
         }
     }
 }
@@ -279,11 +259,7 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         s.lateness_us.p99,
         s.lateness_us.max,
         report.reason.name(),
-        if report.torque_off {
-            "off"
-        } else {
-            "NOT confirmed off"
-        }
+        if report.torque_off { "off" } else { "NOT confirmed off" }
     );
     println!("run directory: {}", report.dir.display());
     Ok(ExitCode::SUCCESS)
@@ -296,12 +272,7 @@ fn serve_pty(
     seed: u64,
     firmware: Option<u8>,
 ) -> anyhow::Result<()> {
-    let mut options = SimOptions {
-        wire_time,
-        faults,
-        seed,
-        ..SimOptions::default()
-    };
+    let mut options = SimOptions { wire_time, faults, seed, ..SimOptions::default() };
     if let Some(f) = firmware {
         options.firmware = f;
     }
@@ -314,29 +285,20 @@ fn serve_pty(
     let n = config.servos.len();
     flinch_sim::pty::serve(
         sim_config,
-        flinch_sim::pty::PtyOptions {
-            wire_time,
-            ..flinch_sim::pty::PtyOptions::default()
-        },
+        flinch_sim::pty::PtyOptions { wire_time, ..flinch_sim::pty::PtyOptions::default() },
         &stop,
         |path| {
             let mut out = std::io::stdout().lock();
             let _ = writeln!(out, "{}", path.display());
             let _ = out.flush();
-            eprintln!(
-                "flinch: {n} simulated servos of {} on {}",
-                config.name,
-                path.display()
-            );
+            eprintln!("flinch: {n} simulated servos of {} on {}", config.name, path.display());
         },
     )?;
     Ok(())
 }
 
 /// The X-series rates, fastest common ones first.
-const SCAN_RATES: [u32; 8] = [
-    1_000_000, 57_600, 2_000_000, 3_000_000, 4_000_000, 115_200, 4_500_000, 9_600,
-];
+const SCAN_RATES: [u32; 8] = [1_000_000, 57_600, 2_000_000, 3_000_000, 4_000_000, 115_200, 4_500_000, 9_600];
 
 #[derive(serde::Serialize)]
 struct Found {
@@ -348,11 +310,7 @@ struct Found {
 }
 
 fn scan(port: &Path, rates: &[u32], json: bool) -> anyhow::Result<ExitCode> {
-    let rates = if rates.is_empty() {
-        &SCAN_RATES[..]
-    } else {
-        rates
-    };
+    let rates = if rates.is_empty() { &SCAN_RATES[..] } else { rates };
     if let Some(w) = flinch::servo::dynamixel::latency_timer_warning(port) {
         eprintln!("flinch: warning: {w}");
     }
@@ -362,9 +320,7 @@ fn scan(port: &Path, rates: &[u32], json: bool) -> anyhow::Result<ExitCode> {
         bus.port_mut()
             .set_baud_rate(baud)
             .with_context(|| format!("set {} to {baud} baud", port.display()))?;
-        let servos = bus
-            .scan()
-            .with_context(|| format!("broadcast ping at {baud} baud"))?;
+        let servos = bus.scan().with_context(|| format!("broadcast ping at {baud} baud"))?;
         if !json {
             eprintln!("flinch: {baud} baud: {} servo(s)", servos.len());
         }
@@ -381,10 +337,7 @@ fn scan(port: &Path, rates: &[u32], json: bool) -> anyhow::Result<ExitCode> {
     if json {
         println!("{}", serde_json::to_string_pretty(&found)?);
     } else {
-        println!(
-            "{:>4}  {:<12}  {:>6}  {:>8}  {:>9}",
-            "id", "model", "number", "firmware", "baud"
-        );
+        println!("{:>4}  {:<12}  {:>6}  {:>8}  {:>9}", "id", "model", "number", "firmware", "baud");
         for f in &found {
             println!(
                 "{:>4}  {:<12}  {:>6}  {:>8}  {:>9}",

@@ -33,18 +33,11 @@ fn official_sdk_pings_writes_and_reads_the_simulated_puppet() {
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     for s in &config.servos {
         let id = s.id.to_string();
-        assert_eq!(
-            v["models"][&id],
-            u64::from(s.model.model_number()),
-            "servo {id}'s model number"
-        );
+        assert_eq!(v["models"][&id], u64::from(s.model.model_number()), "servo {id}'s model number");
         let goal = v["goals"][&id].as_i64().unwrap();
         for mode in ["sync_read", "fast_sync_read"] {
             let present = v[mode][&id].as_i64().unwrap();
-            assert!(
-                (present - goal).abs() <= 1,
-                "{mode}: servo {id} at {present}, goal {goal}"
-            );
+            assert!((present - goal).abs() <= 1, "{mode}: servo {id} at {present}, goal {goal}");
         }
     }
 }
@@ -60,27 +53,16 @@ fn flinch_backend_drives_the_sim_over_a_pty() {
     bus.set_read_timeout(Duration::from_millis(50)).unwrap();
     let ids: Vec<u8> = config.servos.iter().map(|s| s.id).collect();
     // Goals inside each servo's limits, 60 ticks above the low limit.
-    let goals: Vec<i32> = config
-        .servos
-        .iter()
-        .map(|s| s.limit_ticks().0 as i32 + 60)
-        .collect();
+    let goals: Vec<i32> = config.servos.iter().map(|s| s.limit_ticks().0 as i32 + 60).collect();
     bus.write_goals(&ids, &goals).unwrap();
     let mut out = vec![Reading::default(); ids.len()];
     let deadline = Instant::now() + Duration::from_secs(10);
     loop {
         bus.read_positions(&ids, &mut out).unwrap();
-        if out
-            .iter()
-            .zip(&goals)
-            .all(|(r, g)| (r.ticks - g).abs() <= 1)
-        {
+        if out.iter().zip(&goals).all(|(r, g)| (r.ticks - g).abs() <= 1) {
             break;
         }
-        assert!(
-            Instant::now() < deadline,
-            "servos did not reach their goals: {out:?}"
-        );
+        assert!(Instant::now() < deadline, "servos did not reach their goals: {out:?}");
         std::thread::sleep(Duration::from_millis(20));
         bus.write_goals(&ids, &goals).unwrap();
     }
@@ -91,17 +73,12 @@ fn flinch_backend_drives_the_sim_over_a_pty() {
     let deadline = Instant::now() + Duration::from_secs(20);
     loop {
         bus.read_positions(&ids, &mut out).unwrap();
-        let done = out
-            .iter()
-            .zip(&config.servos)
-            .all(|(r, s)| (i64::from(r.ticks) - s.limit_ticks().1).abs() <= 1);
+        let done =
+            out.iter().zip(&config.servos).all(|(r, s)| (i64::from(r.ticks) - s.limit_ticks().1).abs() <= 1);
         if done {
             break;
         }
-        assert!(
-            Instant::now() < deadline,
-            "servos did not reach their upper limits: {out:?}"
-        );
+        assert!(Instant::now() < deadline, "servos did not reach their upper limits: {out:?}");
         std::thread::sleep(Duration::from_millis(20));
         bus.write_goals(&ids, &wild).unwrap();
     }
@@ -127,15 +104,8 @@ fn a_killed_sim_is_a_disconnected_error_not_a_hang() {
             Err(e) => kinds.push(e.kind()),
         }
     }
-    assert!(
-        kinds.iter().all(|k| *k == ErrorKind::Disconnected),
-        "{kinds:?}"
-    );
-    assert!(
-        start.elapsed() < Duration::from_secs(2),
-        "reads took {:?}",
-        start.elapsed()
-    );
+    assert!(kinds.iter().all(|k| *k == ErrorKind::Disconnected), "{kinds:?}");
+    assert!(start.elapsed() < Duration::from_secs(2), "reads took {:?}", start.elapsed());
     let w = bus.write_goals(&ids, &vec![2048; ids.len()]).unwrap_err();
     assert_eq!(w.kind(), ErrorKind::Disconnected, "{w}");
 }
@@ -145,19 +115,8 @@ fn scan_lists_every_servo_with_its_model() {
     let config = Config::default_puppet(None).unwrap();
     let sim = SimServer::start(&[]);
     let start = Instant::now();
-    let found = flinch_json(&[
-        "scan",
-        "--port",
-        sim.path.to_str().unwrap(),
-        "--baud",
-        "1000000",
-        "--json",
-    ]);
-    assert!(
-        start.elapsed() < Duration::from_secs(10),
-        "scan took {:?}",
-        start.elapsed()
-    );
+    let found = flinch_json(&["scan", "--port", sim.path.to_str().unwrap(), "--baud", "1000000", "--json"]);
+    assert!(start.elapsed() < Duration::from_secs(10), "scan took {:?}", start.elapsed());
     let list = found.as_array().unwrap();
     assert_eq!(list.len(), config.servos.len());
     for (f, s) in list.iter().zip(&config.servos) {

@@ -9,12 +9,7 @@ use flinch::servo::mapping;
 use flinch::skeleton::{Joint, Pose};
 
 fn vec3(v: &Value) -> DVec3 {
-    let a: Vec<f64> = v
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
+    let a: Vec<f64> = v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
     DVec3::new(a[0], a[1], a[2])
 }
 
@@ -43,10 +38,7 @@ fn fk_from_json(report: &Value, ticks: &[i64]) -> Vec<(String, DVec3)> {
             None => (c, q),
             Some(parent) => {
                 // Parents are listed before children.
-                let (_, pp, pr) = world
-                    .iter()
-                    .find(|(n, _, _)| n == parent)
-                    .expect("parent first");
+                let (_, pp, pr) = world.iter().find(|(n, _, _)| n == parent).expect("parent first");
                 let pc = vec3(&joints.iter().find(|k| k["name"] == parent).unwrap()["center"]);
                 (*pp + *pr * (c - pc), *pr * q)
             }
@@ -58,10 +50,7 @@ fn fk_from_json(report: &Value, ticks: &[i64]) -> Vec<(String, DVec3)> {
 
 fn check_fk_matches_library(args: &[&str], config: &Config) {
     let report = flinch_json(args);
-    assert_eq!(
-        report["servos"].as_array().unwrap().len(),
-        config.servos.len()
-    );
+    assert_eq!(report["servos"].as_array().unwrap().len(), config.servos.len());
     assert_eq!(report["joints"].as_array().unwrap().len(), 18);
     let mut rng = Rng::new(7);
     for _ in 0..50 {
@@ -82,10 +71,7 @@ fn check_fk_matches_library(args: &[&str], config: &Config) {
         for (name, p) in fk_from_json(&report, &ticks) {
             let j = Joint::from_canonical(&name).unwrap();
             let d = (frames.position(j) - p).length();
-            assert!(
-                d < 1e-12,
-                "{name}: JSON FK and library FK differ by {d:.3e} m"
-            );
+            assert!(d < 1e-12, "{name}: JSON FK and library FK differ by {d:.3e} m");
         }
     }
 }
@@ -122,12 +108,8 @@ fn check_json_on_the_default_puppet_is_complete_and_exact() {
         .map(|s| s["id"].as_u64().unwrap())
         .collect();
     assert_eq!(ankle, [13, 14]);
-    let passive: Vec<&str> = report["passive_joints"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_str().unwrap())
-        .collect();
+    let passive: Vec<&str> =
+        report["passive_joints"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
     assert!(passive.contains(&"humanoid_root") && passive.contains(&"l_radiocarpal"));
     let root = &report["joints"][0];
     assert_eq!(root["name"], "humanoid_root");
@@ -140,12 +122,8 @@ fn check_json_on_the_op3_puppet_is_complete_and_exact() {
     let config = Config::load(&path, None).unwrap();
     check_fk_matches_library(&["check", "config/robotis-op3.toml", "--json"], &config);
     let report = flinch_json(&["check", "config/robotis-op3.toml", "--json"]);
-    let ids: Vec<u64> = report["servos"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|s| s["id"].as_u64().unwrap())
-        .collect();
+    let ids: Vec<u64> =
+        report["servos"].as_array().unwrap().iter().map(|s| s["id"].as_u64().unwrap()).collect();
     assert_eq!(ids, (1..=20).collect::<Vec<_>>());
     assert_eq!(report["servos"][18]["joint"], "skullbase");
     assert_eq!(report["bus"]["baud_rate"], 2_000_000);
@@ -158,11 +136,7 @@ fn check_table_lists_servos_and_passive_joints() {
     let text = String::from_utf8(out.stdout).unwrap();
     assert!(text.contains("23 servos"), "{text}");
     assert!(text.contains("passive joints"), "{text}");
-    assert!(
-        text.lines()
-            .any(|l| l.trim_start().starts_with("13  XL430-W250  l_talocrural")),
-        "{text}"
-    );
+    assert!(text.lines().any(|l| l.trim_start().starts_with("13  XL430-W250  l_talocrural")), "{text}");
 }
 
 #[test]
@@ -176,11 +150,7 @@ fn skeleton_json_on_each_shared_model() {
         let report = flinch_json(&["skeleton", path.to_str().unwrap(), "--json"]);
         let joints = report["joints"].as_array().unwrap();
         assert_eq!(joints.len(), count, "{file}");
-        assert_eq!(
-            report["missing_loa1"].as_array().unwrap().len(),
-            missing,
-            "{file}"
-        );
+        assert_eq!(report["missing_loa1"].as_array().unwrap().len(), missing, "{file}");
         for j in joints {
             for key in ["name", "canonical", "parent", "center", "loa1"] {
                 assert!(j.get(key).is_some(), "{file}: joint field {key} missing");
@@ -190,45 +160,20 @@ fn skeleton_json_on_each_shared_model() {
         assert_eq!(loa1, 18 - missing, "{file}");
     }
     // Spot values (the loaders' own tests check every centre against independent numbers).
-    let jin = flinch_json(&[
-        "skeleton",
-        shared_data("hanim/KoreanCharacter01Jin.x3d")
-            .to_str()
-            .unwrap(),
-        "--json",
-    ]);
-    let root = jin["joints"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|j| j["name"] == "humanoid_root")
-        .unwrap();
+    let jin =
+        flinch_json(&["skeleton", shared_data("hanim/KoreanCharacter01Jin.x3d").to_str().unwrap(), "--json"]);
+    let root = jin["joints"].as_array().unwrap().iter().find(|j| j["name"] == "humanoid_root").unwrap();
     // center='0 35.799999 -0.707600' times the humanoid scale 0.0225.
-    assert!(
-        (vec3(&root["center"]) - DVec3::new(0.0, 35.799999 * 0.0225, -0.7076 * 0.0225)).length()
-            < 1e-9
-    );
-    let dm = flinch_json(&[
-        "skeleton",
-        shared_data("hanim/DiamondManLOA-0.wrl").to_str().unwrap(),
-        "--json",
-    ]);
-    let ankle = dm["joints"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|j| j["name"] == "l_ankle")
-        .unwrap();
+    assert!((vec3(&root["center"]) - DVec3::new(0.0, 35.799999 * 0.0225, -0.7076 * 0.0225)).length() < 1e-9);
+    let dm = flinch_json(&["skeleton", shared_data("hanim/DiamondManLOA-0.wrl").to_str().unwrap(), "--json"]);
+    let ankle = dm["joints"].as_array().unwrap().iter().find(|j| j["name"] == "l_ankle").unwrap();
     assert_eq!(ankle["canonical"], "l_talocrural");
     assert_eq!(vec3(&ankle["center"]), DVec3::new(0.1101, 0.0656, -0.0736));
 }
 
 #[test]
 fn check_on_the_jin_and_loa3_models() {
-    for file in [
-        "hanim/KoreanCharacter01Jin.x3d",
-        "hanim/HAnimSpecificationLOA3Invisible.x3d",
-    ] {
+    for file in ["hanim/KoreanCharacter01Jin.x3d", "hanim/HAnimSpecificationLOA3Invisible.x3d"] {
         let path = shared_data(file);
         let args = ["check", "--skeleton", path.to_str().unwrap(), "--json"];
         let config = Config::default_puppet(Some(&path)).unwrap();
@@ -238,31 +183,17 @@ fn check_on_the_jin_and_loa3_models() {
         // Every LOA-1 joint's centre is the model's.
         for j in report["joints"].as_array().unwrap() {
             assert_eq!(j["synthesized"], false, "{file}: {}", j["name"]);
-            let from_model = skel["joints"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .find(|k| k["canonical"] == j["name"])
-                .unwrap();
+            let from_model =
+                skel["joints"].as_array().unwrap().iter().find(|k| k["canonical"] == j["name"]).unwrap();
             assert_eq!(j["center"], from_model["center"], "{file}: {}", j["name"]);
-            assert_eq!(
-                j["parent"], from_model["loa1_parent"],
-                "{file}: {}",
-                j["name"]
-            );
+            assert_eq!(j["parent"], from_model["loa1_parent"], "{file}: {}", j["name"]);
         }
     }
     // Jin's own tree: hips hang from the root, shoulders and vl5 from the sacroiliac.
     let jin = shared_data("hanim/KoreanCharacter01Jin.x3d");
     let report = flinch_json(&["check", "--skeleton", jin.to_str().unwrap(), "--json"]);
     let parent = |n: &str| {
-        report["joints"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|j| j["name"] == n)
-            .unwrap()["parent"]
-            .clone()
+        report["joints"].as_array().unwrap().iter().find(|j| j["name"] == n).unwrap()["parent"].clone()
     };
     assert_eq!(parent("l_hip"), "humanoid_root");
     assert_eq!(parent("l_shoulder"), "sacroiliac");
@@ -280,17 +211,8 @@ fn check_on_diamondman_fails_naming_vl5() {
     assert!(err.contains("config/loa1-puppet.toml:"), "{err}");
     assert!(err.contains("servo[20].joint"), "{err}");
     // The OP3 puppet does not actuate vl5 or the toes, so it runs on DiamondMan.
-    let ok = flinch(&[
-        "check",
-        "config/robotis-op3.toml",
-        "--skeleton",
-        path.to_str().unwrap(),
-    ]);
-    assert!(
-        ok.status.success(),
-        "{}",
-        String::from_utf8_lossy(&ok.stderr)
-    );
+    let ok = flinch(&["check", "config/robotis-op3.toml", "--skeleton", path.to_str().unwrap()]);
+    assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));
 }
 
 #[test]
@@ -305,10 +227,7 @@ fn invalid_config_exits_nonzero_with_position_and_key() {
     let out = flinch(&["check", file.to_str().unwrap()]);
     assert!(!out.status.success());
     let err = String::from_utf8(out.stderr).unwrap();
-    assert!(
-        err.contains("bad.toml:") && err.contains("servo[22].id") && err.contains("used twice"),
-        "{err}"
-    );
+    assert!(err.contains("bad.toml:") && err.contains("servo[22].id") && err.contains("used twice"), "{err}");
     let malformed = dir.join("malformed.x3d");
     std::fs::write(
         &malformed,

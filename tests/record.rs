@@ -8,9 +8,7 @@ use std::process::Command;
 use serde_json::{Value, json};
 
 use crate::support::{Rng, root};
-use flinch::record::sample::{
-    Behaviors, Event, FaultKind, Record, RunEnd, RunInfo, Sample, ShutdownReason,
-};
+use flinch::record::sample::{Behaviors, Event, FaultKind, Record, RunEnd, RunInfo, Sample, ShutdownReason};
 use flinch::record::{CSV_FILE, MCAP_FILE, SUMMARY_FILE, spawn};
 
 const SERVOS: [(u8, &str, &str); 5] = [
@@ -52,20 +50,13 @@ fn samples() -> Vec<Sample> {
                 lateness_us: rng.range(2.0, 40.0),
                 phase_us: [rng.range(100.0, 200.0), 30.0, rng.range(50.0, 90.0)],
                 behaviors: Behaviors::WALK,
-                min_hazard_distance_m: if tick < 1000 {
-                    f64::INFINITY
-                } else {
-                    rng.range(-0.01, 0.4)
-                },
+                min_hazard_distance_m: if tick < 1000 { f64::INFINITY } else { rng.range(-0.01, 0.4) },
                 ..Sample::default()
             };
             if tick % 500 == 499 {
                 slot += 3;
                 s.lateness_us = 3400.0;
-                s.push_event(Event::Overrun {
-                    skipped: 3,
-                    late_us: 3400.0,
-                });
+                s.push_event(Event::Overrun { skipped: 3, late_us: 3400.0 });
             }
             s.t_s = slot as f64 / RATE_HZ;
             slot += 1;
@@ -87,19 +78,13 @@ fn samples() -> Vec<Sample> {
                 0 => s.push_event(Event::BehaviorStart(Behaviors::WALK)),
                 1234 => {
                     s.read_ok = false;
-                    s.push_event(Event::Fault {
-                        kind: FaultKind::Checksum,
-                        id: Some(3),
-                        code: 0,
-                    });
+                    s.push_event(Event::Fault { kind: FaultKind::Checksum, id: Some(3), code: 0 });
                 }
                 2000 => s.push_event(Event::EStop { torque_off: true }),
                 2100 => s.push_event(Event::Reset),
                 t if t == TICKS - 100 => {
                     s.push_event(Event::BehaviorStop(Behaviors::WALK));
-                    s.push_event(Event::ShutdownStart {
-                        reason: ShutdownReason::Completed,
-                    });
+                    s.push_event(Event::ShutdownStart { reason: ShutdownReason::Completed });
                 }
                 t if t == TICKS - 1 => s.push_event(Event::TorqueOff),
                 _ => {}
@@ -132,11 +117,7 @@ fn read_mcap_with_python(python: &OsStr, path: &Path) -> Value {
         .arg(path)
         .output()
         .unwrap_or_else(|e| panic!("cannot run {}: {e}", python.to_string_lossy()));
-    assert!(
-        out.status.success(),
-        "read_mcap.py failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "read_mcap.py failed: {}", String::from_utf8_lossy(&out.stderr));
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
@@ -175,10 +156,7 @@ fn a_recorded_run_reads_back_with_the_python_mcap_reader() {
     assert_eq!(m["statistics"]["channel_count"], 7);
     assert_eq!(m["statistics"]["metadata_count"], 1);
     assert_eq!(m["statistics"]["message_start_time"], 0);
-    assert_eq!(
-        m["statistics"]["message_end_time"],
-        (samples.last().unwrap().t_s * 1e9).round() as u64
-    );
+    assert_eq!(m["statistics"]["message_end_time"], (samples.last().unwrap().t_s * 1e9).round() as u64);
     assert_eq!(m["compression"], json!(["zstd"]));
     let channels = m["channels"].as_object().unwrap();
     let topics: Vec<&str> = channels.keys().map(String::as_str).collect();
@@ -215,30 +193,15 @@ fn a_recorded_run_reads_back_with_the_python_mcap_reader() {
     assert_eq!(channels["/events"]["count"], n_events);
 
     let js = &channels["/joint_states"]["first"];
-    assert_eq!(
-        js["name"],
-        json!([
-            "l_hip_0",
-            "l_hip_1",
-            "l_knee_0",
-            "skullbase_0",
-            "skullbase_1"
-        ])
-    );
+    assert_eq!(js["name"], json!(["l_hip_0", "l_hip_1", "l_knee_0", "skullbase_0", "skullbase_1"]));
     assert_eq!(js["timestamp"], json!({"sec": 0, "nsec": 0}));
     assert!((js["position"][3].as_f64().unwrap() - samples[0].commanded_rad[3]).abs() < 1e-15);
     let last_goal = &channels["/servo/goal"]["last"];
     assert_eq!(last_goal["id"], json!([1, 2, 3, 7, 8]));
     assert_eq!(last_goal["goal"], json!([null, null, null, null, null]));
     assert_eq!(channels["/behaviors"]["last"]["behaviors"], "shutdown");
-    assert_eq!(
-        channels["/behaviors"]["last"]["active"],
-        json!(["shutdown"])
-    );
-    assert_eq!(
-        channels["/hazard_distance"]["first"]["min_distance_m"],
-        Value::Null
-    );
+    assert_eq!(channels["/behaviors"]["last"]["active"], json!(["shutdown"]));
+    assert_eq!(channels["/hazard_distance"]["first"]["min_distance_m"], Value::Null);
     assert_eq!(channels["/events"]["first"]["type"], "behavior_start");
     assert_eq!(channels["/events"]["first"]["behavior"], "walk");
     assert_eq!(channels["/events"]["last"]["type"], "torque_off");
@@ -271,10 +234,7 @@ fn a_recorded_run_reads_back_with_the_python_mcap_reader() {
             let dt = samples[i].t_s - samples[i - 1].t_s;
             if dt > 1.5 / RATE_HZ {
                 gaps += 1;
-                assert!(
-                    (dt - 4.0 / RATE_HZ).abs() < 1e-9,
-                    "a 3-cycle overrun at {i}"
-                );
+                assert!((dt - 4.0 / RATE_HZ).abs() < 1e-9, "a 3-cycle overrun at {i}");
             }
         }
     }
@@ -285,8 +245,7 @@ fn a_recorded_run_reads_back_with_the_python_mcap_reader() {
     assert_eq!(rows[3950][18], "shutdown");
 
     // summary.json.
-    let s: Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join(SUMMARY_FILE)).unwrap()).unwrap();
+    let s: Value = serde_json::from_str(&std::fs::read_to_string(dir.join(SUMMARY_FILE)).unwrap()).unwrap();
     assert_eq!(s["ticks"], TICKS);
     assert_eq!(s["rate_hz"], RATE_HZ);
     assert_eq!(s["dropped_samples"], 0);

@@ -24,23 +24,13 @@ impl Csv {
     fn read(path: &Path) -> Csv {
         let text = std::fs::read_to_string(path).unwrap();
         let mut lines = text.lines();
-        let header = lines
-            .next()
-            .unwrap()
-            .split(',')
-            .map(str::to_owned)
-            .collect();
-        let rows = lines
-            .map(|l| l.split(',').map(str::to_owned).collect())
-            .collect();
+        let header = lines.next().unwrap().split(',').map(str::to_owned).collect();
+        let rows = lines.map(|l| l.split(',').map(str::to_owned).collect()).collect();
         Csv { header, rows }
     }
 
     fn col(&self, name: &str) -> usize {
-        self.header
-            .iter()
-            .position(|h| h == name)
-            .unwrap_or_else(|| panic!("no column {name}"))
+        self.header.iter().position(|h| h == name).unwrap_or_else(|| panic!("no column {name}"))
     }
 }
 
@@ -56,11 +46,7 @@ fn run_fast(dir: &Path, extra: &[&str]) {
         .current_dir(root())
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "flinch run failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "flinch run failed: {}", String::from_utf8_lossy(&out.stderr));
 }
 
 #[test]
@@ -70,11 +56,7 @@ fn fast_default_run_is_contiguous_within_limits_and_deterministic() {
     run_fast(&a, &[]);
     run_fast(&b, &[]);
     let csv_a = std::fs::read(a.join("trajectory.csv")).unwrap();
-    assert_eq!(
-        csv_a,
-        std::fs::read(b.join("trajectory.csv")).unwrap(),
-        "two --fast runs differ"
-    );
+    assert_eq!(csv_a, std::fs::read(b.join("trajectory.csv")).unwrap(), "two --fast runs differ");
     assert_eq!(
         std::fs::read(a.join("trajectory.mcap")).unwrap(),
         std::fs::read(b.join("trajectory.mcap")).unwrap()
@@ -86,16 +68,9 @@ fn fast_default_run_is_contiguous_within_limits_and_deterministic() {
     assert!(csv.rows.len() > 1000, "{} rows", csv.rows.len());
     let period = 1.0 / config.rate_hz;
     for (k, row) in csv.rows.iter().enumerate() {
-        assert_eq!(
-            row[tick].parse::<usize>().unwrap(),
-            k,
-            "ticks are contiguous"
-        );
+        assert_eq!(row[tick].parse::<usize>().unwrap(), k, "ticks are contiguous");
         let t: f64 = row[t_s].parse().unwrap();
-        assert!(
-            (t - k as f64 * period).abs() < 1e-9,
-            "tick {k} at {t} s: no overrun in a fast run"
-        );
+        assert!((t - k as f64 * period).abs() < 1e-9, "tick {k} at {t} s: no overrun in a fast run");
     }
     let s = summary(&a);
     assert_eq!(s["dropped_samples"], 0);
@@ -113,19 +88,12 @@ fn fast_default_run_is_contiguous_within_limits_and_deterministic() {
                 continue;
             }
             let goal: i64 = row[g].parse().unwrap();
-            assert!(
-                (low..=high).contains(&goal),
-                "servo {}: goal {goal} outside {low}..={high}",
-                servo.id
-            );
+            assert!((low..=high).contains(&goal), "servo {}: goal {goal} outside {low}..={high}", servo.id);
             let present: i64 = row[p].parse().unwrap();
             worst_lag = worst_lag.max((goal - present).abs());
         }
     }
-    assert!(
-        worst_lag < 60,
-        "a servo lagged its goal by {worst_lag} ticks"
-    );
+    assert!(worst_lag < 60, "a servo lagged its goal by {worst_lag} ticks");
     // The walk ran, then the shutdown ramp, then torque off (empty goals).
     assert!(csv.rows.iter().any(|r| r[behaviors].contains("walk")));
     let last = csv.rows.last().unwrap();
@@ -146,11 +114,7 @@ fn duration_and_rate_flags() {
     let csv = Csv::read(&dir.join("trajectory.csv"));
     let t_s = csv.col("t_s");
     let behaviors = csv.col("behaviors");
-    let first_shutdown = csv
-        .rows
-        .iter()
-        .find(|r| r[behaviors].contains("shutdown"))
-        .unwrap();
+    let first_shutdown = csv.rows.iter().find(|r| r[behaviors].contains("shutdown")).unwrap();
     assert!((first_shutdown[t_s].parse::<f64>().unwrap() - 1.5).abs() < 0.0021);
     assert_eq!(summary(&dir)["rate_hz"], 500.0);
     assert!(csv.rows.len() >= 750);
@@ -159,11 +123,7 @@ fn duration_and_rate_flags() {
 fn torque_states(path: &Path, config: &Config) -> Vec<u32> {
     let mut bus = open_port(path, config).unwrap();
     bus.set_read_timeout(Duration::from_millis(50)).unwrap();
-    config
-        .servos
-        .iter()
-        .map(|s| bus.read_register(s.id, reg::TORQUE_ENABLE, 1).unwrap())
-        .collect()
+    config.servos.iter().map(|s| bus.read_register(s.id, reg::TORQUE_ENABLE, 1).unwrap()).collect()
 }
 
 fn spawn_run(args: &[&str]) -> Child {
@@ -183,10 +143,7 @@ fn wait_exit(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
         if let Some(status) = child.try_wait().unwrap() {
             return status;
         }
-        assert!(
-            Instant::now() < deadline,
-            "flinch did not exit within {limit:?}"
-        );
+        assert!(Instant::now() < deadline, "flinch did not exit within {limit:?}");
         std::thread::sleep(Duration::from_millis(20));
     }
 }
@@ -195,9 +152,7 @@ fn wait_exit(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
 fn wait_rows(csv: &Path, rows: usize, child: &mut Child) {
     let deadline = Instant::now() + Duration::from_secs(30);
     loop {
-        let n = std::fs::read_to_string(csv)
-            .map(|t| t.lines().count())
-            .unwrap_or(0);
+        let n = std::fs::read_to_string(csv).map(|t| t.lines().count()).unwrap_or(0);
         if n > rows {
             return;
         }
@@ -206,10 +161,7 @@ fn wait_rows(csv: &Path, rows: usize, child: &mut Child) {
             let _ = std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err);
             panic!("flinch exited early ({status}): {err}");
         }
-        assert!(
-            Instant::now() < deadline,
-            "the run did not record {rows} rows"
-        );
+        assert!(Instant::now() < deadline, "the run did not record {rows} rows");
         std::thread::sleep(Duration::from_millis(50));
     }
 }
@@ -248,10 +200,7 @@ fn real_clock_run_against_a_pty_sim_ends_with_torque_off() {
     assert_eq!(s["run"]["backend"], "sim-pty");
     assert_eq!(s["run"]["simulated_clock"], false);
     assert_eq!(s["shutdown"]["torque_off"], true);
-    assert!(
-        torque_states(&sim.path, &config).iter().all(|&t| t == 0),
-        "torque is off in the sim"
-    );
+    assert!(torque_states(&sim.path, &config).iter().all(|&t| t == 0), "torque is off in the sim");
 }
 
 #[test]
@@ -278,10 +227,7 @@ fn sigterm_ramps_to_rest_and_turns_torque_off_then_exits_0() {
     let csv = Csv::read(&dir.join("trajectory.csv"));
     let behaviors = csv.col("behaviors");
     assert!(csv.rows.iter().any(|r| r[behaviors].contains("shutdown")));
-    assert!(
-        torque_states(&sim.path, &config).iter().all(|&t| t == 0),
-        "torque is off in the sim"
-    );
+    assert!(torque_states(&sim.path, &config).iter().all(|&t| t == 0), "torque is off in the sim");
 }
 
 #[test]
@@ -323,11 +269,7 @@ fn ctl(socket: &Path, json: &str) -> Value {
 fn wait_for(path: &Path) {
     let deadline = Instant::now() + Duration::from_secs(20);
     while !path.exists() {
-        assert!(
-            Instant::now() < deadline,
-            "{} never appeared",
-            path.display()
-        );
+        assert!(Instant::now() < deadline, "{} never appeared", path.display());
         std::thread::sleep(Duration::from_millis(20));
     }
 }
@@ -360,9 +302,7 @@ fn estop_and_reset_over_the_socket_and_malformed_input_is_harmless() {
     // Malformed, unknown, invalid, oversized and non-UTF-8 lines each get an error reply; the
     // connection and the loop carry on.
     let mut stream = UnixStream::connect(&socket).unwrap();
-    stream
-        .set_read_timeout(Some(Duration::from_secs(5)))
-        .unwrap();
+    stream.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
     let mut reader = BufReader::new(stream.try_clone().unwrap());
     let mut send = |bytes: &[u8]| -> Value {
         stream.write_all(bytes).unwrap();
@@ -401,18 +341,9 @@ fn estop_and_reset_over_the_socket_and_malformed_input_is_harmless() {
     // While e-stopped (hold) every goal stayed where it was.
     let csv = Csv::read(&log.join("trajectory.csv"));
     let behaviors = csv.col("behaviors");
-    let goals: Vec<usize> = csv
-        .header
-        .iter()
-        .enumerate()
-        .filter(|(_, h)| h.starts_with("goal_"))
-        .map(|(i, _)| i)
-        .collect();
-    let held: Vec<&Vec<String>> = csv
-        .rows
-        .iter()
-        .filter(|r| r[behaviors].contains("estop"))
-        .collect();
+    let goals: Vec<usize> =
+        csv.header.iter().enumerate().filter(|(_, h)| h.starts_with("goal_")).map(|(i, _)| i).collect();
+    let held: Vec<&Vec<String>> = csv.rows.iter().filter(|r| r[behaviors].contains("estop")).collect();
     assert!(held.len() > 10, "{} e-stopped rows", held.len());
     for row in &held {
         for &g in &goals {

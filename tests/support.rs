@@ -15,26 +15,15 @@ pub fn shared_data(rel: &str) -> PathBuf {
 
 /// Runs the `flinch` binary with `args` from the project root.
 pub fn flinch(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_flinch"))
-        .args(args)
-        .current_dir(root())
-        .output()
-        .expect("run flinch")
+    Command::new(env!("CARGO_BIN_EXE_flinch")).args(args).current_dir(root()).output().expect("run flinch")
 }
 
 /// Runs `flinch`, expects success, and parses its stdout as JSON.
 pub fn flinch_json(args: &[&str]) -> serde_json::Value {
     let out = flinch(args);
-    assert!(
-        out.status.success(),
-        "flinch {args:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "flinch {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
     serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
-        panic!(
-            "flinch {args:?} printed invalid JSON ({e}): {}",
-            String::from_utf8_lossy(&out.stdout)
-        )
+        panic!("flinch {args:?} printed invalid JSON ({e}): {}", String::from_utf8_lossy(&out.stdout))
     })
 }
 
@@ -86,9 +75,7 @@ impl SimServer {
             .expect("start flinch sim --pty");
         let stdout = child.stdout.take().unwrap();
         let mut line = String::new();
-        std::io::BufReader::new(stdout)
-            .read_line(&mut line)
-            .expect("read the pty path");
+        std::io::BufReader::new(stdout).read_line(&mut line).expect("read the pty path");
         let path = PathBuf::from(line.trim());
         assert!(path.exists(), "flinch sim printed {line:?}");
         SimServer { child, path }

@@ -58,14 +58,7 @@ fn allocations_during(f: impl FnOnce()) -> u64 {
 }
 
 fn readings(config: &Config) -> Vec<Reading> {
-    config
-        .servos
-        .iter()
-        .map(|s| Reading {
-            ticks: s.offset_ticks + 37,
-            alert: false,
-        })
-        .collect()
+    config.servos.iter().map(|s| Reading { ticks: s.offset_ticks + 37, alert: false }).collect()
 }
 
 #[test]
@@ -85,27 +78,13 @@ fn the_tick_allocates_nothing() {
             })
             .collect(),
     };
-    for spec in [
-        MotionSpec::Walk {
-            period_s: 1.0,
-            stride: 1.0,
-            arm_swing: 1.0,
-        },
-        clip,
-        MotionSpec::Rest,
-    ] {
+    for spec in [MotionSpec::Walk { period_s: 1.0, stride: 1.0, arm_swing: 1.0 }, clip, MotionSpec::Rest] {
         let mut c = Controller::new(config.clone(), MainMotion::new(&spec, &config));
         let r = readings(&config);
         let dt = config.period_s();
         // Warm up (the first good read starts the ramp).
         for k in 0..10 {
-            c.tick(
-                f64::from(k) * dt,
-                Measured {
-                    readings: &r,
-                    ok: true,
-                },
-            );
+            c.tick(f64::from(k) * dt, Measured { readings: &r, ok: true });
         }
         let n = allocations_during(|| {
             for k in 10..2000 {
@@ -114,23 +93,11 @@ fn the_tick_allocates_nothing() {
                 std::hint::black_box(out.goals);
             }
             c.estop();
-            c.tick(
-                20.0,
-                Measured {
-                    readings: &r,
-                    ok: true,
-                },
-            );
+            c.tick(20.0, Measured { readings: &r, ok: true });
             c.reset();
             c.begin_shutdown(20.01, flinch::record::sample::ShutdownReason::Signal);
             for k in 0..300 {
-                c.tick(
-                    20.02 + f64::from(k) * dt,
-                    Measured {
-                        readings: &r,
-                        ok: true,
-                    },
-                );
+                c.tick(20.02 + f64::from(k) * dt, Measured { readings: &r, ok: true });
             }
         });
         assert_eq!(n, 0, "{spec:?}: the tick allocated {n} times");
@@ -142,18 +109,8 @@ fn the_tick_allocates_nothing() {
 fn csv_rows(path: &std::path::Path) -> (Vec<String>, Vec<Vec<String>>) {
     let text = std::fs::read_to_string(path).unwrap();
     let mut lines = text.lines();
-    let header = lines
-        .next()
-        .unwrap()
-        .split(',')
-        .map(str::to_owned)
-        .collect();
-    (
-        header,
-        lines
-            .map(|l| l.split(',').map(str::to_owned).collect())
-            .collect(),
-    )
+    let header = lines.next().unwrap().split(',').map(str::to_owned).collect();
+    (header, lines.map(|l| l.split(',').map(str::to_owned).collect()).collect())
 }
 
 #[test]
@@ -174,11 +131,7 @@ fn bus_faults_are_tolerated_and_never_become_goals() {
         .current_dir(root())
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     let faults = &summary["faults"];
@@ -212,14 +165,8 @@ fn bus_faults_are_tolerated_and_never_become_goals() {
         .filter(|r| r[t_col].parse::<f64>().unwrap() > 3.2 && !r[behaviors].contains("shutdown"))
         .collect();
     assert!(!after.is_empty());
-    assert!(
-        after.iter().all(|r| r[g5].is_empty()),
-        "servo 5 got goals after its alert"
-    );
-    assert!(
-        after.iter().all(|r| !r[g6].is_empty()),
-        "servo 6 lost its goals"
-    );
+    assert!(after.iter().all(|r| r[g5].is_empty()), "servo 5 got goals after its alert");
+    assert!(after.iter().all(|r| !r[g6].is_empty()), "servo 6 lost its goals");
     assert!(rows.iter().any(|r| r[behaviors].contains("walk")));
 }
 
@@ -229,15 +176,7 @@ fn the_bus_watchdog_stops_the_servos_when_flinch_dies() {
     let sim = SimServer::start(&[]);
     let dir = temp_dir("watchdog");
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_flinch"))
-        .args([
-            "run",
-            "--sim-pty",
-            sim.path.to_str().unwrap(),
-            "--duration",
-            "60",
-            "--no-socket",
-            "--log",
-        ])
+        .args(["run", "--sim-pty", sim.path.to_str().unwrap(), "--duration", "60", "--no-socket", "--log"])
         .arg(&dir)
         .current_dir(root())
         .stdout(std::process::Stdio::null())
@@ -245,11 +184,7 @@ fn the_bus_watchdog_stops_the_servos_when_flinch_dies() {
         .spawn()
         .unwrap();
     let deadline = Instant::now() + Duration::from_secs(30);
-    while std::fs::read_to_string(dir.join("trajectory.csv"))
-        .map(|t| t.lines().count())
-        .unwrap_or(0)
-        < 100
-    {
+    while std::fs::read_to_string(dir.join("trajectory.csv")).map(|t| t.lines().count()).unwrap_or(0) < 100 {
         assert!(Instant::now() < deadline, "the run did not start");
         std::thread::sleep(Duration::from_millis(50));
     }
@@ -261,17 +196,9 @@ fn the_bus_watchdog_stops_the_servos_when_flinch_dies() {
     bus.set_read_timeout(Duration::from_millis(50)).unwrap();
     use flinch::servo::bus::Bus;
     for s in &config.servos {
-        let wd = bus
-            .read_register(s.id, flinch::servo::reg::BUS_WATCHDOG, 1)
-            .unwrap();
-        assert_eq!(
-            wd, 0xFF,
-            "servo {}'s watchdog has expired (it stopped by itself)",
-            s.id
-        );
-        let torque = bus
-            .read_register(s.id, flinch::servo::reg::TORQUE_ENABLE, 1)
-            .unwrap();
+        let wd = bus.read_register(s.id, flinch::servo::reg::BUS_WATCHDOG, 1).unwrap();
+        assert_eq!(wd, 0xFF, "servo {}'s watchdog has expired (it stopped by itself)", s.id);
+        let torque = bus.read_register(s.id, flinch::servo::reg::TORQUE_ENABLE, 1).unwrap();
         assert_eq!(torque, 1, "a watchdog stop holds position with torque on");
     }
     let moving = bus.read_register(1, flinch::servo::reg::MOVING, 1).unwrap();

@@ -22,8 +22,8 @@ use crate::clock::to_ns;
 use crate::control_table::{Model, hardware_error};
 use crate::faults::{Due, FaultEvent, FaultInjector, FaultKind, FaultSpec};
 use crate::packet::{
-    self, BROADCAST_ID, ErrorCode, FastSlot, Frame, Instruction, InstructionPacket, Parser,
-    ParserStats, Request,
+    self, BROADCAST_ID, ErrorCode, FastSlot, Frame, Instruction, InstructionPacket, Parser, ParserStats,
+    Request,
 };
 use crate::servo::{STEP_NS, Servo, ServoSetup};
 
@@ -65,11 +65,7 @@ pub enum SimError {
     #[error("servo id {id} is configured twice")]
     DuplicateId { id: u8 },
     #[error("baud rate {baud} bps is not a rate a {model} can be set to (it supports {supported})")]
-    UnsupportedBaud {
-        baud: u32,
-        model: Model,
-        supported: String,
-    },
+    UnsupportedBaud { baud: u32, model: Model, supported: String },
 }
 
 /// A host-side operation the bus refused.
@@ -95,13 +91,7 @@ pub struct BusStats {
 
 impl Default for BusStats {
     fn default() -> BusStats {
-        BusStats {
-            by_code: [0; 256],
-            bad_crc: 0,
-            replies: 0,
-            tx_bytes: 0,
-            lost_tx_bytes: 0,
-        }
+        BusStats { by_code: [0; 256], bad_crc: 0, replies: 0, tx_bytes: 0, lost_tx_bytes: 0 }
     }
 }
 
@@ -163,13 +153,12 @@ impl Sim {
             if servos.iter().any(|s| s.id() == setup.id) {
                 return Err(SimError::DuplicateId { id: setup.id });
             }
-            let index = setup.model.baud_index(config.baud_rate).ok_or_else(|| {
-                SimError::UnsupportedBaud {
+            let index =
+                setup.model.baud_index(config.baud_rate).ok_or_else(|| SimError::UnsupportedBaud {
                     baud: config.baud_rate,
                     model: setup.model,
                     supported: format!("{:?}", setup.model.baud_rates()),
-                }
-            })?;
+                })?;
             servos.push(Servo::new(setup, index, 0));
         }
         Ok(Sim {
@@ -209,15 +198,11 @@ impl Sim {
     /// event.
     #[must_use]
     pub fn next_event(&self) -> Option<Duration> {
-        [
-            self.tx.front().map(|&(t, _)| t),
-            self.rx.front().map(|&(t, _)| t),
-            self.faults.next_due(),
-        ]
-        .into_iter()
-        .flatten()
-        .min()
-        .map(|t| Duration::from_nanos(t.max(self.now_ns)))
+        [self.tx.front().map(|&(t, _)| t), self.rx.front().map(|&(t, _)| t), self.faults.next_due()]
+            .into_iter()
+            .flatten()
+            .min()
+            .map(|t| Duration::from_nanos(t.max(self.now_ns)))
     }
 
     fn advance_to_ns(&mut self, t_ns: u64) {
@@ -331,10 +316,7 @@ impl Sim {
     /// Reply bytes readable now.
     #[must_use]
     pub fn readable_bytes(&self) -> usize {
-        self.rx
-            .iter()
-            .take_while(|&&(at, _)| at <= self.now_ns)
-            .count()
+        self.rx.iter().take_while(|&&(at, _)| at <= self.now_ns).count()
     }
 
     /// Request bytes still on their way to the servos.
@@ -501,9 +483,7 @@ impl Sim {
 
     /// Indices of servos that hear the line and have this id.
     fn listeners(&self, id: u8) -> Vec<usize> {
-        (0..self.servos.len())
-            .filter(|&i| self.hears(&self.servos[i]) && self.servos[i].id() == id)
-            .collect()
+        (0..self.servos.len()).filter(|&i| self.hears(&self.servos[i]) && self.servos[i].id() == id).collect()
     }
 
     fn receive(&mut self, byte: u8, at_ns: u64) {
@@ -512,9 +492,7 @@ impl Sim {
             self.advance_servos(at_ns);
             match frame {
                 Frame::Packet(packet) => self.handle_packet(&packet, at_ns),
-                Frame::BadCrc {
-                    id, instruction, ..
-                } => self.handle_bad_crc(id, instruction, at_ns),
+                Frame::BadCrc { id, instruction, .. } => self.handle_bad_crc(id, instruction, at_ns),
             }
         }
     }
@@ -547,10 +525,7 @@ impl Sim {
         // Watchdog; a status packet on the host's line is not an instruction.
         let instruction = packet.instruction != Instruction::Status.code();
         for i in 0..self.servos.len() {
-            if instruction
-                && self.hears(&self.servos[i])
-                && (broadcast || self.servos[i].id() == packet.id)
-            {
+            if instruction && self.hears(&self.servos[i]) && (broadcast || self.servos[i].id() == packet.id) {
                 self.servos[i].note_instruction(t_ns);
             }
         }
@@ -601,21 +576,14 @@ impl Sim {
     }
 
     /// Unicast-style instructions, to one id or (broadcast) to every servo in id order.
-    fn execute_each(
-        &mut self,
-        packet: &InstructionPacket,
-        request: &Request,
-        t_ns: u64,
-    ) -> Vec<Reply> {
+    fn execute_each(&mut self, packet: &InstructionPacket, request: &Request, t_ns: u64) -> Vec<Reply> {
         let broadcast = packet.id == BROADCAST_ID;
         if broadcast && *request == (Request::FactoryReset { option: 0xFF }) {
             // X-series firmware 42+ refuses a broadcast "reset all" (it would reset every ID).
             return Vec::new();
         }
         let mut targets: Vec<usize> = if broadcast {
-            (0..self.servos.len())
-                .filter(|&i| self.hears(&self.servos[i]))
-                .collect()
+            (0..self.servos.len()).filter(|&i| self.hears(&self.servos[i])).collect()
         } else {
             self.listeners(packet.id)
         };
@@ -625,14 +593,9 @@ impl Sim {
         let mut replies = Vec::new();
         for i in targets {
             let servo = &mut self.servos[i];
-            let (id, level, delay_ns) = (
-                servo.id(),
-                servo.status_return_level(),
-                servo.return_delay_ns(),
-            );
+            let (id, level, delay_ns) = (servo.id(), servo.status_return_level(), servo.return_delay_ns());
             let outcome = servo.execute(request, t_ns);
-            let answer =
-                class == Some(Instruction::Ping) || (!broadcast && replies_at(class, level));
+            let answer = class == Some(Instruction::Ping) || (!broadcast && replies_at(class, level));
             if answer {
                 replies.push(Reply {
                     id,
@@ -652,10 +615,7 @@ impl Sim {
         let mut replies = Vec::new();
         for (id, address, len) in entries {
             let listeners = self.listeners(id);
-            if !listeners
-                .iter()
-                .any(|&i| self.servos[i].status_return_level() >= 1)
-            {
+            if !listeners.iter().any(|&i| self.servos[i].status_return_level() >= 1) {
                 break;
             }
             for i in listeners {
@@ -668,11 +628,7 @@ impl Sim {
                     Ok(data) => packet::encode_status(id, servo.ok_byte(), &data),
                     Err(e) => packet::encode_status(id, servo.error_byte(e), &[]),
                 };
-                replies.push(Reply {
-                    id,
-                    bytes,
-                    delay_ns,
-                });
+                replies.push(Reply { id, bytes, delay_ns });
             }
         }
         replies
@@ -689,9 +645,11 @@ impl Sim {
         let mut slots: Vec<(u8, u8, Vec<u8>)> = Vec::new();
         let mut delay_ns = None;
         for &(id, address, len) in entries {
-            let Some(i) = self.listeners(id).into_iter().find(|&i| {
-                self.servos[i].supports_fast_read() && self.servos[i].status_return_level() >= 1
-            }) else {
+            let Some(i) = self
+                .listeners(id)
+                .into_iter()
+                .find(|&i| self.servos[i].supports_fast_read() && self.servos[i].status_return_level() >= 1)
+            else {
                 break;
             };
             let servo = &mut self.servos[i];
@@ -704,19 +662,9 @@ impl Sim {
         let Some(delay_ns) = delay_ns else {
             return Vec::new();
         };
-        let slots: Vec<FastSlot<'_>> = slots
-            .iter()
-            .map(|(error, id, data)| FastSlot {
-                error: *error,
-                id: *id,
-                data,
-            })
-            .collect();
-        vec![Reply {
-            id: BROADCAST_ID,
-            bytes: packet::encode_fast_reply(declared as u16, &slots),
-            delay_ns,
-        }]
+        let slots: Vec<FastSlot<'_>> =
+            slots.iter().map(|(error, id, data)| FastSlot { error: *error, id: *id, data }).collect();
+        vec![Reply { id: BROADCAST_ID, bytes: packet::encode_fast_reply(declared as u16, &slots), delay_ns }]
     }
 
     /// Puts replies on the RX line one after another, through the fault injector.
@@ -725,35 +673,24 @@ impl Sim {
         for reply in replies {
             self.stats.replies += 1;
             let fate = self.faults.decide();
-            let mut start = if self.wire_time {
-                (cursor + reply.delay_ns).max(self.rx_free_ns)
-            } else {
-                t_ns
-            };
+            let mut start =
+                if self.wire_time { (cursor + reply.delay_ns).max(self.rx_free_ns) } else { t_ns };
             let mut bytes = reply.bytes;
             if fate.drop {
                 // Lost on the way: the line was busy, the host saw nothing.
-                self.faults
-                    .log(start, FaultKind::DroppedReply { id: reply.id });
+                self.faults.log(start, FaultKind::DroppedReply { id: reply.id });
                 cursor = start + self.bytes_ns(bytes.len());
                 self.rx_free_ns = self.rx_free_ns.max(cursor);
                 continue;
             }
             if let Some(garbage) = fate.garbage {
-                self.faults.log(
-                    start,
-                    FaultKind::Garbage {
-                        id: reply.id,
-                        len: garbage.len(),
-                    },
-                );
+                self.faults.log(start, FaultKind::Garbage { id: reply.id, len: garbage.len() });
                 start = self.push_rx(start, &garbage);
             }
             if fate.corrupt_crc {
                 let last = bytes.len() - 1;
                 bytes[last] ^= 0x5A;
-                self.faults
-                    .log(start, FaultKind::CorruptedCrc { id: reply.id });
+                self.faults.log(start, FaultKind::CorruptedCrc { id: reply.id });
             }
             cursor = self.push_rx(start, &bytes);
         }
@@ -792,9 +729,7 @@ pub struct SharedSim {
 impl SharedSim {
     #[must_use]
     pub fn new(sim: Sim) -> SharedSim {
-        SharedSim {
-            inner: Arc::new(Mutex::new(sim)),
-        }
+        SharedSim { inner: Arc::new(Mutex::new(sim)) }
     }
 
     /// Locks the sim. A panic in another holder does not poison it for the rest.

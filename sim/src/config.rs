@@ -16,30 +16,15 @@ pub const DEFAULT_PUPPET_TOML: &str = include_str!("../../config/loa1-puppet.tom
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     #[error("cannot read {path}: {error}")]
-    Read {
-        path: PathBuf,
-        error: std::io::Error,
-    },
+    Read { path: PathBuf, error: std::io::Error },
     #[error("{origin}: {error}")]
-    Toml {
-        origin: String,
-        error: Box<toml::de::Error>,
-    },
+    Toml { origin: String, error: Box<toml::de::Error> },
     #[error("{origin}: [[servo]] #{index}: id {id} is outside 0..=252")]
-    BadId {
-        origin: String,
-        index: usize,
-        id: i64,
-    },
+    BadId { origin: String, index: usize, id: i64 },
     #[error(
         "{origin}: [[servo]] #{index} (id {id}): unknown model `{model}` (known: XM430-W350, XL430-W250, XL330-M288)"
     )]
-    UnknownModel {
-        origin: String,
-        index: usize,
-        id: i64,
-        model: String,
-    },
+    UnknownModel { origin: String, index: usize, id: i64, model: String },
     #[error("{origin}: servo id {id} is listed twice")]
     DuplicateId { origin: String, id: u8 },
     #[error("{origin}: no [[servo]] tables")]
@@ -77,58 +62,41 @@ struct RawBus {
 impl PuppetBus {
     /// Reads a puppet TOML; `origin` names it in errors (a path, or "built-in puppet").
     pub fn from_toml(text: &str, origin: &str) -> Result<PuppetBus, ConfigError> {
-        let raw: RawPuppet = toml::from_str(text).map_err(|e| ConfigError::Toml {
-            origin: origin.to_string(),
-            error: Box::new(e),
-        })?;
+        let raw: RawPuppet = toml::from_str(text)
+            .map_err(|e| ConfigError::Toml { origin: origin.to_string(), error: Box::new(e) })?;
         if raw.servo.is_empty() {
-            return Err(ConfigError::NoServos {
-                origin: origin.to_string(),
-            });
+            return Err(ConfigError::NoServos { origin: origin.to_string() });
         }
         let mut servos = Vec::with_capacity(raw.servo.len());
         for (n, servo) in raw.servo.iter().enumerate() {
             let index = n + 1;
-            let id =
-                u8::try_from(servo.id)
-                    .ok()
-                    .filter(|&id| id <= 252)
-                    .ok_or(ConfigError::BadId {
-                        origin: origin.to_string(),
-                        index,
-                        id: servo.id,
-                    })?;
-            let model =
-                Model::from_name(&servo.model).ok_or_else(|| ConfigError::UnknownModel {
-                    origin: origin.to_string(),
-                    index,
-                    id: servo.id,
-                    model: servo.model.clone(),
-                })?;
+            let id = u8::try_from(servo.id).ok().filter(|&id| id <= 252).ok_or(ConfigError::BadId {
+                origin: origin.to_string(),
+                index,
+                id: servo.id,
+            })?;
+            let model = Model::from_name(&servo.model).ok_or_else(|| ConfigError::UnknownModel {
+                origin: origin.to_string(),
+                index,
+                id: servo.id,
+                model: servo.model.clone(),
+            })?;
             servos.push(ServoSetup::new(id, model));
         }
         check_unique(&servos, origin)?;
-        Ok(PuppetBus {
-            servos,
-            baud_rate: raw.bus.and_then(|bus| bus.baud_rate),
-        })
+        Ok(PuppetBus { servos, baud_rate: raw.bus.and_then(|bus| bus.baud_rate) })
     }
 
     /// Reads a puppet TOML file.
     pub fn from_path(path: &Path) -> Result<PuppetBus, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|error| ConfigError::Read {
-            path: path.to_path_buf(),
-            error,
-        })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|error| ConfigError::Read { path: path.to_path_buf(), error })?;
         PuppetBus::from_toml(&text, &path.display().to_string())
     }
 
     /// The default puppet built into the binary.
     pub fn default_puppet() -> Result<PuppetBus, ConfigError> {
-        PuppetBus::from_toml(
-            DEFAULT_PUPPET_TOML,
-            "built-in puppet config/loa1-puppet.toml",
-        )
+        PuppetBus::from_toml(DEFAULT_PUPPET_TOML, "built-in puppet config/loa1-puppet.toml")
     }
 }
 
@@ -136,10 +104,7 @@ fn check_unique(servos: &[ServoSetup], origin: &str) -> Result<(), ConfigError> 
     let mut seen = BTreeSet::new();
     for servo in servos {
         if !seen.insert(servo.id) {
-            return Err(ConfigError::DuplicateId {
-                origin: origin.to_string(),
-                id: servo.id,
-            });
+            return Err(ConfigError::DuplicateId { origin: origin.to_string(), id: servo.id });
         }
     }
     Ok(())
@@ -150,13 +115,10 @@ fn check_unique(servos: &[ServoSetup], origin: &str) -> Result<(), ConfigError> 
 pub fn parse_servo_list(spec: &str) -> Result<Vec<ServoSetup>, ConfigError> {
     let mut servos = Vec::new();
     for item in spec.split(',').map(str::trim).filter(|s| !s.is_empty()) {
-        let bad = |reason: &str| ConfigError::BadServoList {
-            item: item.to_string(),
-            reason: reason.to_string(),
-        };
-        let (ids, model) = item
-            .split_once(':')
-            .ok_or_else(|| bad("expected IDS:MODEL, e.g. 1-23:XM430-W350"))?;
+        let bad =
+            |reason: &str| ConfigError::BadServoList { item: item.to_string(), reason: reason.to_string() };
+        let (ids, model) =
+            item.split_once(':').ok_or_else(|| bad("expected IDS:MODEL, e.g. 1-23:XM430-W350"))?;
         let model = Model::from_name(model)
             .ok_or_else(|| bad("unknown model (known: XM430-W350, XL430-W250, XL330-M288)"))?;
         let parse_id = |text: &str| {
@@ -179,10 +141,7 @@ pub fn parse_servo_list(spec: &str) -> Result<Vec<ServoSetup>, ConfigError> {
         servos.extend((first..=last).map(|id| ServoSetup::new(id, model)));
     }
     if servos.is_empty() {
-        return Err(ConfigError::BadServoList {
-            item: spec.to_string(),
-            reason: "no servos".to_string(),
-        });
+        return Err(ConfigError::BadServoList { item: spec.to_string(), reason: "no servos".to_string() });
     }
     check_unique(&servos, "--servos")?;
     Ok(servos)
@@ -212,43 +171,22 @@ mod tests {
         "#;
         let bus = PuppetBus::from_toml(text, "test.toml").unwrap();
         assert_eq!(bus.baud_rate, Some(4_000_000));
-        assert_eq!(
-            bus.servos,
-            [
-                ServoSetup::new(3, Model::Xm430W350),
-                ServoSetup::new(9, Model::Xl330M288)
-            ]
-        );
+        assert_eq!(bus.servos, [ServoSetup::new(3, Model::Xm430W350), ServoSetup::new(9, Model::Xl330M288)]);
     }
 
     #[test]
     fn puppet_errors_say_which_servo() {
-        let unknown =
-            "[[servo]]\nid = 1\nmodel = \"XM430-W350\"\n[[servo]]\nid = 2\nmodel = \"AX-12\"\n";
-        let message = PuppetBus::from_toml(unknown, "p.toml")
-            .unwrap_err()
-            .to_string();
-        assert!(
-            message.starts_with("p.toml: [[servo]] #2 (id 2): unknown model `AX-12`"),
-            "{message}"
-        );
+        let unknown = "[[servo]]\nid = 1\nmodel = \"XM430-W350\"\n[[servo]]\nid = 2\nmodel = \"AX-12\"\n";
+        let message = PuppetBus::from_toml(unknown, "p.toml").unwrap_err().to_string();
+        assert!(message.starts_with("p.toml: [[servo]] #2 (id 2): unknown model `AX-12`"), "{message}");
         let twice = "[[servo]]\nid = 1\nmodel = \"XM430-W350\"\n[[servo]]\nid = 1\nmodel = \"XM430-W350\"\n";
-        let message = PuppetBus::from_toml(twice, "p.toml")
-            .unwrap_err()
-            .to_string();
+        let message = PuppetBus::from_toml(twice, "p.toml").unwrap_err().to_string();
         assert_eq!(message, "p.toml: servo id 1 is listed twice");
         let bad_id = "[[servo]]\nid = 300\nmodel = \"XM430-W350\"\n";
-        let message = PuppetBus::from_toml(bad_id, "p.toml")
-            .unwrap_err()
-            .to_string();
+        let message = PuppetBus::from_toml(bad_id, "p.toml").unwrap_err().to_string();
         assert_eq!(message, "p.toml: [[servo]] #1: id 300 is outside 0..=252");
         let missing = "[[servo]]\nmodel = \"XM430-W350\"\n";
-        assert!(
-            PuppetBus::from_toml(missing, "p.toml")
-                .unwrap_err()
-                .to_string()
-                .contains("id")
-        );
+        assert!(PuppetBus::from_toml(missing, "p.toml").unwrap_err().to_string().contains("id"));
     }
 
     #[test]
@@ -257,11 +195,7 @@ mod tests {
         assert_eq!(bus.servos.len(), 23);
         let ids: Vec<u8> = bus.servos.iter().map(|s| s.id).collect();
         assert_eq!(ids, (1..=23).collect::<Vec<u8>>());
-        assert!(
-            bus.servos
-                .iter()
-                .all(|s| matches!(s.model, Model::Xm430W350 | Model::Xl430W250))
-        );
+        assert!(bus.servos.iter().all(|s| matches!(s.model, Model::Xm430W350 | Model::Xl430W250)));
         assert_eq!(bus.baud_rate, Some(1_000_000));
     }
 
@@ -271,28 +205,14 @@ mod tests {
         let ids: Vec<(u8, Model)> = servos.iter().map(|s| (s.id, s.model)).collect();
         assert_eq!(
             ids,
-            [
-                (1, Model::Xm430W350),
-                (2, Model::Xm430W350),
-                (3, Model::Xm430W350),
-                (24, Model::Xl330M288)
-            ]
+            [(1, Model::Xm430W350), (2, Model::Xm430W350), (3, Model::Xm430W350), (24, Model::Xl330M288)]
         );
         let errors = [
             ("1-3", "servo list item `1-3`: expected IDS:MODEL"),
             ("1:XM999", "servo list item `1:XM999`: unknown model"),
-            (
-                "5-2:XM430-W350",
-                "servo list item `5-2:XM430-W350`: range 5-2 is empty",
-            ),
-            (
-                "x:XM430-W350",
-                "servo list item `x:XM430-W350`: `x` is not a servo id",
-            ),
-            (
-                "1:XM430-W350,1:XL430-W250",
-                "--servos: servo id 1 is listed twice",
-            ),
+            ("5-2:XM430-W350", "servo list item `5-2:XM430-W350`: range 5-2 is empty"),
+            ("x:XM430-W350", "servo list item `x:XM430-W350`: `x` is not a servo id"),
+            ("1:XM430-W350,1:XL430-W250", "--servos: servo id 1 is listed twice"),
         ];
         for (spec, start) in errors {
             let message = parse_servo_list(spec).unwrap_err().to_string();

@@ -125,10 +125,7 @@ impl Model {
     #[must_use]
     pub fn from_name(name: &str) -> Option<Model> {
         let upper = name.trim().to_ascii_uppercase();
-        let base = upper
-            .strip_suffix("-T")
-            .or_else(|| upper.strip_suffix("-R"))
-            .unwrap_or(&upper);
+        let base = upper.strip_suffix("-T").or_else(|| upper.strip_suffix("-R")).unwrap_or(&upper);
         Model::ALL.into_iter().find(|m| m.name() == base)
     }
 
@@ -150,9 +147,8 @@ impl Model {
     /// Baud rates selected by Baud Rate (8) values 0, 1, 2, …
     #[must_use]
     pub fn baud_rates(self) -> &'static [u32] {
-        const X430: [u32; 8] = [
-            9_600, 57_600, 115_200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000,
-        ];
+        const X430: [u32; 8] =
+            [9_600, 57_600, 115_200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000];
         match self {
             Model::Xm430W350 | Model::Xl430W250 => &X430,
             Model::Xl330M288 => &X430[..7],
@@ -162,10 +158,7 @@ impl Model {
     /// The Baud Rate (8) value for `baud`, if the model supports that rate.
     #[must_use]
     pub fn baud_index(self, baud: u32) -> Option<u8> {
-        self.baud_rates()
-            .iter()
-            .position(|&b| b == baud)
-            .map(|i| i as u8)
+        self.baud_rates().iter().position(|&b| b == baud).map(|i| i as u8)
     }
 
     /// Present Input Voltage (144) the simulated supply gives, 0.1 V units.
@@ -360,27 +353,14 @@ impl ControlTable {
         let (blocks, indirect_range): (&[IndirectBlock], (i64, i64)) = match model {
             Model::Xm430W350 | Model::Xl430W250 => (
                 &[
-                    IndirectBlock {
-                        address_base: 168,
-                        data_base: 224,
-                        count: 28,
-                    },
-                    IndirectBlock {
-                        address_base: 578,
-                        data_base: 634,
-                        count: 28,
-                    },
+                    IndirectBlock { address_base: 168, data_base: 224, count: 28 },
+                    IndirectBlock { address_base: 578, data_base: 634, count: 28 },
                 ],
                 (64, 661),
             ),
-            Model::Xl330M288 => (
-                &[IndirectBlock {
-                    address_base: 168,
-                    data_base: 208,
-                    count: 20,
-                }],
-                (64, 227),
-            ),
+            Model::Xl330M288 => {
+                (&[IndirectBlock { address_base: 168, data_base: 208, count: 20 }], (64, 227))
+            }
         };
         for block in blocks {
             for n in 0..block.count {
@@ -415,12 +395,7 @@ impl ControlTable {
                 by_addr[usize::from(a)] = index as u16;
             }
         }
-        ControlTable {
-            model,
-            items,
-            by_addr,
-            indirect: blocks.to_vec(),
-        }
+        ControlTable { model, items, by_addr, indirect: blocks.to_vec() }
     }
 }
 
@@ -550,26 +525,8 @@ fn base_items(model: Model) -> Vec<Item> {
     ];
     match v.current_limit {
         Some(limit) => {
-            items.push(item(
-                38,
-                2,
-                "Current Limit",
-                E,
-                RW,
-                false,
-                limit,
-                Fixed(0, limit),
-            ));
-            items.push(item(
-                102,
-                2,
-                "Goal Current",
-                M,
-                RW,
-                true,
-                limit,
-                SymmetricLimit(addr::CURRENT_LIMIT),
-            ));
+            items.push(item(38, 2, "Current Limit", E, RW, false, limit, Fixed(0, limit)));
+            items.push(item(102, 2, "Goal Current", M, RW, true, limit, SymmetricLimit(addr::CURRENT_LIMIT)));
             items.push(item(126, 2, "Present Current", M, R, true, 0, Any));
         }
         None => items.push(item(126, 2, "Present Load", M, R, true, 0, Any)),
@@ -626,9 +583,7 @@ mod tests {
         for model in Model::ALL {
             let table = model.table();
             for (a, size) in expected {
-                let item = table
-                    .item(a)
-                    .unwrap_or_else(|| panic!("{model}: no item at {a}"));
+                let item = table.item(a).unwrap_or_else(|| panic!("{model}: no item at {a}"));
                 assert_eq!(item.size, size, "{model}: {} size", item.name);
             }
             assert_eq!(table.item(0).unwrap().default, i64::from(model.number()));

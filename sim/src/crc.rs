@@ -15,11 +15,7 @@ const fn build_table() -> [u16; 256] {
         let mut crc = (index as u16) << 8;
         let mut bit = 0;
         while bit < 8 {
-            crc = if crc & 0x8000 != 0 {
-                (crc << 1) ^ POLYNOMIAL
-            } else {
-                crc << 1
-            };
+            crc = if crc & 0x8000 != 0 { (crc << 1) ^ POLYNOMIAL } else { crc << 1 };
             bit += 1;
         }
         table[index] = crc;
@@ -53,11 +49,7 @@ mod tests {
         for &byte in bytes {
             crc ^= u16::from(byte) << 8;
             for _ in 0..8 {
-                crc = if crc & 0x8000 != 0 {
-                    (crc << 1) ^ POLYNOMIAL
-                } else {
-                    crc << 1
-                };
+                crc = if crc & 0x8000 != 0 { (crc << 1) ^ POLYNOMIAL } else { crc << 1 };
             }
         }
         crc
@@ -71,10 +63,7 @@ mod tests {
     #[test]
     fn e_manual_ping_example_crc_is_0x4e19() {
         // Ping ID 1: FF FF FD 00 01 03 00 01, CRC bytes 19 4E (little-endian).
-        assert_eq!(
-            checksum(&[0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x03, 0x00, 0x01]),
-            0x4E19
-        );
+        assert_eq!(checksum(&[0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x03, 0x00, 0x01]), 0x4E19);
     }
 
     #[test]

@@ -54,9 +54,7 @@ pub struct DisconnectWindow {
 pub enum FaultSpecError {
     #[error("fault `{item}`: expected NAME=VALUE")]
     MissingValue { item: String },
-    #[error(
-        "fault `{item}`: unknown fault `{name}` (known: timeout, crc, garbage, alert, disconnect)"
-    )]
+    #[error("fault `{item}`: unknown fault `{name}` (known: timeout, crc, garbage, alert, disconnect)")]
     UnknownFault { item: String, name: String },
     #[error("fault `{item}`: `{text}` is not a probability")]
     BadProbability { item: String, text: String },
@@ -73,11 +71,7 @@ pub enum FaultSpecError {
     #[error("fault `{item}`: expected disconnect=START..END, e.g. disconnect=4s..5s")]
     BadWindow { item: String },
     #[error("fault `{item}`: window ends at {end:?}, not after its start {start:?}")]
-    EmptyWindow {
-        item: String,
-        start: Duration,
-        end: Duration,
-    },
+    EmptyWindow { item: String, start: Duration, end: Duration },
 }
 
 impl FaultSpec {
@@ -106,10 +100,7 @@ impl FaultSpec {
             match name {
                 "timeout" | "crc" | "garbage" => {
                     if seen.contains(&name) {
-                        return Err(FaultSpecError::Repeated {
-                            item: owned(),
-                            name: name.to_string(),
-                        });
+                        return Err(FaultSpecError::Repeated { item: owned(), name: name.to_string() });
                     }
                     seen.push(name);
                     let p = parse_probability(item, value)?;
@@ -120,41 +111,29 @@ impl FaultSpec {
                     }
                 }
                 "alert" => {
-                    let (id, at) = value
-                        .split_once('@')
-                        .ok_or_else(|| FaultSpecError::BadAlert { item: owned() })?;
+                    let (id, at) =
+                        value.split_once('@').ok_or_else(|| FaultSpecError::BadAlert { item: owned() })?;
                     let id = id.trim();
                     let id = id
                         .parse::<u8>()
                         .ok()
                         .filter(|&id| id <= 252)
-                        .ok_or_else(|| FaultSpecError::BadId {
-                            item: owned(),
-                            text: id.to_string(),
-                        })?;
+                        .ok_or_else(|| FaultSpecError::BadId { item: owned(), text: id.to_string() })?;
                     let at = parse_time_in(item, at.trim())?;
                     out.alerts.push(ScheduledAlert { id, at });
                 }
                 "disconnect" => {
-                    let (start, end) = value
-                        .split_once("..")
-                        .ok_or_else(|| FaultSpecError::BadWindow { item: owned() })?;
+                    let (start, end) =
+                        value.split_once("..").ok_or_else(|| FaultSpecError::BadWindow { item: owned() })?;
                     let start = parse_time_in(item, start.trim())?;
                     let end = parse_time_in(item, end.trim())?;
                     if end <= start {
-                        return Err(FaultSpecError::EmptyWindow {
-                            item: owned(),
-                            start,
-                            end,
-                        });
+                        return Err(FaultSpecError::EmptyWindow { item: owned(), start, end });
                     }
                     out.disconnects.push(DisconnectWindow { start, end });
                 }
                 _ => {
-                    return Err(FaultSpecError::UnknownFault {
-                        item: owned(),
-                        name: name.to_string(),
-                    });
+                    return Err(FaultSpecError::UnknownFault { item: owned(), name: name.to_string() });
                 }
             }
         }
@@ -174,11 +153,7 @@ impl fmt::Display for FaultSpec {
     /// The spec in the form [`FaultSpec::parse`] reads (times in seconds).
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let mut items = Vec::new();
-        for (name, p) in [
-            ("timeout", self.timeout),
-            ("crc", self.crc),
-            ("garbage", self.garbage),
-        ] {
+        for (name, p) in [("timeout", self.timeout), ("crc", self.crc), ("garbage", self.garbage)] {
             if p > 0.0 {
                 items.push(format!("{name}={p}"));
             }
@@ -187,35 +162,24 @@ impl fmt::Display for FaultSpec {
             items.push(format!("alert={}@{}s", alert.id, alert.at.as_secs_f64()));
         }
         for window in &self.disconnects {
-            items.push(format!(
-                "disconnect={}s..{}s",
-                window.start.as_secs_f64(),
-                window.end.as_secs_f64()
-            ));
+            items.push(format!("disconnect={}s..{}s", window.start.as_secs_f64(), window.end.as_secs_f64()));
         }
         f.write_str(&items.join(","))
     }
 }
 
 fn parse_probability(item: &str, text: &str) -> Result<f64, FaultSpecError> {
-    let value: f64 = text.parse().map_err(|_| FaultSpecError::BadProbability {
-        item: item.to_string(),
-        text: text.to_string(),
-    })?;
+    let value: f64 = text
+        .parse()
+        .map_err(|_| FaultSpecError::BadProbability { item: item.to_string(), text: text.to_string() })?;
     if !(0.0..=1.0).contains(&value) {
-        return Err(FaultSpecError::ProbabilityOutOfRange {
-            item: item.to_string(),
-            value,
-        });
+        return Err(FaultSpecError::ProbabilityOutOfRange { item: item.to_string(), value });
     }
     Ok(value)
 }
 
 fn parse_time_in(item: &str, text: &str) -> Result<Duration, FaultSpecError> {
-    parse_time(text).ok_or_else(|| FaultSpecError::BadTime {
-        item: item.to_string(),
-        text: text.to_string(),
-    })
+    parse_time(text).ok_or_else(|| FaultSpecError::BadTime { item: item.to_string(), text: text.to_string() })
 }
 
 /// Parses `3s`, `250ms`, `500us` or plain seconds (`1.5`).
@@ -306,11 +270,8 @@ fn ns(d: Duration) -> u64 {
 
 impl FaultInjector {
     pub(crate) fn new(spec: &FaultSpec, seed: u64) -> FaultInjector {
-        let mut schedule: Vec<(u64, Due)> = spec
-            .alerts
-            .iter()
-            .map(|a| (ns(a.at), Due::Alert { id: a.id }))
-            .collect();
+        let mut schedule: Vec<(u64, Due)> =
+            spec.alerts.iter().map(|a| (ns(a.at), Due::Alert { id: a.id })).collect();
         for w in &spec.disconnects {
             schedule.push((ns(w.start), Due::DisconnectStart));
             schedule.push((ns(w.end), Due::DisconnectEnd));
@@ -324,11 +285,7 @@ impl FaultInjector {
             garbage_p: spec.garbage,
             schedule,
             next: 0,
-            windows: spec
-                .disconnects
-                .iter()
-                .map(|w| (ns(w.start), ns(w.end)))
-                .collect(),
+            windows: spec.disconnects.iter().map(|w| (ns(w.start), ns(w.end))).collect(),
             manual_disconnect: false,
             events: Vec::new(),
         }
@@ -350,11 +307,7 @@ impl FaultInjector {
     }
 
     pub(crate) fn disconnected(&self, t_ns: u64) -> bool {
-        self.manual_disconnect
-            || self
-                .windows
-                .iter()
-                .any(|&(start, end)| start <= t_ns && t_ns < end)
+        self.manual_disconnect || self.windows.iter().any(|&(start, end)| start <= t_ns && t_ns < end)
     }
 
     pub(crate) fn set_manual_disconnect(&mut self, on: bool) {
@@ -376,27 +329,17 @@ impl FaultInjector {
         let (r_drop, r_garbage, r_crc): (f64, f64, f64) =
             (self.rng.random(), self.rng.random(), self.rng.random());
         if r_drop < self.drop_p {
-            return ReplyFate {
-                drop: true,
-                ..ReplyFate::default()
-            };
+            return ReplyFate { drop: true, ..ReplyFate::default() };
         }
         let garbage = (r_garbage < self.garbage_p).then(|| {
             let len = self.rng.random_range(1..=16);
             (0..len).map(|_| self.rng.random::<u8>()).collect()
         });
-        ReplyFate {
-            drop: false,
-            garbage,
-            corrupt_crc: r_crc < self.crc_p,
-        }
+        ReplyFate { drop: false, garbage, corrupt_crc: r_crc < self.crc_p }
     }
 
     pub(crate) fn log(&mut self, at_ns: u64, kind: FaultKind) {
-        self.events.push(FaultEvent {
-            at: Duration::from_nanos(at_ns),
-            kind,
-        });
+        self.events.push(FaultEvent { at: Duration::from_nanos(at_ns), kind });
     }
 
     pub(crate) fn events(&self) -> &[FaultEvent] {
@@ -411,24 +354,14 @@ mod tests {
     #[test]
     fn parses_the_documented_example() {
         let spec =
-            FaultSpec::parse("timeout=0.02,crc=0.01,garbage=0.01,alert=5@3s,disconnect=4s..5s")
-                .unwrap();
+            FaultSpec::parse("timeout=0.02,crc=0.01,garbage=0.01,alert=5@3s,disconnect=4s..5s").unwrap();
         assert_eq!(spec.timeout, 0.02);
         assert_eq!(spec.crc, 0.01);
         assert_eq!(spec.garbage, 0.01);
-        assert_eq!(
-            spec.alerts,
-            [ScheduledAlert {
-                id: 5,
-                at: Duration::from_secs(3)
-            }]
-        );
+        assert_eq!(spec.alerts, [ScheduledAlert { id: 5, at: Duration::from_secs(3) }]);
         assert_eq!(
             spec.disconnects,
-            [DisconnectWindow {
-                start: Duration::from_secs(4),
-                end: Duration::from_secs(5)
-            }]
+            [DisconnectWindow { start: Duration::from_secs(4), end: Duration::from_secs(5) }]
         );
         assert_eq!(FaultSpec::parse(&spec.to_string()).unwrap(), spec);
     }
@@ -450,26 +383,11 @@ mod tests {
             ("crc=2", "fault `crc=2`: probability 2 is outside 0..=1"),
             ("crc=lots", "fault `crc=lots`: `lots` is not a probability"),
             ("flood=0.1", "fault `flood=0.1`: unknown fault `flood`"),
-            (
-                "alert=300@1s",
-                "fault `alert=300@1s`: `300` is not a servo id 0..=252",
-            ),
-            (
-                "alert=5",
-                "fault `alert=5`: expected alert=ID@TIME, e.g. alert=5@3s",
-            ),
-            (
-                "alert=5@later",
-                "fault `alert=5@later`: `later` is not a time",
-            ),
-            (
-                "disconnect=4s",
-                "fault `disconnect=4s`: expected disconnect=START..END",
-            ),
-            (
-                "disconnect=5s..4s",
-                "fault `disconnect=5s..4s`: window ends at 4s",
-            ),
+            ("alert=300@1s", "fault `alert=300@1s`: `300` is not a servo id 0..=252"),
+            ("alert=5", "fault `alert=5`: expected alert=ID@TIME, e.g. alert=5@3s"),
+            ("alert=5@later", "fault `alert=5@later`: `later` is not a time"),
+            ("disconnect=4s", "fault `disconnect=4s`: expected disconnect=START..END"),
+            ("disconnect=5s..4s", "fault `disconnect=5s..4s`: window ends at 4s"),
             ("crc=0.1,crc=0.2", "fault `crc=0.2`: `crc` is given twice"),
         ];
         for (spec, start) in cases {
@@ -493,10 +411,7 @@ mod tests {
         assert_eq!(fates(7), fates(7));
         assert_ne!(fates(7), fates(8));
         let drops = fates(7).iter().filter(|f| f.drop).count();
-        assert!(
-            (30..=90).contains(&drops),
-            "{drops} drops of 200 at p = 0.3"
-        );
+        assert!((30..=90).contains(&drops), "{drops} drops of 200 at p = 0.3");
     }
 
     #[test]
@@ -505,14 +420,8 @@ mod tests {
         let mut injector = FaultInjector::new(&spec, 0);
         assert_eq!(injector.next_due(), Some(3_000_000_000));
         assert_eq!(injector.pop_due(2_999_999_999), None);
-        assert_eq!(
-            injector.pop_due(10_000_000_000),
-            Some((3_000_000_000, Due::Alert { id: 5 }))
-        );
-        assert_eq!(
-            injector.pop_due(10_000_000_000),
-            Some((4_000_000_000, Due::DisconnectStart))
-        );
+        assert_eq!(injector.pop_due(10_000_000_000), Some((3_000_000_000, Due::Alert { id: 5 })));
+        assert_eq!(injector.pop_due(10_000_000_000), Some((4_000_000_000, Due::DisconnectStart)));
         assert!(injector.disconnected(4_500_000_000));
         assert!(!injector.disconnected(5_000_000_000));
     }

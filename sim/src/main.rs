@@ -106,10 +106,7 @@ fn run(args: Args) -> Result<(), String> {
         signal_hook::flag::register(signal, Arc::clone(&stop))
             .map_err(|e| format!("cannot handle signal {signal}: {e}"))?;
     }
-    let options = PtyOptions {
-        wire_time: args.wire_time,
-        ..PtyOptions::default()
-    };
+    let options = PtyOptions { wire_time: args.wire_time, ..PtyOptions::default() };
     let faults = args.faults.to_string();
     pty::serve(config, options, &stop, |path| {
         let mut stdout = std::io::stdout().lock();
@@ -119,11 +116,7 @@ fn run(args: Args) -> Result<(), String> {
             "flinch-sim: {count} servos on {}{}{}",
             path.display(),
             if args.wire_time { ", wire time on" } else { "" },
-            if faults.is_empty() {
-                String::new()
-            } else {
-                format!(", faults {faults}")
-            }
+            if faults.is_empty() { String::new() } else { format!(", faults {faults}") }
         );
     })
     .map_err(|e| error_chain(&e))

@@ -234,20 +234,11 @@ impl Parser {
             if computed != received {
                 self.stats.bad_crc += 1;
                 self.skip(1);
-                return Some(Frame::BadCrc {
-                    id,
-                    instruction,
-                    received,
-                    computed,
-                });
+                return Some(Frame::BadCrc { id, instruction, received, computed });
             }
             let params = destuff(&self.buf[PREFIX_BYTES + 1..total - 2]);
             self.buf.drain(..total);
-            return Some(Frame::Packet(InstructionPacket {
-                id,
-                instruction,
-                params,
-            }));
+            return Some(Frame::Packet(InstructionPacket { id, instruction, params }));
         }
     }
 
@@ -286,10 +277,7 @@ fn find_header(buf: &[u8]) -> Option<usize> {
 
 /// Length of the longest suffix of `buf` that is a proper prefix of the header.
 fn header_prefix_len(buf: &[u8]) -> usize {
-    (1..HEADER.len())
-        .rev()
-        .find(|&n| buf.len() >= n && buf[buf.len() - n..] == HEADER[..n])
-        .unwrap_or(0)
+    (1..HEADER.len()).rev().find(|&n| buf.len() >= n && buf[buf.len() - n..] == HEADER[..n]).unwrap_or(0)
 }
 
 /// Inserts a `FD` after every `FF FF FD` in `raw` (INST through the last parameter).
@@ -490,40 +478,30 @@ impl Request {
     #[must_use]
     pub fn parse(packet: &InstructionPacket) -> Request {
         let Some(instruction) = Instruction::from_code(packet.instruction) else {
-            return Request::Unknown {
-                code: packet.instruction,
-            };
+            return Request::Unknown { code: packet.instruction };
         };
-        Request::parse_params(instruction, &packet.params)
-            .unwrap_or(Request::Malformed { instruction })
+        Request::parse_params(instruction, &packet.params).unwrap_or(Request::Malformed { instruction })
     }
 
     fn parse_params(instruction: Instruction, p: &[u8]) -> Option<Request> {
         let request = match instruction {
             Instruction::Ping => Request::Ping,
-            Instruction::Read if p.len() == 4 => Request::Read {
-                addr: u16_at(p, 0),
-                len: u16_at(p, 2),
-            },
-            Instruction::Write if p.len() >= 2 => Request::Write {
-                addr: u16_at(p, 0),
-                data: p[2..].to_vec(),
-            },
-            Instruction::RegWrite if p.len() >= 2 => Request::RegWrite {
-                addr: u16_at(p, 0),
-                data: p[2..].to_vec(),
-            },
+            Instruction::Read if p.len() == 4 => Request::Read { addr: u16_at(p, 0), len: u16_at(p, 2) },
+            Instruction::Write if p.len() >= 2 => {
+                Request::Write { addr: u16_at(p, 0), data: p[2..].to_vec() }
+            }
+            Instruction::RegWrite if p.len() >= 2 => {
+                Request::RegWrite { addr: u16_at(p, 0), data: p[2..].to_vec() }
+            }
             Instruction::Action if p.is_empty() => Request::Action,
             Instruction::FactoryReset if p.len() == 1 => Request::FactoryReset { option: p[0] },
             Instruction::Reboot if p.is_empty() => Request::Reboot,
-            Instruction::Clear if p.len() == 5 => Request::Clear {
-                option: p[0],
-                key_ok: p[1..] == CLEAR_KEY,
-            },
-            Instruction::ControlTableBackup if p.len() == 5 => Request::Backup {
-                option: p[0],
-                key_ok: p[1..] == BACKUP_KEY,
-            },
+            Instruction::Clear if p.len() == 5 => {
+                Request::Clear { option: p[0], key_ok: p[1..] == CLEAR_KEY }
+            }
+            Instruction::ControlTableBackup if p.len() == 5 => {
+                Request::Backup { option: p[0], key_ok: p[1..] == BACKUP_KEY }
+            }
             Instruction::SyncRead | Instruction::FastSyncRead if p.len() >= 4 => {
                 let (addr, len, ids) = (u16_at(p, 0), u16_at(p, 2), p[4..].to_vec());
                 if instruction == Instruction::SyncRead {
@@ -538,20 +516,13 @@ impl Request {
                 if rest.len() % (len + 1) != 0 {
                     return None;
                 }
-                let entries = rest
-                    .chunks(len + 1)
-                    .map(|chunk| (chunk[0], chunk[1..].to_vec()))
-                    .collect();
+                let entries = rest.chunks(len + 1).map(|chunk| (chunk[0], chunk[1..].to_vec())).collect();
                 Request::SyncWrite { addr, entries }
             }
             Instruction::BulkRead | Instruction::FastBulkRead if p.len() % 5 == 0 => {
                 let entries = p
                     .chunks(5)
-                    .map(|c| BulkReadEntry {
-                        id: c[0],
-                        addr: u16_at(c, 1),
-                        len: u16_at(c, 3),
-                    })
+                    .map(|c| BulkReadEntry { id: c[0], addr: u16_at(c, 1), len: u16_at(c, 3) })
                     .collect();
                 if instruction == Instruction::BulkRead {
                     Request::BulkRead { entries }
@@ -591,9 +562,7 @@ mod tests {
     use super::*;
 
     fn hex(s: &str) -> Vec<u8> {
-        s.split_whitespace()
-            .map(|b| u8::from_str_radix(b, 16).unwrap())
-            .collect()
+        s.split_whitespace().map(|b| u8::from_str_radix(b, 16).unwrap()).collect()
     }
 
     fn parse_all(bytes: &[u8]) -> Vec<Frame> {
@@ -637,52 +606,25 @@ mod tests {
             hex("FF FF FD 00 01 08 00 55 00 A6 00 00 00 8C C0")
         );
         let p = parse_one(&hex("FF FF FD 00 01 09 00 03 74 00 00 02 00 00 CA 89"));
-        assert_eq!(
-            Request::parse(&p),
-            Request::Write {
-                addr: 116,
-                data: 512u32.to_le_bytes().to_vec()
-            }
-        );
-        assert_eq!(
-            encode_status(1, 0, &[]),
-            hex("FF FF FD 00 01 04 00 55 00 A1 0C")
-        );
+        assert_eq!(Request::parse(&p), Request::Write { addr: 116, data: 512u32.to_le_bytes().to_vec() });
+        assert_eq!(encode_status(1, 0, &[]), hex("FF FF FD 00 01 04 00 55 00 A1 0C"));
         let p = parse_one(&hex("FF FF FD 00 FE 06 00 03 40 00 00 2E 16"));
         assert_eq!(p.id, BROADCAST_ID);
-        assert_eq!(
-            Request::parse(&p),
-            Request::Write {
-                addr: 64,
-                data: vec![0]
-            }
-        );
+        assert_eq!(Request::parse(&p), Request::Write { addr: 64, data: vec![0] });
     }
 
     #[test]
     fn sync_vectors() {
-        let p = parse_one(&hex(
-            "FF FF FD 00 FE 11 00 83 74 00 04 00 01 96 00 00 00 02 AA 00 00 00 82 87",
-        ));
+        let p = parse_one(&hex("FF FF FD 00 FE 11 00 83 74 00 04 00 01 96 00 00 00 02 AA 00 00 00 82 87"));
         assert_eq!(
             Request::parse(&p),
             Request::SyncWrite {
                 addr: 116,
-                entries: vec![
-                    (1, 150u32.to_le_bytes().to_vec()),
-                    (2, 170u32.to_le_bytes().to_vec())
-                ]
+                entries: vec![(1, 150u32.to_le_bytes().to_vec()), (2, 170u32.to_le_bytes().to_vec())]
             }
         );
         let p = parse_one(&hex("FF FF FD 00 FE 09 00 82 84 00 04 00 01 02 CE FA"));
-        assert_eq!(
-            Request::parse(&p),
-            Request::SyncRead {
-                addr: 132,
-                len: 4,
-                ids: vec![1, 2]
-            }
-        );
+        assert_eq!(Request::parse(&p), Request::SyncRead { addr: 132, len: 4, ids: vec![1, 2] });
         assert_eq!(
             encode_status(2, 0, &2079u32.to_le_bytes()),
             hex("FF FF FD 00 02 08 00 55 00 1F 08 00 00 BA BE")
@@ -692,35 +634,12 @@ mod tests {
     #[test]
     fn fast_sync_read_vectors() {
         let p = parse_one(&hex("FF FF FD 00 FE 0A 00 8A 84 00 04 00 03 07 04 20 F2"));
-        assert_eq!(
-            Request::parse(&p),
-            Request::FastSyncRead {
-                addr: 132,
-                len: 4,
-                ids: vec![3, 7, 4]
-            }
-        );
-        let (a, b, c) = (
-            166u32.to_le_bytes(),
-            2079u32.to_le_bytes(),
-            1023u32.to_le_bytes(),
-        );
+        assert_eq!(Request::parse(&p), Request::FastSyncRead { addr: 132, len: 4, ids: vec![3, 7, 4] });
+        let (a, b, c) = (166u32.to_le_bytes(), 2079u32.to_le_bytes(), 1023u32.to_le_bytes());
         let slots = [
-            FastSlot {
-                error: 0,
-                id: 3,
-                data: &a,
-            },
-            FastSlot {
-                error: 0,
-                id: 7,
-                data: &b,
-            },
-            FastSlot {
-                error: 0,
-                id: 4,
-                data: &c,
-            },
+            FastSlot { error: 0, id: 3, data: &a },
+            FastSlot { error: 0, id: 7, data: &b },
+            FastSlot { error: 0, id: 4, data: &c },
         ];
         let len = fast_reply_len([4, 4, 4]);
         assert_eq!(len, 0x19);
@@ -741,21 +660,9 @@ mod tests {
     fn fast_bulk_read_reply_matches_the_e_manual_example() {
         let (a, b, c) = (166u32.to_le_bytes(), 421u16.to_le_bytes(), [31u8]);
         let slots = [
-            FastSlot {
-                error: 0,
-                id: 3,
-                data: &a,
-            },
-            FastSlot {
-                error: 0,
-                id: 7,
-                data: &b,
-            },
-            FastSlot {
-                error: 0,
-                id: 4,
-                data: &c,
-            },
+            FastSlot { error: 0, id: 3, data: &a },
+            FastSlot { error: 0, id: 7, data: &b },
+            FastSlot { error: 0, id: 4, data: &c },
         ];
         let len = fast_reply_len([4, 2, 1]);
         assert_eq!(len, 0x14);
@@ -767,51 +674,25 @@ mod tests {
 
     #[test]
     fn bulk_vectors() {
-        let p = parse_one(&hex(
-            "FF FF FD 00 FE 0D 00 92 01 90 00 02 00 02 92 00 01 00 1A 05",
-        ));
+        let p = parse_one(&hex("FF FF FD 00 FE 0D 00 92 01 90 00 02 00 02 92 00 01 00 1A 05"));
         assert_eq!(
             Request::parse(&p),
             Request::BulkRead {
                 entries: vec![
-                    BulkReadEntry {
-                        id: 1,
-                        addr: 144,
-                        len: 2
-                    },
-                    BulkReadEntry {
-                        id: 2,
-                        addr: 146,
-                        len: 1
-                    }
+                    BulkReadEntry { id: 1, addr: 144, len: 2 },
+                    BulkReadEntry { id: 2, addr: 146, len: 1 }
                 ]
             }
         );
-        assert_eq!(
-            encode_status(1, 0, &[0x77, 0x00]),
-            hex("FF FF FD 00 01 06 00 55 00 77 00 C3 69")
-        );
-        assert_eq!(
-            encode_status(2, 0, &[0x24]),
-            hex("FF FF FD 00 02 05 00 55 00 24 8B A9")
-        );
-        let p = parse_one(&hex(
-            "FF FF FD 00 FE 10 00 93 01 20 00 02 00 A0 00 02 1F 00 01 00 50 B7 68",
-        ));
+        assert_eq!(encode_status(1, 0, &[0x77, 0x00]), hex("FF FF FD 00 01 06 00 55 00 77 00 C3 69"));
+        assert_eq!(encode_status(2, 0, &[0x24]), hex("FF FF FD 00 02 05 00 55 00 24 8B A9"));
+        let p = parse_one(&hex("FF FF FD 00 FE 10 00 93 01 20 00 02 00 A0 00 02 1F 00 01 00 50 B7 68"));
         assert_eq!(
             Request::parse(&p),
             Request::BulkWrite {
                 entries: vec![
-                    BulkWriteEntry {
-                        id: 1,
-                        addr: 32,
-                        data: vec![0xA0, 0x00]
-                    },
-                    BulkWriteEntry {
-                        id: 2,
-                        addr: 31,
-                        data: vec![0x50]
-                    }
+                    BulkWriteEntry { id: 1, addr: 32, data: vec![0xA0, 0x00] },
+                    BulkWriteEntry { id: 2, addr: 31, data: vec![0x50] }
                 ]
             }
         );
@@ -824,13 +705,7 @@ mod tests {
         let p = parse_one(&hex("FF FF FD 00 01 03 00 05 02 CE"));
         assert_eq!(Request::parse(&p), Request::Action);
         let p = parse_one(&hex("FF FF FD 00 01 08 00 10 01 44 58 4C 22 B1 DC"));
-        assert_eq!(
-            Request::parse(&p),
-            Request::Clear {
-                option: 1,
-                key_ok: true
-            }
-        );
+        assert_eq!(Request::parse(&p), Request::Clear { option: 1, key_ok: true });
         let p = parse_one(&hex("FF FF FD 00 01 04 00 06 01 A1 E6"));
         assert_eq!(Request::parse(&p), Request::FactoryReset { option: 1 });
     }
@@ -839,18 +714,9 @@ mod tests {
     fn stuffed_write_is_destuffed_after_the_crc_check() {
         let wire = hex("FF FF FD 00 01 0A 00 03 74 00 FF FF FD FD 00 21 E7");
         let p = parse_one(&wire);
-        assert_eq!(
-            Request::parse(&p),
-            Request::Write {
-                addr: 116,
-                data: vec![0xFF, 0xFF, 0xFD, 0x00]
-            }
-        );
+        assert_eq!(Request::parse(&p), Request::Write { addr: 116, data: vec![0xFF, 0xFF, 0xFD, 0x00] });
         // Our encoder produces the same stuffed bytes.
-        assert_eq!(
-            encode_instruction(1, 0x03, &[0x74, 0x00, 0xFF, 0xFF, 0xFD, 0x00]),
-            wire
-        );
+        assert_eq!(encode_instruction(1, 0x03, &[0x74, 0x00, 0xFF, 0xFF, 0xFD, 0x00]), wire);
     }
 
     #[test]
@@ -858,31 +724,15 @@ mod tests {
         // Control Table Restore: the manual prints CRC 92 F5; the correct CRC is 9E F5.
         let restore = hex("FF FF FD 00 01 08 00 20 02 43 54 52 4C 9E F5");
         let p = parse_one(&restore);
-        assert_eq!(
-            Request::parse(&p),
-            Request::Backup {
-                option: 2,
-                key_ok: true
-            }
-        );
+        assert_eq!(Request::parse(&p), Request::Backup { option: 2, key_ok: true });
         let misprint = hex("FF FF FD 00 01 08 00 20 02 43 54 52 4C 92 F5");
         assert!(matches!(
             parse_all(&misprint).as_slice(),
-            [Frame::BadCrc {
-                received: 0xF592,
-                computed: 0xF59E,
-                ..
-            }]
+            [Frame::BadCrc { received: 0xF592, computed: 0xF59E, .. }]
         ));
         // Backup (store) example, printed correctly: 16 F5.
         let p = parse_one(&hex("FF FF FD 00 01 08 00 20 01 43 54 52 4C 16 F5"));
-        assert_eq!(
-            Request::parse(&p),
-            Request::Backup {
-                option: 1,
-                key_ok: true
-            }
-        );
+        assert_eq!(Request::parse(&p), Request::Backup { option: 1, key_ok: true });
         // Fast Bulk Read: the manual prints 20 F2 (the Fast Sync Read CRC); correct is DA 2D.
         let body = "FF FF FD 00 FE 12 00 9A 03 84 00 04 00 07 7C 00 02 00 04 92 00 01 00";
         let p = parse_one(&hex(&format!("{body} DA 2D")));
@@ -890,28 +740,13 @@ mod tests {
             Request::parse(&p),
             Request::FastBulkRead {
                 entries: vec![
-                    BulkReadEntry {
-                        id: 3,
-                        addr: 132,
-                        len: 4
-                    },
-                    BulkReadEntry {
-                        id: 7,
-                        addr: 124,
-                        len: 2
-                    },
-                    BulkReadEntry {
-                        id: 4,
-                        addr: 146,
-                        len: 1
-                    }
+                    BulkReadEntry { id: 3, addr: 132, len: 4 },
+                    BulkReadEntry { id: 7, addr: 124, len: 2 },
+                    BulkReadEntry { id: 4, addr: 146, len: 1 }
                 ]
             }
         );
-        assert!(matches!(
-            parse_all(&hex(&format!("{body} 20 F2"))).as_slice(),
-            [Frame::BadCrc { .. }]
-        ));
+        assert!(matches!(parse_all(&hex(&format!("{body} 20 F2"))).as_slice(), [Frame::BadCrc { .. }]));
     }
 
     #[test]
@@ -953,20 +788,13 @@ mod tests {
         let mut bytes = hex("FF FF FD 00 05 0A 00");
         bytes.extend(hex("FF FF FD 00 01 03 00 01 19 4E"));
         let frames = parse_all(&bytes);
-        assert!(
-            matches!(frames[0], Frame::BadCrc { id: 5, .. }),
-            "{frames:?}"
-        );
+        assert!(matches!(frames[0], Frame::BadCrc { id: 5, .. }), "{frames:?}");
         assert!(matches!(&frames[1], Frame::Packet(p) if p.id == 1 && p.instruction == 1));
     }
 
     #[test]
     fn impossible_len_and_id_are_rejected_without_waiting() {
-        for prefix in [
-            "FF FF FD 00 01 FF FF",
-            "FF FF FD 00 01 02 00",
-            "FF FF FD 00 FD 03 00",
-        ] {
+        for prefix in ["FF FF FD 00 01 FF FF", "FF FF FD 00 01 02 00", "FF FF FD 00 FD 03 00"] {
             let mut bytes = hex(prefix);
             bytes.extend(hex("FF FF FD 00 01 03 00 01 19 4E"));
             let p = parse_one(&bytes);
@@ -988,22 +816,9 @@ mod tests {
 
     #[test]
     fn malformed_parameters_are_reported() {
-        let packet = InstructionPacket {
-            id: 1,
-            instruction: 0x02,
-            params: vec![0x84, 0x00, 0x04],
-        };
-        assert_eq!(
-            Request::parse(&packet),
-            Request::Malformed {
-                instruction: Instruction::Read
-            }
-        );
-        let packet = InstructionPacket {
-            id: 1,
-            instruction: 0x77,
-            params: vec![],
-        };
+        let packet = InstructionPacket { id: 1, instruction: 0x02, params: vec![0x84, 0x00, 0x04] };
+        assert_eq!(Request::parse(&packet), Request::Malformed { instruction: Instruction::Read });
+        let packet = InstructionPacket { id: 1, instruction: 0x77, params: vec![] };
         assert_eq!(Request::parse(&packet), Request::Unknown { code: 0x77 });
         // Sync Write whose entries do not divide evenly.
         let packet = InstructionPacket {
@@ -1011,11 +826,6 @@ mod tests {
             instruction: 0x83,
             params: vec![0x74, 0x00, 0x04, 0x00, 0x01, 0x00],
         };
-        assert_eq!(
-            Request::parse(&packet),
-            Request::Malformed {
-                instruction: Instruction::SyncWrite
-            }
-        );
+        assert_eq!(Request::parse(&packet), Request::Malformed { instruction: Instruction::SyncWrite });
     }
 }

@@ -18,11 +18,15 @@ use crate::clock::SimClock;
 /// Name the port reports.
 pub const PORT_NAME: &str = "flinch-sim";
 
+/// Called with the virtual time a read has moved the clock to; a real-time caller sleeps there.
+pub type Pacer = Box<dyn FnMut(Duration) + Send>;
+
 /// A `serialport::SerialPort` whose other end is a [`crate::Sim`].
-#[derive(Debug)]
 pub struct SimPort {
     sim: SharedSim,
     clock: SimClock,
+    /// When set, waiting for a reply also takes real time (see [`SimPort::with_pacer`]).
+    pacer: Option<Pacer>,
     timeout: Duration,
     data_bits: DataBits,
     flow_control: FlowControl,
@@ -37,6 +41,7 @@ impl SimPort {
         SimPort {
             sim,
             clock,
+            pacer: None,
             timeout: Duration::from_millis(100),
             data_bits: DataBits::Eight,
             flow_control: FlowControl::None,
@@ -52,6 +57,15 @@ impl SimPort {
         self
     }
 
+    /// The same port, but every read that moves the clock then calls `pacer` with the new time,
+    /// so a caller running in real time can sleep until the reply would really have arrived
+    /// (wire time then costs real time, as on hardware). Without a pacer the port is lock-step.
+    #[must_use]
+    pub fn with_pacer(mut self, pacer: Pacer) -> SimPort {
+        self.pacer = Some(pacer);
+        self
+    }
+
     #[must_use]
     pub fn sim(&self) -> &SharedSim {
         &self.sim
@@ -64,10 +78,7 @@ impl SimPort {
 }
 
 fn disconnected(kind: io::ErrorKind, what: &str, at: Duration) -> io::Error {
-    io::Error::new(
-        kind,
-        format!("flinch-sim: {what}: bus disconnected (injected fault) at {at:?}"),
-    )
+    io::Error::new(kind, format!("flinch-sim: {what}: bus disconnected (injected fault) at {at:?}"))
 }
 
 fn unsupported(what: &str) -> serialport::Error {
@@ -81,8 +92,7 @@ impl io::Write for SimPort {
     fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
         let now = self.clock.now();
         let mut sim = self.sim.lock();
-        sim.write_bytes(now, buf)
-            .map_err(|_| disconnected(io::ErrorKind::BrokenPipe, "write", sim.now()))?;
+        sim.write_bytes(now, buf).map_err(|_| disconnected(io::ErrorKind::BrokenPipe, "write", sim.now()))?;
         Ok(buf.len())
     }
 
@@ -102,6 +112,19 @@ impl io::Read for SimPort {
             return Ok(0);
         }
         let start = self.clock.now();
+        let result = self.read_lockstep(buf, start);
+        let now = self.clock.now();
+        if now > start
+            && let Some(pace) = self.pacer.as_mut()
+        {
+            pace(now);
+        }
+        result
+    }
+}
+
+impl SimPort {
+    fn read_lockstep(&mut self, buf: &mut [u8], start: Duration) -> io::Result<usize> {
         let deadline = start + self.timeout;
         let mut sim = self.sim.lock();
         let mut now = start;
@@ -257,9 +280,7 @@ impl SerialPort for SimPort {
     }
 
     fn try_clone(&self) -> serialport::Result<Box<dyn SerialPort>> {
-        Err(unsupported(
-            "be cloned (one lock-step port per bus; share the SharedSim instead)",
-        ))
+        Err(unsupported("be cloned (one lock-step port per bus; share the SharedSim instead)"))
     }
 
     fn set_break(&self) -> serialport::Result<()> {

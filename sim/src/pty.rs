@@ -28,10 +28,7 @@ const MAX_PENDING_OUTPUT: usize = 64 * 1024;
 #[derive(Debug, thiserror::Error)]
 pub enum PtyError {
     #[error("{call} failed: {error}")]
-    Sys {
-        call: &'static str,
-        error: io::Error,
-    },
+    Sys { call: &'static str, error: io::Error },
     #[error(transparent)]
     Sim(#[from] SimError),
 }
@@ -47,10 +44,7 @@ pub struct PtyOptions {
 
 impl Default for PtyOptions {
     fn default() -> PtyOptions {
-        PtyOptions {
-            wire_time: false,
-            poll_interval: Duration::from_millis(5),
-        }
+        PtyOptions { wire_time: false, poll_interval: Duration::from_millis(5) }
     }
 }
 
@@ -66,14 +60,7 @@ pub struct PtyServer {
 }
 
 fn sys(call: &'static str, ret: c_int) -> Result<c_int, PtyError> {
-    if ret < 0 {
-        Err(PtyError::Sys {
-            call,
-            error: io::Error::last_os_error(),
-        })
-    } else {
-        Ok(ret)
-    }
+    if ret < 0 { Err(PtyError::Sys { call, error: io::Error::last_os_error() }) } else { Ok(ret) }
 }
 
 impl PtyServer {
@@ -83,9 +70,7 @@ impl PtyServer {
         let mut sim = Sim::new(config)?;
         sim.set_baud_matching(false);
         // SAFETY: plain libc calls on descriptors this function owns; each return is checked.
-        let master_fd = sys("posix_openpt", unsafe {
-            libc::posix_openpt(libc::O_RDWR | libc::O_NOCTTY)
-        })?;
+        let master_fd = sys("posix_openpt", unsafe { libc::posix_openpt(libc::O_RDWR | libc::O_NOCTTY) })?;
         // SAFETY: `master_fd` was just returned by posix_openpt and is owned by nobody else.
         let master = unsafe { OwnedFd::from_raw_fd(master_fd) };
         // SAFETY: `master_fd` is an open pty master.
@@ -94,17 +79,13 @@ impl PtyServer {
         sys("unlockpt", unsafe { libc::unlockpt(master_fd) })?;
         set_cloexec(master_fd)?;
         let slave_path = slave_name(master_fd)?;
-        let c_path =
-            CString::new(slave_path.as_os_str().as_bytes()).map_err(|_| PtyError::Sys {
-                call: "ptsname",
-                error: io::Error::new(io::ErrorKind::InvalidData, "slave path contains NUL"),
-            })?;
+        let c_path = CString::new(slave_path.as_os_str().as_bytes()).map_err(|_| PtyError::Sys {
+            call: "ptsname",
+            error: io::Error::new(io::ErrorKind::InvalidData, "slave path contains NUL"),
+        })?;
         // SAFETY: `c_path` is a valid NUL-terminated path.
         let slave_fd = sys("open(pty slave)", unsafe {
-            libc::open(
-                c_path.as_ptr(),
-                libc::O_RDWR | libc::O_NOCTTY | libc::O_CLOEXEC,
-            )
+            libc::open(c_path.as_ptr(), libc::O_RDWR | libc::O_NOCTTY | libc::O_CLOEXEC)
         })?;
         // SAFETY: `slave_fd` was just opened and is owned by nobody else.
         let slave = unsafe { OwnedFd::from_raw_fd(slave_fd) };
@@ -112,13 +93,9 @@ impl PtyServer {
         // On Linux the master shares the slave's termios; elsewhere this may be refused.
         let _ = make_raw(master_fd);
         // SAFETY: fcntl on an open descriptor.
-        let flags = sys("fcntl(F_GETFL)", unsafe {
-            libc::fcntl(master_fd, libc::F_GETFL)
-        })?;
+        let flags = sys("fcntl(F_GETFL)", unsafe { libc::fcntl(master_fd, libc::F_GETFL) })?;
         // SAFETY: as above.
-        sys("fcntl(F_SETFL)", unsafe {
-            libc::fcntl(master_fd, libc::F_SETFL, flags | libc::O_NONBLOCK)
-        })?;
+        sys("fcntl(F_SETFL)", unsafe { libc::fcntl(master_fd, libc::F_SETFL, flags | libc::O_NONBLOCK) })?;
         Ok(PtyServer {
             master,
             slave,
@@ -159,23 +136,21 @@ impl PtyServer {
                 events |= libc::POLLOUT;
                 wait = wait.min(Duration::from_millis(1));
             }
-            let mut pfd = libc::pollfd {
-                fd: master,
-                events,
-                revents: 0,
+            let mut pfd = libc::pollfd { fd: master, events, revents: 0 };
+            // ppoll, not poll: replies become due at microsecond times under the wire model, and
+            // poll's millisecond timeout would round every one of them up.
+            let timeout = libc::timespec {
+                tv_sec: libc::time_t::try_from(wait.as_secs()).unwrap_or(libc::time_t::MAX),
+                tv_nsec: wait.subsec_nanos() as libc::c_long,
             };
-            let timeout_ms = c_int::try_from(wait.as_micros().div_ceil(1000)).unwrap_or(c_int::MAX);
-            // SAFETY: `pfd` is a valid pollfd for the duration of the call.
-            let ready = unsafe { libc::poll(&mut pfd, 1, timeout_ms) };
+            // SAFETY: `pfd` and `timeout` are valid for the duration of the call; no signal mask.
+            let ready = unsafe { libc::ppoll(&mut pfd, 1, &timeout, std::ptr::null()) };
             if ready < 0 {
                 let error = io::Error::last_os_error();
                 if error.kind() == io::ErrorKind::Interrupted {
                     continue;
                 }
-                return Err(PtyError::Sys {
-                    call: "poll",
-                    error,
-                });
+                return Err(PtyError::Sys { call: "poll", error });
             }
             if pfd.revents & libc::POLLIN != 0 {
                 self.take_requests(master, &mut buf)?;
@@ -230,10 +205,7 @@ impl PtyServer {
                 // EIO: no slave open at the moment (not expected, we hold one).
                 _ if error.raw_os_error() == Some(libc::EIO) => return Ok(()),
                 _ => {
-                    return Err(PtyError::Sys {
-                        call: "read(pty master)",
-                        error,
-                    });
+                    return Err(PtyError::Sys { call: "read(pty master)", error });
                 }
             }
         }
@@ -258,10 +230,7 @@ fn write_pending(master: RawFd, pending: &mut VecDeque<u8>) -> Result<(), PtyErr
                 return Ok(());
             }
             _ => {
-                return Err(PtyError::Sys {
-                    call: "write(pty master)",
-                    error,
-                });
+                return Err(PtyError::Sys { call: "write(pty master)", error });
             }
         }
     }
@@ -284,9 +253,7 @@ fn set_cloexec(fd: RawFd) -> Result<(), PtyError> {
     // SAFETY: fcntl on an open descriptor.
     let flags = sys("fcntl(F_GETFD)", unsafe { libc::fcntl(fd, libc::F_GETFD) })?;
     // SAFETY: as above.
-    sys("fcntl(F_SETFD)", unsafe {
-        libc::fcntl(fd, libc::F_SETFD, flags | libc::FD_CLOEXEC)
-    })?;
+    sys("fcntl(F_SETFD)", unsafe { libc::fcntl(fd, libc::F_SETFD, flags | libc::FD_CLOEXEC) })?;
     Ok(())
 }
 
@@ -296,10 +263,7 @@ fn slave_name(master: RawFd) -> Result<PathBuf, PtyError> {
     // SAFETY: `buf` is valid for its length; ptsname_r NUL-terminates on success.
     let ret = unsafe { libc::ptsname_r(master, buf.as_mut_ptr().cast(), buf.len()) };
     if ret != 0 {
-        return Err(PtyError::Sys {
-            call: "ptsname_r",
-            error: io::Error::from_raw_os_error(ret),
-        });
+        return Err(PtyError::Sys { call: "ptsname_r", error: io::Error::from_raw_os_error(ret) });
     }
     let len = buf.iter().position(|&b| b == 0).unwrap_or(buf.len());
     Ok(PathBuf::from(std::ffi::OsStr::from_bytes(&buf[..len])))
@@ -311,21 +275,14 @@ fn slave_name(master: RawFd) -> Result<PathBuf, PtyError> {
     use std::sync::Mutex;
     // ptsname uses a static buffer.
     static LOCK: Mutex<()> = Mutex::new(());
-    let _guard = LOCK
-        .lock()
-        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    let _guard = LOCK.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     // SAFETY: `master` is an open pty master; the result is copied before the lock is released.
     let name = unsafe { libc::ptsname(master) };
     if name.is_null() {
-        return Err(PtyError::Sys {
-            call: "ptsname",
-            error: io::Error::last_os_error(),
-        });
+        return Err(PtyError::Sys { call: "ptsname", error: io::Error::last_os_error() });
     }
     // SAFETY: ptsname returned a valid NUL-terminated string.
-    let bytes = unsafe { std::ffi::CStr::from_ptr(name) }
-        .to_bytes()
-        .to_vec();
+    let bytes = unsafe { std::ffi::CStr::from_ptr(name) }.to_bytes().to_vec();
     Ok(PathBuf::from(std::ffi::OsString::from_vec(bytes)))
 }
 
@@ -338,9 +295,7 @@ fn make_raw(fd: RawFd) -> Result<(), PtyError> {
     unsafe { libc::cfmakeraw(&mut termios) };
     termios.c_cflag |= libc::CREAD | libc::CLOCAL;
     // SAFETY: `termios` is a valid configuration.
-    sys("tcsetattr", unsafe {
-        libc::tcsetattr(fd, libc::TCSANOW, &termios)
-    })?;
+    sys("tcsetattr", unsafe { libc::tcsetattr(fd, libc::TCSANOW, &termios) })?;
     Ok(())
 }
 

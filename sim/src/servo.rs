@@ -83,11 +83,7 @@ impl ServoSetup {
     /// A servo with this id and model, the other fields at their defaults.
     #[must_use]
     pub fn new(id: u8, model: Model) -> ServoSetup {
-        ServoSetup {
-            id,
-            model,
-            ..ServoSetup::default()
-        }
+        ServoSetup { id, model, ..ServoSetup::default() }
     }
 }
 
@@ -286,10 +282,7 @@ impl Servo {
     #[must_use]
     pub fn register(&self, address: u16) -> Option<i64> {
         let item = self.table.item(address)?;
-        Some(
-            self.live_value(item.addr)
-                .unwrap_or_else(|| self.get(item.addr)),
-        )
+        Some(self.live_value(item.addr).unwrap_or_else(|| self.get(item.addr)))
     }
 
     /// Raw bytes as a Read would return them, without the Read's error checks (indirect data
@@ -302,11 +295,7 @@ impl Servo {
         }
         let mut mem = self.mem.clone();
         self.write_live(&mut mem);
-        Some(
-            (address..address + len)
-                .map(|a| mem[self.resolve(a)])
-                .collect(),
-        )
+        Some((address..address + len).map(|a| mem[self.resolve(a)]).collect())
     }
 
     // ----- test controls -----
@@ -318,9 +307,8 @@ impl Servo {
         let end = (start + bytes.len()).min(self.mem.len());
         let old = self.mem.clone();
         self.mem[start..end].copy_from_slice(&bytes[..end - start]);
-        let touched: Vec<u16> = (start..end)
-            .filter_map(|a| self.table.item_at(a as u16).map(|item| item.addr))
-            .collect();
+        let touched: Vec<u16> =
+            (start..end).filter_map(|a| self.table.item_at(a as u16).map(|item| item.addr)).collect();
         let now = self.now_ns;
         self.apply_side_effects(&old, &touched, now);
     }
@@ -415,22 +403,13 @@ impl Servo {
                 // The reply goes out before the reboot, with the alert it still has.
                 let alert = self.alert_bits();
                 self.reboot(t_ns);
-                return Outcome {
-                    error: alert,
-                    params: Vec::new(),
-                };
+                return Outcome { error: alert, params: Vec::new() };
             }
             Request::FactoryReset { option } => {
                 let alert = self.alert_bits();
                 return match self.factory_reset(*option, t_ns) {
-                    Ok(()) => Outcome {
-                        error: alert,
-                        params: Vec::new(),
-                    },
-                    Err(e) => Outcome {
-                        error: alert | e.code(),
-                        params: Vec::new(),
-                    },
+                    Ok(()) => Outcome { error: alert, params: Vec::new() },
+                    Err(e) => Outcome { error: alert | e.code(), params: Vec::new() },
                 };
             }
             Request::Clear { option, key_ok } => self.clear(*option, *key_ok).map(|()| Vec::new()),
@@ -445,14 +424,8 @@ impl Servo {
             _ => Err(ErrorCode::InstructionError),
         };
         match result {
-            Ok(params) => Outcome {
-                error: self.alert_bits(),
-                params,
-            },
-            Err(e) => Outcome {
-                error: self.alert_bits() | e.code(),
-                params: Vec::new(),
-            },
+            Ok(params) => Outcome { error: self.alert_bits(), params },
+            Err(e) => Outcome { error: self.alert_bits() | e.code(), params: Vec::new() },
         }
     }
 
@@ -475,9 +448,7 @@ impl Servo {
             return Err(ErrorCode::AccessError);
         }
         self.refresh_live();
-        Ok((address..address + len)
-            .map(|a| self.mem[self.resolve(a)])
-            .collect())
+        Ok((address..address + len).map(|a| self.mem[self.resolve(a)]).collect())
     }
 
     /// Write (0x03): validates every item the bytes touch, then applies them all or none.
@@ -513,10 +484,7 @@ impl Servo {
         let mut covered: Vec<(u16, u8)> = Vec::new();
         for (offset, &byte) in data.iter().enumerate() {
             let physical = self.resolve(address + offset as u16);
-            let item = self
-                .table
-                .item_at(physical as u16)
-                .ok_or(ErrorCode::AccessError)?;
+            let item = self.table.item_at(physical as u16).ok_or(ErrorCode::AccessError)?;
             staged[physical] = byte;
             let bit = 1u8 << (physical as u16 - item.addr);
             match covered.iter_mut().find(|(start, _)| *start == item.addr) {
@@ -525,10 +493,7 @@ impl Servo {
             }
         }
         covered.sort_by_key(|&(start, _)| start);
-        let items: Vec<&Item> = covered
-            .iter()
-            .filter_map(|&(start, _)| self.table.item(start))
-            .collect();
+        let items: Vec<&Item> = covered.iter().filter_map(|&(start, _)| self.table.item(start)).collect();
         let torque_on = self.torque_enabled();
         for item in &items {
             if item.access == Access::ReadOnly || (item.area == Area::Eeprom && torque_on) {
@@ -556,11 +521,7 @@ impl Servo {
         if is_goal && self.watchdog_expired() {
             return Err(ErrorCode::DataRangeError);
         }
-        let staged_value = |a: u16| {
-            self.table
-                .item(a)
-                .map_or(0, |item| item.decode(&staged[span(item)]))
-        };
+        let staged_value = |a: u16| self.table.item(a).map_or(0, |item| item.decode(&staged[span(item)]));
         let ok = match item.range {
             ValueRange::Any => true,
             ValueRange::Fixed(low, high) => (low..=high).contains(&value),
@@ -587,26 +548,16 @@ impl Servo {
                 }
             }
         };
-        if ok {
-            Ok(())
-        } else {
-            Err(ErrorCode::DataRangeError)
-        }
+        if ok { Ok(()) } else { Err(ErrorCode::DataRangeError) }
     }
 
     fn apply_side_effects(&mut self, old: &[u8], touched: &[u16], t_ns: u64) {
-        let old_value = |a: u16| -> i64 {
-            self.table
-                .item(a)
-                .map_or(0, |item| item.decode(&old[span(item)]))
-        };
+        let old_value =
+            |a: u16| -> i64 { self.table.item(a).map_or(0, |item| item.decode(&old[span(item)])) };
         for &item_addr in touched {
             match item_addr {
                 addr::TORQUE_ENABLE => {
-                    let (was, now) = (
-                        old_value(addr::TORQUE_ENABLE),
-                        self.get(addr::TORQUE_ENABLE),
-                    );
+                    let (was, now) = (old_value(addr::TORQUE_ENABLE), self.get(addr::TORQUE_ENABLE));
                     self.set(addr::TORQUE_ENABLE, was);
                     match (was, now) {
                         (0, 1) => self.torque_on(t_ns),
@@ -627,9 +578,7 @@ impl Servo {
                     BUS_WATCHDOG_ERROR => {}
                     _ => self.last_instruction_ns = t_ns,
                 },
-                addr::OPERATING_MODE
-                    if old_value(addr::OPERATING_MODE) != self.get(addr::OPERATING_MODE) =>
-                {
+                addr::OPERATING_MODE if old_value(addr::OPERATING_MODE) != self.get(addr::OPERATING_MODE) => {
                     if self.operating_mode() == operating_mode::POSITION {
                         self.pos = self.pos.rem_euclid(TICKS_PER_REV);
                     }
@@ -674,13 +623,8 @@ impl Servo {
 
     fn velocity_cap(&self) -> f64 {
         let limit = self.get(addr::VELOCITY_LIMIT);
-        let limit = if limit > 0 {
-            limit
-        } else {
-            self.table
-                .item(addr::VELOCITY_LIMIT)
-                .map_or(200, |i| i.default)
-        };
+        let limit =
+            if limit > 0 { limit } else { self.table.item(addr::VELOCITY_LIMIT).map_or(200, |i| i.default) };
         limit as f64 * VELOCITY_UNIT_TICKS_PER_S
     }
 
@@ -699,11 +643,7 @@ impl Servo {
                 (cap, f64::INFINITY, 0)
             } else {
                 let cruise_s = (total_ms - accel_ms) / 1000.0;
-                let vmax = if distance > 0.0 {
-                    (distance / cruise_s).min(cap)
-                } else {
-                    cap
-                };
+                let vmax = if distance > 0.0 { (distance / cruise_s).min(cap) } else { cap };
                 if accel_ms == 0.0 {
                     (vmax, f64::INFINITY, 1)
                 } else {
@@ -732,12 +672,7 @@ impl Servo {
                 (vmax, accel, kind)
             }
         };
-        self.plan = Plan {
-            target,
-            vmax,
-            accel,
-            profile_type,
-        };
+        self.plan = Plan { target, vmax, accel, profile_type };
         let goal_velocity = self.get(addr::GOAL_VELOCITY) as f64 * VELOCITY_UNIT_TICKS_PER_S;
         self.velocity_target = goal_velocity.clamp(-cap, cap);
         self.velocity_accel = if time_based {
@@ -754,9 +689,7 @@ impl Servo {
     }
 
     fn profile_ongoing(&self) -> bool {
-        self.torque_enabled()
-            && self.is_position_mode()
-            && (self.pos != self.plan.target || self.vel != 0.0)
+        self.torque_enabled() && self.is_position_mode() && (self.pos != self.plan.target || self.vel != 0.0)
     }
 
     fn at_rest(&self) -> bool {
@@ -793,12 +726,7 @@ impl Servo {
     }
 
     fn step_position(&mut self, dt: f64) {
-        let Plan {
-            target,
-            vmax,
-            accel,
-            ..
-        } = self.plan;
+        let Plan { target, vmax, accel, .. } = self.plan;
         let d = target - self.pos;
         if d.abs() < 1e-9 && self.vel.abs() < 1e-9 {
             self.pos = target;
@@ -817,8 +745,7 @@ impl Servo {
         } else {
             // Fastest speed from which steps of decelerating by accel·dt still stop within d:
             // v²/(2a) + v·dt/2 = d. (The continuous √(2ad) would arrive several steps early.)
-            let stopping_speed =
-                accel * (-dt / 2.0 + (dt * dt / 4.0 + 2.0 * d.abs() / accel).sqrt());
+            let stopping_speed = accel * (-dt / 2.0 + (dt * dt / 4.0 + 2.0 * d.abs() / accel).sqrt());
             let desired = direction * vmax.min(stopping_speed);
             self.vel += (desired - self.vel).clamp(-accel * dt, accel * dt);
         }
@@ -903,11 +830,7 @@ impl Servo {
             return Err(ErrorCode::ResultFail);
         };
         let table = self.table;
-        for item in table
-            .items()
-            .iter()
-            .filter(|i| i.area == Area::Eeprom && i.access == Access::ReadWrite)
-        {
+        for item in table.items().iter().filter(|i| i.area == Area::Eeprom && i.access == Access::ReadWrite) {
             let s = span(item);
             self.mem[s.clone()].copy_from_slice(&saved[s]);
         }
@@ -940,10 +863,7 @@ impl Servo {
             && let Some(saved) = self.backup.clone()
         {
             let table = self.table;
-            let indirect = table
-                .items()
-                .iter()
-                .filter(|i| i.name == "Indirect Address");
+            let indirect = table.items().iter().filter(|i| i.name == "Indirect Address");
             for address in BACKED_UP_RAM.into_iter().chain(indirect.map(|i| i.addr)) {
                 if let Some(item) = table.item(address) {
                     let s = span(item);
@@ -984,18 +904,12 @@ impl Servo {
     fn live_value(&self, address: u16) -> Option<i64> {
         let value = match address {
             addr::REGISTERED_INSTRUCTION => i64::from(self.registered.is_some()),
-            addr::REALTIME_TICK => {
-                (self.now_ns.saturating_sub(self.boot_ns) / 1_000_000 % 32_768) as i64
-            }
+            addr::REALTIME_TICK => (self.now_ns.saturating_sub(self.boot_ns) / 1_000_000 % 32_768) as i64,
             addr::MOVING => i64::from(self.moving()),
             addr::MOVING_STATUS => i64::from(self.moving_status()),
             addr::PRESENT_PWM | addr::PRESENT_CURRENT => 0,
-            addr::PRESENT_VELOCITY | addr::VELOCITY_TRAJECTORY => {
-                i64::from(self.present_velocity())
-            }
-            addr::PRESENT_POSITION | addr::POSITION_TRAJECTORY => {
-                i64::from(self.present_position())
-            }
+            addr::PRESENT_VELOCITY | addr::VELOCITY_TRAJECTORY => i64::from(self.present_velocity()),
+            addr::PRESENT_POSITION | addr::POSITION_TRAJECTORY => i64::from(self.present_position()),
             addr::PRESENT_INPUT_VOLTAGE => i64::from(self.model.supply_voltage()),
             addr::PRESENT_TEMPERATURE => TEMPERATURE_C,
             addr::BACKUP_READY => i64::from(self.backup.is_some()),
@@ -1020,8 +934,7 @@ impl Servo {
 
     fn write_live(&self, mem: &mut [u8]) {
         for &address in &LIVE_ITEMS {
-            if let (Some(item), Some(value)) = (self.table.item(address), self.live_value(address))
-            {
+            if let (Some(item), Some(value)) = (self.table.item(address), self.live_value(address)) {
                 mem[span(item)].copy_from_slice(&value.to_le_bytes()[..usize::from(item.size)]);
             }
         }
@@ -1030,8 +943,7 @@ impl Servo {
     /// Writes the live items into the table before a read.
     fn refresh_live(&mut self) {
         for &address in &LIVE_ITEMS {
-            if let (Some(item), Some(value)) = (self.table.item(address), self.live_value(address))
-            {
+            if let (Some(item), Some(value)) = (self.table.item(address), self.live_value(address)) {
                 let s = span(item);
                 let size = usize::from(item.size);
                 self.mem[s].copy_from_slice(&value.to_le_bytes()[..size]);
@@ -1040,9 +952,7 @@ impl Servo {
     }
 
     fn get(&self, address: u16) -> i64 {
-        self.table
-            .item(address)
-            .map_or(0, |item| item.decode(&self.mem[span(item)]))
+        self.table.item(address).map_or(0, |item| item.decode(&self.mem[span(item)]))
     }
 
     fn set(&mut self, address: u16, value: i64) {
@@ -1147,10 +1057,7 @@ mod tests {
     fn eeprom_is_locked_while_torque_is_on() {
         let mut s = servo(Model::Xm430W350);
         write(&mut s, addr::TORQUE_ENABLE, 1, 0).unwrap();
-        assert_eq!(
-            write(&mut s, addr::RETURN_DELAY_TIME, 0, 0),
-            Err(ErrorCode::AccessError)
-        );
+        assert_eq!(write(&mut s, addr::RETURN_DELAY_TIME, 0, 0), Err(ErrorCode::AccessError));
         write(&mut s, addr::TORQUE_ENABLE, 0, 0).unwrap();
         write(&mut s, addr::RETURN_DELAY_TIME, 0, 0).unwrap();
         assert_eq!(s.return_delay(), Duration::ZERO);
@@ -1160,31 +1067,16 @@ mod tests {
     fn write_errors() {
         let mut s = servo(Model::Xm430W350);
         // Read-only, undefined address, past the end.
-        assert_eq!(
-            write(&mut s, addr::PRESENT_POSITION, 5, 0),
-            Err(ErrorCode::AccessError)
-        );
+        assert_eq!(write(&mut s, addr::PRESENT_POSITION, 5, 0), Err(ErrorCode::AccessError));
         assert_eq!(s.write(66, &[1], 0), Err(ErrorCode::AccessError));
         assert_eq!(s.write(661, &[1, 2], 0), Err(ErrorCode::AccessError));
         // Half of Goal Position.
         assert_eq!(s.write(116, &[1, 2], 0), Err(ErrorCode::DataLengthError));
         // Fixed range and limit.
-        assert_eq!(
-            write(&mut s, addr::STATUS_RETURN_LEVEL, 3, 0),
-            Err(ErrorCode::DataRangeError)
-        );
-        assert_eq!(
-            write(&mut s, addr::GOAL_POSITION, 4096, 0),
-            Err(ErrorCode::DataLimitError)
-        );
-        assert_eq!(
-            write(&mut s, addr::GOAL_VELOCITY, 201, 0),
-            Err(ErrorCode::DataLimitError)
-        );
-        assert_eq!(
-            write(&mut s, addr::OPERATING_MODE, 2, 0),
-            Err(ErrorCode::DataRangeError)
-        );
+        assert_eq!(write(&mut s, addr::STATUS_RETURN_LEVEL, 3, 0), Err(ErrorCode::DataRangeError));
+        assert_eq!(write(&mut s, addr::GOAL_POSITION, 4096, 0), Err(ErrorCode::DataLimitError));
+        assert_eq!(write(&mut s, addr::GOAL_VELOCITY, 201, 0), Err(ErrorCode::DataLimitError));
+        assert_eq!(write(&mut s, addr::OPERATING_MODE, 2, 0), Err(ErrorCode::DataRangeError));
         // A rejected write changes nothing, even the valid items in it.
         let mut bytes = 50u32.to_le_bytes().to_vec(); // Profile Velocity
         bytes.extend(5000u32.to_le_bytes()); // Goal Position beyond Max Position Limit
@@ -1200,10 +1092,7 @@ mod tests {
         let mut s = servo(Model::Xm430W350);
         write(&mut s, addr::OPERATING_MODE, 4, 0).unwrap();
         write(&mut s, addr::GOAL_POSITION, -20_000, 0).unwrap();
-        assert_eq!(
-            write(&mut s, addr::GOAL_POSITION, 1_048_576, 0),
-            Err(ErrorCode::DataRangeError)
-        );
+        assert_eq!(write(&mut s, addr::GOAL_POSITION, 1_048_576, 0), Err(ErrorCode::DataRangeError));
     }
 
     #[test]
@@ -1251,14 +1140,7 @@ mod tests {
     #[test]
     fn torque_on_by_goal_update_needs_new_firmware() {
         for (firmware, expect_torque) in [(45, true), (44, false)] {
-            let mut s = Servo::new(
-                &ServoSetup {
-                    firmware,
-                    ..ServoSetup::default()
-                },
-                3,
-                0,
-            );
+            let mut s = Servo::new(&ServoSetup { firmware, ..ServoSetup::default() }, 3, 0);
             write(&mut s, addr::DRIVE_MODE, 0x08, 0).unwrap();
             write(&mut s, addr::GOAL_POSITION, 3000, 0).unwrap();
             assert_eq!(s.torque_enabled(), expect_torque, "firmware {firmware}");
@@ -1281,17 +1163,8 @@ mod tests {
         let mut s = servo(Model::Xm430W350);
         s.set_present_position(3.0 * 4096.0 + 100.0);
         assert_eq!(
-            s.execute(
-                &Request::Clear {
-                    option: 1,
-                    key_ok: true
-                },
-                0
-            ),
-            Outcome {
-                error: 0,
-                params: vec![]
-            }
+            s.execute(&Request::Clear { option: 1, key_ok: true }, 0),
+            Outcome { error: 0, params: vec![] }
         );
         assert_eq!(s.present_position(), 100);
     }

@@ -29,12 +29,7 @@ mod support {
 
     pub fn setups(ids: &[u8], model: Model) -> Vec<ServoSetup> {
         ids.iter()
-            .map(|&id| ServoSetup {
-                id,
-                model,
-                return_delay_time: 0,
-                ..ServoSetup::default()
-            })
+            .map(|&id| ServoSetup { id, model, return_delay_time: 0, ..ServoSetup::default() })
             .collect()
     }
 
@@ -47,23 +42,16 @@ mod support {
 
     /// Servos with Return Delay Time 0 at 1 Mbps, wire time on.
     pub fn bus(ids: &[u8], model: Model) -> Bus {
-        bus_with(SimConfig {
-            servos: setups(ids, model),
-            ..SimConfig::default()
-        })
+        bus_with(SimConfig { servos: setups(ids, model), ..SimConfig::default() })
     }
 
     pub fn hex(s: &str) -> Vec<u8> {
-        s.split_whitespace()
-            .map(|b| u8::from_str_radix(b, 16).unwrap())
-            .collect()
+        s.split_whitespace().map(|b| u8::from_str_radix(b, 16).unwrap()).collect()
     }
 
     impl Bus {
         pub fn send(&mut self, id: u8, instruction: u8, params: &[u8]) {
-            self.port
-                .write_all(&packet::encode_instruction(id, instruction, params))
-                .unwrap();
+            self.port.write_all(&packet::encode_instruction(id, instruction, params)).unwrap();
         }
 
         pub fn send_raw(&mut self, bytes: &[u8]) {
@@ -102,12 +90,7 @@ mod support {
             let raw = self.packet()?;
             assert_eq!(raw[7], 0x55, "not a status packet: {raw:02X?}");
             let body = packet::destuff(&raw[8..raw.len() - 2]);
-            Ok(Status {
-                id: raw[4],
-                error: body[0],
-                params: body[1..].to_vec(),
-                raw,
-            })
+            Ok(Status { id: raw[4], error: body[0], params: body[1..].to_vec(), raw })
         }
 
         pub fn transact(&mut self, id: u8, instruction: u8, params: &[u8]) -> io::Result<Status> {
@@ -178,36 +161,24 @@ mod conformance {
     #[test]
     fn read_present_position_166() {
         let mut bus = bus(&[1], Model::Xm430W350);
-        bus.sim
-            .lock()
-            .servo_mut(1)
-            .unwrap()
-            .set_present_position(166.0);
+        bus.sim.lock().servo_mut(1).unwrap().set_present_position(166.0);
         bus.send_raw(&hex("FF FF FD 00 01 07 00 02 84 00 04 00 1D 15"));
         let status = bus.status().unwrap();
-        assert_eq!(
-            status.raw,
-            hex("FF FF FD 00 01 08 00 55 00 A6 00 00 00 8C C0")
-        );
+        assert_eq!(status.raw, hex("FF FF FD 00 01 08 00 55 00 A6 00 00 00 8C C0"));
     }
 
     #[test]
     fn write_goal_512() {
         let mut bus = bus(&[1], Model::Xm430W350);
         bus.send_raw(&hex("FF FF FD 00 01 09 00 03 74 00 00 02 00 00 CA 89"));
-        assert_eq!(
-            bus.status().unwrap().raw,
-            hex("FF FF FD 00 01 04 00 55 00 A1 0C")
-        );
+        assert_eq!(bus.status().unwrap().raw, hex("FF FF FD 00 01 04 00 55 00 A1 0C"));
         assert_eq!(bus.sim.lock().servo(1).unwrap().goal_position(), 512);
     }
 
     #[test]
     fn sync_write_and_sync_read_vectors() {
         let mut bus = bus(&[1, 2], Model::Xm430W350);
-        bus.send_raw(&hex(
-            "FF FF FD 00 FE 11 00 83 74 00 04 00 01 96 00 00 00 02 AA 00 00 00 82 87",
-        ));
+        bus.send_raw(&hex("FF FF FD 00 FE 11 00 83 74 00 04 00 01 96 00 00 00 02 AA 00 00 00 82 87"));
         assert!(bus.drain().is_empty(), "Sync Write never replies");
         {
             let sim = bus.sim.lock();
@@ -220,14 +191,8 @@ mod conformance {
             sim.servo_mut(2).unwrap().set_present_position(2079.0);
         }
         bus.send_raw(&hex("FF FF FD 00 FE 09 00 82 84 00 04 00 01 02 CE FA"));
-        assert_eq!(
-            bus.status().unwrap().raw,
-            hex("FF FF FD 00 01 08 00 55 00 A6 00 00 00 8C C0")
-        );
-        assert_eq!(
-            bus.status().unwrap().raw,
-            hex("FF FF FD 00 02 08 00 55 00 1F 08 00 00 BA BE")
-        );
+        assert_eq!(bus.status().unwrap().raw, hex("FF FF FD 00 01 08 00 55 00 A6 00 00 00 8C C0"));
+        assert_eq!(bus.status().unwrap().raw, hex("FF FF FD 00 02 08 00 55 00 1F 08 00 00 BA BE"));
     }
 
     #[test]
@@ -251,54 +216,30 @@ mod conformance {
     #[test]
     fn bulk_read_and_bulk_write_vectors() {
         let mut bus = bus(&[1, 2], Model::Xm430W350);
-        bus.send_raw(&hex(
-            "FF FF FD 00 FE 0D 00 92 01 90 00 02 00 02 92 00 01 00 1A 05",
-        ));
+        bus.send_raw(&hex("FF FF FD 00 FE 0D 00 92 01 90 00 02 00 02 92 00 01 00 1A 05"));
         // The simulated supply is 12.0 V and the servos are at 30 °C.
         let first = bus.status().unwrap();
-        assert_eq!(
-            (first.id, first.params.clone()),
-            (1, 120u16.to_le_bytes().to_vec())
-        );
+        assert_eq!((first.id, first.params.clone()), (1, 120u16.to_le_bytes().to_vec()));
         let second = bus.status().unwrap();
         assert_eq!((second.id, second.params.clone()), (2, vec![30]));
-        bus.send_raw(&hex(
-            "FF FF FD 00 FE 10 00 93 01 20 00 02 00 A0 00 02 1F 00 01 00 50 B7 68",
-        ));
+        bus.send_raw(&hex("FF FF FD 00 FE 10 00 93 01 20 00 02 00 A0 00 02 1F 00 01 00 50 B7 68"));
         assert!(bus.drain().is_empty());
         let sim = bus.sim.lock();
-        assert_eq!(
-            sim.servo(1).unwrap().register(addr::MAX_VOLTAGE_LIMIT),
-            Some(160)
-        );
-        assert_eq!(
-            sim.servo(2).unwrap().register(addr::TEMPERATURE_LIMIT),
-            Some(80)
-        );
+        assert_eq!(sim.servo(1).unwrap().register(addr::MAX_VOLTAGE_LIMIT), Some(160));
+        assert_eq!(sim.servo(2).unwrap().register(addr::TEMPERATURE_LIMIT), Some(80));
     }
 
     #[test]
     fn fast_bulk_read_with_corrected_crc() {
         let mut bus = bus(&[3, 7, 4], Model::Xl330M288);
-        bus.sim
-            .lock()
-            .servo_mut(3)
-            .unwrap()
-            .set_present_position(166.0);
-        bus.send_raw(&hex(
-            "FF FF FD 00 FE 12 00 9A 03 84 00 04 00 07 7C 00 02 00 04 92 00 01 00 DA 2D",
-        ));
+        bus.sim.lock().servo_mut(3).unwrap().set_present_position(166.0);
+        bus.send_raw(&hex("FF FF FD 00 FE 12 00 9A 03 84 00 04 00 07 7C 00 02 00 04 92 00 01 00 DA 2D"));
         let reply = bus.packet().unwrap();
         // 3 slots of 4, 2 and 1 data bytes: LEN 0x14, and ID 3's slot as in the e-manual.
-        assert_eq!(
-            &reply[..16],
-            hex("FF FF FD 00 FE 14 00 55 00 03 A6 00 00 00 67 A4")
-        );
+        assert_eq!(&reply[..16], hex("FF FF FD 00 FE 14 00 55 00 03 A6 00 00 00 67 A4"));
         assert_eq!(reply.len(), 7 + 0x14);
         // The manual's misprinted CRC (20 F2) is a CRC error for everyone: broadcast, no reply.
-        bus.send_raw(&hex(
-            "FF FF FD 00 FE 12 00 9A 03 84 00 04 00 07 7C 00 02 00 04 92 00 01 00 20 F2",
-        ));
+        bus.send_raw(&hex("FF FF FD 00 FE 12 00 9A 03 84 00 04 00 07 7C 00 02 00 04 92 00 01 00 20 F2"));
         assert!(bus.drain().is_empty());
         assert_eq!(bus.sim.lock().stats().bad_crc, 1);
     }
@@ -321,10 +262,7 @@ mod conformance {
         assert!(bus.drain().is_empty(), "broadcast Write never replies");
         assert!(bus.sim.lock().servos().iter().all(|s| !s.torque_enabled()));
         bus.send_raw(&hex("FF FF FD 00 01 03 00 08 2F 4E"));
-        assert_eq!(
-            bus.status().unwrap().raw,
-            hex("FF FF FD 00 01 04 00 55 00 A1 0C")
-        );
+        assert_eq!(bus.status().unwrap().raw, hex("FF FF FD 00 01 04 00 55 00 A1 0C"));
         // Action with nothing registered is an Instruction Error.
         bus.send_raw(&hex("FF FF FD 00 01 03 00 05 02 CE"));
         assert_eq!(bus.status().unwrap().error, 0x02);
@@ -350,19 +288,9 @@ mod protocol {
     fn eeprom_write_while_torque_on_is_an_access_error() {
         let mut bus = bus(&[1], Model::Xm430W350);
         assert_eq!(bus.write(1, addr::TORQUE_ENABLE, &[1]).unwrap().error, 0);
-        assert_eq!(
-            bus.write(1, addr::OPERATING_MODE, &[4]).unwrap().error,
-            0x07
-        );
-        assert_eq!(
-            bus.write(1, addr::PRESENT_POSITION, &[0; 4]).unwrap().error,
-            0x07
-        );
-        assert_eq!(
-            bus.read(1, 660, 4).unwrap().error,
-            0x07,
-            "read past the table"
-        );
+        assert_eq!(bus.write(1, addr::OPERATING_MODE, &[4]).unwrap().error, 0x07);
+        assert_eq!(bus.write(1, addr::PRESENT_POSITION, &[0; 4]).unwrap().error, 0x07);
+        assert_eq!(bus.read(1, 660, 4).unwrap().error, 0x07, "read past the table");
         assert_eq!(bus.write(1, addr::TORQUE_ENABLE, &[0]).unwrap().error, 0);
         assert_eq!(bus.write(1, addr::OPERATING_MODE, &[4]).unwrap().error, 0);
     }
@@ -371,21 +299,12 @@ mod protocol {
     fn goal_outside_position_limits_is_rejected_not_clamped() {
         let mut bus = bus(&[1, 2], Model::Xm430W350);
         for id in [1, 2] {
-            bus.write(id, addr::MAX_POSITION_LIMIT, &3000u32.to_le_bytes())
-                .unwrap();
-            bus.write(id, addr::MIN_POSITION_LIMIT, &1000u32.to_le_bytes())
-                .unwrap();
+            bus.write(id, addr::MAX_POSITION_LIMIT, &3000u32.to_le_bytes()).unwrap();
+            bus.write(id, addr::MIN_POSITION_LIMIT, &1000u32.to_le_bytes()).unwrap();
         }
-        let status = bus
-            .write(1, addr::GOAL_POSITION, &3001u32.to_le_bytes())
-            .unwrap();
+        let status = bus.write(1, addr::GOAL_POSITION, &3001u32.to_le_bytes()).unwrap();
         assert_eq!(status.error, 0x06, "Data Limit Error");
-        assert_eq!(
-            bus.write(1, addr::GOAL_POSITION, &3000u32.to_le_bytes())
-                .unwrap()
-                .error,
-            0
-        );
+        assert_eq!(bus.write(1, addr::GOAL_POSITION, &3000u32.to_le_bytes()).unwrap().error, 0);
         // Over Sync Write the rejection is silent and only that servo's goal is kept.
         let params = sync_write_params(
             addr::GOAL_POSITION,
@@ -406,10 +325,7 @@ mod protocol {
         for id in [1, 2] {
             assert_eq!(bus.transact(id, 0x04, &params).unwrap().error, 0);
         }
-        assert_eq!(
-            bus.read(1, addr::REGISTERED_INSTRUCTION, 1).unwrap().params,
-            [1]
-        );
+        assert_eq!(bus.read(1, addr::REGISTERED_INSTRUCTION, 1).unwrap().params, [1]);
         assert_eq!(bus.sim.lock().servo(1).unwrap().goal_position(), 2048);
         bus.send(0xFE, 0x05, &[]);
         assert!(bus.drain().is_empty(), "broadcast Action never replies");
@@ -444,10 +360,7 @@ mod protocol {
         assert_eq!(bus.write(1, addr::TORQUE_ENABLE, &[1]).unwrap().error, 0x80);
         assert!(!bus.sim.lock().servo(1).unwrap().torque_enabled());
         // An error still carries the alert.
-        assert_eq!(
-            bus.write(1, addr::PRESENT_POSITION, &[0; 4]).unwrap().error,
-            0x87
-        );
+        assert_eq!(bus.write(1, addr::PRESENT_POSITION, &[0; 4]).unwrap().error, 0x87);
         // The reboot reply still has it; afterwards it is gone.
         assert_eq!(bus.transact(1, 0x08, &[]).unwrap().error, 0x80);
         assert_eq!(bus.ping(1).unwrap().error, 0);
@@ -458,10 +371,8 @@ mod protocol {
     #[test]
     fn reboot_restores_ram_defaults_and_keeps_eeprom() {
         let mut bus = bus(&[1], Model::Xm430W350);
-        bus.write(1, addr::PROFILE_VELOCITY, &77u32.to_le_bytes())
-            .unwrap();
-        bus.write(1, addr::MOVING_THRESHOLD, &20u32.to_le_bytes())
-            .unwrap();
+        bus.write(1, addr::PROFILE_VELOCITY, &77u32.to_le_bytes()).unwrap();
+        bus.write(1, addr::MOVING_THRESHOLD, &20u32.to_le_bytes()).unwrap();
         bus.write(1, addr::TORQUE_ENABLE, &[1]).unwrap();
         bus.write(1, addr::LED, &[1]).unwrap();
         bus.transact(1, 0x08, &[]).unwrap();
@@ -476,10 +387,7 @@ mod protocol {
     #[test]
     fn status_return_level() {
         let mut bus = bus(&[1], Model::Xm430W350);
-        assert_eq!(
-            bus.write(1, addr::STATUS_RETURN_LEVEL, &[1]).unwrap().error,
-            0
-        );
+        assert_eq!(bus.write(1, addr::STATUS_RETURN_LEVEL, &[1]).unwrap().error, 0);
         // Level 1: reads answered, writes not.
         bus.send(1, 0x03, &[0x41, 0x00, 0x01]); // LED on
         assert!(bus.drain().is_empty());
@@ -496,16 +404,9 @@ mod protocol {
     #[test]
     fn sync_read_stops_at_the_first_servo_that_does_not_answer() {
         let mut bus = bus(&[1, 2, 3], Model::Xm430W350);
-        bus.send(
-            0xFE,
-            0x82,
-            &sync_read_params(addr::PRESENT_POSITION, 4, &[1, 9, 2]),
-        );
+        bus.send(0xFE, 0x82, &sync_read_params(addr::PRESENT_POSITION, 4, &[1, 9, 2]));
         assert_eq!(bus.status().unwrap().id, 1);
-        assert!(
-            bus.drain().is_empty(),
-            "ID 9 is absent, so ID 2 waits for it forever"
-        );
+        assert!(bus.drain().is_empty(), "ID 9 is absent, so ID 2 waits for it forever");
         bus.write(2, addr::STATUS_RETURN_LEVEL, &[0]).unwrap();
         let mut params = Vec::new();
         for id in [3u8, 2, 1] {
@@ -536,14 +437,8 @@ mod protocol {
         assert_eq!(bus.transact(1, 0x7E, &[]).unwrap().error, 0x02);
         assert_eq!(bus.transact(1, 0x02, &[0x84, 0x00]).unwrap().error, 0x02);
         // Reading part of an item is fine; writing part is a Data Length Error.
-        assert_eq!(
-            bus.read(1, addr::GOAL_POSITION, 2).unwrap().params,
-            [0x00, 0x08]
-        );
-        assert_eq!(
-            bus.write(1, addr::GOAL_POSITION, &[0, 8]).unwrap().error,
-            0x05
-        );
+        assert_eq!(bus.read(1, addr::GOAL_POSITION, 2).unwrap().params, [0x00, 0x08]);
+        assert_eq!(bus.write(1, addr::GOAL_POSITION, &[0, 8]).unwrap().error, 0x05);
         // Broadcast Read gets no reply.
         bus.send(0xFE, 0x02, &[0x84, 0x00, 0x04, 0x00]);
         assert!(bus.drain().is_empty());
@@ -577,10 +472,7 @@ mod protocol {
         }
         // 0x02: all but ID and baud rate.
         assert_eq!(bus.transact(5, 0x06, &[0x02]).unwrap().error, 0);
-        assert_eq!(
-            bus.read(5, addr::RETURN_DELAY_TIME, 1).unwrap().params,
-            [250]
-        );
+        assert_eq!(bus.read(5, addr::RETURN_DELAY_TIME, 1).unwrap().params, [250]);
         // 0x01: all but ID, so back to 57600 bps.
         assert_eq!(bus.transact(6, 0x06, &[0x01]).unwrap().error, 0);
         assert_eq!(bus.sim.lock().servo(6).unwrap().baud_rate(), Some(57_600));
@@ -607,11 +499,7 @@ mod protocol {
         bus.write(1, addr::RETURN_DELAY_TIME, &[99]).unwrap();
         bus.write(1, addr::TORQUE_ENABLE, &[1]).unwrap();
         let restore = [0x02, 0x43, 0x54, 0x52, 0x4C];
-        assert_eq!(
-            bus.transact(1, 0x20, &restore).unwrap().error,
-            0x01,
-            "torque on"
-        );
+        assert_eq!(bus.transact(1, 0x20, &restore).unwrap().error, 0x01, "torque on");
         bus.write(1, addr::TORQUE_ENABLE, &[0]).unwrap();
         assert_eq!(bus.transact(1, 0x20, &restore).unwrap().error, 0);
         assert_eq!(bus.read(1, addr::RETURN_DELAY_TIME, 1).unwrap().params, [7]);
@@ -634,11 +522,7 @@ mod protocol {
         bus.ping(1).unwrap();
         bus.ping(2).unwrap();
         bus.read(1, addr::PRESENT_POSITION, 4).unwrap();
-        bus.send(
-            0xFE,
-            0x83,
-            &sync_write_params(addr::LED, &[(1, &[1]), (2, &[1])]),
-        );
+        bus.send(0xFE, 0x83, &sync_write_params(addr::LED, &[(1, &[1]), (2, &[1])]));
         bus.drain();
         let sim = bus.sim.lock();
         assert_eq!(sim.instruction_count(Instruction::Ping), 2);
@@ -650,23 +534,15 @@ mod protocol {
 
     #[test]
     fn duplicate_and_bad_ids_are_config_errors() {
-        let mut config = SimConfig {
-            servos: setups(&[3, 3], Model::Xm430W350),
-            ..SimConfig::default()
-        };
+        let mut config = SimConfig { servos: setups(&[3, 3], Model::Xm430W350), ..SimConfig::default() };
         assert_eq!(
-            flinch_sim::Sim::new(config.clone())
-                .unwrap_err()
-                .to_string(),
+            flinch_sim::Sim::new(config.clone()).unwrap_err().to_string(),
             "servo id 3 is configured twice"
         );
         config.servos = setups(&[1], Model::Xl330M288);
         config.baud_rate = 4_500_000;
         let message = flinch_sim::Sim::new(config).unwrap_err().to_string();
-        assert!(
-            message.starts_with("baud rate 4500000 bps is not a rate a XL330-M288"),
-            "{message}"
-        );
+        assert!(message.starts_with("baud rate 4500000 bps is not a rate a XL330-M288"), "{message}");
     }
 }
 
@@ -687,10 +563,7 @@ mod timing {
     }
 
     fn assert_close_us(actual_us: f64, expected_us: f64) {
-        assert!(
-            (actual_us - expected_us).abs() < 0.01,
-            "took {actual_us} µs, expected {expected_us} µs"
-        );
+        assert!((actual_us - expected_us).abs() < 0.01, "took {actual_us} µs, expected {expected_us} µs");
     }
 
     #[test]
@@ -719,11 +592,7 @@ mod timing {
         for (baud, expected_us) in [(1_000_000, 3340.0), (4_000_000, 835.0)] {
             let mut bus = twenty(baud);
             let ids: Vec<u8> = (1..=20).collect();
-            bus.send(
-                0xFE,
-                0x82,
-                &sync_read_params(addr::PRESENT_POSITION, 4, &ids),
-            );
+            bus.send(0xFE, 0x82, &sync_read_params(addr::PRESENT_POSITION, 4, &ids));
             for id in 1..=20 {
                 assert_eq!(bus.status().unwrap().id, id);
             }
@@ -737,11 +606,7 @@ mod timing {
         for (baud, expected_us) in [(1_000_000, 2020.0), (4_000_000, 505.0)] {
             let mut bus = twenty(baud);
             let ids: Vec<u8> = (1..=20).collect();
-            bus.send(
-                0xFE,
-                0x8A,
-                &sync_read_params(addr::PRESENT_POSITION, 4, &ids),
-            );
+            bus.send(0xFE, 0x8A, &sync_read_params(addr::PRESENT_POSITION, 4, &ids));
             let reply = bus.packet().unwrap();
             assert_eq!(reply.len(), 20 * 8 + 8);
             assert_close_us(bus.now_us(), expected_us);
@@ -756,15 +621,8 @@ mod timing {
         for servo in &mut servos {
             servo.return_delay_time = 250;
         }
-        let mut bus = bus_with(SimConfig {
-            servos,
-            ..SimConfig::default()
-        });
-        bus.send(
-            0xFE,
-            0x82,
-            &sync_read_params(addr::PRESENT_POSITION, 4, &ids),
-        );
+        let mut bus = bus_with(SimConfig { servos, ..SimConfig::default() });
+        bus.send(0xFE, 0x82, &sync_read_params(addr::PRESENT_POSITION, 4, &ids));
         for _ in 0..6 {
             bus.status().unwrap();
         }
@@ -775,10 +633,7 @@ mod timing {
     fn broadcast_ping_replies_in_id_order_one_after_another() {
         let mut servos = setups(&[5, 2, 9], Model::Xm430W350);
         servos[1].return_delay_time = 50; // ID 2 waits 100 µs
-        let mut bus = bus_with(SimConfig {
-            servos,
-            ..SimConfig::default()
-        });
+        let mut bus = bus_with(SimConfig { servos, ..SimConfig::default() });
         bus.send_raw(&hex("FF FF FD 00 FE 03 00 01 31 42"));
         // 10 request bytes; then ID 2 after 100 µs, ID 5 and ID 9 right after: 14 bytes each.
         let mut seen = Vec::new();
@@ -824,11 +679,7 @@ mod timing {
             wire_time: false,
             ..SimConfig::default()
         });
-        bus.send(
-            0xFE,
-            0x82,
-            &sync_read_params(addr::PRESENT_POSITION, 4, &[1, 2, 3]),
-        );
+        bus.send(0xFE, 0x82, &sync_read_params(addr::PRESENT_POSITION, 4, &[1, 2, 3]));
         for id in 1..=3 {
             assert_eq!(bus.status().unwrap().id, id);
         }
@@ -848,8 +699,7 @@ mod motion {
         let mut bus = bus(&[1], Model::Xl430W250);
         bus.write(1, addr::TORQUE_ENABLE, &[1]).unwrap();
         let start = bus.clock.now();
-        bus.write(1, addr::GOAL_POSITION, &3072u32.to_le_bytes())
-            .unwrap();
+        bus.write(1, addr::GOAL_POSITION, &3072u32.to_le_bytes()).unwrap();
         // Velocity Limit 265 units = 4142.8 ticks/s: 1024 ticks in 247.2 ms.
         let travel_s = 1024.0 / (265.0 * VELOCITY_UNIT_TICKS_PER_S);
         bus.sleep(Duration::from_secs_f64(travel_s * 0.5));
@@ -872,11 +722,9 @@ mod motion {
                 wire_time: false,
                 ..SimConfig::default()
             });
-            bus.write(1, addr::PROFILE_ACCELERATION, &50u32.to_le_bytes())
-                .unwrap();
+            bus.write(1, addr::PROFILE_ACCELERATION, &50u32.to_le_bytes()).unwrap();
             bus.write(1, addr::TORQUE_ENABLE, &[1]).unwrap();
-            bus.write(1, addr::GOAL_POSITION, &3500u32.to_le_bytes())
-                .unwrap();
+            bus.write(1, addr::GOAL_POSITION, &3500u32.to_le_bytes()).unwrap();
             for _ in 0..300 {
                 bus.clock.advance(Duration::from_micros(1001));
                 if poll {
@@ -901,8 +749,7 @@ mod watchdog {
         let mut bus = bus(&[1, 2], Model::Xm430W350);
         bus.write(1, addr::TORQUE_ENABLE, &[1]).unwrap();
         assert_eq!(bus.write(1, addr::BUS_WATCHDOG, &[5]).unwrap().error, 0); // 100 ms
-        bus.write(1, addr::GOAL_POSITION, &4000u32.to_le_bytes())
-            .unwrap();
+        bus.write(1, addr::GOAL_POSITION, &4000u32.to_le_bytes()).unwrap();
         let last_packet = bus.clock.now();
         // Traffic for another servo does not feed servo 1's watchdog.
         for _ in 0..4 {
@@ -914,10 +761,7 @@ mod watchdog {
         let (expired_at, position) = {
             let sim = bus.sim.lock();
             let servo = sim.servo(1).unwrap();
-            (
-                servo.watchdog_expired_at().unwrap(),
-                servo.present_position(),
-            )
+            (servo.watchdog_expired_at().unwrap(), servo.present_position())
         };
         // The goal write finished arriving 110 µs (its reply) before `last_packet`; expiry
         // comes at the first 0.5 ms motion step at least 100 ms after that.
@@ -926,31 +770,15 @@ mod watchdog {
             silent >= Duration::from_micros(99_890) && silent < Duration::from_micros(100_390),
             "expired after {silent:?}"
         );
-        assert!(
-            position > 2048 && position < 4000,
-            "stopped mid-way at {position}"
-        );
+        assert!(position > 2048 && position < 4000, "stopped mid-way at {position}");
         bus.sleep(Duration::from_millis(100));
-        assert_eq!(
-            bus.sim.lock().servo(1).unwrap().present_position(),
-            position
-        );
+        assert_eq!(bus.sim.lock().servo(1).unwrap().present_position(), position);
         assert_eq!(bus.read(1, addr::BUS_WATCHDOG, 1).unwrap().params, [0xFF]);
-        assert_eq!(
-            bus.read(1, addr::GOAL_POSITION, 4).unwrap().params,
-            (position as u32).to_le_bytes()
-        );
+        assert_eq!(bus.read(1, addr::GOAL_POSITION, 4).unwrap().params, (position as u32).to_le_bytes());
         let goal = 3000u32.to_le_bytes();
-        assert_eq!(
-            bus.write(1, addr::GOAL_POSITION, &goal).unwrap().error,
-            0x04
-        );
+        assert_eq!(bus.write(1, addr::GOAL_POSITION, &goal).unwrap().error, 0x04);
         assert_eq!(bus.write(1, addr::BUS_WATCHDOG, &[3]).unwrap().error, 0);
-        assert_eq!(
-            bus.read(1, addr::BUS_WATCHDOG, 1).unwrap().params,
-            [0xFF],
-            "only 0 clears"
-        );
+        assert_eq!(bus.read(1, addr::BUS_WATCHDOG, 1).unwrap().params, [0xFF], "only 0 clears");
         assert_eq!(bus.write(1, addr::BUS_WATCHDOG, &[0]).unwrap().error, 0);
         assert_eq!(bus.write(1, addr::GOAL_POSITION, &goal).unwrap().error, 0);
         bus.sleep(Duration::from_millis(500));
@@ -990,10 +818,7 @@ mod fast_read {
         for (servo, &fw) in servos.iter_mut().zip(firmware) {
             servo.firmware = fw;
         }
-        bus_with(SimConfig {
-            servos,
-            ..SimConfig::default()
-        })
+        bus_with(SimConfig { servos, ..SimConfig::default() })
     }
 
     #[test]
@@ -1016,11 +841,7 @@ mod fast_read {
     #[test]
     fn an_old_servo_in_the_chain_truncates_the_reply() {
         let mut bus = with_firmware(Model::Xm430W350, &[52, 44, 52]);
-        bus.send(
-            0xFE,
-            0x8A,
-            &sync_read_params(addr::PRESENT_POSITION, 4, &[1, 2, 3]),
-        );
+        bus.send(0xFE, 0x8A, &sync_read_params(addr::PRESENT_POSITION, 4, &[1, 2, 3]));
         let bytes = bus.drain();
         // Header, LEN for three slots, and only the first slot (ERR ID D1..D4 CRC).
         assert_eq!(bytes.len(), 8 + 8);
@@ -1031,11 +852,7 @@ mod fast_read {
     fn alert_shows_in_the_servos_slot() {
         let mut bus = with_firmware(Model::Xm430W350, &[52, 52]);
         bus.sim.lock().inject_alert(2);
-        bus.send(
-            0xFE,
-            0x8A,
-            &sync_read_params(addr::PRESENT_POSITION, 4, &[1, 2]),
-        );
+        bus.send(0xFE, 0x8A, &sync_read_params(addr::PRESENT_POSITION, 4, &[1, 2]));
         let reply = bus.packet().unwrap();
         assert_eq!((reply[8], reply[9]), (0x00, 1));
         assert_eq!((reply[16], reply[17]), (0x80, 2));
@@ -1063,14 +880,9 @@ mod faults {
         let mut bus = faulty(spec, seed);
         let mut seen = Vec::new();
         for round in 0..200u32 {
-            bus.send(
-                0xFE,
-                0x82,
-                &sync_read_params(addr::PRESENT_POSITION, 4, &[1, 2, 3]),
-            );
+            bus.send(0xFE, 0x82, &sync_read_params(addr::PRESENT_POSITION, 4, &[1, 2, 3]));
             seen.extend(bus.drain());
-            bus.read(1 + (round % 3) as u8, addr::PRESENT_VELOCITY, 4)
-                .ok();
+            bus.read(1 + (round % 3) as u8, addr::PRESENT_VELOCITY, 4).ok();
             bus.sleep(Duration::from_millis(1));
         }
         let events = bus.sim.lock().fault_events().to_vec();
@@ -1086,8 +898,7 @@ mod faults {
         assert_eq!(bytes_a, bytes_b);
         let (_, events_c) = workload(spec, 12);
         assert_ne!(events_a, events_c);
-        let count =
-            |kind: fn(&FaultKind) -> bool| events_a.iter().filter(|e| kind(&e.kind)).count();
+        let count = |kind: fn(&FaultKind) -> bool| events_a.iter().filter(|e| kind(&e.kind)).count();
         // About 800 replies at 5 % each.
         let drops = count(|k| matches!(k, FaultKind::DroppedReply { .. }));
         let crcs = count(|k| matches!(k, FaultKind::CorruptedCrc { .. }));
@@ -1113,18 +924,11 @@ mod faults {
         bus.sleep(Duration::from_millis(50));
         assert_eq!(bus.ping(1).unwrap().error, 0);
         let events = bus.sim.lock().fault_events().to_vec();
-        let kinds: Vec<(u128, FaultKind)> =
-            events.iter().map(|e| (e.at.as_millis(), e.kind)).collect();
+        let kinds: Vec<(u128, FaultKind)> = events.iter().map(|e| (e.at.as_millis(), e.kind)).collect();
         assert_eq!(
             kinds,
             [
-                (
-                    50,
-                    FaultKind::Alert {
-                        id: 2,
-                        applied: true
-                    }
-                ),
+                (50, FaultKind::Alert { id: 2, applied: true }),
                 (100, FaultKind::DisconnectStarted),
                 (150, FaultKind::DisconnectEnded)
             ]
@@ -1152,17 +956,10 @@ mod faults {
         assert_eq!(bus.ping(1).unwrap_err().kind(), io::ErrorKind::InvalidData);
         bus.sim.lock().set_crc_probability(0.0);
         bus.sim.lock().set_garbage_probability(1.0);
-        assert_eq!(
-            bus.ping(1).unwrap().id,
-            1,
-            "a client skips junk before the header"
-        );
+        assert_eq!(bus.ping(1).unwrap().id, 1, "a client skips junk before the header");
         bus.sim.lock().set_garbage_probability(0.0);
         bus.sim.lock().start_disconnect();
-        assert_eq!(
-            bus.port.write(&[0]).unwrap_err().kind(),
-            io::ErrorKind::BrokenPipe
-        );
+        assert_eq!(bus.port.write(&[0]).unwrap_err().kind(), io::ErrorKind::BrokenPipe);
         bus.sim.lock().stop_disconnect();
         assert_eq!(bus.ping(3).unwrap().id, 3);
     }
@@ -1286,10 +1083,7 @@ mod fuzz {
         }
         assert!(checks > 5_000, "{checks} checks");
         let stats = parser.stats();
-        assert!(
-            stats.bad_crc > 10_000 && stats.bad_headers > 10_000,
-            "{stats:?}"
-        );
+        assert!(stats.bad_crc > 10_000 && stats.bad_headers > 10_000, "{stats:?}");
         assert!(stats.timeouts > 1_000, "{stats:?}");
         assert!(parser.pending() <= flinch_sim::packet::MAX_PACKET_BYTES);
     }
@@ -1298,8 +1092,8 @@ mod fuzz {
     fn bus_survives_random_valid_and_invalid_packets() {
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let codes = [
-            0x01, 0x02, 0x03, 0x04, 0x05, 0x06, 0x08, 0x10, 0x20, 0x55, 0x82, 0x83, 0x8A, 0x92,
-            0x93, 0x9A, 0x77,
+            0x01, 0x02, 0x03, 0x04, 0x05, 0x06, 0x08, 0x10, 0x20, 0x55, 0x82, 0x83, 0x8A, 0x92, 0x93, 0x9A,
+            0x77,
         ];
         for wire_time in [true, false] {
             let mut bus = bus_with(SimConfig {
@@ -1317,8 +1111,7 @@ mod fuzz {
                     // with nonsense addresses, lengths and ids.
                     let id = [1, 2, 3, 0xFE, rng.random()][rng.random_range(0..5)];
                     let code = codes[rng.random_range(0..codes.len())];
-                    let mut params: Vec<u8> =
-                        (0..rng.random_range(0..24)).map(|_| rng.random()).collect();
+                    let mut params: Vec<u8> = (0..rng.random_range(0..24)).map(|_| rng.random()).collect();
                     if rng.random_range(0..2) == 0 && params.len() >= 4 {
                         params[1] = rng.random_range(0..3); // addresses below 768
                         params[3] = 0; // lengths below 256
@@ -1372,8 +1165,7 @@ mod pty {
             .timeout(Duration::from_secs(2))
             .open()
             .expect("open the pty slave");
-        port.write_all(&flinch_sim::packet::encode_instruction(id, 0x01, &[]))
-            .unwrap();
+        port.write_all(&flinch_sim::packet::encode_instruction(id, 0x01, &[])).unwrap();
         let mut reply = [0u8; 14];
         port.read_exact(&mut reply).unwrap();
         reply.to_vec()
@@ -1390,21 +1182,13 @@ mod pty {
             .spawn()
             .unwrap();
         let mut line = String::new();
-        std::io::BufReader::new(child.stdout.take().unwrap())
-            .read_line(&mut line)
-            .unwrap();
+        std::io::BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
         let path = line.trim_end();
         assert!(path.starts_with("/dev/"), "first line `{line}`");
         let reply = ping(path, 3);
-        assert_eq!(
-            reply,
-            flinch_sim::packet::encode_status(3, 0, &[0xB0, 0x04, 46])
-        );
+        assert_eq!(reply, flinch_sim::packet::encode_status(3, 0, &[0xB0, 0x04, 46]));
         // SAFETY: sending a signal to our own child.
-        assert_eq!(
-            unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) },
-            0
-        );
+        assert_eq!(unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) }, 0);
         let status = child.wait().unwrap();
         assert!(status.success(), "{status:?}");
     }
@@ -1412,10 +1196,7 @@ mod pty {
     #[test]
     fn ping_close_reopen_ping() {
         let config = SimConfig {
-            servos: vec![
-                ServoSetup::new(1, Model::Xm430W350),
-                ServoSetup::new(2, Model::Xl430W250),
-            ],
+            servos: vec![ServoSetup::new(1, Model::Xm430W350), ServoSetup::new(2, Model::Xl430W250)],
             ..SimConfig::default()
         };
         let server = PtyServer::open(config, PtyOptions::default()).unwrap();
@@ -1425,21 +1206,12 @@ mod pty {
         let sim = server.sim().clone();
         let thread = std::thread::spawn(move || server.run(&stop_flag));
         let first = ping(&path, 1);
-        assert_eq!(
-            first,
-            flinch_sim::packet::encode_status(1, 0, &[0xFC, 0x03, 52])
-        );
+        assert_eq!(first, flinch_sim::packet::encode_status(1, 0, &[0xFC, 0x03, 52]));
         let second = ping(&path, 2);
-        assert_eq!(
-            second,
-            flinch_sim::packet::encode_status(2, 0, &[0x24, 0x04, 52])
-        );
+        assert_eq!(second, flinch_sim::packet::encode_status(2, 0, &[0x24, 0x04, 52]));
         let third = ping(&path, 1);
         assert_eq!(third, first);
-        assert_eq!(
-            sim.lock().instruction_count(flinch_sim::Instruction::Ping),
-            3
-        );
+        assert_eq!(sim.lock().instruction_count(flinch_sim::Instruction::Ping), 3);
         stop.store(true, Ordering::SeqCst);
         thread.join().unwrap().unwrap();
     }

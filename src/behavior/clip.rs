@@ -36,22 +36,13 @@ impl Clip {
                 let Some(joint) = Joint::from_name(name) else {
                     continue;
                 };
-                for (&i, a) in config.joint_servos[joint.index()]
-                    .as_slice()
-                    .iter()
-                    .zip(angles)
-                {
+                for (&i, a) in config.joint_servos[joint.index()].as_slice().iter().zip(angles) {
                     tracks[i].keys.push((k.t_s, a.to_radians()));
                 }
             }
         }
         let duration_s = keyframes.last().map_or(0.0, |k| k.t_s);
-        Clip {
-            tracks,
-            interpolation,
-            looping,
-            duration_s,
-        }
+        Clip { tracks, interpolation, looping, duration_s }
     }
 
     /// Time of the last keyframe.
@@ -62,17 +53,9 @@ impl Clip {
 
     /// Writes every servo's angle at clip time `t_s` into `out`.
     pub fn sample(&self, t_s: f64, out: &mut [f64]) {
-        let t = if self.looping && self.duration_s > 0.0 {
-            t_s.rem_euclid(self.duration_s)
-        } else {
-            t_s
-        };
+        let t = if self.looping && self.duration_s > 0.0 { t_s.rem_euclid(self.duration_s) } else { t_s };
         for (track, o) in self.tracks.iter().zip(out.iter_mut()) {
-            *o = track.sample(
-                t,
-                self.interpolation,
-                self.looping.then_some(self.duration_s),
-            );
+            *o = track.sample(t, self.interpolation, self.looping.then_some(self.duration_s));
         }
     }
 }
@@ -106,11 +89,7 @@ impl Track {
             (keys[i - 1], keys[i], i - 1)
         };
         let span = p2.0 - p1.0;
-        let u = if span > 0.0 {
-            ((t - p1.0) / span).clamp(0.0, 1.0)
-        } else {
-            1.0
-        };
+        let u = if span > 0.0 { ((t - p1.0) / span).clamp(0.0, 1.0) } else { 1.0 };
         match interpolation {
             Interpolation::Linear => p1.1 + (p2.1 - p1.1) * u,
             Interpolation::Cubic => {
@@ -146,10 +125,7 @@ fn slope(a: (f64, f64), b: (f64, f64)) -> f64 {
 fn hermite(p0: f64, p1: f64, m0: f64, m1: f64, u: f64) -> f64 {
     let u2 = u * u;
     let u3 = u2 * u;
-    (2.0 * u3 - 3.0 * u2 + 1.0) * p0
-        + (u3 - 2.0 * u2 + u) * m0
-        + (-2.0 * u3 + 3.0 * u2) * p1
-        + (u3 - u2) * m1
+    (2.0 * u3 - 3.0 * u2 + 1.0) * p0 + (u3 - 2.0 * u2 + u) * m0 + (-2.0 * u3 + 3.0 * u2) * p1 + (u3 - u2) * m1
 }
 
 #[cfg(test)]
@@ -169,39 +145,21 @@ mod tests {
     }
 
     fn elbow_index(config: &Config) -> usize {
-        config
-            .servos
-            .iter()
-            .position(|s| s.joint == Joint::LElbow)
-            .unwrap()
+        config.servos.iter().position(|s| s.joint == Joint::LElbow).unwrap()
     }
 
     #[test]
     fn linear_interpolation_and_holds_at_the_ends() {
         let config = Config::default_puppet(None).unwrap();
-        let clip = Clip::new(
-            &config,
-            &keys(&[(0.0, 0.0), (1.0, 90.0), (3.0, 30.0)]),
-            Interpolation::Linear,
-            false,
-        );
+        let clip =
+            Clip::new(&config, &keys(&[(0.0, 0.0), (1.0, 90.0), (3.0, 30.0)]), Interpolation::Linear, false);
         let e = elbow_index(&config);
         let mut out = vec![0.0; config.servos.len()];
-        for (t, deg) in [
-            (-1.0, 0.0),
-            (0.0, 0.0),
-            (0.5, 45.0),
-            (1.0, 90.0),
-            (2.0, 60.0),
-            (3.0, 30.0),
-            (9.0, 30.0),
-        ] {
+        for (t, deg) in
+            [(-1.0, 0.0), (0.0, 0.0), (0.5, 45.0), (1.0, 90.0), (2.0, 60.0), (3.0, 30.0), (9.0, 30.0)]
+        {
             clip.sample(t, &mut out);
-            assert!(
-                (out[e] - f64::to_radians(deg)).abs() < 1e-12,
-                "t={t}: {}",
-                out[e].to_degrees()
-            );
+            assert!((out[e] - f64::to_radians(deg)).abs() < 1e-12, "t={t}: {}", out[e].to_degrees());
         }
         // Servos not in the clip stay at 0.
         assert!(out.iter().enumerate().all(|(i, a)| i == e || *a == 0.0));
@@ -237,24 +195,16 @@ mod tests {
     #[test]
     fn looping_wraps_smoothly_from_the_last_key_to_the_first() {
         let config = Config::default_puppet(None).unwrap();
-        let clip = Clip::new(
-            &config,
-            &keys(&[(0.0, 10.0), (1.0, 50.0), (2.0, 10.0)]),
-            Interpolation::Linear,
-            true,
-        );
+        let clip =
+            Clip::new(&config, &keys(&[(0.0, 10.0), (1.0, 50.0), (2.0, 10.0)]), Interpolation::Linear, true);
         let e = elbow_index(&config);
         let mut out = vec![0.0; config.servos.len()];
         clip.sample(2.5, &mut out); // = t 0.5 of the next loop
         assert!((out[e] - 30f64.to_radians()).abs() < 1e-12);
         clip.sample(-0.5, &mut out);
         assert!((out[e] - 30f64.to_radians()).abs() < 1e-12);
-        let cubic = Clip::new(
-            &config,
-            &keys(&[(0.0, 10.0), (1.0, 50.0), (2.0, 10.0)]),
-            Interpolation::Cubic,
-            true,
-        );
+        let cubic =
+            Clip::new(&config, &keys(&[(0.0, 10.0), (1.0, 50.0), (2.0, 10.0)]), Interpolation::Cubic, true);
         let at = |t: f64| {
             let mut o = vec![0.0; config.servos.len()];
             cubic.sample(t, &mut o);

@@ -26,20 +26,12 @@ impl MainMotion {
     pub fn new(spec: &MotionSpec, config: &Config) -> MainMotion {
         match spec {
             MotionSpec::Rest => MainMotion::Rest,
-            MotionSpec::Clip {
-                interpolation,
-                looping,
-                keyframe,
-            } => MainMotion::Clip(Clip::new(config, keyframe, *interpolation, *looping)),
-            MotionSpec::Walk {
-                period_s,
-                stride,
-                arm_swing,
-            } => MainMotion::Walk(Walk {
-                period_s: *period_s,
-                stride: *stride,
-                arm_swing: *arm_swing,
-            }),
+            MotionSpec::Clip { interpolation, looping, keyframe } => {
+                MainMotion::Clip(Clip::new(config, keyframe, *interpolation, *looping))
+            }
+            MotionSpec::Walk { period_s, stride, arm_swing } => {
+                MainMotion::Walk(Walk { period_s: *period_s, stride: *stride, arm_swing: *arm_swing })
+            }
         }
     }
 

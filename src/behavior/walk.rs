@@ -75,51 +75,17 @@ impl Walk {
         for (left, phase) in [(true, phase), (false, phase + PI)] {
             let a = self.side(phase);
             let (hip, knee, ankle, shoulder, elbow, out_z) = if left {
-                (
-                    Joint::LHip,
-                    Joint::LKnee,
-                    Joint::LTalocrural,
-                    Joint::LShoulder,
-                    Joint::LElbow,
-                    DVec3::Z,
-                )
+                (Joint::LHip, Joint::LKnee, Joint::LTalocrural, Joint::LShoulder, Joint::LElbow, DVec3::Z)
             } else {
-                (
-                    Joint::RHip,
-                    Joint::RKnee,
-                    Joint::RTalocrural,
-                    Joint::RShoulder,
-                    Joint::RElbow,
-                    DVec3::NEG_Z,
-                )
+                (Joint::RHip, Joint::RKnee, Joint::RTalocrural, Joint::RShoulder, Joint::RElbow, DVec3::NEG_Z)
             };
-            decompose_joint(
-                config,
-                hip,
-                DQuat::from_axis_angle(DVec3::NEG_X, a.hip_flexion),
-                out,
-            );
-            decompose_joint(
-                config,
-                knee,
-                DQuat::from_axis_angle(DVec3::X, a.knee_flexion),
-                out,
-            );
-            decompose_joint(
-                config,
-                ankle,
-                DQuat::from_axis_angle(DVec3::NEG_X, a.ankle_dorsiflexion),
-                out,
-            );
+            decompose_joint(config, hip, DQuat::from_axis_angle(DVec3::NEG_X, a.hip_flexion), out);
+            decompose_joint(config, knee, DQuat::from_axis_angle(DVec3::X, a.knee_flexion), out);
+            decompose_joint(config, ankle, DQuat::from_axis_angle(DVec3::NEG_X, a.ankle_dorsiflexion), out);
             let q = DQuat::from_axis_angle(DVec3::NEG_X, a.shoulder_flexion)
                 * DQuat::from_axis_angle(out_z, a.shoulder_abduction);
             decompose_joint(config, shoulder, q, out);
-            decompose_joint(
-                config,
-                elbow,
-                DQuat::from_axis_angle(DVec3::NEG_X, a.elbow_flexion),
-                out,
-            );
+            decompose_joint(config, elbow, DQuat::from_axis_angle(DVec3::NEG_X, a.elbow_flexion), out);
         }
     }
 }
@@ -131,11 +97,7 @@ mod tests {
     use crate::skeleton::Pose;
 
     fn walk() -> Walk {
-        Walk {
-            period_s: 1.0,
-            stride: 1.0,
-            arm_swing: 1.0,
-        }
+        Walk { period_s: 1.0, stride: 1.0, arm_swing: 1.0 }
     }
 
     #[test]
@@ -178,21 +140,14 @@ mod tests {
             let hip = DQuat::from_axis_angle(DVec3::NEG_X, a.hip_flexion);
             assert!(1.0 - pose.get(Joint::LHip).dot(hip).abs() < 1e-12, "t={t}");
             let knee = DQuat::from_axis_angle(DVec3::X, a.knee_flexion);
-            assert!(
-                1.0 - pose.get(Joint::LKnee).dot(knee).abs() < 1e-12,
-                "t={t}"
-            );
+            assert!(1.0 - pose.get(Joint::LKnee).dot(knee).abs() < 1e-12, "t={t}");
         }
     }
 
     #[test]
     fn the_cycle_is_periodic() {
         let config = Config::default_puppet(None).unwrap();
-        let w = Walk {
-            period_s: 1.3,
-            stride: 0.7,
-            arm_swing: 1.2,
-        };
+        let w = Walk { period_s: 1.3, stride: 0.7, arm_swing: 1.2 };
         let mut a = vec![0.0; config.servos.len()];
         let mut b = vec![0.0; config.servos.len()];
         w.sample(&config, 0.4, &mut a);

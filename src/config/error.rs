@@ -24,13 +24,8 @@ pub enum ConfigErrorKind {
     UnknownModel(String),
     #[error("unknown joint `{0}` (not an HAnim 2.0 joint name or alias)")]
     UnknownJoint(String),
-    #[error(
-        "joint `{name}` ({canonical}) is not an LOA-1 joint; flinch actuates LOA-1 joints only"
-    )]
-    NotLoa1 {
-        name: String,
-        canonical: &'static str,
-    },
+    #[error("joint `{name}` ({canonical}) is not an LOA-1 joint; flinch actuates LOA-1 joints only")]
+    NotLoa1 { name: String, canonical: &'static str },
     #[error("min_deg {min} is greater than max_deg {max}")]
     MinAboveMax { min: f64, max: f64 },
     #[error(
@@ -55,29 +50,17 @@ pub enum ConfigErrorKind {
     #[error(
         "axis is parallel to servo id {other_id}'s axis on the same joint {joint} (angle {angle_deg:.3}°)"
     )]
-    ParallelAxes {
-        other_id: u8,
-        joint: &'static str,
-        angle_deg: f64,
-    },
+    ParallelAxes { other_id: u8, joint: &'static str, angle_deg: f64 },
     #[error(
         "axis is at {angle_deg:.3}° to servo id {other_id}'s axis, the previous one of joint {joint}; consecutive servo axes of a joint must be perpendicular"
     )]
-    NotPerpendicular {
-        other_id: u8,
-        joint: &'static str,
-        angle_deg: f64,
-    },
+    NotPerpendicular { other_id: u8, joint: &'static str, angle_deg: f64 },
     #[error("joint {joint} has {count} servos; at most 3 rotations make a joint")]
     TooManyServos { joint: &'static str, count: usize },
     #[error(
         "velocity limit {value} °/s must be positive and at most {max:.1} °/s (the {model}'s register range)"
     )]
-    VelocityLimit {
-        value: f64,
-        max: f64,
-        model: &'static str,
-    },
+    VelocityLimit { value: f64, max: f64, model: &'static str },
     #[error(
         "baud rate {0} is not an X-series rate (9600, 57600, 115200, 1000000, 2000000, 3000000, 4000000, 4500000)"
     )]
@@ -113,20 +96,13 @@ pub enum ConfigErrorKind {
     #[error("time {t_s} s must be after the previous one ({previous} s) and not negative")]
     KeyframeTime { t_s: f64, previous: f64 },
     #[error("joint {joint} has {expected} servos, so it takes {expected} angles, not {found}")]
-    AngleCount {
-        joint: &'static str,
-        expected: usize,
-        found: usize,
-    },
+    AngleCount { joint: &'static str, expected: usize, found: usize },
     #[error("name `{name}` is already used by entry {first}")]
     DuplicateName { name: String, first: usize },
     #[error("the name must not be empty")]
     EmptyName,
     #[error("`{value}` is not one of {choices}")]
-    Choice {
-        value: String,
-        choices: &'static str,
-    },
+    Choice { value: String, choices: &'static str },
 }
 
 /// A configuration error at a place in a file.
@@ -144,15 +120,7 @@ impl fmt::Display for ConfigError {
         if let ConfigErrorKind::Io(_) = self.kind {
             return write!(f, "{}: {}", self.file.display(), self.kind);
         }
-        write!(
-            f,
-            "{}:{}:{}: {}: {}",
-            self.file.display(),
-            self.line,
-            self.column,
-            self.key,
-            self.kind
-        )
+        write!(f, "{}:{}:{}: {}: {}", self.file.display(), self.line, self.column, self.key, self.kind)
     }
 }
 

@@ -25,9 +25,8 @@ pub const DEFAULT_PUPPET_TOML: &str = include_str!("../../config/loa1-puppet.tom
 pub const DEFAULT_PUPPET_PATH: &str = "config/loa1-puppet.toml";
 
 /// Baud rates the X-series Baud Rate register (8) can select.
-pub const X_SERIES_BAUD_RATES: [u32; 8] = [
-    9_600, 57_600, 115_200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000,
-];
+pub const X_SERIES_BAUD_RATES: [u32; 8] =
+    [9_600, 57_600, 115_200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000];
 
 /// The serial bus.
 #[derive(Debug, Clone, PartialEq)]
@@ -179,12 +178,7 @@ impl Config {
     /// The built-in default puppet (`config/loa1-puppet.toml`), optionally on another skeleton.
     pub fn default_puppet(skeleton_override: Option<&Path>) -> Result<Config, ConfigError> {
         let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("config");
-        Config::parse(
-            DEFAULT_PUPPET_TOML,
-            Path::new(DEFAULT_PUPPET_PATH),
-            &base,
-            skeleton_override,
-        )
+        Config::parse(DEFAULT_PUPPET_TOML, Path::new(DEFAULT_PUPPET_PATH), &base, skeleton_override)
     }
 
     /// Reads and validates a puppet file. `skeleton_override` replaces its skeleton source.
@@ -211,40 +205,21 @@ impl Config {
         let at = |key: KeyPath, kind: ConfigErrorKind| {
             let offset = map.span_of(&key).map_or(0, |s| s.start);
             let (line, column) = line_col(text, offset);
-            ConfigError {
-                file: file.to_path_buf(),
-                line,
-                column,
-                key,
-                kind,
-            }
+            ConfigError { file: file.to_path_buf(), line, column, key, kind }
         };
         let raw: RawPuppet = deserialize(text, file, &map)?;
-        Validator {
-            raw: &raw,
-            file,
-            base_dir,
-            skeleton_override,
-            at: &at,
-        }
-        .run()
+        Validator { raw: &raw, file, base_dir, skeleton_override, at: &at }.run()
     }
 
     /// The servos of a joint, proximal-first.
     pub fn servos_of(&self, joint: Joint) -> impl Iterator<Item = &ServoSpec> {
-        self.joint_servos[joint.index()]
-            .as_slice()
-            .iter()
-            .map(|&i| &self.servos[i])
+        self.joint_servos[joint.index()].as_slice().iter().map(|&i| &self.servos[i])
     }
 
     /// Joints with no servo (kept at rest).
     #[must_use]
     pub fn passive_joints(&self) -> Vec<Joint> {
-        Joint::ALL
-            .into_iter()
-            .filter(|j| self.joint_servos[j.index()].is_empty())
-            .collect()
+        Joint::ALL.into_iter().filter(|j| self.joint_servos[j.index()].is_empty()).collect()
     }
 
     /// The servo with this ID.
@@ -275,13 +250,7 @@ fn deserialize<T: serde::de::DeserializeOwned>(
         } else {
             ConfigErrorKind::Schema(message)
         };
-        ConfigError {
-            file: file.to_path_buf(),
-            line,
-            column,
-            key: map.path_at(offset),
-            kind,
-        }
+        ConfigError { file: file.to_path_buf(), line, column, key: map.path_at(offset), kind }
     })
 }
 
@@ -303,10 +272,7 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
         let bus = self.bus()?;
         let rate_hz = self.raw.control.rate_hz.unwrap_or(100.0);
         if !(rate_hz > 0.0 && rate_hz <= 10_000.0) {
-            return Err(at(
-                root.key("control").key("rate_hz"),
-                ConfigErrorKind::Rate(rate_hz),
-            ));
+            return Err(at(root.key("control").key("rate_hz"), ConfigErrorKind::Rate(rate_hz)));
         }
         if self.raw.servo.is_empty() {
             return Err(at(root, ConfigErrorKind::NoServos));
@@ -315,10 +281,7 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
         for (i, rs) in self.raw.servo.iter().enumerate() {
             let key = KeyPath::root().key("servo").index(i);
             if let Some(first) = self.raw.servo[..i].iter().position(|o| o.id == rs.id) {
-                return Err(at(
-                    key.key("id"),
-                    ConfigErrorKind::DuplicateId { id: rs.id, first },
-                ));
+                return Err(at(key.key("id"), ConfigErrorKind::DuplicateId { id: rs.id, first }));
             }
             let spec = self.servo(&key, rs)?;
             if body.is_synthesized(spec.joint) {
@@ -348,9 +311,7 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
         Ok(Config {
             file: self.file.to_path_buf(),
             name: self.raw.name.clone().unwrap_or_else(|| {
-                self.file
-                    .file_stem()
-                    .map_or_else(|| "puppet".into(), |s| s.to_string_lossy().into_owned())
+                self.file.file_stem().map_or_else(|| "puppet".into(), |s| s.to_string_lossy().into_owned())
             }),
             skeleton,
             body,
@@ -373,10 +334,7 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
             Some(p) => {
                 return Err((self.at)(
                     key.key("realtime_priority"),
-                    ConfigErrorKind::OutOfRange {
-                        value: p as f64,
-                        range: "1–99",
-                    },
+                    ConfigErrorKind::OutOfRange { value: p as f64, range: "1–99" },
                 ));
             }
         };
@@ -386,18 +344,11 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
             Some(n) => {
                 return Err((self.at)(
                     key.key("cpu"),
-                    ConfigErrorKind::OutOfRange {
-                        value: n as f64,
-                        range: "0–1023",
-                    },
+                    ConfigErrorKind::OutOfRange { value: n as f64, range: "0–1023" },
                 ));
             }
         };
-        Ok(Realtime {
-            priority,
-            cpu,
-            lock_memory: c.lock_memory.unwrap_or(false),
-        })
+        Ok(Realtime { priority, cpu, lock_memory: c.lock_memory.unwrap_or(false) })
     }
 
     fn safety(&self) -> Result<Safety, ConfigError> {
@@ -409,10 +360,7 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
         if !(start_speed > 0.0 && start_speed <= 1.0) {
             return Err(at(
                 key.key("start_speed"),
-                ConfigErrorKind::OutOfRange {
-                    value: start_speed,
-                    range: "(0, 1]",
-                },
+                ConfigErrorKind::OutOfRange { value: start_speed, range: "(0, 1]" },
             ));
         }
         let estop = match r.estop.as_deref() {
@@ -422,10 +370,7 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
             Some(v) => {
                 return Err(at(
                     key.key("estop"),
-                    ConfigErrorKind::Choice {
-                        value: v.into(),
-                        choices: "hold, torque_off",
-                    },
+                    ConfigErrorKind::Choice { value: v.into(), choices: "hold, torque_off" },
                 ));
             }
         };
@@ -433,10 +378,7 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
         if !(shutdown_time_s.is_finite() && (0.0..=60.0).contains(&shutdown_time_s)) {
             return Err(at(
                 key.key("shutdown_time_s"),
-                ConfigErrorKind::OutOfRange {
-                    value: shutdown_time_s,
-                    range: "0–60 s",
-                },
+                ConfigErrorKind::OutOfRange { value: shutdown_time_s, range: "0–60 s" },
             ));
         }
         let max_failed_reads = match r.max_failed_reads {
@@ -445,10 +387,7 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
             Some(n) => {
                 return Err(at(
                     key.key("max_failed_reads"),
-                    ConfigErrorKind::OutOfRange {
-                        value: n as f64,
-                        range: "1–100000",
-                    },
+                    ConfigErrorKind::OutOfRange { value: n as f64, range: "1–100000" },
                 ));
             }
         };
@@ -460,10 +399,7 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
             Some(v) => {
                 return Err(at(
                     key.key("on_read_failure"),
-                    ConfigErrorKind::Choice {
-                        value: v.into(),
-                        choices: "hold, torque_off, stop",
-                    },
+                    ConfigErrorKind::Choice { value: v.into(), choices: "hold, torque_off, stop" },
                 ));
             }
         };
@@ -475,10 +411,7 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
             Some(v) => {
                 return Err(at(
                     key.key("on_alert"),
-                    ConfigErrorKind::Choice {
-                        value: v.into(),
-                        choices: "servo_limp, all_limp, stop",
-                    },
+                    ConfigErrorKind::Choice { value: v.into(), choices: "servo_limp, all_limp, stop" },
                 ));
             }
         };
@@ -518,8 +451,7 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
             (None, None | Some("builtin")) => return Ok(Skeleton::builtin().scaled(scale)),
             (None, Some(rel)) => self.base_dir.join(rel),
         };
-        let skeleton =
-            Skeleton::from_file(&path).map_err(|e| (self.at)(key, ConfigErrorKind::Model(e)))?;
+        let skeleton = Skeleton::from_file(&path).map_err(|e| (self.at)(key, ConfigErrorKind::Model(e)))?;
         Ok(skeleton.scaled(scale))
     }
 
@@ -533,10 +465,7 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
             .ok_or_else(|| (self.at)(key.key("baud_rate"), ConfigErrorKind::BaudRate(baud)))?;
         let delay = b.return_delay_us.unwrap_or(0);
         if !(0..=508).contains(&delay) || delay % 2 != 0 {
-            return Err((self.at)(
-                key.key("return_delay_us"),
-                ConfigErrorKind::ReturnDelay(delay),
-            ));
+            return Err((self.at)(key.key("return_delay_us"), ConfigErrorKind::ReturnDelay(delay)));
         }
         Ok(BusConfig {
             port: b.port.clone().unwrap_or_else(|| "/dev/ttyUSB0".into()),
@@ -551,83 +480,52 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
             .ok()
             .filter(|&id| id <= 252)
             .ok_or_else(|| at(key.key("id"), ConfigErrorKind::IdOutOfRange(rs.id)))?;
-        let model: Model = rs.model.parse().map_err(|_| {
-            at(
-                key.key("model"),
-                ConfigErrorKind::UnknownModel(rs.model.clone()),
-            )
-        })?;
+        let model: Model = rs
+            .model
+            .parse()
+            .map_err(|_| at(key.key("model"), ConfigErrorKind::UnknownModel(rs.model.clone())))?;
         let joint = match crate::skeleton::names::canonical(&rs.joint) {
             None => {
-                return Err(at(
-                    key.key("joint"),
-                    ConfigErrorKind::UnknownJoint(rs.joint.clone()),
-                ));
+                return Err(at(key.key("joint"), ConfigErrorKind::UnknownJoint(rs.joint.clone())));
             }
             Some(c) => Joint::from_canonical(c).ok_or_else(|| {
-                at(
-                    key.key("joint"),
-                    ConfigErrorKind::NotLoa1 {
-                        name: rs.joint.clone(),
-                        canonical: c,
-                    },
-                )
+                at(key.key("joint"), ConfigErrorKind::NotLoa1 { name: rs.joint.clone(), canonical: c })
             })?,
         };
         let axis = match rs.axis[..] {
             [x, y, z] => DVec3::new(x, y, z),
             _ => {
-                return Err(at(
-                    key.key("axis"),
-                    ConfigErrorKind::AxisArity(rs.axis.len()),
-                ));
+                return Err(at(key.key("axis"), ConfigErrorKind::AxisArity(rs.axis.len())));
             }
         };
         if !(axis.is_finite() && axis.length() > 1e-9) {
-            return Err(at(
-                key.key("axis"),
-                ConfigErrorKind::ZeroAxis(axis.x, axis.y, axis.z),
-            ));
+            return Err(at(key.key("axis"), ConfigErrorKind::ZeroAxis(axis.x, axis.y, axis.z)));
         }
         let sign = rs.sign.unwrap_or(1);
         if sign != 1 && sign != -1 {
             return Err(at(key.key("sign"), ConfigErrorKind::BadSign(sign)));
         }
         let max_ticks = model.max_position_ticks();
-        let offset = rs
-            .offset_ticks
-            .unwrap_or(i64::from(model.ticks_per_rev() / 2));
+        let offset = rs.offset_ticks.unwrap_or(i64::from(model.ticks_per_rev() / 2));
         if !(0..=i64::from(max_ticks)).contains(&offset) {
             return Err(at(
                 key.key("offset_ticks"),
-                ConfigErrorKind::OffsetOutOfRange {
-                    value: offset,
-                    max: max_ticks,
-                },
+                ConfigErrorKind::OffsetOutOfRange { value: offset, max: max_ticks },
             ));
         }
         if rs.min_deg > rs.max_deg || !rs.min_deg.is_finite() || !rs.max_deg.is_finite() {
             return Err(at(
                 key.key("min_deg"),
-                ConfigErrorKind::MinAboveMax {
-                    min: rs.min_deg,
-                    max: rs.max_deg,
-                },
+                ConfigErrorKind::MinAboveMax { min: rs.min_deg, max: rs.max_deg },
             ));
         }
         let max_units = model.velocity_limit_register_max();
         let max_deg_s = rpm_to_rad_s(f64::from(max_units) * VELOCITY_UNIT_RPM).to_degrees();
-        let vel = rs
-            .velocity_limit_deg_s
-            .unwrap_or_else(|| model.max_speed_rad_s().to_degrees());
+        let vel = rs.velocity_limit_deg_s.unwrap_or_else(|| model.max_speed_rad_s().to_degrees());
         if !(vel > 0.0 && vel <= max_deg_s) {
             return Err(at(
                 key.key("velocity_limit_deg_s"),
-                ConfigErrorKind::VelocityLimit {
-                    value: vel,
-                    max: max_deg_s,
-                    model: model.name(),
-                },
+                ConfigErrorKind::VelocityLimit { value: vel, max: max_deg_s, model: model.name() },
             ));
         }
         let spec = ServoSpec {
@@ -641,10 +539,8 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
             max_rad: rs.max_deg.to_radians(),
             velocity_limit_rad_s: vel.to_radians(),
         };
-        for (name, deg, rad) in [
-            ("min_deg", rs.min_deg, spec.min_rad),
-            ("max_deg", rs.max_deg, spec.max_rad),
-        ] {
+        for (name, deg, rad) in [("min_deg", rs.min_deg, spec.min_rad), ("max_deg", rs.max_deg, spec.max_rad)]
+        {
             let ticks = spec.ticks_from_angle(rad);
             if !(0..=i64::from(max_ticks)).contains(&ticks) {
                 return Err(at(
@@ -700,10 +596,7 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
                 let count = servos.iter().filter(|o| o.joint == s.joint).count();
                 return Err((self.at)(
                     key.key("joint"),
-                    ConfigErrorKind::TooManyServos {
-                        joint: s.joint.name(),
-                        count,
-                    },
+                    ConfigErrorKind::TooManyServos { joint: s.joint.name(), count },
                 ));
             }
             g.idx[g.len] = i;
@@ -719,9 +612,8 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
         }
         let key = KeyPath::root().key("body").key("radius_m");
         for (name, &r) in &self.raw.body.radius_m {
-            let segment = Segment::from_name(name).ok_or_else(|| {
-                (self.at)(key.key(name), ConfigErrorKind::UnknownSegment(name.clone()))
-            })?;
+            let segment = Segment::from_name(name)
+                .ok_or_else(|| (self.at)(key.key(name), ConfigErrorKind::UnknownSegment(name.clone())))?;
             if !(r.is_finite() && r > 0.0) {
                 return Err((self.at)(key.key(name), ConfigErrorKind::Radius(r)));
             }
@@ -734,10 +626,9 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
 fn skeleton_label(skeleton: &Skeleton) -> String {
     match &skeleton.source {
         crate::skeleton::SkeletonSource::Builtin => "builtin".into(),
-        crate::skeleton::SkeletonSource::File(p) => p.file_name().map_or_else(
-            || p.display().to_string(),
-            |n| n.to_string_lossy().into_owned(),
-        ),
+        crate::skeleton::SkeletonSource::File(p) => {
+            p.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned())
+        }
     }
 }
 

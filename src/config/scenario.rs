@@ -207,12 +207,7 @@ impl Scenario {
     /// The built-in default scenario (`config/scenarios/default.toml`).
     pub fn default_scenario(config_override: Option<&Path>) -> Result<Scenario, ConfigError> {
         let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/scenarios");
-        Scenario::parse(
-            DEFAULT_SCENARIO_TOML,
-            Path::new(DEFAULT_SCENARIO_PATH),
-            &base,
-            config_override,
-        )
+        Scenario::parse(DEFAULT_SCENARIO_TOML, Path::new(DEFAULT_SCENARIO_PATH), &base, config_override)
     }
 
     /// Reads and validates a scenario file; `config_override` replaces its puppet.
@@ -239,13 +234,7 @@ impl Scenario {
         let at = |key: KeyPath, kind: ConfigErrorKind| {
             let offset = map.span_of(&key).map_or(0, |s| s.start);
             let (line, column) = line_col(text, offset);
-            ConfigError {
-                file: file.to_path_buf(),
-                line,
-                column,
-                key,
-                kind,
-            }
+            ConfigError { file: file.to_path_buf(), line, column, key, kind }
         };
         let raw: RawScenario = super::deserialize(text, file, &map)?;
         let root = KeyPath::root();
@@ -256,36 +245,26 @@ impl Scenario {
         };
         let duration_s = raw.duration_s.unwrap_or(10.0);
         if !(duration_s.is_finite() && duration_s > 0.0) {
-            return Err(at(
-                root.key("duration_s"),
-                ConfigErrorKind::Duration(duration_s),
-            ));
+            return Err(at(root.key("duration_s"), ConfigErrorKind::Duration(duration_s)));
         }
         let motion = raw.motion.unwrap_or(MotionSpec::Rest);
-        validate_motion(&motion, &config)
-            .map_err(|(key, kind)| at(root.key("motion").join(&key), kind))?;
+        validate_motion(&motion, &config).map_err(|(key, kind)| at(root.key("motion").join(&key), kind))?;
         for (i, h) in raw.hazard.iter().enumerate() {
-            validate_hazard(h)
-                .map_err(|(key, kind)| at(root.key("hazard").index(i).join(&key), kind))?;
+            validate_hazard(h).map_err(|(key, kind)| at(root.key("hazard").index(i).join(&key), kind))?;
             if let Some(j) = raw.hazard[..i].iter().position(|o| o.name == h.name) {
                 return Err(at(
                     root.key("hazard").index(i).key("name"),
-                    ConfigErrorKind::DuplicateName {
-                        name: h.name.clone(),
-                        first: j,
-                    },
+                    ConfigErrorKind::DuplicateName { name: h.name.clone(), first: j },
                 ));
             }
         }
         if let Some(p) = &raw.personality {
-            validate_personality(p)
-                .map_err(|(key, kind)| at(root.key("personality").join(&key), kind))?;
+            validate_personality(p).map_err(|(key, kind)| at(root.key("personality").join(&key), kind))?;
         }
         Ok(Scenario {
             file: file.to_path_buf(),
             name: raw.name.clone().unwrap_or_else(|| {
-                file.file_stem()
-                    .map_or_else(|| "scenario".into(), |s| s.to_string_lossy().into_owned())
+                file.file_stem().map_or_else(|| "scenario".into(), |s| s.to_string_lossy().into_owned())
             }),
             config,
             duration_s,
@@ -307,29 +286,16 @@ pub fn validate_motion(motion: &MotionSpec, config: &Config) -> Result<(), Inval
     let root = KeyPath::root();
     match motion {
         MotionSpec::Rest => Ok(()),
-        MotionSpec::Walk {
-            period_s,
-            stride,
-            arm_swing,
-        } => {
+        MotionSpec::Walk { period_s, stride, arm_swing } => {
             if !(period_s.is_finite() && *period_s >= 0.2) {
                 return Err((
                     root.key("period_s"),
-                    ConfigErrorKind::OutOfRange {
-                        value: *period_s,
-                        range: "≥ 0.2 s",
-                    },
+                    ConfigErrorKind::OutOfRange { value: *period_s, range: "≥ 0.2 s" },
                 ));
             }
             for (key, v) in [("stride", stride), ("arm_swing", arm_swing)] {
                 if !(v.is_finite() && (0.0..=2.0).contains(v)) {
-                    return Err((
-                        root.key(key),
-                        ConfigErrorKind::OutOfRange {
-                            value: *v,
-                            range: "0–2",
-                        },
-                    ));
+                    return Err((root.key(key), ConfigErrorKind::OutOfRange { value: *v, range: "0–2" }));
                 }
             }
             Ok(())
@@ -344,10 +310,7 @@ pub fn validate_motion(motion: &MotionSpec, config: &Config) -> Result<(), Inval
                 if !(k.t_s.is_finite() && k.t_s >= 0.0 && k.t_s > last) {
                     return Err((
                         key.key("t_s"),
-                        ConfigErrorKind::KeyframeTime {
-                            t_s: k.t_s,
-                            previous: last,
-                        },
+                        ConfigErrorKind::KeyframeTime { t_s: k.t_s, previous: last },
                     ));
                 }
                 last = k.t_s;
@@ -369,10 +332,7 @@ pub fn validate_motion(motion: &MotionSpec, config: &Config) -> Result<(), Inval
                     if let Some(a) = angles.iter().find(|a| !a.is_finite()) {
                         return Err((
                             jkey,
-                            ConfigErrorKind::OutOfRange {
-                                value: *a,
-                                range: "finite degrees",
-                            },
+                            ConfigErrorKind::OutOfRange { value: *a, range: "finite degrees" },
                         ));
                     }
                 }
@@ -386,13 +346,7 @@ fn positive(key: KeyPath, v: f64) -> Result<(), Invalid> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err((
-            key,
-            ConfigErrorKind::OutOfRange {
-                value: v,
-                range: "> 0",
-            },
-        ))
+        Err((key, ConfigErrorKind::OutOfRange { value: v, range: "> 0" }))
     }
 }
 
@@ -403,32 +357,17 @@ pub fn validate_hazard(h: &HazardSpec) -> Result<(), Invalid> {
         return Err((root.key("name"), ConfigErrorKind::EmptyName));
     }
     if !(0.0..=1.0).contains(&h.danger) {
-        return Err((
-            root.key("danger"),
-            ConfigErrorKind::OutOfRange {
-                value: h.danger,
-                range: "0–1",
-            },
-        ));
+        return Err((root.key("danger"), ConfigErrorKind::OutOfRange { value: h.danger, range: "0–1" }));
     }
     if !(h.margin_m.is_finite() && h.margin_m >= 0.0) {
         return Err((
             root.key("margin_m"),
-            ConfigErrorKind::OutOfRange {
-                value: h.margin_m,
-                range: "≥ 0 m",
-            },
+            ConfigErrorKind::OutOfRange { value: h.margin_m, range: "≥ 0 m" },
         ));
     }
     let shape = root.key("shape");
     let finite = |key: KeyPath, v: &[f64]| match v.iter().find(|x| !x.is_finite()) {
-        Some(x) => Err((
-            key,
-            ConfigErrorKind::OutOfRange {
-                value: *x,
-                range: "finite",
-            },
-        )),
+        Some(x) => Err((key, ConfigErrorKind::OutOfRange { value: *x, range: "finite" })),
         None => Ok(()),
     };
     match &h.shape {
@@ -436,12 +375,7 @@ pub fn validate_hazard(h: &HazardSpec) -> Result<(), Invalid> {
             finite(shape.key("center"), center)?;
             positive(shape.key("radius_m"), *radius_m)?;
         }
-        ShapeSpec::Box {
-            center,
-            half_extents_m,
-            axis,
-            angle_deg,
-        } => {
+        ShapeSpec::Box { center, half_extents_m, axis, angle_deg } => {
             finite(shape.key("center"), center)?;
             for v in half_extents_m {
                 positive(shape.key("half_extents_m"), *v)?;
@@ -449,10 +383,7 @@ pub fn validate_hazard(h: &HazardSpec) -> Result<(), Invalid> {
             if let Some(a) = axis {
                 let len = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
                 if !(len.is_finite() && len > 1e-9) {
-                    return Err((
-                        shape.key("axis"),
-                        ConfigErrorKind::ZeroAxis(a[0], a[1], a[2]),
-                    ));
+                    return Err((shape.key("axis"), ConfigErrorKind::ZeroAxis(a[0], a[1], a[2])));
                 }
             }
             finite(shape.key("angle_deg"), &[*angle_deg])?;
@@ -462,11 +393,7 @@ pub fn validate_hazard(h: &HazardSpec) -> Result<(), Invalid> {
             finite(shape.key("b"), b)?;
             positive(shape.key("radius_m"), *radius_m)?;
         }
-        ShapeSpec::Mesh {
-            file,
-            translation,
-            scale,
-        } => {
+        ShapeSpec::Mesh { file, translation, scale } => {
             if file.is_empty() {
                 return Err((shape.key("file"), ConfigErrorKind::EmptyName));
             }
@@ -479,10 +406,7 @@ pub fn validate_hazard(h: &HazardSpec) -> Result<(), Invalid> {
         if !(p.t_s.is_finite() && p.t_s > last) {
             return Err((
                 root.key("path").index(i).key("t_s"),
-                ConfigErrorKind::KeyframeTime {
-                    t_s: p.t_s,
-                    previous: last,
-                },
+                ConfigErrorKind::KeyframeTime { t_s: p.t_s, previous: last },
             ));
         }
         last = p.t_s;
@@ -497,37 +421,25 @@ fn validate_personality(p: &PersonalitySpec) -> Result<(), Invalid> {
     if !(p.amplitude.is_finite() && (0.0..=3.0).contains(&p.amplitude)) {
         return Err((
             root.key("amplitude"),
-            ConfigErrorKind::OutOfRange {
-                value: p.amplitude,
-                range: "0–3",
-            },
+            ConfigErrorKind::OutOfRange { value: p.amplitude, range: "0–3" },
         ));
     }
     if !matches!(p.preferred_hand.as_str(), "left" | "right" | "either") {
         return Err((
             root.key("preferred_hand"),
-            ConfigErrorKind::Choice {
-                value: p.preferred_hand.clone(),
-                choices: "left, right, either",
-            },
+            ConfigErrorKind::Choice { value: p.preferred_hand.clone(), choices: "left, right, either" },
         ));
     }
     if !(0.0..=1.0).contains(&p.nervousness) {
         return Err((
             root.key("nervousness"),
-            ConfigErrorKind::OutOfRange {
-                value: p.nervousness,
-                range: "0–1",
-            },
+            ConfigErrorKind::OutOfRange { value: p.nervousness, range: "0–1" },
         ));
     }
     if !(p.reflex_vigour.is_finite() && (0.0..=3.0).contains(&p.reflex_vigour)) {
         return Err((
             root.key("reflex_vigour"),
-            ConfigErrorKind::OutOfRange {
-                value: p.reflex_vigour,
-                range: "0–3",
-            },
+            ConfigErrorKind::OutOfRange { value: p.reflex_vigour, range: "0–3" },
         ));
     }
     Ok(())

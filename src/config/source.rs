@@ -86,18 +86,12 @@ impl fmt::Display for KeyPath {
 #[must_use]
 pub fn line_col(text: &str, offset: usize) -> (u32, u32) {
     let offset = offset.min(text.len());
-    let offset = (0..=offset)
-        .rev()
-        .find(|&o| text.is_char_boundary(o))
-        .unwrap_or(0);
+    let offset = (0..=offset).rev().find(|&o| text.is_char_boundary(o)).unwrap_or(0);
     let before = &text[..offset];
     let line = before.matches('\n').count() + 1;
     let line_start = before.rfind('\n').map_or(0, |i| i + 1);
     let column = before[line_start..].chars().count() + 1;
-    (
-        u32::try_from(line).unwrap_or(u32::MAX),
-        u32::try_from(column).unwrap_or(u32::MAX),
-    )
+    (u32::try_from(line).unwrap_or(u32::MAX), u32::try_from(column).unwrap_or(u32::MAX))
 }
 
 /// A parsed TOML document kept for locating keys.
@@ -109,9 +103,7 @@ impl<'a> SourceMap<'a> {
     /// Parses `text`; a document that does not parse maps nothing.
     #[must_use]
     pub fn new(text: &'a str) -> SourceMap<'a> {
-        SourceMap {
-            doc: DeTable::parse(text).ok(),
-        }
+        SourceMap { doc: DeTable::parse(text).ok() }
     }
 
     /// The span of the value at `path`, or of the deepest ancestor that exists.
@@ -124,10 +116,7 @@ impl<'a> SourceMap<'a> {
         for seg in &path.0 {
             let value: &Spanned<DeValue<'a>> = match (seg, table, array) {
                 (PathSeg::Key(k), Some(t), _) => {
-                    match t
-                        .iter()
-                        .find(|(key, _)| key.get_ref().as_ref() == k.as_str())
-                    {
+                    match t.iter().find(|(key, _)| key.get_ref().as_ref() == k.as_str()) {
                         Some((_, v)) => v,
                         None => break,
                     }
@@ -192,7 +181,8 @@ fn deepest_in_value(
 mod tests {
     use super::*;
 
-    const DOC: &str = "name = \"p\"\n[bus]\nbaud_rate = 57600\n\n[[servo]]\nid = 1\n[[servo]]\nid = 2\nmin_deg = -30\n";
+    const DOC: &str =
+        "name = \"p\"\n[bus]\nbaud_rate = 57600\n\n[[servo]]\nid = 1\n[[servo]]\nid = 2\nmin_deg = -30\n";
 
     #[test]
     fn line_col_counts_from_one() {

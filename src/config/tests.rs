@@ -49,16 +49,9 @@ fn error_with(from: &str, to: &str) -> ConfigError {
 }
 
 fn assert_at(err: &ConfigError, line: u32, column: u32, key: &str) {
-    assert_eq!(
-        (err.line, err.column, err.key.to_string().as_str()),
-        (line, column, key),
-        "{err}"
-    );
+    assert_eq!((err.line, err.column, err.key.to_string().as_str()), (line, column, key), "{err}");
     let text = err.to_string();
-    assert!(
-        text.starts_with(&format!("puppet.toml:{line}:{column}: {key}: ")),
-        "{text}"
-    );
+    assert!(text.starts_with(&format!("puppet.toml:{line}:{column}: {key}: ")), "{text}");
 }
 
 #[test]
@@ -84,16 +77,10 @@ fn toml_syntax_error() {
 #[test]
 fn unknown_key() {
     let e = error_with("min_deg = -60", "min_degree = -60");
-    assert!(
-        matches!(&e.kind, ConfigErrorKind::Schema(m) if m.contains("min_degree")),
-        "{e}"
-    );
+    assert!(matches!(&e.kind, ConfigErrorKind::Schema(m) if m.contains("min_degree")), "{e}");
     assert_at(&e, 19, 1, "servo[1].min_degree");
     let e = error_with("[bus]", "[buss]");
-    assert!(
-        matches!(&e.kind, ConfigErrorKind::Schema(m) if m.contains("buss")),
-        "{e}"
-    );
+    assert!(matches!(&e.kind, ConfigErrorKind::Schema(m) if m.contains("buss")), "{e}");
     assert_eq!(e.line, 3);
 }
 
@@ -107,10 +94,7 @@ fn wrong_type() {
 #[test]
 fn duplicate_servo_id() {
     let e = error_with("id = 3", "id = 1");
-    assert!(
-        matches!(e.kind, ConfigErrorKind::DuplicateId { id: 1, first: 0 }),
-        "{e}"
-    );
+    assert!(matches!(e.kind, ConfigErrorKind::DuplicateId { id: 1, first: 0 }), "{e}");
     assert_at(&e, 23, 6, "servo[2].id");
 }
 
@@ -126,26 +110,14 @@ fn id_outside_0_to_252() {
 #[test]
 fn unknown_joint_name() {
     let e = error_with("\"l_elbow\"", "\"l_elbw\"");
-    assert!(
-        matches!(&e.kind, ConfigErrorKind::UnknownJoint(n) if n == "l_elbw"),
-        "{e}"
-    );
+    assert!(matches!(&e.kind, ConfigErrorKind::UnknownJoint(n) if n == "l_elbw"), "{e}");
     assert_at(&e, 9, 9, "servo[0].joint");
 }
 
 #[test]
 fn non_loa1_joint() {
     let e = error_with("\"l_elbow\"", "\"vl1\"");
-    assert!(
-        matches!(
-            e.kind,
-            ConfigErrorKind::NotLoa1 {
-                canonical: "vl1",
-                ..
-            }
-        ),
-        "{e}"
-    );
+    assert!(matches!(e.kind, ConfigErrorKind::NotLoa1 { canonical: "vl1", .. }), "{e}");
     assert_at(&e, 9, 9, "servo[0].joint");
 }
 
@@ -159,16 +131,7 @@ fn unknown_model() {
 #[test]
 fn min_above_max() {
     let e = error_with("min_deg = -20", "min_deg = 40");
-    assert!(
-        matches!(
-            e.kind,
-            ConfigErrorKind::MinAboveMax {
-                min: 40.0,
-                max: 30.0
-            }
-        ),
-        "{e}"
-    );
+    assert!(matches!(e.kind, ConfigErrorKind::MinAboveMax { min: 40.0, max: 30.0 }), "{e}");
     assert_at(&e, 27, 11, "servo[2].min_deg");
 }
 
@@ -177,9 +140,7 @@ fn limits_outside_the_servo_range() {
     // 190° from the centre is tick 2048 + 2162 = 4210 > 4095.
     let e = error_with("max_deg = 150", "max_deg = 190");
     match e.kind {
-        ConfigErrorKind::LimitOutsideRange {
-            ticks, max_ticks, ..
-        } => {
+        ConfigErrorKind::LimitOutsideRange { ticks, max_ticks, .. } => {
             assert_eq!((ticks, max_ticks), (4210, 4095));
         }
         ref k => panic!("{k}"),
@@ -190,13 +151,7 @@ fn limits_outside_the_servo_range() {
     assert!(parse(&ok).is_ok());
     // A negative sign flips which tick limit overflows.
     let e = error_with("min_deg = 0\n", "min_deg = -190\n");
-    assert!(
-        matches!(
-            e.kind,
-            ConfigErrorKind::LimitOutsideRange { ticks: -114, .. }
-        ),
-        "{e}"
-    );
+    assert!(matches!(e.kind, ConfigErrorKind::LimitOutsideRange { ticks: -114, .. }), "{e}");
 }
 
 #[test]
@@ -212,14 +167,7 @@ fn zero_axis() {
 fn parallel_axes_on_one_joint() {
     let e = error_with("axis = [0, 0, 1]", "axis = [-2, 0, 0.0005]");
     assert!(
-        matches!(
-            e.kind,
-            ConfigErrorKind::ParallelAxes {
-                other_id: 2,
-                joint: "l_radiocarpal",
-                ..
-            }
-        ),
+        matches!(e.kind, ConfigErrorKind::ParallelAxes { other_id: 2, joint: "l_radiocarpal", .. }),
         "{e}"
     );
     assert_at(&e, 26, 8, "servo[2].axis");
@@ -233,11 +181,9 @@ fn parallel_axes_on_one_joint() {
 fn consecutive_axes_must_be_perpendicular() {
     let e = error_with("axis = [0, 0, 1]", "axis = [1, 0, 1]");
     match e.kind {
-        ConfigErrorKind::NotPerpendicular {
-            other_id: 2,
-            angle_deg,
-            ..
-        } => assert!((angle_deg - 45.0).abs() < 1e-9),
+        ConfigErrorKind::NotPerpendicular { other_id: 2, angle_deg, .. } => {
+            assert!((angle_deg - 45.0).abs() < 1e-9)
+        }
         ref k => panic!("{k}"),
     }
     assert_at(&e, 26, 8, "servo[2].axis");
@@ -266,11 +212,7 @@ fn segment_radii() {
 fn missing_file_names_it() {
     let e = Config::load(Path::new("/nonexistent/p.toml"), None).unwrap_err();
     assert!(matches!(e.kind, ConfigErrorKind::Io(_)));
-    assert!(
-        e.to_string()
-            .starts_with("/nonexistent/p.toml: cannot read"),
-        "{e}"
-    );
+    assert!(e.to_string().starts_with("/nonexistent/p.toml: cannot read"), "{e}");
 }
 
 #[test]
@@ -324,14 +266,7 @@ fn safety_and_realtime_settings() {
     assert_eq!(c.safety.estop, EstopMode::TorqueOff);
     assert_eq!(c.safety.on_alert, AlertPolicy::AllLimp);
     assert_eq!(c.safety.max_failed_reads, 3);
-    assert_eq!(
-        c.realtime,
-        Realtime {
-            priority: Some(80),
-            cpu: Some(1),
-            lock_memory: false
-        }
-    );
+    assert_eq!(c.realtime, Realtime { priority: Some(80), cpu: Some(1), lock_memory: false });
     let e = error_with("[bus]", "[safety]\non_read_failure = \"panic\"\n[bus]");
     assert!(matches!(e.kind, ConfigErrorKind::Choice { .. }), "{e}");
     assert_at(&e, 4, 19, "safety.on_read_failure");

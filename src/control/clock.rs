@@ -26,20 +26,14 @@ pub struct MonotonicClock {
 impl MonotonicClock {
     #[must_use]
     pub fn new() -> MonotonicClock {
-        MonotonicClock {
-            epoch: monotonic_now(),
-            sim: None,
-        }
+        MonotonicClock { epoch: monotonic_now(), sim: None }
     }
 
     /// A real-time clock that also drags an in-process simulator's virtual clock along, so the
     /// simulated servos move in real time.
     #[must_use]
     pub fn with_sim(sim: SharedSim, clock: SimClock) -> MonotonicClock {
-        MonotonicClock {
-            epoch: monotonic_now(),
-            sim: Some((sim, clock)),
-        }
+        MonotonicClock { epoch: monotonic_now(), sim: Some((sim, clock)) }
     }
 }
 

@@ -112,18 +112,10 @@ impl Command {
 
     /// Validates against the puppet and converts to a request for the loop.
     pub fn into_request(self, config: &Config) -> Result<Request, CommandError> {
-        let invalid =
-            |prefix: &str, (key, kind): crate::config::scenario::Invalid| CommandError::Invalid {
-                key: format!(
-                    "{prefix}{}",
-                    if key.0.is_empty() {
-                        String::new()
-                    } else {
-                        format!(".{key}")
-                    }
-                ),
-                message: kind.to_string(),
-            };
+        let invalid = |prefix: &str, (key, kind): crate::config::scenario::Invalid| CommandError::Invalid {
+            key: format!("{prefix}{}", if key.0.is_empty() { String::new() } else { format!(".{key}") }),
+            message: kind.to_string(),
+        };
         Ok(match self {
             Command::Status => Request::Status,
             Command::Estop => Request::Estop,
@@ -219,31 +211,15 @@ impl Reply {
     #[must_use]
     pub fn from_outcome(outcome: Outcome) -> Reply {
         match outcome {
-            Outcome::Done => Reply {
-                ok: true,
-                error: None,
-                status: None,
-            },
-            Outcome::Status(s) => Reply {
-                ok: true,
-                error: None,
-                status: Some(s),
-            },
-            Outcome::Refused(why) => Reply {
-                ok: false,
-                error: Some(why.to_owned()),
-                status: None,
-            },
+            Outcome::Done => Reply { ok: true, error: None, status: None },
+            Outcome::Status(s) => Reply { ok: true, error: None, status: Some(s) },
+            Outcome::Refused(why) => Reply { ok: false, error: Some(why.to_owned()), status: None },
         }
     }
 
     #[must_use]
     pub fn from_error(e: &CommandError) -> Reply {
-        Reply {
-            ok: false,
-            error: Some(e.to_string()),
-            status: None,
-        }
+        Reply { ok: false, error: Some(e.to_string()), status: None }
     }
 
     /// The reply as one JSON line (with the newline).
@@ -271,56 +247,34 @@ mod tests {
     #[test]
     fn commands_parse_and_validate() {
         let config = Config::default_puppet(None).unwrap();
-        assert_eq!(
-            Command::parse(r#"{"cmd":"estop"}"#).unwrap(),
-            Command::Estop
-        );
-        let walk =
-            Command::parse(r#"{"cmd":"set_motion","motion":{"kind":"walk","period_s":1.5}}"#)
-                .unwrap();
+        assert_eq!(Command::parse(r#"{"cmd":"estop"}"#).unwrap(), Command::Estop);
+        let walk = Command::parse(r#"{"cmd":"set_motion","motion":{"kind":"walk","period_s":1.5}}"#).unwrap();
         match walk.into_request(&config).unwrap() {
             Request::SetMotion(m) => {
                 assert!(matches!(*m, MainMotion::Walk(w) if w.period_s == 1.5))
             }
             other => panic!("{other:?}"),
         }
-        let bad =
-            Command::parse(r#"{"cmd":"set_motion","motion":{"kind":"walk","period_s":0.01}}"#)
-                .unwrap();
+        let bad = Command::parse(r#"{"cmd":"set_motion","motion":{"kind":"walk","period_s":0.01}}"#).unwrap();
         let e = bad.into_request(&config).unwrap_err();
         assert!(e.to_string().starts_with("motion.period_s:"), "{e}");
-        assert!(matches!(
-            Command::parse(r#"{"cmd":"dance"}"#),
-            Err(CommandError::Parse(_))
-        ));
+        assert!(matches!(Command::parse(r#"{"cmd":"dance"}"#), Err(CommandError::Parse(_))));
         assert!(matches!(Command::parse("{"), Err(CommandError::Parse(_))));
-        assert_eq!(
-            Command::parse(&"x".repeat(MAX_LINE_BYTES + 1)),
-            Err(CommandError::TooLong)
-        );
+        assert_eq!(Command::parse(&"x".repeat(MAX_LINE_BYTES + 1)), Err(CommandError::TooLong));
         let hazard = r#"{"cmd":"add_hazard","hazard":{"name":"stove","kind":"heat","danger":2.0,
             "shape":{"type":"sphere","center":[0.3,1.0,0.3],"radius_m":0.1}}}"#;
-        let e = Command::parse(hazard)
-            .unwrap()
-            .into_request(&config)
-            .unwrap_err();
+        let e = Command::parse(hazard).unwrap().into_request(&config).unwrap_err();
         assert!(e.to_string().starts_with("hazard.danger:"), "{e}");
         let t = Command::parse(r#"{"cmd":"trigger","behavior":"scratch","side":"left"}"#).unwrap();
         assert!(matches!(
             t.into_request(&config).unwrap(),
-            Request::Trigger {
-                behavior: IdleKind::Scratch,
-                side: Some(Side::Left)
-            }
+            Request::Trigger { behavior: IdleKind::Scratch, side: Some(Side::Left) }
         ));
     }
 
     #[test]
     fn replies_are_json_lines() {
-        assert_eq!(
-            Reply::from_outcome(Outcome::Done).to_line(),
-            "{\"ok\":true}\n"
-        );
+        assert_eq!(Reply::from_outcome(Outcome::Done).to_line(), "{\"ok\":true}\n");
         assert_eq!(
             Reply::from_outcome(Outcome::Refused("no such hazard")).to_line(),
             "{\"ok\":false,\"error\":\"no such hazard\"}\n"

@@ -133,19 +133,13 @@ impl Controller {
 
     /// One control step at scheduled time `now_s` (seconds since the run started).
     pub fn tick(&mut self, now_s: f64, measured: Measured<'_>) -> Output<'_> {
-        let dt = self.last_t.map_or(self.period_s, |t| {
-            (now_s - t).clamp(0.0, 2.0 * self.period_s)
-        });
+        let dt = self.last_t.map_or(self.period_s, |t| (now_s - t).clamp(0.0, 2.0 * self.period_s));
         self.last_t = Some(now_s);
 
         self.estimate(measured);
         if self.mode == Mode::WaitingForFirstRead && self.have_measurement {
             // Start from where the puppet is, clamped into its limits.
-            for (c, (m, s)) in self
-                .commanded
-                .iter_mut()
-                .zip(self.measured.iter().zip(&self.config.servos))
-            {
+            for (c, (m, s)) in self.commanded.iter_mut().zip(self.measured.iter().zip(&self.config.servos)) {
                 *c = s.clamp_angle(*m);
             }
             self.set_mode(Mode::Startup);
@@ -157,8 +151,7 @@ impl Controller {
         if self.mode == Mode::Startup {
             self.motion_t0 = now_s;
         }
-        self.motion
-            .sample(&self.config, now_s - self.motion_t0, &mut self.target);
+        self.motion.sample(&self.config, now_s - self.motion_t0, &mut self.target);
         self.guard(now_s, dt);
         self.write_goals();
 
@@ -198,11 +191,7 @@ impl Controller {
             self.good_reads_since_fault = 0;
             let max = self.config.safety.max_failed_reads;
             if self.failed_reads == max && self.is_active() {
-                self.push(Event::Fault {
-                    kind: FaultKind::Timeout,
-                    id: None,
-                    code: 0,
-                });
+                self.push(Event::Fault { kind: FaultKind::Timeout, id: None, code: 0 });
                 match self.config.safety.on_read_failure {
                     ReadFailurePolicy::Hold => self.set_mode(Mode::FaultHold),
                     ReadFailurePolicy::TorqueOff => {
@@ -223,11 +212,7 @@ impl Controller {
         match self.mode {
             Mode::WaitingForFirstRead | Mode::FaultHold | Mode::EStop | Mode::Finished => {}
             Mode::Startup | Mode::Running => {
-                let fraction = if self.mode == Mode::Startup {
-                    self.config.safety.start_speed
-                } else {
-                    1.0
-                };
+                let fraction = if self.mode == Mode::Startup { self.config.safety.start_speed } else { 1.0 };
                 let mut converged = true;
                 for ((c, &t), s) in self.commanded.iter_mut().zip(&self.target).zip(servos) {
                     let goal = if t.is_finite() { s.clamp_angle(t) } else { *c };
@@ -244,12 +229,8 @@ impl Controller {
             }
             Mode::Shutdown { deadline_s } => {
                 let mut done = true;
-                for (((c, &r), &v), s) in self
-                    .commanded
-                    .iter_mut()
-                    .zip(&self.rest)
-                    .zip(&self.shutdown_speed)
-                    .zip(servos)
+                for (((c, &r), &v), s) in
+                    self.commanded.iter_mut().zip(&self.rest).zip(&self.shutdown_speed).zip(servos)
                 {
                     let step = v * dt;
                     let delta = (r - *c).clamp(-step, step);
@@ -311,11 +292,7 @@ impl Controller {
     }
 
     fn restart_from_measured(&mut self) {
-        for (c, (m, s)) in self
-            .commanded
-            .iter_mut()
-            .zip(self.measured.iter().zip(&self.config.servos))
-        {
+        for (c, (m, s)) in self.commanded.iter_mut().zip(self.measured.iter().zip(&self.config.servos)) {
             *c = s.clamp_angle(*m);
         }
         self.set_mode(Mode::Startup);
@@ -335,10 +312,7 @@ impl Controller {
 
     /// Latches the e-stop.
     pub fn estop(&mut self) {
-        if matches!(
-            self.mode,
-            Mode::EStop | Mode::Shutdown { .. } | Mode::Finished
-        ) {
+        if matches!(self.mode, Mode::EStop | Mode::Shutdown { .. } | Mode::Finished) {
             return;
         }
         let torque_off = self.config.safety.estop == EstopMode::TorqueOff;
@@ -352,10 +326,7 @@ impl Controller {
     /// Clears a latched e-stop or a limp servo: ramps on from the measured pose. Returns false
     /// when there was nothing to reset or the run is shutting down.
     pub fn reset(&mut self) -> bool {
-        if matches!(
-            self.mode,
-            Mode::Shutdown { .. } | Mode::Finished | Mode::WaitingForFirstRead
-        ) {
+        if matches!(self.mode, Mode::Shutdown { .. } | Mode::Finished | Mode::WaitingForFirstRead) {
             return false;
         }
         let had_limp = self.limp.iter().any(|&l| l);
@@ -380,26 +351,14 @@ impl Controller {
             return;
         }
         let t = self.config.safety.shutdown_time_s;
-        for (((v, &c), &r), s) in self
-            .shutdown_speed
-            .iter_mut()
-            .zip(&self.commanded)
-            .zip(&self.rest)
-            .zip(&self.config.servos)
+        for (((v, &c), &r), s) in
+            self.shutdown_speed.iter_mut().zip(&self.commanded).zip(&self.rest).zip(&self.config.servos)
         {
             // Cover the distance in ~80 % of the time allowed, never faster than the limit.
-            let needed = if t > 0.0 {
-                (r - c).abs() / (0.8 * t)
-            } else {
-                f64::INFINITY
-            };
-            *v = needed
-                .max(0.05 * s.velocity_limit_rad_s)
-                .min(s.velocity_limit_rad_s);
+            let needed = if t > 0.0 { (r - c).abs() / (0.8 * t) } else { f64::INFINITY };
+            *v = needed.max(0.05 * s.velocity_limit_rad_s).min(s.velocity_limit_rad_s);
         }
-        self.set_mode(Mode::Shutdown {
-            deadline_s: now_s + t,
-        });
+        self.set_mode(Mode::Shutdown { deadline_s: now_s + t });
     }
 
     /// Ends at once: torque off (a second signal).

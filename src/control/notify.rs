@@ -48,9 +48,7 @@ mod tests {
         let path = dir.join("notify.sock");
         let _ = std::fs::remove_file(&path);
         let server = UnixDatagram::bind(&path).unwrap();
-        server
-            .set_read_timeout(Some(Duration::from_secs(10)))
-            .unwrap();
+        server.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
         let recv = || {
             let mut buf = [0u8; 256];
             let n = server.recv(&mut buf).unwrap();

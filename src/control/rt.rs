@@ -47,11 +47,7 @@ pub struct RtWarning {
 
 impl RtWarning {
     fn new(step: RtStep, errno: i32) -> RtWarning {
-        RtWarning {
-            step,
-            errno,
-            hint: hint(step, errno),
-        }
+        RtWarning { step, errno, hint: hint(step, errno) }
     }
 
     /// The errno's text, e.g. "Operation not permitted (os error 1)".
@@ -137,9 +133,7 @@ pub fn apply(opts: &RtOptions) -> RtReport {
 }
 
 fn errno() -> i32 {
-    io::Error::last_os_error()
-        .raw_os_error()
-        .unwrap_or(libc::EIO)
+    io::Error::last_os_error().raw_os_error().unwrap_or(libc::EIO)
 }
 
 fn lock_memory() -> Result<(), i32> {
@@ -166,18 +160,13 @@ fn pin_to_cpu(cpu: usize) -> Result<(), i32> {
 fn set_fifo_priority(priority: u8) -> Result<(), i32> {
     // SAFETY: these take a policy and return a number.
     let (min, max) = unsafe {
-        (
-            libc::sched_get_priority_min(libc::SCHED_FIFO),
-            libc::sched_get_priority_max(libc::SCHED_FIFO),
-        )
+        (libc::sched_get_priority_min(libc::SCHED_FIFO), libc::sched_get_priority_max(libc::SCHED_FIFO))
     };
     let priority = i32::from(priority);
     if priority < min.max(1) || priority > max {
         return Err(libc::EINVAL);
     }
-    let param = libc::sched_param {
-        sched_priority: priority,
-    };
+    let param = libc::sched_param { sched_priority: priority };
     // SAFETY: `param` is a valid sched_param; pthread_self() is the calling thread. Returns the
     // error number rather than setting errno.
     let rc = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
@@ -217,16 +206,10 @@ fn current_policy() -> (i32, i32) {
 /// Now on CLOCK_MONOTONIC (the clock [`sleep_until_monotonic`] sleeps on).
 #[must_use]
 pub fn monotonic_now() -> Duration {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
     // SAFETY: `ts` is a valid timespec to write; CLOCK_MONOTONIC always exists on Linux.
     unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    Duration::new(
-        u64::try_from(ts.tv_sec).unwrap_or(0),
-        u32::try_from(ts.tv_nsec).unwrap_or(0),
-    )
+    Duration::new(u64::try_from(ts.tv_sec).unwrap_or(0), u32::try_from(ts.tv_nsec).unwrap_or(0))
 }
 
 /// Sleeps until CLOCK_MONOTONIC reaches `deadline` (as [`monotonic_now`] counts it). An absolute
@@ -241,12 +224,7 @@ pub fn sleep_until_monotonic(deadline: Duration) {
     loop {
         // SAFETY: `ts` is a valid timespec; with TIMER_ABSTIME no remainder is written.
         let rc = unsafe {
-            libc::clock_nanosleep(
-                libc::CLOCK_MONOTONIC,
-                libc::TIMER_ABSTIME,
-                &ts,
-                std::ptr::null_mut(),
-            )
+            libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut())
         };
         if rc != libc::EINTR {
             return;
@@ -267,14 +245,9 @@ mod tests {
     #[test]
     fn fifo_priority_is_applied_or_warned_about() {
         // On a thread of its own, so no test thread is left running at SCHED_FIFO.
-        let report = std::thread::spawn(|| {
-            apply(&RtOptions {
-                priority: Some(50),
-                ..RtOptions::default()
-            })
-        })
-        .join()
-        .unwrap();
+        let report = std::thread::spawn(|| apply(&RtOptions { priority: Some(50), ..RtOptions::default() }))
+            .join()
+            .unwrap();
         match (report.applied.as_slice(), report.warnings.as_slice()) {
             ([RtStep::Priority(50)], []) => {}
             ([], [w]) => {
@@ -291,10 +264,7 @@ mod tests {
     #[test]
     fn helper_threads_leave_an_inherited_fifo_priority() {
         std::thread::spawn(|| {
-            let report = apply(&RtOptions {
-                priority: Some(10),
-                ..RtOptions::default()
-            });
+            let report = apply(&RtOptions { priority: Some(10), ..RtOptions::default() });
             let inherited = report.applied == [RtStep::Priority(10)];
             std::thread::spawn(move || {
                 if inherited {
@@ -313,11 +283,7 @@ mod tests {
     #[test]
     fn out_of_range_priority_and_cpu_are_warnings() {
         let report = std::thread::spawn(|| {
-            apply(&RtOptions {
-                priority: Some(0),
-                cpu: Some(100_000),
-                lock_memory: false,
-            })
+            apply(&RtOptions { priority: Some(0), cpu: Some(100_000), lock_memory: false })
         })
         .join()
         .unwrap();
@@ -340,19 +306,9 @@ mod tests {
 
     #[test]
     fn pinning_to_cpu_0_is_applied_or_warned_about() {
-        let report = std::thread::spawn(|| {
-            apply(&RtOptions {
-                cpu: Some(0),
-                ..RtOptions::default()
-            })
-        })
-        .join()
-        .unwrap();
-        assert_eq!(
-            report.applied.len() + report.warnings.len(),
-            1,
-            "{report:?}"
-        );
+        let report =
+            std::thread::spawn(|| apply(&RtOptions { cpu: Some(0), ..RtOptions::default() })).join().unwrap();
+        assert_eq!(report.applied.len() + report.warnings.len(), 1, "{report:?}");
     }
 
     #[test]

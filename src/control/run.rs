@@ -14,9 +14,7 @@ use super::controller::{Controller, Measured};
 use crate::behavior::MainMotion;
 use crate::config::Config;
 use crate::config::scenario::{HazardSpec, Scenario};
-use crate::record::sample::{
-    Event, FaultKind, MAX_SERVOS, Record, RunEnd, RunInfo, Sample, ShutdownReason,
-};
+use crate::record::sample::{Event, FaultKind, MAX_SERVOS, Record, RunEnd, RunInfo, Sample, ShutdownReason};
 use crate::record::{self, RecordError, RunSummary};
 use crate::servo::bus::{Bus, BusError, ErrorKind, Reading, retry};
 
@@ -94,11 +92,7 @@ pub struct Inputs {
 
 impl Default for Inputs {
     fn default() -> Self {
-        Inputs {
-            signals: Arc::new(AtomicUsize::new(0)),
-            commands: None,
-            heartbeat: None,
-        }
+        Inputs { signals: Arc::new(AtomicUsize::new(0)), commands: None, heartbeat: None }
     }
 }
 
@@ -109,18 +103,12 @@ impl Default for Inputs {
 pub fn read_timeout(config: &Config, fast_sync_read: bool, margin: Duration) -> Duration {
     let n = config.servos.len() as f64;
     // Sync Read request 14 + N bytes; Fast Sync Read reply 8N + 8, plain Sync Read 15N.
-    let bytes = (14.0 + n)
-        + if fast_sync_read {
-            8.0 * n + 8.0
-        } else {
-            15.0 * n
-        };
-    let wire_s = bytes * 10.0 / f64::from(config.bus.baud_rate)
-        + n * f64::from(config.bus.return_delay_us) * 1e-6;
+    let bytes = (14.0 + n) + if fast_sync_read { 8.0 * n + 8.0 } else { 15.0 * n };
+    let wire_s =
+        bytes * 10.0 / f64::from(config.bus.baud_rate) + n * f64::from(config.bus.return_delay_us) * 1e-6;
     let expected = Duration::from_secs_f64(wire_s);
     let wanted = expected.mul_f64(1.5) + margin;
-    let cap =
-        Duration::from_secs_f64(0.5 * config.period_s()).max(expected + Duration::from_micros(100));
+    let cap = Duration::from_secs_f64(0.5 * config.period_s()).max(expected + Duration::from_micros(100));
     wanted.min(cap)
 }
 
@@ -140,24 +128,12 @@ pub fn run(
 
     let prepared = prepare(bus, &config, StartupOptions::default())?;
     for w in &prepared.outside_limits {
-        tracing::warn!(
-            "servo {} is at tick {}, outside its limits: walking it slowly to {}",
-            w.0,
-            w.1,
-            w.2
-        );
+        tracing::warn!("servo {} is at tick {}, outside its limits: walking it slowly to {}", w.0, w.1, w.2);
     }
-    bus.set_read_timeout(read_timeout(
-        &config,
-        prepared.fast_sync_read,
-        options.read_margin,
-    ))?;
+    bus.set_read_timeout(read_timeout(&config, prepared.fast_sync_read, options.read_margin))?;
     // The guard limits speed; Profile Velocity at each servo's limit is a second fence.
-    let profile: Vec<u32> = config
-        .servos
-        .iter()
-        .map(|s| rad_s_to_velocity_units(s.velocity_limit_rad_s))
-        .collect();
+    let profile: Vec<u32> =
+        config.servos.iter().map(|s| rad_s_to_velocity_units(s.velocity_limit_rad_s)).collect();
     bus.sync_write_register(&ids, reg::PROFILE_VELOCITY, 4, &profile)?;
     if config.safety.watchdog_ms > 0 {
         let period = Duration::from_millis(u64::from(config.safety.watchdog_ms));
@@ -176,11 +152,7 @@ pub fn run(
         simulated_clock: clock.is_simulated(),
         servo_ids: ids.clone(),
         axis_names: axis_names(&config),
-        joints: config
-            .servos
-            .iter()
-            .map(|s| s.joint.name().to_owned())
-            .collect(),
+        joints: config.servos.iter().map(|s| s.joint.name().to_owned()).collect(),
     };
     let _ = tx.send(Record::Start(Box::new(info)));
     let rt_report = super::rt::apply(&options.realtime);
@@ -209,10 +181,7 @@ pub fn run(
     let result = lp.run(bus, clock, options, &inputs);
     // Whatever happened, the servos end limp.
     let torque_off = bus.torque_off_all().is_ok() && bus.set_torque(&lp.ids, false).is_ok();
-    let reason = lp
-        .controller
-        .shutdown_reason()
-        .unwrap_or(ShutdownReason::Completed);
+    let reason = lp.controller.shutdown_reason().unwrap_or(ShutdownReason::Completed);
     let end = RunEnd {
         reason,
         torque_off,
@@ -244,11 +213,7 @@ pub fn axis_names(config: &Config) -> Vec<String> {
         .iter()
         .enumerate()
         .map(|(i, s)| {
-            let k = config.joint_servos[s.joint.index()]
-                .as_slice()
-                .iter()
-                .position(|&j| j == i)
-                .unwrap_or(0);
+            let k = config.joint_servos[s.joint.index()].as_slice().iter().position(|&j| j == i).unwrap_or(0);
             format!("{}_{k}", s.joint.name())
         })
         .collect()
@@ -329,8 +294,7 @@ impl Loop {
             if skipped > 0 {
                 sample.push_event(Event::Overrun {
                     skipped,
-                    late_us: late.as_secs_f64() * 1e6
-                        + f64::from(skipped) * period.as_secs_f64() * 1e6,
+                    late_us: late.as_secs_f64() * 1e6 + f64::from(skipped) * period.as_secs_f64() * 1e6,
                 });
                 if rate_limited(&mut self.last_overrun_log, start) {
                     tracing::warn!(
@@ -350,22 +314,10 @@ impl Loop {
                 Err(e) => {
                     self.read_faults += 1;
                     let kind = fault_kind(e.kind());
-                    let code = if let ErrorKind::Status { code } = e.kind() {
-                        code
-                    } else {
-                        0
-                    };
-                    sample.push_event(Event::Fault {
-                        kind,
-                        id: e.id,
-                        code,
-                    });
+                    let code = if let ErrorKind::Status { code } = e.kind() { code } else { 0 };
+                    sample.push_event(Event::Fault { kind, id: e.id, code });
                     if rate_limited(&mut self.last_fault_log, r1) {
-                        tracing::warn!(
-                            "tick {}: {e} ({} failed reads so far)",
-                            self.tick,
-                            self.read_faults
-                        );
+                        tracing::warn!("tick {}: {e} ({} failed reads so far)", self.tick, self.read_faults);
                     }
                     false
                 }
@@ -384,19 +336,12 @@ impl Loop {
                 }
             }
             if t_s >= options.duration_s && !self.controller.is_shutting_down() {
-                self.controller
-                    .begin_shutdown(t_s, ShutdownReason::Completed);
+                self.controller.begin_shutdown(t_s, ShutdownReason::Completed);
             }
 
             // Compute.
             let c0 = clock.now();
-            let out = self.controller.tick(
-                t_s,
-                Measured {
-                    readings: &self.readings,
-                    ok: read_ok,
-                },
-            );
+            let out = self.controller.tick(t_s, Measured { readings: &self.readings, ok: read_ok });
             let finished = out.finished;
             self.goal_ids.clear();
             self.goal_ticks.clear();
@@ -422,11 +367,7 @@ impl Loop {
             // Write.
             if !self.goal_ids.is_empty() {
                 if let Err(e) = bus.write_goals(&self.goal_ids, &self.goal_ticks) {
-                    sample.push_event(Event::Fault {
-                        kind: FaultKind::WriteFailed,
-                        id: e.id,
-                        code: 0,
-                    });
+                    sample.push_event(Event::Fault { kind: FaultKind::WriteFailed, id: e.id, code: 0 });
                     if rate_limited(&mut self.last_fault_log, c1) {
                         tracing::warn!("tick {}: {e}", self.tick);
                     }
@@ -468,11 +409,7 @@ impl Loop {
             }
             self.alerted[i] = true;
             let id = self.ids[i];
-            sample.push_event(Event::Fault {
-                kind: FaultKind::Alert,
-                id: Some(id),
-                code: 0,
-            });
+            sample.push_event(Event::Fault { kind: FaultKind::Alert, id: Some(id), code: 0 });
             let status = bus.hardware_error_status(id).unwrap_or(0);
             tracing::error!(
                 "servo {id} raised an alert: hardware error status 0x{status:02X} ({})",
@@ -515,11 +452,7 @@ impl Loop {
                             }
                         }
                     }
-                    if self.controller.reset() {
-                        Outcome::Done
-                    } else {
-                        Outcome::Refused("nothing to reset")
-                    }
+                    if self.controller.reset() { Outcome::Done } else { Outcome::Refused("nothing to reset") }
                 }
                 Request::SetMotion(motion) => {
                     let _old = self.controller.set_motion(*motion, t_s);
@@ -555,8 +488,7 @@ impl Loop {
                     Outcome::Refused("this build has no idle behaviours to trigger yet")
                 }
                 Request::Shutdown => {
-                    self.controller
-                        .begin_shutdown(t_s, ShutdownReason::Requested);
+                    self.controller.begin_shutdown(t_s, ShutdownReason::Requested);
                     Outcome::Done
                 }
             };
@@ -568,9 +500,7 @@ impl Loop {
     fn rearm(&self, bus: &mut dyn Bus, i: usize) -> Result<(), BusError> {
         let s = &self.config.servos[i];
         let units = rad_s_to_velocity_units(s.velocity_limit_rad_s);
-        retry(SETUP_ATTEMPTS, || {
-            bus.write_register(s.id, reg::PROFILE_VELOCITY, 4, units)
-        })?;
+        retry(SETUP_ATTEMPTS, || bus.write_register(s.id, reg::PROFILE_VELOCITY, 4, units))?;
         if self.config.safety.watchdog_ms > 0 {
             let period = Duration::from_millis(u64::from(self.config.safety.watchdog_ms));
             retry(SETUP_ATTEMPTS, || bus.set_bus_watchdog(&[s.id], period))?;

@@ -54,9 +54,7 @@ pub enum SocketError {
     },
     #[error("{path} is not a directory")]
     NotADirectory { path: PathBuf },
-    #[error(
-        "the control socket directory {path} belongs to uid {owner}, not to this user (uid {uid})"
-    )]
+    #[error("the control socket directory {path} belongs to uid {owner}, not to this user (uid {uid})")]
     ForeignDir { path: PathBuf, owner: u32, uid: u32 },
     #[error("cannot set the mode of {path} to {mode:o}")]
     Chmod {
@@ -115,9 +113,7 @@ struct Shared {
 impl Shared {
     fn connections(&self) -> MutexGuard<'_, HashMap<u64, UnixStream>> {
         // A map of streams cannot be left inconsistent by a panic; keep using it.
-        self.connections
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
+        self.connections.lock().unwrap_or_else(PoisonError::into_inner)
     }
 }
 
@@ -145,13 +141,12 @@ pub fn spawn(
     let accept = {
         let listener = Arc::clone(&listener);
         let shared = Arc::clone(&shared);
-        thread::Builder::new()
-            .name("flinch-ctl-accept".into())
-            .stack_size(THREAD_STACK_BYTES)
-            .spawn(move || {
+        thread::Builder::new().name("flinch-ctl-accept".into()).stack_size(THREAD_STACK_BYTES).spawn(
+            move || {
                 super::rt::demote_current_thread();
                 accept_loop(&listener, &shared, &stop_rx);
-            })
+            },
+        )
     };
     let accept = match accept {
         Ok(handle) => handle,
@@ -160,14 +155,7 @@ pub fn spawn(
             return Err(SocketError::Thread { path, source });
         }
     };
-    Ok(SocketServer {
-        path,
-        identity,
-        listener,
-        shared,
-        stop_tx: Some(stop_tx),
-        accept: Some(accept),
-    })
+    Ok(SocketServer { path, identity, listener, shared, stop_tx: Some(stop_tx), accept: Some(accept) })
 }
 
 /// `$XDG_RUNTIME_DIR/flinch` when that variable is set and the directory exists, else `run_dir`.
@@ -212,9 +200,7 @@ impl SocketServer {
         if accept.join().is_err() {
             tracing::warn!("the control socket's accept thread panicked");
         }
-        let ours = fs::symlink_metadata(&self.path)
-            .ok()
-            .map(|m| (m.dev(), m.ino()));
+        let ours = fs::symlink_metadata(&self.path).ok().map(|m| (m.dev(), m.ino()));
         if ours.is_some() && ours == self.identity {
             if let Err(e) = fs::remove_file(&self.path) {
                 tracing::warn!("cannot remove {}: {e}", self.path.display());
@@ -230,33 +216,20 @@ impl Drop for SocketServer {
 }
 
 fn prepare_dir(dir: &Path) -> Result<(), SocketError> {
-    let create_err = |source| SocketError::CreateDir {
-        path: dir.to_path_buf(),
-        source,
-    };
-    match fs::DirBuilder::new()
-        .recursive(true)
-        .mode(DIR_MODE)
-        .create(dir)
-    {
+    let create_err = |source| SocketError::CreateDir { path: dir.to_path_buf(), source };
+    match fs::DirBuilder::new().recursive(true).mode(DIR_MODE).create(dir) {
         Ok(()) => {}
         Err(e) if e.kind() == io::ErrorKind::AlreadyExists => {}
         Err(e) => return Err(create_err(e)),
     }
     let meta = fs::metadata(dir).map_err(create_err)?;
     if !meta.is_dir() {
-        return Err(SocketError::NotADirectory {
-            path: dir.to_path_buf(),
-        });
+        return Err(SocketError::NotADirectory { path: dir.to_path_buf() });
     }
     // SAFETY: geteuid cannot fail and touches no memory.
     let uid = unsafe { libc::geteuid() };
     if meta.uid() != uid {
-        return Err(SocketError::ForeignDir {
-            path: dir.to_path_buf(),
-            owner: meta.uid(),
-            uid,
-        });
+        return Err(SocketError::ForeignDir { path: dir.to_path_buf(), owner: meta.uid(), uid });
     }
     if meta.permissions().mode() & 0o7777 != DIR_MODE {
         set_mode(dir, DIR_MODE)?;
@@ -265,21 +238,16 @@ fn prepare_dir(dir: &Path) -> Result<(), SocketError> {
 }
 
 fn set_mode(path: &Path, mode: u32) -> Result<(), SocketError> {
-    fs::set_permissions(path, fs::Permissions::from_mode(mode)).map_err(|source| {
-        SocketError::Chmod {
-            path: path.to_path_buf(),
-            mode,
-            source,
-        }
+    fs::set_permissions(path, fs::Permissions::from_mode(mode)).map_err(|source| SocketError::Chmod {
+        path: path.to_path_buf(),
+        mode,
+        source,
     })
 }
 
 /// Binds `path`, replacing a socket file that nobody listens on.
 fn bind(path: &Path) -> Result<UnixListener, SocketError> {
-    let bind_err = |source| SocketError::Bind {
-        path: path.to_path_buf(),
-        source,
-    };
+    let bind_err = |source| SocketError::Bind { path: path.to_path_buf(), source };
     match UnixListener::bind(path) {
         Ok(listener) => return Ok(listener),
         Err(e) if e.kind() == io::ErrorKind::AddrInUse => {}
@@ -287,19 +255,13 @@ fn bind(path: &Path) -> Result<UnixListener, SocketError> {
     }
     let meta = fs::symlink_metadata(path).map_err(bind_err)?;
     if !meta.file_type().is_socket() {
-        return Err(SocketError::NotASocket {
-            path: path.to_path_buf(),
-        });
+        return Err(SocketError::NotASocket { path: path.to_path_buf() });
     }
     match UnixStream::connect(path) {
-        Ok(_) => Err(SocketError::AlreadyRunning {
-            path: path.to_path_buf(),
-        }),
+        Ok(_) => Err(SocketError::AlreadyRunning { path: path.to_path_buf() }),
         Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => {
-            fs::remove_file(path).map_err(|source| SocketError::RemoveStale {
-                path: path.to_path_buf(),
-                source,
-            })?;
+            fs::remove_file(path)
+                .map_err(|source| SocketError::RemoveStale { path: path.to_path_buf(), source })?;
             UnixListener::bind(path).map_err(bind_err)
         }
         Err(e) => Err(bind_err(e)),
@@ -346,12 +308,7 @@ fn admit(
     stop_rx: &Receiver<()>,
 ) -> Option<JoinHandle<()>> {
     let refuse = |stream: &UnixStream, why: &str| {
-        let line = Reply {
-            ok: false,
-            error: Some(why.to_owned()),
-            status: None,
-        }
-        .to_line();
+        let line = Reply { ok: false, error: Some(why.to_owned()), status: None }.to_line();
         let mut stream = stream;
         let _ = stream.write_all(line.as_bytes());
     };
@@ -379,19 +336,13 @@ fn admit(
     let worker = {
         let shared = Arc::clone(shared);
         let stop_rx = stop_rx.clone();
-        thread::Builder::new()
-            .name("flinch-ctl".into())
-            .stack_size(THREAD_STACK_BYTES)
-            .spawn(move || {
-                // Inherited from the accept thread, which has already left any real-time
-                // priority; cheap, and keeps this true however the thread came to be.
-                super::rt::demote_current_thread();
-                let _registered = Registered {
-                    shared: &shared,
-                    id,
-                };
-                serve(&stream, &shared, &stop_rx);
-            })
+        thread::Builder::new().name("flinch-ctl".into()).stack_size(THREAD_STACK_BYTES).spawn(move || {
+            // Inherited from the accept thread, which has already left any real-time
+            // priority; cheap, and keeps this true however the thread came to be.
+            super::rt::demote_current_thread();
+            let _registered = Registered { shared: &shared, id };
+            serve(&stream, &shared, &stop_rx);
+        })
     };
     match worker {
         Ok(worker) => Some(worker),
@@ -499,10 +450,7 @@ fn answer(line: &[u8], shared: &Shared, stop_rx: &Receiver<()>) -> Option<(Reply
         Err(e) => return refused(e, After::Continue),
     };
     let (reply_tx, reply_rx) = crossbeam_channel::bounded(1);
-    match shared.to_loop.try_send(Envelope {
-        request,
-        reply: reply_tx,
-    }) {
+    match shared.to_loop.try_send(Envelope { request, reply: reply_tx }) {
         Ok(()) => {}
         Err(TrySendError::Full(_)) => return refused(CommandError::Busy, After::Continue),
         Err(TrySendError::Disconnected(_)) => {
@@ -560,36 +508,21 @@ pub fn request(socket: &Path, line: &str, timeout: Duration) -> Result<String, C
     let mut stream = UnixStream::connect(socket).map_err(|source| match source.kind() {
         io::ErrorKind::NotFound => CtlError::NotFound { path: path() },
         io::ErrorKind::ConnectionRefused => CtlError::Refused { path: path() },
-        _ => CtlError::Connect {
-            path: path(),
-            source,
-        },
+        _ => CtlError::Connect { path: path(), source },
     })?;
     let deadline = Instant::now() + timeout;
     let io_err = |source: io::Error| {
-        if matches!(
-            source.kind(),
-            io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
-        ) {
-            CtlError::Timeout {
-                path: path(),
-                timeout,
-            }
+        if matches!(source.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut) {
+            CtlError::Timeout { path: path(), timeout }
         } else {
-            CtlError::Io {
-                path: path(),
-                source,
-            }
+            CtlError::Io { path: path(), source }
         }
     };
     let remaining = || {
         deadline
             .checked_duration_since(Instant::now())
             .filter(|d| !d.is_zero())
-            .ok_or(CtlError::Timeout {
-                path: path(),
-                timeout,
-            })
+            .ok_or(CtlError::Timeout { path: path(), timeout })
     };
     let mut out: String = line
         .trim_end_matches(['\r', '\n'])
@@ -597,16 +530,12 @@ pub fn request(socket: &Path, line: &str, timeout: Duration) -> Result<String, C
         .map(|c| if c == '\n' || c == '\r' { ' ' } else { c })
         .collect();
     out.push('\n');
-    stream
-        .set_write_timeout(Some(remaining()?))
-        .map_err(io_err)?;
+    stream.set_write_timeout(Some(remaining()?)).map_err(io_err)?;
     stream.write_all(out.as_bytes()).map_err(io_err)?;
     let mut reply = Vec::new();
     let mut chunk = [0u8; 1024];
     loop {
-        stream
-            .set_read_timeout(Some(remaining()?))
-            .map_err(io_err)?;
+        stream.set_read_timeout(Some(remaining()?)).map_err(io_err)?;
         let n = match stream.read(&mut chunk) {
             Ok(0) => return Err(CtlError::Closed { path: path() }),
             Ok(n) => n,
@@ -638,11 +567,7 @@ pub fn reply_ok(line: &str) -> bool {
 /// `$XDG_RUNTIME_DIR/flinch/flinch.sock` if it exists.
 #[must_use]
 pub fn socket_path(explicit: Option<&Path>) -> Option<PathBuf> {
-    socket_path_from(
-        explicit,
-        std::env::var_os("FLINCH_SOCKET"),
-        std::env::var_os("XDG_RUNTIME_DIR"),
-    )
+    socket_path_from(explicit, std::env::var_os("FLINCH_SOCKET"), std::env::var_os("XDG_RUNTIME_DIR"))
 }
 
 fn socket_path_from(
@@ -656,9 +581,7 @@ fn socket_path_from(
     if let Some(path) = flinch_socket.filter(|s| !s.is_empty()) {
         return Some(PathBuf::from(path));
     }
-    let path = PathBuf::from(xdg_runtime_dir.filter(|s| !s.is_empty())?)
-        .join("flinch")
-        .join(SOCKET_NAME);
+    let path = PathBuf::from(xdg_runtime_dir.filter(|s| !s.is_empty())?).join("flinch").join(SOCKET_NAME);
     path.exists().then_some(path)
 }
 
@@ -695,8 +618,7 @@ mod tests {
         fn new(name: &str) -> TempDir {
             static NEXT: AtomicUsize = AtomicUsize::new(0);
             let n = NEXT.fetch_add(1, Ordering::Relaxed);
-            let path =
-                std::env::temp_dir().join(format!("flinch-sock-{}-{n}-{name}", std::process::id()));
+            let path = std::env::temp_dir().join(format!("flinch-sock-{}-{n}-{name}", std::process::id()));
             let _ = fs::remove_dir_all(&path);
             TempDir(path)
         }
@@ -721,9 +643,7 @@ mod tests {
             for envelope in from_socket {
                 let outcome = match &envelope.request {
                     Request::Status => Outcome::Status(STATUS),
-                    Request::RemoveHazard { name } if name != "stove" => {
-                        Outcome::Refused("no such hazard")
-                    }
+                    Request::RemoveHazard { name } if name != "stove" => Outcome::Refused("no such hazard"),
                     _ => Outcome::Done,
                 };
                 let _ = seen_tx.send(envelope.request.clone());
@@ -748,10 +668,7 @@ mod tests {
             let stream = UnixStream::connect(path).unwrap();
             stream.set_read_timeout(Some(PATIENCE)).unwrap();
             stream.set_write_timeout(Some(PATIENCE)).unwrap();
-            Client {
-                stream,
-                pending: Vec::new(),
-            }
+            Client { stream, pending: Vec::new() }
         }
 
         fn send(&mut self, bytes: &[u8]) {
@@ -786,10 +703,7 @@ mod tests {
 
         fn assert_status_works(&mut self) {
             let reply = self.ask(r#"{"cmd":"status"}"#);
-            assert!(
-                reply.starts_with(r#"{"ok":true,"status":{"tick":42,"#),
-                "{reply}"
-            );
+            assert!(reply.starts_with(r#"{"ok":true,"status":{"tick":42,"#), "{reply}");
         }
     }
 
@@ -815,12 +729,7 @@ mod tests {
         assert_eq!(server.path(), dir.join(SOCKET_NAME));
         assert_eq!(mode(&dir), 0o700);
         assert_eq!(mode(server.path()), 0o600);
-        assert!(
-            fs::symlink_metadata(server.path())
-                .unwrap()
-                .file_type()
-                .is_socket()
-        );
+        assert!(fs::symlink_metadata(server.path()).unwrap().file_type().is_socket());
         server.stop();
 
         // An existing directory is made private again.
@@ -842,32 +751,19 @@ mod tests {
         let cases: [(String, &str); 10] = [
             (r#"{"cmd":"estop"}"#.into(), ok),
             (r#"{"cmd":"reset"}"#.into(), ok),
-            (
-                r#"{"cmd":"set_motion","motion":{"kind":"walk","period_s":1.5}}"#.into(),
-                ok,
-            ),
+            (r#"{"cmd":"set_motion","motion":{"kind":"walk","period_s":1.5}}"#.into(), ok),
             (format!(r#"{{"cmd":"add_hazard","hazard":{stove}}}"#), ok),
-            (
-                r#"{"cmd":"move_hazard","name":"stove","position":[0.2,1.1,0.4]}"#.into(),
-                ok,
-            ),
+            (r#"{"cmd":"move_hazard","name":"stove","position":[0.2,1.1,0.4]}"#.into(), ok),
             (r#"{"cmd":"remove_hazard","name":"stove"}"#.into(), ok),
-            (
-                r#"{"cmd":"remove_hazard","name":"kettle"}"#.into(),
-                r#"{"ok":false,"error":"no such hazard"}"#,
-            ),
-            (
-                r#"{"cmd":"trigger","behavior":"scratch","side":"left"}"#.into(),
-                ok,
-            ),
+            (r#"{"cmd":"remove_hazard","name":"kettle"}"#.into(), r#"{"ok":false,"error":"no such hazard"}"#),
+            (r#"{"cmd":"trigger","behavior":"scratch","side":"left"}"#.into(), ok),
             (r#"{"cmd":"trigger","behavior":"weight_shift"}"#.into(), ok),
             (r#"{"cmd":"shutdown"}"#.into(), ok),
         ];
         for (line, expected) in &cases {
             assert_eq!(client.ask(line), *expected, "{line}");
         }
-        let status: serde_json::Value =
-            serde_json::from_str(&client.ask(r#"{"cmd":"status"}"#)).unwrap();
+        let status: serde_json::Value = serde_json::from_str(&client.ask(r#"{"cmd":"status"}"#)).unwrap();
         assert_eq!(status["ok"], true);
         assert_eq!(status["status"]["tick"], 42);
         assert_eq!(status["status"]["behaviors"], "walk+reflex");
@@ -894,10 +790,7 @@ mod tests {
         ));
         assert!(matches!(
             seen[8],
-            Request::Trigger {
-                behavior: crate::control::command::IdleKind::WeightShift,
-                side: None
-            }
+            Request::Trigger { behavior: crate::control::command::IdleKind::WeightShift, side: None }
         ));
         assert!(matches!(seen[9], Request::Shutdown));
         assert!(matches!(seen[10], Request::Status));
@@ -926,10 +819,7 @@ mod tests {
         client.assert_status_works();
 
         client.send(b"{\"cmd\":\"st\xff\xfeatus\"}\n");
-        assert_eq!(
-            error_of(&client.line()),
-            "not valid JSON for a command: not valid UTF-8 (at byte 10)"
-        );
+        assert_eq!(error_of(&client.line()), "not valid JSON for a command: not valid UTF-8 (at byte 10)");
         client.assert_status_works();
 
         // 70 KiB without a newline until the end: answered, discarded, never buffered whole.
@@ -944,10 +834,7 @@ mod tests {
         let at_limit = format!("{command}{}", " ".repeat(MAX_LINE_BYTES - command.len()));
         assert_eq!(at_limit.len(), MAX_LINE_BYTES);
         assert!(client.ask(&at_limit).starts_with(r#"{"ok":true,"status""#));
-        assert_eq!(
-            client.ask(&format!("{at_limit} ")),
-            error_line(&CommandError::TooLong)
-        );
+        assert_eq!(client.ask(&format!("{at_limit} ")), error_line(&CommandError::TooLong));
         client.assert_status_works();
 
         // A line in many small writes, then two lines in one write.
@@ -965,11 +852,7 @@ mod tests {
 
         // Deep nesting is a parse error, not a stack overflow of the connection's thread.
         for depth in [127, 5000] {
-            let nested = format!(
-                r#"{{"cmd":"status","x":{}{}}}"#,
-                "[".repeat(depth),
-                "]".repeat(depth)
-            );
+            let nested = format!(r#"{{"cmd":"status","x":{}{}}}"#, "[".repeat(depth), "]".repeat(depth));
             let e = error_of(&client.ask(&nested));
             assert!(e.starts_with("not valid JSON for a command: "), "{e}");
         }
@@ -978,8 +861,7 @@ mod tests {
         // None of the bad lines reached the loop.
         let seen: Vec<Request> = seen.try_iter().collect();
         assert!(
-            seen.iter()
-                .all(|r| matches!(r, Request::Status | Request::Estop | Request::Reset)),
+            seen.iter().all(|r| matches!(r, Request::Status | Request::Estop | Request::Reset)),
             "{seen:?}"
         );
     }
@@ -993,10 +875,7 @@ mod tests {
         let server = spawn(&tmp.0, config(), to_loop).unwrap();
         let mut client = Client::connect(server.path());
         let start = Instant::now();
-        assert_eq!(
-            client.ask(r#"{"cmd":"estop"}"#),
-            error_line(&CommandError::NoAnswer)
-        );
+        assert_eq!(client.ask(r#"{"cmd":"estop"}"#), error_line(&CommandError::NoAnswer));
         let waited = start.elapsed();
         assert!(waited >= ANSWER_TIMEOUT, "{waited:?}");
         assert!(waited < ANSWER_TIMEOUT + PATIENCE, "{waited:?}");
@@ -1011,14 +890,8 @@ mod tests {
         thread::spawn(move || from_socket.iter().for_each(drop));
         let server = spawn(&tmp.0, config(), to_loop).unwrap();
         let mut client = Client::connect(server.path());
-        assert_eq!(
-            client.ask(r#"{"cmd":"status"}"#),
-            error_line(&CommandError::NoAnswer)
-        );
-        assert_eq!(
-            client.ask(r#"{"cmd":"status"}"#),
-            error_line(&CommandError::NoAnswer)
-        );
+        assert_eq!(client.ask(r#"{"cmd":"status"}"#), error_line(&CommandError::NoAnswer));
+        assert_eq!(client.ask(r#"{"cmd":"status"}"#), error_line(&CommandError::NoAnswer));
     }
 
     #[test]
@@ -1026,19 +899,11 @@ mod tests {
         let tmp = TempDir::new("busy");
         let (to_loop, _from_socket) = crossbeam_channel::bounded::<Envelope>(1);
         let (reply, _) = crossbeam_channel::bounded(1);
-        to_loop
-            .try_send(Envelope {
-                request: Request::Status,
-                reply,
-            })
-            .unwrap();
+        to_loop.try_send(Envelope { request: Request::Status, reply }).unwrap();
         let server = spawn(&tmp.0, config(), to_loop).unwrap();
         let mut client = Client::connect(server.path());
         for _ in 0..3 {
-            assert_eq!(
-                client.ask(r#"{"cmd":"estop"}"#),
-                error_line(&CommandError::Busy)
-            );
+            assert_eq!(client.ask(r#"{"cmd":"estop"}"#), error_line(&CommandError::Busy));
         }
     }
 
@@ -1049,10 +914,7 @@ mod tests {
         drop(from_socket);
         let server = spawn(&tmp.0, config(), to_loop).unwrap();
         let mut client = Client::connect(server.path());
-        assert_eq!(
-            client.ask(r#"{"cmd":"status"}"#),
-            error_line(&CommandError::NoAnswer)
-        );
+        assert_eq!(client.ask(r#"{"cmd":"status"}"#), error_line(&CommandError::NoAnswer));
         assert_eq!(client.try_line(), None);
     }
 
@@ -1071,10 +933,7 @@ mod tests {
             Err(e @ SocketError::AlreadyRunning { .. }) => {
                 assert_eq!(
                     e.to_string(),
-                    format!(
-                        "another flinch is running: something answers on {}",
-                        path.display()
-                    )
+                    format!("another flinch is running: something answers on {}", path.display())
                 );
             }
             other => panic!("{other:?}"),
@@ -1085,10 +944,7 @@ mod tests {
 
         fs::write(&path, "not a socket").unwrap();
         let (to_loop, _seen3) = fake_loop(1);
-        assert!(matches!(
-            spawn(&tmp.0, config(), to_loop),
-            Err(SocketError::NotASocket { .. })
-        ));
+        assert!(matches!(spawn(&tmp.0, config(), to_loop), Err(SocketError::NotASocket { .. })));
     }
 
     #[test]
@@ -1143,8 +999,8 @@ mod tests {
                         if (i + j) % 2 == 0 {
                             client.assert_status_works();
                         } else {
-                            let reply = client
-                                .ask(&format!(r#"{{"cmd":"remove_hazard","name":"h{i}-{j}"}}"#));
+                            let reply =
+                                client.ask(&format!(r#"{{"cmd":"remove_hazard","name":"h{i}-{j}"}}"#));
                             assert_eq!(reply, r#"{"ok":false,"error":"no such hazard"}"#);
                         }
                     }
@@ -1169,10 +1025,7 @@ mod tests {
             })
             .collect();
         let mut extra = Client::connect(server.path());
-        assert_eq!(
-            error_of(&extra.line()),
-            "too many control connections (16 open); try again later"
-        );
+        assert_eq!(error_of(&extra.line()), "too many control connections (16 open); try again later");
         assert_eq!(extra.try_line(), None);
         for c in &mut open {
             c.assert_status_works();
@@ -1210,15 +1063,9 @@ mod tests {
         let path = server.path().to_path_buf();
         server.stop();
 
-        assert!(matches!(
-            request(&path, r#"{"cmd":"status"}"#, PATIENCE),
-            Err(CtlError::NotFound { .. })
-        ));
+        assert!(matches!(request(&path, r#"{"cmd":"status"}"#, PATIENCE), Err(CtlError::NotFound { .. })));
         drop(UnixListener::bind(&path).unwrap());
-        assert!(matches!(
-            request(&path, r#"{"cmd":"status"}"#, PATIENCE),
-            Err(CtlError::Refused { .. })
-        ));
+        assert!(matches!(request(&path, r#"{"cmd":"status"}"#, PATIENCE), Err(CtlError::Refused { .. })));
     }
 
     #[test]
@@ -1230,10 +1077,7 @@ mod tests {
         let _listener = UnixListener::bind(&path).unwrap();
         match request(&path, r#"{"cmd":"status"}"#, Duration::from_millis(50)) {
             Err(e @ CtlError::Timeout { .. }) => {
-                assert_eq!(
-                    e.to_string(),
-                    format!("no reply from {} within 50 ms", path.display())
-                );
+                assert_eq!(e.to_string(), format!("no reply from {} within 50 ms", path.display()));
             }
             other => panic!("{other:?}"),
         }
@@ -1265,9 +1109,6 @@ mod tests {
         assert_eq!(socket_path_from(None, Some("".into()), xdg()), None);
         assert_eq!(socket_path_from(None, None, None), None);
         let (server, _seen) = serve_fake(&tmp.0.join("flinch"));
-        assert_eq!(
-            socket_path_from(None, None, xdg()),
-            Some(server.path().to_path_buf())
-        );
+        assert_eq!(socket_path_from(None, None, xdg()), Some(server.path().to_path_buf()));
     }
 }

@@ -20,11 +20,7 @@ use super::sample::{RunInfo, Sample};
 /// The column names of a run, in order.
 #[must_use]
 pub fn columns(info: &RunInfo) -> Vec<String> {
-    let mut cols = vec![
-        "tick".to_owned(),
-        "t_s".to_owned(),
-        "lateness_us".to_owned(),
-    ];
+    let mut cols = vec!["tick".to_owned(), "t_s".to_owned(), "lateness_us".to_owned()];
     cols.extend(info.axis_names.iter().map(|a| format!("{a}_rad")));
     cols.extend(info.servo_ids.iter().map(|id| format!("goal_{id}")));
     cols.extend(info.servo_ids.iter().map(|id| format!("present_{id}")));
@@ -47,40 +43,23 @@ pub struct CsvWriter<W: Write> {
 
 impl<W: Write> CsvWriter<W> {
     pub fn new(out: W, path: impl Into<PathBuf>) -> CsvWriter<W> {
-        CsvWriter {
-            out,
-            path: path.into(),
-            line: String::with_capacity(4096),
-            n_servos: None,
-        }
+        CsvWriter { out, path: path.into(), line: String::with_capacity(4096), n_servos: None }
     }
 
     /// Writes the header. Fails on a column name that would need quoting, on a duplicate
     /// column, or on as many axis names as servos.
     pub fn write_header(&mut self, info: &RunInfo) -> Result<(), RecordError> {
         if info.axis_names.len() != info.servo_ids.len() {
-            return Err(RecordError::AxisCount {
-                axes: info.axis_names.len(),
-                servos: info.servo_ids.len(),
-            });
+            return Err(RecordError::AxisCount { axes: info.axis_names.len(), servos: info.servo_ids.len() });
         }
         let cols = columns(info);
-        if let Some(bad) = cols
-            .iter()
-            .find(|c| c.is_empty() || c.contains([',', '"', '\n', '\r']))
-        {
-            return Err(RecordError::BadColumnName {
-                path: self.path.clone(),
-                name: bad.clone(),
-            });
+        if let Some(bad) = cols.iter().find(|c| c.is_empty() || c.contains([',', '"', '\n', '\r'])) {
+            return Err(RecordError::BadColumnName { path: self.path.clone(), name: bad.clone() });
         }
         let mut sorted: Vec<&String> = cols.iter().collect();
         sorted.sort();
         if let Some(w) = sorted.windows(2).find(|w| w[0] == w[1]) {
-            return Err(RecordError::DuplicateColumn {
-                path: self.path.clone(),
-                name: w[0].clone(),
-            });
+            return Err(RecordError::DuplicateColumn { path: self.path.clone(), name: w[0].clone() });
         }
         self.line.clear();
         self.line.push_str(&cols.join(","));
@@ -96,11 +75,7 @@ impl<W: Write> CsvWriter<W> {
             return Err(RecordError::SampleBeforeStart { tick: s.tick });
         };
         if usize::from(s.n_servos) != n {
-            return Err(RecordError::ServoCount {
-                tick: s.tick,
-                got: s.n_servos,
-                expected: n,
-            });
+            return Err(RecordError::ServoCount { tick: s.tick, got: s.n_servos, expected: n });
         }
         let line = &mut self.line;
         line.clear();
@@ -129,18 +104,12 @@ impl<W: Write> CsvWriter<W> {
     fn flush_line(&mut self) -> Result<(), RecordError> {
         self.out
             .write_all(self.line.as_bytes())
-            .map_err(|source| RecordError::Write {
-                path: self.path.clone(),
-                source,
-            })
+            .map_err(|source| RecordError::Write { path: self.path.clone(), source })
     }
 
     /// Flushes and hands back the output.
     pub fn finish(mut self) -> Result<W, RecordError> {
-        self.out.flush().map_err(|source| RecordError::Write {
-            path: self.path.clone(),
-            source,
-        })?;
+        self.out.flush().map_err(|source| RecordError::Write { path: self.path.clone(), source })?;
         Ok(self.out)
     }
 }
@@ -276,9 +245,7 @@ mod tests {
     fn refuses_names_that_need_quoting() {
         let mut info = synthetic::info(2);
         info.axis_names[1] = "l_shoulder,1".into();
-        let err = CsvWriter::new(Vec::new(), "runs/x/trajectory.csv")
-            .write_header(&info)
-            .unwrap_err();
+        let err = CsvWriter::new(Vec::new(), "runs/x/trajectory.csv").write_header(&info).unwrap_err();
         assert_eq!(
             err.to_string(),
             "runs/x/trajectory.csv: column name \"l_shoulder,1_rad\" would need quoting"
@@ -289,35 +256,21 @@ mod tests {
     fn refuses_duplicate_columns_and_wrong_counts() {
         let mut info = synthetic::info(2);
         info.servo_ids[1] = info.servo_ids[0];
-        let err = CsvWriter::new(Vec::new(), "t.csv")
-            .write_header(&info)
-            .unwrap_err();
+        let err = CsvWriter::new(Vec::new(), "t.csv").write_header(&info).unwrap_err();
         assert_eq!(err.to_string(), "t.csv: column \"goal_11\" appears twice");
 
         let mut info = synthetic::info(2);
         info.axis_names.pop();
-        let err = CsvWriter::new(Vec::new(), "t.csv")
-            .write_header(&info)
-            .unwrap_err();
+        let err = CsvWriter::new(Vec::new(), "t.csv").write_header(&info).unwrap_err();
         assert_eq!(err.to_string(), "the run has 1 axis names for 2 servos");
 
         let info = synthetic::info(2);
         let mut w = CsvWriter::new(Vec::new(), "t.csv");
-        let s = Sample {
-            tick: 3,
-            n_servos: 3,
-            ..Sample::default()
-        };
-        assert!(matches!(
-            w.write_row(&s),
-            Err(RecordError::SampleBeforeStart { tick: 3 })
-        ));
+        let s = Sample { tick: 3, n_servos: 3, ..Sample::default() };
+        assert!(matches!(w.write_row(&s), Err(RecordError::SampleBeforeStart { tick: 3 })));
         w.write_header(&info).unwrap();
         let err = w.write_row(&s).unwrap_err();
-        assert_eq!(
-            err.to_string(),
-            "the sample of tick 3 has 3 servos, the run has 2"
-        );
+        assert_eq!(err.to_string(), "the sample of tick 3 has 3 servos, the run has 2");
     }
 
     /// How long formatting takes for 64 servos (run with `--nocapture` to see it).

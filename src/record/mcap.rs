@@ -100,10 +100,7 @@ fn time_ns(t_s: f64) -> u64 {
 }
 
 fn time(ns: u64) -> Time {
-    Time {
-        sec: u32::try_from(ns / 1_000_000_000).unwrap_or(u32::MAX),
-        nsec: (ns % 1_000_000_000) as u32,
-    }
+    Time { sec: u32::try_from(ns / 1_000_000_000).unwrap_or(u32::MAX), nsec: (ns % 1_000_000_000) as u32 }
 }
 
 #[derive(Serialize)]
@@ -201,10 +198,7 @@ struct Out<W: Write + Seek> {
 
 impl<W: Write + Seek> Out<W> {
     fn err(&self) -> impl Fn(McapError) -> RecordError + '_ {
-        |source| RecordError::Mcap {
-            path: self.path.clone(),
-            source,
-        }
+        |source| RecordError::Mcap { path: self.path.clone(), source }
     }
 
     fn put<T: Serialize>(&mut self, channel: usize, ns: u64, msg: &T) -> Result<(), RecordError> {
@@ -219,10 +213,7 @@ impl<W: Write + Seek> Out<W> {
         self.sequence[channel] = self.sequence[channel].wrapping_add(1);
         self.writer
             .write_to_known_channel(&header, &self.buf)
-            .map_err(|source| RecordError::Mcap {
-                path: self.path.clone(),
-                source,
-            })
+            .map_err(|source| RecordError::Mcap { path: self.path.clone(), source })
     }
 }
 
@@ -247,18 +238,9 @@ impl<W: Write + Seek> McapWriter<W> {
             .compression_threads(0)
             .profile("")
             .create(out)
-            .map_err(|source| RecordError::Mcap {
-                path: path.clone(),
-                source,
-            })?;
+            .map_err(|source| RecordError::Mcap { path: path.clone(), source })?;
         Ok(McapWriter {
-            out: Out {
-                writer,
-                path,
-                channels: [0; 7],
-                sequence: [0; 7],
-                buf: Vec::with_capacity(8192),
-            },
+            out: Out { writer, path, channels: [0; 7], sequence: [0; 7], buf: Vec::with_capacity(8192) },
             started: false,
             names: Vec::new(),
             ids: Vec::new(),
@@ -270,14 +252,10 @@ impl<W: Write + Seek> McapWriter<W> {
         let out = &mut self.out;
         for (i, (topic, (name, members))) in TOPICS.iter().zip(SCHEMAS).enumerate() {
             let schema = schema_json(name, members);
-            let schema_id = out
-                .writer
-                .add_schema(name, "jsonschema", schema.as_bytes())
-                .map_err(out.err())?;
-            out.channels[i] = out
-                .writer
-                .add_channel(schema_id, topic, "json", &BTreeMap::new())
-                .map_err(out.err())?;
+            let schema_id =
+                out.writer.add_schema(name, "jsonschema", schema.as_bytes()).map_err(out.err())?;
+            out.channels[i] =
+                out.writer.add_channel(schema_id, topic, "json", &BTreeMap::new()).map_err(out.err())?;
         }
         let metadata = BTreeMap::from([
             ("puppet".to_owned(), info.puppet.clone()),
@@ -285,20 +263,12 @@ impl<W: Write + Seek> McapWriter<W> {
             ("rate_hz".to_owned(), info.rate_hz.to_string()),
             ("seed".to_owned(), info.seed.to_string()),
             ("backend".to_owned(), info.backend.clone()),
-            (
-                "simulated_clock".to_owned(),
-                info.simulated_clock.to_string(),
-            ),
+            ("simulated_clock".to_owned(), info.simulated_clock.to_string()),
             ("servo_ids".to_owned(), json(&info.servo_ids)),
             ("axis_names".to_owned(), json(&info.axis_names)),
             ("joints".to_owned(), json(&info.joints)),
         ]);
-        out.writer
-            .write_metadata(&Metadata {
-                name: "run".to_owned(),
-                metadata,
-            })
-            .map_err(out.err())?;
+        out.writer.write_metadata(&Metadata { name: "run".to_owned(), metadata }).map_err(out.err())?;
         self.started = true;
         self.names.clone_from(&info.axis_names);
         self.ids.clone_from(&info.servo_ids);
@@ -312,11 +282,7 @@ impl<W: Write + Seek> McapWriter<W> {
         }
         let n = self.ids.len();
         if usize::from(s.n_servos) != n {
-            return Err(RecordError::ServoCount {
-                tick: s.tick,
-                got: s.n_servos,
-                expected: n,
-            });
+            return Err(RecordError::ServoCount { tick: s.tick, got: s.n_servos, expected: n });
         }
         let ns = time_ns(s.t_s);
         let (timestamp, tick) = (time(ns), s.tick);
@@ -324,77 +290,24 @@ impl<W: Write + Seek> McapWriter<W> {
         out.put(
             0,
             ns,
-            &JointStatesMsg {
-                timestamp,
-                tick,
-                name: &self.names,
-                position: &s.commanded_rad[..n],
-            },
+            &JointStatesMsg { timestamp, tick, name: &self.names, position: &s.commanded_rad[..n] },
         )?;
-        out.put(
-            1,
-            ns,
-            &GoalsMsg {
-                timestamp,
-                tick,
-                id: &self.ids,
-                goal: &s.goal[..n],
-            },
-        )?;
+        out.put(1, ns, &GoalsMsg { timestamp, tick, id: &self.ids, goal: &s.goal[..n] })?;
         out.put(
             2,
             ns,
-            &PresentMsg {
-                timestamp,
-                tick,
-                id: &self.ids,
-                present: &s.present[..n],
-                read_ok: s.read_ok,
-            },
+            &PresentMsg { timestamp, tick, id: &self.ids, present: &s.present[..n], read_ok: s.read_ok },
         )?;
         out.put(
             3,
             ns,
-            &BehaviorsMsg {
-                timestamp,
-                tick,
-                behaviors: Joined(s.behaviors),
-                active: Active(s.behaviors),
-            },
+            &BehaviorsMsg { timestamp, tick, behaviors: Joined(s.behaviors), active: Active(s.behaviors) },
         )?;
-        out.put(
-            4,
-            ns,
-            &HazardMsg {
-                timestamp,
-                tick,
-                min_distance_m: s.min_hazard_distance_m,
-            },
-        )?;
-        out.put(
-            5,
-            ns,
-            &TimingMsg {
-                timestamp,
-                tick,
-                t_s: s.t_s,
-                lateness_us: s.lateness_us,
-            },
-        )?;
-        let lost = (s.events_lost > 0).then_some(EventData::EventsLost {
-            count: s.events_lost,
-        });
+        out.put(4, ns, &HazardMsg { timestamp, tick, min_distance_m: s.min_hazard_distance_m })?;
+        out.put(5, ns, &TimingMsg { timestamp, tick, t_s: s.t_s, lateness_us: s.lateness_us })?;
+        let lost = (s.events_lost > 0).then_some(EventData::EventsLost { count: s.events_lost });
         for data in s.events().map(EventData::from_event).chain(lost) {
-            out.put(
-                6,
-                ns,
-                &EventMsg {
-                    timestamp,
-                    tick,
-                    t_s: s.t_s,
-                    data: &data,
-                },
-            )?;
+            out.put(6, ns, &EventMsg { timestamp, tick, t_s: s.t_s, data: &data })?;
         }
         Ok(())
     }
@@ -404,10 +317,7 @@ impl<W: Write + Seek> McapWriter<W> {
         let mut out = self.out;
         out.writer.finish().map_err(out.err())?;
         let mut inner = out.writer.into_inner();
-        inner.flush().map_err(|source| RecordError::Write {
-            path: out.path,
-            source,
-        })?;
+        inner.flush().map_err(|source| RecordError::Write { path: out.path, source })?;
         Ok(inner)
     }
 }
@@ -436,8 +346,7 @@ mod tests {
     /// Whether a JSON number is `x`. serde_json writes the shortest round-trip decimal, but its
     /// default parser may land one ULP off, so allow that.
     fn is(v: &serde_json::Value, x: f64) -> bool {
-        v.as_f64()
-            .is_some_and(|y| y == x || (y - x).abs() <= f64::EPSILON * x.abs())
+        v.as_f64().is_some_and(|y| y == x || (y - x).abs() <= f64::EPSILON * x.abs())
     }
 
     #[test]
@@ -445,10 +354,8 @@ mod tests {
         let info = synthetic::info(6);
         let samples = synthetic::samples(&info, 3000);
         let bytes = write(&info, &samples);
-        let n_events: usize = samples
-            .iter()
-            .map(|s| s.events().count() + usize::from(s.events_lost > 0))
-            .sum();
+        let n_events: usize =
+            samples.iter().map(|s| s.events().count() + usize::from(s.events_lost > 0)).sum();
         assert!(n_events > 20);
 
         let summary = ::mcap::Summary::read(&bytes).unwrap().unwrap();
@@ -540,22 +447,11 @@ mod tests {
         let fault = events.iter().find(|e| e["type"] == "fault").unwrap();
         assert_eq!(fault["kind"], "timeout");
         assert_eq!(fault["id"], 12);
-        let start = events
-            .iter()
-            .find(|e| e["type"] == "behavior_start")
-            .unwrap();
+        let start = events.iter().find(|e| e["type"] == "behavior_start").unwrap();
         assert_eq!(start["behavior"], "reflex");
-        assert!(
-            events
-                .iter()
-                .any(|e| e["type"] == "shutdown_start" && e["reason"] == "signal")
-        );
+        assert!(events.iter().any(|e| e["type"] == "shutdown_start" && e["reason"] == "signal"));
         assert!(events.iter().any(|e| e["type"] == "torque_off"));
-        assert!(
-            events
-                .iter()
-                .any(|e| e["type"] == "events_lost" && e["count"] == 1)
-        );
+        assert!(events.iter().any(|e| e["type"] == "events_lost" && e["count"] == 1));
     }
 
     #[test]
@@ -580,10 +476,7 @@ mod tests {
         let bytes = w.finish().unwrap().into_inner();
         assert_eq!(::mcap::MessageStream::new(&bytes).unwrap().count(), 0);
         let mut w = McapWriter::new(Cursor::new(Vec::new()), "t.mcap").unwrap();
-        assert!(matches!(
-            w.sample(&Sample::default()),
-            Err(RecordError::SampleBeforeStart { tick: 0 })
-        ));
+        assert!(matches!(w.sample(&Sample::default()), Err(RecordError::SampleBeforeStart { tick: 0 })));
     }
 
     #[test]

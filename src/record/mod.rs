@@ -82,11 +82,7 @@ pub enum RecordError {
     #[error("the run has {servos} servos, at most {MAX_SERVOS} can be recorded")]
     TooManyServos { servos: usize },
     #[error("the sample of tick {tick} has {got} servos, the run has {expected}")]
-    ServoCount {
-        tick: u64,
-        got: u16,
-        expected: usize,
-    },
+    ServoCount { tick: u64, got: u16, expected: usize },
     #[error("the sample of tick {tick} arrived before the run's start record")]
     SampleBeforeStart { tick: u64 },
     #[error("a second start record arrived")]
@@ -125,10 +121,8 @@ impl RunWriter {
     /// Creates `dir` (and its parents) and the trajectory files in it.
     pub fn create(dir: &Path) -> Result<RunWriter, RecordError> {
         let created = Instant::now();
-        std::fs::create_dir_all(dir).map_err(|source| RecordError::CreateDir {
-            path: dir.to_path_buf(),
-            source,
-        })?;
+        std::fs::create_dir_all(dir)
+            .map_err(|source| RecordError::CreateDir { path: dir.to_path_buf(), source })?;
         let (csv_out, csv_path) = create_file(dir.join(CSV_FILE))?;
         let (mcap_out, mcap_path) = create_file(dir.join(MCAP_FILE))?;
         Ok(RunWriter {
@@ -173,11 +167,7 @@ impl RunWriter {
             return Err(RecordError::SampleBeforeStart { tick: s.tick });
         };
         if usize::from(s.n_servos) != expected {
-            return Err(RecordError::ServoCount {
-                tick: s.tick,
-                got: s.n_servos,
-                expected,
-            });
+            return Err(RecordError::ServoCount { tick: s.tick, got: s.n_servos, expected });
         }
         self.csv.write_row(s)?;
         self.mcap.sample(s)?;
@@ -195,17 +185,11 @@ impl RunWriter {
         let busy = self.busy + t.elapsed();
         let summary = self.summary.finish(
             end,
-            RecorderStats {
-                busy_s: busy.as_secs_f64(),
-                wall_s: self.created.elapsed().as_secs_f64(),
-            },
+            RecorderStats { busy_s: busy.as_secs_f64(), wall_s: self.created.elapsed().as_secs_f64() },
         );
         let path = self.dir.join(SUMMARY_FILE);
-        let mut text =
-            serde_json::to_string_pretty(&summary).map_err(|source| RecordError::Json {
-                path: path.clone(),
-                source,
-            })?;
+        let mut text = serde_json::to_string_pretty(&summary)
+            .map_err(|source| RecordError::Json { path: path.clone(), source })?;
         text.push('\n');
         std::fs::write(&path, text).map_err(|source| RecordError::Write { path, source })?;
         Ok(summary)
@@ -257,13 +241,7 @@ pub fn spawn(dir: &Path, capacity: usize) -> Result<(Sender<Record>, RecorderHan
             result
         })
         .map_err(|source| RecordError::Spawn { source })?;
-    Ok((
-        tx,
-        RecorderHandle {
-            dir: dir.to_path_buf(),
-            thread,
-        },
-    ))
+    Ok((tx, RecorderHandle { dir: dir.to_path_buf(), thread }))
 }
 
 /// Consumes records until `End` (returned) or until every sender is gone (`None`).
@@ -296,9 +274,7 @@ fn error_chain(err: &dyn std::error::Error) -> String {
 /// if that exists, `…Z-2`, `…Z-3` and so on. Not created.
 #[must_use]
 pub fn default_run_dir(base: &Path) -> PathBuf {
-    let secs = SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs());
+    let secs = SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_secs());
     unused_dir(base, &utc_stamp(secs))
 }
 
@@ -316,12 +292,7 @@ fn unused_dir(base: &Path, stamp: &str) -> PathBuf {
 fn utc_stamp(unix_s: u64) -> String {
     let (days, secs) = (unix_s / 86_400, unix_s % 86_400);
     let (y, m, d) = civil_from_days(days as i64);
-    format!(
-        "{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z",
-        secs / 3600,
-        secs / 60 % 60,
-        secs % 60
-    )
+    format!("{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z", secs / 3600, secs / 60 % 60, secs % 60)
 }
 
 /// The proleptic Gregorian date of a day count since 1970-01-01 (H. Hinnant, "chrono-Compatible
@@ -393,18 +364,10 @@ pub(crate) mod synthetic {
         let shutdown_from = ticks.saturating_sub(200);
         (0..ticks)
             .map(|tick| {
-                let mut s = Sample {
-                    tick,
-                    n_servos: n as u16,
-                    read_ok: true,
-                    ..Sample::default()
-                };
+                let mut s = Sample { tick, n_servos: n as u16, read_ok: true, ..Sample::default() };
                 if tick % 250 == 249 {
                     slot += 2;
-                    s.push_event(Event::Overrun {
-                        skipped: 2,
-                        late_us: 2.0 * period * 1e6 + 17.5,
-                    });
+                    s.push_event(Event::Overrun { skipped: 2, late_us: 2.0 * period * 1e6 + 17.5 });
                 }
                 s.t_s = slot as f64 * period;
                 slot += 1;
@@ -421,11 +384,8 @@ pub(crate) mod synthetic {
                     s.goal[k] = (!no_goal).then_some(goal);
                     s.present[k] = goal - 3 + (tick % 7) as i32;
                 }
-                s.min_hazard_distance_m = if tick < 500 {
-                    f64::INFINITY
-                } else {
-                    0.3 - 0.0001 * (tick % 1000) as f64
-                };
+                s.min_hazard_distance_m =
+                    if tick < 500 { f64::INFINITY } else { 0.3 - 0.0001 * (tick % 1000) as f64 };
                 s.behaviors = Behaviors::WALK;
                 if estop {
                     s.behaviors = Behaviors::ESTOP;
@@ -439,11 +399,7 @@ pub(crate) mod synthetic {
                 match tick {
                     700 => {
                         s.read_ok = false;
-                        s.push_event(Event::Fault {
-                            kind: FaultKind::Timeout,
-                            id: Some(12),
-                            code: 0,
-                        });
+                        s.push_event(Event::Fault { kind: FaultKind::Timeout, id: Some(12), code: 0 });
                     }
                     1000 => s.push_event(Event::EStop { torque_off: false }),
                     1100 => s.push_event(Event::Reset),
@@ -457,9 +413,7 @@ pub(crate) mod synthetic {
                     _ => {}
                 }
                 if tick == shutdown_from {
-                    s.push_event(Event::ShutdownStart {
-                        reason: ShutdownReason::Signal,
-                    });
+                    s.push_event(Event::ShutdownStart { reason: ShutdownReason::Signal });
                 }
                 if tick + 1 == ticks {
                     s.push_event(Event::TorqueOff);
@@ -471,17 +425,8 @@ pub(crate) mod synthetic {
 
     pub fn end() -> RunEnd {
         let mut extra = serde_json::Map::new();
-        extra.insert(
-            "reflexes".into(),
-            serde_json::json!([{"tick": 1500, "limb": "r_arm"}]),
-        );
-        RunEnd {
-            reason: ShutdownReason::Signal,
-            torque_off: true,
-            dropped_samples: 0,
-            overruns: 24,
-            extra,
-        }
+        extra.insert("reflexes".into(), serde_json::json!([{"tick": 1500, "limb": "r_arm"}]));
+        RunEnd { reason: ShutdownReason::Signal, torque_off: true, dropped_samples: 0, overruns: 24, extra }
     }
 }
 
@@ -521,10 +466,7 @@ mod tests {
         assert_eq!(summary.behavior_event_count, 2);
         assert_eq!(summary.events_lost, 1);
         let shutdown = summary.shutdown.as_ref().unwrap();
-        assert_eq!(
-            (shutdown.reason.as_str(), shutdown.torque_off),
-            ("signal", true)
-        );
+        assert_eq!((shutdown.reason.as_str(), shutdown.torque_off), ("signal", true));
         assert_eq!(shutdown.start_tick, Some(2800));
         assert_eq!(shutdown.torque_off_tick, Some(2999));
         assert_eq!(summary.extra["reflexes"][0]["limb"], "r_arm");
@@ -558,11 +500,7 @@ mod tests {
         let csv = std::fs::read_to_string(dir.join(CSV_FILE)).unwrap();
         assert_eq!(csv.lines().count(), 3001);
         let mcap = std::fs::read(dir.join(MCAP_FILE)).unwrap();
-        let stats = ::mcap::Summary::read(&mcap)
-            .unwrap()
-            .unwrap()
-            .stats
-            .unwrap();
+        let stats = ::mcap::Summary::read(&mcap).unwrap().unwrap().stats.unwrap();
         assert_eq!(stats.channel_count, 7);
         std::fs::remove_dir_all(base).unwrap();
     }
@@ -573,10 +511,7 @@ mod tests {
         record_run(&a, MAX_SERVOS, 2500);
         record_run(&b, MAX_SERVOS, 2500);
         for file in [CSV_FILE, MCAP_FILE] {
-            let (x, y) = (
-                std::fs::read(a.join(file)).unwrap(),
-                std::fs::read(b.join(file)).unwrap(),
-            );
+            let (x, y) = (std::fs::read(a.join(file)).unwrap(), std::fs::read(b.join(file)).unwrap());
             assert!(x == y, "{file} differs between identical runs");
         }
         std::fs::remove_dir_all(a).unwrap();
@@ -619,10 +554,7 @@ mod tests {
             Err(crossbeam_channel::TrySendError::Disconnected(_))
         ));
         let err = handle.finish().unwrap_err();
-        assert_eq!(
-            err.to_string(),
-            "the sample of tick 0 has 4 servos, the run has 3"
-        );
+        assert_eq!(err.to_string(), "the sample of tick 0 has 4 servos, the run has 3");
         std::fs::remove_dir_all(dir).unwrap();
     }
 
@@ -630,10 +562,7 @@ mod tests {
     fn samples_before_start_and_a_second_start_are_errors() {
         let dir = temp_dir("order");
         let mut w = RunWriter::create(&dir).unwrap();
-        assert!(matches!(
-            w.sample(&Sample::default()),
-            Err(RecordError::SampleBeforeStart { tick: 0 })
-        ));
+        assert!(matches!(w.sample(&Sample::default()), Err(RecordError::SampleBeforeStart { tick: 0 })));
         let info = synthetic::info(2);
         w.start(&info).unwrap();
         assert!(matches!(w.start(&info), Err(RecordError::SecondStart)));
@@ -656,10 +585,7 @@ mod tests {
         let Err(err) = spawn(&file.join("run"), 4) else {
             panic!("a directory under a file was created");
         };
-        assert_eq!(
-            err.to_string(),
-            format!("cannot create run directory {}", file.join("run").display())
-        );
+        assert_eq!(err.to_string(), format!("cannot create run directory {}", file.join("run").display()));
         std::fs::remove_dir_all(dir).unwrap();
     }
 

@@ -59,18 +59,12 @@ impl Behaviors {
     /// The name of a single flag.
     #[must_use]
     pub fn name(self) -> &'static str {
-        Behaviors::NAMES
-            .iter()
-            .find(|(b, _)| *b == self)
-            .map_or("?", |(_, n)| n)
+        Behaviors::NAMES.iter().find(|(b, _)| *b == self).map_or("?", |(_, n)| n)
     }
 
     /// Each flag set, in a fixed order.
     pub fn iter(self) -> impl Iterator<Item = Behaviors> {
-        Behaviors::NAMES
-            .iter()
-            .map(|(b, _)| *b)
-            .filter(move |b| self.contains(*b))
+        Behaviors::NAMES.iter().map(|(b, _)| *b).filter(move |b| self.contains(*b))
     }
 }
 

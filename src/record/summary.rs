@@ -182,26 +182,14 @@ impl EventData {
     #[must_use]
     pub fn from_event(event: &Event) -> EventData {
         match *event {
-            Event::BehaviorStart(b) => EventData::BehaviorStart {
-                behavior: b.to_string(),
-            },
-            Event::BehaviorStop(b) => EventData::BehaviorStop {
-                behavior: b.to_string(),
-            },
-            Event::Fault { kind, id, code } => EventData::Fault {
-                kind: kind.name().to_owned(),
-                id,
-                code,
-            },
-            Event::HardwareError { id, status, limp } => {
-                EventData::HardwareError { id, status, limp }
-            }
+            Event::BehaviorStart(b) => EventData::BehaviorStart { behavior: b.to_string() },
+            Event::BehaviorStop(b) => EventData::BehaviorStop { behavior: b.to_string() },
+            Event::Fault { kind, id, code } => EventData::Fault { kind: kind.name().to_owned(), id, code },
+            Event::HardwareError { id, status, limp } => EventData::HardwareError { id, status, limp },
             Event::Overrun { skipped, late_us } => EventData::Overrun { skipped, late_us },
             Event::EStop { torque_off } => EventData::Estop { torque_off },
             Event::Reset => EventData::Reset,
-            Event::ShutdownStart { reason } => EventData::ShutdownStart {
-                reason: reason.name().to_owned(),
-            },
+            Event::ShutdownStart { reason } => EventData::ShutdownStart { reason: reason.name().to_owned() },
             Event::TorqueOff => EventData::TorqueOff,
             Event::Reflex { limb, hazard } => EventData::Reflex { limb, hazard },
         }
@@ -318,10 +306,7 @@ impl SummaryBuilder {
             skipped_by_events: 0,
             lateness: Latency::new(),
             phases: [Latency::new(), Latency::new(), Latency::new()],
-            faults: ALL_FAULT_KINDS
-                .iter()
-                .map(|k| (k.name().to_owned(), 0))
-                .collect(),
+            faults: ALL_FAULT_KINDS.iter().map(|k| (k.name().to_owned(), 0)).collect(),
             behavior_events: Vec::new(),
             behavior_event_count: 0,
             fault_events: EventLog::default(),
@@ -362,11 +347,7 @@ impl SummaryBuilder {
     }
 
     fn event(&mut self, tick: u64, t_s: f64, event: &Event) {
-        let record = || EventRecord {
-            tick,
-            t_s,
-            data: EventData::from_event(event),
-        };
+        let record = || EventRecord { tick, t_s, data: EventData::from_event(event) };
         match *event {
             Event::BehaviorStart(b) | Event::BehaviorStop(b) => {
                 self.behavior_event_count += 1;
@@ -482,11 +463,7 @@ mod tests {
         let mut compute = Vec::new();
         for tick in 0..5000u64 {
             // Mostly tens of µs with a long tail up to 20 ms.
-            let late = if tick % 97 == 0 {
-                20_000.0 * next()
-            } else {
-                5.0 + 60.0 * next()
-            };
+            let late = if tick % 97 == 0 { 20_000.0 * next() } else { 5.0 + 60.0 * next() };
             let comp = 100.0 + 300.0 * next();
             lateness.push(late);
             compute.push(comp);
@@ -525,10 +502,7 @@ mod tests {
     fn negative_and_nan_durations() {
         let mut b = SummaryBuilder::new();
         for late in [-3.0, f64::NAN, 7.5] {
-            b.sample(&Sample {
-                lateness_us: late,
-                ..Sample::default()
-            });
+            b.sample(&Sample { lateness_us: late, ..Sample::default() });
         }
         let s = b.finish(None, RecorderStats::default());
         assert_eq!(s.lateness_us.count, 2, "NaN is skipped");
@@ -552,38 +526,19 @@ mod tests {
         let mut b = SummaryBuilder::new();
         let mut s = Sample::default();
         s.push_event(Event::BehaviorStart(Behaviors::WALK));
-        s.push_event(Event::BehaviorStop(Behaviors(
-            Behaviors::WALK.0 | Behaviors::REFLEX.0,
-        )));
-        s.push_event(Event::Fault {
-            kind: FaultKind::Timeout,
-            id: Some(3),
-            code: 0,
-        });
-        s.push_event(Event::HardwareError {
-            id: 3,
-            status: 0x20,
-            limp: true,
-        });
+        s.push_event(Event::BehaviorStop(Behaviors(Behaviors::WALK.0 | Behaviors::REFLEX.0)));
+        s.push_event(Event::Fault { kind: FaultKind::Timeout, id: Some(3), code: 0 });
+        s.push_event(Event::HardwareError { id: 3, status: 0x20, limp: true });
         s.push_event(Event::EStop { torque_off: false });
         s.push_event(Event::Reset);
-        s.push_event(Event::ShutdownStart {
-            reason: ShutdownReason::Signal,
-        });
+        s.push_event(Event::ShutdownStart { reason: ShutdownReason::Signal });
         s.push_event(Event::TorqueOff);
         s.push_event(Event::Reflex { limb: 0, hazard: 1 });
         assert_eq!(s.events_lost, 1);
         b.sample(&s);
         for tick in 1..=1500u64 {
-            let mut s = Sample {
-                tick,
-                t_s: tick as f64 * 0.002,
-                ..Sample::default()
-            };
-            s.push_event(Event::Overrun {
-                skipped: 1,
-                late_us: 2100.0,
-            });
+            let mut s = Sample { tick, t_s: tick as f64 * 0.002, ..Sample::default() };
+            s.push_event(Event::Overrun { skipped: 1, late_us: 2100.0 });
             b.sample(&s);
         }
         let mut extra = serde_json::Map::new();
@@ -631,10 +586,7 @@ mod tests {
     fn overruns_fall_back_to_the_events_without_run_end() {
         let mut b = SummaryBuilder::new();
         let mut s = Sample::default();
-        s.push_event(Event::Overrun {
-            skipped: 3,
-            late_us: 5000.0,
-        });
+        s.push_event(Event::Overrun { skipped: 3, late_us: 5000.0 });
         b.sample(&s);
         assert_eq!(b.finish(None, RecorderStats::default()).overruns, 3);
     }

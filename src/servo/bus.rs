@@ -78,12 +78,7 @@ impl BusError {
         id: Option<u8>,
         detail: impl Into<String>,
     ) -> BusError {
-        BusError {
-            kind,
-            op: op.into(),
-            id,
-            detail: detail.into(),
-        }
+        BusError { kind, op: op.into(), id, detail: detail.into() }
     }
 
     #[must_use]
@@ -99,9 +94,7 @@ impl fmt::Display for BusError {
             write!(f, ": servo {id}")?;
         }
         match self.kind {
-            ErrorKind::Status { code } => {
-                write!(f, ": {} (status 0x{code:02X})", status_code_name(code))?
-            }
+            ErrorKind::Status { code } => write!(f, ": {} (status 0x{code:02X})", status_code_name(code))?,
             k => write!(f, ": {}", k.name())?,
         }
         if !self.detail.is_empty() {
@@ -154,13 +147,7 @@ pub trait Bus {
     fn write_register(&mut self, id: u8, addr: u8, len: u8, value: u32) -> Result<(), BusError>;
 
     /// Writes one register of several servos in one Sync Write (no reply).
-    fn sync_write_register(
-        &mut self,
-        ids: &[u8],
-        addr: u8,
-        len: u8,
-        values: &[u32],
-    ) -> Result<(), BusError>;
+    fn sync_write_register(&mut self, ids: &[u8], addr: u8, len: u8, values: &[u32]) -> Result<(), BusError>;
 
     /// Turns torque off on every servo at once (broadcast Write; no reply expected).
     fn torque_off_all(&mut self) -> Result<(), BusError>;
@@ -185,8 +172,7 @@ pub trait Bus {
 
     /// Hardware Error Status of a servo.
     fn hardware_error_status(&mut self, id: u8) -> Result<u8, BusError> {
-        self.read_register(id, reg::HARDWARE_ERROR_STATUS, 1)
-            .map(|v| v as u8)
+        self.read_register(id, reg::HARDWARE_ERROR_STATUS, 1).map(|v| v as u8)
     }
 
     /// Arms (or, with zero, disarms) the Bus Watchdog of `ids`: each stops by itself when no
@@ -203,10 +189,7 @@ pub trait Bus {
 /// Whether an error may go away by itself on a second try (a dropped or corrupted reply).
 #[must_use]
 pub fn is_transient(e: &BusError) -> bool {
-    matches!(
-        e.kind(),
-        ErrorKind::Timeout | ErrorKind::Checksum | ErrorKind::Malformed
-    )
+    matches!(e.kind(), ErrorKind::Timeout | ErrorKind::Checksum | ErrorKind::Malformed)
 }
 
 /// Runs `f` until it succeeds, fails with a non-transient error, or `attempts` are used up.
@@ -237,21 +220,10 @@ mod tests {
     #[test]
     fn errors_read_with_their_numbers() {
         let e = BusError::new(ErrorKind::Status { code: 6 }, "write goal", Some(5), "");
-        assert_eq!(
-            e.to_string(),
-            "write goal: servo 5: data limit error (status 0x06)"
-        );
+        assert_eq!(e.to_string(), "write goal: servo 5: data limit error (status 0x06)");
         assert_eq!(e.kind(), ErrorKind::Status { code: 6 });
-        let t = BusError::new(
-            ErrorKind::Timeout,
-            "fast sync read of 23 servos",
-            Some(7),
-            "2.10 ms",
-        );
-        assert_eq!(
-            t.to_string(),
-            "fast sync read of 23 servos: servo 7: timeout (2.10 ms)"
-        );
+        let t = BusError::new(ErrorKind::Timeout, "fast sync read of 23 servos", Some(7), "2.10 ms");
+        assert_eq!(t.to_string(), "fast sync read of 23 servos: servo 7: timeout (2.10 ms)");
     }
 
     #[test]

@@ -29,8 +29,7 @@ pub fn decompose(q: DQuat, axes: &[DVec3], hint: &[f64], out: &mut [f64]) -> f64
             decompose3(q, [axes[0], axes[1], third], &hint3, &mut full);
             out[0] = full[0];
             out[1] = full[1];
-            let made =
-                DQuat::from_axis_angle(axes[0], out[0]) * DQuat::from_axis_angle(axes[1], out[1]);
+            let made = DQuat::from_axis_angle(axes[0], out[0]) * DQuat::from_axis_angle(axes[1], out[1]);
             rotation_angle(made.inverse() * q)
         }
         3 => {
@@ -84,11 +83,8 @@ fn decompose3(q: DQuat, n: [DVec3; 3], hint: &[f64], out: &mut [f64; 3]) {
         let theta2 = wrap(theta2);
         let w = DMat3::from_rotation_y(theta2) * m;
         let wyz = (w.y * w.y + w.z * w.z).sqrt();
-        let theta1 = if wyz < GIMBAL_EPS {
-            hint[0]
-        } else {
-            (w.y * v.z - w.z * v.y).atan2(w.y * v.y + w.z * v.z)
-        };
+        let theta1 =
+            if wyz < GIMBAL_EPS { hint[0] } else { (w.y * v.z - w.z * v.y).atan2(w.y * v.y + w.z * v.z) };
         let first_two = DMat3::from_rotation_x(theta1) * DMat3::from_rotation_y(theta2);
         let n3 = first_two.transpose() * m_rot;
         // Any vector perpendicular to m: e2 is, because m has no y component.
@@ -110,11 +106,7 @@ mod tests {
     use super::*;
 
     fn compose(axes: &[DVec3], angles: &[f64]) -> DQuat {
-        axes.iter()
-            .zip(angles)
-            .fold(DQuat::IDENTITY, |q, (&a, &t)| {
-                q * DQuat::from_axis_angle(a, t)
-            })
+        axes.iter().zip(angles).fold(DQuat::IDENTITY, |q, (&a, &t)| q * DQuat::from_axis_angle(a, t))
     }
 
     fn xorshift(s: &mut u64) -> f64 {
@@ -134,11 +126,7 @@ mod tests {
         // proper Euler (first and last the same axis)
         [DVec3::Z, DVec3::X, DVec3::Z],
         // a skewed but valid set: n1 ⊥ n2, n2 ⊥ n3, n1 at 30° from n3
-        [
-            DVec3::X,
-            DVec3::Y,
-            DVec3::new(0.866_025_403_784_438_6, 0.0, 0.5),
-        ],
+        [DVec3::X, DVec3::Y, DVec3::new(0.866_025_403_784_438_6, 0.0, 0.5)],
     ];
 
     #[test]
@@ -184,12 +172,7 @@ mod tests {
         let r = decompose(DQuat::from_axis_angle(axis, 1.2), &[axis], &[0.0], &mut out);
         assert!(r < 1e-12 && (out[0] - 1.2).abs() < 1e-12);
         // A rotation about another axis leaves a residual of its full angle.
-        let r = decompose(
-            DQuat::from_axis_angle(DVec3::Y, 0.4),
-            &[axis],
-            &[0.0],
-            &mut out,
-        );
+        let r = decompose(DQuat::from_axis_angle(DVec3::Y, 0.4), &[axis], &[0.0], &mut out);
         assert!(out[0].abs() < 1e-12 && (r - 0.4).abs() < 1e-12);
         // Two axes (an ankle: dorsiflexion then inversion).
         let axes = [DVec3::NEG_X, DVec3::NEG_Z];
@@ -202,9 +185,7 @@ mod tests {
     fn angle_helpers() {
         assert!((wrap(3.0 * PI) - PI).abs() < 1e-12);
         assert!((wrap(-PI) - PI).abs() < 1e-12);
-        assert!(
-            (twist_angle(DQuat::from_axis_angle(DVec3::Z, -2.5), DVec3::Z) + 2.5).abs() < 1e-12
-        );
+        assert!((twist_angle(DQuat::from_axis_angle(DVec3::Z, -2.5), DVec3::Z) + 2.5).abs() < 1e-12);
         assert!((rotation_angle(DQuat::from_axis_angle(DVec3::X, 3.0)) - 3.0).abs() < 1e-12);
         assert!((rotation_angle(-DQuat::from_axis_angle(DVec3::X, 3.0)) - 3.0).abs() < 1e-12);
     }

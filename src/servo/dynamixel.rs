@@ -7,9 +7,7 @@ use std::io;
 use std::path::Path;
 use std::time::Duration;
 
-use rustypot::{
-    CommunicationErrorKind, DynamixelProtocolHandler, StatusPacketError, SyncReadError,
-};
+use rustypot::{CommunicationErrorKind, DynamixelProtocolHandler, StatusPacketError, SyncReadError};
 use serialport::SerialPort;
 
 use super::bus::{Bus, BusError, ErrorKind, Reading, ServoInfo};
@@ -47,11 +45,7 @@ impl DynamixelBus {
     }
 
     /// Opens a serial device at `baud_rate`.
-    pub fn open(
-        path: &str,
-        baud_rate: u32,
-        read_timeout: Duration,
-    ) -> Result<DynamixelBus, BusError> {
+    pub fn open(path: &str, baud_rate: u32, read_timeout: Duration) -> Result<DynamixelBus, BusError> {
         let port = serialport::new(path, baud_rate)
             .timeout(read_timeout)
             .open()
@@ -96,11 +90,7 @@ impl DynamixelBus {
     }
 
     fn read_name(&self, n: usize) -> String {
-        let kind = if self.fast_sync_read {
-            "fast sync read"
-        } else {
-            "sync read"
-        };
+        let kind = if self.fast_sync_read { "fast sync read" } else { "sync read" };
         format!("{kind} of {n} servos")
     }
 }
@@ -109,9 +99,7 @@ impl Bus for DynamixelBus {
     fn read_positions(&mut self, ids: &[u8], out: &mut [Reading]) -> Result<(), BusError> {
         debug_assert_eq!(ids.len(), out.len());
         let op = self.read_name(ids.len());
-        let result =
-            self.dph
-                .sync_read_with_error(self.port.as_mut(), ids, reg::PRESENT_POSITION, 4);
+        let result = self.dph.sync_read_with_error(self.port.as_mut(), ids, reg::PRESENT_POSITION, 4);
         let replies = match result {
             Ok(r) => {
                 self.fast_silences = 0;
@@ -122,9 +110,7 @@ impl Bus for DynamixelBus {
                 let silent = err.kind() == ErrorKind::Timeout && err.id == ids.first().copied();
                 if self.fast_sync_read && silent {
                     self.fast_silences += 1;
-                    if self.fast_silences >= FAST_READ_SILENCE_LIMIT
-                        && self.try_sync_read_fallback(ids)
-                    {
+                    if self.fast_silences >= FAST_READ_SILENCE_LIMIT && self.try_sync_read_fallback(ids) {
                         tracing::warn!(
                             "Fast Sync Read went unanswered {FAST_READ_SILENCE_LIMIT} times but Sync Read works: \
                              reading positions with Sync Read from now on (update the servos' firmware)"
@@ -147,10 +133,7 @@ impl Bus for DynamixelBus {
                     format!("{} data bytes", bytes.len()),
                 ));
             };
-            *slot = Reading {
-                ticks: i32::from_le_bytes(raw),
-                alert: status.v2_alert(),
-            };
+            *slot = Reading { ticks: i32::from_le_bytes(raw), alert: status.v2_alert() };
         }
         Ok(())
     }
@@ -171,19 +154,12 @@ impl Bus for DynamixelBus {
         }
         self.dph
             .sync_write(self.port.as_mut(), ids, reg::GOAL_POSITION, &data)
-            .map_err(|e| {
-                classify_write(
-                    &format!("sync write goals of {} servos", ids.len()),
-                    e.as_ref(),
-                )
-            })
+            .map_err(|e| classify_write(&format!("sync write goals of {} servos", ids.len()), e.as_ref()))
     }
 
     fn ping(&mut self, id: u8) -> Result<Option<ServoInfo>, BusError> {
-        let answered = self
-            .dph
-            .ping(self.port.as_mut(), id)
-            .map_err(|e| classify(&format!("ping {id}"), e.as_ref()))?;
+        let answered =
+            self.dph.ping(self.port.as_mut(), id).map_err(|e| classify(&format!("ping {id}"), e.as_ref()))?;
         if !answered {
             return Ok(None);
         }
@@ -242,25 +218,12 @@ impl Bus for DynamixelBus {
         }
     }
 
-    fn sync_write_register(
-        &mut self,
-        ids: &[u8],
-        addr: u8,
-        len: u8,
-        values: &[u32],
-    ) -> Result<(), BusError> {
-        let data: Vec<Vec<u8>> = values
-            .iter()
-            .map(|v| v.to_le_bytes()[..usize::from(len.min(4))].to_vec())
-            .collect();
+    fn sync_write_register(&mut self, ids: &[u8], addr: u8, len: u8, values: &[u32]) -> Result<(), BusError> {
+        let data: Vec<Vec<u8>> =
+            values.iter().map(|v| v.to_le_bytes()[..usize::from(len.min(4))].to_vec()).collect();
         self.dph
             .sync_write(self.port.as_mut(), ids, addr, &data)
-            .map_err(|e| {
-                classify_write(
-                    &format!("sync write at {addr} to {} servos", ids.len()),
-                    e.as_ref(),
-                )
-            })
+            .map_err(|e| classify_write(&format!("sync write at {addr} to {} servos", ids.len()), e.as_ref()))
     }
 
     fn torque_off_all(&mut self) -> Result<(), BusError> {
@@ -268,19 +231,13 @@ impl Bus for DynamixelBus {
         // expected outcome, not a failure.
         let timeout = self.port.timeout();
         let _ = self.port.set_timeout(Duration::from_millis(1));
-        let result = self
-            .dph
-            .write(self.port.as_mut(), BROADCAST_ID, reg::TORQUE_ENABLE, &[0]);
+        let result = self.dph.write(self.port.as_mut(), BROADCAST_ID, reg::TORQUE_ENABLE, &[0]);
         let _ = self.port.set_timeout(timeout);
         match result {
             Ok(()) => Ok(()),
             Err(e) => {
                 let err = classify("broadcast torque off", e.as_ref());
-                if err.kind() == ErrorKind::Timeout {
-                    Ok(())
-                } else {
-                    Err(err)
-                }
+                if err.kind() == ErrorKind::Timeout { Ok(()) } else { Err(err) }
             }
         }
     }
@@ -288,12 +245,7 @@ impl Bus for DynamixelBus {
     fn reboot(&mut self, id: u8) -> Result<(), BusError> {
         match self.dph.reboot(self.port.as_mut(), id) {
             Ok(true) => Ok(()),
-            Ok(false) => Err(BusError::new(
-                ErrorKind::Timeout,
-                "reboot",
-                Some(id),
-                "no status",
-            )),
+            Ok(false) => Err(BusError::new(ErrorKind::Timeout, "reboot", Some(id), "no status")),
             Err(e) => Err(with_id(classify("reboot", e.as_ref()), id)),
         }
     }
@@ -303,9 +255,7 @@ impl Bus for DynamixelBus {
     }
 
     fn set_read_timeout(&mut self, timeout: Duration) -> Result<(), BusError> {
-        self.port
-            .set_timeout(timeout)
-            .map_err(|e| classify_serial("set read timeout", &e))
+        self.port.set_timeout(timeout).map_err(|e| classify_serial("set read timeout", &e))
     }
 }
 
@@ -359,10 +309,7 @@ impl DynamixelBus {
 
     fn try_sync_read_fallback(&mut self, ids: &[u8]) -> bool {
         self.dph.set_fast_sync_read(false);
-        let ok = self
-            .dph
-            .sync_read_with_error(self.port.as_mut(), ids, reg::PRESENT_POSITION, 4)
-            .is_ok();
+        let ok = self.dph.sync_read_with_error(self.port.as_mut(), ids, reg::PRESENT_POSITION, 4).is_ok();
         if ok {
             self.fast_sync_read = false;
             self.fell_back = true;
@@ -413,12 +360,7 @@ fn classify(op: &str, err: &(dyn std::error::Error + 'static)) -> BusError {
 fn classify_write(op: &str, err: &(dyn std::error::Error + 'static)) -> BusError {
     let e = classify(op, err);
     if e.kind() == ErrorKind::Timeout {
-        BusError::new(
-            ErrorKind::Disconnected,
-            op,
-            e.id,
-            "the port refused the write",
-        )
+        BusError::new(ErrorKind::Disconnected, op, e.id, "the port refused the write")
     } else {
         e
     }
@@ -431,9 +373,7 @@ fn classify_serial(op: &str, e: &serialport::Error) -> BusError {
     let kind = match e.kind() {
         serialport::ErrorKind::NoDevice => ErrorKind::Disconnected,
         serialport::ErrorKind::Io(k) => io_kind(&io::Error::from(k)),
-        serialport::ErrorKind::Unknown if GONE.contains(&e.description.as_str()) => {
-            ErrorKind::Disconnected
-        }
+        serialport::ErrorKind::Unknown if GONE.contains(&e.description.as_str()) => ErrorKind::Disconnected,
         serialport::ErrorKind::InvalidInput | serialport::ErrorKind::Unknown => ErrorKind::Io,
     };
     BusError::new(kind, op, None, e.to_string())
@@ -463,8 +403,7 @@ fn io_kind(e: &io::Error) -> ErrorKind {
 pub fn usb_latency_timer_ms(port_path: &Path) -> Option<u32> {
     let real = std::fs::canonicalize(port_path).ok()?;
     let tty = real.file_name()?.to_str()?;
-    let text =
-        std::fs::read_to_string(format!("/sys/bus/usb-serial/devices/{tty}/latency_timer")).ok()?;
+    let text = std::fs::read_to_string(format!("/sys/bus/usb-serial/devices/{tty}/latency_timer")).ok()?;
     text.trim().parse().ok()
 }
 

@@ -15,9 +15,7 @@ pub fn joint_rotation(config: &Config, joint: Joint, angles: &[f64]) -> DQuat {
     config.joint_servos[joint.index()]
         .as_slice()
         .iter()
-        .fold(DQuat::IDENTITY, |q, &i| {
-            q * config.servos[i].rotation(angles[i])
-        })
+        .fold(DQuat::IDENTITY, |q, &i| q * config.servos[i].rotation(angles[i]))
 }
 
 /// Writes every joint's rotation for per-servo angles into `pose` (the root translation is

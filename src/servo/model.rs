@@ -155,14 +155,8 @@ mod tests {
     #[test]
     fn velocity_units_round_down() {
         // 1 unit = 0.229 rpm = 0.0239809 rad/s.
-        assert_eq!(
-            rad_s_to_velocity_units(rpm_to_rad_s(0.229 * 200.0) + 1e-9),
-            200
-        );
-        assert_eq!(
-            rad_s_to_velocity_units(rpm_to_rad_s(0.229 * 200.0) - 1e-6),
-            199
-        );
+        assert_eq!(rad_s_to_velocity_units(rpm_to_rad_s(0.229 * 200.0) + 1e-9), 200);
+        assert_eq!(rad_s_to_velocity_units(rpm_to_rad_s(0.229 * 200.0) - 1e-6), 199);
         assert_eq!(rad_s_to_velocity_units(0.0), 1);
         assert!((Model::Xm430W350.max_speed_rad_s() - 4.817).abs() < 1e-3);
     }

@@ -67,10 +67,6 @@ pub mod hw {
         .filter(|(bit, _)| status & bit != 0)
         .map(|(_, name)| name)
         .collect();
-        if names.is_empty() {
-            format!("0x{status:02X}")
-        } else {
-            names.join(", ")
-        }
+        if names.is_empty() { format!("0x{status:02X}") } else { names.join(", ") }
     }
 }

@@ -1,9 +1,7 @@
 //! The in-process simulated bus: flinch-sim's servos behind its `SimPort`, driven by the same
 //! Dynamixel backend as hardware, in lock-step with a simulated clock.
 
-use flinch_sim::{
-    FaultSpec, Model as SimModel, ServoSetup, SharedSim, Sim, SimClock, SimConfig, SimPort,
-};
+use flinch_sim::{FaultSpec, Model as SimModel, ServoSetup, SharedSim, Sim, SimClock, SimConfig, SimPort};
 
 use super::dynamixel::DynamixelBus;
 use super::model::Model;
@@ -24,13 +22,7 @@ pub struct SimOptions {
 
 impl Default for SimOptions {
     fn default() -> Self {
-        SimOptions {
-            wire_time: true,
-            faults: FaultSpec::none(),
-            seed: 1,
-            firmware: 52,
-            initial_ticks: None,
-        }
+        SimOptions { wire_time: true, faults: FaultSpec::none(), seed: 1, firmware: 52, initial_ticks: None }
     }
 }
 
@@ -78,10 +70,7 @@ pub fn sim_config(config: &Config, options: &SimOptions) -> SimConfig {
 }
 
 /// Builds the simulated servos of `config` at its baud rate.
-pub fn sim_backend(
-    config: &Config,
-    options: &SimOptions,
-) -> Result<SimBackend, flinch_sim::SimError> {
+pub fn sim_backend(config: &Config, options: &SimOptions) -> Result<SimBackend, flinch_sim::SimError> {
     let sim = Sim::new(sim_config(config, options))?;
     let shared = SharedSim::new(sim);
     let clock = SimClock::new();
@@ -91,11 +80,7 @@ pub fn sim_backend(
         let (low, high) = s.limit_ticks();
         bus.set_limits(s.id, low as i32, high as i32);
     }
-    Ok(SimBackend {
-        bus,
-        sim: shared,
-        clock,
-    })
+    Ok(SimBackend { bus, sim: shared, clock })
 }
 
 #[cfg(test)]
@@ -113,10 +98,7 @@ mod tests {
         let elbow = config.servos.iter().position(|s| s.id == 4).unwrap();
         let mut initial = vec![2048; config.servos.len()];
         initial[elbow] = 1500; // outside the elbow's 2048..=3755
-        let options = SimOptions {
-            initial_ticks: Some(initial),
-            ..SimOptions::default()
-        };
+        let options = SimOptions { initial_ticks: Some(initial), ..SimOptions::default() };
         let mut b = sim_backend(&config, &options).unwrap();
         let prepared = prepare(&mut b.bus, &config, StartupOptions::default()).unwrap();
         assert!(prepared.fast_sync_read);
@@ -150,22 +132,10 @@ mod tests {
         let config = Config::default_puppet(None).unwrap();
         let mut b = sim_backend(&config, &SimOptions::default()).unwrap();
         // Pretend servo 4 is an XL330 by rewriting its model number in the sim.
-        b.sim
-            .lock()
-            .servo_mut(4)
-            .unwrap()
-            .poke(u16::from(reg::MODEL_NUMBER), &1200u16.to_le_bytes());
+        b.sim.lock().servo_mut(4).unwrap().poke(u16::from(reg::MODEL_NUMBER), &1200u16.to_le_bytes());
         match prepare(&mut b.bus, &config, StartupOptions::default()) {
-            Err(
-                e @ StartupError::ModelMismatch {
-                    id: 4, found: 1200, ..
-                },
-            ) => {
-                assert!(
-                    e.to_string()
-                        .contains("servo id 4 is model number 1200 (XL330-M288)"),
-                    "{e}"
-                );
+            Err(e @ StartupError::ModelMismatch { id: 4, found: 1200, .. }) => {
+                assert!(e.to_string().contains("servo id 4 is model number 1200 (XL330-M288)"), "{e}");
             }
             other => panic!("{other:?}"),
         }
@@ -180,10 +150,7 @@ mod tests {
         config.servos[1].id = 41;
         match prepare(&mut b.bus, &config, StartupOptions::default()) {
             Err(e @ StartupError::Missing { .. }) => {
-                assert!(
-                    e.to_string().starts_with("servo id 40, 41 did not answer"),
-                    "{e}"
-                );
+                assert!(e.to_string().starts_with("servo id 40, 41 did not answer"), "{e}");
             }
             other => panic!("{other:?}"),
         }
@@ -192,19 +159,11 @@ mod tests {
     #[test]
     fn old_firmware_reads_with_sync_read() {
         let config = Config::default_puppet(None).unwrap();
-        let options = SimOptions {
-            firmware: 44,
-            ..SimOptions::default()
-        };
+        let options = SimOptions { firmware: 44, ..SimOptions::default() };
         let mut b = sim_backend(&config, &options).unwrap();
         let prepared = prepare(&mut b.bus, &config, StartupOptions::default()).unwrap();
         assert!(!prepared.fast_sync_read);
         assert!(!b.bus.fast_sync_read());
-        assert_eq!(
-            b.sim
-                .lock()
-                .instruction_count(flinch_sim::Instruction::FastSyncRead),
-            0
-        );
+        assert_eq!(b.sim.lock().instruction_count(flinch_sim::Instruction::FastSyncRead), 0);
     }
 }

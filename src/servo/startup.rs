@@ -44,10 +44,7 @@ pub struct StartupOptions {
 
 impl Default for StartupOptions {
     fn default() -> Self {
-        StartupOptions {
-            initial_speed_fraction: 0.1,
-            timeout: Duration::from_millis(20),
-        }
+        StartupOptions { initial_speed_fraction: 0.1, timeout: Duration::from_millis(20) }
     }
 }
 
@@ -72,12 +69,7 @@ pub fn prepare(
     for spec in &config.servos {
         // A ping without an answer is tried again too before the servo counts as missing.
         let info = retry(|| match bus.ping(spec.id)? {
-            None => Err(BusError::new(
-                ErrorKind::Timeout,
-                "ping",
-                Some(spec.id),
-                "no status",
-            )),
+            None => Err(BusError::new(ErrorKind::Timeout, "ping", Some(spec.id), "no status")),
             Some(info) => Ok(Some(info)),
         });
         let info = match info {
@@ -97,10 +89,7 @@ pub fn prepare(
         }
     }
     if !missing.is_empty() {
-        return Err(StartupError::Missing {
-            ids: missing,
-            baud_rate: config.bus.baud_rate,
-        });
+        return Err(StartupError::Missing { ids: missing, baud_rate: config.bus.baud_rate });
     }
     let fast_sync_read = config
         .servos
@@ -118,11 +107,7 @@ pub fn prepare(
         let id = spec.id;
         let (low, high) = spec.limit_ticks();
         let settings: [(u8, u8, u32); 5] = [
-            (
-                reg::STATUS_RETURN_LEVEL,
-                1,
-                u32::from(reg::STATUS_RETURN_ALL),
-            ),
+            (reg::STATUS_RETURN_LEVEL, 1, u32::from(reg::STATUS_RETURN_ALL)),
             (reg::OPERATING_MODE, 1, u32::from(reg::MODE_POSITION)),
             (reg::RETURN_DELAY_TIME, 1, return_delay_units),
             (reg::MIN_POSITION_LIMIT, 4, low as u32),
@@ -131,8 +116,8 @@ pub fn prepare(
         for (addr, len, value) in settings {
             retry(|| bus.write_register(id, addr, len, value))?;
         }
-        let units = rad_s_to_velocity_units(spec.velocity_limit_rad_s)
-            .min(spec.model.velocity_limit_register_max());
+        let units =
+            rad_s_to_velocity_units(spec.velocity_limit_rad_s).min(spec.model.velocity_limit_register_max());
         retry(|| bus.write_register(id, reg::VELOCITY_LIMIT, 4, units))?;
     }
 
@@ -147,8 +132,7 @@ pub fn prepare(
         if goal != r.ticks {
             outside_limits.push((spec.id, r.ticks, goal));
         }
-        let slow =
-            rad_s_to_velocity_units(spec.velocity_limit_rad_s * options.initial_speed_fraction);
+        let slow = rad_s_to_velocity_units(spec.velocity_limit_rad_s * options.initial_speed_fraction);
         retry(|| bus.write_register(spec.id, reg::PROFILE_VELOCITY, 4, slow))?;
         retry(|| bus.write_register(spec.id, reg::GOAL_POSITION, 4, goal as u32))?;
         present.push(r.ticks);
@@ -156,12 +140,7 @@ pub fn prepare(
     for &id in &ids {
         retry(|| bus.write_register(id, reg::TORQUE_ENABLE, 1, 1))?;
     }
-    Ok(Prepared {
-        servos,
-        fast_sync_read,
-        present,
-        outside_limits,
-    })
+    Ok(Prepared { servos, fast_sync_read, present, outside_limits })
 }
 
 /// A position read tried up to `attempts` times (start-up tolerates a transient fault).

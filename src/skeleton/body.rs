@@ -85,13 +85,7 @@ impl Body {
             synthesized[j.index()] = true;
         }
         let order = parent_first_order(&parent)?;
-        Ok(Body {
-            rest,
-            parent,
-            order,
-            synthesized,
-            scale,
-        })
+        Ok(Body { rest, parent, order, synthesized, scale })
     }
 
     /// World centre of a joint at rest.
@@ -149,8 +143,7 @@ impl Body {
                 Some(p) => {
                     let pi = p.index();
                     let r_parent = frames.orientation[pi];
-                    frames.position[i] =
-                        frames.position[pi] + r_parent * (self.rest[i] - self.rest[pi]);
+                    frames.position[i] = frames.position[pi] + r_parent * (self.rest[i] - self.rest[pi]);
                     frames.orientation[i] = r_parent * pose.rotation[i];
                 }
             }
@@ -166,9 +159,7 @@ impl Body {
     }
 }
 
-fn parent_first_order(
-    parent: &[Option<Joint>; JOINT_COUNT],
-) -> Result<[Joint; JOINT_COUNT], BodyError> {
+fn parent_first_order(parent: &[Option<Joint>; JOINT_COUNT]) -> Result<[Joint; JOINT_COUNT], BodyError> {
     let mut order = [Joint::HumanoidRoot; JOINT_COUNT];
     let mut placed = [false; JOINT_COUNT];
     let mut n = 0;
@@ -186,10 +177,7 @@ fn parent_first_order(
             }
         }
         if n == before {
-            let joint = Joint::ALL
-                .into_iter()
-                .find(|j| !placed[j.index()])
-                .expect("n < 18");
+            let joint = Joint::ALL.into_iter().find(|j| !placed[j.index()]).expect("n < 18");
             return Err(BodyError::Detached { joint });
         }
     }
@@ -214,10 +202,7 @@ impl Pose {
     /// Every joint at rest.
     #[must_use]
     pub const fn rest() -> Pose {
-        Pose {
-            root_translation: DVec3::ZERO,
-            rotation: [DQuat::IDENTITY; JOINT_COUNT],
-        }
+        Pose { root_translation: DVec3::ZERO, rotation: [DQuat::IDENTITY; JOINT_COUNT] }
     }
 
     #[must_use]
@@ -239,10 +224,7 @@ pub struct Frames {
 
 impl Default for Frames {
     fn default() -> Self {
-        Frames {
-            position: [DVec3::ZERO; JOINT_COUNT],
-            orientation: [DQuat::IDENTITY; JOINT_COUNT],
-        }
+        Frames { position: [DVec3::ZERO; JOINT_COUNT], orientation: [DQuat::IDENTITY; JOINT_COUNT] }
     }
 }
 
@@ -267,11 +249,7 @@ mod tests {
     use crate::skeleton::model::SourcePos;
 
     fn assert_close(a: DVec3, b: DVec3, tol: f64) {
-        assert!(
-            (a - b).length() <= tol,
-            "{a} vs {b}: off by {:.3e} m",
-            (a - b).length()
-        );
+        assert!((a - b).length() <= tol, "{a} vs {b}: off by {:.3e} m", (a - b).length());
     }
 
     #[test]
@@ -292,24 +270,13 @@ mod tests {
         // (0,0,1). So d' = (-0.0030, 0.0099, 0.2694).
         let body = Body::builtin();
         let mut pose = Pose::rest();
-        pose.set(
-            Joint::LElbow,
-            DQuat::from_axis_angle(DVec3::NEG_X, FRAC_PI_2),
-        );
+        pose.set(Joint::LElbow, DQuat::from_axis_angle(DVec3::NEG_X, FRAC_PI_2));
         let f = body.frames(&pose);
         let elbow = DVec3::new(0.2014, 1.1357, -0.0682);
         assert_close(f.position(Joint::LElbow), elbow, 1e-15);
-        assert_close(
-            f.position(Joint::LRadiocarpal),
-            elbow + DVec3::new(-0.0030, 0.0099, 0.2694),
-            1e-12,
-        );
+        assert_close(f.position(Joint::LRadiocarpal), elbow + DVec3::new(-0.0030, 0.0099, 0.2694), 1e-12);
         // Nothing else moved.
-        assert_close(
-            f.position(Joint::RRadiocarpal),
-            Joint::RRadiocarpal.default_center(),
-            1e-15,
-        );
+        assert_close(f.position(Joint::RRadiocarpal), Joint::RRadiocarpal.default_center(), 1e-15);
     }
 
     #[test]
@@ -319,14 +286,8 @@ mod tests {
         // R_z(90°)·(-X) = (0, -1, 0), so the forearm (now along +X) turns toward +Z.
         let body = Body::builtin();
         let mut pose = Pose::rest();
-        pose.set(
-            Joint::LShoulder,
-            DQuat::from_axis_angle(DVec3::Z, FRAC_PI_2),
-        );
-        pose.set(
-            Joint::LElbow,
-            DQuat::from_axis_angle(DVec3::NEG_X, FRAC_PI_2),
-        );
+        pose.set(Joint::LShoulder, DQuat::from_axis_angle(DVec3::Z, FRAC_PI_2));
+        pose.set(Joint::LElbow, DQuat::from_axis_angle(DVec3::NEG_X, FRAC_PI_2));
         let f = body.frames(&pose);
         let s = DVec3::new(0.2029, 1.4376, -0.0387);
         // upper arm d1 = elbow - shoulder = (-0.0015, -0.3019, -0.0295) -> R_z(90)(x,y,z) = (-y, x, z)
@@ -336,13 +297,9 @@ mod tests {
         // 0.2694) (previous test), then R_z(90°): (x, y, z) -> (-y, x, z)
         let w = e + DVec3::new(-0.0099, -0.0030, 0.2694);
         assert_close(f.position(Joint::LRadiocarpal), w, 1e-12);
-        let expected_orientation = DQuat::from_axis_angle(DVec3::Z, FRAC_PI_2)
-            * DQuat::from_axis_angle(DVec3::NEG_X, FRAC_PI_2);
-        assert!(
-            f.orientation(Joint::LRadiocarpal)
-                .angle_between(expected_orientation)
-                < 1e-12
-        );
+        let expected_orientation =
+            DQuat::from_axis_angle(DVec3::Z, FRAC_PI_2) * DQuat::from_axis_angle(DVec3::NEG_X, FRAC_PI_2);
+        assert!(f.orientation(Joint::LRadiocarpal).angle_between(expected_orientation) < 1e-12);
     }
 
     #[test]
@@ -350,10 +307,7 @@ mod tests {
         let body = Body::builtin();
         let mut pose = Pose::rest();
         pose.root_translation = DVec3::new(0.0, 0.1, 0.0);
-        pose.set(
-            Joint::HumanoidRoot,
-            DQuat::from_axis_angle(DVec3::Y, std::f64::consts::PI),
-        );
+        pose.set(Joint::HumanoidRoot, DQuat::from_axis_angle(DVec3::Y, std::f64::consts::PI));
         let f = body.frames(&pose);
         let root = Joint::HumanoidRoot.default_center();
         for j in Joint::ALL {
@@ -383,20 +337,10 @@ mod tests {
             name: "half".into(),
             source: SkeletonSource::Builtin,
             joints: vec![
-                sj(
-                    "humanoid_root",
-                    Some(Joint::HumanoidRoot),
-                    None,
-                    h(Joint::HumanoidRoot),
-                ),
+                sj("humanoid_root", Some(Joint::HumanoidRoot), None, h(Joint::HumanoidRoot)),
                 sj("l_hip", Some(Joint::LHip), Some(0), h(Joint::LHip)),
                 sj("vl1", None, Some(0), DVec3::new(0.0, 0.55, 0.0)),
-                sj(
-                    "l_shoulder",
-                    Some(Joint::LShoulder),
-                    Some(2),
-                    h(Joint::LShoulder),
-                ),
+                sj("l_shoulder", Some(Joint::LShoulder), Some(2), h(Joint::LShoulder)),
             ],
         };
         let body = Body::from_skeleton(&skeleton).unwrap();

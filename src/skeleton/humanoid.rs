@@ -67,35 +67,21 @@ impl Skeleton {
                 pos: SourcePos::default(),
             })
             .collect();
-        Skeleton {
-            name: "builtin LOA-1".to_owned(),
-            source: SkeletonSource::Builtin,
-            joints,
-        }
+        Skeleton { name: "builtin LOA-1".to_owned(), source: SkeletonSource::Builtin, joints }
     }
 
     /// Loads a model file and resolves its joint names.
     pub fn from_file(path: &Path) -> Result<Skeleton, ModelFileError> {
         let model = load_model_file(path)?;
-        Skeleton::from_model(model, SkeletonSource::File(path.to_path_buf())).map_err(|err| {
-            ModelFileError {
-                path: path.to_path_buf(),
-                err,
-            }
-        })
+        Skeleton::from_model(model, SkeletonSource::File(path.to_path_buf()))
+            .map_err(|err| ModelFileError { path: path.to_path_buf(), err })
     }
 
     /// Resolves the names of a parsed model. Two joints that name the same H-Anim joint (say
     /// `l_ankle` and `l_talocrural`) are an error.
     pub fn from_model(model: Model, source: SkeletonSource) -> Result<Skeleton, ModelError> {
         let mut joints: Vec<SkeletonJoint> = Vec::with_capacity(model.joints.len());
-        for ModelJoint {
-            name,
-            parent,
-            center,
-            pos,
-        } in model.joints
-        {
+        for ModelJoint { name, parent, center, pos } in model.joints {
             let canonical = names::canonical(&name);
             if let Some(c) = canonical
                 && let Some(prev) = joints.iter().find(|j| j.canonical == Some(c))
@@ -109,20 +95,9 @@ impl Skeleton {
                 });
             }
             let loa1 = canonical.and_then(Joint::from_canonical);
-            joints.push(SkeletonJoint {
-                name,
-                canonical,
-                parent,
-                center,
-                loa1,
-                pos,
-            });
+            joints.push(SkeletonJoint { name, canonical, parent, center, loa1, pos });
         }
-        Ok(Skeleton {
-            name: model.name,
-            source,
-            joints,
-        })
+        Ok(Skeleton { name: model.name, source, joints })
     }
 
     /// The same skeleton with every centre multiplied by `factor` (about the origin).
@@ -145,10 +120,7 @@ impl Skeleton {
     /// The LOA-1 joints this skeleton lacks.
     #[must_use]
     pub fn missing_loa1(&self) -> Vec<Joint> {
-        Joint::ALL
-            .into_iter()
-            .filter(|&j| self.find(j).is_none())
-            .collect()
+        Joint::ALL.into_iter().filter(|&j| self.find(j).is_none()).collect()
     }
 
     /// The nearest ancestor of joint `index` that is an LOA-1 joint.
@@ -225,10 +197,7 @@ mod tests {
         };
         let err = Skeleton::from_model(model, SkeletonSource::Builtin).unwrap_err();
         let text = err.to_string();
-        assert!(
-            text.contains("l_talocrural") && text.contains("l_ankle"),
-            "{text}"
-        );
+        assert!(text.contains("l_talocrural") && text.contains("l_ankle"), "{text}");
         assert_eq!(err.pos(), Some(SourcePos { line: 3, column: 7 }));
     }
 }

@@ -245,9 +245,7 @@ impl Segment {
     /// The segment for a name or alias.
     #[must_use]
     pub fn from_name(name: &str) -> Option<Segment> {
-        Segment::ALL
-            .into_iter()
-            .find(|s| s.name() == name || s.aliases().contains(&name))
+        Segment::ALL.into_iter().find(|s| s.name() == name || s.aliases().contains(&name))
     }
 
     /// The limb this segment belongs to and whether it is the limb's upper part (between root
@@ -378,15 +376,8 @@ mod tests {
         }
         assert_eq!(Joint::from_name("HumanoidRoot"), Some(Joint::HumanoidRoot));
         assert_eq!(Joint::from_name("r_wrist"), Some(Joint::RRadiocarpal));
-        assert_eq!(
-            Joint::from_name("l_midtarsal"),
-            Some(Joint::LMetatarsophalangeal2)
-        );
-        assert_eq!(
-            Joint::from_name("vl1"),
-            None,
-            "vl1 is a real joint, but not LOA-1"
-        );
+        assert_eq!(Joint::from_name("l_midtarsal"), Some(Joint::LMetatarsophalangeal2));
+        assert_eq!(Joint::from_name("vl1"), None, "vl1 is a real joint, but not LOA-1");
         for s in Segment::ALL {
             assert_eq!(Segment::from_name(s.name()), Some(s));
             assert_eq!(s.joint().segment(), s);

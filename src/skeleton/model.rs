@@ -74,9 +74,7 @@ impl ModelError {
     pub fn pos(&self) -> Option<SourcePos> {
         match self {
             Self::Io { .. } => None,
-            Self::Syntax { pos, .. } | Self::Invalid { pos, .. } | Self::NoHumanoid { pos, .. } => {
-                Some(*pos)
-            }
+            Self::Syntax { pos, .. } | Self::Invalid { pos, .. } | Self::NoHumanoid { pos, .. } => Some(*pos),
         }
     }
 }
@@ -103,20 +101,10 @@ impl std::error::Error for ModelFileError {}
 /// Reads a model file, choosing the parser by extension (`.x3d`, `.wrl`) or, failing that, by
 /// the first bytes (`<` for XML, `#VRML` for VRML97).
 pub fn load_model_file(path: &Path) -> Result<Model, ModelFileError> {
-    let wrap = |err| ModelFileError {
-        path: path.to_path_buf(),
-        err,
-    };
-    let text = std::fs::read_to_string(path).map_err(|source| {
-        wrap(ModelError::Io {
-            path: path.to_path_buf(),
-            source,
-        })
-    })?;
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(str::to_ascii_lowercase);
+    let wrap = |err| ModelFileError { path: path.to_path_buf(), err };
+    let text = std::fs::read_to_string(path)
+        .map_err(|source| wrap(ModelError::Io { path: path.to_path_buf(), source }))?;
+    let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
     let format = match ext.as_deref() {
         Some("x3d" | "xml") => ModelFormat::X3d,
         Some("wrl" | "vrml") => ModelFormat::Vrml97,

@@ -28,10 +28,7 @@ pub fn all_joints() -> &'static [JointInfo] {
 /// entry. Names are case-sensitive, as in the standard.
 #[must_use]
 pub fn resolve(name: &str) -> Option<&'static JointInfo> {
-    JOINTS
-        .iter()
-        .find(|j| j.name == name)
-        .or_else(|| JOINTS.iter().find(|j| j.aliases.contains(&name)))
+    JOINTS.iter().find(|j| j.name == name).or_else(|| JOINTS.iter().find(|j| j.aliases.contains(&name)))
 }
 
 /// The canonical HAnim 2.0 name for `name`, if it is a known joint name or alias.
@@ -75,25 +72,14 @@ mod tests {
         assert_eq!(JOINTS.len(), 146);
         for j in &JOINTS {
             if let Some(p) = j.parent {
-                assert!(
-                    JOINTS.iter().any(|k| k.name == p),
-                    "{} has unknown parent {p}",
-                    j.name
-                );
+                assert!(JOINTS.iter().any(|k| k.name == p), "{} has unknown parent {p}", j.name);
             }
             for a in j.aliases {
-                assert_eq!(
-                    resolve(a).map(|k| k.name),
-                    Some(j.name),
-                    "alias {a} is ambiguous"
-                );
+                assert_eq!(resolve(a).map(|k| k.name), Some(j.name), "alias {a} is ambiguous");
             }
         }
         let loa1 = JOINTS.iter().filter(|j| j.loa <= 1).count();
         assert_eq!(loa1, 18);
-        assert_eq!(
-            resolve("l_talocrural").unwrap().default_center,
-            Some([0.1101, 0.0656, -0.0736])
-        );
+        assert_eq!(resolve("l_talocrural").unwrap().default_center, Some([0.1101, 0.0656, -0.0736]));
     }
 }

@@ -91,11 +91,7 @@ pub(super) const JOINTS: [JointInfo; 146] = [
         name: "l_metatarsophalangeal_2",
         loa: 1,
         parent: Some("l_tarsometatarsal_2"),
-        aliases: &[
-            "l_midtarsal",
-            "l_metatarsophalangeal",
-            "l_metatarsophalangeal_",
-        ],
+        aliases: &["l_midtarsal", "l_metatarsophalangeal", "l_metatarsophalangeal_"],
         default_center: Some([0.1086, 0.0001, 0.0368]),
     },
     JointInfo {
@@ -291,11 +287,7 @@ pub(super) const JOINTS: [JointInfo; 146] = [
         name: "r_metatarsophalangeal_2",
         loa: 1,
         parent: Some("r_tarsometatarsal_2"),
-        aliases: &[
-            "r_midtarsal",
-            "r_metatarsophalangeal",
-            "r_metatarsophalangeal_",
-        ],
+        aliases: &["r_midtarsal", "r_metatarsophalangeal", "r_metatarsophalangeal_"],
         default_center: Some([-0.0801, 0.0, 0.0368]),
     },
     JointInfo {

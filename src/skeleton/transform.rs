@@ -129,14 +129,8 @@ pub(super) mod test_support {
         for (joint, &(name, parent, center)) in model.joints.iter().zip(expected) {
             let got_parent = joint.parent.map(|p| model.joints[p].name.as_str());
             assert_eq!(got_parent, parent, "parent of {name}");
-            let diff = (joint.center - glam::DVec3::from(center))
-                .abs()
-                .max_element();
-            assert!(
-                diff < 1e-9,
-                "{name}: centre {} != {center:?} (off by {diff:e})",
-                joint.center
-            );
+            let diff = (joint.center - glam::DVec3::from(center)).abs().max_element();
+            assert!(diff < 1e-9, "{name}: centre {} != {center:?} (off by {diff:e})", joint.center);
         }
     }
 
@@ -247,9 +241,7 @@ mod tests {
 
     /// World centre of a joint under a chain of ancestor transforms, as the loaders compute it.
     fn world_center(ancestors: &[TransformFields], joint: &TransformFields) -> DVec3 {
-        let m = ancestors
-            .iter()
-            .fold(DAffine3::IDENTITY, |m, t| m * t.matrix());
+        let m = ancestors.iter().fold(DAffine3::IDENTITY, |m, t| m * t.matrix());
         m.transform_point3(joint.joint_center())
     }
 
@@ -281,10 +273,7 @@ mod tests {
             rotation: rot([0.0, 1.0, 0.0, FRAC_PI_2]),
             ..TransformFields::IDENTITY
         };
-        let child = TransformFields {
-            center: DVec3::new(1.0, 1.0, 0.0),
-            ..TransformFields::IDENTITY
-        };
+        let child = TransformFields { center: DVec3::new(1.0, 1.0, 0.0), ..TransformFields::IDENTITY };
         assert_near(world_center(&[parent], &child), DVec3::new(0.0, 1.0, -1.0));
         // The parent's own centre does not move with its own rotation.
         assert_near(world_center(&[], &parent), DVec3::new(0.0, 1.0, 0.0));
@@ -299,18 +288,9 @@ mod tests {
             ..TransformFields::IDENTITY
         };
         let m = t.matrix();
-        assert_near(
-            m.transform_point3(DVec3::new(2.0, 0.0, 0.0)),
-            DVec3::new(3.0, 0.0, 0.0),
-        );
-        assert_near(
-            m.transform_point3(DVec3::new(0.0, 1.0, 0.0)),
-            DVec3::new(-1.0, 2.0, 0.0),
-        );
-        assert_near(
-            m.transform_point3(DVec3::new(1.0, 0.0, 0.0)),
-            DVec3::new(1.0, 0.0, 0.0),
-        );
+        assert_near(m.transform_point3(DVec3::new(2.0, 0.0, 0.0)), DVec3::new(3.0, 0.0, 0.0));
+        assert_near(m.transform_point3(DVec3::new(0.0, 1.0, 0.0)), DVec3::new(-1.0, 2.0, 0.0));
+        assert_near(m.transform_point3(DVec3::new(1.0, 0.0, 0.0)), DVec3::new(1.0, 0.0, 0.0));
     }
 
     #[test]
@@ -323,18 +303,9 @@ mod tests {
             ..TransformFields::IDENTITY
         };
         let m = t.matrix();
-        assert_near(
-            m.transform_point3(DVec3::new(0.0, 1.0, 0.0)),
-            DVec3::new(0.0, 2.0, 0.0),
-        );
-        assert_near(
-            m.transform_point3(DVec3::new(1.0, 0.0, 0.0)),
-            DVec3::new(1.0, 0.0, 0.0),
-        );
-        assert_near(
-            m.transform_point3(DVec3::new(1.0, 1.0, 3.0)),
-            DVec3::new(1.0, 2.0, 3.0),
-        );
+        assert_near(m.transform_point3(DVec3::new(0.0, 1.0, 0.0)), DVec3::new(0.0, 2.0, 0.0));
+        assert_near(m.transform_point3(DVec3::new(1.0, 0.0, 0.0)), DVec3::new(1.0, 0.0, 0.0));
+        assert_near(m.transform_point3(DVec3::new(1.0, 1.0, 3.0)), DVec3::new(1.0, 2.0, 3.0));
     }
 
     #[test]
@@ -348,19 +319,13 @@ mod tests {
             scale: DVec3::splat(2.0),
             scale_orientation: rot([1.0, 0.0, 0.0, 0.3]), // uniform scale: no effect
         };
-        assert_near(
-            t.matrix().transform_point3(DVec3::new(1.0, 1.0, 0.0)),
-            DVec3::new(-1.0, 3.0, 3.0),
-        );
+        assert_near(t.matrix().transform_point3(DVec3::new(1.0, 1.0, 0.0)), DVec3::new(-1.0, 3.0, 3.0));
         assert_near(t.matrix().transform_point3(t.center), t.joint_center());
     }
 
     #[test]
     fn axis_angle_edge_cases() {
-        assert_eq!(
-            rotation_from_axis_angle([0.0, 0.0, 0.0, 0.0]),
-            Some(DQuat::IDENTITY)
-        );
+        assert_eq!(rotation_from_axis_angle([0.0, 0.0, 0.0, 0.0]), Some(DQuat::IDENTITY));
         assert_eq!(rotation_from_axis_angle([0.0, 0.0, 0.0, 1.0]), None);
         // The axis is normalised: (0 2 0) is +Y, and a huge axis does not overflow.
         let q = rot([0.0, 2.0, 0.0, FRAC_PI_2]);
@@ -383,10 +348,9 @@ mod tests {
         ] {
             assert_eq!(parse_float(text), Some(value), "{text}");
         }
-        for text in [
-            "", "-", ".", "e5", "1e", "1e+", "inf", "NaN", "infinity", "0x10", "1,0", "1.2.3",
-            "1e999", " 1",
-        ] {
+        for text in
+            ["", "-", ".", "e5", "1e", "1e+", "inf", "NaN", "infinity", "0x10", "1,0", "1.2.3", "1e999", " 1"]
+        {
             assert_eq!(parse_float(text), None, "{text:?}");
         }
     }

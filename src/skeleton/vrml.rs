@@ -39,12 +39,7 @@ pub fn parse_vrml(text: &str) -> Result<Model, ModelError> {
     let scene = parser.parse_scene()?;
     let ast = parser.ast;
 
-    let mut walk = Walk {
-        ast: &ast,
-        joints: Vec::new(),
-        placed: HashMap::new(),
-        names: HashMap::new(),
-    };
+    let mut walk = Walk { ast: &ast, joints: Vec::new(), placed: HashMap::new(), names: HashMap::new() };
     let Some((humanoid, world)) = walk.find_humanoid(&scene, DAffine3::IDENTITY, 0)? else {
         return Err(ModelError::NoHumanoid {
             pos: SourcePos { line: 1, column: 1 },
@@ -66,10 +61,7 @@ pub fn parse_vrml(text: &str) -> Result<Model, ModelError> {
         });
     }
     Ok(Model {
-        name: ast
-            .string_field(node, "name")
-            .unwrap_or_default()
-            .to_string(),
+        name: ast.string_field(node, "name").unwrap_or_default().to_string(),
         format: ModelFormat::Vrml97,
         joints: walk.joints,
     })
@@ -134,9 +126,7 @@ fn clip(text: &str) -> String {
 
 /// Characters that end an identifier or number (besides white space and control characters).
 fn is_delimiter(c: char) -> bool {
-    c.is_whitespace()
-        || c.is_control()
-        || matches!(c, ',' | '"' | '#' | '\'' | '\\' | '{' | '}' | '[' | ']')
+    c.is_whitespace() || c.is_control() || matches!(c, ',' | '"' | '#' | '\'' | '\\' | '{' | '}' | '[' | ']')
 }
 
 struct Lexer<'t> {
@@ -168,10 +158,7 @@ impl<'t> Lexer<'t> {
     }
 
     fn pos(&self) -> SourcePos {
-        SourcePos {
-            line: self.line,
-            column: self.column,
-        }
+        SourcePos { line: self.line, column: self.column }
     }
 
     /// The run of non-delimiter characters from here, consumed; `stop_at_period` for identifiers.
@@ -188,12 +175,7 @@ impl<'t> Lexer<'t> {
 }
 
 fn tokenize(text: &str) -> Result<Vec<Token<'_>>, ModelError> {
-    let mut lx = Lexer {
-        text,
-        at: 0,
-        line: 1,
-        column: 1,
-    };
+    let mut lx = Lexer { text, at: 0, line: 1, column: 1 };
     let mut out = Vec::new();
     let syntax = |pos, message| ModelError::Syntax { pos, message };
     loop {
@@ -265,30 +247,16 @@ fn tokenize(text: &str) -> Result<Vec<Token<'_>>, ModelError> {
 /// A VRML number: a float (see [`parse_float`]), a decimal integer or a `0x` hex integer.
 fn parse_number(word: &str) -> Option<Num> {
     let digits = word.strip_prefix(['+', '-']).unwrap_or(word);
-    if let Some(hex) = digits
-        .strip_prefix("0x")
-        .or_else(|| digits.strip_prefix("0X"))
-    {
+    if let Some(hex) = digits.strip_prefix("0x").or_else(|| digits.strip_prefix("0X")) {
         if hex.is_empty() || !hex.bytes().all(|b| b.is_ascii_hexdigit()) {
             return None;
         }
         let magnitude = u64::from_str_radix(hex, 16).ok()? as f64;
-        let value = if word.starts_with('-') {
-            -magnitude
-        } else {
-            magnitude
-        };
-        return Some(Num {
-            value,
-            kind: NumKind::Hex,
-        });
+        let value = if word.starts_with('-') { -magnitude } else { magnitude };
+        return Some(Num { value, kind: NumKind::Hex });
     }
     let value = parse_float(word)?;
-    let kind = if digits.bytes().all(|b| b.is_ascii_digit()) {
-        NumKind::Int
-    } else {
-        NumKind::Float
-    };
+    let kind = if digits.bytes().all(|b| b.is_ascii_digit()) { NumKind::Int } else { NumKind::Float };
     Some(Num { value, kind })
 }
 
@@ -415,11 +383,8 @@ enum Base {
 
 impl FieldType {
     fn parse(name: &str) -> Option<Self> {
-        let (multiple, rest) = if let Some(r) = name.strip_prefix("MF") {
-            (true, r)
-        } else {
-            (false, name.strip_prefix("SF")?)
-        };
+        let (multiple, rest) =
+            if let Some(r) = name.strip_prefix("MF") { (true, r) } else { (false, name.strip_prefix("SF")?) };
         let base = match rest {
             "Bool" => Base::Bool,
             "String" => Base::String,
@@ -451,38 +416,19 @@ impl FieldType {
             }
             (Base::Floats(n), Value::Numbers(v)) => {
                 if let Some(hex) = v.iter().find(|x| x.kind == NumKind::Hex) {
-                    return Err(format!(
-                        "hex integer {} where a float is expected",
-                        hex.value
-                    ));
+                    return Err(format!("hex integer {} where a float is expected", hex.value));
                 }
-                if self.multiple {
-                    v.len() % n == 0
-                } else {
-                    v.len() == n
-                }
+                if self.multiple { v.len() % n == 0 } else { v.len() == n }
             }
             (Base::Ints(n), Value::Numbers(v)) => {
                 if v.iter().any(|x| x.kind == NumKind::Float) {
                     return Err("a float where an integer is expected".into());
                 }
-                if self.multiple {
-                    v.len() % n == 0
-                } else {
-                    v.len() == n
-                }
+                if self.multiple { v.len() % n == 0 } else { v.len() == n }
             }
             _ => false,
         };
-        if ok {
-            Ok(())
-        } else {
-            Err(format!(
-                "expected {}, found {}",
-                self.expected(),
-                value.describe()
-            ))
-        }
+        if ok { Ok(()) } else { Err(format!("expected {}, found {}", self.expected(), value.describe())) }
     }
 
     fn expected(self) -> String {
@@ -494,11 +440,7 @@ impl FieldType {
             Base::Floats(1) => "a number".to_string(),
             Base::Floats(n) | Base::Ints(n) => format!("{n} numbers"),
         };
-        if self.multiple {
-            format!("a list of {what}")
-        } else {
-            what
-        }
+        if self.multiple { format!("a list of {what}") } else { what }
     }
 }
 
@@ -525,12 +467,7 @@ impl<'t> Ast<'t> {
     fn field<'s>(&'s self, node: &'s Node<'t>, name: &str) -> Option<&'s Field<'t>> {
         node.fields.iter().find(|f| f.name == name).or_else(|| {
             let proto = &self.protos[node.proto?];
-            proto
-                .fields
-                .iter()
-                .find(|f| f.name == name)?
-                .default
-                .as_ref()
+            proto.fields.iter().find(|f| f.name == name)?.default.as_ref()
         })
     }
 
@@ -622,13 +559,7 @@ fn merge(list: Value, item: Value, pos: SourcePos) -> Parsed<Value> {
 
 impl<'a, 't> Parser<'a, 't> {
     fn new(tokens: &'a [Token<'t>]) -> Self {
-        Self {
-            tokens,
-            at: 0,
-            ast: Ast::default(),
-            scopes: vec![Scope::default()],
-            in_body: 0,
-        }
+        Self { tokens, at: 0, ast: Ast::default(), scopes: vec![Scope::default()], in_body: 0 }
     }
 
     fn peek(&self) -> &'a Token<'t> {
@@ -649,18 +580,11 @@ impl<'a, 't> Parser<'a, 't> {
 
     fn unexpected(&self, expected: &str) -> ModelError {
         let t = self.peek();
-        ModelError::Syntax {
-            pos: t.pos,
-            message: format!("expected {expected}, found {}", describe(&t.tok)),
-        }
+        ModelError::Syntax { pos: t.pos, message: format!("expected {expected}, found {}", describe(&t.tok)) }
     }
 
     fn expect(&mut self, tok: &Tok, what: &str) -> Parsed<SourcePos> {
-        if &self.peek().tok == tok {
-            Ok(self.next().pos)
-        } else {
-            Err(self.unexpected(what))
-        }
+        if &self.peek().tok == tok { Ok(self.next().pos) } else { Err(self.unexpected(what)) }
     }
 
     fn ident(&mut self, what: &str) -> Parsed<(&'t str, SourcePos)> {
@@ -671,16 +595,11 @@ impl<'a, 't> Parser<'a, 't> {
     }
 
     fn scope(&mut self) -> &mut Scope<'t> {
-        self.scopes
-            .last_mut()
-            .expect("the file scope is never popped")
+        self.scopes.last_mut().expect("the file scope is never popped")
     }
 
     fn too_deep(pos: SourcePos) -> ModelError {
-        ModelError::Invalid {
-            pos,
-            message: format!("nesting deeper than {MAX_DEPTH} nodes"),
-        }
+        ModelError::Invalid { pos, message: format!("nesting deeper than {MAX_DEPTH} nodes") }
     }
 
     fn parse_scene(&mut self) -> Parsed<Vec<NodeRef>> {
@@ -805,18 +724,8 @@ impl<'a, 't> Parser<'a, 't> {
             return Err(self.unexpected(&format!("'{{' after node type '{}'", clip(type_name))));
         }
         let open = self.next().pos;
-        let proto = self
-            .scopes
-            .iter()
-            .rev()
-            .find_map(|s| s.protos.get(type_name))
-            .copied();
-        Ok(NodeHead {
-            type_name,
-            type_pos,
-            open,
-            proto,
-        })
+        let proto = self.scopes.iter().rev().find_map(|s| s.protos.get(type_name)).copied();
+        Ok(NodeHead { type_name, type_pos, open, proto })
     }
 
     /// Checks a field against the node's PROTO interface (or the built-in Transform and Group)
@@ -843,18 +752,13 @@ impl<'a, 't> Parser<'a, 't> {
             None => builtin_field_type(type_name, name),
         };
         if let Some(ty) = ty {
-            ty.check(&value).map_err(|m| ModelError::Invalid {
-                pos,
-                message: format!("{name} of {type_name}: {m}"),
-            })?;
+            ty.check(&value)
+                .map_err(|m| ModelError::Invalid { pos, message: format!("{name} of {type_name}: {m}") })?;
         }
         if let Some(first) = fields.iter().find(|f| f.name == name) {
             return Err(ModelError::Invalid {
                 pos,
-                message: format!(
-                    "field '{name}' of {type_name} is given twice (first at {})",
-                    first.pos
-                ),
+                message: format!("field '{name}' of {type_name} is given twice (first at {})", first.pos),
             });
         }
         fields.push(Field { name, pos, value });
@@ -993,9 +897,7 @@ impl<'a, 't> Parser<'a, 't> {
         let result = (|| {
             while self.peek().tok != Tok::RBrace {
                 if self.peek().tok == Tok::Eof {
-                    return Err(
-                        self.unexpected(&format!("'}}' to close the PROTO body opened at {open}"))
-                    );
+                    return Err(self.unexpected(&format!("'}}' to close the PROTO body opened at {open}")));
                 }
                 self.statement(depth + 1)?;
             }
@@ -1031,9 +933,7 @@ impl<'a, 't> Parser<'a, 't> {
                     return Ok(fields);
                 }
                 Tok::Eof => {
-                    return Err(
-                        self.unexpected(&format!("']' to close the declarations opened at {open}"))
-                    );
+                    return Err(self.unexpected(&format!("']' to close the declarations opened at {open}")));
                 }
                 _ => fields.push(self.interface_decl(depth, with_values)?),
             }
@@ -1063,10 +963,8 @@ impl<'a, 't> Parser<'a, 't> {
             self.field_value(depth)?;
         } else if has_value {
             let value = self.field_value(depth)?;
-            ty.check(&value).map_err(|m| ModelError::Invalid {
-                pos,
-                message: format!("default of {name}: {m}"),
-            })?;
+            ty.check(&value)
+                .map_err(|m| ModelError::Invalid { pos, message: format!("default of {name}: {m}") })?;
             default = Some(Field { name, pos, value });
         }
         Ok(ProtoField { name, ty, default })
@@ -1132,13 +1030,7 @@ impl<'a, 't> Walk<'a, 't> {
     }
 
     /// Walks one node of the skeleton; `parent` is the nearest joint above it.
-    fn visit(
-        &mut self,
-        r: NodeRef,
-        world: DAffine3,
-        parent: Option<usize>,
-        depth: usize,
-    ) -> Parsed<()> {
+    fn visit(&mut self, r: NodeRef, world: DAffine3, parent: Option<usize>, depth: usize) -> Parsed<()> {
         let ast = self.ast;
         let node = &ast.nodes[r.id];
         if !node.has_joint {
@@ -1200,10 +1092,7 @@ impl<'a, 't> Walk<'a, 't> {
         let ast = self.ast;
         let node = &ast.nodes[r.id];
         let named = match self.ast.field(node, "name") {
-            Some(Field {
-                value: Value::Strings(v),
-                ..
-            }) if v.len() == 1 => Some(v[0].as_str()),
+            Some(Field { value: Value::Strings(v), .. }) if v.len() == 1 => Some(v[0].as_str()),
             Some(field) => {
                 return Err(ModelError::Invalid {
                     pos: field.pos,
@@ -1252,12 +1141,7 @@ impl<'a, 't> Walk<'a, 't> {
                 message: format!("the centre of joint '{name}' is not finite: {center}"),
             });
         }
-        self.joints.push(ModelJoint {
-            name,
-            parent,
-            center,
-            pos: node.pos,
-        });
+        self.joints.push(ModelJoint { name, parent, center, pos: node.pos });
         Ok((world * fields.matrix(), Some(self.joints.len() - 1)))
     }
 
@@ -1302,10 +1186,7 @@ impl<'a, 't> Walk<'a, 't> {
         let Some(field) = self.ast.field(node, name) else {
             return Ok(None);
         };
-        let ty = FieldType {
-            multiple: false,
-            base: Base::Floats(N),
-        };
+        let ty = FieldType { multiple: false, base: Base::Floats(N) };
         let err = |message: String| ModelError::Invalid {
             pos: field.pos,
             message: format!("{name} of {}: {message}", node.type_name),
@@ -1331,10 +1212,8 @@ mod tests {
     };
     use super::*;
 
-    const DIAMOND_MAN: &str = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../shared/data/hanim/DiamondManLOA-0.wrl"
-    );
+    const DIAMOND_MAN: &str =
+        concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/hanim/DiamondManLOA-0.wrl");
 
     fn read(path: &str) -> String {
         std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{path}: {e}"))
@@ -1408,11 +1287,7 @@ mod tests {
     #[test]
     fn tokens() {
         let text = "a.b -1.5e3 0x1F \"q\\\"\\\\\\n\" , # c\n[ { } ] +.5 7";
-        let toks: Vec<_> = tokenize(text)
-            .unwrap()
-            .into_iter()
-            .map(|t| (t.tok, t.pos))
-            .collect();
+        let toks: Vec<_> = tokenize(text).unwrap().into_iter().map(|t| (t.tok, t.pos)).collect();
         let num = |value, kind| Tok::Num(Num { value, kind });
         assert_eq!(
             toks,
@@ -1461,10 +1336,7 @@ mod tests {
         assert_eq!(model.name, "old");
         assert_joints(
             &model,
-            &[
-                ("root", None, [0.0, 1.0, -1.0]),
-                ("child", Some("root"), [-1.0, 1.0, -1.0]),
-            ],
+            &[("root", None, [0.0, 1.0, -1.0]), ("child", Some("root"), [-1.0, 1.0, -1.0])],
         );
     }
 
@@ -1472,36 +1344,25 @@ mod tests {
     fn scale_with_centre_on_a_site_and_a_parent_joint() {
         // Parent: centre (1 0 0), scale 2 about it. A Site below it (translation (0 1 0)) holds
         // the child at centre (2 0 0): site (2 1 0) → parent: (1 0 0) + 2·(1 1 0) = (3 2 0).
-        let text = doc(
-            "HAnimJoint { name \"p\" center 1 0 0 scale 2 2 2 children [\n\
-             HAnimSite { translation 0 1 0 children HAnimJoint { name \"c\" center 2 0 0 } } ] }",
-        );
+        let text = doc("HAnimJoint { name \"p\" center 1 0 0 scale 2 2 2 children [\n\
+             HAnimSite { translation 0 1 0 children HAnimJoint { name \"c\" center 2 0 0 } } ] }");
         let model = parse_vrml(&text).unwrap();
-        assert_joints(
-            &model,
-            &[
-                ("p", None, [1.0, 0.0, 0.0]),
-                ("c", Some("p"), [3.0, 2.0, 0.0]),
-            ],
-        );
+        assert_joints(&model, &[("p", None, [1.0, 0.0, 0.0]), ("c", Some("p"), [3.0, 2.0, 0.0])]);
     }
 
     #[test]
     fn script_interfaces_and_comments_are_skipped() {
-        let text = doc(
-            "DEF S Script { eventIn SFTime t field SFFloat k 1 url \"x.js\" } # note\n\
-             HAnimJoint { name \"r\" }, Group { children [ USE S ] }",
-        );
+        let text = doc("DEF S Script { eventIn SFTime t field SFFloat k 1 url \"x.js\" } # note\n\
+             HAnimJoint { name \"r\" }, Group { children [ USE S ] }");
         let model = parse_vrml(&text).unwrap();
         assert_eq!(model.joints.len(), 1);
     }
 
     #[test]
     fn byte_order_mark_is_skipped() {
-        let model = parse_vrml(
-            "\u{feff}#VRML V2.0 utf8\nHAnimHumanoid { skeleton HAnimJoint { name \"r\" } }",
-        )
-        .unwrap();
+        let model =
+            parse_vrml("\u{feff}#VRML V2.0 utf8\nHAnimHumanoid { skeleton HAnimJoint { name \"r\" } }")
+                .unwrap();
         assert_eq!(model.joints[0].pos, at(2, 26));
     }
 
@@ -1521,11 +1382,7 @@ mod tests {
         );
         assert_eq!(
             error("Group { children [ Group { } }"),
-            (
-                "Syntax",
-                at(1, 30),
-                "expected a list item or ']', found '}'".into()
-            )
+            ("Syntax", at(1, 30), "expected a list item or ']', found '}'".into())
         );
     }
 
@@ -1542,25 +1399,14 @@ mod tests {
         // Unknown node types are read generically, but a field still needs a value…
         assert_eq!(
             error("Widget {\n  size 1 2 3\n  color\n}"),
-            (
-                "Syntax",
-                at(4, 1),
-                "expected a field value, found '}'".into()
-            )
+            ("Syntax", at(4, 1), "expected a field value, found '}'".into())
         );
         // …its values must be well-formed numbers…
-        assert_eq!(
-            error("Widget { size 1 2 3x }"),
-            ("Syntax", at(1, 19), "'3x' is not a number".into())
-        );
+        assert_eq!(error("Widget { size 1 2 3x }"), ("Syntax", at(1, 19), "'3x' is not a number".into()));
         // …and a number is not a field name.
         assert_eq!(
             error("Widget { 5 }"),
-            (
-                "Syntax",
-                at(1, 10),
-                "expected a field name or '}' in Widget, found a number".into()
-            )
+            ("Syntax", at(1, 10), "expected a field name or '}' in Widget, found a number".into())
         );
     }
 
@@ -1570,19 +1416,11 @@ mod tests {
         // when its centre is read.
         assert_eq!(
             error(&doc("HAnimJoint { name \"r\"\n  center 0 abc 0 }")),
-            (
-                "Invalid",
-                at(4, 3),
-                "center of HAnimJoint: expected 3 numbers, found 1 number".into()
-            )
+            ("Invalid", at(4, 3), "center of HAnimJoint: expected 3 numbers, found 1 number".into())
         );
         assert_eq!(
             error(&doc("HAnimJoint { name \"r\" center 0 0x10 0 }")),
-            (
-                "Invalid",
-                at(3, 23),
-                "center of HAnimJoint: hex integer 16 where a float is expected".into()
-            )
+            ("Invalid", at(3, 23), "center of HAnimJoint: hex integer 16 where a float is expected".into())
         );
     }
 
@@ -1593,35 +1431,18 @@ mod tests {
                     HAnimHumanoid { skeleton HAnimJoint {\n   center 0 1 } }";
         assert_eq!(
             error(text),
-            (
-                "Invalid",
-                at(3, 4),
-                "center of HAnimJoint: expected 3 numbers, found 2 numbers".into()
-            )
+            ("Invalid", at(3, 4), "center of HAnimJoint: expected 3 numbers, found 2 numbers".into())
         );
         let text = "PROTO HAnimJoint [ exposedField SFVec3f center 0 0 0 ] { Group {} }\n\
                     HAnimJoint { centre 0 1 0 }";
-        assert_eq!(
-            error(text),
-            (
-                "Invalid",
-                at(2, 14),
-                "PROTO HAnimJoint declares no field 'centre'".into()
-            )
-        );
+        assert_eq!(error(text), ("Invalid", at(2, 14), "PROTO HAnimJoint declares no field 'centre'".into()));
     }
 
     #[test]
     fn use_of_undefined_def() {
         assert_eq!(
-            error(&doc(
-                "DEF hanim_r HAnimJoint { name \"r\" }\n] joints [ USE hanim_r\n  USE hanim_x"
-            )),
-            (
-                "Invalid",
-                at(5, 3),
-                "USE 'hanim_x' refers to no DEF before it".into()
-            )
+            error(&doc("DEF hanim_r HAnimJoint { name \"r\" }\n] joints [ USE hanim_r\n  USE hanim_x")),
+            ("Invalid", at(5, 3), "USE 'hanim_x' refers to no DEF before it".into())
         );
         // A PROTO body has its own DEF names.
         let (kind, pos, _) = error("DEF a Group {}\nPROTO P [] { Group { children USE a } }");
@@ -1634,11 +1455,7 @@ mod tests {
             error(&doc(
                 "HAnimJoint { name \"r\" children [\n  HAnimJoint { name \"a\" }\n  HAnimJoint { name \"a\" } ] }"
             )),
-            (
-                "Invalid",
-                at(5, 3),
-                "two joints are named 'a', the other at 4:3".into()
-            )
+            ("Invalid", at(5, 3), "two joints are named 'a', the other at 4:3".into())
         );
         assert_eq!(
             error(&doc(
@@ -1669,11 +1486,7 @@ mod tests {
         assert_eq!((kind, pos), ("Invalid", at(3, 23)));
         assert_eq!(
             error(&doc("DEF hanim_r HAnimJoint { name 5 }")),
-            (
-                "Invalid",
-                at(3, 26),
-                "name of HAnimJoint: expected a string, found 1 number".into()
-            )
+            ("Invalid", at(3, 26), "name of HAnimJoint: expected a string, found 1 number".into())
         );
     }
 
@@ -1687,16 +1500,9 @@ mod tests {
 
     #[test]
     fn deep_nesting_is_reported_not_overflowed() {
-        let text = format!(
-            "{}{}",
-            "Group { children [ ".repeat(300),
-            "] } ".repeat(300)
-        );
+        let text = format!("{}{}", "Group { children [ ".repeat(300), "] } ".repeat(300));
         let (kind, pos, message) = error(&text);
-        assert_eq!(
-            (kind, message.as_str()),
-            ("Invalid", "nesting deeper than 256 nodes")
-        );
+        assert_eq!((kind, message.as_str()), ("Invalid", "nesting deeper than 256 nodes"));
         assert_eq!(pos, at(1, 1 + 256 * 19));
         // A chain of USEs is deep without deep text; the skeleton walk bounds it too.
         let mut text = String::from("DEF g0 Group { children HAnimJoint { name \"j\" } }\n");
@@ -1705,20 +1511,14 @@ mod tests {
         }
         text.push_str("HAnimHumanoid { skeleton USE g299 }");
         let (kind, _, message) = error(&text);
-        assert_eq!(
-            (kind, message.as_str()),
-            ("Invalid", "nesting deeper than 256 nodes")
-        );
+        assert_eq!((kind, message.as_str()), ("Invalid", "nesting deeper than 256 nodes"));
     }
 
     #[test]
     fn exponential_use_fan_out_stays_cheap() {
         let mut body = String::from("DEF g0 Group { }\n");
         for i in 1..=60 {
-            body.push_str(&format!(
-                "DEF g{i} Group {{ children [ USE g{0} USE g{0} ] }}\n",
-                i - 1
-            ));
+            body.push_str(&format!("DEF g{i} Group {{ children [ USE g{0} USE g{0} ] }}\n", i - 1));
         }
         let text = doc(&format!("HAnimJoint {{ name \"r\" children [ {body} ] }}"));
         assert_eq!(parse_vrml(&text).unwrap().joints.len(), 1);

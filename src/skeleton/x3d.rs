@@ -41,22 +41,13 @@ const OPAQUE: &[&str] = &[
 pub fn parse_x3d(text: &str) -> Result<Model, ModelError> {
     let lines = LineIndex::new(text);
     // X3D files normally carry a DOCTYPE; roxmltree reads its internal subset, never fetches it.
-    let options = ParsingOptions {
-        allow_dtd: true,
-        ..ParsingOptions::default()
-    };
+    let options = ParsingOptions { allow_dtd: true, ..ParsingOptions::default() };
     let doc = Document::parse_with_options(text, options).map_err(|e| syntax_error(&e, &lines))?;
     let mut loader = Loader::new(&doc, lines);
 
     let humanoid = loader.find_humanoid()?;
     let mut world = DAffine3::IDENTITY;
-    for ancestor in humanoid
-        .ancestors()
-        .skip(1)
-        .collect::<Vec<_>>()
-        .into_iter()
-        .rev()
-    {
+    for ancestor in humanoid.ancestors().skip(1).collect::<Vec<_>>().into_iter().rev() {
         if is_transform(ancestor) {
             world *= loader.transform_fields(ancestor)?.matrix();
         }
@@ -127,21 +118,14 @@ impl<'a, 'input> Loader<'a, 'input> {
     }
 
     fn invalid(&self, node: Node, message: String) -> ModelError {
-        ModelError::Invalid {
-            pos: self.pos(node),
-            message,
-        }
+        ModelError::Invalid { pos: self.pos(node), message }
     }
 
     /// The first `HAnimHumanoid` of the document outside prototype declarations.
     fn find_humanoid(&self) -> Result<Node<'a, 'input>, ModelError> {
         let in_scene = |n: &Node| {
-            !n.ancestors().any(|a| {
-                matches!(
-                    a.tag_name().name(),
-                    "ProtoDeclare" | "ExternProtoDeclare" | "head"
-                )
-            })
+            !n.ancestors()
+                .any(|a| matches!(a.tag_name().name(), "ProtoDeclare" | "ExternProtoDeclare" | "head"))
         };
         let found = self
             .doc
@@ -153,8 +137,7 @@ impl<'a, 'input> Loader<'a, 'input> {
             None => {
                 let proto = self.doc.descendants().find(|n| {
                     n.has_tag_name("ProtoInstance")
-                        && n.attribute("name")
-                            .is_some_and(|name| name.ends_with("Humanoid"))
+                        && n.attribute("name").is_some_and(|name| name.ends_with("Humanoid"))
                 });
                 let (pos, message) = match proto {
                     Some(p) => (
@@ -165,10 +148,7 @@ impl<'a, 'input> Loader<'a, 'input> {
                             p.attribute("name").unwrap_or_default()
                         ),
                     ),
-                    None => (
-                        self.pos(self.doc.root_element()),
-                        "no HAnimHumanoid element".into(),
-                    ),
+                    None => (self.pos(self.doc.root_element()), "no HAnimHumanoid element".into()),
                 };
                 Err(ModelError::NoHumanoid { pos, message })
             }
@@ -184,9 +164,7 @@ impl<'a, 'input> Loader<'a, 'input> {
             .get(name)
             .and_then(|defs| defs.iter().rev().find(|d| d.range().start < start))
             .copied()
-            .ok_or_else(|| {
-                self.invalid(user, format!("USE '{name}' refers to no DEF before it"))
-            })?;
+            .ok_or_else(|| self.invalid(user, format!("USE '{name}' refers to no DEF before it")))?;
         if target.range().end > start {
             return Err(self.invalid(user, format!("USE '{name}' is inside its own DEF")));
         }
@@ -194,10 +172,7 @@ impl<'a, 'input> Loader<'a, 'input> {
         if used != defined {
             return Err(self.invalid(
                 user,
-                format!(
-                    "USE '{name}' on a {used} refers to a {defined} (DEF at {})",
-                    self.pos(target)
-                ),
+                format!("USE '{name}' on a {used} refers to a {defined} (DEF at {})", self.pos(target)),
             ));
         }
         Ok(target)
@@ -214,11 +189,7 @@ impl<'a, 'input> Loader<'a, 'input> {
         if depth > MAX_DEPTH {
             return Err(self.invalid(node, format!("nesting deeper than {MAX_DEPTH} elements")));
         }
-        let target = if node.has_attribute("USE") {
-            self.resolve(node)?
-        } else {
-            node
-        };
+        let target = if node.has_attribute("USE") { self.resolve(node)? } else { node };
         let tag = target.tag_name().name();
         if tag == "HAnimJoint" {
             return self.joint(node, target, world, parent, depth);
@@ -226,11 +197,8 @@ impl<'a, 'input> Loader<'a, 'input> {
         if OPAQUE.contains(&tag) || !self.contains_joint(target, depth)? {
             return Ok(());
         }
-        let world = if is_transform(target) {
-            world * self.transform_fields(target)?.matrix()
-        } else {
-            world
-        };
+        let world =
+            if is_transform(target) { world * self.transform_fields(target)?.matrix() } else { world };
         for child in target.children().filter(Node::is_element) {
             self.visit(child, world, parent, depth + 1)?;
         }
@@ -272,12 +240,7 @@ impl<'a, 'input> Loader<'a, 'input> {
             });
         }
         let index = self.joints.len();
-        self.joints.push(ModelJoint {
-            name,
-            parent,
-            center,
-            pos,
-        });
+        self.joints.push(ModelJoint { name, parent, center, pos });
         let world = world * fields.matrix();
         for child in target.children().filter(Node::is_element) {
             self.visit(child, world, Some(index), depth + 1)?;
@@ -289,9 +252,7 @@ impl<'a, 'input> Loader<'a, 'input> {
     fn joint_name(&self, joint: Node) -> Result<String, ModelError> {
         match (joint.attribute("name"), joint.attribute("DEF")) {
             (Some(name), _) if !name.is_empty() => Ok(name.to_string()),
-            (_, Some(def)) if !def.is_empty() => {
-                Ok(def.strip_prefix("hanim_").unwrap_or(def).to_string())
-            }
+            (_, Some(def)) if !def.is_empty() => Ok(def.strip_prefix("hanim_").unwrap_or(def).to_string()),
             _ => Err(self.invalid(joint, "HAnimJoint has neither a name nor a DEF".into())),
         }
     }
@@ -307,15 +268,9 @@ impl<'a, 'input> Loader<'a, 'input> {
         }
         let mut found = false;
         for child in node.children().filter(Node::is_element) {
-            let target = if child.has_attribute("USE") {
-                self.resolve(child)?
-            } else {
-                child
-            };
+            let target = if child.has_attribute("USE") { self.resolve(child)? } else { child };
             let tag = target.tag_name().name();
-            if tag == "HAnimJoint"
-                || (!OPAQUE.contains(&tag) && self.contains_joint(target, depth + 1)?)
-            {
+            if tag == "HAnimJoint" || (!OPAQUE.contains(&tag) && self.contains_joint(target, depth + 1)?) {
                 found = true;
                 break;
             }
@@ -359,11 +314,7 @@ impl<'a, 'input> Loader<'a, 'input> {
     }
 
     /// The attribute `name` as exactly `N` numbers (separated by white space or commas).
-    fn numbers<const N: usize>(
-        &self,
-        node: Node,
-        name: &str,
-    ) -> Result<Option<[f64; N]>, ModelError> {
+    fn numbers<const N: usize>(&self, node: Node, name: &str) -> Result<Option<[f64; N]>, ModelError> {
         let Some(text) = node.attribute(name) else {
             return Ok(None);
         };
@@ -374,10 +325,8 @@ impl<'a, 'input> Loader<'a, 'input> {
     }
 
     fn attribute_error(&self, node: Node, name: &str, message: String) -> ModelError {
-        let start = node
-            .attributes()
-            .find(|a| a.name() == name)
-            .map_or(node.range().start, |a| a.range().start);
+        let start =
+            node.attributes().find(|a| a.name() == name).map_or(node.range().start, |a| a.range().start);
         ModelError::Invalid {
             pos: self.lines.pos(start),
             message: format!("{name} of {}: {message}", node.tag_name().name()),
@@ -386,20 +335,14 @@ impl<'a, 'input> Loader<'a, 'input> {
 }
 
 fn is_transform(node: Node) -> bool {
-    matches!(
-        node.tag_name().name(),
-        "Transform" | "HAnimJoint" | "HAnimSite" | "HAnimHumanoid"
-    )
+    matches!(node.tag_name().name(), "Transform" | "HAnimJoint" | "HAnimSite" | "HAnimHumanoid")
 }
 
 /// Exactly `N` strict floats separated by white space or commas.
 fn parse_numbers<const N: usize>(text: &str) -> Result<[f64; N], String> {
     let mut out = [0.0; N];
     let mut count = 0;
-    for token in text
-        .split(|c: char| c == ',' || c.is_ascii_whitespace())
-        .filter(|t| !t.is_empty())
-    {
+    for token in text.split(|c: char| c == ',' || c.is_ascii_whitespace()).filter(|t| !t.is_empty()) {
         let Some(value) = parse_float(token) else {
             return Err(format!("'{}' is not a number", clip(token)));
         };
@@ -408,11 +351,7 @@ fn parse_numbers<const N: usize>(text: &str) -> Result<[f64; N], String> {
         }
         count += 1;
     }
-    if count == N {
-        Ok(out)
-    } else {
-        Err(format!("expected {N} numbers, found {count}"))
-    }
+    if count == N { Ok(out) } else { Err(format!("expected {N} numbers, found {count}")) }
 }
 
 /// At most 40 characters of `text`, for messages.
@@ -426,21 +365,14 @@ fn clip(text: &str) -> String {
 fn syntax_error(err: &roxmltree::Error, lines: &LineIndex) -> ModelError {
     let (pos, message) = match err {
         // roxmltree reports these at 1:1; the end of the text is where they happen.
-        roxmltree::Error::UnclosedRootNode | roxmltree::Error::UnexpectedEndOfStream => (
-            lines.pos(lines.text.len()),
-            "the text ends before the root element is closed".to_string(),
-        ),
+        roxmltree::Error::UnclosedRootNode | roxmltree::Error::UnexpectedEndOfStream => {
+            (lines.pos(lines.text.len()), "the text ends before the root element is closed".to_string())
+        }
         _ => {
             let p = err.pos();
-            let pos = SourcePos {
-                line: p.row,
-                column: p.col,
-            };
+            let pos = SourcePos { line: p.row, column: p.col };
             let message = err.to_string();
-            let message = message
-                .strip_suffix(&format!(" at {p}"))
-                .unwrap_or(&message)
-                .to_string();
+            let message = message.strip_suffix(&format!(" at {p}")).unwrap_or(&message).to_string();
             (pos, message)
         }
     };
@@ -457,12 +389,7 @@ struct LineIndex<'t> {
 impl<'t> LineIndex<'t> {
     fn new(text: &'t str) -> Self {
         let line_starts = std::iter::once(0)
-            .chain(
-                text.bytes()
-                    .enumerate()
-                    .filter(|&(_, b)| b == b'\n')
-                    .map(|(i, _)| i + 1),
-            )
+            .chain(text.bytes().enumerate().filter(|&(_, b)| b == b'\n').map(|(i, _)| i + 1))
             .collect();
         Self { text, line_starts }
     }
@@ -471,10 +398,7 @@ impl<'t> LineIndex<'t> {
         let offset = offset.min(self.text.len());
         let line = self.line_starts.partition_point(|&s| s <= offset); // ≥ 1: starts[0] = 0
         let start = self.line_starts[line - 1];
-        let column = self
-            .text
-            .get(start..offset)
-            .map_or(offset - start, |s| s.chars().count());
+        let column = self.text.get(start..offset).map_or(offset - start, |s| s.chars().count());
         SourcePos {
             line: u32::try_from(line).unwrap_or(u32::MAX),
             column: u32::try_from(column + 1).unwrap_or(u32::MAX),
@@ -489,14 +413,9 @@ mod tests {
     };
     use super::*;
 
-    const JIN: &str = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../shared/data/hanim/KoreanCharacter01Jin.x3d"
-    );
-    const LOA3: &str = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../shared/data/hanim/HAnimSpecificationLOA3Invisible.x3d"
-    );
+    const JIN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/hanim/KoreanCharacter01Jin.x3d");
+    const LOA3: &str =
+        concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/hanim/HAnimSpecificationLOA3Invisible.x3d");
 
     fn read(path: &str) -> String {
         std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{path}: {e}"))
@@ -519,9 +438,7 @@ mod tests {
 
     /// A humanoid document around `body` (which starts on line 3).
     fn doc(body: &str) -> String {
-        format!(
-            "<X3D><Scene>\n<HAnimHumanoid name='h'>\n{body}\n</HAnimHumanoid>\n</Scene></X3D>\n"
-        )
+        format!("<X3D><Scene>\n<HAnimHumanoid name='h'>\n{body}\n</HAnimHumanoid>\n</Scene></X3D>\n")
     }
 
     /// Computed independently of this crate by `tests/data/models/independent_centres.py`
@@ -530,91 +447,23 @@ mod tests {
     /// rotation). E.g. humanoid_root: (0, 35.799999, −0.7076) × 0.0225.
     const JIN_JOINTS: &[Expected] = &[
         ("humanoid_root", None, [0.0, 0.8054999774999999, -0.015921]),
-        (
-            "l_hip",
-            Some("humanoid_root"),
-            [0.09465749999999999, 0.72045, -0.01834875],
-        ),
-        (
-            "l_knee",
-            Some("l_hip"),
-            [0.09260999999999998, 0.38835000000000003, -0.01943775],
-        ),
-        (
-            "l_talocrural",
-            Some("l_knee"),
-            [0.086715, 0.0886275, -0.0158355],
-        ),
-        (
-            "l_metatarsophalangeal_2",
-            Some("l_talocrural"),
-            [0.086715, 0.0819, 0.0166545],
-        ),
-        (
-            "r_hip",
-            Some("humanoid_root"),
-            [-0.09465749999999999, 0.72045, -0.01834875],
-        ),
-        (
-            "r_knee",
-            Some("r_hip"),
-            [-0.09260999999999998, 0.38835000000000003, -0.01943775],
-        ),
-        (
-            "r_talocrural",
-            Some("r_knee"),
-            [-0.086715, 0.0886275, -0.0158355],
-        ),
-        (
-            "r_metatarsophalangeal_2",
-            Some("r_talocrural"),
-            [-0.086715, 0.0819, 0.0166545],
-        ),
-        (
-            "sacroiliac",
-            Some("humanoid_root"),
-            [0.0, 0.6869250225, -0.015921],
-        ),
-        (
-            "l_shoulder",
-            Some("sacroiliac"),
-            [0.1344375, 1.17, -0.003267],
-        ),
-        (
-            "l_elbow",
-            Some("l_shoulder"),
-            [0.1820925, 0.9085500224999999, -0.005629499999999999],
-        ),
-        (
-            "l_radiocarpal",
-            Some("l_elbow"),
-            [0.17568, 0.7078499775, -0.001316025],
-        ),
-        (
-            "r_shoulder",
-            Some("sacroiliac"),
-            [-0.1344375, 1.17, -0.003267],
-        ),
-        (
-            "r_elbow",
-            Some("r_shoulder"),
-            [-0.1820925, 0.9085500224999999, -0.005629499999999999],
-        ),
-        (
-            "r_radiocarpal",
-            Some("r_elbow"),
-            [-0.17568, 0.7078499775, -0.001316025],
-        ),
-        (
-            "vl5",
-            Some("sacroiliac"),
-            [0.0, 0.9051749999999998, -0.019185749999999998],
-        ),
-        (
-            "skullbase",
-            Some("vl5"),
-            [0.0, 1.2921749999999999, -0.01544175],
-        ),
+        ("l_hip", Some("humanoid_root"), [0.09465749999999999, 0.72045, -0.01834875]),
+        ("l_knee", Some("l_hip"), [0.09260999999999998, 0.38835000000000003, -0.01943775]),
+        ("l_talocrural", Some("l_knee"), [0.086715, 0.0886275, -0.0158355]),
+        ("l_metatarsophalangeal_2", Some("l_talocrural"), [0.086715, 0.0819, 0.0166545]),
+        ("r_hip", Some("humanoid_root"), [-0.09465749999999999, 0.72045, -0.01834875]),
+        ("r_knee", Some("r_hip"), [-0.09260999999999998, 0.38835000000000003, -0.01943775]),
+        ("r_talocrural", Some("r_knee"), [-0.086715, 0.0886275, -0.0158355]),
+        ("r_metatarsophalangeal_2", Some("r_talocrural"), [-0.086715, 0.0819, 0.0166545]),
+        ("sacroiliac", Some("humanoid_root"), [0.0, 0.6869250225, -0.015921]),
+        ("l_shoulder", Some("sacroiliac"), [0.1344375, 1.17, -0.003267]),
+        ("l_elbow", Some("l_shoulder"), [0.1820925, 0.9085500224999999, -0.005629499999999999]),
+        ("l_radiocarpal", Some("l_elbow"), [0.17568, 0.7078499775, -0.001316025]),
+        ("r_shoulder", Some("sacroiliac"), [-0.1344375, 1.17, -0.003267]),
+        ("r_elbow", Some("r_shoulder"), [-0.1820925, 0.9085500224999999, -0.005629499999999999]),
+        ("r_radiocarpal", Some("r_elbow"), [-0.17568, 0.7078499775, -0.001316025]),
+        ("vl5", Some("sacroiliac"), [0.0, 0.9051749999999998, -0.019185749999999998]),
+        ("skullbase", Some("vl5"), [0.0, 1.2921749999999999, -0.01544175]),
     ];
 
     /// Computed by the same script; the file has no transforms at all, so these are its
@@ -659,48 +508,16 @@ mod tests {
         ("vc2", Some("vc3"), [0.0066, 1.5928, -0.0103]),
         ("vc1", Some("vc2"), [0.0066, 1.6144, -0.0034]),
         ("skullbase", Some("vc1"), [0.0044, 1.6209, 0.0236]),
-        (
-            "l_eyeball_joint",
-            Some("skullbase"),
-            [0.0336, 1.6332, 0.0502],
-        ),
-        (
-            "l_eyelid_joint",
-            Some("skullbase"),
-            [0.0336, 1.6332, 0.0502],
-        ),
-        (
-            "l_eyebrow_joint",
-            Some("skullbase"),
-            [0.0336, 1.635, 0.0506],
-        ),
-        (
-            "r_eyeball_joint",
-            Some("skullbase"),
-            [-0.0336, 1.6332, 0.0502],
-        ),
-        (
-            "r_eyelid_joint",
-            Some("skullbase"),
-            [-0.0336, 1.6332, 0.0502],
-        ),
-        (
-            "r_eyebrow_joint",
-            Some("skullbase"),
-            [-0.0336, 1.635, 0.0506],
-        ),
+        ("l_eyeball_joint", Some("skullbase"), [0.0336, 1.6332, 0.0502]),
+        ("l_eyelid_joint", Some("skullbase"), [0.0336, 1.6332, 0.0502]),
+        ("l_eyebrow_joint", Some("skullbase"), [0.0336, 1.635, 0.0506]),
+        ("r_eyeball_joint", Some("skullbase"), [-0.0336, 1.6332, 0.0502]),
+        ("r_eyelid_joint", Some("skullbase"), [-0.0336, 1.6332, 0.0502]),
+        ("r_eyebrow_joint", Some("skullbase"), [-0.0336, 1.635, 0.0506]),
         ("temporomandibular", Some("skullbase"), [0.0, 1.63, 0.015]),
         ("l_sternoclavicular", Some("vt1"), [0.082, 1.4488, -0.0353]),
-        (
-            "l_acromioclavicular",
-            Some("l_sternoclavicular"),
-            [0.0962, 1.4269, -0.0424],
-        ),
-        (
-            "l_shoulder",
-            Some("l_acromioclavicular"),
-            [0.2029, 1.4376, -0.0387],
-        ),
+        ("l_acromioclavicular", Some("l_sternoclavicular"), [0.0962, 1.4269, -0.0424]),
+        ("l_shoulder", Some("l_acromioclavicular"), [0.2029, 1.4376, -0.0387]),
         ("l_elbow", Some("l_shoulder"), [0.2014, 1.1357, -0.0682]),
         ("l_wrist", Some("l_elbow"), [0.1984, 0.8663, -0.0583]),
         ("l_thumb1", Some("l_wrist"), [0.1924, 0.8472, -0.0534]),
@@ -723,16 +540,8 @@ mod tests {
         ("l_pinky2", Some("l_pinky1"), [0.1938, 0.7452, -0.1024]),
         ("l_pinky3", Some("l_pinky2"), [0.1948, 0.7277, -0.1017]),
         ("r_sternoclavicular", Some("vt1"), [-0.082, 1.4488, -0.0353]),
-        (
-            "r_acromioclavicular",
-            Some("r_sternoclavicular"),
-            [-0.0962, 1.4269, -0.0424],
-        ),
-        (
-            "r_shoulder",
-            Some("r_acromioclavicular"),
-            [-0.2029, 1.4376, -0.0387],
-        ),
+        ("r_acromioclavicular", Some("r_sternoclavicular"), [-0.0962, 1.4269, -0.0424]),
+        ("r_shoulder", Some("r_acromioclavicular"), [-0.2029, 1.4376, -0.0387]),
         ("r_elbow", Some("r_shoulder"), [-0.2014, 1.1357, -0.0682]),
         ("r_wrist", Some("r_elbow"), [-0.1984, 0.8663, -0.0583]),
         ("r_thumb1", Some("r_wrist"), [-0.1924, 0.8472, -0.0534]),
@@ -795,10 +604,7 @@ mod tests {
             let text = read(path);
             let doc = Document::parse_with_options(
                 &text,
-                ParsingOptions {
-                    allow_dtd: true,
-                    ..ParsingOptions::default()
-                },
+                ParsingOptions { allow_dtd: true, ..ParsingOptions::default() },
             )
             .unwrap();
             let lines = LineIndex::new(&text);
@@ -828,13 +634,7 @@ mod tests {
               </HAnimJoint>\n\
             </HAnimHumanoid></Transform></Scene></X3D>";
         let model = parse_x3d(text).unwrap();
-        assert_joints(
-            &model,
-            &[
-                ("root", None, [1.0, 2.0, 1.0]),
-                ("child", Some("root"), [1.0, 2.0, -2.0]),
-            ],
-        );
+        assert_joints(&model, &[("root", None, [1.0, 2.0, 1.0]), ("child", Some("root"), [1.0, 2.0, -2.0])]);
     }
 
     #[test]
@@ -846,46 +646,30 @@ mod tests {
              <HAnimJoint name='c' center='2 0.5 0' translation='0 0 0'/></HAnimJoint>",
         );
         let model = parse_x3d(&text).unwrap();
-        assert_joints(
-            &model,
-            &[
-                ("p", None, [1.0, 0.0, 0.0]),
-                ("c", Some("p"), [4.0, 0.5, 0.0]),
-            ],
-        );
+        assert_joints(&model, &[("p", None, [1.0, 0.0, 0.0]), ("c", Some("p"), [4.0, 0.5, 0.0])]);
     }
 
     #[test]
     fn use_in_the_skeleton_resolves_to_the_def() {
         // The joint is DEF'd in the flat `joints` list and placed by USE: it is `a`, under `r`,
         // and its position is the DEF's.
-        let text = doc(
-            "<HAnimJoint DEF='a' name='a' center='0 1 0' containerField='joints'/>\n\
+        let text = doc("<HAnimJoint DEF='a' name='a' center='0 1 0' containerField='joints'/>\n\
              <HAnimJoint DEF='r' name='r' containerField='skeleton'><HAnimJoint USE='a'/></HAnimJoint>\n\
-             <HAnimJoint USE='r' containerField='joints'/>",
-        );
+             <HAnimJoint USE='r' containerField='joints'/>");
         let model = parse_x3d(&text).unwrap();
-        assert_joints(
-            &model,
-            &[("r", None, [0.0; 3]), ("a", Some("r"), [0.0, 1.0, 0.0])],
-        );
+        assert_joints(&model, &[("r", None, [0.0; 3]), ("a", Some("r"), [0.0, 1.0, 0.0])]);
         assert_eq!(model.joints[1].pos, at(3, 1));
     }
 
     #[test]
     fn missing_name_falls_back_to_def() {
-        let text =
-            doc("<HAnimJoint DEF='hanim_l_hip' name=''><HAnimJoint DEF='knee'/></HAnimJoint>");
+        let text = doc("<HAnimJoint DEF='hanim_l_hip' name=''><HAnimJoint DEF='knee'/></HAnimJoint>");
         let model = parse_x3d(&text).unwrap();
         let names: Vec<_> = model.joints.iter().map(|j| j.name.as_str()).collect();
         assert_eq!(names, ["l_hip", "knee"]);
         assert_eq!(
             error(&doc("<HAnimJoint center='0 0 0'/>")),
-            (
-                "Invalid",
-                at(3, 1),
-                "HAnimJoint has neither a name nor a DEF".into()
-            )
+            ("Invalid", at(3, 1), "HAnimJoint has neither a name nor a DEF".into())
         );
     }
 
@@ -896,8 +680,7 @@ mod tests {
         assert_eq!((kind, pos), ("Syntax", at(4, 1)), "{message}");
         assert_eq!(message, "the text ends before the root element is closed");
         // Cut inside an attribute value: the end of the text, just after the 21st character.
-        let (kind, pos, message) =
-            error("<X3D><Scene>\n<HAnimHumanoid name='h'>\n  <HAnimJoint name='r");
+        let (kind, pos, message) = error("<X3D><Scene>\n<HAnimHumanoid name='h'>\n  <HAnimJoint name='r");
         assert_eq!((kind, pos), ("Syntax", at(3, 22)), "{message}");
     }
 
@@ -912,11 +695,7 @@ mod tests {
     fn non_number_in_center() {
         assert_eq!(
             error(&doc("<HAnimJoint name='r'\n  center='0 1.2.3 0'/>")),
-            (
-                "Invalid",
-                at(4, 3),
-                "center of HAnimJoint: '1.2.3' is not a number".into()
-            )
+            ("Invalid", at(4, 3), "center of HAnimJoint: '1.2.3' is not a number".into())
         );
         // Rust would take "inf"; X3D does not.
         let (kind, pos, _) = error(&doc("<HAnimJoint name='r' center='inf 0 0'/>"));
@@ -927,11 +706,7 @@ mod tests {
     fn two_element_center() {
         assert_eq!(
             error(&doc("  <HAnimJoint name='r' center='0 1'/>")),
-            (
-                "Invalid",
-                at(3, 24),
-                "center of HAnimJoint: expected 3 numbers, found 2".into()
-            )
+            ("Invalid", at(3, 24), "center of HAnimJoint: expected 3 numbers, found 2".into())
         );
     }
 
@@ -956,38 +731,23 @@ mod tests {
     #[test]
     fn use_of_undefined_def_in_the_joints_list() {
         assert_eq!(
-            error(&doc(
-                "<HAnimJoint DEF='r' name='r'/>\n  <HAnimJoint USE='nope' containerField='joints'/>"
-            )),
-            (
-                "Invalid",
-                at(4, 3),
-                "USE 'nope' refers to no DEF before it".into()
-            )
+            error(&doc("<HAnimJoint DEF='r' name='r'/>\n  <HAnimJoint USE='nope' containerField='joints'/>")),
+            ("Invalid", at(4, 3), "USE 'nope' refers to no DEF before it".into())
         );
     }
 
     #[test]
     fn use_of_a_later_def_or_of_its_own_def() {
-        let (kind, pos, _) = error(&doc(
-            "<HAnimJoint name='r'><HAnimJoint USE='x'/></HAnimJoint>\n<Group DEF='x'/>",
-        ));
+        let (kind, pos, _) =
+            error(&doc("<HAnimJoint name='r'><HAnimJoint USE='x'/></HAnimJoint>\n<Group DEF='x'/>"));
         assert_eq!((kind, pos), ("Invalid", at(3, 22)));
         assert_eq!(
-            error(&doc(
-                "<HAnimJoint DEF='r' name='r'><HAnimJoint USE='r'/></HAnimJoint>"
-            )),
+            error(&doc("<HAnimJoint DEF='r' name='r'><HAnimJoint USE='r'/></HAnimJoint>")),
             ("Invalid", at(3, 30), "USE 'r' is inside its own DEF".into())
         );
         assert_eq!(
-            error(&doc(
-                "<Group DEF='g'/><HAnimJoint name='r'><HAnimJoint USE='g'/></HAnimJoint>"
-            )),
-            (
-                "Invalid",
-                at(3, 38),
-                "USE 'g' on a HAnimJoint refers to a Group (DEF at 3:1)".into()
-            )
+            error(&doc("<Group DEF='g'/><HAnimJoint name='r'><HAnimJoint USE='g'/></HAnimJoint>")),
+            ("Invalid", at(3, 38), "USE 'g' on a HAnimJoint refers to a Group (DEF at 3:1)".into())
         );
     }
 
@@ -997,11 +757,7 @@ mod tests {
             error(&doc(
                 "<HAnimJoint name='r'>\n  <HAnimJoint name='a'/>\n  <HAnimJoint name='a'/>\n</HAnimJoint>"
             )),
-            (
-                "Invalid",
-                at(5, 3),
-                "two joints are named 'a', the other at 4:3".into()
-            )
+            ("Invalid", at(5, 3), "two joints are named 'a', the other at 4:3".into())
         );
     }
 
@@ -1023,8 +779,7 @@ mod tests {
     fn no_humanoid_or_no_joints() {
         let (kind, pos, _) = error("<X3D>\n<Scene><Group/></Scene></X3D>");
         assert_eq!((kind, pos), ("NoHumanoid", at(1, 1)));
-        let (kind, pos, message) =
-            error("<X3D><Scene>\n<ProtoInstance name='Humanoid'/></Scene></X3D>");
+        let (kind, pos, message) = error("<X3D><Scene>\n<ProtoInstance name='Humanoid'/></Scene></X3D>");
         assert_eq!((kind, pos), ("NoHumanoid", at(2, 1)), "{message}");
         let (kind, pos, _) = error(&doc("<HAnimSegment name='s'/>"));
         assert_eq!((kind, pos), ("NoHumanoid", at(2, 1)));
@@ -1038,10 +793,7 @@ mod tests {
         body.push_str(&"</Group>".repeat(5000));
         body.push_str("</HAnimJoint>");
         let (kind, _, message) = error(&doc(&body));
-        assert_eq!(
-            (kind, message.as_str()),
-            ("Invalid", "nesting deeper than 256 elements")
-        );
+        assert_eq!((kind, message.as_str()), ("Invalid", "nesting deeper than 256 elements"));
     }
 
     #[test]
@@ -1054,9 +806,7 @@ mod tests {
                 i - 1
             ));
         }
-        let text = doc(&format!(
-            "<HAnimJoint name='r'><Group>{body}</Group></HAnimJoint>"
-        ));
+        let text = doc(&format!("<HAnimJoint name='r'><Group>{body}</Group></HAnimJoint>"));
         assert_eq!(parse_x3d(&text).unwrap().joints.len(), 1);
     }
 
@@ -1082,10 +832,7 @@ mod tests {
             for end in ends.filter(|&e| text.is_char_boundary(e)) {
                 let prefix = &text[..end];
                 let result = std::panic::catch_unwind(|| parse_x3d(prefix));
-                assert!(
-                    result.is_ok(),
-                    "panicked on the first {end} bytes of {path}"
-                );
+                assert!(result.is_ok(), "panicked on the first {end} bytes of {path}");
             }
         }
     }

@@ -19,10 +19,7 @@ fn readings_at(config: &Config, angles: &[f64]) -> Vec<Reading> {
         .servos
         .iter()
         .zip(angles)
-        .map(|(s, &a)| Reading {
-            ticks: s.ticks_from_angle(a) as i32,
-            alert: false,
-        })
+        .map(|(s, &a)| Reading { ticks: s.ticks_from_angle(a) as i32, alert: false })
         .collect()
 }
 
@@ -31,21 +28,11 @@ fn ok(readings: &[Reading]) -> Measured<'_> {
 }
 
 fn failed() -> Measured<'static> {
-    Measured {
-        readings: &[],
-        ok: false,
-    }
+    Measured { readings: &[], ok: false }
 }
 
 fn walk(config: &Config) -> MainMotion {
-    MainMotion::new(
-        &MotionSpec::Walk {
-            period_s: 1.0,
-            stride: 1.0,
-            arm_swing: 1.0,
-        },
-        config,
-    )
+    MainMotion::new(&MotionSpec::Walk { period_s: 1.0, stride: 1.0, arm_swing: 1.0 }, config)
 }
 
 #[test]
@@ -60,17 +47,10 @@ fn nothing_is_commanded_before_a_good_read() {
 
 #[test]
 fn start_ramps_from_the_measured_pose_at_reduced_speed() {
-    let config = config_with(Safety {
-        start_speed: 0.25,
-        ..Safety::default()
-    });
+    let config = config_with(Safety { start_speed: 0.25, ..Safety::default() });
     let n = config.servos.len();
     // The puppet starts with every joint at +20° (clamped where that is outside a limit).
-    let start: Vec<f64> = config
-        .servos
-        .iter()
-        .map(|s| s.clamp_angle(20f64.to_radians()))
-        .collect();
+    let start: Vec<f64> = config.servos.iter().map(|s| s.clamp_angle(20f64.to_radians())).collect();
     let readings = readings_at(&config, &start);
     let rest = MainMotion::Rest;
     let mut c = Controller::new(config.clone(), rest);
@@ -86,19 +66,15 @@ fn start_ramps_from_the_measured_pose_at_reduced_speed() {
             for (i, s) in config.servos.iter().enumerate() {
                 let measured = s.angle_from_ticks(readings[i].ticks);
                 assert!(
-                    (cmd[i] - s.clamp_angle(measured)).abs()
-                        <= 0.25 * s.velocity_limit_rad_s * dt + 1e-12
+                    (cmd[i] - s.clamp_angle(measured)).abs() <= 0.25 * s.velocity_limit_rad_s * dt + 1e-12
                 );
             }
         }
         if let Some(p) = &prev {
             for i in 0..n {
                 let s = &config.servos[i];
-                let limit = if out.behaviors.contains(Behaviors::STARTUP) {
-                    0.25
-                } else {
-                    1.0
-                } * s.velocity_limit_rad_s
+                let limit = if out.behaviors.contains(Behaviors::STARTUP) { 0.25 } else { 1.0 }
+                    * s.velocity_limit_rad_s
                     * dt;
                 assert!(
                     (cmd[i] - p[i]).abs() <= limit + 1e-12,
@@ -131,20 +107,15 @@ fn a_servo_outside_its_limits_gets_the_nearest_limit_and_does_not_block_the_othe
     let s = &config.servos[elbow];
     let (low, _) = s.limit_ticks();
     // The nearest limit, plus at most one start-ramp step toward the walk's elbow angle.
-    let step = (s.velocity_limit_rad_s * Safety::default().start_speed * config.period_s()
-        / s.rad_per_tick())
-    .ceil() as i64;
+    let step = (s.velocity_limit_rad_s * Safety::default().start_speed * config.period_s() / s.rad_per_tick())
+        .ceil() as i64;
     let g = i64::from(out.goals[elbow].unwrap());
     assert!((low..=low + step).contains(&g), "goal {g}, limit {low}");
     // The rest of the body follows the walk even though the elbow's reading stays outside.
     let mut moved = false;
     for k in 1..300 {
         let out = c.tick(f64::from(k) * 0.01, ok(&readings));
-        moved |= out
-            .commanded
-            .iter()
-            .enumerate()
-            .any(|(i, a)| i != elbow && a.abs() > 0.05);
+        moved |= out.commanded.iter().enumerate().any(|(i, a)| i != elbow && a.abs() > 0.05);
     }
     assert!(moved);
 }
@@ -238,18 +209,13 @@ fn estop_hold_freezes_and_reset_ramps_on() {
     c.estop();
     assert!(c.reset());
     let out = c.tick(1.6, ok(&readings));
-    assert!(
-        out.behaviors.contains(Behaviors::STARTUP) && !out.behaviors.contains(Behaviors::ESTOP)
-    );
+    assert!(out.behaviors.contains(Behaviors::STARTUP) && !out.behaviors.contains(Behaviors::ESTOP));
     assert!(!c.reset(), "nothing left to reset");
 }
 
 #[test]
 fn estop_torque_off_sends_no_goals_and_goes_limp() {
-    let config = config_with(Safety {
-        estop: EstopMode::TorqueOff,
-        ..Safety::default()
-    });
+    let config = config_with(Safety { estop: EstopMode::TorqueOff, ..Safety::default() });
     let readings = readings_at(&config, &vec![0.0; config.servos.len()]);
     let mut c = Controller::new(config.clone(), walk(&config));
     c.tick(0.0, ok(&readings));
@@ -257,12 +223,7 @@ fn estop_torque_off_sends_no_goals_and_goes_limp() {
     let out = c.tick(0.01, ok(&readings));
     assert!(out.goals.iter().all(Option::is_none));
     assert!(out.limp.iter().all(|&l| l));
-    assert!(
-        out.events
-            .iter()
-            .flatten()
-            .any(|e| matches!(e, Event::EStop { torque_off: true }))
-    );
+    assert!(out.events.iter().flatten().any(|e| matches!(e, Event::EStop { torque_off: true })));
     assert!(c.reset());
     let out = c.tick(0.02, ok(&readings));
     assert!(out.goals.iter().all(Option::is_some) && out.limp.iter().all(|&l| !l));
@@ -270,10 +231,7 @@ fn estop_torque_off_sends_no_goals_and_goes_limp() {
 
 #[test]
 fn shutdown_ramps_to_rest_within_the_time_then_torque_off() {
-    let config = config_with(Safety {
-        shutdown_time_s: 1.5,
-        ..Safety::default()
-    });
+    let config = config_with(Safety { shutdown_time_s: 1.5, ..Safety::default() });
     let bent: Vec<f64> = config.servos.iter().map(|s| s.clamp_angle(0.6)).collect();
     let readings = readings_at(&config, &bent);
     let mut c = Controller::new(config.clone(), MainMotion::Rest);
@@ -290,12 +248,7 @@ fn shutdown_ramps_to_rest_within_the_time_then_torque_off() {
         if out.finished {
             finished_at = Some(t);
             assert!(out.goals.iter().all(Option::is_none));
-            assert!(
-                out.events
-                    .iter()
-                    .flatten()
-                    .any(|e| matches!(e, Event::TorqueOff))
-            );
+            assert!(out.events.iter().flatten().any(|e| matches!(e, Event::TorqueOff)));
             break;
         }
         t += dt;
@@ -307,10 +260,7 @@ fn shutdown_ramps_to_rest_within_the_time_then_torque_off() {
 
 #[test]
 fn failed_reads_hold_then_escalate_and_recover() {
-    let config = config_with(Safety {
-        max_failed_reads: 3,
-        ..Safety::default()
-    });
+    let config = config_with(Safety { max_failed_reads: 3, ..Safety::default() });
     let readings = readings_at(&config, &vec![0.0; config.servos.len()]);
     let mut c = Controller::new(config.clone(), walk(&config));
     let mut t = 0.0;
@@ -323,10 +273,7 @@ fn failed_reads_hold_then_escalate_and_recover() {
     t += 0.01;
     let second = c.tick(t, failed()).goals.to_vec();
     t += 0.01;
-    assert_ne!(
-        before, second,
-        "the walk continues through a transient failure"
-    );
+    assert_ne!(before, second, "the walk continues through a transient failure");
     // The third consecutive failure escalates: hold.
     let out = c.tick(t, failed());
     t += 0.01;
@@ -372,18 +319,11 @@ fn an_alert_makes_only_that_servo_limp() {
     let out = c.tick(0.01, ok(&readings));
     assert_eq!(out.goals[3], None);
     assert!(out.limp[3]);
+    assert!(out.goals.iter().enumerate().all(|(i, g)| i == 3 || g.is_some()));
     assert!(
-        out.goals
+        out.events
             .iter()
-            .enumerate()
-            .all(|(i, g)| i == 3 || g.is_some())
+            .flatten()
+            .any(|e| matches!(e, Event::HardwareError { status: 0x20, limp: true, .. }))
     );
-    assert!(out.events.iter().flatten().any(|e| matches!(
-        e,
-        Event::HardwareError {
-            status: 0x20,
-            limp: true,
-            ..
-        }
-    )));
 }

@@ -11,9 +11,7 @@ use serialport::{ClearBuffer, DataBits, FlowControl, Parity, SerialPort, StopBit
 use super::*;
 
 fn hex(s: &str) -> Vec<u8> {
-    s.split_whitespace()
-        .map(|b| u8::from_str_radix(b, 16).unwrap())
-        .collect()
+    s.split_whitespace().map(|b| u8::from_str_radix(b, 16).unwrap()).collect()
 }
 
 /// CRC-16/BUYPASS (poly 0x8005), to build replies the reference has no vector for.
@@ -22,11 +20,7 @@ fn crc16(data: &[u8]) -> u16 {
     for &b in data {
         crc ^= u16::from(b) << 8;
         for _ in 0..8 {
-            crc = if crc & 0x8000 != 0 {
-                (crc << 1) ^ 0x8005
-            } else {
-                crc << 1
-            };
+            crc = if crc & 0x8000 != 0 { (crc << 1) ^ 0x8005 } else { crc << 1 };
         }
     }
     crc
@@ -35,17 +29,7 @@ fn crc16(data: &[u8]) -> u16 {
 /// A status packet from `id` with `err` and `params` (no stuffing needed for these tests).
 fn status(id: u8, err: u8, params: &[u8]) -> Vec<u8> {
     let len = (params.len() + 4) as u16;
-    let mut p = vec![
-        0xFF,
-        0xFF,
-        0xFD,
-        0x00,
-        id,
-        len as u8,
-        (len >> 8) as u8,
-        0x55,
-        err,
-    ];
+    let mut p = vec![0xFF, 0xFF, 0xFD, 0x00, id, len as u8, (len >> 8) as u8, 0x55, err];
     p.extend_from_slice(params);
     let c = crc16(&p);
     p.extend_from_slice(&c.to_le_bytes());
@@ -69,17 +53,8 @@ struct ScriptedPort {
 
 impl ScriptedPort {
     fn new(replies: Vec<Option<Vec<u8>>>) -> (ScriptedPort, Arc<Mutex<Script>>) {
-        let script = Arc::new(Mutex::new(Script {
-            replies: replies.into(),
-            ..Script::default()
-        }));
-        (
-            ScriptedPort {
-                script: script.clone(),
-                timeout: Duration::from_millis(5),
-            },
-            script,
-        )
+        let script = Arc::new(Mutex::new(Script { replies: replies.into(), ..Script::default() }));
+        (ScriptedPort { script: script.clone(), timeout: Duration::from_millis(5) }, script)
     }
 }
 
@@ -215,25 +190,13 @@ fn crc_of_the_reference_check_value() {
 #[test]
 fn ping_sends_the_vector_and_accepts_its_status() {
     let model_read = status(1, 0, &[0x06, 0x04, 0, 0, 0, 0, 52]);
-    let (mut bus, script) = scripted(vec![
-        Some(hex("FF FF FD 00 01 07 00 55 00 06 04 26 65 5D")),
-        Some(model_read),
-    ]);
+    let (mut bus, script) =
+        scripted(vec![Some(hex("FF FF FD 00 01 07 00 55 00 06 04 26 65 5D")), Some(model_read)]);
     let info = bus.ping(1).unwrap().unwrap();
-    assert_eq!(
-        info,
-        ServoInfo {
-            id: 1,
-            model_number: 1030,
-            firmware: 52
-        }
-    );
+    assert_eq!(info, ServoInfo { id: 1, model_number: 1030, firmware: 52 });
     assert_eq!(written(&script)[0], hex("FF FF FD 00 01 03 00 01 19 4E"));
     // The follow-up read of addresses 0-6.
-    assert_eq!(
-        written(&script)[1][..12],
-        hex("FF FF FD 00 01 07 00 02 00 00 07 00")[..]
-    );
+    assert_eq!(written(&script)[1][..12], hex("FF FF FD 00 01 07 00 02 00 00 07 00")[..]);
 }
 
 #[test]
@@ -245,61 +208,33 @@ fn ping_without_reply_is_none() {
 #[test]
 fn broadcast_ping_sends_the_vector_and_finds_id_2() {
     let model_read = status(2, 0, &[0x06, 0x04, 0, 0, 0, 0, 46]);
-    let (mut bus, script) = scripted(vec![
-        Some(hex("FF FF FD 00 02 07 00 55 00 06 04 26 6F 6D")),
-        Some(model_read),
-    ]);
-    bus.port_mut()
-        .set_timeout(Duration::from_millis(1))
-        .unwrap();
+    let (mut bus, script) =
+        scripted(vec![Some(hex("FF FF FD 00 02 07 00 55 00 06 04 26 6F 6D")), Some(model_read)]);
+    bus.port_mut().set_timeout(Duration::from_millis(1)).unwrap();
     let found = bus.scan().unwrap();
-    assert_eq!(
-        found,
-        [ServoInfo {
-            id: 2,
-            model_number: 1030,
-            firmware: 46
-        }]
-    );
+    assert_eq!(found, [ServoInfo { id: 2, model_number: 1030, firmware: 46 }]);
     assert_eq!(written(&script)[0], hex("FF FF FD 00 FE 03 00 01 31 42"));
 }
 
 #[test]
 fn read_present_position_vector() {
-    let (mut bus, script) = scripted(vec![Some(hex(
-        "FF FF FD 00 01 08 00 55 00 A6 00 00 00 8C C0",
-    ))]);
+    let (mut bus, script) = scripted(vec![Some(hex("FF FF FD 00 01 08 00 55 00 A6 00 00 00 8C C0"))]);
     assert_eq!(bus.read_register(1, reg::PRESENT_POSITION, 4).unwrap(), 166);
-    assert_eq!(
-        written(&script)[0],
-        hex("FF FF FD 00 01 07 00 02 84 00 04 00 1D 15")
-    );
+    assert_eq!(written(&script)[0], hex("FF FF FD 00 01 07 00 02 84 00 04 00 1D 15"));
 }
 
 #[test]
 fn write_goal_vector() {
     let (mut bus, script) = scripted(vec![Some(hex("FF FF FD 00 01 04 00 55 00 A1 0C"))]);
     bus.write_register(1, reg::GOAL_POSITION, 4, 512).unwrap();
-    assert_eq!(
-        written(&script)[0],
-        hex("FF FF FD 00 01 09 00 03 74 00 00 02 00 00 CA 89")
-    );
+    assert_eq!(written(&script)[0], hex("FF FF FD 00 01 09 00 03 74 00 00 02 00 00 CA 89"));
 }
 
 #[test]
 fn stuffed_write_vector() {
     let (mut bus, script) = scripted(vec![Some(hex("FF FF FD 00 01 04 00 55 00 A1 0C"))]);
-    bus.write_register(
-        1,
-        reg::GOAL_POSITION,
-        4,
-        u32::from_le_bytes([0xFF, 0xFF, 0xFD, 0x00]),
-    )
-    .unwrap();
-    assert_eq!(
-        written(&script)[0],
-        hex("FF FF FD 00 01 0A 00 03 74 00 FF FF FD FD 00 21 E7")
-    );
+    bus.write_register(1, reg::GOAL_POSITION, 4, u32::from_le_bytes([0xFF, 0xFF, 0xFD, 0x00])).unwrap();
+    assert_eq!(written(&script)[0], hex("FF FF FD 00 01 0A 00 03 74 00 FF FF FD FD 00 21 E7"));
 }
 
 #[test]
@@ -345,10 +280,7 @@ fn sync_read_vector_and_replies() {
     let mut out = [Reading::default(); 2];
     bus.read_positions(&[1, 2], &mut out).unwrap();
     assert_eq!(out.map(|r| r.ticks), [166, 2079]);
-    assert_eq!(
-        written(&script)[0],
-        hex("FF FF FD 00 FE 09 00 82 84 00 04 00 01 02 CE FA")
-    );
+    assert_eq!(written(&script)[0], hex("FF FF FD 00 FE 09 00 82 84 00 04 00 01 02 CE FA"));
 }
 
 #[test]
@@ -360,10 +292,7 @@ fn fast_sync_read_vector_and_reply() {
     bus.read_positions(&[3, 7, 4], &mut out).unwrap();
     assert_eq!(out.map(|r| r.ticks), [166, 2079, 1023]);
     assert!(out.iter().all(|r| !r.alert));
-    assert_eq!(
-        written(&script)[0],
-        hex("FF FF FD 00 FE 0A 00 8A 84 00 04 00 03 07 04 20 F2")
-    );
+    assert_eq!(written(&script)[0], hex("FF FF FD 00 FE 0A 00 8A 84 00 04 00 03 07 04 20 F2"));
 }
 
 #[test]
@@ -377,37 +306,18 @@ fn reboot_vector() {
 fn broadcast_torque_off_vector() {
     let (mut bus, script) = scripted(vec![None]);
     bus.torque_off_all().unwrap();
-    assert_eq!(
-        written(&script)[0],
-        hex("FF FF FD 00 FE 06 00 03 40 00 00 2E 16")
-    );
+    assert_eq!(written(&script)[0], hex("FF FF FD 00 FE 06 00 03 40 00 00 2E 16"));
 }
 
 #[test]
 fn alert_bit_is_a_fault_not_an_error() {
     let (mut bus, _) = scripted(vec![Some(
-        [
-            status(1, 0x80, &166i32.to_le_bytes()),
-            status(2, 0, &2079i32.to_le_bytes()),
-        ]
-        .concat(),
+        [status(1, 0x80, &166i32.to_le_bytes()), status(2, 0, &2079i32.to_le_bytes())].concat(),
     )]);
     bus.set_fast_sync_read(false);
     let mut out = [Reading::default(); 2];
     bus.read_positions(&[1, 2], &mut out).unwrap();
-    assert_eq!(
-        out,
-        [
-            Reading {
-                ticks: 166,
-                alert: true
-            },
-            Reading {
-                ticks: 2079,
-                alert: false
-            }
-        ]
-    );
+    assert_eq!(out, [Reading { ticks: 166, alert: true }, Reading { ticks: 2079, alert: false }]);
     // A register read with the alert bit still returns the value.
     let (mut b, _) = scripted(vec![Some(status(5, 0x80, &[0x20]))]);
     assert_eq!(b.hardware_error_status(5).unwrap(), 0x20);
@@ -417,37 +327,23 @@ fn alert_bit_is_a_fault_not_an_error() {
 fn error_kinds() {
     // A servo refusing a write: Data Limit Error.
     let (mut b, _) = scripted(vec![Some(status(1, 0x06, &[]))]);
-    let e = b
-        .write_register(1, reg::GOAL_POSITION, 4, 5000)
-        .unwrap_err();
+    let e = b.write_register(1, reg::GOAL_POSITION, 4, 5000).unwrap_err();
     assert_eq!((e.kind(), e.id), (ErrorKind::Status { code: 6 }, Some(1)));
     // A corrupted CRC.
     let mut bad = hex("FF FF FD 00 01 08 00 55 00 A6 00 00 00 8C C0");
     *bad.last_mut().unwrap() ^= 0xFF;
     let (mut b, _) = scripted(vec![Some(bad)]);
-    assert_eq!(
-        b.read_register(1, reg::PRESENT_POSITION, 4)
-            .unwrap_err()
-            .kind(),
-        ErrorKind::Checksum
-    );
+    assert_eq!(b.read_register(1, reg::PRESENT_POSITION, 4).unwrap_err().kind(), ErrorKind::Checksum);
     // Garbage instead of a header.
     let (mut b, _) = scripted(vec![Some(hex("00 11 22 33 44 55 66 77 88 99 AA BB CC DD"))]);
-    assert_eq!(
-        b.read_register(1, reg::PRESENT_POSITION, 4)
-            .unwrap_err()
-            .kind(),
-        ErrorKind::Malformed
-    );
+    assert_eq!(b.read_register(1, reg::PRESENT_POSITION, 4).unwrap_err().kind(), ErrorKind::Malformed);
     // Silence.
     let (mut b, _) = scripted(vec![None]);
     let mut out = [Reading::default(); 2];
     let e = b.read_positions(&[1, 2], &mut out).unwrap_err();
     assert_eq!((e.kind(), e.id), (ErrorKind::Timeout, Some(1)));
     // A fast sync read cut short after the first servo's block names the second.
-    let (mut b, _) = scripted(vec![Some(hex(
-        "FF FF FD 00 FE 19 00 55 00 03 A6 00 00 00 84 08",
-    ))]);
+    let (mut b, _) = scripted(vec![Some(hex("FF FF FD 00 FE 19 00 55 00 03 A6 00 00 00 84 08"))]);
     let mut out = [Reading::default(); 3];
     let e = b.read_positions(&[3, 7, 4], &mut out).unwrap_err();
     assert_eq!((e.kind(), e.id), (ErrorKind::Timeout, Some(7)));
@@ -455,25 +351,12 @@ fn error_kinds() {
 
 #[test]
 fn silent_fast_sync_read_falls_back_to_sync_read() {
-    let sync_reply = [
-        status(1, 0, &100i32.to_le_bytes()),
-        status(2, 0, &200i32.to_le_bytes()),
-    ]
-    .concat();
+    let sync_reply = [status(1, 0, &100i32.to_le_bytes()), status(2, 0, &200i32.to_le_bytes())].concat();
     // Three unanswered fast reads, then the probing Sync Read is answered.
-    let (mut b, script) = scripted(vec![
-        None,
-        None,
-        None,
-        Some(sync_reply.clone()),
-        Some(sync_reply),
-    ]);
+    let (mut b, script) = scripted(vec![None, None, None, Some(sync_reply.clone()), Some(sync_reply)]);
     let mut out = [Reading::default(); 2];
     for _ in 0..3 {
-        assert_eq!(
-            b.read_positions(&[1, 2], &mut out).unwrap_err().kind(),
-            ErrorKind::Timeout
-        );
+        assert_eq!(b.read_positions(&[1, 2], &mut out).unwrap_err().kind(), ErrorKind::Timeout);
     }
     assert!(b.fell_back_to_sync_read() && !b.fast_sync_read());
     b.read_positions(&[1, 2], &mut out).unwrap();
@@ -495,10 +378,8 @@ fn device_gone_errors_are_disconnections() {
         let e = classify_serial("read", &serialport::Error::new(kind, desc));
         assert_eq!(e.kind(), ErrorKind::Disconnected, "{desc}");
     }
-    let e = classify_serial(
-        "read",
-        &serialport::Error::new(serialport::ErrorKind::Unknown, "Invalid argument"),
-    );
+    let e =
+        classify_serial("read", &serialport::Error::new(serialport::ErrorKind::Unknown, "Invalid argument"));
     assert_eq!(e.kind(), ErrorKind::Io);
     let t = classify("read", &io::Error::new(io::ErrorKind::TimedOut, "t"));
     assert_eq!(t.kind(), ErrorKind::Timeout);
