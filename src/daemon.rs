@@ -13,7 +13,7 @@ use crate::control::{notify, rt, socket};
 use crate::servo::DynamixelBus;
 use crate::servo::bus::{Bus, BusError};
 use crate::servo::dynamixel::latency_timer_warning;
-use crate::servo::sim::{SimOptions, sim_backend};
+use crate::servo::sim::{SimOptions, sim_backend, sim_backend_paced};
 
 /// Where the servos are.
 #[derive(Debug, Clone)]
@@ -118,11 +118,15 @@ pub fn run_daemon(
         Backend::Sim { fast, options: sim_options } => {
             let mut sim_options = sim_options.clone();
             sim_options.seed = scenario.seed;
-            let b = sim_backend(config, &sim_options)?;
-            let clock: Box<dyn Clock> = if *fast {
-                Box::new(SimulatedClock::new(b.sim.clone(), b.clock.clone()))
+            let (b, clock): (_, Box<dyn Clock>) = if *fast {
+                let b = sim_backend(config, &sim_options)?;
+                let clock = SimulatedClock::new(b.sim.clone(), b.clock.clone());
+                (b, Box::new(clock))
             } else {
-                Box::new(MonotonicClock::with_sim(b.sim.clone(), b.clock.clone()))
+                let clock = MonotonicClock::new();
+                let b = sim_backend_paced(config, &sim_options, Some(clock.pacer()))?;
+                let clock = clock.with_sim(b.sim.clone(), b.clock.clone());
+                (b, Box::new(clock))
             };
             // The in-process wire model is exact: no OS latency to allow for.
             run_options.read_margin = Duration::from_micros(200);

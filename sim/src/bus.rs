@@ -313,6 +313,20 @@ impl Sim {
         n
     }
 
+    /// When the first `n` pending reply bytes will all have arrived, limited to bytes arriving by
+    /// `limit`: the time of the last of them, or `None` when no reply byte arrives by `limit`.
+    /// (A serial driver hands a burst of bytes to a waiting read at once.)
+    #[must_use]
+    pub fn rx_burst_end(&self, n: usize, limit: Duration) -> Option<Duration> {
+        let limit = to_ns(limit);
+        self.rx
+            .iter()
+            .take(n.max(1))
+            .take_while(|&&(at, _)| at <= limit)
+            .last()
+            .map(|&(at, _)| Duration::from_nanos(at.max(self.now_ns)))
+    }
+
     /// Reply bytes readable now.
     #[must_use]
     pub fn readable_bytes(&self) -> usize {

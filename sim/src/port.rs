@@ -138,7 +138,10 @@ impl SimPort {
             }
             match sim.next_event() {
                 Some(next) if next <= deadline => {
-                    now = next.max(now);
+                    // Waiting for a reply: take the whole burst that fits the buffer at once
+                    // rather than one byte per call (what a serial driver does for a blocked read).
+                    let burst = sim.rx_burst_end(buf.len(), deadline).unwrap_or(next);
+                    now = burst.max(next).max(now);
                     self.clock.advance_to(now);
                 }
                 _ => {

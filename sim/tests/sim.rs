@@ -990,7 +990,10 @@ mod port {
         let before = bus.clock.now();
         assert!(bus.port.read(&mut [0u8; 8]).is_err());
         assert_eq!(bus.clock.now() - before, Duration::from_micros(500));
-        assert_eq!(bus.port.read(&mut [0u8; 14]).unwrap(), 1);
+        // The next read waits for the whole burst that fits its buffer: all 14 reply bytes, the
+        // last arriving 100 µs (10 request bytes) + 500 µs + 140 µs (14 bytes) after the send.
+        assert_eq!(bus.port.read(&mut [0u8; 14]).unwrap(), 14);
+        assert_eq!(bus.clock.now() - before, Duration::from_micros(740));
     }
 
     #[test]

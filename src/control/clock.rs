@@ -29,11 +29,20 @@ impl MonotonicClock {
         MonotonicClock { epoch: monotonic_now(), sim: None }
     }
 
-    /// A real-time clock that also drags an in-process simulator's virtual clock along, so the
-    /// simulated servos move in real time.
+    /// This clock, also dragging an in-process simulator's virtual clock along so the simulated
+    /// servos move in real time; give the simulator's port [`MonotonicClock::pacer`] so that
+    /// wire time costs real time too.
     #[must_use]
-    pub fn with_sim(sim: SharedSim, clock: SimClock) -> MonotonicClock {
-        MonotonicClock { epoch: monotonic_now(), sim: Some((sim, clock)) }
+    pub fn with_sim(mut self, sim: SharedSim, clock: SimClock) -> MonotonicClock {
+        self.sim = Some((sim, clock));
+        self
+    }
+
+    /// A pacer for the simulator's port: sleeps until this clock reaches the port's virtual time.
+    #[must_use]
+    pub fn pacer(&self) -> flinch_sim::port::Pacer {
+        let epoch = self.epoch;
+        Box::new(move |t| sleep_until_monotonic(epoch + t))
     }
 }
 

@@ -1,6 +1,7 @@
 //! The in-process simulated bus: flinch-sim's servos behind its `SimPort`, driven by the same
 //! Dynamixel backend as hardware, in lock-step with a simulated clock.
 
+use flinch_sim::port::Pacer;
 use flinch_sim::{FaultSpec, Model as SimModel, ServoSetup, SharedSim, Sim, SimClock, SimConfig, SimPort};
 
 use super::dynamixel::DynamixelBus;
@@ -69,12 +70,25 @@ pub fn sim_config(config: &Config, options: &SimOptions) -> SimConfig {
     }
 }
 
-/// Builds the simulated servos of `config` at its baud rate.
+/// Builds the simulated servos of `config` at its baud rate, in lock-step with a virtual clock.
 pub fn sim_backend(config: &Config, options: &SimOptions) -> Result<SimBackend, flinch_sim::SimError> {
+    sim_backend_paced(config, options, None)
+}
+
+/// Like [`sim_backend`], with a pacer that makes waiting for replies take real time (for
+/// real-clock runs against the in-process simulator).
+pub fn sim_backend_paced(
+    config: &Config,
+    options: &SimOptions,
+    pacer: Option<Pacer>,
+) -> Result<SimBackend, flinch_sim::SimError> {
     let sim = Sim::new(sim_config(config, options))?;
     let shared = SharedSim::new(sim);
     let clock = SimClock::new();
-    let port = SimPort::new(shared.clone(), clock.clone());
+    let mut port = SimPort::new(shared.clone(), clock.clone());
+    if let Some(p) = pacer {
+        port = port.with_pacer(p);
+    }
     let mut bus = DynamixelBus::new(Box::new(port));
     for s in &config.servos {
         let (low, high) = s.limit_ticks();
