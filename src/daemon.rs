@@ -159,10 +159,16 @@ pub fn run_daemon(
     };
     let heartbeat = Arc::new(AtomicU64::new(0));
     let watchdog = spawn_watchdog(heartbeat.clone());
-    let inputs =
-        Inputs { signals, commands: options.socket.then_some(command_rx), heartbeat: Some(heartbeat) };
+    let inputs = Inputs {
+        signals,
+        commands: options.socket.then_some(command_rx),
+        heartbeat: Some(heartbeat),
+        // READY=1 only once the servos are up, right before the loop starts.
+        on_ready: Some(Box::new(|| {
+            let _ = notify::ready();
+        })),
+    };
     report.line(&format!("run directory: {}", log_dir.display()));
-    let _ = notify::ready();
     let result = run(scenario, bus.as_mut(), clock.as_mut(), &run_options, inputs);
     let _ = notify::stopping();
     if let Some((stop, thread)) = watchdog {

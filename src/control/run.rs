@@ -88,11 +88,13 @@ pub struct Inputs {
     pub commands: Option<Receiver<Envelope>>,
     /// Set to the tick count every cycle, for a watchdog outside the loop.
     pub heartbeat: Option<Arc<AtomicU64>>,
+    /// Called once the servos are up and the loop is about to start (systemd's READY=1).
+    pub on_ready: Option<Box<dyn FnOnce() + Send>>,
 }
 
 impl Default for Inputs {
     fn default() -> Self {
-        Inputs { signals: Arc::new(AtomicUsize::new(0)), commands: None, heartbeat: None }
+        Inputs { signals: Arc::new(AtomicUsize::new(0)), commands: None, heartbeat: None, on_ready: None }
     }
 }
 
@@ -119,7 +121,7 @@ pub fn run(
     bus: &mut dyn Bus,
     clock: &mut dyn Clock,
     options: &RunOptions,
-    inputs: Inputs,
+    mut inputs: Inputs,
 ) -> Result<RunReport, RunError> {
     let config = Arc::new(scenario.config.clone());
     let n = config.servos.len();
@@ -158,6 +160,9 @@ pub fn run(
     let rt_report = super::rt::apply(&options.realtime);
     for w in &rt_report.warnings {
         tracing::warn!("{w}");
+    }
+    if let Some(ready) = inputs.on_ready.take() {
+        ready();
     }
 
     let mut lp = Loop {
