@@ -555,3 +555,34 @@ fn move_shape(shape: &mut crate::config::scenario::ShapeSpec, p: [f64; 3]) {
 pub fn default_log_dir() -> PathBuf {
     record::default_run_dir(Path::new("runs"))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn read_timeout_follows_the_wire_time_and_the_period() {
+        let mut config = Config::default_puppet(None).unwrap();
+        // Fast Sync Read of 23 servos at 1 Mbps: (14 + 23) + 8·23 + 8 = 229 bytes = 2.29 ms.
+        let margin = Duration::from_micros(500);
+        let t = read_timeout(&config, true, margin);
+        assert_eq!(t, Duration::from_micros(2290).mul_f64(1.5) + margin);
+        // Plain Sync Read: (14 + 23) + 15·23 = 382 bytes = 3.82 ms → 1.5× + margin, capped at
+        // half the 10 ms period.
+        assert_eq!(read_timeout(&config, false, margin), Duration::from_millis(5));
+        // At 1 kHz the reply alone is longer than half the period: wire time + 0.1 ms.
+        config.rate_hz = 1000.0;
+        assert_eq!(read_timeout(&config, true, margin), Duration::from_micros(2390));
+        // At 4 Mbps the reply takes 0.5725 ms, still more than half the 1 ms period: 0.6725 ms.
+        config.bus.baud_rate = 4_000_000;
+        assert_eq!(read_timeout(&config, true, margin), Duration::from_micros(673) - Duration::from_nanos(500));
+    }
+
+    #[test]
+    fn axis_names_number_each_joints_servos() {
+        let config = Config::default_puppet(None).unwrap();
+        let names = axis_names(&config);
+        assert_eq!(&names[..4], ["l_shoulder_0", "l_shoulder_1", "l_shoulder_2", "l_elbow_0"]);
+        assert_eq!(names[22], "skullbase_1");
+    }
+}
