@@ -29,6 +29,7 @@ pub mod config;
 pub mod control;
 pub mod daemon;
 pub mod inspect;
+pub mod proximity;
 pub mod record;
 pub mod servo;
 pub mod skeleton;

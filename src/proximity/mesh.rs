@@ -1,0 +1,448 @@
+//! Triangle meshes with an obvhs BVH over their triangles and exact closest-point queries.
+//!
+//! obvhs builds the BVH (PLOC, `f32` boxes rounded outward) but has no distance query, so the
+//! traversal here is our own branch and bound over its nodes: children are visited nearest
+//! first, a node is skipped when the exact distance from the query segment to its box already
+//! exceeds the best triangle found (or the caller's cut-off), and triangles are tested with the
+//! exact segment–triangle routine. Inside/outside comes from angle-weighted pseudonormals
+//! (Bærentzen & Aanæs 2005): the sign of `(p − q)·n` at the closest point `q`, with `n` the
+//! face, edge or vertex pseudonormal of the feature `q` lies on. That needs a closed,
+//! consistently wound mesh (counter-clockwise seen from outside); an open mesh (a terrain
+//! patch) counts its back side as inside.
+
+use std::collections::HashMap;
+use std::time::Duration;
+
+use glam::{DVec3, Vec3A};
+use obvhs::BvhBuildParams;
+use obvhs::aabb::Aabb;
+use obvhs::bvh2::Bvh2;
+
+use super::distance::segment::{SegmentTriangle, closest_segment_triangle};
+use super::distance::{Capsule, Separation, TOUCH_EPS, Triangle, TriangleFeature, distance_segment_aabb_sq};
+use super::obj::ObjMesh;
+
+/// Why a mesh cannot be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MeshError {
+    #[error("triangle {triangle} refers to vertex {index}, but the mesh has {count} vertices")]
+    BadIndex { triangle: usize, index: u32, count: usize },
+    #[error("vertex {index} is not finite")]
+    NotFinite { index: usize },
+    #[error("the mesh has no triangle of non-zero area")]
+    NoTriangles,
+}
+
+/// A triangle mesh in its own (rest) frame, with a BVH over its triangles.
+#[derive(Clone)]
+pub struct TriMesh {
+    vertices: Vec<DVec3>,
+    triangles: Vec<[u32; 3]>,
+    face_normals: Vec<DVec3>,
+    /// Per triangle, the pseudonormal of each edge `i` (corner `i` → `i + 1`).
+    edge_normals: Vec<[DVec3; 3]>,
+    vertex_normals: Vec<DVec3>,
+    bvh: Bvh2,
+    /// Longest root-to-leaf path, bounding the traversal stack.
+    depth: usize,
+    min: DVec3,
+    max: DVec3,
+}
+
+impl std::fmt::Debug for TriMesh {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TriMesh")
+            .field("vertices", &self.vertices.len())
+            .field("triangles", &self.triangles.len())
+            .field("min", &self.min)
+            .field("max", &self.max)
+            .finish()
+    }
+}
+
+/// The closest triangle of a mesh to a segment.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MeshHit {
+    pub triangle: u32,
+    pub closest: SegmentTriangle,
+}
+
+/// A traversal stack: (node, squared lower bound). Reserved once, so queries never allocate.
+pub(crate) type Stack = Vec<(u32, f64)>;
+
+impl TriMesh {
+    /// Builds a mesh; triangles of zero area are dropped (they have no normal and their edges
+    /// are shared with their neighbours).
+    pub fn new(vertices: Vec<DVec3>, triangles: Vec<[u32; 3]>) -> Result<TriMesh, MeshError> {
+        if let Some(index) = vertices.iter().position(|v| !v.is_finite()) {
+            return Err(MeshError::NotFinite { index });
+        }
+        for (t, tri) in triangles.iter().enumerate() {
+            if let Some(&index) = tri.iter().find(|&&i| i as usize >= vertices.len()) {
+                return Err(MeshError::BadIndex { triangle: t, index, count: vertices.len() });
+            }
+        }
+        let triangles: Vec<[u32; 3]> = triangles
+            .into_iter()
+            .filter(|t| {
+                let [a, b, c] = t.map(|i| vertices[i as usize]);
+                (b - a).cross(c - a).length_squared() > 1e-24
+            })
+            .collect();
+        if triangles.is_empty() {
+            return Err(MeshError::NoTriangles);
+        }
+        let face_normals: Vec<DVec3> = triangles
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|i| vertices[i as usize]);
+                (b - a).cross(c - a).normalize()
+            })
+            .collect();
+        let mut vertex_normals = vec![DVec3::ZERO; vertices.len()];
+        let mut edges: HashMap<(u32, u32), DVec3> = HashMap::new();
+        for (t, tri) in triangles.iter().enumerate() {
+            let n = face_normals[t];
+            for k in 0..3 {
+                let (i, j, l) = (tri[k], tri[(k + 1) % 3], tri[(k + 2) % 3]);
+                let (p, q, r) = (vertices[i as usize], vertices[j as usize], vertices[l as usize]);
+                let angle = (q - p).angle_between(r - p);
+                vertex_normals[i as usize] += n * angle;
+                *edges.entry((i.min(j), i.max(j))).or_insert(DVec3::ZERO) += n;
+            }
+        }
+        for n in &mut vertex_normals {
+            *n = n.normalize_or_zero();
+        }
+        let edge_normals = triangles
+            .iter()
+            .enumerate()
+            .map(|(t, tri)| {
+                std::array::from_fn(|k| {
+                    let (i, j) = (tri[k], tri[(k + 1) % 3]);
+                    let n = edges[&(i.min(j), i.max(j))].normalize_or_zero();
+                    if n == DVec3::ZERO { face_normals[t] } else { n }
+                })
+            })
+            .collect();
+        let boxes: Vec<Aabb> = triangles
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|i| vertices[i as usize]);
+                aabb_f32(a.min(b).min(c), a.max(b).max(c))
+            })
+            .collect();
+        let bvh = obvhs::bvh2::builder::build_bvh2(
+            &boxes,
+            BvhBuildParams::medium_build(),
+            &mut Duration::default(),
+        );
+        let depth = tree_depth(&bvh);
+        let (mut min, mut max) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
+        for t in &triangles {
+            for &i in t {
+                min = min.min(vertices[i as usize]);
+                max = max.max(vertices[i as usize]);
+            }
+        }
+        Ok(TriMesh { vertices, triangles, face_normals, edge_normals, vertex_normals, bvh, depth, min, max })
+    }
+
+    /// A mesh from an OBJ file's vertices, scaled about the origin then translated.
+    pub fn from_obj(obj: ObjMesh, scale: f64, translation: DVec3) -> Result<TriMesh, MeshError> {
+        let vertices = obj.vertices.into_iter().map(|v| v * scale + translation).collect();
+        TriMesh::new(vertices, obj.triangles)
+    }
+
+    /// Number of triangles (after dropping degenerate ones).
+    #[must_use]
+    pub fn len(&self) -> usize {
+        self.triangles.len()
+    }
+
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.triangles.is_empty()
+    }
+
+    #[must_use]
+    pub fn vertices(&self) -> &[DVec3] {
+        &self.vertices
+    }
+
+    #[must_use]
+    pub fn triangle_indices(&self) -> &[[u32; 3]] {
+        &self.triangles
+    }
+
+    /// Triangle `i`, in the mesh's frame.
+    #[must_use]
+    pub fn triangle(&self, i: u32) -> Triangle {
+        let t = self.triangles[i as usize];
+        Triangle { vertices: t.map(|k| self.vertices[k as usize]) }
+    }
+
+    /// Outward unit normal of triangle `i`.
+    #[must_use]
+    pub fn face_normal(&self, i: u32) -> DVec3 {
+        self.face_normals[i as usize]
+    }
+
+    /// Bounds (min, max) in the mesh's frame.
+    #[must_use]
+    pub fn aabb(&self) -> (DVec3, DVec3) {
+        (self.min, self.max)
+    }
+
+    /// Stack capacity a traversal of this mesh can need.
+    pub(crate) fn stack_capacity(&self) -> usize {
+        self.depth + 2
+    }
+
+    /// The pseudonormal at a feature of triangle `i`.
+    #[must_use]
+    pub fn pseudonormal(&self, i: u32, feature: TriangleFeature) -> DVec3 {
+        match feature {
+            TriangleFeature::Face => self.face_normals[i as usize],
+            TriangleFeature::Edge(k) => self.edge_normals[i as usize][k as usize],
+            TriangleFeature::Vertex(k) => {
+                self.vertex_normals[self.triangles[i as usize][k as usize] as usize]
+            }
+        }
+    }
+
+    /// The triangle closest to the segment `p`–`q` among those nearer than `max_distance`
+    /// (branch and bound over the BVH). `stack` must hold [`Self::stack_capacity`] entries
+    /// for the query not to allocate.
+    pub(crate) fn closest_to_segment(
+        &self,
+        p: DVec3,
+        q: DVec3,
+        max_distance: f64,
+        stack: &mut Stack,
+    ) -> Option<MeshHit> {
+        let nodes = &self.bvh.nodes;
+        if nodes.is_empty() {
+            return None;
+        }
+        let bound = |node: u32| {
+            let b = nodes[node as usize].aabb();
+            distance_segment_aabb_sq(p, q, vec_f64(b.min), vec_f64(b.max))
+        };
+        let mut best_sq = max_distance * max_distance;
+        let mut hit: Option<MeshHit> = None;
+        stack.clear();
+        stack.push((0, bound(0)));
+        while let Some((node, lb)) = stack.pop() {
+            if lb > best_sq || (hit.is_some() && lb >= best_sq) {
+                continue;
+            }
+            let n = &nodes[node as usize];
+            if n.is_leaf() {
+                let first = n.first_index as usize;
+                for &prim in &self.bvh.primitive_indices[first..first + n.prim_count as usize] {
+                    let st = closest_segment_triangle(p, q, &self.triangle(prim));
+                    if st.distance_sq < best_sq || (hit.is_none() && st.distance_sq <= best_sq) {
+                        best_sq = st.distance_sq;
+                        hit = Some(MeshHit { triangle: prim, closest: st });
+                    }
+                }
+            } else {
+                let (c0, c1) = (n.first_index, n.first_index + 1);
+                let (b0, b1) = (bound(c0), bound(c1));
+                let (near, far) = if b0 <= b1 { ((c0, b0), (c1, b1)) } else { ((c1, b1), (c0, b0)) };
+                if far.1 <= best_sq {
+                    stack.push(far);
+                }
+                if near.1 <= best_sq {
+                    stack.push(near);
+                }
+            }
+        }
+        hit
+    }
+
+    /// Signed distance between a capsule and this mesh as a solid, when the surface distance
+    /// is below `max_distance_m`: (separation, hazard triangle).
+    ///
+    /// Outside, this is exact. When the core segment is inside or crosses the surface, the
+    /// depth is that of the deeper segment end below the surface (plus the radius), escaping
+    /// toward the surface point nearest that end; a segment that pokes through a thin part
+    /// with both ends outside gets depth = radius and the pierced face's normal.
+    pub(crate) fn distance_capsule(
+        &self,
+        capsule: &Capsule,
+        max_distance_m: f64,
+        stack: &mut Stack,
+    ) -> Option<(Separation, u32)> {
+        let r = capsule.radius_m;
+        let hit = self.closest_to_segment(capsule.a, capsule.b, max_distance_m + r, stack)?;
+        let c = hit.closest;
+        let d = c.distance_sq.sqrt();
+        if d > TOUCH_EPS {
+            let v = c.on_segment - c.on_triangle;
+            if v.dot(self.pseudonormal(hit.triangle, c.feature)) >= 0.0 {
+                return Some((
+                    super::distance::separation_from_core(c.on_segment, c.on_triangle, v / d, d, r),
+                    hit.triangle,
+                ));
+            }
+        }
+        // Inside or crossing: the deeper end decides.
+        let mut deepest: Option<(f64, DVec3, MeshHit)> = None;
+        for end in [capsule.a, capsule.b] {
+            let Some(h) = self.closest_to_segment(end, end, f64::INFINITY, stack) else {
+                continue;
+            };
+            let v = end - h.closest.on_triangle;
+            let depth = h.closest.distance_sq.sqrt();
+            let inside = v.dot(self.pseudonormal(h.triangle, h.closest.feature)) < 0.0;
+            if inside && depth > TOUCH_EPS && deepest.is_none_or(|(dd, _, _)| depth > dd) {
+                deepest = Some((depth, end, h));
+            }
+        }
+        Some(match deepest {
+            Some((depth, end, h)) => (
+                super::distance::separation_from_core(
+                    end,
+                    h.closest.on_triangle,
+                    (h.closest.on_triangle - end) / depth,
+                    -depth,
+                    r,
+                ),
+                h.triangle,
+            ),
+            None => {
+                let n = self.face_normals[hit.triangle as usize];
+                (super::distance::separation_from_core(c.on_segment, c.on_triangle, n, 0.0, r), hit.triangle)
+            }
+        })
+    }
+}
+
+fn tree_depth(bvh: &Bvh2) -> usize {
+    if bvh.nodes.is_empty() {
+        return 0;
+    }
+    let mut max = 0;
+    let mut stack = vec![(0u32, 1usize)];
+    while let Some((node, depth)) = stack.pop() {
+        max = max.max(depth);
+        let n = &bvh.nodes[node as usize];
+        if !n.is_leaf() {
+            stack.push((n.first_index, depth + 1));
+            stack.push((n.first_index + 1, depth + 1));
+        }
+    }
+    max
+}
+
+fn vec_f64(v: Vec3A) -> DVec3 {
+    DVec3::new(f64::from(v.x), f64::from(v.y), f64::from(v.z))
+}
+
+/// The largest `f32` not above `x`.
+fn f32_down(x: f64) -> f32 {
+    let y = x as f32;
+    if f64::from(y) <= x { y } else { step_f32(y, false) }
+}
+
+/// The smallest `f32` not below `x`.
+fn f32_up(x: f64) -> f32 {
+    let y = x as f32;
+    if f64::from(y) >= x { y } else { step_f32(y, true) }
+}
+
+fn step_f32(y: f32, up: bool) -> f32 {
+    if !y.is_finite() {
+        return y;
+    }
+    if y == 0.0 {
+        let tiny = f32::from_bits(1);
+        return if up { tiny } else { -tiny };
+    }
+    let bits = y.to_bits();
+    // Away from zero is +1 on the magnitude bits, toward zero −1.
+    if (y > 0.0) == up { f32::from_bits(bits + 1) } else { f32::from_bits(bits - 1) }
+}
+
+/// An `f32` box containing the `f64` box `min`–`max`.
+pub(crate) fn aabb_f32(min: DVec3, max: DVec3) -> Aabb {
+    Aabb::new(
+        Vec3A::new(f32_down(min.x), f32_down(min.y), f32_down(min.z)),
+        Vec3A::new(f32_up(max.x), f32_up(max.y), f32_up(max.z)),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A closed, outward-wound cube of side 2 centred on the origin.
+    pub(crate) fn cube() -> TriMesh {
+        let v = (0..8)
+            .map(|i| {
+                DVec3::new(
+                    if i & 1 == 0 { -1.0 } else { 1.0 },
+                    if i & 2 == 0 { -1.0 } else { 1.0 },
+                    if i & 4 == 0 { -1.0 } else { 1.0 },
+                )
+            })
+            .collect();
+        let quads = [
+            [0, 2, 3, 1], // −z
+            [4, 5, 7, 6], // +z
+            [0, 1, 5, 4], // −y
+            [2, 6, 7, 3], // +y
+            [0, 4, 6, 2], // −x
+            [1, 3, 7, 5], // +x
+        ];
+        let t = quads.iter().flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]]).collect();
+        TriMesh::new(v, t).unwrap()
+    }
+
+    #[test]
+    fn cube_normals_point_out() {
+        let m = cube();
+        for i in 0..m.len() as u32 {
+            let t = m.triangle(i);
+            assert!(m.face_normal(i).dot(t.center()) > 0.0, "triangle {i}");
+        }
+    }
+
+    #[test]
+    fn capsule_outside_inside_and_crossing_a_closed_cube() {
+        let m = cube();
+        let mut stack = Vec::with_capacity(m.stack_capacity());
+        // Above the top face, 0.5 off, parallel.
+        let c = Capsule::new(DVec3::new(-0.5, 1.6, 0.0), DVec3::new(0.5, 1.6, 0.0), 0.1);
+        let (s, _) = m.distance_capsule(&c, 10.0, &mut stack).unwrap();
+        assert!((s.distance_m - 0.5).abs() < 1e-12, "{s:?}");
+        assert!((s.normal - DVec3::Y).length() < 1e-12);
+        // Past a corner: the vertex pseudonormal keeps the sign right.
+        let c = Capsule::new(DVec3::splat(2.0), DVec3::splat(3.0), 0.0);
+        let (s, _) = m.distance_capsule(&c, 10.0, &mut stack).unwrap();
+        assert!((s.distance_m - 3f64.sqrt()).abs() < 1e-12, "{s:?}");
+        // Fully inside: one end is 0.7 below the +x face, the other 0.9 above the −y face.
+        let c = Capsule::new(DVec3::new(0.3, 0.0, 0.0), DVec3::new(0.0, -0.1, 0.0), 0.05);
+        let (s, _) = m.distance_capsule(&c, 10.0, &mut stack).unwrap();
+        assert!((s.distance_m + 0.95).abs() < 1e-12, "{s:?}");
+        // Crossing the +x face, inner end 0.2 deep.
+        let c = Capsule::new(DVec3::new(0.8, 0.1, 0.2), DVec3::new(1.5, 0.1, 0.2), 0.05);
+        let (s, tri) = m.distance_capsule(&c, 10.0, &mut stack).unwrap();
+        assert!((s.distance_m + 0.25).abs() < 1e-12, "{s:?}");
+        assert!((s.normal - DVec3::X).length() < 1e-12);
+        assert!(m.face_normal(tri).dot(DVec3::X) > 0.99);
+        // Beyond the cut-off: nothing.
+        let c = Capsule::new(DVec3::new(5.0, 0.0, 0.0), DVec3::new(6.0, 0.0, 0.0), 0.1);
+        assert!(m.distance_capsule(&c, 3.0, &mut stack).is_none());
+        assert!(stack.capacity() <= m.stack_capacity());
+    }
+
+    #[test]
+    fn f32_boxes_contain_their_f64_boxes() {
+        for x in [0.1, -0.1, 1.0 / 3.0, -7.77, 0.0, 1e-40, 123456.789] {
+            assert!(f64::from(f32_down(x)) <= x && f64::from(f32_up(x)) >= x, "{x}");
+        }
+    }
+}

@@ -1,0 +1,499 @@
+//! The proximity model: the body's segment capsules against hazard volumes, every tick.
+//!
+//! - [`BodyVolumes`]: a capsule per LOA-1 segment in its joint's frame, posed from the
+//!   measured [`Frames`]; body–body clearance queries on the [`PosedBody`].
+//! - [`Hazard`]: sphere, oriented box, capsule or triangle mesh (OBJ), with name, kind,
+//!   danger, trigger margin and optional motion.
+//! - [`ProximityModel`]: an obvhs BVH over the hazards' bounds (refitted as they move) and,
+//!   per mesh, over its triangles; exact `f64` narrow phase in [`distance`]. After warm-up an
+//!   [`update`](ProximityModel::update) allocates nothing.
+//!
+//! Signed distance is the surface distance: positive is the gap, negative the penetration
+//! depth measured from the capsule's core segment (see [`distance`] and [`TriMesh`]).
+
+mod body;
+pub mod distance;
+mod hazard;
+mod mesh;
+pub mod obj;
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use glam::DVec3;
+use obvhs::BvhBuildParams;
+use obvhs::aabb::Aabb;
+use obvhs::bvh2::Bvh2;
+
+pub use body::{BodyContact, BodyVolumes, PosedBody, SegmentSet};
+pub use hazard::{Hazard, HazardMotion, HazardShape};
+pub use mesh::{MeshError, MeshHit, TriMesh};
+
+use crate::config::Config;
+use crate::config::scenario::{HazardKind, Scenario};
+use crate::skeleton::{Frames, JOINT_COUNT, Limb, LimbPart, Segment};
+use distance::{
+    Capsule, Separation, distance_capsule_box, distance_capsule_capsule, distance_capsule_sphere,
+};
+
+/// Why a proximity model or hazard cannot be built or changed.
+#[derive(Debug, thiserror::Error)]
+pub enum ProximityError {
+    #[error("hazard {name:?}: {key}: {message}")]
+    InvalidHazard { name: String, key: String, message: String },
+    #[error(transparent)]
+    Obj(#[from] obj::ObjError),
+    #[error("{}: {source}", file.display())]
+    Mesh {
+        file: PathBuf,
+        #[source]
+        source: MeshError,
+    },
+    #[error("a hazard named {0:?} already exists")]
+    DuplicateName(String),
+    #[error("no hazard named {0:?}")]
+    UnknownHazard(String),
+    #[error("position ({0}, {1}, {2}) is not finite")]
+    NotFinite(f64, f64, f64),
+}
+
+/// A hazard's identity, stable while it exists (indices shift when hazards are removed).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct HazardId(pub u32);
+
+/// The hazard triangle a mesh contact was measured to.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactTriangle {
+    /// Index into the mesh's triangles.
+    pub index: u32,
+    /// Its centre in the world (at the hazard's current offset).
+    pub center: DVec3,
+}
+
+/// A body segment touching or near a hazard.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Contact {
+    pub segment: Segment,
+    /// The limb and which part of it (`None` for sacrum, pelvis, l5, skull).
+    pub limb: Option<(Limb, LimbPart)>,
+    pub hazard: HazardId,
+    pub kind: HazardKind,
+    pub danger: f64,
+    /// Signed surface distance, metres (negative = penetration depth).
+    pub distance_m: f64,
+    /// `distance_m <= margin_m` of the hazard: the contact triggers.
+    pub within_margin: bool,
+    /// Closest point on the segment's surface (deepest when penetrating).
+    pub body_point: DVec3,
+    /// Closest point on the hazard's surface.
+    pub hazard_point: DVec3,
+    /// Escape normal: unit vector from the hazard toward the body.
+    /// `body_point = hazard_point + distance_m · normal`.
+    pub normal: DVec3,
+    /// For mesh hazards, the triangle measured to.
+    pub triangle: Option<ContactTriangle>,
+}
+
+impl Contact {
+    /// The paper's escape vector for mesh contacts: body-side centre minus hazard-triangle
+    /// centre. The body side is a capsule, so its "triangle centre" is the body point.
+    #[must_use]
+    pub fn triangle_escape(&self) -> Option<DVec3> {
+        self.triangle.map(|t| self.body_point - t.center)
+    }
+}
+
+/// The closest segment–hazard pair of a tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HazardDistance {
+    pub segment: Segment,
+    pub hazard: HazardId,
+    pub distance_m: f64,
+}
+
+/// Tuning of the query.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ProximitySettings {
+    /// Contacts are reported down to `margin_m + near_band_m` of each hazard, metres.
+    pub near_band_m: f64,
+    /// [`ProximityModel::min_distance`] is exact up to this distance and `None` beyond, metres
+    /// (infinite: always exact, at the cost of a full nearest-triangle search per mesh).
+    pub sense_range_m: f64,
+}
+
+impl Default for ProximitySettings {
+    fn default() -> Self {
+        ProximitySettings { near_band_m: 0.05, sense_range_m: 0.5 }
+    }
+}
+
+struct Slot {
+    id: HazardId,
+    hazard: Hazard,
+    offset: DVec3,
+    /// Offset bounds, `f64`.
+    min: DVec3,
+    max: DVec3,
+}
+
+/// The BVH over hazard bounds, with what a refit needs precomputed.
+#[derive(Default)]
+struct HazardBvh {
+    bvh: Bvh2,
+    /// Inner nodes, children before parents.
+    refit_order: Vec<u32>,
+    /// Leaf nodes.
+    leaves: Vec<u32>,
+}
+
+impl HazardBvh {
+    fn build(slots: &[Slot]) -> HazardBvh {
+        if slots.is_empty() {
+            return HazardBvh::default();
+        }
+        let boxes: Vec<Aabb> = slots.iter().map(|s| mesh::aabb_f32(s.min, s.max)).collect();
+        let bvh =
+            obvhs::bvh2::builder::build_bvh2(&boxes, BvhBuildParams::fast_build(), &mut Duration::default());
+        let mut pre = Vec::with_capacity(bvh.nodes.len());
+        let mut leaves = Vec::new();
+        let mut stack = vec![0u32];
+        while let Some(n) = stack.pop() {
+            let node = &bvh.nodes[n as usize];
+            if node.is_leaf() {
+                leaves.push(n);
+            } else {
+                pre.push(n);
+                stack.push(node.first_index);
+                stack.push(node.first_index + 1);
+            }
+        }
+        pre.reverse();
+        HazardBvh { bvh, refit_order: pre, leaves }
+    }
+
+    fn refit(&mut self, slots: &[Slot]) {
+        let nodes = &mut self.bvh.nodes;
+        for &l in &self.leaves {
+            let n = nodes[l as usize];
+            let first = n.first_index as usize;
+            let mut b = Aabb::INVALID;
+            for &p in &self.bvh.primitive_indices[first..first + n.prim_count as usize] {
+                let s = &slots[p as usize];
+                b = b.union(&mesh::aabb_f32(s.min, s.max));
+            }
+            nodes[l as usize].set_aabb(b);
+        }
+        for &i in &self.refit_order {
+            let n = nodes[i as usize];
+            let b = nodes[n.first_index as usize].aabb().union(nodes[n.first_index as usize + 1].aabb());
+            nodes[i as usize].set_aabb(b);
+        }
+    }
+}
+
+/// The body against the hazards: build once, [`update`](Self::update) every tick.
+pub struct ProximityModel {
+    volumes: BodyVolumes,
+    posed: PosedBody,
+    settings: ProximitySettings,
+    slots: Vec<Slot>,
+    next_id: u32,
+    bvh: HazardBvh,
+    contacts: Vec<Contact>,
+    min: Option<HazardDistance>,
+    candidates: Vec<u32>,
+    stack: mesh::Stack,
+}
+
+impl std::fmt::Debug for ProximityModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ProximityModel")
+            .field("hazards", &self.slots.len())
+            .field("contacts", &self.contacts.len())
+            .field("min", &self.min)
+            .finish()
+    }
+}
+
+impl ProximityModel {
+    /// The puppet's body against `hazards`.
+    pub fn new(
+        config: &Config,
+        hazards: Vec<Hazard>,
+        settings: ProximitySettings,
+    ) -> Result<ProximityModel, ProximityError> {
+        ProximityModel::with_volumes(BodyVolumes::from_config(config), hazards, settings)
+    }
+
+    /// A scenario's puppet and hazards (mesh files relative to the scenario).
+    pub fn from_scenario(
+        scenario: &Scenario,
+        settings: ProximitySettings,
+    ) -> Result<ProximityModel, ProximityError> {
+        let hazards = scenario
+            .hazards
+            .iter()
+            .map(|h| Hazard::from_spec(h, &scenario.base_dir))
+            .collect::<Result<Vec<_>, _>>()?;
+        ProximityModel::new(&scenario.config, hazards, settings)
+    }
+
+    /// Given body volumes against `hazards`.
+    pub fn with_volumes(
+        volumes: BodyVolumes,
+        hazards: Vec<Hazard>,
+        settings: ProximitySettings,
+    ) -> Result<ProximityModel, ProximityError> {
+        let posed = volumes.pose(&Frames::default());
+        let mut model = ProximityModel {
+            volumes,
+            posed,
+            settings,
+            slots: Vec::new(),
+            next_id: 0,
+            bvh: HazardBvh::default(),
+            contacts: Vec::new(),
+            min: None,
+            candidates: Vec::new(),
+            stack: Vec::new(),
+        };
+        for h in hazards {
+            model.insert(h)?;
+        }
+        model.rebuild();
+        Ok(model)
+    }
+
+    fn insert(&mut self, hazard: Hazard) -> Result<HazardId, ProximityError> {
+        if self.slots.iter().any(|s| s.hazard.name == hazard.name) {
+            return Err(ProximityError::DuplicateName(hazard.name));
+        }
+        let id = HazardId(self.next_id);
+        self.next_id += 1;
+        let (min, max) = hazard.shape.aabb();
+        let offset = hazard.offset_at(0.0);
+        self.slots.push(Slot { id, hazard, offset, min: min + offset, max: max + offset });
+        Ok(id)
+    }
+
+    /// Rebuilds the hazard BVH and sizes every buffer for the current hazards.
+    fn rebuild(&mut self) {
+        self.bvh = HazardBvh::build(&self.slots);
+        let n = self.slots.len();
+        self.contacts.reserve(JOINT_COUNT * n);
+        self.candidates.reserve(n);
+        let depth = self
+            .slots
+            .iter()
+            .filter_map(|s| match &s.hazard.shape {
+                HazardShape::Mesh(m) => Some(m.stack_capacity()),
+                _ => None,
+            })
+            .max()
+            .unwrap_or(0);
+        self.stack.reserve(depth);
+    }
+
+    /// Adds a hazard (at run time: allocates, rebuilds the hazard BVH).
+    pub fn add_hazard(&mut self, hazard: Hazard) -> Result<HazardId, ProximityError> {
+        let id = self.insert(hazard)?;
+        self.rebuild();
+        Ok(id)
+    }
+
+    /// Removes a hazard by name.
+    pub fn remove_hazard(&mut self, name: &str) -> Result<Hazard, ProximityError> {
+        let i = self.index_of(name)?;
+        let slot = self.slots.remove(i);
+        self.rebuild();
+        self.contacts.retain(|c| c.hazard != slot.id);
+        if self.min.is_some_and(|m| m.hazard == slot.id) {
+            self.min = None;
+        }
+        Ok(slot.hazard)
+    }
+
+    /// Moves a hazard's reference point (see [`HazardShape::reference_point`]) to `position`;
+    /// it stops following its path. Takes effect at the next update.
+    pub fn move_hazard(&mut self, name: &str, position: DVec3) -> Result<(), ProximityError> {
+        if !position.is_finite() {
+            return Err(ProximityError::NotFinite(position.x, position.y, position.z));
+        }
+        let i = self.index_of(name)?;
+        self.slots[i].hazard.move_to(position);
+        Ok(())
+    }
+
+    fn index_of(&self, name: &str) -> Result<usize, ProximityError> {
+        self.slots
+            .iter()
+            .position(|s| s.hazard.name == name)
+            .ok_or_else(|| ProximityError::UnknownHazard(name.into()))
+    }
+
+    /// The hazards, with their ids.
+    pub fn hazards(&self) -> impl Iterator<Item = (HazardId, &Hazard)> {
+        self.slots.iter().map(|s| (s.id, &s.hazard))
+    }
+
+    #[must_use]
+    pub fn hazard(&self, id: HazardId) -> Option<&Hazard> {
+        self.slots.iter().find(|s| s.id == id).map(|s| &s.hazard)
+    }
+
+    #[must_use]
+    pub fn hazard_id(&self, name: &str) -> Option<HazardId> {
+        self.slots.iter().find(|s| s.hazard.name == name).map(|s| s.id)
+    }
+
+    /// A hazard's offset from its rest shape at the last update.
+    #[must_use]
+    pub fn hazard_offset(&self, id: HazardId) -> Option<DVec3> {
+        self.slots.iter().find(|s| s.id == id).map(|s| s.offset)
+    }
+
+    #[must_use]
+    pub fn settings(&self) -> &ProximitySettings {
+        &self.settings
+    }
+
+    #[must_use]
+    pub fn volumes(&self) -> &BodyVolumes {
+        &self.volumes
+    }
+
+    /// The body as posed by the last update, for body–body queries.
+    #[must_use]
+    pub fn body(&self) -> &PosedBody {
+        &self.posed
+    }
+
+    /// Contacts of the last update: every segment–hazard pair closer than the hazard's margin
+    /// plus the near band, one per pair (its closest points), ordered by segment then hazard.
+    #[must_use]
+    pub fn contacts(&self) -> &[Contact] {
+        &self.contacts
+    }
+
+    /// The closest segment–hazard pair of the last update, if one is within the sense range.
+    #[must_use]
+    pub fn min_distance(&self) -> Option<HazardDistance> {
+        self.min
+    }
+
+    /// [`Self::min_distance`]'s distance, metres.
+    #[must_use]
+    pub fn min_distance_m(&self) -> Option<f64> {
+        self.min.map(|m| m.distance_m)
+    }
+
+    /// Poses the body from `frames`, moves the hazards to time `t_s`, and finds the contacts.
+    pub fn update(&mut self, frames: &Frames, t_s: f64) {
+        self.volumes.pose_into(frames, &mut self.posed);
+        for s in &mut self.slots {
+            let offset = s.hazard.offset_at(t_s);
+            if offset != s.offset {
+                let (min, max) = s.hazard.shape.aabb();
+                s.offset = offset;
+                s.min = min + offset;
+                s.max = max + offset;
+            }
+        }
+        self.bvh.refit(&self.slots);
+        self.contacts.clear();
+        self.min = None;
+        let near = self.settings.near_band_m;
+        let range = self.settings.sense_range_m;
+        let reach = self.slots.iter().map(|s| s.hazard.margin_m + near).fold(range, f64::max);
+        for segment in Segment::ALL {
+            let capsule = *self.posed.capsule(segment);
+            let (lo, hi) = capsule.aabb(reach.min(1e30));
+            self.candidates.clear();
+            let candidates = &mut self.candidates;
+            self.bvh.bvh.aabb_traverse(mesh::aabb_f32(lo, hi), |bvh, node| {
+                let n = &bvh.nodes[node as usize];
+                let first = n.first_index as usize;
+                candidates.extend_from_slice(&bvh.primitive_indices[first..first + n.prim_count as usize]);
+                true
+            });
+            self.candidates.sort_unstable();
+            for k in 0..self.candidates.len() {
+                let slot = &self.slots[self.candidates[k] as usize];
+                let trigger = slot.hazard.margin_m + near;
+                let cutoff = trigger.max(range);
+                let Some((sep, triangle)) =
+                    measure(&capsule, &slot.hazard.shape, slot.offset, cutoff, &mut self.stack)
+                else {
+                    continue;
+                };
+                if sep.distance_m <= range && self.min.is_none_or(|m| sep.distance_m < m.distance_m) {
+                    self.min = Some(HazardDistance { segment, hazard: slot.id, distance_m: sep.distance_m });
+                }
+                if sep.distance_m <= trigger {
+                    self.contacts.push(Contact {
+                        segment,
+                        limb: segment.limb_part(),
+                        hazard: slot.id,
+                        kind: slot.hazard.kind,
+                        danger: slot.hazard.danger,
+                        distance_m: sep.distance_m,
+                        within_margin: sep.distance_m <= slot.hazard.margin_m,
+                        body_point: sep.on_capsule,
+                        hazard_point: sep.on_other,
+                        normal: sep.normal,
+                        triangle,
+                    });
+                }
+            }
+        }
+    }
+}
+
+/// Exact signed distance from a capsule to a hazard shape placed at `offset`, or `None` when
+/// a mesh is farther than `cutoff` (primitives are always measured: that is cheaper than
+/// bounding them). `stack` is the mesh traversal's scratch space.
+fn measure(
+    capsule: &Capsule,
+    shape: &HazardShape,
+    offset: DVec3,
+    cutoff: f64,
+    stack: &mut mesh::Stack,
+) -> Option<(Separation, Option<ContactTriangle>)> {
+    let o = offset;
+    match shape {
+        HazardShape::Sphere(s) => {
+            let mut s = *s;
+            s.center += o;
+            Some((distance_capsule_sphere(capsule, &s), None))
+        }
+        HazardShape::Box(b) => {
+            let mut b = *b;
+            b.center += o;
+            Some((distance_capsule_box(capsule, &b), None))
+        }
+        HazardShape::Capsule(c) => Some((distance_capsule_capsule(capsule, &c.translated(o)), None)),
+        HazardShape::Mesh(m) => {
+            // Query in the mesh's rest frame: hazards only translate.
+            let local = capsule.translated(-o);
+            let (mut sep, tri) = m.distance_capsule(&local, cutoff, stack)?;
+            sep.on_capsule += o;
+            sep.on_other += o;
+            Some((sep, Some(ContactTriangle { index: tri, center: m.triangle(tri).center() + o })))
+        }
+    }
+}
+
+/// The model's narrow phase for one capsule and one hazard shape placed at `offset`, without
+/// cut-off: for callers checking a planned pose (allocates a traversal stack for meshes).
+#[must_use]
+pub fn distance_to_hazard(
+    capsule: &Capsule,
+    shape: &HazardShape,
+    offset: DVec3,
+) -> (Separation, Option<ContactTriangle>) {
+    let mut stack = Vec::new();
+    measure(capsule, shape, offset, f64::INFINITY, &mut stack).expect("an unbounded query always measures")
+}
+
+#[cfg(test)]
+mod tests;
