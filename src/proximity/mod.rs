@@ -83,7 +83,8 @@ pub struct Contact {
     pub distance_m: f64,
     /// `distance_m <= margin_m` of the hazard: the contact triggers.
     pub within_margin: bool,
-    /// Closest point on the segment's surface (deepest when penetrating).
+    /// Closest point on the segment's surface; when penetrating, the deepest point of the
+    /// segment's core moved one radius into the hazard.
     pub body_point: DVec3,
     /// Closest point on the hazard's surface.
     pub hazard_point: DVec3,

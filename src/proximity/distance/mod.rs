@@ -62,7 +62,9 @@ pub struct Triangle {
 pub struct Separation {
     /// Signed surface distance, metres: positive = gap, negative = penetration depth.
     pub distance_m: f64,
-    /// Point on the capsule's surface (deepest point when penetrating).
+    /// Point on the capsule's surface when separated; when penetrating, the core's deepest
+    /// point moved one radius against the normal (inside the capsule, on its surface when the
+    /// normal is perpendicular to the core there).
     pub on_capsule: DVec3,
     /// Point on the other shape's surface.
     pub on_other: DVec3,

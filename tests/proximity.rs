@@ -1,0 +1,436 @@
+//! The proximity model against parry3d (f64) as an oracle, and its steady-state allocation.
+
+use std::f64::consts::TAU;
+use std::sync::Arc;
+
+use glam::{DQuat, DVec3};
+use parry3d_f64::math::Pose as PPose;
+use parry3d_f64::query;
+use parry3d_f64::shape as ps;
+
+use flinch::behavior::MainMotion;
+use flinch::config::Config;
+use flinch::config::scenario::{HazardKind, MotionSpec, PathPoint};
+use flinch::proximity::distance::{
+    Capsule, Obb, Separation, Sphere, Triangle, distance_capsule_box, distance_capsule_capsule,
+    distance_capsule_sphere, distance_capsule_triangle,
+};
+use flinch::proximity::{Hazard, HazardMotion, HazardShape, ProximityModel, ProximitySettings, TriMesh};
+use flinch::servo::mapping::pose_from_servo_angles;
+use flinch::skeleton::{Frames, Pose};
+
+/// Distances of separated pairs must agree with parry to this, metres.
+const TOL: f64 = 1e-5;
+const PAIRS: usize = 10_000;
+
+/// SplitMix64: deterministic, no dependency.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.next()
+    }
+    fn point(&mut self, half: f64) -> DVec3 {
+        DVec3::new(self.range(-half, half), self.range(-half, half), self.range(-half, half))
+    }
+    fn unit(&mut self) -> DVec3 {
+        loop {
+            let v = self.point(1.0);
+            let l = v.length();
+            if l > 0.1 && l <= 1.0 {
+                return v / l;
+            }
+        }
+    }
+    fn rotation(&mut self) -> DQuat {
+        DQuat::from_axis_angle(self.unit(), self.range(0.0, TAU))
+    }
+    fn capsule(&mut self) -> Capsule {
+        let a = self.point(0.5);
+        // Some near-degenerate (sphere-like) capsules too.
+        let len = if self.next() < 0.05 { self.range(0.0, 1e-9) } else { self.range(0.0, 0.6) };
+        Capsule::new(a, a + self.unit() * len, self.range(0.005, 0.1))
+    }
+}
+
+fn parry_capsule(c: &Capsule) -> ps::Capsule {
+    ps::Capsule::new(c.a, c.b, c.radius_m)
+}
+
+/// Worst disagreements of one shape-pair type.
+#[derive(Debug, Default)]
+struct Report {
+    separated: usize,
+    penetrating: usize,
+    /// Largest |ours − parry| where the capsule's core is clear of the other shape.
+    max_distance_error: f64,
+    /// Largest distance between our closest core points and parry's (core clear of the other
+    /// shape).
+    max_point_error: f64,
+    /// Core inside the other shape: how much shallower our depth is than parry's MTD.
+    max_depth_shortfall: f64,
+    /// parry's own capsule query (GJK on the rounded shape) against ours, for the record.
+    max_parry_capsule_gjk_error: f64,
+}
+
+/// Parry's answers for one pair.
+struct Oracle {
+    /// Distance from the capsule's core segment to the other shape (for a capsule, to its
+    /// core), by parry: closed form or GJK on polytopes, both exact up to rounding.
+    core_distance: f64,
+    /// Radii to subtract from `core_distance` for the surface distance.
+    radii: f64,
+    /// parry's closest points of the core and the other shape (its core, for a capsule).
+    core_points: Option<(DVec3, DVec3)>,
+    /// parry's distance and contact of the full (rounded) shapes.
+    distance: f64,
+    contact: Option<query::Contact>,
+}
+
+/// Checks one pair: our points are on (or, penetrating, within) the shapes and consistent
+/// with our distance; where the core is clear of the other shape the distance is the core
+/// distance minus the radii (exact for convex shapes, penetrating or not); where the core
+/// enters it, ours is a penetration no deeper than parry's minimum translation distance (and
+/// equal to it when `exact_depth`).
+fn check(
+    report: &mut Report,
+    ours: &Separation,
+    capsule: &Capsule,
+    oracle: Oracle,
+    on_other_surface: impl Fn(DVec3) -> f64,
+    exact_depth: bool,
+) {
+    let Oracle { core_distance, radii, core_points, distance, contact } = oracle;
+    let why = || format!("{capsule:?}: ours {ours:?}, parry core {core_distance}, {contact:?}");
+    assert!((ours.normal.length() - 1.0).abs() < 1e-9, "{}", why());
+    assert!((ours.on_capsule - (ours.on_other + ours.normal * ours.distance_m)).length() < 1e-9, "{}", why());
+    let (_, core) =
+        flinch::proximity::distance::closest_point_on_segment(ours.on_capsule, capsule.a, capsule.b);
+    let from_core = (ours.on_capsule - core).length();
+    assert!(from_core <= capsule.radius_m + 1e-9, "body point outside the capsule: {}", why());
+    assert!(on_other_surface(ours.on_other) < 1e-9, "hazard point off its surface: {}", why());
+    if distance > 0.0 {
+        report.separated += 1;
+        assert!((from_core - capsule.radius_m).abs() < 1e-9, "body point off the capsule surface: {}", why());
+        report.max_parry_capsule_gjk_error =
+            report.max_parry_capsule_gjk_error.max((ours.distance_m - distance).abs());
+    } else {
+        report.penetrating += 1;
+    }
+    if core_distance > 0.0 {
+        let e = (ours.distance_m - (core_distance - radii)).abs();
+        report.max_distance_error = report.max_distance_error.max(e);
+        assert!(e <= TOL, "distance off by {e:.3e}: {}", why());
+        let (p1, p2) = core_points.expect("parry finds the closest points within its margin");
+        let ours_core = ours.on_capsule + ours.normal * capsule.radius_m;
+        let ours_other = ours.on_other - ours.normal * (radii - capsule.radius_m);
+        let pe = (p1 - ours_core).length().max((p2 - ours_other).length());
+        report.max_point_error = report.max_point_error.max(pe);
+    } else {
+        assert!(ours.distance_m <= TOL, "parry sees overlap: {}", why());
+        let c = contact.expect("parry reports overlapping shapes' contact");
+        let shortfall = ours.distance_m - c.dist;
+        assert!(shortfall >= -TOL, "deeper than parry's MTD: {}", why());
+        report.max_depth_shortfall = report.max_depth_shortfall.max(shortfall);
+        if exact_depth {
+            assert!(shortfall <= TOL, "depth off by {shortfall:.3e}: {}", why());
+        }
+    }
+}
+
+fn run_pairs(name: &str, seed: u64, mut pair: impl FnMut(&mut Rng, &mut Report)) -> Report {
+    let mut rng = Rng(seed);
+    let mut report = Report::default();
+    for _ in 0..PAIRS {
+        pair(&mut rng, &mut report);
+    }
+    eprintln!("{name}: {report:?}");
+    assert!(report.separated > PAIRS / 5 && report.penetrating > PAIRS / 50, "{name}: {report:?}");
+    // Closest points agree with parry's wherever they are unique (random pairs almost always).
+    assert!(report.max_point_error < 1e-6, "{name}: {report:?}");
+    report
+}
+
+/// Parry's distance and contact for the full shapes, and its distance for the core segment.
+fn oracle(
+    capsule: &Capsule,
+    other: &dyn ps::Shape,
+    other_pose: &PPose,
+    other_core: Option<&dyn ps::Shape>,
+    radii: f64,
+) -> Oracle {
+    let id = PPose::identity();
+    let full = parry_capsule(capsule);
+    let segment = ps::Segment::new(capsule.a, capsule.b);
+    let other_core = other_core.unwrap_or(other);
+    let core_distance = query::distance(&id, &segment, other_pose, other_core).unwrap().distance;
+    let core_points = match query::closest_points(&id, &segment, other_pose, other_core, 10.0) {
+        Ok(query::ClosestPoints::WithinMargin(p1, p2)) => Some((p1, p2)),
+        _ => None,
+    };
+    Oracle {
+        core_distance,
+        radii,
+        core_points,
+        distance: query::distance(&id, &full, other_pose, other).unwrap().distance,
+        contact: query::contact(&id, &full, other_pose, other, 10.0).unwrap(),
+    }
+}
+
+#[test]
+fn capsule_sphere_agrees_with_parry() {
+    run_pairs("capsule–sphere", 1, |rng, report| {
+        let c = rng.capsule();
+        let s = Sphere { center: rng.point(0.5), radius_m: rng.range(0.01, 0.3) };
+        let ours = distance_capsule_sphere(&c, &s);
+        let ball = ps::Ball::new(s.radius_m);
+        let o = oracle(&c, &ball, &PPose::from_translation(s.center), None, c.radius_m);
+        check(report, &ours, &c, o, |p| ((p - s.center).length() - s.radius_m).abs(), true);
+    });
+}
+
+#[test]
+fn capsule_capsule_agrees_with_parry() {
+    run_pairs("capsule–capsule", 2, |rng, report| {
+        let c = rng.capsule();
+        let o = rng.capsule();
+        let ours = distance_capsule_capsule(&c, &o);
+        let core = ps::Segment::new(o.a, o.b);
+        let id = PPose::identity();
+        let or = oracle(&c, &parry_capsule(&o), &id, Some(&core), c.radius_m + o.radius_m);
+        let surface = |x: DVec3| {
+            let (_, q) = flinch::proximity::distance::closest_point_on_segment(x, o.a, o.b);
+            ((x - q).length() - o.radius_m).abs()
+        };
+        check(report, &ours, &c, or, surface, true);
+    });
+}
+
+#[test]
+fn capsule_box_agrees_with_parry() {
+    run_pairs("capsule–box", 3, |rng, report| {
+        let c = rng.capsule();
+        let b = Obb {
+            center: rng.point(0.5),
+            rotation: rng.rotation(),
+            half_extents_m: DVec3::new(rng.range(0.01, 0.3), rng.range(0.01, 0.3), rng.range(0.01, 0.3)),
+        };
+        let ours = distance_capsule_box(&c, &b);
+        let cuboid = ps::Cuboid::new(b.half_extents_m);
+        let o = oracle(&c, &cuboid, &PPose::from_parts(b.center, b.rotation), None, c.radius_m);
+        let surface = |x: DVec3| {
+            let l = (b.rotation.inverse() * (x - b.center)).abs() - b.half_extents_m;
+            (l.max(DVec3::ZERO).length() + l.max_element().min(0.0)).abs()
+        };
+        check(report, &ours, &c, o, surface, false);
+    });
+}
+
+#[test]
+fn capsule_triangle_agrees_with_parry() {
+    run_pairs("capsule–triangle", 4, |rng, report| {
+        let c = rng.capsule();
+        let t = Triangle::new(rng.point(0.5), rng.point(0.5), rng.point(0.5));
+        let ours = distance_capsule_triangle(&c, &t);
+        let [a, b, v] = t.vertices;
+        let o = oracle(&c, &ps::Triangle::new(a, b, v), &PPose::identity(), None, c.radius_m);
+        let surface = |x: DVec3| {
+            let (q, _) = flinch::proximity::distance::closest_point_on_triangle(x, &t);
+            (x - q).length()
+        };
+        // Our depth is the radius minus the core's distance; parry's is the full MTD, which
+        // differs only when the core pierces the triangle.
+        let pierced = ours.distance_m <= -c.radius_m + 1e-12;
+        check(report, &ours, &c, o, surface, !pierced);
+    });
+}
+
+/// A torus in the XZ plane: `n` segments around, `m` around the tube, 2·n·m triangles, wound
+/// counter-clockwise seen from outside.
+fn torus(center: DVec3, major: f64, minor: f64, n: usize, m: usize) -> TriMesh {
+    let mut v = Vec::with_capacity(n * m);
+    for i in 0..n {
+        let u = TAU * i as f64 / n as f64;
+        for j in 0..m {
+            let w = TAU * j as f64 / m as f64;
+            let ring = major + minor * w.cos();
+            v.push(center + DVec3::new(ring * u.cos(), minor * w.sin(), ring * u.sin()));
+        }
+    }
+    let k = |i: usize, j: usize| ((i % n) * m + j % m) as u32;
+    let mut t = Vec::with_capacity(2 * n * m);
+    for i in 0..n {
+        for j in 0..m {
+            t.push([k(i, j), k(i, j + 1), k(i + 1, j + 1)]);
+            t.push([k(i, j), k(i + 1, j + 1), k(i + 1, j)]);
+        }
+    }
+    TriMesh::new(v, t).unwrap()
+}
+
+/// Inside the solid torus, exactly (not the mesh's facets).
+fn inside_torus(p: DVec3, major: f64, minor: f64) -> f64 {
+    let ring = (p.x * p.x + p.z * p.z).sqrt() - major;
+    (ring * ring + p.y * p.y).sqrt() - minor
+}
+
+#[test]
+fn capsule_mesh_agrees_with_parry_outside_and_knows_inside() {
+    let (major, minor) = (0.3, 0.1);
+    let mesh = torus(DVec3::ZERO, major, minor, 40, 20);
+    let outward = mesh.triangle_indices().iter().enumerate().all(|(i, _)| {
+        let c = mesh.triangle(i as u32).center();
+        let ring = DVec3::new(c.x, 0.0, c.z).normalize() * major;
+        mesh.face_normal(i as u32).dot(c - ring) > 0.0
+    });
+    assert!(outward, "the test torus is wound outward");
+    let trimesh = ps::TriMesh::new(mesh.vertices().to_vec(), mesh.triangle_indices().to_vec()).unwrap();
+    let shape = HazardShape::Mesh(Arc::new(mesh));
+    let mut rng = Rng(5);
+    let (mut outside, mut inside, mut max_error) = (0, 0, 0.0f64);
+    for _ in 0..2_000 {
+        let c = rng.capsule();
+        let (ours, tri) = flinch::proximity::distance_to_hazard(&c, &shape, DVec3::ZERO);
+        let tri = tri.expect("mesh contacts carry a triangle");
+        let p = PPose::identity();
+        let core = ps::Segment::new(c.a, c.b);
+        let d = query::distance(&p, &core, &p, &trimesh).unwrap().distance - c.radius_m;
+        assert!((ours.on_capsule - (ours.on_other + ours.normal * ours.distance_m)).length() < 1e-9);
+        if ours.distance_m > 0.0 {
+            outside += 1;
+            let e = (ours.distance_m - d).abs();
+            max_error = max_error.max(e);
+            assert!(e <= TOL, "{c:?}: ours {ours:?}, parry {d}, triangle {tri:?}");
+        } else {
+            inside += 1;
+            // Penetrating: the capsule reaches into the solid (some core end or the closest
+            // point lies inside the torus, allowing for the facets' chordal error).
+            let deepest = [c.a, c.b, ours.on_capsule + ours.normal * c.radius_m]
+                .into_iter()
+                .map(|x| inside_torus(x, major, minor))
+                .fold(f64::INFINITY, f64::min);
+            assert!(deepest < c.radius_m + 0.01, "{c:?}: {ours:?}, deepest {deepest}");
+            if d > 0.0 {
+                // Clear of the surface but penetrating: wholly inside.
+                assert!(inside_torus(c.a, major, minor) < 0.01, "{c:?}: {ours:?}");
+            }
+        }
+    }
+    eprintln!("capsule–mesh: {outside} outside (max error {max_error:.3e}), {inside} inside");
+    assert!(outside > 500 && inside > 50);
+}
+
+/// The benchmark's scene: 8 hazards around the default puppet, one a 5,000-triangle torus.
+fn scene(config: &Config) -> Vec<Hazard> {
+    let c = |j: flinch::skeleton::Joint| config.body.rest_center(j);
+    use flinch::skeleton::Joint as J;
+    let sphere = |name: &str, center: DVec3, r: f64| {
+        Hazard::new(name, HazardKind::Heat, 0.8, 0.03, HazardShape::Sphere(Sphere { center, radius_m: r }))
+    };
+    let boxed = |name: &str, center: DVec3, half: DVec3, rotation: DQuat| {
+        Hazard::new(
+            name,
+            HazardKind::Sharp,
+            0.6,
+            0.02,
+            HazardShape::Box(Obb { center, rotation, half_extents_m: half }),
+        )
+    };
+    let capsule = |name: &str, a: DVec3, b: DVec3, r: f64| {
+        Hazard::new(name, HazardKind::Impact, 0.5, 0.02, HazardShape::Capsule(Capsule::new(a, b, r)))
+    };
+    let mut kettle = sphere("kettle", c(J::LRadiocarpal) + DVec3::new(0.1, -0.05, 0.1), 0.06);
+    kettle.motion = HazardMotion::Path {
+        points: vec![
+            PathPoint { t_s: 0.0, offset: [0.0; 3] },
+            PathPoint { t_s: 1.0, offset: [0.0, 0.0, -0.15] },
+            PathPoint { t_s: 2.0, offset: [0.0; 3] },
+        ],
+        looping: true,
+    };
+    vec![
+        kettle,
+        sphere("lamp", c(J::Skullbase) + DVec3::new(0.0, 0.3, 0.15), 0.08),
+        boxed("stove", c(J::RHip) + DVec3::new(-0.1, 0.0, 0.3), DVec3::new(0.2, 0.02, 0.15), DQuat::IDENTITY),
+        boxed(
+            "table",
+            c(J::RRadiocarpal) + DVec3::new(-0.1, -0.1, 0.0),
+            DVec3::new(0.05, 0.3, 0.4),
+            DQuat::from_rotation_y(0.5),
+        ),
+        boxed(
+            "plate",
+            c(J::LTalocrural) + DVec3::new(0.0, -0.07, 0.05),
+            DVec3::new(0.15, 0.01, 0.2),
+            DQuat::from_rotation_x(0.05),
+        ),
+        capsule(
+            "pipe",
+            c(J::LKnee) + DVec3::new(0.3, -0.2, 0.15),
+            c(J::RKnee) + DVec3::new(-0.3, -0.2, 0.15),
+            0.03,
+        ),
+        capsule(
+            "rail",
+            c(J::LShoulder) + DVec3::new(0.15, -0.4, -0.1),
+            c(J::LShoulder) + DVec3::new(0.15, 0.4, -0.1),
+            0.02,
+        ),
+        Hazard::new(
+            "coil",
+            HazardKind::Electric,
+            1.0,
+            0.03,
+            HazardShape::Mesh(Arc::new(torus(
+                c(J::RRadiocarpal) + DVec3::new(0.0, 0.0, 0.2),
+                0.15,
+                0.04,
+                50,
+                50,
+            ))),
+        ),
+    ]
+}
+
+fn walk_frames(config: &Config, t_s: f64) -> Frames {
+    let walk = MainMotion::new(&MotionSpec::Walk { period_s: 1.1, stride: 1.0, arm_swing: 1.5 }, config);
+    let mut angles = vec![0.0; config.servos.len()];
+    walk.sample(config, t_s, &mut angles);
+    let mut pose = Pose::rest();
+    pose_from_servo_angles(config, &angles, &mut pose);
+    config.body.frames(&pose)
+}
+
+#[test]
+fn the_update_allocates_nothing_after_warm_up() {
+    let config = Config::default_puppet(None).unwrap();
+    let hazards = scene(&config);
+    assert_eq!(config.servos.len(), 23);
+    for settings in
+        [ProximitySettings::default(), ProximitySettings { near_band_m: 0.1, sense_range_m: f64::INFINITY }]
+    {
+        let mut model = ProximityModel::new(&config, hazards.clone(), settings).unwrap();
+        let frames: Vec<Frames> = (0..12).map(|k| walk_frames(&config, k as f64 * 0.1)).collect();
+        model.update(&frames[0], 0.0);
+        let mut seen = 0;
+        let n = crate::tick::allocations_during(|| {
+            for (k, f) in frames.iter().enumerate() {
+                model.update(f, k as f64 * 0.1);
+                seen += model.contacts().len();
+                let _ = model.body().limb_clearance(flinch::skeleton::Limb::LArm);
+            }
+        });
+        assert_eq!(n, 0, "allocations in {} updates", frames.len());
+        assert!(seen > 0, "the walk brings the body near the hazards");
+        if settings.sense_range_m.is_infinite() {
+            assert!(model.min_distance().is_some());
+        }
+    }
+}
