@@ -575,7 +575,10 @@ mod tests {
         assert_eq!(read_timeout(&config, true, margin), Duration::from_micros(2390));
         // At 4 Mbps the reply takes 0.5725 ms, still more than half the 1 ms period: 0.6725 ms.
         config.bus.baud_rate = 4_000_000;
-        assert_eq!(read_timeout(&config, true, margin), Duration::from_micros(673) - Duration::from_nanos(500));
+        assert_eq!(
+            read_timeout(&config, true, margin),
+            Duration::from_micros(673) - Duration::from_nanos(500)
+        );
     }
 
     #[test]
