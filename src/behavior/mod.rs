@@ -3,6 +3,7 @@
 //! safe.
 
 pub mod clip;
+pub mod latency;
 pub mod walk;
 
 use crate::config::Config;
