@@ -28,6 +28,7 @@ pub mod behavior;
 pub mod config;
 pub mod control;
 pub mod daemon;
+pub mod ik;
 pub mod inspect;
 pub mod proximity;
 pub mod record;

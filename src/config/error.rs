@@ -101,6 +101,8 @@ pub enum ConfigErrorKind {
     DuplicateName { name: String, first: usize },
     #[error("the name must not be empty")]
     EmptyName,
+    #[error("swivel_deg needs 8 values, one per cube corner (index 4x + 2y + z), found {0}")]
+    SwivelCount(usize),
     #[error("`{value}` is not one of {choices}")]
     Choice { value: String, choices: &'static str },
 }

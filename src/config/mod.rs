@@ -16,8 +16,9 @@ pub use error::{ConfigError, ConfigErrorKind};
 use raw::{RawPuppet, RawServo};
 use source::{KeyPath, SourceMap, line_col};
 
+use crate::ik::{IkConfig, SwivelTable};
 use crate::servo::{Model, ServoSpec, model::VELOCITY_UNIT_RPM, model::rpm_to_rad_s};
-use crate::skeleton::{Body, JOINT_COUNT, Joint, Segment, Skeleton};
+use crate::skeleton::{Body, JOINT_COUNT, Joint, Limb, Segment, Skeleton};
 
 /// The default puppet, compiled in so `flinch check` works from any directory.
 pub const DEFAULT_PUPPET_TOML: &str = include_str!("../../config/loa1-puppet.toml");
@@ -144,6 +145,8 @@ pub struct Config {
     pub safety: Safety,
     /// Capsule radius per LOA-1 segment, metres.
     pub radius_m: [f64; JOINT_COUNT],
+    /// Limb IK swivel tables (`[ik.<limb>]`), natural defaults scaled with the body.
+    pub ik: IkConfig,
 }
 
 /// Default segment radii for the default (1.75 m) body, metres; scaled with the body.
@@ -308,6 +311,7 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
         let radius_m = self.radii(&body)?;
         let realtime = self.realtime()?;
         let safety = self.safety()?;
+        let ik = self.ik(&body)?;
         Ok(Config {
             file: self.file.to_path_buf(),
             name: self.raw.name.clone().unwrap_or_else(|| {
@@ -322,7 +326,42 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
             realtime,
             safety,
             radius_m,
+            ik,
         })
+    }
+
+    fn ik(&self, body: &Body) -> Result<IkConfig, ConfigError> {
+        let mut ik = IkConfig::natural(body);
+        let r = &self.raw.ik;
+        for (limb, raw) in Limb::ALL.into_iter().zip([&r.l_arm, &r.r_arm, &r.l_leg, &r.r_leg]) {
+            let Some(raw) = raw else { continue };
+            let key = KeyPath::root().key("ik").key(limb.name());
+            let table: &mut SwivelTable = &mut ik.tables[crate::ik::swivel::limb_index(limb)];
+            if let Some(cube) = raw.cube_m {
+                if !(cube.is_finite() && cube > 0.0) {
+                    return Err((self.at)(
+                        key.key("cube_m"),
+                        ConfigErrorKind::OutOfRange { value: cube, range: "> 0 m" },
+                    ));
+                }
+                table.cube_m = cube;
+            }
+            if let Some(values) = &raw.swivel_deg {
+                if values.len() != 8 {
+                    return Err((self.at)(key.key("swivel_deg"), ConfigErrorKind::SwivelCount(values.len())));
+                }
+                for (i, &deg) in values.iter().enumerate() {
+                    if !deg.is_finite() {
+                        return Err((self.at)(
+                            key.key("swivel_deg").index(i),
+                            ConfigErrorKind::OutOfRange { value: deg, range: "finite degrees" },
+                        ));
+                    }
+                    table.swivel_rad[i] = deg.to_radians();
+                }
+            }
+        }
+        Ok(ik)
     }
 
     fn realtime(&self) -> Result<Realtime, ConfigError> {

@@ -20,6 +20,8 @@ pub struct RawPuppet {
     pub safety: RawSafety,
     #[serde(default)]
     pub servo: Vec<RawServo>,
+    #[serde(default)]
+    pub ik: RawIk,
 }
 
 #[derive(Debug, Clone, Default, Deserialize)]
@@ -83,4 +85,23 @@ pub struct RawServo {
     pub min_deg: f64,
     pub max_deg: f64,
     pub velocity_limit_deg_s: Option<f64>,
+}
+
+/// `[ik.<limb>]`: the limb IK's swivel tables.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawIk {
+    pub l_arm: Option<RawLimbIk>,
+    pub r_arm: Option<RawLimbIk>,
+    pub l_leg: Option<RawLimbIk>,
+    pub r_leg: Option<RawLimbIk>,
+}
+
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawLimbIk {
+    /// Edge of the cube centred on the limb's root, metres.
+    pub cube_m: Option<f64>,
+    /// Swivel at the cube's 8 corners, index 4x + 2y + z, degrees.
+    pub swivel_deg: Option<Vec<f64>>,
 }

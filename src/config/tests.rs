@@ -273,3 +273,42 @@ fn safety_and_realtime_settings() {
     let e = error_with("[bus]", "[control]\nrealtime_priority = 120\n[bus]");
     assert_at(&e, 4, 21, "control.realtime_priority");
 }
+
+#[test]
+fn ik_swivel_tables_default_to_natural_ones_and_errors_name_the_key() {
+    let c = parse(BASE).unwrap();
+    assert_eq!(c.ik, IkConfig::natural(&c.body));
+    let half = parse(&BASE.replace("[bus]", "[skeleton]\nscale = 0.5\n\n[bus]")).unwrap();
+    assert!((half.ik.table(Limb::LLeg).cube_m - 0.5 * c.ik.table(Limb::LLeg).cube_m).abs() < 1e-12);
+    assert_eq!(half.ik.table(Limb::LLeg).swivel_rad, c.ik.table(Limb::LLeg).swivel_rad);
+
+    let with = |table: &str| format!("{BASE}\n[ik.r_arm]\n{table}");
+    let given = parse(&with("cube_m = 0.8\nswivel_deg = [0, 10, 20, 30, 40, 50, 60, 70]\n")).unwrap();
+    let t = given.ik.table(Limb::RArm);
+    assert_eq!(t.cube_m, 0.8);
+    assert!((t.swivel_rad[7] - 70f64.to_radians()).abs() < 1e-15);
+    assert_eq!(given.ik.table(Limb::LArm), c.ik.table(Limb::LArm));
+    // Only the cube given: the natural values stay.
+    let cube_only = parse(&with("cube_m = 0.5\n")).unwrap();
+    assert_eq!(cube_only.ik.table(Limb::RArm).swivel_rad, c.ik.table(Limb::RArm).swivel_rad);
+
+    let err = |table: &str| match parse(&with(table)) {
+        Ok(_) => panic!("{table:?} was accepted"),
+        Err(e) => e,
+    };
+    let e = err("swivel_deg = [1, 2, 3]\n");
+    assert!(matches!(e.kind, ConfigErrorKind::SwivelCount(3)), "{e}");
+    assert_at(&e, 31, 14, "ik.r_arm.swivel_deg");
+    let e = err("cube_m = 0.8\ncube_m_x = 1\n");
+    assert!(matches!(&e.kind, ConfigErrorKind::Schema(m) if m.contains("cube_m_x")), "{e}");
+    let e = err("cube_m = 0\n");
+    assert!(matches!(e.kind, ConfigErrorKind::OutOfRange { .. }), "{e}");
+    assert_at(&e, 31, 10, "ik.r_arm.cube_m");
+    let e = err("swivel_deg = [0, 10, nan, 30, 40, 50, 60, 70]\n");
+    assert_at(&e, 31, 22, "ik.r_arm.swivel_deg[2]");
+    let e = match parse(&format!("{BASE}\n[ik.l_hand]\ncube_m = 1\n")) {
+        Ok(_) => panic!("l_hand accepted"),
+        Err(e) => e,
+    };
+    assert!(matches!(&e.kind, ConfigErrorKind::Schema(m) if m.contains("l_hand")), "{e}");
+}

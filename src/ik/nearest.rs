@@ -1,0 +1,166 @@
+//! When no swivel keeps every servo within its limits: the nearest pose within limits.
+//!
+//! A sweep of the swivel circle (angles clamped into limits) picks a start, then damped least
+//! squares over the root and middle servos, with every step clamped into limits and joints held
+//! at a limit they push against, walks to the nearest point (a local optimum of the distance).
+
+use std::f64::consts::TAU;
+
+use glam::{DMat3, DQuat, DVec3};
+
+use super::limb::{Hint, LimbSolver};
+use super::limits::Family;
+
+/// Swivel samples of the starting sweep.
+const SWEEP: usize = 48;
+const MAX_ITERATIONS: usize = 60;
+
+/// Which joint centre is placed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Effector {
+    End,
+    Middle,
+}
+
+/// Root and middle angles within limits, and their swivel.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Near {
+    pub root: [f64; 3],
+    pub mid: f64,
+    pub swivel: f64,
+}
+
+/// The servo angles within limits that bring the effector nearest `goal` (root's parent frame,
+/// relative to the root). `family` is the swivel circle for the middle angle `mid`; in
+/// middle-joint mode only the root moves.
+pub(super) fn within_limits(
+    solver: &LimbSolver,
+    effector: Effector,
+    goal: DVec3,
+    mid: f64,
+    family: &Family,
+    hint: &Hint,
+) -> Near {
+    let mut best = Near { root: hint.root, mid, swivel: 0.0 };
+    let mut best_err = f64::INFINITY;
+    for i in 0..SWEEP {
+        let phi = i as f64 * TAU / SWEEP as f64;
+        let mut root = [0.0; 3];
+        solver.root_axes.clamped(family.at(phi), &hint.root, &mut root);
+        let err = (position(solver, effector, &root, mid) - goal).length();
+        if err < best_err {
+            best_err = err;
+            best.root = root;
+        }
+    }
+    let n_root = solver.root_axes.count;
+    let n = match effector {
+        Effector::End => n_root + 1,
+        Effector::Middle => n_root,
+    };
+    let mut x = [0.0; 4];
+    x[..n_root].copy_from_slice(&best.root[..n_root]);
+    x[n_root] = mid;
+    let (lo, hi) = bounds(solver);
+    let damping = 1e-3 * solver.reach_max;
+    let mut err = best_err;
+    for _ in 0..MAX_ITERATIONS {
+        let (p, cols) = jacobian(solver, effector, &x);
+        let e = goal - p;
+        let mut frozen = [false; 4];
+        let mut step = [0.0; 4];
+        // Solve, then hold joints that sit on a limit and push past it, and solve again.
+        for _ in 0..2 {
+            let mut m = DMat3::from_diagonal(DVec3::splat(damping * damping));
+            for k in 0..n {
+                if !frozen[k] {
+                    m += outer(cols[k]);
+                }
+            }
+            let y = m.inverse() * e;
+            let mut again = false;
+            for k in 0..n {
+                step[k] = if frozen[k] { 0.0 } else { cols[k].dot(y) };
+                let pushes_out = (x[k] <= lo[k] && step[k] < 0.0) || (x[k] >= hi[k] && step[k] > 0.0);
+                if pushes_out && !frozen[k] {
+                    frozen[k] = true;
+                    again = true;
+                }
+            }
+            if !again {
+                break;
+            }
+        }
+        let mut alpha = 1.0;
+        let mut improved = false;
+        for _ in 0..12 {
+            let mut trial = x;
+            for k in 0..n {
+                trial[k] = (x[k] + alpha * step[k]).clamp(lo[k], hi[k]);
+            }
+            let (p, _) = jacobian(solver, effector, &trial);
+            let trial_err = (goal - p).length();
+            if trial_err < err {
+                x = trial;
+                improved = err - trial_err > 1e-15;
+                err = trial_err;
+                break;
+            }
+            alpha *= 0.5;
+        }
+        if !improved {
+            break;
+        }
+    }
+    best.root[..n_root].copy_from_slice(&x[..n_root]);
+    if effector == Effector::End {
+        best.mid = x[n_root];
+    }
+    best.swivel = solver.swivel_for(&best.root, best.mid);
+    best
+}
+
+fn bounds(solver: &LimbSolver) -> ([f64; 4], [f64; 4]) {
+    let mut lo = [0.0; 4];
+    let mut hi = [0.0; 4];
+    let r = &solver.root_axes;
+    lo[..r.count].copy_from_slice(&r.lo[..r.count]);
+    hi[..r.count].copy_from_slice(&r.hi[..r.count]);
+    lo[r.count] = solver.mid_lo;
+    hi[r.count] = solver.mid_hi;
+    (lo, hi)
+}
+
+fn outer(c: DVec3) -> DMat3 {
+    DMat3::from_cols(c * c.x, c * c.y, c * c.z)
+}
+
+fn position(solver: &LimbSolver, effector: Effector, root: &[f64; 3], mid: f64) -> DVec3 {
+    let q = solver.root_axes.rotation(root);
+    match effector {
+        Effector::End => q * solver.v(mid),
+        Effector::Middle => q * solver.d1,
+    }
+}
+
+/// The effector position and the columns `ωₖ × (p − oₖ)` for the root servos and the middle one.
+fn jacobian(solver: &LimbSolver, effector: Effector, x: &[f64; 4]) -> (DVec3, [DVec3; 4]) {
+    let r = &solver.root_axes;
+    let mut q = DQuat::IDENTITY;
+    let mut axes = [DVec3::ZERO; 4];
+    for k in 0..r.count {
+        axes[k] = q * r.axes[k];
+        q *= DQuat::from_axis_angle(r.axes[k], x[k]);
+    }
+    let elbow = q * solver.d1;
+    let p = match effector {
+        Effector::End => elbow + q * (DQuat::from_axis_angle(solver.mid_axis, x[r.count]) * solver.d2),
+        Effector::Middle => elbow,
+    };
+    let mut cols = [DVec3::ZERO; 4];
+    for k in 0..r.count {
+        cols[k] = axes[k].cross(p);
+    }
+    cols[r.count] = (q * solver.mid_axis).cross(p - elbow);
+    (p, cols)
+}

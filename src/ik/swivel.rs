@@ -1,0 +1,241 @@
+//! The swivel angle: its reference direction, and the per-limb trilinear table (Tolani et al.
+//! 2000; the seed paper sets the swivel by trilinear interpolation of hand-set values at the
+//! corners of a cube centred on the limb's root).
+//!
+//! A table holds the swivel at the 8 corners of an axis-aligned cube of edge `cube_m` centred on
+//! the root joint, in the root's parent frame. Corner `4x + 2y + z` (x, y, z ∈ {0, 1}) is the one
+//! on the +X side when x = 1 (the humanoid's left), the +Y side (up) when y = 1 and the +Z side
+//! (front) when z = 1; corner 0 is right–down–back, corner 7 left–up–front. A target's cube
+//! coordinates are clamped to [0, 1], and `(cos φ, sin φ)` is interpolated, not φ, so the wrap at
+//! ±π does not corrupt the blend.
+
+use std::f64::consts::PI;
+
+use glam::{DQuat, DVec3};
+
+use crate::skeleton::{Body, Limb};
+
+/// Per-limb swivel tables (`[ik.l_arm]` … `[ik.r_leg]` in the puppet file).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IkConfig {
+    /// Indexed like [`Limb::ALL`].
+    pub tables: [SwivelTable; 4],
+}
+
+impl IkConfig {
+    /// The natural tables for a body.
+    #[must_use]
+    pub fn natural(body: &Body) -> IkConfig {
+        IkConfig { tables: Limb::ALL.map(|l| SwivelTable::natural(l, body)) }
+    }
+
+    #[must_use]
+    pub fn table(&self, limb: Limb) -> &SwivelTable {
+        &self.tables[limb_index(limb)]
+    }
+}
+
+pub(crate) fn limb_index(limb: Limb) -> usize {
+    match limb {
+        Limb::LArm => 0,
+        Limb::RArm => 1,
+        Limb::LLeg => 2,
+        Limb::RLeg => 3,
+    }
+}
+
+/// Natural cube edges for the default (1.75 m) body, metres: twice each limb's reach, so the
+/// cube spans the workspace. Scaled with the body.
+pub const NATURAL_ARM_CUBE_M: f64 = 1.2;
+pub const NATURAL_LEG_CUBE_M: f64 = 1.7;
+
+/// Swivel values at the corners of a cube centred on a limb's root.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SwivelTable {
+    /// Edge length, metres.
+    pub cube_m: f64,
+    /// Swivel at corner `4x + 2y + z`, radians.
+    pub swivel_rad: [f64; 8],
+}
+
+impl SwivelTable {
+    /// The natural table: elbows down and slightly out — 15° out from the reference on the
+    /// cube's lower corners, 30° on its upper ones, as the elbow swings out more for a high reach
+    /// — and knees forward, 5° out; on a cube scaled with the body.
+    ///
+    /// The reference itself is already natural (module docs of [`crate::ik`]): φ = 0 puts the
+    /// elbow below the line for a horizontal reach, behind it for a hanging arm and in front of
+    /// it for a raised one, and the knee in front of the line. "Out" is +φ for the left arm and
+    /// −φ for the right one (v = ĝ × u points to the humanoid's left for a forward reach), and
+    /// the other way round for the legs.
+    #[must_use]
+    pub fn natural(limb: Limb, body: &Body) -> SwivelTable {
+        let left = matches!(limb, Limb::LArm | Limb::LLeg);
+        let mut swivel_rad = [0.0; 8];
+        let cube = if limb.is_arm() {
+            let out = if left { 1.0 } else { -1.0 };
+            for (i, phi) in swivel_rad.iter_mut().enumerate() {
+                let high = i & 2 != 0;
+                *phi = out * if high { 30f64 } else { 15f64 }.to_radians();
+            }
+            NATURAL_ARM_CUBE_M
+        } else {
+            let out = if left { -1.0 } else { 1.0 };
+            swivel_rad = [out * 5f64.to_radians(); 8];
+            NATURAL_LEG_CUBE_M
+        };
+        SwivelTable { cube_m: cube * body.scale(), swivel_rad }
+    }
+
+    /// The swivel for a target at `offset` from the root (root's parent frame), radians in
+    /// (−π, π].
+    #[must_use]
+    pub fn swivel_at(&self, offset: DVec3) -> f64 {
+        let t = (offset / self.cube_m + DVec3::splat(0.5)).clamp(DVec3::ZERO, DVec3::ONE);
+        let (mut c, mut s) = (0.0, 0.0);
+        for (i, &phi) in self.swivel_rad.iter().enumerate() {
+            let w = |bit: usize, t: f64| if i & bit != 0 { t } else { 1.0 - t };
+            let weight = w(4, t.x) * w(2, t.y) * w(1, t.z);
+            let (sin, cos) = phi.sin_cos();
+            c += weight * cos;
+            s += weight * sin;
+        }
+        s.atan2(c)
+    }
+}
+
+/// Offset of corner `i` from the cube's centre.
+#[must_use]
+pub fn corner_offset(i: usize, cube_m: f64) -> DVec3 {
+    let side = |bit: usize| if i & bit != 0 { 0.5 } else { -0.5 };
+    DVec3::new(side(4), side(2), side(1)) * cube_m
+}
+
+/// The pole `b` and the reference `u₀` at it (module docs of [`crate::ik`]).
+#[must_use]
+pub fn pole(limb: Limb) -> (DVec3, DVec3) {
+    match limb {
+        Limb::LArm | Limb::RArm => (DVec3::Z, DVec3::NEG_Y),
+        Limb::LLeg | Limb::RLeg => (DVec3::NEG_Y, DVec3::Z),
+    }
+}
+
+/// The swivel reference `(u, ĝ × u)` for the unit root→end direction `dir`: `u₀` carried by the
+/// shortest rotation from the pole to `dir`.
+#[must_use]
+pub fn reference(limb: Limb, dir: DVec3) -> (DVec3, DVec3) {
+    let (b, u0) = pole(limb);
+    let u = DQuat::from_rotation_arc(b, dir) * u0;
+    let u = (u - u.dot(dir) * dir).normalize();
+    (u, dir.cross(u))
+}
+
+/// The swivel that points the bend direction (perpendicular to `dir`) toward `prefer`.
+#[must_use]
+pub fn swivel_toward(limb: Limb, dir: DVec3, prefer: DVec3) -> f64 {
+    let (u, v) = reference(limb, dir);
+    let p = prefer - prefer.dot(dir) * dir;
+    p.dot(v).atan2(p.dot(u))
+}
+
+/// The bend direction for swivel `phi` about `dir`.
+#[must_use]
+pub fn bend_direction(limb: Limb, dir: DVec3, phi: f64) -> DVec3 {
+    let (u, v) = reference(limb, dir);
+    let (s, c) = phi.sin_cos();
+    u * c + v * s
+}
+
+/// Degrees for a table, rounded to 0.1° (for printing and the README).
+#[must_use]
+pub fn to_degrees(table: &SwivelTable) -> [f64; 8] {
+    table.swivel_rad.map(|r| (r * 180.0 / PI * 10.0).round() / 10.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn corners_follow_the_documented_order() {
+        assert_eq!(corner_offset(0, 2.0), DVec3::new(-1.0, -1.0, -1.0));
+        assert_eq!(corner_offset(7, 2.0), DVec3::new(1.0, 1.0, 1.0));
+        assert_eq!(corner_offset(4, 2.0), DVec3::new(1.0, -1.0, -1.0));
+        assert_eq!(corner_offset(2, 2.0), DVec3::new(-1.0, 1.0, -1.0));
+        assert_eq!(corner_offset(1, 2.0), DVec3::new(-1.0, -1.0, 1.0));
+    }
+
+    #[test]
+    fn interpolation_returns_corner_values_and_blends_across_the_wrap() {
+        let mut table = SwivelTable { cube_m: 1.0, swivel_rad: [0.0; 8] };
+        for (i, v) in table.swivel_rad.iter_mut().enumerate() {
+            *v = -3.0 + 0.7 * i as f64;
+        }
+        for i in 0..8 {
+            let got = table.swivel_at(corner_offset(i, 1.0));
+            assert!((got - table.swivel_rad[i]).abs() < 1e-12, "corner {i}");
+            // Outside the cube, clamped to the nearest corner.
+            let got = table.swivel_at(corner_offset(i, 3.0));
+            assert!((got - table.swivel_rad[i]).abs() < 1e-12, "beyond corner {i}");
+        }
+        // 170° and −170° blend to 180°, not to 0° (what averaging φ would give).
+        let wrap = SwivelTable {
+            cube_m: 1.0,
+            swivel_rad: [
+                170f64.to_radians(),
+                -170f64.to_radians(),
+                170f64.to_radians(),
+                -170f64.to_radians(),
+                170f64.to_radians(),
+                -170f64.to_radians(),
+                170f64.to_radians(),
+                -170f64.to_radians(),
+            ],
+        };
+        assert!((wrap.swivel_at(DVec3::ZERO).abs() - PI).abs() < 1e-12);
+    }
+
+    #[test]
+    fn reference_is_down_for_horizontal_arm_reach_and_forward_for_legs() {
+        for dir in [DVec3::Z, DVec3::X, DVec3::NEG_X, DVec3::new(-0.6, 0.0, 0.8)] {
+            let (u, v) = reference(Limb::LArm, dir);
+            assert!((u - DVec3::NEG_Y).length() < 1e-12, "{dir}: u = {u}");
+            assert!(v.dot(dir).abs() < 1e-12 && v.dot(u).abs() < 1e-12);
+        }
+        // Hanging arm: elbow behind; raised arm: elbow in front.
+        assert!((reference(Limb::RArm, DVec3::NEG_Y).0 - DVec3::NEG_Z).length() < 1e-12);
+        assert!((reference(Limb::RArm, DVec3::Y).0 - DVec3::Z).length() < 1e-12);
+        let (u, _) = reference(Limb::RLeg, DVec3::NEG_Y);
+        assert!((u - DVec3::Z).length() < 1e-12);
+        // A leg stepping forward: knee reference tilts up, still perpendicular.
+        let dir = DVec3::new(0.0, -0.8, 0.6);
+        let (u, _) = reference(Limb::LLeg, dir);
+        assert!(u.dot(dir).abs() < 1e-12 && u.y > 0.0 && u.z > 0.0, "{u}");
+        // Round trip of the bend direction.
+        let phi = swivel_toward(Limb::RArm, dir, DVec3::new(0.3, -1.0, 0.2));
+        let bend = bend_direction(Limb::RArm, dir, phi);
+        let want = DVec3::new(0.3, -1.0, 0.2);
+        let want = (want - want.dot(dir) * dir).normalize();
+        assert!((bend - want).length() < 1e-12);
+    }
+
+    #[test]
+    fn natural_tables_scale_with_the_body_and_mirror_left_to_right() {
+        let body = Body::builtin();
+        let l = SwivelTable::natural(Limb::LArm, &body);
+        let r = SwivelTable::natural(Limb::RArm, &body);
+        assert_eq!(l.cube_m, NATURAL_ARM_CUBE_M);
+        assert_eq!(SwivelTable::natural(Limb::LLeg, &body).cube_m, NATURAL_LEG_CUBE_M);
+        // Mirroring x flips the right-hand rule: corner 4x+2y+z of the left arm is corner
+        // 4(1−x)+2y+z of the right one, with the opposite sign.
+        for i in 0..8 {
+            let mirrored = i ^ 4;
+            assert!(
+                (l.swivel_rad[i] + r.swivel_rad[mirrored]).abs() < 1e-12,
+                "corner {i}: {} vs {}",
+                l.swivel_rad[i],
+                r.swivel_rad[mirrored]
+            );
+        }
+    }
+}
