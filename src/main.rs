@@ -47,6 +47,24 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Solve a limb's inverse kinematics on the rest pose: joint angles, servo goal ticks and the
+    /// forward-kinematics error from those ticks.
+    Ik {
+        /// Puppet file (default: the built-in config/loa1-puppet.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        #[arg(long, value_parser = ["l_arm", "r_arm", "l_leg", "r_leg"])]
+        limb: String,
+        /// The wrist or ankle centre, `X,Y,Z` in metres, humanoid frame of `flinch check --json`.
+        #[arg(long, value_parser = flinch::ik::report::parse_point, allow_hyphen_values = true)]
+        target: glam::DVec3,
+        /// Swivel angle in radians (default: the puppet's swivel table).
+        #[arg(long, allow_negative_numbers = true)]
+        swivel: Option<f64>,
+        /// Print one JSON object instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
     /// Print the joints read from an H-Anim model file.
     Skeleton {
         /// X3D (.x3d) or VRML97 (.wrl) model.
@@ -170,6 +188,9 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        Command::Ik { config, limb, target, swivel, json } => {
+            ik(config.as_deref(), &limb, target, swivel, json)
+        }
         Command::Skeleton { file, json } => {
             let skeleton = Skeleton::from_file(&file)?;
             let report = SkeletonReport::new(&skeleton);
@@ -263,6 +284,33 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     );
     println!("run directory: {}", report.dir.display());
     Ok(ExitCode::SUCCESS)
+}
+
+fn ik(
+    config: Option<&Path>,
+    limb: &str,
+    target: glam::DVec3,
+    swivel: Option<f64>,
+    json: bool,
+) -> anyhow::Result<ExitCode> {
+    let config = match config {
+        Some(path) => Config::load(path, None)?,
+        None => Config::default_puppet(None)?,
+    };
+    let limb = flinch::skeleton::Limb::from_name(limb).context("clap checked the limb name")?;
+    let report = flinch::ik::report::IkReport::new(&config, limb, target, swivel)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", report.to_table());
+    }
+    Ok(match &report.error {
+        None => ExitCode::SUCCESS,
+        Some(e) => {
+            eprintln!("flinch: {e}");
+            ExitCode::from(1)
+        }
+    })
 }
 
 fn serve_pty(

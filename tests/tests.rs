@@ -2,6 +2,7 @@
 
 mod bus;
 mod cli;
+mod ik;
 mod proximity;
 mod record;
 mod run;

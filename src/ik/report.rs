@@ -174,9 +174,6 @@ impl IkReport {
             self.fk_error_m * 1e3,
             self.quantisation_bound_m * 1e3
         );
-        if let Some(e) = &self.error {
-            let _ = writeln!(out, "not reached: {e}");
-        }
         out
     }
 }
