@@ -4,7 +4,7 @@ use std::f64::consts::TAU;
 
 use glam::{DMat3, DQuat, DVec3};
 
-use super::limits::{self, Constraint, Family, JointAxes, Sinusoid, fit, hint_cost};
+use super::limits::{self, Constraint, Family, JointAxes, Sinusoid, Turn, fit, hint_cost};
 use super::swivel::{self, SwivelTable};
 use super::{Goal, IkError, OrientationOutcome, REACHED_M, Solution, Swivel, nearest};
 use crate::config::Config;
@@ -43,9 +43,36 @@ pub struct LimbSolver {
     lengths_sq: f64,
     pub(super) reach_max: f64,
     pub(super) reach_min: f64,
+    /// θ₀, where the distance term peaks (the straightest limb), as an angle and a turn.
+    mid_peak_rad: f64,
+    mid_peak: Turn,
+    /// `a × d₂` and `a · d₂`, for `R(a, θ)·d₂` without trigonometry.
+    mid_cross: DVec3,
+    mid_along: f64,
     /// Sign making `σ·(a × v)` point from the root–end line toward the middle joint.
     sigma: f64,
     table: SwivelTable,
+    /// The table's corners as turns.
+    corners: [Turn; 8],
+}
+
+/// The swivel chosen within limits and the servo angles it gives.
+#[derive(Debug, Clone, Copy)]
+struct Chosen {
+    turn: Turn,
+    /// The root rotation at `turn`.
+    m_root: DMat3,
+    root: [f64; 3],
+    end: [f64; 3],
+    /// The end joint's angles fit its limits (else they are to be clamped).
+    end_fits: bool,
+}
+
+impl Chosen {
+    fn new(turn: Turn, constraints: &[Constraint<'_>]) -> Chosen {
+        let end = constraints.get(1).map_or([0.0; 3], |e| e.hint);
+        Chosen { turn, m_root: DMat3::IDENTITY, root: constraints[0].hint, end, end_fits: true }
+    }
 }
 
 /// The limb's current angles, read from the caller's slice.
@@ -134,8 +161,13 @@ impl LimbSolver {
             lengths_sq,
             reach_max,
             reach_min,
+            mid_peak_rad: mid_term.b.atan2(mid_term.a),
+            mid_peak: Turn::normalized(mid_term.a, mid_term.b),
+            mid_cross: a.cross(d2),
+            mid_along: a.dot(d2),
             sigma,
             table: *config.ik.table(limb),
+            corners: config.ik.table(limb).swivel_rad.map(Turn::from_angle),
         })
     }
 
@@ -245,7 +277,7 @@ impl LimbSolver {
             sol.position_error_m = f64::INFINITY;
             return sol;
         }
-        let dist = g_req.length();
+        let dist = sol.target_distance_m;
         let dir = if dist > 1e-9 * self.reach_max {
             g_req / dist
         } else {
@@ -256,60 +288,50 @@ impl LimbSolver {
         sol.shortfall_m = (dist - self.reach_max).max(self.reach_min - dist).max(0.0);
         let g = dir * d;
 
-        let theta_mid = self.middle_angle(d, hint.mid);
-        let q_mid = DQuat::from_axis_angle(self.mid_axis, theta_mid);
-        let v = self.d1 + q_mid * self.d2;
+        let (theta_mid, mid_turn) = self.middle_angle(d, hint.mid);
+        let v = self.d1
+            + self.d2 * mid_turn.c
+            + self.mid_cross * mid_turn.s
+            + self.mid_axis * (self.mid_along * (1.0 - mid_turn.c));
         let root_family = self.root_family(dir, v);
-        sol.swivel_wanted_rad = match goal.swivel {
-            Swivel::Angle(phi) => wrap(phi),
-            Swivel::Table => self.table.swivel_at(g),
+        let want = match goal.swivel {
+            Swivel::Angle(phi) => Turn::from_angle(phi),
+            // A two-servo root sets the swivel itself: the table has no say.
+            Swivel::Table if self.root_axes.count == 2 => Turn::ZERO,
+            Swivel::Table => swivel::blend(&self.corners, self.table.cube_m, g),
         };
+        sol.swivel_wanted_rad = want.angle();
 
         let end_family = match goal.orientation {
             Some(_) if self.end_axes.count == 0 => {
                 sol.orientation = OrientationOutcome::Dropped;
                 None
             }
-            Some(target) => Some(Family {
-                a: q_mid.inverse() * root_family.b.inverse(),
-                n: -dir,
-                b: parent.inverse() * target,
-            }),
+            Some(target) => Some(Family::new(
+                DMat3::from_axis_angle(self.mid_axis, -theta_mid) * root_family.b.transpose(),
+                -dir,
+                DMat3::from_quat(parent.inverse() * target),
+            )),
             None => None,
         };
-        let mut constraints = [Constraint { family: root_family, axes: &self.root_axes, hint: hint.root }; 2];
-        let n_constraints = if let Some(f) = end_family {
-            constraints[1] = Constraint { family: f, axes: &self.end_axes, hint: hint.end };
-            2
-        } else {
-            1
-        };
-        let constraints = &constraints[..n_constraints];
+        let root_c = Constraint { family: &root_family, axes: &self.root_axes, hint: hint.root };
+        let end_c =
+            end_family.as_ref().map(|f| Constraint { family: f, axes: &self.end_axes, hint: hint.end });
+        let storage = [root_c, end_c.unwrap_or(root_c)];
+        let constraints = &storage[..1 + usize::from(end_c.is_some())];
+        let two_servo_end = end_family.filter(|_| self.end_axes.count == 2);
 
-        let choice = self.choose_swivel(
-            sol.swivel_wanted_rad,
-            constraints,
-            end_family.filter(|_| self.end_axes.count == 2),
-            &mut sol,
-        );
-        let mut root = [0.0; 3];
         let mut end = hint.end;
-        let mut mid = theta_mid;
-        match choice {
-            Some(phi) => {
-                sol.swivel_rad = phi;
-                // φ was checked feasible for the root.
-                self.root_axes
-                    .fit(root_family.at(phi), &hint.root, &mut root)
-                    .expect("the chosen swivel is feasible for the root");
-                if let Some(f) = end_family {
-                    // Position comes first: if the end joint's limits could not be kept as well,
+        let (root, mid, exact) = match self.choose_swivel(want, constraints, two_servo_end, &mut sol) {
+            Some(ch) => {
+                sol.swivel_rad = if ch.turn == want { sol.swivel_wanted_rad } else { ch.turn.angle() };
+                end = ch.end;
+                if let Some(f) = end_family.filter(|_| !ch.end_fits) {
+                    // Position comes first: the end joint's limits could not be kept as well, so
                     // its angles are clamped and the orientation goal is met only in part.
-                    let local = f.at(phi);
-                    if self.end_axes.fit(local, &hint.end, &mut end).is_none() {
-                        self.end_axes.clamped(local, &hint.end, &mut end);
-                    }
+                    self.end_axes.clamped(f.at(ch.turn.angle()), &hint.end, &mut end);
                 }
+                (ch.root, theta_mid, Some(ch.m_root))
             }
             None => {
                 sol.clamped = true;
@@ -321,27 +343,28 @@ impl LimbSolver {
                     &root_family,
                     &hint,
                 );
-                root = near.root;
-                mid = near.mid;
                 sol.swivel_rad = near.swivel;
-                if end_family.is_some() {
-                    let target = goal.orientation.unwrap_or(DQuat::IDENTITY);
-                    let q_root = self.root_axes.rotation(&root);
-                    let q_mid = DQuat::from_axis_angle(self.mid_axis, mid);
+                if let Some(target) = goal.orientation.filter(|_| end_family.is_some()) {
+                    let q_root = self.root_axes.rotation(&near.root);
+                    let q_mid = DQuat::from_axis_angle(self.mid_axis, near.mid);
                     let local = (parent * q_root * q_mid).inverse() * target;
                     self.end_axes.clamped(local, &hint.end, &mut end);
                 }
+                (near.root, near.mid, None)
             }
-        }
+        };
         self.write(angles, &root, mid, end_family.is_some(), &end);
 
-        // Residuals from what the servos actually make.
-        let q_root = self.root_axes.rotation(&root);
-        let q_mid = DQuat::from_axis_angle(self.mid_axis, mid);
-        let p_end = origin + parent * (q_root * (self.d1 + q_mid * self.d2));
-        sol.position_error_m = (p_end - goal.position).length();
+        // Residuals. On the exact path the servo angles make the solved root rotation to within
+        // the decomposition's rounding (< 1e-9 rad), so its end point stands for theirs.
+        let p_local = match exact {
+            Some(m_root) => m_root * v,
+            None => self.root_axes.rotation(&root) * self.v(mid),
+        };
+        sol.position_error_m = (origin + parent * p_local - goal.position).length();
         if let Some(target) = goal.orientation {
-            let made = parent * q_root * q_mid * self.end_axes.rotation(&end);
+            let q_mid = DQuat::from_axis_angle(self.mid_axis, mid);
+            let made = parent * self.root_axes.rotation(&root) * q_mid * self.end_axes.rotation(&end);
             sol.orientation_error_rad = rotation_angle(made.inverse() * target);
             if sol.orientation != OrientationOutcome::Dropped {
                 sol.orientation = if sol.orientation_error_rad < 1e-9 {
@@ -356,67 +379,95 @@ impl LimbSolver {
     }
 
     /// Picks the swivel: forced by a two-servo root, or by an orientation goal on a two-servo
-    /// end joint, else the wanted one; always within limits. `None` when no swivel is feasible.
+    /// end joint, else the wanted one; always within the root's limits, and the end joint's when
+    /// it can be. `None` when no swivel keeps the root within limits.
     fn choose_swivel(
         &self,
-        want: f64,
+        want: Turn,
         constraints: &[Constraint<'_>],
         two_servo_end: Option<Family>,
         sol: &mut Solution,
-    ) -> Option<f64> {
-        let mut roots = [0.0; 2];
+    ) -> Option<Chosen> {
+        let mut roots = [Turn::ZERO; 2];
         let root_only = &constraints[..1];
         if self.root_axes.count == 2 {
             // A two-servo root has no other swivel that reaches the target.
             sol.swivel_forced = true;
-            let n = self.root_axes.exact_roots(&constraints[0].family, &mut roots);
-            let phi = self.cheapest(&roots[..n], want, constraints);
-            return phi.or_else(|| self.cheapest(&roots[..n], want, root_only));
+            let n = self.root_axes.exact_roots(constraints[0].family, &mut roots);
+            return self.cheapest(&roots[..n], want, constraints).or_else(|| {
+                let ch = self.cheapest(&roots[..n], want, root_only)?;
+                // The end joint was not decomposed: its angles are to be clamped.
+                Some(Chosen { end_fits: constraints.len() == 1, ..ch })
+            });
         }
         let mut want = want;
         if let Some(end_family) = two_servo_end {
             sol.swivel_forced = true;
             let n = self.end_axes.exact_roots(&end_family, &mut roots);
-            if let Some(phi) = self.cheapest(&roots[..n], want, constraints) {
-                return Some(phi);
+            if let Some(ch) = self.cheapest(&roots[..n], want, constraints) {
+                return Some(ch);
             }
             // Neither exact swivel is within limits: the feasible one nearest the better of them.
             sol.swivel_limited = true;
             want = roots[..n]
                 .iter()
                 .copied()
-                .min_by(|a, b| wrap(a - want).abs().total_cmp(&wrap(b - want).abs()))
+                .max_by(|a, b| a.closeness(want).total_cmp(&b.closeness(want)))
                 .unwrap_or(want);
         }
-        let phi = match limits::nearest_feasible(want, constraints) {
-            Some(phi) => phi,
+        // The wanted swivel itself: one decomposition decides and gives the angles.
+        let mut ch = Chosen::new(want, constraints);
+        if self.evaluate(&mut ch, constraints) && ch.end_fits {
+            return Some(ch);
+        }
+        sol.swivel_limited = true;
+        let turn = match limits::nearest_feasible(want, constraints) {
+            Some(t) => t,
             None if constraints.len() > 1 => limits::nearest_feasible(want, root_only)?,
             None => return None,
         };
-        if wrap(phi - want).abs() > 1e-12 {
-            sol.swivel_limited = true;
+        ch.turn = turn;
+        if !self.evaluate(&mut ch, constraints) {
+            // Rounding at a limit crossing: clamp the hair's breadth.
+            let q = DQuat::from_mat3(&ch.m_root).normalize();
+            self.root_axes.clamped(q, &constraints[0].hint, &mut ch.root);
         }
-        Some(phi)
+        Some(ch)
     }
 
-    /// Of the candidate swivels that are feasible, the one whose servo angles are nearest the
-    /// hint (ties toward `want`).
-    fn cheapest(&self, candidates: &[f64], want: f64, constraints: &[Constraint<'_>]) -> Option<f64> {
+    /// Decomposes the constrained joints' rotations at `ch.turn` into `ch`; `false` when the
+    /// root's do not fit its limits (`ch.end_fits` says whether the end joint's did).
+    fn evaluate(&self, ch: &mut Chosen, constraints: &[Constraint<'_>]) -> bool {
+        let c = &constraints[0];
+        ch.m_root = c.family.matrix(ch.turn);
+        if !c.axes.fit_matrix(&ch.m_root, &c.hint, &mut ch.root) {
+            return false;
+        }
+        ch.end_fits = match constraints.get(1) {
+            Some(e) => e.axes.fit_matrix(&e.family.matrix(ch.turn), &e.hint, &mut ch.end),
+            None => true,
+        };
+        true
+    }
+
+    /// Of the candidate swivels that are feasible for every constraint, the one whose servo
+    /// angles are nearest the hint (ties toward `want`).
+    fn cheapest(&self, candidates: &[Turn], want: Turn, constraints: &[Constraint<'_>]) -> Option<Chosen> {
         let mut best = None;
         let mut best_cost = f64::INFINITY;
-        for &phi in candidates {
-            let mut cost = 1e-3 * wrap(phi - want).abs();
-            let mut ok = true;
-            for c in constraints {
-                let mut out = [0.0; 3];
-                match c.axes.fit(c.family.at(phi), &c.hint, &mut out) {
-                    Some(_) => cost += hint_cost(&out, &c.hint, c.axes.count),
-                    None => ok = false,
-                }
+        for &turn in candidates {
+            let mut ch = Chosen::new(turn, constraints);
+            if !self.evaluate(&mut ch, constraints) || !ch.end_fits {
+                continue;
             }
-            if ok && cost < best_cost {
+            let mut cost = 1e-3 * (1.0 - turn.closeness(want))
+                + hint_cost(&ch.root, &constraints[0].hint, self.root_axes.count);
+            if let Some(e) = constraints.get(1) {
+                cost += hint_cost(&ch.end, &e.hint, e.axes.count);
+            }
+            if cost < best_cost {
                 best_cost = cost;
-                best = Some(wrap(phi));
+                best = Some(ch);
             }
         }
         best
@@ -430,7 +481,7 @@ impl LimbSolver {
         let (u, _) = swivel::reference(self.limb, dir);
         let rest = DMat3::from_cols(v_hat, w, v_hat.cross(w));
         let goal = DMat3::from_cols(dir, u, dir.cross(u));
-        Family { a: DQuat::IDENTITY, n: dir, b: DQuat::from_mat3(&(goal * rest.transpose())).normalize() }
+        Family::new(DMat3::IDENTITY, dir, goal * rest.transpose())
     }
 
     /// The unit bend direction `σ·(a × v)` in the root's rest frame.
@@ -444,19 +495,26 @@ impl LimbSolver {
     }
 
     /// The middle angle putting the end at distance `d` from the root (clamped into reach),
-    /// within limits, nearest `hint`.
-    fn middle_angle(&self, d: f64, hint: f64) -> f64 {
+    /// within limits, nearest `hint`; with its cosine and sine.
+    fn middle_angle(&self, d: f64, hint: f64) -> (f64, Turn) {
+        // A + M cos(θ − θ₀) = k: θ = θ₀ ± δ with cos δ = r.
         let k = 0.5 * (d * d - self.lengths_sq);
-        let mut roots = [0.0; 2];
-        let n = self.mid_term.solve(k, &mut roots);
+        let r = ((k - self.mid_term.c) / self.mid_term.amplitude()).clamp(-1.0, 1.0);
+        let q = (1.0 - r * r).max(0.0).sqrt();
+        let delta = q.atan2(r);
+        let p = self.mid_peak;
+        let candidates = [
+            (self.mid_peak_rad + delta, Turn { c: p.c * r - p.s * q, s: p.s * r + p.c * q }),
+            (self.mid_peak_rad - delta, Turn { c: p.c * r + p.s * q, s: p.s * r - p.c * q }),
+        ];
         let mut best = None;
         let mut best_cost = f64::INFINITY;
-        for &r in &roots[..n] {
-            if let Some(t) = fit(r, self.mid_lo, self.mid_hi) {
+        for (theta, turn) in candidates {
+            if let Some(t) = fit(theta, self.mid_lo, self.mid_hi) {
                 let cost = wrap(t - hint).abs();
                 if cost < best_cost {
                     best_cost = cost;
-                    best = Some(t);
+                    best = Some((t, turn));
                 }
             }
         }
@@ -464,7 +522,8 @@ impl LimbSolver {
         // distance is nearest.
         best.unwrap_or_else(|| {
             let err = |t: f64| (self.mid_term.at(t) - k).abs();
-            if err(self.mid_lo) <= err(self.mid_hi) { self.mid_lo } else { self.mid_hi }
+            let t = if err(self.mid_lo) <= err(self.mid_hi) { self.mid_lo } else { self.mid_hi };
+            (t, Turn::from_angle(t))
         })
     }
 
@@ -521,7 +580,8 @@ impl LimbSolver {
 
 /// The range of `c + a cos θ + b sin θ` over `θ ∈ [lo, hi]`.
 fn term_range(s: &Sinusoid, lo: f64, hi: f64) -> (f64, f64) {
-    let [t_max, t_min] = s.extrema();
+    let t_max = s.b.atan2(s.a);
+    let t_min = t_max + std::f64::consts::PI;
     let mut min = s.at(lo).min(s.at(hi));
     let mut max = s.at(lo).max(s.at(hi));
     if fit(t_max, lo, hi).is_some() {

@@ -11,13 +11,18 @@
 //! - a single axis: the twist `θ = 2 atan2(q⃗·a, q_w)` is `L` where a sinusoid in φ/2 vanishes.
 //!
 //! Each gives at most two φ (a superset of the true boundaries: the other Euler branch's
-//! crossings come too). Sorted, they cut the circle into arcs on which feasibility cannot change,
-//! so testing each arc's midpoint gives the feasible set exactly — the equivalent of IKAN's
-//! analytic intervals, with the branch bookkeeping left to the midpoint test.
+//! crossings come too). They cut the circle into arcs on which feasibility cannot change, so
+//! testing an arc's midpoint decides the whole arc — the equivalent of IKAN's analytic intervals,
+//! with the branch bookkeeping left to the midpoint test. Arcs are tested nearest the wanted φ
+//! first, and the first feasible one gives the answer.
+//!
+//! The hot path carries φ as a unit vector ([`Turn`]) and tests limits without trigonometry:
+//! for orthogonal axes (every shipped puppet) a rotation's Tait–Bryan angles come as vectors
+//! `(cos θ, sin θ)·r` straight from the rotation matrix, and a limit is an arc they must lie in.
 
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
 
-use glam::{DQuat, DVec3};
+use glam::{DMat3, DQuat, DVec3};
 
 use crate::config::Config;
 use crate::servo::decompose::{decompose, rotation_angle, twist_angle, wrap};
@@ -25,6 +30,72 @@ use crate::skeleton::Joint;
 
 /// Angles this far outside a limit count as on it (boundary roots are exact to ~1e-12).
 pub const LIMIT_TOLERANCE_RAD: f64 = 1e-9;
+
+/// Below this `cos θ₂` a three-axis joint is in gimbal lock.
+const GIMBAL_COS: f64 = 1e-7;
+
+/// An angle carried as its unit vector `(cos φ, sin φ)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Turn {
+    pub c: f64,
+    pub s: f64,
+}
+
+impl Turn {
+    pub const ZERO: Turn = Turn { c: 1.0, s: 0.0 };
+
+    #[must_use]
+    pub fn from_angle(phi: f64) -> Turn {
+        let (s, c) = phi.sin_cos();
+        Turn { c, s }
+    }
+
+    /// The angle, in (−π, π].
+    #[must_use]
+    pub fn angle(self) -> f64 {
+        self.s.atan2(self.c)
+    }
+
+    /// The unit vector of `(c, s)`, or [`Turn::ZERO`] when it has no direction.
+    #[must_use]
+    pub fn normalized(c: f64, s: f64) -> Turn {
+        let r = (c * c + s * s).sqrt();
+        if r > 1e-300 { Turn { c: c / r, s: s / r } } else { Turn::ZERO }
+    }
+
+    /// The cosine of the angle between: 1 when equal, −1 when opposite.
+    #[must_use]
+    pub fn closeness(self, o: Turn) -> f64 {
+        self.c * o.c + self.s * o.s
+    }
+
+    #[must_use]
+    pub fn plus(self, o: Turn) -> Turn {
+        Turn { c: self.c * o.c - self.s * o.s, s: self.s * o.c + self.c * o.s }
+    }
+
+    #[must_use]
+    pub fn minus(self, o: Turn) -> Turn {
+        Turn { c: self.c * o.c + self.s * o.s, s: self.s * o.c - self.c * o.s }
+    }
+
+    /// Turned by a small angle `eps` (radians).
+    fn nudged(self, eps: f64) -> Turn {
+        Turn::normalized(self.c - self.s * eps, self.s + self.c * eps)
+    }
+
+    /// A number in [0, 4) increasing with the angle over [0, 2π) (the "diamond angle").
+    fn pseudo_angle(self) -> f64 {
+        let (x, y) = (self.c, self.s);
+        if y >= 0.0 {
+            if x >= 0.0 { y / (x + y) } else { 1.0 - x / (-x + y) }
+        } else if x < 0.0 {
+            2.0 - y / (-x - y)
+        } else {
+            3.0 + x / (x - y)
+        }
+    }
+}
 
 /// `c + a·cos φ + b·sin φ`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -43,69 +114,104 @@ impl Sinusoid {
     /// The amplitude `√(a² + b²)`.
     #[must_use]
     pub fn amplitude(&self) -> f64 {
-        self.a.hypot(self.b)
+        (self.a * self.a + self.b * self.b).sqrt()
     }
 
-    /// The φ in [0, 2π) where the value is `k`, written to `out`; returns how many (0–2).
-    pub fn solve(&self, k: f64, out: &mut [f64; 2]) -> usize {
-        let m = self.amplitude();
-        if m < 1e-14 {
+    /// The φ where the value is `k`, written to `out`; returns how many (0–2).
+    pub fn solve(&self, k: f64, out: &mut [Turn; 2]) -> usize {
+        let m2 = self.a * self.a + self.b * self.b;
+        if m2 < 1e-28 {
             return 0;
         }
-        let r = (k - self.c) / m;
-        if r.abs() > 1.0 + 1e-12 {
+        let r = k - self.c;
+        let disc = m2 - r * r;
+        if disc < -1e-12 * m2 {
             return 0;
         }
-        let phase = self.b.atan2(self.a);
-        let delta = r.clamp(-1.0, 1.0).acos();
-        out[0] = (phase + delta).rem_euclid(TAU);
-        out[1] = (phase - delta).rem_euclid(TAU);
-        if delta == 0.0 { 1 } else { 2 }
+        // (cos φ, sin φ) = (a·r ∓ b·q, b·r ± a·q) / m² with q = √(m² − r²).
+        let q = disc.max(0.0).sqrt();
+        out[0] = Turn::normalized(self.a * r - self.b * q, self.b * r + self.a * q);
+        out[1] = Turn::normalized(self.a * r + self.b * q, self.b * r - self.a * q);
+        if q == 0.0 { 1 } else { 2 }
     }
 
     /// The φ of the maximum and of the minimum.
     #[must_use]
-    pub fn extrema(&self) -> [f64; 2] {
-        let phase = self.b.atan2(self.a);
-        [phase.rem_euclid(TAU), (phase + PI).rem_euclid(TAU)]
+    pub fn extrema(&self) -> [Turn; 2] {
+        let t = Turn::normalized(self.a, self.b);
+        [t, Turn { c: -t.c, s: -t.s }]
     }
 }
 
-/// The rotations `a · R(n, φ) · b`, φ free.
+/// The rotations `a · R(n, φ) · b`, φ free (as matrices).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Family {
-    pub a: DQuat,
+    pub a: DMat3,
     /// Unit axis.
     pub n: DVec3,
-    pub b: DQuat,
+    pub b: DMat3,
+    /// `a` is the identity (the root's families), saving a product.
+    a_is_identity: bool,
 }
 
 impl Family {
     #[must_use]
+    pub fn new(a: DMat3, n: DVec3, b: DMat3) -> Family {
+        Family { a, n, b, a_is_identity: a == DMat3::IDENTITY }
+    }
+
+    #[must_use]
+    pub fn from_quats(a: DQuat, n: DVec3, b: DQuat) -> Family {
+        Family::new(DMat3::from_quat(a), n, DMat3::from_quat(b))
+    }
+
+    /// The rotation at angle `phi`, as a quaternion.
+    #[must_use]
     pub fn at(&self, phi: f64) -> DQuat {
-        self.a * DQuat::from_axis_angle(self.n, phi) * self.b
+        DQuat::from_mat3(&self.matrix(Turn::from_angle(phi))).normalize()
+    }
+
+    /// The rotation matrix at `t`, without trigonometry.
+    #[must_use]
+    pub fn matrix(&self, t: Turn) -> DMat3 {
+        let r = rodrigues(self.n, t) * self.b;
+        if self.a_is_identity { r } else { self.a * r }
     }
 
     /// `p · q(φ)·q` as a sinusoid in φ.
     #[must_use]
     pub fn bilinear(&self, p: DVec3, q: DVec3) -> Sinusoid {
-        let p = self.a.inverse() * p;
+        let p = self.a.transpose() * p;
         let q = self.b * q;
         let pn = p.dot(self.n);
         let qn = q.dot(self.n);
         Sinusoid { c: pn * qn, a: p.dot(q) - pn * qn, b: p.dot(self.n.cross(q)) }
     }
 
-    /// The φ in [0, 2π) where the twist of `q(φ)` about `axis` is `angle`.
-    fn twist_root(&self, axis: DVec3, angle: f64) -> f64 {
+    /// The φ where the twist of `q(φ)` about `axis` is `angle`.
+    fn twist_root(&self, axis: DVec3, angle: f64) -> Turn {
         // q(φ) = cos(φ/2)·Q₀ + sin(φ/2)·Q₁; the twist is `angle` where
-        // (Q⃗·axis)·cos(angle/2) − Q_w·sin(angle/2) vanishes.
-        let q0 = self.a * self.b;
-        let q1 = self.a * DQuat::from_xyzw(self.n.x, self.n.y, self.n.z, 0.0) * self.b;
+        // (Q⃗·axis)·cos(angle/2) − Q_w·sin(angle/2) vanishes: φ/2 along (f₁, −f₀), φ its double.
+        let (a, b) = (DQuat::from_mat3(&self.a), DQuat::from_mat3(&self.b));
+        let q0 = a * b;
+        let q1 = a * DQuat::from_xyzw(self.n.x, self.n.y, self.n.z, 0.0) * b;
         let (s, c) = (0.5 * angle).sin_cos();
         let f = |q: DQuat| q.xyz().dot(axis) * c - q.w * s;
-        (2.0 * (-f(q0)).atan2(f(q1))).rem_euclid(TAU)
+        let half = Turn::normalized(f(q1), -f(q0));
+        Turn { c: half.c * half.c - half.s * half.s, s: 2.0 * half.c * half.s }
     }
+}
+
+/// `R(n, φ)` for unit `n` from `(cos φ, sin φ)`.
+#[must_use]
+pub fn rodrigues(n: DVec3, t: Turn) -> DMat3 {
+    let k = 1.0 - t.c;
+    let (x, y, z) = (n.x, n.y, n.z);
+    DMat3::from_cols(
+        DVec3::new(t.c + k * x * x, k * x * y + t.s * z, k * x * z - t.s * y),
+        DVec3::new(k * x * y - t.s * z, t.c + k * y * y, k * y * z + t.s * x),
+        DVec3::new(k * x * z + t.s * y, k * y * z - t.s * x, t.c + k * z * z),
+    )
 }
 
 /// Shifts `theta` by whole turns into `[lo, hi]`, accepting [`LIMIT_TOLERANCE_RAD`] outside and
@@ -130,6 +236,31 @@ pub fn clamp_wrapped(theta: f64, lo: f64, hi: f64) -> f64 {
     if t - hi <= lo + TAU - t { hi } else { lo }
 }
 
+/// A servo's limits as an arc of the circle, for trig-free tests.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Arc {
+    mid: Turn,
+    /// Cosine of half the arc plus the tolerance.
+    cos_half: f64,
+    full: bool,
+}
+
+impl Arc {
+    fn new(lo: f64, hi: f64) -> Arc {
+        let half = 0.5 * (hi - lo);
+        Arc {
+            mid: Turn::from_angle(0.5 * (lo + hi)),
+            cos_half: (half + LIMIT_TOLERANCE_RAD).min(PI).cos(),
+            full: hi - lo >= TAU,
+        }
+    }
+
+    /// Whether the direction of `(x, y)` lies in the arc.
+    fn contains(&self, x: f64, y: f64) -> bool {
+        self.full || x * self.mid.c + y * self.mid.s >= self.cos_half * (x * x + y * y).sqrt()
+    }
+}
+
 /// A joint's servos: up to three axes (consecutive ones perpendicular), proximal-first, with
 /// their limits. Two axes are completed by `a₁ × a₂` for the decomposition, whose third angle is
 /// what they cannot make.
@@ -143,35 +274,76 @@ pub struct JointAxes {
     lambda: f64,
     pub lo: [f64; 3],
     pub hi: [f64; 3],
+    /// `a₃ = ±a₁ × a₂`: the angles are Tait–Bryan angles in the basis `basis`.
+    ortho: bool,
+    basis: DMat3,
+    /// The sign in `a₃ = s₃·(a₁ × a₂)`.
+    s3: f64,
+    arcs: [Arc; 3],
+    /// Per servo and limit, the equation `p · q(φ)·q = k` where its angle reaches the limit.
+    crossings: [[Crossing; 2]; 3],
+}
+
+/// `p · R·q = k`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Crossing {
+    p: DVec3,
+    q: DVec3,
+    k: f64,
 }
 
 impl JointAxes {
     #[must_use]
     pub fn new(config: &Config, joint: Joint) -> JointAxes {
         let idx = config.joint_servos[joint.index()].as_slice();
-        let mut j = JointAxes {
-            count: idx.len(),
-            servo: [0; 3],
-            axes: [DVec3::X, DVec3::Y, DVec3::Z],
-            lambda: FRAC_PI_2,
-            lo: [0.0; 3],
-            hi: [0.0; 3],
-        };
+        let mut axes = [DVec3::X, DVec3::Y, DVec3::Z];
+        let mut servo = [0; 3];
+        let mut lo = [0.0; 3];
+        let mut hi = [0.0; 3];
         for (k, &i) in idx.iter().enumerate() {
             let s = &config.servos[i];
-            j.servo[k] = i;
-            j.axes[k] = s.axis;
-            j.lo[k] = s.min_rad;
-            j.hi[k] = s.max_rad;
+            servo[k] = i;
+            axes[k] = s.axis;
+            lo[k] = s.min_rad;
+            hi[k] = s.max_rad;
         }
-        if j.count == 2 {
-            j.axes[2] = j.axes[0].cross(j.axes[1]).normalize();
+        JointAxes::from_axes(idx.len(), servo, axes, lo, hi)
+    }
+
+    /// From axes (the first `count` used) and limits.
+    #[must_use]
+    pub fn from_axes(
+        count: usize,
+        servo: [usize; 3],
+        mut axes: [DVec3; 3],
+        lo: [f64; 3],
+        hi: [f64; 3],
+    ) -> JointAxes {
+        if count == 2 {
+            axes[2] = axes[0].cross(axes[1]).normalize();
         }
-        if j.count >= 2 {
-            let e3 = j.axes[0].cross(j.axes[1]);
-            j.lambda = j.axes[2].dot(e3).atan2(j.axes[2].dot(j.axes[0]));
+        let e3 = axes[0].cross(axes[1]);
+        let lambda = if count >= 2 { axes[2].dot(e3).atan2(axes[2].dot(axes[0])) } else { FRAC_PI_2 };
+        let ortho = count == 2 || (count == 3 && axes[0].dot(axes[2]).abs() < 1e-12);
+        let [a1, a2, a3] = axes;
+        let crossing = |k: usize, limit: f64| match k {
+            0 => Crossing { p: DQuat::from_axis_angle(a1, limit) * a2, q: a3, k: 0.0 },
+            1 => Crossing { p: a1, q: a3, k: a1.dot(a3) * limit.cos() + a1.dot(a2.cross(a3)) * limit.sin() },
+            _ => Crossing { p: a1, q: DQuat::from_axis_angle(a3, -limit) * a2, k: 0.0 },
+        };
+        JointAxes {
+            count,
+            servo,
+            axes,
+            lambda,
+            lo,
+            hi,
+            crossings: [0, 1, 2].map(|k| [crossing(k, lo[k]), crossing(k, hi[k])]),
+            ortho,
+            basis: DMat3::from_cols(axes[0], axes[1], e3),
+            s3: if axes[2].dot(e3) < 0.0 { -1.0 } else { 1.0 },
+            arcs: [0, 1, 2].map(|k| if k < count { Arc::new(lo[k], hi[k]) } else { Arc::new(-PI, PI) }),
         }
-        j
     }
 
     /// The rotation the servos make at `angles` (the first `count` are used).
@@ -180,53 +352,118 @@ impl JointAxes {
         (0..self.count).fold(DQuat::IDENTITY, |q, k| q * DQuat::from_axis_angle(self.axes[k], angles[k]))
     }
 
-    /// The servo angles making `q` within the limits, of the decomposition branch nearest `hint`,
-    /// written to `out`; returns the residual rotation angle the servos cannot make, or `None`
-    /// when no branch fits the limits.
-    pub fn fit(&self, q: DQuat, hint: &[f64; 3], out: &mut [f64; 3]) -> Option<f64> {
+    /// The servo angles making the rotation `m` within the limits, of the decomposition branch
+    /// nearest `hint`, written to `out`; `false` (and `out` untouched) when no branch fits.
+    /// Two servos make the branch whose missing third angle is the smaller.
+    pub fn fit_matrix(&self, m: &DMat3, hint: &[f64; 3], out: &mut [f64; 3]) -> bool {
         match self.count {
-            0 => Some(rotation_angle(q)),
-            1 => {
-                let t = fit(twist_angle(q, self.axes[0]), self.lo[0], self.hi[0])?;
-                out[0] = t;
-                Some(rotation_angle(q * DQuat::from_axis_angle(self.axes[0], -t)))
+            0 => true,
+            1 => match fit(twist_angle(DQuat::from_mat3(m), self.axes[0]), self.lo[0], self.hi[0]) {
+                Some(t) => {
+                    out[0] = t;
+                    true
+                }
+                None => false,
+            },
+            _ if self.ortho => {
+                let mm = self.basis.transpose() * *m * self.basis;
+                let (m02, m12, m22) = (mm.z_axis.x, mm.z_axis.y, mm.z_axis.z);
+                let (m00, m01) = (mm.x_axis.x, mm.y_axis.x);
+                let cb = (m12 * m12 + m22 * m22).sqrt();
+                let b = m02.atan2(cb);
+                let (a, c) = if cb > GIMBAL_COS {
+                    ((-m12).atan2(m22), if self.count == 3 { (-m01).atan2(m00) } else { 0.0 })
+                } else {
+                    // Gimbal lock: θ₁ and θ₃ turn about one axis; θ₁ keeps its hint.
+                    let a = hint[0];
+                    let (m10, m11) = (mm.x_axis.y, mm.y_axis.y);
+                    (a, m10.atan2(m11) - m02.signum() * a)
+                };
+                // For two servos the branch must leave the smaller third angle: cos θ₃ ≥ 0, i.e.
+                // M₀₀ ≥ 0 on branch A.
+                let a_ok = self.count == 3 || m00 >= 0.0 || cb <= GIMBAL_COS;
+                let b_ok = self.count == 3 || m00 <= 0.0 || cb <= GIMBAL_COS;
+                let branches = [(a_ok, [a, b, self.s3 * c]), (b_ok, [a + PI, PI - b, self.s3 * (c + PI)])];
+                self.pick(&branches, hint, out)
             }
             _ => {
-                let branches = self.branches(q, hint);
-                let mut best = None;
-                let mut best_cost = f64::INFINITY;
-                for b in &branches {
-                    // Two axes: only the branch whose dropped third angle is the smaller one
-                    // approximates q; the other is off by more than a right angle.
-                    if self.count == 2 && b[2].abs() > FRAC_PI_2 + 1e-12 {
-                        continue;
-                    }
-                    let mut fitted = [0.0; 3];
-                    let mut ok = true;
-                    for k in 0..self.count {
-                        match fit(b[k], self.lo[k], self.hi[k]) {
-                            Some(t) => fitted[k] = t,
-                            None => ok = false,
-                        }
-                    }
-                    if !ok {
-                        continue;
-                    }
-                    let cost = hint_cost(&fitted, hint, self.count);
-                    if cost < best_cost {
-                        best_cost = cost;
-                        best = Some((fitted, b[2]));
-                    }
-                }
-                let (fitted, third) = best?;
-                *out = fitted;
-                Some(if self.count == 2 { third.abs() } else { 0.0 })
+                let q = DQuat::from_mat3(m);
+                let h = [hint[0], hint[1], if self.count == 3 { hint[2] } else { 0.0 }];
+                let mut a = [0.0; 3];
+                decompose(q, &self.axes, &h, &mut a);
+                let b = [a[0] + PI, 2.0 * self.lambda - a[1], a[2] + PI];
+                let two = self.count == 2;
+                let branches = [
+                    (!two || wrap(a[2]).abs() <= FRAC_PI_2 + 1e-12, a),
+                    (!two || wrap(b[2]).abs() <= FRAC_PI_2 + 1e-12, b),
+                ];
+                self.pick(&branches, hint, out)
             }
         }
     }
 
-    /// Like [`JointAxes::fit`] but clamping instead of failing: the branch whose clamped angles
-    /// make the rotation nearest `q`.
+    fn pick(&self, branches: &[(bool, [f64; 3]); 2], hint: &[f64; 3], out: &mut [f64; 3]) -> bool {
+        let mut best_cost = f64::INFINITY;
+        let mut found = false;
+        for (ok, b) in branches {
+            if !ok {
+                continue;
+            }
+            let mut fitted = [0.0; 3];
+            let mut fits = true;
+            for k in 0..self.count {
+                match fit(b[k], self.lo[k], self.hi[k]) {
+                    Some(t) => fitted[k] = t,
+                    None => fits = false,
+                }
+            }
+            if !fits {
+                continue;
+            }
+            let cost = hint_cost(&fitted, hint, self.count);
+            if cost < best_cost {
+                best_cost = cost;
+                *out = fitted;
+                found = true;
+            }
+        }
+        found
+    }
+
+    /// Whether some branch of `m`'s decomposition fits the limits; trigonometry-free for
+    /// orthogonal axes.
+    #[must_use]
+    pub fn fits(&self, m: &DMat3) -> bool {
+        if self.count < 2 || !self.ortho {
+            let mut out = [0.0; 3];
+            return self.fit_matrix(m, &[0.0; 3], &mut out);
+        }
+        let mm = self.basis.transpose() * *m * self.basis;
+        let (m02, m12, m22) = (mm.z_axis.x, mm.z_axis.y, mm.z_axis.z);
+        let (m00, m01) = (mm.x_axis.x, mm.y_axis.x);
+        let cb = (m12 * m12 + m22 * m22).sqrt();
+        if cb <= GIMBAL_COS {
+            let mut out = [0.0; 3];
+            return self.fit_matrix(m, &[0.0; 3], &mut out);
+        }
+        // Branch A: θ₁ along (M₂₂, −M₁₂), θ₂ along (cb, M₀₂), θ₃ along s₃·(M₀₀, −M₀₁);
+        // branch B turns θ₁ and θ₃ by π and mirrors θ₂.
+        for sign in [1.0, -1.0] {
+            if self.count == 2 && sign * m00 < 0.0 {
+                continue;
+            }
+            let ok = self.arcs[0].contains(sign * m22, -sign * m12)
+                && self.arcs[1].contains(sign * cb, m02)
+                && (self.count == 2 || self.arcs[2].contains(sign * m00, -sign * m01 * self.s3));
+            if ok {
+                return true;
+            }
+        }
+        false
+    }
+
+    /// Like [`JointAxes::fit_matrix`] but clamping instead of failing: the branch whose clamped
+    /// angles make the rotation nearest `q`.
     pub fn clamped(&self, q: DQuat, hint: &[f64; 3], out: &mut [f64; 3]) {
         match self.count {
             0 => {}
@@ -261,11 +498,11 @@ impl JointAxes {
     /// Appends the φ where any of this joint's servo angles, for the rotations `family`, may
     /// reach a limit or change Euler branch.
     pub fn boundaries(&self, family: &Family, out: &mut Boundaries) {
-        let [a1, a2, a3] = self.axes;
-        let mut roots = [0.0; 2];
+        let [a1, _, a3] = self.axes;
+        let mut roots = [Turn::ZERO; 2];
         if self.count == 1 {
-            for limit in [self.lo[0], self.hi[0]] {
-                if self.hi[0] - self.lo[0] < TAU {
+            if self.hi[0] - self.lo[0] < TAU {
+                for limit in [self.lo[0], self.hi[0]] {
                     out.push(family.twist_root(a1, limit));
                 }
             }
@@ -279,14 +516,9 @@ impl JointAxes {
             if self.hi[k] - self.lo[k] >= TAU {
                 continue;
             }
-            for limit in [self.lo[k], self.hi[k]] {
-                let n = match k {
-                    0 => family.bilinear(DQuat::from_axis_angle(a1, limit) * a2, a3).solve(0.0, &mut roots),
-                    1 => {
-                        tilt.solve(a1.dot(a3) * limit.cos() + a1.dot(a2.cross(a3)) * limit.sin(), &mut roots)
-                    }
-                    _ => family.bilinear(a1, DQuat::from_axis_angle(a3, -limit) * a2).solve(0.0, &mut roots),
-                };
+            for x in &self.crossings[k] {
+                let equation = if k == 1 { tilt } else { family.bilinear(x.p, x.q) };
+                let n = equation.solve(x.k, &mut roots);
                 out.extend(&roots[..n]);
             }
         }
@@ -294,16 +526,15 @@ impl JointAxes {
         out.extend(&tilt.extrema());
         if self.count == 2 {
             // The dropped third angle passing ±90° switches the branch that is used.
-            for t in [FRAC_PI_2, -FRAC_PI_2] {
-                let n = family.bilinear(a1, DQuat::from_axis_angle(a3, -t) * a2).solve(0.0, &mut roots);
-                out.extend(&roots[..n]);
-            }
+            // θ₃ = ±90° where a₁·q·(R(a₃, ∓90°)·a₂) = a₁·q·(±a₁) vanishes.
+            let n = family.bilinear(a1, a1).solve(0.0, &mut roots);
+            out.extend(&roots[..n]);
         }
     }
 
     /// The φ where the rotation of `family` is made by the two servos exactly (the completing
     /// third angle is 0 or π, i.e. 0 in one branch). Only for two-servo joints.
-    pub fn exact_roots(&self, family: &Family, out: &mut [f64; 2]) -> usize {
+    pub fn exact_roots(&self, family: &Family, out: &mut [Turn; 2]) -> usize {
         debug_assert_eq!(self.count, 2);
         family.bilinear(self.axes[0], self.axes[1]).solve(0.0, out)
     }
@@ -312,111 +543,125 @@ impl JointAxes {
 /// Σ |wrap(θₖ − hintₖ)| over the first `count` angles.
 #[must_use]
 pub fn hint_cost(angles: &[f64; 3], hint: &[f64; 3], count: usize) -> f64 {
-    (0..count).map(|k| wrap(angles[k] - hint[k]).abs()).sum()
+    (0..count).map(|k| near_zero(angles[k] - hint[k]).abs()).sum()
 }
 
-/// Candidate boundary angles on the swivel circle, fixed capacity (no allocation).
+/// `d` by whole turns into [−π, π] (a round instead of `rem_euclid`'s fmod).
+#[must_use]
+pub fn near_zero(d: f64) -> f64 {
+    d - TAU * (d / TAU).round()
+}
+
+/// Candidate boundaries on the swivel circle, fixed capacity (no allocation).
 #[derive(Debug, Clone, Copy)]
 pub struct Boundaries {
     len: usize,
-    phi: [f64; 64],
+    turn: [Turn; 64],
 }
 
 impl Default for Boundaries {
     fn default() -> Self {
-        Boundaries { len: 0, phi: [0.0; 64] }
+        Boundaries { len: 0, turn: [Turn::ZERO; 64] }
     }
 }
 
 impl Boundaries {
-    pub fn push(&mut self, phi: f64) {
-        if self.len < self.phi.len() && phi.is_finite() {
-            self.phi[self.len] = phi.rem_euclid(TAU);
+    pub fn push(&mut self, t: Turn) {
+        if self.len < self.turn.len() && t.c.is_finite() && t.s.is_finite() {
+            self.turn[self.len] = t;
             self.len += 1;
         }
     }
 
-    pub fn extend(&mut self, phis: &[f64]) {
-        for &p in phis {
-            self.push(p);
+    pub fn extend(&mut self, turns: &[Turn]) {
+        for &t in turns {
+            self.push(t);
         }
     }
 
     #[must_use]
-    pub fn as_slice(&self) -> &[f64] {
-        &self.phi[..self.len]
-    }
-
-    fn sort(&mut self) {
-        self.phi[..self.len].sort_unstable_by(f64::total_cmp);
+    pub fn as_slice(&self) -> &[Turn] {
+        &self.turn[..self.len]
     }
 }
 
 /// One joint whose servos must stay within limits for the rotations of a family.
 #[derive(Debug, Clone, Copy)]
 pub struct Constraint<'a> {
-    pub family: Family,
+    pub family: &'a Family,
     pub axes: &'a JointAxes,
     pub hint: [f64; 3],
 }
 
-impl Constraint<'_> {
-    fn fits(&self, phi: f64) -> bool {
-        let mut out = [0.0; 3];
-        self.axes.fit(self.family.at(phi), &self.hint, &mut out).is_some()
-    }
-}
-
-/// True when every constrained joint can make its rotation at `phi` within limits.
+/// True when every constrained joint can make its rotation at `t` within limits.
 #[must_use]
-pub fn feasible(phi: f64, constraints: &[Constraint<'_>]) -> bool {
-    constraints.iter().all(|c| c.fits(phi))
+pub fn feasible(t: Turn, constraints: &[Constraint<'_>]) -> bool {
+    constraints.iter().all(|c| c.axes.fits(&c.family.matrix(t)))
 }
 
 /// The feasible φ nearest `want` on the circle (`want` itself when feasible), or `None` when no
 /// φ keeps every constrained servo within its limits.
 #[must_use]
-pub fn nearest_feasible(want: f64, constraints: &[Constraint<'_>]) -> Option<f64> {
+pub fn nearest_feasible(want: Turn, constraints: &[Constraint<'_>]) -> Option<Turn> {
     if feasible(want, constraints) {
         return Some(want);
     }
     let mut cuts = Boundaries::default();
     for c in constraints {
-        c.axes.boundaries(&c.family, &mut cuts);
+        c.axes.boundaries(c.family, &mut cuts);
     }
-    cuts.sort();
-    let cuts = cuts.as_slice();
-    let mut best: Option<f64> = None;
-    let mut best_dist = f64::INFINITY;
-    for (i, &lo) in cuts.iter().enumerate() {
-        let hi = cuts.get(i + 1).copied().unwrap_or(cuts[0] + TAU);
-        if hi - lo < 1e-12 {
-            continue;
-        }
-        let mid = 0.5 * (lo + hi);
-        if !feasible(mid, constraints) {
-            continue;
-        }
-        for (end, inward) in [(lo, 1.0), (hi, -1.0)] {
-            let dist = wrap(end - want).abs();
-            if dist >= best_dist {
-                continue;
+    // Relative to `want`, ordered counter-clockwise from it.
+    let mut rel = [(0.0, Turn::ZERO); 64];
+    let n = cuts.len;
+    for (r, t) in rel.iter_mut().zip(cuts.as_slice()) {
+        let d = t.minus(want);
+        *r = (d.pseudo_angle(), d);
+    }
+    let rel = &mut rel[..n];
+    rel.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+    // Arcs between consecutive boundaries (the last one, through `want`, is infeasible), tried
+    // in order of their nearer end's distance from `want`.
+    let mut tried = [false; 64];
+    for _ in 0..n.saturating_sub(1) {
+        let mut best = None;
+        let mut best_near = f64::NEG_INFINITY;
+        for i in 0..n - 1 {
+            let near = rel[i].1.c.max(rel[i + 1].1.c);
+            if !tried[i] && near > best_near {
+                best_near = near;
+                best = Some(i);
             }
-            // The arc is feasible inside; its ends are limit crossings, feasible up to rounding.
-            // Step inward a hair if the rounding fell the wrong way.
-            let nudge = (1e-9f64).min(0.25 * (hi - lo));
-            let at = if feasible(end, constraints) {
-                end
-            } else if feasible(end + inward * nudge, constraints) {
-                end + inward * nudge
-            } else {
-                mid
-            };
-            best_dist = wrap(at - want).abs();
-            best = Some(wrap(at));
+        }
+        let i = best?;
+        tried[i] = true;
+        let ((p0, e0), (p1, e1)) = (rel[i], rel[i + 1]);
+        if p1 - p0 < 1e-15 {
+            continue;
+        }
+        let mid = bisector(e0, e1, p1 - p0 > 2.0);
+        if !feasible(mid.plus(want), constraints) {
+            continue;
+        }
+        // The arc is feasible inside; its ends are limit crossings, feasible up to rounding.
+        // Step inward a hair if the rounding fell the wrong way.
+        let (end, inward) = if e0.c >= e1.c { (e0, 1.0) } else { (e1, -1.0) };
+        for candidate in [end, end.nudged(inward * 1e-9), mid] {
+            let t = candidate.plus(want);
+            if feasible(t, constraints) {
+                return Some(t);
+            }
         }
     }
-    best
+    None
+}
+
+/// The direction halfway along the counter-clockwise arc from `a` to `b`.
+fn bisector(a: Turn, b: Turn, longer_than_half: bool) -> Turn {
+    let (c, s) = (a.c + b.c, a.s + b.s);
+    if c.hypot(s) < 1e-12 {
+        return Turn { c: -a.s, s: a.c };
+    }
+    if longer_than_half { Turn::normalized(-c, -s) } else { Turn::normalized(c, s) }
 }
 
 #[cfg(test)]
@@ -444,65 +689,93 @@ mod tests {
     }
 
     #[test]
-    fn bilinear_matches_the_rotation() {
+    fn families_sinusoids_and_roots_agree_with_the_rotations() {
         let mut s = 7u64;
         for _ in 0..200 {
-            let f = Family { a: quat(&mut s), n: unit(&mut s), b: quat(&mut s) };
+            let (a, n, b) = (quat(&mut s), unit(&mut s), quat(&mut s));
+            let f = Family::from_quats(a, n, b);
             let (p, q) = (unit(&mut s), unit(&mut s));
             let sin = f.bilinear(p, q);
             for k in 0..8 {
                 let phi = k as f64 * 0.8 - 3.0;
                 assert!((sin.at(phi) - p.dot(f.at(phi) * q)).abs() < 1e-12);
+                let direct = DMat3::from_quat(a * DQuat::from_axis_angle(f.n, phi) * b);
+                assert!(f.matrix(Turn::from_angle(phi)).abs_diff_eq(direct, 1e-12));
+                assert!(rotation_angle(f.at(phi).inverse() * DQuat::from_mat3(&direct)) < 1e-9);
             }
-            // Roots are roots.
-            let mut r = [0.0; 2];
+            let mut r = [Turn::ZERO; 2];
             let target = sin.c + 0.5 * sin.amplitude();
-            let n = sin.solve(target, &mut r);
-            assert_eq!(n, 2);
-            for &phi in &r[..n] {
-                assert!((sin.at(phi) - target).abs() < 1e-12);
+            assert_eq!(sin.solve(target, &mut r), 2);
+            for t in r {
+                assert!((sin.at(t.angle()) - target).abs() < 1e-12);
             }
+            let [hi, lo] = sin.extrema();
+            assert!((sin.at(hi.angle()) - (sin.c + sin.amplitude())).abs() < 1e-12);
+            assert!((sin.at(lo.angle()) - (sin.c - sin.amplitude())).abs() < 1e-12);
+            // Twist roots.
+            let axis = unit(&mut s);
+            let angle = xorshift(&mut s) * 2.0 - 1.0;
+            let t = f.twist_root(axis, angle);
+            assert!(wrap(twist_angle(f.at(t.angle()), axis) - angle).abs() < 1e-9);
         }
     }
 
     #[test]
-    fn the_other_branch_makes_the_same_rotation() {
-        // Orthogonal sets, a proper-Euler set (λ = 0) and a skewed one (λ = 60°).
+    fn turns_order_and_combine_like_angles() {
+        let mut last = -1.0;
+        for i in 0..360 {
+            let t = Turn::from_angle(f64::from(i).to_radians());
+            let p = t.pseudo_angle();
+            assert!(p > last && (0.0..4.0).contains(&p), "{i}°");
+            last = p;
+        }
+        let (a, b) = (Turn::from_angle(2.5), Turn::from_angle(-2.9));
+        assert!((a.plus(b).angle() - wrap(2.5 - 2.9)).abs() < 1e-12);
+        assert!((a.minus(b).angle() - wrap(2.5 + 2.9)).abs() < 1e-12);
+        // Bisectors of short and long arcs.
+        let m = bisector(Turn::from_angle(0.2), Turn::from_angle(1.0), false);
+        assert!((m.angle() - 0.6).abs() < 1e-12);
+        let m = bisector(Turn::from_angle(0.2), Turn::from_angle(-0.4), true);
+        assert!((wrap(m.angle() - (0.2 + (TAU - 0.6) / 2.0))).abs() < 1e-12);
+    }
+
+    #[test]
+    fn decompositions_fast_and_general_agree_and_both_branches_make_the_rotation() {
+        // Orthogonal sets (the fast Tait–Bryan path), a proper-Euler set (λ = 0) and a skewed
+        // one (λ = 60°), three and two axes.
         let sets = [
             [DVec3::NEG_X, DVec3::Z, DVec3::NEG_Y],
             [DVec3::Y, DVec3::Z, DVec3::NEG_X],
+            [DVec3::NEG_X, DVec3::NEG_Z, DVec3::Y],
             [DVec3::Z, DVec3::X, DVec3::Z],
             [DVec3::X, DVec3::Y, DVec3::new(0.5, 0.0, -(0.75f64).sqrt())],
         ];
         let mut s = 11u64;
         for axes in sets {
-            let j = JointAxes {
-                count: 3,
-                servo: [0; 3],
-                axes,
-                lambda: axes[2].dot(axes[0].cross(axes[1])).atan2(axes[2].dot(axes[0])),
-                lo: [-PI; 3],
-                hi: [PI; 3],
-            };
-            for _ in 0..300 {
-                let q = quat(&mut s);
-                for b in j.branches(q, &[0.0; 3]) {
-                    let made = j.rotation(&b);
-                    assert!(rotation_angle(made.inverse() * q) < 1e-9, "{axes:?} {b:?}");
+            for count in [3, 2] {
+                let j = JointAxes::from_axes(count, [0; 3], axes, [-PI; 3], [PI; 3]);
+                let narrow = JointAxes::from_axes(count, [0; 3], axes, [-1.0, -0.5, -2.0], [1.5, 1.2, 0.3]);
+                for _ in 0..300 {
+                    let mut angles = [0.0; 3];
+                    for a in angles.iter_mut().take(count) {
+                        *a = xorshift(&mut s) * TAU - PI;
+                    }
+                    let q = j.rotation(&angles);
+                    let m = DMat3::from_quat(q);
+                    let mut out = [0.0; 3];
+                    assert!(j.fit_matrix(&m, &angles, &mut out));
+                    let made = j.rotation(&out);
+                    assert!(rotation_angle(made.inverse() * q) < 1e-9, "{axes:?} {count}: {out:?}");
+                    for b in j.branches(q, &[0.0; 3]) {
+                        if count == 3 {
+                            assert!(rotation_angle(j.rotation(&b).inverse() * q) < 1e-9);
+                        }
+                    }
+                    // The trig-free test agrees with fitting.
+                    let mut o = [0.0; 3];
+                    assert_eq!(narrow.fits(&m), narrow.fit_matrix(&m, &[0.0; 3], &mut o), "{axes:?} {count}");
                 }
             }
-        }
-    }
-
-    #[test]
-    fn twist_root_is_where_the_twist_reaches_the_angle() {
-        let mut s = 5u64;
-        for _ in 0..200 {
-            let f = Family { a: quat(&mut s), n: unit(&mut s), b: quat(&mut s) };
-            let axis = unit(&mut s);
-            let angle = xorshift(&mut s) * 2.0 - 1.0;
-            let phi = f.twist_root(axis, angle);
-            assert!(wrap(twist_angle(f.at(phi), axis) - angle).abs() < 1e-9);
         }
     }
 
@@ -516,6 +789,8 @@ mod tests {
         // A range past ±180° (offset 0, limits 10°..350°): 200° is −160° wrapped.
         let t = fit(-160f64.to_radians(), 10f64.to_radians(), 350f64.to_radians()).unwrap();
         assert!((t - 200f64.to_radians()).abs() < 1e-12);
+        let arc = Arc::new(10f64.to_radians(), 350f64.to_radians());
+        assert!(arc.contains(-1.0, 0.0) && !arc.contains(1.0, 0.0));
         assert_eq!(clamp_wrapped(1.2, 0.0, 1.0), 1.0);
         assert_eq!(clamp_wrapped(-0.2, 0.0, 1.0), 0.0);
         assert_eq!(clamp_wrapped(TAU - 0.2, 0.0, 1.0), 0.0);
@@ -530,21 +805,23 @@ mod tests {
         let mut s = 99u64;
         let mut compared = 0;
         for _ in 0..60 {
-            let family = Family { a: DQuat::IDENTITY, n: unit(&mut s), b: quat(&mut s) };
-            let c = [Constraint { family, axes: &axes, hint: [0.0; 3] }];
+            let family = Family::from_quats(DQuat::IDENTITY, unit(&mut s), quat(&mut s));
+            let c = [Constraint { family: &family, axes: &axes, hint: [0.0; 3] }];
             let want = xorshift(&mut s) * TAU - PI;
-            let got = nearest_feasible(want, &c);
+            let got = nearest_feasible(Turn::from_angle(want), &c).map(Turn::angle);
             let step = 0.05f64.to_radians();
             let mut sweep: Option<f64> = None;
             for i in 0..7200 {
-                let phi = -PI + i as f64 * step;
-                if feasible(phi, &c) && sweep.is_none_or(|b| wrap(phi - want).abs() < wrap(b - want).abs()) {
+                let phi = -PI + f64::from(i) * step;
+                if feasible(Turn::from_angle(phi), &c)
+                    && sweep.is_none_or(|b| wrap(phi - want).abs() < wrap(b - want).abs())
+                {
                     sweep = Some(phi);
                 }
             }
             match (got, sweep) {
                 (Some(g), Some(w)) => {
-                    assert!(feasible(g, &c));
+                    assert!(feasible(Turn::from_angle(g), &c));
                     assert!(
                         wrap(g - want).abs() <= wrap(w - want).abs() + 1e-9,
                         "analytic {g} is farther from {want} than the sweep's {w}"
@@ -553,7 +830,8 @@ mod tests {
                     compared += 1;
                 }
                 (None, Some(w)) => panic!("missed the feasible φ {w}"),
-                (_, None) => {}
+                (Some(g), None) => assert!(feasible(Turn::from_angle(g), &c)),
+                (None, None) => {}
             }
         }
         assert!(compared > 20, "only {compared} families had a feasible swivel");

@@ -10,9 +10,8 @@
 use glam::DQuat;
 
 use super::limb::LimbSolver;
-use super::limits::{self, Constraint, Family};
+use super::limits::{self, Constraint, Family, Turn};
 use super::{REACHED_M, Solution, nearest};
-use crate::servo::decompose::wrap;
 use crate::skeleton::Frames;
 
 impl LimbSolver {
@@ -42,45 +41,46 @@ impl LimbSolver {
         if sol.shortfall_m < 1e-12 {
             sol.shortfall_m = 0.0;
         }
-        let family = Family { a: DQuat::IDENTITY, n: dir, b: DQuat::from_rotation_arc(current, dir) * q_cur };
-        let constraints = [Constraint { family, axes: &self.root_axes, hint: hint.root }];
-        let mut root = [0.0; 3];
+        let family = Family::from_quats(DQuat::IDENTITY, dir, DQuat::from_rotation_arc(current, dir) * q_cur);
+        let constraints = [Constraint { family: &family, axes: &self.root_axes, hint: hint.root }];
         let choice = if self.root_axes.count == 2 {
             sol.swivel_forced = true;
-            let mut roots = [0.0; 2];
+            let mut roots = [Turn::ZERO; 2];
             let n = self.root_axes.exact_roots(&family, &mut roots);
             let mut best = None;
             let mut best_cost = f64::INFINITY;
             for &psi in &roots[..n] {
                 let mut out = [0.0; 3];
-                if self.root_axes.fit(family.at(psi), &hint.root, &mut out).is_some() {
+                if self.root_axes.fit_matrix(&family.matrix(psi), &hint.root, &mut out) {
                     let cost = limits::hint_cost(&out, &hint.root, 2);
                     if cost < best_cost {
                         best_cost = cost;
-                        best = Some(wrap(psi));
+                        best = Some((psi, out));
                     }
                 }
             }
             best
         } else {
-            let psi = limits::nearest_feasible(0.0, &constraints);
-            sol.swivel_limited = psi.is_some_and(|p| p.abs() > 1e-12);
-            psi
+            limits::nearest_feasible(Turn::ZERO, &constraints).map(|psi| {
+                sol.swivel_limited = psi != Turn::ZERO;
+                let mut out = [0.0; 3];
+                if !self.root_axes.fit_matrix(&family.matrix(psi), &hint.root, &mut out) {
+                    // Rounding at a limit crossing: clamp the hair's breadth.
+                    self.root_axes.clamped(family.at(psi.angle()), &hint.root, &mut out);
+                }
+                (psi, out)
+            })
         };
-        match choice {
-            Some(psi) => {
-                sol.swivel_rad = psi;
-                self.root_axes
-                    .fit(family.at(psi), &hint.root, &mut root)
-                    .expect("the chosen twist is feasible");
+        let root = match choice {
+            Some((psi, out)) => {
+                sol.swivel_rad = if psi == Turn::ZERO { 0.0 } else { psi.angle() };
+                out
             }
             None => {
                 sol.clamped = true;
-                let near =
-                    nearest::within_limits(self, nearest::Effector::Middle, g_req, hint.mid, &family, &hint);
-                root = near.root;
+                nearest::within_limits(self, nearest::Effector::Middle, g_req, hint.mid, &family, &hint).root
             }
-        }
+        };
         for k in 0..self.root_axes.count {
             angles[self.root_axes.servo[k]] = root[k];
         }

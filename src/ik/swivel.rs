@@ -13,6 +13,7 @@ use std::f64::consts::PI;
 
 use glam::{DQuat, DVec3};
 
+use super::limits::Turn;
 use crate::skeleton::{Body, Limb};
 
 /// Per-limb swivel tables (`[ik.l_arm]` … `[ik.r_leg]` in the puppet file).
@@ -91,17 +92,23 @@ impl SwivelTable {
     /// (−π, π].
     #[must_use]
     pub fn swivel_at(&self, offset: DVec3) -> f64 {
-        let t = (offset / self.cube_m + DVec3::splat(0.5)).clamp(DVec3::ZERO, DVec3::ONE);
-        let (mut c, mut s) = (0.0, 0.0);
-        for (i, &phi) in self.swivel_rad.iter().enumerate() {
-            let w = |bit: usize, t: f64| if i & bit != 0 { t } else { 1.0 - t };
-            let weight = w(4, t.x) * w(2, t.y) * w(1, t.z);
-            let (sin, cos) = phi.sin_cos();
-            c += weight * cos;
-            s += weight * sin;
-        }
-        s.atan2(c)
+        blend(&self.swivel_rad.map(Turn::from_angle), self.cube_m, offset).angle()
     }
+}
+
+/// The trilinear blend of corner values (as turns, corner `4x + 2y + z`) at `offset` from the
+/// centre of a cube of edge `cube_m`: `(cos φ, sin φ)` interpolated, then normalised.
+#[must_use]
+pub fn blend(corners: &[Turn; 8], cube_m: f64, offset: DVec3) -> Turn {
+    let t = (offset / cube_m + DVec3::splat(0.5)).clamp(DVec3::ZERO, DVec3::ONE);
+    let (mut c, mut s) = (0.0, 0.0);
+    for (i, corner) in corners.iter().enumerate() {
+        let w = |bit: usize, t: f64| if i & bit != 0 { t } else { 1.0 - t };
+        let weight = w(4, t.x) * w(2, t.y) * w(1, t.z);
+        c += weight * corner.c;
+        s += weight * corner.s;
+    }
+    Turn::normalized(c, s)
 }
 
 /// Offset of corner `i` from the cube's centre.
@@ -125,7 +132,13 @@ pub fn pole(limb: Limb) -> (DVec3, DVec3) {
 #[must_use]
 pub fn reference(limb: Limb, dir: DVec3) -> (DVec3, DVec3) {
     let (b, u0) = pole(limb);
-    let u = DQuat::from_rotation_arc(b, dir) * u0;
+    // The shortest rotation from b to ĝ takes u₀ ⟂ b to u₀ − (ĝ·u₀)/(1 + b·ĝ)·(b + ĝ).
+    let c = b.dot(dir);
+    let u = if c > -1.0 + 1e-6 {
+        u0 - (dir.dot(u0) / (1.0 + c)) * (b + dir)
+    } else {
+        DQuat::from_rotation_arc(b, dir) * u0
+    };
     let u = (u - u.dot(dir) * dir).normalize();
     (u, dir.cross(u))
 }
