@@ -134,7 +134,7 @@ impl TriMesh {
             .collect();
         let bvh = obvhs::bvh2::builder::build_bvh2(
             &boxes,
-            BvhBuildParams::medium_build(),
+            BvhBuildParams { max_prims_per_leaf: 4, ..BvhBuildParams::medium_build() },
             &mut Duration::default(),
         );
         let depth = tree_depth(&bvh);
@@ -225,6 +225,9 @@ impl TriMesh {
         if nodes.is_empty() {
             return None;
         }
+        // Node bound: the exact segment–box distance (a cheaper box-gap bound opens twice as
+        // many nodes and ends up slower); triangles get a cheap bound before the exact test.
+        let (smin, smax) = (p.min(q), p.max(q));
         let bound = |node: u32| {
             let b = nodes[node as usize].aabb();
             distance_segment_aabb_sq(p, q, vec_f64(b.min), vec_f64(b.max))
@@ -241,7 +244,11 @@ impl TriMesh {
             if n.is_leaf() {
                 let first = n.first_index as usize;
                 for &prim in &self.bvh.primitive_indices[first..first + n.prim_count as usize] {
-                    let st = closest_segment_triangle(p, q, &self.triangle(prim));
+                    let tri = self.triangle(prim);
+                    if self.triangle_bound_sq(prim, &tri, p, q, smin, smax) > best_sq {
+                        continue;
+                    }
+                    let st = closest_segment_triangle(p, q, &tri);
                     if st.distance_sq < best_sq || (hit.is_none() && st.distance_sq <= best_sq) {
                         best_sq = st.distance_sq;
                         hit = Some(MeshHit { triangle: prim, closest: st });
@@ -318,6 +325,36 @@ impl TriMesh {
             }
         })
     }
+}
+
+impl TriMesh {
+    /// A cheap lower bound of the squared segment–triangle distance: the larger of the gap
+    /// between their boxes and the segment's distance to the triangle's plane.
+    fn triangle_bound_sq(&self, i: u32, tri: &Triangle, p: DVec3, q: DVec3, smin: DVec3, smax: DVec3) -> f64 {
+        let [a, b, c] = tri.vertices;
+        let gap = bound_sq(p, q, smin, smax, a.min(b).min(c), a.max(b).max(c));
+        let n = self.face_normals[i as usize];
+        let (dp, dq) = ((p - a).dot(n), (q - a).dot(n));
+        let plane = if dp * dq <= 0.0 { 0.0 } else { dp.abs().min(dq.abs()) };
+        gap.max(plane * plane)
+    }
+}
+
+/// A cheap lower bound of the squared distance from segment `p`–`q` (with bounds
+/// `smin`–`smax`) to the box `bmin`–`bmax`: the larger of the gap between the two boxes and the
+/// segment's distance to the box's centre less its half diagonal.
+fn bound_sq(p: DVec3, q: DVec3, smin: DVec3, smax: DVec3, bmin: DVec3, bmax: DVec3) -> f64 {
+    let gap = box_gap_sq(smin, smax, bmin, bmax);
+    let c = (bmin + bmax) * 0.5;
+    let (_, x) = super::distance::closest_point_on_segment(c, p, q);
+    let ball = ((x - c).length() - (bmax - c).length()).max(0.0);
+    gap.max(ball * ball)
+}
+
+/// Squared gap between two boxes (0 when they overlap).
+fn box_gap_sq(amin: DVec3, amax: DVec3, bmin: DVec3, bmax: DVec3) -> f64 {
+    let gap = (bmin - amax).max(amin - bmax).max(DVec3::ZERO);
+    gap.length_squared()
 }
 
 fn tree_depth(bvh: &Bvh2) -> usize {

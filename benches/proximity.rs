@@ -1,0 +1,333 @@
+//! A full-body proximity query: the default puppet's 18 segment capsules (at rest and in five
+//! walk poses) against 8 hazards (3 spheres… see `scene`; one a 5,000-triangle torus), by
+//! flinch's `ProximityModel::update` and by parry3d-f64 doing the same 144 pairs (`distance`
+//! per pair, and `contact` with the same trigger distance, its own BVH for the `TriMesh`).
+//!
+//! `cargo bench --bench proximity` (FLINCH_BENCH_ROUNDS sets the rounds, default 300; parry's
+//! `contact`, a hundred times slower, runs a tenth of them).
+
+use std::f64::consts::TAU;
+use std::hint::black_box;
+use std::sync::Arc;
+use std::time::Instant;
+
+use glam::{DQuat, DVec3};
+use parry3d_f64::math::Pose as PPose;
+use parry3d_f64::query;
+use parry3d_f64::shape as ps;
+
+use flinch::behavior::MainMotion;
+use flinch::config::Config;
+use flinch::config::scenario::{HazardKind, MotionSpec, PathPoint};
+use flinch::proximity::distance::{Capsule, Obb, Sphere};
+use flinch::proximity::{Hazard, HazardMotion, HazardShape, ProximityModel, ProximitySettings, TriMesh};
+use flinch::servo::mapping::pose_from_servo_angles;
+use flinch::skeleton::{Frames, Joint, Pose, Segment};
+
+/// A torus in the XZ plane, 2·n·m triangles wound outward.
+fn torus(center: DVec3, major: f64, minor: f64, n: usize, m: usize) -> TriMesh {
+    let mut v = Vec::with_capacity(n * m);
+    for i in 0..n {
+        let u = TAU * i as f64 / n as f64;
+        for j in 0..m {
+            let w = TAU * j as f64 / m as f64;
+            let ring = major + minor * w.cos();
+            v.push(center + DVec3::new(ring * u.cos(), minor * w.sin(), ring * u.sin()));
+        }
+    }
+    let k = |i: usize, j: usize| ((i % n) * m + j % m) as u32;
+    let mut t = Vec::with_capacity(2 * n * m);
+    for i in 0..n {
+        for j in 0..m {
+            t.push([k(i, j), k(i, j + 1), k(i + 1, j + 1)]);
+            t.push([k(i, j), k(i + 1, j + 1), k(i + 1, j)]);
+        }
+    }
+    TriMesh::new(v, t).expect("a valid torus")
+}
+
+/// 3 spheres, 3 boxes, 2 capsules… placed where a walk brings hands, feet and head near them.
+fn scene(config: &Config) -> Vec<Hazard> {
+    let c = |j: Joint| config.body.rest_center(j);
+    let sphere = |name: &str, center: DVec3, r: f64| {
+        Hazard::new(name, HazardKind::Heat, 0.8, 0.03, HazardShape::Sphere(Sphere { center, radius_m: r }))
+    };
+    let boxed = |name: &str, center: DVec3, half: DVec3, rotation: DQuat| {
+        Hazard::new(
+            name,
+            HazardKind::Sharp,
+            0.6,
+            0.02,
+            HazardShape::Box(Obb { center, rotation, half_extents_m: half }),
+        )
+    };
+    let capsule = |name: &str, a: DVec3, b: DVec3, r: f64| {
+        Hazard::new(name, HazardKind::Impact, 0.5, 0.02, HazardShape::Capsule(Capsule::new(a, b, r)))
+    };
+    let mut kettle = sphere("kettle", c(Joint::LRadiocarpal) + DVec3::new(0.1, -0.05, 0.1), 0.06);
+    kettle.motion = HazardMotion::Path {
+        points: vec![
+            PathPoint { t_s: 0.0, offset: [0.0; 3] },
+            PathPoint { t_s: 1.0, offset: [0.0, 0.0, -0.15] },
+            PathPoint { t_s: 2.0, offset: [0.0; 3] },
+        ],
+        looping: true,
+    };
+    vec![
+        kettle,
+        sphere("lamp", c(Joint::Skullbase) + DVec3::new(0.0, 0.3, 0.15), 0.08),
+        boxed(
+            "stove",
+            c(Joint::RHip) + DVec3::new(-0.1, 0.0, 0.3),
+            DVec3::new(0.2, 0.02, 0.15),
+            DQuat::IDENTITY,
+        ),
+        boxed(
+            "table",
+            c(Joint::RRadiocarpal) + DVec3::new(-0.1, -0.1, 0.0),
+            DVec3::new(0.05, 0.3, 0.4),
+            DQuat::from_rotation_y(0.5),
+        ),
+        boxed(
+            "plate",
+            c(Joint::LTalocrural) + DVec3::new(0.0, -0.07, 0.05),
+            DVec3::new(0.15, 0.01, 0.2),
+            DQuat::from_rotation_x(0.05),
+        ),
+        capsule(
+            "pipe",
+            c(Joint::LKnee) + DVec3::new(0.3, -0.2, 0.15),
+            c(Joint::RKnee) + DVec3::new(-0.3, -0.2, 0.15),
+            0.03,
+        ),
+        capsule(
+            "rail",
+            c(Joint::LShoulder) + DVec3::new(0.15, -0.4, -0.1),
+            c(Joint::LShoulder) + DVec3::new(0.15, 0.4, -0.1),
+            0.02,
+        ),
+        Hazard::new(
+            "coil",
+            HazardKind::Electric,
+            1.0,
+            0.03,
+            HazardShape::Mesh(Arc::new(torus(
+                c(Joint::RRadiocarpal) + DVec3::new(0.0, 0.0, 0.2),
+                0.15,
+                0.04,
+                50,
+                50,
+            ))),
+        ),
+    ]
+}
+
+/// Rest and five walk poses, with the time each is queried at.
+fn poses(config: &Config) -> Vec<(f64, Frames)> {
+    let walk = MainMotion::new(&MotionSpec::Walk { period_s: 1.1, stride: 1.0, arm_swing: 1.5 }, config);
+    let mut angles = vec![0.0; config.servos.len()];
+    let mut out = vec![(0.0, config.body.frames(&Pose::rest()))];
+    for k in 0..5 {
+        let t = 0.22 * k as f64;
+        walk.sample(config, t, &mut angles);
+        let mut pose = Pose::rest();
+        pose_from_servo_angles(config, &angles, &mut pose);
+        out.push((t, config.body.frames(&pose)));
+    }
+    out
+}
+
+/// A hazard as parry sees it at its offset for time `t`.
+struct ParryHazard {
+    shape: Box<dyn ps::Shape>,
+    /// Pose at offset zero.
+    pose: PPose,
+    hazard: Hazard,
+}
+
+fn parry_hazards(hazards: &[Hazard]) -> Vec<ParryHazard> {
+    hazards
+        .iter()
+        .map(|h| {
+            let (shape, pose): (Box<dyn ps::Shape>, PPose) = match &h.shape {
+                HazardShape::Sphere(s) => {
+                    (Box::new(ps::Ball::new(s.radius_m)), PPose::from_translation(s.center))
+                }
+                HazardShape::Box(b) => {
+                    (Box::new(ps::Cuboid::new(b.half_extents_m)), PPose::from_parts(b.center, b.rotation))
+                }
+                HazardShape::Capsule(c) => {
+                    (Box::new(ps::Capsule::new(c.a, c.b, c.radius_m)), PPose::identity())
+                }
+                HazardShape::Mesh(m) => (
+                    Box::new(
+                        ps::TriMesh::new(m.vertices().to_vec(), m.triangle_indices().to_vec())
+                            .expect("a valid mesh"),
+                    ),
+                    PPose::identity(),
+                ),
+            };
+            ParryHazard { shape, pose, hazard: h.clone() }
+        })
+        .collect()
+}
+
+struct Stats {
+    mean_us: f64,
+    median_us: f64,
+    p99_us: f64,
+}
+
+fn stats(mut samples_ns: Vec<u64>) -> Stats {
+    samples_ns.sort_unstable();
+    let n = samples_ns.len();
+    let mean = samples_ns.iter().sum::<u64>() as f64 / n as f64;
+    Stats {
+        mean_us: mean / 1e3,
+        median_us: samples_ns[n / 2] as f64 / 1e3,
+        p99_us: samples_ns[(n * 99 / 100).min(n - 1)] as f64 / 1e3,
+    }
+}
+
+fn time_each(rounds: usize, poses: &[(f64, Frames)], mut f: impl FnMut(f64, &Frames)) -> Stats {
+    for (t, fr) in poses {
+        f(*t, fr);
+    }
+    let mut samples = Vec::with_capacity(rounds * poses.len());
+    for _ in 0..rounds {
+        for (t, fr) in poses {
+            let start = Instant::now();
+            f(*t, fr);
+            samples.push(start.elapsed().as_nanos() as u64);
+        }
+    }
+    stats(samples)
+}
+
+fn main() {
+    let rounds: usize = std::env::var("FLINCH_BENCH_ROUNDS").ok().and_then(|v| v.parse().ok()).unwrap_or(300);
+    let config = Config::default_puppet(None).expect("the default puppet");
+    let hazards = scene(&config);
+    let poses = poses(&config);
+    let triangles: usize = hazards
+        .iter()
+        .map(|h| match &h.shape {
+            HazardShape::Mesh(m) => m.len(),
+            _ => 0,
+        })
+        .sum();
+    println!(
+        "{} servos, {} segments × {} hazards ({} mesh triangles), {} poses, {} rounds",
+        config.servos.len(),
+        Segment::ALL.len(),
+        hazards.len(),
+        triangles,
+        poses.len(),
+        rounds
+    );
+
+    if std::env::var_os("FLINCH_BENCH_BREAKDOWN").is_some() {
+        breakdown(&config, &hazards, &poses, rounds);
+    }
+    let volumes = flinch::proximity::BodyVolumes::from_config(&config);
+    let near = ProximitySettings::default();
+    let exact = ProximitySettings { sense_range_m: f64::INFINITY, ..near };
+    let contacts_only = ProximitySettings { sense_range_m: 0.0, ..near };
+    let mut contacts = 0;
+    for (label, settings) in [
+        ("near band 5 cm, sense range 0.5 m (default)", near),
+        ("exact min distance, no range", exact),
+        ("contacts only, sense range 0", contacts_only),
+    ] {
+        let mut model = ProximityModel::new(&config, hazards.clone(), settings).expect("the model");
+        let s = time_each(rounds, &poses, |t, f| {
+            model.update(f, t);
+            black_box(model.contacts());
+        });
+        contacts = 0;
+        for (t, f) in &poses {
+            model.update(f, *t);
+            contacts += model.contacts().len();
+        }
+        println!(
+            "flinch update ({label}): mean {:.2} µs, median {:.2} µs, p99 {:.2} µs per full-body query; {} contacts over the poses",
+            s.mean_us, s.median_us, s.p99_us, contacts
+        );
+    }
+
+    let parry = parry_hazards(&hazards);
+    let capsules = |f: &Frames| {
+        let posed = volumes.pose(f);
+        Segment::ALL.map(|s| {
+            let c = posed.capsule(s);
+            ps::Capsule::new(c.a, c.b, c.radius_m)
+        })
+    };
+    let id = PPose::identity();
+    let s = time_each(rounds, &poses, |t, f| {
+        let caps = capsules(f);
+        let mut min = f64::INFINITY;
+        for h in &parry {
+            let pose = PPose::from_parts(h.pose.translation + h.hazard.offset_at(t), h.pose.rotation);
+            for c in &caps {
+                let d = query::distance(&id, c, &pose, h.shape.as_ref()).expect("supported").distance;
+                min = min.min(d);
+            }
+        }
+        black_box(min);
+    });
+    println!(
+        "parry3d-f64 distance, all 144 pairs: mean {:.2} µs, median {:.2} µs, p99 {:.2} µs",
+        s.mean_us, s.median_us, s.p99_us
+    );
+    let mut parry_contacts = 0;
+    let count = |t: f64, f: &Frames| {
+        let caps = capsules(f);
+        let mut n = 0;
+        for h in &parry {
+            let pose = PPose::from_parts(h.pose.translation + h.hazard.offset_at(t), h.pose.rotation);
+            let prediction = h.hazard.margin_m + near.near_band_m;
+            for c in &caps {
+                if query::contact(&id, c, &pose, h.shape.as_ref(), prediction).expect("supported").is_some() {
+                    n += 1;
+                }
+            }
+        }
+        n
+    };
+    for (t, f) in &poses {
+        parry_contacts += count(*t, f);
+    }
+    let s = time_each(rounds.div_ceil(10), &poses, |t, f| {
+        black_box(count(t, f));
+    });
+    println!(
+        "parry3d-f64 contact within margin + 5 cm, all 144 pairs: mean {:.2} µs, median {:.2} µs, p99 {:.2} µs; {} contacts over the poses (flinch: {})",
+        s.mean_us, s.median_us, s.p99_us, parry_contacts, contacts
+    );
+}
+
+/// Time per hazard of the one-off narrow phase (`FLINCH_BENCH_BREAKDOWN=1`).
+fn breakdown(config: &Config, hazards: &[Hazard], poses: &[(f64, Frames)], rounds: usize) {
+    let volumes = flinch::proximity::BodyVolumes::from_config(config);
+    for h in hazards {
+        let start = Instant::now();
+        for _ in 0..rounds {
+            for (t, f) in poses {
+                let posed = volumes.pose(f);
+                for s in Segment::ALL {
+                    black_box(flinch::proximity::distance_to_hazard(
+                        posed.capsule(s),
+                        &h.shape,
+                        h.offset_at(*t),
+                    ));
+                }
+            }
+        }
+        println!(
+            "  {}: {:.2} µs per 18 segments",
+            h.name,
+            start.elapsed().as_secs_f64() * 1e6 / (rounds * poses.len()) as f64
+        );
+    }
+}
