@@ -3,7 +3,7 @@
 //! | segment | capsule axis (rest pose) |
 //! |---|---|
 //! | sacrum | humanoid_root → vl5 (lower trunk) |
-//! | pelvis | l_hip → r_hip |
+//! | pelvis | between the hips, reaching 0.05 m × scale beyond each hip centre |
 //! | l5 | vl5 → skullbase (trunk and neck) |
 //! | skull | skullbase → up, so the top is 0.20 m × scale above the skull base |
 //! | thigh, calf | hip → knee, knee → ankle |
@@ -29,6 +29,8 @@ use crate::skeleton::{Body, Frames, JOINT_COUNT, Joint, Limb, Segment};
 const HAND_LENGTH_M: f64 = 0.18;
 /// Toe length from the toe joint to the tip, default body (× scale).
 const TOE_LENGTH_M: f64 = 0.07;
+/// How far the pelvis reaches sideways beyond each hip centre, default body (× scale).
+const PELVIS_OVERHANG_M: f64 = 0.05;
 /// Height of the top of the head above the skull base, default body (× scale).
 const HEAD_HEIGHT_M: f64 = 0.20;
 
@@ -131,7 +133,14 @@ impl BodyVolumes {
             use Segment::*;
             let (a, b) = match seg {
                 Sacrum => (c(J::HumanoidRoot), c(J::Vl5)),
-                Pelvis => (c(J::LHip), c(J::RHip)),
+                Pelvis => {
+                    // Pulled in from the hip centres so the pelvis reaches PELVIS_OVERHANG_M
+                    // beyond them, not a whole radius (which would swallow the hanging hands).
+                    let (l, r_) = (c(J::LHip), c(J::RHip));
+                    let inward = (r_ - l).try_normalize().unwrap_or(DVec3::NEG_X);
+                    let pull = (r(Pelvis) - PELVIS_OVERHANG_M * s).clamp(0.0, 0.5 * (r_ - l).length());
+                    (l + inward * pull, r_ - inward * pull)
+                }
                 L5 => (c(J::Vl5), c(J::Skullbase)),
                 Skull => {
                     let base = c(J::Skullbase);
@@ -331,6 +340,10 @@ mod tests {
         let hand = posed.capsule(Segment::LHand);
         let tip = (hand.b - c(Joint::LRadiocarpal)).length() + hand.radius_m;
         assert!((tip - 0.18).abs() < 1e-12, "{tip}");
+        // The pelvis reaches 5 cm beyond the hip centres.
+        let pelvis = posed.capsule(Segment::Pelvis);
+        let reach = pelvis.a.x + pelvis.radius_m - c(Joint::LHip).x;
+        assert!((reach - 0.05).abs() < 1e-3, "{reach}");
         // Head top 0.20 m above the skull base.
         let head = posed.capsule(Segment::Skull);
         assert!((head.b.y + head.radius_m - c(Joint::Skullbase).y - 0.20).abs() < 1e-12);
@@ -370,6 +383,9 @@ mod tests {
         assert!(!v.is_excluded(LHand, Skull));
         assert!(!v.is_excluded(LForearm, L5));
         assert!(!v.is_excluded(LThigh, RThigh));
+        // The hands hang beside the hips at rest without touching the pelvis, so they are
+        // checked against it.
+        assert!(!v.is_excluded(LHand, Pelvis) && !v.is_excluded(RForearm, Pelvis));
         // Excluded pairs are symmetric, and no included pair overlaps at rest.
         let posed = v.pose(&config.body.frames(&Pose::rest()));
         for a in Segment::ALL {
