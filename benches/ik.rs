@@ -6,11 +6,10 @@
 //! rest pose for every target.
 //!
 //! `cargo bench --bench ik` (FLINCH_BENCH_TARGETS sets targets per chain, default 2000).
-//! Prints a Markdown table; times are the best of several rounds (the success counts are the
+//! Prints a Markdown table; times are thread CPU time, the best of several rounds (the success counts are the
 //! same every round: both solvers are deterministic).
 
 use std::path::Path;
-use std::time::Instant;
 
 use glam::{DQuat, DVec3};
 use k::InverseKinematicsSolver as _;
@@ -23,6 +22,16 @@ use flinch::skeleton::{Frames, Limb, Pose};
 const TOLERANCE_M: f64 = 1e-3;
 /// Timed rounds per solver setting; the best counts.
 const ROUNDS: usize = 3;
+
+/// This thread's CPU time, seconds: the machine may be shared, and time spent preempted is
+/// neither solver's.
+fn cpu_s() -> f64 {
+    let mut t = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes the timespec it is given; CLOCK_THREAD_CPUTIME_ID exists on Linux.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) };
+    assert_eq!(rc, 0, "clock_gettime(CLOCK_THREAD_CPUTIME_ID)");
+    t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9
+}
 
 struct Rng(u64);
 
@@ -148,12 +157,12 @@ fn bench(config: &Config, limb: Limb, n: usize) -> Row {
     }
     // Best of several rounds (the machine may be shared), interleaved with k's below.
     let time_ours = |angles: &mut Vec<f64>| {
-        let start = Instant::now();
+        let start = cpu_s();
         for t in &targets {
             angles.iter_mut().for_each(|a| *a = 0.0);
             std::hint::black_box(solver.solve(&rest, std::hint::black_box(&Goal::at(*t)), angles));
         }
-        start.elapsed().as_secs_f64() * 1e9 / n as f64
+        (cpu_s() - start) * 1e9 / n as f64
     };
     let mut ours_ns = f64::INFINITY;
 
@@ -172,7 +181,7 @@ fn bench(config: &Config, limb: Limb, n: usize) -> Row {
                 ours_ns = ours_ns.min(time_ours(&mut angles));
             }
             ok = 0;
-            let start = Instant::now();
+            let start = cpu_s();
             for t in &targets {
                 arm.set_joint_positions(&zeros).expect("dof matches");
                 let target =
@@ -183,7 +192,7 @@ fn bench(config: &Config, limb: Limb, n: usize) -> Row {
                     ok += 1;
                 }
             }
-            best_ns = best_ns.min(start.elapsed().as_secs_f64() * 1e9 / n as f64);
+            best_ns = best_ns.min((cpu_s() - start) * 1e9 / n as f64);
         }
         k_runs.push((tries, best_ns, ok));
     }

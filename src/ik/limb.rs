@@ -46,6 +46,7 @@ pub struct LimbSolver {
     /// θ₀, where the distance term peaks (the straightest limb), as an angle and a turn.
     mid_peak_rad: f64,
     mid_peak: Turn,
+    mid_inv_amplitude: f64,
     /// `a × d₂` and `a · d₂`, for `R(a, θ)·d₂` without trigonometry.
     mid_cross: DVec3,
     mid_along: f64,
@@ -163,6 +164,7 @@ impl LimbSolver {
             reach_min,
             mid_peak_rad: mid_term.b.atan2(mid_term.a),
             mid_peak: Turn::normalized(mid_term.a, mid_term.b),
+            mid_inv_amplitude: 1.0 / mid_term.amplitude(),
             mid_cross: a.cross(d2),
             mid_along: a.dot(d2),
             sigma,
@@ -499,7 +501,7 @@ impl LimbSolver {
     fn middle_angle(&self, d: f64, hint: f64) -> (f64, Turn) {
         // A + M cos(θ − θ₀) = k: θ = θ₀ ± δ with cos δ = r.
         let k = 0.5 * (d * d - self.lengths_sq);
-        let r = ((k - self.mid_term.c) / self.mid_term.amplitude()).clamp(-1.0, 1.0);
+        let r = ((k - self.mid_term.c) * self.mid_inv_amplitude).clamp(-1.0, 1.0);
         let q = (1.0 - r * r).max(0.0).sqrt();
         let delta = q.atan2(r);
         let p = self.mid_peak;

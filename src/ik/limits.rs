@@ -218,9 +218,9 @@ pub fn rodrigues(n: DVec3, t: Turn) -> DMat3 {
 /// clamping that part; `None` when no turn of it fits.
 #[must_use]
 pub fn fit(theta: f64, lo: f64, hi: f64) -> Option<f64> {
-    let t = theta + ((lo - theta) / TAU).ceil() * TAU; // lo <= t < lo + 2π
+    let t = theta + ((lo - theta) * INV_TAU).ceil() * TAU; // lo <= t < lo + 2π (to rounding)
     if t <= hi + LIMIT_TOLERANCE_RAD {
-        return Some(t.min(hi));
+        return Some(t.clamp(lo, hi));
     }
     let below = t - TAU;
     (below >= lo - LIMIT_TOLERANCE_RAD).then_some(below.max(lo))
@@ -232,7 +232,7 @@ pub fn clamp_wrapped(theta: f64, lo: f64, hi: f64) -> f64 {
     if let Some(t) = fit(theta, lo, hi) {
         return t;
     }
-    let t = theta + ((lo - theta) / TAU).ceil() * TAU; // hi < t < lo + 2π
+    let t = theta + ((lo - theta) * INV_TAU).ceil() * TAU; // hi < t < lo + 2π
     if t - hi <= lo + TAU - t { hi } else { lo }
 }
 
@@ -549,8 +549,10 @@ pub fn hint_cost(angles: &[f64; 3], hint: &[f64; 3], count: usize) -> f64 {
 /// `d` by whole turns into [−π, π] (a round instead of `rem_euclid`'s fmod).
 #[must_use]
 pub fn near_zero(d: f64) -> f64 {
-    d - TAU * (d / TAU).round()
+    d - TAU * (d * INV_TAU).round()
 }
+
+const INV_TAU: f64 = 1.0 / TAU;
 
 /// Candidate boundaries on the swivel circle, fixed capacity (no allocation).
 #[derive(Debug, Clone, Copy)]
