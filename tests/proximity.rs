@@ -417,18 +417,24 @@ fn the_update_allocates_nothing_after_warm_up() {
         [ProximitySettings::default(), ProximitySettings { near_band_m: 0.1, sense_range_m: f64::INFINITY }]
     {
         let mut model = ProximityModel::new(&config, hazards.clone(), settings).unwrap();
+        // A surface mesh on the right hand, which the walk swings near the coil.
+        let wrist = config.body.rest_center(flinch::skeleton::Joint::RRadiocarpal);
+        let hand = torus(wrist + DVec3::new(0.0, -0.08, 0.0), 0.03, 0.015, 12, 8);
+        model.set_segment_mesh(flinch::skeleton::Segment::RHand, &hand).unwrap();
         let frames: Vec<Frames> = (0..12).map(|k| walk_frames(&config, k as f64 * 0.1)).collect();
         model.update(&frames[0], 0.0);
-        let mut seen = 0;
+        let (mut seen, mut body_triangles) = (0, 0);
         let n = crate::tick::allocations_during(|| {
             for (k, f) in frames.iter().enumerate() {
                 model.update(f, k as f64 * 0.1);
                 seen += model.contacts().len();
+                body_triangles += model.contacts().iter().filter(|c| c.body_triangle.is_some()).count();
                 let _ = model.body().limb_clearance(flinch::skeleton::Limb::LArm);
             }
         });
         assert_eq!(n, 0, "allocations in {} updates", frames.len());
         assert!(seen > 0, "the walk brings the body near the hazards");
+        assert!(body_triangles > 0, "the hand's mesh was searched");
         if settings.sense_range_m.is_infinite() {
             assert!(model.min_distance().is_some());
         }

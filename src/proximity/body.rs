@@ -15,13 +15,21 @@
 //! Radii are the puppet's `[body.radius_m]` (defaults scaled to the body). The ends are
 //! stored in the joint's frame at rest, so posing is `p_j + R_j · local`.
 //!
+//! A segment may also carry a surface mesh ([`BodyVolumes::set_segment_mesh`], e.g. from an
+//! OBJ file): distances still use the capsule, the mesh supplies surface triangles.
+//!
 //! Self-clearance skips *excluded* pairs: segments whose joints are parent and child (they
 //! meet at the joint) and pairs already overlapping at rest (their overlap is the shape of
 //! the body, not a collision). [`BodyVolumes::is_excluded`] tells which.
 
 use glam::DVec3;
 
-use super::distance::{Capsule, Separation, distance_capsule_capsule};
+use std::path::Path;
+use std::sync::Arc;
+
+use super::ProximityError;
+use super::distance::{Capsule, Separation, Triangle, distance_capsule_capsule};
+use super::mesh::{MeshError, TriMesh};
 use crate::config::Config;
 use crate::skeleton::{Body, Frames, JOINT_COUNT, Joint, Limb, Segment};
 
@@ -107,10 +115,13 @@ pub struct BodyContact {
 }
 
 /// The body's capsules in their joints' frames, and which pairs self-clearance skips.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct BodyVolumes {
     local: [Capsule; JOINT_COUNT],
     excluded: [SegmentSet; JOINT_COUNT],
+    rest_center: [DVec3; JOINT_COUNT],
+    /// Optional surface meshes, in the joint's frame.
+    meshes: [Option<Arc<TriMesh>>; JOINT_COUNT],
 }
 
 impl BodyVolumes {
@@ -205,7 +216,12 @@ impl BodyVolumes {
             let k = rest[i];
             Capsule::new(k.a - o, k.b - o, k.radius_m)
         });
-        BodyVolumes { local, excluded }
+        BodyVolumes {
+            local,
+            excluded,
+            rest_center: std::array::from_fn(|i| body.rest_center(Joint::ALL[i])),
+            meshes: std::array::from_fn(|_| None),
+        }
     }
 
     /// A segment's capsule in its joint's frame.
@@ -225,6 +241,70 @@ impl BodyVolumes {
     #[must_use]
     pub fn excluded(&self, segment: Segment) -> SegmentSet {
         self.excluded[segment.index()]
+    }
+
+    /// Gives a segment a surface mesh, its vertices in the humanoid frame at rest (as an OBJ
+    /// exported from the model is). The capsule stays the segment's volume for every distance
+    /// query; the mesh gives surface triangles: the body-side triangle of a contact (the
+    /// paper's triangle-centre escape) and scratch targets.
+    pub fn set_segment_mesh(&mut self, segment: Segment, mesh: &TriMesh) -> Result<(), MeshError> {
+        let o = self.rest_center[segment.index()];
+        let vertices = mesh.vertices().iter().map(|&v| v - o).collect();
+        let local = TriMesh::new(vertices, mesh.triangle_indices().to_vec())?;
+        self.meshes[segment.index()] = Some(Arc::new(local));
+        Ok(())
+    }
+
+    /// Reads a segment's surface mesh from an OBJ file (scaled about the origin, then
+    /// translated, into the humanoid frame at rest).
+    pub fn load_segment_obj(
+        &mut self,
+        segment: Segment,
+        path: &Path,
+        scale: f64,
+        translation: DVec3,
+    ) -> Result<(), ProximityError> {
+        let obj = super::obj::read_obj(path)?;
+        let mesh = TriMesh::from_obj(obj, scale, translation)
+            .map_err(|source| ProximityError::Mesh { file: path.to_path_buf(), source })?;
+        self.set_segment_mesh(segment, &mesh)
+            .map_err(|source| ProximityError::Mesh { file: path.to_path_buf(), source })
+    }
+
+    /// A segment's surface mesh, in its joint's frame.
+    #[must_use]
+    pub fn segment_mesh(&self, segment: Segment) -> Option<&TriMesh> {
+        self.meshes[segment.index()].as_deref()
+    }
+
+    /// Triangle `index` of a segment's mesh in the world for `frames`.
+    #[must_use]
+    pub fn segment_triangle(&self, segment: Segment, index: u32, frames: &Frames) -> Option<Triangle> {
+        let mesh = self.segment_mesh(segment)?;
+        let (p, q) = (frames.position[segment.index()], frames.orientation[segment.index()]);
+        let t = mesh.triangle(index);
+        Some(Triangle { vertices: t.vertices.map(|v| p + q * v) })
+    }
+
+    /// The triangle of a segment's mesh nearest to a world point, with its world centre.
+    /// `stack` is reused scratch space (no allocation once it has grown to the mesh's depth).
+    pub fn nearest_segment_triangle(
+        &self,
+        segment: Segment,
+        point: DVec3,
+        frames: &Frames,
+        stack: &mut Vec<(u32, f64)>,
+    ) -> Option<(u32, DVec3)> {
+        let mesh = self.segment_mesh(segment)?;
+        let (p, q) = (frames.position[segment.index()], frames.orientation[segment.index()]);
+        let local = q.inverse() * (point - p);
+        let hit = mesh.closest_to_segment(local, local, f64::INFINITY, stack)?;
+        Some((hit.triangle, p + q * mesh.triangle(hit.triangle).center()))
+    }
+
+    /// Traversal stack size the segment meshes need.
+    pub(crate) fn stack_capacity(&self) -> usize {
+        self.meshes.iter().flatten().map(|m| m.stack_capacity()).max().unwrap_or(0)
     }
 
     /// Poses the capsules with the joints' world frames.

@@ -93,14 +93,17 @@ pub struct Contact {
     pub normal: DVec3,
     /// For mesh hazards, the triangle measured to.
     pub triangle: Option<ContactTriangle>,
+    /// For a segment with a surface mesh, its triangle nearest to `hazard_point`.
+    pub body_triangle: Option<ContactTriangle>,
 }
 
 impl Contact {
-    /// The paper's escape vector for mesh contacts: body-side centre minus hazard-triangle
-    /// centre. The body side is a capsule, so its "triangle centre" is the body point.
+    /// The paper's escape vector for mesh contacts: body-triangle centre minus hazard-triangle
+    /// centre (the body point stands in for the body triangle when the segment has no mesh).
     #[must_use]
     pub fn triangle_escape(&self) -> Option<DVec3> {
-        self.triangle.map(|t| self.body_point - t.center)
+        let body = self.body_triangle.map_or(self.body_point, |t| t.center);
+        self.triangle.map(|t| body - t.center)
     }
 }
 
@@ -291,7 +294,8 @@ impl ProximityModel {
                 _ => None,
             })
             .max()
-            .unwrap_or(0);
+            .unwrap_or(0)
+            .max(self.volumes.stack_capacity());
         self.stack.reserve(depth);
     }
 
@@ -363,6 +367,13 @@ impl ProximityModel {
         &self.volumes
     }
 
+    /// Gives a segment a surface mesh (see [`BodyVolumes::set_segment_mesh`]).
+    pub fn set_segment_mesh(&mut self, segment: Segment, mesh: &TriMesh) -> Result<(), MeshError> {
+        self.volumes.set_segment_mesh(segment, mesh)?;
+        self.rebuild();
+        Ok(())
+    }
+
     /// The body as posed by the last update, for body–body queries.
     #[must_use]
     pub fn body(&self) -> &PosedBody {
@@ -386,6 +397,14 @@ impl ProximityModel {
     #[must_use]
     pub fn min_distance_m(&self) -> Option<f64> {
         self.min.map(|m| m.distance_m)
+    }
+
+    /// Exact signed distance between one segment and one hazard, as posed and placed by the last
+    /// update (whatever the distance: not limited to the near band).
+    pub fn segment_separation(&mut self, segment: Segment, hazard: HazardId) -> Option<Separation> {
+        let slot = self.slots.iter().find(|s| s.id == hazard)?;
+        let capsule = *self.posed.capsule(segment);
+        measure(&capsule, &slot.hazard.shape, slot.offset, f64::INFINITY, &mut self.stack).map(|(sep, _)| sep)
     }
 
     /// Poses the body from `frames`, moves the hazards to time `t_s`, and finds the contacts.
@@ -431,6 +450,10 @@ impl ProximityModel {
                     self.min = Some(HazardDistance { segment, hazard: slot.id, distance_m: sep.distance_m });
                 }
                 if sep.distance_m <= trigger {
+                    let body_triangle = self
+                        .volumes
+                        .nearest_segment_triangle(segment, sep.on_other, frames, &mut self.stack)
+                        .map(|(index, center)| ContactTriangle { index, center });
                     self.contacts.push(Contact {
                         segment,
                         limb: segment.limb_part(),
@@ -443,6 +466,7 @@ impl ProximityModel {
                         hazard_point: sep.on_other,
                         normal: sep.normal,
                         triangle,
+                        body_triangle,
                     });
                 }
             }

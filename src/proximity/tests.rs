@@ -208,3 +208,48 @@ fn scenario_hazards_build_the_model() {
     assert!((spikes.offset_at(3.0).z - 0.5).abs() < 1e-12);
     assert_eq!(model.hazard(model.hazard_id("stove").unwrap()).unwrap().temperature_c, Some(70.0));
 }
+
+#[test]
+fn a_segment_mesh_gives_the_body_triangle_and_follows_the_joint() {
+    let config = config();
+    let frames = rest_frames(&config);
+    let wrist = config.body.rest_center(Joint::LRadiocarpal);
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/hazards/tetrahedron.obj");
+    // A 6 cm tetrahedron as the hand's surface, just below the wrist; a hazard mesh beside it.
+    let mut volumes = BodyVolumes::from_config(&config);
+    volumes.load_segment_obj(Segment::LHand, &fixture, 0.06, wrist + DVec3::new(-0.03, -0.1, -0.03)).unwrap();
+    let hazard_mesh =
+        TriMesh::from_obj(obj::read_obj(&fixture).unwrap(), 0.1, wrist + DVec3::new(0.06, -0.12, -0.05))
+            .unwrap();
+    let hazard = Hazard::new("grill", HazardKind::Heat, 1.0, 0.05, HazardShape::Mesh(Arc::new(hazard_mesh)));
+    let mut model =
+        ProximityModel::with_volumes(volumes, vec![hazard], ProximitySettings::default()).unwrap();
+    model.update(&frames, 0.0);
+    let c = model.contacts().iter().find(|c| c.segment == Segment::LHand).expect("the hand is near");
+    let body = c.body_triangle.expect("the hand has a mesh");
+    let hazard = c.triangle.expect("the hazard is a mesh");
+    assert_eq!(c.triangle_escape(), Some(body.center - hazard.center));
+    let mesh = model.volumes().segment_mesh(Segment::LHand).unwrap();
+    let gap = |i: u32| {
+        let t = model.volumes().segment_triangle(Segment::LHand, i, &frames).unwrap();
+        let (q, _) = distance::closest_point_on_triangle(c.hazard_point, &t);
+        (q - c.hazard_point).length()
+    };
+    let nearest = (0..mesh.len() as u32).map(gap).fold(f64::INFINITY, f64::min);
+    assert!(gap(body.index) - nearest < 1e-12, "the body triangle is one nearest the hazard point");
+    let center = model.volumes().segment_triangle(Segment::LHand, body.index, &frames).unwrap().center();
+    assert!((center - body.center).length() < 1e-12);
+    // Segments without a mesh leave it empty.
+    assert!(
+        model.contacts().iter().filter(|c| c.segment != Segment::LHand).all(|c| c.body_triangle.is_none())
+    );
+    // The mesh moves with its joint: flex the elbow and the triangle centre turns with it.
+    let mut pose = Pose::rest();
+    pose.set(Joint::LElbow, DQuat::from_axis_angle(DVec3::NEG_X, std::f64::consts::FRAC_PI_2));
+    let bent = config.body.frames(&pose);
+    let rest_tri = model.volumes().segment_triangle(Segment::LHand, 0, &frames).unwrap();
+    let bent_tri = model.volumes().segment_triangle(Segment::LHand, 0, &bent).unwrap();
+    let elbow = config.body.rest_center(Joint::LElbow);
+    let turn = DQuat::from_axis_angle(DVec3::NEG_X, std::f64::consts::FRAC_PI_2);
+    assert!((bent_tri.center() - (elbow + turn * (rest_tri.center() - elbow))).length() < 1e-12);
+}
