@@ -355,6 +355,9 @@ impl LimbSolver {
                 (near.root, near.mid, None)
             }
         };
+        if self.root_axes.count == 2 && goal.swivel == Swivel::Table {
+            sol.swivel_wanted_rad = sol.swivel_rad;
+        }
         self.write(angles, &root, mid, end_family.is_some(), &end);
 
         // Residuals. On the exact path the servo angles make the solved root rotation to within

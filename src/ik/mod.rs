@@ -136,7 +136,8 @@ pub struct Solution {
     pub min_reach_m: f64,
     /// How far the goal lies outside the reachable shell (0 when inside), metres.
     pub shortfall_m: f64,
-    /// The swivel used and the one wanted (table, request or orientation), radians.
+    /// The swivel used and the one wanted (table, request or orientation; for a two-servo root
+    /// without a request, the one its servos make), radians.
     pub swivel_rad: f64,
     pub swivel_wanted_rad: f64,
     /// The swivel was set by the servo layout (a two-servo root) or by an orientation goal on a
@@ -148,7 +149,9 @@ pub struct Solution {
     /// limits, and the goal is missed by `position_error_m`.
     pub clamped: bool,
     pub orientation: OrientationOutcome,
-    /// Distance from the effector (forward kinematics of the written angles) to the goal, metres.
+    /// Distance from the effector to the goal, metres: forward kinematics of the solved joint
+    /// rotations, which the written angles make to within 1e-9 rad (of the angles themselves
+    /// when the solution is clamped).
     pub position_error_m: f64,
     /// Angle between the end joint's orientation and the orientation goal, radians (0 when none).
     pub orientation_error_rad: f64,

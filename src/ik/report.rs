@@ -137,20 +137,22 @@ impl IkReport {
             "{} {}: target ({x:.4}, {y:.4}, {z:.4}) m for {}, {:.4} m from the root (reach {:.4} m)",
             self.puppet, self.limb, self.effector, self.target_distance_m, self.reach_m
         );
-        let _ = writeln!(
-            out,
-            "reached: {}{}, swivel {:.1}° (wanted {:.1}°{}{})",
-            if self.reached { "yes" } else { "no" },
-            if self.shortfall_m > 0.0 {
-                format!(", short by {:.4} m", self.shortfall_m)
-            } else {
-                String::new()
-            },
-            self.swivel_rad.to_degrees(),
-            self.swivel_wanted_rad.to_degrees(),
-            if self.swivel_forced { ", set by the servos" } else { "" },
-            if self.swivel_limited { ", moved by limits" } else { "" },
-        );
+        let swivel = if self.swivel_forced {
+            format!("swivel {:.1}° (set by the servos)", self.swivel_rad.to_degrees())
+        } else {
+            format!(
+                "swivel {:.1}° (wanted {:.1}°{})",
+                self.swivel_rad.to_degrees(),
+                self.swivel_wanted_rad.to_degrees(),
+                if self.swivel_limited { ", moved by limits" } else { "" }
+            )
+        };
+        let short = if self.shortfall_m > 0.0 {
+            format!(", short by {:.4} m", self.shortfall_m)
+        } else {
+            String::new()
+        };
+        let _ = writeln!(out, "reached: {}{short}, {swivel}", if self.reached { "yes" } else { "no" });
         let _ = writeln!(
             out,
             "{:>4}  {:<16}  {:>10}  {:>9}  {:>5}",
