@@ -1,5 +1,5 @@
 //! A full-body proximity query: the default puppet's 18 segment capsules (at rest and in five
-//! walk poses) against 8 hazards (3 spheres… see `scene`; one a 5,000-triangle torus), by
+//! walk poses) against 8 hazards (2 spheres, 3 boxes, 2 capsules, a 5,000-triangle torus), by
 //! flinch's `ProximityModel::update` and by parry3d-f64 doing the same 144 pairs (`distance`
 //! per pair, and `contact` with the same trigger distance, its own BVH for the `TriMesh`).
 //!
@@ -46,7 +46,8 @@ fn torus(center: DVec3, major: f64, minor: f64, n: usize, m: usize) -> TriMesh {
     TriMesh::new(v, t).expect("a valid torus")
 }
 
-/// 3 spheres, 3 boxes, 2 capsules… placed where a walk brings hands, feet and head near them.
+/// 2 spheres, 3 boxes, 2 capsules and a torus mesh, placed where a walk brings hands, feet and
+/// head near them.
 fn scene(config: &Config) -> Vec<Hazard> {
     let c = |j: Joint| config.body.rest_center(j);
     let sphere = |name: &str, center: DVec3, r: f64| {
