@@ -13,8 +13,8 @@ use crate::skeleton::{Frames, Joint, Limb, Segment};
 
 /// An analytic solver for one root–middle–end limb of one puppet.
 ///
-/// Built once per limb (this may allocate nothing, but it checks the servo layout); [`solve`]
-/// and [`solve_middle`] do not allocate. Servo angles go in and out through a slice indexed like
+/// Built once per limb (checking the servo layout); [`solve`] and [`solve_middle`] do not
+/// allocate. Servo angles go in and out through a slice indexed like
 /// `config.servos`: on entry the limb's entries are the current angles (the hint that keeps
 /// consecutive solves on one branch), on return the solution; other entries are not touched.
 ///

@@ -9,8 +9,6 @@
 //! coordinates are clamped to [0, 1], and `(cos φ, sin φ)` is interpolated, not φ, so the wrap at
 //! ±π does not corrupt the blend.
 
-use std::f64::consts::PI;
-
 use glam::{DQuat, DVec3};
 
 use super::limits::Turn;
@@ -143,7 +141,8 @@ pub fn reference(limb: Limb, dir: DVec3) -> (DVec3, DVec3) {
     (u, dir.cross(u))
 }
 
-/// The swivel that points the bend direction (perpendicular to `dir`) toward `prefer`.
+/// The swivel that points the bend direction (perpendicular to `dir`, the unit root→end
+/// direction in the root's parent frame) toward `prefer`: e.g. an elbow away from a hazard.
 #[must_use]
 pub fn swivel_toward(limb: Limb, dir: DVec3, prefer: DVec3) -> f64 {
     let (u, v) = reference(limb, dir);
@@ -159,14 +158,10 @@ pub fn bend_direction(limb: Limb, dir: DVec3, phi: f64) -> DVec3 {
     u * c + v * s
 }
 
-/// Degrees for a table, rounded to 0.1° (for printing and the README).
-#[must_use]
-pub fn to_degrees(table: &SwivelTable) -> [f64; 8] {
-    table.swivel_rad.map(|r| (r * 180.0 / PI * 10.0).round() / 10.0)
-}
-
 #[cfg(test)]
 mod tests {
+    use std::f64::consts::PI;
+
     use super::*;
 
     #[test]
