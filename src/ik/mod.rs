@@ -98,7 +98,8 @@ impl Goal {
     }
 }
 
-/// Which swivel to aim for (the limits may move it).
+/// Which swivel to aim for. Limits may move it; a two-servo root ignores it (its servos fix the
+/// swivel), and an orientation goal on a two-servo end joint takes precedence over it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Swivel {
     /// Trilinear interpolation of the limb's table at the target.
