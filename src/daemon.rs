@@ -8,6 +8,7 @@ use std::time::Duration;
 
 use crate::config::scenario::Scenario;
 use crate::control::clock::{Clock, MonotonicClock, SimulatedClock};
+use crate::control::command::RequestContext;
 use crate::control::run::{Inputs, RunError, RunOptions, RunReport, run};
 use crate::control::{notify, rt, socket};
 use crate::servo::DynamixelBus;
@@ -150,7 +151,8 @@ pub fn run_daemon(
     let (command_tx, command_rx) = crossbeam_channel::bounded(64);
     let server = if options.socket {
         let dir = options.socket_dir.clone().unwrap_or_else(|| socket::default_dir(&log_dir));
-        let server = socket::spawn(&dir, Arc::new(config.clone()), command_tx)?;
+        let context = RequestContext { config: config.clone(), base_dir: scenario.base_dir.clone() };
+        let server = socket::spawn(&dir, Arc::new(context), command_tx)?;
         report.line(&format!("control socket: {}", server.path().display()));
         Some(server)
     } else {

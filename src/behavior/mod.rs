@@ -4,6 +4,7 @@
 
 pub mod clip;
 pub mod latency;
+pub mod reflex;
 pub mod walk;
 
 use crate::config::Config;

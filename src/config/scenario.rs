@@ -174,6 +174,29 @@ fn either() -> String {
     "either".into()
 }
 
+/// The reflex layer's settings (`[reflex]`); unset keys take the defaults.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReflexSpec {
+    /// `"human"`: latency by hazard kind, temperature and skin; otherwise see `latency_ms`.
+    pub latency: Option<String>,
+    /// A fixed latency, ms (0 = as fast as the hardware; the default).
+    pub latency_ms: Option<f64>,
+    /// Escape distance at danger 1, metres (default 0.15 × the body's scale).
+    pub escape_m: Option<f64>,
+    /// Waypoint spacing, metres (default 0.01 × scale).
+    pub spacing_m: Option<f64>,
+    pub hold_s: Option<f64>,
+    pub blend_s: Option<f64>,
+    pub refractory_s: Option<f64>,
+    /// `normal` (the paper), `triangle` (the paper's triangle-centre variant), `synergy`.
+    pub style: Option<String>,
+    /// Weight of the human withdrawal pattern in the `synergy` style, 0–1 (default 0.5).
+    pub synergy_weight: Option<f64>,
+    /// Trigger on the distance predicted at the end of the latency and bus delay.
+    pub predictive: Option<bool>,
+}
+
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawScenario {
@@ -186,6 +209,7 @@ struct RawScenario {
     #[serde(default)]
     hazard: Vec<HazardSpec>,
     personality: Option<PersonalitySpec>,
+    reflex: Option<ReflexSpec>,
 }
 
 /// A validated scenario.
@@ -199,6 +223,7 @@ pub struct Scenario {
     pub motion: MotionSpec,
     pub hazards: Vec<HazardSpec>,
     pub personality: Option<PersonalitySpec>,
+    pub reflex: ReflexSpec,
     /// Directory relative paths in the scenario resolve against.
     pub base_dir: PathBuf,
 }
@@ -261,6 +286,8 @@ impl Scenario {
         if let Some(p) = &raw.personality {
             validate_personality(p).map_err(|(key, kind)| at(root.key("personality").join(&key), kind))?;
         }
+        let reflex = raw.reflex.clone().unwrap_or_default();
+        validate_reflex(&reflex).map_err(|(key, kind)| at(root.key("reflex").join(&key), kind))?;
         Ok(Scenario {
             file: file.to_path_buf(),
             name: raw.name.clone().unwrap_or_else(|| {
@@ -272,6 +299,7 @@ impl Scenario {
             motion,
             hazards: raw.hazard,
             personality: raw.personality,
+            reflex,
             base_dir: base_dir.to_path_buf(),
         })
     }
@@ -411,6 +439,59 @@ pub fn validate_hazard(h: &HazardSpec) -> Result<(), Invalid> {
         }
         last = p.t_s;
         finite(root.key("path").index(i).key("offset"), &p.offset)?;
+    }
+    Ok(())
+}
+
+fn validate_reflex(r: &ReflexSpec) -> Result<(), Invalid> {
+    let root = KeyPath::root();
+    match (r.latency.as_deref(), r.latency_ms) {
+        (Some(_), Some(_)) => {
+            return Err((
+                root.key("latency_ms"),
+                ConfigErrorKind::Choice {
+                    value: "both".into(),
+                    choices: "latency = \"human\" or latency_ms, not both",
+                },
+            ));
+        }
+        (Some("human") | None, _) => {}
+        (Some(other), _) => {
+            return Err((
+                root.key("latency"),
+                ConfigErrorKind::Choice { value: other.into(), choices: "human (or give latency_ms)" },
+            ));
+        }
+    }
+    if let Some(ms) = r.latency_ms
+        && !(ms.is_finite() && (0.0..=10_000.0).contains(&ms))
+    {
+        return Err((root.key("latency_ms"), ConfigErrorKind::OutOfRange { value: ms, range: "0–10000 ms" }));
+    }
+    for (key, v) in [("escape_m", r.escape_m), ("spacing_m", r.spacing_m)] {
+        if let Some(v) = v {
+            positive(root.key(key), v)?;
+        }
+    }
+    for (key, v) in [("hold_s", r.hold_s), ("blend_s", r.blend_s), ("refractory_s", r.refractory_s)] {
+        if let Some(v) = v
+            && !(v.is_finite() && (0.0..=60.0).contains(&v))
+        {
+            return Err((root.key(key), ConfigErrorKind::OutOfRange { value: v, range: "0–60 s" }));
+        }
+    }
+    if let Some(style) = r.style.as_deref()
+        && !matches!(style, "normal" | "triangle" | "synergy")
+    {
+        return Err((
+            root.key("style"),
+            ConfigErrorKind::Choice { value: style.into(), choices: "normal, triangle, synergy" },
+        ));
+    }
+    if let Some(w) = r.synergy_weight
+        && !(0.0..=1.0).contains(&w)
+    {
+        return Err((root.key("synergy_weight"), ConfigErrorKind::OutOfRange { value: w, range: "0–1" }));
     }
     Ok(())
 }

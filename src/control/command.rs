@@ -5,9 +5,12 @@
 
 use serde::{Deserialize, Serialize};
 
+use std::path::PathBuf;
+
 use crate::behavior::MainMotion;
 use crate::config::Config;
 use crate::config::scenario::{HazardSpec, MotionSpec, validate_hazard, validate_motion};
+use crate::proximity::Hazard;
 use crate::record::sample::Behaviors;
 
 /// Lines longer than this are refused.
@@ -56,7 +59,8 @@ pub enum Request {
     Reset,
     /// Built in the socket thread, so the loop does not allocate for it.
     SetMotion(Box<MainMotion>),
-    AddHazard(HazardSpec),
+    /// Built (mesh file read) in the socket thread.
+    AddHazard(Box<Hazard>),
     MoveHazard {
         name: String,
         position: [f64; 3],
@@ -69,6 +73,14 @@ pub enum Request {
         side: Option<Side>,
     },
     Shutdown,
+}
+
+/// What a command is validated against: the puppet, and the directory hazard mesh files are
+/// relative to (the scenario's).
+#[derive(Debug, Clone)]
+pub struct RequestContext {
+    pub config: Config,
+    pub base_dir: PathBuf,
 }
 
 /// Idle behaviours that can be triggered.
@@ -110,8 +122,10 @@ impl Command {
         serde_json::from_str(line).map_err(|e| CommandError::Parse(e.to_string()))
     }
 
-    /// Validates against the puppet and converts to a request for the loop.
-    pub fn into_request(self, config: &Config) -> Result<Request, CommandError> {
+    /// Validates against the puppet and converts to a request for the loop, building what the
+    /// loop needs (a motion, a hazard with its mesh loaded) here rather than in the loop.
+    pub fn into_request(self, ctx: &RequestContext) -> Result<Request, CommandError> {
+        let config = &ctx.config;
         let invalid = |prefix: &str, (key, kind): crate::config::scenario::Invalid| CommandError::Invalid {
             key: format!("{prefix}{}", if key.0.is_empty() { String::new() } else { format!(".{key}") }),
             message: kind.to_string(),
@@ -127,7 +141,9 @@ impl Command {
             }
             Command::AddHazard { hazard } => {
                 validate_hazard(&hazard).map_err(|e| invalid("hazard", e))?;
-                Request::AddHazard(hazard)
+                let built = Hazard::from_spec(&hazard, &ctx.base_dir)
+                    .map_err(|e| CommandError::Invalid { key: "hazard".into(), message: e.to_string() })?;
+                Request::AddHazard(Box::new(built))
             }
             Command::MoveHazard { name, position } => {
                 if position.iter().any(|v| !v.is_finite()) {
@@ -246,7 +262,7 @@ mod tests {
 
     #[test]
     fn commands_parse_and_validate() {
-        let config = Config::default_puppet(None).unwrap();
+        let config = RequestContext { config: Config::default_puppet(None).unwrap(), base_dir: ".".into() };
         assert_eq!(Command::parse(r#"{"cmd":"estop"}"#).unwrap(), Command::Estop);
         let walk = Command::parse(r#"{"cmd":"set_motion","motion":{"kind":"walk","period_s":1.5}}"#).unwrap();
         match walk.into_request(&config).unwrap() {

@@ -7,7 +7,9 @@
 use std::sync::Arc;
 
 use crate::behavior::MainMotion;
+use crate::behavior::reflex::{ReflexInput, ReflexLayer, ReflexSettings};
 use crate::config::{AlertPolicy, Config, EstopMode, ReadFailurePolicy};
+use crate::proximity::{Hazard, ProximityError, ProximityModel, ProximitySettings};
 use crate::record::sample::{Behaviors, Event, FaultKind, MAX_EVENTS, ShutdownReason};
 use crate::servo::Reading;
 use crate::servo::mapping::{angles_from_ticks, pose_from_servo_angles};
@@ -36,6 +38,9 @@ pub struct Output<'a> {
     pub events: &'a [Option<Event>],
     /// The run is over: shutdown finished, torque is to go off.
     pub finished: bool,
+    /// Smallest signed distance from the (measured) body to a hazard, metres; infinite when
+    /// there are no hazards in sensing range.
+    pub min_hazard_distance_m: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -53,6 +58,22 @@ enum Mode {
         deadline_s: f64,
     },
     Finished,
+}
+
+/// Events a layer raises during one tick, before they join the controller's.
+#[derive(Default)]
+struct Pending {
+    events: [Option<Event>; 4],
+    len: usize,
+}
+
+impl Pending {
+    fn push(&mut self, e: Event) {
+        if self.len < self.events.len() {
+            self.events[self.len] = Some(e);
+            self.len += 1;
+        }
+    }
 }
 
 /// Consecutive good reads after a fault hold before the puppet ramps on again.
@@ -88,11 +109,30 @@ pub struct Controller {
     events_lost: u32,
     behaviors: Behaviors,
     shutdown_reason: Option<ShutdownReason>,
+    /// The body against the hazards, posed from the measurement.
+    proximity: ProximityModel,
+    reflex: ReflexLayer,
 }
 
 impl Controller {
+    /// A controller with no hazards and default reflex settings.
     #[must_use]
     pub fn new(config: Arc<Config>, motion: MainMotion) -> Controller {
+        let proximity = ProximityModel::new(&config, Vec::new(), ProximitySettings::default())
+            .expect("an empty proximity model always builds");
+        let reflex = ReflexSettings::defaults(config.body.scale());
+        Controller::with_layers(config, motion, proximity, reflex)
+    }
+
+    /// A controller with hazards and reflex settings.
+    #[must_use]
+    pub fn with_layers(
+        config: Arc<Config>,
+        motion: MainMotion,
+        proximity: ProximityModel,
+        reflex: ReflexSettings,
+    ) -> Controller {
+        let reflex = ReflexLayer::new(&config, reflex);
         let n = config.servos.len();
         let rest = config.servos.iter().map(|s| s.clamp_angle(0.0)).collect();
         let period_s = config.period_s();
@@ -121,6 +161,8 @@ impl Controller {
             events_lost: 0,
             behaviors: Behaviors::default(),
             shutdown_reason: None,
+            proximity,
+            reflex,
             config,
         }
     }
@@ -152,6 +194,24 @@ impl Controller {
             self.motion_t0 = now_s;
         }
         self.motion.sample(&self.config, now_s - self.motion_t0, &mut self.target);
+        if self.have_measurement {
+            self.proximity.update(&self.frames, now_s);
+        }
+        if self.mode == Mode::Running {
+            let mut pending = Pending::default();
+            let input = ReflexInput {
+                now_s,
+                config: &self.config,
+                proximity: &mut self.proximity,
+                commanded: &self.commanded,
+                targets: &mut self.target,
+            };
+            self.reflex.update(input, dt, |e| pending.push(e));
+            for e in pending.events.into_iter().flatten() {
+                self.push(e);
+            }
+        }
+        self.update_reflex_flag();
         self.guard(now_s, dt);
         self.write_goals();
 
@@ -165,6 +225,21 @@ impl Controller {
             behaviors,
             events: &self.emitted,
             finished: self.mode == Mode::Finished,
+            min_hazard_distance_m: self.proximity.min_distance_m().unwrap_or(f64::INFINITY),
+        }
+    }
+
+    /// Keeps the `reflex` behaviour flag and its start/stop events in step with the layer.
+    fn update_reflex_flag(&mut self) {
+        let active = self.reflex.is_active();
+        if active != self.behaviors.contains(Behaviors::REFLEX) {
+            if active {
+                self.behaviors.insert(Behaviors::REFLEX);
+                self.push(Event::BehaviorStart(Behaviors::REFLEX));
+            } else {
+                self.behaviors.remove(Behaviors::REFLEX);
+                self.push(Event::BehaviorStop(Behaviors::REFLEX));
+            }
         }
     }
 
@@ -281,6 +356,10 @@ impl Controller {
                 self.push(Event::BehaviorStart(new));
             }
         }
+        if mode != Mode::Running {
+            // Reflexes live only while running; an e-stop, fault hold or shutdown drops them.
+            self.reflex.cancel();
+        }
         self.mode = mode;
     }
 
@@ -309,6 +388,35 @@ impl Controller {
     }
 
     // ---- requests from outside the tick (socket, signals, the runner's fault handling) ----
+
+    // ---- hazards (from the control socket) ----
+
+    /// Adds a hazard at run time (rebuilds the hazard BVH: a command, not a tick).
+    pub fn add_hazard(&mut self, hazard: Hazard) -> Result<(), ProximityError> {
+        self.proximity.add_hazard(hazard).map(|_| ())
+    }
+
+    /// Moves a hazard's reference point to `position` (metres, humanoid frame).
+    pub fn move_hazard(&mut self, name: &str, position: glam::DVec3) -> Result<(), ProximityError> {
+        self.proximity.move_hazard(name, position)
+    }
+
+    /// Removes a hazard; hands it back so the caller decides where it is dropped.
+    pub fn remove_hazard(&mut self, name: &str) -> Result<Hazard, ProximityError> {
+        self.proximity.remove_hazard(name)
+    }
+
+    /// The proximity model (contacts and hazards of the last tick).
+    #[must_use]
+    pub fn proximity(&self) -> &ProximityModel {
+        &self.proximity
+    }
+
+    /// The reflex layer (its records, for the summary).
+    #[must_use]
+    pub fn reflexes(&self) -> &ReflexLayer {
+        &self.reflex
+    }
 
     /// Latches the e-stop.
     pub fn estop(&mut self) {

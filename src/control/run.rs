@@ -12,8 +12,10 @@ use super::clock::Clock;
 use super::command::{Envelope, Outcome, Request, Status};
 use super::controller::{Controller, Measured};
 use crate::behavior::MainMotion;
+use crate::behavior::reflex::ReflexSettings;
 use crate::config::Config;
-use crate::config::scenario::{HazardSpec, Scenario};
+use crate::config::scenario::Scenario;
+use crate::proximity::{ProximityError, ProximityModel, ProximitySettings};
 use crate::record::sample::{Event, FaultKind, MAX_SERVOS, Record, RunEnd, RunInfo, Sample, ShutdownReason};
 use crate::record::{self, RecordError, RunSummary};
 use crate::servo::bus::{Bus, BusError, ErrorKind, Reading, retry};
@@ -65,6 +67,8 @@ pub enum RunError {
     Bus(#[from] BusError),
     #[error("recorder")]
     Record(#[from] RecordError),
+    #[error("hazards")]
+    Proximity(#[from] ProximityError),
 }
 
 /// What a finished run reports.
@@ -144,6 +148,13 @@ pub fn run(
         }
     }
 
+    let reflex = ReflexSettings::from_scenario(scenario);
+    let mut settings = ProximitySettings::default();
+    if reflex.predictive {
+        // The predictive trigger needs to see hazards coming from farther off.
+        settings.near_band_m = settings.near_band_m.max(0.15 * config.body.scale());
+    }
+    let proximity = ProximityModel::from_scenario(scenario, settings)?;
     let (tx, recorder) = record::spawn(&options.log_dir, options.recorder_capacity)?;
     let info = RunInfo {
         puppet: config.name.clone(),
@@ -166,7 +177,12 @@ pub fn run(
     }
 
     let mut lp = Loop {
-        controller: Controller::new(config.clone(), MainMotion::new(&scenario.motion, &config)),
+        controller: Controller::with_layers(
+            config.clone(),
+            MainMotion::new(&scenario.motion, &config),
+            proximity,
+            reflex,
+        ),
         config: config.clone(),
         ids,
         readings: vec![Reading::default(); n],
@@ -174,7 +190,6 @@ pub fn run(
         goal_ticks: Vec::with_capacity(n),
         limp: vec![false; n],
         alerted: vec![false; n],
-        hazards: scenario.hazards.clone(),
         tx,
         dropped: 0,
         overruns: 0,
@@ -192,7 +207,7 @@ pub fn run(
         torque_off,
         dropped_samples: lp.dropped,
         overruns: lp.overruns,
-        extra: serde_json::Map::new(),
+        extra: reflex_summary(&lp.controller),
     };
     let _ = lp.tx.send(Record::End(Box::new(end)));
     drop(lp.tx);
@@ -208,6 +223,25 @@ pub fn run(
         dropped_samples: lp.dropped,
         prepared,
     })
+}
+
+/// `summary.json`'s `reflexes` list.
+fn reflex_summary(controller: &Controller) -> serde_json::Map<String, serde_json::Value> {
+    let proximity = controller.proximity();
+    let list: Vec<serde_json::Value> = controller
+        .reflexes()
+        .records()
+        .iter()
+        .map(|r| {
+            let name = proximity
+                .hazard(r.hazard)
+                .map_or_else(|| format!("(removed hazard {})", r.hazard.0), |h| h.name.clone());
+            r.to_json(&name)
+        })
+        .collect();
+    let mut extra = serde_json::Map::new();
+    extra.insert("reflexes".into(), serde_json::Value::Array(list));
+    extra
 }
 
 /// Commanded-angle column names: `<joint>_<k>`, k the servo's place among its joint's servos.
@@ -235,7 +269,6 @@ struct Loop {
     limp: Vec<bool>,
     /// Servos whose Alert has been handled (until reset).
     alerted: Vec<bool>,
-    hazards: Vec<HazardSpec>,
     tx: Sender<Record>,
     dropped: u64,
     overruns: u64,
@@ -348,6 +381,7 @@ impl Loop {
             let c0 = clock.now();
             let out = self.controller.tick(t_s, Measured { readings: &self.readings, ok: read_ok });
             let finished = out.finished;
+            let min_hazard_distance = out.min_hazard_distance_m;
             self.goal_ids.clear();
             self.goal_ticks.clear();
             for (i, g) in out.goals.iter().enumerate() {
@@ -389,7 +423,7 @@ impl Loop {
                 }
             }
             sample.read_ok = read_ok;
-            sample.min_hazard_distance_m = f64::INFINITY;
+            sample.min_hazard_distance_m = min_hazard_distance;
             sample.phase_us = [us(r1 - r0), us(c1 - c0), us(w1 - c1)];
             match self.tx.try_send(Record::Sample(sample)) {
                 Ok(()) => {}
@@ -463,32 +497,20 @@ impl Loop {
                     let _old = self.controller.set_motion(*motion, t_s);
                     Outcome::Done
                 }
-                Request::AddHazard(h) => {
-                    if self.hazards.iter().any(|o| o.name == h.name) {
-                        Outcome::Refused("a hazard of that name exists")
-                    } else {
-                        self.hazards.push(h);
-                        Outcome::Done
-                    }
-                }
+                Request::AddHazard(h) => match self.controller.add_hazard(*h) {
+                    Ok(()) => Outcome::Done,
+                    Err(_) => Outcome::Refused("a hazard of that name exists"),
+                },
                 Request::MoveHazard { name, position } => {
-                    match self.hazards.iter_mut().find(|h| h.name == name) {
-                        Some(h) => {
-                            move_shape(&mut h.shape, position);
-                            Outcome::Done
-                        }
-                        None => Outcome::Refused("no such hazard"),
+                    match self.controller.move_hazard(&name, glam::DVec3::from_array(position)) {
+                        Ok(()) => Outcome::Done,
+                        Err(_) => Outcome::Refused("no such hazard"),
                     }
                 }
-                Request::RemoveHazard { name } => {
-                    let before = self.hazards.len();
-                    self.hazards.retain(|h| h.name != name);
-                    if self.hazards.len() < before {
-                        Outcome::Done
-                    } else {
-                        Outcome::Refused("no such hazard")
-                    }
-                }
+                Request::RemoveHazard { name } => match self.controller.remove_hazard(&name) {
+                    Ok(_) => Outcome::Done,
+                    Err(_) => Outcome::Refused("no such hazard"),
+                },
                 Request::Trigger { .. } => {
                     Outcome::Refused("this build has no idle behaviours to trigger yet")
                 }
@@ -525,29 +547,14 @@ impl Loop {
             dropped_samples: self.dropped,
             read_faults: self.read_faults,
             consecutive_read_faults: self.controller.consecutive_failed_reads(),
-            hazards: self.hazards.len(),
-            min_hazard_distance_m: None,
+            hazards: self.controller.proximity().hazards().count(),
+            min_hazard_distance_m: self.controller.proximity().min_distance_m(),
         }
     }
 }
 
 fn us(d: Duration) -> f64 {
     d.as_secs_f64() * 1e6
-}
-
-/// Moves a hazard's shape so its reference point (centre, or first end of a capsule, or the
-/// mesh's translation) is at `p`.
-fn move_shape(shape: &mut crate::config::scenario::ShapeSpec, p: [f64; 3]) {
-    use crate::config::scenario::ShapeSpec;
-    match shape {
-        ShapeSpec::Sphere { center, .. } | ShapeSpec::Box { center, .. } => *center = p,
-        ShapeSpec::Capsule { a, b, .. } => {
-            let d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
-            *a = p;
-            *b = [p[0] + d[0], p[1] + d[1], p[2] + d[2]];
-        }
-        ShapeSpec::Mesh { translation, .. } => *translation = p,
-    }
 }
 
 /// Where runs go by default: `runs/<UTC timestamp>` under the current directory.

@@ -24,8 +24,7 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 
-use super::command::{Command, CommandError, Envelope, MAX_LINE_BYTES, Reply};
-use crate::config::Config;
+use super::command::{Command, CommandError, Envelope, MAX_LINE_BYTES, Reply, RequestContext};
 
 /// The socket's file name inside its directory.
 pub const SOCKET_NAME: &str = "flinch.sock";
@@ -103,7 +102,7 @@ pub struct SocketServer {
 
 #[derive(Debug)]
 struct Shared {
-    config: Arc<Config>,
+    context: Arc<RequestContext>,
     to_loop: Sender<Envelope>,
     stopping: AtomicBool,
     /// Open connections (a clone of each stream, to shut it down on stop).
@@ -117,10 +116,11 @@ impl Shared {
     }
 }
 
-/// Creates `dir` (0700), binds `dir/flinch.sock` (0600) and serves it on background threads.
+/// Creates `dir` (0700), binds `dir/flinch.sock` (0600) and serves it on background threads;
+/// commands are validated against `context` (the puppet, and where hazard meshes are found).
 pub fn spawn(
     dir: &Path,
-    config: Arc<Config>,
+    context: Arc<RequestContext>,
     to_loop: Sender<Envelope>,
 ) -> Result<SocketServer, SocketError> {
     prepare_dir(dir)?;
@@ -132,7 +132,7 @@ pub fn spawn(
     let identity = fs::symlink_metadata(&path).ok().map(|m| (m.dev(), m.ino()));
     let listener = Arc::new(listener);
     let shared = Arc::new(Shared {
-        config,
+        context,
         to_loop,
         stopping: AtomicBool::new(false),
         connections: Mutex::new(HashMap::new()),
@@ -445,7 +445,7 @@ fn answer(line: &[u8], shared: &Shared, stop_rx: &Receiver<()>) -> Option<(Reply
             );
         }
     };
-    let request = match Command::parse(text).and_then(|c| c.into_request(&shared.config)) {
+    let request = match Command::parse(text).and_then(|c| c.into_request(&shared.context)) {
         Ok(request) => request,
         Err(e) => return refused(e, After::Continue),
     };
@@ -630,8 +630,11 @@ mod tests {
         }
     }
 
-    fn config() -> Arc<Config> {
-        Arc::new(Config::default_puppet(None).unwrap())
+    fn config() -> Arc<RequestContext> {
+        Arc::new(RequestContext {
+            config: crate::config::Config::default_puppet(None).unwrap(),
+            base_dir: std::path::PathBuf::from("."),
+        })
     }
 
     /// Answers as the control loop would (Status, Done, or Refused for an unknown hazard) and

@@ -1,0 +1,767 @@
+//! The withdrawal reflex (Hsu & Li; summary in ../shared/reference/motion-and-geometry.md).
+//!
+//! A limb segment whose signed distance to a dangerous hazard falls below the hazard's margin
+//! (or, with the predictive trigger, would fall below it within the reflex latency plus the bus
+//! delay at its closing speed) triggers a reflex of that limb:
+//!
+//! 1. **Latency**: the main motion goes on for the reflex latency ([`super::latency`]).
+//! 2. **Plan**: the escape vector is the contact's normal (hazard → body; or the paper's
+//!    triangle-centre variant; or the `synergy` blend with the human withdrawal pattern), its
+//!    length the escape distance × danger × reflex vigour plus any penetration. A contact on the
+//!    upper segment (upper arm, thigh) moves the middle joint (elbow, knee) by the root alone;
+//!    on the lower segment (forearm, hand, shank, foot) it moves the end joint (wrist, ankle).
+//!    Waypoints along the escape, one per `spacing_m`, are each solved with the limb IK,
+//!    keeping the limb's swivel (another one is tried when a waypoint would take the limb into
+//!    the body's own volumes; the path stops before one that cannot be avoided), and timed so
+//!    the fastest servo moves at `speed_fraction` of its velocity limit: the guard never has to
+//!    clip the path.
+//! 3. **Withdraw, hold, blend back** to the main motion, then a refractory period.
+//!
+//! Each limb has its own reflex (two limbs touching at once both withdraw); the others keep
+//! the main motion. Nothing here allocates after construction.
+
+use glam::{DQuat, DVec3};
+
+use super::latency::{Latency, latency_ms};
+use crate::config::Config;
+use crate::ik::{Goal, LimbSolver};
+use crate::proximity::{BodyVolumes, Contact, HazardId, PosedBody, ProximityModel};
+use crate::record::sample::Event;
+use crate::servo::mapping::{decompose_joint, joint_rotation, pose_from_servo_angles};
+use crate::skeleton::{Frames, Joint, Limb, LimbPart, Pose, Segment};
+
+/// Most waypoints of one withdrawal.
+pub const MAX_WAYPOINTS: usize = 64;
+/// Most servos of one limb.
+const MAX_LIMB_SERVOS: usize = 8;
+/// Most reflexes a run records (further ones are counted).
+const MAX_RECORDS: usize = 1024;
+/// Swivel offsets tried, radians, when a waypoint would take the limb into the body.
+const SWIVEL_TRIES: [f64; 6] = [0.35, -0.35, 0.7, -0.7, 1.05, -1.05];
+/// The synergy's shoulder or hip flexion and elbow or knee flexion, radians (direction only).
+const SYNERGY_ROOT_RAD: f64 = 0.35;
+const SYNERGY_MIDDLE_RAD: f64 = 0.5;
+
+/// How the escape direction is chosen.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum EscapeStyle {
+    /// The contact normal, perpendicular to the hazard (the paper).
+    Normal,
+    /// For mesh hazards, body point minus the hazard triangle's centre (the paper's variant);
+    /// the normal for other shapes.
+    TriangleCentre,
+    /// The normal blended (weight `w` in 0–1) with the direction the effector takes under the
+    /// human withdrawal synergy: elbow flexion and shoulder forward flexion for arms (Serrao et
+    /// al.: with wrist adduction, > 90 % of trials), hip and knee flexion for legs.
+    Synergy(f64),
+}
+
+/// Reflex settings (scenario `[reflex]`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReflexSettings {
+    pub latency: Latency,
+    /// Escape distance at danger 1, metres.
+    pub escape_m: f64,
+    /// Distance between waypoints, metres.
+    pub spacing_m: f64,
+    pub hold_s: f64,
+    pub blend_s: f64,
+    pub refractory_s: f64,
+    pub style: EscapeStyle,
+    /// Trigger on the predicted distance (closing speed × (latency + bus delay)).
+    pub predictive: bool,
+    /// Time from a reading to its goal reaching the servos, for the predictive trigger, s.
+    pub bus_delay_s: f64,
+    /// Scales the escape distance (the personality's reflex vigour).
+    pub vigour: f64,
+    /// Fraction of each servo's velocity limit the fastest servo of a withdrawal uses.
+    pub speed_fraction: f64,
+}
+
+impl ReflexSettings {
+    /// Defaults for a body of the given scale (1 = the 1.75 m default body).
+    #[must_use]
+    pub fn defaults(scale: f64) -> ReflexSettings {
+        ReflexSettings {
+            latency: Latency::Fixed(0.0),
+            escape_m: 0.15 * scale,
+            spacing_m: 0.01 * scale,
+            hold_s: 0.5,
+            blend_s: 0.8,
+            refractory_s: 1.0,
+            style: EscapeStyle::Normal,
+            predictive: false,
+            bus_delay_s: 0.02,
+            vigour: 1.0,
+            speed_fraction: 0.95,
+        }
+    }
+}
+
+impl ReflexSettings {
+    /// The scenario's `[reflex]` (validated) on its puppet, with the personality's vigour.
+    #[must_use]
+    pub fn from_scenario(scenario: &crate::config::scenario::Scenario) -> ReflexSettings {
+        let r = &scenario.reflex;
+        let d = ReflexSettings::defaults(scenario.config.body.scale());
+        let latency = match (r.latency.as_deref(), r.latency_ms) {
+            (Some("human"), _) => Latency::Human,
+            (_, Some(ms)) => Latency::Fixed(ms),
+            _ => d.latency,
+        };
+        let style = match r.style.as_deref() {
+            Some("triangle") => EscapeStyle::TriangleCentre,
+            Some("synergy") => EscapeStyle::Synergy(r.synergy_weight.unwrap_or(0.5)),
+            _ => EscapeStyle::Normal,
+        };
+        ReflexSettings {
+            latency,
+            escape_m: r.escape_m.unwrap_or(d.escape_m),
+            spacing_m: r.spacing_m.unwrap_or(d.spacing_m),
+            hold_s: r.hold_s.unwrap_or(d.hold_s),
+            blend_s: r.blend_s.unwrap_or(d.blend_s),
+            refractory_s: r.refractory_s.unwrap_or(d.refractory_s),
+            style,
+            predictive: r.predictive.unwrap_or(false),
+            // A reading's goal reaches the servos about two periods later (read, tick, write).
+            bus_delay_s: 2.0 * scenario.config.period_s(),
+            vigour: scenario.personality.as_ref().map_or(1.0, |p| p.reflex_vigour),
+            speed_fraction: d.speed_fraction,
+        }
+    }
+}
+
+impl ReflexRecord {
+    /// The record as `summary.json` lists it, with the hazard's name.
+    #[must_use]
+    pub fn to_json(&self, hazard_name: &str) -> serde_json::Value {
+        serde_json::json!({
+            "t_s": self.t_s,
+            "limb": self.limb.name(),
+            "segment": self.segment.name(),
+            "effector": self.effector.name(),
+            "hazard": hazard_name,
+            "escape": self.escape.to_array(),
+            "latency_ms": self.latency_ms,
+            "duration_ms": finite_or_null(self.duration_ms),
+            "min_distance_m": finite_or_null(self.min_distance_m),
+            "clearance_m": finite_or_null(self.clearance_m),
+            "limb_clearance_m": finite_or_null(self.limb_clearance_m),
+            "shortened": self.shortened,
+        })
+    }
+}
+
+fn finite_or_null(v: f64) -> serde_json::Value {
+    if v.is_finite() { serde_json::json!(v) } else { serde_json::Value::Null }
+}
+
+/// One reflex, as `summary.json` lists it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReflexRecord {
+    /// When the contact triggered it.
+    pub t_s: f64,
+    pub limb: Limb,
+    pub segment: Segment,
+    pub effector: Joint,
+    pub hazard: HazardId,
+    /// The planned escape vector, metres.
+    pub escape: DVec3,
+    pub latency_ms: f64,
+    /// Trigger to the withdrawn pose (latency + movement), without hold and blend.
+    pub duration_ms: f64,
+    /// Smallest signed distance between the limb and the hazard from trigger to the end of the
+    /// withdrawal (negative = deepest penetration).
+    pub min_distance_m: f64,
+    /// Distance between the touching segment and the hazard at the end of the hold (measured
+    /// pose).
+    pub clearance_m: f64,
+    /// The same for the whole limb (its closest segment).
+    pub limb_clearance_m: f64,
+    /// The withdrawal stopped early to keep out of the body.
+    pub shortened: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Phase {
+    Idle,
+    /// Contact felt; the withdrawal starts at `start_s`.
+    Latent {
+        start_s: f64,
+    },
+    Withdrawing {
+        start_s: f64,
+    },
+    Holding {
+        until_s: f64,
+    },
+    Blending {
+        start_s: f64,
+        until_s: f64,
+    },
+    Refractory {
+        until_s: f64,
+    },
+}
+
+/// A planned withdrawal: angles of the limb's servos at each waypoint and when to be there.
+struct Plan {
+    angles: [[f64; MAX_LIMB_SERVOS]; MAX_WAYPOINTS + 1],
+    times: [f64; MAX_WAYPOINTS + 1],
+    len: usize,
+}
+
+impl Plan {
+    fn duration(&self) -> f64 {
+        if self.len == 0 { 0.0 } else { self.times[self.len - 1] }
+    }
+
+    fn last(&self) -> &[f64; MAX_LIMB_SERVOS] {
+        &self.angles[self.len.saturating_sub(1)]
+    }
+
+    /// Angles at time `t` since the start, linear between waypoints.
+    fn at(&self, t: f64, out: &mut [f64; MAX_LIMB_SERVOS]) {
+        if self.len == 0 {
+            return;
+        }
+        let k = self.times[..self.len].partition_point(|&x| x <= t);
+        if k >= self.len {
+            *out = *self.last();
+            return;
+        }
+        if k == 0 {
+            *out = self.angles[0];
+            return;
+        }
+        let (t0, t1) = (self.times[k - 1], self.times[k]);
+        let u = if t1 > t0 { ((t - t0) / (t1 - t0)).clamp(0.0, 1.0) } else { 1.0 };
+        let (a, b) = (&self.angles[k - 1], &self.angles[k]);
+        for ((o, x), y) in out.iter_mut().zip(a).zip(b) {
+            *o = x + (y - x) * u;
+        }
+    }
+}
+
+struct LimbReflex {
+    limb: Limb,
+    solver: LimbSolver,
+    servos: [usize; MAX_LIMB_SERVOS],
+    n: usize,
+    phase: Phase,
+    trigger: Option<Contact>,
+    plan: Box<Plan>,
+    /// Index of this reflex's record.
+    record: Option<usize>,
+    /// Previous tick's closest (hazard, distance), for the closing speed.
+    previous: Option<(HazardId, f64)>,
+}
+
+/// The reflex layer of every limb.
+pub struct ReflexLayer {
+    settings: ReflexSettings,
+    limbs: Vec<LimbReflex>,
+    volumes: BodyVolumes,
+    // Scratch, sized once: the commanded pose being planned from (`angles`, `pose`, `frames`),
+    // a second pose for checks, and the synergy's angles.
+    angles: Vec<f64>,
+    pose: Pose,
+    frames: Frames,
+    check_pose: Pose,
+    check_frames: Frames,
+    posed: PosedBody,
+    synergy: Vec<f64>,
+    records: Vec<ReflexRecord>,
+    records_lost: u64,
+}
+
+impl std::fmt::Debug for ReflexLayer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ReflexLayer")
+            .field("settings", &self.settings)
+            .field("records", &self.records.len())
+            .finish()
+    }
+}
+
+/// What the reflex layer reads and writes each tick.
+pub struct ReflexInput<'a> {
+    pub now_s: f64,
+    pub config: &'a Config,
+    /// Contacts and hazards of this tick (from the measured pose).
+    pub proximity: &'a mut ProximityModel,
+    /// Last commanded angle per servo: where the withdrawal starts.
+    pub commanded: &'a [f64],
+    /// Target angle per servo from the layers below; the reflexing limbs' servos are replaced.
+    pub targets: &'a mut [f64],
+}
+
+impl ReflexLayer {
+    /// Reflexes for every limb the IK can solve on this puppet.
+    #[must_use]
+    pub fn new(config: &Config, settings: ReflexSettings) -> ReflexLayer {
+        let limbs = Limb::ALL
+            .into_iter()
+            .filter_map(|limb| {
+                let solver = LimbSolver::new(config, limb).ok()?;
+                let mut servos = [0; MAX_LIMB_SERVOS];
+                let mut n = 0;
+                for i in solver.servos() {
+                    if n < MAX_LIMB_SERVOS {
+                        servos[n] = i;
+                        n += 1;
+                    }
+                }
+                Some(LimbReflex {
+                    limb,
+                    solver,
+                    servos,
+                    n,
+                    phase: Phase::Idle,
+                    trigger: None,
+                    plan: Box::new(Plan {
+                        angles: [[0.0; MAX_LIMB_SERVOS]; MAX_WAYPOINTS + 1],
+                        times: [0.0; MAX_WAYPOINTS + 1],
+                        len: 0,
+                    }),
+                    record: None,
+                    previous: None,
+                })
+            })
+            .collect();
+        let volumes = BodyVolumes::from_config(config);
+        let posed = volumes.pose(&Frames::default());
+        ReflexLayer {
+            settings,
+            limbs,
+            volumes,
+            angles: vec![0.0; config.servos.len()],
+            pose: Pose::rest(),
+            frames: Frames::default(),
+            check_pose: Pose::rest(),
+            check_frames: Frames::default(),
+            posed,
+            synergy: vec![0.0; config.servos.len()],
+            records: Vec::with_capacity(MAX_RECORDS),
+            records_lost: 0,
+        }
+    }
+
+    #[must_use]
+    pub fn settings(&self) -> &ReflexSettings {
+        &self.settings
+    }
+
+    /// Whether any limb is withdrawing, holding or blending back.
+    #[must_use]
+    pub fn is_active(&self) -> bool {
+        self.limbs.iter().any(|l| {
+            matches!(l.phase, Phase::Withdrawing { .. } | Phase::Holding { .. } | Phase::Blending { .. })
+        })
+    }
+
+    /// Whether `limb` is under a reflex (including its latency), so idle layers leave it alone.
+    #[must_use]
+    pub fn is_busy(&self, limb: Limb) -> bool {
+        self.limbs
+            .iter()
+            .any(|l| l.limb == limb && !matches!(l.phase, Phase::Idle | Phase::Refractory { .. }))
+    }
+
+    /// The reflexes so far.
+    #[must_use]
+    pub fn records(&self) -> &[ReflexRecord] {
+        &self.records
+    }
+
+    /// Reflexes not recorded because the list was full.
+    #[must_use]
+    pub fn records_lost(&self) -> u64 {
+        self.records_lost
+    }
+
+    /// Drops every reflex in progress (e-stop, shutdown): the limbs go back to the main motion.
+    pub fn cancel(&mut self) {
+        for l in &mut self.limbs {
+            l.phase = Phase::Idle;
+            l.trigger = None;
+            l.record = None;
+        }
+    }
+
+    /// One tick: triggers, plans, and overrides the reflexing limbs' targets. Events (reflex
+    /// starts) are passed to `emit`.
+    pub fn update(&mut self, input: ReflexInput<'_>, dt: f64, mut emit: impl FnMut(Event)) {
+        let now = input.now_s;
+        for li in 0..self.limbs.len() {
+            self.track_min_distance(li, input.proximity);
+            let phase = self.limbs[li].phase;
+            match phase {
+                Phase::Idle | Phase::Refractory { .. } => {
+                    if let Phase::Refractory { until_s } = phase
+                        && now < until_s
+                    {
+                        self.limbs[li].previous = closest(input.proximity.contacts(), self.limbs[li].limb);
+                        continue;
+                    }
+                    self.limbs[li].phase = Phase::Idle;
+                    if let Some(c) = self.triggering_contact(li, input.proximity, dt) {
+                        let hazard = input.proximity.hazard(c.hazard);
+                        let temperature = hazard.and_then(|h| h.temperature_c);
+                        let latency_s =
+                            latency_ms(self.settings.latency, c.kind, temperature, c.segment) / 1000.0;
+                        let l = &mut self.limbs[li];
+                        l.trigger = Some(c);
+                        l.phase = Phase::Latent { start_s: now + latency_s };
+                        l.record = if self.records.len() < MAX_RECORDS {
+                            let (_, middle, end) = l.limb.joints();
+                            let effector = match c.limb.map(|(_, p)| p) {
+                                Some(LimbPart::Upper) => middle,
+                                _ => end,
+                            };
+                            self.records.push(ReflexRecord {
+                                t_s: now,
+                                limb: l.limb,
+                                segment: c.segment,
+                                effector,
+                                hazard: c.hazard,
+                                escape: DVec3::ZERO,
+                                latency_ms: latency_s * 1000.0,
+                                duration_ms: f64::NAN,
+                                min_distance_m: c.distance_m,
+                                clearance_m: f64::NAN,
+                                limb_clearance_m: f64::NAN,
+                                shortened: false,
+                            });
+                            Some(self.records.len() - 1)
+                        } else {
+                            self.records_lost += 1;
+                            None
+                        };
+                        emit(Event::Reflex {
+                            limb: limb_index(l.limb),
+                            hazard: c.hazard.0.min(u32::from(u16::MAX)) as u16,
+                        });
+                        // A zero latency withdraws in this very tick.
+                        if latency_s <= 0.0 {
+                            self.start_withdrawal(li, &input, now);
+                        }
+                    }
+                    self.limbs[li].previous = closest(input.proximity.contacts(), self.limbs[li].limb);
+                }
+                Phase::Latent { start_s } => {
+                    if now >= start_s {
+                        self.start_withdrawal(li, &input, now);
+                    }
+                }
+                Phase::Withdrawing { start_s } => {
+                    if now - start_s >= self.limbs[li].plan.duration() {
+                        self.limbs[li].phase = Phase::Holding { until_s: now + self.settings.hold_s };
+                        if let Some(r) = self.limbs[li].record {
+                            self.records[r].duration_ms = (now - self.records[r].t_s) * 1000.0;
+                        }
+                    }
+                }
+                Phase::Holding { until_s } => {
+                    if now >= until_s {
+                        self.measure_clearance(li, input.proximity);
+                        self.limbs[li].phase =
+                            Phase::Blending { start_s: now, until_s: now + self.settings.blend_s };
+                    }
+                }
+                Phase::Blending { until_s, .. } => {
+                    if now >= until_s {
+                        self.limbs[li].phase =
+                            Phase::Refractory { until_s: now + self.settings.refractory_s };
+                        self.limbs[li].trigger = None;
+                        self.limbs[li].record = None;
+                    }
+                }
+            }
+            self.apply(li, now, input.targets);
+        }
+    }
+
+    /// The contact that triggers a reflex of limb `li` this tick, if any: the closest one within
+    /// the margin of a dangerous hazard (or predicted to be within it, with the predictive trigger).
+    fn triggering_contact(&self, li: usize, proximity: &ProximityModel, dt: f64) -> Option<Contact> {
+        let l = &self.limbs[li];
+        let mut best: Option<Contact> = None;
+        for c in proximity.contacts() {
+            let Some((limb, _)) = c.limb else { continue };
+            if limb != l.limb || c.danger <= 0.0 {
+                continue;
+            }
+            let margin = proximity.hazard(c.hazard).map_or(0.0, |h| h.margin_m);
+            let triggers = c.within_margin
+                || (self.settings.predictive && {
+                    let closing = match l.previous {
+                        Some((h, d)) if h == c.hazard && dt > 0.0 => ((d - c.distance_m) / dt).max(0.0),
+                        _ => 0.0,
+                    };
+                    let temperature = proximity.hazard(c.hazard).and_then(|h| h.temperature_c);
+                    let lead = latency_ms(self.settings.latency, c.kind, temperature, c.segment) / 1000.0
+                        + self.settings.bus_delay_s;
+                    c.distance_m - closing * lead <= margin
+                });
+            if triggers && best.is_none_or(|b| c.distance_m < b.distance_m) {
+                best = Some(*c);
+            }
+        }
+        best
+    }
+
+    fn track_min_distance(&mut self, li: usize, proximity: &ProximityModel) {
+        let l = &self.limbs[li];
+        let (Some(r), Some(t)) = (l.record, l.trigger) else { return };
+        if !matches!(l.phase, Phase::Latent { .. } | Phase::Withdrawing { .. }) {
+            return;
+        }
+        for c in proximity.contacts() {
+            if c.hazard == t.hazard && c.limb.is_some_and(|(limb, _)| limb == l.limb) {
+                let m = &mut self.records[r].min_distance_m;
+                *m = m.min(c.distance_m);
+            }
+        }
+    }
+
+    /// The touching segment's distance from the hazard at the withdrawn pose (measured), and the
+    /// whole limb's.
+    fn measure_clearance(&mut self, li: usize, proximity: &mut ProximityModel) {
+        let l = &self.limbs[li];
+        let (Some(r), Some(t)) = (l.record, l.trigger) else { return };
+        let mut limb_clearance = f64::INFINITY;
+        for segment in Segment::ALL {
+            if segment.limb_part().is_some_and(|(limb, _)| limb == l.limb)
+                && let Some(sep) = proximity.segment_separation(segment, t.hazard)
+            {
+                limb_clearance = limb_clearance.min(sep.distance_m);
+            }
+        }
+        let rec = &mut self.records[r];
+        rec.clearance_m =
+            proximity.segment_separation(t.segment, t.hazard).map_or(f64::NAN, |s| s.distance_m);
+        rec.limb_clearance_m = limb_clearance;
+    }
+
+    /// Plans the withdrawal of limb `li` from its trigger contact, starting from the commanded
+    /// angles, and starts it.
+    fn start_withdrawal(&mut self, li: usize, input: &ReflexInput<'_>, now: f64) {
+        let config = input.config;
+        let Some(trigger) = self.limbs[li].trigger else { return };
+        // The contact as it is now (the limb moved during the latency), else as it was.
+        let limb = self.limbs[li].limb;
+        let contact = input
+            .proximity
+            .contacts()
+            .iter()
+            .filter(|c| c.hazard == trigger.hazard && c.limb.is_some_and(|(l, _)| l == limb))
+            .min_by(|a, b| a.distance_m.total_cmp(&b.distance_m))
+            .copied()
+            .unwrap_or(trigger);
+        // The commanded pose: where the withdrawal starts, and the frame the IK works in.
+        self.angles.copy_from_slice(input.commanded);
+        pose_from_servo_angles(config, &self.angles, &mut self.pose);
+        config.body.fk(&self.pose, &mut self.frames);
+
+        let upper = matches!(contact.limb, Some((_, LimbPart::Upper)));
+        let (_, middle, end) = limb.joints();
+        let effector = if upper { middle } else { end };
+        let start = self.frames.position(effector);
+        let direction = self.escape_direction(li, &contact, config, effector);
+        let margin = input.proximity.hazard(contact.hazard).map_or(0.0, |h| h.margin_m);
+        let length = self.settings.escape_m * contact.danger * self.settings.vigour
+            + (margin - contact.distance_m).max(0.0);
+        let escape = direction * length;
+        let steps = ((length / self.settings.spacing_m).ceil() as usize).clamp(1, MAX_WAYPOINTS);
+        // The path may not take the limb deeper into the body than it already is.
+        let allowed = self.check_clearance(limb, config).min(0.0) - 1e-3;
+
+        let l = &mut self.limbs[li];
+        let n = l.n;
+        for k in 0..n {
+            l.plan.angles[0][k] = self.angles[l.servos[k]];
+        }
+        l.plan.times[0] = 0.0;
+        l.plan.len = 1;
+        let mut table_swivel = l.solver.swivel_of(&self.angles);
+        // A foot keeps its orientation as it withdraws.
+        let foot = (!limb.is_arm()).then(|| self.frames.orientation(end));
+        let mut shortened = false;
+        for step in 1..=steps {
+            let target = start + escape * (step as f64 / steps as f64);
+            let previous = l.plan.angles[l.plan.len - 1];
+            let mut placed = false;
+            let tries = if upper { &SWIVEL_TRIES[..0] } else { &SWIVEL_TRIES[..] };
+            for &offset in std::iter::once(&0.0).chain(tries) {
+                // Each try starts from the previous waypoint, so the branch stays continuous.
+                for (&i, &p) in l.servos[..n].iter().zip(&previous) {
+                    self.angles[i] = p;
+                }
+                if upper {
+                    l.solver.solve_middle(&self.frames, target, &mut self.angles);
+                } else {
+                    // The table's natural swivel first; offsets from it if the limb would go
+                    // into the body.
+                    let mut goal = if offset == 0.0 {
+                        Goal::at(target)
+                    } else {
+                        Goal::at(target).with_swivel(table_swivel + offset)
+                    };
+                    if let Some(q) = foot {
+                        goal = goal.with_orientation(q);
+                    }
+                    let sol = l.solver.solve(&self.frames, &goal, &mut self.angles);
+                    if offset == 0.0 {
+                        table_swivel = sol.swivel_wanted_rad;
+                    }
+                }
+                let clearance = clearance_with(
+                    &self.volumes,
+                    &mut self.check_pose,
+                    &mut self.check_frames,
+                    &mut self.posed,
+                    config,
+                    &self.angles,
+                    limb,
+                );
+                if clearance >= allowed {
+                    placed = true;
+                    break;
+                }
+            }
+            if !placed {
+                shortened = true;
+                break;
+            }
+            let idx = l.plan.len;
+            let mut slowest = 0.0f64;
+            for (k, &i) in l.servos[..n].iter().enumerate() {
+                let a = self.angles[i];
+                l.plan.angles[idx][k] = a;
+                let v = config.servos[i].velocity_limit_rad_s * self.settings.speed_fraction;
+                slowest = slowest.max((a - previous[k]).abs() / v);
+            }
+            l.plan.times[idx] = l.plan.times[idx - 1] + slowest;
+            l.plan.len += 1;
+        }
+        l.phase = Phase::Withdrawing { start_s: now };
+        if let Some(r) = l.record {
+            let rec = &mut self.records[r];
+            rec.escape = escape;
+            rec.shortened = shortened;
+            rec.effector = effector;
+        }
+    }
+
+    /// The limb's clearance from the rest of the body at the scratch angles.
+    fn check_clearance(&mut self, limb: Limb, config: &Config) -> f64 {
+        clearance_with(
+            &self.volumes,
+            &mut self.check_pose,
+            &mut self.check_frames,
+            &mut self.posed,
+            config,
+            &self.angles,
+            limb,
+        )
+    }
+
+    fn escape_direction(&mut self, li: usize, contact: &Contact, config: &Config, effector: Joint) -> DVec3 {
+        let normal = contact.normal.try_normalize().unwrap_or(DVec3::Y);
+        match self.settings.style {
+            EscapeStyle::Normal => normal,
+            EscapeStyle::TriangleCentre => {
+                contact.triangle_escape().and_then(DVec3::try_normalize).unwrap_or(normal)
+            }
+            EscapeStyle::Synergy(w) => {
+                let s = self.synergy_direction(li, config, effector).unwrap_or(normal);
+                ((1.0 - w) * normal + w * s).try_normalize().unwrap_or(normal)
+            }
+        }
+    }
+
+    /// Where the effector goes under the human withdrawal synergy from the commanded pose (in
+    /// `self.angles` / `self.frames`): arms flex the elbow and raise the upper arm forward, legs
+    /// flex the hip and knee.
+    fn synergy_direction(&mut self, li: usize, config: &Config, effector: Joint) -> Option<DVec3> {
+        let limb = self.limbs[li].limb;
+        let (root, middle, _) = limb.joints();
+        self.synergy.copy_from_slice(&self.angles);
+        // Shoulder and hip flexion are about −X; elbow flexion about −X, knee flexion about +X
+        // (H-Anim frame; see behavior::walk).
+        let q_root = DQuat::from_axis_angle(DVec3::NEG_X, SYNERGY_ROOT_RAD)
+            * joint_rotation(config, root, &self.synergy);
+        decompose_joint(config, root, q_root, &mut self.synergy);
+        let axis = if limb.is_arm() { DVec3::NEG_X } else { DVec3::X };
+        let q_mid =
+            DQuat::from_axis_angle(axis, SYNERGY_MIDDLE_RAD) * joint_rotation(config, middle, &self.synergy);
+        decompose_joint(config, middle, q_mid, &mut self.synergy);
+        pose_from_servo_angles(config, &self.synergy, &mut self.check_pose);
+        config.body.fk(&self.check_pose, &mut self.check_frames);
+        (self.check_frames.position(effector) - self.frames.position(effector)).try_normalize()
+    }
+
+    /// Writes this limb's reflex targets.
+    fn apply(&self, li: usize, now: f64, targets: &mut [f64]) {
+        let l = &self.limbs[li];
+        let mut a = [0.0; MAX_LIMB_SERVOS];
+        match l.phase {
+            Phase::Withdrawing { start_s } => l.plan.at(now - start_s, &mut a),
+            Phase::Holding { .. } => a = *l.plan.last(),
+            Phase::Blending { start_s, until_s } => {
+                let u = if until_s > start_s {
+                    ((now - start_s) / (until_s - start_s)).clamp(0.0, 1.0)
+                } else {
+                    1.0
+                };
+                let s = u * u * (3.0 - 2.0 * u);
+                let last = l.plan.last();
+                for k in 0..l.n {
+                    let main = targets[l.servos[k]];
+                    a[k] = last[k] + (main - last[k]) * s;
+                }
+            }
+            _ => return,
+        }
+        for k in 0..l.n {
+            targets[l.servos[k]] = a[k];
+        }
+    }
+}
+
+/// The limb's clearance from the rest of the body with the servos at `angles`.
+fn clearance_with(
+    volumes: &BodyVolumes,
+    pose: &mut Pose,
+    frames: &mut Frames,
+    posed: &mut PosedBody,
+    config: &Config,
+    angles: &[f64],
+    limb: Limb,
+) -> f64 {
+    pose_from_servo_angles(config, angles, pose);
+    config.body.fk(pose, frames);
+    volumes.pose_into(frames, posed);
+    posed.limb_clearance(limb).map_or(f64::INFINITY, |c| c.separation.distance_m)
+}
+
+/// The closest contact of a limb, as (hazard, distance).
+fn closest(contacts: &[Contact], limb: Limb) -> Option<(HazardId, f64)> {
+    contacts
+        .iter()
+        .filter(|c| c.limb.is_some_and(|(l, _)| l == limb))
+        .min_by(|a, b| a.distance_m.total_cmp(&b.distance_m))
+        .map(|c| (c.hazard, c.distance_m))
+}
+
+/// `l_arm` 0, `r_arm` 1, `l_leg` 2, `r_leg` 3 (as in [`Event::Reflex`]).
+#[must_use]
+pub fn limb_index(limb: Limb) -> u8 {
+    match limb {
+        Limb::LArm => 0,
+        Limb::RArm => 1,
+        Limb::LLeg => 2,
+        Limb::RLeg => 3,
+    }
+}
