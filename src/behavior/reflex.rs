@@ -11,8 +11,9 @@
 //!    upper segment (upper arm, thigh) moves the middle joint (elbow, knee) by the root alone;
 //!    on the lower segment (forearm, hand, shank, foot) it moves the end joint (wrist, ankle).
 //!    Waypoints along the escape, one per `spacing_m`, are each solved with the limb IK,
-//!    keeping the limb's swivel (another one is tried when a waypoint would take the limb into
-//!    the body's own volumes; the path stops before one that cannot be avoided), and timed so
+//!    with the swivel table's natural swivel (offsets from it are tried when a waypoint would take
+//!    the limb into the trunk, the head or its twin limb — [`obstacles`]; the path stops before a
+//!    waypoint that cannot be kept out), and timed so
 //!    the fastest servo moves at `speed_fraction` of its velocity limit: the guard never has to
 //!    clip the path.
 //! 3. **Withdraw, hold, blend back** to the main motion, then a refractory period.
@@ -25,7 +26,7 @@ use glam::{DQuat, DVec3};
 use super::latency::{Latency, latency_ms};
 use crate::config::Config;
 use crate::ik::{Goal, LimbSolver};
-use crate::proximity::{BodyVolumes, Contact, HazardId, PosedBody, ProximityModel};
+use crate::proximity::{BodyVolumes, Contact, HazardId, PosedBody, ProximityModel, SegmentSet};
 use crate::record::sample::Event;
 use crate::servo::mapping::{decompose_joint, joint_rotation, pose_from_servo_angles};
 use crate::skeleton::{Frames, Joint, Limb, LimbPart, Pose, Segment};
@@ -38,6 +39,12 @@ const MAX_LIMB_SERVOS: usize = 8;
 const MAX_RECORDS: usize = 1024;
 /// Swivel offsets tried, radians, when a waypoint would take the limb into the body.
 const SWIVEL_TRIES: [f64; 6] = [0.35, -0.35, 0.7, -0.7, 1.05, -1.05];
+/// Plans per withdrawal: the first, then corrections toward the wanted clearance.
+const REFINE_PASSES: usize = 3;
+/// Clearance a plan may fall short of the wanted one, metres.
+const CLEARANCE_SLACK_M: f64 = 0.0005;
+/// Most a correction may lengthen the escape, as a factor.
+const MAX_ESCAPE_GROWTH: f64 = 2.5;
 /// The synergy's shoulder or hip flexion and elbow or knee flexion, radians (direction only).
 const SYNERGY_ROOT_RAD: f64 = 0.35;
 const SYNERGY_MIDDLE_RAD: f64 = 0.5;
@@ -391,7 +398,7 @@ impl ReflexLayer {
 
     /// One tick: triggers, plans, and overrides the reflexing limbs' targets. Events (reflex
     /// starts) are passed to `emit`.
-    pub fn update(&mut self, input: ReflexInput<'_>, dt: f64, mut emit: impl FnMut(Event)) {
+    pub fn update(&mut self, mut input: ReflexInput<'_>, dt: f64, mut emit: impl FnMut(Event)) {
         let now = input.now_s;
         for li in 0..self.limbs.len() {
             self.track_min_distance(li, input.proximity);
@@ -444,14 +451,14 @@ impl ReflexLayer {
                         });
                         // A zero latency withdraws in this very tick.
                         if latency_s <= 0.0 {
-                            self.start_withdrawal(li, &input, now);
+                            self.start_withdrawal(li, &mut input, now);
                         }
                     }
                     self.limbs[li].previous = closest(input.proximity.contacts(), self.limbs[li].limb);
                 }
                 Phase::Latent { start_s } => {
                     if now >= start_s {
-                        self.start_withdrawal(li, &input, now);
+                        self.start_withdrawal(li, &mut input, now);
                     }
                 }
                 Phase::Withdrawing { start_s } => {
@@ -546,7 +553,7 @@ impl ReflexLayer {
 
     /// Plans the withdrawal of limb `li` from its trigger contact, starting from the commanded
     /// angles, and starts it.
-    fn start_withdrawal(&mut self, li: usize, input: &ReflexInput<'_>, now: f64) {
+    fn start_withdrawal(&mut self, li: usize, input: &mut ReflexInput<'_>, now: f64) {
         let config = input.config;
         let Some(trigger) = self.limbs[li].trigger else { return };
         // The contact as it is now (the limb moved during the latency), else as it was.
@@ -567,20 +574,52 @@ impl ReflexLayer {
         let upper = matches!(contact.limb, Some((_, LimbPart::Upper)));
         let (_, middle, end) = limb.joints();
         let effector = if upper { middle } else { end };
-        let start = self.frames.position(effector);
         let direction = self.escape_direction(li, &contact, config, effector);
+        // The touching segment should end this far from the hazard.
+        let wanted = self.settings.escape_m * contact.danger * self.settings.vigour;
         let margin = input.proximity.hazard(contact.hazard).map_or(0.0, |h| h.margin_m);
-        let length = self.settings.escape_m * contact.danger * self.settings.vigour
-            + (margin - contact.distance_m).max(0.0);
-        let escape = direction * length;
-        let steps = ((length / self.settings.spacing_m).ceil() as usize).clamp(1, MAX_WAYPOINTS);
+        // The touching point moves less than the effector when it lies between the root and the
+        // effector: start from the lever ratio, then correct by the planned pose's clearance.
+        let start = self.frames.position(effector);
+        let root = self.frames.position(limb.joints().0);
+        let reach = (start - root).length();
+        let lever = if reach > 1e-9 { ((contact.body_point - root).length() / reach).clamp(0.3, 1.0) } else { 1.0 };
+        let mut length = (wanted + (margin - contact.distance_m).max(0.0)) / lever;
+        let mut shortened = false;
+        for _ in 0..REFINE_PASSES {
+            shortened = self.plan_path(li, config, direction * length, upper);
+            let cleared = self.planned_clearance(li, config, contact, input.proximity);
+            if shortened || cleared >= wanted - CLEARANCE_SLACK_M || cleared <= contact.distance_m {
+                break;
+            }
+            // Distance gained grows about linearly with the escape length near the contact.
+            let gain = (cleared - contact.distance_m) / length;
+            length = ((wanted - contact.distance_m) / gain).min(MAX_ESCAPE_GROWTH * length);
+        }
+        let l = &mut self.limbs[li];
+        l.phase = Phase::Withdrawing { start_s: now };
+        if let Some(r) = l.record {
+            let rec = &mut self.records[r];
+            rec.escape = direction * length;
+            rec.shortened = shortened;
+            rec.effector = effector;
+        }
+    }
+
+    /// Fills limb `li`'s plan with waypoints moving its effector by `escape` from the commanded
+    /// pose (in `self.angles` / `self.frames`). Returns true when the path had to stop early to
+    /// keep the limb out of the body.
+    fn plan_path(&mut self, li: usize, config: &Config, escape: DVec3, upper: bool) -> bool {
+        let limb = self.limbs[li].limb;
+        let (_, middle, end) = limb.joints();
+        let start = self.frames.position(if upper { middle } else { end });
+        let steps = ((escape.length() / self.settings.spacing_m).ceil() as usize).clamp(1, MAX_WAYPOINTS);
         // The path may not take the limb deeper into the body than it already is.
         let allowed = self.check_clearance(limb, config).min(0.0) - 1e-3;
-
         let l = &mut self.limbs[li];
         let n = l.n;
-        for k in 0..n {
-            l.plan.angles[0][k] = self.angles[l.servos[k]];
+        for (k, &i) in l.servos[..n].iter().enumerate() {
+            l.plan.angles[0][k] = self.angles[i];
         }
         l.plan.times[0] = 0.0;
         l.plan.len = 1;
@@ -645,13 +684,25 @@ impl ReflexLayer {
             l.plan.times[idx] = l.plan.times[idx - 1] + slowest;
             l.plan.len += 1;
         }
-        l.phase = Phase::Withdrawing { start_s: now };
-        if let Some(r) = l.record {
-            let rec = &mut self.records[r];
-            rec.escape = escape;
-            rec.shortened = shortened;
-            rec.effector = effector;
+        // Leave the scratch angles at the commanded pose for the next pass.
+        for (&i, &a) in l.servos[..n].iter().zip(&l.plan.angles[0]) {
+            self.angles[i] = a;
         }
+        shortened
+    }
+
+    /// The touching segment's distance from the hazard at the plan's last waypoint.
+    fn planned_clearance(&mut self, li: usize, config: &Config, contact: Contact, proximity: &mut ProximityModel) -> f64 {
+        let l = &self.limbs[li];
+        self.synergy.copy_from_slice(&self.angles);
+        for (&i, &a) in l.servos[..l.n].iter().zip(l.plan.last()) {
+            self.synergy[i] = a;
+        }
+        pose_from_servo_angles(config, &self.synergy, &mut self.check_pose);
+        config.body.fk(&self.check_pose, &mut self.check_frames);
+        self.volumes.pose_into(&self.check_frames, &mut self.posed);
+        let capsule = *self.posed.capsule(contact.segment);
+        proximity.capsule_separation(&capsule, contact.hazard).map_or(f64::INFINITY, |s| s.distance_m)
     }
 
     /// The limb's clearance from the rest of the body at the scratch angles.
@@ -743,7 +794,27 @@ fn clearance_with(
     pose_from_servo_angles(config, angles, pose);
     config.body.fk(pose, frames);
     volumes.pose_into(frames, posed);
-    posed.limb_clearance(limb).map_or(f64::INFINITY, |c| c.separation.distance_m)
+    let among = obstacles(limb);
+    SegmentSet::limb(limb)
+        .iter()
+        .filter_map(|s| posed.clearance(s, among))
+        .map(|c| c.separation.distance_m)
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// What a withdrawing limb must stay out of: the trunk and head, and the limb's twin (arms
+/// against arms, legs against legs). A hanging hand brushes its thigh; the limb that is not
+/// withdrawing follows its own motion, so arm–leg contacts are left out.
+#[must_use]
+pub fn obstacles(limb: Limb) -> SegmentSet {
+    let trunk = SegmentSet::of(&[Segment::Sacrum, Segment::Pelvis, Segment::L5, Segment::Skull]);
+    let twin = match limb {
+        Limb::LArm => Limb::RArm,
+        Limb::RArm => Limb::LArm,
+        Limb::LLeg => Limb::RLeg,
+        Limb::RLeg => Limb::LLeg,
+    };
+    trunk.union(SegmentSet::limb(twin))
 }
 
 /// The closest contact of a limb, as (hazard, distance).

@@ -399,6 +399,13 @@ impl ProximityModel {
         self.min.map(|m| m.distance_m)
     }
 
+    /// Exact signed distance between a free capsule (a planned pose's segment) and one hazard as
+    /// placed by the last update.
+    pub fn capsule_separation(&mut self, capsule: &Capsule, hazard: HazardId) -> Option<Separation> {
+        let slot = self.slots.iter().find(|s| s.id == hazard)?;
+        measure(capsule, &slot.hazard.shape, slot.offset, f64::INFINITY, &mut self.stack).map(|(sep, _)| sep)
+    }
+
     /// Exact signed distance between one segment and one hazard, as posed and placed by the last
     /// update (whatever the distance: not limited to the near band).
     pub fn segment_separation(&mut self, segment: Segment, hazard: HazardId) -> Option<Separation> {
