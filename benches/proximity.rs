@@ -125,7 +125,10 @@ fn scene(config: &Config) -> Vec<Hazard> {
 
 /// Rest and five walk poses, with the time each is queried at.
 fn poses(config: &Config) -> Vec<(f64, Frames)> {
-    let walk = MainMotion::new(&MotionSpec::Walk { period_s: 1.1, stride: 1.0, arm_swing: 1.5 }, config);
+    let walk = MainMotion::new(
+        &MotionSpec::Walk { period_s: 1.1, stride: 1.0, arm_swing: 1.5, phase_deg: 0.0 },
+        config,
+    );
     let mut angles = vec![0.0; config.servos.len()];
     let mut out = vec![(0.0, config.body.frames(&Pose::rest()))];
     for k in 0..5 {

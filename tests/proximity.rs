@@ -400,7 +400,10 @@ fn scene(config: &Config) -> Vec<Hazard> {
 }
 
 fn walk_frames(config: &Config, t_s: f64) -> Frames {
-    let walk = MainMotion::new(&MotionSpec::Walk { period_s: 1.1, stride: 1.0, arm_swing: 1.5 }, config);
+    let walk = MainMotion::new(
+        &MotionSpec::Walk { period_s: 1.1, stride: 1.0, arm_swing: 1.5, phase_deg: 0.0 },
+        config,
+    );
     let mut angles = vec![0.0; config.servos.len()];
     walk.sample(config, t_s, &mut angles);
     let mut pose = Pose::rest();

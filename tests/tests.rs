@@ -5,6 +5,7 @@ mod cli;
 mod ik;
 mod proximity;
 mod record;
+mod reflex;
 mod run;
 mod support;
 mod tick;

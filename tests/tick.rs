@@ -78,7 +78,11 @@ fn the_tick_allocates_nothing() {
             })
             .collect(),
     };
-    for spec in [MotionSpec::Walk { period_s: 1.0, stride: 1.0, arm_swing: 1.0 }, clip, MotionSpec::Rest] {
+    for spec in [
+        MotionSpec::Walk { period_s: 1.0, stride: 1.0, arm_swing: 1.0, phase_deg: 0.0 },
+        clip,
+        MotionSpec::Rest,
+    ] {
         let mut c = Controller::new(config.clone(), MainMotion::new(&spec, &config));
         let r = readings(&config);
         let dt = config.period_s();

@@ -31,9 +31,12 @@ impl MainMotion {
             MotionSpec::Clip { interpolation, looping, keyframe } => {
                 MainMotion::Clip(Clip::new(config, keyframe, *interpolation, *looping))
             }
-            MotionSpec::Walk { period_s, stride, arm_swing } => {
-                MainMotion::Walk(Walk { period_s: *period_s, stride: *stride, arm_swing: *arm_swing })
-            }
+            MotionSpec::Walk { period_s, stride, arm_swing, phase_deg } => MainMotion::Walk(Walk {
+                period_s: *period_s,
+                stride: *stride,
+                arm_swing: *arm_swing,
+                phase_rad: phase_deg.to_radians(),
+            }),
         }
     }
 

@@ -301,6 +301,8 @@ pub struct ReflexInput<'a> {
     pub commanded: &'a [f64],
     /// Target angle per servo from the layers below; the reflexing limbs' servos are replaced.
     pub targets: &'a mut [f64],
+    /// Fraction of the velocity limits the guard allows now (below 1 during the start ramp).
+    pub speed_scale: f64,
 }
 
 impl ReflexLayer {
@@ -583,11 +585,12 @@ impl ReflexLayer {
         let start = self.frames.position(effector);
         let root = self.frames.position(limb.joints().0);
         let reach = (start - root).length();
-        let lever = if reach > 1e-9 { ((contact.body_point - root).length() / reach).clamp(0.3, 1.0) } else { 1.0 };
+        let lever =
+            if reach > 1e-9 { ((contact.body_point - root).length() / reach).clamp(0.3, 1.0) } else { 1.0 };
         let mut length = (wanted + (margin - contact.distance_m).max(0.0)) / lever;
         let mut shortened = false;
         for _ in 0..REFINE_PASSES {
-            shortened = self.plan_path(li, config, direction * length, upper);
+            shortened = self.plan_path(li, config, direction * length, upper, input.speed_scale);
             let cleared = self.planned_clearance(li, config, contact, input.proximity);
             if shortened || cleared >= wanted - CLEARANCE_SLACK_M || cleared <= contact.distance_m {
                 break;
@@ -609,7 +612,14 @@ impl ReflexLayer {
     /// Fills limb `li`'s plan with waypoints moving its effector by `escape` from the commanded
     /// pose (in `self.angles` / `self.frames`). Returns true when the path had to stop early to
     /// keep the limb out of the body.
-    fn plan_path(&mut self, li: usize, config: &Config, escape: DVec3, upper: bool) -> bool {
+    fn plan_path(
+        &mut self,
+        li: usize,
+        config: &Config,
+        escape: DVec3,
+        upper: bool,
+        speed_scale: f64,
+    ) -> bool {
         let limb = self.limbs[li].limb;
         let (_, middle, end) = limb.joints();
         let start = self.frames.position(if upper { middle } else { end });
@@ -678,7 +688,7 @@ impl ReflexLayer {
             for (k, &i) in l.servos[..n].iter().enumerate() {
                 let a = self.angles[i];
                 l.plan.angles[idx][k] = a;
-                let v = config.servos[i].velocity_limit_rad_s * self.settings.speed_fraction;
+                let v = config.servos[i].velocity_limit_rad_s * self.settings.speed_fraction * speed_scale;
                 slowest = slowest.max((a - previous[k]).abs() / v);
             }
             l.plan.times[idx] = l.plan.times[idx - 1] + slowest;
@@ -692,7 +702,13 @@ impl ReflexLayer {
     }
 
     /// The touching segment's distance from the hazard at the plan's last waypoint.
-    fn planned_clearance(&mut self, li: usize, config: &Config, contact: Contact, proximity: &mut ProximityModel) -> f64 {
+    fn planned_clearance(
+        &mut self,
+        li: usize,
+        config: &Config,
+        contact: Contact,
+        proximity: &mut ProximityModel,
+    ) -> f64 {
         let l = &self.limbs[li];
         self.synergy.copy_from_slice(&self.angles);
         for (&i, &a) in l.servos[..l.n].iter().zip(l.plan.last()) {

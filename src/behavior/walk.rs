@@ -18,6 +18,8 @@ pub struct Walk {
     pub period_s: f64,
     pub stride: f64,
     pub arm_swing: f64,
+    /// Phase at time 0, radians.
+    pub phase_rad: f64,
 }
 
 /// Peak hip flexion either side of neutral at stride 1, degrees.
@@ -29,6 +31,9 @@ const SHOULDER_SWING_DEG: f64 = 18.0;
 const SHOULDER_ABDUCTION_DEG: f64 = 8.0;
 const ELBOW_BASE_DEG: f64 = 15.0;
 const ELBOW_SWING_DEG: f64 = 12.0;
+/// Extra elbow flexion while the arm swings forward (people bend the elbow more on the way
+/// forward than on the way back), degrees at the bottom of the swing.
+const ELBOW_LEAD_DEG: f64 = 20.0;
 /// Share of the thigh–shank pitch the ankle undoes, keeping the sole near level.
 const ANKLE_LEVELLING: f64 = 0.8;
 
@@ -57,7 +62,11 @@ impl Walk {
         let ankle = ANKLE_LEVELLING * (knee - hip);
         let a = self.arm_swing;
         let shoulder = -(SHOULDER_SWING_DEG * a).to_radians() * phase.sin();
-        let elbow = (ELBOW_BASE_DEG + ELBOW_SWING_DEG * a * 0.5 * (1.0 - phase.sin())).to_radians();
+        // The shoulder moves forward while cos(phase) < 0.
+        let elbow = (ELBOW_BASE_DEG
+            + ELBOW_SWING_DEG * a * 0.5 * (1.0 - phase.sin())
+            + ELBOW_LEAD_DEG * a * 0.5 * (1.0 - phase.cos()))
+        .to_radians();
         SideAngles {
             hip_flexion: hip,
             knee_flexion: knee,
@@ -71,7 +80,7 @@ impl Walk {
     /// Writes every servo's angle at time `t_s` into `out` (servos of joints the walk does not
     /// move are left as they are). `out` also serves as the hint for the decomposition branch.
     pub fn sample(&self, config: &Config, t_s: f64, out: &mut [f64]) {
-        let phase = TAU * t_s / self.period_s;
+        let phase = TAU * t_s / self.period_s + self.phase_rad;
         for (left, phase) in [(true, phase), (false, phase + PI)] {
             let a = self.side(phase);
             let (hip, knee, ankle, shoulder, elbow, out_z) = if left {
@@ -97,7 +106,7 @@ mod tests {
     use crate::skeleton::Pose;
 
     fn walk() -> Walk {
-        Walk { period_s: 1.0, stride: 1.0, arm_swing: 1.0 }
+        Walk { period_s: 1.0, stride: 1.0, arm_swing: 1.0, phase_rad: 0.0 }
     }
 
     #[test]
@@ -147,7 +156,7 @@ mod tests {
     #[test]
     fn the_cycle_is_periodic() {
         let config = Config::default_puppet(None).unwrap();
-        let w = Walk { period_s: 1.3, stride: 0.7, arm_swing: 1.2 };
+        let w = Walk { period_s: 1.3, stride: 0.7, arm_swing: 1.2, phase_rad: 0.4 };
         let mut a = vec![0.0; config.servos.len()];
         let mut b = vec![0.0; config.servos.len()];
         w.sample(&config, 0.4, &mut a);

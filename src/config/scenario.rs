@@ -58,6 +58,10 @@ pub enum MotionSpec {
         /// Scale of the arm swing.
         #[serde(default = "one")]
         arm_swing: f64,
+        /// Where in the cycle the walk starts, degrees (0: left leg starting forward, right arm
+        /// at the bottom of its swing; 90: left leg forward, right arm back).
+        #[serde(default)]
+        phase_deg: f64,
     },
 }
 
@@ -314,7 +318,13 @@ pub fn validate_motion(motion: &MotionSpec, config: &Config) -> Result<(), Inval
     let root = KeyPath::root();
     match motion {
         MotionSpec::Rest => Ok(()),
-        MotionSpec::Walk { period_s, stride, arm_swing } => {
+        MotionSpec::Walk { period_s, stride, arm_swing, phase_deg } => {
+            if !phase_deg.is_finite() {
+                return Err((
+                    root.key("phase_deg"),
+                    ConfigErrorKind::OutOfRange { value: *phase_deg, range: "finite degrees" },
+                ));
+            }
             if !(period_s.is_finite() && *period_s >= 0.2) {
                 return Err((
                     root.key("period_s"),

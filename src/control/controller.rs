@@ -197,14 +197,18 @@ impl Controller {
         if self.have_measurement {
             self.proximity.update(&self.frames, now_s);
         }
-        if self.mode == Mode::Running {
+        if matches!(self.mode, Mode::Running | Mode::Startup) {
             let mut pending = Pending::default();
+            // During the start ramp the guard allows only a fraction of each velocity limit, and
+            // a withdrawal planned for more would be clipped off its path.
+            let speed_scale = if self.mode == Mode::Startup { self.config.safety.start_speed } else { 1.0 };
             let input = ReflexInput {
                 now_s,
                 config: &self.config,
                 proximity: &mut self.proximity,
                 commanded: &self.commanded,
                 targets: &mut self.target,
+                speed_scale,
             };
             self.reflex.update(input, dt, |e| pending.push(e));
             for e in pending.events.into_iter().flatten() {
@@ -356,8 +360,9 @@ impl Controller {
                 self.push(Event::BehaviorStart(new));
             }
         }
-        if mode != Mode::Running {
-            // Reflexes live only while running; an e-stop, fault hold or shutdown drops them.
+        if !matches!(mode, Mode::Running | Mode::Startup) {
+            // Reflexes live only while running (or ramping on); an e-stop, fault hold or shutdown
+            // drops them.
             self.reflex.cancel();
         }
         self.mode = mode;

@@ -32,7 +32,7 @@ fn failed() -> Measured<'static> {
 }
 
 fn walk(config: &Config) -> MainMotion {
-    MainMotion::new(&MotionSpec::Walk { period_s: 1.0, stride: 1.0, arm_swing: 1.0 }, config)
+    MainMotion::new(&MotionSpec::Walk { period_s: 1.0, stride: 1.0, arm_swing: 1.0, phase_deg: 0.0 }, config)
 }
 
 #[test]

@@ -1,0 +1,388 @@
+//! Reflexes end to end, judged on the simulator's servo state: every check below takes forward
+//! kinematics from the recorded Present Position ticks (not from commands) and measures with a
+//! proximity model of its own.
+
+use std::path::Path;
+
+use glam::DVec3;
+use serde_json::Value;
+
+use crate::support::{root, temp_dir};
+use flinch::behavior::reflex::obstacles;
+use flinch::config::scenario::Scenario;
+use flinch::daemon::{Backend, DaemonOptions, run_daemon};
+use flinch::proximity::{ProximityModel, ProximitySettings};
+use flinch::servo::mapping::{angles_from_ticks, pose_from_servo_angles};
+use flinch::servo::sim::SimOptions;
+use flinch::skeleton::{Frames, Joint, Limb, Pose, Segment};
+
+/// One recorded tick.
+struct Row {
+    t_s: f64,
+    behaviors: String,
+    commanded: Vec<f64>,
+    goals: Vec<Option<i64>>,
+    present: Vec<i32>,
+}
+
+struct Run {
+    scenario: Scenario,
+    summary: Value,
+    rows: Vec<Row>,
+}
+
+fn run_scenario(scenario: Scenario, name: &str) -> Run {
+    let dir = temp_dir(&format!("reflex-{name}"));
+    let options = DaemonOptions {
+        duration_s: None,
+        log_dir: Some(dir.join("run")),
+        socket: false,
+        socket_dir: None,
+        signals: false,
+    };
+    let backend = Backend::Sim { fast: true, options: SimOptions::default() };
+    run_daemon(&scenario, &backend, &options, &mut |_: &str| {}).expect("run");
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("run/summary.json")).unwrap()).unwrap();
+    let text = std::fs::read_to_string(dir.join("run/trajectory.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let n = scenario.config.servos.len();
+    let (t, b) = (col("t_s"), col("behaviors"));
+    let goal_cols: Vec<usize> =
+        scenario.config.servos.iter().map(|s| col(&format!("goal_{}", s.id))).collect();
+    let present_cols: Vec<usize> =
+        scenario.config.servos.iter().map(|s| col(&format!("present_{}", s.id))).collect();
+    let rows = lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            Row {
+                t_s: f[t].parse().unwrap(),
+                behaviors: f[b].to_owned(),
+                commanded: (0..n).map(|i| f[3 + i].parse().unwrap()).collect(),
+                goals: goal_cols.iter().map(|&c| f[c].parse().ok()).collect(),
+                present: present_cols.iter().map(|&c| f[c].parse().unwrap()).collect(),
+            }
+        })
+        .collect();
+    Run { scenario, summary, rows }
+}
+
+fn shipped(name: &str) -> Run {
+    let path = root().join(format!("config/scenarios/{name}.toml"));
+    run_scenario(Scenario::load(&path, None).unwrap(), name)
+}
+
+impl Run {
+    /// Forward kinematics of the recorded Present Positions.
+    fn frames(&self, row: &Row) -> Frames {
+        let config = &self.scenario.config;
+        let mut angles = vec![0.0; config.servos.len()];
+        angles_from_ticks(config, &row.present, &mut angles);
+        let mut pose = Pose::rest();
+        pose_from_servo_angles(config, &angles, &mut pose);
+        config.body.frames(&pose)
+    }
+
+    /// An independent proximity model of the scenario, updated from the servos' state.
+    fn proximity(&self) -> ProximityModel {
+        let settings = ProximitySettings { near_band_m: 2.0, sense_range_m: f64::INFINITY };
+        ProximityModel::from_scenario(&self.scenario, settings).unwrap()
+    }
+
+    fn reflexes(&self) -> &Vec<Value> {
+        self.summary["reflexes"].as_array().unwrap()
+    }
+
+    fn row_at(&self, t: f64) -> usize {
+        self.rows.iter().position(|r| r.t_s >= t - 1e-9).unwrap_or(self.rows.len() - 1)
+    }
+
+    fn period(&self) -> f64 {
+        1.0 / self.scenario.config.rate_hz
+    }
+
+    /// Distance between `segment` and the first hazard at each tick (servo state).
+    fn distances(&self, segments: &[Segment]) -> Vec<f64> {
+        let mut model = self.proximity();
+        let (id, _) = model.hazards().next().unwrap();
+        self.rows
+            .iter()
+            .map(|row| {
+                model.update(&self.frames(row), row.t_s);
+                segments
+                    .iter()
+                    .filter_map(|&s| model.segment_separation(s, id))
+                    .map(|s| s.distance_m)
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .collect()
+    }
+}
+
+fn limb_segments(limb: Limb) -> Vec<Segment> {
+    Segment::ALL.into_iter().filter(|s| s.limb_part().is_some_and(|(l, _)| l == limb)).collect()
+}
+
+fn vec3(v: &Value) -> DVec3 {
+    DVec3::new(v[0].as_f64().unwrap(), v[1].as_f64().unwrap(), v[2].as_f64().unwrap())
+}
+
+/// The checks every static-hazard reflex must pass.
+fn check_reflex(run: &Run, reflex: &Value) {
+    let limb = Limb::from_name(reflex["limb"].as_str().unwrap()).unwrap();
+    let segment = Segment::from_name(reflex["segment"].as_str().unwrap()).unwrap();
+    let hazard = &run.scenario.hazards[0];
+    let period = run.period();
+    let t_trigger = reflex["t_s"].as_f64().unwrap();
+    let latency_s = reflex["latency_ms"].as_f64().unwrap() / 1000.0;
+    let t_withdrawn = t_trigger + reflex["duration_ms"].as_f64().unwrap() / 1000.0;
+    let t_hold_end = t_withdrawn + run.scenario.reflex.hold_s.unwrap_or(0.5);
+    let d = run.distances(&limb_segments(limb));
+
+    // Detected within one tick of geometric contact (of the servos' state).
+    let first_contact =
+        run.rows.iter().zip(&d).find(|(_, d)| **d <= hazard.margin_m).map(|(r, _)| r.t_s).unwrap();
+    assert!(
+        t_trigger <= first_contact + period + 1e-9,
+        "contact at {first_contact} s, reflex at {t_trigger} s"
+    );
+    assert!(
+        t_trigger >= first_contact - 2.0 * period,
+        "reflex at {t_trigger} s before contact at {first_contact} s"
+    );
+
+    // The escape is within 30° of the hazard normal where the limb touched when it started.
+    let start = run.row_at(t_trigger + latency_s);
+    let mut model = run.proximity();
+    model.update(&run.frames(&run.rows[start]), run.rows[start].t_s);
+    let (id, _) = model.hazards().next().unwrap();
+    let sep = model.segment_separation(segment, id).unwrap();
+    let escape = vec3(&reflex["escape"]);
+    let angle = escape.angle_between(sep.normal).to_degrees();
+    assert!(angle < 30.0, "escape {escape} is {angle:.1}° from the normal {}", sep.normal);
+
+    // Clearance after the withdrawal (end of the hold) is the escape distance, less 5 mm.
+    let wanted = run.scenario.reflex.escape_m.unwrap() * hazard.danger;
+    let end = run.row_at(t_hold_end - period);
+    model.update(&run.frames(&run.rows[end]), run.rows[end].t_s);
+    let clearance = model.segment_separation(segment, id).unwrap().distance_m;
+    assert!(clearance >= wanted - 0.005, "clearance {clearance:.4} m, escape {wanted:.4} m");
+
+    // Penetration is never deeper than the limb travels in the latency plus one tick.
+    let trigger = run.row_at(t_trigger);
+    let until = run.row_at(t_trigger + latency_s + period);
+    let (_, elbow, wrist) = limb.joints();
+    let mut travel = 0.0;
+    for k in trigger.max(1)..=until {
+        let (a, b) = (run.frames(&run.rows[k - 1]), run.frames(&run.rows[k]));
+        travel += (b.position(wrist) - a.position(wrist))
+            .length()
+            .max((b.position(elbow) - a.position(elbow)).length());
+    }
+    let t_end = run.row_at(t_withdrawn);
+    let deepest = d[trigger..=t_end].iter().copied().fold(f64::INFINITY, f64::min);
+    assert!(-deepest <= travel + 0.002, "penetrated {:.4} m; the limb travelled {travel:.4} m", -deepest);
+
+    // The withdrawal never takes the limb into the trunk, head or twin limb.
+    let config = &run.scenario.config;
+    let volumes = flinch::proximity::BodyVolumes::from_config(config);
+    let among = obstacles(limb);
+    let body_clearance = |row: &Row| {
+        let posed = volumes.pose(&run.frames(row));
+        limb_segments(limb)
+            .iter()
+            .filter_map(|&s| posed.clearance(s, among))
+            .map(|c| c.separation.distance_m)
+            .fold(f64::INFINITY, f64::min)
+    };
+    let before = body_clearance(&run.rows[trigger]);
+    for row in &run.rows[trigger..=end] {
+        let c = body_clearance(row);
+        assert!(c >= before.min(0.0) - 0.002, "at {} s the {limb} is {c:.4} m from the body", row.t_s);
+    }
+}
+
+fn check_limits(run: &Run) {
+    for (i, s) in run.scenario.config.servos.iter().enumerate() {
+        let (low, high) = s.limit_ticks();
+        for row in &run.rows {
+            if let Some(g) = row.goals[i] {
+                assert!(
+                    (low..=high).contains(&g),
+                    "servo {} goal {g} outside {low}..={high} at {}",
+                    s.id,
+                    row.t_s
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn touch_heat_static() {
+    let run = shipped("touch-heat-static");
+    check_limits(&run);
+    let reflexes = run.reflexes();
+    assert!(!reflexes.is_empty(), "{}", run.summary);
+    let r = &reflexes[0];
+    assert_eq!(r["limb"], "r_arm");
+    assert_eq!(r["effector"], "r_radiocarpal", "a hand contact moves the wrist");
+    // Heat on the palm at 60 °C is felt after 700 ms (human latency).
+    assert!((r["latency_ms"].as_f64().unwrap() - 700.0).abs() < 1e-9);
+    check_reflex(&run, r);
+    // The escape points up: the hand was lowered onto the kettle.
+    assert!(vec3(&r["escape"]).normalize().y > 0.9);
+    // After the hold and blend the clip's pose is commanded again.
+    let after = run
+        .row_at(r["t_s"].as_f64().unwrap() + r["duration_ms"].as_f64().unwrap() / 1000.0 + 0.5 + 0.8 + 0.05);
+    let config = &run.scenario.config;
+    let shoulder = config.servos.iter().position(|s| s.id == 5).unwrap();
+    let elbow = config.servos.iter().position(|s| s.id == 8).unwrap();
+    let row = &run.rows[after];
+    assert!(!row.behaviors.contains("reflex"), "{}", row.behaviors);
+    assert!((row.commanded[shoulder] - 30f64.to_radians()).abs() < 0.02, "{}", row.commanded[shoulder]);
+    assert!((row.commanded[elbow] - 30f64.to_radians()).abs() < 0.02);
+}
+
+/// Right wrist at the end of the first reflex's hold, and the skull base (servo state).
+fn withdrawn_wrist(run: &Run) -> (DVec3, DVec3) {
+    let r = &run.reflexes()[0];
+    let t = r["t_s"].as_f64().unwrap() + r["duration_ms"].as_f64().unwrap() / 1000.0 + 0.9;
+    let f = run.frames(&run.rows[run.row_at(t)]);
+    (f.position(Joint::RRadiocarpal), f.position(Joint::Skullbase))
+}
+
+#[test]
+fn walking_into_heat_ends_on_opposite_sides_of_the_head() {
+    let a = shipped("walk-into-heat");
+    let b = shipped("walk-into-heat-midline");
+    for run in [&a, &b] {
+        check_limits(run);
+        let r = &run.reflexes()[0];
+        assert_eq!(r["limb"], "r_arm");
+        check_reflex(run, r);
+    }
+    let (wa, head_a) = withdrawn_wrist(&a);
+    let (wb, head_b) = withdrawn_wrist(&b);
+    // Beside the head: raised to within 0.3 m of its base, on its left (+X) in one run and on
+    // its right in the other.
+    assert!(wa.x - head_a.x > 0.05, "walk-into-heat wrist {wa}, head {head_a}");
+    assert!(wb.x - head_b.x < -0.05, "walk-into-heat-midline wrist {wb}, head {head_b}");
+    for (w, h) in [(wa, head_a), (wb, head_b)] {
+        assert!((w.y - h.y).abs() < 0.3, "wrist {w} not beside the head {h}");
+    }
+    // The walk resumes: after the reflex and its blend, the commanded angles are the walk's
+    // again (the same as a run without the hazard).
+    let mut plain = Scenario::load(&root().join("config/scenarios/walk-into-heat.toml"), None).unwrap();
+    plain.hazards.clear();
+    let base = run_scenario(plain, "walk-plain");
+    let r = &a.reflexes()[0];
+    let resumed = r["t_s"].as_f64().unwrap() + r["duration_ms"].as_f64().unwrap() / 1000.0 + 1.0 + 0.8 + 0.5;
+    let second = a.reflexes().get(1).map_or(f64::INFINITY, |r| r["t_s"].as_f64().unwrap());
+    let k = a.row_at(resumed);
+    assert!(a.rows[k].t_s < second, "a second reflex came before the check");
+    for (x, y) in a.rows[k].commanded.iter().zip(&base.rows[k].commanded) {
+        assert!((x - y).abs() < 1e-6, "commanded {x} vs the plain walk's {y} at {} s", a.rows[k].t_s);
+    }
+}
+
+#[test]
+fn knee_bump_moves_the_knee_by_the_hip_alone() {
+    let run = shipped("knee-bump");
+    check_limits(&run);
+    let r = &run.reflexes()[0];
+    assert_eq!(r["segment"], "l_thigh");
+    assert_eq!(r["effector"], "l_knee");
+    check_reflex(&run, r);
+    let config = &run.scenario.config;
+    let t0 = r["t_s"].as_f64().unwrap();
+    let (k0, k1) =
+        (run.row_at(t0 - 0.02), run.row_at(t0 + r["duration_ms"].as_f64().unwrap() / 1000.0 + 0.1));
+    for (i, s) in config.servos.iter().enumerate() {
+        let moved = (run.rows[k1].commanded[i] - run.rows[k0].commanded[i]).abs();
+        match s.joint {
+            Joint::LHip => {}
+            _ => assert!(moved < 1e-9, "servo {} ({}) moved {moved} rad", s.id, s.joint),
+        }
+    }
+    let hip_moved: f64 = config
+        .servos
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| s.joint == Joint::LHip)
+        .map(|(i, _)| (run.rows[k1].commanded[i] - run.rows[k0].commanded[i]).abs())
+        .sum();
+    assert!(hip_moved > 0.1, "the hip moved {hip_moved} rad");
+}
+
+#[test]
+fn the_predictive_trigger_withdraws_before_contact() {
+    let run = shipped("moving-hazard");
+    check_limits(&run);
+    let r = &run.reflexes()[0];
+    assert_eq!(r["limb"], "r_arm");
+    let d = run.distances(&limb_segments(Limb::RArm));
+    let t = r["t_s"].as_f64().unwrap();
+    let at_trigger = d[run.row_at(t)];
+    assert!(
+        at_trigger > run.scenario.hazards[0].margin_m,
+        "it triggered at {at_trigger} m, in contact already"
+    );
+    // The blade never reached the arm while it withdrew.
+    let until = run.row_at(t + r["duration_ms"].as_f64().unwrap() / 1000.0);
+    let closest = d[run.row_at(t)..=until].iter().copied().fold(f64::INFINITY, f64::min);
+    assert!(closest > 0.0, "the blade reached the arm ({closest} m)");
+    // Sharp: the 74 ms spinal onset.
+    assert!((r["latency_ms"].as_f64().unwrap() - 74.0).abs() < 1e-9);
+}
+
+#[test]
+fn two_limbs_touching_at_once_both_withdraw() {
+    let toml = r#"
+name = "both-hands"
+duration_s = 4.0
+[motion]
+kind = "clip"
+loop = false
+[[motion.keyframe]]
+t_s = 0.0
+joints_deg = { r_shoulder = [0, 0, 0], r_elbow = [0], l_shoulder = [0, 0, 0], l_elbow = [0] }
+[[motion.keyframe]]
+t_s = 2.0
+joints_deg = { r_shoulder = [30, 0, 0], r_elbow = [30], l_shoulder = [30, 0, 0], l_elbow = [30] }
+[[hazard]]
+name = "kettle-r"
+kind = "sharp"
+danger = 1.0
+margin_m = 0.005
+shape = { type = "sphere", center = [-0.20, 0.90, 0.47], radius_m = 0.06 }
+[[hazard]]
+name = "kettle-l"
+kind = "sharp"
+danger = 1.0
+margin_m = 0.005
+shape = { type = "sphere", center = [0.21, 0.90, 0.47], radius_m = 0.06 }
+[reflex]
+latency_ms = 0
+"#;
+    let scenario =
+        Scenario::parse(toml, Path::new("both.toml"), &root().join("config/scenarios"), None).unwrap();
+    let run = run_scenario(scenario, "both");
+    check_limits(&run);
+    let limbs: Vec<&str> = run.reflexes().iter().map(|r| r["limb"].as_str().unwrap()).collect();
+    assert!(limbs.contains(&"l_arm") && limbs.contains(&"r_arm"), "{limbs:?}");
+    let first =
+        |name: &str| run.reflexes().iter().find(|r| r["limb"] == name).unwrap()["t_s"].as_f64().unwrap();
+    assert!((first("l_arm") - first("r_arm")).abs() < 0.1, "the two reflexes overlap in time");
+    // The legs, untouched, never left their main motion (rest).
+    let config = &run.scenario.config;
+    for row in &run.rows {
+        for (i, s) in config.servos.iter().enumerate() {
+            if matches!(s.joint, Joint::LKnee | Joint::RKnee) {
+                assert!(row.commanded[i].abs() < 1e-12);
+            }
+        }
+    }
+}
