@@ -386,3 +386,58 @@ latency_ms = 0
         }
     }
 }
+
+fn static_with(style: &str, extra: &str) -> Run {
+    let path = root().join("config/scenarios/touch-heat-static.toml");
+    let text = std::fs::read_to_string(&path)
+        .unwrap()
+        .replace("[reflex]\n", &format!("[reflex]\nstyle = \"{style}\"\n{extra}"));
+    let scenario = Scenario::parse(&text, &path, &root().join("config/scenarios"), None).unwrap();
+    run_scenario(scenario, style)
+}
+
+#[test]
+fn synergy_style_blends_the_normal_with_the_withdrawal_pattern() {
+    let plain = shipped("touch-heat-static");
+    let blended = static_with("synergy", "synergy_weight = 0.5\n");
+    check_limits(&blended);
+    let e0 = vec3(&plain.reflexes()[0]["escape"]);
+    let e1 = vec3(&blended.reflexes()[0]["escape"]);
+    let angle = e0.angle_between(e1).to_degrees();
+    assert!(angle > 5.0 && angle < 80.0, "synergy escape {e1} is {angle:.1}° from the normal escape {e0}");
+    // Still a withdrawal: the hand moves away from the kettle and ends clear of it.
+    let r = &blended.reflexes()[0];
+    assert!(e1.normalize().dot(e0.normalize()) > 0.0);
+    assert!(r["clearance_m"].as_f64().unwrap() > 0.05, "{r}");
+}
+
+#[test]
+fn triangle_centre_style_on_a_mesh_hazard() {
+    // The kettle replaced by a tetrahedral block (OBJ) under the hand.
+    let path = root().join("config/scenarios/touch-heat-static.toml");
+    let text = std::fs::read_to_string(&path)
+        .unwrap()
+        .replace(
+            r#"shape = { type = "sphere", center = [-0.20, 0.90, 0.47], radius_m = 0.06 }"#,
+            r#"shape = { type = "mesh", file = "../../tests/data/hazards/tetrahedron.obj", translation = [-0.26, 0.75, 0.38], scale = 0.2 }"#,
+        )
+        .replace("[reflex]\n", "[reflex]\nstyle = \"triangle\"\n");
+    let scenario = Scenario::parse(&text, &path, &root().join("config/scenarios"), None).unwrap();
+    let run = run_scenario(scenario, "triangle");
+    check_limits(&run);
+    let r = &run.reflexes()[0];
+    let t0 = r["t_s"].as_f64().unwrap() + r["latency_ms"].as_f64().unwrap() / 1000.0;
+    let mut model = run.proximity();
+    let row = &run.rows[run.row_at(t0)];
+    model.update(&run.frames(row), row.t_s);
+    let segment = Segment::from_name(r["segment"].as_str().unwrap()).unwrap();
+    let contact = model
+        .contacts()
+        .iter()
+        .filter(|c| c.segment == segment)
+        .min_by(|a, b| a.distance_m.total_cmp(&b.distance_m))
+        .unwrap();
+    let tri = contact.triangle_escape().expect("a mesh contact has a triangle");
+    let angle = vec3(&r["escape"]).angle_between(tri).to_degrees();
+    assert!(angle < 1.0, "escape {} vs body − triangle centre {tri}: {angle:.2}°", r["escape"]);
+}

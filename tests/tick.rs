@@ -208,3 +208,43 @@ fn the_bus_watchdog_stops_the_servos_when_flinch_dies() {
     let moving = bus.read_register(1, flinch::servo::reg::MOVING, 1).unwrap();
     assert_eq!(moving, 0);
 }
+
+#[test]
+fn reflexes_plan_and_run_without_allocating() {
+    use flinch::behavior::reflex::ReflexSettings;
+    use flinch::config::scenario::Scenario;
+    use flinch::proximity::{ProximityModel, ProximitySettings};
+    let mut scenario = Scenario::load(&root().join("config/scenarios/touch-heat-static.toml"), None).unwrap();
+    scenario.reflex.latency = None;
+    scenario.reflex.latency_ms = Some(0.0);
+    let config = Arc::new(scenario.config.clone());
+    let proximity = ProximityModel::from_scenario(&scenario, ProximitySettings::default()).unwrap();
+    let mut c = Controller::with_layers(
+        config.clone(),
+        MainMotion::new(&scenario.motion, &config),
+        proximity,
+        ReflexSettings::from_scenario(&scenario),
+    );
+    // Perfect servos: each reading is the previous goal.
+    let mut r: Vec<Reading> =
+        config.servos.iter().map(|s| Reading { ticks: s.offset_ticks, alert: false }).collect();
+    let dt = config.period_s();
+    let step = |c: &mut Controller, k: u32, r: &mut Vec<Reading>| {
+        let out = c.tick(f64::from(k) * dt, Measured { readings: r, ok: true });
+        for (reading, g) in r.iter_mut().zip(out.goals) {
+            if let Some(g) = g {
+                reading.ticks = *g;
+            }
+        }
+    };
+    for k in 0..10 {
+        step(&mut c, k, &mut r);
+    }
+    let n = allocations_during(|| {
+        for k in 10..500 {
+            step(&mut c, k, &mut r);
+        }
+    });
+    assert!(!c.reflexes().records().is_empty(), "the hand reached the kettle and withdrew");
+    assert_eq!(n, 0, "the tick allocated {n} times while reflexes triggered, planned and ran");
+}

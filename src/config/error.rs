@@ -75,6 +75,8 @@ pub enum ConfigErrorKind {
     UnknownSegment(String),
     #[error("skeleton scale {0} must be positive and finite")]
     Scale(f64),
+    #[error("mesh: {0}")]
+    Mesh(String),
     #[error("radius {0} m must be positive and finite")]
     Radius(f64),
     #[error("cannot load the skeleton model: {0}")]

@@ -108,6 +108,15 @@ pub struct Realtime {
     pub lock_memory: bool,
 }
 
+/// A segment's surface mesh (`[body.mesh]`): an OBJ file placed in the humanoid frame at rest.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SegmentMesh {
+    pub segment: Segment,
+    pub file: PathBuf,
+    pub scale: f64,
+    pub translation: DVec3,
+}
+
 /// Up to three servos driving one joint, proximal-first (indices into [`Config::servos`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct JointServos {
@@ -145,6 +154,8 @@ pub struct Config {
     pub safety: Safety,
     /// Capsule radius per LOA-1 segment, metres.
     pub radius_m: [f64; JOINT_COUNT],
+    /// Optional surface meshes of segments (scratch targets, the triangle-centre escape).
+    pub segment_meshes: Vec<SegmentMesh>,
     /// Limb IK swivel tables (`[ik.<limb>]`), natural defaults scaled with the body.
     pub ik: IkConfig,
 }
@@ -311,6 +322,7 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
         let radius_m = self.radii(&body)?;
         let realtime = self.realtime()?;
         let safety = self.safety()?;
+        let segment_meshes = self.meshes()?;
         let ik = self.ik(&body)?;
         Ok(Config {
             file: self.file.to_path_buf(),
@@ -327,7 +339,33 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
             safety,
             radius_m,
             ik,
+            segment_meshes,
         })
+    }
+
+    fn meshes(&self) -> Result<Vec<SegmentMesh>, ConfigError> {
+        let key = KeyPath::root().key("body").key("mesh");
+        let mut meshes = Vec::new();
+        for (name, m) in &self.raw.body.mesh {
+            let k = key.key(name);
+            let segment = Segment::from_name(name)
+                .ok_or_else(|| (self.at)(k.clone(), ConfigErrorKind::UnknownSegment(name.clone())))?;
+            let scale = m.scale.unwrap_or(1.0);
+            if !(scale.is_finite() && scale > 0.0) {
+                return Err((self.at)(k.key("scale"), ConfigErrorKind::Scale(scale)));
+            }
+            let file = self.base_dir.join(&m.file);
+            // Read it now, so a bad file is reported against this key.
+            crate::proximity::obj::read_obj(&file)
+                .map_err(|e| (self.at)(k.key("file"), ConfigErrorKind::Mesh(e.to_string())))?;
+            meshes.push(SegmentMesh {
+                segment,
+                file,
+                scale,
+                translation: DVec3::from_array(m.translation.unwrap_or([0.0; 3])),
+            });
+        }
+        Ok(meshes)
     }
 
     fn ik(&self, body: &Body) -> Result<IkConfig, ConfigError> {

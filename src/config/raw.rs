@@ -71,6 +71,18 @@ pub struct RawBody {
     /// Capsule radius per LOA-1 segment name, metres.
     #[serde(default)]
     pub radius_m: BTreeMap<String, f64>,
+    /// Surface mesh per LOA-1 segment name (OBJ, in the humanoid frame at rest).
+    #[serde(default)]
+    pub mesh: BTreeMap<String, RawMesh>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawMesh {
+    /// OBJ file, relative to the puppet file.
+    pub file: String,
+    pub scale: Option<f64>,
+    pub translation: Option<[f64; 3]>,
 }
 
 #[derive(Debug, Clone, Deserialize)]

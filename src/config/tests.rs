@@ -312,3 +312,26 @@ fn ik_swivel_tables_default_to_natural_ones_and_errors_name_the_key() {
     };
     assert!(matches!(&e.kind, ConfigErrorKind::Schema(m) if m.contains("l_hand")), "{e}");
 }
+
+#[test]
+fn segment_meshes_are_read_and_bad_files_named() {
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/hazards");
+    let text = BASE.replacen(
+        "[bus]",
+        "[body.mesh]\nl_hand = { file = \"tetrahedron.obj\", scale = 0.05 }\n[bus]",
+        1,
+    );
+    let c = Config::parse(&text, Path::new("puppet.toml"), &data, None).unwrap();
+    assert_eq!(c.segment_meshes.len(), 1);
+    assert_eq!(c.segment_meshes[0].segment, Segment::LHand);
+    assert_eq!(c.segment_meshes[0].file, data.join("tetrahedron.obj"));
+    let missing = BASE.replacen("[bus]", "[body.mesh]\nl_hand = { file = \"nope.obj\" }\n[bus]", 1);
+    let e = Config::parse(&missing, Path::new("puppet.toml"), &data, None).unwrap_err();
+    assert!(matches!(e.kind, ConfigErrorKind::Mesh(_)), "{e}");
+    assert_eq!((e.line, e.key.to_string().as_str()), (4, "body.mesh.l_hand.file"), "{e}");
+    let bad = BASE.replacen("[bus]", "[body.mesh]\nl_hnd = { file = \"tetrahedron.obj\" }\n[bus]", 1);
+    assert!(matches!(
+        Config::parse(&bad, Path::new("p.toml"), &data, None).unwrap_err().kind,
+        ConfigErrorKind::UnknownSegment(_)
+    ));
+}

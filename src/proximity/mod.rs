@@ -226,7 +226,11 @@ impl ProximityModel {
         hazards: Vec<Hazard>,
         settings: ProximitySettings,
     ) -> Result<ProximityModel, ProximityError> {
-        ProximityModel::with_volumes(BodyVolumes::from_config(config), hazards, settings)
+        let mut volumes = BodyVolumes::from_config(config);
+        for m in &config.segment_meshes {
+            volumes.load_segment_obj(m.segment, &m.file, m.scale, m.translation)?;
+        }
+        ProximityModel::with_volumes(volumes, hazards, settings)
     }
 
     /// A scenario's puppet and hazards (mesh files relative to the scenario).
