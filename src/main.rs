@@ -282,8 +282,36 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         report.reason.name(),
         if report.torque_off { "off" } else { "NOT confirmed off" }
     );
+    print_reflexes(s.extra.get("reflexes"));
     println!("run directory: {}", report.dir.display());
     Ok(ExitCode::SUCCESS)
+}
+
+/// One line per reflex of the summary: when, which limb from what, and how far it got.
+fn print_reflexes(reflexes: Option<&serde_json::Value>) {
+    let Some(list) = reflexes.and_then(|r| r.as_array()).filter(|l| !l.is_empty()) else { return };
+    println!("{} reflex{}:", list.len(), if list.len() == 1 { "" } else { "es" });
+    let num = |r: &serde_json::Value, key: &str| r.get(key).and_then(serde_json::Value::as_f64);
+    let text =
+        |r: &serde_json::Value, key: &str| r.get(key).and_then(|v| v.as_str()).unwrap_or("?").to_owned();
+    let or_dash = |v: Option<f64>, scale: f64, unit: &str| {
+        v.map_or_else(|| "-".to_owned(), |v| format!("{:.0} {unit}", v * scale))
+    };
+    for r in list {
+        println!(
+            "  {:7.2} s  {} {} from {} by {}: latency {}, withdrawn in {}, deepest {}, clearance {}{}",
+            num(r, "t_s").unwrap_or(f64::NAN),
+            text(r, "limb"),
+            text(r, "segment"),
+            text(r, "hazard"),
+            text(r, "effector"),
+            or_dash(num(r, "latency_ms"), 1.0, "ms"),
+            or_dash(num(r, "duration_ms"), 1.0, "ms"),
+            or_dash(num(r, "min_distance_m"), 1000.0, "mm"),
+            or_dash(num(r, "clearance_m"), 1000.0, "mm"),
+            if r.get("shortened") == Some(&serde_json::Value::Bool(true)) { " (shortened)" } else { "" },
+        );
+    }
 }
 
 fn ik(

@@ -9,7 +9,7 @@ use serde_json::Value;
 
 use crate::support::{root, temp_dir};
 use flinch::behavior::reflex::obstacles;
-use flinch::config::scenario::Scenario;
+use flinch::config::scenario::{PathPoint, Scenario};
 use flinch::daemon::{Backend, DaemonOptions, run_daemon};
 use flinch::proximity::{ProximityModel, ProximitySettings};
 use flinch::servo::mapping::{angles_from_ticks, pose_from_servo_angles};
@@ -131,6 +131,11 @@ fn vec3(v: &Value) -> DVec3 {
 
 /// The checks every static-hazard reflex must pass.
 fn check_reflex(run: &Run, reflex: &Value) {
+    check_reflex_after(run, reflex, f64::NEG_INFINITY);
+}
+
+/// Checks one reflex; the geometric contact that triggered it is the first after `after_s`.
+fn check_reflex_after(run: &Run, reflex: &Value, after_s: f64) {
     let limb = Limb::from_name(reflex["limb"].as_str().unwrap()).unwrap();
     let segment = Segment::from_name(reflex["segment"].as_str().unwrap()).unwrap();
     let hazard = &run.scenario.hazards[0];
@@ -142,8 +147,13 @@ fn check_reflex(run: &Run, reflex: &Value) {
     let d = run.distances(&limb_segments(limb));
 
     // Detected within one tick of geometric contact (of the servos' state).
-    let first_contact =
-        run.rows.iter().zip(&d).find(|(_, d)| **d <= hazard.margin_m).map(|(r, _)| r.t_s).unwrap();
+    let first_contact = run
+        .rows
+        .iter()
+        .zip(&d)
+        .find(|(r, d)| r.t_s > after_s && **d <= hazard.margin_m)
+        .map(|(r, _)| r.t_s)
+        .unwrap();
     assert!(
         t_trigger <= first_contact + period + 1e-9,
         "contact at {first_contact} s, reflex at {t_trigger} s"
@@ -168,7 +178,12 @@ fn check_reflex(run: &Run, reflex: &Value) {
     let end = run.row_at(t_hold_end - period);
     model.update(&run.frames(&run.rows[end]), run.rows[end].t_s);
     let clearance = model.segment_separation(segment, id).unwrap().distance_m;
-    assert!(clearance >= wanted - 0.005, "clearance {clearance:.4} m, escape {wanted:.4} m");
+    if reflex["shortened"] == true {
+        // The body or the limits cut the path short: the summary says so.
+        assert!(clearance < wanted, "shortened, yet clearance {clearance:.4} m ≥ escape {wanted:.4} m");
+    } else {
+        assert!(clearance >= wanted - 0.005, "clearance {clearance:.4} m, escape {wanted:.4} m");
+    }
 
     // Penetration is never deeper than the limb travels in the latency plus one tick.
     let trigger = run.row_at(t_trigger);
@@ -274,10 +289,19 @@ fn walking_into_heat_ends_on_opposite_sides_of_the_head() {
         assert!((w.y - h.y).abs() < 0.3, "wrist {w} not beside the head {h}");
     }
     // The walk resumes: after the reflex and its blend, the commanded angles are the walk's
-    // again (the same as a run without the hazard).
-    let mut plain = Scenario::load(&root().join("config/scenarios/walk-into-heat.toml"), None).unwrap();
+    // again (the same as a run without the hazard). The shipped rail stays in the hand's path
+    // and is met again during the blend, so here it is taken away once the hand is withdrawn.
+    let path = root().join("config/scenarios/walk-into-heat.toml");
+    let mut plain = Scenario::load(&path, None).unwrap();
     plain.hazards.clear();
     let base = run_scenario(plain, "walk-plain");
+    let mut once = Scenario::load(&path, None).unwrap();
+    once.hazards[0].path.extend([
+        PathPoint { t_s: 2.0, offset: [0.0, 0.0, 0.0] },
+        PathPoint { t_s: 2.01, offset: [0.0, -5.0, 0.0] },
+    ]);
+    let a = run_scenario(once, "walk-once");
+    assert_eq!(a.reflexes().len(), 1, "{:?}", a.reflexes());
     let r = &a.reflexes()[0];
     let resumed = r["t_s"].as_f64().unwrap() + r["duration_ms"].as_f64().unwrap() / 1000.0 + 1.0 + 0.8 + 0.5;
     let second = a.reflexes().get(1).map_or(f64::INFINITY, |r| r["t_s"].as_f64().unwrap());
@@ -440,4 +464,25 @@ fn triangle_centre_style_on_a_mesh_hazard() {
     let tri = contact.triangle_escape().expect("a mesh contact has a triangle");
     let angle = vec3(&r["escape"]).angle_between(tri).to_degrees();
     assert!(angle < 1.0, "escape {} vs body − triangle centre {tri}: {angle:.2}°", r["escape"]);
+}
+
+/// Every reflex of the shipped scenarios, not only the first: the main motions bring the limb
+/// back onto the hazard, and each contact (also while blending back) is withdrawn from again.
+#[test]
+fn every_reflex_of_the_shipped_scenarios() {
+    for name in ["touch-heat-static", "walk-into-heat", "walk-into-heat-midline", "knee-bump"] {
+        let path = root().join(format!("config/scenarios/{name}.toml"));
+        let run = run_scenario(Scenario::load(&path, None).unwrap(), &format!("every-{name}"));
+        let reflexes = run.reflexes();
+        assert!(reflexes.len() >= 2, "{name}: {reflexes:?}");
+        let mut after = f64::NEG_INFINITY;
+        for r in reflexes {
+            // One cut short by the end of the run has no withdrawn pose to check.
+            if r["clearance_m"].is_null() {
+                continue;
+            }
+            check_reflex_after(&run, r, after);
+            after = r["t_s"].as_f64().unwrap() + r["duration_ms"].as_f64().unwrap() / 1000.0;
+        }
+    }
 }

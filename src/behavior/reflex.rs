@@ -192,9 +192,11 @@ pub struct ReflexRecord {
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Phase {
     Idle,
-    /// Contact felt; the withdrawal starts at `start_s`.
+    /// Contact felt; the withdrawal starts at `start_s`. A contact while blending back keeps
+    /// the blend (`start`, `until`) going through the latency, so the targets stay continuous.
     Latent {
         start_s: f64,
+        blend: Option<(f64, f64)>,
     },
     Withdrawing {
         start_s: f64,
@@ -390,8 +392,13 @@ impl ReflexLayer {
     }
 
     /// Drops every reflex in progress (e-stop, shutdown): the limbs go back to the main motion.
-    pub fn cancel(&mut self) {
-        for l in &mut self.limbs {
+    pub fn cancel(&mut self, proximity: &mut ProximityModel) {
+        for li in 0..self.limbs.len() {
+            // A limb already at its withdrawn pose still reports its clearance.
+            if matches!(self.limbs[li].phase, Phase::Holding { .. }) {
+                self.measure_clearance(li, proximity);
+            }
+            let l = &mut self.limbs[li];
             l.phase = Phase::Idle;
             l.trigger = None;
             l.record = None;
@@ -406,59 +413,29 @@ impl ReflexLayer {
             self.track_min_distance(li, input.proximity);
             let phase = self.limbs[li].phase;
             match phase {
-                Phase::Idle | Phase::Refractory { .. } => {
-                    if let Phase::Refractory { until_s } = phase
-                        && now < until_s
+                Phase::Idle | Phase::Refractory { .. } | Phase::Blending { .. } => {
+                    if let Phase::Blending { until_s, .. } = phase
+                        && now >= until_s
                     {
-                        self.limbs[li].previous = closest(input.proximity.contacts(), self.limbs[li].limb);
-                        continue;
-                    }
-                    self.limbs[li].phase = Phase::Idle;
-                    if let Some(c) = self.triggering_contact(li, input.proximity, dt) {
-                        let hazard = input.proximity.hazard(c.hazard);
-                        let temperature = hazard.and_then(|h| h.temperature_c);
-                        let latency_s =
-                            latency_ms(self.settings.latency, c.kind, temperature, c.segment) / 1000.0;
                         let l = &mut self.limbs[li];
-                        l.trigger = Some(c);
-                        l.phase = Phase::Latent { start_s: now + latency_s };
-                        l.record = if self.records.len() < MAX_RECORDS {
-                            let (_, middle, end) = l.limb.joints();
-                            let effector = match c.limb.map(|(_, p)| p) {
-                                Some(LimbPart::Upper) => middle,
-                                _ => end,
-                            };
-                            self.records.push(ReflexRecord {
-                                t_s: now,
-                                limb: l.limb,
-                                segment: c.segment,
-                                effector,
-                                hazard: c.hazard,
-                                escape: DVec3::ZERO,
-                                latency_ms: latency_s * 1000.0,
-                                duration_ms: f64::NAN,
-                                min_distance_m: c.distance_m,
-                                clearance_m: f64::NAN,
-                                limb_clearance_m: f64::NAN,
-                                shortened: false,
-                            });
-                            Some(self.records.len() - 1)
-                        } else {
-                            self.records_lost += 1;
-                            None
-                        };
-                        emit(Event::Reflex {
-                            limb: limb_index(l.limb),
-                            hazard: c.hazard.0.min(u32::from(u16::MAX)) as u16,
-                        });
-                        // A zero latency withdraws in this very tick.
-                        if latency_s <= 0.0 {
-                            self.start_withdrawal(li, &mut input, now);
-                        }
+                        l.phase = Phase::Refractory { until_s: now + self.settings.refractory_s };
+                        l.trigger = None;
+                        l.record = None;
+                    }
+                    if let Phase::Refractory { until_s } = self.limbs[li].phase
+                        && now >= until_s
+                    {
+                        self.limbs[li].phase = Phase::Idle;
+                    }
+                    // Blending back or refractory, only a real contact triggers again: the limb
+                    // must never rest on a hazard, but a prediction may not re-fire at once.
+                    let contact_only = self.limbs[li].phase != Phase::Idle;
+                    if let Some(c) = self.triggering_contact(li, input.proximity, dt, contact_only) {
+                        self.trigger(li, c, &mut input, now, &mut emit);
                     }
                     self.limbs[li].previous = closest(input.proximity.contacts(), self.limbs[li].limb);
                 }
-                Phase::Latent { start_s } => {
+                Phase::Latent { start_s, .. } => {
                     if now >= start_s {
                         self.start_withdrawal(li, &mut input, now);
                     }
@@ -478,22 +455,72 @@ impl ReflexLayer {
                             Phase::Blending { start_s: now, until_s: now + self.settings.blend_s };
                     }
                 }
-                Phase::Blending { until_s, .. } => {
-                    if now >= until_s {
-                        self.limbs[li].phase =
-                            Phase::Refractory { until_s: now + self.settings.refractory_s };
-                        self.limbs[li].trigger = None;
-                        self.limbs[li].record = None;
-                    }
-                }
             }
             self.apply(li, now, input.targets);
         }
     }
 
+    /// Starts a reflex of limb `li` from contact `c`: records it, and after the latency (at once
+    /// for none) plans the withdrawal from the commanded pose.
+    fn trigger(
+        &mut self,
+        li: usize,
+        c: Contact,
+        input: &mut ReflexInput<'_>,
+        now: f64,
+        emit: &mut impl FnMut(Event),
+    ) {
+        let hazard = input.proximity.hazard(c.hazard);
+        let temperature = hazard.and_then(|h| h.temperature_c);
+        let latency_s = latency_ms(self.settings.latency, c.kind, temperature, c.segment) / 1000.0;
+        let l = &mut self.limbs[li];
+        l.trigger = Some(c);
+        let blend = match l.phase {
+            Phase::Blending { start_s, until_s } => Some((start_s, until_s)),
+            _ => None,
+        };
+        l.phase = Phase::Latent { start_s: now + latency_s, blend };
+        l.record = if self.records.len() < MAX_RECORDS {
+            let (_, middle, end) = l.limb.joints();
+            let effector = match c.limb.map(|(_, p)| p) {
+                Some(LimbPart::Upper) => middle,
+                _ => end,
+            };
+            self.records.push(ReflexRecord {
+                t_s: now,
+                limb: l.limb,
+                segment: c.segment,
+                effector,
+                hazard: c.hazard,
+                escape: DVec3::ZERO,
+                latency_ms: latency_s * 1000.0,
+                duration_ms: f64::NAN,
+                min_distance_m: c.distance_m,
+                clearance_m: f64::NAN,
+                limb_clearance_m: f64::NAN,
+                shortened: false,
+            });
+            Some(self.records.len() - 1)
+        } else {
+            self.records_lost += 1;
+            None
+        };
+        emit(Event::Reflex { limb: limb_index(l.limb), hazard: c.hazard.0.min(u32::from(u16::MAX)) as u16 });
+        // A zero latency withdraws in this very tick.
+        if latency_s <= 0.0 {
+            self.start_withdrawal(li, input, now);
+        }
+    }
+
     /// The contact that triggers a reflex of limb `li` this tick, if any: the closest one within
     /// the margin of a dangerous hazard (or predicted to be within it, with the predictive trigger).
-    fn triggering_contact(&self, li: usize, proximity: &ProximityModel, dt: f64) -> Option<Contact> {
+    fn triggering_contact(
+        &self,
+        li: usize,
+        proximity: &ProximityModel,
+        dt: f64,
+        contact_only: bool,
+    ) -> Option<Contact> {
         let l = &self.limbs[li];
         let mut best: Option<Contact> = None;
         for c in proximity.contacts() {
@@ -503,7 +530,7 @@ impl ReflexLayer {
             }
             let margin = proximity.hazard(c.hazard).map_or(0.0, |h| h.margin_m);
             let triggers = c.within_margin
-                || (self.settings.predictive && {
+                || (self.settings.predictive && !contact_only && {
                     let closing = match l.previous {
                         Some((h, d)) if h == c.hazard && dt > 0.0 => ((d - c.distance_m) / dt).max(0.0),
                         _ => 0.0,
@@ -589,9 +616,10 @@ impl ReflexLayer {
             if reach > 1e-9 { ((contact.body_point - root).length() / reach).clamp(0.3, 1.0) } else { 1.0 };
         let mut length = (wanted + (margin - contact.distance_m).max(0.0)) / lever;
         let mut shortened = false;
+        let mut cleared = contact.distance_m;
         for _ in 0..REFINE_PASSES {
             shortened = self.plan_path(li, config, direction * length, upper, input.speed_scale);
-            let cleared = self.planned_clearance(li, config, contact, input.proximity);
+            cleared = self.planned_clearance(li, config, contact, input.proximity);
             if shortened || cleared >= wanted - CLEARANCE_SLACK_M || cleared <= contact.distance_m {
                 break;
             }
@@ -604,7 +632,8 @@ impl ReflexLayer {
         if let Some(r) = l.record {
             let rec = &mut self.records[r];
             rec.escape = direction * length;
-            rec.shortened = shortened;
+            // Short of the escape distance: the body in the way, or the limb at its reach or limits.
+            rec.shortened = shortened || cleared < wanted - CLEARANCE_SLACK_M;
             rec.effector = effector;
         }
     }
@@ -776,7 +805,7 @@ impl ReflexLayer {
         match l.phase {
             Phase::Withdrawing { start_s } => l.plan.at(now - start_s, &mut a),
             Phase::Holding { .. } => a = *l.plan.last(),
-            Phase::Blending { start_s, until_s } => {
+            Phase::Blending { start_s, until_s } | Phase::Latent { blend: Some((start_s, until_s)), .. } => {
                 let u = if until_s > start_s {
                     ((now - start_s) / (until_s - start_s)).clamp(0.0, 1.0)
                 } else {

@@ -363,7 +363,7 @@ impl Controller {
         if !matches!(mode, Mode::Running | Mode::Startup) {
             // Reflexes live only while running (or ramping on); an e-stop, fault hold or shutdown
             // drops them.
-            self.reflex.cancel();
+            self.reflex.cancel(&mut self.proximity);
         }
         self.mode = mode;
     }
