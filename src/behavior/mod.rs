@@ -2,10 +2,13 @@
 //! and reflexes. Each writes target joint angles per servo; the controller's guard makes them
 //! safe.
 
+pub mod balance;
 pub mod clip;
 pub mod latency;
+pub mod path;
 pub mod reflex;
 pub mod walk;
+pub mod weight_shift;
 
 use crate::config::Config;
 use crate::config::scenario::MotionSpec;

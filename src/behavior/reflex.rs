@@ -24,17 +24,17 @@
 use glam::{DQuat, DVec3};
 
 use super::latency::{Latency, latency_ms};
+pub use super::path::obstacles;
+use super::path::{LimbServos, MAX_LIMB_SERVOS, Path, PoseCheck};
 use crate::config::Config;
 use crate::ik::{Goal, LimbSolver};
-use crate::proximity::{BodyVolumes, Contact, HazardId, PosedBody, ProximityModel, SegmentSet};
+use crate::proximity::{BodyVolumes, Contact, HazardId, ProximityModel};
 use crate::record::sample::Event;
 use crate::servo::mapping::{decompose_joint, joint_rotation, pose_from_servo_angles};
 use crate::skeleton::{Frames, Joint, Limb, LimbPart, Pose, Segment};
 
 /// Most waypoints of one withdrawal.
 pub const MAX_WAYPOINTS: usize = 64;
-/// Most servos of one limb.
-const MAX_LIMB_SERVOS: usize = 8;
 /// Most reflexes a run records (further ones are counted).
 const MAX_RECORDS: usize = 1024;
 /// Swivel offsets tried, radians, when a waypoint would take the limb into the body.
@@ -213,53 +213,13 @@ enum Phase {
     },
 }
 
-/// A planned withdrawal: angles of the limb's servos at each waypoint and when to be there.
-struct Plan {
-    angles: [[f64; MAX_LIMB_SERVOS]; MAX_WAYPOINTS + 1],
-    times: [f64; MAX_WAYPOINTS + 1],
-    len: usize,
-}
-
-impl Plan {
-    fn duration(&self) -> f64 {
-        if self.len == 0 { 0.0 } else { self.times[self.len - 1] }
-    }
-
-    fn last(&self) -> &[f64; MAX_LIMB_SERVOS] {
-        &self.angles[self.len.saturating_sub(1)]
-    }
-
-    /// Angles at time `t` since the start, linear between waypoints.
-    fn at(&self, t: f64, out: &mut [f64; MAX_LIMB_SERVOS]) {
-        if self.len == 0 {
-            return;
-        }
-        let k = self.times[..self.len].partition_point(|&x| x <= t);
-        if k >= self.len {
-            *out = *self.last();
-            return;
-        }
-        if k == 0 {
-            *out = self.angles[0];
-            return;
-        }
-        let (t0, t1) = (self.times[k - 1], self.times[k]);
-        let u = if t1 > t0 { ((t - t0) / (t1 - t0)).clamp(0.0, 1.0) } else { 1.0 };
-        let (a, b) = (&self.angles[k - 1], &self.angles[k]);
-        for ((o, x), y) in out.iter_mut().zip(a).zip(b) {
-            *o = x + (y - x) * u;
-        }
-    }
-}
-
 struct LimbReflex {
     limb: Limb,
     solver: LimbSolver,
-    servos: [usize; MAX_LIMB_SERVOS],
-    n: usize,
+    servos: LimbServos,
     phase: Phase,
     trigger: Option<Contact>,
-    plan: Box<Plan>,
+    plan: Box<Path>,
     /// Index of this reflex's record.
     record: Option<usize>,
     /// Previous tick's closest (hazard, distance), for the closing speed.
@@ -276,9 +236,9 @@ pub struct ReflexLayer {
     angles: Vec<f64>,
     pose: Pose,
     frames: Frames,
-    check_pose: Pose,
-    check_frames: Frames,
-    posed: PosedBody,
+    check: PoseCheck,
+    /// Root translation of the pose being planned from.
+    root: DVec3,
     synergy: Vec<f64>,
     records: Vec<ReflexRecord>,
     records_lost: u64,
@@ -305,6 +265,8 @@ pub struct ReflexInput<'a> {
     pub targets: &'a mut [f64],
     /// Fraction of the velocity limits the guard allows now (below 1 during the start ramp).
     pub speed_scale: f64,
+    /// Where the humanoid root is (it moves when the pelvis shifts over planted feet).
+    pub root_translation: DVec3,
 }
 
 impl ReflexLayer {
@@ -315,33 +277,21 @@ impl ReflexLayer {
             .into_iter()
             .filter_map(|limb| {
                 let solver = LimbSolver::new(config, limb).ok()?;
-                let mut servos = [0; MAX_LIMB_SERVOS];
-                let mut n = 0;
-                for i in solver.servos() {
-                    if n < MAX_LIMB_SERVOS {
-                        servos[n] = i;
-                        n += 1;
-                    }
-                }
+                let servos = LimbServos::of(&solver);
                 Some(LimbReflex {
                     limb,
                     solver,
                     servos,
-                    n,
                     phase: Phase::Idle,
                     trigger: None,
-                    plan: Box::new(Plan {
-                        angles: [[0.0; MAX_LIMB_SERVOS]; MAX_WAYPOINTS + 1],
-                        times: [0.0; MAX_WAYPOINTS + 1],
-                        len: 0,
-                    }),
+                    plan: Path::boxed(),
                     record: None,
                     previous: None,
                 })
             })
             .collect();
         let volumes = BodyVolumes::from_config(config);
-        let posed = volumes.pose(&Frames::default());
+        let check = PoseCheck::new(&volumes);
         ReflexLayer {
             settings,
             limbs,
@@ -349,9 +299,8 @@ impl ReflexLayer {
             angles: vec![0.0; config.servos.len()],
             pose: Pose::rest(),
             frames: Frames::default(),
-            check_pose: Pose::rest(),
-            check_frames: Frames::default(),
-            posed,
+            check,
+            root: DVec3::ZERO,
             synergy: vec![0.0; config.servos.len()],
             records: Vec::with_capacity(MAX_RECORDS),
             records_lost: 0,
@@ -597,7 +546,9 @@ impl ReflexLayer {
             .unwrap_or(trigger);
         // The commanded pose: where the withdrawal starts, and the frame the IK works in.
         self.angles.copy_from_slice(input.commanded);
+        self.root = input.root_translation;
         pose_from_servo_angles(config, &self.angles, &mut self.pose);
+        self.pose.root_translation = self.root;
         config.body.fk(&self.pose, &mut self.frames);
 
         let upper = matches!(contact.limb, Some((_, LimbPart::Upper)));
@@ -655,27 +606,22 @@ impl ReflexLayer {
         let steps = ((escape.length() / self.settings.spacing_m).ceil() as usize).clamp(1, MAX_WAYPOINTS);
         // The path may not take the limb deeper into the body than it already is.
         let allowed = self.check_clearance(limb, config).min(0.0) - 1e-3;
+        let among = obstacles(limb);
         let l = &mut self.limbs[li];
-        let n = l.n;
-        for (k, &i) in l.servos[..n].iter().enumerate() {
-            l.plan.angles[0][k] = self.angles[i];
-        }
-        l.plan.times[0] = 0.0;
-        l.plan.len = 1;
+        let servos = l.servos;
+        l.plan.start(&servos.gather(&self.angles));
         let mut table_swivel = l.solver.swivel_of(&self.angles);
         // A foot keeps its orientation as it withdraws.
         let foot = (!limb.is_arm()).then(|| self.frames.orientation(end));
         let mut shortened = false;
         for step in 1..=steps {
             let target = start + escape * (step as f64 / steps as f64);
-            let previous = l.plan.angles[l.plan.len - 1];
+            let previous = *l.plan.last();
             let mut placed = false;
             let tries = if upper { &SWIVEL_TRIES[..0] } else { &SWIVEL_TRIES[..] };
             for &offset in std::iter::once(&0.0).chain(tries) {
                 // Each try starts from the previous waypoint, so the branch stays continuous.
-                for (&i, &p) in l.servos[..n].iter().zip(&previous) {
-                    self.angles[i] = p;
-                }
+                servos.scatter(&previous, &mut self.angles);
                 if upper {
                     l.solver.solve_middle(&self.frames, target, &mut self.angles);
                 } else {
@@ -694,16 +640,8 @@ impl ReflexLayer {
                         table_swivel = sol.swivel_wanted_rad;
                     }
                 }
-                let clearance = clearance_with(
-                    &self.volumes,
-                    &mut self.check_pose,
-                    &mut self.check_frames,
-                    &mut self.posed,
-                    config,
-                    &self.angles,
-                    limb,
-                );
-                if clearance >= allowed {
+                self.check.set(&self.volumes, config, &self.angles, self.root);
+                if self.check.limb_clearance(limb, among) >= allowed {
                     placed = true;
                     break;
                 }
@@ -712,21 +650,12 @@ impl ReflexLayer {
                 shortened = true;
                 break;
             }
-            let idx = l.plan.len;
-            let mut slowest = 0.0f64;
-            for (k, &i) in l.servos[..n].iter().enumerate() {
-                let a = self.angles[i];
-                l.plan.angles[idx][k] = a;
-                let v = config.servos[i].velocity_limit_rad_s * self.settings.speed_fraction * speed_scale;
-                slowest = slowest.max((a - previous[k]).abs() / v);
-            }
-            l.plan.times[idx] = l.plan.times[idx - 1] + slowest;
-            l.plan.len += 1;
+            let next = servos.gather(&self.angles);
+            let dt = servos.move_time(config, &previous, &next, self.settings.speed_fraction * speed_scale);
+            l.plan.push(&next, dt);
         }
         // Leave the scratch angles at the commanded pose for the next pass.
-        for (&i, &a) in l.servos[..n].iter().zip(&l.plan.angles[0]) {
-            self.angles[i] = a;
-        }
+        servos.scatter(l.plan.first(), &mut self.angles);
         shortened
     }
 
@@ -740,27 +669,16 @@ impl ReflexLayer {
     ) -> f64 {
         let l = &self.limbs[li];
         self.synergy.copy_from_slice(&self.angles);
-        for (&i, &a) in l.servos[..l.n].iter().zip(l.plan.last()) {
-            self.synergy[i] = a;
-        }
-        pose_from_servo_angles(config, &self.synergy, &mut self.check_pose);
-        config.body.fk(&self.check_pose, &mut self.check_frames);
-        self.volumes.pose_into(&self.check_frames, &mut self.posed);
-        let capsule = *self.posed.capsule(contact.segment);
+        l.servos.scatter(l.plan.last(), &mut self.synergy);
+        self.check.set(&self.volumes, config, &self.synergy, self.root);
+        let capsule = *self.check.posed.capsule(contact.segment);
         proximity.capsule_separation(&capsule, contact.hazard).map_or(f64::INFINITY, |s| s.distance_m)
     }
 
     /// The limb's clearance from the rest of the body at the scratch angles.
     fn check_clearance(&mut self, limb: Limb, config: &Config) -> f64 {
-        clearance_with(
-            &self.volumes,
-            &mut self.check_pose,
-            &mut self.check_frames,
-            &mut self.posed,
-            config,
-            &self.angles,
-            limb,
-        )
+        self.check.set(&self.volumes, config, &self.angles, self.root);
+        self.check.limb_clearance(limb, obstacles(limb))
     }
 
     fn escape_direction(&mut self, li: usize, contact: &Contact, config: &Config, effector: Joint) -> DVec3 {
@@ -793,9 +711,8 @@ impl ReflexLayer {
         let q_mid =
             DQuat::from_axis_angle(axis, SYNERGY_MIDDLE_RAD) * joint_rotation(config, middle, &self.synergy);
         decompose_joint(config, middle, q_mid, &mut self.synergy);
-        pose_from_servo_angles(config, &self.synergy, &mut self.check_pose);
-        config.body.fk(&self.check_pose, &mut self.check_frames);
-        (self.check_frames.position(effector) - self.frames.position(effector)).try_normalize()
+        self.check.set(&self.volumes, config, &self.synergy, self.root);
+        (self.check.frames.position(effector) - self.frames.position(effector)).try_normalize()
     }
 
     /// Writes this limb's reflex targets.
@@ -813,53 +730,15 @@ impl ReflexLayer {
                 };
                 let s = u * u * (3.0 - 2.0 * u);
                 let last = l.plan.last();
-                for k in 0..l.n {
-                    let main = targets[l.servos[k]];
+                for k in 0..l.servos.n {
+                    let main = targets[l.servos.index[k]];
                     a[k] = last[k] + (main - last[k]) * s;
                 }
             }
             _ => return,
         }
-        for k in 0..l.n {
-            targets[l.servos[k]] = a[k];
-        }
+        l.servos.scatter(&a, targets);
     }
-}
-
-/// The limb's clearance from the rest of the body with the servos at `angles`.
-fn clearance_with(
-    volumes: &BodyVolumes,
-    pose: &mut Pose,
-    frames: &mut Frames,
-    posed: &mut PosedBody,
-    config: &Config,
-    angles: &[f64],
-    limb: Limb,
-) -> f64 {
-    pose_from_servo_angles(config, angles, pose);
-    config.body.fk(pose, frames);
-    volumes.pose_into(frames, posed);
-    let among = obstacles(limb);
-    SegmentSet::limb(limb)
-        .iter()
-        .filter_map(|s| posed.clearance(s, among))
-        .map(|c| c.separation.distance_m)
-        .fold(f64::INFINITY, f64::min)
-}
-
-/// What a withdrawing limb must stay out of: the trunk and head, and the limb's twin (arms
-/// against arms, legs against legs). A hanging hand brushes its thigh; the limb that is not
-/// withdrawing follows its own motion, so arm–leg contacts are left out.
-#[must_use]
-pub fn obstacles(limb: Limb) -> SegmentSet {
-    let trunk = SegmentSet::of(&[Segment::Sacrum, Segment::Pelvis, Segment::L5, Segment::Skull]);
-    let twin = match limb {
-        Limb::LArm => Limb::RArm,
-        Limb::RArm => Limb::LArm,
-        Limb::LLeg => Limb::RLeg,
-        Limb::RLeg => Limb::LLeg,
-    };
-    trunk.union(SegmentSet::limb(twin))
 }
 
 /// The closest contact of a limb, as (hazard, distance).

@@ -209,6 +209,7 @@ impl Controller {
                 commanded: &self.commanded,
                 targets: &mut self.target,
                 speed_scale,
+                root_translation: self.pose.root_translation,
             };
             self.reflex.update(input, dt, |e| pending.push(e));
             for e in pending.events.into_iter().flatten() {
