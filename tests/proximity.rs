@@ -443,3 +443,73 @@ fn the_update_allocates_nothing_after_warm_up() {
         }
     }
 }
+
+/// A one-servo puppet on the Jin model with its segment geometry as segment meshes.
+fn jin_with_segment_geometry() -> Config {
+    let jin = crate::support::shared_data("hanim/KoreanCharacter01Jin.x3d");
+    let text = format!(
+        "name = \"jin\"\n[skeleton]\nsource = {:?}\n[body]\nsegment_geometry = \"model\"\n\
+         [[servo]]\nid = 1\nmodel = \"XM430-W350\"\njoint = \"l_elbow\"\naxis = [-1, 0, 0]\nmin_deg = 0\nmax_deg = 150\n",
+        jin.to_str().unwrap()
+    );
+    Config::parse(&text, std::path::Path::new("jin.toml"), std::path::Path::new("."), None).unwrap()
+}
+
+#[test]
+fn model_segment_geometry_gives_every_segment_a_mesh_near_its_capsule() {
+    use flinch::proximity::BodyVolumes;
+    use flinch::proximity::distance::closest_point_on_segment;
+    use flinch::skeleton::Segment;
+    let config = jin_with_segment_geometry();
+    let volumes = BodyVolumes::from_config_with_meshes(&config).unwrap();
+    let skeleton_segments = &config.skeleton.segments;
+    for seg in Segment::ALL {
+        let mesh = volumes.segment_mesh(seg).unwrap_or_else(|| panic!("{seg} has no mesh"));
+        let source = skeleton_segments.iter().find(|s| config.skeleton.loa1_segment(s) == Some(seg)).unwrap();
+        assert_eq!(mesh.vertices().len(), source.vertices.len(), "{seg}");
+        assert!(
+            mesh.len() <= source.triangles.len() && mesh.len() * 10 >= source.triangles.len() * 9,
+            "{seg}"
+        );
+        // The mesh is stored in the joint's frame, like the capsule: how far outside the
+        // capsule its vertices reach.
+        let k = volumes.local_capsule(seg);
+        let outside = mesh
+            .vertices()
+            .iter()
+            .map(|&v| (v - closest_point_on_segment(v, k.a, k.b).1).length() - k.radius_m)
+            .fold(f64::MIN, f64::max);
+        // At most 0.118 m (the skull: Jin's head is tall); with the humanoid's scale or the
+        // segments' Transforms ignored, vertices would be metres away.
+        assert!(outside < 0.125, "{seg}: a vertex {outside} m outside the capsule");
+    }
+    // Through the proximity model: a hot sphere beside the left forearm's mesh is a contact
+    // whose body triangle is one of the forearm's, near the hazard.
+    let mut model = ProximityModel::new(&config, Vec::new(), ProximitySettings::default()).unwrap();
+    assert!(model.volumes().segment_mesh(Segment::Skull).is_some());
+    let elbow = config.body.rest_center(flinch::skeleton::Joint::LElbow);
+    let wrist = config.body.rest_center(flinch::skeleton::Joint::LRadiocarpal);
+    let beside = (elbow + wrist) / 2.0 + DVec3::new(0.07, 0.0, 0.0);
+    let hazard = Hazard::new(
+        "iron",
+        HazardKind::Heat,
+        1.0,
+        0.02,
+        HazardShape::Sphere(Sphere { center: beside, radius_m: 0.02 }),
+    );
+    model.add_hazard(hazard).unwrap();
+    let frames = config.body.frames(&Pose::rest());
+    model.update(&frames, 0.0);
+    let c = model.contacts().iter().find(|c| c.segment == Segment::LForearm).expect("the forearm is near");
+    let body = c.body_triangle.expect("the forearm has a mesh");
+    let gap = |i: u32| {
+        let t = model.volumes().segment_triangle(Segment::LForearm, i, &frames).unwrap();
+        (flinch::proximity::distance::closest_point_on_triangle(c.hazard_point, &t).0 - c.hazard_point)
+            .length()
+    };
+    let mesh = model.volumes().segment_mesh(Segment::LForearm).unwrap();
+    let nearest = (0..mesh.len() as u32).map(gap).fold(f64::INFINITY, f64::min);
+    assert!(gap(body.index) - nearest < 1e-12, "the body triangle is one nearest the hazard point");
+    assert!(nearest < 0.03, "the forearm's surface is {nearest} m from the hazard point");
+    assert!(body.center.x > elbow.x.min(wrist.x), "the triangle faces the hazard: {}", body.center);
+}

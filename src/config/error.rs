@@ -77,6 +77,12 @@ pub enum ConfigErrorKind {
     Scale(f64),
     #[error("mesh: {0}")]
     Mesh(String),
+    #[error(
+        "segment_geometry = \"model\" needs a model file as the skeleton source; the built-in skeleton has no segment geometry"
+    )]
+    SegmentGeometryBuiltin,
+    #[error("segment_geometry = \"model\", but the model {0} has no HAnimSegment with triangle geometry")]
+    NoSegmentGeometry(String),
     #[error("radius {0} m must be positive and finite")]
     Radius(f64),
     #[error("cannot load the skeleton model: {0}")]

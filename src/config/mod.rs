@@ -18,7 +18,7 @@ use source::{KeyPath, SourceMap, line_col};
 
 use crate::ik::{IkConfig, SwivelTable};
 use crate::servo::{Model, ServoSpec, model::VELOCITY_UNIT_RPM, model::rpm_to_rad_s};
-use crate::skeleton::{Body, JOINT_COUNT, Joint, Limb, Segment, Skeleton};
+use crate::skeleton::{Body, JOINT_COUNT, Joint, Limb, Segment, SegmentGeometry, Skeleton};
 
 /// The default puppet, compiled in so `flinch check` works from any directory.
 pub const DEFAULT_PUPPET_TOML: &str = include_str!("../../config/loa1-puppet.toml");
@@ -156,6 +156,10 @@ pub struct Config {
     pub radius_m: [f64; JOINT_COUNT],
     /// Optional surface meshes of segments (scratch targets, the triangle-centre escape).
     pub segment_meshes: Vec<SegmentMesh>,
+    /// With `[body] segment_geometry = "model"`: surface meshes from the model file's segment
+    /// geometry (humanoid frame at rest, scaled with the skeleton), one per LOA-1 segment that
+    /// has some and no `[body.mesh]` entry.
+    pub model_segment_meshes: Vec<SegmentGeometry>,
     /// Limb IK swivel tables (`[ik.<limb>]`), natural defaults scaled with the body.
     pub ik: IkConfig,
 }
@@ -323,6 +327,7 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
         let realtime = self.realtime()?;
         let safety = self.safety()?;
         let segment_meshes = self.meshes()?;
+        let model_segment_meshes = self.model_meshes(&skeleton)?;
         let ik = self.ik(&body)?;
         Ok(Config {
             file: self.file.to_path_buf(),
@@ -340,7 +345,48 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
             radius_m,
             ik,
             segment_meshes,
+            model_segment_meshes,
         })
+    }
+
+    /// `[body] segment_geometry`: the model's segment meshes not overridden by `[body.mesh]`.
+    fn model_meshes(&self, skeleton: &Skeleton) -> Result<Vec<SegmentGeometry>, ConfigError> {
+        let key = KeyPath::root().key("body").key("segment_geometry");
+        match self.raw.body.segment_geometry.as_deref() {
+            None | Some("none") => return Ok(Vec::new()),
+            Some("model") => {}
+            Some(v) => {
+                return Err((self.at)(
+                    key,
+                    ConfigErrorKind::Choice { value: v.into(), choices: "none, model" },
+                ));
+            }
+        }
+        if skeleton.source == crate::skeleton::SkeletonSource::Builtin {
+            return Err((self.at)(key, ConfigErrorKind::SegmentGeometryBuiltin));
+        }
+        let all = skeleton.segment_geometry();
+        if all.is_empty() {
+            return Err((self.at)(key, ConfigErrorKind::NoSegmentGeometry(skeleton_label(skeleton))));
+        }
+        let overridden: Vec<Segment> =
+            self.raw.body.mesh.keys().filter_map(|name| Segment::from_name(name)).collect();
+        let mut meshes = Vec::new();
+        for g in all.into_iter().filter(|g| !overridden.contains(&g.segment)) {
+            // Build it now, so a mesh flinch cannot use is reported against this key.
+            crate::proximity::TriMesh::new(g.vertices.clone(), g.triangles.clone()).map_err(|e| {
+                (self.at)(
+                    key.clone(),
+                    ConfigErrorKind::Mesh(format!(
+                        "segment {} (from {}): {e}",
+                        g.segment,
+                        g.parts.join(", ")
+                    )),
+                )
+            })?;
+            meshes.push(g);
+        }
+        Ok(meshes)
     }
 
     fn meshes(&self) -> Result<Vec<SegmentMesh>, ConfigError> {

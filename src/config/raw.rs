@@ -74,6 +74,9 @@ pub struct RawBody {
     /// Surface mesh per LOA-1 segment name (OBJ, in the humanoid frame at rest).
     #[serde(default)]
     pub mesh: BTreeMap<String, RawMesh>,
+    /// `"none"` (default) or `"model"`: segment meshes from the model file's HAnimSegment
+    /// geometry, `mesh` entries overriding.
+    pub segment_geometry: Option<String>,
 }
 
 #[derive(Debug, Clone, Deserialize)]

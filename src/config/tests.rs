@@ -335,3 +335,78 @@ fn segment_meshes_are_read_and_bad_files_named() {
         ConfigErrorKind::UnknownSegment(_)
     ));
 }
+
+#[test]
+fn segment_geometry_from_the_model_with_obj_overrides() {
+    let hanim = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/hanim");
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/hazards");
+    let puppet = |model: &str, body: &str| {
+        let skeleton = format!("[skeleton]\nsource = {:?}\n", hanim.join(model).to_str().unwrap());
+        BASE.replacen("[bus]", &format!("{skeleton}[body]\n{body}\n[bus]"), 1)
+    };
+    let load = |text: &str| Config::parse(text, Path::new("puppet.toml"), &data, None);
+    // Jin: every LOA-1 segment has a mesh, in Segment order; by default none is used.
+    let c = load(&puppet("KoreanCharacter01Jin.x3d", "segment_geometry = \"model\"")).unwrap();
+    let segments: Vec<Segment> = c.model_segment_meshes.iter().map(|m| m.segment).collect();
+    assert_eq!(segments, Segment::ALL);
+    let hand = &c.model_segment_meshes[Segment::LHand.index()];
+    assert_eq!(hand.parts, ["l_carpal"]);
+    assert!(load(&puppet("KoreanCharacter01Jin.x3d", "")).unwrap().model_segment_meshes.is_empty());
+    // A [body.mesh] entry takes its segment over (here under its HAnim 2.0 name).
+    let text = puppet(
+        "KoreanCharacter01Jin.x3d",
+        "segment_geometry = \"model\"\n[body.mesh]\nl_carpal = { file = \"tetrahedron.obj\", scale = 0.05 }",
+    );
+    let c = load(&text).unwrap();
+    assert_eq!(c.model_segment_meshes.len(), 17);
+    assert!(c.model_segment_meshes.iter().all(|m| m.segment != Segment::LHand));
+    assert_eq!(c.segment_meshes[0].segment, Segment::LHand);
+    // The skeleton's scale scales the meshes too.
+    let scaled = load(&puppet("KoreanCharacter01Jin.x3d", "segment_geometry = \"model\"").replacen(
+        "[body]",
+        "scale = 2.0\n[body]",
+        1,
+    ))
+    .unwrap();
+    let one = load(&puppet("KoreanCharacter01Jin.x3d", "segment_geometry = \"model\"")).unwrap();
+    let (a, b) = (&one.model_segment_meshes[3].vertices, &scaled.model_segment_meshes[3].vertices);
+    assert!(a.iter().zip(b).all(|(&a, &b)| (a * 2.0 - b).length() < 1e-12));
+    // DiamondMan has a single diamond, on the pelvis.
+    let c = load(&puppet("DiamondManLOA-0.wrl", "segment_geometry = \"model\"")).unwrap();
+    assert_eq!(c.model_segment_meshes.len(), 1);
+    assert_eq!(
+        (c.model_segment_meshes[0].segment, c.model_segment_meshes[0].triangles.len()),
+        (Segment::Pelvis, 8)
+    );
+}
+
+#[test]
+fn segment_geometry_errors_name_the_key() {
+    // With the built-in skeleton there is no model geometry.
+    let e = error_with("[bus]", "[body]\nsegment_geometry = \"model\"\n[bus]");
+    assert!(matches!(e.kind, ConfigErrorKind::SegmentGeometryBuiltin), "{e}");
+    assert_at(&e, 4, 20, "body.segment_geometry");
+    let e = error_with("[bus]", "[body]\nsegment_geometry = \"obj\"\n[bus]");
+    assert!(matches!(&e.kind, ConfigErrorKind::Choice { value, .. } if value == "obj"), "{e}");
+    assert_at(&e, 4, 20, "body.segment_geometry");
+    let e = error_with("[bus]", "[body]\nsegment_geometry = \"none\"\nsegment_geometri = 1\n[bus]");
+    assert!(matches!(&e.kind, ConfigErrorKind::Schema(m) if m.contains("segment_geometri")), "{e}");
+    assert_eq!(e.line, 5, "{e}");
+    // A model file without shapes has nothing to give.
+    let loa3 = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data/hanim/HAnimSpecificationLOA3Invisible.x3d");
+    let text = BASE.replacen(
+        "[bus]",
+        &format!(
+            "[skeleton]\nsource = {:?}\n[body]\nsegment_geometry = \"model\"\n[bus]",
+            loa3.to_str().unwrap()
+        ),
+        1,
+    );
+    let e = parse(&text).unwrap_err();
+    assert!(matches!(&e.kind, ConfigErrorKind::NoSegmentGeometry(m) if m.contains("LOA3")), "{e}");
+    assert_at(&e, 6, 20, "body.segment_geometry");
+    // "none" is the default, and fine with the built-in skeleton.
+    let c = parse(&BASE.replacen("[bus]", "[body]\nsegment_geometry = \"none\"\n[bus]", 1)).unwrap();
+    assert!(c.model_segment_meshes.is_empty());
+}

@@ -16,7 +16,8 @@
 //! stored in the joint's frame at rest, so posing is `p_j + R_j · local`.
 //!
 //! A segment may also carry a surface mesh ([`BodyVolumes::set_segment_mesh`], e.g. from an
-//! OBJ file): distances still use the capsule, the mesh supplies surface triangles.
+//! OBJ file or the model file's segment geometry, see [`BodyVolumes::from_config_with_meshes`]):
+//! distances still use the capsule, the mesh supplies surface triangles.
 //!
 //! Self-clearance skips *excluded* pairs: segments whose joints are parent and child (they
 //! meet at the joint) and pairs already overlapping at rest (their overlap is the shape of
@@ -24,7 +25,7 @@
 
 use glam::DVec3;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use super::ProximityError;
@@ -129,6 +130,26 @@ impl BodyVolumes {
     #[must_use]
     pub fn from_config(config: &Config) -> BodyVolumes {
         BodyVolumes::new(&config.body, &config.radius_m)
+    }
+
+    /// The puppet's body with its configured radii and surface meshes: the model file's
+    /// segment geometry (`[body] segment_geometry = "model"`, [`Config::model_segment_meshes`])
+    /// and the `[body.mesh]` OBJ files, which take precedence for their segments.
+    pub fn from_config_with_meshes(config: &Config) -> Result<BodyVolumes, ProximityError> {
+        let mut volumes = BodyVolumes::from_config(config);
+        let model_file = match &config.skeleton.source {
+            crate::skeleton::SkeletonSource::File(p) => p.clone(),
+            crate::skeleton::SkeletonSource::Builtin => PathBuf::from("builtin"),
+        };
+        for g in &config.model_segment_meshes {
+            TriMesh::new(g.vertices.clone(), g.triangles.clone())
+                .and_then(|mesh| volumes.set_segment_mesh(g.segment, &mesh))
+                .map_err(|source| ProximityError::Mesh { file: model_file.clone(), source })?;
+        }
+        for m in &config.segment_meshes {
+            volumes.load_segment_obj(m.segment, &m.file, m.scale, m.translation)?;
+        }
+        Ok(volumes)
     }
 
     /// Capsules for `body` with a radius per segment (indexed like [`Segment::ALL`]).

@@ -226,10 +226,7 @@ impl ProximityModel {
         hazards: Vec<Hazard>,
         settings: ProximitySettings,
     ) -> Result<ProximityModel, ProximityError> {
-        let mut volumes = BodyVolumes::from_config(config);
-        for m in &config.segment_meshes {
-            volumes.load_segment_obj(m.segment, &m.file, m.scale, m.translation)?;
-        }
+        let volumes = BodyVolumes::from_config_with_meshes(config)?;
         ProximityModel::with_volumes(volumes, hazards, settings)
     }
 

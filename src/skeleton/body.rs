@@ -342,6 +342,7 @@ mod tests {
                 sj("vl1", None, Some(0), DVec3::new(0.0, 0.55, 0.0)),
                 sj("l_shoulder", Some(Joint::LShoulder), Some(2), h(Joint::LShoulder)),
             ],
+            segments: Vec::new(),
         };
         let body = Body::from_skeleton(&skeleton).unwrap();
         assert!((body.scale() - 0.5).abs() < 1e-12);
@@ -362,6 +363,7 @@ mod tests {
             name: "x".into(),
             source: SkeletonSource::Builtin,
             joints: vec![sj("l_hip", Some(Joint::LHip), None, DVec3::ZERO)],
+            segments: Vec::new(),
         };
         assert_eq!(Body::from_skeleton(&skeleton), Err(BodyError::NoRoot));
     }

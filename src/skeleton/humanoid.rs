@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 
 use glam::DVec3;
 
-use super::loa1::Joint;
-use super::model::{Model, ModelError, ModelFileError, ModelJoint, SourcePos, load_model_file};
+use super::loa1::{Joint, Segment};
+use super::model::{Model, ModelError, ModelFileError, ModelJoint, ModelSegment, SourcePos, load_model_file};
 use super::names;
 
 /// Where a skeleton came from.
@@ -49,6 +49,20 @@ pub struct Skeleton {
     pub name: String,
     pub source: SkeletonSource,
     pub joints: Vec<SkeletonJoint>,
+    /// The model file's segments that carry triangle geometry (humanoid frame at rest); their
+    /// `joint` indexes [`Skeleton::joints`]. Empty for the built-in body.
+    pub segments: Vec<ModelSegment>,
+}
+
+/// The surface of one LOA-1 body segment merged from the model's segments that move with it
+/// (humanoid frame at rest, counter-clockwise triangles).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SegmentGeometry {
+    pub segment: Segment,
+    /// The model segments merged into it, as named in the file, in file order.
+    pub parts: Vec<String>,
+    pub vertices: Vec<DVec3>,
+    pub triangles: Vec<[u32; 3]>,
 }
 
 impl Skeleton {
@@ -67,7 +81,12 @@ impl Skeleton {
                 pos: SourcePos::default(),
             })
             .collect();
-        Skeleton { name: "builtin LOA-1".to_owned(), source: SkeletonSource::Builtin, joints }
+        Skeleton {
+            name: "builtin LOA-1".to_owned(),
+            source: SkeletonSource::Builtin,
+            joints,
+            segments: Vec::new(),
+        }
     }
 
     /// Loads a model file and resolves its joint names.
@@ -97,18 +116,57 @@ impl Skeleton {
             let loa1 = canonical.and_then(Joint::from_canonical);
             joints.push(SkeletonJoint { name, canonical, parent, center, loa1, pos });
         }
-        Ok(Skeleton { name: model.name, source, joints })
+        Ok(Skeleton { name: model.name, source, joints, segments: model.segments })
     }
 
-    /// The same skeleton with every centre multiplied by `factor` (about the origin).
+    /// The same skeleton with every centre and segment vertex multiplied by `factor` (about the
+    /// origin).
     #[must_use]
     pub fn scaled(mut self, factor: f64) -> Skeleton {
         if factor != 1.0 {
             for j in &mut self.joints {
                 j.center *= factor;
             }
+            for s in &mut self.segments {
+                for v in &mut s.vertices {
+                    *v *= factor;
+                }
+            }
         }
         self
+    }
+
+    /// The LOA-1 body segment a model segment moves with: that of its joint when the joint is
+    /// an LOA-1 joint, else that of the joint's nearest LOA-1 ancestor (so finger segments join
+    /// the hand, an `l1` segment on `vl1` the segment of the LOA-1 joint above `vl1`, since
+    /// joints that are not LOA-1 stay at rest).
+    #[must_use]
+    pub fn loa1_segment(&self, segment: &ModelSegment) -> Option<Segment> {
+        let joint = self.joints.get(segment.joint)?;
+        joint.loa1.or_else(|| self.loa1_ancestor(segment.joint)).map(Joint::segment)
+    }
+
+    /// The model's segment geometry merged per LOA-1 body segment (see
+    /// [`Skeleton::loa1_segment`]), in [`Segment::ALL`] order; segments without geometry are
+    /// left out.
+    #[must_use]
+    pub fn segment_geometry(&self) -> Vec<SegmentGeometry> {
+        let mut merged: Vec<Option<SegmentGeometry>> = Segment::ALL.iter().map(|_| None).collect();
+        for part in &self.segments {
+            let Some(segment) = self.loa1_segment(part) else { continue };
+            let m = merged[segment.index()].get_or_insert_with(|| SegmentGeometry {
+                segment,
+                parts: Vec::new(),
+                vertices: Vec::new(),
+                triangles: Vec::new(),
+            });
+            // The loaders bound a model's geometry far below 2³² vertices.
+            let offset = u32::try_from(m.vertices.len()).expect("fewer than 2³² vertices");
+            m.parts.push(part.name.clone());
+            m.vertices.extend_from_slice(&part.vertices);
+            m.triangles.extend(part.triangles.iter().map(|t| t.map(|i| i + offset)));
+        }
+        merged.into_iter().flatten().collect()
     }
 
     /// The joint of this skeleton that is the given LOA-1 joint.
@@ -172,6 +230,7 @@ mod tests {
                 joint("l_shoulder", Some(1), 1.4),
                 joint("my_prop", Some(2), 1.3),
             ],
+            segments: Vec::new(),
         };
         let s = Skeleton::from_model(model, SkeletonSource::Builtin).unwrap();
         assert_eq!(s.joints[0].canonical, Some("humanoid_root"));
@@ -194,10 +253,53 @@ mod tests {
                 joint("l_ankle", Some(0), 0.1),
                 joint("l_talocrural", Some(0), 0.1),
             ],
+            segments: Vec::new(),
         };
         let err = Skeleton::from_model(model, SkeletonSource::Builtin).unwrap_err();
         let text = err.to_string();
         assert!(text.contains("l_talocrural") && text.contains("l_ankle"), "{text}");
         assert_eq!(err.pos(), Some(SourcePos { line: 3, column: 7 }));
+    }
+
+    #[test]
+    fn segments_beyond_loa1_join_their_nearest_loa1_ancestor() {
+        let part = |name: &str, joint: usize, x: f64| ModelSegment {
+            name: name.into(),
+            joint,
+            joint_name: String::new(),
+            vertices: vec![DVec3::new(x, 0.0, 0.0), DVec3::new(x, 1.0, 0.0), DVec3::new(x, 0.0, 1.0)],
+            triangles: vec![[0, 1, 2]],
+            pos: SourcePos::default(),
+        };
+        let model = Model {
+            name: "m".into(),
+            format: ModelFormat::X3d,
+            joints: vec![
+                joint("HumanoidRoot", None, 0.8),
+                joint("vl1", Some(0), 1.0),
+                joint("l_wrist", Some(1), 0.8),
+                joint("l_index1", Some(2), 0.7),
+                joint("l_index2", Some(3), 0.65),
+            ],
+            segments: vec![
+                part("l1", 1, 0.0),
+                part("l_hand", 2, 1.0),
+                part("l_index_proximal", 3, 2.0),
+                part("l_index_middle", 4, 3.0),
+            ],
+        };
+        let s = Skeleton::from_model(model, SkeletonSource::Builtin).unwrap();
+        let mapped: Vec<_> = s.segments.iter().map(|p| s.loa1_segment(p)).collect();
+        use Segment::*;
+        assert_eq!(mapped, [Some(Sacrum), Some(LHand), Some(LHand), Some(LHand)]);
+        let merged = s.segment_geometry();
+        assert_eq!(merged.iter().map(|g| g.segment).collect::<Vec<_>>(), [Sacrum, LHand]);
+        let hand = &merged[1];
+        assert_eq!(hand.parts, ["l_hand", "l_index_proximal", "l_index_middle"]);
+        assert_eq!(hand.triangles, [[0, 1, 2], [3, 4, 5], [6, 7, 8]]);
+        assert_eq!(hand.vertices[6], DVec3::new(3.0, 0.0, 0.0));
+        // Scaling the skeleton scales the geometry with the centres.
+        let half = s.scaled(0.5);
+        assert_eq!(half.segments[3].vertices[1], DVec3::new(1.5, 0.5, 0.0));
     }
 }

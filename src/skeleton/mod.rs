@@ -2,6 +2,7 @@
 //! forward kinematics.
 
 mod body;
+mod geometry;
 mod humanoid;
 pub mod loa1;
 pub mod model;
@@ -12,6 +13,6 @@ pub mod vrml;
 pub mod x3d;
 
 pub use body::{Body, BodyError, Frames, Pose};
-pub use humanoid::{Skeleton, SkeletonJoint, SkeletonSource};
+pub use humanoid::{SegmentGeometry, Skeleton, SkeletonJoint, SkeletonSource};
 pub use loa1::{JOINT_COUNT, Joint, Limb, LimbPart, Segment};
-pub use model::{Model, ModelError, ModelFileError, ModelFormat, ModelJoint, SourcePos};
+pub use model::{Model, ModelError, ModelFileError, ModelFormat, ModelJoint, ModelSegment, SourcePos};

@@ -39,6 +39,24 @@ pub struct ModelJoint {
     pub pos: SourcePos,
 }
 
+/// The triangle geometry of one `HAnimSegment` (its `Shape`s' indexed face sets and triangle
+/// sets, merged), in the humanoid frame at rest: carried through the transforms between the
+/// segment and its shapes, its joint's and every ancestor joint's, and the humanoid's, as joint
+/// centres are. Triangles are counter-clockwise seen from the front.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelSegment {
+    /// The segment's `name` (or its DEF without `hanim_`; empty if it has neither).
+    pub name: String,
+    /// Index in [`Model::joints`] of the joint the segment is attached to (the nearest above it).
+    pub joint: usize,
+    /// That joint's name as spelled in the file.
+    pub joint_name: String,
+    pub vertices: Vec<DVec3>,
+    pub triangles: Vec<[u32; 3]>,
+    /// Where the segment is defined in the file.
+    pub pos: SourcePos,
+}
+
 /// A humanoid read from a file: its joints in depth-first order.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Model {
@@ -46,6 +64,9 @@ pub struct Model {
     pub name: String,
     pub format: ModelFormat,
     pub joints: Vec<ModelJoint>,
+    /// The segments below a joint that have triangle geometry, in depth-first order (a segment
+    /// without shapes, or with only other geometry, is left out).
+    pub segments: Vec<ModelSegment>,
 }
 
 /// Why a model file could not be read. Every variant but `Io` carries a position in the file.

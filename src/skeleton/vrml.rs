@@ -14,12 +14,19 @@
 //! are parsed, so a USE there must name an earlier DEF, but they do not shape the tree. PROTO
 //! bodies are parsed in their own DEF scope and then ignored. A joint's position is that of its
 //! node statement: the `DEF` keyword if it has one, else its type name.
+//!
+//! Each segment below a joint contributes the triangle geometry of the `Shape`s in its
+//! `children` (see `geometry.rs` for the node types), through nested `Transform`, `Group`,
+//! `Anchor`, `Billboard`, `Collision`, `Switch` (its `whichChoice`) and `LOD` (its first level),
+//! whether placed directly or by USE. Joints, segments and sites nested in a segment are not its
+//! geometry (the first two are read on their own).
 
 use std::collections::HashMap;
 
 use glam::{DAffine3, DQuat, DVec3};
 
-use super::model::{Model, ModelError, ModelFormat, ModelJoint, SourcePos};
+use super::geometry::{Collected, GeometryKind, MAX_GEOMETRY_WORK, NODE_WORK, too_much_geometry, triangles};
+use super::model::{Model, ModelError, ModelFormat, ModelJoint, ModelSegment, SourcePos};
 use super::transform::{TransformFields, parse_float, rotation_from_axis_angle};
 
 /// Deepest node nesting the parser and the skeleton walk follow.
@@ -39,7 +46,15 @@ pub fn parse_vrml(text: &str) -> Result<Model, ModelError> {
     let scene = parser.parse_scene()?;
     let ast = parser.ast;
 
-    let mut walk = Walk { ast: &ast, joints: Vec::new(), placed: HashMap::new(), names: HashMap::new() };
+    let mut walk = Walk {
+        ast: &ast,
+        tokens: &tokens,
+        joints: Vec::new(),
+        segments: Vec::new(),
+        placed: HashMap::new(),
+        names: HashMap::new(),
+        work: 0,
+    };
     let Some((humanoid, world)) = walk.find_humanoid(&scene, DAffine3::IDENTITY, 0)? else {
         return Err(ModelError::NoHumanoid {
             pos: SourcePos { line: 1, column: 1 },
@@ -64,6 +79,7 @@ pub fn parse_vrml(text: &str) -> Result<Model, ModelError> {
         name: ast.string_field(node, "name").unwrap_or_default().to_string(),
         format: ModelFormat::Vrml97,
         joints: walk.joints,
+        segments: walk.segments,
     })
 }
 
@@ -301,6 +317,9 @@ struct Node<'t> {
     /// A joint is this node or somewhere below it (through any node field).
     has_joint: bool,
     has_humanoid: bool,
+    /// Likewise a segment, and a `Shape`.
+    has_segment: bool,
+    has_shape: bool,
 }
 
 #[derive(Debug)]
@@ -813,6 +832,8 @@ impl<'a, 't> Parser<'a, 't> {
         };
         let has_joint = kind == Kind::Joint || below(|n| n.has_joint);
         let has_humanoid = kind == Kind::Humanoid || below(|n| n.has_humanoid);
+        let has_segment = kind == Kind::Segment || below(|n| n.has_segment);
+        let has_shape = head.type_name == "Shape" || below(|n| n.has_shape);
         self.ast.nodes.push(Node {
             type_name: head.type_name,
             pos: if def.is_some() { start } else { head.type_pos },
@@ -821,6 +842,8 @@ impl<'a, 't> Parser<'a, 't> {
             fields,
             has_joint,
             has_humanoid,
+            has_segment,
+            has_shape,
         });
         self.ast.nodes.len() - 1
     }
@@ -990,7 +1013,12 @@ impl<'a, 't> Parser<'a, 't> {
 
 struct Walk<'a, 't> {
     ast: &'a Ast<'t>,
+    /// The tokens, to find a value's position inside a field.
+    tokens: &'a [Token<'t>],
     joints: Vec<ModelJoint>,
+    segments: Vec<ModelSegment>,
+    /// Vertices and geometry nodes collected so far (bounded by `MAX_GEOMETRY_WORK`).
+    work: usize,
     /// Joint node → where it was placed in the skeleton.
     placed: HashMap<usize, SourcePos>,
     /// Joint name → the joint's position.
@@ -1033,7 +1061,7 @@ impl<'a, 't> Walk<'a, 't> {
     fn visit(&mut self, r: NodeRef, world: DAffine3, parent: Option<usize>, depth: usize) -> Parsed<()> {
         let ast = self.ast;
         let node = &ast.nodes[r.id];
-        if !node.has_joint {
+        if !node.has_joint && !node.has_segment {
             return Ok(());
         }
         if depth >= MAX_DEPTH {
@@ -1043,6 +1071,9 @@ impl<'a, 't> Walk<'a, 't> {
         let Some((world, parent)) = self.enter(r, kind, world, parent)? else {
             return Ok(());
         };
+        if kind == Kind::Segment {
+            self.segment(r, world, parent, depth)?;
+        }
         for field in &node.fields {
             // Known grouping nodes hold their joints in `children`; others anywhere.
             if (kind == Kind::Other || field.name == "children")
@@ -1143,6 +1174,237 @@ impl<'a, 't> Walk<'a, 't> {
         }
         self.joints.push(ModelJoint { name, parent, center, pos: node.pos });
         Ok((world * fields.matrix(), Some(self.joints.len() - 1)))
+    }
+
+    /// Collects the triangle geometry of a segment attached to joint `parent` (a segment above
+    /// every joint belongs to none and is skipped).
+    fn segment(&mut self, r: NodeRef, world: DAffine3, parent: Option<usize>, depth: usize) -> Parsed<()> {
+        let Some(joint) = parent else {
+            return Ok(());
+        };
+        let ast = self.ast;
+        let node = &ast.nodes[r.id];
+        let name = match (ast.string_field(node, "name"), node.def) {
+            (Some(name), _) if !name.is_empty() => name.to_string(),
+            (_, Some(def)) => def.strip_prefix("hanim_").unwrap_or(def).to_string(),
+            _ => String::new(),
+        };
+        let mut out = Collected::default();
+        if let Some(Field { value: Value::Nodes(children), .. }) = ast.field(node, "children") {
+            for child in children {
+                self.geometry_node(*child, world, &name, &mut out, depth + 1)?;
+            }
+        }
+        if !out.triangles.is_empty() {
+            self.segments.push(ModelSegment {
+                name,
+                joint,
+                joint_name: self.joints[joint].name.clone(),
+                vertices: out.vertices,
+                triangles: out.triangles,
+                pos: node.pos,
+            });
+        }
+        Ok(())
+    }
+
+    /// One node inside a segment: a shape, a group of shapes, or something else (skipped).
+    fn geometry_node(
+        &mut self,
+        r: NodeRef,
+        world: DAffine3,
+        segment: &str,
+        out: &mut Collected,
+        depth: usize,
+    ) -> Parsed<()> {
+        let ast = self.ast;
+        let node = &ast.nodes[r.id];
+        if !node.has_shape {
+            return Ok(());
+        }
+        if depth >= MAX_DEPTH {
+            return Err(Parser::too_deep(r.pos));
+        }
+        let nodes = |name: &str| match ast.field(node, name) {
+            Some(Field { value: Value::Nodes(v), .. }) => v.as_slice(),
+            _ => &[],
+        };
+        let (world, children): (DAffine3, &[NodeRef]) = match node.type_name {
+            "Shape" => return self.shape(node, world, segment, out),
+            "Transform" => (world * self.transform_fields(node)?.matrix(), nodes("children")),
+            "Group" | "StaticGroup" | "Anchor" | "Billboard" | "Collision" => (world, nodes("children")),
+            "Switch" => {
+                let choice = match self.integers(node, "whichChoice")? {
+                    Some((v, _)) => v.first().copied().unwrap_or(-1),
+                    None => -1,
+                };
+                let choices =
+                    if ast.field(node, "choice").is_some() { nodes("choice") } else { nodes("children") };
+                let chosen = usize::try_from(choice).ok().and_then(|k| choices.get(k..=k)).unwrap_or(&[]);
+                (world, chosen)
+            }
+            "LOD" => {
+                let levels =
+                    if ast.field(node, "level").is_some() { nodes("level") } else { nodes("children") };
+                (world, levels.get(..1).unwrap_or(&[]))
+            }
+            _ => return Ok(()),
+        };
+        for child in children {
+            self.geometry_node(*child, world, segment, out, depth + 1)?;
+        }
+        Ok(())
+    }
+
+    /// A shape's triangle geometry, if it has some of a kind that is read.
+    fn shape(&mut self, shape: &Node<'t>, world: DAffine3, segment: &str, out: &mut Collected) -> Parsed<()> {
+        let ast = self.ast;
+        let Some(Field { value: Value::Nodes(geometry), .. }) = ast.field(shape, "geometry") else {
+            return Ok(());
+        };
+        for g in geometry {
+            let node = &ast.nodes[g.id];
+            if let Some(kind) = GeometryKind::of(node.type_name) {
+                self.geometry(node, kind, world, segment, out)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// One geometry node: its coordinates through `world` and its triangles, into `out`.
+    fn geometry(
+        &mut self,
+        node: &Node<'t>,
+        kind: GeometryKind,
+        world: DAffine3,
+        segment: &str,
+        out: &mut Collected,
+    ) -> Parsed<()> {
+        let ast = self.ast;
+        let type_name = node.type_name;
+        let coord = match ast.field(node, "coord") {
+            Some(Field { value: Value::Nodes(v), .. }) => v.first().map(|c| &ast.nodes[c.id]),
+            _ => None,
+        };
+        let Some(coord) = coord.filter(|c| matches!(c.type_name, "Coordinate" | "CoordinateDouble")) else {
+            return Ok(()); // no coordinates, nothing drawn
+        };
+        let points = self.points(coord)?;
+        self.work = self.work.saturating_add(NODE_WORK + points.len());
+        if self.work > MAX_GEOMETRY_WORK {
+            return Err(ModelError::Invalid { pos: node.pos, message: too_much_geometry() });
+        }
+        let list = |field: Option<&str>| match field {
+            Some(name) => self.integers(node, name),
+            None => Ok(None),
+        };
+        let (index, index_field) =
+            list(kind.index_field())?.map_or((Vec::new(), None), |(v, f)| (v, Some(f)));
+        let (counts, counts_field) =
+            list(kind.count_field())?.map_or((Vec::new(), None), |(v, f)| (v, Some(f)));
+        let ccw = match ast.field(node, "ccw") {
+            None => true,
+            Some(Field { value: Value::Bools(v), .. }) if v.len() == 1 => v[0],
+            Some(field) => {
+                return Err(ModelError::Invalid {
+                    pos: field.pos,
+                    message: format!(
+                        "ccw of {type_name}: expected TRUE or FALSE, found {}",
+                        field.value.describe()
+                    ),
+                });
+            }
+        };
+        let tris = triangles(kind, &index, &counts, points.len()).map_err(|e| {
+            let (field, at) = e.at();
+            let holder = match field {
+                "point" => ast.field(coord, "point"),
+                "fanCount" | "stripCount" => counts_field,
+                _ => index_field,
+            };
+            ModelError::Invalid {
+                pos: holder.map_or(node.pos, |f| self.number_pos(f, at)),
+                message: format!("segment '{segment}', {type_name}: {}", e.message()),
+            }
+        })?;
+        out.add(world, &points, &tris, ccw).map_err(|m| ModelError::Invalid {
+            pos: node.pos,
+            message: format!("segment '{segment}', {type_name}: {m}"),
+        })
+    }
+
+    /// A `Coordinate`'s `point` list.
+    fn points(&self, coord: &Node<'t>) -> Parsed<Vec<DVec3>> {
+        let Some(field) = self.ast.field(coord, "point") else {
+            return Ok(Vec::new());
+        };
+        let err = |message: String| ModelError::Invalid {
+            pos: field.pos,
+            message: format!("point of {}: {message}", coord.type_name),
+        };
+        match &field.value {
+            Value::Empty => Ok(Vec::new()),
+            Value::Numbers(v) => {
+                if let Some(k) = v.iter().position(|n| n.kind == NumKind::Hex) {
+                    return Err(ModelError::Invalid {
+                        pos: self.number_pos(field, Some(k)),
+                        message: format!(
+                            "point of {}: hex integer {} where a float is expected",
+                            coord.type_name, v[k].value
+                        ),
+                    });
+                }
+                if v.len() % 3 != 0 {
+                    return Err(err(format!("{} numbers, not a multiple of 3", v.len())));
+                }
+                Ok(v.chunks_exact(3).map(|p| DVec3::new(p[0].value, p[1].value, p[2].value)).collect())
+            }
+            other => Err(err(format!("expected a list of 3 numbers, found {}", other.describe()))),
+        }
+    }
+
+    /// An MFInt32 field with the field itself (for positions); `None` when absent.
+    fn integers<'s>(&'s self, node: &'s Node<'t>, name: &str) -> Parsed<Option<(Vec<i64>, &'s Field<'t>)>> {
+        let Some(field) = self.ast.field(node, name) else {
+            return Ok(None);
+        };
+        let err = |pos, message: String| ModelError::Invalid {
+            pos,
+            message: format!("{name} of {}: {message}", node.type_name),
+        };
+        match &field.value {
+            Value::Empty => Ok(Some((Vec::new(), field))),
+            Value::Numbers(v) => {
+                let mut out = Vec::with_capacity(v.len());
+                for (k, n) in v.iter().enumerate() {
+                    if n.kind == NumKind::Float
+                        || !(f64::from(i32::MIN)..=f64::from(i32::MAX)).contains(&n.value)
+                    {
+                        return Err(err(
+                            self.number_pos(field, Some(k)),
+                            format!("{} is not a 32-bit integer", n.value),
+                        ));
+                    }
+                    out.push(n.value as i64);
+                }
+                Ok(Some((out, field)))
+            }
+            other => Err(err(field.pos, format!("expected a list of integers, found {}", other.describe()))),
+        }
+    }
+
+    /// Where number `k` of a field's value is in the file (the field name when `k` is `None`).
+    fn number_pos(&self, field: &Field<'t>, k: Option<usize>) -> SourcePos {
+        let Some(k) = k else {
+            return field.pos;
+        };
+        let key = |p: SourcePos| (p.line, p.column);
+        let start = self.tokens.partition_point(|t| key(t.pos) < key(field.pos));
+        self.tokens[start..]
+            .iter()
+            .filter(|t| matches!(t.tok, Tok::Num(_)))
+            .nth(k)
+            .map_or(field.pos, |t| t.pos)
     }
 
     fn transform_fields(&self, node: &Node<'t>) -> Parsed<TransformFields> {
@@ -1536,5 +1798,132 @@ mod tests {
         let loaded = mutations(&text, &hot, 0x2545_F491_4F6C_DD1D, 3000, parse_vrml);
         eprintln!("{loaded} of 3000 mutants loaded");
         assert!(loaded > 300, "only {loaded} of 3000 mutants loaded");
+    }
+
+    #[test]
+    fn diamond_man_has_one_diamond_on_the_pelvis() {
+        let text = read(DIAMOND_MAN);
+        let model = parse_vrml(&text).unwrap();
+        // 17 segments, one with a Shape: the pelvis's diamond (DEF keyword at 211:6, after tabs).
+        assert_eq!(model.segments.len(), 1);
+        let s = &model.segments[0];
+        assert_eq!((s.name.as_str(), s.joint_name.as_str(), s.pos), ("pelvis", "sacroiliac", at(211, 6)));
+        assert_eq!(model.joints[s.joint].name, "sacroiliac");
+        // The sacroiliac has only a centre, so the diamond stays where its points are: around
+        // the humanoid's origin, 1 cm each way.
+        let points = [
+            [0.0, 0.01, 0.0],
+            [-0.01, 0.0, 0.0],
+            [0.0, 0.0, 0.01],
+            [0.01, 0.0, 0.0],
+            [0.0, 0.0, -0.01],
+            [0.0, -0.01, 0.0],
+        ];
+        assert_eq!(s.vertices, points.map(DVec3::from));
+        // Eight triangles: the `-1`s of its coordIndex, counted in the text.
+        let index = &text[text.find("coordIndex [").unwrap()..];
+        let index = &index[..index.find(']').unwrap()];
+        assert_eq!(index.matches("-1").count(), 8);
+        assert_eq!(s.triangles.len(), 8);
+        assert_eq!(s.triangles[..2], [[0, 1, 2], [0, 2, 3]]);
+    }
+
+    #[test]
+    fn segment_geometry_through_nested_transforms_and_use() {
+        // The X3D loader's test of the same name, in VRML: humanoid scale 2, root turned a
+        // quarter about +Y about (0 1 0); the same expected points, worked out there.
+        let text = "#VRML V2.0 utf8\n\
+            HAnimHumanoid { name \"h\" scale 2 2 2 skeleton [\n\
+            HAnimJoint { name \"r\" center 0 1 0 rotation 0 1 0 1.5707963267948966 children [\n\
+              HAnimSegment { name \"s\" children [\n\
+                Transform { translation 1 0 0 rotation 0 0 1 1.5707963267948966 children Group { children [\n\
+                  DEF quad Shape { appearance Appearance { } geometry IndexedFaceSet { coordIndex [ 0 1 2 3 -1 0 2 4 ]\n\
+                    coord DEF pts Coordinate { point [ 0 0 0, 1 0 0, 1 1 0, 0 1 0, 0 0 1 ] } } }\n\
+                ] } }\n\
+                Transform { translation 0 0 5 children USE quad }\n\
+                Shape { geometry IndexedTriangleSet { index [ 0 1 2 ] ccw FALSE coord USE pts } }\n\
+                Transform { rotation 0 0 0 1 }\n\
+                Shape { geometry Box { } }\n\
+              ] }\n\
+              HAnimJoint { name \"c\" center 0 2 0 children DEF hanim_c_seg HAnimSegment { children\n\
+                Shape { geometry TriangleSet { coord Coordinate { point [ 0 0 0 1 0 0 0 1 0 ] } } } } }\n\
+            ] }\n\
+            ] }\n";
+        let model = parse_vrml(text).unwrap();
+        assert_eq!(model.segments.len(), 2);
+        let s = &model.segments[0];
+        assert_eq!((s.name.as_str(), s.joint, s.joint_name.as_str(), s.pos), ("s", 0, "r", at(4, 1)));
+        assert_eq!(s.vertices.len(), 15);
+        let near = |a: DVec3, b: [f64; 3]| (a - DVec3::from(b)).length() < 1e-12;
+        assert!(near(s.vertices[0], [0.0, 0.0, -2.0]), "{}", s.vertices[0]);
+        assert!(near(s.vertices[1], [0.0, 2.0, -2.0]), "{}", s.vertices[1]);
+        assert!(near(s.vertices[5], [10.0, 0.0, 0.0]), "{}", s.vertices[5]);
+        assert!(near(s.vertices[10], [0.0, 0.0, 0.0]), "{}", s.vertices[10]);
+        assert_eq!(
+            s.triangles,
+            [[0, 1, 2], [0, 2, 3], [0, 2, 4], [5, 6, 7], [5, 7, 8], [5, 7, 9], [10, 12, 11]]
+        );
+        let c = &model.segments[1];
+        assert_eq!(
+            (c.name.as_str(), c.joint_name.as_str(), c.triangles.as_slice()),
+            ("c_seg", "c", &[[0, 1, 2]][..])
+        );
+        assert!(near(c.vertices[1], [0.0, 0.0, -2.0]), "{}", c.vertices[1]);
+    }
+
+    #[test]
+    fn malformed_segment_geometry_is_reported_where_it_is() {
+        let shape = |geometry: &str| {
+            doc(&format!(
+                "HAnimJoint {{ name \"r\" children HAnimSegment {{ name \"s\" children Shape {{\n{geometry} }} }} }}"
+            ))
+        };
+        // An index past the three points: at the `7` (line 4), naming the segment.
+        assert_eq!(
+            error(&shape(
+                "geometry IndexedFaceSet { coord Coordinate { point [ 0 0 0 1 0 0 0 1 0 ] }\n  coordIndex [ 0 1 2 -1,\n 0 7 1 ] }"
+            )),
+            (
+                "Invalid",
+                at(6, 4),
+                "segment 's', IndexedFaceSet: coordIndex[5] = 7 is out of range: there are 3 points".into()
+            )
+        );
+        assert_eq!(
+            error(&shape(
+                "geometry IndexedFaceSet { coord Coordinate { point [ 0 0 0 1 0 0 0 1 0 ] } coordIndex [ 0 1 2.5 ] }"
+            )),
+            ("Invalid", at(4, 93), "coordIndex of IndexedFaceSet: 2.5 is not a 32-bit integer".into())
+        );
+        assert_eq!(
+            error(&shape(
+                "geometry IndexedFaceSet { coord Coordinate { point [ 0 0 0 1 0 0 0 1 ] } coordIndex [ 0 1 2 ] }"
+            )),
+            ("Invalid", at(4, 46), "point of Coordinate: 8 numbers, not a multiple of 3".into())
+        );
+        let (kind, pos, message) = error(&shape(
+            "geometry IndexedTriangleSet { coord Coordinate { point [ 0 0 0 1 0 0 0 1 0 ] } index [ 0 1 2 1 ] }",
+        ));
+        assert_eq!((kind, pos), ("Invalid", at(4, 80)), "{message}");
+        assert!(message.contains("index has 4 values, not a multiple of 3"), "{message}");
+        assert_eq!(
+            error(&shape("geometry TriangleSet { coord Coordinate { point [ 0 0 0 1 0 0 0 1 0 ] } ccw 1 }")),
+            ("Invalid", at(4, 73), "ccw of TriangleSet: expected TRUE or FALSE, found 1 number".into())
+        );
+    }
+
+    #[test]
+    fn exponential_use_fan_out_of_shapes_is_bounded() {
+        let mut body = String::from(
+            "DEF g0 Group { children Shape { geometry TriangleSet { coord Coordinate { point [ 0 0 0 1 0 0 0 1 0 ] } } } }\n",
+        );
+        for i in 1..=40 {
+            body.push_str(&format!("DEF g{i} Group {{ children [ USE g{0} USE g{0} ] }}\n", i - 1));
+        }
+        let text =
+            doc(&format!("HAnimJoint {{ name \"r\" children HAnimSegment {{ children [ {body} ] }} }}"));
+        let (kind, _, message) = error(&text);
+        assert_eq!(kind, "Invalid");
+        assert!(message.starts_with("segment geometry exceeds"), "{message}");
     }
 }

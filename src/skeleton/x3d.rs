@@ -8,15 +8,23 @@
 //!
 //! Only the first humanoid in document order is read. A USE refers to the latest element before
 //! it with that DEF (outside prototype bodies); a joint's position is its DEF element's `<`.
-//! Only the fields that place a joint are read, so a bad attribute on a joint-free segment
-//! Transform or site is not an error.
+//!
+//! Each `HAnimSegment` below a joint contributes the triangle geometry of its `Shape`s (see
+//! `geometry.rs` for the node types), through nested `Transform`, `Group`, `StaticGroup`,
+//! `Collision`, `Anchor`, `Billboard`, `Switch` (its `whichChoice`) and `LOD` (its first level)
+//! and USEs of any of them, the shape, its geometry or its `Coordinate`. Joints, segments and
+//! sites nested in a segment are not its geometry (the first two are read on their own).
+//! Only the fields that place a joint or segment geometry are read, so a bad attribute on a
+//! Transform or site that holds neither is not an error.
 
 use std::collections::HashMap;
+use std::rc::Rc;
 
 use glam::{DAffine3, DQuat, DVec3};
 use roxmltree::{Document, Node, NodeId, ParsingOptions};
 
-use super::model::{Model, ModelError, ModelFormat, ModelJoint, SourcePos};
+use super::geometry::{Collected, GeometryKind, MAX_GEOMETRY_WORK, NODE_WORK, too_much_geometry, triangles};
+use super::model::{Model, ModelError, ModelFormat, ModelJoint, ModelSegment, SourcePos};
 use super::transform::{TransformFields, parse_float, rotation_from_axis_angle};
 
 /// Deepest element nesting (counting USE hops) followed below the humanoid.
@@ -75,8 +83,13 @@ pub fn parse_x3d(text: &str) -> Result<Model, ModelError> {
         name: humanoid.attribute("name").unwrap_or_default().to_string(),
         format: ModelFormat::X3d,
         joints: loader.joints,
+        segments: loader.segments,
     })
 }
+
+/// Grouping nodes whose children (all, or the chosen one) are drawn as part of a segment.
+const GEOMETRY_GROUPS: &[&str] =
+    &["Transform", "Group", "StaticGroup", "Collision", "Anchor", "Billboard", "Switch", "LOD"];
 
 struct Loader<'a, 'input> {
     doc: &'a Document<'input>,
@@ -87,8 +100,23 @@ struct Loader<'a, 'input> {
     placed: HashMap<NodeId, SourcePos>,
     /// Joint name → the joint's position.
     names: HashMap<String, SourcePos>,
+    /// Element → whether a joint or segment may be below it.
     contains_joint: HashMap<NodeId, bool>,
+    /// Element → whether a `Shape` may be below it through geometry groups.
+    contains_shape: HashMap<NodeId, bool>,
     joints: Vec<ModelJoint>,
+    segments: Vec<ModelSegment>,
+    /// Vertices and geometry nodes collected so far (bounded by `MAX_GEOMETRY_WORK`).
+    work: usize,
+    /// Geometry node → its points and triangles, read once however often it is USE'd.
+    geometry: HashMap<NodeId, Rc<ReadGeometry>>,
+}
+
+/// A geometry node as read: its points in its own coordinates, triangles and winding.
+struct ReadGeometry {
+    points: Vec<DVec3>,
+    triangles: Vec<[u32; 3]>,
+    ccw: bool,
 }
 
 impl<'a, 'input> Loader<'a, 'input> {
@@ -109,7 +137,11 @@ impl<'a, 'input> Loader<'a, 'input> {
             placed: HashMap::new(),
             names: HashMap::new(),
             contains_joint: HashMap::new(),
+            contains_shape: HashMap::new(),
             joints: Vec::new(),
+            segments: Vec::new(),
+            work: 0,
+            geometry: HashMap::new(),
         }
     }
 
@@ -194,6 +226,9 @@ impl<'a, 'input> Loader<'a, 'input> {
         if tag == "HAnimJoint" {
             return self.joint(node, target, world, parent, depth);
         }
+        if tag == "HAnimSegment" {
+            self.segment(target, world, parent, depth)?;
+        }
         if OPAQUE.contains(&tag) || !self.contains_joint(target, depth)? {
             return Ok(());
         }
@@ -257,8 +292,8 @@ impl<'a, 'input> Loader<'a, 'input> {
         }
     }
 
-    /// Whether a skeleton joint may be below `node` (following USE references), memoised so that
-    /// repeated USE of joint-free groups costs nothing.
+    /// Whether a skeleton joint or segment may be below `node` (following USE references),
+    /// memoised so that repeated USE of joint-free groups costs nothing.
     fn contains_joint(&mut self, node: Node<'a, 'input>, depth: usize) -> Result<bool, ModelError> {
         if let Some(&known) = self.contains_joint.get(&node.id()) {
             return Ok(known);
@@ -270,13 +305,272 @@ impl<'a, 'input> Loader<'a, 'input> {
         for child in node.children().filter(Node::is_element) {
             let target = if child.has_attribute("USE") { self.resolve(child)? } else { child };
             let tag = target.tag_name().name();
-            if tag == "HAnimJoint" || (!OPAQUE.contains(&tag) && self.contains_joint(target, depth + 1)?) {
+            if matches!(tag, "HAnimJoint" | "HAnimSegment")
+                || (!OPAQUE.contains(&tag) && self.contains_joint(target, depth + 1)?)
+            {
                 found = true;
                 break;
             }
         }
         self.contains_joint.insert(node.id(), found);
         Ok(found)
+    }
+
+    /// Collects the triangle geometry of the segment `target`, attached to joint `parent` (a
+    /// segment above every joint belongs to none and is skipped).
+    fn segment(
+        &mut self,
+        target: Node<'a, 'input>,
+        world: DAffine3,
+        parent: Option<usize>,
+        depth: usize,
+    ) -> Result<(), ModelError> {
+        let Some(joint) = parent else {
+            return Ok(());
+        };
+        let name = match (target.attribute("name"), target.attribute("DEF")) {
+            (Some(name), _) if !name.is_empty() => name.to_string(),
+            (_, Some(def)) => def.strip_prefix("hanim_").unwrap_or(def).to_string(),
+            _ => String::new(),
+        };
+        let mut out = Collected::default();
+        for child in target.children().filter(Node::is_element) {
+            self.geometry_node(child, world, &name, &mut out, depth + 1)?;
+        }
+        if !out.triangles.is_empty() {
+            self.segments.push(ModelSegment {
+                name,
+                joint,
+                joint_name: self.joints[joint].name.clone(),
+                vertices: out.vertices,
+                triangles: out.triangles,
+                pos: self.pos(target),
+            });
+        }
+        Ok(())
+    }
+
+    /// One element inside a segment: a shape, a group of shapes, or something else (skipped).
+    fn geometry_node(
+        &mut self,
+        node: Node<'a, 'input>,
+        world: DAffine3,
+        segment: &str,
+        out: &mut Collected,
+        depth: usize,
+    ) -> Result<(), ModelError> {
+        if depth > MAX_DEPTH {
+            return Err(self.invalid(node, format!("nesting deeper than {MAX_DEPTH} elements")));
+        }
+        let tag = node.tag_name().name();
+        if tag != "Shape" && !GEOMETRY_GROUPS.contains(&tag) {
+            return Ok(());
+        }
+        let target = if node.has_attribute("USE") { self.resolve(node)? } else { node };
+        if tag == "Shape" {
+            return self.shape(target, world, segment, out);
+        }
+        if !self.contains_shape(target, depth)? {
+            return Ok(());
+        }
+        let world = if tag == "Transform" { world * self.transform_fields(target)?.matrix() } else { world };
+        let children = target.children().filter(|c| {
+            c.is_element()
+                && !c.tag_name().name().starts_with("Metadata")
+                && matches!(c.attribute("containerField"), None | Some("children" | "choice" | "level"))
+        });
+        let chosen: Vec<Node<'a, 'input>> = match tag {
+            "Switch" => {
+                let choice = self.integers(target, "whichChoice")?.first().copied().unwrap_or(-1);
+                usize::try_from(choice).ok().and_then(|k| children.clone().nth(k)).into_iter().collect()
+            }
+            "LOD" => children.take(1).collect(),
+            _ => children.collect(),
+        };
+        for child in chosen {
+            self.geometry_node(child, world, segment, out, depth + 1)?;
+        }
+        Ok(())
+    }
+
+    /// Whether a `Shape` may be below `node` through geometry groups, memoised like
+    /// [`Self::contains_joint`].
+    fn contains_shape(&mut self, node: Node<'a, 'input>, depth: usize) -> Result<bool, ModelError> {
+        if let Some(&known) = self.contains_shape.get(&node.id()) {
+            return Ok(known);
+        }
+        if depth > MAX_DEPTH {
+            return Err(self.invalid(node, format!("nesting deeper than {MAX_DEPTH} elements")));
+        }
+        let mut found = false;
+        for child in node.children().filter(Node::is_element) {
+            let tag = child.tag_name().name();
+            if tag == "Shape" {
+                found = true;
+                break;
+            }
+            if GEOMETRY_GROUPS.contains(&tag) {
+                let target = if child.has_attribute("USE") { self.resolve(child)? } else { child };
+                if self.contains_shape(target, depth + 1)? {
+                    found = true;
+                    break;
+                }
+            }
+        }
+        self.contains_shape.insert(node.id(), found);
+        Ok(found)
+    }
+
+    /// A shape's triangle geometry, if it has some of a kind that is read.
+    fn shape(
+        &mut self,
+        shape: Node<'a, 'input>,
+        world: DAffine3,
+        segment: &str,
+        out: &mut Collected,
+    ) -> Result<(), ModelError> {
+        for child in shape.children().filter(Node::is_element) {
+            let Some(kind) = GeometryKind::of(child.tag_name().name()) else {
+                continue;
+            };
+            let target = if child.has_attribute("USE") { self.resolve(child)? } else { child };
+            self.geometry(target, kind, world, segment, out)?;
+        }
+        Ok(())
+    }
+
+    /// One geometry node: its coordinates through `world` and its triangles, into `out`.
+    fn geometry(
+        &mut self,
+        node: Node<'a, 'input>,
+        kind: GeometryKind,
+        world: DAffine3,
+        segment: &str,
+        out: &mut Collected,
+    ) -> Result<(), ModelError> {
+        let tag = node.tag_name().name();
+        let read = match self.geometry.get(&node.id()) {
+            Some(read) => Rc::clone(read),
+            None => {
+                let read = Rc::new(self.read_geometry(node, kind, segment)?);
+                self.geometry.insert(node.id(), Rc::clone(&read));
+                read
+            }
+        };
+        self.work = self.work.saturating_add(NODE_WORK + read.points.len());
+        if self.work > MAX_GEOMETRY_WORK {
+            return Err(self.invalid(node, too_much_geometry()));
+        }
+        out.add(world, &read.points, &read.triangles, read.ccw)
+            .map_err(|m| self.invalid(node, format!("segment '{segment}', {tag}: {m}")))
+    }
+
+    /// A geometry node's points (none without a `Coordinate`), triangles and winding.
+    fn read_geometry(
+        &self,
+        node: Node<'a, 'input>,
+        kind: GeometryKind,
+        segment: &str,
+    ) -> Result<ReadGeometry, ModelError> {
+        let tag = node.tag_name().name();
+        let coord =
+            node.children().find(|c| matches!(c.tag_name().name(), "Coordinate" | "CoordinateDouble"));
+        let Some(coord) = coord else {
+            // No coordinates, nothing drawn.
+            return Ok(ReadGeometry { points: Vec::new(), triangles: Vec::new(), ccw: true });
+        };
+        let coord = if coord.has_attribute("USE") { self.resolve(coord)? } else { coord };
+        let points = self.points(coord)?;
+        let index = match kind.index_field() {
+            Some(field) => self.integers(node, field)?,
+            None => Vec::new(),
+        };
+        let counts = match kind.count_field() {
+            Some(field) => self.integers(node, field)?,
+            None => Vec::new(),
+        };
+        let ccw = match node.attribute("ccw").map(str::trim) {
+            None | Some("true" | "TRUE") => true,
+            Some("false" | "FALSE") => false,
+            Some(v) => {
+                return Err(self.attribute_error(node, "ccw", format!("'{}' is not true or false", clip(v))));
+            }
+        };
+        let triangles = triangles(kind, &index, &counts, points.len()).map_err(|e| {
+            let (field, at) = e.at();
+            let holder = if field == "point" { coord } else { node };
+            ModelError::Invalid {
+                pos: self.value_pos(holder, field, at),
+                message: format!("segment '{segment}', {tag}: {}", e.message()),
+            }
+        })?;
+        Ok(ReadGeometry { points, triangles, ccw })
+    }
+
+    /// A `Coordinate`'s `point` list.
+    fn points(&self, coord: Node) -> Result<Vec<DVec3>, ModelError> {
+        let Some(text) = coord.attribute("point") else {
+            return Ok(Vec::new());
+        };
+        let mut values = Vec::new();
+        for (k, token) in tokens(text).enumerate() {
+            let Some(v) = parse_float(token) else {
+                return Err(ModelError::Invalid {
+                    pos: self.value_pos(coord, "point", Some(k)),
+                    message: format!(
+                        "point of {}: '{}' is not a number",
+                        coord.tag_name().name(),
+                        clip(token)
+                    ),
+                });
+            };
+            values.push(v);
+        }
+        if values.len() % 3 != 0 {
+            return Err(self.attribute_error(
+                coord,
+                "point",
+                format!("{} numbers, not a multiple of 3", values.len()),
+            ));
+        }
+        Ok(values.chunks_exact(3).map(|p| DVec3::new(p[0], p[1], p[2])).collect())
+    }
+
+    /// An MFInt32 attribute (decimal or `0x` hex), empty when absent.
+    fn integers(&self, node: Node, name: &str) -> Result<Vec<i64>, ModelError> {
+        let Some(text) = node.attribute(name) else {
+            return Ok(Vec::new());
+        };
+        tokens(text)
+            .enumerate()
+            .map(|(k, token)| {
+                parse_int(token).ok_or_else(|| ModelError::Invalid {
+                    pos: self.value_pos(node, name, Some(k)),
+                    message: format!(
+                        "{name} of {}: '{}' is not a 32-bit integer",
+                        node.tag_name().name(),
+                        clip(token)
+                    ),
+                })
+            })
+            .collect()
+    }
+
+    /// Where value `k` of attribute `name` starts in the file (the attribute itself when `k` is
+    /// `None` or the raw text does not show it, e.g. behind character references).
+    fn value_pos(&self, node: Node, name: &str, k: Option<usize>) -> SourcePos {
+        let Some(attr) = node.attributes().find(|a| a.name() == name) else {
+            return self.pos(node);
+        };
+        let value = attr.range_value();
+        let offset = k
+            .and_then(|k| {
+                let raw = self.lines.text.get(value.clone())?;
+                let base = raw.as_ptr() as usize;
+                tokens(raw).nth(k).map(|t| t.as_ptr() as usize - base)
+            })
+            .map_or(attr.range().start, |o| value.start + o);
+        self.lines.pos(offset)
     }
 
     fn transform_fields(&self, node: Node) -> Result<TransformFields, ModelError> {
@@ -336,6 +630,30 @@ impl<'a, 'input> Loader<'a, 'input> {
 
 fn is_transform(node: Node) -> bool {
     matches!(node.tag_name().name(), "Transform" | "HAnimJoint" | "HAnimSite" | "HAnimHumanoid")
+}
+
+/// The values of a multiple-valued attribute: separated by white space or commas.
+fn tokens(text: &str) -> impl Iterator<Item = &str> + Clone {
+    text.split(|c: char| c == ',' || c.is_ascii_whitespace()).filter(|t| !t.is_empty())
+}
+
+/// An SFInt32 in decimal or `0x` hex, with an optional sign.
+fn parse_int(token: &str) -> Option<i64> {
+    let (negative, digits) = match token.as_bytes().first() {
+        Some(b'-') => (true, &token[1..]),
+        Some(b'+') => (false, &token[1..]),
+        _ => (false, token),
+    };
+    let magnitude = match digits.strip_prefix("0x").or_else(|| digits.strip_prefix("0X")) {
+        Some(hex) if !hex.is_empty() && hex.bytes().all(|b| b.is_ascii_hexdigit()) => {
+            i64::from_str_radix(hex, 16).ok()?
+        }
+        Some(_) => return None,
+        None if !digits.is_empty() && digits.bytes().all(|b| b.is_ascii_digit()) => digits.parse().ok()?,
+        None => return None,
+    };
+    let value = if negative { -magnitude } else { magnitude };
+    i32::try_from(value).is_ok().then_some(value)
 }
 
 /// Exactly `N` strict floats separated by white space or commas.
@@ -846,5 +1164,218 @@ mod tests {
             eprintln!("{path}: {loaded} of 1500 mutants loaded");
             assert!(loaded > 150, "only {loaded} of 1500 mutants loaded");
         }
+    }
+
+    /// Per `HAnimSegment` of the file, counted from its text alone (no XML parser): its name,
+    /// the triangles of its `coordIndex` polygons (a polygon of n vertices is n − 2) and the
+    /// points of its `Coordinate`.
+    fn independent_segment_counts(text: &str) -> Vec<(String, usize, usize)> {
+        let quoted = |chunk: &str, key: &str| -> Option<String> {
+            let start = chunk.find(key)? + key.len();
+            Some(chunk[start..start + chunk[start..].find('\'')?].to_string())
+        };
+        let mut out = Vec::new();
+        for chunk in text.split("<HAnimSegment ").skip(1) {
+            let chunk = &chunk[..chunk.find("</HAnimSegment>").unwrap_or(chunk.len())];
+            if chunk.starts_with("USE=") {
+                continue;
+            }
+            let name = quoted(chunk, "name='").unwrap();
+            let index = quoted(chunk, "coordIndex='").unwrap_or_default();
+            let triangles: usize =
+                index.split("-1").map(|polygon| polygon.split_whitespace().count().saturating_sub(2)).sum();
+            let points = quoted(chunk, "<Coordinate point='").unwrap_or_default().split_whitespace().count();
+            assert_eq!(points % 3, 0, "{name}");
+            out.push((name, triangles, points / 3));
+        }
+        out
+    }
+
+    /// Distance from `p` to the segment `a`–`b`, and to the line through them.
+    fn distances(a: DVec3, b: DVec3, p: DVec3) -> (f64, f64) {
+        let d = b - a;
+        let t = (p - a).dot(d) / d.length_squared();
+        ((a + d * t.clamp(0.0, 1.0) - p).length(), (a + d * t - p).length())
+    }
+
+    #[test]
+    fn jin_segment_geometry_is_in_the_humanoid_frame() {
+        let text = read(JIN);
+        let model = parse_x3d(&text).unwrap();
+        let expected = independent_segment_counts(&text);
+        assert_eq!(expected.len(), 18);
+        let got: Vec<(String, usize, usize)> =
+            model.segments.iter().map(|s| (s.name.clone(), s.triangles.len(), s.vertices.len())).collect();
+        assert_eq!(got, expected);
+        // Each segment hangs from the joint it is nested in; `l_thigh` is DEF'd on line 53.
+        let thigh = model.segments.iter().find(|s| s.name == "l_thigh").unwrap();
+        assert_eq!((thigh.joint_name.as_str(), thigh.pos), ("l_hip", at(53, 11)));
+        assert_eq!(model.joints[thigh.joint].name, "l_hip");
+        assert_eq!(model.segments.iter().find(|s| s.name == "skull").unwrap().joint_name, "skullbase");
+        // In metres, through the humanoid's scale 0.0225 and the segment Transform: every
+        // vertex of the thigh lies within 0.106 m of the hip–knee line and within 0.148 m of the
+        // hip–knee segment (its top reaches 0.13 m above the hip). Unscaled, the vertices would
+        // be tens of metres away; without the Transform, around the feet.
+        let centre = |name: &str| model.joints.iter().find(|j| j.name == name).unwrap().center;
+        let (hip, knee) = (centre("l_hip"), centre("l_knee"));
+        for &v in &thigh.vertices {
+            let (to_segment, to_line) = distances(hip, knee, v);
+            assert!(to_segment < 0.15 && to_line < 0.11, "{v}: {to_segment} m, {to_line} m");
+        }
+        let (lo, hi) =
+            thigh.vertices.iter().fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v.y), hi.max(v.y)));
+        assert!((lo - 0.3577).abs() < 1e-3 && (hi - 0.8494).abs() < 1e-3, "{lo} {hi}");
+        // The first Coordinate point of the thigh, by hand: (2.96 + 4.207, 3.738 + 32.02,
+        // 0 − 0.8155) × 0.0225.
+        let first = DVec3::new(7.167, 35.758, -0.8155) * 0.0225;
+        assert!((thigh.vertices[0] - first).length() < 1e-12, "{}", thigh.vertices[0]);
+        // Counter-clockwise seen from outside: the thigh's triangles face away from its axis.
+        let outward = thigh
+            .triangles
+            .iter()
+            .filter(|t| {
+                let [a, b, c] = t.map(|i| thigh.vertices[i as usize]);
+                let n = (b - a).cross(c - a);
+                let centre = (a + b + c) / 3.0;
+                let axis_point =
+                    hip + (knee - hip) * ((centre - hip).dot(knee - hip) / (knee - hip).length_squared());
+                n.dot(centre - axis_point) > 0.0
+            })
+            .count();
+        assert!(outward * 10 > thigh.triangles.len() * 8, "{outward} of {}", thigh.triangles.len());
+    }
+
+    /// A humanoid (scale 2) whose root joint turns a quarter about +Y about its centre (0 1 0),
+    /// so a point p of the root's children is at 2·(c + Ry(p − c)), Ry(x y z) = (z y −x).
+    fn geometry_doc(segment: &str) -> String {
+        format!(
+            "<X3D><Scene>\n<HAnimHumanoid name='h' scale='2 2 2'>\n\
+             <HAnimJoint name='r' center='0 1 0' rotation='0 1 0 1.5707963267948966' containerField='skeleton'>\n\
+             {segment}\n</HAnimJoint>\n</HAnimHumanoid>\n</Scene></X3D>\n"
+        )
+    }
+
+    #[test]
+    fn segment_geometry_through_nested_transforms_and_use() {
+        // Segment `s` holds, through a Transform (translation (1 0 0), a quarter turn about +Z:
+        // (x y z) ↦ (1 − y, x, z)) and a Group, a Shape with a quad and a triangle (3 triangles);
+        // a USE of that Shape under a Transform (0 0 5); and an IndexedTriangleSet (clockwise)
+        // on a USE of the Coordinate. By hand, the point (1 0 0) of the first Shape: → (1 1 0)
+        // → p − c = (1 0 0) → Ry (0 0 −1) → + c (0 1 −1) → ×2 (0 2 −2); its (0 0 0) → (1 0 0)
+        // → (1 −1 0) → (0 −1 −1) → (0 0 −1) → (0 0 −2). In the USE: (0 0 0) → (0 0 5) →
+        // (0 −1 5) → (5 −1 0) → (5 0 0) → (10 0 0).
+        let text = geometry_doc(
+            "<HAnimSegment name='s'>\n\
+               <Transform translation='1 0 0' rotation='0 0 1 1.5707963267948966'><Group>\n\
+                 <Shape DEF='quad'><Appearance/><IndexedFaceSet coordIndex='0 1 2 3 -1 0 2 4'>\n\
+                   <Coordinate DEF='pts' point='0 0 0, 1 0 0, 1 1 0, 0 1 0, 0 0 1'/></IndexedFaceSet></Shape>\n\
+               </Group></Transform>\n\
+               <Transform translation='0 0 5'><Shape USE='quad'/></Transform>\n\
+               <Shape><IndexedTriangleSet index='0 1 2' ccw='false'><Coordinate USE='pts'/></IndexedTriangleSet></Shape>\n\
+               <Transform rotation='0 0 0 1'/>\n\
+               <Shape><Box/></Shape>\n\
+             </HAnimSegment>\n\
+             <HAnimJoint name='c' center='0 2 0'><HAnimSegment DEF='hanim_c_seg'>\n\
+               <Shape><TriangleSet><Coordinate point='0 0 0 1 0 0 0 1 0'/></TriangleSet></Shape>\n\
+             </HAnimSegment></HAnimJoint>",
+        );
+        let model = parse_x3d(&text).unwrap();
+        assert_eq!(model.segments.len(), 2);
+        let s = &model.segments[0];
+        assert_eq!((s.name.as_str(), s.joint, s.joint_name.as_str(), s.pos), ("s", 0, "r", at(4, 1)));
+        assert_eq!(s.vertices.len(), 15);
+        let near = |a: DVec3, b: [f64; 3]| (a - DVec3::from(b)).length() < 1e-12;
+        assert!(near(s.vertices[0], [0.0, 0.0, -2.0]), "{}", s.vertices[0]);
+        assert!(near(s.vertices[1], [0.0, 2.0, -2.0]), "{}", s.vertices[1]);
+        assert!(near(s.vertices[5], [10.0, 0.0, 0.0]), "{}", s.vertices[5]);
+        // The segment frame's (0 0 0) of the last Shape: → (0 −1 0) → (0 −1 0) → (0 0 0).
+        assert!(near(s.vertices[10], [0.0, 0.0, 0.0]), "{}", s.vertices[10]);
+        // Polygons fan from their first vertex; the clockwise triangle is turned over.
+        assert_eq!(
+            s.triangles,
+            [[0, 1, 2], [0, 2, 3], [0, 2, 4], [5, 6, 7], [5, 7, 8], [5, 7, 9], [10, 12, 11]]
+        );
+        // The child joint's segment (named by its DEF): (1 0 0) is in the root's frame →
+        // (1 −1 0) → (0 −1 −1) → (0 0 −1) → (0 0 −2).
+        let c = &model.segments[1];
+        assert_eq!(
+            (c.name.as_str(), c.joint_name.as_str(), c.triangles.as_slice()),
+            ("c_seg", "c", &[[0, 1, 2]][..])
+        );
+        assert!(near(c.vertices[1], [0.0, 0.0, -2.0]), "{}", c.vertices[1]);
+    }
+
+    #[test]
+    fn malformed_segment_geometry_is_reported_where_it_is() {
+        // An index past the three points: at the `7`, naming the segment.
+        let text = doc("<HAnimJoint name='r'><HAnimSegment name='s'><Shape>\n\
+             <IndexedFaceSet coordIndex='0 1 2 -1\n  0 7 1'><Coordinate point='0 0 0 1 0 0 0 1 0'/></IndexedFaceSet>\n\
+             </Shape></HAnimSegment></HAnimJoint>");
+        assert_eq!(
+            error(&text),
+            (
+                "Invalid",
+                at(5, 5),
+                "segment 's', IndexedFaceSet: coordIndex[5] = 7 is out of range: there are 3 points".into()
+            )
+        );
+        // In a USE'd geometry node, at its DEF.
+        let text = doc("<HAnimJoint name='r'><HAnimSegment name='a'/><HAnimSegment name='s'><Shape>\n\
+             <IndexedTriangleSet DEF='g' index='0 1 -3'><Coordinate point='0 0 0 1 0 0 0 1 0'/></IndexedTriangleSet>\n\
+             </Shape><Shape><IndexedTriangleSet USE='g'/></Shape></HAnimSegment></HAnimJoint>");
+        assert_eq!(
+            error(&text),
+            (
+                "Invalid",
+                at(4, 40),
+                "segment 's', IndexedTriangleSet: index[2] = -3 is not a vertex index".into()
+            )
+        );
+        let (kind, pos, message) = error(&doc(
+            "<HAnimJoint name='r'><HAnimSegment name='s'><Shape><IndexedTriangleSet index='0 1 2 1'>\n\
+             <Coordinate point='0 0 0 1 0 0 0 1 0'/></IndexedTriangleSet></Shape></HAnimSegment></HAnimJoint>",
+        ));
+        assert_eq!((kind, pos), ("Invalid", at(3, 72)), "{message}");
+        assert!(message.contains("index has 4 values, not a multiple of 3"), "{message}");
+        // Odd coordinate counts and non-numbers.
+        assert_eq!(
+            error(&doc(
+                "<HAnimJoint name='r'><HAnimSegment name='s'><Shape><IndexedFaceSet coordIndex='0 1 2'>\n\
+                 <Coordinate point='0 0 0 1 0 0 0 1'/></IndexedFaceSet></Shape></HAnimSegment></HAnimJoint>"
+            )),
+            ("Invalid", at(4, 13), "point of Coordinate: 8 numbers, not a multiple of 3".into())
+        );
+        assert_eq!(
+            error(&doc(
+                "<HAnimJoint name='r'><HAnimSegment name='s'><Shape><IndexedFaceSet coordIndex='0 1 2.5'>\n\
+                 <Coordinate point='0 0 0 1 0 0 0 1 0'/></IndexedFaceSet></Shape></HAnimSegment></HAnimJoint>"
+            )),
+            ("Invalid", at(3, 84), "coordIndex of IndexedFaceSet: '2.5' is not a 32-bit integer".into())
+        );
+        // A bad transform above a shape is read; one above no shape is not.
+        let (kind, pos, _) = error(&doc(
+            "<HAnimJoint name='r'><HAnimSegment name='s'><Transform scale='1 1'><Shape>\n\
+             <TriangleSet><Coordinate point='0 0 0 1 0 0 0 1 0'/></TriangleSet></Shape></Transform></HAnimSegment></HAnimJoint>",
+        ));
+        assert_eq!((kind, pos), ("Invalid", at(3, 56)));
+    }
+
+    #[test]
+    fn exponential_use_fan_out_of_shapes_is_bounded() {
+        // 2^40 placements of one triangle: the geometry budget stops it.
+        let mut body = String::from(
+            "<Group DEF='g0'><Shape><TriangleSet><Coordinate point='0 0 0 1 0 0 0 1 0'/></TriangleSet></Shape></Group>",
+        );
+        for i in 1..=40 {
+            body.push_str(&format!(
+                "<Group DEF='g{i}'><Group USE='g{0}'/><Group USE='g{0}'/></Group>",
+                i - 1
+            ));
+        }
+        let text =
+            doc(&format!("<HAnimJoint name='r'><HAnimSegment name='s'>{body}</HAnimSegment></HAnimJoint>"));
+        let (kind, _, message) = error(&text);
+        assert_eq!(kind, "Invalid");
+        assert!(message.starts_with("segment geometry exceeds"), "{message}");
     }
 }
