@@ -4,9 +4,11 @@
 
 pub mod balance;
 pub mod clip;
+pub mod idle;
 pub mod latency;
 pub mod path;
 pub mod reflex;
+pub mod scratch;
 pub mod walk;
 pub mod weight_shift;
 

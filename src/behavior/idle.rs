@@ -1,0 +1,672 @@
+//! The idle layer: subconscious motions on top of the main motion, shaped by a personality.
+//!
+//! While the puppet stands, a seeded scheduler starts, one at a time, weight shifts
+//! ([`super::weight_shift`]; needs both legs free of the main motion) and scratching
+//! ([`super::scratch`]; needs an arm free). Gaps between behaviours are exponential with the
+//! personality's mean `interval_s` (the human figures of minutes, compressed to seconds); the
+//! personality's `nervousness` makes scratching likelier, sways commoner than full transfers,
+//! moves quicker, holds shorter and strokes more and faster; `amplitude` scales sways and strokes.
+//! Reflexes take priority: a limb under a reflex is never started on, and a behaviour whose limb
+//! a reflex takes is abandoned (a weight shift returns the pelvis). The same seed gives the same
+//! behaviours. Nothing here allocates after construction.
+
+use glam::DVec3;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::balance::Foot;
+use super::path::{LimbServos, MAX_LIMB_SERVOS, Path};
+use super::scratch::{Reject, ScratchStyle, Scratcher, Spot};
+use super::weight_shift::{RootTrack, ShiftGoal, WeightShifter};
+use crate::config::Config;
+use crate::config::scenario::PersonalitySpec;
+use crate::ik::LimbSolver;
+use crate::proximity::BodyVolumes;
+use crate::record::sample::Behaviors;
+use crate::skeleton::{Limb, Segment};
+
+/// Most idle behaviours a run records (further ones are counted).
+const MAX_RECORDS: usize = 4096;
+/// Spots tried (one per tick) before a scratch is given up.
+const MAX_SPOT_TRIES: u32 = 24;
+/// Blend from the end of a scratch back to the main motion, seconds.
+const SCRATCH_BLEND_S: f64 = 0.8;
+/// The human side-to-side centre-of-pressure shift, metres (Duarte & Zatsiorsky 1999).
+const HUMAN_SWAY_M: f64 = 0.022;
+/// Shortest gap between idle behaviours, seconds.
+const MIN_GAP_S: f64 = 0.3;
+
+/// Which idle behaviour.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IdleKind {
+    WeightShift,
+    Scratch,
+}
+
+impl IdleKind {
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            IdleKind::WeightShift => "weight_shift",
+            IdleKind::Scratch => "scratch",
+        }
+    }
+}
+
+/// Left or right (a foot or an arm).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Side {
+    Left,
+    Right,
+}
+
+impl Side {
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Side::Left => "left",
+            Side::Right => "right",
+        }
+    }
+
+    fn foot(self) -> Foot {
+        match self {
+            Side::Left => Foot::Left,
+            Side::Right => Foot::Right,
+        }
+    }
+
+    fn arm(self) -> Limb {
+        match self {
+            Side::Left => Limb::LArm,
+            Side::Right => Limb::RArm,
+        }
+    }
+
+    fn other(self) -> Side {
+        match self {
+            Side::Left => Side::Right,
+            Side::Right => Side::Left,
+        }
+    }
+}
+
+/// A character's idle personality, validated.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IdleSettings {
+    /// Mean seconds between idle behaviours.
+    pub interval_s: f64,
+    /// Scale of sways and scratching strokes.
+    pub amplitude: f64,
+    /// Preferred scratching hand (`None`: either).
+    pub preferred_hand: Option<Side>,
+    /// 0 (calm) to 1 (fidgety).
+    pub nervousness: f64,
+    pub seed: u64,
+}
+
+impl IdleSettings {
+    #[must_use]
+    pub fn from_personality(p: &PersonalitySpec, seed: u64) -> IdleSettings {
+        let preferred_hand = match p.preferred_hand.as_str() {
+            "left" => Some(Side::Left),
+            "right" => Some(Side::Right),
+            _ => None,
+        };
+        IdleSettings {
+            interval_s: p.interval_s,
+            amplitude: p.amplitude,
+            preferred_hand,
+            nervousness: p.nervousness.clamp(0.0, 1.0),
+            seed,
+        }
+    }
+}
+
+/// One idle behaviour, for the run summary.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IdleRecord {
+    pub t_s: f64,
+    pub kind: IdleKind,
+    /// The foot shifted toward, or the scratching arm.
+    pub side: Side,
+    /// The scratched segment.
+    pub segment: Option<Segment>,
+    /// Weight shift: the centre of mass's horizontal displacement; scratch: the stroke length.
+    pub amplitude_m: f64,
+    /// From start to the end of the return, ms.
+    pub duration_ms: f64,
+    /// Weight shift: whether it was a full transfer, and whether the centre of mass ended over
+    /// the foot.
+    pub transfer: bool,
+    pub over_foot: bool,
+    /// Weight shift: the pelvis at the shift (root translation), metres.
+    pub pelvis: DVec3,
+    /// Scratch: the spot and stroke in the humanoid frame (root at the origin), the strokes.
+    pub target: DVec3,
+    pub normal: DVec3,
+    pub stroke: DVec3,
+    pub strokes: usize,
+    /// Started by the control socket's `trigger`.
+    pub on_demand: bool,
+    /// A reflex (or an e-stop, a shutdown) took the limb before the end.
+    pub aborted: bool,
+}
+
+impl IdleRecord {
+    /// The record as `summary.json` lists it.
+    #[must_use]
+    pub fn to_json(&self) -> serde_json::Value {
+        let v = |d: DVec3| serde_json::json!([d.x, d.y, d.z]);
+        let mut m = serde_json::json!({
+            "t_s": self.t_s,
+            "kind": self.kind.name(),
+            "side": self.side.name(),
+            "segment": self.segment.map(Segment::name),
+            "amplitude_m": self.amplitude_m,
+            "duration_ms": if self.duration_ms.is_finite() { serde_json::json!(self.duration_ms) } else { serde_json::Value::Null },
+            "on_demand": self.on_demand,
+            "aborted": self.aborted,
+        });
+        let extra = match self.kind {
+            IdleKind::WeightShift => serde_json::json!({
+                "transfer": self.transfer,
+                "over_foot": self.over_foot,
+                "pelvis_m": v(self.pelvis),
+            }),
+            IdleKind::Scratch => serde_json::json!({
+                "target": v(self.target),
+                "normal": v(self.normal),
+                "stroke": v(self.stroke),
+                "strokes": self.strokes,
+            }),
+        };
+        if let (Some(m), serde_json::Value::Object(e)) = (m.as_object_mut(), extra) {
+            m.extend(e);
+        }
+        m
+    }
+}
+
+/// What the idle layer reads and writes each tick.
+pub struct IdleInput<'a> {
+    pub now_s: f64,
+    pub config: &'a Config,
+    /// Target angle per servo from the main motion; the idle behaviour's limbs are replaced.
+    pub targets: &'a mut [f64],
+    /// Last commanded angle per servo: where a scratch starts.
+    pub commanded: &'a [f64],
+    /// Limbs the main motion leaves free (`Limb::ALL` order).
+    pub free: [bool; 4],
+    /// Limbs under a reflex (`Limb::ALL` order).
+    pub reflexing: [bool; 4],
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Activity {
+    None,
+    /// Following `IdleLayer::track`.
+    Shift {
+        t0: f64,
+        record: Option<usize>,
+    },
+    /// Trying spots, one a tick.
+    Planning {
+        arm: Side,
+        style: ScratchStyle,
+        tries: u32,
+        on_demand: bool,
+    },
+    Scratching {
+        arm: Side,
+        t0: f64,
+        record: Option<usize>,
+    },
+    Blending {
+        arm: Side,
+        start_s: f64,
+        until_s: f64,
+        record: Option<usize>,
+    },
+}
+
+/// The idle layer.
+pub struct IdleLayer {
+    settings: IdleSettings,
+    rng: ChaCha8Rng,
+    next_s: Option<f64>,
+    shifter: Option<WeightShifter>,
+    scratcher: Option<Scratcher>,
+    arm_servos: [Option<LimbServos>; 2],
+    path: Box<Path>,
+    activity: Activity,
+    /// The running weight shift's pelvis track.
+    track: RootTrack,
+    root: DVec3,
+    /// A behaviour asked for by the control socket, started on the next tick.
+    requested: Option<(IdleKind, Option<Side>)>,
+    records: Vec<IdleRecord>,
+    records_lost: u64,
+    spots_rejected: u64,
+}
+
+impl std::fmt::Debug for IdleLayer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("IdleLayer")
+            .field("settings", &self.settings)
+            .field("records", &self.records.len())
+            .finish()
+    }
+}
+
+impl IdleLayer {
+    /// The layer for a puppet; `volumes` are the body's (with any segment meshes, the
+    /// scratch spots' surfaces).
+    #[must_use]
+    pub fn new(config: &Config, settings: IdleSettings, volumes: BodyVolumes) -> IdleLayer {
+        let arm_servos =
+            [Limb::LArm, Limb::RArm].map(|l| LimbSolver::new(config, l).ok().map(|s| LimbServos::of(&s)));
+        IdleLayer {
+            rng: ChaCha8Rng::seed_from_u64(settings.seed ^ 0x1d1e_5eed),
+            settings,
+            next_s: None,
+            shifter: WeightShifter::new(config),
+            scratcher: Scratcher::new(config, volumes),
+            arm_servos,
+            path: Path::boxed(),
+            activity: Activity::None,
+            track: RootTrack::starting_at(DVec3::ZERO),
+            root: DVec3::ZERO,
+            requested: None,
+            records: Vec::with_capacity(MAX_RECORDS),
+            records_lost: 0,
+            spots_rejected: 0,
+        }
+    }
+
+    #[must_use]
+    pub fn settings(&self) -> &IdleSettings {
+        &self.settings
+    }
+
+    /// The planted feet (`None` when the legs cannot keep the feet flat).
+    #[must_use]
+    pub fn stance(&self) -> Option<&super::weight_shift::Stance> {
+        self.shifter.as_ref().map(WeightShifter::stance)
+    }
+
+    /// Where the idle layer puts the humanoid root (the pelvis over the planted feet).
+    #[must_use]
+    pub fn root_translation(&self) -> DVec3 {
+        self.root
+    }
+
+    #[must_use]
+    pub fn records(&self) -> &[IdleRecord] {
+        &self.records
+    }
+
+    #[must_use]
+    pub fn records_lost(&self) -> u64 {
+        self.records_lost
+    }
+
+    /// Scratch spots tried and rejected (unreachable, or no path clear of the body).
+    #[must_use]
+    pub fn spots_rejected(&self) -> u64 {
+        self.spots_rejected
+    }
+
+    /// The behaviour flag of what is running now.
+    #[must_use]
+    pub fn flags(&self) -> Behaviors {
+        match self.activity {
+            Activity::Shift { .. } => Behaviors::WEIGHT_SHIFT,
+            Activity::Scratching { .. } | Activity::Blending { .. } => Behaviors::SCRATCH,
+            Activity::None | Activity::Planning { .. } => Behaviors::default(),
+        }
+    }
+
+    /// Asks for a behaviour now (the control socket's `trigger`). Refused when another one is
+    /// running or the puppet cannot do it.
+    pub fn trigger(&mut self, kind: IdleKind, side: Option<Side>) -> Result<(), &'static str> {
+        if !matches!(self.activity, Activity::None) || self.requested.is_some() {
+            return Err("an idle behaviour is already running");
+        }
+        match kind {
+            IdleKind::WeightShift if self.shifter.is_none() => {
+                Err("this puppet's ankles cannot keep the feet flat (two servos each are needed)")
+            }
+            IdleKind::Scratch if self.scratcher.is_none() => Err("this puppet's arms cannot be solved"),
+            _ => {
+                self.requested = Some((kind, side));
+                Ok(())
+            }
+        }
+    }
+
+    /// Drops whatever runs (e-stop, fault hold, shutdown): the limbs go back to the main motion.
+    pub fn cancel(&mut self, now_s: f64) {
+        if let Activity::Shift { record, .. }
+        | Activity::Scratching { record, .. }
+        | Activity::Blending { record, .. } = self.activity
+        {
+            self.finish(record, now_s, true);
+        }
+        self.activity = Activity::None;
+        self.requested = None;
+        self.root = DVec3::ZERO;
+        self.next_s = None;
+        if let Some(s) = &mut self.shifter {
+            s.reset_hints();
+        }
+    }
+
+    fn gap(&mut self) -> f64 {
+        let u: f64 = self.rng.random_range(0.0..1.0);
+        (-(1.0 - u).ln() * self.settings.interval_s).max(MIN_GAP_S)
+    }
+
+    fn finish(&mut self, record: Option<usize>, now_s: f64, aborted: bool) {
+        if let Some(r) = record {
+            let rec = &mut self.records[r];
+            rec.duration_ms = (now_s - rec.t_s) * 1000.0;
+            rec.aborted |= aborted;
+        }
+    }
+
+    fn push_record(&mut self, record: IdleRecord) -> Option<usize> {
+        if self.records.len() < MAX_RECORDS {
+            self.records.push(record);
+            Some(self.records.len() - 1)
+        } else {
+            self.records_lost += 1;
+            None
+        }
+    }
+
+    /// One tick: maybe starts a behaviour, and writes the running one's limbs into the targets.
+    pub fn update(&mut self, input: IdleInput<'_>) {
+        let now = input.now_s;
+        let legs_free = input.free[2] && input.free[3] && !input.reflexing[2] && !input.reflexing[3];
+        if matches!(self.activity, Activity::None) {
+            if let Some((kind, side)) = self.requested.take() {
+                self.start(kind, side, true, &input, legs_free);
+            } else {
+                // The first behaviour, too, comes after a gap.
+                let next = match self.next_s {
+                    Some(t) => t,
+                    None => {
+                        let t = now + self.gap();
+                        self.next_s = Some(t);
+                        t
+                    }
+                };
+                if now >= next {
+                    match self.choose(&input, legs_free) {
+                        Some(kind) => self.start(kind, None, false, &input, legs_free),
+                        None => self.next_s = Some(now + self.gap()),
+                    }
+                }
+            }
+        }
+        self.run(input);
+    }
+
+    /// Picks a behaviour the free limbs allow, by the personality.
+    fn choose(&mut self, input: &IdleInput<'_>, legs_free: bool) -> Option<IdleKind> {
+        let can_shift = self.shifter.is_some() && legs_free;
+        let can_scratch = self.scratcher.is_some()
+            && [0, 1].iter().any(|&k| input.free[k] && !input.reflexing[k] && self.arm_servos[k].is_some());
+        let p_scratch = 0.25 + 0.45 * self.settings.nervousness;
+        match (can_shift, can_scratch) {
+            (false, false) => None,
+            (true, false) => Some(IdleKind::WeightShift),
+            (false, true) => Some(IdleKind::Scratch),
+            (true, true) => {
+                Some(if self.rng.random_bool(p_scratch) { IdleKind::Scratch } else { IdleKind::WeightShift })
+            }
+        }
+    }
+
+    fn start(
+        &mut self,
+        kind: IdleKind,
+        side: Option<Side>,
+        on_demand: bool,
+        input: &IdleInput<'_>,
+        legs_free: bool,
+    ) {
+        match kind {
+            IdleKind::WeightShift => {
+                if legs_free {
+                    self.start_shift(side, on_demand, input);
+                }
+            }
+            IdleKind::Scratch => {
+                let arm = self.choose_arm(side, input);
+                if let Some(arm) = arm {
+                    let style = self.style(input.config);
+                    self.activity = Activity::Planning { arm, style, tries: 0, on_demand };
+                }
+            }
+        }
+        if matches!(self.activity, Activity::None) {
+            self.next_s = Some(input.now_s + self.gap());
+        }
+    }
+
+    fn choose_arm(&mut self, side: Option<Side>, input: &IdleInput<'_>) -> Option<Side> {
+        let usable = |s: Side| {
+            let k = usize::from(s == Side::Right);
+            input.free[k] && !input.reflexing[k] && self.arm_servos[k].is_some()
+        };
+        let wanted = side.unwrap_or_else(|| match self.settings.preferred_hand {
+            Some(p) => {
+                if self.rng.random_bool(0.8) {
+                    p
+                } else {
+                    p.other()
+                }
+            }
+            None => {
+                if self.rng.random_bool(0.5) {
+                    Side::Left
+                } else {
+                    Side::Right
+                }
+            }
+        });
+        if usable(wanted) {
+            Some(wanted)
+        } else if side.is_none() && usable(wanted.other()) {
+            Some(wanted.other())
+        } else {
+            None
+        }
+    }
+
+    fn style(&mut self, config: &Config) -> ScratchStyle {
+        let n = self.settings.nervousness;
+        let scale = config.body.scale();
+        ScratchStyle {
+            strokes: 3 + (4.0 * n).round() as usize + self.rng.random_range(0..3),
+            stroke_m: 0.03 * self.settings.amplitude * scale * self.rng.random_range(0.7..1.3),
+            stroke_period_s: 0.6 - 0.3 * n,
+            reach_speed: 0.3 + 0.3 * n,
+        }
+    }
+
+    fn start_shift(&mut self, side: Option<Side>, on_demand: bool, input: &IdleInput<'_>) {
+        let Some(shifter) = self.shifter.as_mut() else { return };
+        let n = self.settings.nervousness;
+        let scale = input.config.body.scale();
+        let first = side.unwrap_or(if self.rng.random_bool(0.5) { Side::Left } else { Side::Right });
+        let transfer = self.rng.random_bool(0.5 - 0.3 * n);
+        let goal = if transfer {
+            ShiftGoal::Transfer
+        } else {
+            ShiftGoal::Sway(HUMAN_SWAY_M * self.settings.amplitude * scale * self.rng.random_range(0.6..1.4))
+        };
+        let Some(plan) = shifter.plan(input.config, input.targets, first.foot(), goal) else {
+            return;
+        };
+        let pace = (0.8 + 1.4 * (1.0 - n)) * if transfer { 1.3 } else { 1.0 };
+        let move_s = pace * self.rng.random_range(0.8..1.25);
+        let hold_s = (0.6 + 2.4 * (1.0 - n)) * self.rng.random_range(0.7..1.3);
+        let mut track = RootTrack::starting_at(DVec3::ZERO);
+        track.then(plan.root, move_s, hold_s);
+        // Sometimes on to the other foot before coming back.
+        if self.rng.random_bool(0.35)
+            && let Some(other) = shifter.plan(input.config, input.targets, first.other().foot(), goal)
+        {
+            let hold2 = (0.6 + 2.4 * (1.0 - n)) * self.rng.random_range(0.7..1.3);
+            track.then(other.root, 1.5 * move_s, hold2);
+        }
+        track.then(DVec3::ZERO, move_s, 0.0);
+        let record = self.push_record(IdleRecord {
+            t_s: input.now_s,
+            kind: IdleKind::WeightShift,
+            side: first,
+            segment: None,
+            amplitude_m: plan.com_shift_m,
+            duration_ms: f64::NAN,
+            transfer,
+            over_foot: plan.over_foot,
+            pelvis: plan.root,
+            target: DVec3::ZERO,
+            normal: DVec3::ZERO,
+            stroke: DVec3::ZERO,
+            strokes: 0,
+            on_demand,
+            aborted: false,
+        });
+        self.track = track;
+        self.activity = Activity::Shift { t0: input.now_s, record };
+    }
+
+    /// Runs the current behaviour for this tick.
+    fn run(&mut self, input: IdleInput<'_>) {
+        let now = input.now_s;
+        match self.activity {
+            Activity::None => {}
+            Activity::Shift { t0, record } => {
+                // A reflex on a leg: the pelvis goes back now (the other leg keeps its foot).
+                if (input.reflexing[2] || input.reflexing[3]) && !self.records_aborted(record) {
+                    let mut back = RootTrack::starting_at(self.root);
+                    back.then(DVec3::ZERO, 0.8, 0.0);
+                    self.track = back;
+                    if let Some(r) = record {
+                        self.records[r].aborted = true;
+                    }
+                    self.activity = Activity::Shift { t0: now, record };
+                    return self.run(input);
+                }
+                let t = now - t0;
+                let track = self.track;
+                self.root = track.at(t);
+                if let Some(shifter) = self.shifter.as_mut() {
+                    shifter.solve(input.config, self.root, input.targets);
+                }
+                if t >= track.duration() {
+                    self.root = DVec3::ZERO;
+                    self.finish(record, now, false);
+                    self.activity = Activity::None;
+                    self.next_s = Some(now + self.gap());
+                }
+            }
+            Activity::Planning { arm, style, tries, on_demand } => {
+                let k = usize::from(arm == Side::Right);
+                if !input.free[k] || input.reflexing[k] {
+                    self.activity = Activity::None;
+                    self.next_s = Some(now + self.gap());
+                    return;
+                }
+                match self.try_spot(&input, arm, &style) {
+                    Ok(spot) => {
+                        let record = self.push_record(IdleRecord {
+                            t_s: now,
+                            kind: IdleKind::Scratch,
+                            side: arm,
+                            segment: Some(spot.segment),
+                            amplitude_m: spot.stroke.length(),
+                            duration_ms: f64::NAN,
+                            transfer: false,
+                            over_foot: false,
+                            pelvis: DVec3::ZERO,
+                            target: spot.point,
+                            normal: spot.normal,
+                            stroke: spot.stroke,
+                            strokes: style.strokes,
+                            on_demand,
+                            aborted: false,
+                        });
+                        self.activity = Activity::Scratching { arm, t0: now, record };
+                        self.run(input);
+                    }
+                    Err(_) => {
+                        self.spots_rejected += 1;
+                        if tries + 1 >= MAX_SPOT_TRIES {
+                            self.activity = Activity::None;
+                            self.next_s = Some(now + self.gap());
+                        } else {
+                            self.activity = Activity::Planning { arm, style, tries: tries + 1, on_demand };
+                        }
+                    }
+                }
+            }
+            Activity::Scratching { arm, t0, record } => {
+                let k = usize::from(arm == Side::Right);
+                if input.reflexing[k] || !input.free[k] {
+                    self.finish(record, now, true);
+                    self.activity = Activity::None;
+                    self.next_s = Some(now + self.gap());
+                    return;
+                }
+                let Some(servos) = self.arm_servos[k] else { return };
+                let mut a = [0.0; MAX_LIMB_SERVOS];
+                self.path.at(now - t0, &mut a);
+                servos.scatter(&a, input.targets);
+                if now - t0 >= self.path.duration() {
+                    self.activity =
+                        Activity::Blending { arm, start_s: now, until_s: now + SCRATCH_BLEND_S, record };
+                }
+            }
+            Activity::Blending { arm, start_s, until_s, record } => {
+                let k = usize::from(arm == Side::Right);
+                if input.reflexing[k] || !input.free[k] || now >= until_s {
+                    self.finish(record, now, now < until_s);
+                    self.activity = Activity::None;
+                    self.next_s = Some(now + self.gap());
+                    return;
+                }
+                let Some(servos) = self.arm_servos[k] else { return };
+                let u = ((now - start_s) / (until_s - start_s)).clamp(0.0, 1.0);
+                let s = u * u * (3.0 - 2.0 * u);
+                let last = *self.path.last();
+                let mut a = servos.gather(input.targets);
+                for (x, l) in a.iter_mut().zip(&last).take(servos.n) {
+                    *x = l + (*x - l) * s;
+                }
+                servos.scatter(&a, input.targets);
+            }
+        }
+    }
+
+    fn records_aborted(&self, record: Option<usize>) -> bool {
+        record.is_some_and(|r| self.records[r].aborted)
+    }
+
+    /// One spot for `arm`: picked at random and planned into the path.
+    fn try_spot(&mut self, input: &IdleInput<'_>, arm: Side, style: &ScratchStyle) -> Result<Spot, Reject> {
+        let Some(scratcher) = self.scratcher.as_mut() else { return Err(Reject::NotPlaced) };
+        let limb = arm.arm();
+        let candidates = &Scratcher::CANDIDATES;
+        let segment = candidates[self.rng.random_range(0..candidates.len())];
+        let spot = scratcher
+            .pick_spot(input.config, input.commanded, segment, style.stroke_m, &mut self.rng)
+            .ok_or(Reject::Covered)?;
+        scratcher.plan(input.config, input.commanded, limb, &spot, style, &mut self.path)?;
+        Ok(spot)
+    }
+}
