@@ -2,10 +2,12 @@
 
 mod bus;
 mod cli;
+mod idle;
 mod ik;
 mod proximity;
 mod record;
 mod reflex;
 mod run;
+mod runs;
 mod support;
 mod tick;

@@ -224,8 +224,22 @@ fn reflexes_plan_and_run_without_allocating() {
         MainMotion::new(&scenario.motion, &config),
         proximity,
         ReflexSettings::from_scenario(&scenario),
+        None,
     );
-    // Perfect servos: each reading is the previous goal.
+    let n = run_perfect(&mut c, &config, 10, 500, |_, _| {});
+    assert!(!c.reflexes().records().is_empty(), "the hand reached the kettle and withdrew");
+    assert_eq!(n, 0, "the tick allocated {n} times while reflexes triggered, planned and ran");
+}
+
+/// Runs `ticks` ticks of a controller on perfect servos (each reading is the previous goal),
+/// counting allocations after the first `warmup`.
+fn run_perfect(
+    c: &mut Controller,
+    config: &Config,
+    warmup: u32,
+    ticks: u32,
+    mut between: impl FnMut(&mut Controller, u32),
+) -> u64 {
     let mut r: Vec<Reading> =
         config.servos.iter().map(|s| Reading { ticks: s.offset_ticks, alert: false }).collect();
     let dt = config.period_s();
@@ -237,14 +251,58 @@ fn reflexes_plan_and_run_without_allocating() {
             }
         }
     };
-    for k in 0..10 {
-        step(&mut c, k, &mut r);
+    for k in 0..warmup {
+        step(c, k, &mut r);
     }
-    let n = allocations_during(|| {
-        for k in 10..500 {
-            step(&mut c, k, &mut r);
+    allocations_during(|| {
+        for k in warmup..ticks {
+            between(c, k);
+            step(c, k, &mut r);
+        }
+    })
+}
+
+#[test]
+fn idle_behaviours_plan_and_run_without_allocating_and_start_on_demand() {
+    use flinch::behavior::idle::{IdleKind, IdleSettings, Side};
+    use flinch::behavior::reflex::ReflexSettings;
+    use flinch::config::scenario::Scenario;
+    use flinch::proximity::{ProximityModel, ProximitySettings};
+    let scenario = Scenario::load(&root().join("config/scenarios/idle-nervous.toml"), None).unwrap();
+    let config = Arc::new(scenario.config.clone());
+    let proximity = ProximityModel::from_scenario(&scenario, ProximitySettings::default()).unwrap();
+    let settings = IdleSettings::from_personality(scenario.personality.as_ref().unwrap(), scenario.seed);
+    let mut c = Controller::with_layers(
+        config.clone(),
+        MainMotion::new(&scenario.motion, &config),
+        proximity,
+        ReflexSettings::from_scenario(&scenario),
+        Some(settings),
+    );
+    let mut triggered = None;
+    let n = run_perfect(&mut c, &config, 50, 3000, |c, k| {
+        // Ask for a scratch with the left hand once nothing runs.
+        if triggered.is_none()
+            && k > 100
+            && c.behaviors() == flinch::record::sample::Behaviors::REST
+            && c.trigger_idle(IdleKind::Scratch, Some(Side::Left)).is_ok()
+        {
+            triggered = Some(k);
         }
     });
-    assert!(!c.reflexes().records().is_empty(), "the hand reached the kettle and withdrew");
-    assert_eq!(n, 0, "the tick allocated {n} times while reflexes triggered, planned and ran");
+    let records = c.idle().unwrap().records();
+    assert!(records.len() >= 5, "{records:?}");
+    assert!(
+        records.iter().any(|r| r.kind == IdleKind::Scratch)
+            && records.iter().any(|r| r.kind == IdleKind::WeightShift)
+    );
+    assert_eq!(n, 0, "the tick allocated {n} times while idle behaviours planned and ran");
+    let k = triggered.expect("a moment with nothing running came");
+    let asked = records.iter().find(|r| r.on_demand).expect("the triggered scratch ran");
+    assert_eq!(asked.kind, IdleKind::Scratch);
+    assert_eq!(asked.side, Side::Left);
+    assert!((asked.t_s - f64::from(k) * config.period_s()).abs() < 0.5, "{asked:?} asked at tick {k}");
+    // A second request while one runs is refused, with the reason.
+    let running = c.idle().unwrap().flags() != flinch::record::sample::Behaviors::default();
+    assert!(!running || c.trigger_idle(IdleKind::WeightShift, None).is_err());
 }

@@ -45,6 +45,12 @@ impl Clip {
         Clip { tracks, interpolation, looping, duration_s }
     }
 
+    /// Whether a keyframe moves servo `i` (config order); the others stay at 0.
+    #[must_use]
+    pub fn drives(&self, i: usize) -> bool {
+        self.tracks.get(i).is_some_and(|t| !t.keys.is_empty())
+    }
+
     /// Time of the last keyframe.
     #[must_use]
     pub fn duration_s(&self) -> f64 {

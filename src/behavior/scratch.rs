@@ -22,6 +22,10 @@ use crate::skeleton::{Frames, Joint, Limb, Pose, Segment};
 
 /// Swivel offsets tried, radians, when a waypoint would take the arm into the body.
 const SWIVEL_TRIES: [f64; 6] = [0.3, -0.3, 0.6, -0.6, 0.9, -0.9];
+/// Placed waypoints of the move in to the skin (and out).
+const IN_STEPS: usize = 4;
+/// Placed points along one stroke, ends included.
+const STROKE_POINTS: usize = 4;
 /// Random draws for an exposed spot.
 const SPOT_DRAWS: usize = 12;
 /// Fingertip placement iterations.
@@ -259,44 +263,51 @@ impl Scratcher {
         let previous = *path.last();
         let dt = servos.move_time(config, &previous, &off_angles, fraction);
         path.push(&off_angles, dt);
-        // In along the normal, to the gap off the skin.
-        let touch = w.place_tip(
-            config,
-            solver,
-            servos,
-            arm,
-            (spot.point, spot.normal, spot.point + spot.normal * gap),
-            &limits,
-            tip_tolerance,
-        );
-        let touch = touch.ok_or(Reject::NotPlaced)?;
-        let dt = servos.move_time(config, &off_angles, &touch, 0.5 * fraction);
-        path.push(&touch, dt);
-        // Strokes: to the stroke's end and back.
-        let (end_point, end_normal) = w.on_surface(spot, spot.point + spot.stroke);
-        let far = w.place_tip(
-            config,
-            solver,
-            servos,
-            arm,
-            (end_point, end_normal, end_point + end_normal * gap),
-            &limits,
-            tip_tolerance,
-        );
-        let far = far.ok_or(Reject::NotPlaced)?;
+        // In along the normal, to the gap off the skin, each step placed (not interpolated in
+        // joint space, which would swing the hand sideways into the surface).
+        let mut approach_path = [off_angles; IN_STEPS];
+        for (k, a) in approach_path.iter_mut().enumerate() {
+            let out = approach * (1.0 - (k + 1) as f64 / IN_STEPS as f64);
+            let p = spot.point + spot.normal * (out + gap);
+            *a = w
+                .place_tip(config, solver, servos, arm, (spot.point, spot.normal, p), &limits, tip_tolerance)
+                .ok_or(Reject::NotPlaced)?;
+        }
+        let touch = approach_path[IN_STEPS - 1];
+        for a in &approach_path {
+            let previous = *path.last();
+            let dt = servos.move_time(config, &previous, a, 0.5 * fraction);
+            if !path.push(a, dt) {
+                return Err(Reject::TooLong);
+            }
+        }
+        // Strokes: to the stroke's end and back, through points placed on the surface (a
+        // straight move in joint space between the ends would cut into a curved surface).
+        let mut stroke = [touch; STROKE_POINTS];
+        for (k, a) in stroke.iter_mut().enumerate().skip(1) {
+            let f = k as f64 / (STROKE_POINTS - 1) as f64;
+            let (p, n) = w.on_surface(spot, spot.point + spot.stroke * f);
+            *a = w
+                .place_tip(config, solver, servos, arm, (p, n, p + n * gap), &limits, tip_tolerance)
+                .ok_or(Reject::NotPlaced)?;
+        }
+        let step_s = style.stroke_period_s / (2 * (STROKE_POINTS - 1)) as f64;
         for _ in 0..style.strokes {
-            for target in [&far, &touch] {
+            for k in (1..STROKE_POINTS).chain((0..STROKE_POINTS - 1).rev()) {
                 let previous = *path.last();
-                let dt = servos.move_time(config, &previous, target, 0.9).max(0.5 * style.stroke_period_s);
-                if !path.push(target, dt) {
+                let dt = servos.move_time(config, &previous, &stroke[k], 0.9).max(step_s);
+                if !path.push(&stroke[k], dt) {
                     return Err(Reject::TooLong);
                 }
             }
         }
-        // Out again.
-        let dt = servos.move_time(config, &touch, &off_angles, 0.5 * fraction);
-        if !path.push(&off_angles, dt) {
-            return Err(Reject::TooLong);
+        // Out again, the way it came in.
+        for a in approach_path.iter().rev().skip(1).chain(std::iter::once(&off_angles)) {
+            let previous = *path.last();
+            let dt = servos.move_time(config, &previous, a, 0.5 * fraction);
+            if !path.push(a, dt) {
+                return Err(Reject::TooLong);
+            }
         }
         Ok(())
     }

@@ -6,14 +6,18 @@
 
 use std::sync::Arc;
 
+use glam::DVec3;
+
 use crate::behavior::MainMotion;
+use crate::behavior::idle::{IdleInput, IdleKind, IdleLayer, IdleSettings, Side};
 use crate::behavior::reflex::{ReflexInput, ReflexLayer, ReflexSettings};
+use crate::behavior::weight_shift::translate;
 use crate::config::{AlertPolicy, Config, EstopMode, ReadFailurePolicy};
 use crate::proximity::{Hazard, ProximityError, ProximityModel, ProximitySettings};
 use crate::record::sample::{Behaviors, Event, FaultKind, MAX_EVENTS, ShutdownReason};
 use crate::servo::Reading;
 use crate::servo::mapping::{angles_from_ticks, pose_from_servo_angles};
-use crate::skeleton::{Frames, Pose};
+use crate::skeleton::{Frames, Limb, Pose};
 
 /// This cycle's measurement.
 #[derive(Debug, Clone, Copy)]
@@ -112,6 +116,25 @@ pub struct Controller {
     /// The body against the hazards, posed from the measurement.
     proximity: ProximityModel,
     reflex: ReflexLayer,
+    /// Weight shifts and scratching (with a personality).
+    idle: Option<IdleLayer>,
+    /// Limbs the main motion leaves free (`Limb::ALL` order).
+    free: [bool; 4],
+}
+
+/// Which limbs a main motion leaves alone: every one at rest, none in the walk, those of no
+/// keyframed joint in a clip; any other motion drives them all.
+fn free_limbs(motion: &MainMotion, config: &Config) -> [bool; 4] {
+    Limb::ALL.map(|limb| match motion {
+        MainMotion::Rest => true,
+        MainMotion::Clip(clip) => {
+            let (a, b, c) = limb.joints();
+            [a, b, c]
+                .iter()
+                .all(|j| config.joint_servos[j.index()].as_slice().iter().all(|&i| !clip.drives(i)))
+        }
+        _ => false,
+    })
 }
 
 impl Controller {
@@ -121,18 +144,21 @@ impl Controller {
         let proximity = ProximityModel::new(&config, Vec::new(), ProximitySettings::default())
             .expect("an empty proximity model always builds");
         let reflex = ReflexSettings::defaults(config.body.scale());
-        Controller::with_layers(config, motion, proximity, reflex)
+        Controller::with_layers(config, motion, proximity, reflex, None)
     }
 
-    /// A controller with hazards and reflex settings.
+    /// A controller with hazards, reflex settings and (with a personality) idle behaviours.
     #[must_use]
     pub fn with_layers(
         config: Arc<Config>,
         motion: MainMotion,
         proximity: ProximityModel,
         reflex: ReflexSettings,
+        idle: Option<IdleSettings>,
     ) -> Controller {
         let reflex = ReflexLayer::new(&config, reflex);
+        let idle = idle.map(|s| IdleLayer::new(&config, s, proximity.volumes().clone()));
+        let free = free_limbs(&motion, &config);
         let n = config.servos.len();
         let rest = config.servos.iter().map(|s| s.clamp_angle(0.0)).collect();
         let period_s = config.period_s();
@@ -163,6 +189,8 @@ impl Controller {
             shutdown_reason: None,
             proximity,
             reflex,
+            idle,
+            free,
             config,
         }
     }
@@ -197,6 +225,19 @@ impl Controller {
         if self.have_measurement {
             self.proximity.update(&self.frames, now_s);
         }
+        if self.mode == Mode::Running
+            && let Some(idle) = self.idle.as_mut()
+        {
+            let reflexing = Limb::ALL.map(|l| self.reflex.is_busy(l));
+            idle.update(IdleInput {
+                now_s,
+                config: &self.config,
+                targets: &mut self.target,
+                commanded: &self.commanded,
+                free: self.free,
+                reflexing,
+            });
+        }
         if matches!(self.mode, Mode::Running | Mode::Startup) {
             let mut pending = Pending::default();
             // During the start ramp the guard allows only a fraction of each velocity limit, and
@@ -209,7 +250,7 @@ impl Controller {
                 commanded: &self.commanded,
                 targets: &mut self.target,
                 speed_scale,
-                root_translation: self.pose.root_translation,
+                root_translation: self.idle.as_ref().map_or(DVec3::ZERO, IdleLayer::root_translation),
             };
             self.reflex.update(input, dt, |e| pending.push(e));
             for e in pending.events.into_iter().flatten() {
@@ -217,6 +258,7 @@ impl Controller {
             }
         }
         self.update_reflex_flag();
+        self.update_idle_flags();
         self.guard(now_s, dt);
         self.write_goals();
 
@@ -248,14 +290,48 @@ impl Controller {
         }
     }
 
+    /// Keeps the `weight_shift` and `scratch` flags and their events in step with the idle layer.
+    fn update_idle_flags(&mut self) {
+        let now = self.idle.as_ref().map_or(Behaviors::default(), IdleLayer::flags);
+        for flag in [Behaviors::WEIGHT_SHIFT, Behaviors::SCRATCH] {
+            let (was, is) = (self.behaviors.contains(flag), now.contains(flag));
+            if is && !was {
+                self.behaviors.insert(flag);
+                self.push(Event::BehaviorStart(flag));
+            } else if was && !is {
+                self.behaviors.remove(flag);
+                self.push(Event::BehaviorStop(flag));
+            }
+        }
+    }
+
+    /// With the feet planted (idle behaviours on, legs free of the main motion), where the root
+    /// is: the pelvis moves over the feet, not the feet under the pelvis. A foot under a reflex
+    /// is not planted.
+    fn place_root(&mut self) {
+        let root = match self.idle.as_ref().and_then(IdleLayer::stance) {
+            Some(stance) if self.free[2] && self.free[3] => {
+                let planted = [!self.reflex.is_busy(Limb::LLeg), !self.reflex.is_busy(Limb::RLeg)];
+                stance.root_from(&self.frames, planted).unwrap_or(self.pose.root_translation)
+            }
+            _ => DVec3::ZERO,
+        };
+        self.pose.root_translation = root;
+        translate(&mut self.frames, root);
+    }
+
     fn estimate(&mut self, measured: Measured<'_>) {
         if measured.ok && measured.readings.len() == self.measured_ticks.len() {
             for (t, r) in self.measured_ticks.iter_mut().zip(measured.readings) {
                 *t = r.ticks;
             }
             angles_from_ticks(&self.config, &self.measured_ticks, &mut self.measured);
+            let root = self.pose.root_translation;
             pose_from_servo_angles(&self.config, &self.measured, &mut self.pose);
+            self.pose.root_translation = DVec3::ZERO;
             self.config.body.fk(&self.pose, &mut self.frames);
+            self.pose.root_translation = root;
+            self.place_root();
             self.have_measurement = true;
             self.failed_reads = 0;
             if self.mode == Mode::FaultHold {
@@ -365,6 +441,9 @@ impl Controller {
             // Reflexes live only while running (or ramping on); an e-stop, fault hold or shutdown
             // drops them.
             self.reflex.cancel(&mut self.proximity);
+            if let Some(idle) = self.idle.as_mut() {
+                idle.cancel(self.last_t.unwrap_or(0.0));
+            }
         }
         self.mode = mode;
     }
@@ -509,7 +588,36 @@ impl Controller {
     /// velocity guard.
     pub fn set_motion(&mut self, motion: MainMotion, now_s: f64) -> MainMotion {
         self.motion_t0 = now_s;
+        self.free = free_limbs(&motion, &self.config);
         std::mem::replace(&mut self.motion, motion)
+    }
+
+    /// Starts an idle behaviour on demand (the control socket's `trigger`).
+    pub fn trigger_idle(&mut self, kind: IdleKind, side: Option<Side>) -> Result<(), &'static str> {
+        if self.mode != Mode::Running {
+            return Err("idle behaviours run only while the puppet runs its main motion");
+        }
+        let Some(idle) = self.idle.as_mut() else {
+            return Err("this scenario has no [personality]: no idle behaviours");
+        };
+        let needs = match kind {
+            IdleKind::WeightShift => [2, 3].iter().all(|&k| self.free[k]),
+            IdleKind::Scratch => match side {
+                Some(Side::Left) => self.free[0],
+                Some(Side::Right) => self.free[1],
+                None => self.free[0] || self.free[1],
+            },
+        };
+        if !needs {
+            return Err("the main motion drives the limbs it needs");
+        }
+        idle.trigger(kind, side)
+    }
+
+    /// The idle layer (its records, for the summary).
+    #[must_use]
+    pub fn idle(&self) -> Option<&IdleLayer> {
+        self.idle.as_ref()
     }
 
     /// Adds an event from outside the tick (bus faults seen by the runner) to the next output.

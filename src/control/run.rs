@@ -12,6 +12,7 @@ use super::clock::Clock;
 use super::command::{Envelope, Outcome, Request, Status};
 use super::controller::{Controller, Measured};
 use crate::behavior::MainMotion;
+use crate::behavior::idle::{IdleKind, IdleRecord, IdleSettings, Side};
 use crate::behavior::reflex::ReflexSettings;
 use crate::config::Config;
 use crate::config::scenario::Scenario;
@@ -182,6 +183,7 @@ pub fn run(
             MainMotion::new(&scenario.motion, &config),
             proximity,
             reflex,
+            scenario.personality.as_ref().map(|p| IdleSettings::from_personality(p, scenario.seed)),
         ),
         config: config.clone(),
         ids,
@@ -241,6 +243,11 @@ fn reflex_summary(controller: &Controller) -> serde_json::Map<String, serde_json
         .collect();
     let mut extra = serde_json::Map::new();
     extra.insert("reflexes".into(), serde_json::Value::Array(list));
+    if let Some(idle) = controller.idle() {
+        let list = idle.records().iter().map(IdleRecord::to_json).collect();
+        extra.insert("idle".into(), serde_json::Value::Array(list));
+        extra.insert("idle_spots_rejected".into(), idle.spots_rejected().into());
+    }
     extra
 }
 
@@ -511,8 +518,19 @@ impl Loop {
                     Ok(_) => Outcome::Done,
                     Err(_) => Outcome::Refused("no such hazard"),
                 },
-                Request::Trigger { .. } => {
-                    Outcome::Refused("this build has no idle behaviours to trigger yet")
+                Request::Trigger { behavior, side } => {
+                    let kind = match behavior {
+                        super::command::IdleKind::WeightShift => IdleKind::WeightShift,
+                        super::command::IdleKind::Scratch => IdleKind::Scratch,
+                    };
+                    let side = side.map(|s| match s {
+                        super::command::Side::Left => Side::Left,
+                        super::command::Side::Right => Side::Right,
+                    });
+                    match self.controller.trigger_idle(kind, side) {
+                        Ok(()) => Outcome::Done,
+                        Err(why) => Outcome::Refused(why),
+                    }
                 }
                 Request::Shutdown => {
                     self.controller.begin_shutdown(t_s, ShutdownReason::Requested);

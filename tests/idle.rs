@@ -1,0 +1,295 @@
+//! Idle behaviours end to end, judged on the simulator's servo state (forward kinematics of the
+//! recorded Present Position ticks) unless a check is about the commanded angles.
+
+use std::f64::consts::PI;
+
+use glam::DVec3;
+use serde_json::Value;
+
+use crate::runs::{Run, run_scenario, shipped, vec3};
+use crate::support::{root, temp_dir};
+use flinch::behavior::balance::{Foot, centre_of_mass, footprint, ground, support_polygon};
+use flinch::behavior::reflex::obstacles;
+use flinch::config::scenario::Scenario;
+use flinch::proximity::{BodyVolumes, SegmentSet};
+use flinch::skeleton::{Frames, Joint, Limb, Pose, Segment};
+
+fn idle(run: &Run) -> &Vec<Value> {
+    run.summary["idle"].as_array().expect("a run with a personality lists its idle behaviours")
+}
+
+/// A shipped idle scenario on another puppet or seed.
+fn variant(name: &str, puppet: Option<&str>, seed: Option<u64>) -> Run {
+    let mut text = std::fs::read_to_string(root().join(format!("config/scenarios/{name}.toml"))).unwrap();
+    if let Some(s) = seed {
+        text = text.replace("seed = 3", &format!("seed = {s}"));
+    }
+    if let Some(p) = puppet {
+        text = format!("puppet = {:?}\n{text}", root().join(p).display().to_string());
+    }
+    let dir = temp_dir(&format!(
+        "idle-{name}-{}-{}",
+        puppet.unwrap_or("default").replace('/', "_"),
+        seed.unwrap_or(3)
+    ));
+    let path = dir.join("scenario.toml");
+    std::fs::write(&path, text).unwrap();
+    run_scenario(Scenario::load(&path, None).unwrap(), &format!("idle-{name}-{seed:?}-{}", puppet.is_some()))
+}
+
+/// Distance from the recorded angles' ankle-to-ankle vector (in the pelvis frame: the root
+/// only translates) to the one at rest.
+fn ankle_gap(frames: &Frames) -> DVec3 {
+    frames.position(Joint::LTalocrural) - frames.position(Joint::RTalocrural)
+}
+
+/// What rounding every leg servo to its tick may move the ankle-to-ankle vector: half a tick
+/// times each servo joint's lever arm to its ankle.
+fn quantisation_bound(run: &Run, frames: &Frames) -> f64 {
+    let half_tick = PI / 4096.0;
+    run.scenario
+        .config
+        .servos
+        .iter()
+        .filter_map(|s| {
+            let ankle = match s.joint {
+                Joint::LHip | Joint::LKnee | Joint::LTalocrural => Joint::LTalocrural,
+                Joint::RHip | Joint::RKnee | Joint::RTalocrural => Joint::RTalocrural,
+                _ => return None,
+            };
+            Some(half_tick * (frames.position(ankle) - frames.position(s.joint)).length())
+        })
+        .sum()
+}
+
+fn check_planted_feet(run: &Run) {
+    let config = &run.scenario.config;
+    let rest = config.body.frames(&Pose::rest());
+    let gap0 = ankle_gap(&rest);
+    let mut shifting = 0;
+    let (mut worst_cmd, mut worst_present, mut worst_tilt) = (0.0f64, 0.0f64, 0.0f64);
+    for row in run.rows.iter().filter(|r| r.behaviors.contains("weight_shift")) {
+        shifting += 1;
+        let cmd = run.commanded_frames(row);
+        let drift_cmd = (ankle_gap(&cmd) - gap0).length();
+        assert!(
+            drift_cmd <= 0.5e-3,
+            "{}: commanded ankles drifted {drift_cmd} m at {} s",
+            config.name,
+            row.t_s
+        );
+        worst_cmd = worst_cmd.max(drift_cmd);
+        let present = run.frames(row);
+        let drift = (ankle_gap(&present) - gap0).length();
+        let bound = quantisation_bound(run, &present);
+        assert!(
+            drift <= bound + 1e-9,
+            "{}: the ankles drifted {drift} m (quantisation allows {bound} m) at {} s",
+            config.name,
+            row.t_s
+        );
+        worst_present = worst_present.max(drift);
+        for ankle in [Joint::LTalocrural, Joint::RTalocrural] {
+            let tilt = present.orientation(ankle).angle_between(rest.orientation(ankle)).to_degrees();
+            assert!(tilt <= 2.0, "{}: {ankle} tilted {tilt}° at {} s", config.name, row.t_s);
+            worst_tilt = worst_tilt.max(tilt);
+        }
+    }
+    assert!(shifting > 100, "{}: only {shifting} ticks of weight shift", config.name);
+    eprintln!(
+        "{}: {shifting} ticks shifting; ankle gap drift commanded {worst_cmd:.2e} m, present {worst_present:.2e} m; tilt {worst_tilt:.3}°",
+        config.name
+    );
+}
+
+#[test]
+fn weight_shifts_keep_the_feet_planted_and_level() {
+    check_planted_feet(&shipped("idle-calm"));
+    check_planted_feet(&variant("idle-calm", Some("config/robotis-op3.toml"), None));
+}
+
+/// Centre of mass of the recorded servo state, with the chosen foot's sole and the support polygon.
+fn balance(run: &Run, volumes: &BodyVolumes, k: usize, foot: Foot) -> (f64, f64) {
+    let posed = volumes.pose(&run.frames(&run.rows[k]));
+    let com = ground(centre_of_mass(&posed));
+    (footprint(&posed, foot).margin(com), support_polygon(&posed).margin(com))
+}
+
+#[test]
+fn a_full_transfer_brings_the_centre_of_mass_over_the_foot_and_it_never_leaves_the_support() {
+    for run in [shipped("idle-calm"), variant("idle-calm", Some("config/robotis-op3.toml"), None)] {
+        let volumes = BodyVolumes::from_config(&run.scenario.config);
+        for k in 0..run.rows.len() {
+            let (_, support) = balance(&run, &volumes, k, Foot::Left);
+            assert!(support > 0.0, "CoM {support} m outside the support polygon at {} s", run.rows[k].t_s);
+        }
+        let transfers: Vec<&Value> = idle(&run).iter().filter(|e| e["transfer"] == true).collect();
+        assert!(!transfers.is_empty(), "{}: {:?}", run.scenario.config.name, idle(&run));
+        for e in transfers {
+            let foot = if e["side"] == "left" { Foot::Left } else { Foot::Right };
+            let (t0, t1) = (
+                e["t_s"].as_f64().unwrap(),
+                e["t_s"].as_f64().unwrap() + e["duration_ms"].as_f64().unwrap() / 1000.0,
+            );
+            let over = (run.row_at(t0)..run.row_at(t1))
+                .filter(|&k| balance(&run, &volumes, k, foot).0 >= 0.0)
+                .count();
+            // Held over the foot, not just passing: at least a quarter of a second.
+            assert!(
+                over as f64 * run.period() >= 0.25,
+                "{}: the CoM was over the {foot:?} foot for {over} ticks of the transfer at {t0} s",
+                run.scenario.config.name
+            );
+            assert_eq!(e["over_foot"], true);
+        }
+    }
+}
+
+/// Distance from `p` to a capsule's surface (negative inside).
+fn to_surface(c: &flinch::proximity::distance::Capsule, p: DVec3) -> f64 {
+    let ab = c.b - c.a;
+    let t = ((p - c.a).dot(ab) / ab.length_squared()).clamp(0.0, 1.0);
+    (p - (c.a + ab * t)).length() - c.radius_m
+}
+
+#[test]
+fn scratches_touch_a_spot_on_the_segment_and_never_enter_the_body() {
+    let run = shipped("idle-nervous");
+    let config = &run.scenario.config;
+    let volumes = BodyVolumes::from_config(config);
+    let rest = volumes.pose(&config.body.frames(&Pose::rest()));
+    let scratches: Vec<&Value> = idle(&run).iter().filter(|e| e["kind"] == "scratch").collect();
+    assert!(scratches.len() >= 3, "{:?}", idle(&run));
+    for e in &scratches {
+        let segment = Segment::from_name(e["segment"].as_str().unwrap()).unwrap();
+        let arm = if e["side"] == "left" { Limb::LArm } else { Limb::RArm };
+        let hand = if arm == Limb::LArm { Segment::LHand } else { Segment::RHand };
+        let target = vec3(&e["target"]);
+        // The spot is on the segment's surface (the puppet stood at rest when it was chosen).
+        let off = to_surface(rest.capsule(segment), target).abs();
+        assert!(off < 0.01, "scratch target {target} is {off} m off the {segment}'s surface");
+        let t0 = e["t_s"].as_f64().unwrap();
+        let t1 = t0 + e["duration_ms"].as_f64().unwrap() / 1000.0;
+        let (k0, k1) = (run.row_at(t0), run.row_at(t1));
+        let mut nearest = f64::INFINITY;
+        let others = obstacles(arm);
+        for row in &run.rows[k0..=k1] {
+            let posed = volumes.pose(&run.frames(row));
+            // The hand comes to the spot (within 1 cm of it)...
+            nearest = nearest.min(to_surface(posed.capsule(hand), target));
+            // ...and no part of the arm ever goes into the trunk, head or other arm.
+            for s in SegmentSet::limb(arm).iter() {
+                if let Some(c) = posed.clearance(s, others) {
+                    if c.separation.distance_m < -1e-3 {
+                        let pc = volumes.pose(&run.commanded_frames(row));
+                        eprintln!(
+                            "t {} commanded clearance {:?} event {e}",
+                            row.t_s,
+                            pc.clearance(s, others).map(|c| c.separation.distance_m)
+                        );
+                    }
+                    assert!(
+                        c.separation.distance_m >= -1e-3,
+                        "{s} {} m into the {} at {} s",
+                        -c.separation.distance_m,
+                        c.other,
+                        row.t_s
+                    );
+                }
+            }
+        }
+        if e["aborted"] == false {
+            assert!(
+                nearest <= 0.01,
+                "the {hand} came no nearer than {nearest} m to the spot on the {segment}"
+            );
+        }
+    }
+}
+
+/// Events per minute, and the mean amplitude of sways and of scratch strokes.
+fn character(run: &Run) -> (f64, f64, f64) {
+    let events = idle(run);
+    let minutes = run.scenario.duration_s / 60.0;
+    let mean = |f: &dyn Fn(&Value) -> bool| {
+        let v: Vec<f64> =
+            events.iter().filter(|e| f(e)).map(|e| e["amplitude_m"].as_f64().unwrap()).collect();
+        if v.is_empty() { 0.0 } else { v.iter().sum::<f64>() / v.len() as f64 }
+    };
+    let sway = mean(&|e| e["kind"] == "weight_shift" && e["transfer"] == false);
+    let stroke = mean(&|e| e["kind"] == "scratch");
+    (events.len() as f64 / minutes, sway, stroke)
+}
+
+#[test]
+fn calm_and_nervous_characters_differ_in_rate_and_amplitude() {
+    // Several seeds each, so the comparison is of the personalities, not of one draw.
+    let (mut calm, mut nervous) = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0));
+    for seed in [3, 4, 5] {
+        let c = character(&variant("idle-calm", None, Some(seed)));
+        let n = character(&variant("idle-nervous", None, Some(seed)));
+        calm = (calm.0 + c.0 / 3.0, calm.1 + c.1 / 3.0, calm.2 + c.2 / 3.0);
+        nervous = (nervous.0 + n.0 / 3.0, nervous.1 + n.1 / 3.0, nervous.2 + n.2 / 3.0);
+    }
+    eprintln!("calm {calm:?}, nervous {nervous:?} (events/min, sway m, stroke m)");
+    assert!(nervous.0 > 1.5 * calm.0, "events per minute: calm {}, nervous {}", calm.0, nervous.0);
+    assert!(nervous.1 > 1.3 * calm.1, "sway amplitude: calm {}, nervous {}", calm.1, nervous.1);
+    assert!(nervous.2 > calm.2, "stroke length: calm {}, nervous {}", calm.2, nervous.2);
+}
+
+#[test]
+fn the_same_seed_gives_the_same_behaviours() {
+    let a = variant("idle-nervous", None, Some(11));
+    let b = variant("idle-nervous", None, Some(11));
+    let c = variant("idle-nervous", None, Some(12));
+    assert!(!idle(&a).is_empty());
+    assert_eq!(idle(&a), idle(&b));
+    assert_ne!(idle(&a), idle(&c));
+    // The servo trajectories too.
+    assert!(a.rows.iter().zip(&b.rows).all(|(x, y)| x.present == y.present));
+}
+
+#[test]
+fn a_reflex_takes_the_leg_from_a_weight_shift() {
+    // The calm character starts a weight shift; a hot iron is pushed against its left thigh.
+    let mut text = std::fs::read_to_string(root().join("config/scenarios/idle-calm.toml")).unwrap();
+    text = text.replace("duration_s = 40.0", "duration_s = 8.0");
+    text.push_str(
+        r#"
+[[hazard]]
+name = "iron"
+kind = "heat"
+danger = 0.8
+margin_m = 0.005
+temperature_c = 80
+shape = { type = "sphere", center = [0.10, 0.72, 0.45], radius_m = 0.06 }
+path = [ { t_s = 1.5, offset = [0, 0, 0] }, { t_s = 3.0, offset = [0, 0, -0.3] } ]
+
+[reflex]
+latency_ms = 0
+escape_m = 0.08
+"#,
+    );
+    let dir = temp_dir("idle-reflex");
+    let path = dir.join("scenario.toml");
+    std::fs::write(&path, text).unwrap();
+    let run = run_scenario(Scenario::load(&path, None).unwrap(), "idle-reflex");
+    let reflexes = run.reflexes();
+    assert!(!reflexes.is_empty(), "{}", run.summary);
+    assert_eq!(reflexes[0]["limb"], "l_leg");
+    let t_reflex = reflexes[0]["t_s"].as_f64().unwrap();
+    let shift = idle(&run).iter().find(|e| e["kind"] == "weight_shift").expect("a weight shift started");
+    let t0 = shift["t_s"].as_f64().unwrap();
+    let t1 = t0 + shift["duration_ms"].as_f64().unwrap() / 1000.0;
+    assert!(t0 < t_reflex && t_reflex < t1, "shift {t0}–{t1} s, reflex at {t_reflex} s");
+    assert_eq!(shift["aborted"], true, "{shift}");
+    // No idle behaviour starts on a leg while it is under the reflex.
+    for e in idle(&run).iter().filter(|e| e["kind"] == "weight_shift") {
+        let t = e["t_s"].as_f64().unwrap();
+        let row = &run.rows[run.row_at(t)];
+        assert!(
+            !row.behaviors.contains("reflex") || t < t_reflex,
+            "a shift started at {t} s during a reflex"
+        );
+    }
+}
