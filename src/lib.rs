@@ -30,6 +30,7 @@ pub mod control;
 pub mod daemon;
 pub mod ik;
 pub mod inspect;
+pub mod mocap;
 pub mod proximity;
 pub mod record;
 pub mod servo;

@@ -11,7 +11,7 @@ use anyhow::{Context, bail};
 use clap::{Args, Parser, Subcommand};
 
 use flinch::config::Config;
-use flinch::config::scenario::Scenario;
+use flinch::config::scenario::{BvhSpec, Invalid, MotionSpec, Scenario, load_motion, validate_motion};
 use flinch::control::socket;
 use flinch::daemon::{Backend, DaemonOptions, run_daemon};
 use flinch::inspect::{CheckReport, SkeletonReport};
@@ -152,6 +152,12 @@ struct RunArgs {
     /// Directory for the control socket (default: $XDG_RUNTIME_DIR/flinch, else the run directory).
     #[arg(long)]
     socket_dir: Option<PathBuf>,
+    /// Play this BVH clip as the main motion (looping, in place), replacing the scenario's.
+    #[arg(long)]
+    motion: Option<PathBuf>,
+    /// With --motion: play the clip once (the run lasts the clip unless --duration says otherwise).
+    #[arg(long, requires = "motion")]
+    once: bool,
 }
 
 fn main() -> ExitCode {
@@ -228,6 +234,28 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         Some(path) => Scenario::load(path, args.config.as_deref())?,
         None => Scenario::default_scenario(args.config.as_deref())?,
     };
+    if let Some(file) = &args.motion {
+        let mut spec = BvhSpec::new(file.to_string_lossy());
+        spec.looping = !args.once;
+        let mut motion = MotionSpec::Bvh(spec);
+        let key = |(key, kind): Invalid| {
+            anyhow::anyhow!(
+                "--motion {}: {}",
+                file.display(),
+                if key.0.len() > 1 { format!("{key}: {kind}") } else { kind.to_string() }
+            )
+        };
+        validate_motion(&motion, &scenario.config).map_err(key)?;
+        // Relative to the current directory, like any command-line path.
+        load_motion(&mut motion, &scenario.config, Path::new("")).map_err(key)?;
+        if args.once
+            && args.duration.is_none()
+            && let Some(clip) = motion.mocap()
+        {
+            scenario.duration_s = clip.play_time_s();
+        }
+        scenario.motion = motion;
+    }
     if let Some(rate) = args.rate {
         if !(rate > 0.0 && rate <= 10_000.0) {
             bail!("--rate {rate}: must be in (0, 10000] Hz");
@@ -282,9 +310,40 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         report.reason.name(),
         if report.torque_off { "off" } else { "NOT confirmed off" }
     );
+    print_mocap(s.extra.get("mocap"));
     print_reflexes(s.extra.get("reflexes"));
     println!("run directory: {}", report.dir.display());
     Ok(ExitCode::SUCCESS)
+}
+
+/// The mocap clip's line: what was played, and what it wanted beyond the limits.
+fn print_mocap(mocap: Option<&serde_json::Value>) {
+    let Some(m) = mocap else { return };
+    let text = |key: &str| m.get(key).and_then(|v| v.as_str()).unwrap_or("?").to_owned();
+    let num =
+        |v: &serde_json::Value, key: &str| v.get(key).and_then(serde_json::Value::as_f64).unwrap_or(f64::NAN);
+    println!(
+        "mocap {} ({} rig): {} frames, {:.2} s{}",
+        text("file"),
+        text("rig"),
+        num(m, "frames"),
+        num(m, "duration_s"),
+        if m.get("looping") == Some(&serde_json::Value::Bool(true)) { ", looping" } else { ", once" }
+    );
+    let clamped = m.get("clamped").and_then(|c| c.as_array()).cloned().unwrap_or_default();
+    if clamped.is_empty() {
+        println!("  within the puppet's limits throughout");
+    }
+    for c in &clamped {
+        println!(
+            "  clamped {} (id {}): wanted up to {:.1}° beyond its limit, at {:.2} s, {} frames",
+            c.get("axis").and_then(|v| v.as_str()).unwrap_or("?"),
+            num(c, "id"),
+            num(c, "max_excess_deg"),
+            num(c, "t_s"),
+            num(c, "frames"),
+        );
+    }
 }
 
 /// One line per reflex of the summary: when, which limb from what, and how far it got.

@@ -4,6 +4,7 @@ mod bus;
 mod cli;
 mod idle;
 mod ik;
+mod mocap;
 mod proximity;
 mod record;
 mod reflex;

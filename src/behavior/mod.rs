@@ -1,4 +1,4 @@
-//! Behaviours: main motions (rest, keyframed clip, walk) and, layered on them, idle motions
+//! Behaviours: main motions (rest, keyframed clip, walk, mocap) and, layered on them, idle motions
 //! and reflexes. Each writes target joint angles per servo; the controller's guard makes them
 //! safe.
 
@@ -12,8 +12,11 @@ pub mod scratch;
 pub mod walk;
 pub mod weight_shift;
 
+use std::sync::Arc;
+
 use crate::config::Config;
 use crate::config::scenario::MotionSpec;
+use crate::mocap::MocapClip;
 use crate::record::sample::Behaviors;
 
 pub use clip::Clip;
@@ -25,10 +28,13 @@ pub enum MainMotion {
     Rest,
     Clip(Clip),
     Walk(Walk),
+    /// A retargeted BVH clip (shared: the table is built once, at load).
+    Mocap(Arc<MocapClip>),
 }
 
 impl MainMotion {
-    /// Builds a validated motion for the puppet.
+    /// Builds a validated motion for the puppet. A `bvh` motion must have been loaded
+    /// ([`crate::config::scenario::load_motion`]); one that was not stands at rest.
     #[must_use]
     pub fn new(spec: &MotionSpec, config: &Config) -> MainMotion {
         match spec {
@@ -42,6 +48,13 @@ impl MainMotion {
                 arm_swing: *arm_swing,
                 phase_rad: phase_deg.to_radians(),
             }),
+            MotionSpec::Bvh(b) => match &b.clip {
+                Some(clip) => MainMotion::Mocap(Arc::clone(clip)),
+                None => {
+                    tracing::error!("bvh motion {} was not loaded; standing at rest", b.file);
+                    MainMotion::Rest
+                }
+            },
         }
     }
 
@@ -54,6 +67,7 @@ impl MainMotion {
                 out.fill(0.0);
                 w.sample(config, t_s, out);
             }
+            MainMotion::Mocap(m) => m.sample(t_s, out),
         }
     }
 
@@ -64,6 +78,7 @@ impl MainMotion {
             MainMotion::Rest => Behaviors::REST,
             MainMotion::Clip(_) => Behaviors::CLIP,
             MainMotion::Walk(_) => Behaviors::WALK,
+            MainMotion::Mocap(_) => Behaviors::MOCAP,
         }
     }
 }

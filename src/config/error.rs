@@ -113,6 +113,8 @@ pub enum ConfigErrorKind {
     SwivelCount(usize),
     #[error("`{value}` is not one of {choices}")]
     Choice { value: String, choices: &'static str },
+    #[error("{0}")]
+    Mocap(#[source] Box<crate::mocap::MocapError>),
 }
 
 /// A configuration error at a place in a file.

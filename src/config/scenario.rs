@@ -2,12 +2,15 @@
 //! with which seed. TOML → raw serde structs → validated [`Scenario`]; errors name file, line,
 //! column and key like the puppet file's.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
 use super::source::{KeyPath, SourceMap, line_col};
 use super::{Config, ConfigError, ConfigErrorKind};
+use crate::mocap::{MocapClip, MocapError, MocapOptions};
 use crate::skeleton::Joint;
 
 /// The default scenario, compiled in.
@@ -63,6 +66,85 @@ pub enum MotionSpec {
         #[serde(default)]
         phase_deg: f64,
     },
+    /// A BVH motion-capture clip, retargeted onto the puppet when the scenario loads.
+    Bvh(BvhSpec),
+}
+
+/// `[motion] kind = "bvh"`: which file, how to play it, and an optional name map.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BvhSpec {
+    /// The BVH file, relative to the scenario file.
+    pub file: String,
+    /// Repeat, crossfading the wrap (default); false plays once and holds the last frame.
+    #[serde(default = "yes", rename = "loop")]
+    pub looping: bool,
+    /// Drop the root translation (a puppet on a stand; default).
+    #[serde(default = "yes")]
+    pub in_place: bool,
+    #[serde(default = "one")]
+    pub speed: f64,
+    /// BVH joint name → H-Anim joint name ("" ignores it), for rigs flinch does not know.
+    #[serde(default)]
+    pub map: BTreeMap<String, String>,
+    /// Part of the file to play, seconds.
+    #[serde(default)]
+    pub start_s: Option<f64>,
+    #[serde(default)]
+    pub end_s: Option<f64>,
+    /// Metres per file unit (default: detected from the leg length).
+    #[serde(default)]
+    pub unit_m: Option<f64>,
+    /// The retargeted clip, filled by [`load_motion`].
+    #[serde(skip)]
+    pub clip: Option<Arc<MocapClip>>,
+}
+
+impl BvhSpec {
+    /// A spec for `file` with the defaults.
+    #[must_use]
+    pub fn new(file: impl Into<String>) -> BvhSpec {
+        BvhSpec {
+            file: file.into(),
+            looping: true,
+            in_place: true,
+            speed: 1.0,
+            map: BTreeMap::new(),
+            start_s: None,
+            end_s: None,
+            unit_m: None,
+            clip: None,
+        }
+    }
+
+    /// The playing options.
+    #[must_use]
+    pub fn options(&self) -> MocapOptions {
+        MocapOptions {
+            looping: self.looping,
+            in_place: self.in_place,
+            speed: self.speed,
+            map: self.map.clone(),
+            start_s: self.start_s,
+            end_s: self.end_s,
+            unit_m: self.unit_m,
+        }
+    }
+}
+
+impl MotionSpec {
+    /// The loaded mocap clip of a `bvh` motion.
+    #[must_use]
+    pub fn mocap(&self) -> Option<&Arc<MocapClip>> {
+        match self {
+            MotionSpec::Bvh(b) => b.clip.as_ref(),
+            _ => None,
+        }
+    }
+}
+
+fn yes() -> bool {
+    true
 }
 
 fn default_walk_period() -> f64 {
@@ -276,8 +358,10 @@ impl Scenario {
         if !(duration_s.is_finite() && duration_s > 0.0) {
             return Err(at(root.key("duration_s"), ConfigErrorKind::Duration(duration_s)));
         }
-        let motion = raw.motion.unwrap_or(MotionSpec::Rest);
+        let mut motion = raw.motion.unwrap_or(MotionSpec::Rest);
         validate_motion(&motion, &config).map_err(|(key, kind)| at(root.key("motion").join(&key), kind))?;
+        load_motion(&mut motion, &config, base_dir)
+            .map_err(|(key, kind)| at(root.key("motion").join(&key), kind))?;
         for (i, h) in raw.hazard.iter().enumerate() {
             validate_hazard(h).map_err(|(key, kind)| at(root.key("hazard").index(i).join(&key), kind))?;
             if let Some(j) = raw.hazard[..i].iter().position(|o| o.name == h.name) {
@@ -338,6 +422,39 @@ pub fn validate_motion(motion: &MotionSpec, config: &Config) -> Result<(), Inval
             }
             Ok(())
         }
+        MotionSpec::Bvh(b) => {
+            if b.file.is_empty() {
+                return Err((root.key("file"), ConfigErrorKind::EmptyName));
+            }
+            if !(b.speed.is_finite() && b.speed > 0.0 && b.speed <= 10.0) {
+                return Err((
+                    root.key("speed"),
+                    ConfigErrorKind::OutOfRange { value: b.speed, range: "(0, 10]" },
+                ));
+            }
+            if let Some(v) = b.start_s
+                && !(v.is_finite() && v >= 0.0)
+            {
+                return Err((root.key("start_s"), ConfigErrorKind::OutOfRange { value: v, range: "≥ 0 s" }));
+            }
+            if let Some(v) = b.end_s
+                && !(v.is_finite() && v > b.start_s.unwrap_or(0.0))
+            {
+                return Err((
+                    root.key("end_s"),
+                    ConfigErrorKind::OutOfRange { value: v, range: "after start_s" },
+                ));
+            }
+            if let Some(v) = b.unit_m {
+                positive(root.key("unit_m"), v)?;
+            }
+            for (name, joint) in &b.map {
+                if !joint.is_empty() && Joint::from_name(joint).is_none() {
+                    return Err((root.key("map").key(name), ConfigErrorKind::UnknownJoint(joint.clone())));
+                }
+            }
+            Ok(())
+        }
         MotionSpec::Clip { keyframe, .. } => {
             if keyframe.is_empty() {
                 return Err((root.key("keyframe"), ConfigErrorKind::NoKeyframes));
@@ -378,6 +495,25 @@ pub fn validate_motion(motion: &MotionSpec, config: &Config) -> Result<(), Inval
             Ok(())
         }
     }
+}
+
+/// Loads what a validated motion needs from files: a `bvh` motion's clip (file relative to
+/// `base_dir`), parsed and retargeted for the puppet. Other motions need nothing.
+pub fn load_motion(motion: &mut MotionSpec, config: &Config, base_dir: &Path) -> Result<(), Invalid> {
+    let MotionSpec::Bvh(b) = motion else { return Ok(()) };
+    let root = KeyPath::root();
+    let path = base_dir.join(&b.file);
+    let clip = MocapClip::load(&path, config, &b.options()).map_err(|e| {
+        let key = match &e {
+            MocapError::Rig { map_key: Some(k), .. } => root.key("map").key(k),
+            MocapError::Trim { key, .. } => root.key(key),
+            MocapError::Unit { .. } => root.key("file"),
+            _ => root.key("file"),
+        };
+        (key, ConfigErrorKind::Mocap(Box::new(e)))
+    })?;
+    b.clip = Some(Arc::new(clip));
+    Ok(())
 }
 
 fn positive(key: KeyPath, v: f64) -> Result<(), Invalid> {

@@ -9,7 +9,7 @@ use std::path::PathBuf;
 
 use crate::behavior::MainMotion;
 use crate::config::Config;
-use crate::config::scenario::{HazardSpec, MotionSpec, validate_hazard, validate_motion};
+use crate::config::scenario::{HazardSpec, MotionSpec, load_motion, validate_hazard, validate_motion};
 use crate::proximity::Hazard;
 use crate::record::sample::Behaviors;
 
@@ -135,8 +135,10 @@ impl Command {
             Command::Estop => Request::Estop,
             Command::Reset => Request::Reset,
             Command::Shutdown => Request::Shutdown,
-            Command::SetMotion { motion } => {
+            Command::SetMotion { mut motion } => {
                 validate_motion(&motion, config).map_err(|e| invalid("motion", e))?;
+                // A bvh clip is read and retargeted here, in the socket thread.
+                load_motion(&mut motion, config, &ctx.base_dir).map_err(|e| invalid("motion", e))?;
                 Request::SetMotion(Box::new(MainMotion::new(&motion, config)))
             }
             Command::AddHazard { hazard } => {

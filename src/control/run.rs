@@ -209,7 +209,15 @@ pub fn run(
         torque_off,
         dropped_samples: lp.dropped,
         overruns: lp.overruns,
-        extra: reflex_summary(&lp.controller),
+        extra: {
+            let mut extra = reflex_summary(&lp.controller);
+            if let Some(clip) = scenario.motion.mocap() {
+                // What the clip asked beyond the limits, as loaded (a motion set over the socket
+                // later is not reported here).
+                extra.insert("mocap".into(), serde_json::to_value(clip.report()).unwrap_or_default());
+            }
+            extra
+        },
     };
     let _ = lp.tx.send(Record::End(Box::new(end)));
     drop(lp.tx);
