@@ -332,6 +332,10 @@ fn estop_and_reset_over_the_socket_and_malformed_input_is_harmless() {
     assert_eq!(cleared["status"]["estop"], false, "{cleared}");
     let again = ctl(&socket, r#"{"cmd":"reset"}"#);
     assert_eq!(again["ok"], false, "nothing left to reset: {again}");
+    // The default scenario has no personality: an idle behaviour asked for is refused, saying why.
+    let idle = ctl(&socket, r#"{"cmd":"trigger","behavior":"scratch","side":"left"}"#);
+    assert_eq!(idle["ok"], false, "{idle}");
+    assert!(idle["error"].as_str().unwrap().contains("personality"), "{idle}");
     std::thread::sleep(Duration::from_millis(200));
     assert_eq!(ctl(&socket, r#"{"cmd":"shutdown"}"#)["ok"], true);
     let status = wait_exit(&mut child, Duration::from_secs(15));

@@ -614,3 +614,73 @@ mod tests {
         }
     }
 }
+
+#[cfg(test)]
+mod mesh_tests {
+    use super::*;
+    use crate::proximity::TriMesh;
+    use rand::SeedableRng;
+
+    /// A sphere of `rings` × `sectors` quads around `centre`, wound counter-clockwise outside.
+    fn sphere(centre: DVec3, radius: f64, rings: u32, sectors: u32) -> TriMesh {
+        let mut v = vec![centre + DVec3::Y * radius, centre - DVec3::Y * radius];
+        for i in 1..rings {
+            let polar = std::f64::consts::PI * f64::from(i) / f64::from(rings);
+            for j in 0..sectors {
+                let az = std::f64::consts::TAU * f64::from(j) / f64::from(sectors);
+                let d = DVec3::new(polar.sin() * az.cos(), polar.cos(), polar.sin() * az.sin());
+                v.push(centre + d * radius);
+            }
+        }
+        let at = |i: u32, j: u32| 2 + (i - 1) * sectors + (j % sectors);
+        let mut t = Vec::new();
+        for j in 0..sectors {
+            t.push([0, at(1, j + 1), at(1, j)]);
+            t.push([1, at(rings - 1, j), at(rings - 1, j + 1)]);
+        }
+        for i in 1..rings - 1 {
+            for j in 0..sectors {
+                t.push([at(i, j), at(i, j + 1), at(i + 1, j)]);
+                t.push([at(i, j + 1), at(i + 1, j + 1), at(i + 1, j)]);
+            }
+        }
+        TriMesh::new(v, t).unwrap()
+    }
+
+    /// With a mesh on the head, spots are its triangles' centres with a centre-to-vertex stroke
+    /// (the paper's rule), and some are planned.
+    #[test]
+    fn mesh_spots_are_triangle_centres_with_a_vertex_stroke() {
+        let config = Config::default_puppet(None).unwrap();
+        let mut volumes = BodyVolumes::from_config(&config);
+        let rest = volumes.pose(&config.body.frames(&Pose::rest()));
+        let head = rest.capsule(Segment::Skull);
+        let mesh = sphere(head.a.lerp(head.b, 0.5), head.radius_m + 0.015, 10, 16);
+        volumes.set_segment_mesh(Segment::Skull, &mesh).unwrap();
+        let mut scratcher = Scratcher::new(&config, volumes).unwrap();
+        let angles: Vec<f64> = config.servos.iter().map(|s| s.clamp_angle(0.0)).collect();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let style = ScratchStyle { strokes: 2, stroke_m: 0.03, stroke_period_s: 0.4, reach_speed: 0.4 };
+        let mut path = Path::boxed();
+        let (mut planned, mut drawn) = (0, 0);
+        for _ in 0..80 {
+            let Some(spot) = scratcher.pick_spot(&config, &angles, Segment::Skull, style.stroke_m, &mut rng)
+            else {
+                continue;
+            };
+            drawn += 1;
+            assert!(spot.on_mesh);
+            // The centre of one of the mesh's triangles, the stroke to one of its vertices.
+            let hit = (0..mesh.len() as u32)
+                .map(|i| mesh.triangle(i))
+                .find(|t| (t.center() - spot.point).length() < 1e-9);
+            let t = hit.expect("the spot is a triangle's centre");
+            assert!(t.vertices.iter().any(|&v| (v - spot.point - spot.stroke).length() < 1e-9));
+            assert!((t.normal() - spot.normal).length() < 1e-9 && spot.normal.y > -0.99);
+            if scratcher.plan(&config, &angles, Limb::RArm, &spot, &style, &mut path).is_ok() {
+                planned += 1;
+            }
+        }
+        assert!(drawn > 20 && planned > 0, "{planned} of {drawn} mesh spots planned");
+    }
+}

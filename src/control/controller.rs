@@ -594,12 +594,12 @@ impl Controller {
 
     /// Starts an idle behaviour on demand (the control socket's `trigger`).
     pub fn trigger_idle(&mut self, kind: IdleKind, side: Option<Side>) -> Result<(), &'static str> {
-        if self.mode != Mode::Running {
-            return Err("idle behaviours run only while the puppet runs its main motion");
-        }
         let Some(idle) = self.idle.as_mut() else {
             return Err("this scenario has no [personality]: no idle behaviours");
         };
+        if self.mode != Mode::Running {
+            return Err("idle behaviours run only while the puppet runs its main motion");
+        }
         let needs = match kind {
             IdleKind::WeightShift => [2, 3].iter().all(|&k| self.free[k]),
             IdleKind::Scratch => match side {
