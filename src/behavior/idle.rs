@@ -418,7 +418,7 @@ impl IdleLayer {
         let can_shift = self.shifter.is_some() && legs_free;
         let can_scratch = self.scratcher.is_some()
             && [0, 1].iter().any(|&k| input.free[k] && !input.reflexing[k] && self.arm_servos[k].is_some());
-        let p_scratch = 0.25 + 0.45 * self.settings.nervousness;
+        let p_scratch = 0.35 + 0.4 * self.settings.nervousness;
         match (can_shift, can_scratch) {
             (false, false) => None,
             (true, false) => Some(IdleKind::WeightShift),
