@@ -603,3 +603,48 @@ fn the_shipped_mocap_scenarios_load() {
     }
     let _ = Path::new("");
 }
+
+#[test]
+fn a_reflex_layers_over_a_clip() {
+    // A hot sphere where the walk swings the right hand forward: the hand withdraws, the clip
+    // goes on.
+    let config = puppet(PUPPETS[0]);
+    let mut b = BvhSpec::new(bvh_path("cmu_02_walk.bvh").to_string_lossy());
+    b.start_s = Some(0.1);
+    let clip = MocapClip::load(&bvh_path("cmu_02_walk.bvh"), &config, &b.options()).unwrap();
+    let (mut best, mut at) = (f64::MIN, DVec3::ZERO);
+    for f in 0..clip.frame_count() / 2 {
+        let mut pose = Pose::rest();
+        pose_from_servo_angles(&config, clip.frame(f), &mut pose);
+        let frames = config.body.frames(&pose);
+        let (wrist, elbow) = (frames.position(Joint::RRadiocarpal), frames.position(Joint::RElbow));
+        if wrist.z > best {
+            best = wrist.z;
+            at = wrist + (wrist - elbow).normalize() * 0.08; // the middle of the hand
+        }
+    }
+    let dir = temp_dir("mocap-reflex");
+    let text = format!(
+        "name = \"mocap-reflex\"\nduration_s = 5.0\n[motion]\n{}\n[[hazard]]\nname = \"hot\"\nkind = \"heat\"\ndanger = 0.9\nmargin_m = 0.02\ntemperature_c = 60\nshape = {{ type = \"sphere\", center = [{}, {}, {}], radius_m = 0.04 }}\n",
+        toml_motion(&b),
+        at.x,
+        at.y,
+        at.z
+    );
+    std::fs::write(dir.join("s.toml"), text).unwrap();
+    let r = run(Scenario::load(&dir.join("s.toml"), None).unwrap(), "reflex");
+    let reflexes = r.summary["reflexes"].as_array().unwrap();
+    assert!(!reflexes.is_empty(), "the hand met the sphere and withdrew: {}", r.summary);
+    assert_eq!(reflexes[0]["limb"], "r_arm");
+    assert!(r.rows.iter().any(|row| row.behaviors.contains("mocap") && row.behaviors.contains("reflex")));
+    // The legs kept walking through it: the knees move while the arm withdraws.
+    let knee = servo_index(&r.scenario.config, Joint::LKnee);
+    let during: Vec<i32> =
+        r.rows.iter().filter(|row| row.behaviors.contains("reflex")).map(|row| row.present[knee]).collect();
+    let spread = during.iter().max().unwrap() - during.iter().min().unwrap();
+    assert!(
+        f64::from(spread) * r.scenario.config.servos[knee].rad_per_tick() > 5f64.to_radians(),
+        "knee spread {spread} ticks"
+    );
+    assert_within_limits(&r, "mocap + reflex");
+}
