@@ -312,6 +312,7 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     );
     print_mocap(s.extra.get("mocap"));
     print_reflexes(s.extra.get("reflexes"));
+    print_idle(s.extra.get("idle"));
     println!("run directory: {}", report.dir.display());
     Ok(ExitCode::SUCCESS)
 }
@@ -344,6 +345,19 @@ fn print_mocap(mocap: Option<&serde_json::Value>) {
             num(c, "frames"),
         );
     }
+}
+
+/// How many idle behaviours of each kind ran (the summary has them all).
+fn print_idle(idle: Option<&serde_json::Value>) {
+    let Some(list) = idle.and_then(|r| r.as_array()) else { return };
+    let count = |kind: &str| list.iter().filter(|e| e["kind"] == kind).count();
+    let plural = |n: usize, one: &str, many: &str| format!("{n} {}", if n == 1 { one } else { many });
+    println!(
+        "{}: {}, {}",
+        plural(list.len(), "idle behaviour", "idle behaviours"),
+        plural(count("weight_shift"), "weight shift", "weight shifts"),
+        plural(count("scratch"), "scratch", "scratches")
+    );
 }
 
 /// One line per reflex of the summary: when, which limb from what, and how far it got.

@@ -207,14 +207,15 @@ fn scratches_touch_a_spot_on_the_segment_and_never_enter_the_body() {
     }
 }
 
-/// Events per minute, and the mean amplitude of sways and of scratch strokes.
-fn character(run: &Run) -> (f64, f64, f64) {
-    let events = idle(run);
-    let minutes = run.scenario.duration_s / 60.0;
+/// Events per minute, and the mean amplitude of sways and of scratch strokes, pooled over runs.
+fn character(runs: &[Run]) -> (f64, f64, f64) {
+    let events: Vec<&Value> = runs.iter().flat_map(|r| idle(r).iter()).collect();
+    let minutes: f64 = runs.iter().map(|r| r.scenario.duration_s / 60.0).sum();
     let mean = |f: &dyn Fn(&Value) -> bool| {
         let v: Vec<f64> =
             events.iter().filter(|e| f(e)).map(|e| e["amplitude_m"].as_f64().unwrap()).collect();
-        if v.is_empty() { 0.0 } else { v.iter().sum::<f64>() / v.len() as f64 }
+        assert!(!v.is_empty(), "no such behaviour in {} runs", runs.len());
+        v.iter().sum::<f64>() / v.len() as f64
     };
     let sway = mean(&|e| e["kind"] == "weight_shift" && e["transfer"] == false);
     let stroke = mean(&|e| e["kind"] == "scratch");
@@ -224,17 +225,12 @@ fn character(run: &Run) -> (f64, f64, f64) {
 #[test]
 fn calm_and_nervous_characters_differ_in_rate_and_amplitude() {
     // Several seeds each, so the comparison is of the personalities, not of one draw.
-    let (mut calm, mut nervous) = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0));
-    for seed in [3, 4, 5] {
-        let c = character(&variant("idle-calm", None, Some(seed)));
-        let n = character(&variant("idle-nervous", None, Some(seed)));
-        calm = (calm.0 + c.0 / 3.0, calm.1 + c.1 / 3.0, calm.2 + c.2 / 3.0);
-        nervous = (nervous.0 + n.0 / 3.0, nervous.1 + n.1 / 3.0, nervous.2 + n.2 / 3.0);
-    }
+    let calm = character(&[3, 4, 5].map(|seed| variant("idle-calm", None, Some(seed))));
+    let nervous = character(&[3, 4, 5].map(|seed| variant("idle-nervous", None, Some(seed))));
     eprintln!("calm {calm:?}, nervous {nervous:?} (events/min, sway m, stroke m)");
     assert!(nervous.0 > 1.5 * calm.0, "events per minute: calm {}, nervous {}", calm.0, nervous.0);
     assert!(nervous.1 > 1.3 * calm.1, "sway amplitude: calm {}, nervous {}", calm.1, nervous.1);
-    assert!(nervous.2 > calm.2, "stroke length: calm {}, nervous {}", calm.2, nervous.2);
+    assert!(nervous.2 > 1.3 * calm.2, "stroke length: calm {}, nervous {}", calm.2, nervous.2);
 }
 
 #[test]
