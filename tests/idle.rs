@@ -289,3 +289,47 @@ escape_m = 0.08
         );
     }
 }
+
+#[test]
+fn scratching_layers_over_a_mocap_clip_and_weight_shifts_leave_its_legs_alone() {
+    let bvh = crate::support::shared_data("bvh/reactidle_003_idle.bvh");
+    let text = format!(
+        r#"
+name = "mocap-idle-scratch"
+duration_s = 20.0
+seed = 2
+[motion]
+kind = "bvh"
+file = {:?}
+[personality]
+interval_s = 1.5
+amplitude = 1.0
+nervousness = 0.9
+"#,
+        bvh.display().to_string()
+    );
+    let dir = temp_dir("idle-over-mocap");
+    let path = dir.join("scenario.toml");
+    std::fs::write(&path, text).unwrap();
+    let run = run_scenario(Scenario::load(&path, None).unwrap(), "idle-over-mocap");
+    let events = idle(&run);
+    assert!(events.iter().all(|e| e["kind"] == "scratch"), "the clip drives the legs: {events:?}");
+    let done: Vec<&Value> = events.iter().filter(|e| e["aborted"] == false).collect();
+    assert!(!done.is_empty(), "{events:?}");
+    // The arm is back on the clip after the scratch: its commanded angles equal the clip's
+    // (a run without a personality) once the blend is over and before the next behaviour.
+    let mut plain = Scenario::load(&path, None).unwrap();
+    plain.personality = None;
+    let base = run_scenario(plain, "idle-over-mocap-plain");
+    let e = done[0];
+    let t_end = e["t_s"].as_f64().unwrap() + e["duration_ms"].as_f64().unwrap() / 1000.0 + 0.05;
+    let next =
+        events.iter().map(|e| e["t_s"].as_f64().unwrap()).find(|&t| t > t_end).unwrap_or(f64::INFINITY);
+    let k = run.row_at(t_end);
+    if run.rows[k].t_s < next {
+        for (x, y) in run.rows[k].commanded.iter().zip(&base.rows[k].commanded) {
+            assert!((x - y).abs() < 1e-6, "commanded {x} vs the clip's {y} at {} s", run.rows[k].t_s);
+        }
+    }
+    assert!(run.rows.iter().any(|r| r.behaviors.contains("scratch") && r.behaviors.contains("mocap")));
+}

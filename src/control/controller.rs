@@ -122,11 +122,14 @@ pub struct Controller {
     free: [bool; 4],
 }
 
-/// Which limbs a main motion leaves alone: every one at rest, none in the walk, those of no
-/// keyframed joint in a clip; any other motion drives them all.
+/// Which limbs idle behaviours may take from the main motion: every one at rest, none in the
+/// walk, those of no keyframed joint in a clip. Over a mocap clip the arms (scratching overrides
+/// the clip's arm and blends back into it) but not the legs (a weight shift needs the feet
+/// planted, and the clip moves them).
 fn free_limbs(motion: &MainMotion, config: &Config) -> [bool; 4] {
     Limb::ALL.map(|limb| match motion {
         MainMotion::Rest => true,
+        MainMotion::Mocap(_) => limb.is_arm(),
         MainMotion::Clip(clip) => {
             let (a, b, c) = limb.joints();
             [a, b, c]
