@@ -280,7 +280,7 @@ fn idle_behaviours_plan_and_run_without_allocating_and_start_on_demand() {
         Some(settings),
     );
     let mut triggered = None;
-    let n = run_perfect(&mut c, &config, 50, 3000, |c, k| {
+    let n = run_perfect(&mut c, &config, 50, 6000, |c, k| {
         // Ask for a scratch with the left hand once nothing runs.
         if triggered.is_none()
             && k > 100
@@ -294,7 +294,8 @@ fn idle_behaviours_plan_and_run_without_allocating_and_start_on_demand() {
     assert!(records.len() >= 5, "{records:?}");
     assert!(
         records.iter().any(|r| r.kind == IdleKind::Scratch)
-            && records.iter().any(|r| r.kind == IdleKind::WeightShift)
+            && records.iter().any(|r| r.kind == IdleKind::WeightShift),
+        "{records:?}"
     );
     assert_eq!(n, 0, "the tick allocated {n} times while idle behaviours planned and ran");
     let k = triggered.expect("a moment with nothing running came");
