@@ -160,6 +160,7 @@ fn scratches_touch_a_spot_on_the_segment_and_never_enter_the_body() {
     let rest = volumes.pose(&config.body.frames(&Pose::rest()));
     let scratches: Vec<&Value> = idle(&run).iter().filter(|e| e["kind"] == "scratch").collect();
     assert!(scratches.len() >= 3, "{:?}", idle(&run));
+    let mut worst = f64::INFINITY;
     for e in &scratches {
         let segment = Segment::from_name(e["segment"].as_str().unwrap()).unwrap();
         let arm = if e["side"] == "left" { Limb::LArm } else { Limb::RArm };
@@ -180,16 +181,9 @@ fn scratches_touch_a_spot_on_the_segment_and_never_enter_the_body() {
             // ...and no part of the arm ever goes into the trunk, head or other arm.
             for s in SegmentSet::limb(arm).iter() {
                 if let Some(c) = posed.clearance(s, others) {
-                    if c.separation.distance_m < -1e-3 {
-                        let pc = volumes.pose(&run.commanded_frames(row));
-                        eprintln!(
-                            "t {} commanded clearance {:?} event {e}",
-                            row.t_s,
-                            pc.clearance(s, others).map(|c| c.separation.distance_m)
-                        );
-                    }
+                    worst = worst.min(c.separation.distance_m);
                     assert!(
-                        c.separation.distance_m >= -1e-3,
+                        c.separation.distance_m >= 0.0,
                         "{s} {} m into the {} at {} s",
                         -c.separation.distance_m,
                         c.other,
@@ -205,6 +199,7 @@ fn scratches_touch_a_spot_on_the_segment_and_never_enter_the_body() {
             );
         }
     }
+    eprintln!("{} scratches; the arm's worst clearance from the body {worst:.4} m", scratches.len());
 }
 
 /// Events per minute, and the mean amplitude of sways and of scratch strokes, pooled over runs.

@@ -145,6 +145,12 @@ impl Path {
         &self.angles[self.len.saturating_sub(1)]
     }
 
+    /// Waypoint `k` (the last one beyond the end).
+    #[must_use]
+    pub fn point(&self, k: usize) -> &[f64; MAX_LIMB_SERVOS] {
+        &self.angles[k.min(self.len.saturating_sub(1))]
+    }
+
     /// Time of waypoint `k`.
     #[must_use]
     pub fn time(&self, k: usize) -> f64 {

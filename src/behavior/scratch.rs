@@ -18,23 +18,26 @@ use crate::config::Config;
 use crate::ik::{Goal, LimbSolver};
 use crate::proximity::{BodyVolumes, SegmentSet};
 use crate::servo::mapping::pose_from_servo_angles;
-use crate::skeleton::{Frames, Joint, Limb, Pose, Segment};
+use crate::skeleton::{Frames, JOINT_COUNT, Joint, Limb, Pose, Segment};
 
 /// Swivel offsets tried, radians, when a waypoint would take the arm into the body.
 const SWIVEL_TRIES: [f64; 6] = [0.3, -0.3, 0.6, -0.6, 0.9, -0.9];
 /// Placed waypoints of the move in to the skin (and out).
 const IN_STEPS: usize = 4;
 /// Placed points along one stroke, ends included.
-const STROKE_POINTS: usize = 4;
+const STROKE_POINTS: usize = 6;
+/// Clearance the arm keeps from the rest of the body, metres (× scale), on top of the planned
+/// path's own: servo tracking and rounding to ticks come to about a millimetre.
+const BODY_MARGIN_M: f64 = 0.004;
 /// Random draws for an exposed spot.
 const SPOT_DRAWS: usize = 12;
 /// Fingertip placement iterations.
-const TIP_ITERATIONS: usize = 14;
+const TIP_ITERATIONS: usize = 20;
 /// Damping of the fingertip iteration: moving the wrist sideways also turns the forearm and the
 /// hand with it, so the fingertips move up to about 1.8 times as far.
 const TIP_STEP: f64 = 0.6;
 /// The fingertips are placed within this of their goal, metres (× scale).
-const TIP_TOLERANCE_M: f64 = 0.002;
+const TIP_TOLERANCE_M: f64 = 0.001;
 
 /// How a scratch is shaped (from the personality).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -113,7 +116,7 @@ impl Scratcher {
                 frames: Frames::default(),
                 angles: vec![0.0; config.servos.len()],
             },
-            gap_m: 0.005 * scale,
+            gap_m: 0.006 * scale,
             approach_m: 0.06 * scale,
             spacing_m: 0.02 * scale,
         })
@@ -195,12 +198,16 @@ impl Scratcher {
             return Err(Reject::OutOfReach);
         }
         // Arm clearance: from everything but the spot's segment as at the start (never worse
-        // than touching), and from the spot's segment at least half the gap.
+        // than touching), and from the spot's segment at least 0.6 of the gap.
         let others = without(obstacles(arm), spot.segment);
         let own = SegmentSet::EMPTY.with(spot.segment);
-        let start_clear = w.check.limb_clearance(arm, others);
-        let allowed = start_clear.min(0.002 * scale);
-        let allowed_own = if spot.on_mesh { f64::NEG_INFINITY } else { 0.5 * gap };
+        // Per segment, so a hand hanging close to the pelvis does not let the arm brush the head.
+        let mut allowed = [f64::INFINITY; JOINT_COUNT];
+        for o in others.iter() {
+            let start_clear = w.check.limb_clearance(arm, SegmentSet::EMPTY.with(o));
+            allowed[o.index()] = start_clear.min(BODY_MARGIN_M * scale);
+        }
+        let allowed_own = if spot.on_mesh { f64::NEG_INFINITY } else { 0.6 * gap };
         let limits = Limits { others, own, allowed, allowed_own, hand_only_own: spot.on_mesh };
         let tip_tolerance = TIP_TOLERANCE_M * scale;
 
@@ -260,6 +267,7 @@ impl Scratcher {
         if !reached {
             return Err(Reject::Collides);
         }
+        let reach_len = path.len();
         let previous = *path.last();
         let dt = servos.move_time(config, &previous, &off_angles, fraction);
         path.push(&off_angles, dt);
@@ -306,6 +314,15 @@ impl Scratcher {
             let previous = *path.last();
             let dt = servos.move_time(config, &previous, a, 0.5 * fraction);
             if !path.push(a, dt) {
+                return Err(Reject::TooLong);
+            }
+        }
+        // And back the way the hand reached, to where it started (the main motion's pose when
+        // the scratch began; a blend in joint space from up at the head could sweep through it).
+        for k in (0..reach_len).rev() {
+            let (previous, next) = (*path.last(), *path.point(k));
+            let dt = servos.move_time(config, &previous, &next, fraction);
+            if !path.push(&next, dt) {
                 return Err(Reject::TooLong);
             }
         }
@@ -488,7 +505,8 @@ impl Work {
 struct Limits {
     others: SegmentSet,
     own: SegmentSet,
-    allowed: f64,
+    /// Per obstacle segment, the clearance the arm keeps (its clearance at the start if less).
+    allowed: [f64; JOINT_COUNT],
     allowed_own: f64,
     /// On a mesh spot only the upper arm and forearm are kept off the spot's segment capsule.
     hand_only_own: bool,
@@ -496,8 +514,13 @@ struct Limits {
 
 impl Limits {
     fn clear(&self, check: &PoseCheck, arm: Limb) -> bool {
-        if check.limb_clearance(arm, self.others) < self.allowed {
-            return false;
+        for s in SegmentSet::limb(arm).iter() {
+            for o in self.others.iter() {
+                let near = check.posed.clearance(s, SegmentSet::EMPTY.with(o));
+                if near.is_some_and(|c| c.separation.distance_m < self.allowed[o.index()]) {
+                    return false;
+                }
+            }
         }
         if self.hand_only_own {
             let (upper, fore) = match arm {
