@@ -35,3 +35,4 @@ pub mod proximity;
 pub mod record;
 pub mod servo;
 pub mod skeleton;
+pub mod trig;

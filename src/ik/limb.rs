@@ -10,6 +10,7 @@ use super::{Goal, IkError, OrientationOutcome, REACHED_M, Solution, Swivel, near
 use crate::config::Config;
 use crate::servo::decompose::{rotation_angle, wrap};
 use crate::skeleton::{Frames, Joint, Limb, Segment};
+use crate::trig::atan2;
 
 /// An analytic solver for one root–middle–end limb of one puppet.
 ///
@@ -260,7 +261,7 @@ impl LimbSolver {
         let dir = (q * v).normalize();
         let bend = q * self.bend(v);
         let (u, w) = swivel::reference(self.limb, dir);
-        bend.dot(w).atan2(bend.dot(u))
+        atan2(bend.dot(w), bend.dot(u))
     }
 
     /// Solves for the end joint's centre (and orientation, if asked) in world coordinates, with
@@ -302,7 +303,10 @@ impl LimbSolver {
             Swivel::Table if self.root_axes.count == 2 => Turn::ZERO,
             Swivel::Table => swivel::blend(&self.corners, self.table.cube_m, g),
         };
-        sol.swivel_wanted_rad = want.angle();
+        sol.swivel_wanted_rad = match goal.swivel {
+            Swivel::Angle(phi) => wrap(phi),
+            Swivel::Table => want.angle(),
+        };
 
         let end_family = match goal.orientation {
             Some(_) if self.end_axes.count == 0 => {
@@ -426,7 +430,8 @@ impl LimbSolver {
             return Some(ch);
         }
         sol.swivel_limited = true;
-        let turn = match limits::nearest_feasible(want, constraints) {
+        // `want` was just found infeasible (for the root, or for the end joint).
+        let turn = match limits::nearest_feasible_other(want, constraints) {
             Some(t) => t,
             None if constraints.len() > 1 => limits::nearest_feasible(want, root_only)?,
             None => return None,
@@ -506,7 +511,7 @@ impl LimbSolver {
         let k = 0.5 * (d * d - self.lengths_sq);
         let r = ((k - self.mid_term.c) * self.mid_inv_amplitude).clamp(-1.0, 1.0);
         let q = (1.0 - r * r).max(0.0).sqrt();
-        let delta = q.atan2(r);
+        let delta = atan2(q, r);
         let p = self.mid_peak;
         let candidates = [
             (self.mid_peak_rad + delta, Turn { c: p.c * r - p.s * q, s: p.s * r + p.c * q }),

@@ -27,6 +27,7 @@ use glam::{DMat3, DQuat, DVec3};
 use crate::config::Config;
 use crate::servo::decompose::{decompose, rotation_angle, twist_angle, wrap};
 use crate::skeleton::Joint;
+use crate::trig::atan2;
 
 /// Angles this far outside a limit count as on it (boundary roots are exact to ~1e-12).
 pub const LIMIT_TOLERANCE_RAD: f64 = 1e-9;
@@ -53,14 +54,19 @@ impl Turn {
     /// The angle, in (−π, π].
     #[must_use]
     pub fn angle(self) -> f64 {
-        self.s.atan2(self.c)
+        atan2(self.s, self.c)
     }
 
     /// The unit vector of `(c, s)`, or [`Turn::ZERO`] when it has no direction.
     #[must_use]
     pub fn normalized(c: f64, s: f64) -> Turn {
         let r = (c * c + s * s).sqrt();
-        if r > 1e-300 { Turn { c: c / r, s: s / r } } else { Turn::ZERO }
+        if r > 1e-300 {
+            let inv = 1.0 / r;
+            Turn { c: c * inv, s: s * inv }
+        } else {
+            Turn::ZERO
+        }
     }
 
     /// The cosine of the angle between: 1 when equal, −1 when opposite.
@@ -128,11 +134,17 @@ impl Sinusoid {
         if disc < -1e-12 * m2 {
             return 0;
         }
-        // (cos φ, sin φ) = (a·r ∓ b·q, b·r ± a·q) / m² with q = √(m² − r²).
-        let q = disc.max(0.0).sqrt();
-        out[0] = Turn::normalized(self.a * r - self.b * q, self.b * r + self.a * q);
-        out[1] = Turn::normalized(self.a * r + self.b * q, self.b * r - self.a * q);
-        if q == 0.0 { 1 } else { 2 }
+        // (cos φ, sin φ) = (a·r ∓ b·q, b·r ± a·q) / m² with q = √(m² − r²): both have length
+        // m²·√(r² + q²)/m = m² exactly when |r| ≤ m, so one reciprocal serves.
+        if disc <= 0.0 {
+            out[0] = Turn::normalized(self.a * r, self.b * r);
+            return 1;
+        }
+        let q = disc.sqrt();
+        let inv = 1.0 / m2;
+        out[0] = Turn { c: (self.a * r - self.b * q) * inv, s: (self.b * r + self.a * q) * inv };
+        out[1] = Turn { c: (self.a * r + self.b * q) * inv, s: (self.b * r - self.a * q) * inv };
+        2
     }
 
     /// The φ of the maximum and of the minimum.
@@ -218,7 +230,7 @@ pub fn rodrigues(n: DVec3, t: Turn) -> DMat3 {
 /// clamping that part; `None` when no turn of it fits.
 #[must_use]
 pub fn fit(theta: f64, lo: f64, hi: f64) -> Option<f64> {
-    let t = theta + ((lo - theta) * INV_TAU).ceil() * TAU; // lo <= t < lo + 2π (to rounding)
+    let t = into_turn_from(theta, lo); // lo <= t < lo + 2π (to rounding)
     if t <= hi + LIMIT_TOLERANCE_RAD {
         return Some(t.clamp(lo, hi));
     }
@@ -232,7 +244,7 @@ pub fn clamp_wrapped(theta: f64, lo: f64, hi: f64) -> f64 {
     if let Some(t) = fit(theta, lo, hi) {
         return t;
     }
-    let t = theta + ((lo - theta) * INV_TAU).ceil() * TAU; // hi < t < lo + 2π
+    let t = into_turn_from(theta, lo); // hi < t < lo + 2π
     if t - hi <= lo + TAU - t { hi } else { lo }
 }
 
@@ -276,6 +288,9 @@ pub struct JointAxes {
     pub hi: [f64; 3],
     /// `a₃ = ±a₁ × a₂`: the angles are Tait–Bryan angles in the basis `basis`.
     ortho: bool,
+    /// The second Tait–Bryan branch (θ₂ → π − θ₂) can fit θ₂'s limits: not when they lie
+    /// within ±90° (every shipped hip), so that branch is never tried there.
+    branch_b: bool,
     basis: DMat3,
     /// The sign in `a₃ = s₃·(a₁ × a₂)`.
     s3: f64,
@@ -340,6 +355,10 @@ impl JointAxes {
             hi,
             crossings: [0, 1, 2].map(|k| [crossing(k, lo[k]), crossing(k, hi[k])]),
             ortho,
+            branch_b: count < 2
+                || !ortho
+                || lo[1] <= -FRAC_PI_2 + LIMIT_TOLERANCE_RAD
+                || hi[1] >= FRAC_PI_2 - LIMIT_TOLERANCE_RAD,
             basis: DMat3::from_cols(axes[0], axes[1], e3),
             s3: if axes[2].dot(e3) < 0.0 { -1.0 } else { 1.0 },
             arcs: [0, 1, 2].map(|k| if k < count { Arc::new(lo[k], hi[k]) } else { Arc::new(-PI, PI) }),
@@ -370,9 +389,9 @@ impl JointAxes {
                 let (m02, m12, m22) = (mm.z_axis.x, mm.z_axis.y, mm.z_axis.z);
                 let (m00, m01) = (mm.x_axis.x, mm.y_axis.x);
                 let cb = (m12 * m12 + m22 * m22).sqrt();
-                let b = m02.atan2(cb);
+                let b = atan2(m02, cb);
                 let (a, c) = if cb > GIMBAL_COS {
-                    ((-m12).atan2(m22), if self.count == 3 { (-m01).atan2(m00) } else { 0.0 })
+                    (atan2(-m12, m22), if self.count == 3 { atan2(-m01, m00) } else { 0.0 })
                 } else {
                     // Gimbal lock: θ₁ and θ₃ turn about one axis; θ₁ keeps its hint.
                     let a = hint[0];
@@ -382,7 +401,7 @@ impl JointAxes {
                 // For two servos the branch must leave the smaller third angle: cos θ₃ ≥ 0, i.e.
                 // M₀₀ ≥ 0 on branch A.
                 let a_ok = self.count == 3 || m00 >= 0.0 || cb <= GIMBAL_COS;
-                let b_ok = self.count == 3 || m00 <= 0.0 || cb <= GIMBAL_COS;
+                let b_ok = self.branch_b && (self.count == 3 || m00 <= 0.0 || cb <= GIMBAL_COS);
                 let branches = [(a_ok, [a, b, self.s3 * c]), (b_ok, [a + PI, PI - b, self.s3 * (c + PI)])];
                 self.pick(&branches, hint, out)
             }
@@ -449,7 +468,7 @@ impl JointAxes {
         // Branch A: θ₁ along (M₂₂, −M₁₂), θ₂ along (cb, M₀₂), θ₃ along s₃·(M₀₀, −M₀₁);
         // branch B turns θ₁ and θ₃ by π and mirrors θ₂.
         for sign in [1.0, -1.0] {
-            if self.count == 2 && sign * m00 < 0.0 {
+            if (self.count == 2 && sign * m00 < 0.0) || (sign < 0.0 && !self.branch_b) {
                 continue;
             }
             let ok = self.arcs[0].contains(sign * m22, -sign * m12)
@@ -546,10 +565,34 @@ pub fn hint_cost(angles: &[f64; 3], hint: &[f64; 3], count: usize) -> f64 {
     (0..count).map(|k| near_zero(angles[k] - hint[k]).abs()).sum()
 }
 
-/// `d` by whole turns into [−π, π] (a round instead of `rem_euclid`'s fmod).
+/// `d` by whole turns into [−π, π]. Angles in the solver are within a turn or two of the
+/// range, so comparisons come first: without SSE4.1 (the x86-64 baseline) `round` is a call.
 #[must_use]
 pub fn near_zero(d: f64) -> f64 {
-    d - TAU * (d * INV_TAU).round()
+    if (-PI..=PI).contains(&d) {
+        d
+    } else if d > PI && d <= 3.0 * PI {
+        d - TAU
+    } else if (-3.0 * PI..-PI).contains(&d) {
+        d + TAU
+    } else {
+        d - TAU * (d * INV_TAU).round()
+    }
+}
+
+/// `theta` shifted by whole turns into `[lo, lo + 2π)` (to rounding); the usual cases by
+/// comparison, as in [`near_zero`].
+fn into_turn_from(theta: f64, lo: f64) -> f64 {
+    let hi = lo + TAU;
+    if theta >= lo && theta < hi {
+        theta
+    } else if theta >= hi && theta - TAU < hi {
+        theta - TAU
+    } else if theta < lo && theta + TAU >= lo {
+        theta + TAU
+    } else {
+        theta + ((lo - theta) * INV_TAU).ceil() * TAU
+    }
 }
 
 const INV_TAU: f64 = 1.0 / TAU;
@@ -608,6 +651,12 @@ pub fn nearest_feasible(want: Turn, constraints: &[Constraint<'_>]) -> Option<Tu
     if feasible(want, constraints) {
         return Some(want);
     }
+    nearest_feasible_other(want, constraints)
+}
+
+/// [`nearest_feasible`] for a `want` already known to be infeasible.
+#[must_use]
+pub fn nearest_feasible_other(want: Turn, constraints: &[Constraint<'_>]) -> Option<Turn> {
     let mut cuts = Boundaries::default();
     for c in constraints {
         c.axes.boundaries(c.family, &mut cuts);
@@ -622,20 +671,20 @@ pub fn nearest_feasible(want: Turn, constraints: &[Constraint<'_>]) -> Option<Tu
     let rel = &mut rel[..n];
     rel.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
     // Arcs between consecutive boundaries (the last one, through `want`, is infeasible), tried
-    // in order of their nearer end's distance from `want`.
-    let mut tried = [false; 64];
-    for _ in 0..n.saturating_sub(1) {
-        let mut best = None;
-        let mut best_near = f64::NEG_INFINITY;
-        for i in 0..n - 1 {
-            let near = rel[i].1.c.max(rel[i + 1].1.c);
-            if !tried[i] && near > best_near {
-                best_near = near;
-                best = Some(i);
-            }
-        }
-        let i = best?;
-        tried[i] = true;
+    // in order of their nearer end's distance from `want`: counter-clockwise from the first
+    // boundary and clockwise from the last, two ordered runs merged.
+    if n < 2 {
+        return None;
+    }
+    let (mut ccw, mut cw) = (0, n - 2);
+    for _ in 0..n - 1 {
+        let i = if rel[ccw].1.c >= rel[cw + 1].1.c {
+            ccw += 1;
+            ccw - 1
+        } else {
+            cw = cw.wrapping_sub(1);
+            cw.wrapping_add(1)
+        };
         let ((p0, e0), (p1, e1)) = (rel[i], rel[i + 1]);
         if p1 - p0 < 1e-15 {
             continue;

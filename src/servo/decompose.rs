@@ -6,6 +6,8 @@ use std::f64::consts::{PI, TAU};
 
 use glam::{DMat3, DQuat, DVec3};
 
+use crate::trig::atan2;
+
 /// Below this sine the middle axis is (nearly) aligned with the first: gimbal lock.
 const GIMBAL_EPS: f64 = 1e-9;
 
@@ -55,12 +57,22 @@ pub fn rotation_angle(q: DQuat) -> f64 {
 /// The angle of the twist of `q` about `axis` (swing–twist decomposition), in (−π, π].
 #[must_use]
 pub fn twist_angle(q: DQuat, axis: DVec3) -> f64 {
-    wrap(2.0 * q.xyz().dot(axis).atan2(q.w))
+    wrap(2.0 * atan2(q.xyz().dot(axis), q.w))
 }
 
 /// Wraps an angle into (−π, π].
 #[must_use]
 pub fn wrap(a: f64) -> f64 {
+    // The usual cases by comparison: `rem_euclid` is an fmod call.
+    if a > -PI && a <= PI {
+        return a;
+    }
+    if a > PI && a <= 3.0 * PI {
+        return a - TAU;
+    }
+    if a > -3.0 * PI && a <= -PI {
+        return a + TAU;
+    }
     let w = a.rem_euclid(TAU);
     if w > PI { w - TAU } else { w }
 }
