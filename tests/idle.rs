@@ -2,6 +2,7 @@
 //! recorded Present Position ticks) unless a check is about the commanded angles.
 
 use std::f64::consts::PI;
+use std::sync::Arc;
 
 use glam::DVec3;
 use serde_json::Value;
@@ -9,7 +10,9 @@ use serde_json::Value;
 use crate::runs::{Run, run_scenario, shipped, vec3};
 use crate::support::{root, temp_dir};
 use flinch::behavior::balance::{Foot, centre_of_mass, footprint, ground, support_polygon};
+use flinch::behavior::idle::{IdleInput, IdleKind, IdleLayer, IdleSettings, Side};
 use flinch::behavior::reflex::obstacles;
+use flinch::config::Config;
 use flinch::config::scenario::Scenario;
 use flinch::proximity::{BodyVolumes, SegmentSet};
 use flinch::skeleton::{Frames, Joint, Limb, Pose, Segment};
@@ -327,4 +330,69 @@ nervousness = 0.9
         }
     }
     assert!(run.rows.iter().any(|r| r.behaviors.contains("scratch") && r.behaviors.contains("mocap")));
+}
+
+/// Drives a bare idle layer standing at rest until its on-demand scratch has run `after_s`
+/// seconds; returns its record and the targets then. `wait` keeps the clock still while a plan
+/// is out at the worker (ticks go on; time, for this comparison, does not).
+fn scratch_once(layer: &mut IdleLayer, config: &Config, after_s: f64) -> (Value, Vec<f64>) {
+    let rest: Vec<f64> = config.servos.iter().map(|s| s.clamp_angle(0.0)).collect();
+    let mut targets = rest.clone();
+    layer.trigger(IdleKind::Scratch, Some(Side::Right)).unwrap();
+    let (dt, mut now, mut started) = (0.01, 0.0, None);
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+    loop {
+        targets.copy_from_slice(&rest);
+        layer.update(IdleInput {
+            now_s: now,
+            config,
+            targets: &mut targets,
+            commanded: &rest,
+            free: [true; 4],
+            reflexing: [false; 4],
+        });
+        if started.is_none() && !layer.records().is_empty() {
+            started = Some(now);
+        }
+        if let Some(t0) = started
+            && now - t0 >= after_s - 1e-9
+        {
+            return (layer.records()[0].to_json(), targets);
+        }
+        if started.is_none() && layer.plans_in_background() {
+            assert!(std::time::Instant::now() < deadline, "the worker never delivered a plan");
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        } else {
+            now += dt;
+        }
+    }
+}
+
+#[test]
+fn scratches_planned_on_the_worker_thread_match_those_planned_in_the_tick() {
+    let scenario = Scenario::load(&root().join("config/scenarios/idle-nervous.toml"), None).unwrap();
+    let config = Arc::new(scenario.config.clone());
+    let personality = scenario.personality.as_ref().unwrap();
+    let mut compared = 0;
+    for seed in [1, 2, 3, 4] {
+        let settings = IdleSettings::from_personality(personality, seed);
+        let volumes = BodyVolumes::from_config(&config);
+        let mut inline = IdleLayer::new(&config, settings, volumes.clone());
+        let mut worker = IdleLayer::new(&config, settings, volumes);
+        worker.plan_in_background(config.clone()).unwrap();
+        assert!(worker.plans_in_background() && !inline.plans_in_background());
+        let (rec_a, targets_a) = scratch_once(&mut inline, &config, 0.5);
+        let (rec_b, targets_b) = scratch_once(&mut worker, &config, 0.5);
+        // Same spot, stroke and arm path; only the start time may differ.
+        for key in ["segment", "side", "target", "normal", "stroke", "strokes", "amplitude_m"] {
+            assert_eq!(rec_a[key], rec_b[key], "seed {seed}: {key}");
+        }
+        // (The two start at different times, so half a second after is not the same float.)
+        let worst = targets_a.iter().zip(&targets_b).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(worst < 1e-9, "seed {seed}: the arm half a second into the scratch differs by {worst} rad");
+        assert_ne!(targets_a, config.servos.iter().map(|s| s.clamp_angle(0.0)).collect::<Vec<_>>());
+        assert_eq!(inline.spots_rejected(), worker.spots_rejected(), "seed {seed}");
+        compared += 1;
+    }
+    assert_eq!(compared, 4);
 }

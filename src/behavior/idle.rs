@@ -9,7 +9,18 @@
 //! Reflexes take priority: a limb under a reflex is never started on, and a behaviour whose limb
 //! a reflex takes is abandoned (a weight shift returns the pelvis). The same seed gives the same
 //! behaviours. Nothing here allocates after construction.
+//!
+//! Planning a scratch (IK and body checks for every waypoint) takes 0.1–5 ms, too long for a
+//! tick. With the simulated clock it runs in the tick, one spot a tick, so runs are
+//! deterministic; on the real clock ([`IdleLayer::plan_in_background`]) a worker thread plans
+//! and the tick only picks the plan up when it is ready. Either way a plan is a [`Job`] seeded
+//! from the layer's generator and planned from the pose when it was asked for, so both give the
+//! same scratches, the worker's starting a few ticks later.
 
+use std::sync::Arc;
+use std::thread::JoinHandle;
+
+use crossbeam_channel::{Receiver, Sender};
 use glam::DVec3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -27,7 +38,7 @@ use crate::skeleton::{Limb, Segment};
 
 /// Most idle behaviours a run records (further ones are counted).
 const MAX_RECORDS: usize = 4096;
-/// Spots tried (one per tick) before a scratch is given up.
+/// Spots tried (in the tick, one a tick) before a scratch is given up.
 const MAX_SPOT_TRIES: u32 = 24;
 /// Blend from the end of a scratch back to the main motion, seconds.
 const SCRATCH_BLEND_S: f64 = 0.8;
@@ -210,11 +221,10 @@ enum Activity {
         t0: f64,
         record: Option<usize>,
     },
-    /// Trying spots, one a tick.
+    /// Planning a scratch: the job of this generation (spots tried one a tick, or on the worker).
     Planning {
         arm: Side,
-        style: ScratchStyle,
-        tries: u32,
+        generation: u64,
         on_demand: bool,
     },
     Scratching {
@@ -236,7 +246,11 @@ pub struct IdleLayer {
     rng: ChaCha8Rng,
     next_s: Option<f64>,
     shifter: Option<WeightShifter>,
-    scratcher: Option<Scratcher>,
+    /// `None` when the puppet's arms cannot be solved.
+    planner: Option<Planner>,
+    /// The scratch job, when it is not out at the worker.
+    job: Option<Box<Job>>,
+    generation: u64,
     arm_servos: [Option<LimbServos>; 2],
     path: Box<Path>,
     activity: Activity,
@@ -271,7 +285,19 @@ impl IdleLayer {
             settings,
             next_s: None,
             shifter: WeightShifter::new(config),
-            scratcher: Scratcher::new(config, volumes),
+            planner: Scratcher::new(config, volumes).map(|s| Planner::Inline(Box::new(s))),
+            job: Some(Box::new(Job {
+                commanded: vec![0.0; config.servos.len()],
+                arm: Side::Left,
+                style: ScratchStyle { strokes: 0, stroke_m: 0.0, stroke_period_s: 1.0, reach_speed: 1.0 },
+                rng: ChaCha8Rng::seed_from_u64(0),
+                tries: 0,
+                rejected: 0,
+                spot: None,
+                path: Path::boxed(),
+                generation: 0,
+            })),
+            generation: 0,
             arm_servos,
             path: Path::boxed(),
             activity: Activity::None,
@@ -337,7 +363,7 @@ impl IdleLayer {
             IdleKind::WeightShift if self.shifter.is_none() => {
                 Err("this puppet's ankles cannot keep the feet flat (two servos each are needed)")
             }
-            IdleKind::Scratch if self.scratcher.is_none() => Err("this puppet's arms cannot be solved"),
+            IdleKind::Scratch if self.planner.is_none() => Err("this puppet's arms cannot be solved"),
             _ => {
                 self.requested = Some((kind, side));
                 Ok(())
@@ -385,9 +411,42 @@ impl IdleLayer {
         }
     }
 
+    /// Plans scratches on a worker thread from now on, so no tick waits for a plan (for the
+    /// real clock; a plan then starts when it is ready, not at a set tick). Spawns the thread.
+    pub fn plan_in_background(&mut self, config: Arc<Config>) -> std::io::Result<()> {
+        let Some(Planner::Inline(_)) = &self.planner else { return Ok(()) };
+        let Some(Planner::Inline(mut scratcher)) = self.planner.take() else { unreachable!() };
+        let (jobs_tx, jobs_rx) = crossbeam_channel::bounded::<Box<Job>>(1);
+        let (done_tx, done_rx) = crossbeam_channel::bounded::<Box<Job>>(1);
+        let thread = std::thread::Builder::new().name("flinch-planner".into()).spawn(move || {
+            for mut job in &jobs_rx {
+                while !job.step(&mut scratcher, &config) {}
+                if done_tx.send(job).is_err() {
+                    break;
+                }
+            }
+        })?;
+        self.planner =
+            Some(Planner::Worker(Worker { jobs: Some(jobs_tx), done: done_rx, thread: Some(thread) }));
+        Ok(())
+    }
+
+    /// Whether scratches are planned on the worker thread.
+    #[must_use]
+    pub fn plans_in_background(&self) -> bool {
+        matches!(self.planner, Some(Planner::Worker(_)))
+    }
+
     /// One tick: maybe starts a behaviour, and writes the running one's limbs into the targets.
     pub fn update(&mut self, input: IdleInput<'_>) {
         let now = input.now_s;
+        // A job back from the worker comes home (a stale one, of a cancelled scratch, too).
+        if self.job.is_none()
+            && let Some(Planner::Worker(Worker { done, .. })) = &self.planner
+            && let Ok(job) = done.try_recv()
+        {
+            self.job = Some(job);
+        }
         let legs_free = input.free[2] && input.free[3] && !input.reflexing[2] && !input.reflexing[3];
         if matches!(self.activity, Activity::None) {
             if let Some((kind, side)) = self.requested.take() {
@@ -416,7 +475,7 @@ impl IdleLayer {
     /// Picks a behaviour the free limbs allow, by the personality.
     fn choose(&mut self, input: &IdleInput<'_>, legs_free: bool) -> Option<IdleKind> {
         let can_shift = self.shifter.is_some() && legs_free;
-        let can_scratch = self.scratcher.is_some()
+        let can_scratch = self.planner.is_some()
             && [0, 1].iter().any(|&k| input.free[k] && !input.reflexing[k] && self.arm_servos[k].is_some());
         let p_scratch = 0.35 + 0.4 * self.settings.nervousness;
         match (can_shift, can_scratch) {
@@ -444,10 +503,35 @@ impl IdleLayer {
                 }
             }
             IdleKind::Scratch => {
-                let arm = self.choose_arm(side, input);
-                if let Some(arm) = arm {
+                // Not while the worker still has a cancelled scratch's job.
+                if self.job.is_some()
+                    && let Some(arm) = self.choose_arm(side, input)
+                {
                     let style = self.style(input.config);
-                    self.activity = Activity::Planning { arm, style, tries: 0, on_demand };
+                    self.generation += 1;
+                    let seed = self.rng.random();
+                    let generation = self.generation;
+                    let mut job = self.job.take().expect("checked above");
+                    job.commanded.copy_from_slice(input.commanded);
+                    job.arm = arm;
+                    job.style = style;
+                    job.rng = ChaCha8Rng::seed_from_u64(seed);
+                    job.tries = 0;
+                    job.rejected = 0;
+                    job.spot = None;
+                    job.generation = generation;
+                    match &self.planner {
+                        Some(Planner::Worker(Worker { jobs: Some(jobs), .. })) => {
+                            // The worker is idle (the job was home), so the slot is free.
+                            if let Err(e) = jobs.try_send(job) {
+                                self.job = Some(e.into_inner());
+                                self.next_s = Some(input.now_s + self.gap());
+                                return;
+                            }
+                        }
+                        _ => self.job = Some(job),
+                    }
+                    self.activity = Activity::Planning { arm, generation, on_demand };
                 }
             }
         }
@@ -575,45 +659,50 @@ impl IdleLayer {
                     self.next_s = Some(now + self.gap());
                 }
             }
-            Activity::Planning { arm, style, tries, on_demand } => {
+            Activity::Planning { arm, generation, on_demand } => {
                 let k = usize::from(arm == Side::Right);
                 if !input.free[k] || input.reflexing[k] {
                     self.activity = Activity::None;
                     self.next_s = Some(now + self.gap());
                     return;
                 }
-                match self.try_spot(&input, arm, &style) {
-                    Ok(spot) => {
-                        let record = self.push_record(IdleRecord {
-                            t_s: now,
-                            kind: IdleKind::Scratch,
-                            side: arm,
-                            segment: Some(spot.segment),
-                            amplitude_m: spot.stroke.length(),
-                            duration_ms: f64::NAN,
-                            transfer: false,
-                            over_foot: false,
-                            pelvis: DVec3::ZERO,
-                            target: spot.point,
-                            normal: spot.normal,
-                            stroke: spot.stroke,
-                            strokes: style.strokes,
-                            on_demand,
-                            aborted: false,
-                        });
-                        self.activity = Activity::Scratching { arm, t0: now, record };
-                        self.run(input);
-                    }
-                    Err(_) => {
-                        self.spots_rejected += 1;
-                        if tries + 1 >= MAX_SPOT_TRIES {
-                            self.activity = Activity::None;
-                            self.next_s = Some(now + self.gap());
-                        } else {
-                            self.activity = Activity::Planning { arm, style, tries: tries + 1, on_demand };
-                        }
-                    }
+                // In the tick: one spot a tick. On the worker: done once the job is home.
+                let done = match (&mut self.planner, self.job.as_mut()) {
+                    (Some(Planner::Inline(scratcher)), Some(job)) => job.step(scratcher, input.config),
+                    (Some(Planner::Worker(_)), Some(job)) => job.generation == generation,
+                    _ => false,
+                };
+                if !done {
+                    return;
                 }
+                let job = self.job.as_mut().expect("a finished job is home");
+                self.spots_rejected += u64::from(job.rejected);
+                let Some(spot) = job.spot else {
+                    self.activity = Activity::None;
+                    self.next_s = Some(now + self.gap());
+                    return;
+                };
+                std::mem::swap(&mut self.path, &mut job.path);
+                let strokes = job.style.strokes;
+                let record = self.push_record(IdleRecord {
+                    t_s: now,
+                    kind: IdleKind::Scratch,
+                    side: arm,
+                    segment: Some(spot.segment),
+                    amplitude_m: spot.stroke.length(),
+                    duration_ms: f64::NAN,
+                    transfer: false,
+                    over_foot: false,
+                    pelvis: DVec3::ZERO,
+                    target: spot.point,
+                    normal: spot.normal,
+                    stroke: spot.stroke,
+                    strokes,
+                    on_demand,
+                    aborted: false,
+                });
+                self.activity = Activity::Scratching { arm, t0: now, record };
+                self.run(input);
             }
             Activity::Scratching { arm, t0, record } => {
                 let k = usize::from(arm == Side::Right);
@@ -656,17 +745,71 @@ impl IdleLayer {
     fn records_aborted(&self, record: Option<usize>) -> bool {
         record.is_some_and(|r| self.records[r].aborted)
     }
+}
 
-    /// One spot for `arm`: picked at random and planned into the path.
-    fn try_spot(&mut self, input: &IdleInput<'_>, arm: Side, style: &ScratchStyle) -> Result<Spot, Reject> {
-        let Some(scratcher) = self.scratcher.as_mut() else { return Err(Reject::NotPlaced) };
-        let limb = arm.arm();
+/// Where scratches are planned.
+enum Planner {
+    /// In the tick, one spot a tick.
+    Inline(Box<Scratcher>),
+    /// On a worker thread.
+    Worker(Worker),
+}
+
+/// The planning thread: jobs go out on `jobs` and come back on `done`.
+struct Worker {
+    jobs: Option<Sender<Box<Job>>>,
+    done: Receiver<Box<Job>>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl Drop for Worker {
+    fn drop(&mut self) {
+        // Closing the channel ends the worker after its current job.
+        drop(self.jobs.take());
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// One scratch to plan: the pose it starts from, its own generator, and what came of it.
+struct Job {
+    commanded: Vec<f64>,
+    arm: Side,
+    style: ScratchStyle,
+    rng: ChaCha8Rng,
+    tries: u32,
+    rejected: u32,
+    spot: Option<Spot>,
+    path: Box<Path>,
+    /// Which request this is, so a cancelled scratch's plan is not used for a later one.
+    generation: u64,
+}
+
+impl Job {
+    /// Tries one more spot: picked at random and planned into the path. `true` when the job is
+    /// done (planned, or out of tries).
+    fn step(&mut self, scratcher: &mut Scratcher, config: &Config) -> bool {
+        match self.try_spot(scratcher, config) {
+            Ok(spot) => {
+                self.spot = Some(spot);
+                true
+            }
+            Err(_) => {
+                self.rejected += 1;
+                self.tries += 1;
+                self.tries >= MAX_SPOT_TRIES
+            }
+        }
+    }
+
+    fn try_spot(&mut self, scratcher: &mut Scratcher, config: &Config) -> Result<Spot, Reject> {
         let candidates = &Scratcher::CANDIDATES;
         let segment = candidates[self.rng.random_range(0..candidates.len())];
         let spot = scratcher
-            .pick_spot(input.config, input.commanded, segment, style.stroke_m, &mut self.rng)
+            .pick_spot(config, &self.commanded, segment, self.style.stroke_m, &mut self.rng)
             .ok_or(Reject::Covered)?;
-        scratcher.plan(input.config, input.commanded, limb, &spot, style, &mut self.path)?;
+        scratcher.plan(config, &self.commanded, self.arm.arm(), &spot, &self.style, &mut self.path)?;
         Ok(spot)
     }
 }

@@ -442,12 +442,17 @@ impl Work {
             let mut placed = false;
             let mut swivel = None;
             for _ in 0..TIP_ITERATIONS {
-                let mut g = Goal::at(wrist);
+                // A wrist out of reach within limits gives up this swivel: its nearest pose would
+                // not be used, and searching for it is most of a plan's time.
+                let mut g = Goal::at(wrist).exact_only();
                 if let Some(s) = swivel {
                     g = g.with_swivel(s + offset);
                 }
                 let sol = solver.solve(&self.frames, &g, &mut self.angles);
                 swivel.get_or_insert(sol.swivel_wanted_rad);
+                if sol.clamped {
+                    break;
+                }
                 self.check.set(&self.volumes, config, &self.angles, DVec3::ZERO);
                 // The hand's axis point nearest the spot should be one radius off the goal, on
                 // the normal: the hand's surface (fingertips or side) touches there.
@@ -484,7 +489,8 @@ impl Work {
     ) -> Option<[f64; MAX_LIMB_SERVOS]> {
         for (k, &offset) in std::iter::once(&0.0).chain(&SWIVEL_TRIES).enumerate() {
             servos.scatter(previous, &mut self.angles);
-            let goal = if k == 0 { Goal::at(target) } else { Goal::at(target).with_swivel(*swivel + offset) };
+            let goal = Goal::at(target).exact_only();
+            let goal = if k == 0 { goal } else { goal.with_swivel(*swivel + offset) };
             let sol = solver.solve(&self.frames, &goal, &mut self.angles);
             if k == 0 {
                 *swivel = sol.swivel_wanted_rad;

@@ -617,6 +617,16 @@ impl Controller {
         idle.trigger(kind, side)
     }
 
+    /// Plans idle behaviours on a worker thread, so no tick waits for a plan (for the real clock;
+    /// with the simulated clock planning stays in the tick, deterministic). Spawns the thread:
+    /// call it before the loop thread takes a real-time priority, which threads inherit.
+    pub fn plan_in_background(&mut self) -> std::io::Result<()> {
+        match self.idle.as_mut() {
+            Some(idle) => idle.plan_in_background(self.config.clone()),
+            None => Ok(()),
+        }
+    }
+
     /// The idle layer (its records, for the summary).
     #[must_use]
     pub fn idle(&self) -> Option<&IdleLayer> {

@@ -169,6 +169,20 @@ pub fn run(
         joints: config.servos.iter().map(|s| s.joint.name().to_owned()).collect(),
     };
     let _ = tx.send(Record::Start(Box::new(info)));
+    let mut controller = Controller::with_layers(
+        config.clone(),
+        MainMotion::new(&scenario.motion, &config),
+        proximity,
+        reflex,
+        scenario.personality.as_ref().map(|p| IdleSettings::from_personality(p, scenario.seed)),
+    );
+    // On the real clock no tick may wait for a scratch plan: a worker thread makes them. Spawned
+    // before the loop thread goes real-time (threads inherit the scheduling policy).
+    if !clock.is_simulated()
+        && let Err(e) = controller.plan_in_background()
+    {
+        tracing::warn!("no planning thread ({e}): idle behaviours are planned in the tick");
+    }
     let rt_report = super::rt::apply(&options.realtime);
     for w in &rt_report.warnings {
         tracing::warn!("{w}");
@@ -178,13 +192,7 @@ pub fn run(
     }
 
     let mut lp = Loop {
-        controller: Controller::with_layers(
-            config.clone(),
-            MainMotion::new(&scenario.motion, &config),
-            proximity,
-            reflex,
-            scenario.personality.as_ref().map(|p| IdleSettings::from_personality(p, scenario.seed)),
-        ),
+        controller,
         config: config.clone(),
         ids,
         readings: vec![Reading::default(); n],

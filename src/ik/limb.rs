@@ -339,6 +339,11 @@ impl LimbSolver {
                 }
                 (ch.root, theta_mid, Some(ch.m_root))
             }
+            None if !goal.nearest_fallback => {
+                sol.clamped = true;
+                sol.position_error_m = f64::INFINITY;
+                return sol;
+            }
             None => {
                 sol.clamped = true;
                 let near = nearest::within_limits(

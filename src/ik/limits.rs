@@ -385,25 +385,12 @@ impl JointAxes {
                 None => false,
             },
             _ if self.ortho => {
-                let mm = self.basis.transpose() * *m * self.basis;
-                let (m02, m12, m22) = (mm.z_axis.x, mm.z_axis.y, mm.z_axis.z);
-                let (m00, m01) = (mm.x_axis.x, mm.y_axis.x);
-                let cb = (m12 * m12 + m22 * m22).sqrt();
-                let b = atan2(m02, cb);
-                let (a, c) = if cb > GIMBAL_COS {
-                    (atan2(-m12, m22), if self.count == 3 { atan2(-m01, m00) } else { 0.0 })
-                } else {
-                    // Gimbal lock: θ₁ and θ₃ turn about one axis; θ₁ keeps its hint.
-                    let a = hint[0];
-                    let (m10, m11) = (mm.x_axis.y, mm.y_axis.y);
-                    (a, m10.atan2(m11) - m02.signum() * a)
-                };
+                let ([a, b], m00, locked) = self.ortho_branches(m, hint);
                 // For two servos the branch must leave the smaller third angle: cos θ₃ ≥ 0, i.e.
                 // M₀₀ ≥ 0 on branch A.
-                let a_ok = self.count == 3 || m00 >= 0.0 || cb <= GIMBAL_COS;
-                let b_ok = self.branch_b && (self.count == 3 || m00 <= 0.0 || cb <= GIMBAL_COS);
-                let branches = [(a_ok, [a, b, self.s3 * c]), (b_ok, [a + PI, PI - b, self.s3 * (c + PI)])];
-                self.pick(&branches, hint, out)
+                let a_ok = self.count == 3 || m00 >= 0.0 || locked;
+                let b_ok = self.branch_b && (self.count == 3 || m00 <= 0.0 || locked);
+                self.pick(&[(a_ok, a), (b_ok, b)], hint, out)
             }
             _ => {
                 let q = DQuat::from_mat3(m);
@@ -419,6 +406,45 @@ impl JointAxes {
                 self.pick(&branches, hint, out)
             }
         }
+    }
+
+    /// Both Tait–Bryan branches of `m` for orthogonal axes — A, and B = (θ₁ + π, π − θ₂,
+    /// θ₃ + π) — with M₀₀ in the servo basis (its sign tells two servos which branch leaves the
+    /// smaller third angle) and whether the rotation is in gimbal lock.
+    fn ortho_branches(&self, m: &DMat3, hint: &[f64; 3]) -> ([[f64; 3]; 2], f64, bool) {
+        let mm = self.basis.transpose() * *m * self.basis;
+        let (m02, m12, m22) = (mm.z_axis.x, mm.z_axis.y, mm.z_axis.z);
+        let (m00, m01) = (mm.x_axis.x, mm.y_axis.x);
+        let cb = (m12 * m12 + m22 * m22).sqrt();
+        let b = atan2(m02, cb);
+        let locked = cb <= GIMBAL_COS;
+        let (a, c) = if !locked {
+            (atan2(-m12, m22), if self.count == 3 { atan2(-m01, m00) } else { 0.0 })
+        } else {
+            // Gimbal lock: θ₁ and θ₃ turn about one axis; θ₁ keeps its hint.
+            let a = hint[0];
+            let (m10, m11) = (mm.x_axis.y, mm.y_axis.y);
+            (a, m10.atan2(m11) - m02.signum() * a)
+        };
+        ([[a, b, self.s3 * c], [a + PI, PI - b, self.s3 * (c + PI)]], m00, locked)
+    }
+
+    /// Both decomposition branches of `m`, each clamped into the limits (the first `count`
+    /// angles are meaningful): candidates for the nearest pose within limits.
+    #[must_use]
+    pub fn clamped_branches(&self, m: &DMat3, hint: &[f64; 3]) -> [[f64; 3]; 2] {
+        let mut raw = match self.count {
+            0 => [[0.0; 3]; 2],
+            1 => [[twist_angle(DQuat::from_mat3(m), self.axes[0]), 0.0, 0.0]; 2],
+            _ if self.ortho => self.ortho_branches(m, hint).0,
+            _ => self.branches(DQuat::from_mat3(m), hint),
+        };
+        for b in &mut raw {
+            for (k, x) in b.iter_mut().enumerate().take(self.count) {
+                *x = clamp_wrapped(*x, self.lo[k], self.hi[k]);
+            }
+        }
+        raw
     }
 
     fn pick(&self, branches: &[(bool, [f64; 3]); 2], hint: &[f64; 3], out: &mut [f64; 3]) -> bool {

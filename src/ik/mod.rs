@@ -78,13 +78,18 @@ pub struct Goal {
     /// [`Frames::orientation`]: crate::skeleton::Frames::orientation
     pub orientation: Option<DQuat>,
     pub swivel: Swivel,
+    /// When no swivel reaches the goal within limits, search for the nearest pose within
+    /// limits (the default), or give up at once: the angles are left as they were, the solution
+    /// says `clamped` and its `position_error_m` is infinite. Planners that discard such
+    /// solutions save the search (tens of microseconds).
+    pub nearest_fallback: bool,
 }
 
 impl Goal {
     /// A position goal with the table's swivel and no orientation goal.
     #[must_use]
     pub fn at(position: DVec3) -> Goal {
-        Goal { position, orientation: None, swivel: Swivel::Table }
+        Goal { position, orientation: None, swivel: Swivel::Table, nearest_fallback: true }
     }
 
     #[must_use]
@@ -95,6 +100,12 @@ impl Goal {
     #[must_use]
     pub fn with_swivel(self, swivel_rad: f64) -> Goal {
         Goal { swivel: Swivel::Angle(swivel_rad), ..self }
+    }
+
+    /// Without the search for the nearest pose within limits (see [`Goal::nearest_fallback`]).
+    #[must_use]
+    pub fn exact_only(self) -> Goal {
+        Goal { nearest_fallback: false, ..self }
     }
 }
 

@@ -9,10 +9,10 @@ use std::f64::consts::TAU;
 use glam::{DMat3, DQuat, DVec3};
 
 use super::limb::{Hint, LimbSolver};
-use super::limits::Family;
+use super::limits::{Family, Turn};
 
 /// Swivel samples of the starting sweep.
-const SWEEP: usize = 48;
+const SWEEP: usize = 24;
 const MAX_ITERATIONS: usize = 60;
 
 /// Which joint centre is placed.
@@ -41,29 +41,87 @@ pub(super) fn within_limits(
     family: &Family,
     hint: &Hint,
 ) -> Near {
-    let mut best = Near { root: hint.root, mid, swivel: 0.0 };
-    let mut best_err = f64::INFINITY;
-    for i in 0..SWEEP {
-        let phi = i as f64 * TAU / SWEEP as f64;
-        let mut root = [0.0; 3];
-        solver.root_axes.clamped(family.at(phi), &hint.root, &mut root);
-        let err = (position(solver, effector, &root, mid) - goal).length();
-        if err < best_err {
-            best_err = err;
-            best.root = root;
-        }
-    }
     let n_root = solver.root_axes.count;
     let n = match effector {
         Effector::End => n_root + 1,
         Effector::Middle => n_root,
     };
-    let mut x = [0.0; 4];
-    x[..n_root].copy_from_slice(&best.root[..n_root]);
-    x[n_root] = mid;
+    // Starts: the swivel circle for the middle angle that matches the distance, and for
+    // middle angles across its range (the nearest pose within limits often bends the limb
+    // otherwise); both decomposition branches of each sample, clamped, judged by where they put
+    // the effector. The best start of each middle angle descends; the best result counts.
+    // (A single start, the matching middle angle's, was up to 188 mm behind a random search.)
+    let (lo_m, hi_m) = (solver.mid_lo, solver.mid_hi.min(solver.mid_lo + TAU));
+    let mut mids = [mid; 1 + MID_STARTS];
+    for (k, m) in mids.iter_mut().skip(1).enumerate() {
+        *m = lo_m + (hi_m - lo_m) * k as f64 / (MID_STARTS - 1) as f64;
+    }
+    let n_mids = if effector == Effector::End { mids.len() } else { 1 };
+    let mut starts = [([0.0; 4], f64::INFINITY); 1 + MID_STARTS];
+    for (k, &m) in mids[..n_mids].iter().enumerate() {
+        let v = match effector {
+            Effector::End => solver.v(m),
+            Effector::Middle => solver.d1,
+        };
+        let other;
+        let fam = if k == 0 {
+            family
+        } else {
+            other = solver.root_family(family.n, v);
+            &other
+        };
+        for i in 0..SWEEP {
+            let r = fam.matrix(Turn::from_angle(i as f64 * TAU / SWEEP as f64));
+            for root in solver.root_axes.clamped_branches(&r, &hint.root) {
+                let err = (solver.root_axes.rotation(&root) * v - goal).length();
+                if err < starts[k].1 {
+                    let mut x = [0.0; 4];
+                    x[..n_root].copy_from_slice(&root[..n_root]);
+                    x[n_root] = m;
+                    starts[k] = (x, err);
+                }
+            }
+        }
+    }
+    let starts = &mut starts[..n_mids];
+    starts.sort_unstable_by(|a, b| a.1.total_cmp(&b.1));
+    let (mut x, mut err) = starts[0];
+    for &(x0, e0) in starts.iter().take(DESCENTS) {
+        let (xd, ed) = descend(solver, effector, goal, n, x0, e0);
+        if ed < err {
+            (x, err) = (xd, ed);
+        }
+    }
+    let mut best = Near { root: hint.root, mid, swivel: 0.0 };
+    best.root[..n_root].copy_from_slice(&x[..n_root]);
+    if effector == Effector::End {
+        best.mid = x[n_root];
+    }
+    best.swivel = solver.swivel_for(&best.root, best.mid);
+    best
+}
+
+/// Middle angles, evenly over the middle servo's range, whose swivel circles give starts.
+const MID_STARTS: usize = 9;
+/// Starts that descend: all of them (fewer left local optima up to 11 mm behind a random
+/// search in the tests).
+const DESCENTS: usize = 1 + MID_STARTS;
+
+/// Damped least squares from `x` (error `err`), every step clamped into limits and joints held
+/// at a limit they push against, to a local optimum of the distance.
+fn descend(
+    solver: &LimbSolver,
+    effector: Effector,
+    goal: DVec3,
+    n: usize,
+    mut x: [f64; 4],
+    mut err: f64,
+) -> ([f64; 4], f64) {
     let (lo, hi) = bounds(solver);
     let damping = 1e-3 * solver.reach_max;
-    let mut err = best_err;
+    // Done when a step gains less than this: far below a servo tick at the effector, and it
+    // spares the creeping steps along a limit that otherwise run to the iteration cap.
+    let converged = 1e-9 * solver.reach_max;
     for _ in 0..MAX_ITERATIONS {
         let (p, cols) = jacobian(solver, effector, &x);
         let e = goal - p;
@@ -98,11 +156,10 @@ pub(super) fn within_limits(
             for k in 0..n {
                 trial[k] = (x[k] + alpha * step[k]).clamp(lo[k], hi[k]);
             }
-            let (p, _) = jacobian(solver, effector, &trial);
-            let trial_err = (goal - p).length();
+            let trial_err = (goal - position_at(solver, effector, &trial)).length();
             if trial_err < err {
                 x = trial;
-                improved = err - trial_err > 1e-15;
+                improved = err - trial_err > converged;
                 err = trial_err;
                 break;
             }
@@ -112,12 +169,7 @@ pub(super) fn within_limits(
             break;
         }
     }
-    best.root[..n_root].copy_from_slice(&x[..n_root]);
-    if effector == Effector::End {
-        best.mid = x[n_root];
-    }
-    best.swivel = solver.swivel_for(&best.root, best.mid);
-    best
+    (x, err)
 }
 
 fn bounds(solver: &LimbSolver) -> ([f64; 4], [f64; 4]) {
@@ -141,6 +193,13 @@ fn position(solver: &LimbSolver, effector: Effector, root: &[f64; 3], mid: f64) 
         Effector::End => q * solver.v(mid),
         Effector::Middle => q * solver.d1,
     }
+}
+
+/// The effector position for root and middle angles `x`.
+fn position_at(solver: &LimbSolver, effector: Effector, x: &[f64; 4]) -> DVec3 {
+    let n = solver.root_axes.count;
+    let root = [x[0], x[1], if n == 3 { x[2] } else { 0.0 }];
+    position(solver, effector, &root, x[n])
 }
 
 /// The effector position and the columns `ωₖ × (p − oₖ)` for the root servos and the middle one.

@@ -675,3 +675,61 @@ fn solving_allocates_nothing() {
     }
     assert!(allocations_during(|| drop(std::hint::black_box(vec![1u8; 16]))) > 0);
 }
+
+/// When no swivel reaches the goal within limits, the solution is the nearest pose within
+/// limits: against the best of 4,000 random poses within limits, never worse than it by more
+/// than 0.5 mm, and better in at least 57 of 60 targets per limb (measured: 479 of 480, the
+/// worst 0.04 mm behind; before the fallback started from several middle angles, up to 188 mm).
+#[test]
+fn the_fallback_within_limits_is_as_near_as_a_dense_random_search() {
+    for config in puppets() {
+        let rest = config.body.frames(&Pose::rest());
+        for limb in Limb::ALL {
+            let solver = LimbSolver::new(&config, limb).unwrap();
+            let (root, _, end) = limb.joints();
+            let c = config.body.rest_center(root);
+            let r = solver.reach_m();
+            let mut rng = Rng(17);
+            // The random search's poses, once per limb (only the root and middle servos move the end).
+            let sample: Vec<DVec3> = (0..4000)
+                .map(|_| {
+                    let mut a = vec![0.0; config.servos.len()];
+                    random_limb_angles(&config, &solver, &mut rng, &mut a);
+                    solver.end_position(&rest, &a)
+                })
+                .collect();
+            let (mut clamped, mut better, mut worst_excess) = (0, 0, f64::NEG_INFINITY);
+            while clamped < 60 {
+                let target = c + DVec3::new(rng.range(-r, r), rng.range(-r, r), rng.range(-r, r));
+                let mut angles = vec![0.0; config.servos.len()];
+                let sol = solver.solve(&rest, &Goal::at(target), &mut angles);
+                if !sol.clamped || sol.shortfall_m > 0.0 {
+                    continue;
+                }
+                clamped += 1;
+                assert_within_limits(&config, &solver, &angles, "fallback");
+                let got = frames_of(&config, &Pose::rest(), &angles).position(end);
+                let err = (got - target).length();
+                let searched = sample.iter().map(|p| (*p - target).length()).fold(f64::INFINITY, f64::min);
+                worst_excess = worst_excess.max(err - searched);
+                better += usize::from(err <= searched);
+            }
+            println!(
+                "{} {limb}: fallback vs random search, worst excess {:.2} mm, better in {better}/60",
+                config.name,
+                worst_excess * 1e3
+            );
+            assert!(
+                worst_excess < 0.5e-3,
+                "{} {limb}: {:.2} mm worse than a random search",
+                config.name,
+                worst_excess * 1e3
+            );
+            assert!(
+                better >= 57,
+                "{} {limb}: better than the random search only {better}/60 times",
+                config.name
+            );
+        }
+    }
+}
