@@ -71,6 +71,7 @@ fn check_planted_feet(run: &Run) {
     let gap0 = ankle_gap(&rest);
     let mut shifting = 0;
     let (mut worst_cmd, mut worst_present, mut worst_tilt) = (0.0f64, 0.0f64, 0.0f64);
+    let (mut worst_world, mut farthest_root) = (0.0f64, 0.0f64);
     for row in run.rows.iter().filter(|r| r.behaviors.contains("weight_shift")) {
         shifting += 1;
         let cmd = run.commanded_frames(row);
@@ -92,6 +93,20 @@ fn check_planted_feet(run: &Run) {
             row.t_s
         );
         worst_present = worst_present.max(drift);
+        // The logged root puts the measured ankles on the ground where they stood: the feet
+        // are planted in the world, not only relative to each other.
+        farthest_root = farthest_root.max(row.root.length());
+        for ankle in [Joint::LTalocrural, Joint::RTalocrural] {
+            let moved = (present.position(ankle) + row.root - rest.position(ankle)).length();
+            assert!(
+                moved <= bound + 1e-9,
+                "{}: {ankle} moved {moved} m in the world (logged root {}) at {} s",
+                config.name,
+                row.root,
+                row.t_s
+            );
+            worst_world = worst_world.max(moved);
+        }
         for ankle in [Joint::LTalocrural, Joint::RTalocrural] {
             let tilt = present.orientation(ankle).angle_between(rest.orientation(ankle)).to_degrees();
             assert!(tilt <= 2.0, "{}: {ankle} tilted {tilt}° at {} s", config.name, row.t_s);
@@ -99,8 +114,10 @@ fn check_planted_feet(run: &Run) {
         }
     }
     assert!(shifting > 100, "{}: only {shifting} ticks of weight shift", config.name);
+    assert!(farthest_root > 0.005, "{}: the logged root moved only {farthest_root} m", config.name);
     eprintln!(
-        "{}: {shifting} ticks shifting; ankle gap drift commanded {worst_cmd:.2e} m, present {worst_present:.2e} m; tilt {worst_tilt:.3}°",
+        "{}: {shifting} ticks shifting; ankle gap drift commanded {worst_cmd:.2e} m, present {worst_present:.2e} m; tilt {worst_tilt:.3}°; \
+         root up to {farthest_root:.4} m, ankles in the world within {worst_world:.2e} m",
         config.name
     );
 }

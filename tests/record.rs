@@ -150,10 +150,10 @@ fn a_recorded_run_reads_back_with_the_python_mcap_reader() {
     assert_eq!(m["errors"], json!([]), "{:#}", m["errors"]);
     let n_events = samples.iter().map(|s| s.events().count()).sum::<usize>();
     assert_eq!(n_events, 8 + 7);
-    let total = 6 * TICKS as usize + n_events;
+    let total = 7 * TICKS as usize + n_events;
     assert_eq!(m["statistics"]["message_count"], total);
     assert_eq!(m["linear_count"], total);
-    assert_eq!(m["statistics"]["channel_count"], 7);
+    assert_eq!(m["statistics"]["channel_count"], 8);
     assert_eq!(m["statistics"]["metadata_count"], 1);
     assert_eq!(m["statistics"]["message_start_time"], 0);
     assert_eq!(m["statistics"]["message_end_time"], (samples.last().unwrap().t_s * 1e9).round() as u64);
@@ -167,6 +167,7 @@ fn a_recorded_run_reads_back_with_the_python_mcap_reader() {
             "/events",
             "/hazard_distance",
             "/joint_states",
+            "/root",
             "/servo/goal",
             "/servo/present",
             "/timing"
@@ -179,6 +180,7 @@ fn a_recorded_run_reads_back_with_the_python_mcap_reader() {
         ("/behaviors", "flinch.Behaviors"),
         ("/hazard_distance", "flinch.HazardDistance"),
         ("/timing", "flinch.Timing"),
+        ("/root", "flinch.Root"),
         ("/events", "flinch.Event"),
     ] {
         let c = &channels[topic];
@@ -222,7 +224,7 @@ fn a_recorded_run_reads_back_with_the_python_mcap_reader() {
         lines.next().unwrap(),
         "tick,t_s,lateness_us,l_hip_0_rad,l_hip_1_rad,l_knee_0_rad,skullbase_0_rad,\
          skullbase_1_rad,goal_1,goal_2,goal_3,goal_7,goal_8,present_1,present_2,present_3,\
-         present_7,present_8,behaviors,min_hazard_distance_m"
+         present_7,present_8,behaviors,min_hazard_distance_m,root_x_m,root_y_m,root_z_m"
     );
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     assert_eq!(rows.len(), TICKS as usize);

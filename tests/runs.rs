@@ -19,6 +19,8 @@ pub struct Row {
     pub commanded: Vec<f64>,
     pub goals: Vec<Option<i64>>,
     pub present: Vec<i32>,
+    /// The humanoid root's logged translation (`root_{x,y,z}_m`).
+    pub root: DVec3,
 }
 
 pub struct Run {
@@ -46,6 +48,7 @@ pub fn run_scenario(scenario: Scenario, name: &str) -> Run {
     let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
     let n = scenario.config.servos.len();
     let (t, b) = (col("t_s"), col("behaviors"));
+    let root_cols = [col("root_x_m"), col("root_y_m"), col("root_z_m")];
     let goal_cols: Vec<usize> =
         scenario.config.servos.iter().map(|s| col(&format!("goal_{}", s.id))).collect();
     let present_cols: Vec<usize> =
@@ -59,6 +62,7 @@ pub fn run_scenario(scenario: Scenario, name: &str) -> Run {
                 commanded: (0..n).map(|i| f[3 + i].parse().unwrap()).collect(),
                 goals: goal_cols.iter().map(|&c| f[c].parse().ok()).collect(),
                 present: present_cols.iter().map(|&c| f[c].parse().unwrap()).collect(),
+                root: DVec3::from_array(root_cols.map(|c| f[c].parse().unwrap())),
             }
         })
         .collect();

@@ -45,6 +45,9 @@ pub struct Output<'a> {
     /// Smallest signed distance from the (measured) body to a hazard, metres; infinite when
     /// there are no hazards in sensing range.
     pub min_hazard_distance_m: f64,
+    /// The humanoid root's translation in the world, metres: the measured pose's (over the
+    /// planted feet while idle behaviours stand; zero otherwise).
+    pub root_m: [f64; 3],
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -276,6 +279,7 @@ impl Controller {
             events: &self.emitted,
             finished: self.mode == Mode::Finished,
             min_hazard_distance_m: self.proximity.min_distance_m().unwrap_or(f64::INFINITY),
+            root_m: self.pose.root_translation.to_array(),
         }
     }
 

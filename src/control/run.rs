@@ -405,6 +405,7 @@ impl Loop {
             let out = self.controller.tick(t_s, Measured { readings: &self.readings, ok: read_ok });
             let finished = out.finished;
             let min_hazard_distance = out.min_hazard_distance_m;
+            let root_m = out.root_m;
             self.goal_ids.clear();
             self.goal_ticks.clear();
             for (i, g) in out.goals.iter().enumerate() {
@@ -447,6 +448,7 @@ impl Loop {
             }
             sample.read_ok = read_ok;
             sample.min_hazard_distance_m = min_hazard_distance;
+            sample.root_m = root_m;
             sample.phase_us = [us(r1 - r0), us(c1 - c0), us(w1 - c1)];
             match self.tx.try_send(Record::Sample(sample)) {
                 Ok(()) => {}

@@ -2,7 +2,9 @@
 //!
 //! Columns, in order: `tick`, `t_s`, `lateness_us`, `<axis>_rad` per servo axis (commanded
 //! angle), `goal_<id>` per servo, `present_<id>` per servo (ticks), `behaviors` (active layers
-//! joined with `+`), `min_hazard_distance_m`. Servos are in config order.
+//! joined with `+`), `min_hazard_distance_m`, `root_x_m`, `root_y_m`, `root_z_m` (the humanoid
+//! root's translation: the pelvis over the planted feet during weight shifts). Servos are in
+//! config order.
 //!
 //! Numbers are written with Rust's `Display`: integers plainly, floats as the shortest decimal
 //! that parses back to the same `f64`, never in exponent form (`0.0005`, `-0`, `NaN`), so equal
@@ -26,6 +28,7 @@ pub fn columns(info: &RunInfo) -> Vec<String> {
     cols.extend(info.servo_ids.iter().map(|id| format!("present_{id}")));
     cols.push("behaviors".to_owned());
     cols.push("min_hazard_distance_m".to_owned());
+    cols.extend(["root_x_m", "root_y_m", "root_z_m"].map(str::to_owned));
     cols
 }
 
@@ -97,6 +100,8 @@ impl<W: Write> CsvWriter<W> {
         if s.min_hazard_distance_m.is_finite() {
             let _ = write!(line, "{}", s.min_hazard_distance_m);
         }
+        let [x, y, z] = s.root_m;
+        let _ = write!(line, ",{x},{y},{z}");
         line.push('\n');
         self.flush_line()
     }
@@ -168,6 +173,9 @@ mod tests {
                 "present_23",
                 "behaviors",
                 "min_hazard_distance_m",
+                "root_x_m",
+                "root_y_m",
+                "root_z_m",
             ]
         );
         let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
@@ -191,6 +199,9 @@ mod tests {
             } else {
                 assert_eq!(d, None);
                 empty_distances += 1;
+            }
+            for k in 0..3 {
+                assert_eq!(cell(row, 23 + k), Some(s.root_m[k]), "root {k} round-trips exactly");
             }
             empty_goals += row[9..15].iter().filter(|c| c.is_empty()).count();
             if i > 0 && cell(row, 1).unwrap() - cell(&rows[i - 1], 1).unwrap() > 1.5 * period {
@@ -223,15 +234,17 @@ mod tests {
         s.goal[0] = Some(-12);
         s.present[0] = 2048;
         s.present[1] = 4095;
+        s.root_m = [0.0125, -0.003, 0.0];
         let text = String::from_utf8(write(&info, &[s])).unwrap();
         assert_eq!(
             text.lines().nth(1).unwrap(),
-            "7,0.0035,12.25,-0,0.0000001,-12,,2048,4095,walk+reflex,-0.015"
+            "7,0.0035,12.25,-0,0.0000001,-12,,2048,4095,walk+reflex,-0.015,0.0125,-0.003,0"
         );
         s.behaviors = Behaviors::default();
         s.min_hazard_distance_m = f64::INFINITY;
+        s.root_m = [0.0; 3];
         let text = String::from_utf8(write(&info, &[s])).unwrap();
-        assert!(text.ends_with(",2048,4095,,\n"), "{text}");
+        assert!(text.ends_with(",2048,4095,,,0,0,0\n"), "{text}");
     }
 
     #[test]

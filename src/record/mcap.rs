@@ -11,6 +11,7 @@
 //! | `/behaviors` | `flinch.Behaviors` | `timestamp`, `tick`, `behaviors` (`walk+reflex`), `active[]` |
 //! | `/hazard_distance` | `flinch.HazardDistance` | `timestamp`, `tick`, `min_distance_m` (`null` without hazards) |
 //! | `/timing` | `flinch.Timing` | `timestamp`, `tick`, `t_s`, `lateness_us` |
+//! | `/root` | `flinch.Root` | `timestamp`, `tick`, `translation_m[3]` (the humanoid root: the pelvis over the planted feet) |
 //! | `/events` | `flinch.Event` | one per event: `timestamp`, `tick`, `t_s`, `type`, the event's fields |
 //!
 //! A metadata record `run` holds the [`RunInfo`] (lists as JSON text). Log and publish times are
@@ -32,20 +33,24 @@ use super::sample::{Behaviors, RunInfo, Sample};
 use super::summary::EventData;
 
 /// The topics, in the order their channels are created.
-pub const TOPICS: [&str; 7] = [
+pub const TOPICS: [&str; 8] = [
     "/joint_states",
     "/servo/goal",
     "/servo/present",
     "/behaviors",
     "/hazard_distance",
     "/timing",
+    "/root",
     "/events",
 ];
+
+/// The topics with one message per sample (all but `/events`).
+pub const PER_SAMPLE_TOPICS: usize = 7;
 
 const TIME: &str = r#"{"type":"object","title":"time","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}}}"#;
 
 /// Schema name and the members besides `timestamp` and `tick`, as JSON Schema properties.
-const SCHEMAS: [(&str, &str); 7] = [
+const SCHEMAS: [(&str, &str); 8] = [
     (
         "flinch.JointStates",
         r#""name":{"type":"array","items":{"type":"string"},"description":"axis names"},"position":{"type":"array","items":{"type":["number","null"]},"description":"commanded angles, rad"}"#,
@@ -69,6 +74,10 @@ const SCHEMAS: [(&str, &str); 7] = [
     (
         "flinch.Timing",
         r#""t_s":{"type":"number","description":"scheduled time, s"},"lateness_us":{"type":["number","null"]}"#,
+    ),
+    (
+        "flinch.Root",
+        r#""translation_m":{"type":"array","items":{"type":"number"},"minItems":3,"maxItems":3,"description":"humanoid root translation in the world (x left, y up, z forward), m"}"#,
     ),
     (
         "flinch.Event",
@@ -175,6 +184,13 @@ struct TimingMsg {
 }
 
 #[derive(Serialize)]
+struct RootMsg {
+    timestamp: Time,
+    tick: u64,
+    translation_m: [f64; 3],
+}
+
+#[derive(Serialize)]
 struct EventMsg<'a> {
     timestamp: Time,
     tick: u64,
@@ -189,9 +205,9 @@ struct Out<W: Write + Seek> {
     /// The file, for error messages.
     path: PathBuf,
     /// Channel IDs, in [`TOPICS`] order.
-    channels: [u16; 7],
+    channels: [u16; 8],
     /// Next sequence number per channel.
-    sequence: [u32; 7],
+    sequence: [u32; 8],
     /// The message being encoded, reused.
     buf: Vec<u8>,
 }
@@ -240,7 +256,7 @@ impl<W: Write + Seek> McapWriter<W> {
             .create(out)
             .map_err(|source| RecordError::Mcap { path: path.clone(), source })?;
         Ok(McapWriter {
-            out: Out { writer, path, channels: [0; 7], sequence: [0; 7], buf: Vec::with_capacity(8192) },
+            out: Out { writer, path, channels: [0; 8], sequence: [0; 8], buf: Vec::with_capacity(8192) },
             started: false,
             names: Vec::new(),
             ids: Vec::new(),
@@ -305,9 +321,10 @@ impl<W: Write + Seek> McapWriter<W> {
         )?;
         out.put(4, ns, &HazardMsg { timestamp, tick, min_distance_m: s.min_hazard_distance_m })?;
         out.put(5, ns, &TimingMsg { timestamp, tick, t_s: s.t_s, lateness_us: s.lateness_us })?;
+        out.put(6, ns, &RootMsg { timestamp, tick, translation_m: s.root_m })?;
         let lost = (s.events_lost > 0).then_some(EventData::EventsLost { count: s.events_lost });
         for data in s.events().map(EventData::from_event).chain(lost) {
-            out.put(6, ns, &EventMsg { timestamp, tick, t_s: s.t_s, data: &data })?;
+            out.put(7, ns, &EventMsg { timestamp, tick, t_s: s.t_s, data: &data })?;
         }
         Ok(())
     }
@@ -373,7 +390,7 @@ mod tests {
             assert!(parsed["properties"]["timestamp"].is_object());
         }
         let stats = summary.stats.unwrap();
-        assert_eq!(stats.message_count, (6 * samples.len() + n_events) as u64);
+        assert_eq!(stats.message_count, (PER_SAMPLE_TOPICS * samples.len() + n_events) as u64);
         assert_eq!(stats.message_start_time, 0);
         assert_eq!(stats.message_end_time, time_ns(samples.last().unwrap().t_s));
         assert!(stats.chunk_count >= 1);
@@ -431,11 +448,16 @@ mod tests {
                     assert!(is(&v["t_s"], s.t_s));
                     assert!(is(&v["lateness_us"], s.lateness_us));
                 }
+                "/root" => {
+                    for k in 0..3 {
+                        assert!(is(&v["translation_m"][k], s.root_m[k]), "root {k}");
+                    }
+                }
                 "/events" => events.push(v),
                 other => panic!("unexpected topic {other}"),
             }
         }
-        for topic in &TOPICS[..6] {
+        for topic in &TOPICS[..PER_SAMPLE_TOPICS] {
             assert_eq!(counts[*topic], samples.len(), "{topic}");
         }
         assert_eq!(events.len(), n_events);

@@ -384,6 +384,8 @@ pub(crate) mod synthetic {
                     s.goal[k] = (!no_goal).then_some(goal);
                     s.present[k] = goal - 3 + (tick % 7) as i32;
                 }
+                // A weight shift's sway of the pelvis.
+                s.root_m = [0.02 * (s.t_s * 0.7).sin(), -0.004 * (s.t_s * 0.7).sin().abs(), 0.0];
                 s.min_hazard_distance_m =
                     if tick < 500 { f64::INFINITY } else { 0.3 - 0.0001 * (tick % 1000) as f64 };
                 s.behaviors = Behaviors::WALK;
@@ -501,7 +503,7 @@ mod tests {
         assert_eq!(csv.lines().count(), 3001);
         let mcap = std::fs::read(dir.join(MCAP_FILE)).unwrap();
         let stats = ::mcap::Summary::read(&mcap).unwrap().unwrap().stats.unwrap();
-        assert_eq!(stats.channel_count, 7);
+        assert_eq!(stats.channel_count, 8);
         std::fs::remove_dir_all(base).unwrap();
     }
 

@@ -200,6 +200,9 @@ pub struct Sample {
     pub behaviors: Behaviors,
     /// Smallest signed distance from the body to any hazard, metres (infinite without hazards).
     pub min_hazard_distance_m: f64,
+    /// The humanoid root's translation in the world, metres: where the controller placed the
+    /// pelvis this tick (over the planted feet during a weight shift; zero when it stays put).
+    pub root_m: [f64; 3],
     /// Time spent reading, computing and writing, µs (from the loop's clock).
     pub phase_us: [f64; 3],
     pub events: [Option<Event>; MAX_EVENTS],
@@ -220,6 +223,7 @@ impl Default for Sample {
             read_ok: false,
             behaviors: Behaviors::default(),
             min_hazard_distance_m: f64::INFINITY,
+            root_m: [0.0; 3],
             phase_us: [0.0; 3],
             events: [None; MAX_EVENTS],
             events_lost: 0,
