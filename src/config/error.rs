@@ -83,6 +83,10 @@ pub enum ConfigErrorKind {
     SegmentGeometryBuiltin,
     #[error("segment_geometry = \"model\", but the model {0} has no HAnimSegment with triangle geometry")]
     NoSegmentGeometry(String),
+    /// The model's segment geometry has a fault (`file:line:column: what`); the skeleton
+    /// itself loaded, and loads with `segment_geometry = "none"`.
+    #[error("segment_geometry = \"model\", but the model's segment geometry is faulty: {0}")]
+    SegmentGeometryFault(String),
     #[error("radius {0} m must be positive and finite")]
     Radius(f64),
     #[error("cannot load the skeleton model: {0}")]

@@ -365,6 +365,13 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
         if skeleton.source == crate::skeleton::SkeletonSource::Builtin {
             return Err((self.at)(key, ConfigErrorKind::SegmentGeometryBuiltin));
         }
+        if let Some(e) = &skeleton.geometry_error {
+            let file = match &skeleton.source {
+                crate::skeleton::SkeletonSource::File(p) => p.display().to_string(),
+                crate::skeleton::SkeletonSource::Builtin => "builtin".into(),
+            };
+            return Err((self.at)(key, ConfigErrorKind::SegmentGeometryFault(format!("{file}:{e}"))));
+        }
         let all = skeleton.segment_geometry();
         if all.is_empty() {
             return Err((self.at)(key, ConfigErrorKind::NoSegmentGeometry(skeleton_label(skeleton))));

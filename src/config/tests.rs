@@ -410,3 +410,34 @@ fn segment_geometry_errors_name_the_key() {
     let c = parse(&BASE.replacen("[bus]", "[body]\nsegment_geometry = \"none\"\n[bus]", 1)).unwrap();
     assert!(c.model_segment_meshes.is_empty());
 }
+
+/// A fault in a model's segment geometry costs only the meshes: the puppet loads without them,
+/// and asking for them names the file, line and column of the fault under the key.
+#[test]
+fn faulty_segment_geometry_fails_only_when_the_meshes_are_asked_for() {
+    let jin = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/hanim/KoreanCharacter01Jin.x3d"),
+    )
+    .unwrap();
+    let faulty = jin.replacen("coordIndex='0 1 2 -1", "coordIndex='0 1 99999 -1", 1);
+    assert_ne!(faulty, jin);
+    let line = jin[..jin.find("coordIndex='0 1 2 -1").unwrap()].lines().count();
+    let dir = std::env::temp_dir().join(format!("flinch-config-faulty-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let model = dir.join("jin-faulty.x3d");
+    std::fs::write(&model, faulty).unwrap();
+    let puppet = |body: &str| {
+        let skeleton = format!("[skeleton]\nsource = {:?}\n", model.to_str().unwrap());
+        BASE.replacen("[bus]", &format!("{skeleton}[body]\n{body}\n[bus]"), 1)
+    };
+    let c = parse(&puppet("segment_geometry = \"none\"")).unwrap();
+    assert!(c.model_segment_meshes.is_empty());
+    assert!(parse(&puppet("")).is_ok(), "the default uses no meshes");
+    let e = parse(&puppet("segment_geometry = \"model\"")).unwrap_err();
+    assert!(matches!(e.kind, ConfigErrorKind::SegmentGeometryFault(_)), "{e}");
+    assert_eq!(e.key.to_string(), "body.segment_geometry", "{e}");
+    let text = e.to_string();
+    assert!(text.contains(&format!("jin-faulty.x3d:{line}:")), "{text}");
+    assert!(text.contains("99999"), "{text}");
+    std::fs::remove_dir_all(dir).unwrap();
+}

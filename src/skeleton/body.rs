@@ -343,6 +343,7 @@ mod tests {
                 sj("l_shoulder", Some(Joint::LShoulder), Some(2), h(Joint::LShoulder)),
             ],
             segments: Vec::new(),
+            geometry_error: None,
         };
         let body = Body::from_skeleton(&skeleton).unwrap();
         assert!((body.scale() - 0.5).abs() < 1e-12);
@@ -364,6 +365,7 @@ mod tests {
             source: SkeletonSource::Builtin,
             joints: vec![sj("l_hip", Some(Joint::LHip), None, DVec3::ZERO)],
             segments: Vec::new(),
+            geometry_error: None,
         };
         assert_eq!(Body::from_skeleton(&skeleton), Err(BodyError::NoRoot));
     }

@@ -6,7 +6,9 @@ use std::path::{Path, PathBuf};
 use glam::DVec3;
 
 use super::loa1::{Joint, Segment};
-use super::model::{Model, ModelError, ModelFileError, ModelJoint, ModelSegment, SourcePos, load_model_file};
+use super::model::{
+    GeometryError, Model, ModelError, ModelFileError, ModelJoint, ModelSegment, SourcePos, load_model_file,
+};
 use super::names;
 
 /// Where a skeleton came from.
@@ -52,6 +54,9 @@ pub struct Skeleton {
     /// The model file's segments that carry triangle geometry (humanoid frame at rest); their
     /// `joint` indexes [`Skeleton::joints`]. Empty for the built-in body.
     pub segments: Vec<ModelSegment>,
+    /// A fault in the model's segment geometry (then `segments` is empty): reported only when
+    /// the meshes are asked for.
+    pub geometry_error: Option<GeometryError>,
 }
 
 /// The surface of one LOA-1 body segment merged from the model's segments that move with it
@@ -86,6 +91,7 @@ impl Skeleton {
             source: SkeletonSource::Builtin,
             joints,
             segments: Vec::new(),
+            geometry_error: None,
         }
     }
 
@@ -116,7 +122,13 @@ impl Skeleton {
             let loa1 = canonical.and_then(Joint::from_canonical);
             joints.push(SkeletonJoint { name, canonical, parent, center, loa1, pos });
         }
-        Ok(Skeleton { name: model.name, source, joints, segments: model.segments })
+        Ok(Skeleton {
+            name: model.name,
+            source,
+            joints,
+            segments: model.segments,
+            geometry_error: model.geometry_error,
+        })
     }
 
     /// The same skeleton with every centre and segment vertex multiplied by `factor` (about the
@@ -231,6 +243,7 @@ mod tests {
                 joint("my_prop", Some(2), 1.3),
             ],
             segments: Vec::new(),
+            geometry_error: None,
         };
         let s = Skeleton::from_model(model, SkeletonSource::Builtin).unwrap();
         assert_eq!(s.joints[0].canonical, Some("humanoid_root"));
@@ -254,6 +267,7 @@ mod tests {
                 joint("l_talocrural", Some(0), 0.1),
             ],
             segments: Vec::new(),
+            geometry_error: None,
         };
         let err = Skeleton::from_model(model, SkeletonSource::Builtin).unwrap_err();
         let text = err.to_string();
@@ -287,6 +301,7 @@ mod tests {
                 part("l_index_proximal", 3, 2.0),
                 part("l_index_middle", 4, 3.0),
             ],
+            geometry_error: None,
         };
         let s = Skeleton::from_model(model, SkeletonSource::Builtin).unwrap();
         let mapped: Vec<_> = s.segments.iter().map(|p| s.loa1_segment(p)).collect();

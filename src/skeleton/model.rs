@@ -67,6 +67,34 @@ pub struct Model {
     /// The segments below a joint that have triangle geometry, in depth-first order (a segment
     /// without shapes, or with only other geometry, is left out).
     pub segments: Vec<ModelSegment>,
+    /// The first fault in any segment's geometry. The skeleton is read all the same (a puppet
+    /// that does not use the meshes loses nothing); `segments` is then empty, and asking for
+    /// the meshes (`[body] segment_geometry = "model"`) reports this.
+    pub geometry_error: Option<GeometryError>,
+}
+
+/// A fault in a segment's geometry, where it is in the file.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct GeometryError {
+    pub pos: SourcePos,
+    pub message: String,
+}
+
+impl fmt::Display for GeometryError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}: {}", self.pos, self.message)
+    }
+}
+
+impl From<ModelError> for GeometryError {
+    fn from(e: ModelError) -> GeometryError {
+        match e {
+            ModelError::Syntax { pos, message }
+            | ModelError::Invalid { pos, message }
+            | ModelError::NoHumanoid { pos, message } => GeometryError { pos, message },
+            e @ ModelError::Io { .. } => GeometryError { pos: SourcePos::default(), message: e.to_string() },
+        }
+    }
 }
 
 /// Why a model file could not be read. Every variant but `Io` carries a position in the file.

@@ -26,7 +26,7 @@ use std::collections::HashMap;
 use glam::{DAffine3, DQuat, DVec3};
 
 use super::geometry::{Collected, GeometryKind, MAX_GEOMETRY_WORK, NODE_WORK, too_much_geometry, triangles};
-use super::model::{Model, ModelError, ModelFormat, ModelJoint, ModelSegment, SourcePos};
+use super::model::{GeometryError, Model, ModelError, ModelFormat, ModelJoint, ModelSegment, SourcePos};
 use super::transform::{TransformFields, parse_float, rotation_from_axis_angle};
 
 /// Deepest node nesting the parser and the skeleton walk follow.
@@ -51,6 +51,7 @@ pub fn parse_vrml(text: &str) -> Result<Model, ModelError> {
         tokens: &tokens,
         joints: Vec::new(),
         segments: Vec::new(),
+        geometry_error: None,
         placed: HashMap::new(),
         names: HashMap::new(),
         work: 0,
@@ -79,7 +80,8 @@ pub fn parse_vrml(text: &str) -> Result<Model, ModelError> {
         name: ast.string_field(node, "name").unwrap_or_default().to_string(),
         format: ModelFormat::Vrml97,
         joints: walk.joints,
-        segments: walk.segments,
+        segments: if walk.geometry_error.is_some() { Vec::new() } else { walk.segments },
+        geometry_error: walk.geometry_error,
     })
 }
 
@@ -1017,6 +1019,8 @@ struct Walk<'a, 't> {
     tokens: &'a [Token<'t>],
     joints: Vec<ModelJoint>,
     segments: Vec<ModelSegment>,
+    /// The first fault in a segment's geometry (the rest of the geometry is then not read).
+    geometry_error: Option<GeometryError>,
     /// Vertices and geometry nodes collected so far (bounded by `MAX_GEOMETRY_WORK`).
     work: usize,
     /// Joint node → where it was placed in the skeleton.
@@ -1071,8 +1075,12 @@ impl<'a, 't> Walk<'a, 't> {
         let Some((world, parent)) = self.enter(r, kind, world, parent)? else {
             return Ok(());
         };
-        if kind == Kind::Segment {
-            self.segment(r, world, parent, depth)?;
+        if kind == Kind::Segment
+            && self.geometry_error.is_none()
+            && let Err(e) = self.segment(r, world, parent, depth)
+        {
+            // Kept for whoever asks for the meshes; the skeleton does not need them.
+            self.geometry_error = Some(e.into());
         }
         for field in &node.fields {
             // Known grouping nodes hold their joints in `children`; others anywhere.
@@ -1486,6 +1494,14 @@ mod tests {
     }
 
     /// The error's variant name, position and message.
+    /// A fault in segment geometry: the skeleton loads, without meshes, the fault kept.
+    fn fault(text: &str) -> (&'static str, SourcePos, String) {
+        let m = parse_vrml(text).unwrap_or_else(|e| panic!("the skeleton should load: {e}"));
+        assert!(!m.joints.is_empty() && m.segments.is_empty());
+        let g = m.geometry_error.expect("a geometry fault");
+        ("Invalid", g.pos, g.message)
+    }
+
     fn error(text: &str) -> (&'static str, SourcePos, String) {
         match parse_vrml(text) {
             Ok(m) => panic!("expected an error, got {} joints", m.joints.len()),
@@ -1880,7 +1896,7 @@ mod tests {
         };
         // An index past the three points: at the `7` (line 4), naming the segment.
         assert_eq!(
-            error(&shape(
+            fault(&shape(
                 "geometry IndexedFaceSet { coord Coordinate { point [ 0 0 0 1 0 0 0 1 0 ] }\n  coordIndex [ 0 1 2 -1,\n 0 7 1 ] }"
             )),
             (
@@ -1890,24 +1906,24 @@ mod tests {
             )
         );
         assert_eq!(
-            error(&shape(
+            fault(&shape(
                 "geometry IndexedFaceSet { coord Coordinate { point [ 0 0 0 1 0 0 0 1 0 ] } coordIndex [ 0 1 2.5 ] }"
             )),
             ("Invalid", at(4, 93), "coordIndex of IndexedFaceSet: 2.5 is not a 32-bit integer".into())
         );
         assert_eq!(
-            error(&shape(
+            fault(&shape(
                 "geometry IndexedFaceSet { coord Coordinate { point [ 0 0 0 1 0 0 0 1 ] } coordIndex [ 0 1 2 ] }"
             )),
             ("Invalid", at(4, 46), "point of Coordinate: 8 numbers, not a multiple of 3".into())
         );
-        let (kind, pos, message) = error(&shape(
+        let (kind, pos, message) = fault(&shape(
             "geometry IndexedTriangleSet { coord Coordinate { point [ 0 0 0 1 0 0 0 1 0 ] } index [ 0 1 2 1 ] }",
         ));
         assert_eq!((kind, pos), ("Invalid", at(4, 80)), "{message}");
         assert!(message.contains("index has 4 values, not a multiple of 3"), "{message}");
         assert_eq!(
-            error(&shape("geometry TriangleSet { coord Coordinate { point [ 0 0 0 1 0 0 0 1 0 ] } ccw 1 }")),
+            fault(&shape("geometry TriangleSet { coord Coordinate { point [ 0 0 0 1 0 0 0 1 0 ] } ccw 1 }")),
             ("Invalid", at(4, 73), "ccw of TriangleSet: expected TRUE or FALSE, found 1 number".into())
         );
     }
@@ -1922,7 +1938,7 @@ mod tests {
         }
         let text =
             doc(&format!("HAnimJoint {{ name \"r\" children HAnimSegment {{ children [ {body} ] }} }}"));
-        let (kind, _, message) = error(&text);
+        let (kind, _, message) = fault(&text);
         assert_eq!(kind, "Invalid");
         assert!(message.starts_with("segment geometry exceeds"), "{message}");
     }

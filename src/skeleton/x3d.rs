@@ -24,7 +24,7 @@ use glam::{DAffine3, DQuat, DVec3};
 use roxmltree::{Document, Node, NodeId, ParsingOptions};
 
 use super::geometry::{Collected, GeometryKind, MAX_GEOMETRY_WORK, NODE_WORK, too_much_geometry, triangles};
-use super::model::{Model, ModelError, ModelFormat, ModelJoint, ModelSegment, SourcePos};
+use super::model::{GeometryError, Model, ModelError, ModelFormat, ModelJoint, ModelSegment, SourcePos};
 use super::transform::{TransformFields, parse_float, rotation_from_axis_angle};
 
 /// Deepest element nesting (counting USE hops) followed below the humanoid.
@@ -83,7 +83,8 @@ pub fn parse_x3d(text: &str) -> Result<Model, ModelError> {
         name: humanoid.attribute("name").unwrap_or_default().to_string(),
         format: ModelFormat::X3d,
         joints: loader.joints,
-        segments: loader.segments,
+        segments: if loader.geometry_error.is_some() { Vec::new() } else { loader.segments },
+        geometry_error: loader.geometry_error,
     })
 }
 
@@ -106,6 +107,8 @@ struct Loader<'a, 'input> {
     contains_shape: HashMap<NodeId, bool>,
     joints: Vec<ModelJoint>,
     segments: Vec<ModelSegment>,
+    /// The first fault in a segment's geometry (the rest of the geometry is then not read).
+    geometry_error: Option<GeometryError>,
     /// Vertices and geometry nodes collected so far (bounded by `MAX_GEOMETRY_WORK`).
     work: usize,
     /// Geometry node → its points and triangles, read once however often it is USE'd.
@@ -140,6 +143,7 @@ impl<'a, 'input> Loader<'a, 'input> {
             contains_shape: HashMap::new(),
             joints: Vec::new(),
             segments: Vec::new(),
+            geometry_error: None,
             work: 0,
             geometry: HashMap::new(),
         }
@@ -226,8 +230,12 @@ impl<'a, 'input> Loader<'a, 'input> {
         if tag == "HAnimJoint" {
             return self.joint(node, target, world, parent, depth);
         }
-        if tag == "HAnimSegment" {
-            self.segment(target, world, parent, depth)?;
+        if tag == "HAnimSegment"
+            && self.geometry_error.is_none()
+            && let Err(e) = self.segment(target, world, parent, depth)
+        {
+            // Kept for whoever asks for the meshes; the skeleton does not need them.
+            self.geometry_error = Some(e.into());
         }
         if OPAQUE.contains(&tag) || !self.contains_joint(target, depth)? {
             return Ok(());
@@ -744,6 +752,14 @@ mod tests {
     }
 
     /// The error's variant name, position and message.
+    /// A fault in segment geometry: the skeleton loads, without meshes, the fault kept.
+    fn fault(text: &str) -> (&'static str, SourcePos, String) {
+        let m = parse_x3d(text).unwrap_or_else(|e| panic!("the skeleton should load: {e}"));
+        assert!(!m.joints.is_empty() && m.segments.is_empty());
+        let g = m.geometry_error.expect("a geometry fault");
+        ("Invalid", g.pos, g.message)
+    }
+
     fn error(text: &str) -> (&'static str, SourcePos, String) {
         match parse_x3d(text) {
             Ok(m) => panic!("expected an error, got {} joints", m.joints.len()),
@@ -1312,7 +1328,7 @@ mod tests {
              <IndexedFaceSet coordIndex='0 1 2 -1\n  0 7 1'><Coordinate point='0 0 0 1 0 0 0 1 0'/></IndexedFaceSet>\n\
              </Shape></HAnimSegment></HAnimJoint>");
         assert_eq!(
-            error(&text),
+            fault(&text),
             (
                 "Invalid",
                 at(5, 5),
@@ -1324,14 +1340,14 @@ mod tests {
              <IndexedTriangleSet DEF='g' index='0 1 -3'><Coordinate point='0 0 0 1 0 0 0 1 0'/></IndexedTriangleSet>\n\
              </Shape><Shape><IndexedTriangleSet USE='g'/></Shape></HAnimSegment></HAnimJoint>");
         assert_eq!(
-            error(&text),
+            fault(&text),
             (
                 "Invalid",
                 at(4, 40),
                 "segment 's', IndexedTriangleSet: index[2] = -3 is not a vertex index".into()
             )
         );
-        let (kind, pos, message) = error(&doc(
+        let (kind, pos, message) = fault(&doc(
             "<HAnimJoint name='r'><HAnimSegment name='s'><Shape><IndexedTriangleSet index='0 1 2 1'>\n\
              <Coordinate point='0 0 0 1 0 0 0 1 0'/></IndexedTriangleSet></Shape></HAnimSegment></HAnimJoint>",
         ));
@@ -1339,21 +1355,21 @@ mod tests {
         assert!(message.contains("index has 4 values, not a multiple of 3"), "{message}");
         // Odd coordinate counts and non-numbers.
         assert_eq!(
-            error(&doc(
+            fault(&doc(
                 "<HAnimJoint name='r'><HAnimSegment name='s'><Shape><IndexedFaceSet coordIndex='0 1 2'>\n\
                  <Coordinate point='0 0 0 1 0 0 0 1'/></IndexedFaceSet></Shape></HAnimSegment></HAnimJoint>"
             )),
             ("Invalid", at(4, 13), "point of Coordinate: 8 numbers, not a multiple of 3".into())
         );
         assert_eq!(
-            error(&doc(
+            fault(&doc(
                 "<HAnimJoint name='r'><HAnimSegment name='s'><Shape><IndexedFaceSet coordIndex='0 1 2.5'>\n\
                  <Coordinate point='0 0 0 1 0 0 0 1 0'/></IndexedFaceSet></Shape></HAnimSegment></HAnimJoint>"
             )),
             ("Invalid", at(3, 84), "coordIndex of IndexedFaceSet: '2.5' is not a 32-bit integer".into())
         );
         // A bad transform above a shape is read; one above no shape is not.
-        let (kind, pos, _) = error(&doc(
+        let (kind, pos, _) = fault(&doc(
             "<HAnimJoint name='r'><HAnimSegment name='s'><Transform scale='1 1'><Shape>\n\
              <TriangleSet><Coordinate point='0 0 0 1 0 0 0 1 0'/></TriangleSet></Shape></Transform></HAnimSegment></HAnimJoint>",
         ));
@@ -1374,7 +1390,7 @@ mod tests {
         }
         let text =
             doc(&format!("<HAnimJoint name='r'><HAnimSegment name='s'>{body}</HAnimSegment></HAnimJoint>"));
-        let (kind, _, message) = error(&text);
+        let (kind, _, message) = fault(&text);
         assert_eq!(kind, "Invalid");
         assert!(message.starts_with("segment geometry exceeds"), "{message}");
     }
