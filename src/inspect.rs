@@ -71,6 +71,9 @@ pub struct CheckReport {
     pub servos: Vec<ServoReport>,
     pub passive_joints: Vec<&'static str>,
     pub segments: Vec<SegmentReport>,
+    /// A fault in the model file's segment geometry (`line:column: what`): the skeleton is fine,
+    /// but `segment_geometry = "model"` would fail. `null` when there is none.
+    pub segment_geometry_fault: Option<String>,
 }
 
 fn source_label(source: &SkeletonSource) -> String {
@@ -139,6 +142,7 @@ impl CheckReport {
             servos,
             passive_joints: config.passive_joints().into_iter().map(Joint::name).collect(),
             segments,
+            segment_geometry_fault: config.skeleton.geometry_error.as_ref().map(ToString::to_string),
         }
     }
 
@@ -157,6 +161,14 @@ impl CheckReport {
             self.rate_hz,
             self.servos.len()
         );
+        if let Some(fault) = &self.segment_geometry_fault {
+            let _ = writeln!(
+                out,
+                "warning: the model's segment geometry is faulty at {}:{fault}; the skeleton is \
+                 fine, but segment_geometry = \"model\" would fail",
+                self.skeleton
+            );
+        }
         let _ = writeln!(
             out,
             "\n{:>3}  {:<10}  {:<24}  {:<20}  {:>4}  {:>6}  {:>8}  {:>8}  {:>9}  {:>9}  {:>8}",

@@ -140,6 +140,28 @@ fn check_table_lists_servos_and_passive_joints() {
 }
 
 #[test]
+fn check_warns_of_faulty_segment_geometry_and_still_succeeds() {
+    let dir = crate::support::temp_dir("cli-faulty-geometry");
+    let jin = std::fs::read_to_string(shared_data("hanim/KoreanCharacter01Jin.x3d")).unwrap();
+    let model = dir.join("faulty.x3d");
+    std::fs::write(&model, jin.replacen("coordIndex='0 1 2 -1", "coordIndex='0 1 99999 -1", 1)).unwrap();
+    let puppet_text =
+        std::fs::read_to_string(crate::support::root().join("config/loa1-puppet.toml")).unwrap();
+    let puppet = dir.join("puppet.toml");
+    let source = format!("source = {:?}", model.to_str().unwrap());
+    std::fs::write(&puppet, puppet_text.replacen("source = \"builtin\"", &source, 1)).unwrap();
+    let out = flinch(&["check", puppet.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8(out.stdout).unwrap();
+    let warning = text.lines().find(|l| l.starts_with("warning: the model's segment geometry is faulty"));
+    assert!(warning.is_some_and(|w| w.contains("faulty.x3d:") && w.contains("99999")), "{text}");
+    let json = flinch_json(&["check", puppet.to_str().unwrap(), "--json"]);
+    assert!(json["segment_geometry_fault"].as_str().unwrap().contains("coordIndex[2] = 99999"), "{json}");
+    let fine = flinch_json(&["check", "--json"]);
+    assert!(fine["segment_geometry_fault"].is_null());
+}
+
+#[test]
 fn skeleton_json_on_each_shared_model() {
     for (file, count, missing) in [
         ("hanim/KoreanCharacter01Jin.x3d", 18, 0),
