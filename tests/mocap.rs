@@ -68,6 +68,8 @@ struct Row {
     behaviors: String,
     goals: Vec<Option<i64>>,
     present: Vec<i32>,
+    /// The logged humanoid root (`root_{x,y,z}_m`).
+    root: DVec3,
 }
 
 struct Run {
@@ -97,6 +99,7 @@ fn run(scenario: Scenario, name: &str) -> Run {
     let servos = &scenario.config.servos;
     let goal_cols: Vec<usize> = servos.iter().map(|s| col(&format!("goal_{}", s.id))).collect();
     let present_cols: Vec<usize> = servos.iter().map(|s| col(&format!("present_{}", s.id))).collect();
+    let root_cols = [col("root_x_m"), col("root_y_m"), col("root_z_m")];
     let rows = lines
         .map(|l| {
             let f: Vec<&str> = l.split(',').collect();
@@ -105,6 +108,7 @@ fn run(scenario: Scenario, name: &str) -> Run {
                 behaviors: f[b].to_owned(),
                 goals: goal_cols.iter().map(|&c| f[c].parse().ok()).collect(),
                 present: present_cols.iter().map(|&c| f[c].parse().unwrap()).collect(),
+                root: DVec3::from_array(root_cols.map(|c| f[c].parse().unwrap())),
             }
         })
         .collect();
@@ -647,4 +651,41 @@ fn a_reflex_layers_over_a_clip() {
         "knee spread {spread} ticks"
     );
     assert_within_limits(&r, "mocap + reflex");
+}
+
+/// A clip that travels (`in_place = false`) takes the logged root where the source root went
+/// (`MocapClip::root_at` at the motion clock, exactly); in place the root stays still.
+#[test]
+fn a_travelling_clip_moves_the_logged_root_and_in_place_keeps_it_still() {
+    for in_place in [false, true] {
+        let sc = scenario("cmu_02_walk.bvh", PUPPETS[0], 3.0, |b| {
+            b.in_place = in_place;
+            b.start_s = Some(0.1);
+        });
+        let r = run(sc, &format!("travel-{in_place}"));
+        // The motion clock starts at the tick the start ramp ends (the first row not flagged
+        // `startup`).
+        let last_ramp = r.motion_start_s();
+        let t0 = r.rows.iter().find(|row| row.t_s > last_ramp).unwrap().t_s;
+        let clip = r.clip();
+        let mut farthest = 0.0f64;
+        let mut compared = 0;
+        for row in r.rows.iter().filter(|row| row.t_s >= t0 && !row.behaviors.contains("shutdown")) {
+            let want = clip.root_at(row.t_s - t0).0;
+            assert!(
+                (row.root - want).length() < 1e-9,
+                "in_place {in_place}: root {} at {} s, clip {want}",
+                row.root,
+                row.t_s
+            );
+            farthest = farthest.max(DVec3::new(row.root.x, 0.0, row.root.z).length());
+            compared += 1;
+        }
+        assert!(compared > 200, "{compared} rows");
+        if in_place {
+            assert_eq!(farthest, 0.0);
+        } else {
+            assert!(farthest > 0.3, "a 3 s walk travels; the root went {farthest} m");
+        }
+    }
 }

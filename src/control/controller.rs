@@ -46,7 +46,8 @@ pub struct Output<'a> {
     /// there are no hazards in sensing range.
     pub min_hazard_distance_m: f64,
     /// The humanoid root's translation in the world, metres: the measured pose's (over the
-    /// planted feet while idle behaviours stand; zero otherwise).
+    /// planted feet while idle behaviours stand, where a travelling mocap clip takes it; zero
+    /// otherwise).
     pub root_m: [f64; 3],
 }
 
@@ -314,14 +315,22 @@ impl Controller {
 
     /// With the feet planted (idle behaviours on, legs free of the main motion), where the root
     /// is: the pelvis moves over the feet, not the feet under the pelvis. A foot under a reflex
-    /// is not planted.
+    /// is not planted. A mocap clip that travels (not `in_place`) takes the root where the
+    /// source root went; the servos never see it, proximity and the log do.
     fn place_root(&mut self) {
         let root = match self.idle.as_ref().and_then(IdleLayer::stance) {
             Some(stance) if self.free[2] && self.free[3] => {
                 let planted = [!self.reflex.is_busy(Limb::LLeg), !self.reflex.is_busy(Limb::RLeg)];
                 stance.root_from(&self.frames, planted).unwrap_or(self.pose.root_translation)
             }
-            _ => DVec3::ZERO,
+            _ => match &self.motion {
+                MainMotion::Mocap(clip) if !clip.report().in_place && self.mode != Mode::Startup => {
+                    // The motion clock of this tick (it starts once the start ramp is done).
+                    let t = self.last_t.map_or(0.0, |now| (now - self.motion_t0).max(0.0));
+                    clip.root_at(t).0
+                }
+                _ => DVec3::ZERO,
+            },
         };
         self.pose.root_translation = root;
         translate(&mut self.frames, root);

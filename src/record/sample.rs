@@ -201,7 +201,8 @@ pub struct Sample {
     /// Smallest signed distance from the body to any hazard, metres (infinite without hazards).
     pub min_hazard_distance_m: f64,
     /// The humanoid root's translation in the world, metres: where the controller placed the
-    /// pelvis this tick (over the planted feet during a weight shift; zero when it stays put).
+    /// pelvis this tick (over the planted feet during a weight shift, where a travelling mocap
+    /// clip takes it; zero when it stays put).
     pub root_m: [f64; 3],
     /// Time spent reading, computing and writing, µs (from the loop's clock).
     pub phase_us: [f64; 3],
