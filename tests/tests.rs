@@ -8,6 +8,7 @@ mod mocap;
 mod proximity;
 mod record;
 mod reflex;
+mod robust;
 mod run;
 mod runs;
 mod support;
