@@ -5,8 +5,8 @@
 use crate::config::Config;
 use crate::ik::LimbSolver;
 use crate::proximity::{BodyVolumes, PosedBody, SegmentSet};
-use crate::servo::mapping::pose_from_servo_angles;
-use crate::skeleton::{Frames, Limb, Pose, Segment};
+use crate::servo::mapping::{joint_rotation, pose_from_servo_angles};
+use crate::skeleton::{Frames, Joint, Limb, Pose, Segment};
 
 /// Most servos of one limb.
 pub const MAX_LIMB_SERVOS: usize = 8;
@@ -203,6 +203,18 @@ impl PoseCheck {
         volumes.pose_into(&self.frames, &mut self.posed);
     }
 
+    /// Re-poses only `limb` (its root joint and everything below it) for `angles`: for a body
+    /// last [`PoseCheck::set`] with the same angles elsewhere and the same `root`, the result
+    /// equals a full `set` at a fraction of its cost (planners move one limb at a time).
+    pub fn set_limb(&mut self, volumes: &BodyVolumes, config: &Config, angles: &[f64], limb: Limb) {
+        let mask = config.body.below(limb.joints().0);
+        for j in Joint::ALL.iter().filter(|j| mask[j.index()]) {
+            self.pose.rotation[j.index()] = joint_rotation(config, *j, angles);
+        }
+        config.body.fk_masked(&self.pose, &mut self.frames, &mask);
+        volumes.pose_masked_into(&self.frames, &mut self.posed, &mask);
+    }
+
     /// The limb's clearance from `among` (its own and adjacent segments are skipped).
     #[must_use]
     pub fn limb_clearance(&self, limb: Limb, among: SegmentSet) -> f64 {
@@ -231,5 +243,49 @@ pub fn twin(limb: Limb) -> Limb {
         Limb::RArm => Limb::LArm,
         Limb::LLeg => Limb::RLeg,
         Limb::RLeg => Limb::LLeg,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Re-posing one limb gives exactly what re-posing the whole body gives, on both puppets,
+    /// for every limb, with the root moved and the other limbs bent.
+    #[test]
+    fn set_limb_equals_a_full_set() {
+        let op3 = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/robotis-op3.toml");
+        for config in [Config::default_puppet(None).unwrap(), Config::load(&op3, None).unwrap()] {
+            let volumes = BodyVolumes::from_config(&config);
+            let mut s = 0x51u64;
+            let mut rnd = || {
+                s ^= s << 13;
+                s ^= s >> 7;
+                s ^= s << 17;
+                (s >> 11) as f64 / (1u64 << 53) as f64
+            };
+            let root = glam::DVec3::new(0.03, -0.01, 0.02);
+            for limb in Limb::ALL {
+                let solver = LimbSolver::new(&config, limb).unwrap();
+                for _ in 0..50 {
+                    let mut angles: Vec<f64> = config
+                        .servos
+                        .iter()
+                        .map(|sv| sv.min_rad + (sv.max_rad - sv.min_rad) * rnd())
+                        .collect();
+                    let mut partial = PoseCheck::new(&volumes);
+                    partial.set(&volumes, &config, &angles, root);
+                    for i in solver.servos() {
+                        let sv = &config.servos[i];
+                        angles[i] = sv.min_rad + (sv.max_rad - sv.min_rad) * rnd();
+                    }
+                    partial.set_limb(&volumes, &config, &angles, limb);
+                    let mut full = PoseCheck::new(&volumes);
+                    full.set(&volumes, &config, &angles, root);
+                    assert_eq!(partial.posed, full.posed, "{} {limb}", config.name);
+                    assert_eq!(partial.frames.position, full.frames.position);
+                }
+            }
+        }
     }
 }

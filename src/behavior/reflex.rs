@@ -640,7 +640,8 @@ impl ReflexLayer {
                         table_swivel = sol.swivel_wanted_rad;
                     }
                 }
-                self.check.set(&self.volumes, config, &self.angles, self.root);
+                // Only the limb moved since the full set in `check_clearance` above.
+                self.check.set_limb(&self.volumes, config, &self.angles, limb);
                 if self.check.limb_clearance(limb, among) >= allowed {
                     placed = true;
                     break;
@@ -670,7 +671,8 @@ impl ReflexLayer {
         let l = &self.limbs[li];
         self.synergy.copy_from_slice(&self.angles);
         l.servos.scatter(l.plan.last(), &mut self.synergy);
-        self.check.set(&self.volumes, config, &self.synergy, self.root);
+        // Right after `plan_path`: only the limb differs from the pose checked last.
+        self.check.set_limb(&self.volumes, config, &self.synergy, l.limb);
         let capsule = *self.check.posed.capsule(contact.segment);
         proximity.capsule_separation(&capsule, contact.hazard).map_or(f64::INFINITY, |s| s.distance_m)
     }

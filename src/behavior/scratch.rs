@@ -419,7 +419,8 @@ impl Work {
         arm_angles: &[f64; MAX_LIMB_SERVOS],
     ) -> DVec3 {
         servos.scatter(arm_angles, &mut self.angles);
-        self.check.set(&self.volumes, config, &self.angles, DVec3::ZERO);
+        // While planning only the arm moves from the pose `plan` set in full.
+        self.check.set_limb(&self.volumes, config, &self.angles, solver.limb());
         self.check.frames.position(solver.joints().2)
     }
 
@@ -453,7 +454,7 @@ impl Work {
                 if sol.clamped {
                     break;
                 }
-                self.check.set(&self.volumes, config, &self.angles, DVec3::ZERO);
+                self.check.set_limb(&self.volumes, config, &self.angles, arm);
                 // The hand's axis point nearest the spot should be one radius off the goal, on
                 // the normal: the hand's surface (fingertips or side) touches there.
                 let hand = self.check.posed.capsule(segment);
@@ -498,7 +499,7 @@ impl Work {
             if !sol.reached {
                 continue;
             }
-            self.check.set(&self.volumes, config, &self.angles, DVec3::ZERO);
+            self.check.set_limb(&self.volumes, config, &self.angles, arm);
             if limits.clear(&self.check, arm) {
                 return Some(servos.gather(&self.angles));
             }

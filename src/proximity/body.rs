@@ -338,6 +338,15 @@ impl BodyVolumes {
         posed.excluded = self.excluded;
     }
 
+    /// Like [`BodyVolumes::pose_into`] for the segments of the joints in `mask` only.
+    pub fn pose_masked_into(&self, frames: &Frames, posed: &mut PosedBody, mask: &[bool; JOINT_COUNT]) {
+        for i in (0..JOINT_COUNT).filter(|&i| mask[i]) {
+            let (p, q) = (frames.position[i], frames.orientation[i]);
+            let l = self.local[i];
+            posed.capsules[i] = Capsule::new(p + q * l.a, p + q * l.b, l.radius_m);
+        }
+    }
+
     /// The posed body for `frames`.
     #[must_use]
     pub fn pose(&self, frames: &Frames) -> PosedBody {

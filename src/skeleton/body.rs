@@ -150,6 +150,41 @@ impl Body {
         }
     }
 
+    /// `top` and every joint below it, as a mask indexed like [`Joint::index`].
+    #[must_use]
+    pub fn below(&self, top: Joint) -> [bool; JOINT_COUNT] {
+        let mut mask = [false; JOINT_COUNT];
+        for &j in &self.order {
+            let i = j.index();
+            mask[i] = j == top || self.parent[i].is_some_and(|p| mask[p.index()]);
+        }
+        mask
+    }
+
+    /// Forward kinematics of the joints in `mask` only (a mask from [`Body::below`]: parents
+    /// outside it keep the frames already in `frames`). With the rest of `pose` as it was for
+    /// the last [`Body::fk`], the result equals a full `fk`.
+    pub fn fk_masked(&self, pose: &Pose, frames: &mut Frames, mask: &[bool; JOINT_COUNT]) {
+        for &j in &self.order {
+            let i = j.index();
+            if !mask[i] {
+                continue;
+            }
+            match self.parent[i] {
+                None => {
+                    frames.position[i] = self.rest[i] + pose.root_translation;
+                    frames.orientation[i] = pose.rotation[i];
+                }
+                Some(p) => {
+                    let pi = p.index();
+                    let r_parent = frames.orientation[pi];
+                    frames.position[i] = frames.position[pi] + r_parent * (self.rest[i] - self.rest[pi]);
+                    frames.orientation[i] = r_parent * pose.rotation[i];
+                }
+            }
+        }
+    }
+
     /// Forward kinematics into a fresh [`Frames`].
     #[must_use]
     pub fn frames(&self, pose: &Pose) -> Frames {
