@@ -121,9 +121,17 @@ impl Run {
         self.scenario.motion.mocap().expect("a bvh motion")
     }
 
-    /// Motion time of each row: the motion clock starts when the start ramp ends.
+    /// When the motion clock starts: at the tick the start ramp ends, the first row not flagged
+    /// `startup` (motion time of a row is its `t_s` minus this).
     fn motion_start_s(&self) -> f64 {
-        self.rows.iter().filter(|r| r.behaviors.contains("startup")).map(|r| r.t_s).next_back().unwrap_or(0.0)
+        let last_ramp = self
+            .rows
+            .iter()
+            .filter(|r| r.behaviors.contains("startup"))
+            .map(|r| r.t_s)
+            .next_back()
+            .unwrap_or(0.0);
+        self.rows.iter().find(|r| r.t_s > last_ramp).map_or(last_ramp, |r| r.t_s)
     }
 
     /// Rows of the main motion (after the ramp, before the shutdown).
@@ -663,10 +671,7 @@ fn a_travelling_clip_moves_the_logged_root_and_in_place_keeps_it_still() {
             b.start_s = Some(0.1);
         });
         let r = run(sc, &format!("travel-{in_place}"));
-        // The motion clock starts at the tick the start ramp ends (the first row not flagged
-        // `startup`).
-        let last_ramp = r.motion_start_s();
-        let t0 = r.rows.iter().find(|row| row.t_s > last_ramp).unwrap().t_s;
+        let t0 = r.motion_start_s();
         let clip = r.clip();
         let mut farthest = 0.0f64;
         let mut compared = 0;
