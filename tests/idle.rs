@@ -413,3 +413,38 @@ fn scratches_planned_on_the_worker_thread_match_those_planned_in_the_tick() {
     }
     assert_eq!(compared, 4);
 }
+
+/// A scratch asked for while the worker still plans a cancelled one waits for it, then starts.
+#[test]
+fn a_scratch_asked_for_while_the_worker_finishes_a_cancelled_plan_still_starts() {
+    let scenario = Scenario::load(&root().join("config/scenarios/idle-nervous.toml"), None).unwrap();
+    let config = Arc::new(scenario.config.clone());
+    let settings = IdleSettings::from_personality(scenario.personality.as_ref().unwrap(), 5);
+    let mut layer = IdleLayer::new(&config, settings, BodyVolumes::from_config(&config));
+    layer.plan_in_background(config.clone()).unwrap();
+    let rest: Vec<f64> = config.servos.iter().map(|s| s.clamp_angle(0.0)).collect();
+    let mut targets = rest.clone();
+    let mut tick = |layer: &mut IdleLayer, now: f64| {
+        targets.copy_from_slice(&rest);
+        layer.update(IdleInput {
+            now_s: now,
+            config: &config,
+            targets: &mut targets,
+            commanded: &rest,
+            free: [true; 4],
+            reflexing: [false; 4],
+        });
+    };
+    layer.trigger(IdleKind::Scratch, Some(Side::Right)).unwrap();
+    tick(&mut layer, 0.0); // the plan goes out to the worker
+    layer.cancel(0.0); // e-stop: dropped while planning
+    layer.trigger(IdleKind::Scratch, Some(Side::Right)).unwrap();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+    while layer.records().is_empty() {
+        assert!(std::time::Instant::now() < deadline, "the second scratch never started");
+        tick(&mut layer, 0.01);
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    assert_eq!(layer.records().len(), 1);
+    assert!(layer.records()[0].to_json()["on_demand"].as_bool().unwrap());
+}

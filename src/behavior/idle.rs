@@ -450,7 +450,12 @@ impl IdleLayer {
         let legs_free = input.free[2] && input.free[3] && !input.reflexing[2] && !input.reflexing[3];
         if matches!(self.activity, Activity::None) {
             if let Some((kind, side)) = self.requested.take() {
-                self.start(kind, side, true, &input, legs_free);
+                if kind == IdleKind::Scratch && self.job.is_none() {
+                    // The worker is finishing a cancelled scratch's plan: ask again next tick.
+                    self.requested = Some((kind, side));
+                } else {
+                    self.start(kind, side, true, &input, legs_free);
+                }
             } else {
                 // The first behaviour, too, comes after a gap.
                 let next = match self.next_s {
