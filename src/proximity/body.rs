@@ -330,11 +330,7 @@ impl BodyVolumes {
 
     /// Poses the capsules with the joints' world frames.
     pub fn pose_into(&self, frames: &Frames, posed: &mut PosedBody) {
-        for i in 0..JOINT_COUNT {
-            let (p, q) = (frames.position[i], frames.orientation[i]);
-            let l = self.local[i];
-            posed.capsules[i] = Capsule::new(p + q * l.a, p + q * l.b, l.radius_m);
-        }
+        self.pose_masked_into(frames, posed, &[true; JOINT_COUNT]);
         posed.excluded = self.excluded;
     }
 

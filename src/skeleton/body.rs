@@ -134,18 +134,22 @@ impl Body {
     /// Forward kinematics: world position and orientation of every joint for `pose`.
     pub fn fk(&self, pose: &Pose, frames: &mut Frames) {
         for &j in &self.order {
-            let i = j.index();
-            match self.parent[i] {
-                None => {
-                    frames.position[i] = self.rest[i] + pose.root_translation;
-                    frames.orientation[i] = pose.rotation[i];
-                }
-                Some(p) => {
-                    let pi = p.index();
-                    let r_parent = frames.orientation[pi];
-                    frames.position[i] = frames.position[pi] + r_parent * (self.rest[i] - self.rest[pi]);
-                    frames.orientation[i] = r_parent * pose.rotation[i];
-                }
+            self.fk_joint(pose, frames, j.index());
+        }
+    }
+
+    /// Joint `i`'s frame from its parent's (already in `frames`) and its rotation in `pose`.
+    fn fk_joint(&self, pose: &Pose, frames: &mut Frames, i: usize) {
+        match self.parent[i] {
+            None => {
+                frames.position[i] = self.rest[i] + pose.root_translation;
+                frames.orientation[i] = pose.rotation[i];
+            }
+            Some(p) => {
+                let pi = p.index();
+                let r_parent = frames.orientation[pi];
+                frames.position[i] = frames.position[pi] + r_parent * (self.rest[i] - self.rest[pi]);
+                frames.orientation[i] = r_parent * pose.rotation[i];
             }
         }
     }
@@ -165,23 +169,8 @@ impl Body {
     /// outside it keep the frames already in `frames`). With the rest of `pose` as it was for
     /// the last [`Body::fk`], the result equals a full `fk`.
     pub fn fk_masked(&self, pose: &Pose, frames: &mut Frames, mask: &[bool; JOINT_COUNT]) {
-        for &j in &self.order {
-            let i = j.index();
-            if !mask[i] {
-                continue;
-            }
-            match self.parent[i] {
-                None => {
-                    frames.position[i] = self.rest[i] + pose.root_translation;
-                    frames.orientation[i] = pose.rotation[i];
-                }
-                Some(p) => {
-                    let pi = p.index();
-                    let r_parent = frames.orientation[pi];
-                    frames.position[i] = frames.position[pi] + r_parent * (self.rest[i] - self.rest[pi]);
-                    frames.orientation[i] = r_parent * pose.rotation[i];
-                }
-            }
+        for i in self.order.iter().map(|j| j.index()).filter(|&i| mask[i]) {
+            self.fk_joint(pose, frames, i);
         }
     }
 
