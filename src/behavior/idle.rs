@@ -414,11 +414,16 @@ impl IdleLayer {
     /// Plans scratches on a worker thread from now on, so no tick waits for a plan (for the
     /// real clock; a plan then starts when it is ready, not at a set tick). Spawns the thread.
     pub fn plan_in_background(&mut self, config: Arc<Config>) -> std::io::Result<()> {
-        let Some(Planner::Inline(_)) = &self.planner else { return Ok(()) };
-        let Some(Planner::Inline(mut scratcher)) = self.planner.take() else { unreachable!() };
+        if !matches!(self.planner, Some(Planner::Inline(_))) {
+            return Ok(());
+        }
+        // The scratcher goes to the thread only once it runs: if it cannot be spawned, planning
+        // stays in the tick.
+        let (give_tx, give_rx) = crossbeam_channel::bounded::<Box<Scratcher>>(1);
         let (jobs_tx, jobs_rx) = crossbeam_channel::bounded::<Box<Job>>(1);
         let (done_tx, done_rx) = crossbeam_channel::bounded::<Box<Job>>(1);
         let thread = std::thread::Builder::new().name("flinch-planner".into()).spawn(move || {
+            let Ok(mut scratcher) = give_rx.recv() else { return };
             for mut job in &jobs_rx {
                 while !job.step(&mut scratcher, &config) {}
                 if done_tx.send(job).is_err() {
@@ -426,6 +431,10 @@ impl IdleLayer {
                 }
             }
         })?;
+        if let Some(Planner::Inline(scratcher)) = self.planner.take() {
+            // The thread waits for it on a channel of one: this cannot block or fail.
+            let _ = give_tx.send(scratcher);
+        }
         self.planner =
             Some(Planner::Worker(Worker { jobs: Some(jobs_tx), done: done_rx, thread: Some(thread) }));
         Ok(())
