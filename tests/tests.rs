@@ -2,6 +2,7 @@
 
 mod bus;
 mod cli;
+mod hazard_scene;
 mod idle;
 mod ik;
 mod mocap;
