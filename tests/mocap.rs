@@ -8,8 +8,8 @@ use std::sync::Arc;
 use glam::DVec3;
 use serde_json::Value;
 
+use crate::alloc_count::allocations_during;
 use crate::support::{flinch, root, shared_data, temp_dir};
-use crate::tick::allocations_during;
 use flinch::behavior::MainMotion;
 use flinch::config::Config;
 use flinch::config::scenario::{BvhSpec, MotionSpec, Scenario, load_motion};

@@ -319,7 +319,7 @@ fn the_update_allocates_nothing_after_warm_up() {
         let frames: Vec<Frames> = (0..12).map(|k| walk_frames(&config, k as f64 * 0.1)).collect();
         model.update(&frames[0], 0.0);
         let (mut seen, mut body_triangles) = (0, 0);
-        let n = crate::tick::allocations_during(|| {
+        let n = crate::alloc_count::allocations_during(|| {
             for (k, f) in frames.iter().enumerate() {
                 model.update(f, k as f64 * 0.1);
                 seen += model.contacts().len();

@@ -1,5 +1,7 @@
 //! flinch's integration tests: one binary, one module per area.
 
+#[path = "../src/alloc_count.rs"]
+mod alloc_count;
 mod bus;
 mod cli;
 mod hazard_scene;

@@ -1,61 +1,16 @@
 //! The tick allocates nothing, and faults on the bus are tolerated without a goal from a failed
 //! read; the servos' Bus Watchdog stops them when flinch dies.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use crate::alloc_count::allocations_during;
 use crate::support::{SimServer, root, temp_dir};
 use flinch::behavior::MainMotion;
 use flinch::config::Config;
 use flinch::config::scenario::{Interpolation, KeyframeSpec, MotionSpec};
 use flinch::control::controller::{Controller, Measured};
 use flinch::servo::Reading;
-
-/// Counts allocations made by a thread while it is counting (other threads are not affected).
-struct Counting;
-
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-    static COUNT: Cell<u64> = const { Cell::new(0) };
-}
-
-// SAFETY: forwards to the system allocator; the bookkeeping touches only thread-locals whose
-// initialisers are const, so it does not allocate.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.with(Cell::get) {
-            COUNT.with(|c| c.set(c.get() + 1));
-        }
-        // SAFETY: same layout contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: `ptr` came from `alloc` above with this layout.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.with(Cell::get) {
-            COUNT.with(|c| c.set(c.get() + 1));
-        }
-        // SAFETY: as for `alloc`/`dealloc`.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static ALLOCATOR: Counting = Counting;
-
-pub(crate) fn allocations_during(f: impl FnOnce()) -> u64 {
-    COUNT.with(|c| c.set(0));
-    COUNTING.with(|c| c.set(true));
-    f();
-    COUNTING.with(|c| c.set(false));
-    COUNT.with(Cell::get)
-}
 
 fn readings(config: &Config) -> Vec<Reading> {
     config.servos.iter().map(|s| Reading { ticks: s.offset_ticks + 37, alert: false }).collect()

@@ -3,14 +3,13 @@
 //!
 //! Worst numbers are printed (`cargo test --lib ik:: -- --nocapture`) for the README.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::f64::consts::{PI, TAU};
 use std::path::Path;
 
 use glam::{DQuat, DVec3};
 
 use super::*;
+use crate::alloc_count::allocations_during;
 use crate::config::Config;
 use crate::servo::decompose::{rotation_angle, wrap};
 use crate::servo::mapping::pose_from_servo_angles;
@@ -597,51 +596,6 @@ fn paths_in_millimetre_steps_never_flip() {
         }
     }
     eprintln!("continuity: worst per-millimetre joint step {overall:.3}°");
-}
-
-// The lib's unit-test binary counts allocations per thread, on request, to check the hot path.
-struct Counting;
-
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-    static COUNT: Cell<u64> = const { Cell::new(0) };
-}
-
-// SAFETY: forwards to the system allocator; the bookkeeping touches only thread-locals whose
-// initialisers are const, so it does not allocate.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.with(Cell::get) {
-            COUNT.with(|c| c.set(c.get() + 1));
-        }
-        // SAFETY: same layout contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: `ptr` came from `alloc` above with this layout.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.with(Cell::get) {
-            COUNT.with(|c| c.set(c.get() + 1));
-        }
-        // SAFETY: as for `alloc`/`dealloc`.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static ALLOCATOR: Counting = Counting;
-
-/// Allocations made by this thread while `f` runs.
-pub(crate) fn allocations_during(f: impl FnOnce()) -> u64 {
-    COUNT.with(|c| c.set(0));
-    COUNTING.with(|c| c.set(true));
-    f();
-    COUNTING.with(|c| c.set(false));
-    COUNT.with(Cell::get)
 }
 
 #[test]
