@@ -9,17 +9,16 @@ use glam::DVec3;
 use serde_json::Value;
 
 use crate::alloc_count::allocations_during;
+use crate::runs::{Row, Run, run_scenario};
 use crate::support::{flinch, root, shared_data, temp_dir};
 use flinch::behavior::MainMotion;
 use flinch::config::Config;
 use flinch::config::scenario::{BvhSpec, MotionSpec, Scenario, load_motion};
 use flinch::control::controller::{Controller, Measured};
-use flinch::daemon::{Backend, DaemonOptions, run_daemon};
 use flinch::mocap::retarget::source_bone_direction;
 use flinch::mocap::{Bvh, MocapClip, MocapOptions, rig};
 use flinch::servo::Reading;
 use flinch::servo::mapping::{angles_from_ticks, pose_from_servo_angles};
-use flinch::servo::sim::SimOptions;
 use flinch::skeleton::{Joint, Pose};
 
 const FILES: [&str; 3] = ["cmu_02_walk.bvh", "cmu_131_01_start_walk_stop.bvh", "reactidle_003_idle.bvh"];
@@ -63,57 +62,8 @@ fn toml_motion(b: &BvhSpec) -> String {
     s
 }
 
-struct Row {
-    t_s: f64,
-    behaviors: String,
-    goals: Vec<Option<i64>>,
-    present: Vec<i32>,
-    /// The logged humanoid root (`root_{x,y,z}_m`).
-    root: DVec3,
-}
-
-struct Run {
-    scenario: Scenario,
-    summary: Value,
-    rows: Vec<Row>,
-}
-
 fn run(scenario: Scenario, name: &str) -> Run {
-    let dir = temp_dir(&format!("mocap-{name}"));
-    let options = DaemonOptions {
-        duration_s: None,
-        log_dir: Some(dir.join("run")),
-        socket: false,
-        socket_dir: None,
-        signals: false,
-    };
-    let backend = Backend::Sim { fast: true, options: SimOptions::default() };
-    run_daemon(&scenario, &backend, &options, &mut |_: &str| {}).expect("run");
-    let summary: Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("run/summary.json")).unwrap()).unwrap();
-    let text = std::fs::read_to_string(dir.join("run/trajectory.csv")).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
-    let (t, b) = (col("t_s"), col("behaviors"));
-    let servos = &scenario.config.servos;
-    let goal_cols: Vec<usize> = servos.iter().map(|s| col(&format!("goal_{}", s.id))).collect();
-    let present_cols: Vec<usize> = servos.iter().map(|s| col(&format!("present_{}", s.id))).collect();
-    let root_cols = [col("root_x_m"), col("root_y_m"), col("root_z_m")];
-    let rows = lines
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            Row {
-                t_s: f[t].parse().unwrap(),
-                behaviors: f[b].to_owned(),
-                goals: goal_cols.iter().map(|&c| f[c].parse().ok()).collect(),
-                present: present_cols.iter().map(|&c| f[c].parse().unwrap()).collect(),
-                root: DVec3::from_array(root_cols.map(|c| f[c].parse().unwrap())),
-            }
-        })
-        .collect();
-    let _ = std::fs::remove_dir_all(&dir);
-    Run { scenario, summary, rows }
+    run_scenario(scenario, &format!("mocap-{name}"))
 }
 
 impl Run {
