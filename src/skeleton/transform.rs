@@ -121,6 +121,17 @@ pub(super) mod test_support {
     /// A joint as an independent computation gives it: name, parent name, world centre (m).
     pub type Expected = (&'static str, Option<&'static str>, [f64; 3]);
 
+    /// A model whose segment geometry is faulty: the skeleton loaded, without meshes, and the
+    /// fault kept, as `("Invalid", position, message)` like the loaders' error helpers.
+    pub fn geometry_fault(
+        parsed: Result<Model, ModelError>,
+    ) -> (&'static str, super::super::model::SourcePos, String) {
+        let m = parsed.unwrap_or_else(|e| panic!("the skeleton should load: {e}"));
+        assert!(!m.joints.is_empty() && m.segments.is_empty());
+        let g = m.geometry_error.expect("a geometry fault");
+        ("Invalid", g.pos, g.message)
+    }
+
     /// The model has exactly these joints, in this (depth-first) order, with centres within 1e-9 m.
     pub fn assert_joints(model: &Model, expected: &[Expected]) {
         let names: Vec<&str> = model.joints.iter().map(|j| j.name.as_str()).collect();

@@ -1478,7 +1478,7 @@ impl<'a, 't> Walk<'a, 't> {
 #[cfg(test)]
 mod tests {
     use super::super::transform::test_support::{
-        Expected, assert_joints, every_prefix, lines_with, mutations,
+        Expected, assert_joints, every_prefix, geometry_fault, lines_with, mutations,
     };
     use super::*;
 
@@ -1496,10 +1496,7 @@ mod tests {
     /// The error's variant name, position and message.
     /// A fault in segment geometry: the skeleton loads, without meshes, the fault kept.
     fn fault(text: &str) -> (&'static str, SourcePos, String) {
-        let m = parse_vrml(text).unwrap_or_else(|e| panic!("the skeleton should load: {e}"));
-        assert!(!m.joints.is_empty() && m.segments.is_empty());
-        let g = m.geometry_error.expect("a geometry fault");
-        ("Invalid", g.pos, g.message)
+        geometry_fault(parse_vrml(text))
     }
 
     fn error(text: &str) -> (&'static str, SourcePos, String) {

@@ -735,7 +735,7 @@ impl<'t> LineIndex<'t> {
 #[cfg(test)]
 mod tests {
     use super::super::transform::test_support::{
-        Expected, assert_joints, every_prefix, lines_with, mutations,
+        Expected, assert_joints, every_prefix, geometry_fault, lines_with, mutations,
     };
     use super::*;
 
@@ -754,10 +754,7 @@ mod tests {
     /// The error's variant name, position and message.
     /// A fault in segment geometry: the skeleton loads, without meshes, the fault kept.
     fn fault(text: &str) -> (&'static str, SourcePos, String) {
-        let m = parse_x3d(text).unwrap_or_else(|e| panic!("the skeleton should load: {e}"));
-        assert!(!m.joints.is_empty() && m.segments.is_empty());
-        let g = m.geometry_error.expect("a geometry fault");
-        ("Invalid", g.pos, g.message)
+        geometry_fault(parse_x3d(text))
     }
 
     fn error(text: &str) -> (&'static str, SourcePos, String) {
