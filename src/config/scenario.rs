@@ -104,17 +104,9 @@ impl BvhSpec {
     /// A spec for `file` with the defaults.
     #[must_use]
     pub fn new(file: impl Into<String>) -> BvhSpec {
-        BvhSpec {
-            file: file.into(),
-            looping: true,
-            in_place: true,
-            speed: 1.0,
-            map: BTreeMap::new(),
-            start_s: None,
-            end_s: None,
-            unit_m: None,
-            clip: None,
-        }
+        // The defaults are the player's.
+        let MocapOptions { looping, in_place, speed, map, start_s, end_s, unit_m } = MocapOptions::default();
+        BvhSpec { file: file.into(), looping, in_place, speed, map, start_s, end_s, unit_m, clip: None }
     }
 
     /// The playing options.
