@@ -141,7 +141,9 @@ pub(super) fn triangles(
     };
     let mut out = Vec::new();
     match kind {
-        GeometryKind::IndexedFaceSet | GeometryKind::IndexedTriangleFanSet => {
+        GeometryKind::IndexedFaceSet
+        | GeometryKind::IndexedTriangleFanSet
+        | GeometryKind::IndexedTriangleStripSet => {
             for (start, run) in runs(index) {
                 let run = run
                     .iter()
@@ -149,19 +151,11 @@ pub(super) fn triangles(
                     .map(|(k, &i)| vertex(start + k, i))
                     .collect::<Result<Vec<_>, _>>()?;
                 // Faces of fewer than three vertices have no area; they are skipped.
-                for k in 1..run.len().saturating_sub(1) {
-                    out.push([run[0], run[k], run[k + 1]]);
+                if kind == GeometryKind::IndexedTriangleStripSet {
+                    out.extend(strip(&run));
+                } else {
+                    out.extend(fan(&run));
                 }
-            }
-        }
-        GeometryKind::IndexedTriangleStripSet => {
-            for (start, run) in runs(index) {
-                let run = run
-                    .iter()
-                    .enumerate()
-                    .map(|(k, &i)| vertex(start + k, i))
-                    .collect::<Result<Vec<_>, _>>()?;
-                out.extend(strip(&run));
             }
         }
         GeometryKind::IndexedTriangleSet => {
@@ -197,7 +191,7 @@ pub(super) fn triangles(
                 // end ≤ vertex_count, which the caller keeps within u32.
                 let run: Vec<u32> = (first as u32..end as u32).collect();
                 if kind == GeometryKind::TriangleFanSet {
-                    out.extend((1..run.len() - 1).map(|k| [run[0], run[k], run[k + 1]]));
+                    out.extend(fan(&run));
                 } else {
                     out.extend(strip(&run));
                 }
@@ -216,6 +210,11 @@ fn runs(index: &[i64]) -> impl Iterator<Item = (usize, &[i64])> {
         start += run.len() + 1;
         (s, run)
     })
+}
+
+/// A polygon's or triangle fan's triangles, all around its first vertex.
+fn fan(run: &[u32]) -> impl Iterator<Item = [u32; 3]> + '_ {
+    (1..run.len().saturating_sub(1)).map(move |k| [run[0], run[k], run[k + 1]])
 }
 
 /// A triangle strip's triangles, every other one turned so that all keep the first's winding.
