@@ -10,7 +10,7 @@
 //! a reflex takes is abandoned (a weight shift returns the pelvis). The same seed gives the same
 //! behaviours. Nothing here allocates after construction.
 //!
-//! Planning a scratch (IK and body checks for every waypoint) takes 0.1–5 ms, too long for a
+//! Planning a scratch (IK and body checks for every waypoint) takes 0.1–1 ms, too long for a
 //! tick. With the simulated clock it runs in the tick, one spot a tick, so runs are
 //! deterministic; on the real clock ([`IdleLayer::plan_in_background`]) a worker thread plans
 //! and the tick only picks the plan up when it is ready. Either way a plan is a [`Job`] seeded
@@ -221,10 +221,10 @@ enum Activity {
         t0: f64,
         record: Option<usize>,
     },
-    /// Planning a scratch: the job of this generation (spots tried one a tick, or on the worker).
+    /// Planning a scratch: spots tried one a tick, or the job out at the worker. (A scratch
+    /// starts planning only with the job home, so the job that comes home is this one's.)
     Planning {
         arm: Side,
-        generation: u64,
         on_demand: bool,
     },
     Scratching {
@@ -250,7 +250,6 @@ pub struct IdleLayer {
     planner: Option<Planner>,
     /// The scratch job, when it is not out at the worker.
     job: Option<Box<Job>>,
-    generation: u64,
     arm_servos: [Option<LimbServos>; 2],
     path: Box<Path>,
     activity: Activity,
@@ -292,12 +291,9 @@ impl IdleLayer {
                 style: ScratchStyle { strokes: 0, stroke_m: 0.0, stroke_period_s: 1.0, reach_speed: 1.0 },
                 rng: ChaCha8Rng::seed_from_u64(0),
                 tries: 0,
-                rejected: 0,
                 spot: None,
                 path: Path::boxed(),
-                generation: 0,
             })),
-            generation: 0,
             arm_servos,
             path: Path::boxed(),
             activity: Activity::None,
@@ -522,18 +518,14 @@ impl IdleLayer {
                     && let Some(arm) = self.choose_arm(side, input)
                 {
                     let style = self.style(input.config);
-                    self.generation += 1;
                     let seed = self.rng.random();
-                    let generation = self.generation;
                     let mut job = self.job.take().expect("checked above");
                     job.commanded.copy_from_slice(input.commanded);
                     job.arm = arm;
                     job.style = style;
                     job.rng = ChaCha8Rng::seed_from_u64(seed);
                     job.tries = 0;
-                    job.rejected = 0;
                     job.spot = None;
-                    job.generation = generation;
                     match &self.planner {
                         Some(Planner::Worker(Worker { jobs: Some(jobs), .. })) => {
                             // The worker is idle (the job was home), so the slot is free.
@@ -545,7 +537,7 @@ impl IdleLayer {
                         }
                         _ => self.job = Some(job),
                     }
-                    self.activity = Activity::Planning { arm, generation, on_demand };
+                    self.activity = Activity::Planning { arm, on_demand };
                 }
             }
         }
@@ -673,7 +665,7 @@ impl IdleLayer {
                     self.next_s = Some(now + self.gap());
                 }
             }
-            Activity::Planning { arm, generation, on_demand } => {
+            Activity::Planning { arm, on_demand } => {
                 let k = usize::from(arm == Side::Right);
                 if !input.free[k] || input.reflexing[k] {
                     self.activity = Activity::None;
@@ -683,14 +675,15 @@ impl IdleLayer {
                 // In the tick: one spot a tick. On the worker: done once the job is home.
                 let done = match (&mut self.planner, self.job.as_mut()) {
                     (Some(Planner::Inline(scratcher)), Some(job)) => job.step(scratcher, input.config),
-                    (Some(Planner::Worker(_)), Some(job)) => job.generation == generation,
+                    (Some(Planner::Worker(_)), Some(_)) => true,
                     _ => false,
                 };
                 if !done {
                     return;
                 }
                 let job = self.job.as_mut().expect("a finished job is home");
-                self.spots_rejected += u64::from(job.rejected);
+                // `tries` counts the rejected spots (a planned one ends the job).
+                self.spots_rejected += u64::from(job.tries);
                 let Some(spot) = job.spot else {
                     self.activity = Activity::None;
                     self.next_s = Some(now + self.gap());
@@ -792,12 +785,10 @@ struct Job {
     arm: Side,
     style: ScratchStyle,
     rng: ChaCha8Rng,
+    /// Spots tried and rejected.
     tries: u32,
-    rejected: u32,
     spot: Option<Spot>,
     path: Box<Path>,
-    /// Which request this is, so a cancelled scratch's plan is not used for a later one.
-    generation: u64,
 }
 
 impl Job {
@@ -810,7 +801,6 @@ impl Job {
                 true
             }
             Err(_) => {
-                self.rejected += 1;
                 self.tries += 1;
                 self.tries >= MAX_SPOT_TRIES
             }

@@ -1,8 +1,9 @@
 //! When no swivel keeps every servo within its limits: the nearest pose within limits.
 //!
-//! A sweep of the swivel circle (angles clamped into limits) picks a start, then damped least
-//! squares over the root and middle servos, with every step clamped into limits and joints held
-//! at a limit they push against, walks to the nearest point (a local optimum of the distance).
+//! Sweeps of the swivel circles of ten middle angles (angles clamped into limits) give one start
+//! per middle angle; from each, damped least squares over the root and middle servos, with every
+//! step clamped into limits and joints held at a limit they push against, walks to a local
+//! optimum of the distance, and the nearest of them is the answer.
 
 use std::f64::consts::TAU;
 
