@@ -588,26 +588,11 @@ impl JointAxes {
 /// Σ |wrap(θₖ − hintₖ)| over the first `count` angles.
 #[must_use]
 pub fn hint_cost(angles: &[f64; 3], hint: &[f64; 3], count: usize) -> f64 {
-    (0..count).map(|k| near_zero(angles[k] - hint[k]).abs()).sum()
-}
-
-/// `d` by whole turns into [−π, π]. Angles in the solver are within a turn or two of the
-/// range, so comparisons come first: without SSE4.1 (the x86-64 baseline) `round` is a call.
-#[must_use]
-pub fn near_zero(d: f64) -> f64 {
-    if (-PI..=PI).contains(&d) {
-        d
-    } else if d > PI && d <= 3.0 * PI {
-        d - TAU
-    } else if (-3.0 * PI..-PI).contains(&d) {
-        d + TAU
-    } else {
-        d - TAU * (d * INV_TAU).round()
-    }
+    (0..count).map(|k| wrap(angles[k] - hint[k]).abs()).sum()
 }
 
 /// `theta` shifted by whole turns into `[lo, lo + 2π)` (to rounding); the usual cases by
-/// comparison, as in [`near_zero`].
+/// comparison (as in [`wrap`]): without SSE4.1, the x86-64 baseline, `ceil` is a call.
 fn into_turn_from(theta: f64, lo: f64) -> f64 {
     let hi = lo + TAU;
     if theta >= lo && theta < hi {
