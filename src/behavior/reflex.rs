@@ -637,7 +637,7 @@ impl ReflexLayer {
                     }
                     let sol = l.solver.solve(&self.frames, &goal, &mut self.angles);
                     if offset == 0.0 {
-                        table_swivel = sol.swivel_wanted_rad;
+                        table_swivel = sol.swivel_wanted_rad();
                     }
                 }
                 // Only the limb moved since the full set in `check_clearance` above.

@@ -450,7 +450,7 @@ impl Work {
                     g = g.with_swivel(s + offset);
                 }
                 let sol = solver.solve(&self.frames, &g, &mut self.angles);
-                swivel.get_or_insert(sol.swivel_wanted_rad);
+                swivel.get_or_insert(sol.swivel_wanted_rad());
                 if sol.clamped {
                     break;
                 }
@@ -494,7 +494,7 @@ impl Work {
             let goal = if k == 0 { goal } else { goal.with_swivel(*swivel + offset) };
             let sol = solver.solve(&self.frames, &goal, &mut self.angles);
             if k == 0 {
-                *swivel = sol.swivel_wanted_rad;
+                *swivel = sol.swivel_wanted_rad();
             }
             if !sol.reached {
                 continue;

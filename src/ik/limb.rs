@@ -4,6 +4,7 @@ use std::f64::consts::TAU;
 
 use glam::{DMat3, DQuat, DVec3};
 
+use super::basis::BasisFamily;
 use super::limits::{self, Constraint, Family, JointAxes, Sinusoid, Turn, fit, hint_cost};
 use super::swivel::{self, SwivelTable};
 use super::{Goal, IkError, OrientationOutcome, REACHED_M, Solution, Swivel, nearest};
@@ -33,6 +34,8 @@ pub struct LimbSolver {
     pub(super) d1: DVec3,
     pub(super) d2: DVec3,
     pub(super) root_axes: JointAxes,
+    /// `Bᵀ` for the root's servo basis, when its axes are orthogonal ([`super::basis`]).
+    root_basis_t: Option<DMat3>,
     pub(super) end_axes: JointAxes,
     pub(super) mid_servo: usize,
     pub(super) mid_axis: DVec3,
@@ -75,6 +78,15 @@ impl Chosen {
         let end = constraints.get(1).map_or([0.0; 3], |e| e.hint);
         Chosen { turn, m_root: DMat3::IDENTITY, root: constraints[0].hint, end, end_fits: true }
     }
+}
+
+/// A two-servo root's solution: angles, their turns, and `R(a₂, β)·v`.
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    root: [f64; 3],
+    alpha: Turn,
+    beta: Turn,
+    w: DVec3,
 }
 
 /// The limb's current angles, read from the caller's slice.
@@ -153,6 +165,7 @@ impl LimbSolver {
             parent,
             d1,
             d2,
+            root_basis_t: root_axes.basis().map(|b| b.transpose()),
             root_axes,
             end_axes: JointAxes::new(config, end),
             mid_servo,
@@ -296,17 +309,47 @@ impl LimbSolver {
             + self.d2 * mid_turn.c
             + self.mid_cross * mid_turn.s
             + self.mid_axis * (self.mid_along * (1.0 - mid_turn.c));
-        let root_family = self.root_family(dir, v);
+        let two_servo_root = self.root_axes.count == 2;
         let want = match goal.swivel {
             Swivel::Angle(phi) => Turn::from_angle(phi),
             // A two-servo root sets the swivel itself: the table has no say.
-            Swivel::Table if self.root_axes.count == 2 => Turn::ZERO,
+            Swivel::Table if two_servo_root => Turn::ZERO,
             Swivel::Table => swivel::blend(&self.corners, self.table.cube_m, g),
         };
-        sol.swivel_wanted_rad = match goal.swivel {
-            Swivel::Angle(phi) => wrap(phi),
-            Swivel::Table => want.angle(),
-        };
+        sol.swivel_wanted = want;
+
+        // The common cases in closed form; what they cannot settle takes the general path below.
+        if goal.orientation.is_none() && two_servo_root {
+            if let Some((root, phi, p_local)) = self.two_servo_root(g, v, dir, want, &hint.root) {
+                sol.swivel_forced = true;
+                sol.swivel = phi;
+                if goal.swivel == Swivel::Table {
+                    sol.swivel_wanted = phi;
+                }
+                self.write(angles, &root, theta_mid, false, &hint.end);
+                sol.position_error_m = (origin + parent * p_local - goal.position).length();
+                sol.reached = sol.position_error_m <= REACHED_M;
+                return sol;
+            }
+        }
+        if let (None, Some(basis_t), false) = (goal.orientation, &self.root_basis_t, two_servo_root) {
+            let (u, _) = swivel::reference(self.limb, dir);
+            let v_len = v.length();
+            let family = BasisFamily::new(basis_t, dir, u, v / v_len, self.bend(v));
+            if let Some((turn, root)) = self.fit_in_basis(&family, want, &hint.root) {
+                sol.swivel_forced = two_servo_root;
+                sol.swivel_limited = !two_servo_root && turn != want;
+                sol.swivel = turn;
+                self.write(angles, &root, theta_mid, false, &hint.end);
+                // Every rotation of the family maps v to |v|·ĝ, and the angles make the
+                // rotation to within the decomposition's rounding (< 1e-9 rad).
+                sol.position_error_m = (origin + parent * (dir * v_len) - goal.position).length();
+                sol.reached = sol.position_error_m <= REACHED_M;
+                return sol;
+            }
+        }
+
+        let root_family = self.root_family(dir, v);
 
         let end_family = match goal.orientation {
             Some(_) if self.end_axes.count == 0 => {
@@ -330,7 +373,7 @@ impl LimbSolver {
         let mut end = hint.end;
         let (root, mid, exact) = match self.choose_swivel(want, constraints, two_servo_end, &mut sol) {
             Some(ch) => {
-                sol.swivel_rad = if ch.turn == want { sol.swivel_wanted_rad } else { ch.turn.angle() };
+                sol.swivel = ch.turn;
                 end = ch.end;
                 if let Some(f) = end_family.filter(|_| !ch.end_fits) {
                     // Position comes first: the end joint's limits could not be kept as well, so
@@ -354,7 +397,7 @@ impl LimbSolver {
                     &root_family,
                     &hint,
                 );
-                sol.swivel_rad = near.swivel;
+                sol.swivel = Turn::from_angle(near.swivel);
                 if let Some(target) = goal.orientation.filter(|_| end_family.is_some()) {
                     let q_root = self.root_axes.rotation(&near.root);
                     let q_mid = DQuat::from_axis_angle(self.mid_axis, near.mid);
@@ -365,7 +408,7 @@ impl LimbSolver {
             }
         };
         if self.root_axes.count == 2 && goal.swivel == Swivel::Table {
-            sol.swivel_wanted_rad = sol.swivel_rad;
+            sol.swivel_wanted = sol.swivel;
         }
         self.write(angles, &root, mid, end_family.is_some(), &end);
 
@@ -448,6 +491,100 @@ impl LimbSolver {
             self.root_axes.clamped(q, &constraints[0].hint, &mut ch.root);
         }
         Some(ch)
+    }
+
+    /// A two-servo root without the swivel family: `R(a₁, α)·R(a₂, β)·v = g` keeps `a₁ · g`, so
+    /// `a₁ · R(a₂, β)·v = a₁ · g` — a sinusoid in β with two roots — and α turns the result
+    /// about `a₁` onto `g`. The same solutions as the family's exact swivels, chosen alike (the
+    /// one nearest the hint; the wanted swivel breaks near-ties), for a fraction of the work.
+    /// Returns the root angles, the swivel they make and the end point they put the end joint
+    /// at (root's parent frame); `None` when neither fits the limits or `g` lies on `a₁`.
+    fn two_servo_root(
+        &self,
+        g: DVec3,
+        v: DVec3,
+        dir: DVec3,
+        want: Turn,
+        hint: &[f64; 3],
+    ) -> Option<([f64; 3], Turn, DVec3)> {
+        let axes = &self.root_axes;
+        let [a1, a2, _] = axes.axes;
+        let g_a1 = a1.dot(g);
+        if (g.length_squared() - g_a1 * g_a1) <= 1e-18 * g.length_squared() {
+            return None;
+        }
+        let (v_a2, a2_v) = (a2.dot(v), a2.cross(v));
+        let along = a1.dot(a2) * v_a2;
+        let beta_eq = Sinusoid { c: along, a: a1.dot(v) - along, b: a1.dot(a2_v) };
+        let mut roots = [Turn::ZERO; 2];
+        let n = beta_eq.solve(g_a1, &mut roots);
+        let mut found =
+            [Candidate { root: [0.0; 3], alpha: Turn::ZERO, beta: Turn::ZERO, w: DVec3::ZERO }; 2];
+        let mut costs = [f64::INFINITY; 2];
+        let mut count = 0;
+        for b in &roots[..n] {
+            // Limits first, without trigonometry: often only one root is within them.
+            if !axes.within(1, b.c, b.s) {
+                continue;
+            }
+            let w = v * b.c + a2_v * b.s + a2 * (v_a2 * (1.0 - b.c));
+            // α turns w about a₁ onto g: the angle between their parts across a₁.
+            let (c, s) = (w.dot(g) - g_a1 * a1.dot(w), a1.dot(w.cross(g)));
+            if !axes.within(0, c, s) {
+                continue;
+            }
+            let (Some(alpha), Some(beta)) =
+                (fit(atan2(s, c), axes.lo[0], axes.hi[0]), fit(atan2(b.s, b.c), axes.lo[1], axes.hi[1]))
+            else {
+                continue;
+            };
+            let root = [alpha, beta, 0.0];
+            found[count] = Candidate { root, alpha: Turn::normalized(c, s), beta: *b, w };
+            costs[count] = hint_cost(&root, hint, 2);
+            count += 1;
+        }
+        let pick = match count {
+            0 => return None,
+            1 => 0,
+            // The wanted swivel only breaks near-ties: its term is at most 2e-3.
+            _ if (costs[0] - costs[1]).abs() > 2.0e-3 => usize::from(costs[1] < costs[0]),
+            _ => {
+                let (u, x) = swivel::reference(self.limb, dir);
+                let toward = u * want.c + x * want.s;
+                let cost = |k: usize| {
+                    let bend = self.root_bend(a1, &found[k], v);
+                    costs[k] + 1e-3 * (1.0 - bend.dot(toward))
+                };
+                usize::from(cost(1) < cost(0))
+            }
+        };
+        let chosen = &found[pick];
+        let (u, x) = swivel::reference(self.limb, dir);
+        let bend = self.root_bend(a1, chosen, v);
+        let swivel = Turn::normalized(bend.dot(u), bend.dot(x));
+        Some((chosen.root, swivel, rotate(a1, chosen.alpha, chosen.w)))
+    }
+
+    /// The unit bend direction of a [`Candidate`]: the rest one carried by `R(a₁, α)·R(a₂, β)`.
+    fn root_bend(&self, a1: DVec3, c: &Candidate, v: DVec3) -> DVec3 {
+        let b = rotate(self.root_axes.axes[1], c.beta, self.bend(v));
+        rotate(a1, c.alpha, b)
+    }
+
+    /// The choice of [`LimbSolver::choose_swivel`] for a position goal and three orthogonal root
+    /// axes, in the servo basis: the feasible swivel nearest the wanted one. `None` when no
+    /// swivel is within limits (or rounding at a limit crossing needs the general path's clamp).
+    fn fit_in_basis(&self, family: &BasisFamily, want: Turn, hint: &[f64; 3]) -> Option<(Turn, [f64; 3])> {
+        let axes = &self.root_axes;
+        let mut out = [0.0; 3];
+        // Limits first, without trigonometry: the wanted swivel often misses them.
+        let turn = if axes.fits_entries(&family.entries(want)) {
+            want
+        } else {
+            limits::nearest_feasible_in_basis(want, family, axes)?
+        };
+        // A crossing's rounding may fall the wrong way: the general path clamps it.
+        axes.fit_entries(&family.entries(turn), hint, &mut out).then_some((turn, out))
     }
 
     /// Decomposes the constrained joints' rotations at `ch.turn` into `ch`; `false` when the
@@ -581,8 +718,8 @@ impl LimbSolver {
             reach_m: self.reach_max,
             min_reach_m: self.reach_min,
             shortfall_m: 0.0,
-            swivel_rad: 0.0,
-            swivel_wanted_rad: 0.0,
+            swivel: Turn::ZERO,
+            swivel_wanted: Turn::ZERO,
             swivel_forced: false,
             swivel_limited: false,
             clamped: false,
@@ -591,6 +728,11 @@ impl LimbSolver {
             orientation_error_rad: 0.0,
         }
     }
+}
+
+/// `R(axis, t)·x` for a unit axis (Rodrigues).
+fn rotate(axis: DVec3, t: Turn, x: DVec3) -> DVec3 {
+    x * t.c + axis.cross(x) * t.s + axis * (axis.dot(x) * (1.0 - t.c))
 }
 
 /// The range of `c + a cos θ + b sin θ` over `θ ∈ [lo, hi]`.

@@ -24,6 +24,7 @@ use std::f64::consts::{FRAC_PI_2, PI, TAU};
 
 use glam::{DMat3, DQuat, DVec3};
 
+use super::basis::BasisFamily;
 use crate::config::Config;
 use crate::servo::decompose::{decompose, rotation_angle, twist_angle, wrap};
 use crate::skeleton::Joint;
@@ -99,6 +100,35 @@ impl Turn {
             2.0 - y / (-x - y)
         } else {
             3.0 + x / (x - y)
+        }
+    }
+}
+
+/// The entries `Mᵣ꜀` of a rotation matrix that its Tait–Bryan angles need (row r, column c),
+/// in a joint's servo basis ([`JointAxes::basis`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Entries {
+    pub m00: f64,
+    pub m01: f64,
+    pub m02: f64,
+    /// Only read in gimbal lock.
+    pub m10: f64,
+    pub m11: f64,
+    pub m12: f64,
+    pub m22: f64,
+}
+
+impl Entries {
+    #[must_use]
+    pub fn of(m: &DMat3) -> Entries {
+        Entries {
+            m00: m.x_axis.x,
+            m01: m.y_axis.x,
+            m02: m.z_axis.x,
+            m10: m.x_axis.y,
+            m11: m.y_axis.y,
+            m12: m.z_axis.y,
+            m22: m.z_axis.z,
         }
     }
 }
@@ -297,6 +327,8 @@ pub struct JointAxes {
     arcs: [Arc; 3],
     /// Per servo and limit, the equation `p · q(φ)·q = k` where its angle reaches the limit.
     crossings: [[Crossing; 2]; 3],
+    /// Per servo, its limits as turns.
+    limit_turns: [[Turn; 2]; 3],
 }
 
 /// `p · R·q = k`.
@@ -354,6 +386,7 @@ impl JointAxes {
             lo,
             hi,
             crossings: [0, 1, 2].map(|k| [crossing(k, lo[k]), crossing(k, hi[k])]),
+            limit_turns: [0, 1, 2].map(|k| [Turn::from_angle(lo[k]), Turn::from_angle(hi[k])]),
             ortho,
             branch_b: count < 2
                 || !ortho
@@ -384,14 +417,7 @@ impl JointAxes {
                 }
                 None => false,
             },
-            _ if self.ortho => {
-                let ([a, b], m00, locked) = self.ortho_branches(m, hint);
-                // For two servos the branch must leave the smaller third angle: cos θ₃ ≥ 0, i.e.
-                // M₀₀ ≥ 0 on branch A.
-                let a_ok = self.count == 3 || m00 >= 0.0 || locked;
-                let b_ok = self.branch_b && (self.count == 3 || m00 <= 0.0 || locked);
-                self.pick(&[(a_ok, a), (b_ok, b)], hint, out)
-            }
+            _ if self.ortho => self.fit_entries(&self.entries(m), hint, out),
             _ => {
                 let q = DQuat::from_mat3(m);
                 let h = [hint[0], hint[1], if self.count == 3 { hint[2] } else { 0.0 }];
@@ -408,13 +434,41 @@ impl JointAxes {
         }
     }
 
-    /// Both Tait–Bryan branches of `m` for orthogonal axes — A, and B = (θ₁ + π, π − θ₂,
-    /// θ₃ + π) — with M₀₀ in the servo basis (its sign tells two servos which branch leaves the
-    /// smaller third angle) and whether the rotation is in gimbal lock.
-    fn ortho_branches(&self, m: &DMat3, hint: &[f64; 3]) -> ([[f64; 3]; 2], f64, bool) {
-        let mm = self.basis.transpose() * *m * self.basis;
-        let (m02, m12, m22) = (mm.z_axis.x, mm.z_axis.y, mm.z_axis.z);
-        let (m00, m01) = (mm.x_axis.x, mm.y_axis.x);
+    /// The entries of `m` (parent frame) the Tait–Bryan angles need, in the servo basis.
+    /// Orthogonal axes only.
+    fn entries(&self, m: &DMat3) -> Entries {
+        Entries::of(&(self.basis.transpose() * *m * self.basis))
+    }
+
+    /// Whether the direction of `(x, y)` (the cosine and sine of an angle, up to a positive
+    /// scale) is within servo `k`'s limits: a test without trigonometry.
+    #[must_use]
+    pub fn within(&self, k: usize, x: f64, y: f64) -> bool {
+        self.arcs[k].contains(x, y)
+    }
+
+    /// The basis `(a₁, a₂, a₁ × a₂)` in which orthogonal axes' angles are Tait–Bryan angles, as
+    /// the columns of a rotation; `None` for fewer than two or non-orthogonal axes.
+    #[must_use]
+    pub fn basis(&self) -> Option<DMat3> {
+        (self.count >= 2 && self.ortho).then_some(self.basis)
+    }
+
+    /// [`JointAxes::fit_matrix`] for orthogonal axes, from the rotation's entries in the servo
+    /// basis ([`JointAxes::basis`]).
+    pub fn fit_entries(&self, e: &Entries, hint: &[f64; 3], out: &mut [f64; 3]) -> bool {
+        let ([a, b], locked) = self.ortho_branches(e, hint);
+        // For two servos the branch must leave the smaller third angle: cos θ₃ ≥ 0, i.e.
+        // M₀₀ ≥ 0 on branch A.
+        let a_ok = self.count == 3 || e.m00 >= 0.0 || locked;
+        let b_ok = self.branch_b && (self.count == 3 || e.m00 <= 0.0 || locked);
+        self.pick(&[(a_ok, a), (b_ok, b)], hint, out)
+    }
+
+    /// Both Tait–Bryan branches for orthogonal axes — A, and B = (θ₁ + π, π − θ₂, θ₃ + π) —
+    /// from the rotation's entries in the servo basis; and whether it is in gimbal lock.
+    fn ortho_branches(&self, e: &Entries, hint: &[f64; 3]) -> ([[f64; 3]; 2], bool) {
+        let Entries { m00, m01, m02, m10, m11, m12, m22 } = *e;
         let cb = (m12 * m12 + m22 * m22).sqrt();
         let b = atan2(m02, cb);
         let locked = cb <= GIMBAL_COS;
@@ -423,10 +477,9 @@ impl JointAxes {
         } else {
             // Gimbal lock: θ₁ and θ₃ turn about one axis; θ₁ keeps its hint.
             let a = hint[0];
-            let (m10, m11) = (mm.x_axis.y, mm.y_axis.y);
             (a, m10.atan2(m11) - m02.signum() * a)
         };
-        ([[a, b, self.s3 * c], [a + PI, PI - b, self.s3 * (c + PI)]], m00, locked)
+        ([[a, b, self.s3 * c], [a + PI, PI - b, self.s3 * (c + PI)]], locked)
     }
 
     /// Both decomposition branches of `m`, each clamped into the limits (the first `count`
@@ -436,7 +489,7 @@ impl JointAxes {
         let mut raw = match self.count {
             0 => [[0.0; 3]; 2],
             1 => [[twist_angle(DQuat::from_mat3(m), self.axes[0]), 0.0, 0.0]; 2],
-            _ if self.ortho => self.ortho_branches(m, hint).0,
+            _ if self.ortho => self.ortho_branches(&self.entries(m), hint).0,
             _ => self.branches(DQuat::from_mat3(m), hint),
         };
         for b in &mut raw {
@@ -483,13 +536,17 @@ impl JointAxes {
             let mut out = [0.0; 3];
             return self.fit_matrix(m, &[0.0; 3], &mut out);
         }
-        let mm = self.basis.transpose() * *m * self.basis;
-        let (m02, m12, m22) = (mm.z_axis.x, mm.z_axis.y, mm.z_axis.z);
-        let (m00, m01) = (mm.x_axis.x, mm.y_axis.x);
+        self.fits_entries(&self.entries(m))
+    }
+
+    /// [`JointAxes::fits`] from the rotation's entries in the servo basis (orthogonal axes).
+    #[must_use]
+    pub fn fits_entries(&self, e: &Entries) -> bool {
+        let Entries { m00, m01, m02, m12, m22, .. } = *e;
         let cb = (m12 * m12 + m22 * m22).sqrt();
         if cb <= GIMBAL_COS {
             let mut out = [0.0; 3];
-            return self.fit_matrix(m, &[0.0; 3], &mut out);
+            return self.fit_entries(e, &[0.0; 3], &mut out);
         }
         // Branch A: θ₁ along (M₂₂, −M₁₂), θ₂ along (cb, M₀₂), θ₃ along s₃·(M₀₀, −M₀₁);
         // branch B turns θ₁ and θ₃ by π and mirrors θ₂.
@@ -573,6 +630,43 @@ impl JointAxes {
             // The dropped third angle passing ±90° switches the branch that is used.
             // θ₃ = ±90° where a₁·q·(R(a₃, ∓90°)·a₂) = a₁·q·(±a₁) vanishes.
             let n = family.bilinear(a1, a1).solve(0.0, &mut roots);
+            out.extend(&roots[..n]);
+        }
+    }
+
+    /// [`JointAxes::boundaries`] for a family given in the servo basis (orthogonal axes): each
+    /// crossing is a combination of the entries' sinusoids.
+    pub(super) fn boundaries_in_basis(&self, family: &BasisFamily, out: &mut Boundaries) {
+        let mut roots = [Turn::ZERO; 2];
+        let s = |r, c| family.sinusoid(r, c);
+        let (s00, s01, s02, s12, s22) = (s(0, 0), s(0, 1), s(0, 2), s(1, 2), s(2, 2));
+        let mix = |p: Sinusoid, x: f64, q: Sinusoid, y: f64| Sinusoid {
+            c: p.c * x + q.c * y,
+            a: p.a * x + q.a * y,
+            b: p.b * x + q.b * y,
+        };
+        for k in 0..self.count {
+            if self.hi[k] - self.lo[k] >= TAU {
+                continue;
+            }
+            for limit in &self.limit_turns[k] {
+                let (equation, value) = match k {
+                    // θ₁ = L: cos L·M₁₂ + sin L·M₂₂ = 0.
+                    0 => (mix(s12, limit.c, s22, limit.s), 0.0),
+                    // θ₂ = L: M₀₂ = sin L.
+                    1 => (s02, limit.s),
+                    // θ₃ = L: s₃ sin L·M₀₀ + cos L·M₀₁ = 0.
+                    _ => (mix(s00, self.s3 * limit.s, s01, limit.c), 0.0),
+                };
+                let n = equation.solve(value, &mut roots);
+                out.extend(&roots[..n]);
+            }
+        }
+        // Gimbal lock sits at the extrema of M₀₂; for two servos the third angle passes ±90°
+        // where M₀₀ vanishes.
+        out.extend(&s02.extrema());
+        if self.count == 2 {
+            let n = s00.solve(0.0, &mut roots);
             out.extend(&roots[..n]);
         }
     }
@@ -672,6 +766,19 @@ pub fn nearest_feasible_other(want: Turn, constraints: &[Constraint<'_>]) -> Opt
     for c in constraints {
         c.axes.boundaries(c.family, &mut cuts);
     }
+    search_arcs(want, &cuts, |t| feasible(t, constraints))
+}
+
+/// [`nearest_feasible_other`] for one orthogonal joint whose family is given in its servo basis.
+#[must_use]
+pub(super) fn nearest_feasible_in_basis(want: Turn, family: &BasisFamily, axes: &JointAxes) -> Option<Turn> {
+    let mut cuts = Boundaries::default();
+    axes.boundaries_in_basis(family, &mut cuts);
+    search_arcs(want, &cuts, |t| axes.fits_entries(&family.entries(t)))
+}
+
+/// The feasible φ nearest an infeasible `want`, given every φ where feasibility may change.
+fn search_arcs(want: Turn, cuts: &Boundaries, feasible: impl Fn(Turn) -> bool) -> Option<Turn> {
     // Relative to `want`, ordered counter-clockwise from it.
     let mut rel = [(0.0, Turn::ZERO); 64];
     let n = cuts.len;
@@ -701,7 +808,7 @@ pub fn nearest_feasible_other(want: Turn, constraints: &[Constraint<'_>]) -> Opt
             continue;
         }
         let mid = bisector(e0, e1, p1 - p0 > 2.0);
-        if !feasible(mid.plus(want), constraints) {
+        if !feasible(mid.plus(want)) {
             continue;
         }
         // The arc is feasible inside; its ends are limit crossings, feasible up to rounding.
@@ -709,7 +816,7 @@ pub fn nearest_feasible_other(want: Turn, constraints: &[Constraint<'_>]) -> Opt
         let (end, inward) = if e0.c >= e1.c { (e0, 1.0) } else { (e1, -1.0) };
         for candidate in [end, end.nudged(inward * 1e-9), mid] {
             let t = candidate.plus(want);
-            if feasible(t, constraints) {
+            if feasible(t) {
                 return Some(t);
             }
         }

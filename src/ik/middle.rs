@@ -17,7 +17,7 @@ use crate::skeleton::Frames;
 impl LimbSolver {
     /// Moves the middle joint's centre to `target` (world) by rotating the root only; writes the
     /// root's servo angles into `angles` (the middle and end servos are not touched). The
-    /// solution's `swivel_rad` is the twist ψ about the upper segment.
+    /// solution's `swivel` is the twist ψ about the upper segment.
     pub fn solve_middle(&self, frames: &Frames, target: glam::DVec3, angles: &mut [f64]) -> Solution {
         let hint = self.hint(angles);
         let origin = frames.position(self.root);
@@ -73,7 +73,7 @@ impl LimbSolver {
         };
         let root = match choice {
             Some((psi, out)) => {
-                sol.swivel_rad = if psi == Turn::ZERO { 0.0 } else { psi.angle() };
+                sol.swivel = psi;
                 out
             }
             None => {

@@ -47,6 +47,7 @@
 //! Only the limb is solved: no whole-body balance, no self-collision (a solution may put the wrist
 //! inside the torso), and no redundancy beyond the swivel.
 
+mod basis;
 mod limb;
 pub mod limits;
 mod middle;
@@ -60,6 +61,7 @@ mod tests;
 use glam::{DQuat, DVec3};
 
 pub use limb::LimbSolver;
+pub use limits::Turn;
 pub use swivel::{IkConfig, SwivelTable};
 
 use crate::skeleton::{Joint, Limb};
@@ -149,9 +151,10 @@ pub struct Solution {
     /// How far the goal lies outside the reachable shell (0 when inside), metres.
     pub shortfall_m: f64,
     /// The swivel used and the one wanted (table, request or orientation; for a two-servo root
-    /// without a request, the one its servos make), radians.
-    pub swivel_rad: f64,
-    pub swivel_wanted_rad: f64,
+    /// without a request, the one its servos make), as `(cos φ, sin φ)`: the angles, from
+    /// [`Solution::swivel_rad`], cost an `atan2` few callers need.
+    pub swivel: Turn,
+    pub swivel_wanted: Turn,
     /// The swivel was set by the servo layout (a two-servo root) or by an orientation goal on a
     /// two-servo end joint, not by the table or the request.
     pub swivel_forced: bool,
@@ -170,6 +173,18 @@ pub struct Solution {
 }
 
 impl Solution {
+    /// The swivel used, radians in (−π, π].
+    #[must_use]
+    pub fn swivel_rad(&self) -> f64 {
+        self.swivel.angle()
+    }
+
+    /// The swivel wanted, radians in (−π, π].
+    #[must_use]
+    pub fn swivel_wanted_rad(&self) -> f64 {
+        self.swivel_wanted.angle()
+    }
+
     /// Why the goal was not reached, with the numbers; `None` when it was.
     #[must_use]
     pub fn error(&self) -> Option<IkError> {

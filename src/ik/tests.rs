@@ -259,7 +259,7 @@ fn edge_cases_full_reach_behind_the_body_and_the_swivel_pole() {
                 let mut angles = vec![0.0; config.servos.len()];
                 let sol = solver.solve(&rest, &Goal::at(target), &mut angles);
                 let what = format!("{} {limb} {target}: {sol:?}", config.name);
-                assert!(sol.swivel_rad.is_finite() && angles.iter().all(|a| a.is_finite()), "{what}");
+                assert!(sol.swivel_rad().is_finite() && angles.iter().all(|a| a.is_finite()), "{what}");
                 assert_within_limits(&config, &solver, &angles, &what);
                 let got = frames_of(&config, &Pose::rest(), &angles).position(end);
                 assert!(((got - target).length() - sol.position_error_m).abs() < 1e-9, "{what}");
@@ -288,21 +288,21 @@ fn the_swivel_is_the_feasible_one_nearest_the_table() {
             let mut angles = vec![0.0; config.servos.len()];
             let sol = solver.solve(&rest, &Goal::at(target), &mut angles);
             if !sol.swivel_limited {
-                assert!(wrap(sol.swivel_rad - sol.swivel_wanted_rad).abs() < 1e-12);
+                assert!(wrap(sol.swivel_rad() - sol.swivel_wanted_rad()).abs() < 1e-12);
                 continue;
             }
             limited += 1;
-            let got = wrap(sol.swivel_rad - sol.swivel_wanted_rad).abs();
+            let got = wrap(sol.swivel_rad() - sol.swivel_wanted_rad()).abs();
             for i in 0..1800 {
                 let phi = -PI + i as f64 * TAU / 1800.0;
                 let mut a = vec![0.0; config.servos.len()];
                 let s = solver.solve(&rest, &Goal::at(target).with_swivel(phi), &mut a);
                 if !s.swivel_limited && !s.clamped {
                     assert!(
-                        wrap(phi - sol.swivel_wanted_rad).abs() >= got - 1e-9,
+                        wrap(phi - sol.swivel_wanted_rad()).abs() >= got - 1e-9,
                         "{limb} {target}: swivel {phi} is feasible and nearer {} than {}",
-                        sol.swivel_wanted_rad,
-                        sol.swivel_rad
+                        sol.swivel_wanted_rad(),
+                        sol.swivel_rad()
                     );
                 }
             }
@@ -452,7 +452,7 @@ fn middle_joint_mode_moves_the_elbow_or_knee_by_the_root_alone() {
                 }
                 if !sol.swivel_limited && !sol.swivel_forced {
                     unlimited += 1;
-                    assert_eq!(sol.swivel_rad, 0.0, "{what}");
+                    assert_eq!(sol.swivel_rad(), 0.0, "{what}");
                 }
             }
             assert!(config.name == "robotis-op3" && limb.is_arm() || unlimited > 100);

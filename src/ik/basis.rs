@@ -1,0 +1,115 @@
+//! The root's swivel family entry by entry, in its servos' own basis: the closed form behind the
+//! common solve.
+//!
+//! With orthogonal root axes `a₁ ⟂ a₂` the servo angles are Tait–Bryan angles in the basis
+//! `B = (a₁, a₂, a₁ × a₂)`. The root rotations reaching the goal are `R(ĝ, φ)·G·Rᵀ` with
+//! `G = (ĝ, u, ĝ × u)` and `R = (v̂, w, v̂ × w)` (`LimbSolver::root_family`), and
+//! `R(ĝ, φ)·G = (ĝ, u cos φ + x sin φ, x cos φ − u sin φ)` for `x = ĝ × u`. With every vector
+//! written in `B`, the entry `Mᵣ꜀` of the rotation in the servo basis is
+//!
+//! `ĝᵣ v̂꜀ + (uᵣ w꜀ + xᵣ n꜀) cos φ + (xᵣ w꜀ − uᵣ n꜀) sin φ`, `n = v̂ × w`:
+//!
+//! a sinusoid whose coefficients take two products each. The angles need seven entries, so one
+//! swivel costs a few dozen multiplications besides the angles' `atan2`s, where the matrix route
+//! takes a Rodrigues matrix, a 3×3 product and a change of basis (two more products).
+
+use glam::{DMat3, DVec3};
+
+use super::limits::{Entries, Sinusoid, Turn};
+
+/// The rotations `R(ĝ, φ)·R₀` of one middle angle, in the servo basis.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct BasisFamily {
+    /// ĝ, u and x = ĝ × u: the goal frame at φ = 0.
+    g: DVec3,
+    u: DVec3,
+    x: DVec3,
+    /// v̂, w and n = v̂ × w: the rest frame of the limb (root→end direction, bend direction).
+    v: DVec3,
+    w: DVec3,
+    n: DVec3,
+}
+
+impl BasisFamily {
+    /// From the unit root→end direction `dir` with its swivel reference `u`, and the unit rest
+    /// root→end vector `v_hat` with its unit bend direction `bend`, all in the parent frame;
+    /// `basis_t` is `Bᵀ`.
+    pub fn new(basis_t: &DMat3, dir: DVec3, u: DVec3, v_hat: DVec3, bend: DVec3) -> BasisFamily {
+        let (g, u) = (*basis_t * dir, *basis_t * u);
+        let (v, w) = (*basis_t * v_hat, *basis_t * bend);
+        // B is a rotation, so cross products carry over.
+        BasisFamily { g, u, x: g.cross(u), v, w, n: v.cross(w) }
+    }
+
+    /// `Mᵣ꜀` as a sinusoid in φ.
+    pub fn sinusoid(&self, r: usize, c: usize) -> Sinusoid {
+        Sinusoid {
+            c: self.g[r] * self.v[c],
+            a: self.u[r] * self.w[c] + self.x[r] * self.n[c],
+            b: self.x[r] * self.w[c] - self.u[r] * self.n[c],
+        }
+    }
+
+    /// The entries the angles need at swivel `t`.
+    pub fn entries(&self, t: Turn) -> Entries {
+        let u = self.u * t.c + self.x * t.s;
+        let x = self.x * t.c - self.u * t.s;
+        let m = |r: usize, c: usize| self.g[r] * self.v[c] + u[r] * self.w[c] + x[r] * self.n[c];
+        Entries {
+            m00: m(0, 0),
+            m01: m(0, 1),
+            m02: m(0, 2),
+            m10: m(1, 0),
+            m11: m(1, 1),
+            m12: m(1, 2),
+            m22: m(2, 2),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use glam::DQuat;
+
+    use super::super::limits::Family;
+    use super::*;
+
+    #[test]
+    fn entries_and_sinusoids_are_the_family_matrix_in_the_servo_basis() {
+        let basis = DMat3::from_quat(DQuat::from_euler(glam::EulerRot::YXZ, 0.3, -1.1, 0.7));
+        let dir = DVec3::new(0.2, -0.9, 0.4).normalize();
+        let u = (DVec3::Z - DVec3::Z.dot(dir) * dir).normalize();
+        let v_hat = DVec3::new(-0.1, -1.0, 0.05).normalize();
+        let bend = (DVec3::Z - DVec3::Z.dot(v_hat) * v_hat).normalize();
+        let rest = DMat3::from_cols(v_hat, bend, v_hat.cross(bend));
+        let goal = DMat3::from_cols(dir, u, dir.cross(u));
+        let family = Family::new(DMat3::IDENTITY, dir, goal * rest.transpose());
+        let fast = BasisFamily::new(&basis.transpose(), dir, u, v_hat, bend);
+        for k in 0..32 {
+            let t = Turn::from_angle(-3.1 + 0.2 * f64::from(k));
+            let m = basis.transpose() * family.matrix(t) * basis;
+            let want = Entries::of(&m);
+            let got = fast.entries(t);
+            for (a, b) in [
+                (got.m00, want.m00),
+                (got.m01, want.m01),
+                (got.m02, want.m02),
+                (got.m10, want.m10),
+                (got.m11, want.m11),
+                (got.m12, want.m12),
+                (got.m22, want.m22),
+            ] {
+                assert!((a - b).abs() < 1e-14, "{a} vs {b}");
+            }
+            for r in 0..3 {
+                for c in 0..3 {
+                    let s = fast.sinusoid(r, c);
+                    let at = s.c + s.a * t.c + s.b * t.s;
+                    assert!((at - m.col(c)[r]).abs() < 1e-14, "M{r}{c}");
+                }
+            }
+            // The family maps v̂ to ĝ at every swivel.
+            assert!((family.matrix(t) * v_hat - dir).length() < 1e-14);
+        }
+    }
+}
