@@ -22,9 +22,10 @@ const SIN_PI_8: f64 = 0.382_683_432_365_089_8;
 #[inline]
 pub fn atan2(y: f64, x: f64) -> f64 {
     let (ax, ay) = (x.abs(), y.abs());
-    // Both zero, tiny, huge, infinite or NaN: the library's IEEE semantics.
-    let big = ax.max(ay);
-    if !(big > 1e-300 && big < 1e300) || x.is_nan() || y.is_nan() {
+    // Both zero, tiny, huge, infinite or NaN (which fails both comparisons): the library's IEEE
+    // semantics.
+    let sum = ax + ay;
+    if !(sum > 1e-300 && sum < 1e300) {
         return y.atan2(x);
     }
     // Branch-free: the octant and the sector are data, not control flow, since the IK's angles

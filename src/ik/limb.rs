@@ -35,7 +35,7 @@ pub struct LimbSolver {
     pub(super) d2: DVec3,
     pub(super) root_axes: JointAxes,
     /// `Bᵀ` for the root's servo basis, when its axes are orthogonal ([`super::basis`]).
-    root_basis_t: Option<DMat3>,
+    pub(super) root_basis_t: Option<DMat3>,
     pub(super) end_axes: JointAxes,
     pub(super) mid_servo: usize,
     pub(super) mid_axis: DVec3,
@@ -80,13 +80,22 @@ impl Chosen {
     }
 }
 
-/// A two-servo root's solution: angles, their turns, and `R(a₂, β)·v`.
+/// A two-servo root's solution: angles, their turns, and `R(a₂, β)·v` (servo basis).
 #[derive(Debug, Clone, Copy)]
 struct Candidate {
     root: [f64; 3],
     alpha: Turn,
     beta: Turn,
     w: DVec3,
+}
+
+impl Candidate {
+    /// `R(e₀, α)·R(e₁, β)·x` in the servo basis.
+    fn turned(&self, x: DVec3) -> DVec3 {
+        let (b, a) = (self.beta, self.alpha);
+        let y = DVec3::new(x.x * b.c + x.z * b.s, x.y, x.z * b.c - x.x * b.s);
+        DVec3::new(y.x, y.y * a.c - y.z * a.s, y.y * a.s + y.z * a.c)
+    }
 }
 
 /// The limb's current angles, read from the caller's slice.
@@ -319,8 +328,8 @@ impl LimbSolver {
         sol.swivel_wanted = want;
 
         // The common cases in closed form; what they cannot settle takes the general path below.
-        if goal.orientation.is_none() && two_servo_root {
-            if let Some((root, phi, p_local)) = self.two_servo_root(g, v, dir, want, &hint.root) {
+        if let (None, Some(basis_t), true) = (goal.orientation, &self.root_basis_t, two_servo_root) {
+            if let Some((root, phi, p_local)) = self.two_servo_root(basis_t, g, v, dir, want, &hint.root) {
                 sol.swivel_forced = true;
                 sol.swivel = phi;
                 if goal.swivel == Swivel::Table {
@@ -493,14 +502,16 @@ impl LimbSolver {
         Some(ch)
     }
 
-    /// A two-servo root without the swivel family: `R(a₁, α)·R(a₂, β)·v = g` keeps `a₁ · g`, so
-    /// `a₁ · R(a₂, β)·v = a₁ · g` — a sinusoid in β with two roots — and α turns the result
-    /// about `a₁` onto `g`. The same solutions as the family's exact swivels, chosen alike (the
-    /// one nearest the hint; the wanted swivel breaks near-ties), for a fraction of the work.
-    /// Returns the root angles, the swivel they make and the end point they put the end joint
-    /// at (root's parent frame); `None` when neither fits the limits or `g` lies on `a₁`.
+    /// A two-servo root without the swivel family, in the servo basis (`a₁ = e₀`, `a₂ = e₁`):
+    /// `R(e₀, α)·R(e₁, β)·v = g` keeps `g`'s first component, so `v₀ cos β + v₂ sin β = g₀` — a
+    /// sinusoid with two roots — and α turns `R(e₁, β)·v` about `e₀` onto `g`. The same solutions
+    /// as the family's exact swivels, chosen alike (the one nearest the hint; the wanted swivel
+    /// breaks near-ties), for a fraction of the work. Returns the root angles, the swivel they
+    /// make and the end point they put the end joint at (root's parent frame); `None` when
+    /// neither fits the limits or `g` lies on `a₁`.
     fn two_servo_root(
         &self,
+        basis_t: &DMat3,
         g: DVec3,
         v: DVec3,
         dir: DVec3,
@@ -508,67 +519,60 @@ impl LimbSolver {
         hint: &[f64; 3],
     ) -> Option<([f64; 3], Turn, DVec3)> {
         let axes = &self.root_axes;
-        let [a1, a2, _] = axes.axes;
-        let g_a1 = a1.dot(g);
-        if (g.length_squared() - g_a1 * g_a1) <= 1e-18 * g.length_squared() {
+        let rest_bend = self.bend(v);
+        let (g, v) = (*basis_t * g, *basis_t * v);
+        let across = g.y * g.y + g.z * g.z;
+        if across <= 1e-18 * (across + g.x * g.x) {
             return None;
         }
-        let (v_a2, a2_v) = (a2.dot(v), a2.cross(v));
-        let along = a1.dot(a2) * v_a2;
-        let beta_eq = Sinusoid { c: along, a: a1.dot(v) - along, b: a1.dot(a2_v) };
         let mut roots = [Turn::ZERO; 2];
-        let n = beta_eq.solve(g_a1, &mut roots);
+        let n = Sinusoid { c: 0.0, a: v.x, b: v.z }.solve(g.x, &mut roots);
         let mut found =
             [Candidate { root: [0.0; 3], alpha: Turn::ZERO, beta: Turn::ZERO, w: DVec3::ZERO }; 2];
         let mut costs = [f64::INFINITY; 2];
         let mut count = 0;
         for b in &roots[..n] {
-            // Limits first, without trigonometry: often only one root is within them.
-            if !axes.within(1, b.c, b.s) {
+            // Limits first, without trigonometry.
+            if !axes.within(1, *b) {
                 continue;
             }
-            let w = v * b.c + a2_v * b.s + a2 * (v_a2 * (1.0 - b.c));
-            // α turns w about a₁ onto g: the angle between their parts across a₁.
-            let (c, s) = (w.dot(g) - g_a1 * a1.dot(w), a1.dot(w.cross(g)));
-            if !axes.within(0, c, s) {
+            let w = DVec3::new(v.x * b.c + v.z * b.s, v.y, v.z * b.c - v.x * b.s);
+            // α turns w about e₀ onto g: the angle between their parts across e₀.
+            let a = Turn::normalized(w.y * g.y + w.z * g.z, w.y * g.z - w.z * g.y);
+            if !axes.within(0, a) {
                 continue;
             }
             let (Some(alpha), Some(beta)) =
-                (fit(atan2(s, c), axes.lo[0], axes.hi[0]), fit(atan2(b.s, b.c), axes.lo[1], axes.hi[1]))
+                (fit(atan2(a.s, a.c), axes.lo[0], axes.hi[0]), fit(atan2(b.s, b.c), axes.lo[1], axes.hi[1]))
             else {
                 continue;
             };
             let root = [alpha, beta, 0.0];
-            found[count] = Candidate { root, alpha: Turn::normalized(c, s), beta: *b, w };
+            found[count] = Candidate { root, alpha: a, beta: *b, w };
             costs[count] = hint_cost(&root, hint, 2);
             count += 1;
         }
+        let bend = *basis_t * rest_bend;
+        let (u, x) = swivel::reference(self.limb, dir);
+        let to_parent = basis_t.transpose();
         let pick = match count {
             0 => return None,
             1 => 0,
             // The wanted swivel only breaks near-ties: its term is at most 2e-3.
             _ if (costs[0] - costs[1]).abs() > 2.0e-3 => usize::from(costs[1] < costs[0]),
             _ => {
-                let (u, x) = swivel::reference(self.limb, dir);
                 let toward = u * want.c + x * want.s;
-                let cost = |k: usize| {
-                    let bend = self.root_bend(a1, &found[k], v);
-                    costs[k] + 1e-3 * (1.0 - bend.dot(toward))
-                };
+                let cost = |k: usize| costs[k] + 1e-3 * (1.0 - (to_parent * found[k].turned(bend)).dot(toward));
                 usize::from(cost(1) < cost(0))
             }
         };
         let chosen = &found[pick];
-        let (u, x) = swivel::reference(self.limb, dir);
-        let bend = self.root_bend(a1, chosen, v);
+        let bend = to_parent * chosen.turned(bend);
         let swivel = Turn::normalized(bend.dot(u), bend.dot(x));
-        Some((chosen.root, swivel, rotate(a1, chosen.alpha, chosen.w)))
-    }
-
-    /// The unit bend direction of a [`Candidate`]: the rest one carried by `R(a₁, α)·R(a₂, β)`.
-    fn root_bend(&self, a1: DVec3, c: &Candidate, v: DVec3) -> DVec3 {
-        let b = rotate(self.root_axes.axes[1], c.beta, self.bend(v));
-        rotate(a1, c.alpha, b)
+        let w = chosen.w;
+        let (a, s) = (chosen.alpha.c, chosen.alpha.s);
+        let p = DVec3::new(w.x, w.y * a - w.z * s, w.y * s + w.z * a);
+        Some((chosen.root, swivel, to_parent * p))
     }
 
     /// The choice of [`LimbSolver::choose_swivel`] for a position goal and three orthogonal root
@@ -578,13 +582,19 @@ impl LimbSolver {
         let axes = &self.root_axes;
         let mut out = [0.0; 3];
         // Limits first, without trigonometry: the wanted swivel often misses them.
-        let turn = if axes.fits_entries(&family.entries(want)) {
+        let mut entries = family.entries(want);
+        let mut within = axes.branches_within(&entries);
+        let turn = if within[0] || within[1] {
             want
         } else {
-            limits::nearest_feasible_in_basis(want, family, axes)?
+            let turn = limits::nearest_feasible_in_basis(want, family, axes)?;
+            entries = family.entries(turn);
+            within = axes.branches_within(&entries);
+            turn
         };
-        // A crossing's rounding may fall the wrong way: the general path clamps it.
-        axes.fit_entries(&family.entries(turn), hint, &mut out).then_some((turn, out))
+        // Only the branches within limits are decomposed. A crossing's rounding may fall the
+        // wrong way (none within): the general path clamps it.
+        axes.fit_branches(&entries, within, hint, &mut out).then_some((turn, out))
     }
 
     /// Decomposes the constrained joints' rotations at `ch.turn` into `ch`; `false` when the
@@ -728,11 +738,6 @@ impl LimbSolver {
             orientation_error_rad: 0.0,
         }
     }
-}
-
-/// `R(axis, t)·x` for a unit axis (Rodrigues).
-fn rotate(axis: DVec3, t: Turn, x: DVec3) -> DVec3 {
-    x * t.c + axis.cross(x) * t.s + axis * (axis.dot(x) * (1.0 - t.c))
 }
 
 /// The range of `c + a cos θ + b sin θ` over `θ ∈ [lo, hi]`.

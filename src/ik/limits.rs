@@ -297,9 +297,9 @@ impl Arc {
         }
     }
 
-    /// Whether the direction of `(x, y)` lies in the arc.
-    fn contains(&self, x: f64, y: f64) -> bool {
-        self.full || x * self.mid.c + y * self.mid.s >= self.cos_half * (x * x + y * y).sqrt()
+    /// Whether the direction of `(x, y)`, a vector of length `r`, lies in the arc.
+    fn contains(&self, x: f64, y: f64, r: f64) -> bool {
+        self.full || x * self.mid.c + y * self.mid.s >= self.cos_half * r
     }
 }
 
@@ -440,11 +440,11 @@ impl JointAxes {
         Entries::of(&(self.basis.transpose() * *m * self.basis))
     }
 
-    /// Whether the direction of `(x, y)` (the cosine and sine of an angle, up to a positive
-    /// scale) is within servo `k`'s limits: a test without trigonometry.
+    /// Whether the angle of the turn `t` is within servo `k`'s limits: a test without
+    /// trigonometry.
     #[must_use]
-    pub fn within(&self, k: usize, x: f64, y: f64) -> bool {
-        self.arcs[k].contains(x, y)
+    pub fn within(&self, k: usize, t: Turn) -> bool {
+        self.arcs[k].contains(t.c, t.s, 1.0)
     }
 
     /// The basis `(a₁, a₂, a₁ × a₂)` in which orthogonal axes' angles are Tait–Bryan angles, as
@@ -457,11 +457,19 @@ impl JointAxes {
     /// [`JointAxes::fit_matrix`] for orthogonal axes, from the rotation's entries in the servo
     /// basis ([`JointAxes::basis`]).
     pub fn fit_entries(&self, e: &Entries, hint: &[f64; 3], out: &mut [f64; 3]) -> bool {
+        self.fit_branches(e, [true; 2], hint, out)
+    }
+
+    /// [`JointAxes::fit_entries`] trying only the branches marked in `tried` (e.g. those
+    /// [`JointAxes::branches_within`] found within the limits).
+    pub fn fit_branches(&self, e: &Entries, tried: [bool; 2], hint: &[f64; 3], out: &mut [f64; 3]) -> bool {
         let ([a, b], locked) = self.ortho_branches(e, hint);
+        // Gimbal lock: `branches_within` reports any fit as A.
+        let tried = if locked { [true; 2] } else { tried };
         // For two servos the branch must leave the smaller third angle: cos θ₃ ≥ 0, i.e.
         // M₀₀ ≥ 0 on branch A.
-        let a_ok = self.count == 3 || e.m00 >= 0.0 || locked;
-        let b_ok = self.branch_b && (self.count == 3 || e.m00 <= 0.0 || locked);
+        let a_ok = tried[0] && (self.count == 3 || e.m00 >= 0.0 || locked);
+        let b_ok = tried[1] && self.branch_b && (self.count == 3 || e.m00 <= 0.0 || locked);
         self.pick(&[(a_ok, a), (b_ok, b)], hint, out)
     }
 
@@ -542,26 +550,35 @@ impl JointAxes {
     /// [`JointAxes::fits`] from the rotation's entries in the servo basis (orthogonal axes).
     #[must_use]
     pub fn fits_entries(&self, e: &Entries) -> bool {
+        let [a, b] = self.branches_within(e);
+        a || b
+    }
+
+    /// Which Tait–Bryan branches (A, B) of the rotation with entries `e` fit the limits, tested
+    /// without trigonometry (in gimbal lock: whether any does, as A).
+    #[must_use]
+    pub fn branches_within(&self, e: &Entries) -> [bool; 2] {
         let Entries { m00, m01, m02, m12, m22, .. } = *e;
         let cb = (m12 * m12 + m22 * m22).sqrt();
         if cb <= GIMBAL_COS {
             let mut out = [0.0; 3];
-            return self.fit_entries(e, &[0.0; 3], &mut out);
+            return [self.fit_entries(e, &[0.0; 3], &mut out), false];
         }
         // Branch A: θ₁ along (M₂₂, −M₁₂), θ₂ along (cb, M₀₂), θ₃ along s₃·(M₀₀, −M₀₁);
         // branch B turns θ₁ and θ₃ by π and mirrors θ₂.
-        for sign in [1.0, -1.0] {
+        let mut within = [false; 2];
+        for (branch, sign) in [1.0, -1.0].into_iter().enumerate() {
             if (self.count == 2 && sign * m00 < 0.0) || (sign < 0.0 && !self.branch_b) {
                 continue;
             }
-            let ok = self.arcs[0].contains(sign * m22, -sign * m12)
-                && self.arcs[1].contains(sign * cb, m02)
-                && (self.count == 2 || self.arcs[2].contains(sign * m00, -sign * m01 * self.s3));
-            if ok {
-                return true;
-            }
+            // The vectors' lengths are known: cb, 1 (the third column is a unit vector) and cb
+            // (the first row is too, and M₀₂² = 1 − cb²).
+            let ok = self.arcs[0].contains(sign * m22, -sign * m12, cb)
+                && self.arcs[1].contains(sign * cb, m02, 1.0)
+                && (self.count == 2 || self.arcs[2].contains(sign * m00, -sign * m01 * self.s3, cb));
+            within[branch] = ok;
         }
-        false
+        within
     }
 
     /// Like [`JointAxes::fit_matrix`] but clamping instead of failing: the branch whose clamped

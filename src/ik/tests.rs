@@ -687,3 +687,63 @@ fn the_fallback_within_limits_is_as_near_as_a_dense_random_search() {
         }
     }
 }
+
+/// The closed forms of the common solves (`super::basis`, `LimbSolver::two_servo_root`) choose
+/// what the general path chooses: same angles, swivel and flags for reachable, out-of-reach and
+/// limit-bound targets, table and requested swivels, from hints along a path.
+#[test]
+fn closed_forms_agree_with_the_general_path() {
+    let mut worst = 0.0f64;
+    let mut limited = 0;
+    for config in puppets() {
+        let rest = config.body.frames(&Pose::rest());
+        for limb in Limb::ALL {
+            let fast = LimbSolver::new(&config, limb).unwrap();
+            assert!(fast.root_basis_t.is_some(), "{limb}: the shipped roots are orthogonal");
+            let mut general = fast.clone();
+            general.root_basis_t = None;
+            let mut rng = Rng(0xC105ED ^ limb as u64);
+            let (mut a_fast, mut a_general) = (vec![0.0; config.servos.len()], vec![0.0; config.servos.len()]);
+            let root = rest.position(limb.joints().0);
+            for k in 0..3_000 {
+                let mut angles = vec![0.0; config.servos.len()];
+                random_limb_angles(&config, &fast, &mut rng, &mut angles);
+                let mut target = fast.end_position(&rest, &angles);
+                if k % 10 == 0 {
+                    // Beyond the reach.
+                    target = root + (target - root) * 1.5;
+                }
+                let goal = match k % 3 {
+                    0 => Goal::at(target).with_swivel(rng.range(-PI, PI)),
+                    _ => Goal::at(target),
+                };
+                // Every fourth solve starts from the previous solution (a path), else from rest.
+                if k % 4 != 0 {
+                    a_fast.iter_mut().for_each(|a| *a = 0.0);
+                }
+                a_general.copy_from_slice(&a_fast);
+                let s_fast = fast.solve(&rest, &goal, &mut a_fast);
+                let s_general = general.solve(&rest, &goal, &mut a_general);
+                let what = format!("{} {limb} target {k}", config.name);
+                assert_eq!(
+                    (s_fast.reached, s_fast.clamped, s_fast.swivel_limited, s_fast.swivel_forced),
+                    (s_general.reached, s_general.clamped, s_general.swivel_limited, s_general.swivel_forced),
+                    "{what}"
+                );
+                limited += usize::from(s_fast.swivel_limited);
+                for i in fast.servos() {
+                    let d = wrap(a_fast[i] - a_general[i]).abs();
+                    worst = worst.max(d);
+                    assert!(d < 1e-9, "{what}: servo {i} {} vs {}", a_fast[i], a_general[i]);
+                }
+                if !s_fast.clamped {
+                    assert!(wrap(s_fast.swivel_rad() - s_general.swivel_rad()).abs() < 1e-9, "{what}");
+                    assert!(wrap(s_fast.swivel_wanted_rad() - s_general.swivel_wanted_rad()).abs() < 1e-9, "{what}");
+                    assert!((s_fast.position_error_m - s_general.position_error_m).abs() < 1e-9, "{what}");
+                }
+            }
+        }
+    }
+    println!("closed forms vs general path: worst angle difference {worst:.1e} rad, {limited} limited swivels");
+    assert!(limited > 500, "the limit search is exercised");
+}
