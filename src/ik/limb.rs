@@ -562,7 +562,8 @@ impl LimbSolver {
             _ if (costs[0] - costs[1]).abs() > 2.0e-3 => usize::from(costs[1] < costs[0]),
             _ => {
                 let toward = u * want.c + x * want.s;
-                let cost = |k: usize| costs[k] + 1e-3 * (1.0 - (to_parent * found[k].turned(bend)).dot(toward));
+                let cost =
+                    |k: usize| costs[k] + 1e-3 * (1.0 - (to_parent * found[k].turned(bend)).dot(toward));
                 usize::from(cost(1) < cost(0))
             }
         };

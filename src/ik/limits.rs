@@ -653,7 +653,7 @@ impl JointAxes {
 
     /// [`JointAxes::boundaries`] for a family given in the servo basis (orthogonal axes): each
     /// crossing is a combination of the entries' sinusoids.
-    pub(super) fn boundaries_in_basis(&self, family: &BasisFamily, out: &mut Boundaries) {
+    pub(super) fn boundaries_in_basis(&self, family: &BasisFamily, out: &mut Boundaries<BASIS_BOUNDARIES>) {
         let mut roots = [Turn::ZERO; 2];
         let s = |r, c| family.sinusoid(r, c);
         let (s00, s01, s02, s12, s22) = (s(0, 0), s(0, 1), s(0, 2), s(1, 2), s(2, 2));
@@ -719,20 +719,24 @@ fn into_turn_from(theta: f64, lo: f64) -> f64 {
 
 const INV_TAU: f64 = 1.0 / TAU;
 
-/// Candidate boundaries on the swivel circle, fixed capacity (no allocation).
+/// Candidate boundaries on the swivel circle, fixed capacity `N` (no allocation).
 #[derive(Debug, Clone, Copy)]
-pub struct Boundaries {
+pub struct Boundaries<const N: usize = 64> {
     len: usize,
-    turn: [Turn; 64],
+    turn: [Turn; N],
 }
 
-impl Default for Boundaries {
+impl<const N: usize> Default for Boundaries<N> {
     fn default() -> Self {
-        Boundaries { len: 0, turn: [Turn::ZERO; 64] }
+        Boundaries { len: 0, turn: [Turn::ZERO; N] }
     }
 }
 
-impl Boundaries {
+/// What one orthogonal joint's boundaries in its servo basis can number: two roots per limit of
+/// three servos and two extrema (two servos: eight roots, two extrema and two more).
+const BASIS_BOUNDARIES: usize = 14;
+
+impl<const N: usize> Boundaries<N> {
     pub fn push(&mut self, t: Turn) {
         if self.len < self.turn.len() && t.c.is_finite() && t.s.is_finite() {
             self.turn[self.len] = t;
@@ -789,15 +793,19 @@ pub fn nearest_feasible_other(want: Turn, constraints: &[Constraint<'_>]) -> Opt
 /// [`nearest_feasible_other`] for one orthogonal joint whose family is given in its servo basis.
 #[must_use]
 pub(super) fn nearest_feasible_in_basis(want: Turn, family: &BasisFamily, axes: &JointAxes) -> Option<Turn> {
-    let mut cuts = Boundaries::default();
+    let mut cuts = Boundaries::<BASIS_BOUNDARIES>::default();
     axes.boundaries_in_basis(family, &mut cuts);
     search_arcs(want, &cuts, |t| axes.fits_entries(&family.entries(t)))
 }
 
 /// The feasible φ nearest an infeasible `want`, given every φ where feasibility may change.
-fn search_arcs(want: Turn, cuts: &Boundaries, feasible: impl Fn(Turn) -> bool) -> Option<Turn> {
+fn search_arcs<const N: usize>(
+    want: Turn,
+    cuts: &Boundaries<N>,
+    feasible: impl Fn(Turn) -> bool,
+) -> Option<Turn> {
     // Relative to `want`, ordered counter-clockwise from it.
-    let mut rel = [(0.0, Turn::ZERO); 64];
+    let mut rel = [(0.0, Turn::ZERO); N];
     let n = cuts.len;
     for (r, t) in rel.iter_mut().zip(cuts.as_slice()) {
         let d = t.minus(want);
@@ -844,7 +852,7 @@ fn search_arcs(want: Turn, cuts: &Boundaries, feasible: impl Fn(Turn) -> bool) -
 /// The direction halfway along the counter-clockwise arc from `a` to `b`.
 fn bisector(a: Turn, b: Turn, longer_than_half: bool) -> Turn {
     let (c, s) = (a.c + b.c, a.s + b.s);
-    if c.hypot(s) < 1e-12 {
+    if c * c + s * s < 1e-24 {
         return Turn { c: -a.s, s: a.c };
     }
     if longer_than_half { Turn::normalized(-c, -s) } else { Turn::normalized(c, s) }
@@ -976,7 +984,7 @@ mod tests {
         let t = fit(-160f64.to_radians(), 10f64.to_radians(), 350f64.to_radians()).unwrap();
         assert!((t - 200f64.to_radians()).abs() < 1e-12);
         let arc = Arc::new(10f64.to_radians(), 350f64.to_radians());
-        assert!(arc.contains(-1.0, 0.0) && !arc.contains(1.0, 0.0));
+        assert!(arc.contains(-2.0, 0.0, 2.0) && !arc.contains(1.0, 0.0, 1.0));
         assert_eq!(clamp_wrapped(1.2, 0.0, 1.0), 1.0);
         assert_eq!(clamp_wrapped(-0.2, 0.0, 1.0), 0.0);
         assert_eq!(clamp_wrapped(TAU - 0.2, 0.0, 1.0), 0.0);

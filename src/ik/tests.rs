@@ -703,7 +703,8 @@ fn closed_forms_agree_with_the_general_path() {
             let mut general = fast.clone();
             general.root_basis_t = None;
             let mut rng = Rng(0xC105ED ^ limb as u64);
-            let (mut a_fast, mut a_general) = (vec![0.0; config.servos.len()], vec![0.0; config.servos.len()]);
+            let (mut a_fast, mut a_general) =
+                (vec![0.0; config.servos.len()], vec![0.0; config.servos.len()]);
             let root = rest.position(limb.joints().0);
             for k in 0..3_000 {
                 let mut angles = vec![0.0; config.servos.len()];
@@ -738,12 +739,17 @@ fn closed_forms_agree_with_the_general_path() {
                 }
                 if !s_fast.clamped {
                     assert!(wrap(s_fast.swivel_rad() - s_general.swivel_rad()).abs() < 1e-9, "{what}");
-                    assert!(wrap(s_fast.swivel_wanted_rad() - s_general.swivel_wanted_rad()).abs() < 1e-9, "{what}");
+                    assert!(
+                        wrap(s_fast.swivel_wanted_rad() - s_general.swivel_wanted_rad()).abs() < 1e-9,
+                        "{what}"
+                    );
                     assert!((s_fast.position_error_m - s_general.position_error_m).abs() < 1e-9, "{what}");
                 }
             }
         }
     }
-    println!("closed forms vs general path: worst angle difference {worst:.1e} rad, {limited} limited swivels");
+    println!(
+        "closed forms vs general path: worst angle difference {worst:.1e} rad, {limited} limited swivels"
+    );
     assert!(limited > 500, "the limit search is exercised");
 }
