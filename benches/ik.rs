@@ -21,7 +21,7 @@ use flinch::skeleton::{Frames, Limb, Pose};
 
 const TOLERANCE_M: f64 = 1e-3;
 /// Timed rounds per solver setting; the best counts.
-const ROUNDS: usize = 3;
+const ROUNDS: usize = 5;
 
 /// This thread's CPU time, seconds: the machine may be shared, and time spent preempted is
 /// neither solver's.

@@ -304,7 +304,7 @@ impl LimbSolver {
         }
         let dist = sol.target_distance_m;
         let dir = if dist > 1e-9 * self.reach_max {
-            g_req / dist
+            g_req * (1.0 / dist)
         } else {
             // At the root itself: keep the limb's current direction.
             (self.root_axes.rotation(&hint.root) * self.v(hint.mid)).normalize()
@@ -344,7 +344,7 @@ impl LimbSolver {
         if let (None, Some(basis_t), false) = (goal.orientation, &self.root_basis_t, two_servo_root) {
             let (u, _) = swivel::reference(self.limb, dir);
             let v_len = v.length();
-            let family = BasisFamily::new(basis_t, dir, u, v / v_len, self.bend(v));
+            let family = BasisFamily::new(basis_t, dir, u, v * (1.0 / v_len), self.bend(v));
             if let Some((turn, root)) = self.fit_in_basis(&family, want, &hint.root) {
                 sol.swivel_forced = two_servo_root;
                 sol.swivel_limited = !two_servo_root && turn != want;

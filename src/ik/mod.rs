@@ -24,6 +24,13 @@
 //!    third angle is zero; so does a two-servo end joint (an ankle) under an orientation goal; an
 //!    end joint without servos drops the orientation goal and says so.
 //!
+//! The common solves — a position goal, orthogonal root axes (every shipped puppet) — take closed
+//! forms of the same steps: three root servos read their limits and angles from seven entries of
+//! the swivel family written in the servos' own basis (`ik/basis.rs`), boundaries included; two root
+//! servos solve `R(a₁, α)·R(a₂, β)·v = g` directly (a sinusoid in β, then α). Orientation goals,
+//! other axes and every case the closed forms cannot settle (no swivel within limits, rounding at
+//! a limit crossing) take the general path; both choose the same angles (a test).
+//!
 //! # Swivel convention
 //!
 //! φ is measured about the root→end axis ĝ (right-hand rule), in the root's parent frame (the
