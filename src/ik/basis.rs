@@ -17,6 +17,48 @@ use glam::{DMat3, DVec3};
 
 use super::limits::{Entries, Sinusoid, Turn};
 
+/// The limb's rest geometry in its root's servo basis, so the common solves never leave it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct RootBasis {
+    /// `B` (servo basis → parent frame) and `Bᵀ`.
+    pub b: DMat3,
+    pub t: DMat3,
+    /// `d₁`, `d₂`, `a × d₂` and the middle servo's axis `a`, in the basis; `a · d₂`; the bend
+    /// sign σ (`LimbSolver`).
+    d1: DVec3,
+    d2: DVec3,
+    cross: DVec3,
+    axis: DVec3,
+    along: f64,
+    sigma: f64,
+}
+
+impl RootBasis {
+    pub fn new(b: DMat3, d1: DVec3, d2: DVec3, axis: DVec3, sigma: f64) -> RootBasis {
+        let t = b.transpose();
+        RootBasis {
+            b,
+            t,
+            d1: t * d1,
+            d2: t * d2,
+            cross: t * axis.cross(d2),
+            axis: t * axis,
+            along: axis.dot(d2),
+            sigma,
+        }
+    }
+
+    /// The rest root→end vector `d₁ + R(a, θ)·d₂` for the middle angle's turn `m`.
+    pub fn v(&self, m: Turn) -> DVec3 {
+        self.d1 + self.d2 * m.c + self.cross * m.s + self.axis * (self.along * (1.0 - m.c))
+    }
+
+    /// The unit bend direction `σ·(a × v)`.
+    pub fn bend(&self, v: DVec3) -> DVec3 {
+        (self.axis.cross(v) * self.sigma).normalize()
+    }
+}
+
 /// The rotations `R(ĝ, φ)·R₀` of one middle angle, in the servo basis.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct BasisFamily {
@@ -31,12 +73,9 @@ pub(super) struct BasisFamily {
 }
 
 impl BasisFamily {
-    /// From the unit root→end direction `dir` with its swivel reference `u`, and the unit rest
-    /// root→end vector `v_hat` with its unit bend direction `bend`, all in the parent frame;
-    /// `basis_t` is `Bᵀ`.
-    pub fn new(basis_t: &DMat3, dir: DVec3, u: DVec3, v_hat: DVec3, bend: DVec3) -> BasisFamily {
-        let (g, u) = (*basis_t * dir, *basis_t * u);
-        let (v, w) = (*basis_t * v_hat, *basis_t * bend);
+    /// From the unit root→end direction `g` with its swivel reference `u`, and the unit rest
+    /// root→end vector `v` with its unit bend direction `w`, all in the servo basis.
+    pub fn new(g: DVec3, u: DVec3, v: DVec3, w: DVec3) -> BasisFamily {
         // B is a rotation, so cross products carry over.
         BasisFamily { g, u, x: g.cross(u), v, w, n: v.cross(w) }
     }
@@ -84,7 +123,8 @@ mod tests {
         let rest = DMat3::from_cols(v_hat, bend, v_hat.cross(bend));
         let goal = DMat3::from_cols(dir, u, dir.cross(u));
         let family = Family::new(DMat3::IDENTITY, dir, goal * rest.transpose());
-        let fast = BasisFamily::new(&basis.transpose(), dir, u, v_hat, bend);
+        let t = basis.transpose();
+        let fast = BasisFamily::new(t * dir, t * u, t * v_hat, t * bend);
         for k in 0..32 {
             let t = Turn::from_angle(-3.1 + 0.2 * f64::from(k));
             let m = basis.transpose() * family.matrix(t) * basis;

@@ -4,7 +4,7 @@ use std::f64::consts::TAU;
 
 use glam::{DMat3, DQuat, DVec3};
 
-use super::basis::BasisFamily;
+use super::basis::{BasisFamily, RootBasis};
 use super::limits::{self, Constraint, Family, JointAxes, Sinusoid, Turn, fit, hint_cost};
 use super::swivel::{self, SwivelTable};
 use super::{Goal, IkError, OrientationOutcome, REACHED_M, Solution, Swivel, nearest};
@@ -34,8 +34,9 @@ pub struct LimbSolver {
     pub(super) d1: DVec3,
     pub(super) d2: DVec3,
     pub(super) root_axes: JointAxes,
-    /// `Bᵀ` for the root's servo basis, when its axes are orthogonal ([`super::basis`]).
-    pub(super) root_basis_t: Option<DMat3>,
+    /// The rest geometry in the root's servo basis, when its axes are orthogonal
+    /// ([`super::basis`]).
+    pub(super) root_basis: Option<RootBasis>,
     pub(super) end_axes: JointAxes,
     pub(super) mid_servo: usize,
     pub(super) mid_axis: DVec3,
@@ -174,7 +175,7 @@ impl LimbSolver {
             parent,
             d1,
             d2,
-            root_basis_t: root_axes.basis().map(|b| b.transpose()),
+            root_basis: root_axes.basis().map(|b| RootBasis::new(b, d1, d2, a, sigma)),
             root_axes,
             end_axes: JointAxes::new(config, end),
             mid_servo,
@@ -314,10 +315,6 @@ impl LimbSolver {
         let g = dir * d;
 
         let (theta_mid, mid_turn) = self.middle_angle(d, hint.mid);
-        let v = self.d1
-            + self.d2 * mid_turn.c
-            + self.mid_cross * mid_turn.s
-            + self.mid_axis * (self.mid_along * (1.0 - mid_turn.c));
         let two_servo_root = self.root_axes.count == 2;
         let want = match goal.swivel {
             Swivel::Angle(phi) => Turn::from_angle(phi),
@@ -328,36 +325,42 @@ impl LimbSolver {
         sol.swivel_wanted = want;
 
         // The common cases in closed form; what they cannot settle takes the general path below.
-        if let (None, Some(basis_t), true) = (goal.orientation, &self.root_basis_t, two_servo_root) {
-            if let Some((root, phi, p_local)) = self.two_servo_root(basis_t, g, v, dir, want, &hint.root) {
+        if let (None, Some(rb), true) = (goal.orientation, &self.root_basis, two_servo_root) {
+            if let Some((root, phi, p_local)) =
+                self.two_servo_root(rb, g, rb.v(mid_turn), dir, want, &hint.root)
+            {
                 sol.swivel_forced = true;
                 sol.swivel = phi;
                 if goal.swivel == Swivel::Table {
                     sol.swivel_wanted = phi;
                 }
                 self.write(angles, &root, theta_mid, false, &hint.end);
-                sol.position_error_m = (origin + parent * p_local - goal.position).length();
+                sol.position_error_m = (p_local - g_req).length();
                 sol.reached = sol.position_error_m <= REACHED_M;
                 return sol;
             }
         }
-        if let (None, Some(basis_t), false) = (goal.orientation, &self.root_basis_t, two_servo_root) {
+        if let (None, Some(rb), false) = (goal.orientation, &self.root_basis, two_servo_root) {
             let (u, _) = swivel::reference(self.limb, dir);
+            let v = rb.v(mid_turn);
             let v_len = v.length();
-            let family = BasisFamily::new(basis_t, dir, u, v * (1.0 / v_len), self.bend(v));
+            let family = BasisFamily::new(rb.t * dir, rb.t * u, v * (1.0 / v_len), rb.bend(v));
             if let Some((turn, root)) = self.fit_in_basis(&family, want, &hint.root) {
-                sol.swivel_forced = two_servo_root;
-                sol.swivel_limited = !two_servo_root && turn != want;
+                sol.swivel_limited = turn != want;
                 sol.swivel = turn;
                 self.write(angles, &root, theta_mid, false, &hint.end);
                 // Every rotation of the family maps v to |v|·ĝ, and the angles make the
                 // rotation to within the decomposition's rounding (< 1e-9 rad).
-                sol.position_error_m = (origin + parent * (dir * v_len) - goal.position).length();
+                sol.position_error_m = (dir * v_len - g_req).length();
                 sol.reached = sol.position_error_m <= REACHED_M;
                 return sol;
             }
         }
 
+        let v = self.d1
+            + self.d2 * mid_turn.c
+            + self.mid_cross * mid_turn.s
+            + self.mid_axis * (self.mid_along * (1.0 - mid_turn.c));
         let root_family = self.root_family(dir, v);
 
         let end_family = match goal.orientation {
@@ -427,7 +430,7 @@ impl LimbSolver {
             Some(m_root) => m_root * v,
             None => self.root_axes.rotation(&root) * self.v(mid),
         };
-        sol.position_error_m = (origin + parent * p_local - goal.position).length();
+        sol.position_error_m = (p_local - g_req).length();
         if let Some(target) = goal.orientation {
             let q_mid = DQuat::from_axis_angle(self.mid_axis, mid);
             let made = parent * self.root_axes.rotation(&root) * q_mid * self.end_axes.rotation(&end);
@@ -507,11 +510,12 @@ impl LimbSolver {
     /// sinusoid with two roots — and α turns `R(e₁, β)·v` about `e₀` onto `g`. The same solutions
     /// as the family's exact swivels, chosen alike (the one nearest the hint; the wanted swivel
     /// breaks near-ties), for a fraction of the work. Returns the root angles, the swivel they
-    /// make and the end point they put the end joint at (root's parent frame); `None` when
+    /// make and the end point they put the end joint at (root's parent frame), for `v` the rest
+    /// root→end vector in the basis; `None` when
     /// neither fits the limits or `g` lies on `a₁`.
     fn two_servo_root(
         &self,
-        basis_t: &DMat3,
+        rb: &RootBasis,
         g: DVec3,
         v: DVec3,
         dir: DVec3,
@@ -519,8 +523,7 @@ impl LimbSolver {
         hint: &[f64; 3],
     ) -> Option<([f64; 3], Turn, DVec3)> {
         let axes = &self.root_axes;
-        let rest_bend = self.bend(v);
-        let (g, v) = (*basis_t * g, *basis_t * v);
+        let g = rb.t * g;
         let across = g.y * g.y + g.z * g.z;
         if across <= 1e-18 * (across + g.x * g.x) {
             return None;
@@ -552,9 +555,9 @@ impl LimbSolver {
             costs[count] = hint_cost(&root, hint, 2);
             count += 1;
         }
-        let bend = *basis_t * rest_bend;
+        let bend = rb.bend(v);
         let (u, x) = swivel::reference(self.limb, dir);
-        let to_parent = basis_t.transpose();
+        let to_parent = rb.b;
         let pick = match count {
             0 => return None,
             1 => 0,

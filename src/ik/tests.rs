@@ -699,9 +699,9 @@ fn closed_forms_agree_with_the_general_path() {
         let rest = config.body.frames(&Pose::rest());
         for limb in Limb::ALL {
             let fast = LimbSolver::new(&config, limb).unwrap();
-            assert!(fast.root_basis_t.is_some(), "{limb}: the shipped roots are orthogonal");
+            assert!(fast.root_basis.is_some(), "{limb}: the shipped roots are orthogonal");
             let mut general = fast.clone();
-            general.root_basis_t = None;
+            general.root_basis = None;
             let mut rng = Rng(0xC105ED ^ limb as u64);
             let (mut a_fast, mut a_general) =
                 (vec![0.0; config.servos.len()], vec![0.0; config.servos.len()]);
