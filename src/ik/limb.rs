@@ -325,7 +325,8 @@ impl LimbSolver {
         sol.swivel_wanted = want;
 
         // The common cases in closed form; what they cannot settle takes the general path below.
-        if let (None, Some(rb), true) = (goal.orientation, &self.root_basis, two_servo_root) {
+        let rb = self.root_basis.as_ref().filter(|_| goal.orientation.is_none());
+        if let (Some(rb), true) = (rb, two_servo_root) {
             if let Some((root, phi, p_local)) =
                 self.two_servo_root(rb, g, rb.v(mid_turn), dir, want, &hint.root)
             {
@@ -340,7 +341,7 @@ impl LimbSolver {
                 return sol;
             }
         }
-        if let (None, Some(rb), false) = (goal.orientation, &self.root_basis, two_servo_root) {
+        if let (Some(rb), false) = (rb, two_servo_root) {
             let (u, _) = swivel::reference(self.limb, dir);
             let v = rb.v(mid_turn);
             let v_len = v.length();

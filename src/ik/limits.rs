@@ -508,32 +508,31 @@ impl JointAxes {
         raw
     }
 
+    /// Of the branches marked true, the one within limits nearest `hint` (shifted into the
+    /// limits by whole turns), into `out`; `false` when none is within them.
+    #[inline]
     fn pick(&self, branches: &[(bool, [f64; 3]); 2], hint: &[f64; 3], out: &mut [f64; 3]) -> bool {
-        let mut best_cost = f64::INFINITY;
-        let mut found = false;
-        for (ok, b) in branches {
-            if !ok {
-                continue;
-            }
-            let mut fitted = [0.0; 3];
-            let mut fits = true;
+        let fitted = |b: &[f64; 3]| -> Option<[f64; 3]> {
+            let mut f = [0.0; 3];
             for k in 0..self.count {
-                match fit(b[k], self.lo[k], self.hi[k]) {
-                    Some(t) => fitted[k] = t,
-                    None => fits = false,
+                f[k] = fit(b[k], self.lo[k], self.hi[k])?;
+            }
+            Some(f)
+        };
+        let [(a_ok, a), (b_ok, b)] = branches;
+        let chosen = match (*a_ok, *b_ok) {
+            (true, false) => fitted(a),
+            (false, true) => fitted(b),
+            (false, false) => None,
+            (true, true) => match (fitted(a), fitted(b)) {
+                (Some(fa), Some(fb)) => {
+                    let nearer_b = hint_cost(&fb, hint, self.count) < hint_cost(&fa, hint, self.count);
+                    Some(if nearer_b { fb } else { fa })
                 }
-            }
-            if !fits {
-                continue;
-            }
-            let cost = hint_cost(&fitted, hint, self.count);
-            if cost < best_cost {
-                best_cost = cost;
-                *out = fitted;
-                found = true;
-            }
-        }
-        found
+                (fa, fb) => fa.or(fb),
+            },
+        };
+        chosen.map(|f| *out = f).is_some()
     }
 
     /// Whether some branch of `m`'s decomposition fits the limits; trigonometry-free for
