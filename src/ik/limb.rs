@@ -670,21 +670,17 @@ impl LimbSolver {
         let q = (1.0 - r * r).max(0.0).sqrt();
         let delta = atan2(q, r);
         let p = self.mid_peak;
-        let candidates = [
-            (self.mid_peak_rad + delta, Turn { c: p.c * r - p.s * q, s: p.s * r + p.c * q }),
-            (self.mid_peak_rad - delta, Turn { c: p.c * r + p.s * q, s: p.s * r - p.c * q }),
-        ];
-        let mut best = None;
-        let mut best_cost = f64::INFINITY;
-        for (theta, turn) in candidates {
-            if let Some(t) = fit(theta, self.mid_lo, self.mid_hi) {
-                let cost = wrap(t - hint).abs();
-                if cost < best_cost {
-                    best_cost = cost;
-                    best = Some((t, turn));
-                }
-            }
-        }
+        let plus = fit(self.mid_peak_rad + delta, self.mid_lo, self.mid_hi);
+        let minus = fit(self.mid_peak_rad - delta, self.mid_lo, self.mid_hi);
+        let turn_plus = || Turn { c: p.c * r - p.s * q, s: p.s * r + p.c * q };
+        let turn_minus = || Turn { c: p.c * r + p.s * q, s: p.s * r - p.c * q };
+        // Usually one root is within limits; of two, the one nearer the hint.
+        let best = match (plus, minus) {
+            (Some(a), Some(b)) if wrap(b - hint).abs() < wrap(a - hint).abs() => Some((b, turn_minus())),
+            (Some(a), _) => Some((a, turn_plus())),
+            (None, Some(b)) => Some((b, turn_minus())),
+            (None, None) => None,
+        };
         // Only rounding at the ends of the reach can leave no root inside: take the limit whose
         // distance is nearest.
         best.unwrap_or_else(|| {
