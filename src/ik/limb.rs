@@ -99,6 +99,19 @@ impl Candidate {
     }
 }
 
+/// What [`LimbSolver::solve`] computes before choosing a path.
+#[derive(Debug, Clone, Copy)]
+struct Prelude {
+    hint: Hint,
+    parent: DQuat,
+    /// The goal in the root's parent frame, from the root; its unit direction.
+    g_req: DVec3,
+    dir: DVec3,
+    theta_mid: f64,
+    mid_turn: Turn,
+    want: Turn,
+}
+
 /// The limb's current angles, read from the caller's slice.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Hint {
@@ -358,6 +371,17 @@ impl LimbSolver {
             }
         }
 
+        let prelude = Prelude { hint, parent, g_req, dir, theta_mid, mid_turn, want };
+        self.solve_general(goal, angles, sol, &prelude)
+    }
+
+    /// The general path of [`LimbSolver::solve`]: the swivel family as matrices, any constraint
+    /// (orientation goals, non-orthogonal axes), and the nearest pose within limits. Kept out of
+    /// line so the common solves stay compact.
+    #[cold]
+    #[inline(never)]
+    fn solve_general(&self, goal: &Goal, angles: &mut [f64], mut sol: Solution, p: &Prelude) -> Solution {
+        let Prelude { hint, parent, g_req, dir, theta_mid, mid_turn, want } = *p;
         let v = self.d1
             + self.d2 * mid_turn.c
             + self.mid_cross * mid_turn.s

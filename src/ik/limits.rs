@@ -791,6 +791,7 @@ pub fn nearest_feasible_other(want: Turn, constraints: &[Constraint<'_>]) -> Opt
 
 /// [`nearest_feasible_other`] for one orthogonal joint whose family is given in its servo basis.
 #[must_use]
+#[inline(never)]
 pub(super) fn nearest_feasible_in_basis(want: Turn, family: &BasisFamily, axes: &JointAxes) -> Option<Turn> {
     let mut cuts = Boundaries::<BASIS_BOUNDARIES>::default();
     axes.boundaries_in_basis(family, &mut cuts);

@@ -98,7 +98,7 @@ impl SwivelTable {
 /// centre of a cube of edge `cube_m`: `(cos φ, sin φ)` interpolated, then normalised.
 #[must_use]
 pub fn blend(corners: &[Turn; 8], cube_m: f64, offset: DVec3) -> Turn {
-    let t = (offset / cube_m + DVec3::splat(0.5)).clamp(DVec3::ZERO, DVec3::ONE);
+    let t = (offset * (1.0 / cube_m) + DVec3::splat(0.5)).clamp(DVec3::ZERO, DVec3::ONE);
     let (mut c, mut s) = (0.0, 0.0);
     for (i, corner) in corners.iter().enumerate() {
         let w = |bit: usize, t: f64| if i & bit != 0 { t } else { 1.0 - t };
