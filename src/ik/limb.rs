@@ -534,10 +534,10 @@ impl LimbSolver {
     /// `R(e₀, α)·R(e₁, β)·v = g` keeps `g`'s first component, so `v₀ cos β + v₂ sin β = g₀` — a
     /// sinusoid with two roots — and α turns `R(e₁, β)·v` about `e₀` onto `g`. The same solutions
     /// as the family's exact swivels, chosen alike (the one nearest the hint; the wanted swivel
-    /// breaks near-ties), for a fraction of the work. Returns the root angles, the swivel they
-    /// make and the end point they put the end joint at (root's parent frame), for `v` the rest
-    /// root→end vector in the basis; `None` when
-    /// neither fits the limits or `g` lies on `a₁`.
+    /// breaks near-ties), for a fraction of the work. `g` is in the root's parent frame, `v` (the
+    /// rest root→end vector) in the basis. Returns the root angles, the swivel they make and the
+    /// end point they put the end joint at (parent frame); `None` when neither fits the limits
+    /// or `g` lies on `a₁`.
     fn two_servo_root(
         &self,
         rb: &RootBasis,
