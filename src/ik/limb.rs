@@ -596,8 +596,10 @@ impl LimbSolver {
             }
         };
         let chosen = &found[pick];
+        // The bend direction is a unit vector across ĝ, so its parts along u and ĝ × u are
+        // already a unit turn.
         let bend = to_parent * chosen.turned(bend);
-        let swivel = Turn::normalized(bend.dot(u), bend.dot(x));
+        let swivel = Turn { c: bend.dot(u), s: bend.dot(x) };
         let w = chosen.w;
         let (a, s) = (chosen.alpha.c, chosen.alpha.s);
         let p = DVec3::new(w.x, w.y * a - w.z * s, w.y * s + w.z * a);

@@ -130,14 +130,20 @@ pub fn pole(limb: Limb) -> (DVec3, DVec3) {
 #[must_use]
 pub fn reference(limb: Limb, dir: DVec3) -> (DVec3, DVec3) {
     let (b, u0) = pole(limb);
-    // The shortest rotation from b to ĝ takes u₀ ⟂ b to u₀ − (ĝ·u₀)/(1 + b·ĝ)·(b + ĝ).
+    // The shortest rotation from b to ĝ takes u₀ ⟂ b to u₀ − (ĝ·u₀)/(1 + b·ĝ)·(b + ĝ): a unit
+    // vector ⟂ ĝ to rounding, which 1/(1 + b·ĝ) amplifies only near the far pole, where it is
+    // projected and normalised again.
     let c = b.dot(dir);
-    let u = if c > -1.0 + 1e-6 {
+    let u = if c > -0.5 {
         u0 - (dir.dot(u0) / (1.0 + c)) * (b + dir)
     } else {
-        DQuat::from_rotation_arc(b, dir) * u0
+        let u = if c > -1.0 + 1e-6 {
+            u0 - (dir.dot(u0) / (1.0 + c)) * (b + dir)
+        } else {
+            DQuat::from_rotation_arc(b, dir) * u0
+        };
+        (u - u.dot(dir) * dir).normalize()
     };
-    let u = (u - u.dot(dir) * dir).normalize();
     (u, dir.cross(u))
 }
 
