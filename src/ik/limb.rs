@@ -363,9 +363,9 @@ impl LimbSolver {
                 sol.swivel_limited = turn != want;
                 sol.swivel = turn;
                 self.write(angles, &root, theta_mid, false, &hint.end);
-                // Every rotation of the family maps v to |v|·ĝ, and the angles make the
-                // rotation to within the decomposition's rounding (< 1e-9 rad).
-                sol.position_error_m = (dir * v_len - g_req).length();
+                // Every rotation of the family maps v to |v|·ĝ (the angles make the rotation to
+                // within the decomposition's rounding, < 1e-9 rad), and the goal is at ĝ·|g|.
+                sol.position_error_m = (v_len - sol.target_distance_m).abs();
                 sol.reached = sol.position_error_m <= REACHED_M;
                 return sol;
             }
