@@ -6,7 +6,7 @@ use glam::{DMat3, DQuat, DVec3};
 
 use super::basis::{BasisFamily, RootBasis};
 use super::limits::{self, Constraint, Family, JointAxes, Sinusoid, Turn, fit, hint_cost};
-use super::swivel::{self, SwivelTable};
+use super::swivel::{self, SwivelTable, TableBlend};
 use super::{Goal, IkError, OrientationOutcome, REACHED_M, Solution, Swivel, nearest};
 use crate::config::Config;
 use crate::servo::decompose::{rotation_angle, wrap};
@@ -58,8 +58,8 @@ pub struct LimbSolver {
     /// Sign making `σ·(a × v)` point from the root–end line toward the middle joint.
     sigma: f64,
     table: SwivelTable,
-    /// The table's corners as turns.
-    corners: [Turn; 8],
+    /// The table, precomputed for blending.
+    blend: TableBlend,
 }
 
 /// The swivel chosen within limits and the servo angles it gives.
@@ -206,7 +206,7 @@ impl LimbSolver {
             mid_along: a.dot(d2),
             sigma,
             table: *config.ik.table(limb),
-            corners: config.ik.table(limb).swivel_rad.map(Turn::from_angle),
+            blend: TableBlend::new(config.ik.table(limb)),
         })
     }
 
@@ -333,7 +333,7 @@ impl LimbSolver {
             Swivel::Angle(phi) => Turn::from_angle(phi),
             // A two-servo root sets the swivel itself: the table has no say.
             Swivel::Table if two_servo_root => Turn::ZERO,
-            Swivel::Table => swivel::blend(&self.corners, self.table.cube_m, g),
+            Swivel::Table => self.blend.at(g),
         };
         sol.swivel_wanted = want;
 

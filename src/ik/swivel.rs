@@ -109,6 +109,61 @@ pub fn blend(corners: &[Turn; 8], cube_m: f64, offset: DVec3) -> Turn {
     Turn::normalized(c, s)
 }
 
+/// [`blend`] precomputed for one table: the trilinear form as a polynomial in the cube
+/// coordinates `(x, y, z) ∈ [0, 1]³`, `k₀ + kₓx + k_y y + k_z z + k_xy xy + k_xz xz + k_yz yz +
+/// k_xyz xyz` for the cosine and the sine parts, and a table whose corners are all equal (the
+/// natural legs') as that one turn.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TableBlend {
+    inv_cube_m: f64,
+    uniform: Option<Turn>,
+    /// Coefficients in the order 1, x, y, z, xy, xz, yz, xyz.
+    c: [f64; 8],
+    s: [f64; 8],
+}
+
+impl TableBlend {
+    #[must_use]
+    pub fn new(table: &SwivelTable) -> TableBlend {
+        let corners = table.swivel_rad.map(Turn::from_angle);
+        let poly = |f: [f64; 8]| {
+            // f[4i + 2j + k] is the value at x = i, y = j, z = k.
+            [
+                f[0],
+                f[4] - f[0],
+                f[2] - f[0],
+                f[1] - f[0],
+                f[6] - f[4] - f[2] + f[0],
+                f[5] - f[4] - f[1] + f[0],
+                f[3] - f[2] - f[1] + f[0],
+                f[7] - f[6] - f[5] - f[3] + f[4] + f[2] + f[1] - f[0],
+            ]
+        };
+        let uniform = table.swivel_rad.iter().all(|&phi| phi == table.swivel_rad[0]).then_some(corners[0]);
+        TableBlend {
+            inv_cube_m: 1.0 / table.cube_m,
+            uniform,
+            c: poly(corners.map(|t| t.c)),
+            s: poly(corners.map(|t| t.s)),
+        }
+    }
+
+    /// The table's swivel at `offset` from the root, as [`blend`] gives it.
+    #[must_use]
+    pub fn at(&self, offset: DVec3) -> Turn {
+        if let Some(t) = self.uniform {
+            return t;
+        }
+        let t = (offset * self.inv_cube_m + DVec3::splat(0.5)).clamp(DVec3::ZERO, DVec3::ONE);
+        let (xy, xz, yz) = (t.x * t.y, t.x * t.z, t.y * t.z);
+        let xyz = xy * t.z;
+        let eval = |k: &[f64; 8]| {
+            k[0] + k[1] * t.x + k[2] * t.y + k[3] * t.z + k[4] * xy + k[5] * xz + k[6] * yz + k[7] * xyz
+        };
+        Turn::normalized(eval(&self.c), eval(&self.s))
+    }
+}
+
 /// Offset of corner `i` from the cube's centre.
 #[must_use]
 pub fn corner_offset(i: usize, cube_m: f64) -> DVec3 {
@@ -207,6 +262,35 @@ mod tests {
             ],
         };
         assert!((wrap.swivel_at(DVec3::ZERO).abs() - PI).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_precomputed_blend_is_the_blend() {
+        let mut tables = vec![SwivelTable { cube_m: 0.7, swivel_rad: [0.4; 8] }];
+        let mut table = SwivelTable { cube_m: 1.3, swivel_rad: [0.0; 8] };
+        for (i, v) in table.swivel_rad.iter_mut().enumerate() {
+            *v = -3.0 + 0.77 * i as f64;
+        }
+        tables.push(table);
+        let body = Body::builtin();
+        tables.extend(Limb::ALL.map(|l| SwivelTable::natural(l, &body)));
+        let mut seed = 11u64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for table in &tables {
+            let fast = TableBlend::new(table);
+            let corners = table.swivel_rad.map(Turn::from_angle);
+            for _ in 0..2_000 {
+                // Inside the cube and beyond it (clamped).
+                let offset = DVec3::new(next(), next(), next()) * table.cube_m;
+                let (a, b) = (fast.at(offset), blend(&corners, table.cube_m, offset));
+                assert!((a.c - b.c).abs() < 1e-12 && (a.s - b.s).abs() < 1e-12, "{a:?} vs {b:?}");
+            }
+        }
     }
 
     #[test]
