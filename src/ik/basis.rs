@@ -31,6 +31,8 @@ pub(super) struct RootBasis {
     axis: DVec3,
     along: f64,
     sigma: f64,
+    /// `a · v`, the same for every middle angle (a rotation about `a` keeps `a · d₂`).
+    axial: f64,
 }
 
 impl RootBasis {
@@ -45,6 +47,7 @@ impl RootBasis {
             axis: t * axis,
             along: axis.dot(d2),
             sigma,
+            axial: axis.dot(d1 + d2),
         }
     }
 
@@ -56,6 +59,12 @@ impl RootBasis {
     /// The unit bend direction `σ·(a × v)`.
     pub fn bend(&self, v: DVec3) -> DVec3 {
         (self.axis.cross(v) * self.sigma).normalize()
+    }
+
+    /// [`RootBasis::bend`] for `v` of squared length `v_sq`: `|a × v|² = |v|² − (a · v)²`, known
+    /// before `v` is.
+    pub fn bend_of(&self, v: DVec3, v_sq: f64) -> DVec3 {
+        self.axis.cross(v) * (self.sigma / (v_sq - self.axial * self.axial).sqrt())
     }
 }
 

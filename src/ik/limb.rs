@@ -309,7 +309,8 @@ impl LimbSolver {
         let origin = frames.position(self.root);
         let parent = frames.orientation(self.parent);
         let g_req = parent.inverse() * (goal.position - origin);
-        let mut sol = self.blank(self.end, g_req.length());
+        let dist_sq = g_req.length_squared();
+        let mut sol = self.blank(self.end, dist_sq.sqrt());
         if !g_req.is_finite() {
             sol.target_distance_m = f64::NAN;
             sol.shortfall_m = f64::INFINITY;
@@ -327,7 +328,9 @@ impl LimbSolver {
         sol.shortfall_m = (dist - self.reach_max).max(self.reach_min - dist).max(0.0);
         let g = dir * d;
 
-        let (theta_mid, mid_turn) = self.middle_angle(d, hint.mid);
+        // The middle angle from the squared distance: no square root on its way.
+        let d_sq = dist_sq.clamp(self.reach_min * self.reach_min, self.reach_max * self.reach_max);
+        let (theta_mid, mid_turn, exact_length) = self.middle_angle(d_sq, hint.mid);
         let two_servo_root = self.root_axes.count == 2;
         let want = match goal.swivel {
             Swivel::Angle(phi) => Turn::from_angle(phi),
@@ -357,8 +360,11 @@ impl LimbSolver {
         if let (Some(rb), false) = (rb, two_servo_root) {
             let (u, _) = swivel::reference(self.limb, dir);
             let v = rb.v(mid_turn);
-            let v_len = v.length();
-            let family = BasisFamily::new(rb.t * dir, rb.t * u, v * (1.0 / v_len), rb.bend(v));
+            // |v| is the distance the middle angle was solved for: v̂ and the bend direction
+            // need no square root after v.
+            let v_sq = if exact_length { d_sq } else { v.length_squared() };
+            let v_len = v_sq.sqrt();
+            let family = BasisFamily::new(rb.t * dir, rb.t * u, v * (1.0 / v_len), rb.bend_of(v, v_sq));
             if let Some((turn, root)) = self.fit_in_basis(&family, want, &hint.root) {
                 sol.swivel_limited = turn != want;
                 sol.swivel = turn;
@@ -687,11 +693,12 @@ impl LimbSolver {
         self.d1 + DQuat::from_axis_angle(self.mid_axis, theta) * self.d2
     }
 
-    /// The middle angle putting the end at distance `d` from the root (clamped into reach),
-    /// within limits, nearest `hint`; with its cosine and sine.
-    fn middle_angle(&self, d: f64, hint: f64) -> (f64, Turn) {
+    /// The middle angle putting the end at distance `√d_sq` from the root (within reach),
+    /// within limits, nearest `hint`; with its cosine and sine, and whether it puts the end at
+    /// that distance (else it is the limit that comes nearest).
+    fn middle_angle(&self, d_sq: f64, hint: f64) -> (f64, Turn, bool) {
         // A + M cos(θ − θ₀) = k: θ = θ₀ ± δ with cos δ = r.
-        let k = 0.5 * (d * d - self.lengths_sq);
+        let k = 0.5 * (d_sq - self.lengths_sq);
         let r = ((k - self.mid_term.c) * self.mid_inv_amplitude).clamp(-1.0, 1.0);
         let q = (1.0 - r * r).max(0.0).sqrt();
         let delta = atan2(q, r);
@@ -701,19 +708,18 @@ impl LimbSolver {
         let turn_plus = || Turn { c: p.c * r - p.s * q, s: p.s * r + p.c * q };
         let turn_minus = || Turn { c: p.c * r + p.s * q, s: p.s * r - p.c * q };
         // Usually one root is within limits; of two, the one nearer the hint.
-        let best = match (plus, minus) {
-            (Some(a), Some(b)) if wrap(b - hint).abs() < wrap(a - hint).abs() => Some((b, turn_minus())),
-            (Some(a), _) => Some((a, turn_plus())),
-            (None, Some(b)) => Some((b, turn_minus())),
-            (None, None) => None,
-        };
-        // Only rounding at the ends of the reach can leave no root inside: take the limit whose
-        // distance is nearest.
-        best.unwrap_or_else(|| {
-            let err = |t: f64| (self.mid_term.at(t) - k).abs();
-            let t = if err(self.mid_lo) <= err(self.mid_hi) { self.mid_lo } else { self.mid_hi };
-            (t, Turn::from_angle(t))
-        })
+        match (plus, minus) {
+            (Some(a), Some(b)) if wrap(b - hint).abs() < wrap(a - hint).abs() => (b, turn_minus(), true),
+            (Some(a), _) => (a, turn_plus(), true),
+            (None, Some(b)) => (b, turn_minus(), true),
+            // Only rounding at the ends of the reach can leave no root inside: take the limit
+            // whose distance is nearest.
+            (None, None) => {
+                let err = |t: f64| (self.mid_term.at(t) - k).abs();
+                let t = if err(self.mid_lo) <= err(self.mid_hi) { self.mid_lo } else { self.mid_hi };
+                (t, Turn::from_angle(t), false)
+            }
+        }
     }
 
     pub(super) fn hint(&self, angles: &[f64]) -> Hint {
