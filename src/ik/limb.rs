@@ -571,18 +571,21 @@ impl LimbSolver {
                 continue;
             }
             let w = DVec3::new(v.x * b.c + v.z * b.s, v.y, v.z * b.c - v.x * b.s);
-            // α turns w about e₀ onto g: the angle between their parts across e₀.
-            let a = Turn::normalized(w.y * g.y + w.z * g.z, w.y * g.z - w.z * g.y);
-            if !axes.within(0, a) {
+            // α turns w about e₀ onto g: the angle between their parts across e₀. Its limits
+            // and atan2 need no unit vector, so the normalisation stays off their path.
+            let (c, s) = (w.y * g.y + w.z * g.z, w.y * g.z - w.z * g.y);
+            let r = (c * c + s * s).sqrt();
+            if !(r > 0.0 && axes.within_direction(0, c, s, r)) {
                 continue;
             }
             let (Some(alpha), Some(beta)) =
-                (fit(atan2(a.s, a.c), axes.lo[0], axes.hi[0]), fit(atan2(b.s, b.c), axes.lo[1], axes.hi[1]))
+                (fit(atan2(s, c), axes.lo[0], axes.hi[0]), fit(atan2(b.s, b.c), axes.lo[1], axes.hi[1]))
             else {
                 continue;
             };
             let root = [alpha, beta, 0.0];
-            found[count] = Candidate { root, alpha: a, beta: *b, w };
+            let inv = 1.0 / r;
+            found[count] = Candidate { root, alpha: Turn { c: c * inv, s: s * inv }, beta: *b, w };
             costs[count] = hint_cost(&root, hint, 2);
             count += 1;
         }

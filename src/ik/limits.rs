@@ -447,6 +447,12 @@ impl JointAxes {
         self.arcs[k].contains(t.c, t.s, 1.0)
     }
 
+    /// [`JointAxes::within`] for the direction of `(x, y)`, a vector of length `r`.
+    #[must_use]
+    pub fn within_direction(&self, k: usize, x: f64, y: f64, r: f64) -> bool {
+        self.arcs[k].contains(x, y, r)
+    }
+
     /// The basis `(a₁, a₂, a₁ × a₂)` in which orthogonal axes' angles are Tait–Bryan angles, as
     /// the columns of a rotation; `None` for fewer than two or non-orthogonal axes.
     #[must_use]
