@@ -358,7 +358,7 @@ impl LimbSolver {
             }
         }
         if let (Some(rb), false) = (rb, two_servo_root) {
-            let (u, _) = swivel::reference(self.limb, dir);
+            let u = swivel::reference_u(self.limb, g_req, dist, dir);
             let v = rb.v(mid_turn);
             // |v| is the distance the middle angle was solved for: v̂ and the bend direction
             // need no square root after v.

@@ -202,6 +202,21 @@ pub fn reference(limb: Limb, dir: DVec3) -> (DVec3, DVec3) {
     (u, dir.cross(u))
 }
 
+/// [`reference`]'s `u` for the unnormalised root→end vector `g` of length `dist` (direction
+/// `dir`): the same vector, with its one division taken on `g` and `dist` rather than after
+/// `dir` (it is on the solve's critical path).
+#[must_use]
+pub fn reference_u(limb: Limb, g: DVec3, dist: f64, dir: DVec3) -> DVec3 {
+    let (b, u0) = pole(limb);
+    // u₀ − (ĝ·u₀)/(1 + b·ĝ)·(b + ĝ) with ĝ = g/|g|, multiplied out.
+    let along = dist + b.dot(g);
+    if along > 0.5 * dist {
+        u0 - (g.dot(u0) / (dist * along)) * (b * dist + g)
+    } else {
+        reference(limb, dir).0
+    }
+}
+
 /// The swivel that points the bend direction (perpendicular to `dir`, the unit root→end
 /// direction in the root's parent frame) toward `prefer`: e.g. an elbow away from a hazard.
 #[must_use]
@@ -309,6 +324,14 @@ mod tests {
         let dir = DVec3::new(0.0, -0.8, 0.6);
         let (u, _) = reference(Limb::LLeg, dir);
         assert!(u.dot(dir).abs() < 1e-12 && u.y > 0.0 && u.z > 0.0, "{u}");
+        for dir in [DVec3::new(0.3, -0.8, 0.52), DVec3::new(-0.9, 0.1, -0.42), DVec3::NEG_Z, DVec3::Y] {
+            for limb in Limb::ALL {
+                let dir = dir.normalize();
+                let (u, _) = reference(limb, dir);
+                let g = dir * 0.37;
+                assert!((reference_u(limb, g, 0.37, dir) - u).length() < 1e-15, "{limb} {dir}");
+            }
+        }
         // Round trip of the bend direction.
         let phi = swivel_toward(Limb::RArm, dir, DVec3::new(0.3, -1.0, 0.2));
         let bend = bend_direction(Limb::RArm, dir, phi);
