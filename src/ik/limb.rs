@@ -91,6 +91,12 @@ struct Candidate {
 }
 
 impl Candidate {
+    /// Where the angles put the end joint: `R(e₀, α)·w` (servo basis).
+    fn end(&self) -> DVec3 {
+        let (w, a) = (self.w, self.alpha);
+        DVec3::new(w.x, w.y * a.c - w.z * a.s, w.y * a.s + w.z * a.c)
+    }
+
     /// `R(e₀, α)·R(e₁, β)·x` in the servo basis.
     fn turned(&self, x: DVec3) -> DVec3 {
         let (b, a) = (self.beta, self.alpha);
@@ -343,16 +349,17 @@ impl LimbSolver {
         // The common cases in closed form; what they cannot settle takes the general path below.
         let rb = self.root_basis.as_ref().filter(|_| goal.orientation.is_none());
         if let (Some(rb), true) = (rb, two_servo_root) {
-            if let Some((root, phi, p_local)) =
-                self.two_servo_root(rb, g, rb.v(mid_turn), dir, want, &hint.root)
-            {
+            if let Some((phi, chosen)) = self.two_servo_root(rb, g, rb.v(mid_turn), dir, want, &hint.root) {
                 sol.swivel_forced = true;
                 sol.swivel = phi;
                 if goal.swivel == Swivel::Table {
                     sol.swivel_wanted = phi;
                 }
-                self.write(angles, &root, theta_mid, false, &hint.end);
-                sol.position_error_m = (p_local - g_req).length();
+                self.write(angles, &chosen.root, theta_mid, false, &hint.end);
+                // The two equations are solved exactly, so R·v = g when |v| = |g|; else (the
+                // middle angle at a limit) the end point the angles make.
+                sol.position_error_m =
+                    if exact_length { (d - dist).abs() } else { (rb.b * chosen.end() - g_req).length() };
                 sol.reached = sol.position_error_m <= REACHED_M;
                 return sol;
             }
@@ -541,9 +548,8 @@ impl LimbSolver {
     /// sinusoid with two roots — and α turns `R(e₁, β)·v` about `e₀` onto `g`. The same solutions
     /// as the family's exact swivels, chosen alike (the one nearest the hint; the wanted swivel
     /// breaks near-ties), for a fraction of the work. `g` is in the root's parent frame, `v` (the
-    /// rest root→end vector) in the basis. Returns the root angles, the swivel they make and the
-    /// end point they put the end joint at (parent frame); `None` when neither fits the limits
-    /// or `g` lies on `a₁`.
+    /// rest root→end vector) in the basis. Returns the swivel the chosen solution makes, and the
+    /// solution; `None` when neither fits the limits or `g` lies on `a₁`.
     fn two_servo_root(
         &self,
         rb: &RootBasis,
@@ -552,7 +558,7 @@ impl LimbSolver {
         dir: DVec3,
         want: Turn,
         hint: &[f64; 3],
-    ) -> Option<([f64; 3], Turn, DVec3)> {
+    ) -> Option<(Turn, Candidate)> {
         let axes = &self.root_axes;
         let g = rb.t * g;
         let across = g.y * g.y + g.z * g.z;
@@ -608,11 +614,7 @@ impl LimbSolver {
         // The bend direction is a unit vector across ĝ, so its parts along u and ĝ × u are
         // already a unit turn.
         let bend = to_parent * chosen.turned(bend);
-        let swivel = Turn { c: bend.dot(u), s: bend.dot(x) };
-        let w = chosen.w;
-        let (a, s) = (chosen.alpha.c, chosen.alpha.s);
-        let p = DVec3::new(w.x, w.y * a - w.z * s, w.y * s + w.z * a);
-        Some((chosen.root, swivel, to_parent * p))
+        Some((Turn { c: bend.dot(u), s: bend.dot(x) }, *chosen))
     }
 
     /// The choice of [`LimbSolver::choose_swivel`] for a position goal and three orthogonal root
