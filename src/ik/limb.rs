@@ -569,7 +569,6 @@ impl LimbSolver {
         let n = Sinusoid { c: 0.0, a: v.x, b: v.z }.solve(g.x, &mut roots);
         let mut found =
             [Candidate { root: [0.0; 3], alpha: Turn::ZERO, beta: Turn::ZERO, w: DVec3::ZERO }; 2];
-        let mut costs = [f64::INFINITY; 2];
         let mut count = 0;
         for b in &roots[..n] {
             // Limits first, without trigonometry.
@@ -592,7 +591,6 @@ impl LimbSolver {
             let root = [alpha, beta, 0.0];
             let inv = 1.0 / r;
             found[count] = Candidate { root, alpha: Turn { c: c * inv, s: s * inv }, beta: *b, w };
-            costs[count] = hint_cost(&root, hint, 2);
             count += 1;
         }
         let bend = rb.bend(v);
@@ -601,13 +599,17 @@ impl LimbSolver {
         let pick = match count {
             0 => return None,
             1 => 0,
-            // The wanted swivel only breaks near-ties: its term is at most 2e-3.
-            _ if (costs[0] - costs[1]).abs() > 2.0e-3 => usize::from(costs[1] < costs[0]),
             _ => {
-                let toward = u * want.c + x * want.s;
-                let cost =
-                    |k: usize| costs[k] + 1e-3 * (1.0 - (to_parent * found[k].turned(bend)).dot(toward));
-                usize::from(cost(1) < cost(0))
+                let costs = [0, 1].map(|k| hint_cost(&found[k].root, hint, 2));
+                if (costs[0] - costs[1]).abs() > 2.0e-3 {
+                    usize::from(costs[1] < costs[0])
+                } else {
+                    // The wanted swivel only breaks near-ties: its term is at most 2e-3.
+                    let toward = u * want.c + x * want.s;
+                    let cost =
+                        |k: usize| costs[k] + 1e-3 * (1.0 - (to_parent * found[k].turned(bend)).dot(toward));
+                    usize::from(cost(1) < cost(0))
+                }
             }
         };
         let chosen = &found[pick];
