@@ -20,8 +20,8 @@ use flinch::ik::{Goal, LimbSolver};
 use flinch::skeleton::{Frames, Limb, Pose};
 
 const TOLERANCE_M: f64 = 1e-3;
-/// Timed rounds per solver setting; the best counts.
-const ROUNDS: usize = 5;
+/// Timed rounds per solver setting; the best counts (k's times on a shared machine need many).
+const ROUNDS: usize = 15;
 
 /// This thread's CPU time, seconds: the machine may be shared, and time spent preempted is
 /// neither solver's.
