@@ -390,8 +390,8 @@ impl LimbSolver {
 
     /// The general path of [`LimbSolver::solve`]: the swivel family as matrices, any constraint
     /// (orientation goals, non-orthogonal axes), and the nearest pose within limits. Kept out of
-    /// line so the common solves stay compact.
-    #[cold]
+    /// line so the position-only solves stay compact (not `#[cold]`: feet held flat take it every
+    /// tick).
     #[inline(never)]
     fn solve_general(&self, goal: &Goal, angles: &mut [f64], mut sol: Solution, p: &Prelude) -> Solution {
         let Prelude { hint, parent, g_req, dir, theta_mid, mid_turn, want } = *p;
