@@ -37,4 +37,6 @@ pub mod proximity;
 pub mod record;
 pub mod servo;
 pub mod skeleton;
+#[cfg(test)]
+mod test_rng;
 pub mod trig;

@@ -83,16 +83,12 @@ fn atan_small(t: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_rng::XorShift;
 
     #[test]
     fn agrees_with_the_library_everywhere() {
-        let mut s = 0x1234_5678_9abc_def0_u64;
-        let mut next = || {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            (s >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = XorShift::new(0x1234_5678_9abc_def0);
+        let mut next = || rng.unit();
         let (mut worst, mut worst_abs): (f64, f64) = (0.0, 0.0);
         for i in 0..2_000_000 {
             // Directions all round, magnitudes over many decades, and near the octant seams.

@@ -257,13 +257,8 @@ mod tests {
         let op3 = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/robotis-op3.toml");
         for config in [Config::default_puppet(None).unwrap(), Config::load(&op3, None).unwrap()] {
             let volumes = BodyVolumes::from_config(&config);
-            let mut s = 0x51u64;
-            let mut rnd = || {
-                s ^= s << 13;
-                s ^= s >> 7;
-                s ^= s << 17;
-                (s >> 11) as f64 / (1u64 << 53) as f64
-            };
+            let mut rng = crate::test_rng::XorShift::new(0x51);
+            let mut rnd = || rng.unit();
             let root = glam::DVec3::new(0.03, -0.01, 0.02);
             for limb in Limb::ALL {
                 let solver = LimbSolver::new(&config, limb).unwrap();

@@ -867,30 +867,24 @@ fn bisector(a: Turn, b: Turn, longer_than_half: bool) -> Turn {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_rng::XorShift;
 
-    fn xorshift(s: &mut u64) -> f64 {
-        *s ^= *s << 13;
-        *s ^= *s >> 7;
-        *s ^= *s << 17;
-        (*s >> 11) as f64 / (1u64 << 53) as f64
-    }
-
-    fn unit(s: &mut u64) -> DVec3 {
+    fn unit(s: &mut XorShift) -> DVec3 {
         loop {
-            let v = DVec3::new(xorshift(s) * 2.0 - 1.0, xorshift(s) * 2.0 - 1.0, xorshift(s) * 2.0 - 1.0);
+            let v = DVec3::new(s.unit() * 2.0 - 1.0, s.unit() * 2.0 - 1.0, s.unit() * 2.0 - 1.0);
             if v.length() > 0.1 && v.length() < 1.0 {
                 return v.normalize();
             }
         }
     }
 
-    fn quat(s: &mut u64) -> DQuat {
-        DQuat::from_axis_angle(unit(s), xorshift(s) * TAU)
+    fn quat(s: &mut XorShift) -> DQuat {
+        DQuat::from_axis_angle(unit(s), s.unit() * TAU)
     }
 
     #[test]
     fn families_sinusoids_and_roots_agree_with_the_rotations() {
-        let mut s = 7u64;
+        let mut s = XorShift::new(7);
         for _ in 0..200 {
             let (a, n, b) = (quat(&mut s), unit(&mut s), quat(&mut s));
             let f = Family::from_quats(a, n, b);
@@ -914,7 +908,7 @@ mod tests {
             assert!((sin.at(lo.angle()) - (sin.c - sin.amplitude())).abs() < 1e-12);
             // Twist roots.
             let axis = unit(&mut s);
-            let angle = xorshift(&mut s) * 2.0 - 1.0;
+            let angle = s.unit() * 2.0 - 1.0;
             let t = f.twist_root(axis, angle);
             assert!(wrap(twist_angle(f.at(t.angle()), axis) - angle).abs() < 1e-9);
         }
@@ -950,7 +944,7 @@ mod tests {
             [DVec3::Z, DVec3::X, DVec3::Z],
             [DVec3::X, DVec3::Y, DVec3::new(0.5, 0.0, -(0.75f64).sqrt())],
         ];
-        let mut s = 11u64;
+        let mut s = XorShift::new(11);
         for axes in sets {
             for count in [3, 2] {
                 let j = JointAxes::from_axes(count, [0; 3], axes, [-PI; 3], [PI; 3]);
@@ -958,7 +952,7 @@ mod tests {
                 for _ in 0..300 {
                     let mut angles = [0.0; 3];
                     for a in angles.iter_mut().take(count) {
-                        *a = xorshift(&mut s) * TAU - PI;
+                        *a = s.unit() * TAU - PI;
                     }
                     let q = j.rotation(&angles);
                     let m = DMat3::from_quat(q);
@@ -1002,12 +996,12 @@ mod tests {
         // search and a 0.05° sweep must pick the same φ (to the sweep's step).
         let config = Config::default_puppet(None).unwrap();
         let axes = JointAxes::new(&config, Joint::LShoulder);
-        let mut s = 99u64;
+        let mut s = XorShift::new(99);
         let mut compared = 0;
         for _ in 0..60 {
             let family = Family::from_quats(DQuat::IDENTITY, unit(&mut s), quat(&mut s));
             let c = [Constraint { family: &family, axes: &axes, hint: [0.0; 3] }];
-            let want = xorshift(&mut s) * TAU - PI;
+            let want = s.unit() * TAU - PI;
             let got = nearest_feasible(Turn::from_angle(want), &c).map(Turn::angle);
             let step = 0.05f64.to_radians();
             let mut sweep: Option<f64> = None;

@@ -289,13 +289,8 @@ mod tests {
         tables.push(table);
         let body = Body::builtin();
         tables.extend(Limb::ALL.map(|l| SwivelTable::natural(l, &body)));
-        let mut seed = 11u64;
-        let mut next = || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        let mut rng = crate::test_rng::XorShift::new(11);
+        let mut next = || rng.range(-1.0, 1.0);
         for table in &tables {
             let fast = TableBlend::new(table);
             let corners = table.swivel_rad.map(Turn::from_angle);

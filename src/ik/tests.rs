@@ -14,6 +14,7 @@ use crate::config::Config;
 use crate::servo::decompose::{rotation_angle, wrap};
 use crate::servo::mapping::pose_from_servo_angles;
 use crate::skeleton::{Frames, Pose};
+use crate::test_rng::XorShift;
 
 /// Targets per limb per puppet in the property tests.
 const TARGETS: usize = 10_000;
@@ -23,23 +24,8 @@ fn puppets() -> [Config; 2] {
     [Config::default_puppet(None).unwrap(), Config::load(&op3, None).unwrap()]
 }
 
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64
-    }
-
-    fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.next()
-    }
-}
-
 /// Random angles within limits for the limb's servos (others stay as they are).
-fn random_limb_angles(config: &Config, solver: &LimbSolver, rng: &mut Rng, angles: &mut [f64]) {
+fn random_limb_angles(config: &Config, solver: &LimbSolver, rng: &mut XorShift, angles: &mut [f64]) {
     for i in solver.servos() {
         let s = &config.servos[i];
         angles[i] = rng.range(s.min_rad, s.max_rad);
@@ -98,7 +84,7 @@ fn random_reachable(config: &Config, seed: u64) {
     for limb in Limb::ALL {
         let solver = LimbSolver::new(config, limb).unwrap();
         let (_, _, end) = limb.joints();
-        let mut rng = Rng(seed ^ ((limb as u64 + 1) * 0x9E37_79B9));
+        let mut rng = XorShift::new(seed ^ ((limb as u64 + 1) * 0x9E37_79B9));
         let mut worst = Worst::default();
         let mut truth = vec![0.0; config.servos.len()];
         for n in 0..TARGETS {
@@ -161,7 +147,7 @@ fn random_targets_anywhere_keep_limits_and_report_honestly() {
             let (root, _, end) = limb.joints();
             let c = config.body.rest_center(root);
             let r = 1.3 * solver.reach_m();
-            let mut rng = Rng(77 + limb as u64);
+            let mut rng = XorShift::new(77 + limb as u64);
             let mut unreached = 0;
             for n in 0..2_000 {
                 let target = c + DVec3::new(rng.range(-r, r), rng.range(-r, r), rng.range(-r, r));
@@ -279,7 +265,7 @@ fn the_swivel_is_the_feasible_one_nearest_the_table() {
     for limb in [Limb::LArm, Limb::RLeg] {
         let solver = LimbSolver::new(config, limb).unwrap();
         let (_, _, end) = limb.joints();
-        let mut rng = Rng(4242);
+        let mut rng = XorShift::new(4242);
         let mut truth = vec![0.0; config.servos.len()];
         let mut limited = 0;
         while limited < 12 {
@@ -321,7 +307,7 @@ fn orientation_goals_on_two_servo_ankles_are_met_exactly() {
         for limb in [Limb::LLeg, Limb::RLeg] {
             let solver = LimbSolver::new(&config, limb).unwrap();
             let (_, _, end) = limb.joints();
-            let mut rng = Rng(31 + limb as u64);
+            let mut rng = XorShift::new(31 + limb as u64);
             let mut truth = vec![0.0; config.servos.len()];
             let mut worst = 0.0f64;
             for n in 0..TARGETS {
@@ -398,7 +384,7 @@ fn feet_stay_flat_and_planted_while_the_body_shifts_and_turns() {
 #[test]
 fn targets_on_a_posed_body_are_in_world_coordinates() {
     let config = &puppets()[0];
-    let mut rng = Rng(5);
+    let mut rng = XorShift::new(5);
     let mut pose = Pose::rest();
     pose.root_translation = DVec3::new(0.3, -0.1, 0.2);
     pose.rotation[Joint::HumanoidRoot.index()] = DQuat::from_rotation_y(0.7);
@@ -430,7 +416,7 @@ fn middle_joint_mode_moves_the_elbow_or_knee_by_the_root_alone() {
         for limb in Limb::ALL {
             let solver = LimbSolver::new(&config, limb).unwrap();
             let (root, middle, _) = limb.joints();
-            let mut rng = Rng(900 + limb as u64);
+            let mut rng = XorShift::new(900 + limb as u64);
             let mut truth = vec![0.0; config.servos.len()];
             let mut unlimited = 0;
             for n in 0..2_000 {
@@ -608,7 +594,7 @@ fn solving_allocates_nothing() {
             let c = config.body.rest_center(root);
             let r = solver.reach_m();
             let mut angles = vec![0.0; config.servos.len()];
-            let mut rng = Rng(3);
+            let mut rng = XorShift::new(3);
             let goals: Vec<Goal> = (0..300)
                 .map(|i| {
                     let g = Goal::at(c + DVec3::new(rng.range(-r, r), rng.range(-r, r), rng.range(-r, r)));
@@ -643,7 +629,7 @@ fn the_fallback_within_limits_is_as_near_as_a_dense_random_search() {
             let (root, _, end) = limb.joints();
             let c = config.body.rest_center(root);
             let r = solver.reach_m();
-            let mut rng = Rng(17);
+            let mut rng = XorShift::new(17);
             // The random search's poses, once per limb (only the root and middle servos move the end).
             let sample: Vec<DVec3> = (0..4000)
                 .map(|_| {
@@ -702,7 +688,7 @@ fn closed_forms_agree_with_the_general_path() {
             assert!(fast.root_basis.is_some(), "{limb}: the shipped roots are orthogonal");
             let mut general = fast.clone();
             general.root_basis = None;
-            let mut rng = Rng(0xC105ED ^ limb as u64);
+            let mut rng = XorShift::new(0xC105ED ^ limb as u64);
             let (mut a_fast, mut a_general) =
                 (vec![0.0; config.servos.len()], vec![0.0; config.servos.len()]);
             let root = rest.position(limb.joints().0);

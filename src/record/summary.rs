@@ -451,13 +451,8 @@ mod tests {
 
     #[test]
     fn percentiles_match_a_direct_computation() {
-        let mut rng = 0x9E37_79B9_7F4A_7C15_u64;
-        let mut next = || {
-            rng ^= rng << 13;
-            rng ^= rng >> 7;
-            rng ^= rng << 17;
-            (rng >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = crate::test_rng::XorShift::new(0x9E37_79B9_7F4A_7C15);
+        let mut next = || rng.unit();
         let mut b = SummaryBuilder::new();
         let mut lateness = Vec::new();
         let mut compute = Vec::new();

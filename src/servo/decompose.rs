@@ -116,16 +116,10 @@ fn decompose3(q: DQuat, n: [DVec3; 3], hint: &[f64], out: &mut [f64; 3]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_rng::XorShift;
 
     fn compose(axes: &[DVec3], angles: &[f64]) -> DQuat {
         axes.iter().zip(angles).fold(DQuat::IDENTITY, |q, (&a, &t)| q * DQuat::from_axis_angle(a, t))
-    }
-
-    fn xorshift(s: &mut u64) -> f64 {
-        *s ^= *s << 13;
-        *s ^= *s >> 7;
-        *s ^= *s << 17;
-        (*s >> 11) as f64 / (1u64 << 53) as f64
     }
 
     const SETS: [[DVec3; 3]; 5] = [
@@ -143,13 +137,13 @@ mod tests {
 
     #[test]
     fn three_axes_recover_the_rotation_and_the_angles() {
-        let mut s = 0x1234_5678_u64;
+        let mut s = XorShift::new(0x1234_5678);
         for axes in SETS {
             for _ in 0..2000 {
                 let angles = [
-                    (xorshift(&mut s) - 0.5) * 2.0 * PI,
-                    (xorshift(&mut s) - 0.5) * 1.6 * PI * 0.5,
-                    (xorshift(&mut s) - 0.5) * 2.0 * PI,
+                    (s.unit() - 0.5) * 2.0 * PI,
+                    (s.unit() - 0.5) * 1.6 * PI * 0.5,
+                    (s.unit() - 0.5) * 2.0 * PI,
                 ];
                 let q = compose(&axes, &angles);
                 let mut out = [0.0; 3];

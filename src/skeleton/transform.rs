@@ -117,6 +117,7 @@ pub(super) mod test_support {
     use std::panic::{AssertUnwindSafe, catch_unwind};
 
     use super::super::model::{Model, ModelError};
+    use crate::test_rng::XorShift;
 
     /// A joint as an independent computation gives it: name, parent name, world centre (m).
     pub type Expected = (&'static str, Option<&'static str>, [f64; 3]);
@@ -142,27 +143,6 @@ pub(super) mod test_support {
             assert_eq!(got_parent, parent, "parent of {name}");
             let diff = (joint.center - glam::DVec3::from(center)).abs().max_element();
             assert!(diff < 1e-9, "{name}: centre {} != {center:?} (off by {diff:e})", joint.center);
-        }
-    }
-
-    /// xorshift64 (Marsaglia 2003): enough randomness for mutation fuzzing, no crates needed.
-    pub struct XorShift(u64);
-
-    impl XorShift {
-        pub fn new(seed: u64) -> Self {
-            Self(seed.max(1))
-        }
-
-        pub fn next(&mut self) -> u64 {
-            self.0 ^= self.0 << 13;
-            self.0 ^= self.0 >> 7;
-            self.0 ^= self.0 << 17;
-            self.0
-        }
-
-        /// Uniform-ish in `0..n` (`n > 0`).
-        pub fn below(&mut self, n: usize) -> usize {
-            (self.next() % n as u64) as usize
         }
     }
 
