@@ -24,6 +24,11 @@ fn puppets() -> [Config; 2] {
     [Config::default_puppet(None).unwrap(), Config::load(&op3, None).unwrap()]
 }
 
+/// A uniform random point in the cube of half-edge `r` around `c`.
+fn in_cube(c: DVec3, r: f64, rng: &mut XorShift) -> DVec3 {
+    c + DVec3::new(rng.range(-r, r), rng.range(-r, r), rng.range(-r, r))
+}
+
 /// Random angles within limits for the limb's servos (others stay as they are).
 fn random_limb_angles(config: &Config, solver: &LimbSolver, rng: &mut XorShift, angles: &mut [f64]) {
     for i in solver.servos() {
@@ -150,7 +155,7 @@ fn random_targets_anywhere_keep_limits_and_report_honestly() {
             let mut rng = XorShift::new(77 + limb as u64);
             let mut unreached = 0;
             for n in 0..2_000 {
-                let target = c + DVec3::new(rng.range(-r, r), rng.range(-r, r), rng.range(-r, r));
+                let target = in_cube(c, r, &mut rng);
                 let mut angles = vec![0.0; config.servos.len()];
                 let sol = solver.solve(&rest, &Goal::at(target), &mut angles);
                 let what = format!("{} {limb} {n} {target}: {sol:?}", config.name);
@@ -597,7 +602,7 @@ fn solving_allocates_nothing() {
             let mut rng = XorShift::new(3);
             let goals: Vec<Goal> = (0..300)
                 .map(|i| {
-                    let g = Goal::at(c + DVec3::new(rng.range(-r, r), rng.range(-r, r), rng.range(-r, r)));
+                    let g = Goal::at(in_cube(c, r, &mut rng));
                     if i % 3 == 0 { g.with_orientation(DQuat::IDENTITY) } else { g }
                 })
                 .collect();
@@ -640,7 +645,7 @@ fn the_fallback_within_limits_is_as_near_as_a_dense_random_search() {
                 .collect();
             let (mut clamped, mut better, mut worst_excess) = (0, 0, f64::NEG_INFINITY);
             while clamped < 60 {
-                let target = c + DVec3::new(rng.range(-r, r), rng.range(-r, r), rng.range(-r, r));
+                let target = in_cube(c, r, &mut rng);
                 let mut angles = vec![0.0; config.servos.len()];
                 let sol = solver.solve(&rest, &Goal::at(target), &mut angles);
                 if !sol.clamped || sol.shortfall_m > 0.0 {
