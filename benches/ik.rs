@@ -156,10 +156,15 @@ fn bench(config: &Config, limb: Limb, n: usize) -> Row {
         }
     }
     // Best of several rounds (the machine may be shared), interleaved with k's below.
+    // Each solve starts from the rest pose: the limb's servos are reset, as k's chain is below
+    // (the solver reads no others).
+    let limb_servos: Vec<usize> = solver.servos().collect();
     let time_ours = |angles: &mut Vec<f64>| {
         let start = cpu_s();
         for t in &targets {
-            angles.iter_mut().for_each(|a| *a = 0.0);
+            for &i in &limb_servos {
+                angles[i] = 0.0;
+            }
             std::hint::black_box(solver.solve(&rest, std::hint::black_box(&Goal::at(*t)), angles));
         }
         (cpu_s() - start) * 1e9 / n as f64
@@ -174,23 +179,27 @@ fn bench(config: &Config, limb: Limb, n: usize) -> Row {
     let mut k_runs = Vec::new();
     for tries in [10, 100] {
         let ik = k::JacobianIkSolver::new(TOLERANCE_M, 0.005, 0.5, tries);
-        let mut best_ns = f64::INFINITY;
+        let k_target =
+            |t: &DVec3| Isometry3::from_parts(Translation3::new(t.x, t.y, t.z), UnitQuaternion::identity());
+        // One pass for the success count (checked as flinch's are), then the timed rounds.
         let mut ok = 0;
+        for t in &targets {
+            arm.set_joint_positions(&zeros).expect("dof matches");
+            let solved = ik.solve_with_constraints(&arm, &k_target(t), &constraints).is_ok();
+            let p = arm.joint_positions();
+            if solved && (chain.fk(&p) - *t).length() <= TOLERANCE_M && chain.within_limits(&p) {
+                ok += 1;
+            }
+        }
+        let mut best_ns = f64::INFINITY;
         for _ in 0..ROUNDS {
             for _ in 0..4 {
                 ours_ns = ours_ns.min(time_ours(&mut angles));
             }
-            ok = 0;
             let start = cpu_s();
             for t in &targets {
                 arm.set_joint_positions(&zeros).expect("dof matches");
-                let target =
-                    Isometry3::from_parts(Translation3::new(t.x, t.y, t.z), UnitQuaternion::identity());
-                let solved = ik.solve_with_constraints(&arm, &target, &constraints).is_ok();
-                let p = arm.joint_positions();
-                if solved && (chain.fk(&p) - *t).length() <= TOLERANCE_M && chain.within_limits(&p) {
-                    ok += 1;
-                }
+                std::hint::black_box(ik.solve_with_constraints(&arm, &k_target(t), &constraints).is_ok());
             }
             best_ns = best_ns.min((cpu_s() - start) * 1e9 / n as f64);
         }

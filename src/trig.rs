@@ -80,6 +80,107 @@ fn atan_small(t: f64) -> f64 {
     t * (q0 + q1 * z4 + p89 * z8)
 }
 
+/// `[atan2(y[0], x[0]), atan2(y[1], x[1])]`, bit for bit, for about the price of one: the same
+/// operations in the two lanes of an SSE2 register (part of every x86-64 CPU). The solves take
+/// their angles in pairs. A pair with a zero, tiny, huge or non-finite lane takes two scalar
+/// calls; other targets always do.
+#[must_use]
+#[inline]
+pub fn atan2x2(y: [f64; 2], x: [f64; 2]) -> [f64; 2] {
+    #[cfg(target_arch = "x86_64")]
+    {
+        // SAFETY: SSE2 is in the x86-64 baseline, so the intrinsics are always available; the
+        // loads and the store go through two-element arrays.
+        unsafe { sse2::atan2x2(y, x) }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        [atan2(y[0], x[0]), atan2(y[1], x[1])]
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod sse2 {
+    //! [`super::atan2`] written out in SSE2, lane for lane the same operations in the same order
+    //! (the scalar version's branches become selects), so the results are the same bits.
+
+    use std::arch::x86_64::{
+        __m128d, _mm_add_pd, _mm_and_pd, _mm_andnot_pd, _mm_castpd_si128, _mm_castsi128_pd, _mm_cmpgt_pd,
+        _mm_cmplt_pd, _mm_div_pd, _mm_loadu_pd, _mm_max_pd, _mm_min_pd, _mm_movemask_pd, _mm_mul_pd,
+        _mm_or_pd, _mm_set1_pd, _mm_shuffle_epi32, _mm_srai_epi32, _mm_storeu_pd, _mm_sub_pd,
+    };
+
+    use super::{
+        ATAN_TAYLOR, COS_PI_8, FRAC_1_SQRT_2, FRAC_PI_2, FRAC_PI_4, FRAC_PI_8, PI, SIN_PI_8, TAN_3PI_16,
+        TAN_PI_16, atan2,
+    };
+
+    #[inline]
+    fn splat(x: f64) -> __m128d {
+        // SAFETY: SSE2 is in the x86-64 baseline.
+        unsafe { _mm_set1_pd(x) }
+    }
+
+    /// `m ? a : b` per lane, `m` all ones or all zeros.
+    #[inline]
+    unsafe fn select(m: __m128d, a: __m128d, b: __m128d) -> __m128d {
+        unsafe { _mm_or_pd(_mm_and_pd(m, a), _mm_andnot_pd(m, b)) }
+    }
+
+    #[inline]
+    pub(super) unsafe fn atan2x2(y: [f64; 2], x: [f64; 2]) -> [f64; 2] {
+        unsafe {
+            let (yv, xv) = (_mm_loadu_pd(y.as_ptr()), _mm_loadu_pd(x.as_ptr()));
+            let sign = splat(-0.0);
+            let (ax, ay) = (_mm_andnot_pd(sign, xv), _mm_andnot_pd(sign, yv));
+            let sum = _mm_add_pd(ax, ay);
+            let normal = _mm_and_pd(_mm_cmpgt_pd(sum, splat(1e-300)), _mm_cmplt_pd(sum, splat(1e300)));
+            if _mm_movemask_pd(normal) != 0b11 {
+                return [atan2(y[0], x[0]), atan2(y[1], x[1])];
+            }
+            let (u, v) = (_mm_max_pd(ax, ay), _mm_min_pd(ax, ay));
+            // Sector 1 when v > tan(π/16)·u, 2 when v > tan(3π/16)·u (which implies 1: u > 0).
+            let m1 = _mm_cmpgt_pd(v, _mm_mul_pd(splat(TAN_PI_16), u));
+            let m2 = _mm_cmpgt_pd(v, _mm_mul_pd(splat(TAN_3PI_16), u));
+            let sector = |k0: f64, k1: f64, k2: f64| select(m2, splat(k2), select(m1, splat(k1), splat(k0)));
+            let c = sector(1.0, COS_PI_8, FRAC_1_SQRT_2);
+            let s = sector(0.0, SIN_PI_8, FRAC_1_SQRT_2);
+            let base = sector(0.0, FRAC_PI_8, FRAC_PI_4);
+            let num = _mm_sub_pd(_mm_mul_pd(v, c), _mm_mul_pd(u, s));
+            let den = _mm_add_pd(_mm_mul_pd(u, c), _mm_mul_pd(v, s));
+            let t = _mm_div_pd(num, den);
+            let a = _mm_add_pd(base, atan_small(t));
+            let a = select(_mm_cmpgt_pd(ay, ax), _mm_sub_pd(splat(FRAC_PI_2), a), a);
+            // x's sign bit across its lane (`is_sign_negative`, which sees −0).
+            let neg = _mm_castsi128_pd(_mm_shuffle_epi32::<0b11_11_01_01>(_mm_srai_epi32::<31>(
+                _mm_castpd_si128(xv),
+            )));
+            let a = select(neg, _mm_sub_pd(splat(PI), a), a);
+            // copysign(a, y), a ≥ 0.
+            let a = _mm_or_pd(a, _mm_and_pd(sign, yv));
+            let mut out = [0.0; 2];
+            _mm_storeu_pd(out.as_mut_ptr(), a);
+            out
+        }
+    }
+
+    /// [`super::atan_small`], per lane.
+    #[inline]
+    unsafe fn atan_small(t: __m128d) -> __m128d {
+        unsafe {
+            let z = _mm_mul_pd(t, t);
+            let z2 = _mm_mul_pd(z, z);
+            let pair = |k: usize| _mm_add_pd(splat(ATAN_TAYLOR[k]), _mm_mul_pd(splat(ATAN_TAYLOR[k + 1]), z));
+            let (p01, p23, p45, p67, p89) = (pair(0), pair(2), pair(4), pair(6), pair(8));
+            let z4 = _mm_mul_pd(z2, z2);
+            let q0 = _mm_add_pd(p01, _mm_mul_pd(p23, z2));
+            let q1 = _mm_add_pd(p45, _mm_mul_pd(p67, z2));
+            let z8 = _mm_mul_pd(z4, z4);
+            _mm_mul_pd(t, _mm_add_pd(_mm_add_pd(q0, _mm_mul_pd(q1, z4)), _mm_mul_pd(p89, z8)))
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -141,5 +242,28 @@ mod tests {
         assert_eq!(atan2(0.0, -2.0), PI);
         assert!((atan2(3.0, 3.0) - FRAC_PI_4).abs() <= f64::EPSILON);
         assert!((atan2(-3.0, -3.0) + 3.0 * FRAC_PI_4).abs() <= 2.0 * f64::EPSILON);
+    }
+
+    #[test]
+    fn pairs_are_the_scalar_results_bit_for_bit() {
+        let mut rng = XorShift::new(0x0dd_ba11);
+        let specials =
+            [0.0, -0.0, 1e-310, -1e-310, 1e305, f64::INFINITY, f64::NEG_INFINITY, f64::NAN, 1.0, -1.0];
+        let mut value = |rng: &mut XorShift| -> f64 {
+            match rng.below(8) {
+                0 => specials[rng.below(specials.len())],
+                _ => (rng.unit() * 2.0 - 1.0) * 10f64.powf(rng.unit() * 12.0 - 6.0),
+            }
+        };
+        let same = |a: f64, b: f64| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
+        for _ in 0..500_000 {
+            let y = [value(&mut rng), value(&mut rng)];
+            let x = [value(&mut rng), value(&mut rng)];
+            let pair = atan2x2(y, x);
+            for k in 0..2 {
+                let one = atan2(y[k], x[k]);
+                assert!(same(pair[k], one), "atan2({}, {}): pair {} vs {}", y[k], x[k], pair[k], one);
+            }
+        }
     }
 }

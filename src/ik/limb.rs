@@ -11,7 +11,7 @@ use super::{Goal, IkError, OrientationOutcome, REACHED_M, Solution, Swivel, near
 use crate::config::Config;
 use crate::servo::decompose::{rotation_angle, wrap};
 use crate::skeleton::{Frames, Joint, Limb, Segment};
-use crate::trig::atan2;
+use crate::trig::{atan2, atan2x2};
 
 /// An analytic solver for one root–middle–end limb of one puppet.
 ///
@@ -565,34 +565,70 @@ impl LimbSolver {
         if across <= 1e-18 * (across + g.x * g.x) {
             return None;
         }
-        let mut roots = [Turn::ZERO; 2];
-        let n = Sinusoid { c: 0.0, a: v.x, b: v.z }.solve(g.x, &mut roots);
+        // β: v₀ cos β + v₂ sin β = g₀, at (v₀g₀ ∓ v₂q, v₂g₀ ± v₀q)/m² with m² = v₀² + v₂² and
+        // q = √(m² − g₀²). R(e₁, β)·v is then (g₀, v₁, ∓q) exactly, so α turns (v₁, ∓q) onto
+        // (g₁, g₂): along (v₁g₁ ∓ qg₂, v₁g₂ ± qg₁), of length r = √((v₁² + q²)·(g₁² + g₂²)) for
+        // both. No division before the limits and the atan2.
+        let m2 = v.x * v.x + v.z * v.z;
+        if m2 < 1e-28 {
+            return None;
+        }
+        let disc = m2 - g.x * g.x;
+        if disc < -1e-12 * m2 {
+            return None;
+        }
+        // At the tangent (disc ≤ 0, to rounding) the two roots are one.
+        let (q, n) = if disc > 0.0 { (disc.sqrt(), 2) } else { (0.0, 1) };
+        let r = ((v.y * v.y + q * q) * across).sqrt();
+        if !(r > 0.0) {
+            return None;
+        }
         let mut found =
             [Candidate { root: [0.0; 3], alpha: Turn::ZERO, beta: Turn::ZERO, w: DVec3::ZERO }; 2];
+        // α's and β's unnormalised turns (cos, sin) per candidate, of lengths r and m².
+        let mut turns = [[(0.0, 0.0); 2]; 2];
         let mut count = 0;
-        for b in &roots[..n] {
+        for q in [-q, q].into_iter().take(n) {
+            let beta = (v.x * g.x + v.z * q, v.z * g.x - v.x * q);
             // Limits first, without trigonometry.
-            if !axes.within(1, *b) {
+            if !axes.within_direction(1, beta.0, beta.1, m2) {
                 continue;
             }
-            let w = DVec3::new(v.x * b.c + v.z * b.s, v.y, v.z * b.c - v.x * b.s);
-            // α turns w about e₀ onto g: the angle between their parts across e₀. Its limits
-            // and atan2 need no unit vector, so the normalisation stays off their path.
-            let (c, s) = (w.y * g.y + w.z * g.z, w.y * g.z - w.z * g.y);
-            let r = (c * c + s * s).sqrt();
-            if !(r > 0.0 && axes.within_direction(0, c, s, r)) {
+            let alpha = (v.y * g.y + q * g.z, v.y * g.z - q * g.y);
+            if !axes.within_direction(0, alpha.0, alpha.1, r) {
                 continue;
             }
-            let (Some(alpha), Some(beta)) =
-                (fit(atan2(s, c), axes.lo[0], axes.hi[0]), fit(atan2(b.s, b.c), axes.lo[1], axes.hi[1]))
-            else {
-                continue;
-            };
-            let root = [alpha, beta, 0.0];
-            let inv = 1.0 / r;
-            found[count] = Candidate { root, alpha: Turn { c: c * inv, s: s * inv }, beta: *b, w };
+            found[count].w = DVec3::new(g.x, v.y, q);
+            turns[count] = [alpha, beta];
             count += 1;
         }
+        // The angles, two atan2 at a time: (α, β) of one candidate, or α and β of both.
+        let [[(c0, s0), (bc0, bs0)], [(c1, s1), (bc1, bs1)]] = turns;
+        let angles = match count {
+            0 => return None,
+            1 => [atan2x2([s0, bs0], [c0, bc0]), [0.0; 2]],
+            _ => {
+                let [a0, a1] = atan2x2([s0, s1], [c0, c1]);
+                let [e0, e1] = atan2x2([bs0, bs1], [bc0, bc1]);
+                [[a0, e0], [a1, e1]]
+            }
+        };
+        let (inv_r, inv_m2) = (1.0 / r, 1.0 / m2);
+        for (f, [(c, s), (bc, bs)]) in found.iter_mut().zip(turns).take(count) {
+            f.alpha = Turn { c: c * inv_r, s: s * inv_r };
+            f.beta = Turn { c: bc * inv_m2, s: bs * inv_m2 };
+        }
+        let mut kept = 0;
+        for k in 0..count {
+            let [alpha, beta] = angles[k];
+            if let (Some(alpha), Some(beta)) =
+                (fit(alpha, axes.lo[0], axes.hi[0]), fit(beta, axes.lo[1], axes.hi[1]))
+            {
+                found[kept] = Candidate { root: [alpha, beta, 0.0], ..found[k] };
+                kept += 1;
+            }
+        }
+        let count = kept;
         let bend = rb.bend(v);
         let (u, x) = swivel::reference(self.limb, dir);
         let to_parent = rb.b;

@@ -28,7 +28,7 @@ use super::basis::BasisFamily;
 use crate::config::Config;
 use crate::servo::decompose::{decompose, rotation_angle, twist_angle, wrap};
 use crate::skeleton::Joint;
-use crate::trig::atan2;
+use crate::trig::{atan2, atan2x2};
 
 /// Angles this far outside a limit count as on it (boundary roots are exact to ~1e-12).
 pub const LIMIT_TOLERANCE_RAD: f64 = 1e-9;
@@ -486,8 +486,11 @@ impl JointAxes {
         let cb = (m12 * m12 + m22 * m22).sqrt();
         let b = atan2(m02, cb);
         let locked = cb <= GIMBAL_COS;
-        let (a, c) = if !locked {
-            (atan2(-m12, m22), if self.count == 3 { atan2(-m01, m00) } else { 0.0 })
+        let (a, c) = if !locked && self.count == 3 {
+            let [a, c] = atan2x2([-m12, -m01], [m22, m00]);
+            (a, c)
+        } else if !locked {
+            (atan2(-m12, m22), 0.0)
         } else {
             // Gimbal lock: θ₁ and θ₃ turn about one axis; θ₁ keeps its hint.
             let a = hint[0];
