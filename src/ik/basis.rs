@@ -103,15 +103,7 @@ impl BasisFamily {
         let u = self.u * t.c + self.x * t.s;
         let x = self.x * t.c - self.u * t.s;
         let m = |r: usize, c: usize| self.g[r] * self.v[c] + u[r] * self.w[c] + x[r] * self.n[c];
-        Entries {
-            m00: m(0, 0),
-            m01: m(0, 1),
-            m02: m(0, 2),
-            m10: m(1, 0),
-            m11: m(1, 1),
-            m12: m(1, 2),
-            m22: m(2, 2),
-        }
+        Entries::new([m(0, 0), m(0, 1), m(0, 2), m(1, 0), m(1, 1), m(1, 2), m(2, 2)])
     }
 }
 

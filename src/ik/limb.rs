@@ -568,7 +568,8 @@ impl LimbSolver {
         // β: v₀ cos β + v₂ sin β = g₀, at (v₀g₀ ∓ v₂q, v₂g₀ ± v₀q)/m² with m² = v₀² + v₂² and
         // q = √(m² − g₀²). R(e₁, β)·v is then (g₀, v₁, ∓q) exactly, so α turns (v₁, ∓q) onto
         // (g₁, g₂): along (v₁g₁ ∓ qg₂, v₁g₂ ± qg₁), of length r = √((v₁² + q²)·(g₁² + g₂²)) for
-        // both. No division before the limits and the atan2.
+        // both (taken from q², so its square root runs beside q's). No division before the
+        // limits and the atan2.
         let m2 = v.x * v.x + v.z * v.z;
         if m2 < 1e-28 {
             return None;
@@ -579,7 +580,7 @@ impl LimbSolver {
         }
         // At the tangent (disc ≤ 0, to rounding) the two roots are one.
         let (q, n) = if disc > 0.0 { (disc.sqrt(), 2) } else { (0.0, 1) };
-        let r = ((v.y * v.y + q * q) * across).sqrt();
+        let r = ((v.y * v.y + disc.max(0.0)) * across).sqrt();
         if !(r > 0.0) {
             return None;
         }

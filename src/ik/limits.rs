@@ -116,20 +116,21 @@ pub struct Entries {
     pub m11: f64,
     pub m12: f64,
     pub m22: f64,
+    /// `√(M₁₂² + M₂₂²)`, |cos θ₂|: the limits test and the angles both need it.
+    pub cb: f64,
 }
 
 impl Entries {
+    /// From the entries `[M₀₀, M₀₁, M₀₂, M₁₀, M₁₁, M₁₂, M₂₂]`.
+    #[must_use]
+    pub fn new([m00, m01, m02, m10, m11, m12, m22]: [f64; 7]) -> Entries {
+        Entries { m00, m01, m02, m10, m11, m12, m22, cb: (m12 * m12 + m22 * m22).sqrt() }
+    }
+
     #[must_use]
     pub fn of(m: &DMat3) -> Entries {
-        Entries {
-            m00: m.x_axis.x,
-            m01: m.y_axis.x,
-            m02: m.z_axis.x,
-            m10: m.x_axis.y,
-            m11: m.y_axis.y,
-            m12: m.z_axis.y,
-            m22: m.z_axis.z,
-        }
+        let (x, y, z) = (m.x_axis, m.y_axis, m.z_axis);
+        Entries::new([x.x, y.x, z.x, x.y, y.y, z.y, z.z])
     }
 }
 
@@ -482,8 +483,7 @@ impl JointAxes {
     /// Both Tait–Bryan branches for orthogonal axes — A, and B = (θ₁ + π, π − θ₂, θ₃ + π) —
     /// from the rotation's entries in the servo basis; and whether it is in gimbal lock.
     fn ortho_branches(&self, e: &Entries, hint: &[f64; 3]) -> ([[f64; 3]; 2], bool) {
-        let Entries { m00, m01, m02, m10, m11, m12, m22 } = *e;
-        let cb = (m12 * m12 + m22 * m22).sqrt();
+        let Entries { m00, m01, m02, m10, m11, m12, m22, cb } = *e;
         let b = atan2(m02, cb);
         let locked = cb <= GIMBAL_COS;
         let (a, c) = if !locked && self.count == 3 {
@@ -566,8 +566,7 @@ impl JointAxes {
     /// without trigonometry (in gimbal lock: whether any does, as A).
     #[must_use]
     pub fn branches_within(&self, e: &Entries) -> [bool; 2] {
-        let Entries { m00, m01, m02, m12, m22, .. } = *e;
-        let cb = (m12 * m12 + m22 * m22).sqrt();
+        let Entries { m00, m01, m02, m12, m22, cb, .. } = *e;
         if cb <= GIMBAL_COS {
             let mut out = [0.0; 3];
             return [self.fit_entries(e, &[0.0; 3], &mut out), false];
