@@ -249,7 +249,7 @@ mod tests {
         let mut rng = XorShift::new(0x0dd_ba11);
         let specials =
             [0.0, -0.0, 1e-310, -1e-310, 1e305, f64::INFINITY, f64::NEG_INFINITY, f64::NAN, 1.0, -1.0];
-        let mut value = |rng: &mut XorShift| -> f64 {
+        let value = |rng: &mut XorShift| -> f64 {
             match rng.below(8) {
                 0 => specials[rng.below(specials.len())],
                 _ => (rng.unit() * 2.0 - 1.0) * 10f64.powf(rng.unit() * 12.0 - 6.0),

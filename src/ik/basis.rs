@@ -56,13 +56,8 @@ impl RootBasis {
         self.d1 + self.d2 * m.c + self.cross * m.s + self.axis * (self.along * (1.0 - m.c))
     }
 
-    /// The unit bend direction `σ·(a × v)`.
-    pub fn bend(&self, v: DVec3) -> DVec3 {
-        (self.axis.cross(v) * self.sigma).normalize()
-    }
-
-    /// [`RootBasis::bend`] for `v` of squared length `v_sq`: `|a × v|² = |v|² − (a · v)²`, known
-    /// before `v` is.
+    /// The unit bend direction `σ·(a × v)` for `v` of squared length `v_sq`:
+    /// `|a × v|² = |v|² − (a · v)²`, known before `v` is.
     pub fn bend_of(&self, v: DVec3, v_sq: f64) -> DVec3 {
         self.axis.cross(v) * (self.sigma / (v_sq - self.axial * self.axial).sqrt())
     }

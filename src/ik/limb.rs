@@ -332,10 +332,11 @@ impl LimbSolver {
         };
         let d = dist.clamp(self.reach_min, self.reach_max);
         sol.shortfall_m = (dist - self.reach_max).max(self.reach_min - dist).max(0.0);
-        let g = dir * d;
-
         // The middle angle from the squared distance: no square root on its way.
         let d_sq = dist_sq.clamp(self.reach_min * self.reach_min, self.reach_max * self.reach_max);
+        // Within reach the goal is itself: what starts from it need not wait for `dir`.
+        let g = if d_sq == dist_sq { g_req } else { dir * d };
+
         let (theta_mid, mid_turn, exact_length) = self.middle_angle(d_sq, hint.mid);
         let two_servo_root = self.root_axes.count == 2;
         let want = match goal.swivel {
@@ -349,7 +350,10 @@ impl LimbSolver {
         // The common cases in closed form; what they cannot settle takes the general path below.
         let rb = self.root_basis.as_ref().filter(|_| goal.orientation.is_none());
         if let (Some(rb), true) = (rb, two_servo_root) {
-            if let Some((phi, chosen)) = self.two_servo_root(rb, g, rb.v(mid_turn), dir, want, &hint.root) {
+            let v = rb.v(mid_turn);
+            // |v| is the distance the middle angle was solved for.
+            let v_sq = if exact_length { d_sq } else { v.length_squared() };
+            if let Some((phi, chosen)) = self.two_servo_root(rb, g, (v, v_sq), dir, want, &hint.root) {
                 sol.swivel_forced = true;
                 sol.swivel = phi;
                 if goal.swivel == Swivel::Table {
@@ -548,13 +552,13 @@ impl LimbSolver {
     /// sinusoid with two roots — and α turns `R(e₁, β)·v` about `e₀` onto `g`. The same solutions
     /// as the family's exact swivels, chosen alike (the one nearest the hint; the wanted swivel
     /// breaks near-ties), for a fraction of the work. `g` is in the root's parent frame, `v` (the
-    /// rest root→end vector) in the basis. Returns the swivel the chosen solution makes, and the
+    /// rest root→end vector, of squared length `v_sq`) in the basis. Returns the swivel the chosen solution makes, and the
     /// solution; `None` when neither fits the limits or `g` lies on `a₁`.
     fn two_servo_root(
         &self,
         rb: &RootBasis,
         g: DVec3,
-        v: DVec3,
+        (v, v_sq): (DVec3, f64),
         dir: DVec3,
         want: Turn,
         hint: &[f64; 3],
@@ -581,7 +585,7 @@ impl LimbSolver {
         // At the tangent (disc ≤ 0, to rounding) the two roots are one.
         let (q, n) = if disc > 0.0 { (disc.sqrt(), 2) } else { (0.0, 1) };
         let r = ((v.y * v.y + disc.max(0.0)) * across).sqrt();
-        if !(r > 0.0) {
+        if r <= 0.0 || r.is_nan() {
             return None;
         }
         let mut found =
@@ -614,7 +618,8 @@ impl LimbSolver {
                 [[a0, e0], [a1, e1]]
             }
         };
-        let (inv_r, inv_m2) = (1.0 / r, 1.0 / m2);
+        let inv = 1.0 / (r * m2);
+        let (inv_r, inv_m2) = (m2 * inv, r * inv);
         for (f, [(c, s), (bc, bs)]) in found.iter_mut().zip(turns).take(count) {
             f.alpha = Turn { c: c * inv_r, s: s * inv_r };
             f.beta = Turn { c: bc * inv_m2, s: bs * inv_m2 };
@@ -630,9 +635,9 @@ impl LimbSolver {
             }
         }
         let count = kept;
-        let bend = rb.bend(v);
+        let bend = rb.bend_of(v, v_sq);
         let (u, x) = swivel::reference(self.limb, dir);
-        let to_parent = rb.b;
+        let to_parent = &rb.b;
         let pick = match count {
             0 => return None,
             1 => 0,

@@ -173,6 +173,7 @@ pub fn corner_offset(i: usize, cube_m: f64) -> DVec3 {
 
 /// The pole `b` and the reference `u₀` at it (module docs of [`crate::ik`]).
 #[must_use]
+#[inline]
 pub fn pole(limb: Limb) -> (DVec3, DVec3) {
     match limb {
         Limb::LArm | Limb::RArm => (DVec3::Z, DVec3::NEG_Y),
@@ -183,8 +184,18 @@ pub fn pole(limb: Limb) -> (DVec3, DVec3) {
 /// The swivel reference `(u, ĝ × u)` for the unit root→end direction `dir`: `u₀` carried by the
 /// shortest rotation from the pole to `dir`.
 #[must_use]
+#[inline]
 pub fn reference(limb: Limb, dir: DVec3) -> (DVec3, DVec3) {
-    let (b, u0) = pole(limb);
+    // One copy per pole (the arms', the legs'), so the pole's zeros fold away.
+    match limb {
+        Limb::LArm | Limb::RArm => reference_at(pole(Limb::LArm), dir),
+        Limb::LLeg | Limb::RLeg => reference_at(pole(Limb::LLeg), dir),
+    }
+}
+
+/// [`reference`] about pole `b` with reference `u0` there.
+#[inline(always)]
+fn reference_at((b, u0): (DVec3, DVec3), dir: DVec3) -> (DVec3, DVec3) {
     // The shortest rotation from b to ĝ takes u₀ ⟂ b to u₀ − (ĝ·u₀)/(1 + b·ĝ)·(b + ĝ): a unit
     // vector ⟂ ĝ to rounding, which 1/(1 + b·ĝ) amplifies only near the far pole, where it is
     // projected and normalised again.
@@ -206,14 +217,23 @@ pub fn reference(limb: Limb, dir: DVec3) -> (DVec3, DVec3) {
 /// `dir`): the same vector, with its one division taken on `g` and `dist` rather than after
 /// `dir` (it is on the solve's critical path).
 #[must_use]
+#[inline]
 pub fn reference_u(limb: Limb, g: DVec3, dist: f64, dir: DVec3) -> DVec3 {
-    let (b, u0) = pole(limb);
+    match limb {
+        Limb::LArm | Limb::RArm => reference_u_at(pole(Limb::LArm), g, dist, dir),
+        Limb::LLeg | Limb::RLeg => reference_u_at(pole(Limb::LLeg), g, dist, dir),
+    }
+}
+
+/// [`reference_u`] about pole `b` with reference `u0` there.
+#[inline(always)]
+fn reference_u_at((b, u0): (DVec3, DVec3), g: DVec3, dist: f64, dir: DVec3) -> DVec3 {
     // u₀ − (ĝ·u₀)/(1 + b·ĝ)·(b + ĝ) with ĝ = g/|g|, multiplied out.
     let along = dist + b.dot(g);
     if along > 0.5 * dist {
         u0 - (g.dot(u0) / (dist * along)) * (b * dist + g)
     } else {
-        reference(limb, dir).0
+        reference_at((b, u0), dir).0
     }
 }
 
