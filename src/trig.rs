@@ -80,6 +80,55 @@ fn atan_small(t: f64) -> f64 {
     t * (q0 + q1 * z4 + p89 * z8)
 }
 
+/// The angle of the unit vector `(c, s)` (to rounding), in [−π, π], without a division: folded
+/// and rotated back by a multiple of π/8 as in [`atan2`], the rest is `asin` of the rotated
+/// sine (|x| ≤ sin(π/16) ≈ 0.195), from its Taylor series (below 1e-17 after twelve terms). For
+/// the middle angle, whose cosine and sine come straight from the law of cosines.
+#[must_use]
+#[inline]
+pub fn angle_of_unit(c: f64, s: f64) -> f64 {
+    let (ax, ay) = (c.abs(), s.abs());
+    let (u, v) = (ax.max(ay), ax.min(ay));
+    let k = usize::from(v > TAN_PI_16 * u) + usize::from(v > TAN_3PI_16 * u);
+    let (ck, sk, base) = SECTORS[k];
+    let a = base + asin_small(v * ck - u * sk);
+    let a = if ay > ax { FRAC_PI_2 - a } else { a };
+    let a = if c.is_sign_negative() { PI - a } else { a };
+    a.copysign(s)
+}
+
+/// (2k)! / (4ᵏ (k!)² (2k + 1)): the Taylor coefficients of `asin`.
+const ASIN_TAYLOR: [f64; 12] = [
+    1.0,
+    1.0 / 6.0,
+    3.0 / 40.0,
+    15.0 / 336.0,
+    105.0 / 3456.0,
+    945.0 / 42240.0,
+    10395.0 / 599040.0,
+    135135.0 / 9676800.0,
+    2027025.0 / 175472640.0,
+    34459425.0 / 3530096640.0,
+    654729075.0 / 78033715200.0,
+    13749310575.0 / 1880240947200.0,
+];
+
+/// `asin(x)` for |x| ≤ sin(π/16).
+#[inline]
+fn asin_small(x: f64) -> f64 {
+    let z = x * x;
+    let z2 = z * z;
+    let c = |k: usize| ASIN_TAYLOR[k];
+    let p = |k: usize| c(k) + c(k + 1) * z;
+    let (p01, p23, p45, p67, p89, p1011) = (p(0), p(2), p(4), p(6), p(8), p(10));
+    let z4 = z2 * z2;
+    let q0 = p01 + p23 * z2;
+    let q1 = p45 + p67 * z2;
+    let q2 = p89 + p1011 * z2;
+    let z8 = z4 * z4;
+    x * (q0 + q1 * z4 + q2 * z8)
+}
+
 /// `[atan2(y[0], x[0]), atan2(y[1], x[1])]`, bit for bit, for about the price of one: the same
 /// operations in the two lanes of an SSE2 register (part of every x86-64 CPU). The solves take
 /// their angles in pairs. A pair with a zero, tiny, huge or non-finite lane takes two scalar
@@ -265,5 +314,32 @@ mod tests {
                 assert!(same(pair[k], one), "atan2({}, {}): pair {} vs {}", y[k], x[k], pair[k], one);
             }
         }
+    }
+
+    #[test]
+    fn angles_of_unit_vectors_agree_with_the_library() {
+        let mut rng = XorShift::new(0x5eed_0f_0417);
+        let (mut worst, mut worst_abs): (f64, f64) = (0.0, 0.0);
+        for i in 0..1_000_000 {
+            let phi = if i % 5 == 0 {
+                // Near the octant seams and the axes.
+                (rng.unit() * 32.0).floor() * FRAC_PI_8 / 2.0 - PI + (rng.unit() - 0.5) * 1e-9
+            } else {
+                (rng.unit() * 2.0 - 1.0) * PI
+            };
+            // Cosine and sine as the law of cosines gives them: c, then s = √(1 − c²).
+            let c = phi.cos();
+            let s = (1.0 - c * c).max(0.0).sqrt().copysign(phi.sin());
+            let std = s.atan2(c);
+            let d = (angle_of_unit(c, s) - std).abs();
+            worst = worst.max(d / (std.abs() * f64::EPSILON).max(f64::MIN_POSITIVE));
+            worst_abs = worst_abs.max(d);
+        }
+        assert!(worst <= 4.0, "worst difference {worst} ulp");
+        assert!(worst_abs <= 4.5e-16, "worst difference {worst_abs:e} rad");
+        assert_eq!(angle_of_unit(1.0, 0.0), 0.0);
+        assert_eq!(angle_of_unit(-1.0, 0.0), PI);
+        assert_eq!(angle_of_unit(0.0, 1.0), FRAC_PI_2);
+        assert_eq!(angle_of_unit(0.0, -1.0), -FRAC_PI_2);
     }
 }

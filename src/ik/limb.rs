@@ -11,7 +11,7 @@ use super::{Goal, IkError, OrientationOutcome, REACHED_M, Solution, Swivel, near
 use crate::config::Config;
 use crate::servo::decompose::{rotation_angle, wrap};
 use crate::skeleton::{Frames, Joint, Limb, Segment};
-use crate::trig::{atan2, atan2x2};
+use crate::trig::{angle_of_unit, atan2, atan2x2};
 
 /// An analytic solver for one root–middle–end limb of one puppet.
 ///
@@ -750,7 +750,7 @@ impl LimbSolver {
         let k = 0.5 * (d_sq - self.lengths_sq);
         let r = ((k - self.mid_term.c) * self.mid_inv_amplitude).clamp(-1.0, 1.0);
         let q = (1.0 - r * r).max(0.0).sqrt();
-        let delta = atan2(q, r);
+        let delta = angle_of_unit(r, q);
         let p = self.mid_peak;
         let plus = fit(self.mid_peak_rad + delta, self.mid_lo, self.mid_hi);
         let minus = fit(self.mid_peak_rad - delta, self.mid_lo, self.mid_hi);
@@ -771,6 +771,7 @@ impl LimbSolver {
         }
     }
 
+    #[inline]
     pub(super) fn hint(&self, angles: &[f64]) -> Hint {
         let mut h = Hint { root: [0.0; 3], mid: angles[self.mid_servo], end: [0.0; 3] };
         for k in 0..self.root_axes.count {
