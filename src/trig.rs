@@ -295,7 +295,7 @@ mod tests {
 
     #[test]
     fn pairs_are_the_scalar_results_bit_for_bit() {
-        let mut rng = XorShift::new(0x0dd_ba11);
+        let mut rng = XorShift::new(0x0ddb_a11a);
         let specials =
             [0.0, -0.0, 1e-310, -1e-310, 1e305, f64::INFINITY, f64::NEG_INFINITY, f64::NAN, 1.0, -1.0];
         let value = |rng: &mut XorShift| -> f64 {
@@ -318,7 +318,7 @@ mod tests {
 
     #[test]
     fn angles_of_unit_vectors_agree_with_the_library() {
-        let mut rng = XorShift::new(0x5eed_0f_0417);
+        let mut rng = XorShift::new(0x5eed_0f04_17ab);
         let (mut worst, mut worst_abs): (f64, f64) = (0.0, 0.0);
         for i in 0..1_000_000 {
             let phi = if i % 5 == 0 {
