@@ -105,6 +105,15 @@ impl Candidate {
     }
 }
 
+/// One of a two-servo root's two solutions before its angles: where `R(e₁, β)·v` crosses
+/// `e₀`'s plane (`(g₀, v₁, q)`), and α's and β's turns unnormalised (cos, sin).
+#[derive(Debug, Clone, Copy)]
+struct Root {
+    q: f64,
+    alpha: [f64; 2],
+    beta: [f64; 2],
+}
+
 /// What [`LimbSolver::solve`] computes before choosing a path.
 #[derive(Debug, Clone, Copy)]
 struct Prelude {
@@ -588,77 +597,64 @@ impl LimbSolver {
         if r <= 0.0 || r.is_nan() {
             return None;
         }
-        let mut found =
-            [Candidate { root: [0.0; 3], alpha: Turn::ZERO, beta: Turn::ZERO, w: DVec3::ZERO }; 2];
-        // α's and β's unnormalised turns (cos, sin) per candidate, of lengths r and m².
-        let mut turns = [[(0.0, 0.0); 2]; 2];
-        let mut count = 0;
-        for q in [-q, q].into_iter().take(n) {
-            let beta = (v.x * g.x + v.z * q, v.z * g.x - v.x * q);
-            // Limits first, without trigonometry.
-            if !axes.within_direction(1, beta.0, beta.1, m2) {
-                continue;
-            }
-            let alpha = (v.y * g.y + q * g.z, v.y * g.z - q * g.y);
-            if !axes.within_direction(0, alpha.0, alpha.1, r) {
-                continue;
-            }
-            found[count].w = DVec3::new(g.x, v.y, q);
-            turns[count] = [alpha, beta];
-            count += 1;
-        }
-        // The angles, two atan2 at a time: (α, β) of one candidate, or α and β of both.
-        let [[(c0, s0), (bc0, bs0)], [(c1, s1), (bc1, bs1)]] = turns;
-        let angles = match count {
-            0 => return None,
-            1 => [atan2x2([s0, bs0], [c0, bc0]), [0.0; 2]],
-            _ => {
-                let [a0, a1] = atan2x2([s0, s1], [c0, c1]);
-                let [e0, e1] = atan2x2([bs0, bs1], [bc0, bc1]);
-                [[a0, e0], [a1, e1]]
-            }
-        };
         let inv = 1.0 / (r * m2);
         let (inv_r, inv_m2) = (m2 * inv, r * inv);
-        for (f, [(c, s), (bc, bs)]) in found.iter_mut().zip(turns).take(count) {
-            f.alpha = Turn { c: c * inv_r, s: s * inv_r };
-            f.beta = Turn { c: bc * inv_m2, s: bs * inv_m2 };
-        }
-        let mut kept = 0;
-        for k in 0..count {
-            let [alpha, beta] = angles[k];
-            if let (Some(alpha), Some(beta)) =
-                (fit(alpha, axes.lo[0], axes.hi[0]), fit(beta, axes.lo[1], axes.hi[1]))
-            {
-                found[kept] = Candidate { root: [alpha, beta, 0.0], ..found[k] };
-                kept += 1;
+        // The root at ∓q when α and β are within limits (tested without trigonometry).
+        let within = |q: f64| {
+            let beta = [v.x * g.x + v.z * q, v.z * g.x - v.x * q];
+            let alpha = [v.y * g.y + q * g.z, v.y * g.z - q * g.y];
+            (axes.within_direction(1, beta[0], beta[1], m2)
+                && axes.within_direction(0, alpha[0], alpha[1], r))
+            .then_some(Root { q, alpha, beta })
+        };
+        // Its solution, when the angles fit the limits.
+        let candidate = |root: Root, [alpha, beta]: [f64; 2]| {
+            let Root { q, alpha: [c, s], beta: [bc, bs] } = root;
+            Some(Candidate {
+                root: [fit(alpha, axes.lo[0], axes.hi[0])?, fit(beta, axes.lo[1], axes.hi[1])?, 0.0],
+                alpha: Turn { c: c * inv_r, s: s * inv_r },
+                beta: Turn { c: bc * inv_m2, s: bs * inv_m2 },
+                w: DVec3::new(g.x, v.y, q),
+            })
+        };
+        let second = if n == 2 { within(q) } else { None };
+        // The angles, two atan2 at a time: (α, β) of one root, or α and β of both.
+        let found = match (within(-q), second) {
+            (Some(a), Some(b)) => {
+                let [a0, a1] = atan2x2([a.alpha[1], b.alpha[1]], [a.alpha[0], b.alpha[0]]);
+                let [e0, e1] = atan2x2([a.beta[1], b.beta[1]], [a.beta[0], b.beta[0]]);
+                [candidate(a, [a0, e0]), candidate(b, [a1, e1])]
             }
-        }
-        let count = kept;
+            (Some(a), None) | (None, Some(a)) => {
+                [candidate(a, atan2x2([a.alpha[1], a.beta[1]], [a.alpha[0], a.beta[0]])), None]
+            }
+            (None, None) => return None,
+        };
         let bend = rb.bend_of(v, v_sq);
         let (u, x) = swivel::reference(self.limb, dir);
         let to_parent = &rb.b;
-        let pick = match count {
-            0 => return None,
-            1 => 0,
-            _ => {
-                let costs = [0, 1].map(|k| hint_cost(&found[k].root, hint, 2));
-                if (costs[0] - costs[1]).abs() > 2.0e-3 {
-                    usize::from(costs[1] < costs[0])
+        let chosen = match found {
+            [Some(a), Some(b)] => {
+                let costs = [&a, &b].map(|c| hint_cost(&c.root, hint, 2));
+                let second = if (costs[0] - costs[1]).abs() > 2.0e-3 {
+                    costs[1] < costs[0]
                 } else {
                     // The wanted swivel only breaks near-ties: its term is at most 2e-3.
                     let toward = u * want.c + x * want.s;
-                    let cost =
-                        |k: usize| costs[k] + 1e-3 * (1.0 - (to_parent * found[k].turned(bend)).dot(toward));
-                    usize::from(cost(1) < cost(0))
-                }
+                    let cost = |k: usize, c: &Candidate| {
+                        costs[k] + 1e-3 * (1.0 - (to_parent * c.turned(bend)).dot(toward))
+                    };
+                    cost(1, &b) < cost(0, &a)
+                };
+                if second { b } else { a }
             }
+            [Some(a), None] | [None, Some(a)] => a,
+            [None, None] => return None,
         };
-        let chosen = &found[pick];
         // The bend direction is a unit vector across ĝ, so its parts along u and ĝ × u are
         // already a unit turn.
         let bend = to_parent * chosen.turned(bend);
-        Some((Turn { c: bend.dot(u), s: bend.dot(x) }, *chosen))
+        Some((Turn { c: bend.dot(u), s: bend.dot(x) }, chosen))
     }
 
     /// The choice of [`LimbSolver::choose_swivel`] for a position goal and three orthogonal root
