@@ -28,16 +28,26 @@ pub fn atan2(y: f64, x: f64) -> f64 {
     if !(sum > 1e-300 && sum < 1e300) {
         return y.atan2(x);
     }
-    // Branch-free: the octant and the sector are data, not control flow, since the IK's angles
-    // fall anywhere and a mispredicted branch costs as much as the polynomial.
-    // First octant: 0 ≤ v ≤ u.
-    let (u, v) = (ax.max(ay), ax.min(ay));
-    // Rotate back by kπ/8, k the nearest: the rest is within ±π/16.
-    let k = usize::from(v > TAN_PI_16 * u) + usize::from(v > TAN_3PI_16 * u);
-    let (c, s, base) = SECTORS[k];
+    let (u, v, (c, s, base)) = fold(ax, ay);
     let t = (v * c - u * s) / (u * c + v * s);
-    let a = base + atan_small(t);
-    // Undo the fold: a → π/2 − a past the diagonal, π − a for x < 0, the sign of y.
+    unfold(base + atan_small(t), ax, ay, x, y)
+}
+
+/// The first octant's `(u, v)`, 0 ≤ v ≤ u, of `(|x|, |y|)`, and the sector k whose rotation by
+/// −kπ/8 leaves an angle within ±π/16: `(cos kπ/8, sin kπ/8, kπ/8)`. Branch-free: the octant and
+/// the sector are data, not control flow, since the IK's angles fall anywhere and a mispredicted
+/// branch costs as much as the polynomial.
+#[inline(always)]
+fn fold(ax: f64, ay: f64) -> (f64, f64, (f64, f64, f64)) {
+    let (u, v) = (ax.max(ay), ax.min(ay));
+    let k = usize::from(v > TAN_PI_16 * u) + usize::from(v > TAN_3PI_16 * u);
+    (u, v, SECTORS[k])
+}
+
+/// Undoes [`fold`] for the first-octant angle `a` of `(x, y)`: a → π/2 − a past the diagonal,
+/// π − a for x < 0, the sign of y.
+#[inline(always)]
+fn unfold(a: f64, ax: f64, ay: f64, x: f64, y: f64) -> f64 {
     let a = if ay > ax { FRAC_PI_2 - a } else { a };
     let a = if x.is_sign_negative() { PI - a } else { a };
     a.copysign(y)
@@ -64,20 +74,23 @@ const ATAN_TAYLOR: [f64; 10] = [
 /// `atan(t)` for |t| ≤ tan(π/16): t − t³/3 + t⁵/5 − … to t¹⁹ (the next term is < 1e-16·t).
 #[inline]
 fn atan_small(t: f64) -> f64 {
-    let z = t * t;
-    // Estrin's scheme in z² keeps the dependency chain short.
+    odd_series(t, &ATAN_TAYLOR)
+}
+
+/// `x·(c₀ + c₁x² + c₂x⁴ + …)` for 10 or 12 coefficients, by Estrin's scheme in x⁴ (it keeps the
+/// dependency chain short). [`sse2`]'s copy for `atan` does the same operations in this order.
+#[inline(always)]
+fn odd_series<const N: usize>(x: f64, c: &[f64; N]) -> f64 {
+    const { assert!(N == 10 || N == 12) };
+    let z = x * x;
     let z2 = z * z;
-    let c = |k: usize| ATAN_TAYLOR[k];
-    let p01 = c(0) + c(1) * z;
-    let p23 = c(2) + c(3) * z;
-    let p45 = c(4) + c(5) * z;
-    let p67 = c(6) + c(7) * z;
-    let p89 = c(8) + c(9) * z;
+    let p = |k: usize| c[k] + c[k + 1] * z;
     let z4 = z2 * z2;
-    let q0 = p01 + p23 * z2;
-    let q1 = p45 + p67 * z2;
+    let q0 = p(0) + p(2) * z2;
+    let q1 = p(4) + p(6) * z2;
+    let q2 = if N == 12 { p(8) + p(10) * z2 } else { p(8) };
     let z8 = z4 * z4;
-    t * (q0 + q1 * z4 + p89 * z8)
+    x * (q0 + q1 * z4 + q2 * z8)
 }
 
 /// The angle of the unit vector `(c, s)` (to rounding), in [−π, π], without a division: folded
@@ -88,16 +101,11 @@ fn atan_small(t: f64) -> f64 {
 #[inline]
 pub fn angle_of_unit(c: f64, s: f64) -> f64 {
     let (ax, ay) = (c.abs(), s.abs());
-    let (u, v) = (ax.max(ay), ax.min(ay));
-    let k = usize::from(v > TAN_PI_16 * u) + usize::from(v > TAN_3PI_16 * u);
-    let (ck, sk, base) = SECTORS[k];
-    let a = base + asin_small(v * ck - u * sk);
-    let a = if ay > ax { FRAC_PI_2 - a } else { a };
-    let a = if c.is_sign_negative() { PI - a } else { a };
-    a.copysign(s)
+    let (u, v, (ck, sk, base)) = fold(ax, ay);
+    unfold(base + odd_series(v * ck - u * sk, &ASIN_TAYLOR), ax, ay, c, s)
 }
 
-/// (2k)! / (4ᵏ (k!)² (2k + 1)): the Taylor coefficients of `asin`.
+/// (2k)! / (4ᵏ (k!)² (2k + 1)): the Taylor coefficients of `asin` (for |x| ≤ sin(π/16)).
 const ASIN_TAYLOR: [f64; 12] = [
     1.0,
     1.0 / 6.0,
@@ -112,22 +120,6 @@ const ASIN_TAYLOR: [f64; 12] = [
     654729075.0 / 78033715200.0,
     13749310575.0 / 1880240947200.0,
 ];
-
-/// `asin(x)` for |x| ≤ sin(π/16).
-#[inline]
-fn asin_small(x: f64) -> f64 {
-    let z = x * x;
-    let z2 = z * z;
-    let c = |k: usize| ASIN_TAYLOR[k];
-    let p = |k: usize| c(k) + c(k + 1) * z;
-    let (p01, p23, p45, p67, p89, p1011) = (p(0), p(2), p(4), p(6), p(8), p(10));
-    let z4 = z2 * z2;
-    let q0 = p01 + p23 * z2;
-    let q1 = p45 + p67 * z2;
-    let q2 = p89 + p1011 * z2;
-    let z8 = z4 * z4;
-    x * (q0 + q1 * z4 + q2 * z8)
-}
 
 /// `[atan2(y[0], x[0]), atan2(y[1], x[1])]`, bit for bit, for about the price of one: the same
 /// operations in the two lanes of an SSE2 register (part of every x86-64 CPU). The solves take
