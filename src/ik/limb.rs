@@ -359,10 +359,8 @@ impl LimbSolver {
         // The common cases in closed form; what they cannot settle takes the general path below.
         let rb = self.root_basis.as_ref().filter(|_| goal.orientation.is_none());
         if let (Some(rb), true) = (rb, two_servo_root) {
-            let v = rb.v(mid_turn);
-            // |v| is the distance the middle angle was solved for.
-            let v_sq = if exact_length { d_sq } else { v.length_squared() };
-            if let Some((phi, chosen)) = self.two_servo_root(rb, g, (v, v_sq), dir, want, &hint.root) {
+            let v = rest_v(rb, mid_turn, exact_length, d_sq);
+            if let Some((phi, chosen)) = self.two_servo_root(rb, g, v, dir, want, &hint.root) {
                 sol.swivel_forced = true;
                 sol.swivel = phi;
                 if goal.swivel == Swivel::Table {
@@ -379,10 +377,7 @@ impl LimbSolver {
         }
         if let (Some(rb), false) = (rb, two_servo_root) {
             let u = swivel::reference_u(self.limb, g_req, dist, dir);
-            let v = rb.v(mid_turn);
-            // |v| is the distance the middle angle was solved for: v̂ and the bend direction
-            // need no square root after v.
-            let v_sq = if exact_length { d_sq } else { v.length_squared() };
+            let (v, v_sq) = rest_v(rb, mid_turn, exact_length, d_sq);
             let v_len = v_sq.sqrt();
             let family = BasisFamily::new(rb.t * dir, rb.t * u, v * (1.0 / v_len), rb.bend_of(v, v_sq));
             if let Some((turn, root)) = self.fit_in_basis(&family, want, &hint.root) {
@@ -561,8 +556,9 @@ impl LimbSolver {
     /// sinusoid with two roots — and α turns `R(e₁, β)·v` about `e₀` onto `g`. The same solutions
     /// as the family's exact swivels, chosen alike (the one nearest the hint; the wanted swivel
     /// breaks near-ties), for a fraction of the work. `g` is in the root's parent frame, `v` (the
-    /// rest root→end vector, of squared length `v_sq`) in the basis. Returns the swivel the chosen solution makes, and the
-    /// solution; `None` when neither fits the limits or `g` lies on `a₁`.
+    /// rest root→end vector, of squared length `v_sq`) in the basis. Returns the swivel the
+    /// chosen solution makes, and the solution; `None` when neither fits the limits or `g` lies
+    /// on `a₁`.
     fn two_servo_root(
         &self,
         rb: &RootBasis,
@@ -636,7 +632,7 @@ impl LimbSolver {
         let chosen = match found {
             [Some(a), Some(b)] => {
                 let costs = [&a, &b].map(|c| hint_cost(&c.root, hint, 2));
-                let second = if (costs[0] - costs[1]).abs() > 2.0e-3 {
+                let take_b = if (costs[0] - costs[1]).abs() > 2.0e-3 {
                     costs[1] < costs[0]
                 } else {
                     // The wanted swivel only breaks near-ties: its term is at most 2e-3.
@@ -646,7 +642,7 @@ impl LimbSolver {
                     };
                     cost(1, &b) < cost(0, &a)
                 };
-                if second { b } else { a }
+                if take_b { b } else { a }
             }
             [Some(a), None] | [None, Some(a)] => a,
             [None, None] => return None,
@@ -817,6 +813,15 @@ impl LimbSolver {
             orientation_error_rad: 0.0,
         }
     }
+}
+
+/// The rest root→end vector in the servo basis for the middle angle's turn, and its squared
+/// length: the squared distance the angle was solved for when `exact`, so v̂ and the bend
+/// direction need no square root after v.
+#[inline]
+fn rest_v(rb: &RootBasis, mid: Turn, exact: bool, d_sq: f64) -> (DVec3, f64) {
+    let v = rb.v(mid);
+    (v, if exact { d_sq } else { v.length_squared() })
 }
 
 /// The range of `c + a cos θ + b sin θ` over `θ ∈ [lo, hi]`.
