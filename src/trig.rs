@@ -39,7 +39,9 @@ pub fn atan2(y: f64, x: f64) -> f64 {
 /// branch costs as much as the polynomial.
 #[inline(always)]
 fn fold(ax: f64, ay: f64) -> (f64, f64, (f64, f64, f64)) {
-    let (u, v) = (ax.max(ay), ax.min(ay));
+    // A comparison, not f64::max/min: no NaN reaches here, and their NaN rules cost a
+    // dozen instructions.
+    let (u, v) = if ax > ay { (ax, ay) } else { (ay, ax) };
     let k = usize::from(v > TAN_PI_16 * u) + usize::from(v > TAN_3PI_16 * u);
     (u, v, SECTORS[k])
 }
@@ -49,9 +51,14 @@ fn fold(ax: f64, ay: f64) -> (f64, f64, (f64, f64, f64)) {
 #[inline(always)]
 fn unfold(a: f64, ax: f64, ay: f64, x: f64, y: f64) -> f64 {
     let a = if ay > ax { FRAC_PI_2 - a } else { a };
-    let a = if x.is_sign_negative() { PI - a } else { a };
+    // π − a for x < 0 as −a + π, a + 0 otherwise (the sign of a zero is y's below), from x's
+    // sign bit: a branch here would be taken at random.
+    let negative = ((x.to_bits() as i64) >> 63) as u64;
+    let a = f64::from_bits(a.to_bits() ^ (negative & SIGN)) + f64::from_bits(PI.to_bits() & negative);
     a.copysign(y)
 }
+
+const SIGN: u64 = 1 << 63;
 
 /// Per sector k: cos kπ/8, sin kπ/8, kπ/8.
 const SECTORS: [(f64, f64, f64); 3] =

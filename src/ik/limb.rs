@@ -5,7 +5,7 @@ use std::f64::consts::TAU;
 use glam::{DMat3, DQuat, DVec3};
 
 use super::basis::{BasisFamily, RootBasis};
-use super::limits::{self, Constraint, Family, JointAxes, Sinusoid, Turn, fit, hint_cost};
+use super::limits::{self, Arc, Constraint, Family, JointAxes, Sinusoid, Turn, fit, hint_cost};
 use super::swivel::{self, SwivelTable, TableBlend};
 use super::{Goal, IkError, OrientationOutcome, REACHED_M, Solution, Swivel, nearest};
 use crate::config::Config;
@@ -42,6 +42,7 @@ pub struct LimbSolver {
     pub(super) mid_axis: DVec3,
     pub(super) mid_lo: f64,
     pub(super) mid_hi: f64,
+    mid_arc: Arc,
     /// `d₁ · R(a, θ)·d₂`: the distance term of the law of cosines.
     mid_term: Sinusoid,
     /// `|d₁|² + |d₂|²`.
@@ -117,7 +118,6 @@ struct Root {
 /// What [`LimbSolver::solve`] computes before choosing a path.
 #[derive(Debug, Clone, Copy)]
 struct Prelude {
-    hint: Hint,
     parent: DQuat,
     /// The goal in the root's parent frame, from the root; its unit direction.
     g_req: DVec3,
@@ -210,6 +210,7 @@ impl LimbSolver {
             mid_axis: a,
             mid_lo: lo,
             mid_hi: hi,
+            mid_arc: Arc::new(lo, hi),
             mid_term,
             lengths_sq,
             reach_max,
@@ -320,13 +321,16 @@ impl LimbSolver {
     /// Writes the limb's servo angles into `angles`; without an orientation goal the end joint's
     /// servos are left as they are (they do not move the end joint's centre).
     pub fn solve(&self, frames: &Frames, goal: &Goal, angles: &mut [f64]) -> Solution {
-        let hint = self.hint(angles);
+        // The end joint's angles are the general path's alone: it reads them itself.
+        let hint = self.root_hint(angles);
         let origin = frames.position(self.root);
         let parent = frames.orientation(self.parent);
         let g_req = parent.inverse() * (goal.position - origin);
         let dist_sq = g_req.length_squared();
         let mut sol = self.blank(self.end, dist_sq.sqrt());
-        if !g_req.is_finite() {
+        // One test for a NaN or infinite target, and for one too far for its squared distance
+        // (beyond 1e154 m), which would leave no direction either.
+        if !dist_sq.is_finite() {
             sol.target_distance_m = f64::NAN;
             sol.shortfall_m = f64::INFINITY;
             sol.position_error_m = f64::INFINITY;
@@ -340,7 +344,8 @@ impl LimbSolver {
             (self.root_axes.rotation(&hint.root) * self.v(hint.mid)).normalize()
         };
         let d = dist.clamp(self.reach_min, self.reach_max);
-        sol.shortfall_m = (dist - self.reach_max).max(self.reach_min - dist).max(0.0);
+        let (over, under) = (dist - self.reach_max, self.reach_min - dist);
+        sol.shortfall_m = if over > under { over } else { under }.max(0.0);
         // The middle angle from the squared distance: no square root on its way.
         let d_sq = dist_sq.clamp(self.reach_min * self.reach_min, self.reach_max * self.reach_max);
         // Within reach the goal is itself: what starts from it need not wait for `dir`.
@@ -366,7 +371,7 @@ impl LimbSolver {
                 if goal.swivel == Swivel::Table {
                     sol.swivel_wanted = phi;
                 }
-                self.write(angles, &chosen.root, theta_mid, false, &hint.end);
+                self.write(angles, &chosen.root, theta_mid, None);
                 // The two equations are solved exactly, so R·v = g when |v| = |g|; else (the
                 // middle angle at a limit) the end point the angles make.
                 sol.position_error_m =
@@ -383,7 +388,7 @@ impl LimbSolver {
             if let Some((turn, root)) = self.fit_in_basis(&family, want, &hint.root) {
                 sol.swivel_limited = turn != want;
                 sol.swivel = turn;
-                self.write(angles, &root, theta_mid, false, &hint.end);
+                self.write(angles, &root, theta_mid, None);
                 // Every rotation of the family maps v to |v|·ĝ (the angles make the rotation to
                 // within the decomposition's rounding, < 1e-9 rad), and the goal is at ĝ·|g|.
                 sol.position_error_m = (v_len - sol.target_distance_m).abs();
@@ -392,7 +397,7 @@ impl LimbSolver {
             }
         }
 
-        let prelude = Prelude { hint, parent, g_req, dir, theta_mid, mid_turn, want };
+        let prelude = Prelude { parent, g_req, dir, theta_mid, mid_turn, want };
         self.solve_general(goal, angles, sol, &prelude)
     }
 
@@ -402,7 +407,9 @@ impl LimbSolver {
     /// tick).
     #[inline(never)]
     fn solve_general(&self, goal: &Goal, angles: &mut [f64], mut sol: Solution, p: &Prelude) -> Solution {
-        let Prelude { hint, parent, g_req, dir, theta_mid, mid_turn, want } = *p;
+        let Prelude { parent, g_req, dir, theta_mid, mid_turn, want } = *p;
+        // Nothing is written before this path: the slice still holds the current angles.
+        let hint = self.hint(angles);
         let v = self.d1
             + self.d2 * mid_turn.c
             + self.mid_cross * mid_turn.s
@@ -468,7 +475,7 @@ impl LimbSolver {
         if self.root_axes.count == 2 && goal.swivel == Swivel::Table {
             sol.swivel_wanted = sol.swivel;
         }
-        self.write(angles, &root, mid, end_family.is_some(), &end);
+        self.write(angles, &root, mid, end_family.is_some().then_some(&end));
 
         // Residuals. On the exact path the servo angles make the solved root rotation to within
         // the decomposition's rounding (< 1e-9 rad), so its end point stands for theirs.
@@ -603,15 +610,15 @@ impl LimbSolver {
                 && axes.within_direction(0, alpha[0], alpha[1], r))
             .then_some(Root { q, alpha, beta })
         };
-        // Its solution, when the angles fit the limits.
+        // Its solution: the angles' directions are within the limits.
         let candidate = |root: Root, [alpha, beta]: [f64; 2]| {
             let Root { q, alpha: [c, s], beta: [bc, bs] } = root;
-            Some(Candidate {
-                root: [fit(alpha, axes.lo[0], axes.hi[0])?, fit(beta, axes.lo[1], axes.hi[1])?, 0.0],
+            Candidate {
+                root: [axes.angle_within(0, alpha), axes.angle_within(1, beta), 0.0],
                 alpha: Turn { c: c * inv_r, s: s * inv_r },
                 beta: Turn { c: bc * inv_m2, s: bs * inv_m2 },
                 w: DVec3::new(g.x, v.y, q),
-            })
+            }
         };
         let second = if n == 2 { within(q) } else { None };
         // The angles, two atan2 at a time: (α, β) of one root, or α and β of both.
@@ -619,10 +626,10 @@ impl LimbSolver {
             (Some(a), Some(b)) => {
                 let [a0, a1] = atan2x2([a.alpha[1], b.alpha[1]], [a.alpha[0], b.alpha[0]]);
                 let [e0, e1] = atan2x2([a.beta[1], b.beta[1]], [a.beta[0], b.beta[0]]);
-                [candidate(a, [a0, e0]), candidate(b, [a1, e1])]
+                (candidate(a, [a0, e0]), Some(candidate(b, [a1, e1])))
             }
             (Some(a), None) | (None, Some(a)) => {
-                [candidate(a, atan2x2([a.alpha[1], a.beta[1]], [a.alpha[0], a.beta[0]])), None]
+                (candidate(a, atan2x2([a.alpha[1], a.beta[1]], [a.alpha[0], a.beta[0]])), None)
             }
             (None, None) => return None,
         };
@@ -630,7 +637,7 @@ impl LimbSolver {
         let (u, x) = swivel::reference(self.limb, dir);
         let to_parent = &rb.b;
         let chosen = match found {
-            [Some(a), Some(b)] => {
+            (a, Some(b)) => {
                 let costs = [&a, &b].map(|c| hint_cost(&c.root, hint, 2));
                 let take_b = if (costs[0] - costs[1]).abs() > 2.0e-3 {
                     costs[1] < costs[0]
@@ -644,8 +651,7 @@ impl LimbSolver {
                 };
                 if take_b { b } else { a }
             }
-            [Some(a), None] | [None, Some(a)] => a,
-            [None, None] => return None,
+            (a, None) => a,
         };
         // The bend direction is a unit vector across ĝ, so its parts along u and ĝ × u are
         // already a unit turn.
@@ -744,18 +750,27 @@ impl LimbSolver {
         let q = (1.0 - r * r).max(0.0).sqrt();
         let delta = angle_of_unit(r, q);
         let p = self.mid_peak;
-        let plus = fit(self.mid_peak_rad + delta, self.mid_lo, self.mid_hi);
-        let minus = fit(self.mid_peak_rad - delta, self.mid_lo, self.mid_hi);
-        let turn_plus = || Turn { c: p.c * r - p.s * q, s: p.s * r + p.c * q };
-        let turn_minus = || Turn { c: p.c * r + p.s * q, s: p.s * r - p.c * q };
-        // Usually one root is within limits; of two, the one nearer the hint.
-        match (plus, minus) {
-            (Some(a), Some(b)) if wrap(b - hint).abs() < wrap(a - hint).abs() => (b, turn_minus(), true),
-            (Some(a), _) => (a, turn_plus(), true),
-            (None, Some(b)) => (b, turn_minus(), true),
+        let turn_plus = Turn { c: p.c * r - p.s * q, s: p.s * r + p.c * q };
+        let turn_minus = Turn { c: p.c * r + p.s * q, s: p.s * r - p.c * q };
+        // Which roots are within limits, from their turns (no search for the angle's turn);
+        // usually one is; of two, the one nearer the hint.
+        let arc = &self.mid_arc;
+        let plus = || arc.angle(self.mid_peak_rad + delta);
+        let minus = || arc.angle(self.mid_peak_rad - delta);
+        match (arc.contains(turn_plus.c, turn_plus.s, 1.0), arc.contains(turn_minus.c, turn_minus.s, 1.0)) {
+            (true, false) => (plus(), turn_plus, true),
+            (false, true) => (minus(), turn_minus, true),
+            (true, true) => {
+                let (a, b) = (plus(), minus());
+                if wrap(b - hint).abs() < wrap(a - hint).abs() {
+                    (b, turn_minus, true)
+                } else {
+                    (a, turn_plus, true)
+                }
+            }
             // Only rounding at the ends of the reach can leave no root inside: take the limit
             // whose distance is nearest.
-            (None, None) => {
+            (false, false) => {
                 let err = |t: f64| (self.mid_term.at(t) - k).abs();
                 let t = if err(self.mid_lo) <= err(self.mid_hi) { self.mid_lo } else { self.mid_hi };
                 (t, Turn::from_angle(t), false)
@@ -763,31 +778,31 @@ impl LimbSolver {
         }
     }
 
-    #[inline]
     pub(super) fn hint(&self, angles: &[f64]) -> Hint {
-        let mut h = Hint { root: [0.0; 3], mid: angles[self.mid_servo], end: [0.0; 3] };
-        for k in 0..self.root_axes.count {
-            h.root[k] = angles[self.root_axes.servo[k]];
-        }
+        let mut h = self.root_hint(angles);
         for k in 0..self.end_axes.count {
             h.end[k] = angles[self.end_axes.servo[k]];
         }
         h
     }
 
-    pub(super) fn write(
-        &self,
-        angles: &mut [f64],
-        root: &[f64; 3],
-        mid: f64,
-        with_end: bool,
-        end: &[f64; 3],
-    ) {
+    /// [`LimbSolver::hint`] without the end joint's angles (left zero).
+    #[inline]
+    fn root_hint(&self, angles: &[f64]) -> Hint {
+        let mut h = Hint { root: [0.0; 3], mid: angles[self.mid_servo], end: [0.0; 3] };
+        for k in 0..self.root_axes.count {
+            h.root[k] = angles[self.root_axes.servo[k]];
+        }
+        h
+    }
+
+    /// Writes the root's and middle servos' angles, and the end joint's when given.
+    pub(super) fn write(&self, angles: &mut [f64], root: &[f64; 3], mid: f64, end: Option<&[f64; 3]>) {
         for k in 0..self.root_axes.count {
             angles[self.root_axes.servo[k]] = root[k];
         }
         angles[self.mid_servo] = mid;
-        if with_end {
+        if let Some(end) = end {
             for k in 0..self.end_axes.count {
                 angles[self.end_axes.servo[k]] = end[k];
             }

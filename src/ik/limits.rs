@@ -281,26 +281,60 @@ pub fn clamp_wrapped(theta: f64, lo: f64, hi: f64) -> f64 {
 
 /// A servo's limits as an arc of the circle, for trig-free tests.
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct Arc {
+pub(super) struct Arc {
     mid: Turn,
     /// Cosine of half the arc plus the tolerance.
     cos_half: f64,
     full: bool,
+    lo: f64,
+    hi: f64,
+    /// The middle of the limits, radians.
+    mid_rad: f64,
+    /// Whether [`Arc::angle`] may take the turn nearest the middle in one step: a partial arc
+    /// whose middle is within π of zero.
+    near_zero: bool,
 }
 
 impl Arc {
-    fn new(lo: f64, hi: f64) -> Arc {
+    pub(super) fn new(lo: f64, hi: f64) -> Arc {
         let half = 0.5 * (hi - lo);
+        let mid_rad = 0.5 * (lo + hi);
+        let full = hi - lo >= TAU;
         Arc {
-            mid: Turn::from_angle(0.5 * (lo + hi)),
+            mid: Turn::from_angle(mid_rad),
             cos_half: (half + LIMIT_TOLERANCE_RAD).min(PI).cos(),
-            full: hi - lo >= TAU,
+            full,
+            lo,
+            hi,
+            mid_rad,
+            near_zero: !full && mid_rad.abs() <= PI,
         }
     }
 
     /// Whether the direction of `(x, y)`, a vector of length `r`, lies in the arc.
-    fn contains(&self, x: f64, y: f64, r: f64) -> bool {
+    pub(super) fn contains(&self, x: f64, y: f64, r: f64) -> bool {
         self.full || x * self.mid.c + y * self.mid.s >= self.cos_half * r
+    }
+
+    /// The turn of `theta` in the limits, for an angle within 2π of zero whose direction
+    /// [`Arc::contains`] (the tolerance's part clamped): [`fit`] without its search, since of a
+    /// partial arc only the turn nearest the middle can fit. Else the nearest turn, clamped.
+    #[inline]
+    pub(super) fn angle(&self, theta: f64) -> f64 {
+        if !self.near_zero {
+            return clamp_wrapped(theta, self.lo, self.hi);
+        }
+        let d = theta - self.mid_rad;
+        let t = if d < -PI {
+            theta + TAU
+        } else if d >= PI {
+            theta - TAU
+        } else {
+            theta
+        };
+        // Comparisons, not f64::clamp (its check that lo ≤ hi holds from new on).
+        let t = if t < self.lo { self.lo } else { t };
+        if t > self.hi { self.hi } else { t }
     }
 }
 
@@ -452,6 +486,13 @@ impl JointAxes {
     #[must_use]
     pub fn within_direction(&self, k: usize, x: f64, y: f64, r: f64) -> bool {
         self.arcs[k].contains(x, y, r)
+    }
+
+    /// Servo `k`'s angle for `theta` (within 2π of zero) whose direction
+    /// [`JointAxes::within_direction`] found within its limits: see [`Arc::angle`].
+    #[must_use]
+    pub(super) fn angle_within(&self, k: usize, theta: f64) -> f64 {
+        self.arcs[k].angle(theta)
     }
 
     /// The basis `(a₁, a₂, a₁ × a₂)` in which orthogonal axes' angles are Tait–Bryan angles, as
@@ -990,6 +1031,28 @@ mod tests {
         assert_eq!(clamp_wrapped(1.2, 0.0, 1.0), 1.0);
         assert_eq!(clamp_wrapped(-0.2, 0.0, 1.0), 0.0);
         assert_eq!(clamp_wrapped(TAU - 0.2, 0.0, 1.0), 0.0);
+    }
+
+    #[test]
+    fn arc_angles_are_fit_where_the_arc_holds_the_direction() {
+        let mut s = XorShift::new(11);
+        let mut held = 0;
+        for _ in 0..200_000 {
+            // Limits of every width and centre a servo may have, angles within 2π of zero.
+            let lo = (s.unit() * 2.0 - 1.0) * 1.2 * PI;
+            let hi = lo + s.unit() * 2.2 * PI;
+            let theta = (s.unit() * 2.0 - 1.0) * TAU;
+            let arc = Arc::new(lo, hi);
+            let t = arc.angle(theta);
+            assert!((lo..=hi).contains(&t), "{t} outside [{lo}, {hi}]");
+            if arc.contains(theta.cos(), theta.sin(), 1.0) {
+                held += 1;
+                // The same turn as fit's (the tolerance's rounding aside: both clamp it).
+                let f = fit(theta, lo, hi).unwrap_or_else(|| clamp_wrapped(theta, lo, hi));
+                assert!((t - f).abs() < 1e-9, "angle {t} fit {f} for θ {theta} in [{lo}, {hi}]");
+            }
+        }
+        assert!(held > 50_000, "{held}");
     }
 
     #[test]

@@ -193,14 +193,18 @@ pub fn reference(limb: Limb, dir: DVec3) -> (DVec3, DVec3) {
     }
 }
 
+/// `b · ĝ` below which [`reference`] projects and normalises `u` again.
+const FAR_POLE: f64 = -0.9;
+
 /// [`reference`] about pole `b` with reference `u0` there.
 #[inline(always)]
 fn reference_at((b, u0): (DVec3, DVec3), dir: DVec3) -> (DVec3, DVec3) {
     // The shortest rotation from b to ĝ takes u₀ ⟂ b to u₀ − (ĝ·u₀)/(1 + b·ĝ)·(b + ĝ): a unit
-    // vector ⟂ ĝ to rounding, which 1/(1 + b·ĝ) amplifies only near the far pole, where it is
-    // projected and normalised again.
+    // vector ⟂ ĝ to rounding, which 1/(1 + b·ĝ) amplifies only near the far pole (by at most
+    // ~20 ulp down to b·ĝ = −0.9), where it is projected and normalised again. Beyond −0.9
+    // only: the test then rarely goes that way, so it is predicted (directions fall anywhere).
     let c = b.dot(dir);
-    let u = if c > -0.5 {
+    let u = if c > FAR_POLE {
         u0 - (dir.dot(u0) / (1.0 + c)) * (b + dir)
     } else {
         let u = if c > -1.0 + 1e-6 {
@@ -230,7 +234,7 @@ pub fn reference_u(limb: Limb, g: DVec3, dist: f64, dir: DVec3) -> DVec3 {
 fn reference_u_at((b, u0): (DVec3, DVec3), g: DVec3, dist: f64, dir: DVec3) -> DVec3 {
     // u₀ − (ĝ·u₀)/(1 + b·ĝ)·(b + ĝ) with ĝ = g/|g|, multiplied out.
     let along = dist + b.dot(g);
-    if along > 0.5 * dist {
+    if along > (1.0 + FAR_POLE) * dist {
         u0 - (g.dot(u0) / (dist * along)) * (b * dist + g)
     } else {
         reference_at((b, u0), dir).0
