@@ -213,9 +213,13 @@ fn unreachable_targets_give_the_closest_point_and_the_shortfall() {
 
     // Not a point: nothing is written.
     let mut untouched = vec![0.25; config.servos.len()];
-    let sol = solver.solve(&rest, &Goal::at(DVec3::new(f64::NAN, 0.0, 0.0)), &mut untouched);
-    assert!(matches!(sol.error(), Some(IkError::NotFinite { .. })));
-    assert!(untouched.iter().all(|&a| a == 0.25));
+    for bad in [DVec3::new(f64::NAN, 0.0, 0.0), DVec3::new(0.0, f64::NEG_INFINITY, 0.0), DVec3::splat(1e200)]
+    {
+        let sol = solver.solve(&rest, &Goal::at(bad), &mut untouched);
+        // 1e200 m is finite, but its squared distance is not: no direction to take either.
+        assert!(matches!(sol.error(), Some(IkError::NotFinite { .. })), "{bad}: {sol:?}");
+        assert!(untouched.iter().all(|&a| a == 0.25), "{bad}");
+    }
 }
 
 #[test]
