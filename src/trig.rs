@@ -147,6 +147,22 @@ pub fn atan2x2(y: [f64; 2], x: [f64; 2]) -> [f64; 2] {
     }
 }
 
+/// `[angle_of_unit(c[0], s[0]), angle_of_unit(c[1], s[1])]`, bit for bit, two lanes at once as
+/// in [`atan2x2`]: the angles of two unit vectors.
+#[must_use]
+#[inline]
+pub fn angle_of_unit_x2(c: [f64; 2], s: [f64; 2]) -> [f64; 2] {
+    #[cfg(target_arch = "x86_64")]
+    {
+        // SAFETY: as in atan2x2.
+        unsafe { sse2::angle_of_unit_x2(c, s) }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        [angle_of_unit(c[0], s[0]), angle_of_unit(c[1], s[1])]
+    }
+}
+
 #[cfg(target_arch = "x86_64")]
 mod sse2 {
     //! [`super::atan2`] written out in SSE2, lane for lane the same operations in the same order
@@ -159,8 +175,8 @@ mod sse2 {
     };
 
     use super::{
-        ATAN_TAYLOR, COS_PI_8, FRAC_1_SQRT_2, FRAC_PI_2, FRAC_PI_4, FRAC_PI_8, PI, SIN_PI_8, TAN_3PI_16,
-        TAN_PI_16, atan2,
+        ASIN_TAYLOR, ATAN_TAYLOR, COS_PI_8, FRAC_1_SQRT_2, FRAC_PI_2, FRAC_PI_4, FRAC_PI_8, PI, SIN_PI_8,
+        TAN_3PI_16, TAN_PI_16, atan2,
     };
 
     #[inline]
@@ -186,18 +202,53 @@ mod sse2 {
             if _mm_movemask_pd(normal) != 0b11 {
                 return [atan2(y[0], x[0]), atan2(y[1], x[1])];
             }
+            let (u, v, (c, s, base)) = fold(ax, ay);
+            let num = _mm_sub_pd(_mm_mul_pd(v, c), _mm_mul_pd(u, s));
+            let den = _mm_add_pd(_mm_mul_pd(u, c), _mm_mul_pd(v, s));
+            let t = _mm_div_pd(num, den);
+            let a = _mm_add_pd(base, odd_series(t, &ATAN_TAYLOR));
+            store(unfold(a, ax, ay, xv, yv))
+        }
+    }
+
+    /// [`super::angle_of_unit`] per lane.
+    #[inline]
+    pub(super) unsafe fn angle_of_unit_x2(c: [f64; 2], s: [f64; 2]) -> [f64; 2] {
+        unsafe {
+            let (cv, sv) = (_mm_loadu_pd(c.as_ptr()), _mm_loadu_pd(s.as_ptr()));
+            let sign = splat(-0.0);
+            let (ax, ay) = (_mm_andnot_pd(sign, cv), _mm_andnot_pd(sign, sv));
+            let (u, v, (ck, sk, base)) = fold(ax, ay);
+            let x = _mm_sub_pd(_mm_mul_pd(v, ck), _mm_mul_pd(u, sk));
+            store(unfold(_mm_add_pd(base, odd_series(x, &ASIN_TAYLOR)), ax, ay, cv, sv))
+        }
+    }
+
+    /// [`super::fold`] per lane: `(u, v)` and the sector's `(cos kπ/8, sin kπ/8, kπ/8)`.
+    #[inline]
+    unsafe fn fold(ax: __m128d, ay: __m128d) -> (__m128d, __m128d, (__m128d, __m128d, __m128d)) {
+        unsafe {
             let (u, v) = (_mm_max_pd(ax, ay), _mm_min_pd(ax, ay));
             // Sector 1 when v > tan(π/16)·u, 2 when v > tan(3π/16)·u (which implies 1: u > 0).
             let m1 = _mm_cmpgt_pd(v, _mm_mul_pd(splat(TAN_PI_16), u));
             let m2 = _mm_cmpgt_pd(v, _mm_mul_pd(splat(TAN_3PI_16), u));
             let sector = |k0: f64, k1: f64, k2: f64| select(m2, splat(k2), select(m1, splat(k1), splat(k0)));
-            let c = sector(1.0, COS_PI_8, FRAC_1_SQRT_2);
-            let s = sector(0.0, SIN_PI_8, FRAC_1_SQRT_2);
-            let base = sector(0.0, FRAC_PI_8, FRAC_PI_4);
-            let num = _mm_sub_pd(_mm_mul_pd(v, c), _mm_mul_pd(u, s));
-            let den = _mm_add_pd(_mm_mul_pd(u, c), _mm_mul_pd(v, s));
-            let t = _mm_div_pd(num, den);
-            let a = _mm_add_pd(base, atan_small(t));
+            (
+                u,
+                v,
+                (
+                    sector(1.0, COS_PI_8, FRAC_1_SQRT_2),
+                    sector(0.0, SIN_PI_8, FRAC_1_SQRT_2),
+                    sector(0.0, FRAC_PI_8, FRAC_PI_4),
+                ),
+            )
+        }
+    }
+
+    /// [`super::unfold`] per lane, for the first-octant angle `a` of `(x, y)`.
+    #[inline]
+    unsafe fn unfold(a: __m128d, ax: __m128d, ay: __m128d, xv: __m128d, yv: __m128d) -> __m128d {
+        unsafe {
             let a = select(_mm_cmpgt_pd(ay, ax), _mm_sub_pd(splat(FRAC_PI_2), a), a);
             // x's sign bit across its lane (`is_sign_negative`, which sees −0).
             let neg = _mm_castsi128_pd(_mm_shuffle_epi32::<0b11_11_01_01>(_mm_srai_epi32::<31>(
@@ -205,26 +256,31 @@ mod sse2 {
             )));
             let a = select(neg, _mm_sub_pd(splat(PI), a), a);
             // copysign(a, y), a ≥ 0.
-            let a = _mm_or_pd(a, _mm_and_pd(sign, yv));
-            let mut out = [0.0; 2];
-            _mm_storeu_pd(out.as_mut_ptr(), a);
-            out
+            _mm_or_pd(a, _mm_and_pd(splat(-0.0), yv))
         }
     }
 
-    /// [`super::atan_small`], per lane.
     #[inline]
-    unsafe fn atan_small(t: __m128d) -> __m128d {
+    unsafe fn store(a: __m128d) -> [f64; 2] {
+        let mut out = [0.0; 2];
+        // SAFETY: a two-element array.
+        unsafe { _mm_storeu_pd(out.as_mut_ptr(), a) };
+        out
+    }
+
+    /// [`super::odd_series`] per lane, the same operations in the same order.
+    #[inline]
+    unsafe fn odd_series<const N: usize>(x: __m128d, c: &[f64; N]) -> __m128d {
         unsafe {
-            let z = _mm_mul_pd(t, t);
+            let z = _mm_mul_pd(x, x);
             let z2 = _mm_mul_pd(z, z);
-            let pair = |k: usize| _mm_add_pd(splat(ATAN_TAYLOR[k]), _mm_mul_pd(splat(ATAN_TAYLOR[k + 1]), z));
-            let (p01, p23, p45, p67, p89) = (pair(0), pair(2), pair(4), pair(6), pair(8));
+            let p = |k: usize| _mm_add_pd(splat(c[k]), _mm_mul_pd(splat(c[k + 1]), z));
             let z4 = _mm_mul_pd(z2, z2);
-            let q0 = _mm_add_pd(p01, _mm_mul_pd(p23, z2));
-            let q1 = _mm_add_pd(p45, _mm_mul_pd(p67, z2));
+            let q0 = _mm_add_pd(p(0), _mm_mul_pd(p(2), z2));
+            let q1 = _mm_add_pd(p(4), _mm_mul_pd(p(6), z2));
+            let q2 = if N == 12 { _mm_add_pd(p(8), _mm_mul_pd(p(10), z2)) } else { p(8) };
             let z8 = _mm_mul_pd(z4, z4);
-            _mm_mul_pd(t, _mm_add_pd(_mm_add_pd(q0, _mm_mul_pd(q1, z4)), _mm_mul_pd(p89, z8)))
+            _mm_mul_pd(x, _mm_add_pd(_mm_add_pd(q0, _mm_mul_pd(q1, z4)), _mm_mul_pd(q2, z8)))
         }
     }
 }
@@ -311,6 +367,33 @@ mod tests {
             for k in 0..2 {
                 let one = atan2(y[k], x[k]);
                 assert!(same(pair[k], one), "atan2({}, {}): pair {} vs {}", y[k], x[k], pair[k], one);
+            }
+        }
+    }
+
+    #[test]
+    fn unit_pairs_are_the_scalar_results_bit_for_bit() {
+        let mut rng = XorShift::new(0x5eed_0fa1);
+        // Unit vectors all round, on the axes and the octant seams, and off unit by rounding.
+        let unit = |rng: &mut XorShift| -> [f64; 2] {
+            let phi = match rng.below(4) {
+                0 => rng.below(16) as f64 * FRAC_PI_8 / 2.0 - PI,
+                _ => (rng.unit() * 2.0 - 1.0) * PI,
+            };
+            let r = 1.0 + (rng.unit() - 0.5) * 1e-15;
+            [r * phi.cos(), r * phi.sin()]
+        };
+        for _ in 0..500_000 {
+            let (a, b) = (unit(&mut rng), unit(&mut rng));
+            let pair = angle_of_unit_x2([a[0], b[0]], [a[1], b[1]]);
+            for (k, [c, s]) in [a, b].into_iter().enumerate() {
+                let one = angle_of_unit(c, s);
+                assert_eq!(
+                    pair[k].to_bits(),
+                    one.to_bits(),
+                    "angle of ({c}, {s}): pair {} vs {one}",
+                    pair[k]
+                );
             }
         }
     }

@@ -11,7 +11,7 @@ use super::{Goal, IkError, OrientationOutcome, REACHED_M, Solution, Swivel, near
 use crate::config::Config;
 use crate::servo::decompose::{rotation_angle, wrap};
 use crate::skeleton::{Frames, Joint, Limb, Segment};
-use crate::trig::{angle_of_unit, atan2, atan2x2};
+use crate::trig::{angle_of_unit, angle_of_unit_x2, atan2};
 
 /// An analytic solver for one root–middle–end limb of one puppet.
 ///
@@ -583,9 +583,10 @@ impl LimbSolver {
         }
         // β: v₀ cos β + v₂ sin β = g₀, at (v₀g₀ ∓ v₂q, v₂g₀ ± v₀q)/m² with m² = v₀² + v₂² and
         // q = √(m² − g₀²). R(e₁, β)·v is then (g₀, v₁, ∓q) exactly, so α turns (v₁, ∓q) onto
-        // (g₁, g₂): along (v₁g₁ ∓ qg₂, v₁g₂ ± qg₁), of length r = √((v₁² + q²)·(g₁² + g₂²)) for
-        // both (taken from q², so its square root runs beside q's). No division before the
-        // limits and the atan2.
+        // (g₁, g₂): along (v₁g₁ ∓ qg₂, v₁g₂ ± qg₁), of length r = √((|v|² − g₀²)·(g₁² + g₂²)) for
+        // both, known before v is. The limits are tested on the unnormalised vectors; the one
+        // division (1/(r·m²), off the critical path: neither r nor m² waits for q) makes them
+        // unit vectors, whose angles need no atan2's division (angle_of_unit).
         let m2 = v.x * v.x + v.z * v.z;
         if m2 < 1e-28 {
             return None;
@@ -596,7 +597,7 @@ impl LimbSolver {
         }
         // At the tangent (disc ≤ 0, to rounding) the two roots are one.
         let (q, n) = if disc > 0.0 { (disc.sqrt(), 2) } else { (0.0, 1) };
-        let r = ((v.y * v.y + disc.max(0.0)) * across).sqrt();
+        let r = ((v_sq - g.x * g.x) * across).sqrt();
         if r <= 0.0 || r.is_nan() {
             return None;
         }
@@ -611,26 +612,22 @@ impl LimbSolver {
             .then_some(Root { q, alpha, beta })
         };
         // Its solution: the angles' directions are within the limits.
-        let candidate = |root: Root, [alpha, beta]: [f64; 2]| {
+        let candidate = |root: Root| {
             let Root { q, alpha: [c, s], beta: [bc, bs] } = root;
+            let alpha = Turn { c: c * inv_r, s: s * inv_r };
+            let beta = Turn { c: bc * inv_m2, s: bs * inv_m2 };
+            let [a, b] = angle_of_unit_x2([alpha.c, beta.c], [alpha.s, beta.s]);
             Candidate {
-                root: [axes.angle_within(0, alpha), axes.angle_within(1, beta), 0.0],
-                alpha: Turn { c: c * inv_r, s: s * inv_r },
-                beta: Turn { c: bc * inv_m2, s: bs * inv_m2 },
+                root: [axes.angle_within(0, a), axes.angle_within(1, b), 0.0],
+                alpha,
+                beta,
                 w: DVec3::new(g.x, v.y, q),
             }
         };
         let second = if n == 2 { within(q) } else { None };
-        // The angles, two atan2 at a time: (α, β) of one root, or α and β of both.
         let found = match (within(-q), second) {
-            (Some(a), Some(b)) => {
-                let [a0, a1] = atan2x2([a.alpha[1], b.alpha[1]], [a.alpha[0], b.alpha[0]]);
-                let [e0, e1] = atan2x2([a.beta[1], b.beta[1]], [a.beta[0], b.beta[0]]);
-                (candidate(a, [a0, e0]), Some(candidate(b, [a1, e1])))
-            }
-            (Some(a), None) | (None, Some(a)) => {
-                (candidate(a, atan2x2([a.alpha[1], a.beta[1]], [a.alpha[0], a.beta[0]])), None)
-            }
+            (Some(a), b) => (candidate(a), b.map(candidate)),
+            (None, Some(b)) => (candidate(b), None),
             (None, None) => return None,
         };
         let bend = rb.bend_of(v, v_sq);
