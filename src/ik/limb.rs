@@ -115,6 +115,25 @@ struct Root {
     beta: [f64; 2],
 }
 
+impl Root {
+    /// The solution, given the reciprocal lengths of α's and β's vectors and `(g₀, v₁)`; the
+    /// vectors' directions are within the limits. Always inlined: a closure calling it twice
+    /// was compiled out of line.
+    #[inline(always)]
+    fn solution(self, axes: &JointAxes, inv_r: f64, inv_m2: f64, [g0, v1]: [f64; 2]) -> Candidate {
+        let Root { q, alpha: [c, s], beta: [bc, bs] } = self;
+        let alpha = Turn { c: c * inv_r, s: s * inv_r };
+        let beta = Turn { c: bc * inv_m2, s: bs * inv_m2 };
+        let [a, b] = angle_of_unit_x2([alpha.c, beta.c], [alpha.s, beta.s]);
+        Candidate {
+            root: [axes.angle_within(0, a), axes.angle_within(1, b), 0.0],
+            alpha,
+            beta,
+            w: DVec3::new(g0, v1, q),
+        }
+    }
+}
+
 /// What [`LimbSolver::solve`] computes before choosing a path.
 #[derive(Debug, Clone, Copy)]
 struct Prelude {
@@ -612,18 +631,7 @@ impl LimbSolver {
             .then_some(Root { q, alpha, beta })
         };
         // Its solution: the angles' directions are within the limits.
-        let candidate = |root: Root| {
-            let Root { q, alpha: [c, s], beta: [bc, bs] } = root;
-            let alpha = Turn { c: c * inv_r, s: s * inv_r };
-            let beta = Turn { c: bc * inv_m2, s: bs * inv_m2 };
-            let [a, b] = angle_of_unit_x2([alpha.c, beta.c], [alpha.s, beta.s]);
-            Candidate {
-                root: [axes.angle_within(0, a), axes.angle_within(1, b), 0.0],
-                alpha,
-                beta,
-                w: DVec3::new(g.x, v.y, q),
-            }
-        };
+        let candidate = |root: Root| root.solution(axes, inv_r, inv_m2, [g.x, v.y]);
         let second = if n == 2 { within(q) } else { None };
         let found = match (within(-q), second) {
             (Some(a), b) => (candidate(a), b.map(candidate)),

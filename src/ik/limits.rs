@@ -491,6 +491,7 @@ impl JointAxes {
     /// Servo `k`'s angle for `theta` (within 2π of zero) whose direction
     /// [`JointAxes::within_direction`] found within its limits: see [`Arc::angle`].
     #[must_use]
+    #[inline]
     pub(super) fn angle_within(&self, k: usize, theta: f64) -> f64 {
         self.arcs[k].angle(theta)
     }
