@@ -360,6 +360,30 @@ mod tests {
     }
 
     #[test]
+    fn reference_frames_are_orthonormal_all_round_the_sphere() {
+        // Every direction, the far pole's neighbourhood included (b·ĝ down to −1, where the
+        // reference is projected and normalised again only past −0.9).
+        let mut rng = crate::test_rng::XorShift::new(3);
+        for i in 0..200_000 {
+            let z = if i % 4 == 0 { -1.0 + 0.2 * rng.unit() } else { 2.0 * rng.unit() - 1.0 };
+            let a = 2.0 * PI * rng.unit();
+            let r = (1.0 - z * z).max(0.0).sqrt();
+            for limb in Limb::ALL {
+                let (b, _) = pole(limb);
+                // z along the limb's pole, the rest round it.
+                let e = if b.x.abs() < 0.9 { DVec3::X } else { DVec3::Y };
+                let (p, q) = (b.cross(e).normalize(), b.cross(b.cross(e)).normalize());
+                let dir = (b * z + p * (r * a.cos()) + q * (r * a.sin())).normalize();
+                let (u, x) = reference(limb, dir);
+                assert!((u.length() - 1.0).abs() < 1e-14, "{limb} {dir}: |u| = {}", u.length());
+                assert!(u.dot(dir).abs() < 1e-14 && (x.length() - 1.0).abs() < 1e-14, "{limb} {dir}");
+                let g = dir * 0.37;
+                assert!((reference_u(limb, g, 0.37, dir) - u).length() < 1e-14, "{limb} {dir}");
+            }
+        }
+    }
+
+    #[test]
     fn natural_tables_scale_with_the_body_and_mirror_left_to_right() {
         let body = Body::builtin();
         let l = SwivelTable::natural(Limb::LArm, &body);
