@@ -28,7 +28,7 @@ use super::basis::BasisFamily;
 use crate::config::Config;
 use crate::servo::decompose::{decompose, rotation_angle, twist_angle, wrap};
 use crate::skeleton::Joint;
-use crate::trig::{atan2, atan2x2};
+use crate::trig::{angle_of_unit, atan2, atan2x2};
 
 /// Angles this far outside a limit count as on it (boundary roots are exact to ~1e-12).
 pub const LIMIT_TOLERANCE_RAD: f64 = 1e-9;
@@ -526,7 +526,9 @@ impl JointAxes {
     /// from the rotation's entries in the servo basis; and whether it is in gimbal lock.
     fn ortho_branches(&self, e: &Entries, hint: &[f64; 3]) -> ([[f64; 3]; 2], bool) {
         let Entries { m00, m01, m02, m10, m11, m12, m22, cb } = *e;
-        let b = atan2(m02, cb);
+        // (cb, M₀₂) is the third column's unit vector turned into a plane: its angle needs no
+        // division (cb itself came from a square root).
+        let b = angle_of_unit(cb, m02);
         let locked = cb <= GIMBAL_COS;
         let (a, c) = if !locked && self.count == 3 {
             let [a, c] = atan2x2([-m12, -m01], [m22, m00]);
