@@ -33,11 +33,21 @@ pub(super) struct RootBasis {
     sigma: f64,
     /// `a · v`, the same for every middle angle (a rotation about `a` keeps `a · d₂`).
     axial: f64,
+    /// `v` for the middle angle θ₀ ± δ (θ₀ the law of cosines' peak) as `k₀ + k_r·cos δ ±
+    /// k_q·sin δ`: the middle angle's cosine and sine go straight in, one step fewer on the
+    /// solve's longest chain than through the angle's turn.
+    k0: DVec3,
+    kr: DVec3,
+    kq: DVec3,
 }
 
 impl RootBasis {
-    pub fn new(b: DMat3, d1: DVec3, d2: DVec3, axis: DVec3, sigma: f64) -> RootBasis {
+    /// `peak` is the turn θ₀ about which the middle angle's two roots lie (`LimbSolver`).
+    pub fn new(b: DMat3, d1: DVec3, d2: DVec3, axis: DVec3, sigma: f64, peak: Turn) -> RootBasis {
         let t = b.transpose();
+        let along = axis.dot(d2);
+        // v = (d₁ + a·(a·d₂)) + (d₂ − a·(a·d₂)) cos θ + (a × d₂) sin θ, and θ = θ₀ ± δ.
+        let (k0, k1, k2) = (t * (d1 + axis * along), t * (d2 - axis * along), t * axis.cross(d2));
         RootBasis {
             b,
             t,
@@ -45,10 +55,18 @@ impl RootBasis {
             d2: t * d2,
             cross: t * axis.cross(d2),
             axis: t * axis,
-            along: axis.dot(d2),
+            along,
             sigma,
             axial: axis.dot(d1 + d2),
+            k0,
+            kr: k1 * peak.c + k2 * peak.s,
+            kq: k2 * peak.c - k1 * peak.s,
         }
+    }
+
+    /// [`RootBasis::v`] for the middle angle θ₀ ± δ with `r = cos δ` and `q = ±sin δ`.
+    pub fn v_at(&self, r: f64, q: f64) -> DVec3 {
+        self.k0 + self.kr * r + self.kq * q
     }
 
     /// The rest root→end vector `d₁ + R(a, θ)·d₂` for the middle angle's turn `m`.
@@ -146,6 +164,25 @@ mod tests {
             }
             // The family maps v̂ to ĝ at every swivel.
             assert!((family.matrix(t) * v_hat - dir).length() < 1e-14);
+        }
+    }
+
+    #[test]
+    fn rest_vectors_from_the_middle_angles_cosine_and_sine_are_the_turns() {
+        let basis = DMat3::from_quat(DQuat::from_euler(glam::EulerRot::YXZ, -0.4, 0.9, 0.2));
+        let (d1, d2) = (DVec3::new(0.01, -0.28, 0.02), DVec3::new(-0.02, -0.25, 0.03));
+        let axis = DVec3::new(0.1, 0.05, 1.0).normalize();
+        let peak = Turn::from_angle(-0.134);
+        let rb = RootBasis::new(basis, d1, d2, axis, 1.0, peak);
+        for k in 0..64 {
+            let delta = f64::from(k) * 0.05;
+            let (r, q) = (delta.cos(), delta.sin());
+            for (theta, q) in [(peak.angle() + delta, q), (peak.angle() - delta, -q)] {
+                let want = rb.v(Turn::from_angle(theta));
+                assert!((rb.v_at(r, q) - want).length() < 1e-15, "δ {delta}: {} vs {want}", rb.v_at(r, q));
+                let rest = basis.transpose() * (d1 + DQuat::from_axis_angle(axis, theta) * d2);
+                assert!((want - rest).length() < 1e-15);
+            }
         }
     }
 }

@@ -195,6 +195,7 @@ impl LimbSolver {
         // d₁ · R(a, θ)·d₂ = (d₁·a)(a·d₂) + cos θ (d₁·d₂ − (d₁·a)(a·d₂)) + sin θ d₁·(a × d₂)
         let along = d1.dot(a) * d2.dot(a);
         let mid_term = Sinusoid { c: along, a: d1.dot(d2) - along, b: d1.dot(a.cross(d2)) };
+        let mid_peak = Turn::normalized(mid_term.a, mid_term.b);
         let degenerate = IkError::Degenerate { limb, joint: middle, root, end };
         if mid_term.amplitude() < 1e-9 * d1.length_squared().max(1e-12) {
             return Err(degenerate);
@@ -222,7 +223,7 @@ impl LimbSolver {
             parent,
             d1,
             d2,
-            root_basis: root_axes.basis().map(|b| RootBasis::new(b, d1, d2, a, sigma)),
+            root_basis: root_axes.basis().map(|b| RootBasis::new(b, d1, d2, a, sigma, mid_peak)),
             root_axes,
             end_axes: JointAxes::new(config, end),
             mid_servo,
@@ -235,7 +236,7 @@ impl LimbSolver {
             reach_max,
             reach_min,
             mid_peak_rad: mid_term.b.atan2(mid_term.a),
-            mid_peak: Turn::normalized(mid_term.a, mid_term.b),
+            mid_peak,
             mid_inv_amplitude: 1.0 / mid_term.amplitude(),
             mid_cross: a.cross(d2),
             mid_along: a.dot(d2),
@@ -370,7 +371,8 @@ impl LimbSolver {
         // Within reach the goal is itself: what starts from it need not wait for `dir`.
         let g = if d_sq == dist_sq { g_req } else { dir * d };
 
-        let (theta_mid, mid_turn, exact_length) = self.middle_angle(d_sq, hint.mid);
+        let (theta_mid, mid_turn, mid_rq) = self.middle_angle(d_sq, hint.mid);
+        let exact_length = mid_rq.is_some();
         let two_servo_root = self.root_axes.count == 2;
         let want = match goal.swivel {
             Swivel::Angle(phi) => Turn::from_angle(phi),
@@ -383,7 +385,7 @@ impl LimbSolver {
         // The common cases in closed form; what they cannot settle takes the general path below.
         let rb = self.root_basis.as_ref().filter(|_| goal.orientation.is_none());
         if let (Some(rb), true) = (rb, two_servo_root) {
-            let v = rest_v(rb, mid_turn, exact_length, d_sq);
+            let v = rest_v(rb, mid_turn, mid_rq, d_sq);
             if let Some((phi, chosen)) = self.two_servo_root(rb, g, v, dir, want, &hint.root) {
                 sol.swivel_forced = true;
                 sol.swivel = phi;
@@ -401,7 +403,7 @@ impl LimbSolver {
         }
         if let (Some(rb), false) = (rb, two_servo_root) {
             let u = swivel::reference_u(self.limb, g_req, dist, dir);
-            let (v, v_sq) = rest_v(rb, mid_turn, exact_length, d_sq);
+            let (v, v_sq) = rest_v(rb, mid_turn, mid_rq, d_sq);
             let v_len = v_sq.sqrt();
             let family = BasisFamily::new(rb.t * dir, rb.t * u, v * (1.0 / v_len), rb.bend_of(v, v_sq));
             if let Some((turn, root)) = self.fit_in_basis(&family, want, &hint.root) {
@@ -746,9 +748,10 @@ impl LimbSolver {
     }
 
     /// The middle angle putting the end at distance `√d_sq` from the root (within reach),
-    /// within limits, nearest `hint`; with its cosine and sine, and whether it puts the end at
-    /// that distance (else it is the limit that comes nearest).
-    fn middle_angle(&self, d_sq: f64, hint: f64) -> (f64, Turn, bool) {
+    /// within limits, nearest `hint`; with its cosine and sine, and, when it puts the end at
+    /// that distance, `[cos δ, ±sin δ]` for the angle θ₀ ± δ (`None`: it is the limit that
+    /// comes nearest).
+    fn middle_angle(&self, d_sq: f64, hint: f64) -> (f64, Turn, Option<[f64; 2]>) {
         // A + M cos(θ − θ₀) = k: θ = θ₀ ± δ with cos δ = r.
         let k = 0.5 * (d_sq - self.lengths_sq);
         let r = ((k - self.mid_term.c) * self.mid_inv_amplitude).clamp(-1.0, 1.0);
@@ -763,14 +766,14 @@ impl LimbSolver {
         let plus = || arc.angle(self.mid_peak_rad + delta);
         let minus = || arc.angle(self.mid_peak_rad - delta);
         match (arc.contains(turn_plus.c, turn_plus.s, 1.0), arc.contains(turn_minus.c, turn_minus.s, 1.0)) {
-            (true, false) => (plus(), turn_plus, true),
-            (false, true) => (minus(), turn_minus, true),
+            (true, false) => (plus(), turn_plus, Some([r, q])),
+            (false, true) => (minus(), turn_minus, Some([r, -q])),
             (true, true) => {
                 let (a, b) = (plus(), minus());
                 if wrap(b - hint).abs() < wrap(a - hint).abs() {
-                    (b, turn_minus, true)
+                    (b, turn_minus, Some([r, -q]))
                 } else {
-                    (a, turn_plus, true)
+                    (a, turn_plus, Some([r, q]))
                 }
             }
             // Only rounding at the ends of the reach can leave no root inside: take the limit
@@ -778,7 +781,7 @@ impl LimbSolver {
             (false, false) => {
                 let err = |t: f64| (self.mid_term.at(t) - k).abs();
                 let t = if err(self.mid_lo) <= err(self.mid_hi) { self.mid_lo } else { self.mid_hi };
-                (t, Turn::from_angle(t), false)
+                (t, Turn::from_angle(t), None)
             }
         }
     }
@@ -835,13 +838,19 @@ impl LimbSolver {
     }
 }
 
-/// The rest root→end vector in the servo basis for the middle angle's turn, and its squared
-/// length: the squared distance the angle was solved for when `exact`, so v̂ and the bend
-/// direction need no square root after v.
+/// The rest root→end vector in the servo basis for the middle angle, and its squared length.
+/// When the angle is a root (`rq`: its cosine and signed sine about the peak) the vector comes
+/// from them, and its squared length is the one the angle was solved for, so v̂ and the bend
+/// direction need no square root after v; at a limit, from the turn.
 #[inline]
-fn rest_v(rb: &RootBasis, mid: Turn, exact: bool, d_sq: f64) -> (DVec3, f64) {
-    let v = rb.v(mid);
-    (v, if exact { d_sq } else { v.length_squared() })
+fn rest_v(rb: &RootBasis, mid: Turn, rq: Option<[f64; 2]>, d_sq: f64) -> (DVec3, f64) {
+    match rq {
+        Some([r, q]) => (rb.v_at(r, q), d_sq),
+        None => {
+            let v = rb.v(mid);
+            (v, v.length_squared())
+        }
+    }
 }
 
 /// The range of `c + a cos θ + b sin θ` over `θ ∈ [lo, hi]`.
