@@ -185,6 +185,12 @@ mod sse2 {
         unsafe { _mm_set1_pd(x) }
     }
 
+    /// `|v|` per lane: the sign bit cleared.
+    #[inline]
+    unsafe fn abs(v: __m128d) -> __m128d {
+        unsafe { _mm_andnot_pd(splat(-0.0), v) }
+    }
+
     /// `m ? a : b` per lane, `m` all ones or all zeros.
     #[inline]
     unsafe fn select(m: __m128d, a: __m128d, b: __m128d) -> __m128d {
@@ -195,8 +201,7 @@ mod sse2 {
     pub(super) unsafe fn atan2x2(y: [f64; 2], x: [f64; 2]) -> [f64; 2] {
         unsafe {
             let (yv, xv) = (_mm_loadu_pd(y.as_ptr()), _mm_loadu_pd(x.as_ptr()));
-            let sign = splat(-0.0);
-            let (ax, ay) = (_mm_andnot_pd(sign, xv), _mm_andnot_pd(sign, yv));
+            let (ax, ay) = (abs(xv), abs(yv));
             let sum = _mm_add_pd(ax, ay);
             let normal = _mm_and_pd(_mm_cmpgt_pd(sum, splat(1e-300)), _mm_cmplt_pd(sum, splat(1e300)));
             if _mm_movemask_pd(normal) != 0b11 {
@@ -216,8 +221,7 @@ mod sse2 {
     pub(super) unsafe fn angle_of_unit_x2(c: [f64; 2], s: [f64; 2]) -> [f64; 2] {
         unsafe {
             let (cv, sv) = (_mm_loadu_pd(c.as_ptr()), _mm_loadu_pd(s.as_ptr()));
-            let sign = splat(-0.0);
-            let (ax, ay) = (_mm_andnot_pd(sign, cv), _mm_andnot_pd(sign, sv));
+            let (ax, ay) = (abs(cv), abs(sv));
             let (u, v, (ck, sk, base)) = fold(ax, ay);
             let x = _mm_sub_pd(_mm_mul_pd(v, ck), _mm_mul_pd(u, sk));
             store(unfold(_mm_add_pd(base, odd_series(x, &ASIN_TAYLOR)), ax, ay, cv, sv))

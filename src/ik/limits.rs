@@ -332,7 +332,7 @@ impl Arc {
         } else {
             theta
         };
-        // Comparisons, not f64::clamp (its check that lo ≤ hi holds from new on).
+        // Comparisons, not f64::clamp and its assertion: the config has checked lo ≤ hi.
         let t = if t < self.lo { self.lo } else { t };
         if t > self.hi { self.hi } else { t }
     }
