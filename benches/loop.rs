@@ -59,6 +59,7 @@ fn main() {
             socket: false,
             socket_dir: None,
             signals: false,
+            force: false,
         };
         let backend =
             Backend::Sim { fast: false, options: SimOptions { wire_time: wire, ..SimOptions::default() } };

@@ -46,13 +46,23 @@ pub struct DaemonOptions {
     /// Serve the control socket (in this directory, or the default one).
     pub socket: bool,
     pub socket_dir: Option<PathBuf>,
-    /// Handle SIGINT/SIGTERM (ramp to rest, torque off; a second one: torque off at once).
+    /// Handle SIGINT/SIGTERM (ramp to rest, torque off; a second one: torque off at once) and
+    /// SIGUSR1 (latch the e-stop).
     pub signals: bool,
+    /// Run even when a cycle cannot fit the period on the bus.
+    pub force: bool,
 }
 
 impl Default for DaemonOptions {
     fn default() -> Self {
-        DaemonOptions { duration_s: None, log_dir: None, socket: true, socket_dir: None, signals: true }
+        DaemonOptions {
+            duration_s: None,
+            log_dir: None,
+            socket: true,
+            socket_dir: None,
+            signals: true,
+            force: false,
+        }
     }
 }
 
@@ -69,6 +79,8 @@ pub enum DaemonError {
     Socket(#[from] socket::SocketError),
     #[error("cannot handle signal {signal}: {source}")]
     Signal { signal: i32, source: std::io::Error },
+    #[error(transparent)]
+    TooSlow(#[from] crate::control::wire::TooSlow),
 }
 
 /// What the daemon prints at start.
@@ -93,6 +105,14 @@ pub fn run_daemon(
     let log_dir = options.log_dir.clone().unwrap_or_else(crate::control::run::default_log_dir);
     let duration_s = options.duration_s.unwrap_or(scenario.duration_s);
     let mut run_options = RunOptions::new(duration_s, log_dir.clone(), backend.name());
+    run_options.force = options.force;
+    // Before anything starts: a rate the bus cannot carry even with Fast Sync Read (start-up
+    // checks again once it knows the firmware).
+    match crate::control::wire::check_rate(config, true) {
+        Ok(_) => {}
+        Err(e) if options.force => tracing::warn!("{e}"),
+        Err(e) => return Err(e.into()),
+    }
 
     let signals = Arc::new(AtomicUsize::new(0));
     if options.signals {
@@ -163,6 +183,7 @@ pub fn run_daemon(
     let watchdog = spawn_watchdog(heartbeat.clone());
     let inputs = Inputs {
         signals,
+        estop_signals: Arc::new(AtomicUsize::new(0)),
         commands: options.socket.then_some(command_rx),
         heartbeat: Some(heartbeat),
         // READY=1 only once the servos are up, right before the loop starts.

@@ -101,6 +101,10 @@ enum Command {
         /// Firmware version the servos report (below 45 there is no Fast Sync Read).
         #[arg(long)]
         firmware: Option<u8>,
+        /// Keep a symlink at PATH to the pty (replaced atomically by the next server), so a
+        /// client reopens one stable path across simulator restarts, as udev keeps /dev/u2d2.
+        #[arg(long, value_name = "PATH")]
+        link: Option<PathBuf>,
     },
     /// Send one JSON command to a running flinch, e.g. `flinch ctl '{"cmd":"estop"}'`.
     Ctl {
@@ -158,6 +162,9 @@ struct RunArgs {
     /// With --motion: play the clip once (the run lasts the clip unless --duration says otherwise).
     #[arg(long, requires = "motion")]
     once: bool,
+    /// Run even when a cycle cannot fit the period on the bus (overruns every cycle).
+    #[arg(long)]
+    force: bool,
 }
 
 fn main() -> ExitCode {
@@ -208,7 +215,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Scan { port, baud, json } => scan(&port, &baud, json),
-        Command::Sim { pty, config, faults, wire_time, seed, firmware } => {
+        Command::Sim { pty, config, faults, wire_time, seed, firmware, link } => {
             if !pty {
                 bail!("nothing to do: pass --pty to serve simulated servos on a pseudo-terminal");
             }
@@ -216,7 +223,8 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 Some(path) => Config::load(&path, None)?,
                 None => Config::default_puppet(None)?,
             };
-            serve_pty(&config, faults, wire_time, seed, firmware)?;
+            check_fault_ids(&faults, &config)?;
+            serve_pty(&config, faults, wire_time, seed, firmware, link)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Ctl { json, socket: explicit } => {
@@ -260,8 +268,12 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         if !(rate > 0.0 && rate <= 10_000.0) {
             bail!("--rate {rate}: must be in (0, 10000] Hz");
         }
+        if let Some(why) = scenario.config.safety.rate_too_slow_for_watchdog(rate) {
+            bail!("--rate {rate}: {why}");
+        }
         scenario.config.rate_hz = rate;
     }
+    check_fault_ids(&args.faults, &scenario.config)?;
     if let Some(d) = args.duration
         && !(d.is_finite() && d > 0.0)
     {
@@ -288,6 +300,7 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         socket: !args.no_socket,
         socket_dir: args.socket_dir.clone(),
         signals: true,
+        force: args.force,
     };
     let mut say = |line: &str| eprintln!("flinch: {line}");
     let report = run_daemon(&scenario, &backend, &options, &mut say)?;
@@ -302,19 +315,75 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         report.dropped_samples,
         s.failed_reads
     );
+    let torque = if report.torque_off {
+        "off".to_owned()
+    } else {
+        format!("NOT confirmed off on servo {}", join_ids(&report.torque_unconfirmed))
+    };
     println!(
-        "lateness p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; ended: {}, torque {}",
+        "lateness p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; ended: {}, torque {torque}",
         s.lateness_us.p50,
         s.lateness_us.p99,
         s.lateness_us.max,
         report.reason.name(),
-        if report.torque_off { "off" } else { "NOT confirmed off" }
     );
+    print_faults(s);
     print_mocap(s.extra.get("mocap"));
     print_reflexes(s.extra.get("reflexes"));
     print_idle(s.extra.get("idle"));
     println!("run directory: {}", report.dir.display());
-    Ok(ExitCode::SUCCESS)
+    if report.succeeded() {
+        return Ok(ExitCode::SUCCESS);
+    }
+    eprintln!(
+        "flinch: the run failed: {}{}",
+        match report.reason.name() {
+            "bus_lost" => "the bus was lost and did not come back".to_owned(),
+            "fault" => "the fault policy stopped it".to_owned(),
+            other => format!("it ended with {other}"),
+        },
+        if report.torque_off {
+            String::new()
+        } else {
+            format!("; torque NOT confirmed off on servo {}", join_ids(&report.torque_unconfirmed))
+        }
+    );
+    Ok(ExitCode::from(1))
+}
+
+fn join_ids(ids: &[u8]) -> String {
+    ids.iter().map(u8::to_string).collect::<Vec<_>>().join(", ")
+}
+
+/// One line of fault counts, when there were any.
+fn print_faults(s: &flinch::record::RunSummary) {
+    let counts: Vec<String> =
+        s.faults.iter().filter(|(_, n)| **n > 0).map(|(kind, n)| format!("{n} {kind}")).collect();
+    if !counts.is_empty() || s.reconnects > 0 {
+        println!(
+            "faults: {}{}",
+            if counts.is_empty() { "none".to_owned() } else { counts.join(", ") },
+            if s.reconnects > 0 { format!("; reconnected {} time(s)", s.reconnects) } else { String::new() }
+        );
+    }
+}
+
+/// Faults scheduled for servos the puppet does not have would silently do nothing.
+fn check_fault_ids(faults: &FaultSpec, config: &Config) -> anyhow::Result<()> {
+    for (name, list) in [("alert", &faults.alerts), ("reboot", &faults.reboots)] {
+        if let Some(a) = list.iter().find(|a| config.servo(a.id).is_none()) {
+            let ids: Vec<String> = config.servos.iter().map(|s| s.id.to_string()).collect();
+            bail!(
+                "--faults {name}={}@{}s: {} has no servo {} (its servos: {})",
+                a.id,
+                a.at.as_secs_f64(),
+                config.name,
+                a.id,
+                ids.join(", ")
+            );
+        }
+    }
+    Ok(())
 }
 
 /// The mocap clip's line: what was played, and what it wanted beyond the limits.
@@ -420,6 +489,7 @@ fn serve_pty(
     wire_time: bool,
     seed: u64,
     firmware: Option<u8>,
+    link: Option<PathBuf>,
 ) -> anyhow::Result<()> {
     let mut options = SimOptions { wire_time, faults, seed, ..SimOptions::default() };
     if let Some(f) = firmware {
@@ -434,7 +504,7 @@ fn serve_pty(
     let n = config.servos.len();
     flinch_sim::pty::serve(
         sim_config,
-        flinch_sim::pty::PtyOptions { wire_time, ..flinch_sim::pty::PtyOptions::default() },
+        flinch_sim::pty::PtyOptions { wire_time, link, ..flinch_sim::pty::PtyOptions::default() },
         &stop,
         |path| {
             let mut out = std::io::stdout().lock();

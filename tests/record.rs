@@ -137,8 +137,11 @@ fn a_recorded_run_reads_back_with_the_python_mcap_reader() {
     tx.send(Record::End(Box::new(RunEnd {
         reason: ShutdownReason::Completed,
         torque_off: true,
+        torque_unconfirmed: Vec::new(),
+        error: None,
         dropped_samples: 0,
         overruns: 24,
+        events: Vec::new(),
         extra,
     })))
     .unwrap();
@@ -224,7 +227,7 @@ fn a_recorded_run_reads_back_with_the_python_mcap_reader() {
         lines.next().unwrap(),
         "tick,t_s,lateness_us,l_hip_0_rad,l_hip_1_rad,l_knee_0_rad,skullbase_0_rad,\
          skullbase_1_rad,goal_1,goal_2,goal_3,goal_7,goal_8,present_1,present_2,present_3,\
-         present_7,present_8,behaviors,min_hazard_distance_m,root_x_m,root_y_m,root_z_m"
+         present_7,present_8,behaviors,min_hazard_distance_m,root_x_m,root_y_m,root_z_m,read_ok,delivered"
     );
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     assert_eq!(rows.len(), TICKS as usize);
@@ -258,8 +261,8 @@ fn a_recorded_run_reads_back_with_the_python_mcap_reader() {
     assert_eq!(s["estop_events"]["count"], 2);
     assert_eq!(
         s["shutdown"],
-        json!({"reason": "completed", "torque_off": true, "start_tick": TICKS - 100,
-               "torque_off_tick": TICKS - 1})
+        json!({"reason": "completed", "torque_off": true, "torque_unconfirmed": [],
+               "start_tick": TICKS - 100, "torque_off_tick": TICKS - 1})
     );
     assert_eq!(s["behavior_events"][1]["event"], "stop");
     assert_eq!(s["idle"][0]["motion"], "blink");

@@ -4,57 +4,25 @@
 use std::io::{BufRead, BufReader, Write};
 use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-use crate::support::{SimServer, root, temp_dir};
+use crate::support::{
+    Csv, SimServer, run_fast_ok, signal, spawn_run, summary, temp_dir, wait_exit, wait_rows,
+};
 use flinch::config::Config;
 use flinch::daemon::open_port;
 use flinch::servo::bus::Bus;
 use flinch::servo::reg;
 
-struct Csv {
-    header: Vec<String>,
-    rows: Vec<Vec<String>>,
-}
-
-impl Csv {
-    fn read(path: &Path) -> Csv {
-        let text = std::fs::read_to_string(path).unwrap();
-        let mut lines = text.lines();
-        let header = lines.next().unwrap().split(',').map(str::to_owned).collect();
-        let rows = lines.map(|l| l.split(',').map(str::to_owned).collect()).collect();
-        Csv { header, rows }
-    }
-
-    fn col(&self, name: &str) -> usize {
-        self.header.iter().position(|h| h == name).unwrap_or_else(|| panic!("no column {name}"))
-    }
-}
-
-fn summary(dir: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
-}
-
-fn run_fast(dir: &Path, extra: &[&str]) {
-    let out = Command::new(env!("CARGO_BIN_EXE_flinch"))
-        .args(["run", "--fast", "--no-socket", "--log"])
-        .arg(dir)
-        .args(extra)
-        .current_dir(root())
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "flinch run failed: {}", String::from_utf8_lossy(&out.stderr));
-}
-
 #[test]
 fn fast_default_run_is_contiguous_within_limits_and_deterministic() {
     let base = temp_dir("fast");
     let (a, b) = (base.join("a"), base.join("b"));
-    run_fast(&a, &[]);
-    run_fast(&b, &[]);
+    run_fast_ok(&a, &[]);
+    run_fast_ok(&b, &[]);
     let csv_a = std::fs::read(a.join("trajectory.csv")).unwrap();
     assert_eq!(csv_a, std::fs::read(b.join("trajectory.csv")).unwrap(), "two --fast runs differ");
     assert_eq!(
@@ -110,67 +78,21 @@ fn fast_default_run_is_contiguous_within_limits_and_deterministic() {
 #[test]
 fn duration_and_rate_flags() {
     let dir = temp_dir("flags");
-    run_fast(&dir, &["--duration", "1.5", "--rate", "500"]);
+    // 250 Hz: the fastest the default bus (23 servos at 1 Mbps, 3.58 ms a cycle) carries.
+    run_fast_ok(&dir, &["--duration", "1.5", "--rate", "250"]);
     let csv = Csv::read(&dir.join("trajectory.csv"));
     let t_s = csv.col("t_s");
     let behaviors = csv.col("behaviors");
     let first_shutdown = csv.rows.iter().find(|r| r[behaviors].contains("shutdown")).unwrap();
-    assert!((first_shutdown[t_s].parse::<f64>().unwrap() - 1.5).abs() < 0.0021);
-    assert_eq!(summary(&dir)["rate_hz"], 500.0);
-    assert!(csv.rows.len() >= 750);
+    assert!((first_shutdown[t_s].parse::<f64>().unwrap() - 1.5).abs() < 0.0041);
+    assert_eq!(summary(&dir)["rate_hz"], 250.0);
+    assert!(csv.rows.len() >= 375);
 }
 
 fn torque_states(path: &Path, config: &Config) -> Vec<u32> {
     let mut bus = open_port(path, config).unwrap();
     bus.set_read_timeout(Duration::from_millis(50)).unwrap();
     config.servos.iter().map(|s| bus.read_register(s.id, reg::TORQUE_ENABLE, 1).unwrap()).collect()
-}
-
-fn spawn_run(args: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_flinch"))
-        .arg("run")
-        .args(args)
-        .current_dir(root())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()
-}
-
-fn wait_exit(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
-    let deadline = Instant::now() + limit;
-    loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            return status;
-        }
-        assert!(Instant::now() < deadline, "flinch did not exit within {limit:?}");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-/// Waits until the run's CSV has at least `rows` data rows.
-fn wait_rows(csv: &Path, rows: usize, child: &mut Child) {
-    let deadline = Instant::now() + Duration::from_secs(30);
-    loop {
-        let n = std::fs::read_to_string(csv).map(|t| t.lines().count()).unwrap_or(0);
-        if n > rows {
-            return;
-        }
-        if let Some(status) = child.try_wait().unwrap() {
-            let mut err = String::new();
-            let _ = std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err);
-            panic!("flinch exited early ({status}): {err}");
-        }
-        assert!(Instant::now() < deadline, "the run did not record {rows} rows");
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
-fn signal(child: &Child, sig: i32) {
-    // SAFETY: kill on our own child.
-    unsafe {
-        libc::kill(child.id() as i32, sig);
-    }
 }
 
 #[test]

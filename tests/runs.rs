@@ -37,6 +37,7 @@ pub fn run_scenario(scenario: Scenario, name: &str) -> Run {
         socket: false,
         socket_dir: None,
         signals: false,
+        force: false,
     };
     let backend = Backend::Sim { fast: true, options: SimOptions::default() };
     run_daemon(&scenario, &backend, &options, &mut |_: &str| {}).expect("run");

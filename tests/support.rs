@@ -1,7 +1,10 @@
 //! Helpers shared by the integration tests.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
 
 /// The project root.
 pub fn root() -> &'static Path {
@@ -99,4 +102,96 @@ pub fn temp_dir(name: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
+}
+
+/// A run's `trajectory.csv`, split into cells.
+pub struct Csv {
+    pub header: Vec<String>,
+    pub rows: Vec<Vec<String>>,
+}
+
+impl Csv {
+    pub fn read(path: &Path) -> Csv {
+        let text = std::fs::read_to_string(path).unwrap();
+        let mut lines = text.lines();
+        let header = lines.next().unwrap().split(',').map(str::to_owned).collect();
+        let rows = lines.map(|l| l.split(',').map(str::to_owned).collect()).collect();
+        Csv { header, rows }
+    }
+
+    pub fn col(&self, name: &str) -> usize {
+        self.header.iter().position(|h| h == name).unwrap_or_else(|| panic!("no column {name}"))
+    }
+}
+
+/// A run's `summary.json`.
+pub fn summary(dir: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+/// `flinch run --fast --no-socket --log DIR ARGS`.
+pub fn run_fast(dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_flinch"))
+        .args(["run", "--fast", "--no-socket", "--log"])
+        .arg(dir)
+        .args(args)
+        .current_dir(root())
+        .output()
+        .unwrap()
+}
+
+/// [`run_fast`], which must succeed.
+pub fn run_fast_ok(dir: &Path, args: &[&str]) {
+    let out = run_fast(dir, args);
+    assert!(out.status.success(), "flinch run failed: {}", String::from_utf8_lossy(&out.stderr));
+}
+
+/// Starts `flinch run ARGS` (stdout discarded, stderr piped).
+pub fn spawn_run(args: &[&str]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_flinch"))
+        .arg("run")
+        .args(args)
+        .current_dir(root())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Waits for a child to exit, failing the test after `limit`.
+pub fn wait_exit(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
+    let deadline = Instant::now() + limit;
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status;
+        }
+        assert!(Instant::now() < deadline, "flinch did not exit within {limit:?}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Waits until the run's CSV has at least `rows` data rows.
+pub fn wait_rows(csv: &Path, rows: usize, child: &mut Child) {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let n = std::fs::read_to_string(csv).map(|t| t.lines().count()).unwrap_or(0);
+        if n > rows {
+            return;
+        }
+        if let Some(status) = child.try_wait().unwrap() {
+            let mut err = String::new();
+            let _ = std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err);
+            panic!("flinch exited early ({status}): {err}");
+        }
+        assert!(Instant::now() < deadline, "the run did not record {rows} rows");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Sends `sig` to a child.
+pub fn signal(child: &Child, sig: i32) {
+    // SAFETY: kill on our own child.
+    unsafe {
+        libc::kill(child.id() as i32, sig);
+    }
 }

@@ -4,6 +4,7 @@
 mod alloc_count;
 mod bus;
 mod cli;
+mod faults;
 mod hazard_scene;
 mod idle;
 mod ik;

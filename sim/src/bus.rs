@@ -249,7 +249,23 @@ impl Sim {
                 self.faults.log(at, FaultKind::DisconnectStarted);
             }
             Due::DisconnectEnd => self.faults.log(at, FaultKind::DisconnectEnded),
+            Due::Reboot { id } => self.reboot_servo(id, at),
+            Due::UnplugStart => {
+                self.drop_line_contents(at);
+                self.faults.note_unplug();
+                self.faults.log(at, FaultKind::Unplugged);
+            }
+            Due::UnplugEnd => self.faults.log(at, FaultKind::Replugged),
         }
+    }
+
+    fn reboot_servo(&mut self, id: u8, at_ns: u64) {
+        let mut applied = false;
+        for servo in self.servos.iter_mut().filter(|s| s.id() == id) {
+            servo.reboot(at_ns);
+            applied = true;
+        }
+        self.faults.log(at_ns, FaultKind::Reboot { id, applied });
     }
 
     fn raise_alert(&mut self, id: u8, at_ns: u64) {
@@ -401,6 +417,32 @@ impl Sim {
     #[must_use]
     pub fn is_disconnected(&self) -> bool {
         self.faults.disconnected(self.now_ns)
+    }
+
+    /// Whether the adapter is unplugged now (an `unplug=` window): no port can be opened.
+    #[must_use]
+    pub fn is_unplugged(&self) -> bool {
+        self.faults.unplugged(self.now_ns)
+    }
+
+    /// How many times the adapter has been unplugged: a port opened before the latest unplug
+    /// is dead for good (see [`crate::SimPort`]).
+    #[must_use]
+    pub fn unplug_generation(&self) -> u64 {
+        self.faults.unplug_generation()
+    }
+
+    /// For a host write at `t`: when a `stall=` window holds it back, the time it really goes
+    /// out (the window's end). Each window is served once; the stall is logged.
+    pub fn take_stall(&mut self, t: Duration) -> Option<Duration> {
+        self.faults.take_stall(to_ns(t)).map(Duration::from_nanos)
+    }
+
+    /// Servo `id` reboots by itself now (a brown-out). Returns whether a servo had that id.
+    pub fn inject_reboot(&mut self, id: u8) -> bool {
+        self.advance_servos(self.now_ns);
+        self.reboot_servo(id, self.now_ns);
+        self.servos.iter().any(|s| s.id() == id)
     }
 
     /// Servo `id` raises an overload now. Returns whether a servo had that id.

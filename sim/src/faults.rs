@@ -9,11 +9,20 @@
 //! - `alert=ID@T` makes servo ID raise an overload (Hardware Error Status bit 5) at time T: its
 //!   torque goes off (Shutdown includes overload by default), its status packets carry the
 //!   Alert bit, and only a Reboot clears it;
-//! - `disconnect=A..B` removes the bus between A and B.
+//! - `disconnect=A..B` removes the bus between A and B (the port fails, then works again);
+//! - `unplug=A..B` unplugs the adapter between A and B: the port in use dies for good (every
+//!   call fails as a vanished device does, ENODEV), a new one cannot be opened before B, and the
+//!   servos hear nothing meanwhile (their Bus Watchdogs run out);
+//! - `reboot=ID@T` makes servo ID reboot by itself at T (a brown-out): torque off, RAM items
+//!   (Bus Watchdog, Profile Velocity, Goal Position…) back to their defaults;
+//! - `stall=A..B` freezes the host from A to B, as SIGSTOP/SIGCONT would: its first write at
+//!   or after A goes out at B, so nothing reaches the servos in between.
 //!
-//! Times are `3s`, `250ms`, `500us` or plain seconds (`1.5`). `alert` and `disconnect` may be
-//! given several times. Decisions come from a ChaCha8 generator seeded from the sim config, three
-//! draws per reply, so a seed and the same traffic give the same faults.
+//! Times are `3s`, `250ms`, `500us` or plain seconds (`1.5`). `alert`, `reboot`, `disconnect`,
+//! `unplug` and `stall` may be given several times. Decisions come from a ChaCha8 generator
+//! seeded from the sim config, three draws per reply, so a seed and the same traffic give the
+//! same faults; a reply suffers at most one of them (drop before garbage before CRC), so every
+//! injected fault is one thing a client can see.
 
 use std::fmt;
 use std::str::FromStr;
@@ -33,16 +42,20 @@ pub struct FaultSpec {
     pub garbage: f64,
     pub alerts: Vec<ScheduledAlert>,
     pub disconnects: Vec<DisconnectWindow>,
+    /// `reboot=ID@T`.
+    pub reboots: Vec<ScheduledAlert>,
+    pub unplugs: Vec<DisconnectWindow>,
+    pub stalls: Vec<DisconnectWindow>,
 }
 
-/// `alert=ID@T`.
+/// `alert=ID@T` (and `reboot=ID@T`): something happens to servo `id` at `at`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ScheduledAlert {
     pub id: u8,
     pub at: Duration,
 }
 
-/// `disconnect=A..B`: the bus is gone for `start <= t < end`.
+/// `disconnect=A..B` (and `unplug`, `stall`): the fault lasts for `start <= t < end`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct DisconnectWindow {
     pub start: Duration,
@@ -54,7 +67,9 @@ pub struct DisconnectWindow {
 pub enum FaultSpecError {
     #[error("fault `{item}`: expected NAME=VALUE")]
     MissingValue { item: String },
-    #[error("fault `{item}`: unknown fault `{name}` (known: timeout, crc, garbage, alert, disconnect)")]
+    #[error(
+        "fault `{item}`: unknown fault `{name}` (known: timeout, crc, garbage, alert, reboot, disconnect, unplug, stall)"
+    )]
     UnknownFault { item: String, name: String },
     #[error("fault `{item}`: `{text}` is not a probability")]
     BadProbability { item: String, text: String },
@@ -64,12 +79,12 @@ pub enum FaultSpecError {
     Repeated { item: String, name: String },
     #[error("fault `{item}`: `{text}` is not a time (use 3s, 250ms, 500us or plain seconds)")]
     BadTime { item: String, text: String },
-    #[error("fault `{item}`: expected alert=ID@TIME, e.g. alert=5@3s")]
-    BadAlert { item: String },
+    #[error("fault `{item}`: expected {name}=ID@TIME, e.g. {name}=5@3s")]
+    BadAlert { item: String, name: String },
     #[error("fault `{item}`: `{text}` is not a servo id 0..=252")]
     BadId { item: String, text: String },
-    #[error("fault `{item}`: expected disconnect=START..END, e.g. disconnect=4s..5s")]
-    BadWindow { item: String },
+    #[error("fault `{item}`: expected {name}=START..END, e.g. {name}=4s..5s")]
+    BadWindow { item: String, name: String },
     #[error("fault `{item}`: window ends at {end:?}, not after its start {start:?}")]
     EmptyWindow { item: String, start: Duration, end: Duration },
 }
@@ -110,9 +125,10 @@ impl FaultSpec {
                         _ => out.garbage = p,
                     }
                 }
-                "alert" => {
-                    let (id, at) =
-                        value.split_once('@').ok_or_else(|| FaultSpecError::BadAlert { item: owned() })?;
+                "alert" | "reboot" => {
+                    let (id, at) = value
+                        .split_once('@')
+                        .ok_or_else(|| FaultSpecError::BadAlert { item: owned(), name: name.to_string() })?;
                     let id = id.trim();
                     let id = id
                         .parse::<u8>()
@@ -120,17 +136,24 @@ impl FaultSpec {
                         .filter(|&id| id <= 252)
                         .ok_or_else(|| FaultSpecError::BadId { item: owned(), text: id.to_string() })?;
                     let at = parse_time_in(item, at.trim())?;
-                    out.alerts.push(ScheduledAlert { id, at });
+                    let list = if name == "alert" { &mut out.alerts } else { &mut out.reboots };
+                    list.push(ScheduledAlert { id, at });
                 }
-                "disconnect" => {
-                    let (start, end) =
-                        value.split_once("..").ok_or_else(|| FaultSpecError::BadWindow { item: owned() })?;
+                "disconnect" | "unplug" | "stall" => {
+                    let (start, end) = value
+                        .split_once("..")
+                        .ok_or_else(|| FaultSpecError::BadWindow { item: owned(), name: name.to_string() })?;
                     let start = parse_time_in(item, start.trim())?;
                     let end = parse_time_in(item, end.trim())?;
                     if end <= start {
                         return Err(FaultSpecError::EmptyWindow { item: owned(), start, end });
                     }
-                    out.disconnects.push(DisconnectWindow { start, end });
+                    let list = match name {
+                        "disconnect" => &mut out.disconnects,
+                        "unplug" => &mut out.unplugs,
+                        _ => &mut out.stalls,
+                    };
+                    list.push(DisconnectWindow { start, end });
                 }
                 _ => {
                     return Err(FaultSpecError::UnknownFault { item: owned(), name: name.to_string() });
@@ -161,8 +184,15 @@ impl fmt::Display for FaultSpec {
         for alert in &self.alerts {
             items.push(format!("alert={}@{}s", alert.id, alert.at.as_secs_f64()));
         }
-        for window in &self.disconnects {
-            items.push(format!("disconnect={}s..{}s", window.start.as_secs_f64(), window.end.as_secs_f64()));
+        for reboot in &self.reboots {
+            items.push(format!("reboot={}@{}s", reboot.id, reboot.at.as_secs_f64()));
+        }
+        for (name, windows) in
+            [("disconnect", &self.disconnects), ("unplug", &self.unplugs), ("stall", &self.stalls)]
+        {
+            for w in windows {
+                items.push(format!("{name}={}s..{}s", w.start.as_secs_f64(), w.end.as_secs_f64()));
+            }
         }
         f.write_str(&items.join(","))
     }
@@ -231,6 +261,19 @@ pub enum FaultKind {
     },
     DisconnectStarted,
     DisconnectEnded,
+    /// Servo `id` rebooted by itself; `applied` is false when no servo had that id.
+    Reboot {
+        id: u8,
+        applied: bool,
+    },
+    /// The adapter was unplugged (the port in use died) …
+    Unplugged,
+    /// … and can be opened again.
+    Replugged,
+    /// The host froze for `duration` (its first write at the window's start went out at its end).
+    Stall {
+        duration: Duration,
+    },
 }
 
 /// What happens to one reply.
@@ -245,8 +288,11 @@ pub(crate) struct ReplyFate {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(crate) enum Due {
     Alert { id: u8 },
+    Reboot { id: u8 },
     DisconnectStart,
     DisconnectEnd,
+    UnplugStart,
+    UnplugEnd,
 }
 
 /// The injector inside a [`crate::Sim`].
@@ -260,6 +306,12 @@ pub(crate) struct FaultInjector {
     schedule: Vec<(u64, Due)>,
     next: usize,
     windows: Vec<(u64, u64)>,
+    unplug_windows: Vec<(u64, u64)>,
+    /// Stall windows, and how many (from the first) have been served.
+    stalls: Vec<(u64, u64)>,
+    stalls_served: usize,
+    /// Unplugs so far: a port opened before the latest one is dead.
+    unplug_generation: u64,
     manual_disconnect: bool,
     events: Vec<FaultEvent>,
 }
@@ -272,10 +324,17 @@ impl FaultInjector {
     pub(crate) fn new(spec: &FaultSpec, seed: u64) -> FaultInjector {
         let mut schedule: Vec<(u64, Due)> =
             spec.alerts.iter().map(|a| (ns(a.at), Due::Alert { id: a.id })).collect();
+        schedule.extend(spec.reboots.iter().map(|r| (ns(r.at), Due::Reboot { id: r.id })));
         for w in &spec.disconnects {
             schedule.push((ns(w.start), Due::DisconnectStart));
             schedule.push((ns(w.end), Due::DisconnectEnd));
         }
+        for w in &spec.unplugs {
+            schedule.push((ns(w.start), Due::UnplugStart));
+            schedule.push((ns(w.end), Due::UnplugEnd));
+        }
+        let mut stalls: Vec<(u64, u64)> = spec.stalls.iter().map(|w| (ns(w.start), ns(w.end))).collect();
+        stalls.sort_unstable();
         // A stable sort: faults due at the same time keep the spec's order.
         schedule.sort_by_key(|&(t, _)| t);
         FaultInjector {
@@ -286,6 +345,10 @@ impl FaultInjector {
             schedule,
             next: 0,
             windows: spec.disconnects.iter().map(|w| (ns(w.start), ns(w.end))).collect(),
+            unplug_windows: spec.unplugs.iter().map(|w| (ns(w.start), ns(w.end))).collect(),
+            stalls,
+            stalls_served: 0,
+            unplug_generation: 0,
             manual_disconnect: false,
             events: Vec::new(),
         }
@@ -307,7 +370,38 @@ impl FaultInjector {
     }
 
     pub(crate) fn disconnected(&self, t_ns: u64) -> bool {
-        self.manual_disconnect || self.windows.iter().any(|&(start, end)| start <= t_ns && t_ns < end)
+        let within = |w: &[(u64, u64)]| w.iter().any(|&(start, end)| start <= t_ns && t_ns < end);
+        self.manual_disconnect || within(&self.windows) || within(&self.unplug_windows)
+    }
+
+    /// Whether the adapter is unplugged at `t_ns` (no port can be opened).
+    pub(crate) fn unplugged(&self, t_ns: u64) -> bool {
+        self.unplug_windows.iter().any(|&(start, end)| start <= t_ns && t_ns < end)
+    }
+
+    pub(crate) fn unplug_generation(&self) -> u64 {
+        self.unplug_generation
+    }
+
+    pub(crate) fn note_unplug(&mut self) {
+        self.unplug_generation += 1;
+    }
+
+    /// A host write at `t_ns` inside a stall window not served yet: the window's end, where the
+    /// write really goes out. Each window is served once (windows the host slept through are
+    /// skipped: a host that was not writing did not notice its freeze).
+    pub(crate) fn take_stall(&mut self, t_ns: u64) -> Option<u64> {
+        while let Some(&(start, end)) = self.stalls.get(self.stalls_served) {
+            if t_ns < start {
+                return None;
+            }
+            self.stalls_served += 1;
+            if t_ns < end {
+                self.log(start, FaultKind::Stall { duration: Duration::from_nanos(end - start) });
+                return Some(end);
+            }
+        }
+        None
     }
 
     pub(crate) fn set_manual_disconnect(&mut self, on: bool) {
@@ -324,18 +418,20 @@ impl FaultInjector {
         (self.drop_p, self.crc_p, self.garbage_p)
     }
 
-    /// Decides the fate of the next reply: three draws, always, in a fixed order.
+    /// Decides the fate of the next reply: three draws, always, in a fixed order; at most one
+    /// fault (drop, else garbage, else a bad CRC), so each injected fault is one a client sees.
     pub(crate) fn decide(&mut self) -> ReplyFate {
         let (r_drop, r_garbage, r_crc): (f64, f64, f64) =
             (self.rng.random(), self.rng.random(), self.rng.random());
         if r_drop < self.drop_p {
             return ReplyFate { drop: true, ..ReplyFate::default() };
         }
-        let garbage = (r_garbage < self.garbage_p).then(|| {
+        if r_garbage < self.garbage_p {
             let len = self.rng.random_range(1..=16);
-            (0..len).map(|_| self.rng.random::<u8>()).collect()
-        });
-        ReplyFate { drop: false, garbage, corrupt_crc: r_crc < self.crc_p }
+            let garbage = (0..len).map(|_| self.rng.random::<u8>()).collect();
+            return ReplyFate { garbage: Some(garbage), ..ReplyFate::default() };
+        }
+        ReplyFate { corrupt_crc: r_crc < self.crc_p, ..ReplyFate::default() }
     }
 
     pub(crate) fn log(&mut self, at_ns: u64, kind: FaultKind) {
@@ -385,6 +481,9 @@ mod tests {
             ("flood=0.1", "fault `flood=0.1`: unknown fault `flood`"),
             ("alert=300@1s", "fault `alert=300@1s`: `300` is not a servo id 0..=252"),
             ("alert=5", "fault `alert=5`: expected alert=ID@TIME, e.g. alert=5@3s"),
+            ("reboot=5", "fault `reboot=5`: expected reboot=ID@TIME, e.g. reboot=5@3s"),
+            ("unplug=4s", "fault `unplug=4s`: expected unplug=START..END"),
+            ("stall=2s..1s", "fault `stall=2s..1s`: window ends at 1s"),
             ("alert=5@later", "fault `alert=5@later`: `later` is not a time"),
             ("disconnect=4s", "fault `disconnect=4s`: expected disconnect=START..END"),
             ("disconnect=5s..4s", "fault `disconnect=5s..4s`: window ends at 4s"),
@@ -412,6 +511,44 @@ mod tests {
         assert_ne!(fates(7), fates(8));
         let drops = fates(7).iter().filter(|f| f.drop).count();
         assert!((30..=90).contains(&drops), "{drops} drops of 200 at p = 0.3");
+    }
+
+    #[test]
+    fn every_kind_round_trips_through_its_text() {
+        let text = "timeout=0.1,crc=0.2,garbage=0.05,alert=5@3s,reboot=7@2.5s,disconnect=4s..5s,\
+                    unplug=6s..7s,stall=1s..1.5s,stall=8s..8.25s";
+        let spec = FaultSpec::parse(text).unwrap();
+        assert_eq!(spec.reboots, [ScheduledAlert { id: 7, at: Duration::from_millis(2500) }]);
+        assert_eq!(spec.unplugs.len(), 1);
+        assert_eq!(spec.stalls.len(), 2);
+        assert_eq!(FaultSpec::parse(&spec.to_string()).unwrap(), spec);
+    }
+
+    #[test]
+    fn a_reply_suffers_at_most_one_fault() {
+        let spec = FaultSpec::parse("timeout=0.5,crc=0.5,garbage=0.5").unwrap();
+        let mut injector = FaultInjector::new(&spec, 3);
+        let fates: Vec<ReplyFate> = (0..2000).map(|_| injector.decide()).collect();
+        for f in &fates {
+            let n = usize::from(f.drop) + usize::from(f.garbage.is_some()) + usize::from(f.corrupt_crc);
+            assert!(n <= 1, "{f:?}");
+        }
+        // Drop first (p = 0.5), then garbage (0.25 of all), then CRC (0.125).
+        let crcs = fates.iter().filter(|f| f.corrupt_crc).count();
+        assert!((170..=330).contains(&crcs), "{crcs} bad CRCs of 2000");
+    }
+
+    #[test]
+    fn stalls_are_served_once_each_and_skipped_when_slept_through() {
+        let spec = FaultSpec::parse("stall=1s..2s,stall=3s..4s,stall=5s..6s").unwrap();
+        let mut injector = FaultInjector::new(&spec, 0);
+        let s = 1_000_000_000;
+        assert_eq!(injector.take_stall(s / 2), None);
+        assert_eq!(injector.take_stall(s + 1), Some(2 * s));
+        assert_eq!(injector.take_stall(2 * s), None);
+        // The host did not write in 3..4 s: that stall went unnoticed.
+        assert_eq!(injector.take_stall(5 * s), Some(6 * s));
+        assert_eq!(injector.events().len(), 2);
     }
 
     #[test]

@@ -53,9 +53,10 @@
 //! - Reboot: torque off, hardware error cleared, RAM items back to their defaults.
 //! - Baud matching: a servo hears the host only when its Baud Rate register selects the line's
 //!   rate (within 3 %), so changing Baud Rate and then the port rate works as on hardware.
-//! - Faults ([`FaultSpec`]): dropped replies, corrupted CRCs, junk before replies, overload
-//!   alerts at a time, disconnects over a window; seeded and reproducible; also controllable
-//!   from tests ([`Sim::inject_alert`], [`Sim::start_disconnect`], …).
+//! - Faults ([`FaultSpec`]): dropped replies, corrupted CRCs, junk before replies (at most one
+//!   per reply), overload alerts and spontaneous reboots at a time, disconnects, adapter
+//!   unplugs and host stalls over a window; seeded and reproducible; also controllable from
+//!   tests ([`Sim::inject_alert`], [`Sim::inject_reboot`], [`Sim::start_disconnect`], …).
 //!
 //! # Timing
 //!

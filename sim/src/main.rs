@@ -47,6 +47,10 @@ struct Args {
     /// Return Delay Time register of every servo, unit 2 µs (factory default 250).
     #[arg(long, value_name = "N")]
     return_delay_time: Option<u8>,
+    /// Keep a symlink at PATH to the pty (replaced atomically by the next server), so clients
+    /// can reopen one stable path across restarts, as udev keeps /dev/u2d2.
+    #[arg(long, value_name = "PATH")]
+    link: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -106,7 +110,7 @@ fn run(args: Args) -> Result<(), String> {
         signal_hook::flag::register(signal, Arc::clone(&stop))
             .map_err(|e| format!("cannot handle signal {signal}: {e}"))?;
     }
-    let options = PtyOptions { wire_time: args.wire_time, ..PtyOptions::default() };
+    let options = PtyOptions { wire_time: args.wire_time, link: args.link.clone(), ..PtyOptions::default() };
     let faults = args.faults.to_string();
     pty::serve(config, options, &stop, |path| {
         let mut stdout = std::io::stdout().lock();

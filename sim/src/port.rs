@@ -5,7 +5,10 @@
 //! time the next byte becomes readable if that is within the port's timeout, else moves it by
 //! the timeout and fails with [`io::ErrorKind::TimedOut`]. `flush` waits (moves the clock) until
 //! the TX line has sent everything, as `tcdrain` does. While the bus is disconnected by fault
-//! injection, `write` fails with `BrokenPipe` and `read` with `NotConnected`.
+//! injection, `write` fails with `BrokenPipe` and `read` with `NotConnected`. Once the adapter
+//! has been unplugged (`unplug=`), a port opened before is dead for good: every call fails with
+//! ENODEV, as a vanished USB device's descriptor does; [`SimPort::open`] refuses while unplugged.
+//! A `stall=` window holds the host's first write in it back to the window's end.
 
 use std::io;
 use std::time::Duration;
@@ -19,7 +22,12 @@ use crate::clock::SimClock;
 pub const PORT_NAME: &str = "flinch-sim";
 
 /// Called with the virtual time a read has moved the clock to; a real-time caller sleeps there.
-pub type Pacer = Box<dyn FnMut(Duration) + Send>;
+pub type Pacer = std::sync::Arc<dyn Fn(Duration) + Send + Sync>;
+
+/// errno of a vanished device.
+const ENODEV: i32 = 19;
+/// errno of a device path that does not exist (yet).
+const ENOENT: i32 = 2;
 
 /// A `serialport::SerialPort` whose other end is a [`crate::Sim`].
 pub struct SimPort {
@@ -28,6 +36,8 @@ pub struct SimPort {
     /// When set, waiting for a reply also takes real time (see [`SimPort::with_pacer`]).
     pacer: Option<Pacer>,
     timeout: Duration,
+    /// The sim's unplug count when this port was opened: once it moves on, the port is dead.
+    generation: u64,
     data_bits: DataBits,
     flow_control: FlowControl,
     parity: Parity,
@@ -38,16 +48,36 @@ impl SimPort {
     /// A port on `sim` driven by `clock`, with a 100 ms read timeout.
     #[must_use]
     pub fn new(sim: SharedSim, clock: SimClock) -> SimPort {
+        let generation = sim.lock().unplug_generation();
         SimPort {
             sim,
             clock,
             pacer: None,
             timeout: Duration::from_millis(100),
+            generation,
             data_bits: DataBits::Eight,
             flow_control: FlowControl::None,
             parity: Parity::None,
             stop_bits: StopBits::One,
         }
+    }
+
+    /// Opens a port as a host reopening its device would: fails (ENOENT, the device node is
+    /// gone) while the adapter is unplugged.
+    pub fn open(sim: SharedSim, clock: SimClock) -> io::Result<SimPort> {
+        {
+            let mut s = sim.lock();
+            s.advance_to(clock.now());
+            if s.is_unplugged() {
+                return Err(io::Error::from_raw_os_error(ENOENT));
+            }
+        }
+        Ok(SimPort::new(sim, clock))
+    }
+
+    /// Whether the adapter has been unplugged since this port was opened.
+    fn dead(&self, sim: &crate::Sim) -> bool {
+        sim.unplug_generation() != self.generation
     }
 
     /// The same port with another read timeout.
@@ -81,6 +111,14 @@ fn disconnected(kind: io::ErrorKind, what: &str, at: Duration) -> io::Error {
     io::Error::new(kind, format!("flinch-sim: {what}: bus disconnected (injected fault) at {at:?}"))
 }
 
+fn vanished() -> io::Error {
+    io::Error::from_raw_os_error(ENODEV)
+}
+
+fn vanished_serial() -> serialport::Error {
+    serialport::Error::new(serialport::ErrorKind::NoDevice, "flinch-sim: the adapter was unplugged")
+}
+
 fn unsupported(what: &str) -> serialport::Error {
     serialport::Error::new(
         serialport::ErrorKind::Io(io::ErrorKind::Unsupported),
@@ -90,14 +128,33 @@ fn unsupported(what: &str) -> serialport::Error {
 
 impl io::Write for SimPort {
     fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
-        let now = self.clock.now();
+        let mut now = self.clock.now();
         let mut sim = self.sim.lock();
+        sim.advance_to(now);
+        if self.dead(&sim) {
+            return Err(vanished());
+        }
+        if let Some(end) = sim.take_stall(now) {
+            // The host was frozen: this write goes out only when it thaws.
+            self.clock.advance_to(end);
+            now = self.clock.now();
+            if let Some(pace) = &self.pacer {
+                pace(now);
+            }
+            sim.advance_to(now);
+            if self.dead(&sim) {
+                return Err(vanished());
+            }
+        }
         sim.write_bytes(now, buf).map_err(|_| disconnected(io::ErrorKind::BrokenPipe, "write", sim.now()))?;
         Ok(buf.len())
     }
 
     fn flush(&mut self) -> io::Result<()> {
         let mut sim = self.sim.lock();
+        if self.dead(&sim) {
+            return Err(vanished());
+        }
         sim.advance_to(self.clock.now());
         let idle = sim.tx_idle_at();
         self.clock.advance_to(idle);
@@ -115,7 +172,7 @@ impl io::Read for SimPort {
         let result = self.read_lockstep(buf, start);
         let now = self.clock.now();
         if now > start
-            && let Some(pace) = self.pacer.as_mut()
+            && let Some(pace) = &self.pacer
         {
             pace(now);
         }
@@ -130,6 +187,9 @@ impl SimPort {
         let mut now = start;
         loop {
             let n = sim.read_bytes(now, buf);
+            if self.dead(&sim) {
+                return Err(vanished());
+            }
             if sim.is_disconnected() {
                 return Err(disconnected(io::ErrorKind::NotConnected, "read", sim.now()));
             }
@@ -259,18 +319,27 @@ impl SerialPort for SimPort {
     fn bytes_to_read(&self) -> serialport::Result<u32> {
         let mut sim = self.sim.lock();
         sim.advance_to(self.clock.now());
+        if self.dead(&sim) {
+            return Err(vanished_serial());
+        }
         Ok(sim.readable_bytes() as u32)
     }
 
     fn bytes_to_write(&self) -> serialport::Result<u32> {
         let mut sim = self.sim.lock();
         sim.advance_to(self.clock.now());
+        if self.dead(&sim) {
+            return Err(vanished_serial());
+        }
         Ok(sim.unsent_bytes() as u32)
     }
 
     fn clear(&self, buffer_to_clear: ClearBuffer) -> serialport::Result<()> {
         let mut sim = self.sim.lock();
         sim.advance_to(self.clock.now());
+        if self.dead(&sim) {
+            return Err(vanished_serial());
+        }
         match buffer_to_clear {
             ClearBuffer::Input => sim.clear_input(),
             ClearBuffer::Output => sim.clear_output(),

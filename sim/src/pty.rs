@@ -34,17 +34,21 @@ pub enum PtyError {
 }
 
 /// How the pty server runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub struct PtyOptions {
     /// Model transmission time at the client's line rate (off by default).
     pub wire_time: bool,
     /// Longest sleep between checks of the stop flag.
     pub poll_interval: Duration,
+    /// Keep a symlink here to the pty, replaced atomically when a new server starts (as udev
+    /// keeps `/dev/u2d2` pointing at whichever ttyUSB the adapter got), so a client can reopen
+    /// one stable path across simulator restarts. Removed on drop if it still points here.
+    pub link: Option<PathBuf>,
 }
 
 impl Default for PtyOptions {
     fn default() -> PtyOptions {
-        PtyOptions { wire_time: false, poll_interval: Duration::from_millis(5) }
+        PtyOptions { wire_time: false, poll_interval: Duration::from_millis(5), link: None }
     }
 }
 
@@ -96,6 +100,9 @@ impl PtyServer {
         let flags = sys("fcntl(F_GETFL)", unsafe { libc::fcntl(master_fd, libc::F_GETFL) })?;
         // SAFETY: as above.
         sys("fcntl(F_SETFL)", unsafe { libc::fcntl(master_fd, libc::F_SETFL, flags | libc::O_NONBLOCK) })?;
+        if let Some(link) = &options.link {
+            replace_link(link, &slave_path)?;
+        }
         Ok(PtyServer {
             master,
             slave,
@@ -235,6 +242,30 @@ fn write_pending(master: RawFd, pending: &mut VecDeque<u8>) -> Result<(), PtyErr
         }
     }
     Ok(())
+}
+
+/// Points `link` at `target`: a fresh symlink beside it renamed over it, so a client opening
+/// `link` sees the old pty or the new one, never nothing.
+fn replace_link(link: &Path, target: &Path) -> Result<(), PtyError> {
+    let mut tmp = link.as_os_str().to_owned();
+    tmp.push(format!(".{}.tmp", std::process::id()));
+    let tmp = PathBuf::from(tmp);
+    let _ = std::fs::remove_file(&tmp);
+    std::os::unix::fs::symlink(target, &tmp).map_err(|error| PtyError::Sys { call: "symlink", error })?;
+    std::fs::rename(&tmp, link).map_err(|error| {
+        let _ = std::fs::remove_file(&tmp);
+        PtyError::Sys { call: "rename(link)", error }
+    })
+}
+
+impl Drop for PtyServer {
+    fn drop(&mut self) {
+        if let Some(link) = &self.options.link
+            && std::fs::read_link(link).is_ok_and(|t| t == self.slave_path)
+        {
+            let _ = std::fs::remove_file(link);
+        }
+    }
 }
 
 /// Opens a pty server, calls `on_ready` with the slave path, and serves until `stop` is set.

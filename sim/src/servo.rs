@@ -774,7 +774,7 @@ impl Servo {
         self.watchdog_expired_at = Some(at_ns);
     }
 
-    fn reboot(&mut self, t_ns: u64) {
+    pub(crate) fn reboot(&mut self, t_ns: u64) {
         let table = self.table;
         let defaults = self.factory_defaults();
         for item in table.items().iter().filter(|i| i.area == Area::Ram) {

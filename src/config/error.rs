@@ -69,6 +69,10 @@ pub enum ConfigErrorKind {
     ReturnDelay(i64),
     #[error("control rate {0} Hz must be in (0, 10000]")]
     Rate(f64),
+    #[error("{0}")]
+    WatchdogRate(String),
+    #[error("only used with on_alert = \"reboot\"")]
+    OnlyWithRebootPolicy,
     #[error(
         "unknown segment `{0}` (LOA-1 segments: sacrum, pelvis, l_thigh, l_calf, l_hindfoot, l_middistal, l5, skull, l_upperarm, l_forearm, l_hand and the r_ ones)"
     )]

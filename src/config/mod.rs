@@ -60,15 +60,22 @@ pub enum ReadFailurePolicy {
 }
 
 /// What a servo Alert (latched hardware error) leads to.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum AlertPolicy {
-    /// That servo goes limp; the others carry on.
+    /// That servo goes limp (until `reset`); the others carry on.
     ServoLimp,
     /// Every servo goes limp.
     AllLimp,
     /// End the run.
     Stop,
+    /// Reboot the servo (clears the error), run its start-up again and ramp it on from where it
+    /// is; after `max` reboots within `window_s`, it stays limp like `servo_limp`.
+    Reboot { max: u32, window_s: f64 },
 }
+
+/// Reboots per servo within the window, by default (`alert_reboots`, `alert_reboot_window_s`).
+pub const DEFAULT_ALERT_REBOOTS: u32 = 3;
+pub const DEFAULT_ALERT_REBOOT_WINDOW_S: f64 = 300.0;
 
 /// Safety settings (`[safety]`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -84,7 +91,18 @@ pub struct Safety {
     pub on_alert: AlertPolicy,
     /// Bus Watchdog period programmed into the servos; 0 = off.
     pub watchdog_ms: u32,
+    /// A servo with torque on this far from its last delivered goal (rad) …
+    pub tracking_error_rad: f64,
+    /// … for this long (s) is checked: Bus Watchdog, Hardware Error Status, Torque Enable.
+    pub tracking_time_s: f64,
+    /// How often a vanished port is opened again (s) …
+    pub reconnect_interval_s: f64,
+    /// … and for how long before the run ends with `bus_lost` (s; 0: at once).
+    pub reconnect_timeout_s: f64,
 }
+
+/// Periods per Bus Watchdog the control rate must allow, so a late cycle or two never trips it.
+pub const WATCHDOG_PERIODS: f64 = 3.0;
 
 impl Default for Safety {
     fn default() -> Self {
@@ -96,7 +114,33 @@ impl Default for Safety {
             on_read_failure: ReadFailurePolicy::Hold,
             on_alert: AlertPolicy::ServoLimp,
             watchdog_ms: 200,
+            tracking_error_rad: 20f64.to_radians(),
+            tracking_time_s: 0.3,
+            reconnect_interval_s: 0.5,
+            reconnect_timeout_s: 10.0,
         }
+    }
+}
+
+impl Safety {
+    /// Why `rate_hz` is too slow for the Bus Watchdog (its period is not well inside it), if it is.
+    #[must_use]
+    pub fn rate_too_slow_for_watchdog(&self, rate_hz: f64) -> Option<String> {
+        if self.watchdog_ms == 0 {
+            return None;
+        }
+        let period_ms = 1000.0 / rate_hz;
+        (f64::from(self.watchdog_ms) < WATCHDOG_PERIODS * period_ms).then(|| {
+            format!(
+                "at {rate_hz} Hz a cycle takes {period_ms:.1} ms, but the servos' Bus Watchdog \
+                 (safety.watchdog_ms = {} ms) must span at least {WATCHDOG_PERIODS} cycles, or a late \
+                 cycle makes every servo ignore its goals: use a rate of at least {:.1} Hz, or raise \
+                 safety.watchdog_ms to at least {:.0} ms (0 turns the watchdog off)",
+                self.watchdog_ms,
+                WATCHDOG_PERIODS * 1000.0 / f64::from(self.watchdog_ms),
+                (WATCHDOG_PERIODS * period_ms / 20.0).ceil() * 20.0,
+            )
+        })
     }
 }
 
@@ -326,6 +370,15 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
         let radius_m = self.radii(&body)?;
         let realtime = self.realtime()?;
         let safety = self.safety()?;
+        if let Some(why) = safety.rate_too_slow_for_watchdog(rate_hz) {
+            // Point at whichever of the two the file sets (the rate first).
+            let key = if self.raw.control.rate_hz.is_some() || self.raw.safety.watchdog_ms.is_none() {
+                root.key("control").key("rate_hz")
+            } else {
+                root.key("safety").key("watchdog_ms")
+            };
+            return Err(at(key, ConfigErrorKind::WatchdogRate(why)));
+        }
         let segment_meshes = self.meshes()?;
         let model_segment_meshes = self.model_meshes(&skeleton)?;
         let ik = self.ik(&body)?;
@@ -533,18 +586,83 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
                 ));
             }
         };
+        let alert_reboots = match r.alert_reboots {
+            None => DEFAULT_ALERT_REBOOTS,
+            Some(n @ 1..=100) => n as u32,
+            Some(n) => {
+                return Err(at(
+                    key.key("alert_reboots"),
+                    ConfigErrorKind::OutOfRange { value: n as f64, range: "1–100" },
+                ));
+            }
+        };
+        let window_s = r.alert_reboot_window_s.unwrap_or(DEFAULT_ALERT_REBOOT_WINDOW_S);
+        if !(window_s.is_finite() && window_s > 0.0 && window_s <= 86_400.0) {
+            return Err(at(
+                key.key("alert_reboot_window_s"),
+                ConfigErrorKind::OutOfRange { value: window_s, range: "(0, 86400] s" },
+            ));
+        }
         let on_alert = match r.on_alert.as_deref() {
             None => d.on_alert,
             Some("servo_limp") => AlertPolicy::ServoLimp,
             Some("all_limp") => AlertPolicy::AllLimp,
             Some("stop") => AlertPolicy::Stop,
+            Some("reboot") => AlertPolicy::Reboot { max: alert_reboots, window_s },
             Some(v) => {
                 return Err(at(
                     key.key("on_alert"),
-                    ConfigErrorKind::Choice { value: v.into(), choices: "servo_limp, all_limp, stop" },
+                    ConfigErrorKind::Choice {
+                        value: v.into(),
+                        choices: "servo_limp, all_limp, stop, reboot",
+                    },
                 ));
             }
         };
+        if !matches!(on_alert, AlertPolicy::Reboot { .. }) {
+            for (name, set) in [
+                ("alert_reboots", r.alert_reboots.is_some()),
+                ("alert_reboot_window_s", r.alert_reboot_window_s.is_some()),
+            ] {
+                if set {
+                    return Err(at(key.key(name), ConfigErrorKind::OnlyWithRebootPolicy));
+                }
+            }
+        }
+        let tracking_error_deg = r.tracking_error_deg.unwrap_or(d.tracking_error_rad.to_degrees());
+        if !(tracking_error_deg.is_finite() && tracking_error_deg > 0.0 && tracking_error_deg <= 180.0) {
+            return Err(at(
+                key.key("tracking_error_deg"),
+                ConfigErrorKind::OutOfRange { value: tracking_error_deg, range: "(0, 180] °" },
+            ));
+        }
+        let tracking_time_s = match r.tracking_time_ms {
+            None => d.tracking_time_s,
+            Some(n @ 1..=60_000) => n as f64 / 1000.0,
+            Some(n) => {
+                return Err(at(
+                    key.key("tracking_time_ms"),
+                    ConfigErrorKind::OutOfRange { value: n as f64, range: "1–60000 ms" },
+                ));
+            }
+        };
+        let reconnect_interval_s = match r.reconnect_interval_ms {
+            None => d.reconnect_interval_s,
+            Some(n @ 10..=60_000) => n as f64 / 1000.0,
+            Some(n) => {
+                return Err(at(
+                    key.key("reconnect_interval_ms"),
+                    ConfigErrorKind::OutOfRange { value: n as f64, range: "10–60000 ms" },
+                ));
+            }
+        };
+        let reconnect_timeout_s = r.reconnect_timeout_s.unwrap_or(d.reconnect_timeout_s);
+        if !(reconnect_timeout_s.is_finite() && (0.0..=3600.0).contains(&reconnect_timeout_s)) {
+            return Err(at(
+                key.key("reconnect_timeout_s"),
+                ConfigErrorKind::OutOfRange { value: reconnect_timeout_s, range: "0–3600 s" },
+            ));
+        }
         let watchdog_ms = match r.watchdog_ms {
             None => d.watchdog_ms,
             Some(n @ 0..=2540) => n as u32,
@@ -566,6 +684,10 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
             on_read_failure,
             on_alert,
             watchdog_ms,
+            tracking_error_rad: tracking_error_deg.to_radians(),
+            tracking_time_s,
+            reconnect_interval_s,
+            reconnect_timeout_s,
         })
     }
 

@@ -62,7 +62,17 @@ pub struct RawSafety {
     pub max_failed_reads: Option<i64>,
     pub on_read_failure: Option<String>,
     pub on_alert: Option<String>,
+    /// With `on_alert = "reboot"`: reboots allowed per servo within the window.
+    pub alert_reboots: Option<i64>,
+    pub alert_reboot_window_s: Option<f64>,
     pub watchdog_ms: Option<i64>,
+    /// A servo with torque on further than this from its goal …
+    pub tracking_error_deg: Option<f64>,
+    /// … for this long is checked (Bus Watchdog, Hardware Error Status, Torque Enable).
+    pub tracking_time_ms: Option<i64>,
+    pub reconnect_interval_ms: Option<i64>,
+    /// 0: no reconnecting; a lost bus ends the run at once.
+    pub reconnect_timeout_s: Option<f64>,
 }
 
 #[derive(Debug, Clone, Default, Deserialize)]

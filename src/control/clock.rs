@@ -42,7 +42,7 @@ impl MonotonicClock {
     #[must_use]
     pub fn pacer(&self) -> flinch_sim::port::Pacer {
         let epoch = self.epoch;
-        Box::new(move |t| sleep_until_monotonic(epoch + t))
+        std::sync::Arc::new(move |t| sleep_until_monotonic(epoch + t))
     }
 }
 

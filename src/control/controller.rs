@@ -14,7 +14,7 @@ use crate::behavior::reflex::{ReflexInput, ReflexLayer, ReflexSettings};
 use crate::behavior::weight_shift::translate;
 use crate::config::{AlertPolicy, Config, EstopMode, ReadFailurePolicy};
 use crate::proximity::{Hazard, ProximityError, ProximityModel, ProximitySettings};
-use crate::record::sample::{Behaviors, Event, FaultKind, MAX_EVENTS, ShutdownReason};
+use crate::record::sample::{Behaviors, Event, MAX_EVENTS, ShutdownReason};
 use crate::servo::Reading;
 use crate::servo::mapping::{angles_from_ticks, pose_from_servo_angles};
 use crate::skeleton::{Frames, Limb, Pose};
@@ -102,6 +102,11 @@ pub struct Controller {
     commanded: Vec<f64>,
     goals: Vec<Option<i32>>,
     limp: Vec<bool>,
+    /// Servos made limp for an Alert: they stay limp through fault recoveries, until `reset`.
+    alert_limp: Vec<bool>,
+    /// Set from outside the tick (a bus recovery): the next tick with a good reading takes the
+    /// measured pose as commanded, and ramps on from there when running.
+    resync: bool,
     shutdown_speed: Vec<f64>,
     rest: Vec<f64>,
     pose: Pose,
@@ -181,6 +186,8 @@ impl Controller {
             commanded: vec![0.0; n],
             goals: vec![None; n],
             limp: vec![false; n],
+            alert_limp: vec![false; n],
+            resync: false,
             shutdown_speed: vec![0.0; n],
             rest,
             pose: Pose::rest(),
@@ -214,6 +221,10 @@ impl Controller {
         self.last_t = Some(now_s);
 
         self.estimate(measured);
+        if self.resync && measured.ok && self.have_measurement {
+            self.resync = false;
+            self.take_measured_pose();
+        }
         if self.mode == Mode::WaitingForFirstRead && self.have_measurement {
             // Start from where the puppet is, clamped into its limits.
             for (c, (m, s)) in self.commanded.iter_mut().zip(self.measured.iter().zip(&self.config.servos)) {
@@ -362,8 +373,9 @@ impl Controller {
             self.total_failed_reads += 1;
             self.good_reads_since_fault = 0;
             let max = self.config.safety.max_failed_reads;
+            // Each failed read is already a fault of its own kind (the runner's); what happens
+            // here shows as the fault_hold or shutdown it starts.
             if self.failed_reads == max && self.is_active() {
-                self.push(Event::Fault { kind: FaultKind::Timeout, id: None, code: 0 });
                 match self.config.safety.on_read_failure {
                     ReadFailurePolicy::Hold => self.set_mode(Mode::FaultHold),
                     ReadFailurePolicy::TorqueOff => {
@@ -478,8 +490,22 @@ impl Controller {
         self.set_mode(Mode::Startup);
     }
 
+    /// Torque back on everywhere but on servos limp for an Alert (those wait for `reset`).
     fn release_limp_all(&mut self) {
-        self.limp.fill(false);
+        for (l, &a) in self.limp.iter_mut().zip(&self.alert_limp) {
+            *l = a;
+        }
+    }
+
+    /// Commanded := measured (clamped into the limits): goals start where the puppet is. While
+    /// running, ramps on from there (the main motion's clock waits), as after `reset`.
+    fn take_measured_pose(&mut self) {
+        for (c, (m, s)) in self.commanded.iter_mut().zip(self.measured.iter().zip(&self.config.servos)) {
+            *c = s.clamp_angle(*m);
+        }
+        if self.mode == Mode::Running {
+            self.set_mode(Mode::Startup);
+        }
     }
 
     fn finish(&mut self) {
@@ -542,6 +568,7 @@ impl Controller {
         if self.mode != Mode::EStop && !had_limp {
             return false;
         }
+        self.alert_limp.fill(false);
         self.release_limp_all();
         self.push(Event::Reset);
         self.restart_from_measured();
@@ -579,25 +606,40 @@ impl Controller {
     }
 
     /// A servo reported a latched hardware error (read after its Alert bit); applies the policy.
-    /// Returns true when the servo was made limp.
+    /// Returns true when the servo was made limp. Under `reboot` nothing happens here: the runner
+    /// reboots the servo, or calls [`Controller::limp_for_alert`] once the reboots are used up.
     pub fn on_hardware_error(&mut self, now_s: f64, index: usize, status: u8) -> bool {
         let id = self.config.servos[index].id;
         let limp = match self.config.safety.on_alert {
             AlertPolicy::ServoLimp => {
-                self.limp[index] = true;
+                self.limp_for_alert(index);
                 true
             }
             AlertPolicy::AllLimp => {
                 self.limp.fill(true);
+                self.alert_limp.fill(true);
                 true
             }
             AlertPolicy::Stop => {
                 self.begin_shutdown(now_s, ShutdownReason::Fault);
                 false
             }
+            AlertPolicy::Reboot { .. } => false,
         };
         self.push(Event::HardwareError { id, status, limp });
         limp
+    }
+
+    /// Servo `index` goes limp for an Alert and stays limp until `reset`.
+    pub fn limp_for_alert(&mut self, index: usize) {
+        self.limp[index] = true;
+        self.alert_limp[index] = true;
+    }
+
+    /// The next tick with a good reading starts from the measured pose (after a bus recovery:
+    /// a cleared Bus Watchdog, a rebooted servo, a reconnected port), ramping on when running.
+    pub fn resync_to_measured(&mut self) {
+        self.resync = true;
     }
 
     /// Replaces the main motion; it starts from its beginning at `now_s`, reached through the

@@ -3,7 +3,10 @@
 pub mod clock;
 pub mod command;
 pub mod controller;
+pub mod health;
+pub mod link;
 pub mod notify;
 pub mod rt;
 pub mod run;
 pub mod socket;
+pub mod wire;

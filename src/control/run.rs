@@ -1,5 +1,15 @@
 //! The fixed-rate loop around the tick: absolute deadlines, overrun skipping, one read and one
-//! write per cycle, fault handling, commands and signals, and a sample to the recorder.
+//! write per cycle, fault handling and recovery, commands and signals, and a sample to the
+//! recorder.
+//!
+//! Every bus transaction goes through a [`Link`], so each failure is a fault event with its
+//! tick. Beyond the tick itself the loop watches the servos (see [`super::health`]): a gap near
+//! the Bus Watchdog, a servo that stops following its goals, or a poll that finds torque off
+//! leads to a check and, where needed, a recovery ([`recovery`]); a bus that stays silent past
+//! the read-failure limit is an outage, reconnected (the port reopened when it vanished) until
+//! `reconnect_timeout_s`, then the run ends with `bus_lost`.
+
+mod recovery;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -11,21 +21,32 @@ use crossbeam_channel::{Receiver, Sender, TrySendError};
 use super::clock::Clock;
 use super::command::{Envelope, Outcome, Request, Status};
 use super::controller::{Controller, Measured};
+use super::health::{Tracking, gap_needs_check};
+use super::link::Link;
+use super::wire::{self, TooSlow};
 use crate::behavior::MainMotion;
 use crate::behavior::idle::{IdleKind, IdleRecord, IdleSettings, Side};
 use crate::behavior::reflex::ReflexSettings;
 use crate::config::Config;
 use crate::config::scenario::Scenario;
 use crate::proximity::{ProximityError, ProximityModel, ProximitySettings};
-use crate::record::sample::{Event, FaultKind, MAX_SERVOS, Record, RunEnd, RunInfo, Sample, ShutdownReason};
+use crate::record::sample::{Event, MAX_SERVOS, Record, RunEnd, RunInfo, Sample, ShutdownReason};
 use crate::record::{self, RecordError, RunSummary};
-use crate::servo::bus::{Bus, BusError, ErrorKind, Reading, retry};
+use crate::servo::bus::{Bus, BusError, Reading, retry};
+use crate::servo::model::rad_s_to_velocity_units;
+use crate::servo::reg;
+use crate::servo::startup::{Prepared, StartupError, StartupOptions, prepare, rearm_watchdog};
 
 /// Attempts for setup and torque transactions outside the per-cycle read and write.
 const SETUP_ATTEMPTS: u32 = 4;
-use crate::servo::model::rad_s_to_velocity_units;
-use crate::servo::reg;
-use crate::servo::startup::{Prepared, StartupError, StartupOptions, prepare};
+/// Requests from the control socket applied per cycle at most …
+const MAX_COMMANDS_PER_CYCLE: usize = 8;
+/// … and for at most this fraction of the period (the rest wait for the next cycle).
+const COMMAND_BUDGET: f64 = 0.1;
+/// The periodic check of Torque Enable, when the bus has time for it.
+const POLL_INTERVAL: Duration = Duration::from_secs(1);
+/// Time allowed at the end to confirm torque off on every servo.
+const TORQUE_OFF_BUDGET: Duration = Duration::from_secs(1);
 
 /// How to run.
 #[derive(Debug, Clone)]
@@ -43,6 +64,8 @@ pub struct RunOptions {
     /// SCHED_FIFO, CPU pinning and mlockall for the loop thread, applied after the helper
     /// threads exist so they do not inherit them.
     pub realtime: super::rt::RtOptions,
+    /// Run even when a cycle cannot fit its period on the wire.
+    pub force: bool,
 }
 
 impl RunOptions {
@@ -55,6 +78,7 @@ impl RunOptions {
             backend: backend.to_owned(),
             read_margin: Duration::from_micros(500),
             realtime: super::rt::RtOptions::default(),
+            force: false,
         }
     }
 }
@@ -70,6 +94,8 @@ pub enum RunError {
     Record(#[from] RecordError),
     #[error("hazards")]
     Proximity(#[from] ProximityError),
+    #[error(transparent)]
+    TooSlow(#[from] TooSlow),
 }
 
 /// What a finished run reports.
@@ -78,20 +104,34 @@ pub struct RunReport {
     pub dir: PathBuf,
     pub summary: RunSummary,
     pub reason: ShutdownReason,
+    /// Torque confirmed off on every servo.
     pub torque_off: bool,
+    /// Servos whose torque could not be confirmed off.
+    pub torque_unconfirmed: Vec<u8>,
     pub ticks: u64,
     pub overruns: u64,
     pub dropped_samples: u64,
     pub prepared: Prepared,
 }
 
+impl RunReport {
+    /// Whether the run did what was asked and left every servo limp (exit status 0).
+    #[must_use]
+    pub fn succeeded(&self) -> bool {
+        self.reason.is_success() && self.torque_off
+    }
+}
+
 /// Outside inputs of a run.
 pub struct Inputs {
     /// Signals received (SIGINT/SIGTERM): 1 starts the shutdown ramp, 2 turns torque off at once.
     pub signals: Arc<AtomicUsize>,
+    /// E-stop signals received (SIGUSR1): each latches the e-stop.
+    pub estop_signals: Arc<AtomicUsize>,
     /// Requests from the control socket.
     pub commands: Option<Receiver<Envelope>>,
-    /// Set to the tick count every cycle, for a watchdog outside the loop.
+    /// Set to the tick count every cycle while the loop controls the puppet (or is reconnecting
+    /// within its timeout), for a watchdog outside the loop.
     pub heartbeat: Option<Arc<AtomicU64>>,
     /// Called once the servos are up and the loop is about to start (systemd's READY=1).
     pub on_ready: Option<Box<dyn FnOnce() + Send>>,
@@ -99,28 +139,60 @@ pub struct Inputs {
 
 impl Default for Inputs {
     fn default() -> Self {
-        Inputs { signals: Arc::new(AtomicUsize::new(0)), commands: None, heartbeat: None, on_ready: None }
+        Inputs {
+            signals: Arc::new(AtomicUsize::new(0)),
+            estop_signals: Arc::new(AtomicUsize::new(0)),
+            commands: None,
+            heartbeat: None,
+            on_ready: None,
+        }
     }
 }
 
-/// Read timeout for a position read: the wire time of request and reply plus every servo's
-/// Return Delay Time, with margin, but never more than half the period unless the transaction
-/// itself is longer (then the rate is simply too high for the bus, and overruns will say so).
+/// Read timeout for a position read (see [`wire::read_timeout`]).
 #[must_use]
 pub fn read_timeout(config: &Config, fast_sync_read: bool, margin: Duration) -> Duration {
-    let n = config.servos.len() as f64;
-    // Sync Read request 14 + N bytes; Fast Sync Read reply 8N + 8, plain Sync Read 15N.
-    let bytes = (14.0 + n) + if fast_sync_read { 8.0 * n + 8.0 } else { 15.0 * n };
-    let wire_s =
-        bytes * 10.0 / f64::from(config.bus.baud_rate) + n * f64::from(config.bus.return_delay_us) * 1e-6;
-    let expected = Duration::from_secs_f64(wire_s);
-    let wanted = expected.mul_f64(1.5) + margin;
-    let cap = Duration::from_secs_f64(0.5 * config.period_s()).max(expected + Duration::from_micros(100));
-    wanted.min(cap)
+    wire::read_timeout(config, fast_sync_read, margin)
 }
 
-/// Runs a scenario on a bus until its duration ends (or a signal, a command or the fault policy
-/// ends it), then ramps to rest and turns torque off.
+/// Brings the bus up for the loop: [`prepare`], the read timeout for this rate, Profile
+/// Velocity at each servo's limit, the Bus Watchdog; refuses a rate the wire cannot carry.
+fn start(bus: &mut dyn Bus, config: &Config, options: &RunOptions) -> Result<Prepared, RunError> {
+    let prepared = prepare(bus, config, StartupOptions::default())?;
+    for w in &prepared.outside_limits {
+        tracing::warn!("servo {} is at tick {}, outside its limits: walking it slowly to {}", w.0, w.1, w.2);
+    }
+    match wire::check_rate(config, prepared.fast_sync_read) {
+        Ok(_) => {}
+        Err(e) if options.force => tracing::warn!("{e}"),
+        Err(e) => return Err(e.into()),
+    }
+    bus.set_read_timeout(read_timeout(config, prepared.fast_sync_read, options.read_margin))?;
+    // The guard limits speed; Profile Velocity at each servo's limit is a second fence.
+    let ids: Vec<u8> = config.servos.iter().map(|s| s.id).collect();
+    let profile: Vec<u32> =
+        config.servos.iter().map(|s| rad_s_to_velocity_units(s.velocity_limit_rad_s)).collect();
+    retry(SETUP_ATTEMPTS, || bus.sync_write_register(&ids, reg::PROFILE_VELOCITY, 4, &profile))?;
+    for &id in &ids {
+        rearm_watchdog(bus, id, config)?;
+    }
+    Ok(prepared)
+}
+
+/// The whole chain of an error, `a: b: c`.
+fn error_chain(err: &dyn std::error::Error) -> String {
+    let mut text = err.to_string();
+    let mut source = err.source();
+    while let Some(e) = source {
+        text.push_str(": ");
+        text.push_str(&e.to_string());
+        source = e.source();
+    }
+    text
+}
+
+/// Runs a scenario on a bus until its duration ends (or a signal, a command, the fault policy or
+/// a lost bus ends it), then ramps to rest and turns torque off.
 pub fn run(
     scenario: &Scenario,
     bus: &mut dyn Bus,
@@ -133,22 +205,6 @@ pub fn run(
     assert!(n <= MAX_SERVOS, "the config limits servos to {MAX_SERVOS}");
     let ids: Vec<u8> = config.servos.iter().map(|s| s.id).collect();
 
-    let prepared = prepare(bus, &config, StartupOptions::default())?;
-    for w in &prepared.outside_limits {
-        tracing::warn!("servo {} is at tick {}, outside its limits: walking it slowly to {}", w.0, w.1, w.2);
-    }
-    bus.set_read_timeout(read_timeout(&config, prepared.fast_sync_read, options.read_margin))?;
-    // The guard limits speed; Profile Velocity at each servo's limit is a second fence.
-    let profile: Vec<u32> =
-        config.servos.iter().map(|s| rad_s_to_velocity_units(s.velocity_limit_rad_s)).collect();
-    bus.sync_write_register(&ids, reg::PROFILE_VELOCITY, 4, &profile)?;
-    if config.safety.watchdog_ms > 0 {
-        let period = Duration::from_millis(u64::from(config.safety.watchdog_ms));
-        for &id in &ids {
-            retry(SETUP_ATTEMPTS, || bus.set_bus_watchdog(&[id], period))?;
-        }
-    }
-
     let reflex = ReflexSettings::from_scenario(scenario);
     let mut settings = ProximitySettings::default();
     if reflex.predictive {
@@ -156,6 +212,7 @@ pub fn run(
         settings.near_band_m = settings.near_band_m.max(0.15 * config.body.scale());
     }
     let proximity = ProximityModel::from_scenario(scenario, settings)?;
+    // The run directory before the bus: a start-up that fails leaves its reason there.
     let (tx, recorder) = record::spawn(&options.log_dir, options.recorder_capacity)?;
     let info = RunInfo {
         puppet: config.name.clone(),
@@ -169,6 +226,30 @@ pub fn run(
         joints: config.servos.iter().map(|s| s.joint.name().to_owned()).collect(),
     };
     let _ = tx.send(Record::Start(Box::new(info)));
+    let mut link = Link::new(bus);
+
+    let prepared = match start(&mut link, &config, options) {
+        Ok(p) => p,
+        Err(e) => {
+            tracing::error!("start-up failed: {}", error_chain(&e));
+            let unconfirmed = confirm_torque_off(&mut link, &ids, clock);
+            let end = RunEnd {
+                reason: ShutdownReason::StartupFailed,
+                torque_off: unconfirmed.is_empty(),
+                torque_unconfirmed: unconfirmed,
+                error: Some(error_chain(&e)),
+                dropped_samples: 0,
+                overruns: 0,
+                events: link.take_events(),
+                extra: serde_json::Map::new(),
+            };
+            let _ = tx.send(Record::End(Box::new(end)));
+            drop(tx);
+            recorder.finish()?;
+            return Err(e);
+        }
+    };
+
     let mut controller = Controller::with_layers(
         config.clone(),
         MainMotion::new(&scenario.motion, &config),
@@ -191,15 +272,36 @@ pub fn run(
         ready();
     }
 
+    let cycle = wire::CycleWire::of_config(&config, prepared.fast_sync_read);
+    let poll_fits =
+        cycle.total_s() + wire::poll_s(&config, prepared.fast_sync_read) <= 0.8 * config.period_s();
+    let ticks_per_rad: Vec<f64> = config.servos.iter().map(|s| 1.0 / s.rad_per_tick()).collect();
+    let safety = config.safety;
     let mut lp = Loop {
         controller,
         config: config.clone(),
         ids,
         readings: vec![Reading::default(); n],
+        present: vec![0; n],
         goal_ids: Vec::with_capacity(n),
         goal_ticks: Vec::with_capacity(n),
         limp: vec![false; n],
         alerted: vec![false; n],
+        reboots: vec![Vec::new(); n],
+        delivered_goal: vec![None; n],
+        tracking: Tracking::new(
+            &ticks_per_rad,
+            safety.tracking_error_rad,
+            Duration::from_secs_f64(safety.tracking_time_s),
+        ),
+        due: vec![false; n],
+        check: [vec![0; n], vec![0; n], vec![0; n]],
+        check_pending: false,
+        last_contact: None,
+        failing_since: None,
+        outage: None,
+        poll_fits,
+        next_poll: POLL_INTERVAL,
         tx,
         dropped: 0,
         overruns: 0,
@@ -208,15 +310,25 @@ pub fn run(
         last_overrun_log: None,
         last_fault_log: None,
     };
-    let result = lp.run(bus, clock, options, &inputs);
+    let result = lp.run(&mut link, clock, options, &inputs);
     // Whatever happened, the servos end limp.
-    let torque_off = bus.torque_off_all().is_ok() && bus.set_torque(&lp.ids, false).is_ok();
+    let unconfirmed = confirm_torque_off(&mut link, &lp.ids, clock);
+    let torque_off = unconfirmed.is_empty();
+    if !torque_off {
+        tracing::error!(
+            "torque could not be confirmed off on servo {}: they may still hold their pose",
+            join_ids(&unconfirmed)
+        );
+    }
     let reason = lp.controller.shutdown_reason().unwrap_or(ShutdownReason::Completed);
     let end = RunEnd {
         reason,
         torque_off,
+        torque_unconfirmed: unconfirmed.clone(),
+        error: None,
         dropped_samples: lp.dropped,
         overruns: lp.overruns,
+        events: link.take_events(),
         extra: {
             let mut extra = reflex_summary(&lp.controller);
             if let Some(clip) = scenario.motion.mocap() {
@@ -236,11 +348,35 @@ pub fn run(
         summary,
         reason,
         torque_off,
+        torque_unconfirmed: unconfirmed,
         ticks: lp.tick,
         overruns: lp.overruns,
         dropped_samples: lp.dropped,
         prepared,
     })
+}
+
+/// `1, 2, 5`.
+fn join_ids(ids: &[u8]) -> String {
+    ids.iter().map(u8::to_string).collect::<Vec<_>>().join(", ")
+}
+
+/// Torque off on every servo, confirmed: a broadcast, then each servo's own write answered by
+/// its status, retried within [`TORQUE_OFF_BUDGET`]. Returns the servos not confirmed.
+fn confirm_torque_off(link: &mut Link<'_>, ids: &[u8], clock: &dyn Clock) -> Vec<u8> {
+    if link.is_gone() && link.reopen().is_err() {
+        return ids.to_vec();
+    }
+    let _ = link.torque_off_all();
+    let deadline = clock.now() + TORQUE_OFF_BUDGET;
+    let mut left = ids.to_vec();
+    for _ in 0..20 {
+        left.retain(|&id| link.write_register(id, reg::TORQUE_ENABLE, 1, 0).is_err());
+        if left.is_empty() || link.is_gone() || clock.now() >= deadline {
+            break;
+        }
+    }
+    left
 }
 
 /// `summary.json`'s `reflexes` list.
@@ -281,17 +417,51 @@ pub fn axis_names(config: &Config) -> Vec<String> {
         .collect()
 }
 
+/// The bus not answering, from the read-failure limit on.
+#[derive(Debug, Clone, Copy)]
+struct Outage {
+    /// Clock time of the first failed read.
+    since: Duration,
+    /// When the port was last opened again (it had vanished), if it was.
+    last_reopen: Option<Duration>,
+    /// Whether the port was opened anew during this outage.
+    reopened: bool,
+    /// Clock time of the last failed recheck (the bus answered, a servo did not).
+    last_recheck: Option<Duration>,
+}
+
 struct Loop {
     controller: Controller,
     config: Arc<Config>,
     ids: Vec<u8>,
     readings: Vec<Reading>,
+    /// This cycle's Present Position ticks, for the tracking monitor.
+    present: Vec<i32>,
     goal_ids: Vec<u8>,
     goal_ticks: Vec<i32>,
     /// Torque state the bus was last told, per servo (true = off).
     limp: Vec<bool>,
     /// Servos whose Alert has been handled (until reset).
     alerted: Vec<bool>,
+    /// Times (s) of each servo's reboots after an Alert (`on_alert = "reboot"`).
+    reboots: Vec<Vec<f64>>,
+    /// The goal each servo last received (`None`: none since its torque went off).
+    delivered_goal: Vec<Option<i32>>,
+    tracking: Tracking,
+    /// Servos the tracking monitor flagged this cycle.
+    due: Vec<bool>,
+    /// Torque Enable, Hardware Error Status, Bus Watchdog of every servo, from a check.
+    check: [Vec<u8>; 3],
+    /// A check is wanted (the last one could not read the servos).
+    check_pending: bool,
+    /// Clock time of the last good read: the servos' last sure contact.
+    last_contact: Option<Duration>,
+    /// Clock time of the first failed read of the current run of failures.
+    failing_since: Option<Duration>,
+    outage: Option<Outage>,
+    /// The bus has time for the periodic Torque Enable poll at this rate.
+    poll_fits: bool,
+    next_poll: Duration,
     tx: Sender<Record>,
     dropped: u64,
     overruns: u64,
@@ -299,17 +469,6 @@ struct Loop {
     read_faults: u64,
     last_overrun_log: Option<Duration>,
     last_fault_log: Option<Duration>,
-}
-
-fn fault_kind(kind: ErrorKind) -> FaultKind {
-    match kind {
-        ErrorKind::Timeout => FaultKind::Timeout,
-        ErrorKind::Checksum => FaultKind::Checksum,
-        ErrorKind::Malformed => FaultKind::Malformed,
-        ErrorKind::Status { .. } => FaultKind::Status,
-        ErrorKind::Disconnected => FaultKind::Disconnected,
-        ErrorKind::Io | ErrorKind::Invalid => FaultKind::Io,
-    }
 }
 
 /// Logs at most once a second (the loop must not flood the log at 1 kHz).
@@ -325,7 +484,7 @@ fn rate_limited(last: &mut Option<Duration>, now: Duration) -> bool {
 impl Loop {
     fn run(
         &mut self,
-        bus: &mut dyn Bus,
+        link: &mut Link<'_>,
         clock: &mut dyn Clock,
         options: &RunOptions,
         inputs: &Inputs,
@@ -335,6 +494,7 @@ impl Loop {
         let mut slot: u64 = 0;
         let mut sample = Sample::default();
         let mut signals_seen = 0;
+        let mut estops_seen = 0;
         loop {
             let deadline = t0 + period.mul_f64(slot as f64);
             clock.sleep_until(deadline);
@@ -366,27 +526,19 @@ impl Loop {
                 }
             }
 
-            // Read.
+            // Read (not while the port is gone and could not be opened again).
             let r0 = clock.now();
-            let read = bus.read_positions(&self.ids, &mut self.readings);
+            let read_ok =
+                self.port_usable(link, r0) && link.read_positions(&self.ids, &mut self.readings).is_ok();
             let r1 = clock.now();
-            let read_ok = match read {
-                Ok(()) => true,
-                Err(e) => {
-                    self.read_faults += 1;
-                    let kind = fault_kind(e.kind());
-                    let code = if let ErrorKind::Status { code } = e.kind() { code } else { 0 };
-                    sample.push_event(Event::Fault { kind, id: e.id, code });
-                    if rate_limited(&mut self.last_fault_log, r1) {
-                        tracing::warn!("tick {}: {e} ({} failed reads so far)", self.tick, self.read_faults);
-                    }
-                    false
-                }
-            };
             if read_ok {
-                self.handle_alerts(bus, t_s, &mut sample);
+                self.after_good_read(link, r0, t_s);
+            } else {
+                self.after_failed_read(link, r0, r1);
             }
-            self.handle_commands(bus, inputs, t_s);
+            // During an outage a reading is not trusted until the servos have been rechecked.
+            let trusted = read_ok && self.outage.is_none();
+            self.handle_commands(link, inputs, t_s, clock, period);
             let signals = inputs.signals.load(Ordering::SeqCst);
             if signals > signals_seen {
                 signals_seen = signals;
@@ -396,13 +548,24 @@ impl Loop {
                     self.controller.begin_shutdown(t_s, ShutdownReason::Signal);
                 }
             }
+            let estops = inputs.estop_signals.load(Ordering::SeqCst);
+            if estops > estops_seen {
+                estops_seen = estops;
+                tracing::warn!("tick {}: SIGUSR1: e-stop latched", self.tick);
+                self.controller.estop();
+            }
             if t_s >= options.duration_s && !self.controller.is_shutting_down() {
-                self.controller.begin_shutdown(t_s, ShutdownReason::Completed);
+                if self.outage.is_some() {
+                    tracing::error!("the run's time is up while the bus is lost");
+                    self.controller.stop_now(ShutdownReason::BusLost);
+                } else {
+                    self.controller.begin_shutdown(t_s, ShutdownReason::Completed);
+                }
             }
 
             // Compute.
             let c0 = clock.now();
-            let out = self.controller.tick(t_s, Measured { readings: &self.readings, ok: read_ok });
+            let out = self.controller.tick(t_s, Measured { readings: &self.readings, ok: trusted });
             let finished = out.finished;
             let min_hazard_distance = out.min_hazard_distance_m;
             let root_m = out.root_m;
@@ -427,17 +590,28 @@ impl Loop {
             let newly_limp: bool = out.limp.iter().zip(&self.limp).any(|(a, b)| a != b);
             let c1 = clock.now();
 
-            // Write.
-            if !self.goal_ids.is_empty() {
-                if let Err(e) = bus.write_goals(&self.goal_ids, &self.goal_ticks) {
-                    sample.push_event(Event::Fault { kind: FaultKind::WriteFailed, id: e.id, code: 0 });
-                    if rate_limited(&mut self.last_fault_log, c1) {
-                        tracing::warn!("tick {}: {e}", self.tick);
-                    }
+            // Write: goals go out only on a bus that is there.
+            sample.delivered = if self.goal_ids.is_empty() {
+                None
+            } else if link.is_gone() {
+                Some(false)
+            } else {
+                let ok = link.write_goals(&self.goal_ids, &self.goal_ticks).is_ok();
+                if !ok && rate_limited(&mut self.last_fault_log, c1) {
+                    tracing::warn!("tick {}: the goals did not go out", self.tick);
+                }
+                Some(ok)
+            };
+            for (d, g) in self.delivered_goal.iter_mut().zip(&sample.goal[..self.ids.len()]) {
+                if g.is_none() {
+                    // No goal (limp, e-stop torque off): nothing for the servo to follow.
+                    *d = None;
+                } else if sample.delivered == Some(true) {
+                    *d = *g;
                 }
             }
-            if newly_limp {
-                self.apply_torque(bus);
+            if newly_limp && !link.is_gone() {
+                self.apply_torque(link);
             }
             let w1 = clock.now();
 
@@ -450,13 +624,16 @@ impl Loop {
             sample.min_hazard_distance_m = min_hazard_distance;
             sample.root_m = root_m;
             sample.phase_us = [us(r1 - r0), us(c1 - c0), us(w1 - c1)];
+            link.drain_into(&mut sample);
             match self.tx.try_send(Record::Sample(sample)) {
                 Ok(()) => {}
                 Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => self.dropped += 1,
             }
             self.tick += 1;
             slot += 1;
-            if let Some(h) = &inputs.heartbeat {
+            if let Some(h) = &inputs.heartbeat
+                && !self.outage_expired(w1)
+            {
                 h.store(self.tick, Ordering::Relaxed);
             }
             if finished {
@@ -465,110 +642,212 @@ impl Loop {
         }
     }
 
+    /// Whether the outage has lasted past `reconnect_timeout_s`.
+    fn outage_expired(&self, now: Duration) -> bool {
+        self.outage.is_some_and(|o| {
+            now.saturating_sub(o.since).as_secs_f64() > self.config.safety.reconnect_timeout_s
+        })
+    }
+
+    /// Whether a read is worth trying: the port is there, or has just been opened again.
+    fn port_usable(&mut self, link: &mut Link<'_>, now: Duration) -> bool {
+        if !link.is_gone() {
+            return true;
+        }
+        let Some(outage) = self.outage.as_mut() else {
+            // Gone but not yet an outage: the read-failure limit counts these reads too.
+            return true;
+        };
+        let interval = Duration::from_secs_f64(self.config.safety.reconnect_interval_s);
+        if outage.last_reopen.is_some_and(|t| now.saturating_sub(t) < interval) {
+            return false;
+        }
+        outage.last_reopen = Some(now);
+        match link.reopen() {
+            Ok(()) => {
+                outage.reopened = true;
+                tracing::info!("tick {}: the port is back; checking the servos", self.tick);
+                true
+            }
+            Err(e) => {
+                tracing::debug!("tick {}: reopen failed: {e}", self.tick);
+                false
+            }
+        }
+    }
+
+    fn after_failed_read(&mut self, link: &mut Link<'_>, r0: Duration, r1: Duration) {
+        self.read_faults += 1;
+        let since = *self.failing_since.get_or_insert(r0);
+        if rate_limited(&mut self.last_fault_log, r1) {
+            tracing::warn!(
+                "tick {}: read failed{} ({} failed reads so far)",
+                self.tick,
+                if link.is_gone() { ": the port is gone" } else { "" },
+                self.read_faults
+            );
+        }
+        let limit = self.config.safety.max_failed_reads;
+        if self.outage.is_none() && self.controller.consecutive_failed_reads() + 1 >= limit {
+            tracing::error!(
+                "tick {}: the bus has not answered {limit} times in a row{}: {}",
+                self.tick,
+                if link.is_gone() { " (the port is gone)" } else { "" },
+                if self.config.safety.reconnect_timeout_s > 0.0 {
+                    format!("reconnecting for up to {} s", self.config.safety.reconnect_timeout_s)
+                } else {
+                    "reconnect_timeout_s = 0: stopping".to_owned()
+                }
+            );
+            self.outage = Some(Outage { since, last_reopen: None, reopened: false, last_recheck: None });
+        }
+        if self.outage_expired(r1) && !self.controller.is_finished() {
+            tracing::error!(
+                "the bus did not come back within reconnect_timeout_s = {} s: stopping (bus_lost)",
+                self.config.safety.reconnect_timeout_s
+            );
+            self.controller.stop_now(ShutdownReason::BusLost);
+        }
+    }
+
+    fn after_good_read(&mut self, link: &mut Link<'_>, r0: Duration, t_s: f64) {
+        self.failing_since = None;
+        let gap = self.last_contact.map(|t| r0.saturating_sub(t));
+        self.last_contact = Some(r0);
+        if let Some(outage) = self.outage {
+            let interval = Duration::from_secs_f64(self.config.safety.reconnect_interval_s);
+            if outage.last_recheck.is_some_and(|t| r0.saturating_sub(t) < interval) {
+                return;
+            }
+            if self.recheck_after_outage(link, t_s, r0) {
+                self.outage = None;
+            } else if let Some(o) = self.outage.as_mut() {
+                o.last_recheck = Some(r0);
+            }
+            return;
+        }
+        self.handle_alerts(link, t_s);
+        if gap.is_some_and(|g| gap_needs_check(g, self.config.safety.watchdog_ms)) {
+            tracing::warn!(
+                "tick {}: {:.0} ms since the servos last answered (Bus Watchdog {} ms): checking them",
+                self.tick,
+                gap.unwrap_or_default().as_secs_f64() * 1e3,
+                self.config.safety.watchdog_ms
+            );
+            self.check_pending = true;
+        }
+        for (p, r) in self.present.iter_mut().zip(&self.readings) {
+            *p = r.ticks;
+        }
+        let tracked = self.tracking.update(r0, &self.present, &self.delivered_goal, &mut self.due);
+        if self.poll_fits && r0 >= self.next_poll && !self.check_pending && !tracked {
+            self.next_poll = r0 + POLL_INTERVAL;
+            self.poll_torque(link);
+        }
+        if self.check_pending || tracked {
+            let suspects = tracked.then(|| self.due.clone());
+            self.check_servos(link, t_s, suspects.as_deref());
+        }
+    }
+
     /// Alert bit → read Hardware Error Status (I/O here, not in the tick) → the policy.
-    fn handle_alerts(&mut self, bus: &mut dyn Bus, t_s: f64, sample: &mut Sample) {
+    fn handle_alerts(&mut self, link: &mut Link<'_>, t_s: f64) {
         for i in 0..self.ids.len() {
             if !self.readings[i].alert || self.alerted[i] {
                 continue;
             }
-            self.alerted[i] = true;
             let id = self.ids[i];
-            sample.push_event(Event::Fault { kind: FaultKind::Alert, id: Some(id), code: 0 });
-            let status = bus.hardware_error_status(id).unwrap_or(0);
-            tracing::error!(
-                "servo {id} raised an alert: hardware error status 0x{status:02X} ({})",
-                reg::hw::describe(status)
-            );
-            self.controller.on_hardware_error(t_s, i, status);
+            link.push(Event::Fault { kind: crate::record::sample::FaultKind::Alert, id: Some(id), code: 0 });
+            let status = retry(SETUP_ATTEMPTS, || link.hardware_error_status(id)).unwrap_or(0);
+            self.on_alert(link, i, status, t_s);
         }
     }
 
     /// Tells the bus about servos whose torque state changed.
-    fn apply_torque(&mut self, bus: &mut dyn Bus) {
+    fn apply_torque(&mut self, link: &mut Link<'_>) {
         for i in 0..self.ids.len() {
             let wanted = self.controller.limp()[i];
             if wanted != self.limp[i]
-                && retry(SETUP_ATTEMPTS, || bus.set_torque(&[self.ids[i]], !wanted)).is_ok()
+                && retry(SETUP_ATTEMPTS, || link.set_torque(&[self.ids[i]], !wanted)).is_ok()
             {
                 self.limp[i] = wanted;
             }
         }
     }
 
-    fn handle_commands(&mut self, bus: &mut dyn Bus, inputs: &Inputs, t_s: f64) {
+    fn handle_commands(
+        &mut self,
+        link: &mut Link<'_>,
+        inputs: &Inputs,
+        t_s: f64,
+        clock: &dyn Clock,
+        period: Duration,
+    ) {
         let Some(rx) = &inputs.commands else { return };
-        while let Ok(Envelope { request, reply }) = rx.try_recv() {
-            let outcome = match request {
-                Request::Status => Outcome::Status(self.status(t_s)),
-                Request::Estop => {
-                    self.controller.estop();
-                    Outcome::Done
-                }
-                Request::Reset => {
-                    // Servos that tripped an alert need a reboot before torque comes back.
-                    for i in 0..self.ids.len() {
-                        if self.alerted[i] {
-                            let id = self.ids[i];
-                            if bus.reboot(id).is_ok() {
-                                self.alerted[i] = false;
-                                self.limp[i] = true;
-                                let _ = self.rearm(bus, i);
-                            }
-                        }
-                    }
-                    if self.controller.reset() { Outcome::Done } else { Outcome::Refused("nothing to reset") }
-                }
-                Request::SetMotion(motion) => {
-                    let _old = self.controller.set_motion(*motion, t_s);
-                    Outcome::Done
-                }
-                Request::AddHazard(h) => match self.controller.add_hazard(*h) {
-                    Ok(()) => Outcome::Done,
-                    Err(_) => Outcome::Refused("a hazard of that name exists"),
-                },
-                Request::MoveHazard { name, position } => {
-                    match self.controller.move_hazard(&name, glam::DVec3::from_array(position)) {
-                        Ok(()) => Outcome::Done,
-                        Err(_) => Outcome::Refused("no such hazard"),
-                    }
-                }
-                Request::RemoveHazard { name } => match self.controller.remove_hazard(&name) {
-                    Ok(_) => Outcome::Done,
-                    Err(_) => Outcome::Refused("no such hazard"),
-                },
-                Request::Trigger { behavior, side } => {
-                    let kind = match behavior {
-                        super::command::IdleKind::WeightShift => IdleKind::WeightShift,
-                        super::command::IdleKind::Scratch => IdleKind::Scratch,
-                    };
-                    let side = side.map(|s| match s {
-                        super::command::Side::Left => Side::Left,
-                        super::command::Side::Right => Side::Right,
-                    });
-                    match self.controller.trigger_idle(kind, side) {
-                        Ok(()) => Outcome::Done,
-                        Err(why) => Outcome::Refused(why),
-                    }
-                }
-                Request::Shutdown => {
-                    self.controller.begin_shutdown(t_s, ShutdownReason::Requested);
-                    Outcome::Done
-                }
-            };
+        let until = clock.now() + period.mul_f64(COMMAND_BUDGET);
+        for _ in 0..MAX_COMMANDS_PER_CYCLE {
+            let Ok(Envelope { request, reply }) = rx.try_recv() else { break };
+            let outcome = self.apply(link, request, t_s);
             let _ = reply.try_send(outcome);
+            if clock.now() >= until {
+                break;
+            }
         }
     }
 
-    /// Re-programs what a Reboot resets (RAM): Profile Velocity and the Bus Watchdog.
-    fn rearm(&self, bus: &mut dyn Bus, i: usize) -> Result<(), BusError> {
-        let s = &self.config.servos[i];
-        let units = rad_s_to_velocity_units(s.velocity_limit_rad_s);
-        retry(SETUP_ATTEMPTS, || bus.write_register(s.id, reg::PROFILE_VELOCITY, 4, units))?;
-        if self.config.safety.watchdog_ms > 0 {
-            let period = Duration::from_millis(u64::from(self.config.safety.watchdog_ms));
-            retry(SETUP_ATTEMPTS, || bus.set_bus_watchdog(&[s.id], period))?;
+    fn apply(&mut self, link: &mut Link<'_>, request: Request, t_s: f64) -> Outcome {
+        match request {
+            Request::Status => Outcome::Status(self.status(t_s)),
+            Request::Estop => {
+                self.controller.estop();
+                Outcome::Done
+            }
+            Request::Reset => {
+                // Servos that tripped an alert need a reboot before torque comes back.
+                for i in 0..self.ids.len() {
+                    if self.alerted[i] && self.reboot_servo(link, i) {
+                        self.alerted[i] = false;
+                    }
+                }
+                if self.controller.reset() { Outcome::Done } else { Outcome::Refused("nothing to reset") }
+            }
+            Request::SetMotion(motion) => {
+                let _old = self.controller.set_motion(*motion, t_s);
+                Outcome::Done
+            }
+            Request::AddHazard(h) => match self.controller.add_hazard(*h) {
+                Ok(()) => Outcome::Done,
+                Err(_) => Outcome::Refused("a hazard of that name exists"),
+            },
+            Request::MoveHazard { name, position } => {
+                match self.controller.move_hazard(&name, glam::DVec3::from_array(position)) {
+                    Ok(()) => Outcome::Done,
+                    Err(_) => Outcome::Refused("no such hazard"),
+                }
+            }
+            Request::RemoveHazard { name } => match self.controller.remove_hazard(&name) {
+                Ok(_) => Outcome::Done,
+                Err(_) => Outcome::Refused("no such hazard"),
+            },
+            Request::Trigger { behavior, side } => {
+                let kind = match behavior {
+                    super::command::IdleKind::WeightShift => IdleKind::WeightShift,
+                    super::command::IdleKind::Scratch => IdleKind::Scratch,
+                };
+                let side = side.map(|s| match s {
+                    super::command::Side::Left => Side::Left,
+                    super::command::Side::Right => Side::Right,
+                });
+                match self.controller.trigger_idle(kind, side) {
+                    Ok(()) => Outcome::Done,
+                    Err(why) => Outcome::Refused(why),
+                }
+            }
+            Request::Shutdown => {
+                self.controller.begin_shutdown(t_s, ShutdownReason::Requested);
+                Outcome::Done
+            }
         }
-        Ok(())
     }
 
     fn status(&self, t_s: f64) -> Status {
@@ -602,27 +881,6 @@ pub fn default_log_dir() -> PathBuf {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn read_timeout_follows_the_wire_time_and_the_period() {
-        let mut config = Config::default_puppet(None).unwrap();
-        // Fast Sync Read of 23 servos at 1 Mbps: (14 + 23) + 8·23 + 8 = 229 bytes = 2.29 ms.
-        let margin = Duration::from_micros(500);
-        let t = read_timeout(&config, true, margin);
-        assert_eq!(t, Duration::from_micros(2290).mul_f64(1.5) + margin);
-        // Plain Sync Read: (14 + 23) + 15·23 = 382 bytes = 3.82 ms → 1.5× + margin, capped at
-        // half the 10 ms period.
-        assert_eq!(read_timeout(&config, false, margin), Duration::from_millis(5));
-        // At 1 kHz the reply alone is longer than half the period: wire time + 0.1 ms.
-        config.rate_hz = 1000.0;
-        assert_eq!(read_timeout(&config, true, margin), Duration::from_micros(2390));
-        // At 4 Mbps the reply takes 0.5725 ms, still more than half the 1 ms period: 0.6725 ms.
-        config.bus.baud_rate = 4_000_000;
-        assert_eq!(
-            read_timeout(&config, true, margin),
-            Duration::from_micros(673) - Duration::from_nanos(500)
-        );
-    }
 
     #[test]
     fn axis_names_number_each_joints_servos() {

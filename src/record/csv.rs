@@ -3,8 +3,10 @@
 //! Columns, in order: `tick`, `t_s`, `lateness_us`, `<axis>_rad` per servo axis (commanded
 //! angle), `goal_<id>` per servo, `present_<id>` per servo (ticks), `behaviors` (active layers
 //! joined with `+`), `min_hazard_distance_m`, `root_x_m`, `root_y_m`, `root_z_m` (the humanoid
-//! root's translation: the pelvis over the planted feet during weight shifts). Servos are in
-//! config order.
+//! root's translation: the pelvis over the planted feet during weight shifts), `read_ok` (1 when
+//! this cycle's read succeeded, else the `present_` cells hold older values) and `delivered`
+//! (1 when this cycle's goals went out on the bus, 0 when the write failed or the bus was lost,
+//! empty when there were no goals). Servos are in config order.
 //!
 //! Numbers are written with Rust's `Display`: integers plainly, floats as the shortest decimal
 //! that parses back to the same `f64`, never in exponent form (`0.0005`, `-0`, `NaN`), so equal
@@ -28,7 +30,7 @@ pub fn columns(info: &RunInfo) -> Vec<String> {
     cols.extend(info.servo_ids.iter().map(|id| format!("present_{id}")));
     cols.push("behaviors".to_owned());
     cols.push("min_hazard_distance_m".to_owned());
-    cols.extend(["root_x_m", "root_y_m", "root_z_m"].map(str::to_owned));
+    cols.extend(["root_x_m", "root_y_m", "root_z_m", "read_ok", "delivered"].map(str::to_owned));
     cols
 }
 
@@ -101,7 +103,10 @@ impl<W: Write> CsvWriter<W> {
             let _ = write!(line, "{}", s.min_hazard_distance_m);
         }
         let [x, y, z] = s.root_m;
-        let _ = write!(line, ",{x},{y},{z}");
+        let _ = write!(line, ",{x},{y},{z},{},", u8::from(s.read_ok));
+        if let Some(delivered) = s.delivered {
+            let _ = write!(line, "{}", u8::from(delivered));
+        }
         line.push('\n');
         self.flush_line()
     }
@@ -110,6 +115,11 @@ impl<W: Write> CsvWriter<W> {
         self.out
             .write_all(self.line.as_bytes())
             .map_err(|source| RecordError::Write { path: self.path.clone(), source })
+    }
+
+    /// Hands the rows written so far to the file (whole rows only: it is called between rows).
+    pub fn flush(&mut self) -> Result<(), RecordError> {
+        self.out.flush().map_err(|source| RecordError::Write { path: self.path.clone(), source })
     }
 
     /// Flushes and hands back the output.
@@ -176,11 +186,13 @@ mod tests {
                 "root_x_m",
                 "root_y_m",
                 "root_z_m",
+                "read_ok",
+                "delivered",
             ]
         );
         let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
         assert_eq!(rows.len(), samples.len());
-        let (mut gaps, mut empty_goals, mut empty_distances) = (0, 0, 0);
+        let (mut gaps, mut empty_goals, mut empty_distances, mut undelivered) = (0, 0, 0, 0);
         let period = 1.0 / info.rate_hz;
         for (i, (row, s)) in rows.iter().zip(&samples).enumerate() {
             assert_eq!(row.len(), header.len(), "row {i}");
@@ -203,6 +215,9 @@ mod tests {
             for k in 0..3 {
                 assert_eq!(cell(row, 23 + k), Some(s.root_m[k]), "root {k} round-trips exactly");
             }
+            assert_eq!(cell(row, 26), Some(f64::from(u8::from(s.read_ok))));
+            assert_eq!(cell(row, 27), s.delivered.map(|d| f64::from(u8::from(d))));
+            undelivered += usize::from(row[27] == "0");
             empty_goals += row[9..15].iter().filter(|c| c.is_empty()).count();
             if i > 0 && cell(row, 1).unwrap() - cell(&rows[i - 1], 1).unwrap() > 1.5 * period {
                 gaps += 1;
@@ -211,6 +226,7 @@ mod tests {
         assert!(gaps > 5, "overruns show as gaps in t_s: {gaps}");
         assert!(empty_goals > 100, "{empty_goals} empty goal cells");
         assert!(empty_distances > 100, "{empty_distances} empty distances");
+        assert_eq!(undelivered, 1, "the write of tick 700 failed");
         let last = rows.last().unwrap();
         assert_eq!(last[21], "shutdown");
         assert!(last[9..15].iter().all(|c| c.is_empty()), "torque off");
@@ -238,13 +254,15 @@ mod tests {
         let text = String::from_utf8(write(&info, &[s])).unwrap();
         assert_eq!(
             text.lines().nth(1).unwrap(),
-            "7,0.0035,12.25,-0,0.0000001,-12,,2048,4095,walk+reflex,-0.015,0.0125,-0.003,0"
+            "7,0.0035,12.25,-0,0.0000001,-12,,2048,4095,walk+reflex,-0.015,0.0125,-0.003,0,1,"
         );
         s.behaviors = Behaviors::default();
         s.min_hazard_distance_m = f64::INFINITY;
         s.root_m = [0.0; 3];
+        s.read_ok = false;
+        s.delivered = Some(false);
         let text = String::from_utf8(write(&info, &[s])).unwrap();
-        assert!(text.ends_with(",2048,4095,,,0,0,0\n"), "{text}");
+        assert!(text.ends_with(",2048,4095,,,0,0,0,0,0\n"), "{text}");
     }
 
     #[test]

@@ -6,7 +6,7 @@
 //! | topic | schema | members |
 //! |---|---|---|
 //! | `/joint_states` | `flinch.JointStates` | `timestamp`, `tick`, `name[]` (axis names), `position[]` (commanded rad) |
-//! | `/servo/goal` | `flinch.ServoGoals` | `timestamp`, `tick`, `id[]`, `goal[]` (ticks, `null` without a goal) |
+//! | `/servo/goal` | `flinch.ServoGoals` | `timestamp`, `tick`, `id[]`, `goal[]` (ticks, `null` without a goal), `delivered` (`false`: the write failed or the bus was lost; `null` without goals) |
 //! | `/servo/present` | `flinch.ServoPresent` | `timestamp`, `tick`, `id[]`, `present[]` (ticks), `read_ok` |
 //! | `/behaviors` | `flinch.Behaviors` | `timestamp`, `tick`, `behaviors` (`walk+reflex`), `active[]` |
 //! | `/hazard_distance` | `flinch.HazardDistance` | `timestamp`, `tick`, `min_distance_m` (`null` without hazards) |
@@ -57,7 +57,7 @@ const SCHEMAS: [(&str, &str); 8] = [
     ),
     (
         "flinch.ServoGoals",
-        r#""id":{"type":"array","items":{"type":"integer"}},"goal":{"type":"array","items":{"type":["integer","null"]},"description":"Goal Position written, ticks; null without a goal"}"#,
+        r#""id":{"type":"array","items":{"type":"integer"}},"goal":{"type":"array","items":{"type":["integer","null"]},"description":"Goal Position written, ticks; null without a goal"},"delivered":{"type":["boolean","null"],"description":"whether the goals went out on the bus; null without goals"}"#,
     ),
     (
         "flinch.ServoPresent",
@@ -81,7 +81,7 @@ const SCHEMAS: [(&str, &str); 8] = [
     ),
     (
         "flinch.Event",
-        r#""t_s":{"type":"number"},"type":{"type":"string","enum":["behavior_start","behavior_stop","fault","hardware_error","overrun","estop","reset","shutdown_start","torque_off","reflex","events_lost"]}"#,
+        r#""t_s":{"type":"number"},"type":{"type":"string","enum":["behavior_start","behavior_stop","fault","reconnected","alert_reboot","hardware_error","overrun","estop","reset","shutdown_start","torque_off","reflex","events_lost"]}"#,
     ),
 ];
 
@@ -126,6 +126,7 @@ struct GoalsMsg<'a> {
     tick: u64,
     id: &'a [u8],
     goal: &'a [Option<i32>],
+    delivered: Option<bool>,
 }
 
 #[derive(Serialize)]
@@ -308,7 +309,11 @@ impl<W: Write + Seek> McapWriter<W> {
             ns,
             &JointStatesMsg { timestamp, tick, name: &self.names, position: &s.commanded_rad[..n] },
         )?;
-        out.put(1, ns, &GoalsMsg { timestamp, tick, id: &self.ids, goal: &s.goal[..n] })?;
+        out.put(
+            1,
+            ns,
+            &GoalsMsg { timestamp, tick, id: &self.ids, goal: &s.goal[..n], delivered: s.delivered },
+        )?;
         out.put(
             2,
             ns,
@@ -427,6 +432,7 @@ mod tests {
                     for k in 0..6 {
                         assert_eq!(v["goal"][k].as_i64(), s.goal[k].map(i64::from));
                     }
+                    assert_eq!(v["delivered"].as_bool(), s.delivered);
                 }
                 "/servo/present" => {
                     assert_eq!(v["present"][5].as_i64().unwrap(), i64::from(s.present[5]));

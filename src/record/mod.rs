@@ -39,6 +39,9 @@ pub const SUMMARY_FILE: &str = "summary.json";
 
 /// Output buffer per trajectory file.
 const BUFFER_BYTES: usize = 256 * 1024;
+/// The CSV's rows reach the file at least this often, so a killed process loses at most this
+/// much of it (whole rows: it is flushed between rows).
+const CSV_FLUSH_INTERVAL: Duration = Duration::from_secs(1);
 
 /// Why recording failed.
 #[derive(Debug, thiserror::Error)]
@@ -108,6 +111,8 @@ pub struct RunWriter {
     created: Instant,
     /// Time spent in this writer's methods.
     busy: Duration,
+    /// When the CSV was last handed to the file.
+    csv_flushed: Instant,
 }
 
 fn create_file(path: PathBuf) -> Result<(BufWriter<File>, PathBuf), RecordError> {
@@ -133,7 +138,19 @@ impl RunWriter {
             n_servos: None,
             created,
             busy: created.elapsed(),
+            csv_flushed: created,
         })
+    }
+
+    /// Hands the CSV rows written so far to the file when [`CSV_FLUSH_INTERVAL`] has passed.
+    pub fn flush_if_due(&mut self) -> Result<(), RecordError> {
+        if self.csv_flushed.elapsed() >= CSV_FLUSH_INTERVAL {
+            let t = Instant::now();
+            self.csv.flush()?;
+            self.csv_flushed = Instant::now();
+            self.busy += t.elapsed();
+        }
+        Ok(())
     }
 
     /// The run directory.
@@ -173,7 +190,7 @@ impl RunWriter {
         self.mcap.sample(s)?;
         self.summary.sample(s);
         self.busy += t.elapsed();
-        Ok(())
+        self.flush_if_due()
     }
 
     /// Completes the trajectory files and writes `summary.json`; `end` is `None` when the run
@@ -249,14 +266,16 @@ fn run(
     rx: &Receiver<Record>,
     mut writer: RunWriter,
 ) -> Result<(RunWriter, Option<Box<RunEnd>>), RecordError> {
-    while let Ok(record) = rx.recv() {
-        match record {
-            Record::Start(info) => writer.start(&info)?,
-            Record::Sample(s) => writer.sample(&s)?,
-            Record::End(end) => return Ok((writer, Some(end))),
+    loop {
+        match rx.recv_timeout(CSV_FLUSH_INTERVAL) {
+            Ok(Record::Start(info)) => writer.start(&info)?,
+            Ok(Record::Sample(s)) => writer.sample(&s)?,
+            Ok(Record::End(end)) => return Ok((writer, Some(end))),
+            // A quiet loop (a stall, a long shutdown): what arrived still reaches the file.
+            Err(crossbeam_channel::RecvTimeoutError::Timeout) => writer.flush_if_due()?,
+            Err(crossbeam_channel::RecvTimeoutError::Disconnected) => return Ok((writer, None)),
         }
     }
-    Ok((writer, None))
 }
 
 fn error_chain(err: &dyn std::error::Error) -> String {
@@ -382,6 +401,7 @@ pub(crate) mod synthetic {
                     s.commanded_rad[k] = rad;
                     let goal = 2048 + (rad * 651.898_646_904_403_8).round() as i32;
                     s.goal[k] = (!no_goal).then_some(goal);
+                    s.delivered = (!no_goal).then_some(tick != 700);
                     s.present[k] = goal - 3 + (tick % 7) as i32;
                 }
                 // A weight shift's sway of the pelvis.
@@ -408,7 +428,7 @@ pub(crate) mod synthetic {
                     1500 => s.push_event(Event::BehaviorStart(Behaviors::REFLEX)),
                     1600 => s.push_event(Event::BehaviorStop(Behaviors::REFLEX)),
                     1800 => {
-                        for hazard in 0..9 {
+                        for hazard in 0..=crate::record::sample::MAX_EVENTS as u16 {
                             s.push_event(Event::Reflex { limb: 1, hazard });
                         }
                     }
@@ -428,7 +448,16 @@ pub(crate) mod synthetic {
     pub fn end() -> RunEnd {
         let mut extra = serde_json::Map::new();
         extra.insert("reflexes".into(), serde_json::json!([{"tick": 1500, "limb": "r_arm"}]));
-        RunEnd { reason: ShutdownReason::Signal, torque_off: true, dropped_samples: 0, overruns: 24, extra }
+        RunEnd {
+            reason: ShutdownReason::Signal,
+            torque_off: true,
+            torque_unconfirmed: Vec::new(),
+            error: None,
+            dropped_samples: 0,
+            overruns: 24,
+            events: Vec::new(),
+            extra,
+        }
     }
 }
 

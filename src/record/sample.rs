@@ -6,7 +6,7 @@ use std::fmt;
 /// Most servos one run can record (the config rejects more).
 pub const MAX_SERVOS: usize = 64;
 /// Most events one cycle can carry; further ones are counted in [`Sample::events_lost`].
-pub const MAX_EVENTS: usize = 8;
+pub const MAX_EVENTS: usize = 16;
 
 /// Behaviour layers active in a cycle, as bit flags (the `behaviors` column joins their names
 /// with `+`, e.g. `walk+reflex`).
@@ -82,22 +82,44 @@ impl fmt::Display for Behaviors {
     }
 }
 
-/// Kinds of bus fault, counted by kind in the summary.
+/// Kinds of fault, counted by kind in the summary. The first six are failed bus transactions
+/// (each failed attempt counts, retries included; a port that is gone counts once until a
+/// transaction succeeds again); the others are what the servos were found doing.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum FaultKind {
     Timeout,
     Checksum,
     Malformed,
     Status,
+    /// The port vanished (unplugged adapter, closed pty).
     Disconnected,
     Io,
     /// A servo's status carried the Alert bit.
     Alert,
-    /// A write of goals failed.
-    WriteFailed,
+    /// Servos found with their Bus Watchdog expired (they ignore goals until it is cleared).
+    Watchdog,
+    /// A servo found with its RAM settings lost (torque off, Bus Watchdog 0): it rebooted or
+    /// lost power.
+    ServoReset,
+    /// A servo with torque on that stopped following its goals, with nothing else found wrong.
+    Tracking,
 }
 
 impl FaultKind {
+    /// Every kind, in the order of the summary.
+    pub const ALL: [FaultKind; 10] = [
+        FaultKind::Timeout,
+        FaultKind::Checksum,
+        FaultKind::Malformed,
+        FaultKind::Status,
+        FaultKind::Disconnected,
+        FaultKind::Io,
+        FaultKind::Alert,
+        FaultKind::Watchdog,
+        FaultKind::ServoReset,
+        FaultKind::Tracking,
+    ];
+
     #[must_use]
     pub const fn name(self) -> &'static str {
         match self {
@@ -108,7 +130,9 @@ impl FaultKind {
             FaultKind::Disconnected => "disconnected",
             FaultKind::Io => "io",
             FaultKind::Alert => "alert",
-            FaultKind::WriteFailed => "write_failed",
+            FaultKind::Watchdog => "watchdog",
+            FaultKind::ServoReset => "servo_reset",
+            FaultKind::Tracking => "tracking",
         }
     }
 }
@@ -126,6 +150,10 @@ pub enum ShutdownReason {
     Fault,
     /// `ctl` asked for it.
     Requested,
+    /// The bus stayed lost past `reconnect_timeout_s` (or was still lost when the run ended).
+    BusLost,
+    /// Start-up failed (the summary holds the error).
+    StartupFailed,
 }
 
 impl ShutdownReason {
@@ -137,7 +165,21 @@ impl ShutdownReason {
             ShutdownReason::SecondSignal => "second_signal",
             ShutdownReason::Fault => "fault",
             ShutdownReason::Requested => "requested",
+            ShutdownReason::BusLost => "bus_lost",
+            ShutdownReason::StartupFailed => "startup_failed",
         }
+    }
+
+    /// Whether a run ending this way did what was asked (exit status 0).
+    #[must_use]
+    pub const fn is_success(self) -> bool {
+        matches!(
+            self,
+            ShutdownReason::Completed
+                | ShutdownReason::Signal
+                | ShutdownReason::SecondSignal
+                | ShutdownReason::Requested
+        )
     }
 }
 
@@ -146,11 +188,26 @@ impl ShutdownReason {
 pub enum Event {
     BehaviorStart(Behaviors),
     BehaviorStop(Behaviors),
-    /// A bus fault; `id` is the servo when known, `code` the status error code for `Status`.
+    /// A fault; `id` is the servo when known, `code` the status error code for `Status`, the
+    /// number of servos found for `Watchdog`, the tracking error in degrees (saturating at
+    /// 255) for `Tracking`.
     Fault {
         kind: FaultKind,
         id: Option<u8>,
         code: u8,
+    },
+    /// The bus answers again after an outage of `outage_ms` (the port was opened anew when
+    /// `reopened`); the servos were checked and resume from where they are.
+    Reconnected {
+        outage_ms: u32,
+        reopened: bool,
+    },
+    /// A servo was rebooted after an Alert (`on_alert = "reboot"`): its `attempt`-th within the
+    /// window; `ok` false when the reboot or its start-up failed (it stays limp).
+    AlertReboot {
+        id: u8,
+        attempt: u8,
+        ok: bool,
     },
     /// A servo's Hardware Error Status after an Alert, and what the policy did.
     HardwareError {
@@ -193,6 +250,9 @@ pub struct Sample {
     pub commanded_rad: [f64; MAX_SERVOS],
     /// Goal written per servo (ticks); `None` when the servo got no goal (torque off, e-stop).
     pub goal: [Option<i32>; MAX_SERVOS],
+    /// Whether this cycle's goals went out on the bus: `Some(false)` when the write failed or was
+    /// not attempted (the bus is lost), `None` when there were no goals to send.
+    pub delivered: Option<bool>,
     /// Present Position per servo (ticks): the last good reading.
     pub present: [i32; MAX_SERVOS],
     /// Whether this cycle's read succeeded (false: `present` holds older values).
@@ -220,6 +280,7 @@ impl Default for Sample {
             n_servos: 0,
             commanded_rad: [0.0; MAX_SERVOS],
             goal: [None; MAX_SERVOS],
+            delivered: None,
             present: [0; MAX_SERVOS],
             read_ok: false,
             behaviors: Behaviors::default(),
@@ -271,12 +332,19 @@ pub struct RunInfo {
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunEnd {
     pub reason: ShutdownReason,
-    /// Whether torque was turned off at the end.
+    /// Whether torque was confirmed off at the end, on every servo.
     pub torque_off: bool,
+    /// Servos whose torque could not be confirmed off.
+    pub torque_unconfirmed: Vec<u8>,
+    /// Why the run could not start, for `startup_failed`.
+    pub error: Option<String>,
     /// Samples the loop could not hand to the recorder (channel full).
     pub dropped_samples: u64,
     /// Cycles skipped by overruns.
     pub overruns: u64,
+    /// Events after the last sample (faults while turning torque off, or of a failed start-up),
+    /// counted with the last sample's tick.
+    pub events: Vec<Event>,
     /// Extra JSON members for `summary.json` from later layers (`reflexes`, `idle`).
     pub extra: serde_json::Map<String, serde_json::Value>,
 }

@@ -17,17 +17,6 @@ pub const MAX_LISTED_EVENTS: usize = 1000;
 /// Behaviour start/stop events kept in `behavior_events`.
 pub const MAX_BEHAVIOR_EVENTS: usize = 10_000;
 
-const ALL_FAULT_KINDS: [FaultKind; 8] = [
-    FaultKind::Timeout,
-    FaultKind::Checksum,
-    FaultKind::Malformed,
-    FaultKind::Status,
-    FaultKind::Disconnected,
-    FaultKind::Io,
-    FaultKind::Alert,
-    FaultKind::WriteFailed,
-];
-
 /// The contents of `summary.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunSummary {
@@ -52,8 +41,12 @@ pub struct RunSummary {
     pub behavior_events: Vec<BehaviorEvent>,
     /// All behaviour starts and stops, listed or not.
     pub behavior_event_count: u64,
-    /// `fault` and `hardware_error` events.
+    /// `fault`, `hardware_error`, `reconnected` and `alert_reboot` events.
     pub fault_events: EventLog,
+    /// Times the bus came back after an outage (`reconnected` events).
+    pub reconnects: u64,
+    /// Cycles whose goals did not go out (the write failed, or the bus was lost).
+    pub undelivered: u64,
     pub overrun_events: EventLog,
     /// `estop` and `reset` events.
     pub estop_events: EventLog,
@@ -151,6 +144,15 @@ pub enum EventData {
         id: Option<u8>,
         code: u8,
     },
+    Reconnected {
+        outage_ms: u32,
+        reopened: bool,
+    },
+    AlertReboot {
+        id: u8,
+        attempt: u8,
+        ok: bool,
+    },
     HardwareError {
         id: u8,
         status: u8,
@@ -185,6 +187,8 @@ impl EventData {
             Event::BehaviorStart(b) => EventData::BehaviorStart { behavior: b.to_string() },
             Event::BehaviorStop(b) => EventData::BehaviorStop { behavior: b.to_string() },
             Event::Fault { kind, id, code } => EventData::Fault { kind: kind.name().to_owned(), id, code },
+            Event::Reconnected { outage_ms, reopened } => EventData::Reconnected { outage_ms, reopened },
+            Event::AlertReboot { id, attempt, ok } => EventData::AlertReboot { id, attempt, ok },
             Event::HardwareError { id, status, limp } => EventData::HardwareError { id, status, limp },
             Event::Overrun { skipped, late_us } => EventData::Overrun { skipped, late_us },
             Event::EStop { torque_off } => EventData::Estop { torque_off },
@@ -202,6 +206,11 @@ pub struct ShutdownRecord {
     /// [`ShutdownReason::name`](super::sample::ShutdownReason::name).
     pub reason: String,
     pub torque_off: bool,
+    /// Servos whose torque could not be confirmed off (empty when `torque_off`).
+    pub torque_unconfirmed: Vec<u8>,
+    /// Why the run could not start (`startup_failed`), as flinch reported it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
     /// Tick of the first `shutdown_start` event, if any.
     pub start_tick: Option<u64>,
     /// Tick of the first `torque_off` event, if any.
@@ -281,11 +290,15 @@ pub struct SummaryBuilder {
     behavior_events: Vec<BehaviorEvent>,
     behavior_event_count: u64,
     fault_events: EventLog,
+    reconnects: u64,
+    undelivered: u64,
     overrun_events: EventLog,
     estop_events: EventLog,
     events_lost: u64,
     shutdown_start_tick: Option<u64>,
     torque_off_tick: Option<u64>,
+    /// Tick and time of the last sample.
+    last: (u64, f64),
 }
 
 impl Default for SummaryBuilder {
@@ -306,15 +319,18 @@ impl SummaryBuilder {
             skipped_by_events: 0,
             lateness: Latency::new(),
             phases: [Latency::new(), Latency::new(), Latency::new()],
-            faults: ALL_FAULT_KINDS.iter().map(|k| (k.name().to_owned(), 0)).collect(),
+            faults: FaultKind::ALL.iter().map(|k| (k.name().to_owned(), 0)).collect(),
             behavior_events: Vec::new(),
             behavior_event_count: 0,
             fault_events: EventLog::default(),
+            reconnects: 0,
+            undelivered: 0,
             overrun_events: EventLog::default(),
             estop_events: EventLog::default(),
             events_lost: 0,
             shutdown_start_tick: None,
             torque_off_tick: None,
+            last: (0, 0.0),
         }
     }
 
@@ -332,9 +348,13 @@ impl SummaryBuilder {
 
     pub fn sample(&mut self, s: &Sample) {
         self.ticks += 1;
+        self.last = (s.tick, s.t_s);
         self.duration_s = s.t_s;
         if !s.read_ok {
             self.failed_reads += 1;
+        }
+        if s.delivered == Some(false) {
+            self.undelivered += 1;
         }
         self.lateness.record(s.lateness_us);
         for (hist, us) in self.phases.iter_mut().zip(s.phase_us) {
@@ -365,7 +385,11 @@ impl SummaryBuilder {
                 *self.faults.entry(kind.name().to_owned()).or_default() += 1;
                 self.fault_events.push(record());
             }
-            Event::HardwareError { .. } => self.fault_events.push(record()),
+            Event::HardwareError { .. } | Event::AlertReboot { .. } => self.fault_events.push(record()),
+            Event::Reconnected { .. } => {
+                self.reconnects += 1;
+                self.fault_events.push(record());
+            }
             Event::Overrun { skipped, .. } => {
                 self.skipped_by_events += u64::from(skipped);
                 self.overrun_events.push(record());
@@ -385,7 +409,13 @@ impl SummaryBuilder {
     /// The summary, with `end`'s facts and extra members when the run ended with a `RunEnd`.
     /// An extra member whose name is one of the summary's own is dropped with a warning.
     #[must_use]
-    pub fn finish(self, end: Option<&RunEnd>, recorder: RecorderStats) -> RunSummary {
+    pub fn finish(mut self, end: Option<&RunEnd>, recorder: RecorderStats) -> RunSummary {
+        if let Some(end) = end {
+            let (tick, t_s) = self.last;
+            for event in &end.events {
+                self.event(tick, t_s, event);
+            }
+        }
         let mut summary = RunSummary {
             run: self.run,
             ticks: self.ticks,
@@ -404,12 +434,16 @@ impl SummaryBuilder {
             behavior_events: self.behavior_events,
             behavior_event_count: self.behavior_event_count,
             fault_events: self.fault_events,
+            reconnects: self.reconnects,
+            undelivered: self.undelivered,
             overrun_events: self.overrun_events,
             estop_events: self.estop_events,
             events_lost: self.events_lost,
             shutdown: end.map(|e| ShutdownRecord {
                 reason: e.reason.name().to_owned(),
                 torque_off: e.torque_off,
+                torque_unconfirmed: e.torque_unconfirmed.clone(),
+                error: e.error.clone(),
                 start_tick: self.shutdown_start_tick,
                 torque_off_tick: self.torque_off_tick,
             }),
@@ -510,7 +544,7 @@ mod tests {
     fn empty_run_has_zero_percentiles_and_every_fault_kind() {
         let s = SummaryBuilder::new().finish(None, RecorderStats::default());
         assert_eq!(s.lateness_us, Percentiles::default());
-        assert_eq!(s.faults.len(), 8);
+        assert_eq!(s.faults.len(), FaultKind::ALL.len());
         assert!(s.faults.values().all(|&n| n == 0));
         assert!(s.shutdown.is_none());
         assert!(s.run.is_none());
@@ -528,7 +562,9 @@ mod tests {
         s.push_event(Event::Reset);
         s.push_event(Event::ShutdownStart { reason: ShutdownReason::Signal });
         s.push_event(Event::TorqueOff);
-        s.push_event(Event::Reflex { limb: 0, hazard: 1 });
+        for hazard in 0..=(crate::record::sample::MAX_EVENTS - 8) as u16 {
+            s.push_event(Event::Reflex { limb: 0, hazard });
+        }
         assert_eq!(s.events_lost, 1);
         b.sample(&s);
         for tick in 1..=1500u64 {
@@ -542,6 +578,9 @@ mod tests {
         let end = RunEnd {
             reason: ShutdownReason::Signal,
             torque_off: true,
+            torque_unconfirmed: Vec::new(),
+            error: None,
+            events: Vec::new(),
             dropped_samples: 2,
             overruns: 1500,
             extra,

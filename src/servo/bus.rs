@@ -158,6 +158,21 @@ pub trait Bus {
     /// Sets the time a read waits for a reply.
     fn set_read_timeout(&mut self, timeout: Duration) -> Result<(), BusError>;
 
+    /// One byte at `addr` of each of `ids` in one transaction (as [`Bus::read_positions`]
+    /// reads); `out[i]` receives `ids[i]`'s. On error `out` is unspecified.
+    fn read_u8s(&mut self, ids: &[u8], addr: u8, out: &mut [u8]) -> Result<(), BusError> {
+        for (slot, &id) in out.iter_mut().zip(ids) {
+            *slot = self.read_register(id, addr, 1)? as u8;
+        }
+        Ok(())
+    }
+
+    /// Opens the port again after it vanished (an unplugged adapter, a restarted simulator):
+    /// the same device, the same settings. Buses that cannot say `Invalid`.
+    fn reopen(&mut self) -> Result<(), BusError> {
+        Err(BusError::new(ErrorKind::Invalid, "reopen the port", None, "this bus cannot be reopened"))
+    }
+
     /// Chooses Fast Sync Read (when every servo's firmware has it) or Sync Read for
     /// [`Bus::read_positions`]. Buses with only one way of reading ignore it.
     fn use_fast_sync_read(&mut self, _enabled: bool) {}

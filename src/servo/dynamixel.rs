@@ -3,7 +3,7 @@
 //! in-process port. Goals are clamped to the configured limits here, so none leaves the
 //! controller outside them.
 
-use std::io;
+use std::io::{self, Read as _};
 use std::path::Path;
 use std::time::Duration;
 
@@ -11,7 +11,11 @@ use rustypot::{CommunicationErrorKind, DynamixelProtocolHandler, StatusPacketErr
 use serialport::SerialPort;
 
 use super::bus::{Bus, BusError, ErrorKind, Reading, ServoInfo};
+use super::port::{ObservedPort, io_error_is_gone, serial_error_is_gone};
 use super::reg;
+
+/// Opens the bus's port again after it vanished (the same device path, a new simulator port).
+pub type Reopen = Box<dyn FnMut() -> Result<Box<dyn SerialPort>, BusError> + Send>;
 
 /// Protocol 2.0 broadcast ID.
 const BROADCAST_ID: u8 = 0xFE;
@@ -20,7 +24,9 @@ const FAST_READ_SILENCE_LIMIT: u32 = 3;
 
 /// A Dynamixel bus on one serial port.
 pub struct DynamixelBus {
-    port: Box<dyn SerialPort>,
+    port: ObservedPort,
+    /// How to open the port again, when it can be.
+    reopen: Option<Reopen>,
     dph: DynamixelProtocolHandler,
     /// Goal limits in ticks per ID; a servo without limits gets no goal.
     limits: Box<[Option<(i32, i32)>; 253]>,
@@ -35,7 +41,8 @@ impl DynamixelBus {
     #[must_use]
     pub fn new(port: Box<dyn SerialPort>) -> DynamixelBus {
         DynamixelBus {
-            port,
+            port: ObservedPort::new(port),
+            reopen: None,
             dph: DynamixelProtocolHandler::v2().with_fast_sync_read(),
             limits: Box::new([None; 253]),
             fast_sync_read: true,
@@ -44,13 +51,24 @@ impl DynamixelBus {
         }
     }
 
-    /// Opens a serial device at `baud_rate`.
+    /// Opens a serial device at `baud_rate`; [`Bus::reopen`] opens the same path again.
     pub fn open(path: &str, baud_rate: u32, read_timeout: Duration) -> Result<DynamixelBus, BusError> {
-        let port = serialport::new(path, baud_rate)
-            .timeout(read_timeout)
-            .open()
-            .map_err(|e| classify_serial(&format!("open {path} at {baud_rate} baud"), &e))?;
-        Ok(DynamixelBus::new(port))
+        let open = move |path: &str| {
+            serialport::new(path, baud_rate)
+                .timeout(read_timeout)
+                .open()
+                .map_err(|e| classify_serial(&format!("open {path} at {baud_rate} baud"), &e))
+        };
+        let port = open(path)?;
+        let path = path.to_owned();
+        Ok(DynamixelBus::new(port).with_reopen(Box::new(move || open(&path))))
+    }
+
+    /// The same bus, able to open its port again with `reopen`.
+    #[must_use]
+    pub fn with_reopen(mut self, reopen: Reopen) -> DynamixelBus {
+        self.reopen = Some(reopen);
+        self
     }
 
     /// Sets the tick range goals for `id` are clamped to (inclusive, low <= high).
@@ -86,7 +104,22 @@ impl DynamixelBus {
 
     /// The port, e.g. to change its baud rate.
     pub fn port_mut(&mut self) -> &mut dyn SerialPort {
-        self.port.as_mut()
+        &mut self.port
+    }
+
+    /// A failed transaction's error, as `Disconnected` when the port failed as a vanished
+    /// device does meanwhile (rustypot reports those as timeouts).
+    fn checked(&self, err: BusError) -> BusError {
+        if self.port.take_gone() && err.kind() != ErrorKind::Disconnected {
+            BusError::new(
+                ErrorKind::Disconnected,
+                err.op,
+                err.id,
+                format!("the port is gone; {}", err.detail),
+            )
+        } else {
+            err
+        }
     }
 
     fn read_name(&self, n: usize) -> String {
@@ -99,14 +132,15 @@ impl Bus for DynamixelBus {
     fn read_positions(&mut self, ids: &[u8], out: &mut [Reading]) -> Result<(), BusError> {
         debug_assert_eq!(ids.len(), out.len());
         let op = self.read_name(ids.len());
-        let result = self.dph.sync_read_with_error(self.port.as_mut(), ids, reg::PRESENT_POSITION, 4);
+        self.port.take_gone();
+        let result = self.dph.sync_read_with_error(&mut self.port, ids, reg::PRESENT_POSITION, 4);
         let replies = match result {
             Ok(r) => {
                 self.fast_silences = 0;
                 r
             }
             Err(e) => {
-                let err = classify(&op, e.as_ref());
+                let err = self.checked(classify(&op, e.as_ref()));
                 let silent = err.kind() == ErrorKind::Timeout && err.id == ids.first().copied();
                 if self.fast_sync_read && silent {
                     self.fast_silences += 1;
@@ -152,14 +186,26 @@ impl Bus for DynamixelBus {
             };
             data.push(goal.clamp(low, high).to_le_bytes().to_vec());
         }
-        self.dph
-            .sync_write(self.port.as_mut(), ids, reg::GOAL_POSITION, &data)
-            .map_err(|e| classify_write(&format!("sync write goals of {} servos", ids.len()), e.as_ref()))
+        self.port.take_gone();
+        self.dph.sync_write(&mut self.port, ids, reg::GOAL_POSITION, &data).map_err(|e| {
+            self.checked(classify_write(&format!("sync write goals of {} servos", ids.len()), e.as_ref()))
+        })
     }
 
     fn ping(&mut self, id: u8) -> Result<Option<ServoInfo>, BusError> {
-        let answered =
-            self.dph.ping(self.port.as_mut(), id).map_err(|e| classify(&format!("ping {id}"), e.as_ref()))?;
+        self.port.take_gone();
+        let answered = self
+            .dph
+            .ping(&mut self.port, id)
+            .map_err(|e| self.checked(with_id(classify(&format!("ping {id}"), e.as_ref()), id)))?;
+        if !answered && self.port.take_gone() {
+            return Err(BusError::new(
+                ErrorKind::Disconnected,
+                format!("ping {id}"),
+                Some(id),
+                "the port is gone",
+            ));
+        }
         if !answered {
             return Ok(None);
         }
@@ -167,10 +213,11 @@ impl Bus for DynamixelBus {
     }
 
     fn scan(&mut self) -> Result<Vec<ServoInfo>, BusError> {
+        self.port.take_gone();
         let ids = self
             .dph
-            .broadcast_ping(self.port.as_mut())
-            .map_err(|e| classify("broadcast ping", e.as_ref()))?;
+            .broadcast_ping(&mut self.port)
+            .map_err(|e| self.checked(classify("broadcast ping", e.as_ref())))?;
         let mut found = Vec::with_capacity(ids.len());
         for id in ids {
             found.push(self.identify(id)?);
@@ -182,10 +229,11 @@ impl Bus for DynamixelBus {
 
     fn read_register(&mut self, id: u8, addr: u8, len: u8) -> Result<u32, BusError> {
         let op = format!("read {len} bytes at {addr}");
+        self.port.take_gone();
         let (bytes, status) = self
             .dph
-            .read_with_error(self.port.as_mut(), id, addr, len)
-            .map_err(|e| with_id(classify(&op, e.as_ref()), id))
+            .read_with_error(&mut self.port, id, addr, len)
+            .map_err(|e| self.checked(with_id(classify(&op, e.as_ref()), id)))
             .map_err(|e| self.settle(e))?;
         let code = status.v2_instruction_error();
         if code != 0 {
@@ -207,10 +255,11 @@ impl Bus for DynamixelBus {
     fn write_register(&mut self, id: u8, addr: u8, len: u8, value: u32) -> Result<(), BusError> {
         let op = format!("write {value} ({len} bytes) at {addr}");
         let bytes = &value.to_le_bytes()[..usize::from(len.min(4))];
+        self.port.take_gone();
         let status = self
             .dph
-            .write_with_error(self.port.as_mut(), id, addr, bytes)
-            .map_err(|e| with_id(classify(&op, e.as_ref()), id))
+            .write_with_error(&mut self.port, id, addr, bytes)
+            .map_err(|e| self.checked(with_id(classify(&op, e.as_ref()), id)))
             .map_err(|e| self.settle(e))?;
         match status.v2_instruction_error() {
             0 => Ok(()),
@@ -221,32 +270,80 @@ impl Bus for DynamixelBus {
     fn sync_write_register(&mut self, ids: &[u8], addr: u8, len: u8, values: &[u32]) -> Result<(), BusError> {
         let data: Vec<Vec<u8>> =
             values.iter().map(|v| v.to_le_bytes()[..usize::from(len.min(4))].to_vec()).collect();
-        self.dph
-            .sync_write(self.port.as_mut(), ids, addr, &data)
-            .map_err(|e| classify_write(&format!("sync write at {addr} to {} servos", ids.len()), e.as_ref()))
+        self.port.take_gone();
+        self.dph.sync_write(&mut self.port, ids, addr, &data).map_err(|e| {
+            self.checked(classify_write(&format!("sync write at {addr} to {} servos", ids.len()), e.as_ref()))
+        })
+    }
+
+    fn read_u8s(&mut self, ids: &[u8], addr: u8, out: &mut [u8]) -> Result<(), BusError> {
+        debug_assert_eq!(ids.len(), out.len());
+        let op = format!("{} of address {addr} from {} servos", self.read_name(ids.len()), ids.len());
+        self.port.take_gone();
+        let replies = self
+            .dph
+            .sync_read_with_error(&mut self.port, ids, addr, 1)
+            .map_err(|e| self.checked(classify(&op, e.as_ref())))
+            .map_err(|e| self.settle(e))?;
+        for ((slot, (bytes, status)), &id) in out.iter_mut().zip(&replies).zip(ids) {
+            let code = status.v2_instruction_error();
+            if code != 0 {
+                return Err(BusError::new(ErrorKind::Status { code }, op, Some(id), ""));
+            }
+            let [byte] = bytes.as_slice() else {
+                return Err(BusError::new(
+                    ErrorKind::Malformed,
+                    op,
+                    Some(id),
+                    format!("{} data bytes", bytes.len()),
+                ));
+            };
+            *slot = *byte;
+        }
+        Ok(())
+    }
+
+    fn reopen(&mut self) -> Result<(), BusError> {
+        let Some(reopen) = self.reopen.as_mut() else {
+            return Err(BusError::new(
+                ErrorKind::Invalid,
+                "reopen the port",
+                None,
+                "this port cannot be reopened",
+            ));
+        };
+        let timeout = self.port.timeout();
+        let mut port = reopen()?;
+        port.set_timeout(timeout).map_err(|e| classify_serial("set read timeout", &e))?;
+        self.port = ObservedPort::new(port);
+        Ok(())
     }
 
     fn torque_off_all(&mut self) -> Result<(), BusError> {
         // A broadcast Write gets no status, so the read that follows it times out: that is the
         // expected outcome, not a failure.
         let timeout = self.port.timeout();
+        self.port.take_gone();
         let _ = self.port.set_timeout(Duration::from_millis(1));
-        let result = self.dph.write(self.port.as_mut(), BROADCAST_ID, reg::TORQUE_ENABLE, &[0]);
+        let result = self.dph.write(&mut self.port, BROADCAST_ID, reg::TORQUE_ENABLE, &[0]);
         let _ = self.port.set_timeout(timeout);
         match result {
             Ok(()) => Ok(()),
             Err(e) => {
-                let err = classify("broadcast torque off", e.as_ref());
+                let err = self.checked(classify("broadcast torque off", e.as_ref()));
                 if err.kind() == ErrorKind::Timeout { Ok(()) } else { Err(err) }
             }
         }
     }
 
     fn reboot(&mut self, id: u8) -> Result<(), BusError> {
-        match self.dph.reboot(self.port.as_mut(), id) {
+        self.port.take_gone();
+        match self.dph.reboot(&mut self.port, id) {
             Ok(true) => Ok(()),
-            Ok(false) => Err(BusError::new(ErrorKind::Timeout, "reboot", Some(id), "no status")),
-            Err(e) => Err(with_id(classify("reboot", e.as_ref()), id)),
+            Ok(false) => {
+                Err(self.checked(BusError::new(ErrorKind::Timeout, "reboot", Some(id), "no status")))
+            }
+            Err(e) => Err(self.checked(with_id(classify("reboot", e.as_ref()), id))),
         }
     }
 
@@ -266,8 +363,8 @@ impl DynamixelBus {
         let op = format!("read model of {id}");
         let (bytes, status) = self
             .dph
-            .read_with_error(self.port.as_mut(), id, reg::MODEL_NUMBER, 7)
-            .map_err(|e| with_id(classify(&op, e.as_ref()), id))
+            .read_with_error(&mut self.port, id, reg::MODEL_NUMBER, 7)
+            .map_err(|e| self.checked(with_id(classify(&op, e.as_ref()), id)))
             .map_err(|e| self.settle(e))?;
         let code = status.v2_instruction_error();
         if code != 0 {
@@ -309,7 +406,7 @@ impl DynamixelBus {
 
     fn try_sync_read_fallback(&mut self, ids: &[u8]) -> bool {
         self.dph.set_fast_sync_read(false);
-        let ok = self.dph.sync_read_with_error(self.port.as_mut(), ids, reg::PRESENT_POSITION, 4).is_ok();
+        let ok = self.dph.sync_read_with_error(&mut self.port, ids, reg::PRESENT_POSITION, 4).is_ok();
         if ok {
             self.fast_sync_read = false;
             self.fell_back = true;
@@ -367,31 +464,18 @@ fn classify_write(op: &str, err: &(dyn std::error::Error + 'static)) -> BusError
 }
 
 fn classify_serial(op: &str, e: &serialport::Error) -> BusError {
-    // serialport turns most errnos into `Unknown` with nix's description as the only trace, so
-    // the device-gone ones (EIO, ENXIO, ENODEV) are recognised by that text.
-    const GONE: [&str; 3] = ["I/O error", "No such device or address", "No such device"];
     let kind = match e.kind() {
-        serialport::ErrorKind::NoDevice => ErrorKind::Disconnected,
+        _ if serial_error_is_gone(e) => ErrorKind::Disconnected,
         serialport::ErrorKind::Io(k) => io_kind(&io::Error::from(k)),
-        serialport::ErrorKind::Unknown if GONE.contains(&e.description.as_str()) => ErrorKind::Disconnected,
-        serialport::ErrorKind::InvalidInput | serialport::ErrorKind::Unknown => ErrorKind::Io,
+        _ => ErrorKind::Io,
     };
     BusError::new(kind, op, None, e.to_string())
 }
 
 fn io_kind(e: &io::Error) -> ErrorKind {
-    // EIO: a pty whose master closed or an unplugged USB adapter; ENXIO/ENODEV: device gone.
-    const EIO: i32 = 5;
-    const ENXIO: i32 = 6;
-    const ENODEV: i32 = 19;
     match e.kind() {
         io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock => ErrorKind::Timeout,
-        io::ErrorKind::BrokenPipe
-        | io::ErrorKind::NotConnected
-        | io::ErrorKind::UnexpectedEof
-        | io::ErrorKind::ConnectionAborted
-        | io::ErrorKind::ConnectionReset => ErrorKind::Disconnected,
-        _ if matches!(e.raw_os_error(), Some(EIO | ENXIO | ENODEV)) => ErrorKind::Disconnected,
+        _ if io_error_is_gone(e) => ErrorKind::Disconnected,
         _ => ErrorKind::Io,
     }
 }

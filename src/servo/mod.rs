@@ -5,6 +5,7 @@ pub mod decompose;
 pub mod dynamixel;
 pub mod mapping;
 pub mod model;
+pub mod port;
 pub mod reg;
 pub mod sim;
 mod spec;

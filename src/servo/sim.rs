@@ -4,6 +4,7 @@
 use flinch_sim::port::Pacer;
 use flinch_sim::{FaultSpec, Model as SimModel, ServoSetup, SharedSim, Sim, SimClock, SimConfig, SimPort};
 
+use super::bus::{BusError, ErrorKind};
 use super::dynamixel::DynamixelBus;
 use super::model::Model;
 use crate::config::Config;
@@ -85,11 +86,23 @@ pub fn sim_backend_paced(
     let sim = Sim::new(sim_config(config, options))?;
     let shared = SharedSim::new(sim);
     let clock = SimClock::new();
-    let mut port = SimPort::new(shared.clone(), clock.clone());
-    if let Some(p) = pacer {
-        port = port.with_pacer(p);
-    }
-    let mut bus = DynamixelBus::new(Box::new(port));
+    let paced = move |port: SimPort| match &pacer {
+        Some(p) => port.with_pacer(p.clone()),
+        None => port,
+    };
+    let port = paced(SimPort::new(shared.clone(), clock.clone()));
+    // As a host reopens its device path: refused while the adapter is unplugged.
+    let reopen = {
+        let (shared, clock) = (shared.clone(), clock.clone());
+        let paced = paced.clone();
+        move || match SimPort::open(shared.clone(), clock.clone()) {
+            Ok(port) => Ok(Box::new(paced(port)) as Box<dyn serialport::SerialPort>),
+            Err(e) => {
+                Err(BusError::new(ErrorKind::Disconnected, "reopen the simulated port", None, e.to_string()))
+            }
+        }
+    };
+    let mut bus = DynamixelBus::new(Box::new(port)).with_reopen(Box::new(reopen));
     for s in &config.servos {
         let (low, high) = s.limit_ticks();
         bus.set_limits(s.id, low as i32, high as i32);

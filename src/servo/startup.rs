@@ -6,6 +6,7 @@ use std::time::Duration;
 use super::bus::{Bus, BusError, ErrorKind, Reading, ServoInfo};
 use super::model::{Model, rad_s_to_velocity_units};
 use super::reg;
+use super::spec::ServoSpec;
 use crate::config::Config;
 
 /// Why the bus could not be brought up.
@@ -102,23 +103,8 @@ pub fn prepare(
     for &id in &ids {
         retry(|| bus.write_register(id, reg::TORQUE_ENABLE, 1, 0))?;
     }
-    let return_delay_units = config.bus.return_delay_us / 2;
     for spec in &config.servos {
-        let id = spec.id;
-        let (low, high) = spec.limit_ticks();
-        let settings: [(u8, u8, u32); 5] = [
-            (reg::STATUS_RETURN_LEVEL, 1, u32::from(reg::STATUS_RETURN_ALL)),
-            (reg::OPERATING_MODE, 1, u32::from(reg::MODE_POSITION)),
-            (reg::RETURN_DELAY_TIME, 1, return_delay_units),
-            (reg::MIN_POSITION_LIMIT, 4, low as u32),
-            (reg::MAX_POSITION_LIMIT, 4, high as u32),
-        ];
-        for (addr, len, value) in settings {
-            retry(|| bus.write_register(id, addr, len, value))?;
-        }
-        let units =
-            rad_s_to_velocity_units(spec.velocity_limit_rad_s).min(spec.model.velocity_limit_register_max());
-        retry(|| bus.write_register(id, reg::VELOCITY_LIMIT, 4, units))?;
+        program_eeprom(bus, spec, config)?;
     }
 
     // Hold each servo where it is: goal = present, clamped into its limits, reached slowly.
@@ -141,6 +127,64 @@ pub fn prepare(
         retry(|| bus.write_register(id, reg::TORQUE_ENABLE, 1, 1))?;
     }
     Ok(Prepared { servos, fast_sync_read, present, outside_limits })
+}
+
+/// Programs what flinch sets in a servo's EEPROM (torque must be off): Status Return Level,
+/// position mode, Return Delay Time, the position limits and the velocity limit.
+pub fn program_eeprom(bus: &mut dyn Bus, spec: &ServoSpec, config: &Config) -> Result<(), BusError> {
+    let id = spec.id;
+    let (low, high) = spec.limit_ticks();
+    let settings: [(u8, u8, u32); 5] = [
+        (reg::STATUS_RETURN_LEVEL, 1, u32::from(reg::STATUS_RETURN_ALL)),
+        (reg::OPERATING_MODE, 1, u32::from(reg::MODE_POSITION)),
+        (reg::RETURN_DELAY_TIME, 1, config.bus.return_delay_us / 2),
+        (reg::MIN_POSITION_LIMIT, 4, low as u32),
+        (reg::MAX_POSITION_LIMIT, 4, high as u32),
+    ];
+    for (addr, len, value) in settings {
+        retry(|| bus.write_register(id, addr, len, value))?;
+    }
+    let units =
+        rad_s_to_velocity_units(spec.velocity_limit_rad_s).min(spec.model.velocity_limit_register_max());
+    retry(|| bus.write_register(id, reg::VELOCITY_LIMIT, 4, units))
+}
+
+/// Brings a servo whose RAM was reset (a reboot, a power cycle) back to how the loop runs it:
+/// EEPROM as configured (torque is off after a reset, so it can be written), Profile Velocity at
+/// the velocity limit, Goal Position = `goal` (clamped into the limits: where it stands, so it
+/// does not move), torque on unless `limp`, and the Bus Watchdog armed again (cleared first: a
+/// tripped watchdog takes only 0).
+pub fn restore_servo(
+    bus: &mut dyn Bus,
+    spec: &ServoSpec,
+    config: &Config,
+    goal: i32,
+    limp: bool,
+) -> Result<(), BusError> {
+    let id = spec.id;
+    retry(|| bus.write_register(id, reg::TORQUE_ENABLE, 1, 0))?;
+    program_eeprom(bus, spec, config)?;
+    let units = rad_s_to_velocity_units(spec.velocity_limit_rad_s);
+    retry(|| bus.write_register(id, reg::PROFILE_VELOCITY, 4, units))?;
+    rearm_watchdog(bus, id, config)?;
+    let (low, high) = spec.limit_ticks();
+    let goal = i64::from(goal).clamp(low, high) as u32;
+    retry(|| bus.write_register(id, reg::GOAL_POSITION, 4, goal))?;
+    if !limp {
+        retry(|| bus.write_register(id, reg::TORQUE_ENABLE, 1, 1))?;
+    }
+    Ok(())
+}
+
+/// Clears a servo's Bus Watchdog (0, the only value an expired one takes) and arms it with the
+/// configured period again.
+pub fn rearm_watchdog(bus: &mut dyn Bus, id: u8, config: &Config) -> Result<(), BusError> {
+    retry(|| bus.set_bus_watchdog(&[id], Duration::ZERO))?;
+    if config.safety.watchdog_ms > 0 {
+        let period = Duration::from_millis(u64::from(config.safety.watchdog_ms));
+        retry(|| bus.set_bus_watchdog(&[id], period))?;
+    }
+    Ok(())
 }
 
 /// A position read tried up to `attempts` times (start-up tolerates a transient fault).

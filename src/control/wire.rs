@@ -1,0 +1,186 @@
+//! Wire time of the loop's transactions, from the bus settings and the servo count: the read
+//! timeout, and whether a cycle fits the period at all.
+//!
+//! Packet sizes (Protocol 2.0, 4-byte Present/Goal Position, no byte stuffing): a Sync Read
+//! request is 14 + N bytes; a Fast Sync Read reply 8 + 8N, plain Sync Read replies 15N; a Sync
+//! Write of goals 14 + 5N. A byte is 10 bits on the line, and each servo waits its Return Delay
+//! Time before answering.
+
+use std::time::Duration;
+
+use crate::config::{Config, X_SERIES_BAUD_RATES};
+
+/// Bytes of one cycle's position read (request and replies).
+fn read_bytes(n: f64, fast_sync_read: bool) -> f64 {
+    (14.0 + n) + if fast_sync_read { 8.0 * n + 8.0 } else { 15.0 * n }
+}
+
+/// Bytes of one cycle's goal write.
+fn write_bytes(n: f64) -> f64 {
+    14.0 + 5.0 * n
+}
+
+fn seconds(bytes: f64, baud: u32) -> f64 {
+    bytes * 10.0 / f64::from(baud)
+}
+
+/// One cycle's time on the wire.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CycleWire {
+    pub read_s: f64,
+    pub write_s: f64,
+}
+
+impl CycleWire {
+    /// For `n` servos at `baud` with `return_delay_us` each.
+    #[must_use]
+    pub fn of(n: usize, baud: u32, return_delay_us: u32, fast_sync_read: bool) -> CycleWire {
+        let n = n as f64;
+        CycleWire {
+            read_s: seconds(read_bytes(n, fast_sync_read), baud) + n * f64::from(return_delay_us) * 1e-6,
+            write_s: seconds(write_bytes(n), baud),
+        }
+    }
+
+    /// For the puppet's bus.
+    #[must_use]
+    pub fn of_config(config: &Config, fast_sync_read: bool) -> CycleWire {
+        CycleWire::of(config.servos.len(), config.bus.baud_rate, config.bus.return_delay_us, fast_sync_read)
+    }
+
+    #[must_use]
+    pub fn total_s(&self) -> f64 {
+        self.read_s + self.write_s
+    }
+}
+
+/// Wire time of reading one byte of every servo (the periodic Torque Enable poll).
+#[must_use]
+pub fn poll_s(config: &Config, fast_sync_read: bool) -> f64 {
+    let n = config.servos.len() as f64;
+    let reply = if fast_sync_read { 8.0 + 5.0 * n } else { 12.0 * n };
+    seconds(14.0 + n + reply, config.bus.baud_rate) + n * f64::from(config.bus.return_delay_us) * 1e-6
+}
+
+/// Read timeout for a position read: the wire time of request and reply plus every servo's
+/// Return Delay Time, with margin, but never more than half the period unless the transaction
+/// itself is longer (then the rate is simply too high for the bus, and overruns will say so).
+#[must_use]
+pub fn read_timeout(config: &Config, fast_sync_read: bool, margin: Duration) -> Duration {
+    let expected = Duration::from_secs_f64(CycleWire::of_config(config, fast_sync_read).read_s);
+    let wanted = expected.mul_f64(1.5) + margin;
+    let cap = Duration::from_secs_f64(0.5 * config.period_s()).max(expected + Duration::from_micros(100));
+    wanted.min(cap)
+}
+
+/// A cycle that cannot fit its period: the numbers and the ways out.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error(
+    "at {rate_hz} Hz a cycle has {period_ms:.2} ms, but reading and writing {servos} servos at {baud} baud \
+     takes {wire_ms:.2} ms on the wire (read {read_ms:.2} ms{sync}, write {write_ms:.2} ms): {ways}; \
+     --force runs anyway"
+)]
+pub struct TooSlow {
+    pub rate_hz: f64,
+    pub period_ms: f64,
+    pub servos: usize,
+    pub baud: u32,
+    pub wire_ms: f64,
+    pub read_ms: f64,
+    pub write_ms: f64,
+    /// ", plain Sync Read: the firmware has no Fast Sync Read" when that is why.
+    pub sync: &'static str,
+    pub ways: String,
+}
+
+/// Refuses a rate whose cycle does not fit on the wire.
+pub fn check_rate(config: &Config, fast_sync_read: bool) -> Result<CycleWire, TooSlow> {
+    let wire = CycleWire::of_config(config, fast_sync_read);
+    let period = config.period_s();
+    if wire.total_s() <= period {
+        return Ok(wire);
+    }
+    let n = config.servos.len();
+    let mut ways = vec![format!("lower the rate to at most {:.0} Hz", (1.0 / wire.total_s()).floor())];
+    let delay = config.bus.return_delay_us;
+    if let Some(&baud) = X_SERIES_BAUD_RATES.iter().find(|&&b| {
+        b > config.bus.baud_rate && CycleWire::of(n, b, delay, fast_sync_read).total_s() <= period
+    }) {
+        ways.push(format!(
+            "raise [bus] baud_rate to {baud} ({:.2} ms a cycle)",
+            CycleWire::of(n, baud, delay, fast_sync_read).total_s() * 1e3
+        ));
+    }
+    let fits = (1..n)
+        .rev()
+        .find(|&k| CycleWire::of(k, config.bus.baud_rate, delay, fast_sync_read).total_s() <= period);
+    ways.push(match fits {
+        Some(k) => format!("or put at most {k} servos on this bus"),
+        None => "or split the servos over several buses".to_owned(),
+    });
+    Err(TooSlow {
+        rate_hz: config.rate_hz,
+        period_ms: period * 1e3,
+        servos: n,
+        baud: config.bus.baud_rate,
+        wire_ms: wire.total_s() * 1e3,
+        read_ms: wire.read_s * 1e3,
+        write_ms: wire.write_s * 1e3,
+        sync: if fast_sync_read { "" } else { ", plain Sync Read: the firmware has no Fast Sync Read" },
+        ways: ways.join(", "),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn read_timeout_follows_the_wire_time_and_the_period() {
+        let mut config = Config::default_puppet(None).unwrap();
+        // Fast Sync Read of 23 servos at 1 Mbps: (14 + 23) + 8·23 + 8 = 229 bytes = 2.29 ms.
+        let margin = Duration::from_micros(500);
+        let t = read_timeout(&config, true, margin);
+        assert_eq!(t, Duration::from_micros(2290).mul_f64(1.5) + margin);
+        // Plain Sync Read: (14 + 23) + 15·23 = 382 bytes = 3.82 ms → 1.5× + margin, capped at
+        // half the 10 ms period.
+        assert_eq!(read_timeout(&config, false, margin), Duration::from_millis(5));
+        // At 1 kHz the reply alone is longer than half the period: wire time + 0.1 ms.
+        config.rate_hz = 1000.0;
+        assert_eq!(read_timeout(&config, true, margin), Duration::from_micros(2390));
+        // At 4 Mbps the reply takes 0.5725 ms, still more than half the 1 ms period: 0.6725 ms.
+        config.bus.baud_rate = 4_000_000;
+        assert_eq!(
+            read_timeout(&config, true, margin),
+            Duration::from_micros(673) - Duration::from_nanos(500)
+        );
+    }
+
+    #[test]
+    fn a_rate_the_wire_cannot_carry_is_refused_with_the_ways_out() {
+        let mut config = Config::default_puppet(None).unwrap();
+        // 100 Hz at 1 Mbps: 229 + 129 = 358 bytes = 3.58 ms of a 10 ms period.
+        let wire = check_rate(&config, true).unwrap();
+        assert!((wire.total_s() - 3.58e-3).abs() < 1e-12, "{wire:?}");
+        config.rate_hz = 1000.0;
+        let e = check_rate(&config, true).unwrap_err();
+        assert!((e.wire_ms - 3.58).abs() < 1e-9);
+        let text = e.to_string();
+        for part in [
+            "at 1000 Hz a cycle has 1.00 ms",
+            "23 servos at 1000000 baud takes 3.58 ms",
+            "read 2.29 ms, write 1.29 ms",
+            "lower the rate to at most 279 Hz",
+            "raise [bus] baud_rate to 4000000 (0.90 ms a cycle)",
+            "or put at most 4 servos on this bus",
+            "--force runs anyway",
+        ] {
+            assert!(text.contains(part), "{part:?} not in {text}");
+        }
+        // Without Fast Sync Read it says why the read is long.
+        config.rate_hz = 250.0;
+        assert!(check_rate(&config, true).is_ok());
+        let e = check_rate(&config, false).unwrap_err();
+        assert!(e.to_string().contains("plain Sync Read"), "{e}");
+    }
+}

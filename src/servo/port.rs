@@ -1,0 +1,187 @@
+//! The serial port under the Dynamixel backend, watched for the device going away.
+//!
+//! rustypot reports a failed write as a timeout and keeps no I/O error of a read it retried, so
+//! from its errors alone an unplugged adapter looks like a servo that did not answer. This port
+//! remembers whether any call since the last [`ObservedPort::take_gone`] failed the way a
+//! vanished device fails (EIO, ENXIO, ENODEV, a closed pty), so the backend can report the
+//! transaction as `Disconnected` — and the loop can reconnect instead of waiting for replies.
+
+use std::cell::Cell;
+use std::io::{self, Read, Write};
+use std::time::Duration;
+
+use serialport::{ClearBuffer, DataBits, FlowControl, Parity, SerialPort, StopBits};
+
+/// A port that notes device-gone errors.
+pub struct ObservedPort {
+    inner: Box<dyn SerialPort>,
+    gone: Cell<bool>,
+}
+
+impl ObservedPort {
+    #[must_use]
+    pub fn new(inner: Box<dyn SerialPort>) -> ObservedPort {
+        ObservedPort { inner, gone: Cell::new(false) }
+    }
+
+    /// Whether a call failed as a vanished device does since the last call of this; clears it.
+    pub fn take_gone(&self) -> bool {
+        self.gone.replace(false)
+    }
+
+    fn note_io<T>(&self, r: io::Result<T>) -> io::Result<T> {
+        if let Err(e) = &r
+            && io_error_is_gone(e)
+        {
+            self.gone.set(true);
+        }
+        r
+    }
+
+    fn note<T>(&self, r: serialport::Result<T>) -> serialport::Result<T> {
+        if let Err(e) = &r
+            && serial_error_is_gone(e)
+        {
+            self.gone.set(true);
+        }
+        r
+    }
+}
+
+/// EIO: a pty whose master closed, an unplugged USB adapter; ENXIO/ENODEV: device gone.
+#[must_use]
+pub fn io_error_is_gone(e: &io::Error) -> bool {
+    const EIO: i32 = 5;
+    const ENXIO: i32 = 6;
+    const ENODEV: i32 = 19;
+    matches!(
+        e.kind(),
+        io::ErrorKind::BrokenPipe
+            | io::ErrorKind::NotConnected
+            | io::ErrorKind::UnexpectedEof
+            | io::ErrorKind::ConnectionAborted
+            | io::ErrorKind::ConnectionReset
+    ) || matches!(e.raw_os_error(), Some(EIO | ENXIO | ENODEV))
+}
+
+/// serialport turns most errnos into `Unknown` with nix's description as the only trace, so the
+/// device-gone ones are recognised by that text.
+#[must_use]
+pub fn serial_error_is_gone(e: &serialport::Error) -> bool {
+    const GONE: [&str; 3] = ["I/O error", "No such device or address", "No such device"];
+    match e.kind() {
+        serialport::ErrorKind::NoDevice => true,
+        serialport::ErrorKind::Io(k) => io_error_is_gone(&io::Error::from(k)),
+        serialport::ErrorKind::Unknown => GONE.contains(&e.description.as_str()),
+        serialport::ErrorKind::InvalidInput => false,
+    }
+}
+
+impl Read for ObservedPort {
+    fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+        let r = self.inner.read(buf);
+        self.note_io(r)
+    }
+}
+
+impl Write for ObservedPort {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        let r = self.inner.write(buf);
+        self.note_io(r)
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        let r = self.inner.flush();
+        self.note_io(r)
+    }
+}
+
+impl SerialPort for ObservedPort {
+    fn name(&self) -> Option<String> {
+        self.inner.name()
+    }
+    fn baud_rate(&self) -> serialport::Result<u32> {
+        self.note(self.inner.baud_rate())
+    }
+    fn data_bits(&self) -> serialport::Result<DataBits> {
+        self.note(self.inner.data_bits())
+    }
+    fn flow_control(&self) -> serialport::Result<FlowControl> {
+        self.note(self.inner.flow_control())
+    }
+    fn parity(&self) -> serialport::Result<Parity> {
+        self.note(self.inner.parity())
+    }
+    fn stop_bits(&self) -> serialport::Result<StopBits> {
+        self.note(self.inner.stop_bits())
+    }
+    fn timeout(&self) -> Duration {
+        self.inner.timeout()
+    }
+    fn set_baud_rate(&mut self, baud_rate: u32) -> serialport::Result<()> {
+        let r = self.inner.set_baud_rate(baud_rate);
+        self.note(r)
+    }
+    fn set_data_bits(&mut self, data_bits: DataBits) -> serialport::Result<()> {
+        let r = self.inner.set_data_bits(data_bits);
+        self.note(r)
+    }
+    fn set_flow_control(&mut self, flow_control: FlowControl) -> serialport::Result<()> {
+        let r = self.inner.set_flow_control(flow_control);
+        self.note(r)
+    }
+    fn set_parity(&mut self, parity: Parity) -> serialport::Result<()> {
+        let r = self.inner.set_parity(parity);
+        self.note(r)
+    }
+    fn set_stop_bits(&mut self, stop_bits: StopBits) -> serialport::Result<()> {
+        let r = self.inner.set_stop_bits(stop_bits);
+        self.note(r)
+    }
+    fn set_timeout(&mut self, timeout: Duration) -> serialport::Result<()> {
+        let r = self.inner.set_timeout(timeout);
+        self.note(r)
+    }
+    fn write_request_to_send(&mut self, level: bool) -> serialport::Result<()> {
+        let r = self.inner.write_request_to_send(level);
+        self.note(r)
+    }
+    fn write_data_terminal_ready(&mut self, level: bool) -> serialport::Result<()> {
+        let r = self.inner.write_data_terminal_ready(level);
+        self.note(r)
+    }
+    fn read_clear_to_send(&mut self) -> serialport::Result<bool> {
+        let r = self.inner.read_clear_to_send();
+        self.note(r)
+    }
+    fn read_data_set_ready(&mut self) -> serialport::Result<bool> {
+        let r = self.inner.read_data_set_ready();
+        self.note(r)
+    }
+    fn read_ring_indicator(&mut self) -> serialport::Result<bool> {
+        let r = self.inner.read_ring_indicator();
+        self.note(r)
+    }
+    fn read_carrier_detect(&mut self) -> serialport::Result<bool> {
+        let r = self.inner.read_carrier_detect();
+        self.note(r)
+    }
+    fn bytes_to_read(&self) -> serialport::Result<u32> {
+        self.note(self.inner.bytes_to_read())
+    }
+    fn bytes_to_write(&self) -> serialport::Result<u32> {
+        self.note(self.inner.bytes_to_write())
+    }
+    fn clear(&self, buffer_to_clear: ClearBuffer) -> serialport::Result<()> {
+        self.note(self.inner.clear(buffer_to_clear))
+    }
+    fn try_clone(&self) -> serialport::Result<Box<dyn SerialPort>> {
+        self.inner.try_clone()
+    }
+    fn set_break(&self) -> serialport::Result<()> {
+        self.note(self.inner.set_break())
+    }
+    fn clear_break(&self) -> serialport::Result<()> {
+        self.note(self.inner.clear_break())
+    }
+}
