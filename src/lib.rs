@@ -30,6 +30,7 @@ pub mod behavior;
 pub mod config;
 pub mod control;
 pub mod daemon;
+pub mod files;
 pub mod ik;
 pub mod inspect;
 pub mod mocap;

@@ -545,7 +545,7 @@ fn flinch_run_motion_plays_a_file_with_the_default_scenario() {
     // A file that is not there: exit 2 with the path.
     let out = flinch(&["run", "--motion", "no/such.bvh", "--fast", "--no-socket"]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--motion no/such.bvh: cannot read no/such.bvh"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--motion no/such.bvh: cannot open no/such.bvh"));
 }
 
 #[test]

@@ -7,6 +7,7 @@ mod cli;
 mod hazard_scene;
 mod idle;
 mod ik;
+mod input_files;
 mod mocap;
 mod proximity;
 mod record;

@@ -2,6 +2,8 @@
 //! `model` are read) and `[bus] baud_rate`, or a `--servos 1-23:XM430-W350,24:XL330-M288` list.
 
 use std::collections::BTreeSet;
+use std::io::Read as _;
+use std::os::unix::fs::{FileTypeExt as _, OpenOptionsExt as _};
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
@@ -12,13 +14,23 @@ use crate::servo::ServoSetup;
 /// The default flinch puppet (23 servos, ids 1–23).
 pub const DEFAULT_PUPPET_TOML: &str = include_str!("../../config/loa1-puppet.toml");
 
+/// The largest puppet file read, bytes (flinch's limit for TOML files).
+pub const MAX_PUPPET_BYTES: u64 = 1 << 20;
+
 /// A config the simulator cannot use.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("cannot read {path}: {error}")]
+    #[error("cannot read {}: {error}", path.display())]
     Read { path: PathBuf, error: std::io::Error },
-    #[error("{origin}: {error}")]
-    Toml { origin: String, error: Box<toml::de::Error> },
+    #[error("{} is not a regular file ({what})", path.display())]
+    NotRegular { path: PathBuf, what: &'static str },
+    #[error("{} is {size} bytes, over the 1 MiB limit for TOML files", path.display())]
+    TooLarge { path: PathBuf, size: u64 },
+    #[error("{} is not a text file (byte {offset} is not UTF-8 or is NUL)", path.display())]
+    NotText { path: PathBuf, offset: usize },
+    /// The parser's message and position only: its full report quotes the file's lines.
+    #[error("{origin}:{line}:{column}: {message}")]
+    Toml { origin: String, line: usize, column: usize, message: String },
     #[error("{origin}: [[servo]] #{index}: id {id} is outside 0..=252")]
     BadId { origin: String, index: usize, id: i64 },
     #[error(
@@ -62,8 +74,13 @@ struct RawBus {
 impl PuppetBus {
     /// Reads a puppet TOML; `origin` names it in errors (a path, or "built-in puppet").
     pub fn from_toml(text: &str, origin: &str) -> Result<PuppetBus, ConfigError> {
-        let raw: RawPuppet = toml::from_str(text)
-            .map_err(|e| ConfigError::Toml { origin: origin.to_string(), error: Box::new(e) })?;
+        let raw: RawPuppet = toml::from_str(text).map_err(|e| {
+            let offset = e.span().map_or(0, |s| s.start).min(text.len());
+            let before = text.get(..offset).unwrap_or(text);
+            let line = before.matches('\n').count() + 1;
+            let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+            ConfigError::Toml { origin: origin.to_string(), line, column, message: e.message().to_owned() }
+        })?;
         if raw.servo.is_empty() {
             return Err(ConfigError::NoServos { origin: origin.to_string() });
         }
@@ -89,8 +106,7 @@ impl PuppetBus {
 
     /// Reads a puppet TOML file.
     pub fn from_path(path: &Path) -> Result<PuppetBus, ConfigError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|error| ConfigError::Read { path: path.to_path_buf(), error })?;
+        let text = read_puppet_text(path)?;
         PuppetBus::from_toml(&text, &path.display().to_string())
     }
 
@@ -98,6 +114,45 @@ impl PuppetBus {
     pub fn default_puppet() -> Result<PuppetBus, ConfigError> {
         PuppetBus::from_toml(DEFAULT_PUPPET_TOML, "built-in puppet config/loa1-puppet.toml")
     }
+}
+
+/// Reads a puppet file as flinch reads its input files (`flinch::files`, duplicated here because
+/// the simulator stands alone): a regular file, opened without blocking (a FIFO cannot hang the
+/// open) and checked on the open descriptor, at most 1 MiB, UTF-8 without NUL bytes.
+fn read_puppet_text(path: &Path) -> Result<String, ConfigError> {
+    let read = |error| ConfigError::Read { path: path.to_path_buf(), error };
+    let file = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NONBLOCK | libc::O_NOCTTY)
+        .open(path)
+        .map_err(read)?;
+    let meta = file.metadata().map_err(read)?;
+    let kind = meta.file_type();
+    if !kind.is_file() {
+        let what = match () {
+            () if kind.is_dir() => "a directory",
+            () if kind.is_char_device() => "a character device",
+            () if kind.is_block_device() => "a block device",
+            () if kind.is_fifo() => "a FIFO",
+            () if kind.is_socket() => "a socket",
+            () => "an unknown kind of file",
+        };
+        return Err(ConfigError::NotRegular { path: path.to_path_buf(), what });
+    }
+    if meta.len() > MAX_PUPPET_BYTES {
+        return Err(ConfigError::TooLarge { path: path.to_path_buf(), size: meta.len() });
+    }
+    // One byte past the limit tells a file that grew since the check.
+    let mut bytes = Vec::new();
+    file.take(MAX_PUPPET_BYTES + 1).read_to_end(&mut bytes).map_err(read)?;
+    if bytes.len() as u64 > MAX_PUPPET_BYTES {
+        return Err(ConfigError::TooLarge { path: path.to_path_buf(), size: bytes.len() as u64 });
+    }
+    let not_text = |offset| ConfigError::NotText { path: path.to_path_buf(), offset };
+    if let Some(offset) = bytes.iter().position(|&b| b == 0) {
+        return Err(not_text(offset));
+    }
+    String::from_utf8(bytes).map_err(|e| not_text(e.utf8_error().valid_up_to()))
 }
 
 fn check_unique(servos: &[ServoSetup], origin: &str) -> Result<(), ConfigError> {
@@ -187,6 +242,38 @@ mod tests {
         assert_eq!(message, "p.toml: [[servo]] #1: id 300 is outside 0..=252");
         let missing = "[[servo]]\nmodel = \"XM430-W350\"\n";
         assert!(PuppetBus::from_toml(missing, "p.toml").unwrap_err().to_string().contains("id"));
+    }
+
+    #[test]
+    fn only_small_regular_text_files_are_read() {
+        let dir = std::env::temp_dir().join(format!("flinch-sim-config-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let fifo = dir.join("pipe");
+        let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+        // SAFETY: a valid NUL-terminated path.
+        assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+        // With no writer, a blocking open would never return: fail the test instead of hanging.
+        let (tx, rx) = std::sync::mpsc::channel();
+        let path = fifo.clone();
+        std::thread::spawn(move || tx.send(PuppetBus::from_path(&path).map_err(|e| e.to_string())));
+        let result = rx.recv_timeout(std::time::Duration::from_secs(30)).expect("a FIFO blocked the read");
+        let message = result.unwrap_err();
+        assert!(message.ends_with("pipe is not a regular file (a FIFO)"), "{message}");
+        let message = PuppetBus::from_path(Path::new("/dev/zero")).unwrap_err().to_string();
+        assert_eq!(message, "/dev/zero is not a regular file (a character device)");
+        let big = dir.join("big.toml");
+        std::fs::File::create(&big).unwrap().set_len(MAX_PUPPET_BYTES + 1).unwrap();
+        let message = PuppetBus::from_path(&big).unwrap_err().to_string();
+        assert!(
+            message.ends_with("big.toml is 1048577 bytes, over the 1 MiB limit for TOML files"),
+            "{message}"
+        );
+        let secret = dir.join("secret.toml");
+        std::fs::write(&secret, "[[servo]]\nid = 1\nXYZZY-secret:hunter2\n").unwrap();
+        let message = PuppetBus::from_path(&secret).unwrap_err().to_string();
+        assert!(message.contains("secret.toml:3:") && !message.contains("XYZZY"), "{message}");
+        std::fs::remove_dir_all(&dir).ok();
     }
 
     #[test]

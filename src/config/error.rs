@@ -9,8 +9,9 @@ use crate::skeleton::{BodyError, ModelFileError};
 /// What is wrong with a configuration value.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigErrorKind {
-    #[error("cannot read: {0}")]
-    Io(#[source] std::io::Error),
+    /// The file itself could not be read (its message names it).
+    #[error("{0}")]
+    File(Box<crate::files::FileError>),
     #[error("TOML syntax error: {0}")]
     Syntax(String),
     /// Unknown key, wrong type, missing required key (from the deserializer).
@@ -133,8 +134,11 @@ pub struct ConfigError {
 
 impl fmt::Display for ConfigError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        if let ConfigErrorKind::Io(_) = self.kind {
-            return write!(f, "{}: {}", self.file.display(), self.kind);
+        // A file that cannot be read names itself; one named at a key is placed there.
+        if let ConfigErrorKind::File(e) = &self.kind
+            && self.line == 0
+        {
+            return write!(f, "{e}");
         }
         write!(f, "{}:{}:{}: {}: {}", self.file.display(), self.line, self.column, self.key, self.kind)
     }

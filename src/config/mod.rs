@@ -201,13 +201,7 @@ impl Config {
 
     /// Reads and validates a puppet file. `skeleton_override` replaces its skeleton source.
     pub fn load(path: &Path, skeleton_override: Option<&Path>) -> Result<Config, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
-            file: path.to_path_buf(),
-            line: 0,
-            column: 0,
-            key: KeyPath::root(),
-            kind: ConfigErrorKind::Io(e),
-        })?;
+        let text = read_toml(path)?;
         let base = path.parent().unwrap_or(Path::new("."));
         Config::parse(&text, path, base, skeleton_override)
     }
@@ -251,6 +245,17 @@ impl Config {
     pub fn period_s(&self) -> f64 {
         1.0 / self.rate_hz
     }
+}
+
+/// Reads a TOML file (a regular file under the TOML size limit).
+fn read_toml(path: &Path) -> Result<String, ConfigError> {
+    crate::files::read_text(path, crate::files::FileKind::Toml).map_err(|e| ConfigError {
+        file: path.to_path_buf(),
+        line: 0,
+        column: 0,
+        key: KeyPath::root(),
+        kind: ConfigErrorKind::File(Box::new(e)),
+    })
 }
 
 /// Deserializes TOML into a raw struct, mapping syntax and schema errors to their position.

@@ -310,18 +310,17 @@ impl Scenario {
     /// The built-in default scenario (`config/scenarios/default.toml`).
     pub fn default_scenario(config_override: Option<&Path>) -> Result<Scenario, ConfigError> {
         let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/scenarios");
-        Scenario::parse(DEFAULT_SCENARIO_TOML, Path::new(DEFAULT_SCENARIO_PATH), &base, config_override)
+        let mut scenario =
+            Scenario::parse(DEFAULT_SCENARIO_TOML, Path::new(DEFAULT_SCENARIO_PATH), &base, config_override)?;
+        // It names no files of its own; files named over the control socket are the user's,
+        // relative to the current directory (the source tree may not exist where flinch runs).
+        scenario.base_dir = PathBuf::from(".");
+        Ok(scenario)
     }
 
     /// Reads and validates a scenario file; `config_override` replaces its puppet.
     pub fn load(path: &Path, config_override: Option<&Path>) -> Result<Scenario, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
-            file: path.to_path_buf(),
-            line: 0,
-            column: 0,
-            key: KeyPath::root(),
-            kind: ConfigErrorKind::Io(e),
-        })?;
+        let text = super::read_toml(path)?;
         let base = path.parent().unwrap_or(Path::new("."));
         Scenario::parse(&text, path, base, config_override)
     }
@@ -343,7 +342,12 @@ impl Scenario {
         let root = KeyPath::root();
         let config = match (config_override, raw.puppet.as_deref()) {
             (Some(p), _) => Config::load(p, None)?,
-            (None, Some(rel)) => Config::load(&base_dir.join(rel), None)?,
+            // A puppet file that cannot be read at all is reported at the key naming it; an error
+            // inside it keeps its own position.
+            (None, Some(rel)) => Config::load(&base_dir.join(rel), None).map_err(|e| match e.kind {
+                ConfigErrorKind::File(_) => at(root.key("puppet"), e.kind),
+                _ => e,
+            })?,
             (None, None) => Config::default_puppet(None)?,
         };
         let duration_s = raw.duration_s.unwrap_or(10.0);

@@ -211,8 +211,8 @@ fn segment_radii() {
 #[test]
 fn missing_file_names_it() {
     let e = Config::load(Path::new("/nonexistent/p.toml"), None).unwrap_err();
-    assert!(matches!(e.kind, ConfigErrorKind::Io(_)));
-    assert!(e.to_string().starts_with("/nonexistent/p.toml: cannot read"), "{e}");
+    assert!(matches!(e.kind, ConfigErrorKind::File(_)));
+    assert!(e.to_string().starts_with("cannot open /nonexistent/p.toml: "), "{e}");
 }
 
 #[test]

@@ -9,7 +9,10 @@ use std::path::PathBuf;
 
 use crate::behavior::MainMotion;
 use crate::config::Config;
-use crate::config::scenario::{HazardSpec, MotionSpec, load_motion, validate_hazard, validate_motion};
+use crate::config::scenario::{
+    HazardSpec, MotionSpec, ShapeSpec, load_motion, validate_hazard, validate_motion,
+};
+use crate::files::resolve_beneath;
 use crate::proximity::Hazard;
 use crate::record::sample::Behaviors;
 
@@ -75,8 +78,8 @@ pub enum Request {
     Shutdown,
 }
 
-/// What a command is validated against: the puppet, and the directory hazard mesh files are
-/// relative to (the scenario's).
+/// What a command is validated against: the puppet, and the directory the files a command names
+/// (BVH clips, hazard meshes) must be in (the scenario's).
 #[derive(Debug, Clone)]
 pub struct RequestContext {
     pub config: Config,
@@ -137,12 +140,18 @@ impl Command {
             Command::Shutdown => Request::Shutdown,
             Command::SetMotion { mut motion } => {
                 validate_motion(&motion, config).map_err(|e| invalid("motion", e))?;
+                if let MotionSpec::Bvh(b) = &mut motion {
+                    b.file = beneath(ctx, &b.file, "motion.file")?;
+                }
                 // A bvh clip is read and retargeted here, in the socket thread.
                 load_motion(&mut motion, config, &ctx.base_dir).map_err(|e| invalid("motion", e))?;
                 Request::SetMotion(Box::new(MainMotion::new(&motion, config)))
             }
-            Command::AddHazard { hazard } => {
+            Command::AddHazard { mut hazard } => {
                 validate_hazard(&hazard).map_err(|e| invalid("hazard", e))?;
+                if let ShapeSpec::Mesh { file, .. } = &mut hazard.shape {
+                    *file = beneath(ctx, file, "hazard.shape.file")?;
+                }
                 let built = Hazard::from_spec(&hazard, &ctx.base_dir)
                     .map_err(|e| CommandError::Invalid { key: "hazard".into(), message: e.to_string() })?;
                 Request::AddHazard(Box::new(built))
@@ -183,6 +192,16 @@ impl Command {
             }
         })
     }
+}
+
+/// A file named by a client, checked to be inside the scenario's directory, as the canonical
+/// path to read (so what is read is what was checked).
+fn beneath(ctx: &RequestContext, file: &str, key: &str) -> Result<String, CommandError> {
+    let invalid = |message: String| CommandError::Invalid { key: key.into(), message };
+    let path = resolve_beneath(&ctx.base_dir, file).map_err(|e| invalid(e.to_string()))?;
+    path.into_os_string()
+        .into_string()
+        .map_err(|p| invalid(format!("{} is not a UTF-8 path", std::path::Path::new(&p).display())))
 }
 
 /// The loop's state, as `status` reports it. Plain data: the loop fills it without allocating.

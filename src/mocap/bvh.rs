@@ -96,6 +96,9 @@ pub struct BvhError {
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum BvhErrorKind {
+    /// Said without quoting the file: it may be any file at all.
+    #[error("not a BVH file (it does not start with HIERARCHY)")]
+    NotBvh,
     #[error("expected {expected}, found {found}")]
     Expected { expected: &'static str, found: String },
     #[error("the file ends inside {0}")]
@@ -163,13 +166,17 @@ fn err(line: u32, kind: BvhErrorKind) -> BvhError {
 fn number(line: u32, word: &str) -> Result<f64, BvhError> {
     match word.parse::<f64>() {
         Ok(v) if v.is_finite() => Ok(v),
-        _ => Err(err(line, BvhErrorKind::Number(word.to_owned()))),
+        _ => Err(err(line, BvhErrorKind::Number(clip(word)))),
     }
 }
 
 fn expected(line: u32, expected: &'static str, found: &str) -> BvhError {
-    let found = if found.len() > 40 { format!("`{}…`", truncate(found, 40)) } else { format!("`{found}`") };
-    err(line, BvhErrorKind::Expected { expected, found })
+    err(line, BvhErrorKind::Expected { expected, found: format!("`{}`", clip(found)) })
+}
+
+/// At most 40 bytes of a word for a message (a line may be megabytes long).
+fn clip(word: &str) -> String {
+    if word.len() > 40 { format!("{}…", truncate(word, 40)) } else { word.to_owned() }
 }
 
 fn truncate(s: &str, max: usize) -> &str {
@@ -180,10 +187,11 @@ fn truncate(s: &str, max: usize) -> &str {
 impl Bvh {
     /// Parses a whole file.
     pub fn parse(text: &str) -> Result<Bvh, BvhError> {
+        let text = text.strip_prefix('\u{feff}').unwrap_or(text); // a UTF-8 byte-order mark
         let mut lines = Lines { inner: text.lines().enumerate(), last: 1 };
         let (n, l) = lines.expect("the file (no HIERARCHY)")?;
         if !l.eq_ignore_ascii_case("HIERARCHY") {
-            return Err(expected(n, "HIERARCHY", l));
+            return Err(err(n, BvhErrorKind::NotBvh));
         }
         let (joints, channel_count, motion_line) = parse_hierarchy(&mut lines)?;
         let (frames, frame_time_s) = parse_motion_header(&mut lines, motion_line)?;
@@ -378,8 +386,7 @@ fn parse_hierarchy(lines: &mut Lines<'_>) -> Result<(Vec<BvhJoint>, usize, u32),
                 }
                 let mut channels = Vec::with_capacity(declared);
                 for w in words {
-                    let c = Channel::parse(w)
-                        .ok_or_else(|| err(n, BvhErrorKind::UnknownChannel(w.to_owned())))?;
+                    let c = Channel::parse(w).ok_or_else(|| err(n, BvhErrorKind::UnknownChannel(clip(w))))?;
                     if channels.contains(&c) {
                         return Err(err(n, BvhErrorKind::DuplicateChannel { channel: c }));
                     }
@@ -422,10 +429,7 @@ fn parse_hierarchy(lines: &mut Lines<'_>) -> Result<(Vec<BvhJoint>, usize, u32),
                     return Err(err(n, BvhErrorKind::MissingName(if is_root { "ROOT" } else { "JOINT" })));
                 }
                 if let Some(first) = joints.iter().find(|j| j.name == name) {
-                    return Err(err(
-                        n,
-                        BvhErrorKind::DuplicateJoint { name: name.to_owned(), first: first.line },
-                    ));
+                    return Err(err(n, BvhErrorKind::DuplicateJoint { name: clip(name), first: first.line }));
                 }
                 let parent = stack.last().copied().flatten();
                 joints.push(BvhJoint {

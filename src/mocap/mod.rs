@@ -69,8 +69,9 @@ impl Default for MocapOptions {
 /// Why a clip could not be loaded. The scenario error wraps it with the key it belongs to.
 #[derive(Debug, thiserror::Error)]
 pub enum MocapError {
-    #[error("cannot read {}: {source}", path.display())]
-    Read { path: PathBuf, source: std::io::Error },
+    /// The file itself could not be read (its message names it).
+    #[error("{0}")]
+    File(crate::files::FileError),
     #[error("{}:{}: {}", path.display(), source.line, source.kind)]
     Bvh { path: PathBuf, source: BvhError },
     #[error("{}: {source}", path.display())]
@@ -170,8 +171,7 @@ impl fmt::Debug for MocapClip {
 impl MocapClip {
     /// Reads, parses and retargets a BVH file for the puppet.
     pub fn load(path: &Path, config: &Config, options: &MocapOptions) -> Result<MocapClip, MocapError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| MocapError::Read { path: path.to_path_buf(), source })?;
+        let text = crate::files::read_text(path, crate::files::FileKind::Bvh).map_err(MocapError::File)?;
         let bvh = Bvh::parse(&text).map_err(|source| MocapError::Bvh { path: path.to_path_buf(), source })?;
         MocapClip::from_bvh(&bvh, path, config, options)
     }

@@ -1,20 +1,66 @@
 //! A minimal Wavefront OBJ reader: `v` vertices and `f` faces (polygons fan-triangulated,
-//! `i`, `i/t`, `i//n`, `i/t/n` and negative indices), `#` comments; every other statement
-//! (`vt`, `vn`, `o`, `g`, `s`, `usemtl`, `mtllib`, `l`, …) is skipped.
+//! `i`, `i/t`, `i//n`, `i/t/n` and negative indices), `#` comments; every other OBJ statement
+//! (`vt`, `vn`, `o`, `g`, `s`, `usemtl`, `mtllib`, `l`, …) is skipped. A line that is no OBJ
+//! statement means the file is not OBJ. Errors quote nothing of the file (it may be any file
+//! named over the control socket): they say which line, and which word on it.
 
 use std::path::{Path, PathBuf};
 
 use glam::DVec3;
 
+use crate::files::{FileError, FileKind, read_text};
+
+/// The statements of the OBJ format (Wavefront's specification, geometry and attributes).
+const STATEMENTS: [&str; 39] = [
+    "v",
+    "vt",
+    "vn",
+    "vp",
+    "f",
+    "l",
+    "p",
+    "o",
+    "g",
+    "s",
+    "mg",
+    "usemtl",
+    "mtllib",
+    "cstype",
+    "deg",
+    "bmat",
+    "step",
+    "curv",
+    "curv2",
+    "surf",
+    "parm",
+    "trim",
+    "hole",
+    "scrv",
+    "sp",
+    "end",
+    "con",
+    "bevel",
+    "c_interp",
+    "d_interp",
+    "lod",
+    "shadow_obj",
+    "trace_obj",
+    "ctech",
+    "stech",
+    "maplib",
+    "usemap",
+    "call",
+    "csh",
+];
+
 /// An OBJ file that cannot be read.
 #[derive(Debug, thiserror::Error)]
 pub enum ObjError {
-    #[error("{}: {source}", file.display())]
-    Io {
-        file: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
+    /// The file itself could not be read (its message names it).
+    #[error("{0}")]
+    File(FileError),
+    #[error("{}: not an OBJ file (line {line} is not an OBJ statement)", file.display())]
+    NotObj { file: PathBuf, line: usize },
     #[error("{}:{line}: {message}", file.display())]
     Syntax { file: PathBuf, line: usize, message: String },
     #[error("{}: no faces", file.display())]
@@ -30,8 +76,7 @@ pub struct ObjMesh {
 
 /// Reads an OBJ file.
 pub fn read_obj(path: &Path) -> Result<ObjMesh, ObjError> {
-    let text =
-        std::fs::read_to_string(path).map_err(|source| ObjError::Io { file: path.to_path_buf(), source })?;
+    let text = read_text(path, FileKind::Obj).map_err(ObjError::File)?;
     parse_obj(&text, path)
 }
 
@@ -54,16 +99,16 @@ pub fn parse_obj(text: &str, file: &Path) -> Result<ObjMesh, ObjError> {
                         .parse::<f64>()
                         .ok()
                         .filter(|v| v.is_finite())
-                        .ok_or_else(|| err(format!("vertex coordinate {w:?} is not a number")))?;
+                        .ok_or_else(|| err(format!("vertex coordinate {} is not a number", k + 1)))?;
                 }
                 mesh.vertices.push(DVec3::from_array(c));
             }
             Some("f") => {
                 polygon.clear();
-                for w in words {
+                for (k, w) in words.enumerate() {
                     let index = w.split('/').next().unwrap_or("");
                     let n: i64 =
-                        index.parse().map_err(|_| err(format!("face index {w:?} is not an integer")))?;
+                        index.parse().map_err(|_| err(format!("face index {} is not an integer", k + 1)))?;
                     let count = mesh.vertices.len() as i64;
                     let resolved = match n {
                         0 => return Err(err("face index 0 (OBJ indices start at 1)".into())),
@@ -81,6 +126,9 @@ pub fn parse_obj(text: &str, file: &Path) -> Result<ObjMesh, ObjError> {
                 for k in 1..polygon.len() - 1 {
                     mesh.triangles.push([polygon[0], polygon[k], polygon[k + 1]]);
                 }
+            }
+            Some(word) if !STATEMENTS.contains(&word) => {
+                return Err(ObjError::NotObj { file: file.to_path_buf(), line });
             }
             _ => {}
         }
@@ -118,9 +166,11 @@ mod tests {
         );
         assert_eq!(bad("v 0 0 0\nf 0 1 1\n"), "h.obj:2: face index 0 (OBJ indices start at 1)");
         assert_eq!(bad("v 0 0 0\nv 1 0 0\nf 1 2\n"), "h.obj:3: face has 2 vertices, needs at least 3");
-        assert_eq!(bad("v x 0 0\n"), "h.obj:1: vertex coordinate \"x\" is not a number");
+        assert_eq!(bad("v 0 x 0\n"), "h.obj:1: vertex coordinate 2 is not a number");
+        assert_eq!(bad("v 0 0 0\nf 1 1 one\n"), "h.obj:2: face index 3 is not an integer");
+        assert_eq!(bad("v 0 0 0\nroot:x:0:0\n"), "h.obj: not an OBJ file (line 2 is not an OBJ statement)");
         assert_eq!(bad("v 0 0 0\n"), "h.obj: no faces");
         let missing = read_obj(Path::new("/nonexistent/m.obj")).unwrap_err().to_string();
-        assert!(missing.starts_with("/nonexistent/m.obj: "), "{missing}");
+        assert!(missing.starts_with("cannot open /nonexistent/m.obj: "), "{missing}");
     }
 }

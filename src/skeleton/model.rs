@@ -5,6 +5,8 @@ use std::path::{Path, PathBuf};
 
 use glam::DVec3;
 
+use crate::files::{FileError, FileKind, read_text};
+
 /// Where something is in a source text: 1-based line and column (columns count characters).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct SourcePos {
@@ -92,20 +94,17 @@ impl From<ModelError> for GeometryError {
             ModelError::Syntax { pos, message }
             | ModelError::Invalid { pos, message }
             | ModelError::NoHumanoid { pos, message } => GeometryError { pos, message },
-            e @ ModelError::Io { .. } => GeometryError { pos: SourcePos::default(), message: e.to_string() },
+            e @ ModelError::File(_) => GeometryError { pos: SourcePos::default(), message: e.to_string() },
         }
     }
 }
 
-/// Why a model file could not be read. Every variant but `Io` carries a position in the file.
+/// Why a model file could not be read. Every variant but `File` carries a position in the file.
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
-    #[error("cannot read {}: {source}", path.display())]
-    Io {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
+    /// The file itself could not be read (its message names it).
+    #[error("{0}")]
+    File(Box<FileError>),
     /// The text is not well-formed XML or VRML.
     #[error("{pos}: syntax error: {message}")]
     Syntax { pos: SourcePos, message: String },
@@ -122,14 +121,14 @@ impl ModelError {
     #[must_use]
     pub fn pos(&self) -> Option<SourcePos> {
         match self {
-            Self::Io { .. } => None,
+            Self::File(_) => None,
             Self::Syntax { pos, .. } | Self::Invalid { pos, .. } | Self::NoHumanoid { pos, .. } => Some(*pos),
         }
     }
 }
 
-/// A model error with the file it came from, printed as `file:line:column: message` (an I/O
-/// error names the file itself).
+/// A model error with the file it came from, printed as `file:line:column: message` (a file
+/// that cannot be read is named by its own message).
 #[derive(Debug)]
 pub struct ModelFileError {
     pub path: PathBuf,
@@ -139,7 +138,7 @@ pub struct ModelFileError {
 impl fmt::Display for ModelFileError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match &self.err {
-            ModelError::Io { .. } => write!(f, "{}", self.err),
+            ModelError::File(_) => write!(f, "{}", self.err),
             err => write!(f, "{}:{err}", self.path.display()),
         }
     }
@@ -151,15 +150,27 @@ impl std::error::Error for ModelFileError {}
 /// the first bytes (`<` for XML, `#VRML` for VRML97).
 pub fn load_model_file(path: &Path) -> Result<Model, ModelFileError> {
     let wrap = |err| ModelFileError { path: path.to_path_buf(), err };
-    let text = std::fs::read_to_string(path)
-        .map_err(|source| wrap(ModelError::Io { path: path.to_path_buf(), source }))?;
+    let text = read_text(path, FileKind::Model).map_err(|e| wrap(ModelError::File(Box::new(e))))?;
     let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+    let start = text.strip_prefix('\u{feff}').unwrap_or(&text);
     let format = match ext.as_deref() {
         Some("x3d" | "xml") => ModelFormat::X3d,
         Some("wrl" | "vrml") => ModelFormat::Vrml97,
-        _ if text.trim_start().starts_with("#VRML") => ModelFormat::Vrml97,
+        _ if start.trim_start().starts_with("#VRML") => ModelFormat::Vrml97,
         _ => ModelFormat::X3d,
     };
+    // A file of another kind is refused before parsing, so no error quotes what it holds.
+    let not =
+        |message: &str| ModelError::Syntax { pos: SourcePos { line: 1, column: 1 }, message: message.into() };
+    match format {
+        ModelFormat::Vrml97 if !start.starts_with("#VRML") => {
+            return Err(wrap(not("not a VRML97 file (it does not start with `#VRML V2.0`)")));
+        }
+        ModelFormat::X3d if !start.trim_start().starts_with('<') => {
+            return Err(wrap(not("not an X3D file (it does not start with `<`)")));
+        }
+        _ => {}
+    }
     parse_model(&text, format).map_err(wrap)
 }
 

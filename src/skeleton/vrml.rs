@@ -1505,7 +1505,7 @@ mod tests {
             Err(ModelError::Syntax { pos, message }) => ("Syntax", pos, message),
             Err(ModelError::Invalid { pos, message }) => ("Invalid", pos, message),
             Err(ModelError::NoHumanoid { pos, message }) => ("NoHumanoid", pos, message),
-            Err(e @ ModelError::Io { .. }) => panic!("unexpected {e}"),
+            Err(e @ ModelError::File(_)) => panic!("unexpected {e}"),
         }
     }
 
