@@ -102,8 +102,11 @@ pub enum ConfigErrorKind {
     NoServos,
     #[error("duration {0} s must be positive and finite")]
     Duration(f64),
-    #[error("{value} is out of range ({range})")]
+    #[error("{} is out of range ({range})", Number(*value))]
     OutOfRange { value: f64, range: &'static str },
+    /// Out of a range bounded by a constant, e.g. `within ±` [`MAX_GEOMETRY_M`](super::scenario::MAX_GEOMETRY_M).
+    #[error("{} is out of range ({range}{max} m)", Number(*value))]
+    Bounded { value: f64, range: &'static str, max: f64 },
     #[error("a clip needs at least one keyframe")]
     NoKeyframes,
     #[error("time {t_s} s must be after the previous one ({previous} s) and not negative")]
@@ -120,6 +123,20 @@ pub enum ConfigErrorKind {
     Choice { value: String, choices: &'static str },
     #[error("{0}")]
     Mocap(#[source] Box<crate::mocap::MocapError>),
+}
+
+/// A number for a message: huge and tiny ones in exponent form (1e308, not 309 digits).
+struct Number(f64);
+
+impl fmt::Display for Number {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let v = self.0;
+        if v != 0.0 && v.is_finite() && !(1e-6..1e9).contains(&v.abs()) {
+            write!(f, "{v:e}")
+        } else {
+            write!(f, "{v}")
+        }
+    }
 }
 
 /// A configuration error at a place in a file.

@@ -389,6 +389,17 @@ impl Scenario {
     }
 }
 
+/// The bound on hazard geometry and reflex lengths, metres: coordinates within ±this, sizes,
+/// radii and margins at most this. A puppet reaches a metre or two; far beyond that a number
+/// is a mistake, and huge ones overflow the geometry (1e308 gave NaN escape directions).
+pub const MAX_GEOMETRY_M: f64 = 100.0;
+
+/// The largest scale of a hazard mesh (a mesh in kilometres is not one).
+const MAX_MESH_SCALE: f64 = 1000.0;
+
+/// Surface temperatures a hazard may give, °C.
+const TEMPERATURE_RANGE_C: std::ops::RangeInclusive<f64> = -273.15..=2000.0;
+
 /// A validation failure inside a structure: the key path below it and what is wrong.
 pub type Invalid = (KeyPath, ConfigErrorKind);
 
@@ -441,8 +452,13 @@ pub fn validate_motion(motion: &MotionSpec, config: &Config) -> Result<(), Inval
                     ConfigErrorKind::OutOfRange { value: v, range: "after start_s" },
                 ));
             }
-            if let Some(v) = b.unit_m {
-                positive(root.key("unit_m"), v)?;
+            if let Some(v) = b.unit_m
+                && !(v.is_finite() && v > 0.0 && v <= MAX_GEOMETRY_M)
+            {
+                return Err((
+                    root.key("unit_m"),
+                    ConfigErrorKind::OutOfRange { value: v, range: "(0, 100] m per unit" },
+                ));
             }
             for (name, joint) in &b.map {
                 if !joint.is_empty() && Joint::from_name(joint).is_none() {
@@ -520,6 +536,23 @@ fn positive(key: KeyPath, v: f64) -> Result<(), Invalid> {
     }
 }
 
+/// A point: every coordinate finite and within ±[`MAX_GEOMETRY_M`].
+fn coordinates(key: KeyPath, v: &[f64]) -> Result<(), Invalid> {
+    match v.iter().find(|x| !(x.is_finite() && x.abs() <= MAX_GEOMETRY_M)) {
+        Some(&x) => Err((key, ConfigErrorKind::Bounded { value: x, range: "within ±", max: MAX_GEOMETRY_M })),
+        None => Ok(()),
+    }
+}
+
+/// A size or radius: in (0, [`MAX_GEOMETRY_M`]].
+fn size(key: KeyPath, v: f64) -> Result<(), Invalid> {
+    if v.is_finite() && v > 0.0 && v <= MAX_GEOMETRY_M {
+        Ok(())
+    } else {
+        Err((key, ConfigErrorKind::Bounded { value: v, range: "> 0 and ≤ ", max: MAX_GEOMETRY_M }))
+    }
+}
+
 /// Checks a hazard's numbers.
 pub fn validate_hazard(h: &HazardSpec) -> Result<(), Invalid> {
     let root = KeyPath::root();
@@ -529,10 +562,18 @@ pub fn validate_hazard(h: &HazardSpec) -> Result<(), Invalid> {
     if !(0.0..=1.0).contains(&h.danger) {
         return Err((root.key("danger"), ConfigErrorKind::OutOfRange { value: h.danger, range: "0–1" }));
     }
-    if !(h.margin_m.is_finite() && h.margin_m >= 0.0) {
+    if !(h.margin_m.is_finite() && (0.0..=MAX_GEOMETRY_M).contains(&h.margin_m)) {
         return Err((
             root.key("margin_m"),
-            ConfigErrorKind::OutOfRange { value: h.margin_m, range: "≥ 0 m" },
+            ConfigErrorKind::Bounded { value: h.margin_m, range: "≥ 0 and ≤ ", max: MAX_GEOMETRY_M },
+        ));
+    }
+    if let Some(t) = h.temperature_c
+        && !TEMPERATURE_RANGE_C.contains(&t)
+    {
+        return Err((
+            root.key("temperature_c"),
+            ConfigErrorKind::OutOfRange { value: t, range: "−273.15–2000 °C" },
         ));
     }
     let shape = root.key("shape");
@@ -542,13 +583,13 @@ pub fn validate_hazard(h: &HazardSpec) -> Result<(), Invalid> {
     };
     match &h.shape {
         ShapeSpec::Sphere { center, radius_m } => {
-            finite(shape.key("center"), center)?;
-            positive(shape.key("radius_m"), *radius_m)?;
+            coordinates(shape.key("center"), center)?;
+            size(shape.key("radius_m"), *radius_m)?;
         }
         ShapeSpec::Box { center, half_extents_m, axis, angle_deg } => {
-            finite(shape.key("center"), center)?;
+            coordinates(shape.key("center"), center)?;
             for v in half_extents_m {
-                positive(shape.key("half_extents_m"), *v)?;
+                size(shape.key("half_extents_m"), *v)?;
             }
             if let Some(a) = axis {
                 let len = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
@@ -559,16 +600,23 @@ pub fn validate_hazard(h: &HazardSpec) -> Result<(), Invalid> {
             finite(shape.key("angle_deg"), &[*angle_deg])?;
         }
         ShapeSpec::Capsule { a, b, radius_m } => {
-            finite(shape.key("a"), a)?;
-            finite(shape.key("b"), b)?;
-            positive(shape.key("radius_m"), *radius_m)?;
+            coordinates(shape.key("a"), a)?;
+            coordinates(shape.key("b"), b)?;
+            size(shape.key("radius_m"), *radius_m)?;
         }
         ShapeSpec::Mesh { file, translation, scale } => {
             if file.is_empty() {
                 return Err((shape.key("file"), ConfigErrorKind::EmptyName));
             }
-            finite(shape.key("translation"), translation)?;
-            positive(shape.key("scale"), *scale)?;
+            coordinates(shape.key("translation"), translation)?;
+            // A millimetre mesh takes 0.001; the built mesh's extent is checked against the
+            // bound too (`Hazard::from_spec`), as only then is it known.
+            if !(scale.is_finite() && *scale > 0.0 && *scale <= MAX_MESH_SCALE) {
+                return Err((
+                    shape.key("scale"),
+                    ConfigErrorKind::OutOfRange { value: *scale, range: "(0, 1000]" },
+                ));
+            }
         }
     }
     let mut last = f64::NEG_INFINITY;
@@ -580,7 +628,7 @@ pub fn validate_hazard(h: &HazardSpec) -> Result<(), Invalid> {
             ));
         }
         last = p.t_s;
-        finite(root.key("path").index(i).key("offset"), &p.offset)?;
+        coordinates(root.key("path").index(i).key("offset"), &p.offset)?;
     }
     Ok(())
 }
@@ -612,7 +660,7 @@ fn validate_reflex(r: &ReflexSpec) -> Result<(), Invalid> {
     }
     for (key, v) in [("escape_m", r.escape_m), ("spacing_m", r.spacing_m)] {
         if let Some(v) = v {
-            positive(root.key(key), v)?;
+            size(root.key(key), v)?;
         }
     }
     for (key, v) in [("hold_s", r.hold_s), ("blend_s", r.blend_s), ("refractory_s", r.refractory_s)] {
@@ -666,4 +714,123 @@ fn validate_personality(p: &PersonalitySpec) -> Result<(), Invalid> {
         ));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A scenario with one hazard given as TOML (the `[[hazard]]` table's body), and a
+    /// personality and reflex section.
+    fn scenario(hazard: &str, extra: &str) -> Result<Scenario, ConfigError> {
+        let text = format!("name = \"b\"\n[[hazard]]\nname = \"h\"\ndanger = 0.5\n{hazard}\n{extra}");
+        Scenario::parse(&text, Path::new("b.toml"), Path::new("."), None)
+    }
+
+    const SPHERE: &str = "shape = { type = \"sphere\", center = [0.3, 1.0, 0.3], radius_m = 0.1 }";
+
+    #[test]
+    fn hazard_geometry_is_bounded_and_every_number_finite() {
+        scenario(SPHERE, "").unwrap();
+        let cases = [
+            (
+                "shape = { type = \"sphere\", center = [1e308, 1.0, 0.3], radius_m = 0.1 }",
+                "",
+                "hazard[0].shape.center",
+            ),
+            (
+                "shape = { type = \"sphere\", center = [0.3, 1.0, 0.3], radius_m = 1e308 }",
+                "",
+                "hazard[0].shape.radius_m",
+            ),
+            (
+                "shape = { type = \"sphere\", center = [0.3, 1.0, 0.3], radius_m = 101 }",
+                "",
+                "hazard[0].shape.radius_m",
+            ),
+            (
+                "shape = { type = \"sphere\", center = [0.3, -101, 0.3], radius_m = 0.1 }",
+                "",
+                "hazard[0].shape.center",
+            ),
+            (&format!("margin_m = 1e308\n{SPHERE}"), "", "hazard[0].margin_m"),
+            (&format!("temperature_c = nan\n{SPHERE}"), "", "hazard[0].temperature_c"),
+            (&format!("temperature_c = inf\n{SPHERE}"), "", "hazard[0].temperature_c"),
+            (
+                "shape = { type = \"box\", center = [0, 1, 0], half_extents_m = [0.1, 1e308, 0.1] }",
+                "",
+                "hazard[0].shape.half_extents_m",
+            ),
+            (
+                "shape = { type = \"box\", center = [0, 1, 0], half_extents_m = [0.1, 0.1, 0.1], angle_deg = nan }",
+                "",
+                "hazard[0].shape.angle_deg",
+            ),
+            (
+                "shape = { type = \"capsule\", a = [0, 1, 0], b = [0, -inf, 0], radius_m = 0.1 }",
+                "",
+                "hazard[0].shape.b",
+            ),
+            (
+                "shape = { type = \"capsule\", a = [0, 1e308, 0], b = [0, 1, 0], radius_m = 0.1 }",
+                "",
+                "hazard[0].shape.a",
+            ),
+            (
+                "shape = { type = \"mesh\", file = \"m.obj\", translation = [1e308, 0, 0] }",
+                "",
+                "hazard[0].shape.translation",
+            ),
+            ("shape = { type = \"mesh\", file = \"m.obj\", scale = 1e308 }", "", "hazard[0].shape.scale"),
+            (
+                &format!(
+                    "{SPHERE}\npath = [{{ t_s = 0, offset = [0, 0, 0] }}, {{ t_s = 1, offset = [0, 1e308, 0] }}]"
+                ),
+                "",
+                "hazard[0].path[1].offset",
+            ),
+            (SPHERE, "[reflex]\nescape_m = 1e308", "reflex.escape_m"),
+            (SPHERE, "[reflex]\nspacing_m = 1e308", "reflex.spacing_m"),
+            (SPHERE, "[reflex]\nsynergy_weight = nan", "reflex.synergy_weight"),
+            (SPHERE, "[personality]\nnervousness = nan", "personality.nervousness"),
+            (SPHERE, "[personality]\ninterval_s = inf", "personality.interval_s"),
+            (SPHERE, "[motion]\nkind = \"walk\"\nphase_deg = nan", "motion.phase_deg"),
+            (SPHERE, "[motion]\nkind = \"bvh\"\nfile = \"c.bvh\"\nunit_m = 1e308", "motion.unit_m"),
+        ];
+        for (hazard, extra, key) in cases {
+            let Err(e) = scenario(hazard, extra) else { panic!("{hazard} {extra} must be refused") };
+            assert_eq!(e.key.to_string(), key, "{hazard} {extra}: {e}");
+            assert!(!e.to_string().contains("0000000000"), "a long number: {e}");
+        }
+        let e = scenario("shape = { type = \"sphere\", center = [1e308, 1.0, 0.3], radius_m = 0.1 }", "")
+            .unwrap_err()
+            .to_string();
+        assert!(e.ends_with("hazard[0].shape.center: 1e308 is out of range (within ±100 m)"), "{e}");
+        assert_eq!(MAX_GEOMETRY_M, 100.0);
+    }
+
+    #[test]
+    fn socket_hazards_are_held_to_the_same_bounds() {
+        let spec = |shape: ShapeSpec, margin_m: f64, temperature_c: Option<f64>| HazardSpec {
+            name: "h".into(),
+            kind: HazardKind::Heat,
+            danger: 0.5,
+            margin_m,
+            temperature_c,
+            shape,
+            path: Vec::new(),
+            path_loop: false,
+        };
+        let sphere = |center: [f64; 3], radius_m: f64| ShapeSpec::Sphere { center, radius_m };
+        assert!(validate_hazard(&spec(sphere([0.0, 1.0, 0.0], 0.1), 0.01, Some(60.0))).is_ok());
+        for (h, key) in [
+            (spec(sphere([1e308, 1.0, 0.0], 0.1), 0.0, None), "shape.center"),
+            (spec(sphere([0.0, 1.0, 0.0], 1e308), 0.0, None), "shape.radius_m"),
+            (spec(sphere([0.0, 1.0, 0.0], 0.1), 1e308, None), "margin_m"),
+            (spec(sphere([0.0, 1.0, 0.0], 0.1), 0.0, Some(f64::NAN)), "temperature_c"),
+        ] {
+            let (k, _) = validate_hazard(&h).expect_err(key);
+            assert_eq!(k.to_string(), key);
+        }
+    }
 }

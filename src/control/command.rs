@@ -10,7 +10,7 @@ use std::path::PathBuf;
 use crate::behavior::MainMotion;
 use crate::config::Config;
 use crate::config::scenario::{
-    HazardSpec, MotionSpec, ShapeSpec, load_motion, validate_hazard, validate_motion,
+    HazardSpec, MAX_GEOMETRY_M, MotionSpec, ShapeSpec, load_motion, validate_hazard, validate_motion,
 };
 use crate::files::resolve_beneath;
 use crate::proximity::Hazard;
@@ -157,10 +157,10 @@ impl Command {
                 Request::AddHazard(Box::new(built))
             }
             Command::MoveHazard { name, position } => {
-                if position.iter().any(|v| !v.is_finite()) {
+                if position.iter().any(|v| !(v.is_finite() && v.abs() <= MAX_GEOMETRY_M)) {
                     return Err(CommandError::Invalid {
                         key: "position".into(),
-                        message: "must be finite".into(),
+                        message: format!("must be finite and within ±{MAX_GEOMETRY_M} m"),
                     });
                 }
                 Request::MoveHazard { name, position }
@@ -307,6 +307,22 @@ mod tests {
             t.into_request(&config).unwrap(),
             Request::Trigger { behavior: IdleKind::Scratch, side: Some(Side::Left) }
         ));
+    }
+
+    #[test]
+    fn hazard_positions_are_bounded() {
+        let ctx = RequestContext { config: Config::default_puppet(None).unwrap(), base_dir: ".".into() };
+        let request = |line: &str| Command::parse(line).and_then(|c| c.into_request(&ctx));
+        let ok = request(r#"{"cmd":"move_hazard","name":"h","position":[0.3,1.0,-0.2]}"#);
+        assert!(matches!(ok, Ok(Request::MoveHazard { .. })), "{ok:?}");
+        for p in ["[1e308,0,0]", "[0,100.5,0]", "[0,0,-1e200]"] {
+            let e = request(&format!(r#"{{"cmd":"move_hazard","name":"h","position":{p}}}"#)).unwrap_err();
+            assert!(e.to_string().starts_with("position: ") && e.to_string().contains("100 m"), "{p}: {e}");
+        }
+        let far = r#"{"cmd":"add_hazard","hazard":{"name":"far","danger":0.5,
+            "shape":{"type":"sphere","center":[1e308,1,0],"radius_m":0.1}}}"#;
+        let e = request(far).unwrap_err().to_string();
+        assert!(e.starts_with("hazard.shape.center: 1e308 is out of range (within ±100 m)"), "{e}");
     }
 
     #[test]

@@ -10,7 +10,9 @@ use super::ProximityError;
 use super::distance::{Capsule, Obb, Sphere};
 use super::mesh::TriMesh;
 use super::obj;
-use crate::config::scenario::{HazardKind, HazardSpec, PathPoint, ShapeSpec, validate_hazard};
+use crate::config::scenario::{
+    HazardKind, HazardSpec, MAX_GEOMETRY_M, PathPoint, ShapeSpec, validate_hazard,
+};
 
 /// A hazard's volume at rest (before its path's offset).
 #[derive(Debug, Clone)]
@@ -126,6 +128,18 @@ impl Hazard {
                 let mesh = obj::read_obj(&path)?;
                 let mesh = TriMesh::from_obj(mesh, *scale, v(*translation))
                     .map_err(|source| ProximityError::Mesh { file: path.clone(), source })?;
+                // Only now is the mesh's extent known; it is held to the bound on all geometry.
+                let (min, max) = mesh.aabb();
+                let reach = min.abs().max(max.abs()).max_element();
+                if reach > MAX_GEOMETRY_M {
+                    return Err(ProximityError::InvalidHazard {
+                        name: spec.name.clone(),
+                        key: "shape.scale".into(),
+                        message: format!(
+                            "the scaled mesh reaches {reach:.1} m from the origin, beyond the ±{MAX_GEOMETRY_M} m bound"
+                        ),
+                    });
+                }
                 HazardShape::Mesh(Arc::new(mesh))
             }
         };
@@ -248,6 +262,10 @@ mod tests {
         let HazardShape::Mesh(m) = &h.shape else { panic!("a mesh") };
         assert_eq!(m.len(), 4);
         assert_eq!(m.aabb(), (DVec3::new(1.0, 0.0, 0.0), DVec3::new(3.0, 2.0, 2.0)));
+        // Scale 200 puts the tetrahedron's far corners 200 m out: beyond the bound.
+        spec.shape = ShapeSpec::Mesh { file: "tetrahedron.obj".into(), translation: [0.0; 3], scale: 200.0 };
+        let e = Hazard::from_spec(&spec, &data).unwrap_err().to_string();
+        assert!(e.contains("shape.scale: the scaled mesh reaches 200.0 m"), "{e}");
         spec.shape = ShapeSpec::Mesh { file: "missing.obj".into(), translation: [0.0; 3], scale: 1.0 };
         let e = Hazard::from_spec(&spec, &data).unwrap_err().to_string();
         assert!(e.contains("missing.obj"), "{e}");
