@@ -131,6 +131,9 @@ pub enum BvhErrorKind {
     DuplicateJoint { name: String, first: u32 },
 }
 
+/// The longest frame time read, seconds.
+pub const MAX_FRAME_TIME_S: f64 = 1.0;
+
 /// At most this many channels on one joint (3 positions and 3 rotations).
 const MAX_CHANNELS: usize = 6;
 
@@ -498,10 +501,11 @@ fn parse_motion_header(lines: &mut Lines<'_>, motion_line: u32) -> Result<(usize
         .ok_or_else(|| expected(n, "Frame Time: seconds", l))?
         .trim();
     let frame_time_s = number(n, time)?;
-    if frame_time_s <= 0.0 {
+    // Real clips run at 24–240 frames per second; a frame a second is already a slide show.
+    if !(frame_time_s > 0.0 && frame_time_s <= MAX_FRAME_TIME_S) {
         return Err(err(
             n,
-            BvhErrorKind::OutOfRange { what: "Frame Time", value: frame_time_s, range: "> 0 s" },
+            BvhErrorKind::OutOfRange { what: "Frame Time", value: frame_time_s, range: "in (0, 1] s" },
         ));
     }
     Ok((frames, frame_time_s))
@@ -626,6 +630,18 @@ Frame Time: .5
             assert_eq!(e.line, line, "{text:?}: {e}");
             assert!(e.to_string().contains(message), "{text:?}: {e}");
         }
+    }
+
+    #[test]
+    fn the_frame_time_is_at_most_a_second() {
+        let with = |t: &str| SMALL.replace("Frame Time: .5", &format!("Frame Time: {t}"));
+        assert_eq!(Bvh::parse(&with("1")).unwrap().frame_time_s, 1.0);
+        for t in ["2", "1.0001", "1e300", "0", "-0.1"] {
+            let e = error_of(&with(t));
+            assert_eq!(e.line, 18, "{t}: {e}");
+            assert!(e.to_string().contains(" must be in (0, 1] s"), "{t}: {e}");
+        }
+        assert_eq!(error_of(&with("2")).to_string(), "line 18: Frame Time 2 must be in (0, 1] s");
     }
 
     #[test]
