@@ -8,6 +8,7 @@
 //! listed (`Zrotation Yrotation Xrotation` is `Rz · Ry · Rx`), angles in degrees; position
 //! channels, where present, replace the `OFFSET` as the joint's translation from its parent.
 
+use std::collections::HashMap;
 use std::fmt;
 
 use glam::{DQuat, DVec3};
@@ -129,7 +130,13 @@ pub enum BvhErrorKind {
     NoFrames,
     #[error("joint `{name}` is defined twice (first on line {first})")]
     DuplicateJoint { name: String, first: u32 },
+    #[error("more than {MAX_JOINTS} joints")]
+    TooManyJoints,
 }
+
+/// The most joints a file may have: far above any motion-capture rig (CMU's has 31, a full
+/// hand-and-face rig a few hundred).
+pub const MAX_JOINTS: usize = 1024;
 
 /// The longest frame time read, seconds.
 pub const MAX_FRAME_TIME_S: f64 = 1.0;
@@ -316,8 +323,10 @@ impl Bvh {
 }
 
 /// `ROOT … }` up to `MOTION`: the joints, the channel count and the `MOTION` line.
-fn parse_hierarchy(lines: &mut Lines<'_>) -> Result<(Vec<BvhJoint>, usize, u32), BvhError> {
+fn parse_hierarchy<'a>(lines: &mut Lines<'a>) -> Result<(Vec<BvhJoint>, usize, u32), BvhError> {
     let mut joints: Vec<BvhJoint> = Vec::new();
+    // Name → line, so the duplicate check is not a scan of every joint so far.
+    let mut lines_by_name: HashMap<&str, u32> = HashMap::new();
     let mut channel_count = 0;
     // Open blocks: Some(joint index) for a joint, None for an End Site.
     let mut stack: Vec<Option<usize>> = Vec::new();
@@ -431,9 +440,13 @@ fn parse_hierarchy(lines: &mut Lines<'_>) -> Result<(Vec<BvhJoint>, usize, u32),
                 if name.is_empty() {
                     return Err(err(n, BvhErrorKind::MissingName(if is_root { "ROOT" } else { "JOINT" })));
                 }
-                if let Some(first) = joints.iter().find(|j| j.name == name) {
-                    return Err(err(n, BvhErrorKind::DuplicateJoint { name: clip(name), first: first.line }));
+                if joints.len() == MAX_JOINTS {
+                    return Err(err(n, BvhErrorKind::TooManyJoints));
                 }
+                if let Some(&first) = lines_by_name.get(name) {
+                    return Err(err(n, BvhErrorKind::DuplicateJoint { name: clip(name), first }));
+                }
+                lines_by_name.insert(name, n);
                 let parent = stack.last().copied().flatten();
                 joints.push(BvhJoint {
                     name: name.to_owned(),
@@ -642,6 +655,43 @@ Frame Time: .5
             assert!(e.to_string().contains(" must be in (0, 1] s"), "{t}: {e}");
         }
         assert_eq!(error_of(&with("2")).to_string(), "line 18: Frame Time 2 must be in (0, 1] s");
+    }
+
+    /// A valid file of `joints` joints, every one a child of the root (flat) or of the one
+    /// before (a chain), with one frame.
+    fn generated(joints: usize, chain: bool) -> String {
+        use std::fmt::Write as _;
+        let mut s = String::from("HIERARCHY\nROOT Hips\n{\nOFFSET 0 0 0\nCHANNELS 1 Xrotation\n");
+        for i in 1..joints {
+            let _ = write!(s, "JOINT j{i}\n{{\nOFFSET 0 1 0\nCHANNELS 1 Xrotation\n");
+            if !chain {
+                s.push_str("}\n");
+            }
+        }
+        for _ in 0..if chain { joints } else { 1 } {
+            s.push_str("}\n");
+        }
+        s.push_str("MOTION\nFrames: 1\nFrame Time: 0.1\n");
+        s.push_str(&"0 ".repeat(joints));
+        s.push('\n');
+        s
+    }
+
+    #[test]
+    fn a_hierarchy_of_200000_joints_is_refused_quickly() {
+        // The JOINT line of joint `MAX_JOINTS` (the root is joint 0, on line 2).
+        for (chain, line) in [(false, 6 + 5 * (MAX_JOINTS - 1)), (true, 6 + 4 * (MAX_JOINTS - 1))] {
+            let text = generated(200_000, chain);
+            let start = std::time::Instant::now();
+            let result = Bvh::parse(&text);
+            let took = start.elapsed();
+            // Milliseconds now; the quadratic name check took 290 s (debug build) on the flat one.
+            assert!(took < std::time::Duration::from_secs(3), "chain {chain}: {took:?}");
+            let Err(e) = result else { panic!("chain {chain}: 200,000 joints were accepted") };
+            assert_eq!(e.to_string(), format!("line {line}: more than {MAX_JOINTS} joints"), "chain {chain}");
+        }
+        let at_limit = Bvh::parse(&generated(MAX_JOINTS, true)).unwrap();
+        assert_eq!(at_limit.joints.len(), MAX_JOINTS);
     }
 
     #[test]
