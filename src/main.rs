@@ -59,7 +59,7 @@ enum Command {
         #[arg(long, value_parser = flinch::ik::report::parse_point, allow_hyphen_values = true)]
         target: glam::DVec3,
         /// Swivel angle in radians (default: the puppet's swivel table).
-        #[arg(long, allow_negative_numbers = true)]
+        #[arg(long, value_parser = flinch::ik::report::parse_swivel, allow_hyphen_values = true)]
         swivel: Option<f64>,
         /// Print one JSON object instead of a table.
         #[arg(long)]

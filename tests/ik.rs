@@ -193,3 +193,15 @@ fn ik_arguments_are_checked() {
     assert_eq!(r["reached"], true, "{r:#}");
     assert!((r["swivel_rad"].as_f64().unwrap() + 0.4).abs() < 1e-12 || r["swivel_limited"] == true, "{r:#}");
 }
+
+#[test]
+fn a_swivel_must_be_a_finite_number_like_the_target() {
+    for swivel in ["nan", "NaN", "inf", "-inf", "infinity"] {
+        let out = flinch(&["ik", "--limb", "l_arm", "--target", "0.2,1.1,0.25", "--swivel", swivel]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "--swivel {swivel}: {err}");
+        assert!(err.contains(&format!("`{swivel}` is not a finite number")), "--swivel {swivel}: {err}");
+    }
+    let out = flinch(&["ik", "--limb", "l_arm", "--target", "nan,1.1,0.25"]);
+    assert_eq!(out.status.code(), Some(2));
+}

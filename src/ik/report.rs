@@ -197,6 +197,15 @@ pub fn parse_point(text: &str) -> Result<DVec3, String> {
     Ok(DVec3::from_array(v))
 }
 
+/// Parses `--swivel`: radians, a finite number (NaN would slip through every comparison).
+pub fn parse_swivel(text: &str) -> Result<f64, String> {
+    text.trim()
+        .parse::<f64>()
+        .ok()
+        .filter(|f| f.is_finite())
+        .ok_or_else(|| format!("`{text}` is not a finite number of radians"))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -207,6 +216,10 @@ mod tests {
         assert!(parse_point("1,2").unwrap_err().contains("X,Y,Z"));
         assert!(parse_point("1,x,2").unwrap_err().contains("`x`"));
         assert!(parse_point("1,inf,2").is_err());
+        assert_eq!(parse_swivel("-0.4"), Ok(-0.4));
+        for bad in ["nan", "inf", "-inf", "x"] {
+            assert!(parse_swivel(bad).unwrap_err().contains(&format!("`{bad}` is not a finite number")));
+        }
     }
 
     #[test]
