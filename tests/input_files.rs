@@ -398,3 +398,31 @@ fn a_file_of_the_wrong_kind_is_refused_without_quoting_it() {
     }
     std::fs::remove_dir_all(base.parent().unwrap()).ok();
 }
+
+#[test]
+fn a_missing_mesh_is_reported_once_at_its_key_before_the_run_starts() {
+    let dir = temp_dir("input-missing-mesh");
+    let scenario = write_scenario(&dir, "no-mesh", None, Some("missing.obj"));
+    let puppet = write_mesh_puppet(&dir, "no-mesh-puppet", "missing-hand.obj");
+    let with_puppet = write_scenario(&dir, "no-hand", Some("no-mesh-puppet.toml"), None);
+    let log = dir.join("run");
+    let errors = assert_refused(
+        &[
+            run_args(&scenario, &log, &[]),
+            args(&["check", &path(&puppet)]),
+            run_args(&with_puppet, &log, &[]),
+        ],
+        "No such file",
+    );
+    // `shape = { type = "mesh", file = "missing.obj" }` is line 6; the file name at column 33.
+    assert!(errors[0].contains("no-mesh.toml:6:33: hazard[0].shape.file: "), "{}", errors[0]);
+    assert_eq!(errors[0].matches("missing.obj").count(), 1, "{}", errors[0]);
+    assert_eq!(errors[0].matches("No such file").count(), 1, "{}", errors[0]);
+    for e in &errors[1..] {
+        assert!(e.contains("no-mesh-puppet.toml:") && e.contains(": body.mesh.l_hand.file: "), "{e}");
+        assert_eq!(e.matches("missing-hand.obj").count(), 1, "{e}");
+        assert_eq!(e.matches("No such file").count(), 1, "{e}");
+    }
+    assert!(!log.exists(), "the scenario is refused before a run directory is made");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 use super::source::{KeyPath, SourceMap, line_col};
 use super::{Config, ConfigError, ConfigErrorKind};
 use crate::mocap::{MocapClip, MocapError, MocapOptions};
+use crate::proximity::{Hazard, ProximityError};
 use crate::skeleton::Joint;
 
 /// The default scenario, compiled in.
@@ -359,7 +360,18 @@ impl Scenario {
         load_motion(&mut motion, &config, base_dir)
             .map_err(|(key, kind)| at(root.key("motion").join(&key), kind))?;
         for (i, h) in raw.hazard.iter().enumerate() {
-            validate_hazard(h).map_err(|(key, kind)| at(root.key("hazard").index(i).join(&key), kind))?;
+            let key = root.key("hazard").index(i);
+            validate_hazard(h).map_err(|(k, kind)| at(key.join(&k), kind))?;
+            if matches!(h.shape, ShapeSpec::Mesh { .. }) {
+                // Build it now, so a missing or bad mesh file is reported at its key, before a
+                // run starts (the run builds it again from the spec).
+                Hazard::from_spec(h, base_dir).map_err(|e| match e {
+                    ProximityError::InvalidHazard { key: k, message, .. } => {
+                        at(key.join(&KeyPath::parse(&k)), ConfigErrorKind::Mesh(message))
+                    }
+                    e => at(key.key("shape").key("file"), ConfigErrorKind::Mesh(e.to_string())),
+                })?;
+            }
             if let Some(j) = raw.hazard[..i].iter().position(|o| o.name == h.name) {
                 return Err(at(
                     root.key("hazard").index(i).key("name"),
