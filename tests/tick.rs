@@ -36,7 +36,7 @@ fn the_tick_allocates_nothing() {
     for spec in [
         MotionSpec::Walk { period_s: 1.0, stride: 1.0, arm_swing: 1.0, phase_deg: 0.0 },
         clip,
-        MotionSpec::Rest,
+        MotionSpec::Rest {},
     ] {
         let mut c = Controller::new(config.clone(), MainMotion::new(&spec, &config));
         let r = readings(&config);

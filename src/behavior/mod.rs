@@ -38,7 +38,7 @@ impl MainMotion {
     #[must_use]
     pub fn new(spec: &MotionSpec, config: &Config) -> MainMotion {
         match spec {
-            MotionSpec::Rest => MainMotion::Rest,
+            MotionSpec::Rest {} => MainMotion::Rest,
             MotionSpec::Clip { interpolation, looping, keyframe } => {
                 MainMotion::Clip(Clip::new(config, keyframe, *interpolation, *looping))
             }

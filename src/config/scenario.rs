@@ -40,8 +40,9 @@ pub struct KeyframeSpec {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum MotionSpec {
-    /// Standing at rest (every joint angle zero, within limits).
-    Rest,
+    /// Standing at rest (every joint angle zero, within limits). An empty struct, not a unit
+    /// variant, so `deny_unknown_fields` applies to it (`kind = "rest"` with a stray key).
+    Rest {},
     /// Keyframed joint angles over time.
     Clip {
         #[serde(default)]
@@ -355,7 +356,7 @@ impl Scenario {
         if !(duration_s.is_finite() && duration_s > 0.0) {
             return Err(at(root.key("duration_s"), ConfigErrorKind::Duration(duration_s)));
         }
-        let mut motion = raw.motion.unwrap_or(MotionSpec::Rest);
+        let mut motion = raw.motion.unwrap_or(MotionSpec::Rest {});
         validate_motion(&motion, &config).map_err(|(key, kind)| at(root.key("motion").join(&key), kind))?;
         load_motion(&mut motion, &config, base_dir)
             .map_err(|(key, kind)| at(root.key("motion").join(&key), kind))?;
@@ -420,7 +421,7 @@ pub type Invalid = (KeyPath, ConfigErrorKind);
 pub fn validate_motion(motion: &MotionSpec, config: &Config) -> Result<(), Invalid> {
     let root = KeyPath::root();
     match motion {
-        MotionSpec::Rest => Ok(()),
+        MotionSpec::Rest {} => Ok(()),
         MotionSpec::Walk { period_s, stride, arm_swing, phase_deg } => {
             if !phase_deg.is_finite() {
                 return Err((
@@ -819,6 +820,16 @@ mod tests {
             .to_string();
         assert!(e.ends_with("hazard[0].shape.center: 1e308 is out of range (within ±100 m)"), "{e}");
         assert_eq!(MAX_GEOMETRY_M, 100.0);
+    }
+
+    #[test]
+    fn a_rest_motion_refuses_unknown_keys_like_every_other_motion() {
+        scenario(SPHERE, "[motion]\nkind = \"rest\"").unwrap();
+        let Err(e) = scenario(SPHERE, "[motion]\nkind = \"rest\"\nspeed = 2") else {
+            panic!("kind = \"rest\" took an unknown key")
+        };
+        assert!(e.to_string().contains("unknown field `speed`"), "{e}");
+        assert_eq!((e.line, e.key.to_string().as_str()), (6, "motion"), "{e}");
     }
 
     #[test]

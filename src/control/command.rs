@@ -20,15 +20,19 @@ use crate::record::sample::Behaviors;
 pub const MAX_LINE_BYTES: usize = 64 * 1024;
 
 /// A command as sent by a client, e.g. `{"cmd": "estop"}`.
+///
+/// The commands without arguments are empty struct variants, not unit ones: serde's
+/// `deny_unknown_fields` does not reach a unit variant of an internally tagged enum, and
+/// `{"cmd":"estop","dry_run":true}` latched the e-stop.
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(tag = "cmd", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Command {
     /// The loop's state.
-    Status,
+    Status {},
     /// Latch the e-stop (hold or torque off, as configured).
-    Estop,
+    Estop {},
     /// Clear a latched e-stop; the puppet ramps from where it is to the commanded pose.
-    Reset,
+    Reset {},
     /// Replace the main motion.
     SetMotion {
         motion: MotionSpec,
@@ -51,7 +55,7 @@ pub enum Command {
         side: Option<String>,
     },
     /// End the run as a signal would: ramp to rest, torque off.
-    Shutdown,
+    Shutdown {},
 }
 
 /// What the loop is asked to do: validated, owning everything it needs.
@@ -134,10 +138,10 @@ impl Command {
             message: kind.to_string(),
         };
         Ok(match self {
-            Command::Status => Request::Status,
-            Command::Estop => Request::Estop,
-            Command::Reset => Request::Reset,
-            Command::Shutdown => Request::Shutdown,
+            Command::Status {} => Request::Status,
+            Command::Estop {} => Request::Estop,
+            Command::Reset {} => Request::Reset,
+            Command::Shutdown {} => Request::Shutdown,
             Command::SetMotion { mut motion } => {
                 validate_motion(&motion, config).map_err(|e| invalid("motion", e))?;
                 if let MotionSpec::Bvh(b) = &mut motion {
@@ -284,7 +288,7 @@ mod tests {
     #[test]
     fn commands_parse_and_validate() {
         let config = RequestContext { config: Config::default_puppet(None).unwrap(), base_dir: ".".into() };
-        assert_eq!(Command::parse(r#"{"cmd":"estop"}"#).unwrap(), Command::Estop);
+        assert_eq!(Command::parse(r#"{"cmd":"estop"}"#).unwrap(), Command::Estop {});
         let walk = Command::parse(r#"{"cmd":"set_motion","motion":{"kind":"walk","period_s":1.5}}"#).unwrap();
         match walk.into_request(&config).unwrap() {
             Request::SetMotion(m) => {
@@ -307,6 +311,68 @@ mod tests {
             t.into_request(&config).unwrap(),
             Request::Trigger { behavior: IdleKind::Scratch, side: Some(Side::Left) }
         ));
+    }
+
+    #[test]
+    fn every_command_refuses_unknown_fields_and_keeps_its_spelling() {
+        let hazard =
+            r#""hazard":{"name":"s","danger":0.5,"shape":{"type":"sphere","center":[0,1,0],"radius_m":0.1}}"#;
+        // Each command as clients send it, and the same with one unknown field added.
+        let cases = [
+            (r#"{"cmd":"status"}"#.to_owned(), r#"{"cmd":"status","verbose":true}"#.to_owned(), "verbose"),
+            (r#"{"cmd":"estop"}"#.into(), r#"{"cmd":"estop","dry_run":true}"#.into(), "dry_run"),
+            (r#"{"cmd":"reset"}"#.into(), r#"{"force":1,"cmd":"reset"}"#.into(), "force"),
+            (r#"{"cmd":"shutdown"}"#.into(), r#"{"cmd":"shutdown","now":null}"#.into(), "now"),
+            (
+                r#"{"cmd":"set_motion","motion":{"kind":"walk"}}"#.into(),
+                r#"{"cmd":"set_motion","motion":{"kind":"walk"},"blend_s":1}"#.into(),
+                "blend_s",
+            ),
+            (
+                r#"{"cmd":"set_motion","motion":{"kind":"rest"}}"#.into(),
+                r#"{"cmd":"set_motion","motion":{"kind":"rest","speed":2}}"#.into(),
+                "speed",
+            ),
+            (
+                r#"{"cmd":"set_motion","motion":{"kind":"walk","stride":1}}"#.into(),
+                r#"{"cmd":"set_motion","motion":{"kind":"walk","strides":1}}"#.into(),
+                "strides",
+            ),
+            (
+                r#"{"cmd":"set_motion","motion":{"kind":"bvh","file":"a.bvh"}}"#.into(),
+                r#"{"cmd":"set_motion","motion":{"kind":"bvh","file":"a.bvh","fps":30}}"#.into(),
+                "fps",
+            ),
+            (
+                format!(r#"{{"cmd":"add_hazard",{hazard}}}"#),
+                format!(r#"{{"cmd":"add_hazard",{hazard},"replace":true}}"#),
+                "replace",
+            ),
+            (
+                r#"{"cmd":"move_hazard","name":"s","position":[0,1,0]}"#.into(),
+                r#"{"cmd":"move_hazard","name":"s","position":[0,1,0],"relative":true}"#.into(),
+                "relative",
+            ),
+            (
+                r#"{"cmd":"remove_hazard","name":"s"}"#.into(),
+                r#"{"cmd":"remove_hazard","name":"s","all":true}"#.into(),
+                "all",
+            ),
+            (
+                r#"{"cmd":"trigger","behavior":"scratch","side":"left"}"#.into(),
+                r#"{"cmd":"trigger","behavior":"scratch","sides":"left"}"#.into(),
+                "sides",
+            ),
+        ];
+        for (good, bad, field) in cases {
+            assert!(Command::parse(&good).is_ok(), "{good}");
+            match Command::parse(&bad) {
+                Err(CommandError::Parse(m)) => {
+                    assert!(m.contains(&format!("unknown field `{field}`")), "{bad}: {m}")
+                }
+                other => panic!("{bad} must be refused, got {other:?}"),
+            }
+        }
     }
 
     #[test]
