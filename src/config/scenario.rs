@@ -470,7 +470,7 @@ pub fn validate_motion(motion: &MotionSpec, config: &Config) -> Result<(), Inval
             {
                 return Err((
                     root.key("unit_m"),
-                    ConfigErrorKind::OutOfRange { value: v, range: "(0, 100] m per unit" },
+                    ConfigErrorKind::Bounded { value: v, range: "> 0 and ≤ ", max: MAX_GEOMETRY_M },
                 ));
             }
             for (name, joint) in &b.map {
