@@ -8,6 +8,7 @@ mod faults;
 mod hazard_scene;
 mod idle;
 mod ik;
+mod input_files;
 mod mocap;
 mod proximity;
 mod record;

@@ -9,8 +9,9 @@ use crate::skeleton::{BodyError, ModelFileError};
 /// What is wrong with a configuration value.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigErrorKind {
-    #[error("cannot read: {0}")]
-    Io(#[source] std::io::Error),
+    /// The file itself could not be read (its message names it).
+    #[error("{0}")]
+    File(Box<crate::files::FileError>),
     #[error("TOML syntax error: {0}")]
     Syntax(String),
     /// Unknown key, wrong type, missing required key (from the deserializer).
@@ -105,8 +106,11 @@ pub enum ConfigErrorKind {
     NoServos,
     #[error("duration {0} s must be positive and finite")]
     Duration(f64),
-    #[error("{value} is out of range ({range})")]
+    #[error("{} is out of range ({range})", Number(*value))]
     OutOfRange { value: f64, range: &'static str },
+    /// Out of a range bounded by a constant, e.g. `within ±` [`MAX_GEOMETRY_M`](super::scenario::MAX_GEOMETRY_M).
+    #[error("{} is out of range ({range}{max} m)", Number(*value))]
+    Bounded { value: f64, range: &'static str, max: f64 },
     #[error("a clip needs at least one keyframe")]
     NoKeyframes,
     #[error("time {t_s} s must be after the previous one ({previous} s) and not negative")]
@@ -125,6 +129,20 @@ pub enum ConfigErrorKind {
     Mocap(#[source] Box<crate::mocap::MocapError>),
 }
 
+/// A number for a message: huge and tiny ones in exponent form (1e308, not 309 digits).
+struct Number(f64);
+
+impl fmt::Display for Number {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let v = self.0;
+        if v != 0.0 && v.is_finite() && !(1e-6..1e9).contains(&v.abs()) {
+            write!(f, "{v:e}")
+        } else {
+            write!(f, "{v}")
+        }
+    }
+}
+
 /// A configuration error at a place in a file.
 #[derive(Debug)]
 pub struct ConfigError {
@@ -137,8 +155,11 @@ pub struct ConfigError {
 
 impl fmt::Display for ConfigError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        if let ConfigErrorKind::Io(_) = self.kind {
-            return write!(f, "{}: {}", self.file.display(), self.kind);
+        // A file that cannot be read names itself; one named at a key is placed there.
+        if let ConfigErrorKind::File(e) = &self.kind
+            && self.line == 0
+        {
+            return write!(f, "{e}");
         }
         write!(f, "{}:{}:{}: {}: {}", self.file.display(), self.line, self.column, self.key, self.kind)
     }

@@ -9,7 +9,10 @@ use std::path::PathBuf;
 
 use crate::behavior::MainMotion;
 use crate::config::Config;
-use crate::config::scenario::{HazardSpec, MotionSpec, load_motion, validate_hazard, validate_motion};
+use crate::config::scenario::{
+    HazardSpec, MAX_GEOMETRY_M, MotionSpec, ShapeSpec, load_motion, validate_hazard, validate_motion,
+};
+use crate::files::resolve_beneath;
 use crate::proximity::Hazard;
 use crate::record::sample::Behaviors;
 
@@ -17,15 +20,19 @@ use crate::record::sample::Behaviors;
 pub const MAX_LINE_BYTES: usize = 64 * 1024;
 
 /// A command as sent by a client, e.g. `{"cmd": "estop"}`.
+///
+/// The commands without arguments are empty struct variants, not unit ones: serde's
+/// `deny_unknown_fields` does not reach a unit variant of an internally tagged enum, and
+/// `{"cmd":"estop","dry_run":true}` latched the e-stop.
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(tag = "cmd", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Command {
     /// The loop's state.
-    Status,
+    Status {},
     /// Latch the e-stop (hold or torque off, as configured).
-    Estop,
+    Estop {},
     /// Clear a latched e-stop; the puppet ramps from where it is to the commanded pose.
-    Reset,
+    Reset {},
     /// Replace the main motion.
     SetMotion {
         motion: MotionSpec,
@@ -48,7 +55,7 @@ pub enum Command {
         side: Option<String>,
     },
     /// End the run as a signal would: ramp to rest, torque off.
-    Shutdown,
+    Shutdown {},
 }
 
 /// What the loop is asked to do: validated, owning everything it needs.
@@ -75,8 +82,8 @@ pub enum Request {
     Shutdown,
 }
 
-/// What a command is validated against: the puppet, and the directory hazard mesh files are
-/// relative to (the scenario's).
+/// What a command is validated against: the puppet, and the directory the files a command names
+/// (BVH clips, hazard meshes) must be in (the scenario's).
 #[derive(Debug, Clone)]
 pub struct RequestContext {
     pub config: Config,
@@ -131,27 +138,33 @@ impl Command {
             message: kind.to_string(),
         };
         Ok(match self {
-            Command::Status => Request::Status,
-            Command::Estop => Request::Estop,
-            Command::Reset => Request::Reset,
-            Command::Shutdown => Request::Shutdown,
+            Command::Status {} => Request::Status,
+            Command::Estop {} => Request::Estop,
+            Command::Reset {} => Request::Reset,
+            Command::Shutdown {} => Request::Shutdown,
             Command::SetMotion { mut motion } => {
                 validate_motion(&motion, config).map_err(|e| invalid("motion", e))?;
+                if let MotionSpec::Bvh(b) = &mut motion {
+                    b.file = beneath(ctx, &b.file, "motion.file")?;
+                }
                 // A bvh clip is read and retargeted here, in the socket thread.
                 load_motion(&mut motion, config, &ctx.base_dir).map_err(|e| invalid("motion", e))?;
                 Request::SetMotion(Box::new(MainMotion::new(&motion, config)))
             }
-            Command::AddHazard { hazard } => {
+            Command::AddHazard { mut hazard } => {
                 validate_hazard(&hazard).map_err(|e| invalid("hazard", e))?;
+                if let ShapeSpec::Mesh { file, .. } = &mut hazard.shape {
+                    *file = beneath(ctx, file, "hazard.shape.file")?;
+                }
                 let built = Hazard::from_spec(&hazard, &ctx.base_dir)
                     .map_err(|e| CommandError::Invalid { key: "hazard".into(), message: e.to_string() })?;
                 Request::AddHazard(Box::new(built))
             }
             Command::MoveHazard { name, position } => {
-                if position.iter().any(|v| !v.is_finite()) {
+                if position.iter().any(|v| !(v.is_finite() && v.abs() <= MAX_GEOMETRY_M)) {
                     return Err(CommandError::Invalid {
                         key: "position".into(),
-                        message: "must be finite".into(),
+                        message: format!("must be finite and within ±{MAX_GEOMETRY_M} m"),
                     });
                 }
                 Request::MoveHazard { name, position }
@@ -183,6 +196,16 @@ impl Command {
             }
         })
     }
+}
+
+/// A file named by a client, checked to be inside the scenario's directory, as the canonical
+/// path to read (so what is read is what was checked).
+fn beneath(ctx: &RequestContext, file: &str, key: &str) -> Result<String, CommandError> {
+    let invalid = |message: String| CommandError::Invalid { key: key.into(), message };
+    let path = resolve_beneath(&ctx.base_dir, file).map_err(|e| invalid(e.to_string()))?;
+    path.into_os_string()
+        .into_string()
+        .map_err(|p| invalid(format!("{} is not a UTF-8 path", std::path::Path::new(&p).display())))
 }
 
 /// The loop's state, as `status` reports it. Plain data: the loop fills it without allocating.
@@ -265,7 +288,7 @@ mod tests {
     #[test]
     fn commands_parse_and_validate() {
         let config = RequestContext { config: Config::default_puppet(None).unwrap(), base_dir: ".".into() };
-        assert_eq!(Command::parse(r#"{"cmd":"estop"}"#).unwrap(), Command::Estop);
+        assert_eq!(Command::parse(r#"{"cmd":"estop"}"#).unwrap(), Command::Estop {});
         let walk = Command::parse(r#"{"cmd":"set_motion","motion":{"kind":"walk","period_s":1.5}}"#).unwrap();
         match walk.into_request(&config).unwrap() {
             Request::SetMotion(m) => {
@@ -288,6 +311,84 @@ mod tests {
             t.into_request(&config).unwrap(),
             Request::Trigger { behavior: IdleKind::Scratch, side: Some(Side::Left) }
         ));
+    }
+
+    #[test]
+    fn every_command_refuses_unknown_fields_and_keeps_its_spelling() {
+        let hazard =
+            r#""hazard":{"name":"s","danger":0.5,"shape":{"type":"sphere","center":[0,1,0],"radius_m":0.1}}"#;
+        // Each command as clients send it, and the same with one unknown field added.
+        let cases = [
+            (r#"{"cmd":"status"}"#.to_owned(), r#"{"cmd":"status","verbose":true}"#.to_owned(), "verbose"),
+            (r#"{"cmd":"estop"}"#.into(), r#"{"cmd":"estop","dry_run":true}"#.into(), "dry_run"),
+            (r#"{"cmd":"reset"}"#.into(), r#"{"force":1,"cmd":"reset"}"#.into(), "force"),
+            (r#"{"cmd":"shutdown"}"#.into(), r#"{"cmd":"shutdown","now":null}"#.into(), "now"),
+            (
+                r#"{"cmd":"set_motion","motion":{"kind":"walk"}}"#.into(),
+                r#"{"cmd":"set_motion","motion":{"kind":"walk"},"blend_s":1}"#.into(),
+                "blend_s",
+            ),
+            (
+                r#"{"cmd":"set_motion","motion":{"kind":"rest"}}"#.into(),
+                r#"{"cmd":"set_motion","motion":{"kind":"rest","speed":2}}"#.into(),
+                "speed",
+            ),
+            (
+                r#"{"cmd":"set_motion","motion":{"kind":"walk","stride":1}}"#.into(),
+                r#"{"cmd":"set_motion","motion":{"kind":"walk","strides":1}}"#.into(),
+                "strides",
+            ),
+            (
+                r#"{"cmd":"set_motion","motion":{"kind":"bvh","file":"a.bvh"}}"#.into(),
+                r#"{"cmd":"set_motion","motion":{"kind":"bvh","file":"a.bvh","fps":30}}"#.into(),
+                "fps",
+            ),
+            (
+                format!(r#"{{"cmd":"add_hazard",{hazard}}}"#),
+                format!(r#"{{"cmd":"add_hazard",{hazard},"replace":true}}"#),
+                "replace",
+            ),
+            (
+                r#"{"cmd":"move_hazard","name":"s","position":[0,1,0]}"#.into(),
+                r#"{"cmd":"move_hazard","name":"s","position":[0,1,0],"relative":true}"#.into(),
+                "relative",
+            ),
+            (
+                r#"{"cmd":"remove_hazard","name":"s"}"#.into(),
+                r#"{"cmd":"remove_hazard","name":"s","all":true}"#.into(),
+                "all",
+            ),
+            (
+                r#"{"cmd":"trigger","behavior":"scratch","side":"left"}"#.into(),
+                r#"{"cmd":"trigger","behavior":"scratch","sides":"left"}"#.into(),
+                "sides",
+            ),
+        ];
+        for (good, bad, field) in cases {
+            assert!(Command::parse(&good).is_ok(), "{good}");
+            match Command::parse(&bad) {
+                Err(CommandError::Parse(m)) => {
+                    assert!(m.contains(&format!("unknown field `{field}`")), "{bad}: {m}")
+                }
+                other => panic!("{bad} must be refused, got {other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn hazard_positions_are_bounded() {
+        let ctx = RequestContext { config: Config::default_puppet(None).unwrap(), base_dir: ".".into() };
+        let request = |line: &str| Command::parse(line).and_then(|c| c.into_request(&ctx));
+        let ok = request(r#"{"cmd":"move_hazard","name":"h","position":[0.3,1.0,-0.2]}"#);
+        assert!(matches!(ok, Ok(Request::MoveHazard { .. })), "{ok:?}");
+        for p in ["[1e308,0,0]", "[0,100.5,0]", "[0,0,-1e200]"] {
+            let e = request(&format!(r#"{{"cmd":"move_hazard","name":"h","position":{p}}}"#)).unwrap_err();
+            assert!(e.to_string().starts_with("position: ") && e.to_string().contains("100 m"), "{p}: {e}");
+        }
+        let far = r#"{"cmd":"add_hazard","hazard":{"name":"far","danger":0.5,
+            "shape":{"type":"sphere","center":[1e308,1,0],"radius_m":0.1}}}"#;
+        let e = request(far).unwrap_err().to_string();
+        assert!(e.starts_with("hazard.shape.center: 1e308 is out of range (within ±100 m)"), "{e}");
     }
 
     #[test]

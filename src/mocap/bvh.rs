@@ -8,6 +8,7 @@
 //! listed (`Zrotation Yrotation Xrotation` is `Rz · Ry · Rx`), angles in degrees; position
 //! channels, where present, replace the `OFFSET` as the joint's translation from its parent.
 
+use std::collections::HashMap;
 use std::fmt;
 
 use glam::{DQuat, DVec3};
@@ -96,6 +97,9 @@ pub struct BvhError {
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum BvhErrorKind {
+    /// Said without quoting the file: it may be any file at all.
+    #[error("not a BVH file (it does not start with HIERARCHY)")]
+    NotBvh,
     #[error("expected {expected}, found {found}")]
     Expected { expected: &'static str, found: String },
     #[error("the file ends inside {0}")]
@@ -126,7 +130,16 @@ pub enum BvhErrorKind {
     NoFrames,
     #[error("joint `{name}` is defined twice (first on line {first})")]
     DuplicateJoint { name: String, first: u32 },
+    #[error("more than {MAX_JOINTS} joints")]
+    TooManyJoints,
 }
+
+/// The most joints a file may have: far above any motion-capture rig (CMU's has 31, a full
+/// hand-and-face rig a few hundred).
+pub const MAX_JOINTS: usize = 1024;
+
+/// The longest frame time read, seconds.
+pub const MAX_FRAME_TIME_S: f64 = 1.0;
 
 /// At most this many channels on one joint (3 positions and 3 rotations).
 const MAX_CHANNELS: usize = 6;
@@ -163,13 +176,17 @@ fn err(line: u32, kind: BvhErrorKind) -> BvhError {
 fn number(line: u32, word: &str) -> Result<f64, BvhError> {
     match word.parse::<f64>() {
         Ok(v) if v.is_finite() => Ok(v),
-        _ => Err(err(line, BvhErrorKind::Number(word.to_owned()))),
+        _ => Err(err(line, BvhErrorKind::Number(clip(word)))),
     }
 }
 
 fn expected(line: u32, expected: &'static str, found: &str) -> BvhError {
-    let found = if found.len() > 40 { format!("`{}…`", truncate(found, 40)) } else { format!("`{found}`") };
-    err(line, BvhErrorKind::Expected { expected, found })
+    err(line, BvhErrorKind::Expected { expected, found: format!("`{}`", clip(found)) })
+}
+
+/// At most 40 bytes of a word for a message (a line may be megabytes long).
+fn clip(word: &str) -> String {
+    if word.len() > 40 { format!("{}…", truncate(word, 40)) } else { word.to_owned() }
 }
 
 fn truncate(s: &str, max: usize) -> &str {
@@ -180,10 +197,11 @@ fn truncate(s: &str, max: usize) -> &str {
 impl Bvh {
     /// Parses a whole file.
     pub fn parse(text: &str) -> Result<Bvh, BvhError> {
+        let text = text.strip_prefix('\u{feff}').unwrap_or(text); // a UTF-8 byte-order mark
         let mut lines = Lines { inner: text.lines().enumerate(), last: 1 };
         let (n, l) = lines.expect("the file (no HIERARCHY)")?;
         if !l.eq_ignore_ascii_case("HIERARCHY") {
-            return Err(expected(n, "HIERARCHY", l));
+            return Err(err(n, BvhErrorKind::NotBvh));
         }
         let (joints, channel_count, motion_line) = parse_hierarchy(&mut lines)?;
         let (frames, frame_time_s) = parse_motion_header(&mut lines, motion_line)?;
@@ -305,8 +323,10 @@ impl Bvh {
 }
 
 /// `ROOT … }` up to `MOTION`: the joints, the channel count and the `MOTION` line.
-fn parse_hierarchy(lines: &mut Lines<'_>) -> Result<(Vec<BvhJoint>, usize, u32), BvhError> {
+fn parse_hierarchy<'a>(lines: &mut Lines<'a>) -> Result<(Vec<BvhJoint>, usize, u32), BvhError> {
     let mut joints: Vec<BvhJoint> = Vec::new();
+    // Name → line, so the duplicate check is not a scan of every joint so far.
+    let mut lines_by_name: HashMap<&str, u32> = HashMap::new();
     let mut channel_count = 0;
     // Open blocks: Some(joint index) for a joint, None for an End Site.
     let mut stack: Vec<Option<usize>> = Vec::new();
@@ -378,8 +398,7 @@ fn parse_hierarchy(lines: &mut Lines<'_>) -> Result<(Vec<BvhJoint>, usize, u32),
                 }
                 let mut channels = Vec::with_capacity(declared);
                 for w in words {
-                    let c = Channel::parse(w)
-                        .ok_or_else(|| err(n, BvhErrorKind::UnknownChannel(w.to_owned())))?;
+                    let c = Channel::parse(w).ok_or_else(|| err(n, BvhErrorKind::UnknownChannel(clip(w))))?;
                     if channels.contains(&c) {
                         return Err(err(n, BvhErrorKind::DuplicateChannel { channel: c }));
                     }
@@ -421,12 +440,13 @@ fn parse_hierarchy(lines: &mut Lines<'_>) -> Result<(Vec<BvhJoint>, usize, u32),
                 if name.is_empty() {
                     return Err(err(n, BvhErrorKind::MissingName(if is_root { "ROOT" } else { "JOINT" })));
                 }
-                if let Some(first) = joints.iter().find(|j| j.name == name) {
-                    return Err(err(
-                        n,
-                        BvhErrorKind::DuplicateJoint { name: name.to_owned(), first: first.line },
-                    ));
+                if joints.len() == MAX_JOINTS {
+                    return Err(err(n, BvhErrorKind::TooManyJoints));
                 }
+                if let Some(&first) = lines_by_name.get(name) {
+                    return Err(err(n, BvhErrorKind::DuplicateJoint { name: clip(name), first }));
+                }
+                lines_by_name.insert(name, n);
                 let parent = stack.last().copied().flatten();
                 joints.push(BvhJoint {
                     name: name.to_owned(),
@@ -494,10 +514,11 @@ fn parse_motion_header(lines: &mut Lines<'_>, motion_line: u32) -> Result<(usize
         .ok_or_else(|| expected(n, "Frame Time: seconds", l))?
         .trim();
     let frame_time_s = number(n, time)?;
-    if frame_time_s <= 0.0 {
+    // Real clips run at 24–240 frames per second; a frame a second is already a slide show.
+    if !(frame_time_s > 0.0 && frame_time_s <= MAX_FRAME_TIME_S) {
         return Err(err(
             n,
-            BvhErrorKind::OutOfRange { what: "Frame Time", value: frame_time_s, range: "> 0 s" },
+            BvhErrorKind::OutOfRange { what: "Frame Time", value: frame_time_s, range: "in (0, 1] s" },
         ));
     }
     Ok((frames, frame_time_s))
@@ -622,6 +643,55 @@ Frame Time: .5
             assert_eq!(e.line, line, "{text:?}: {e}");
             assert!(e.to_string().contains(message), "{text:?}: {e}");
         }
+    }
+
+    #[test]
+    fn the_frame_time_is_at_most_a_second() {
+        let with = |t: &str| SMALL.replace("Frame Time: .5", &format!("Frame Time: {t}"));
+        assert_eq!(Bvh::parse(&with("1")).unwrap().frame_time_s, 1.0);
+        for t in ["2", "1.0001", "1e300", "0", "-0.1"] {
+            let e = error_of(&with(t));
+            assert_eq!(e.line, 18, "{t}: {e}");
+            assert!(e.to_string().contains(" must be in (0, 1] s"), "{t}: {e}");
+        }
+        assert_eq!(error_of(&with("2")).to_string(), "line 18: Frame Time 2 must be in (0, 1] s");
+    }
+
+    /// A valid file of `joints` joints, every one a child of the root (flat) or of the one
+    /// before (a chain), with one frame.
+    fn generated(joints: usize, chain: bool) -> String {
+        use std::fmt::Write as _;
+        let mut s = String::from("HIERARCHY\nROOT Hips\n{\nOFFSET 0 0 0\nCHANNELS 1 Xrotation\n");
+        for i in 1..joints {
+            let _ = write!(s, "JOINT j{i}\n{{\nOFFSET 0 1 0\nCHANNELS 1 Xrotation\n");
+            if !chain {
+                s.push_str("}\n");
+            }
+        }
+        for _ in 0..if chain { joints } else { 1 } {
+            s.push_str("}\n");
+        }
+        s.push_str("MOTION\nFrames: 1\nFrame Time: 0.1\n");
+        s.push_str(&"0 ".repeat(joints));
+        s.push('\n');
+        s
+    }
+
+    #[test]
+    fn a_hierarchy_of_200000_joints_is_refused_quickly() {
+        // The JOINT line of joint `MAX_JOINTS` (the root is joint 0, on line 2).
+        for (chain, line) in [(false, 6 + 5 * (MAX_JOINTS - 1)), (true, 6 + 4 * (MAX_JOINTS - 1))] {
+            let text = generated(200_000, chain);
+            let start = std::time::Instant::now();
+            let result = Bvh::parse(&text);
+            let took = start.elapsed();
+            // Milliseconds now; the quadratic name check took 290 s (debug build) on the flat one.
+            assert!(took < std::time::Duration::from_secs(3), "chain {chain}: {took:?}");
+            let Err(e) = result else { panic!("chain {chain}: 200,000 joints were accepted") };
+            assert_eq!(e.to_string(), format!("line {line}: more than {MAX_JOINTS} joints"), "chain {chain}");
+        }
+        let at_limit = Bvh::parse(&generated(MAX_JOINTS, true)).unwrap();
+        assert_eq!(at_limit.joints.len(), MAX_JOINTS);
     }
 
     #[test]
