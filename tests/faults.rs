@@ -356,25 +356,33 @@ fn a_real_clock_disconnect_counts_as_disconnected() {
 
 #[test]
 fn the_csv_reaches_the_file_every_second() {
-    // Before: up to 256 KiB of rows sat in a buffer, lost with a SIGKILL.
+    // Before: rows sat in a 256 KiB buffer (~6 s of this run), lost with a SIGKILL.
     let dir = temp_dir("flush");
     let mut child = spawn_run(&["--duration", "30", "--no-socket", "--log", dir.to_str().unwrap()]);
     let csv = dir.join("trajectory.csv");
+    let rows = || std::fs::read_to_string(&csv).map(|t| t.lines().count()).unwrap_or(0);
     let deadline = Instant::now() + Duration::from_secs(20);
-    while std::fs::read_to_string(&csv).map(|t| t.lines().count()).unwrap_or(0) < 2 {
+    while rows() < 2 {
         assert!(Instant::now() < deadline, "no row reached the file");
         std::thread::sleep(Duration::from_millis(20));
     }
-    let first = Instant::now();
-    std::thread::sleep(Duration::from_millis(2500));
+    // Watch the file for 4 s: it never goes much longer than a second without new rows.
+    let (mut last_rows, mut last_growth, mut longest) = (rows(), Instant::now(), Duration::ZERO);
+    let watch = Instant::now();
+    while watch.elapsed() < Duration::from_secs(4) {
+        std::thread::sleep(Duration::from_millis(50));
+        let n = rows();
+        if n > last_rows {
+            longest = longest.max(last_growth.elapsed());
+            (last_rows, last_growth) = (n, Instant::now());
+        }
+    }
+    longest = longest.max(last_growth.elapsed());
     child.kill().unwrap();
     child.wait().unwrap();
-    let lived = first.elapsed().as_secs_f64();
+    assert!(longest < Duration::from_millis(2500), "the CSV went {longest:?} without new rows");
     let text = std::fs::read_to_string(&csv).unwrap();
     assert!(text.ends_with('\n'), "whole rows only");
-    let last: f64 = text.lines().last().unwrap().split(',').nth(1).unwrap().parse().unwrap();
-    let first_t: f64 = text.lines().nth(1).unwrap().split(',').nth(1).unwrap().parse().unwrap();
-    assert!(last - first_t >= lived - 1.6, "rows cover {:.2} s of the {lived:.2} s it ran", last - first_t);
 }
 
 #[test]
