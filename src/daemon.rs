@@ -135,6 +135,7 @@ pub fn run_daemon(
     };
 
     // Open the bus first: nothing else starts (socket, run directory) if the servos are not there.
+    let mut injected: Option<Box<dyn FnOnce() -> serde_json::Value + Send>> = None;
     let (mut bus, mut clock): (Box<dyn Bus>, Box<dyn Clock>) = match backend {
         Backend::Sim { fast, options: sim_options } => {
             let mut sim_options = sim_options.clone();
@@ -151,6 +152,11 @@ pub fn run_daemon(
             };
             // The in-process wire model is exact: no OS latency to allow for.
             run_options.read_margin = Duration::from_micros(200);
+            let sim = b.sim.clone();
+            injected = Some(Box::new(move || {
+                serde_json::to_value(flinch_sim::faults::injected_counts(sim.lock().fault_events()))
+                    .unwrap_or_default()
+            }));
             (Box::new(b.bus), clock)
         }
         Backend::SimPty { path } | Backend::Port { path } => {
@@ -190,6 +196,7 @@ pub fn run_daemon(
         on_ready: Some(Box::new(|| {
             let _ = notify::ready();
         })),
+        injected,
     };
     report.line(&format!("run directory: {}", log_dir.display()));
     let result = run(scenario, bus.as_mut(), clock.as_mut(), &run_options, inputs);

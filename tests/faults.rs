@@ -3,28 +3,18 @@
 //! Judged from the simulator's servos (the `present_` columns are what they reported) and the
 //! run's records.
 
-use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
 use crate::support::{
-    Csv, SimServer, root, run_fast, signal, spawn_run, summary, temp_dir, wait_exit, wait_rows,
+    Csv, SimServer, puppet_with, root, run_fast, signal, spawn_run, summary, temp_dir, wait_exit, wait_rows,
 };
 use flinch::config::Config;
 
 fn stderr(out: &Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-/// The default puppet with `safety` lines added to a `[safety]` table, written to `dir`.
-pub fn puppet_with(dir: &Path, safety: &str) -> PathBuf {
-    let text =
-        flinch::config::DEFAULT_PUPPET_TOML.replacen("[bus]", &format!("[safety]\n{safety}\n[bus]"), 1);
-    let path = dir.join("puppet.toml");
-    std::fs::write(&path, text).unwrap();
-    path
 }
 
 fn faults_of<'a>(s: &'a Value, kind: &str) -> Vec<&'a Value> {

@@ -195,3 +195,12 @@ pub fn signal(child: &Child, sig: i32) {
         libc::kill(child.id() as i32, sig);
     }
 }
+
+/// The default puppet with `safety` lines added to a `[safety]` table, written to `dir`.
+pub fn puppet_with(dir: &Path, safety: &str) -> PathBuf {
+    let text =
+        flinch::config::DEFAULT_PUPPET_TOML.replacen("[bus]", &format!("[safety]\n{safety}\n[bus]"), 1);
+    let path = dir.join("puppet.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}

@@ -16,5 +16,6 @@ mod reflex;
 mod robust;
 mod run;
 mod runs;
+mod soak;
 mod support;
 mod tick;

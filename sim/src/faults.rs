@@ -276,6 +276,35 @@ pub enum FaultKind {
     },
 }
 
+impl FaultKind {
+    /// The name an injection log counts this kind under.
+    #[must_use]
+    pub const fn name(self) -> &'static str {
+        match self {
+            FaultKind::DroppedReply { .. } => "dropped_reply",
+            FaultKind::CorruptedCrc { .. } => "corrupted_crc",
+            FaultKind::Garbage { .. } => "garbage",
+            FaultKind::Alert { .. } => "alert",
+            FaultKind::DisconnectStarted => "disconnect",
+            FaultKind::DisconnectEnded => "disconnect_ended",
+            FaultKind::Reboot { .. } => "reboot",
+            FaultKind::Unplugged => "unplug",
+            FaultKind::Replugged => "replug",
+            FaultKind::Stall { .. } => "stall",
+        }
+    }
+}
+
+/// How many faults of each kind an injection log holds, by [`FaultKind::name`].
+#[must_use]
+pub fn injected_counts(events: &[FaultEvent]) -> std::collections::BTreeMap<&'static str, u64> {
+    let mut counts = std::collections::BTreeMap::new();
+    for e in events {
+        *counts.entry(e.kind.name()).or_insert(0) += 1;
+    }
+    counts
+}
+
 /// What happens to one reply.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub(crate) struct ReplyFate {

@@ -135,6 +135,9 @@ pub struct Inputs {
     pub heartbeat: Option<Arc<AtomicU64>>,
     /// Called once the servos are up and the loop is about to start (systemd's READY=1).
     pub on_ready: Option<Box<dyn FnOnce() + Send>>,
+    /// For the in-process simulator: its injection log's counts, for `summary.json`'s
+    /// `injected` (what was done to the run, to hold its fault counts against).
+    pub injected: Option<Box<dyn FnOnce() -> serde_json::Value + Send>>,
 }
 
 impl Default for Inputs {
@@ -145,6 +148,7 @@ impl Default for Inputs {
             commands: None,
             heartbeat: None,
             on_ready: None,
+            injected: None,
         }
     }
 }
@@ -335,6 +339,9 @@ pub fn run(
                 // What the clip asked beyond the limits, as loaded (a motion set over the socket
                 // later is not reported here).
                 extra.insert("mocap".into(), serde_json::to_value(clip.report()).unwrap_or_default());
+            }
+            if let Some(injected) = inputs.injected.take() {
+                extra.insert("injected".into(), injected());
             }
             extra
         },

@@ -11,7 +11,7 @@ use rustypot::{CommunicationErrorKind, DynamixelProtocolHandler, StatusPacketErr
 use serialport::SerialPort;
 
 use super::bus::{Bus, BusError, ErrorKind, Reading, ServoInfo};
-use super::port::{ObservedPort, io_error_is_gone, serial_error_is_gone};
+use super::port::{ObservedPort, ReplyFault, io_error_is_gone, serial_error_is_gone};
 use super::reg;
 
 /// Opens the bus's port again after it vanished (the same device path, a new simulator port).
@@ -107,6 +107,21 @@ impl DynamixelBus {
         &mut self.port
     }
 
+    /// Why a request rustypot calls unanswered (Ping, Reboot: it folds every reply error into
+    /// `false`) failed: `None` when nothing came back, else the port vanishing or the garbled
+    /// reply's kind. A garbled reply is drained like any other.
+    fn unanswered(&mut self, op: String, id: u8) -> Option<BusError> {
+        if self.port.take_gone() {
+            return Some(BusError::new(ErrorKind::Disconnected, op, Some(id), "the port is gone"));
+        }
+        let kind = match self.port.reply_fault() {
+            ReplyFault::Silent => return None,
+            ReplyFault::Checksum => ErrorKind::Checksum,
+            ReplyFault::Malformed => ErrorKind::Malformed,
+        };
+        Some(self.settle(BusError::new(kind, op, Some(id), "the reply did not parse")))
+    }
+
     /// A failed transaction's error, as `Disconnected` when the port failed as a vanished
     /// device does meanwhile (rustypot reports those as timeouts).
     fn checked(&self, err: BusError) -> BusError {
@@ -198,16 +213,11 @@ impl Bus for DynamixelBus {
             .dph
             .ping(&mut self.port, id)
             .map_err(|e| self.checked(with_id(classify(&format!("ping {id}"), e.as_ref()), id)))?;
-        if !answered && self.port.take_gone() {
-            return Err(BusError::new(
-                ErrorKind::Disconnected,
-                format!("ping {id}"),
-                Some(id),
-                "the port is gone",
-            ));
-        }
         if !answered {
-            return Ok(None);
+            return match self.unanswered(format!("ping {id}"), id) {
+                Some(e) => Err(e),
+                None => Ok(None),
+            };
         }
         self.identify(id).map(Some)
     }
@@ -340,9 +350,9 @@ impl Bus for DynamixelBus {
         self.port.take_gone();
         match self.dph.reboot(&mut self.port, id) {
             Ok(true) => Ok(()),
-            Ok(false) => {
-                Err(self.checked(BusError::new(ErrorKind::Timeout, "reboot", Some(id), "no status")))
-            }
+            Ok(false) => Err(self
+                .unanswered("reboot".into(), id)
+                .unwrap_or_else(|| BusError::new(ErrorKind::Timeout, "reboot", Some(id), "no status"))),
             Err(e) => Err(self.checked(with_id(classify("reboot", e.as_ref()), id))),
         }
     }

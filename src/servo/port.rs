@@ -12,16 +12,53 @@ use std::time::Duration;
 
 use serialport::{ClearBuffer, DataBits, FlowControl, Parity, SerialPort, StopBits};
 
-/// A port that notes device-gone errors.
+/// Bytes of a reply kept for [`ObservedPort::reply_fault`].
+const KEPT: usize = 64;
+
+/// A port that notes device-gone errors, and the first bytes read after each write (the reply
+/// to it), so a reply rustypot only calls "not answered" can be told apart from a garbled one.
 pub struct ObservedPort {
     inner: Box<dyn SerialPort>,
     gone: Cell<bool>,
+    reply: [u8; KEPT],
+    reply_len: usize,
+}
+
+/// What was wrong with a reply that did not parse.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ReplyFault {
+    /// Nothing came back.
+    Silent,
+    /// A status packet whose CRC does not match.
+    Checksum,
+    /// Bytes that are not a status packet.
+    Malformed,
 }
 
 impl ObservedPort {
     #[must_use]
     pub fn new(inner: Box<dyn SerialPort>) -> ObservedPort {
-        ObservedPort { inner, gone: Cell::new(false) }
+        ObservedPort { inner, gone: Cell::new(false), reply: [0; KEPT], reply_len: 0 }
+    }
+
+    /// What came back after the last write, for a reply that did not parse: nothing, a status
+    /// packet with a bad CRC, or something else.
+    #[must_use]
+    pub fn reply_fault(&self) -> ReplyFault {
+        let r = &self.reply[..self.reply_len];
+        if r.is_empty() {
+            return ReplyFault::Silent;
+        }
+        if r.len() >= 11 && r[..4] == [0xFF, 0xFF, 0xFD, 0x00] {
+            let end = 7 + usize::from(u16::from_le_bytes([r[5], r[6]]));
+            if end <= r.len() && end >= 9 {
+                let crc = u16::from_le_bytes([r[end - 2], r[end - 1]]);
+                if crc != crc16(&r[..end - 2]) {
+                    return ReplyFault::Checksum;
+                }
+            }
+        }
+        ReplyFault::Malformed
     }
 
     /// Whether a call failed as a vanished device does since the last call of this; clears it.
@@ -77,15 +114,34 @@ pub fn serial_error_is_gone(e: &serialport::Error) -> bool {
     }
 }
 
+/// CRC-16/BUYPASS (polynomial 0x8005), the Protocol 2.0 packet CRC.
+#[must_use]
+pub fn crc16(data: &[u8]) -> u16 {
+    let mut crc: u16 = 0;
+    for &b in data {
+        crc ^= u16::from(b) << 8;
+        for _ in 0..8 {
+            crc = if crc & 0x8000 != 0 { (crc << 1) ^ 0x8005 } else { crc << 1 };
+        }
+    }
+    crc
+}
+
 impl Read for ObservedPort {
     fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
         let r = self.inner.read(buf);
+        if let Ok(n) = r {
+            let keep = n.min(KEPT - self.reply_len);
+            self.reply[self.reply_len..self.reply_len + keep].copy_from_slice(&buf[..keep]);
+            self.reply_len += keep;
+        }
         self.note_io(r)
     }
 }
 
 impl Write for ObservedPort {
     fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        self.reply_len = 0;
         let r = self.inner.write(buf);
         self.note_io(r)
     }
@@ -183,5 +239,15 @@ impl SerialPort for ObservedPort {
     }
     fn clear_break(&self) -> serialport::Result<()> {
         self.note(self.inner.clear_break())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn crc_of_the_reference_check_value() {
+        assert_eq!(crc16(b"123456789"), 0xFEE8);
     }
 }

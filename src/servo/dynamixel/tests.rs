@@ -14,17 +14,7 @@ fn hex(s: &str) -> Vec<u8> {
     s.split_whitespace().map(|b| u8::from_str_radix(b, 16).unwrap()).collect()
 }
 
-/// CRC-16/BUYPASS (poly 0x8005), to build replies the reference has no vector for.
-fn crc16(data: &[u8]) -> u16 {
-    let mut crc: u16 = 0;
-    for &b in data {
-        crc ^= u16::from(b) << 8;
-        for _ in 0..8 {
-            crc = if crc & 0x8000 != 0 { (crc << 1) ^ 0x8005 } else { crc << 1 };
-        }
-    }
-    crc
-}
+use crate::servo::port::crc16;
 
 /// A status packet from `id` with `err` and `params` (no stuffing needed for these tests).
 fn status(id: u8, err: u8, params: &[u8]) -> Vec<u8> {
@@ -182,7 +172,6 @@ fn written(script: &Arc<Mutex<Script>>) -> Vec<Vec<u8>> {
 
 #[test]
 fn crc_of_the_reference_check_value() {
-    assert_eq!(crc16(b"123456789"), 0xFEE8);
     // The helper reproduces a vector: the Write goal status.
     assert_eq!(status(1, 0, &[]), hex("FF FF FD 00 01 04 00 55 00 A1 0C"));
 }
@@ -203,6 +192,21 @@ fn ping_sends_the_vector_and_accepts_its_status() {
 fn ping_without_reply_is_none() {
     let (mut bus, _) = scripted(vec![None]);
     assert_eq!(bus.ping(9).unwrap(), None);
+}
+
+#[test]
+fn a_garbled_ping_reply_is_its_fault_not_silence() {
+    // The Ping vector's status with its last CRC byte flipped, and junk.
+    let mut bad_crc = hex("FF FF FD 00 01 07 00 55 00 06 04 26 65 5D");
+    bad_crc[13] ^= 0x5A;
+    let (mut bus, _) = scripted(vec![Some(bad_crc)]);
+    assert_eq!(bus.ping(1).unwrap_err().kind(), ErrorKind::Checksum);
+    let (mut bus, _) = scripted(vec![Some(hex("00 13 37 FF 42 42 42 42 42 42 42 42 42 42"))]);
+    assert_eq!(bus.ping(1).unwrap_err().kind(), ErrorKind::Malformed);
+    let mut bad_reboot = status(3, 0, &[]);
+    bad_reboot[10] ^= 0x5A;
+    let (mut bus, _) = scripted(vec![Some(bad_reboot)]);
+    assert_eq!(bus.reboot(3).unwrap_err().kind(), ErrorKind::Checksum);
 }
 
 #[test]
