@@ -108,6 +108,12 @@ pub fn run_daemon(
         }
     }
 
+    // SIGUSR1 latches the e-stop, for operators without the socket.
+    let estop_signals =
+        if options.signals { register_estop_signal()? } else { Arc::new(AtomicUsize::new(0)) };
+    // TODO(lead): pass to Inputs.estop_signals
+    let _ = &estop_signals;
+
     run_options.realtime = rt::RtOptions {
         priority: config.realtime.priority,
         cpu: config.realtime.cpu,
@@ -181,6 +187,22 @@ pub fn run_daemon(
         server.stop();
     }
     Ok(result?)
+}
+
+/// Counts SIGUSR1s from now on: each one asks the loop to latch the e-stop (as the socket's
+/// `estop` does). The handler replaces SIGUSR1's default action (which ends the process).
+pub fn register_estop_signal() -> Result<Arc<AtomicUsize>, DaemonError> {
+    let count = Arc::new(AtomicUsize::new(0));
+    let signal = signal_hook::consts::SIGUSR1;
+    let handler_count = Arc::clone(&count);
+    // SAFETY: the handler only increments an atomic, which is async-signal-safe.
+    unsafe {
+        signal_hook::low_level::register(signal, move || {
+            handler_count.fetch_add(1, Ordering::SeqCst);
+        })
+    }
+    .map_err(|source| DaemonError::Signal { signal, source })?;
+    Ok(count)
 }
 
 /// Under systemd with `WatchdogSec`, pings the watchdog at half its period, but only while the

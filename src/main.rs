@@ -223,8 +223,13 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             let path = socket::socket_path(explicit.as_deref())
                 .context("no control socket: pass --socket, or set FLINCH_SOCKET or XDG_RUNTIME_DIR")?;
             let reply = socket::request(&path, &json, Duration::from_secs(3))?;
+            // The reply as it came, for scripts; a refusal's reason also on stderr, for people.
             print!("{reply}");
-            Ok(if socket::reply_ok(&reply) { ExitCode::SUCCESS } else { ExitCode::from(1) })
+            if socket::reply_ok(&reply) {
+                return Ok(ExitCode::SUCCESS);
+            }
+            eprintln!("flinch: {}", socket::reply_error(&reply).as_deref().unwrap_or("the reply is not ok"));
+            Ok(ExitCode::from(1))
         }
     }
 }

@@ -14,5 +14,6 @@ mod reflex;
 mod robust;
 mod run;
 mod runs;
+mod socket_safety;
 mod support;
 mod tick;

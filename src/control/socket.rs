@@ -1,14 +1,19 @@
 //! The control socket: a Unix domain socket speaking JSON lines ([`super::command`]).
 //!
 //! The socket lives in a directory only its owner can enter (0700), so the socket's own mode
-//! (0600) is not the only guard. One thread accepts, one thread serves each connection. A line
-//! is parsed and validated on the connection's thread; only a validated
-//! [`Request`](super::command::Request) reaches the control loop, through a `try_send` that
-//! never blocks either side.
+//! (0600) is not the only guard. One thread accepts, one thread serves each of up to
+//! [`MAX_CONNECTIONS`] connections. A line is parsed and validated on the thread that read it;
+//! only a validated [`Request`](super::command::Request) reaches the control loop, through a
+//! `try_send` that never blocks either side.
+//!
+//! An e-stop must get through however many clients hold connections open: a connection that
+//! sends no complete line for [`IDLE_TIMEOUT`] is closed, and beyond the limit one overflow
+//! thread waits on every extra connection at once (each for at most [`OVERFLOW_READ_TIMEOUT`]),
+//! reads its one line and serves `estop`, `status` and `shutdown` from it, refusing the rest.
 //!
 //! [`request`] and [`socket_path`] are the client side, used by `flinch ctl`.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 use std::ffi::OsString;
 use std::fs;
 use std::io::{self, Read, Write};
@@ -24,14 +29,23 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 
-use super::command::{Command, CommandError, Envelope, MAX_LINE_BYTES, Reply, RequestContext};
+use super::command::{Command, CommandError, Envelope, MAX_LINE_BYTES, Reply, Request, RequestContext};
 
 /// The socket's file name inside its directory.
 pub const SOCKET_NAME: &str = "flinch.sock";
-/// Connections served at once; further ones get an error line and are closed.
+/// Connections served at once; further ones get one line each (see [`OVERFLOW_READ_TIMEOUT`]).
 pub const MAX_CONNECTIONS: usize = 16;
 /// How long a connection waits for the control loop's answer before replying NoAnswer.
 pub const ANSWER_TIMEOUT: Duration = Duration::from_secs(1);
+/// A connection that sends no complete line for this long is closed with an error line, so
+/// clients that connect and forget cannot hold the [`MAX_CONNECTIONS`] slots.
+pub const IDLE_TIMEOUT: Duration = Duration::from_secs(30);
+/// How long a connection beyond [`MAX_CONNECTIONS`] has to send its one line. `flinch ctl`
+/// writes at once; this only bounds what a silent client costs.
+pub const OVERFLOW_READ_TIMEOUT: Duration = Duration::from_secs(2);
+/// Connections beyond the limit waiting for their line at once; a newer one pushes out the
+/// oldest, so a flood of silent clients cannot keep a new `estop` from being read.
+const MAX_OVERFLOW: usize = 64;
 /// A client that stops reading its replies is dropped after this long.
 const WRITE_TIMEOUT: Duration = Duration::from_secs(5);
 /// Bytes read from a connection at a time.
@@ -41,6 +55,22 @@ const READ_CHUNK: usize = 8 * 1024;
 const THREAD_STACK_BYTES: usize = 512 * 1024;
 const DIR_MODE: u32 = 0o700;
 const SOCKET_MODE: u32 = 0o600;
+
+/// How the server treats slow and surplus clients; [`spawn`] uses the defaults. Tests shorten
+/// the timeouts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SocketOptions {
+    /// See [`IDLE_TIMEOUT`].
+    pub idle_timeout: Duration,
+    /// See [`OVERFLOW_READ_TIMEOUT`].
+    pub overflow_read_timeout: Duration,
+}
+
+impl Default for SocketOptions {
+    fn default() -> Self {
+        SocketOptions { idle_timeout: IDLE_TIMEOUT, overflow_read_timeout: OVERFLOW_READ_TIMEOUT }
+    }
+}
 
 /// Why the control socket could not be set up.
 #[derive(Debug, thiserror::Error)]
@@ -86,6 +116,26 @@ pub enum SocketError {
     },
 }
 
+/// Why the server closes a connection of its own accord (sent as the connection's last line).
+#[derive(Debug, thiserror::Error)]
+enum Refusal {
+    #[error(
+        "too many control connections ({MAX_CONNECTIONS} open): only estop, status and shutdown are \
+         served until one closes; try again later"
+    )]
+    TooMany,
+    #[error("no complete line for {} s: closing the connection", .0.as_secs_f64())]
+    Idle(Duration),
+    #[error("cannot serve this connection")]
+    CannotServe,
+}
+
+impl Refusal {
+    fn reply(&self) -> Reply {
+        Reply { ok: false, error: Some(self.to_string()), status: None }
+    }
+}
+
 /// The running control socket. [`SocketServer::stop`] (or dropping it) stops accepting, closes
 /// every connection and removes the socket file.
 #[derive(Debug)]
@@ -104,6 +154,7 @@ pub struct SocketServer {
 struct Shared {
     context: Arc<RequestContext>,
     to_loop: Sender<Envelope>,
+    options: SocketOptions,
     stopping: AtomicBool,
     /// Open connections (a clone of each stream, to shut it down on stop).
     connections: Mutex<HashMap<u64, UnixStream>>,
@@ -123,6 +174,16 @@ pub fn spawn(
     context: Arc<RequestContext>,
     to_loop: Sender<Envelope>,
 ) -> Result<SocketServer, SocketError> {
+    spawn_with(dir, context, to_loop, SocketOptions::default())
+}
+
+/// [`spawn`] with other timeouts.
+pub fn spawn_with(
+    dir: &Path,
+    context: Arc<RequestContext>,
+    to_loop: Sender<Envelope>,
+    options: SocketOptions,
+) -> Result<SocketServer, SocketError> {
     prepare_dir(dir)?;
     let path = dir.join(SOCKET_NAME);
     let listener = bind(&path)?;
@@ -134,21 +195,22 @@ pub fn spawn(
     let shared = Arc::new(Shared {
         context,
         to_loop,
+        options,
         stopping: AtomicBool::new(false),
         connections: Mutex::new(HashMap::new()),
     });
     let (stop_tx, stop_rx) = crossbeam_channel::bounded::<()>(0);
-    let accept = {
+    let threads = Overflow::spawn(&shared, &stop_rx).and_then(|overflow| {
         let listener = Arc::clone(&listener);
         let shared = Arc::clone(&shared);
         thread::Builder::new().name("flinch-ctl-accept".into()).stack_size(THREAD_STACK_BYTES).spawn(
             move || {
                 super::rt::demote_current_thread();
-                accept_loop(&listener, &shared, &stop_rx);
+                accept_loop(&listener, &shared, &stop_rx, overflow);
             },
         )
-    };
-    let accept = match accept {
+    });
+    let accept = match threads {
         Ok(handle) => handle,
         Err(source) => {
             let _ = fs::remove_file(&path);
@@ -268,7 +330,7 @@ fn bind(path: &Path) -> Result<UnixListener, SocketError> {
     }
 }
 
-fn accept_loop(listener: &UnixListener, shared: &Arc<Shared>, stop_rx: &Receiver<()>) {
+fn accept_loop(listener: &UnixListener, shared: &Arc<Shared>, stop_rx: &Receiver<()>, overflow: Overflow) {
     let mut workers: Vec<JoinHandle<()>> = Vec::new();
     let mut next_id: u64 = 0;
     loop {
@@ -279,7 +341,7 @@ fn accept_loop(listener: &UnixListener, shared: &Arc<Shared>, stop_rx: &Receiver
         match accepted {
             Ok((stream, _)) => {
                 workers.retain(|w| !w.is_finished());
-                if let Some(worker) = admit(stream, next_id, shared, stop_rx) {
+                if let Some(worker) = admit(stream, next_id, shared, stop_rx, &overflow) {
                     workers.push(worker);
                 }
                 next_id += 1;
@@ -298,20 +360,23 @@ fn accept_loop(listener: &UnixListener, shared: &Arc<Shared>, stop_rx: &Receiver
     for worker in workers {
         let _ = worker.join();
     }
+    overflow.close();
 }
 
-/// Starts serving a connection, or refuses it when [`MAX_CONNECTIONS`] are open.
+/// Sends `refusal` as the connection's last line.
+fn refuse(mut stream: &UnixStream, refusal: &Refusal) {
+    let _ = stream.write_all(refusal.reply().to_line().as_bytes());
+}
+
+/// Starts serving a connection, or hands it to the overflow thread when [`MAX_CONNECTIONS`]
+/// are open.
 fn admit(
     stream: UnixStream,
     id: u64,
     shared: &Arc<Shared>,
     stop_rx: &Receiver<()>,
+    overflow: &Overflow,
 ) -> Option<JoinHandle<()>> {
-    let refuse = |stream: &UnixStream, why: &str| {
-        let line = Reply { ok: false, error: Some(why.to_owned()), status: None }.to_line();
-        let mut stream = stream;
-        let _ = stream.write_all(line.as_bytes());
-    };
     if stream.set_write_timeout(Some(WRITE_TIMEOUT)).is_err() {
         return None;
     }
@@ -319,15 +384,12 @@ fn admit(
         let mut connections = shared.connections();
         if connections.len() >= MAX_CONNECTIONS {
             drop(connections);
-            refuse(
-                &stream,
-                &format!("too many control connections ({MAX_CONNECTIONS} open); try again later"),
-            );
+            overflow.hand(stream);
             return None;
         }
         let Ok(clone) = stream.try_clone() else {
             drop(connections);
-            refuse(&stream, "cannot serve this connection");
+            refuse(&stream, &Refusal::CannotServe);
             return None;
         };
         // Registered before the thread starts, so its removal always comes after.
@@ -349,7 +411,7 @@ fn admit(
         Err(e) => {
             tracing::warn!("control socket: cannot start a connection thread: {e}");
             if let Some(stream) = shared.connections().remove(&id) {
-                refuse(&stream, "cannot serve this connection");
+                refuse(&stream, &Refusal::CannotServe);
             }
             None
         }
@@ -375,17 +437,31 @@ enum After {
     Close,
 }
 
-/// Reads lines (at most [`MAX_LINE_BYTES`] buffered) and answers each, until EOF or an error.
+/// Reads lines (at most [`MAX_LINE_BYTES`] buffered) and answers each, until EOF, an error, or
+/// no complete line for the idle timeout.
 fn serve(mut stream: &UnixStream, shared: &Shared, stop_rx: &Receiver<()>) {
+    let idle = shared.options.idle_timeout;
     let mut chunk = [0u8; READ_CHUNK];
     let mut line: Vec<u8> = Vec::with_capacity(MAX_LINE_BYTES);
     // Inside an oversized line, already answered: drop bytes up to the next newline.
     let mut discarding = false;
+    // Restarted after each complete line is answered: waiting for the loop is not idling.
+    let mut quiet_since = Instant::now();
     loop {
+        let left = idle.saturating_sub(quiet_since.elapsed());
+        if left.is_zero() {
+            refuse(stream, &Refusal::Idle(idle));
+            return;
+        }
+        if stream.set_read_timeout(Some(left)).is_err() {
+            return;
+        }
         let n = match stream.read(&mut chunk) {
             Ok(0) => return,
             Ok(n) => n,
             Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+            // The read timeout: checked (and the line sent) at the top of the loop.
+            Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut) => continue,
             Err(_) => return,
         };
         let mut rest = &chunk[..n];
@@ -408,6 +484,7 @@ fn serve(mut stream: &UnixStream, shared: &Shared, stop_rx: &Receiver<()>) {
             rest = &rest[newline + 1..];
             if discarding {
                 discarding = false;
+                quiet_since = Instant::now();
                 continue;
             }
             let answer = if line.len() + head.len() > MAX_LINE_BYTES {
@@ -417,11 +494,12 @@ fn serve(mut stream: &UnixStream, shared: &Shared, stop_rx: &Receiver<()>) {
                 answer(&line, shared, stop_rx)
             };
             line.clear();
-            if let Some((r, after)) = answer {
-                if send(stream, &r).is_err() || after == After::Close {
-                    return;
-                }
+            if let Some((r, after)) = answer
+                && (send(stream, &r).is_err() || after == After::Close)
+            {
+                return;
             }
+            quiet_since = Instant::now();
         }
     }
 }
@@ -430,41 +508,233 @@ fn send(mut stream: &UnixStream, reply: &Reply) -> io::Result<()> {
     stream.write_all(reply.to_line().as_bytes())
 }
 
-/// The reply to one complete line (without its newline); `None` for a blank line.
-fn answer(line: &[u8], shared: &Shared, stop_rx: &Receiver<()>) -> Option<(Reply, After)> {
+/// One complete line (without its newline) as a command; `None` for a blank line.
+fn parse_line(line: &[u8]) -> Option<Result<Command, CommandError>> {
     if line.trim_ascii().is_empty() {
         return None;
     }
-    let refused = |e: CommandError, after| Some((Reply::from_error(&e), after));
-    let text = match std::str::from_utf8(line) {
-        Ok(text) => text,
-        Err(e) => {
-            return refused(
-                CommandError::Parse(format!("not valid UTF-8 (at byte {})", e.valid_up_to())),
-                After::Continue,
-            );
-        }
-    };
-    let request = match Command::parse(text).and_then(|c| c.into_request(&shared.context)) {
-        Ok(request) => request,
-        Err(e) => return refused(e, After::Continue),
-    };
+    Some(match std::str::from_utf8(line) {
+        Ok(text) => Command::parse(text),
+        Err(e) => Err(CommandError::Parse(format!("not valid UTF-8 (at byte {})", e.valid_up_to()))),
+    })
+}
+
+/// The reply to one complete line (without its newline); `None` for a blank line.
+fn answer(line: &[u8], shared: &Shared, stop_rx: &Receiver<()>) -> Option<(Reply, After)> {
+    let request = parse_line(line)?.and_then(|c| c.into_request(&shared.context));
+    Some(match request {
+        Ok(request) => ask_loop(request, shared, stop_rx),
+        Err(e) => (Reply::from_error(&e), After::Continue),
+    })
+}
+
+/// Passes a validated request to the control loop and waits (at most [`ANSWER_TIMEOUT`]) for
+/// its answer.
+fn ask_loop(request: Request, shared: &Shared, stop_rx: &Receiver<()>) -> (Reply, After) {
+    let refused = |e: CommandError, after| (Reply::from_error(&e), after);
     let (reply_tx, reply_rx) = crossbeam_channel::bounded(1);
     match shared.to_loop.try_send(Envelope { request, reply: reply_tx }) {
         Ok(()) => {}
         Err(TrySendError::Full(_)) => return refused(CommandError::Busy, After::Continue),
-        Err(TrySendError::Disconnected(_)) => {
-            return refused(CommandError::NoAnswer, After::Close);
-        }
+        Err(TrySendError::Disconnected(_)) => return refused(CommandError::NoAnswer, After::Close),
     }
     crossbeam_channel::select! {
         recv(reply_rx) -> outcome => match outcome {
-            Ok(outcome) => Some((Reply::from_outcome(outcome), After::Continue)),
+            Ok(outcome) => (Reply::from_outcome(outcome), After::Continue),
             // The loop dropped the request without answering.
             Err(_) => refused(CommandError::NoAnswer, After::Continue),
         },
         recv(stop_rx) -> _ => refused(CommandError::NoAnswer, After::Close),
         default(ANSWER_TIMEOUT) => refused(CommandError::NoAnswer, After::Continue),
+    }
+}
+
+/// The accept thread's side of the overflow thread, which serves connections beyond
+/// [`MAX_CONNECTIONS`].
+struct Overflow {
+    to_thread: Sender<UnixStream>,
+    /// One byte per connection handed over wakes the thread's poll(2); closing it stops the
+    /// thread.
+    wake: UnixStream,
+    thread: JoinHandle<()>,
+}
+
+impl Overflow {
+    fn spawn(shared: &Arc<Shared>, stop_rx: &Receiver<()>) -> io::Result<Overflow> {
+        let (wake, woken) = UnixStream::pair()?;
+        wake.set_nonblocking(true)?;
+        woken.set_nonblocking(true)?;
+        // Unbounded: the thread takes everything each time round and pushes out the oldest, so a
+        // new connection (the e-stop) is never the one refused. Only this user can connect.
+        let (to_thread, incoming) = crossbeam_channel::unbounded();
+        let shared = Arc::clone(shared);
+        let stop_rx = stop_rx.clone();
+        let thread = thread::Builder::new()
+            .name("flinch-ctl-overflow".into())
+            .stack_size(THREAD_STACK_BYTES)
+            .spawn(move || {
+                super::rt::demote_current_thread();
+                overflow_loop(&incoming, &woken, &shared, &stop_rx);
+            })?;
+        Ok(Overflow { to_thread, wake, thread })
+    }
+
+    /// Passes a connection beyond the limit to the overflow thread. Never blocks.
+    fn hand(&self, stream: UnixStream) {
+        match self.to_thread.try_send(stream) {
+            Ok(()) => {
+                // A full wake buffer already has the thread on its way.
+                let _ = (&self.wake).write(&[1]);
+            }
+            Err(TrySendError::Full(stream) | TrySendError::Disconnected(stream)) => {
+                refuse(&stream, &Refusal::TooMany);
+            }
+        }
+    }
+
+    fn close(self) {
+        let Overflow { to_thread, wake, thread } = self;
+        drop(to_thread);
+        drop(wake);
+        if thread.join().is_err() {
+            tracing::warn!("the control socket's overflow thread panicked");
+        }
+    }
+}
+
+/// A connection beyond the limit, waiting for its one line.
+struct Waiting {
+    stream: UnixStream,
+    line: Vec<u8>,
+    deadline: Instant,
+}
+
+/// Waits on every connection beyond the limit at once, so a silent one never delays another;
+/// each gets one line served (or refused) and is closed.
+fn overflow_loop(
+    incoming: &Receiver<UnixStream>,
+    woken: &UnixStream,
+    shared: &Shared,
+    stop_rx: &Receiver<()>,
+) {
+    let mut waiting: VecDeque<Waiting> = VecDeque::new();
+    let mut fds: Vec<libc::pollfd> = Vec::new();
+    let poll_fd = |fd: i32| libc::pollfd { fd, events: libc::POLLIN, revents: 0 };
+    loop {
+        let now = Instant::now();
+        waiting.retain(|w| {
+            let in_time = w.deadline > now;
+            if !in_time {
+                refuse(&w.stream, &Refusal::TooMany);
+            }
+            in_time
+        });
+        let timeout_ms = waiting.iter().map(|w| w.deadline).min().map_or(-1, |d| {
+            // Rounded up, so the deadline has passed when poll returns.
+            let ms = d.saturating_duration_since(now).as_micros().div_ceil(1000);
+            i32::try_from(ms).unwrap_or(i32::MAX)
+        });
+        fds.clear();
+        fds.push(poll_fd(woken.as_raw_fd()));
+        fds.extend(waiting.iter().map(|w| poll_fd(w.stream.as_raw_fd())));
+        // SAFETY: `fds` holds `fds.len()` initialised pollfds whose descriptors stay open
+        // (owned by `woken` and `waiting`) for the call.
+        let rc = unsafe { libc::poll(fds.as_mut_ptr(), fds.len() as libc::nfds_t, timeout_ms) };
+        if rc < 0 {
+            let e = io::Error::last_os_error();
+            if e.kind() != io::ErrorKind::Interrupted {
+                tracing::warn!("control socket: poll failed: {e}");
+                thread::sleep(Duration::from_millis(50));
+            }
+            continue;
+        }
+        if fds[0].revents != 0 && !drain(woken) {
+            // The accept thread has gone: the server is stopping.
+            return;
+        }
+        // `fds[1..]` follows `waiting` as it was when polled.
+        let ready: Vec<bool> = fds[1..].iter().map(|f| f.revents != 0).collect();
+        waiting = waiting
+            .into_iter()
+            .zip(ready)
+            .filter_map(|(w, ready)| if ready { read_one_line(w, shared, stop_rx) } else { Some(w) })
+            .collect();
+        let deadline = Instant::now() + shared.options.overflow_read_timeout;
+        while let Ok(stream) = incoming.try_recv() {
+            if stream.set_nonblocking(true).is_err() {
+                continue;
+            }
+            // `flinch ctl` has usually written its line by now: serve it without waiting.
+            let w = Waiting { stream, line: Vec::new(), deadline };
+            if let Some(w) = read_one_line(w, shared, stop_rx) {
+                waiting.push_back(w);
+            }
+            if waiting.len() > MAX_OVERFLOW
+                && let Some(oldest) = waiting.pop_front()
+            {
+                refuse(&oldest.stream, &Refusal::TooMany);
+            }
+        }
+    }
+}
+
+/// Reads what the wake socket holds; false once the accept thread has closed it.
+fn drain(mut woken: &UnixStream) -> bool {
+    let mut buf = [0u8; 64];
+    loop {
+        match woken.read(&mut buf) {
+            Ok(0) => return false,
+            Ok(_) => {}
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+            Err(e) if e.kind() == io::ErrorKind::WouldBlock => return true,
+            Err(_) => return false,
+        }
+    }
+}
+
+/// Reads what has arrived on a waiting connection; once its first non-blank line is complete,
+/// answers it and closes (`None`). `Some` while the line is still incomplete.
+fn read_one_line(mut w: Waiting, shared: &Shared, stop_rx: &Receiver<()>) -> Option<Waiting> {
+    let mut chunk = [0u8; READ_CHUNK];
+    loop {
+        let n = match (&w.stream).read(&mut chunk) {
+            Ok(0) => return None,
+            Ok(n) => n,
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+            Err(e) if e.kind() == io::ErrorKind::WouldBlock => return Some(w),
+            Err(_) => return None,
+        };
+        w.line.extend_from_slice(&chunk[..n]);
+        while let Some(newline) = w.line.iter().position(|&b| b == b'\n') {
+            if newline > MAX_LINE_BYTES {
+                break;
+            }
+            let Some(command) = parse_line(&w.line[..newline]) else {
+                w.line.drain(..=newline);
+                continue;
+            };
+            // A small line on a fresh connection: the socket buffer takes it without blocking.
+            let _ = send(&w.stream, &answer_overflow(command, shared, stop_rx));
+            return None;
+        }
+        if w.line.len() > MAX_LINE_BYTES {
+            let _ = send(&w.stream, &Reply::from_error(&CommandError::TooLong));
+            return None;
+        }
+    }
+}
+
+/// Beyond the connection limit only what an operator needs in an emergency is served.
+fn answer_overflow(command: Result<Command, CommandError>, shared: &Shared, stop_rx: &Receiver<()>) -> Reply {
+    match command {
+        Ok(command @ (Command::Estop | Command::Status | Command::Shutdown)) => {
+            match command.into_request(&shared.context) {
+                Ok(request) => ask_loop(request, shared, stop_rx).0,
+                Err(e) => Reply::from_error(&e),
+            }
+        }
+        Ok(_) => Refusal::TooMany.reply(),
+        Err(e) => Reply::from_error(&e),
     }
 }
 
@@ -531,7 +801,13 @@ pub fn request(socket: &Path, line: &str, timeout: Duration) -> Result<String, C
         .collect();
     out.push('\n');
     stream.set_write_timeout(Some(remaining()?)).map_err(io_err)?;
-    stream.write_all(out.as_bytes()).map_err(io_err)?;
+    match stream.write_all(out.as_bytes()) {
+        Ok(()) => {}
+        // A server that refuses writes its reason and closes without reading: the reason is
+        // still there to read, and is the answer.
+        Err(e) if matches!(e.kind(), io::ErrorKind::BrokenPipe | io::ErrorKind::ConnectionReset) => {}
+        Err(e) => return Err(io_err(e)),
+    }
     let mut reply = Vec::new();
     let mut chunk = [0u8; 1024];
     loop {
@@ -540,6 +816,9 @@ pub fn request(socket: &Path, line: &str, timeout: Duration) -> Result<String, C
             Ok(0) => return Err(CtlError::Closed { path: path() }),
             Ok(n) => n,
             Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+            Err(e) if e.kind() == io::ErrorKind::ConnectionReset => {
+                return Err(CtlError::Closed { path: path() });
+            }
             Err(e) => return Err(io_err(e)),
         };
         let got = &chunk[..n];
@@ -561,6 +840,13 @@ pub fn reply_ok(line: &str) -> bool {
         .ok()
         .and_then(|v| v.get("ok").and_then(serde_json::Value::as_bool))
         .unwrap_or(false)
+}
+
+/// The `"error"` of a reply line, if it has one.
+#[must_use]
+pub fn reply_error(line: &str) -> Option<String> {
+    let v: serde_json::Value = serde_json::from_str(line).ok()?;
+    v.get("error").and_then(serde_json::Value::as_str).map(str::to_owned)
 }
 
 /// The socket a client should use: `explicit`, else `$FLINCH_SOCKET`, else
@@ -657,9 +943,16 @@ mod tests {
     }
 
     fn serve_fake(dir: &Path) -> (SocketServer, Receiver<Request>) {
-        let (to_loop, seen) = fake_loop(32);
-        (spawn(dir, config(), to_loop).unwrap(), seen)
+        serve_fake_with(dir, SocketOptions::default())
     }
+
+    fn serve_fake_with(dir: &Path, options: SocketOptions) -> (SocketServer, Receiver<Request>) {
+        let (to_loop, seen) = fake_loop(32);
+        (spawn_with(dir, config(), to_loop, options).unwrap(), seen)
+    }
+
+    const TOO_MANY: &str = "too many control connections (16 open): only estop, status and shutdown are \
+                            served until one closes; try again later";
 
     struct Client {
         stream: UnixStream,
@@ -740,6 +1033,58 @@ mod tests {
         let (server, _seen) = serve_fake(&dir);
         assert_eq!(mode(&dir), 0o700);
         assert_eq!(mode(server.path()), 0o600);
+    }
+
+    #[test]
+    fn estop_status_and_shutdown_get_through_when_every_slot_is_held() {
+        let tmp = TempDir::new("held");
+        // Long enough that, were silent clients served one after another, the requests below
+        // would time out behind them.
+        let options = SocketOptions { overflow_read_timeout: 4 * PATIENCE, ..SocketOptions::default() };
+        let (server, seen) = serve_fake_with(&tmp.0, options);
+        let _held: Vec<Client> = (0..MAX_CONNECTIONS)
+            .map(|_| {
+                let mut c = Client::connect(server.path());
+                c.assert_status_works();
+                c
+            })
+            .collect();
+        assert_eq!(seen.try_iter().count(), MAX_CONNECTIONS);
+        // More silent clients beyond the limit than it keeps waiting: the oldest are pushed out.
+        let _silent: Vec<Client> = (0..MAX_OVERFLOW + 8).map(|_| Client::connect(server.path())).collect();
+
+        assert_eq!(request(server.path(), r#"{"cmd":"estop"}"#, PATIENCE).unwrap(), "{\"ok\":true}\n");
+        assert!(matches!(seen.recv_timeout(PATIENCE), Ok(Request::Estop)));
+        let status = request(server.path(), r#"{"cmd":"status"}"#, PATIENCE).unwrap();
+        assert!(status.starts_with(r#"{"ok":true,"status":{"tick":42,"#), "{status}");
+        assert!(matches!(seen.recv_timeout(PATIENCE), Ok(Request::Status)));
+        assert_eq!(request(server.path(), r#"{"cmd":"shutdown"}"#, PATIENCE).unwrap(), "{\"ok\":true}\n");
+        assert!(matches!(seen.recv_timeout(PATIENCE), Ok(Request::Shutdown)));
+
+        // Anything else from beyond the limit is refused, and never reaches the loop.
+        let mut extra = Client::connect(server.path());
+        let e = error_of(&extra.ask(r#"{"cmd":"set_motion","motion":{"kind":"walk","period_s":1.5}}"#));
+        assert_eq!(e, TOO_MANY);
+        assert_eq!(extra.try_line(), None, "closed after its one line");
+        assert!(seen.try_recv().is_err());
+    }
+
+    #[test]
+    fn client_reads_the_refusal_of_a_server_that_closes_without_reading() {
+        let tmp = TempDir::new("refuser");
+        fs::create_dir_all(&tmp.0).unwrap();
+        let path = tmp.0.join(SOCKET_NAME);
+        let listener = UnixListener::bind(&path).unwrap();
+        let refusal = r#"{"ok":false,"error":"too many control connections (16 open)"}"#;
+        let server = thread::spawn(move || {
+            let (mut stream, _) = listener.accept().unwrap();
+            stream.write_all(format!("{refusal}\n").as_bytes()).unwrap();
+            // Closed unread: the client's write of more than a socket buffer then fails (EPIPE).
+        });
+        let padded = format!(r#"{{"cmd":"estop","pad":"{}"}}"#, "x".repeat(4 << 20));
+        let reply = request(&path, &padded, PATIENCE).unwrap();
+        assert_eq!(reply, format!("{refusal}\n"));
+        server.join().unwrap();
     }
 
     #[test]
@@ -1017,9 +1362,11 @@ mod tests {
     }
 
     #[test]
-    fn connections_beyond_the_limit_are_refused() {
+    fn connections_beyond_the_limit_get_one_line_and_a_silent_one_is_refused_in_time() {
         let tmp = TempDir::new("limit");
-        let (server, _seen) = serve_fake(&tmp.0);
+        let wait = Duration::from_millis(200);
+        let options = SocketOptions { overflow_read_timeout: wait, ..SocketOptions::default() };
+        let (server, seen) = serve_fake_with(&tmp.0, options);
         let mut open: Vec<Client> = (0..MAX_CONNECTIONS)
             .map(|_| {
                 let mut c = Client::connect(server.path());
@@ -1027,26 +1374,88 @@ mod tests {
                 c
             })
             .collect();
+        let start = Instant::now();
+        let mut silent = Client::connect(server.path());
+        assert_eq!(error_of(&silent.line()), TOO_MANY);
+        assert!(start.elapsed() >= wait, "refused after {:?}, before its time", start.elapsed());
+        assert_eq!(silent.try_line(), None);
+        // One line each, then closed; status is served, other commands are not.
         let mut extra = Client::connect(server.path());
-        assert_eq!(error_of(&extra.line()), "too many control connections (16 open); try again later");
+        extra.assert_status_works();
         assert_eq!(extra.try_line(), None);
+        let mut extra = Client::connect(server.path());
+        assert_eq!(error_of(&extra.ask(r#"{"cmd":"remove_hazard","name":"kettle"}"#)), TOO_MANY);
+        assert_eq!(extra.try_line(), None);
+        // A bad line gets its own error, a blank one is skipped.
+        let mut extra = Client::connect(server.path());
+        extra.send(b"\n\r\n");
+        assert!(error_of(&extra.ask("{")).starts_with("not valid JSON for a command: "));
         for c in &mut open {
             c.assert_status_works();
         }
+        assert_eq!(seen.try_iter().count(), 2 * MAX_CONNECTIONS + 1);
 
         // A closed connection frees its slot (once its thread has seen the close).
         drop(open.pop());
         let start = Instant::now();
         loop {
             let mut c = Client::connect(server.path());
-            // While the slot is taken, the server refuses and closes: the write may then fail.
-            let sent = c.stream.write_all(b"{\"cmd\":\"status\"}\n").is_ok();
-            if sent && c.try_line().is_some_and(|l| l.starts_with(r#"{"ok":true"#)) {
+            let reply = c.ask(r#"{"cmd":"remove_hazard","name":"kettle"}"#);
+            if reply == r#"{"ok":false,"error":"no such hazard"}"# {
                 break;
             }
+            assert_eq!(error_of(&reply), TOO_MANY);
             assert!(start.elapsed() < PATIENCE, "the slot was never freed");
             thread::sleep(Duration::from_millis(5));
         }
+    }
+
+    #[test]
+    fn idle_connections_are_closed_and_free_their_slots() {
+        let tmp = TempDir::new("idle");
+        let idle = Duration::from_millis(300);
+        let (to_loop, from_socket) = crossbeam_channel::bounded::<Envelope>(4);
+        // Answers nothing but the hazard removal; the e-stop below waits the whole ANSWER_TIMEOUT.
+        thread::spawn(move || {
+            let mut kept = Vec::new();
+            for envelope in from_socket {
+                if matches!(envelope.request, Request::RemoveHazard { .. }) {
+                    let _ = envelope.reply.try_send(Outcome::Refused("no such hazard"));
+                } else {
+                    kept.push(envelope);
+                }
+            }
+        });
+        let options = SocketOptions { idle_timeout: idle, ..SocketOptions::default() };
+        let server = spawn_with(&tmp.0, config(), to_loop, options).unwrap();
+        let idle_line = "no complete line for 0.3 s: closing the connection";
+
+        let start = Instant::now();
+        let mut silent: Vec<Client> =
+            (0..MAX_CONNECTIONS - 2).map(|_| Client::connect(server.path())).collect();
+        // Half a line is not a line.
+        let mut partial = Client::connect(server.path());
+        partial.send(br#"{"cmd":"#);
+        // Time spent waiting for the loop's answer does not count as idle.
+        let mut waiting = Client::connect(server.path());
+        let asked = Instant::now();
+        assert_eq!(waiting.ask(r#"{"cmd":"estop"}"#), error_line(&CommandError::NoAnswer));
+        for c in silent.iter_mut().chain([&mut partial]) {
+            assert_eq!(error_of(&c.line()), idle_line);
+            assert_eq!(c.try_line(), None);
+        }
+        assert!(start.elapsed() >= idle, "closed after {:?}", start.elapsed());
+        assert_eq!(error_of(&waiting.line()), idle_line);
+        assert_eq!(waiting.try_line(), None);
+        let waited = asked.elapsed();
+        assert!(waited >= ANSWER_TIMEOUT + idle, "closed {waited:?} after asking");
+
+        // Every slot is free again: the loop is reached, not the overflow's refusal.
+        let mut c = Client::connect(server.path());
+        assert_eq!(
+            c.ask(r#"{"cmd":"remove_hazard","name":"kettle"}"#),
+            r#"{"ok":false,"error":"no such hazard"}"#
+        );
     }
 
     #[test]

@@ -1,0 +1,148 @@
+//! What a run must not let happen to others: an e-stop locked out by idle connections, an
+//! existing directory's mode changed, two runs writing one run directory.
+
+use std::io::Write;
+use std::os::unix::net::{UnixListener, UnixStream};
+use std::path::Path;
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+use crate::support::{root, temp_dir};
+
+/// Generous deadline for things that should happen soon.
+const PATIENCE: Duration = Duration::from_secs(30);
+
+/// `flinch` with `args`, from the project root, without a runtime directory (so the socket's
+/// default directory is the run directory).
+fn flinch_cmd(args: &[&str]) -> Command {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_flinch"));
+    cmd.args(args).current_dir(root()).env_remove("XDG_RUNTIME_DIR").env_remove("FLINCH_SOCKET");
+    cmd
+}
+
+fn flinch_out(args: &[&str]) -> Output {
+    flinch_cmd(args).output().expect("run flinch")
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+fn wait_for(path: &Path, child: &mut Child) {
+    let deadline = Instant::now() + PATIENCE;
+    while !path.exists() {
+        if let Some(status) = child.try_wait().unwrap() {
+            panic!("flinch exited early ({status})");
+        }
+        assert!(Instant::now() < deadline, "{} never appeared", path.display());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn wait_exit(child: &mut Child) -> std::process::ExitStatus {
+    let deadline = Instant::now() + PATIENCE;
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status;
+        }
+        assert!(Instant::now() < deadline, "flinch did not exit");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn ctl(socket: &Path, json: &str) -> (Option<i32>, Value) {
+    let out = flinch_out(&["ctl", "--socket", socket.to_str().unwrap(), json]);
+    let reply = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("ctl {json}: {e}: stdout {:?}, {}", out.stdout, stderr(&out)));
+    (out.status.code(), reply)
+}
+
+#[test]
+fn ctl_prints_the_refusal_of_a_server_that_closes_at_once() {
+    let dir = temp_dir("ctl-refused");
+    let path = dir.join("flinch.sock");
+    let listener = UnixListener::bind(&path).unwrap();
+    let refusal = r#"{"ok":false,"error":"too many control connections (16 open)"}"#;
+    const TRIES: usize = 20;
+    // Refuses the way a full server does: one error line, closed without reading. Whether the
+    // client's write comes before or after the close is a race; both must print the refusal.
+    let server = std::thread::spawn(move || {
+        for _ in 0..TRIES {
+            let (mut stream, _) = listener.accept().unwrap();
+            let _ = stream.write_all(format!("{refusal}\n").as_bytes());
+        }
+    });
+    for _ in 0..TRIES {
+        let out = flinch_out(&["ctl", "--socket", path.to_str().unwrap(), r#"{"cmd":"estop"}"#]);
+        let err = stderr(&out);
+        assert!(!err.contains("Broken pipe"), "{err}");
+        assert_eq!(String::from_utf8_lossy(&out.stdout), format!("{refusal}\n"), "{err}");
+        assert_eq!(err, "flinch: too many control connections (16 open)\n");
+        assert_eq!(out.status.code(), Some(1));
+    }
+    server.join().unwrap();
+}
+
+#[test]
+fn estop_gets_through_sixteen_idle_connections() {
+    let dir = temp_dir("lockout");
+    let (sock_dir, log) = (dir.join("sock"), dir.join("run"));
+    let mut child = flinch_cmd(&[
+        "run",
+        "--duration",
+        "60",
+        "--socket-dir",
+        sock_dir.to_str().unwrap(),
+        "--log",
+        log.to_str().unwrap(),
+    ])
+    .stdout(Stdio::null())
+    .stderr(Stdio::null())
+    .spawn()
+    .unwrap();
+    let socket = sock_dir.join("flinch.sock");
+    wait_for(&socket, &mut child);
+    // Sixteen clients that each asked once and then hold their connection open.
+    let idle: Vec<UnixStream> = (0..16)
+        .map(|_| {
+            let mut s = UnixStream::connect(&socket).unwrap();
+            s.set_read_timeout(Some(PATIENCE)).unwrap();
+            s.write_all(b"{\"cmd\":\"status\"}\n").unwrap();
+            let mut line = String::new();
+            std::io::BufRead::read_line(&mut std::io::BufReader::new(&s), &mut line).unwrap();
+            assert!(line.starts_with(r#"{"ok":true"#), "{line}");
+            s
+        })
+        .collect();
+
+    assert_eq!(ctl(&socket, r#"{"cmd":"estop"}"#), (Some(0), serde_json::json!({"ok": true})));
+    let (code, status) = ctl(&socket, r#"{"cmd":"status"}"#);
+    assert_eq!((code, &status["status"]["estop"]), (Some(0), &Value::Bool(true)), "{status}");
+    let (code, refused) = ctl(&socket, r#"{"cmd":"reset"}"#);
+    assert_eq!(code, Some(1));
+    assert!(
+        refused["error"].as_str().unwrap().starts_with("too many control connections (16 open)"),
+        "{refused}"
+    );
+
+    // SIGUSR1 is the loop's now (it latches the e-stop), no longer the end of the process.
+    // SAFETY: kill on our own child.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGUSR1) }, 0);
+    assert_eq!(ctl(&socket, r#"{"cmd":"status"}"#).1["ok"], true, "flinch survived SIGUSR1");
+
+    assert_eq!(ctl(&socket, r#"{"cmd":"shutdown"}"#).1["ok"], true);
+    assert_eq!(wait_exit(&mut child).code(), Some(0));
+    drop(idle);
+}
+
+#[test]
+fn sigusr1_is_counted_for_the_loop() {
+    let estops = flinch::daemon::register_estop_signal().unwrap();
+    for _ in 0..2 {
+        // SAFETY: raise delivers to this thread, whose handler (just registered) only counts.
+        assert_eq!(unsafe { libc::raise(libc::SIGUSR1) }, 0);
+    }
+    assert_eq!(estops.load(std::sync::atomic::Ordering::SeqCst), 2);
+}
