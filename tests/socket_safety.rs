@@ -2,6 +2,7 @@
 //! existing directory's mode changed, two runs writing one run directory.
 
 use std::io::Write;
+use std::os::unix::fs::PermissionsExt;
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
@@ -24,6 +25,10 @@ fn flinch_cmd(args: &[&str]) -> Command {
 
 fn flinch_out(args: &[&str]) -> Output {
     flinch_cmd(args).output().expect("run flinch")
+}
+
+fn mode(path: &Path) -> u32 {
+    std::fs::metadata(path).unwrap().permissions().mode() & 0o7777
 }
 
 fn stderr(out: &Output) -> String {
@@ -145,4 +150,50 @@ fn sigusr1_is_counted_for_the_loop() {
         assert_eq!(unsafe { libc::raise(libc::SIGUSR1) }, 0);
     }
     assert_eq!(estops.load(std::sync::atomic::Ordering::SeqCst), 2);
+}
+
+#[test]
+fn socket_directories_are_checked_never_chmodded() {
+    let dir = temp_dir("sockdir");
+    // A sticky world-writable directory (as /tmp) given as --socket-dir.
+    let shared = dir.join("shared");
+    std::fs::create_dir(&shared).unwrap();
+    std::fs::set_permissions(&shared, std::fs::Permissions::from_mode(0o1777)).unwrap();
+    let out = flinch_out(&[
+        "run",
+        "--fast",
+        "--duration",
+        "0.5",
+        "--socket-dir",
+        shared.to_str().unwrap(),
+        "--log",
+        dir.join("a").to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains(&format!(
+            "{} has mode 1777 (group/others can write): the control socket needs a directory only you \
+             can enter; choose another --socket-dir or chmod 700 it",
+            shared.display()
+        )),
+        "{}",
+        stderr(&out)
+    );
+    assert_eq!(mode(&shared), 0o1777);
+
+    // A pre-made 0755 run directory, which would hold the socket: refused, left as it was.
+    let premade = dir.join("premade");
+    std::fs::create_dir(&premade).unwrap();
+    std::fs::set_permissions(&premade, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let out = flinch_out(&["run", "--fast", "--duration", "0.5", "--log", premade.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("has mode 0755 (group/others can enter)"), "{}", stderr(&out));
+    assert_eq!(mode(&premade), 0o755);
+
+    // A run directory flinch makes for the socket is made private.
+    let fresh = dir.join("fresh");
+    let out = flinch_out(&["run", "--fast", "--duration", "0.5", "--log", fresh.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(stderr(&out).contains(&format!("control socket: {}", fresh.join("flinch.sock").display())));
+    assert_eq!(mode(&fresh), 0o700);
 }

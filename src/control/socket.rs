@@ -85,6 +85,11 @@ pub enum SocketError {
     NotADirectory { path: PathBuf },
     #[error("the control socket directory {path} belongs to uid {owner}, not to this user (uid {uid})")]
     ForeignDir { path: PathBuf, owner: u32, uid: u32 },
+    #[error(
+        "{path} has mode {mode:04o} (group/others can {access}): the control socket needs a directory \
+         only you can enter; choose another --socket-dir or chmod 700 it"
+    )]
+    OpenDir { path: PathBuf, mode: u32, access: &'static str },
     #[error("cannot set the mode of {path} to {mode:o}")]
     Chmod {
         path: PathBuf,
@@ -277,10 +282,16 @@ impl Drop for SocketServer {
     }
 }
 
+/// Makes `dir` (0700; missing parents as usual) or checks that the existing one is this user's
+/// and closed to everyone else. An existing directory's mode is its owner's choice: it is never
+/// changed (pointed at /tmp, a chmod would lock every other user out of it).
 fn prepare_dir(dir: &Path) -> Result<(), SocketError> {
     let create_err = |source| SocketError::CreateDir { path: dir.to_path_buf(), source };
-    match fs::DirBuilder::new().recursive(true).mode(DIR_MODE).create(dir) {
-        Ok(()) => {}
+    if let Some(parent) = dir.parent().filter(|p| !p.as_os_str().is_empty()) {
+        fs::create_dir_all(parent).map_err(create_err)?;
+    }
+    match fs::DirBuilder::new().mode(DIR_MODE).create(dir) {
+        Ok(()) => return Ok(()),
         Err(e) if e.kind() == io::ErrorKind::AlreadyExists => {}
         Err(e) => return Err(create_err(e)),
     }
@@ -293,10 +304,17 @@ fn prepare_dir(dir: &Path) -> Result<(), SocketError> {
     if meta.uid() != uid {
         return Err(SocketError::ForeignDir { path: dir.to_path_buf(), owner: meta.uid(), uid });
     }
-    if meta.permissions().mode() & 0o7777 != DIR_MODE {
-        set_mode(dir, DIR_MODE)?;
-    }
-    Ok(())
+    let mode = meta.permissions().mode() & 0o7777;
+    let access = if mode & 0o022 != 0 {
+        "write"
+    } else if mode & 0o011 != 0 {
+        "enter"
+    } else if mode & 0o044 != 0 {
+        "list it"
+    } else {
+        return Ok(());
+    };
+    Err(SocketError::OpenDir { path: dir.to_path_buf(), mode, access })
 }
 
 fn set_mode(path: &Path, mode: u32) -> Result<(), SocketError> {
@@ -1028,11 +1046,45 @@ mod tests {
         assert!(fs::symlink_metadata(server.path()).unwrap().file_type().is_socket());
         server.stop();
 
-        // An existing directory is made private again.
-        fs::set_permissions(&dir, fs::Permissions::from_mode(0o755)).unwrap();
+        // Served again from the directory it made: the directory is the same, the socket new.
         let (server, _seen) = serve_fake(&dir);
         assert_eq!(mode(&dir), 0o700);
         assert_eq!(mode(server.path()), 0o600);
+    }
+
+    #[test]
+    fn existing_directories_keep_their_mode_and_open_ones_are_refused() {
+        let tmp = TempDir::new("existing");
+        for (mode_bits, why) in [
+            (0o1777, "group/others can write"),
+            (0o770, "group/others can write"),
+            (0o755, "group/others can enter"),
+            (0o701, "group/others can enter"),
+            (0o740, "group/others can list it"),
+        ] {
+            let dir = tmp.0.join(format!("d{mode_bits:o}"));
+            fs::create_dir_all(&dir).unwrap();
+            fs::set_permissions(&dir, fs::Permissions::from_mode(mode_bits)).unwrap();
+            let (to_loop, _seen) = fake_loop(1);
+            let e = spawn(&dir, config(), to_loop).map(|s| s.path().to_path_buf()).unwrap_err();
+            assert_eq!(
+                e.to_string(),
+                format!(
+                    "{} has mode {mode_bits:04o} ({why}): the control socket needs a directory only you \
+                     can enter; choose another --socket-dir or chmod 700 it",
+                    dir.display()
+                )
+            );
+            assert_eq!(mode(&dir), mode_bits, "the refused directory's mode is unchanged");
+            assert!(!dir.join(SOCKET_NAME).exists());
+        }
+        // A private existing directory is used as it is.
+        let private = tmp.0.join("private");
+        fs::create_dir_all(&private).unwrap();
+        fs::set_permissions(&private, fs::Permissions::from_mode(0o700)).unwrap();
+        let (server, _seen) = serve_fake(&private);
+        Client::connect(server.path()).assert_status_works();
+        assert_eq!(mode(&private), 0o700);
     }
 
     #[test]
@@ -1270,6 +1322,7 @@ mod tests {
     fn stale_socket_is_replaced_and_a_live_one_refused() {
         let tmp = TempDir::new("stale");
         fs::create_dir_all(&tmp.0).unwrap();
+        fs::set_permissions(&tmp.0, fs::Permissions::from_mode(0o700)).unwrap();
         let path = tmp.0.join(SOCKET_NAME);
         drop(UnixListener::bind(&path).unwrap());
         assert!(path.exists());
