@@ -11,6 +11,7 @@ use crate::control::clock::{Clock, MonotonicClock, SimulatedClock};
 use crate::control::command::RequestContext;
 use crate::control::run::{Inputs, RunError, RunOptions, RunReport, run};
 use crate::control::{notify, rt, socket};
+use crate::record::{Access, RecordError, RunDir};
 use crate::servo::DynamixelBus;
 use crate::servo::bus::{Bus, BusError};
 use crate::servo::dynamixel::latency_timer_warning;
@@ -67,6 +68,8 @@ pub enum DaemonError {
     Sim(#[from] flinch_sim::SimError),
     #[error("control socket")]
     Socket(#[from] socket::SocketError),
+    #[error(transparent)]
+    RunDir(#[from] RecordError),
     #[error("cannot handle signal {signal}: {source}")]
     Signal { signal: i32, source: std::io::Error },
 }
@@ -90,7 +93,18 @@ pub fn run_daemon(
     report: &mut dyn Reporter,
 ) -> Result<RunReport, DaemonError> {
     let config = &scenario.config;
-    let log_dir = options.log_dir.clone().unwrap_or_else(crate::control::run::default_log_dir);
+    // The socket's directory: --socket-dir, else $XDG_RUNTIME_DIR/flinch, else (None) the run
+    // directory, which is then made 0700 if flinch makes it.
+    let socket_dir = options.socket_dir.clone().or_else(socket::runtime_dir);
+    let access = if options.socket && socket_dir.is_none() { Access::Private } else { Access::Shared };
+    // Taken first, so it is announced and this run's before anything else starts; held (and the
+    // recorder given it, by path) until the run ends.
+    let run_dir = match &options.log_dir {
+        Some(dir) => RunDir::take_as(dir, access)?,
+        None => RunDir::take_default_as(Path::new(crate::record::run_dir::DEFAULT_BASE), access)?,
+    };
+    let log_dir = run_dir.path().to_path_buf();
+    report.line(&format!("run directory: {}", log_dir.display()));
     let duration_s = options.duration_s.unwrap_or(scenario.duration_s);
     let mut run_options = RunOptions::new(duration_s, log_dir.clone(), backend.name());
 
@@ -120,7 +134,7 @@ pub fn run_daemon(
         lock_memory: config.realtime.lock_memory,
     };
 
-    // Open the bus first: nothing else starts (socket, run directory) if the servos are not there.
+    // Then the bus: the socket does not start if the servos are not there.
     let (mut bus, mut clock): (Box<dyn Bus>, Box<dyn Clock>) = match backend {
         Backend::Sim { fast, options: sim_options } => {
             let mut sim_options = sim_options.clone();
@@ -156,7 +170,7 @@ pub fn run_daemon(
 
     let (command_tx, command_rx) = crossbeam_channel::bounded(64);
     let server = if options.socket {
-        let dir = options.socket_dir.clone().unwrap_or_else(|| socket::default_dir(&log_dir));
+        let dir = socket_dir.unwrap_or_else(|| log_dir.clone());
         let context = RequestContext { config: config.clone(), base_dir: scenario.base_dir.clone() };
         let server = socket::spawn(&dir, Arc::new(context), command_tx)?;
         report.line(&format!("control socket: {}", server.path().display()));
@@ -176,7 +190,6 @@ pub fn run_daemon(
             let _ = notify::ready();
         })),
     };
-    report.line(&format!("run directory: {}", log_dir.display()));
     let result = run(scenario, bus.as_mut(), clock.as_mut(), &run_options, inputs);
     let _ = notify::stopping();
     if let Some((stop, thread)) = watchdog {
@@ -186,6 +199,7 @@ pub fn run_daemon(
     if let Some(server) = server {
         server.stop();
     }
+    drop(run_dir);
     Ok(result?)
 }
 

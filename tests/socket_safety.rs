@@ -1,10 +1,11 @@
 //! What a run must not let happen to others: an e-stop locked out by idle connections, an
 //! existing directory's mode changed, two runs writing one run directory.
 
+use std::collections::BTreeMap;
 use std::io::Write;
 use std::os::unix::fs::PermissionsExt;
 use std::os::unix::net::{UnixListener, UnixStream};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
@@ -25,6 +26,16 @@ fn flinch_cmd(args: &[&str]) -> Command {
 
 fn flinch_out(args: &[&str]) -> Output {
     flinch_cmd(args).output().expect("run flinch")
+}
+
+/// Every file under `dir` with its bytes.
+fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    let mut files = BTreeMap::new();
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        files.insert(path.clone(), std::fs::read(&path).unwrap());
+    }
+    files
 }
 
 fn mode(path: &Path) -> u32 {
@@ -91,7 +102,7 @@ fn ctl_prints_the_refusal_of_a_server_that_closes_at_once() {
 }
 
 #[test]
-fn estop_gets_through_sixteen_idle_connections() {
+fn estop_gets_through_sixteen_idle_connections_and_a_second_flinch_is_refused() {
     let dir = temp_dir("lockout");
     let (sock_dir, log) = (dir.join("sock"), dir.join("run"));
     let mut child = flinch_cmd(&[
@@ -137,9 +148,55 @@ fn estop_gets_through_sixteen_idle_connections() {
     assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGUSR1) }, 0);
     assert_eq!(ctl(&socket, r#"{"cmd":"status"}"#).1["ok"], true, "flinch survived SIGUSR1");
 
+    // A second flinch on the same socket names the one that is running.
+    let other = flinch_out(&[
+        "run",
+        "--fast",
+        "--duration",
+        "0.5",
+        "--socket-dir",
+        sock_dir.to_str().unwrap(),
+        "--log",
+        dir.join("other").to_str().unwrap(),
+    ]);
+    assert_eq!(other.status.code(), Some(2), "{}", stderr(&other));
+    assert!(
+        stderr(&other).contains(&format!(
+            "another flinch (pid {}) is running: it answers on {}",
+            child.id(),
+            socket.display()
+        )),
+        "{}",
+        stderr(&other)
+    );
+    // And a second run into its run directory names it too, without touching it.
+    let lock = log.join(".flinch.lock");
+    assert_eq!(std::fs::read_to_string(&lock).unwrap(), format!("{}\n", child.id()));
+    let clash =
+        flinch_out(&["run", "--fast", "--duration", "0.5", "--no-socket", "--log", log.to_str().unwrap()]);
+    assert_eq!(clash.status.code(), Some(2), "{}", stderr(&clash));
+    assert!(
+        stderr(&clash).contains(&format!(
+            "run directory {} is in use by flinch pid {}; pass another --log",
+            log.display(),
+            child.id()
+        )),
+        "{}",
+        stderr(&clash)
+    );
+    assert_eq!(std::fs::read_to_string(&lock).unwrap(), format!("{}\n", child.id()));
+
     assert_eq!(ctl(&socket, r#"{"cmd":"shutdown"}"#).1["ok"], true);
     assert_eq!(wait_exit(&mut child).code(), Some(0));
     drop(idle);
+    // The run's own record, whole: every tick from 0, ended by the shutdown asked for.
+    let csv = std::fs::read_to_string(log.join("trajectory.csv")).unwrap();
+    for (k, row) in csv.lines().skip(1).enumerate() {
+        assert_eq!(row.split(',').next(), Some(k.to_string().as_str()), "row {k}");
+    }
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(log.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["shutdown"]["reason"], "requested");
 }
 
 #[test]
@@ -196,4 +253,26 @@ fn socket_directories_are_checked_never_chmodded() {
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(stderr(&out).contains(&format!("control socket: {}", fresh.join("flinch.sock").display())));
     assert_eq!(mode(&fresh), 0o700);
+}
+
+#[test]
+fn a_second_run_into_a_finished_run_directory_is_refused_and_changes_nothing() {
+    let dir = temp_dir("twice").join("run");
+    let first =
+        flinch_out(&["run", "--fast", "--duration", "0.5", "--no-socket", "--log", dir.to_str().unwrap()]);
+    assert!(first.status.success(), "{}", stderr(&first));
+    let before = snapshot(&dir);
+    // A different duration: had it written anything, the trajectories would differ.
+    let second =
+        flinch_out(&["run", "--fast", "--duration", "0.7", "--no-socket", "--log", dir.to_str().unwrap()]);
+    assert_eq!(second.status.code(), Some(2), "{}", stderr(&second));
+    assert_eq!(
+        stderr(&second),
+        format!(
+            "flinch: run directory {} already exists (it holds summary.json, trajectory.csv, \
+             trajectory.mcap); pass another --log\n",
+            dir.display()
+        )
+    );
+    assert_eq!(snapshot(&dir), before, "the first run's files are untouched");
 }

@@ -97,8 +97,8 @@ pub enum SocketError {
         #[source]
         source: io::Error,
     },
-    #[error("another flinch is running: something answers on {path}")]
-    AlreadyRunning { path: PathBuf },
+    #[error("another flinch{} is running: it answers on {path}", pid.map_or(String::new(), |p| format!(" (pid {p})")))]
+    AlreadyRunning { path: PathBuf, pid: Option<u32> },
     #[error("{path} exists and is not a socket; not replacing it")]
     NotASocket { path: PathBuf },
     #[error("cannot remove the stale socket {path}")]
@@ -228,14 +228,19 @@ pub fn spawn_with(
 /// `$XDG_RUNTIME_DIR/flinch` when that variable is set and the directory exists, else `run_dir`.
 #[must_use]
 pub fn default_dir(run_dir: &Path) -> PathBuf {
-    default_dir_from(std::env::var_os("XDG_RUNTIME_DIR"), run_dir)
+    runtime_dir().unwrap_or_else(|| run_dir.to_path_buf())
 }
 
-fn default_dir_from(xdg_runtime_dir: Option<OsString>, run_dir: &Path) -> PathBuf {
-    match xdg_runtime_dir.map(PathBuf::from) {
-        Some(xdg) if xdg.is_absolute() && xdg.is_dir() => xdg.join("flinch"),
-        _ => run_dir.to_path_buf(),
-    }
+/// `$XDG_RUNTIME_DIR/flinch` when that variable is set and the directory exists: the socket's
+/// directory unless `--socket-dir` says otherwise; without it, the run directory is.
+#[must_use]
+pub fn runtime_dir() -> Option<PathBuf> {
+    runtime_dir_from(std::env::var_os("XDG_RUNTIME_DIR"))
+}
+
+fn runtime_dir_from(xdg_runtime_dir: Option<OsString>) -> Option<PathBuf> {
+    let xdg = PathBuf::from(xdg_runtime_dir?);
+    (xdg.is_absolute() && xdg.is_dir()).then(|| xdg.join("flinch"))
 }
 
 impl SocketServer {
@@ -338,7 +343,7 @@ fn bind(path: &Path) -> Result<UnixListener, SocketError> {
         return Err(SocketError::NotASocket { path: path.to_path_buf() });
     }
     match UnixStream::connect(path) {
-        Ok(_) => Err(SocketError::AlreadyRunning { path: path.to_path_buf() }),
+        Ok(stream) => Err(SocketError::AlreadyRunning { path: path.to_path_buf(), pid: peer_pid(&stream) }),
         Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => {
             fs::remove_file(path)
                 .map_err(|source| SocketError::RemoveStale { path: path.to_path_buf(), source })?;
@@ -346,6 +351,27 @@ fn bind(path: &Path) -> Result<UnixListener, SocketError> {
         }
         Err(e) => Err(bind_err(e)),
     }
+}
+
+/// The pid of the process that listens at the other end of `stream` (`SO_PEERCRED`).
+fn peer_pid(stream: &UnixStream) -> Option<u32> {
+    let mut cred = libc::ucred { pid: 0, uid: 0, gid: 0 };
+    let mut len = std::mem::size_of::<libc::ucred>() as libc::socklen_t;
+    // SAFETY: `cred` and `len` are valid for writes of the sizes given, and the descriptor stays
+    // open (owned by `stream`) for the call.
+    let rc = unsafe {
+        libc::getsockopt(
+            stream.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_PEERCRED,
+            (&raw mut cred).cast(),
+            &raw mut len,
+        )
+    };
+    if rc != 0 {
+        return None;
+    }
+    u32::try_from(cred.pid).ok().filter(|&pid| pid != 0)
 }
 
 fn accept_loop(listener: &UnixListener, shared: &Arc<Shared>, stop_rx: &Receiver<()>, overflow: Overflow) {
@@ -1334,7 +1360,11 @@ mod tests {
             Err(e @ SocketError::AlreadyRunning { .. }) => {
                 assert_eq!(
                     e.to_string(),
-                    format!("another flinch is running: something answers on {}", path.display())
+                    format!(
+                        "another flinch (pid {}) is running: it answers on {}",
+                        std::process::id(),
+                        path.display()
+                    )
                 );
             }
             other => panic!("{other:?}"),
@@ -1346,6 +1376,26 @@ mod tests {
         fs::write(&path, "not a socket").unwrap();
         let (to_loop, _seen3) = fake_loop(1);
         assert!(matches!(spawn(&tmp.0, config(), to_loop), Err(SocketError::NotASocket { .. })));
+    }
+
+    #[test]
+    fn a_live_socket_names_the_pid_that_serves_it() {
+        let tmp = TempDir::new("peer");
+        fs::create_dir_all(&tmp.0).unwrap();
+        fs::set_permissions(&tmp.0, fs::Permissions::from_mode(0o700)).unwrap();
+        let path = tmp.0.join(SOCKET_NAME);
+        // Served by this process: the message must name this process's pid.
+        let _listener = UnixListener::bind(&path).unwrap();
+        let (to_loop, _seen) = fake_loop(1);
+        let e = spawn(&tmp.0, config(), to_loop).map(|s| s.path().to_path_buf()).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            format!(
+                "another flinch (pid {}) is running: it answers on {}",
+                std::process::id(),
+                path.display()
+            )
+        );
     }
 
     #[test]
@@ -1551,15 +1601,14 @@ mod tests {
     #[test]
     fn default_dir_and_socket_path_fallbacks() {
         let tmp = TempDir::new("paths");
-        let run = Path::new("/var/lib/flinch/runs");
         fs::create_dir_all(&tmp.0).unwrap();
         let xdg = || Some(tmp.0.clone().into_os_string());
-        assert_eq!(default_dir_from(xdg(), run), tmp.0.join("flinch"));
-        assert_eq!(default_dir_from(None, run), run);
-        assert_eq!(default_dir_from(Some("".into()), run), run);
-        assert_eq!(default_dir_from(Some("relative".into()), run), run);
+        assert_eq!(runtime_dir_from(xdg()), Some(tmp.0.join("flinch")));
+        assert_eq!(runtime_dir_from(None), None);
+        assert_eq!(runtime_dir_from(Some("".into())), None);
+        assert_eq!(runtime_dir_from(Some("relative".into())), None);
         let missing = tmp.0.join("missing").into_os_string();
-        assert_eq!(default_dir_from(Some(missing), run), run);
+        assert_eq!(runtime_dir_from(Some(missing)), None);
 
         let explicit = Path::new("/x/explicit.sock");
         assert_eq!(

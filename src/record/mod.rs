@@ -1,5 +1,8 @@
 //! The recorder: a thread fed by a bounded channel, writing a run directory.
 //!
+//! Only a run directory taken with [`RunDir`] is written: exclusively, for the run's life
+//! ([`run_dir`] has the rule).
+//!
 //! The control loop hands each [`Record`] over with `try_send` and never waits: a full channel
 //! is a dropped sample, which the loop counts and reports in [`RunEnd`]. The recorder writes:
 //!
@@ -16,6 +19,7 @@
 
 pub mod csv;
 pub mod mcap;
+pub mod run_dir;
 pub mod sample;
 pub mod summary;
 
@@ -29,6 +33,7 @@ use crossbeam_channel::{Receiver, Sender};
 
 use self::csv::CsvWriter;
 use self::mcap::McapWriter;
+pub use self::run_dir::{Access, RunDir};
 use self::sample::{MAX_SERVOS, Record, RunEnd, RunInfo, Sample};
 pub use self::summary::RunSummary;
 use self::summary::{RecorderStats, SummaryBuilder};
@@ -45,6 +50,28 @@ const BUFFER_BYTES: usize = 256 * 1024;
 pub enum RecordError {
     #[error("cannot create run directory {}", path.display())]
     CreateDir {
+        path: PathBuf,
+        #[source]
+        source: io::Error,
+    },
+    #[error("run directory {} exists and is not a directory", path.display())]
+    NotADirectory { path: PathBuf },
+    #[error(
+        "run directory {} already exists (it holds {}); pass another --log",
+        path.display(),
+        run_dir::list_entries(entries)
+    )]
+    Exists { path: PathBuf, entries: Vec<String> },
+    #[error("run directory {} is in use by {}; pass another --log", path.display(), run_dir::holder(*pid))]
+    InUse { path: PathBuf, pid: Option<u32> },
+    #[error("cannot read run directory {}", path.display())]
+    ReadDir {
+        path: PathBuf,
+        #[source]
+        source: io::Error,
+    },
+    #[error("cannot lock {}", path.display())]
+    Lock {
         path: PathBuf,
         #[source]
         source: io::Error,
@@ -99,7 +126,8 @@ pub enum RecordError {
 /// Writes one run directory, record by record, on the calling thread. [`spawn`] runs one on
 /// the recorder thread.
 pub struct RunWriter {
-    dir: PathBuf,
+    /// Held while writing: the directory stays this run's.
+    dir: RunDir,
     csv: CsvWriter<BufWriter<File>>,
     mcap: McapWriter<BufWriter<File>>,
     summary: SummaryBuilder,
@@ -118,15 +146,13 @@ fn create_file(path: PathBuf) -> Result<(BufWriter<File>, PathBuf), RecordError>
 }
 
 impl RunWriter {
-    /// Creates `dir` (and its parents) and the trajectory files in it.
-    pub fn create(dir: &Path) -> Result<RunWriter, RecordError> {
+    /// Creates the trajectory files in the taken directory `dir`.
+    pub fn create(dir: &RunDir) -> Result<RunWriter, RecordError> {
         let created = Instant::now();
-        std::fs::create_dir_all(dir)
-            .map_err(|source| RecordError::CreateDir { path: dir.to_path_buf(), source })?;
-        let (csv_out, csv_path) = create_file(dir.join(CSV_FILE))?;
-        let (mcap_out, mcap_path) = create_file(dir.join(MCAP_FILE))?;
+        let (csv_out, csv_path) = create_file(dir.path().join(CSV_FILE))?;
+        let (mcap_out, mcap_path) = create_file(dir.path().join(MCAP_FILE))?;
         Ok(RunWriter {
-            dir: dir.to_path_buf(),
+            dir: dir.share(),
             csv: CsvWriter::new(csv_out, csv_path),
             mcap: McapWriter::new(mcap_out, mcap_path)?,
             summary: SummaryBuilder::new(),
@@ -139,7 +165,7 @@ impl RunWriter {
     /// The run directory.
     #[must_use]
     pub fn dir(&self) -> &Path {
-        &self.dir
+        self.dir.path()
     }
 
     /// Writes the headers and channels of the run.
@@ -187,7 +213,7 @@ impl RunWriter {
             end,
             RecorderStats { busy_s: busy.as_secs_f64(), wall_s: self.created.elapsed().as_secs_f64() },
         );
-        let path = self.dir.join(SUMMARY_FILE);
+        let path = self.dir.path().join(SUMMARY_FILE);
         let mut text = serde_json::to_string_pretty(&summary)
             .map_err(|source| RecordError::Json { path: path.clone(), source })?;
         text.push('\n');
@@ -222,11 +248,18 @@ impl RecorderHandle {
     }
 }
 
-/// Creates the run directory and its files and starts the `flinch-recorder` thread, which
-/// consumes records until `End` or until every sender is dropped. `capacity` is the channel's
-/// size in records (at least 1).
+/// Creates the run's files in `dir` and starts the `flinch-recorder` thread, which consumes
+/// records until `End` or until every sender is dropped. `capacity` is the channel's size in
+/// records (at least 1).
+///
+/// `dir` is the run directory this process took there with [`RunDir::take`] (handed to one
+/// recorder only), or else is taken now.
 pub fn spawn(dir: &Path, capacity: usize) -> Result<(Sender<Record>, RecorderHandle), RecordError> {
-    let writer = RunWriter::create(dir)?;
+    let dir = match RunDir::hand_over(dir) {
+        Some(taken) => taken,
+        None => RunDir::take(dir)?,
+    };
+    let writer = RunWriter::create(&dir)?;
     let (tx, rx) = crossbeam_channel::bounded(capacity.max(1));
     let thread = std::thread::Builder::new()
         .name("flinch-recorder".to_owned())
@@ -241,7 +274,7 @@ pub fn spawn(dir: &Path, capacity: usize) -> Result<(Sender<Record>, RecorderHan
             result
         })
         .map_err(|source| RecordError::Spawn { source })?;
-    Ok((tx, RecorderHandle { dir: dir.to_path_buf(), thread }))
+    Ok((tx, RecorderHandle { dir: dir.path().to_path_buf(), thread }))
 }
 
 /// Consumes records until `End` (returned) or until every sender is gone (`None`).
@@ -271,7 +304,8 @@ fn error_chain(err: &dyn std::error::Error) -> String {
 }
 
 /// A fresh run directory under `base` named by the current UTC time, `base/20261213T221530Z`;
-/// if that exists, `…Z-2`, `…Z-3` and so on. Not created.
+/// if that exists, `…Z-2`, `…Z-3` and so on. Not created, so a run started in the same second
+/// may pick the same name: [`RunDir::take_default`] decides the name by taking it.
 #[must_use]
 pub fn default_run_dir(base: &Path) -> PathBuf {
     let secs = SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_secs());
@@ -563,14 +597,15 @@ mod tests {
     #[test]
     fn samples_before_start_and_a_second_start_are_errors() {
         let dir = temp_dir("order");
-        let mut w = RunWriter::create(&dir).unwrap();
+        let taken = RunDir::take(&dir).unwrap();
+        let mut w = RunWriter::create(&taken).unwrap();
         assert!(matches!(w.sample(&Sample::default()), Err(RecordError::SampleBeforeStart { tick: 0 })));
         let info = synthetic::info(2);
         w.start(&info).unwrap();
         assert!(matches!(w.start(&info), Err(RecordError::SecondStart)));
         let mut info = synthetic::info(2);
         info.servo_ids = vec![1; MAX_SERVOS + 1];
-        let mut w = RunWriter::create(&dir).unwrap();
+        let mut w = RunWriter::create(&taken).unwrap();
         assert_eq!(
             w.start(&info).unwrap_err().to_string(),
             "the run has 65 servos, at most 64 can be recorded"
