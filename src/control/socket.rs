@@ -1,10 +1,13 @@
 //! The control socket: a Unix domain socket speaking JSON lines ([`super::command`]).
 //!
-//! The socket lives in a directory only its owner can enter (0700), so the socket's own mode
-//! (0600) is not the only guard. One thread accepts, one thread serves each of up to
-//! [`MAX_CONNECTIONS`] connections. A line is parsed and validated on the thread that read it;
-//! only a validated [`Request`](super::command::Request) reaches the control loop, through a
-//! `try_send` that never blocks either side.
+//! The socket lives in a directory only its owner can enter, so the socket's own mode (0600) is
+//! not the only guard: flinch makes the directory 0700, or checks an existing one and refuses it
+//! if others can enter it. It never changes an existing directory's mode.
+//!
+//! One thread accepts, one thread serves each of up to [`MAX_CONNECTIONS`] connections. A line
+//! is parsed and validated on the thread that read it; only a validated
+//! [`Request`](super::command::Request) reaches the control loop, through a `try_send` that
+//! never blocks either side.
 //!
 //! An e-stop must get through however many clients hold connections open: a connection that
 //! sends no complete line for [`IDLE_TIMEOUT`] is closed, and beyond the limit one overflow
@@ -97,7 +100,7 @@ pub enum SocketError {
         #[source]
         source: io::Error,
     },
-    #[error("another flinch{} is running: it answers on {path}", pid.map_or(String::new(), |p| format!(" (pid {p})")))]
+    #[error("another flinch{} is running: it answers on {path}", pid_note(*pid))]
     AlreadyRunning { path: PathBuf, pid: Option<u32> },
     #[error("{path} exists and is not a socket; not replacing it")]
     NotASocket { path: PathBuf },
@@ -119,6 +122,11 @@ pub enum SocketError {
         #[source]
         source: io::Error,
     },
+}
+
+/// " (pid 4242)", or nothing when the kernel did not say.
+fn pid_note(pid: Option<u32>) -> String {
+    pid.map(|pid| format!(" (pid {pid})")).unwrap_or_default()
 }
 
 /// Why the server closes a connection of its own accord (sent as the connection's last line).
@@ -172,8 +180,9 @@ impl Shared {
     }
 }
 
-/// Creates `dir` (0700), binds `dir/flinch.sock` (0600) and serves it on background threads;
-/// commands are validated against `context` (the puppet, and where hazard meshes are found).
+/// Creates `dir` (0700) or checks the existing one, binds `dir/flinch.sock` (0600) and serves it
+/// on background threads; commands are validated against `context` (the puppet, and where
+/// hazard meshes are found).
 pub fn spawn(
     dir: &Path,
     context: Arc<RequestContext>,
