@@ -11,6 +11,7 @@ use crate::control::clock::{Clock, MonotonicClock, SimulatedClock};
 use crate::control::command::RequestContext;
 use crate::control::run::{Inputs, RunError, RunOptions, RunReport, run};
 use crate::control::{notify, rt, socket};
+use crate::record::{Access, RecordError, RunDir};
 use crate::servo::DynamixelBus;
 use crate::servo::bus::{Bus, BusError};
 use crate::servo::dynamixel::latency_timer_warning;
@@ -77,6 +78,8 @@ pub enum DaemonError {
     Sim(#[from] flinch_sim::SimError),
     #[error("control socket")]
     Socket(#[from] socket::SocketError),
+    #[error(transparent)]
+    RunDir(#[from] RecordError),
     #[error("cannot handle signal {signal}: {source}")]
     Signal { signal: i32, source: std::io::Error },
     #[error(transparent)]
@@ -102,10 +105,6 @@ pub fn run_daemon(
     report: &mut dyn Reporter,
 ) -> Result<RunReport, DaemonError> {
     let config = &scenario.config;
-    let log_dir = options.log_dir.clone().unwrap_or_else(crate::control::run::default_log_dir);
-    let duration_s = options.duration_s.unwrap_or(scenario.duration_s);
-    let mut run_options = RunOptions::new(duration_s, log_dir.clone(), backend.name());
-    run_options.force = options.force;
     // Before anything starts: a rate the bus cannot carry even with Fast Sync Read (start-up
     // checks again once it knows the firmware).
     match crate::control::wire::check_rate(config, true) {
@@ -113,6 +112,21 @@ pub fn run_daemon(
         Err(e) if options.force => tracing::warn!("{e}"),
         Err(e) => return Err(e.into()),
     }
+    // The socket's directory: --socket-dir, else $XDG_RUNTIME_DIR/flinch, else (None) the run
+    // directory, which is then made 0700 if flinch makes it.
+    let socket_dir = options.socket_dir.clone().or_else(socket::runtime_dir);
+    let access = if options.socket && socket_dir.is_none() { Access::Private } else { Access::Shared };
+    // Taken first, so it is announced and this run's before anything else starts; held (and the
+    // recorder given it, by path) until the run ends.
+    let run_dir = match &options.log_dir {
+        Some(dir) => RunDir::take_as(dir, access)?,
+        None => RunDir::take_default_as(Path::new(crate::record::run_dir::DEFAULT_BASE), access)?,
+    };
+    let log_dir = run_dir.path().to_path_buf();
+    report.line(&format!("run directory: {}", log_dir.display()));
+    let duration_s = options.duration_s.unwrap_or(scenario.duration_s);
+    let mut run_options = RunOptions::new(duration_s, log_dir.clone(), backend.name());
+    run_options.force = options.force;
 
     let signals = Arc::new(AtomicUsize::new(0));
     if options.signals {
@@ -128,13 +142,17 @@ pub fn run_daemon(
         }
     }
 
+    // SIGUSR1 latches the e-stop, for operators without the socket.
+    let estop_signals =
+        if options.signals { register_estop_signal()? } else { Arc::new(AtomicUsize::new(0)) };
+
     run_options.realtime = rt::RtOptions {
         priority: config.realtime.priority,
         cpu: config.realtime.cpu,
         lock_memory: config.realtime.lock_memory,
     };
 
-    // Open the bus first: nothing else starts (socket, run directory) if the servos are not there.
+    // Then the bus: the socket does not start if the servos are not there.
     let mut injected: Option<Box<dyn FnOnce() -> serde_json::Value + Send>> = None;
     let (mut bus, mut clock): (Box<dyn Bus>, Box<dyn Clock>) = match backend {
         Backend::Sim { fast, options: sim_options } => {
@@ -170,13 +188,24 @@ pub fn run_daemon(
                 // A pty has no line rate, but it does have scheduling latency on both sides.
                 run_options.read_margin = Duration::from_millis(3);
             }
-            (Box::new(open_port(path, config)?), Box::new(MonotonicClock::new()))
+            match open_port(path, config) {
+                Ok(bus) => (Box::new(bus), Box::new(MonotonicClock::new())),
+                Err(e) => {
+                    // The run directory was announced: it says why nothing ran.
+                    if let Err(r) =
+                        crate::control::run::record_startup_failure(scenario, &run_options, false, &e)
+                    {
+                        tracing::warn!("cannot record the failed start in {}: {r}", log_dir.display());
+                    }
+                    return Err(e.into());
+                }
+            }
         }
     };
 
     let (command_tx, command_rx) = crossbeam_channel::bounded(64);
     let server = if options.socket {
-        let dir = options.socket_dir.clone().unwrap_or_else(|| socket::default_dir(&log_dir));
+        let dir = socket_dir.unwrap_or_else(|| log_dir.clone());
         let context = RequestContext { config: config.clone(), base_dir: scenario.base_dir.clone() };
         let server = socket::spawn(&dir, Arc::new(context), command_tx)?;
         report.line(&format!("control socket: {}", server.path().display()));
@@ -189,7 +218,7 @@ pub fn run_daemon(
     let watchdog = spawn_watchdog(heartbeat.clone());
     let inputs = Inputs {
         signals,
-        estop_signals: Arc::new(AtomicUsize::new(0)),
+        estop_signals,
         commands: options.socket.then_some(command_rx),
         heartbeat: Some(heartbeat),
         // READY=1 only once the servos are up, right before the loop starts.
@@ -198,7 +227,6 @@ pub fn run_daemon(
         })),
         injected,
     };
-    report.line(&format!("run directory: {}", log_dir.display()));
     let result = run(scenario, bus.as_mut(), clock.as_mut(), &run_options, inputs);
     let _ = notify::stopping();
     if let Some((stop, thread)) = watchdog {
@@ -208,7 +236,24 @@ pub fn run_daemon(
     if let Some(server) = server {
         server.stop();
     }
+    drop(run_dir);
     Ok(result?)
+}
+
+/// Counts SIGUSR1s from now on: each one asks the loop to latch the e-stop (as the socket's
+/// `estop` does). The handler replaces SIGUSR1's default action (which ends the process).
+pub fn register_estop_signal() -> Result<Arc<AtomicUsize>, DaemonError> {
+    let count = Arc::new(AtomicUsize::new(0));
+    let signal = signal_hook::consts::SIGUSR1;
+    let handler_count = Arc::clone(&count);
+    // SAFETY: the handler only increments an atomic, which is async-signal-safe.
+    unsafe {
+        signal_hook::low_level::register(signal, move || {
+            handler_count.fetch_add(1, Ordering::SeqCst);
+        })
+    }
+    .map_err(|source| DaemonError::Signal { signal, source })?;
+    Ok(count)
 }
 
 /// Under systemd with `WatchdogSec`, pings the watchdog at half its period, but only while the

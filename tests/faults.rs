@@ -427,4 +427,15 @@ fn a_failed_startup_leaves_its_run_directory_with_the_reason() {
     assert_eq!(s["ticks"], 0);
     // The pings it sent for servo 40 went unanswered: timeouts, counted.
     assert!(s["faults"]["timeout"].as_u64().unwrap() >= 4, "{}", s["faults"]);
+    // A port that does not open: the announced directory says so too.
+    let out = Command::new(env!("CARGO_BIN_EXE_flinch"))
+        .args(["run", "--no-socket", "--port", "/nonexistent/ttyUSB9", "--log"])
+        .arg(dir.join("run2"))
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let s = summary(&dir.join("run2"));
+    assert_eq!(s["shutdown"]["reason"], "startup_failed");
+    assert!(s["shutdown"]["error"].as_str().unwrap().contains("/nonexistent/ttyUSB9"), "{}", s["shutdown"]);
 }

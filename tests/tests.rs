@@ -17,5 +17,6 @@ mod robust;
 mod run;
 mod runs;
 mod soak;
+mod socket_safety;
 mod support;
 mod tick;

@@ -183,6 +183,47 @@ fn start(bus: &mut dyn Bus, config: &Config, options: &RunOptions) -> Result<Pre
     Ok(prepared)
 }
 
+/// The static facts of a run, for the recorder.
+fn run_info(scenario: &Scenario, options: &RunOptions, simulated_clock: bool) -> RunInfo {
+    let config = &scenario.config;
+    RunInfo {
+        puppet: config.name.clone(),
+        scenario: scenario.name.clone(),
+        rate_hz: config.rate_hz,
+        seed: scenario.seed,
+        backend: options.backend.clone(),
+        simulated_clock,
+        servo_ids: config.servos.iter().map(|s| s.id).collect(),
+        axis_names: axis_names(config),
+        joints: config.servos.iter().map(|s| s.joint.name().to_owned()).collect(),
+    }
+}
+
+/// For a run that could not even open its bus: the run directory gets a summary saying so
+/// (`startup_failed` and `error`), like a run whose start-up failed later.
+pub fn record_startup_failure(
+    scenario: &Scenario,
+    options: &RunOptions,
+    simulated_clock: bool,
+    error: &dyn std::error::Error,
+) -> Result<(), RecordError> {
+    let (tx, recorder) = record::spawn(&options.log_dir, options.recorder_capacity)?;
+    let _ = tx.send(Record::Start(Box::new(run_info(scenario, options, simulated_clock))));
+    let end = RunEnd {
+        reason: ShutdownReason::StartupFailed,
+        torque_off: false,
+        torque_unconfirmed: scenario.config.servos.iter().map(|s| s.id).collect(),
+        error: Some(error_chain(error)),
+        dropped_samples: 0,
+        overruns: 0,
+        events: Vec::new(),
+        extra: serde_json::Map::new(),
+    };
+    let _ = tx.send(Record::End(Box::new(end)));
+    drop(tx);
+    recorder.finish().map(|_| ())
+}
+
 /// The whole chain of an error, `a: b: c`.
 fn error_chain(err: &dyn std::error::Error) -> String {
     let mut text = err.to_string();
@@ -218,18 +259,7 @@ pub fn run(
     let proximity = ProximityModel::from_scenario(scenario, settings)?;
     // The run directory before the bus: a start-up that fails leaves its reason there.
     let (tx, recorder) = record::spawn(&options.log_dir, options.recorder_capacity)?;
-    let info = RunInfo {
-        puppet: config.name.clone(),
-        scenario: scenario.name.clone(),
-        rate_hz: config.rate_hz,
-        seed: scenario.seed,
-        backend: options.backend.clone(),
-        simulated_clock: clock.is_simulated(),
-        servo_ids: ids.clone(),
-        axis_names: axis_names(&config),
-        joints: config.servos.iter().map(|s| s.joint.name().to_owned()).collect(),
-    };
-    let _ = tx.send(Record::Start(Box::new(info)));
+    let _ = tx.send(Record::Start(Box::new(run_info(scenario, options, clock.is_simulated()))));
     let mut link = Link::new(bus);
 
     let prepared = match start(&mut link, &config, options) {

@@ -1,14 +1,22 @@
 //! The control socket: a Unix domain socket speaking JSON lines ([`super::command`]).
 //!
-//! The socket lives in a directory only its owner can enter (0700), so the socket's own mode
-//! (0600) is not the only guard. One thread accepts, one thread serves each connection. A line
-//! is parsed and validated on the connection's thread; only a validated
+//! The socket lives in a directory only its owner can enter, so the socket's own mode (0600) is
+//! not the only guard: flinch makes the directory 0700, or checks an existing one and refuses it
+//! if others can enter it. It never changes an existing directory's mode.
+//!
+//! One thread accepts, one thread serves each of up to [`MAX_CONNECTIONS`] connections. A line
+//! is parsed and validated on the thread that read it; only a validated
 //! [`Request`](super::command::Request) reaches the control loop, through a `try_send` that
 //! never blocks either side.
 //!
+//! An e-stop must get through however many clients hold connections open: a connection that
+//! sends no complete line for [`IDLE_TIMEOUT`] is closed, and beyond the limit one overflow
+//! thread waits on every extra connection at once (each for at most [`OVERFLOW_READ_TIMEOUT`]),
+//! reads its one line and serves `estop`, `status` and `shutdown` from it, refusing the rest.
+//!
 //! [`request`] and [`socket_path`] are the client side, used by `flinch ctl`.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 use std::ffi::OsString;
 use std::fs;
 use std::io::{self, Read, Write};
@@ -24,14 +32,23 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 
-use super::command::{Command, CommandError, Envelope, MAX_LINE_BYTES, Reply, RequestContext};
+use super::command::{Command, CommandError, Envelope, MAX_LINE_BYTES, Reply, Request, RequestContext};
 
 /// The socket's file name inside its directory.
 pub const SOCKET_NAME: &str = "flinch.sock";
-/// Connections served at once; further ones get an error line and are closed.
+/// Connections served at once; further ones get one line each (see [`OVERFLOW_READ_TIMEOUT`]).
 pub const MAX_CONNECTIONS: usize = 16;
 /// How long a connection waits for the control loop's answer before replying NoAnswer.
 pub const ANSWER_TIMEOUT: Duration = Duration::from_secs(1);
+/// A connection that sends no complete line for this long is closed with an error line, so
+/// clients that connect and forget cannot hold the [`MAX_CONNECTIONS`] slots.
+pub const IDLE_TIMEOUT: Duration = Duration::from_secs(30);
+/// How long a connection beyond [`MAX_CONNECTIONS`] has to send its one line. `flinch ctl`
+/// writes at once; this only bounds what a silent client costs.
+pub const OVERFLOW_READ_TIMEOUT: Duration = Duration::from_secs(2);
+/// Connections beyond the limit waiting for their line at once; a newer one pushes out the
+/// oldest, so a flood of silent clients cannot keep a new `estop` from being read.
+const MAX_OVERFLOW: usize = 64;
 /// A client that stops reading its replies is dropped after this long.
 const WRITE_TIMEOUT: Duration = Duration::from_secs(5);
 /// Bytes read from a connection at a time.
@@ -41,6 +58,22 @@ const READ_CHUNK: usize = 8 * 1024;
 const THREAD_STACK_BYTES: usize = 512 * 1024;
 const DIR_MODE: u32 = 0o700;
 const SOCKET_MODE: u32 = 0o600;
+
+/// How the server treats slow and surplus clients; [`spawn`] uses the defaults. Tests shorten
+/// the timeouts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SocketOptions {
+    /// See [`IDLE_TIMEOUT`].
+    pub idle_timeout: Duration,
+    /// See [`OVERFLOW_READ_TIMEOUT`].
+    pub overflow_read_timeout: Duration,
+}
+
+impl Default for SocketOptions {
+    fn default() -> Self {
+        SocketOptions { idle_timeout: IDLE_TIMEOUT, overflow_read_timeout: OVERFLOW_READ_TIMEOUT }
+    }
+}
 
 /// Why the control socket could not be set up.
 #[derive(Debug, thiserror::Error)]
@@ -55,6 +88,11 @@ pub enum SocketError {
     NotADirectory { path: PathBuf },
     #[error("the control socket directory {path} belongs to uid {owner}, not to this user (uid {uid})")]
     ForeignDir { path: PathBuf, owner: u32, uid: u32 },
+    #[error(
+        "{path} has mode {mode:04o} (group/others can {access}): the control socket needs a directory \
+         only you can enter; choose another --socket-dir or chmod 700 it"
+    )]
+    OpenDir { path: PathBuf, mode: u32, access: &'static str },
     #[error("cannot set the mode of {path} to {mode:o}")]
     Chmod {
         path: PathBuf,
@@ -62,8 +100,8 @@ pub enum SocketError {
         #[source]
         source: io::Error,
     },
-    #[error("another flinch is running: something answers on {path}")]
-    AlreadyRunning { path: PathBuf },
+    #[error("another flinch{} is running: it answers on {path}", pid_note(*pid))]
+    AlreadyRunning { path: PathBuf, pid: Option<u32> },
     #[error("{path} exists and is not a socket; not replacing it")]
     NotASocket { path: PathBuf },
     #[error("cannot remove the stale socket {path}")]
@@ -86,6 +124,31 @@ pub enum SocketError {
     },
 }
 
+/// " (pid 4242)", or nothing when the kernel did not say.
+fn pid_note(pid: Option<u32>) -> String {
+    pid.map(|pid| format!(" (pid {pid})")).unwrap_or_default()
+}
+
+/// Why the server closes a connection of its own accord (sent as the connection's last line).
+#[derive(Debug, thiserror::Error)]
+enum Refusal {
+    #[error(
+        "too many control connections ({MAX_CONNECTIONS} open): only estop, status and shutdown are \
+         served until one closes; try again later"
+    )]
+    TooMany,
+    #[error("no complete line for {} s: closing the connection", .0.as_secs_f64())]
+    Idle(Duration),
+    #[error("cannot serve this connection")]
+    CannotServe,
+}
+
+impl Refusal {
+    fn reply(&self) -> Reply {
+        Reply { ok: false, error: Some(self.to_string()), status: None }
+    }
+}
+
 /// The running control socket. [`SocketServer::stop`] (or dropping it) stops accepting, closes
 /// every connection and removes the socket file.
 #[derive(Debug)]
@@ -104,6 +167,7 @@ pub struct SocketServer {
 struct Shared {
     context: Arc<RequestContext>,
     to_loop: Sender<Envelope>,
+    options: SocketOptions,
     stopping: AtomicBool,
     /// Open connections (a clone of each stream, to shut it down on stop).
     connections: Mutex<HashMap<u64, UnixStream>>,
@@ -116,12 +180,23 @@ impl Shared {
     }
 }
 
-/// Creates `dir` (0700), binds `dir/flinch.sock` (0600) and serves it on background threads;
-/// commands are validated against `context` (the puppet, and where hazard meshes are found).
+/// Creates `dir` (0700) or checks the existing one, binds `dir/flinch.sock` (0600) and serves it
+/// on background threads; commands are validated against `context` (the puppet, and where
+/// hazard meshes are found).
 pub fn spawn(
     dir: &Path,
     context: Arc<RequestContext>,
     to_loop: Sender<Envelope>,
+) -> Result<SocketServer, SocketError> {
+    spawn_with(dir, context, to_loop, SocketOptions::default())
+}
+
+/// [`spawn`] with other timeouts.
+pub fn spawn_with(
+    dir: &Path,
+    context: Arc<RequestContext>,
+    to_loop: Sender<Envelope>,
+    options: SocketOptions,
 ) -> Result<SocketServer, SocketError> {
     prepare_dir(dir)?;
     let path = dir.join(SOCKET_NAME);
@@ -134,21 +209,22 @@ pub fn spawn(
     let shared = Arc::new(Shared {
         context,
         to_loop,
+        options,
         stopping: AtomicBool::new(false),
         connections: Mutex::new(HashMap::new()),
     });
     let (stop_tx, stop_rx) = crossbeam_channel::bounded::<()>(0);
-    let accept = {
+    let threads = Overflow::spawn(&shared, &stop_rx).and_then(|overflow| {
         let listener = Arc::clone(&listener);
         let shared = Arc::clone(&shared);
         thread::Builder::new().name("flinch-ctl-accept".into()).stack_size(THREAD_STACK_BYTES).spawn(
             move || {
                 super::rt::demote_current_thread();
-                accept_loop(&listener, &shared, &stop_rx);
+                accept_loop(&listener, &shared, &stop_rx, overflow);
             },
         )
-    };
-    let accept = match accept {
+    });
+    let accept = match threads {
         Ok(handle) => handle,
         Err(source) => {
             let _ = fs::remove_file(&path);
@@ -161,14 +237,19 @@ pub fn spawn(
 /// `$XDG_RUNTIME_DIR/flinch` when that variable is set and the directory exists, else `run_dir`.
 #[must_use]
 pub fn default_dir(run_dir: &Path) -> PathBuf {
-    default_dir_from(std::env::var_os("XDG_RUNTIME_DIR"), run_dir)
+    runtime_dir().unwrap_or_else(|| run_dir.to_path_buf())
 }
 
-fn default_dir_from(xdg_runtime_dir: Option<OsString>, run_dir: &Path) -> PathBuf {
-    match xdg_runtime_dir.map(PathBuf::from) {
-        Some(xdg) if xdg.is_absolute() && xdg.is_dir() => xdg.join("flinch"),
-        _ => run_dir.to_path_buf(),
-    }
+/// `$XDG_RUNTIME_DIR/flinch` when that variable is set and the directory exists: the socket's
+/// directory unless `--socket-dir` says otherwise; without it, the run directory is.
+#[must_use]
+pub fn runtime_dir() -> Option<PathBuf> {
+    runtime_dir_from(std::env::var_os("XDG_RUNTIME_DIR"))
+}
+
+fn runtime_dir_from(xdg_runtime_dir: Option<OsString>) -> Option<PathBuf> {
+    let xdg = PathBuf::from(xdg_runtime_dir?);
+    (xdg.is_absolute() && xdg.is_dir()).then(|| xdg.join("flinch"))
 }
 
 impl SocketServer {
@@ -215,10 +296,16 @@ impl Drop for SocketServer {
     }
 }
 
+/// Makes `dir` (0700; missing parents as usual) or checks that the existing one is this user's
+/// and closed to everyone else. An existing directory's mode is its owner's choice: it is never
+/// changed (pointed at /tmp, a chmod would lock every other user out of it).
 fn prepare_dir(dir: &Path) -> Result<(), SocketError> {
     let create_err = |source| SocketError::CreateDir { path: dir.to_path_buf(), source };
-    match fs::DirBuilder::new().recursive(true).mode(DIR_MODE).create(dir) {
-        Ok(()) => {}
+    if let Some(parent) = dir.parent().filter(|p| !p.as_os_str().is_empty()) {
+        fs::create_dir_all(parent).map_err(create_err)?;
+    }
+    match fs::DirBuilder::new().mode(DIR_MODE).create(dir) {
+        Ok(()) => return Ok(()),
         Err(e) if e.kind() == io::ErrorKind::AlreadyExists => {}
         Err(e) => return Err(create_err(e)),
     }
@@ -231,10 +318,17 @@ fn prepare_dir(dir: &Path) -> Result<(), SocketError> {
     if meta.uid() != uid {
         return Err(SocketError::ForeignDir { path: dir.to_path_buf(), owner: meta.uid(), uid });
     }
-    if meta.permissions().mode() & 0o7777 != DIR_MODE {
-        set_mode(dir, DIR_MODE)?;
-    }
-    Ok(())
+    let mode = meta.permissions().mode() & 0o7777;
+    let access = if mode & 0o022 != 0 {
+        "write"
+    } else if mode & 0o011 != 0 {
+        "enter"
+    } else if mode & 0o044 != 0 {
+        "list it"
+    } else {
+        return Ok(());
+    };
+    Err(SocketError::OpenDir { path: dir.to_path_buf(), mode, access })
 }
 
 fn set_mode(path: &Path, mode: u32) -> Result<(), SocketError> {
@@ -258,7 +352,7 @@ fn bind(path: &Path) -> Result<UnixListener, SocketError> {
         return Err(SocketError::NotASocket { path: path.to_path_buf() });
     }
     match UnixStream::connect(path) {
-        Ok(_) => Err(SocketError::AlreadyRunning { path: path.to_path_buf() }),
+        Ok(stream) => Err(SocketError::AlreadyRunning { path: path.to_path_buf(), pid: peer_pid(&stream) }),
         Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => {
             fs::remove_file(path)
                 .map_err(|source| SocketError::RemoveStale { path: path.to_path_buf(), source })?;
@@ -268,7 +362,28 @@ fn bind(path: &Path) -> Result<UnixListener, SocketError> {
     }
 }
 
-fn accept_loop(listener: &UnixListener, shared: &Arc<Shared>, stop_rx: &Receiver<()>) {
+/// The pid of the process that listens at the other end of `stream` (`SO_PEERCRED`).
+fn peer_pid(stream: &UnixStream) -> Option<u32> {
+    let mut cred = libc::ucred { pid: 0, uid: 0, gid: 0 };
+    let mut len = std::mem::size_of::<libc::ucred>() as libc::socklen_t;
+    // SAFETY: `cred` and `len` are valid for writes of the sizes given, and the descriptor stays
+    // open (owned by `stream`) for the call.
+    let rc = unsafe {
+        libc::getsockopt(
+            stream.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_PEERCRED,
+            (&raw mut cred).cast(),
+            &raw mut len,
+        )
+    };
+    if rc != 0 {
+        return None;
+    }
+    u32::try_from(cred.pid).ok().filter(|&pid| pid != 0)
+}
+
+fn accept_loop(listener: &UnixListener, shared: &Arc<Shared>, stop_rx: &Receiver<()>, overflow: Overflow) {
     let mut workers: Vec<JoinHandle<()>> = Vec::new();
     let mut next_id: u64 = 0;
     loop {
@@ -279,7 +394,7 @@ fn accept_loop(listener: &UnixListener, shared: &Arc<Shared>, stop_rx: &Receiver
         match accepted {
             Ok((stream, _)) => {
                 workers.retain(|w| !w.is_finished());
-                if let Some(worker) = admit(stream, next_id, shared, stop_rx) {
+                if let Some(worker) = admit(stream, next_id, shared, stop_rx, &overflow) {
                     workers.push(worker);
                 }
                 next_id += 1;
@@ -298,20 +413,23 @@ fn accept_loop(listener: &UnixListener, shared: &Arc<Shared>, stop_rx: &Receiver
     for worker in workers {
         let _ = worker.join();
     }
+    overflow.close();
 }
 
-/// Starts serving a connection, or refuses it when [`MAX_CONNECTIONS`] are open.
+/// Sends `refusal` as the connection's last line.
+fn refuse(mut stream: &UnixStream, refusal: &Refusal) {
+    let _ = stream.write_all(refusal.reply().to_line().as_bytes());
+}
+
+/// Starts serving a connection, or hands it to the overflow thread when [`MAX_CONNECTIONS`]
+/// are open.
 fn admit(
     stream: UnixStream,
     id: u64,
     shared: &Arc<Shared>,
     stop_rx: &Receiver<()>,
+    overflow: &Overflow,
 ) -> Option<JoinHandle<()>> {
-    let refuse = |stream: &UnixStream, why: &str| {
-        let line = Reply { ok: false, error: Some(why.to_owned()), status: None }.to_line();
-        let mut stream = stream;
-        let _ = stream.write_all(line.as_bytes());
-    };
     if stream.set_write_timeout(Some(WRITE_TIMEOUT)).is_err() {
         return None;
     }
@@ -319,15 +437,12 @@ fn admit(
         let mut connections = shared.connections();
         if connections.len() >= MAX_CONNECTIONS {
             drop(connections);
-            refuse(
-                &stream,
-                &format!("too many control connections ({MAX_CONNECTIONS} open); try again later"),
-            );
+            overflow.hand(stream);
             return None;
         }
         let Ok(clone) = stream.try_clone() else {
             drop(connections);
-            refuse(&stream, "cannot serve this connection");
+            refuse(&stream, &Refusal::CannotServe);
             return None;
         };
         // Registered before the thread starts, so its removal always comes after.
@@ -349,7 +464,7 @@ fn admit(
         Err(e) => {
             tracing::warn!("control socket: cannot start a connection thread: {e}");
             if let Some(stream) = shared.connections().remove(&id) {
-                refuse(&stream, "cannot serve this connection");
+                refuse(&stream, &Refusal::CannotServe);
             }
             None
         }
@@ -375,17 +490,31 @@ enum After {
     Close,
 }
 
-/// Reads lines (at most [`MAX_LINE_BYTES`] buffered) and answers each, until EOF or an error.
+/// Reads lines (at most [`MAX_LINE_BYTES`] buffered) and answers each, until EOF, an error, or
+/// no complete line for the idle timeout.
 fn serve(mut stream: &UnixStream, shared: &Shared, stop_rx: &Receiver<()>) {
+    let idle = shared.options.idle_timeout;
     let mut chunk = [0u8; READ_CHUNK];
     let mut line: Vec<u8> = Vec::with_capacity(MAX_LINE_BYTES);
     // Inside an oversized line, already answered: drop bytes up to the next newline.
     let mut discarding = false;
+    // Restarted after each complete line is answered: waiting for the loop is not idling.
+    let mut quiet_since = Instant::now();
     loop {
+        let left = idle.saturating_sub(quiet_since.elapsed());
+        if left.is_zero() {
+            refuse(stream, &Refusal::Idle(idle));
+            return;
+        }
+        if stream.set_read_timeout(Some(left)).is_err() {
+            return;
+        }
         let n = match stream.read(&mut chunk) {
             Ok(0) => return,
             Ok(n) => n,
             Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+            // The read timeout: checked (and the line sent) at the top of the loop.
+            Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut) => continue,
             Err(_) => return,
         };
         let mut rest = &chunk[..n];
@@ -408,6 +537,7 @@ fn serve(mut stream: &UnixStream, shared: &Shared, stop_rx: &Receiver<()>) {
             rest = &rest[newline + 1..];
             if discarding {
                 discarding = false;
+                quiet_since = Instant::now();
                 continue;
             }
             let answer = if line.len() + head.len() > MAX_LINE_BYTES {
@@ -417,11 +547,12 @@ fn serve(mut stream: &UnixStream, shared: &Shared, stop_rx: &Receiver<()>) {
                 answer(&line, shared, stop_rx)
             };
             line.clear();
-            if let Some((r, after)) = answer {
-                if send(stream, &r).is_err() || after == After::Close {
-                    return;
-                }
+            if let Some((r, after)) = answer
+                && (send(stream, &r).is_err() || after == After::Close)
+            {
+                return;
             }
+            quiet_since = Instant::now();
         }
     }
 }
@@ -430,41 +561,233 @@ fn send(mut stream: &UnixStream, reply: &Reply) -> io::Result<()> {
     stream.write_all(reply.to_line().as_bytes())
 }
 
-/// The reply to one complete line (without its newline); `None` for a blank line.
-fn answer(line: &[u8], shared: &Shared, stop_rx: &Receiver<()>) -> Option<(Reply, After)> {
+/// One complete line (without its newline) as a command; `None` for a blank line.
+fn parse_line(line: &[u8]) -> Option<Result<Command, CommandError>> {
     if line.trim_ascii().is_empty() {
         return None;
     }
-    let refused = |e: CommandError, after| Some((Reply::from_error(&e), after));
-    let text = match std::str::from_utf8(line) {
-        Ok(text) => text,
-        Err(e) => {
-            return refused(
-                CommandError::Parse(format!("not valid UTF-8 (at byte {})", e.valid_up_to())),
-                After::Continue,
-            );
-        }
-    };
-    let request = match Command::parse(text).and_then(|c| c.into_request(&shared.context)) {
-        Ok(request) => request,
-        Err(e) => return refused(e, After::Continue),
-    };
+    Some(match std::str::from_utf8(line) {
+        Ok(text) => Command::parse(text),
+        Err(e) => Err(CommandError::Parse(format!("not valid UTF-8 (at byte {})", e.valid_up_to()))),
+    })
+}
+
+/// The reply to one complete line (without its newline); `None` for a blank line.
+fn answer(line: &[u8], shared: &Shared, stop_rx: &Receiver<()>) -> Option<(Reply, After)> {
+    let request = parse_line(line)?.and_then(|c| c.into_request(&shared.context));
+    Some(match request {
+        Ok(request) => ask_loop(request, shared, stop_rx),
+        Err(e) => (Reply::from_error(&e), After::Continue),
+    })
+}
+
+/// Passes a validated request to the control loop and waits (at most [`ANSWER_TIMEOUT`]) for
+/// its answer.
+fn ask_loop(request: Request, shared: &Shared, stop_rx: &Receiver<()>) -> (Reply, After) {
+    let refused = |e: CommandError, after| (Reply::from_error(&e), after);
     let (reply_tx, reply_rx) = crossbeam_channel::bounded(1);
     match shared.to_loop.try_send(Envelope { request, reply: reply_tx }) {
         Ok(()) => {}
         Err(TrySendError::Full(_)) => return refused(CommandError::Busy, After::Continue),
-        Err(TrySendError::Disconnected(_)) => {
-            return refused(CommandError::NoAnswer, After::Close);
-        }
+        Err(TrySendError::Disconnected(_)) => return refused(CommandError::NoAnswer, After::Close),
     }
     crossbeam_channel::select! {
         recv(reply_rx) -> outcome => match outcome {
-            Ok(outcome) => Some((Reply::from_outcome(outcome), After::Continue)),
+            Ok(outcome) => (Reply::from_outcome(outcome), After::Continue),
             // The loop dropped the request without answering.
             Err(_) => refused(CommandError::NoAnswer, After::Continue),
         },
         recv(stop_rx) -> _ => refused(CommandError::NoAnswer, After::Close),
         default(ANSWER_TIMEOUT) => refused(CommandError::NoAnswer, After::Continue),
+    }
+}
+
+/// The accept thread's side of the overflow thread, which serves connections beyond
+/// [`MAX_CONNECTIONS`].
+struct Overflow {
+    to_thread: Sender<UnixStream>,
+    /// One byte per connection handed over wakes the thread's poll(2); closing it stops the
+    /// thread.
+    wake: UnixStream,
+    thread: JoinHandle<()>,
+}
+
+impl Overflow {
+    fn spawn(shared: &Arc<Shared>, stop_rx: &Receiver<()>) -> io::Result<Overflow> {
+        let (wake, woken) = UnixStream::pair()?;
+        wake.set_nonblocking(true)?;
+        woken.set_nonblocking(true)?;
+        // Unbounded: the thread takes everything each time round and pushes out the oldest, so a
+        // new connection (the e-stop) is never the one refused. Only this user can connect.
+        let (to_thread, incoming) = crossbeam_channel::unbounded();
+        let shared = Arc::clone(shared);
+        let stop_rx = stop_rx.clone();
+        let thread = thread::Builder::new()
+            .name("flinch-ctl-overflow".into())
+            .stack_size(THREAD_STACK_BYTES)
+            .spawn(move || {
+                super::rt::demote_current_thread();
+                overflow_loop(&incoming, &woken, &shared, &stop_rx);
+            })?;
+        Ok(Overflow { to_thread, wake, thread })
+    }
+
+    /// Passes a connection beyond the limit to the overflow thread. Never blocks.
+    fn hand(&self, stream: UnixStream) {
+        match self.to_thread.try_send(stream) {
+            Ok(()) => {
+                // A full wake buffer already has the thread on its way.
+                let _ = (&self.wake).write(&[1]);
+            }
+            Err(TrySendError::Full(stream) | TrySendError::Disconnected(stream)) => {
+                refuse(&stream, &Refusal::TooMany);
+            }
+        }
+    }
+
+    fn close(self) {
+        let Overflow { to_thread, wake, thread } = self;
+        drop(to_thread);
+        drop(wake);
+        if thread.join().is_err() {
+            tracing::warn!("the control socket's overflow thread panicked");
+        }
+    }
+}
+
+/// A connection beyond the limit, waiting for its one line.
+struct Waiting {
+    stream: UnixStream,
+    line: Vec<u8>,
+    deadline: Instant,
+}
+
+/// Waits on every connection beyond the limit at once, so a silent one never delays another;
+/// each gets one line served (or refused) and is closed.
+fn overflow_loop(
+    incoming: &Receiver<UnixStream>,
+    woken: &UnixStream,
+    shared: &Shared,
+    stop_rx: &Receiver<()>,
+) {
+    let mut waiting: VecDeque<Waiting> = VecDeque::new();
+    let mut fds: Vec<libc::pollfd> = Vec::new();
+    let poll_fd = |fd: i32| libc::pollfd { fd, events: libc::POLLIN, revents: 0 };
+    loop {
+        let now = Instant::now();
+        waiting.retain(|w| {
+            let in_time = w.deadline > now;
+            if !in_time {
+                refuse(&w.stream, &Refusal::TooMany);
+            }
+            in_time
+        });
+        let timeout_ms = waiting.iter().map(|w| w.deadline).min().map_or(-1, |d| {
+            // Rounded up, so the deadline has passed when poll returns.
+            let ms = d.saturating_duration_since(now).as_micros().div_ceil(1000);
+            i32::try_from(ms).unwrap_or(i32::MAX)
+        });
+        fds.clear();
+        fds.push(poll_fd(woken.as_raw_fd()));
+        fds.extend(waiting.iter().map(|w| poll_fd(w.stream.as_raw_fd())));
+        // SAFETY: `fds` holds `fds.len()` initialised pollfds whose descriptors stay open
+        // (owned by `woken` and `waiting`) for the call.
+        let rc = unsafe { libc::poll(fds.as_mut_ptr(), fds.len() as libc::nfds_t, timeout_ms) };
+        if rc < 0 {
+            let e = io::Error::last_os_error();
+            if e.kind() != io::ErrorKind::Interrupted {
+                tracing::warn!("control socket: poll failed: {e}");
+                thread::sleep(Duration::from_millis(50));
+            }
+            continue;
+        }
+        if fds[0].revents != 0 && !drain(woken) {
+            // The accept thread has gone: the server is stopping.
+            return;
+        }
+        // `fds[1..]` follows `waiting` as it was when polled.
+        let ready: Vec<bool> = fds[1..].iter().map(|f| f.revents != 0).collect();
+        waiting = waiting
+            .into_iter()
+            .zip(ready)
+            .filter_map(|(w, ready)| if ready { read_one_line(w, shared, stop_rx) } else { Some(w) })
+            .collect();
+        let deadline = Instant::now() + shared.options.overflow_read_timeout;
+        while let Ok(stream) = incoming.try_recv() {
+            if stream.set_nonblocking(true).is_err() {
+                continue;
+            }
+            // `flinch ctl` has usually written its line by now: serve it without waiting.
+            let w = Waiting { stream, line: Vec::new(), deadline };
+            if let Some(w) = read_one_line(w, shared, stop_rx) {
+                waiting.push_back(w);
+            }
+            if waiting.len() > MAX_OVERFLOW
+                && let Some(oldest) = waiting.pop_front()
+            {
+                refuse(&oldest.stream, &Refusal::TooMany);
+            }
+        }
+    }
+}
+
+/// Reads what the wake socket holds; false once the accept thread has closed it.
+fn drain(mut woken: &UnixStream) -> bool {
+    let mut buf = [0u8; 64];
+    loop {
+        match woken.read(&mut buf) {
+            Ok(0) => return false,
+            Ok(_) => {}
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+            Err(e) if e.kind() == io::ErrorKind::WouldBlock => return true,
+            Err(_) => return false,
+        }
+    }
+}
+
+/// Reads what has arrived on a waiting connection; once its first non-blank line is complete,
+/// answers it and closes (`None`). `Some` while the line is still incomplete.
+fn read_one_line(mut w: Waiting, shared: &Shared, stop_rx: &Receiver<()>) -> Option<Waiting> {
+    let mut chunk = [0u8; READ_CHUNK];
+    loop {
+        let n = match (&w.stream).read(&mut chunk) {
+            Ok(0) => return None,
+            Ok(n) => n,
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+            Err(e) if e.kind() == io::ErrorKind::WouldBlock => return Some(w),
+            Err(_) => return None,
+        };
+        w.line.extend_from_slice(&chunk[..n]);
+        while let Some(newline) = w.line.iter().position(|&b| b == b'\n') {
+            if newline > MAX_LINE_BYTES {
+                break;
+            }
+            let Some(command) = parse_line(&w.line[..newline]) else {
+                w.line.drain(..=newline);
+                continue;
+            };
+            // A small line on a fresh connection: the socket buffer takes it without blocking.
+            let _ = send(&w.stream, &answer_overflow(command, shared, stop_rx));
+            return None;
+        }
+        if w.line.len() > MAX_LINE_BYTES {
+            let _ = send(&w.stream, &Reply::from_error(&CommandError::TooLong));
+            return None;
+        }
+    }
+}
+
+/// Beyond the connection limit only what an operator needs in an emergency is served.
+fn answer_overflow(command: Result<Command, CommandError>, shared: &Shared, stop_rx: &Receiver<()>) -> Reply {
+    match command {
+        Ok(command @ (Command::Estop {} | Command::Status {} | Command::Shutdown {})) => {
+            match command.into_request(&shared.context) {
+                Ok(request) => ask_loop(request, shared, stop_rx).0,
+                Err(e) => Reply::from_error(&e),
+            }
+        }
+        Ok(_) => Refusal::TooMany.reply(),
+        Err(e) => Reply::from_error(&e),
     }
 }
 
@@ -531,7 +854,13 @@ pub fn request(socket: &Path, line: &str, timeout: Duration) -> Result<String, C
         .collect();
     out.push('\n');
     stream.set_write_timeout(Some(remaining()?)).map_err(io_err)?;
-    stream.write_all(out.as_bytes()).map_err(io_err)?;
+    match stream.write_all(out.as_bytes()) {
+        Ok(()) => {}
+        // A server that refuses writes its reason and closes without reading: the reason is
+        // still there to read, and is the answer.
+        Err(e) if matches!(e.kind(), io::ErrorKind::BrokenPipe | io::ErrorKind::ConnectionReset) => {}
+        Err(e) => return Err(io_err(e)),
+    }
     let mut reply = Vec::new();
     let mut chunk = [0u8; 1024];
     loop {
@@ -540,6 +869,9 @@ pub fn request(socket: &Path, line: &str, timeout: Duration) -> Result<String, C
             Ok(0) => return Err(CtlError::Closed { path: path() }),
             Ok(n) => n,
             Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+            Err(e) if e.kind() == io::ErrorKind::ConnectionReset => {
+                return Err(CtlError::Closed { path: path() });
+            }
             Err(e) => return Err(io_err(e)),
         };
         let got = &chunk[..n];
@@ -561,6 +893,13 @@ pub fn reply_ok(line: &str) -> bool {
         .ok()
         .and_then(|v| v.get("ok").and_then(serde_json::Value::as_bool))
         .unwrap_or(false)
+}
+
+/// The `"error"` of a reply line, if it has one.
+#[must_use]
+pub fn reply_error(line: &str) -> Option<String> {
+    let v: serde_json::Value = serde_json::from_str(line).ok()?;
+    v.get("error").and_then(serde_json::Value::as_str).map(str::to_owned)
 }
 
 /// The socket a client should use: `explicit`, else `$FLINCH_SOCKET`, else
@@ -657,9 +996,16 @@ mod tests {
     }
 
     fn serve_fake(dir: &Path) -> (SocketServer, Receiver<Request>) {
-        let (to_loop, seen) = fake_loop(32);
-        (spawn(dir, config(), to_loop).unwrap(), seen)
+        serve_fake_with(dir, SocketOptions::default())
     }
+
+    fn serve_fake_with(dir: &Path, options: SocketOptions) -> (SocketServer, Receiver<Request>) {
+        let (to_loop, seen) = fake_loop(32);
+        (spawn_with(dir, config(), to_loop, options).unwrap(), seen)
+    }
+
+    const TOO_MANY: &str = "too many control connections (16 open): only estop, status and shutdown are \
+                            served until one closes; try again later";
 
     struct Client {
         stream: UnixStream,
@@ -735,11 +1081,97 @@ mod tests {
         assert!(fs::symlink_metadata(server.path()).unwrap().file_type().is_socket());
         server.stop();
 
-        // An existing directory is made private again.
-        fs::set_permissions(&dir, fs::Permissions::from_mode(0o755)).unwrap();
+        // Served again from the directory it made: the directory is the same, the socket new.
         let (server, _seen) = serve_fake(&dir);
         assert_eq!(mode(&dir), 0o700);
         assert_eq!(mode(server.path()), 0o600);
+    }
+
+    #[test]
+    fn existing_directories_keep_their_mode_and_open_ones_are_refused() {
+        let tmp = TempDir::new("existing");
+        for (mode_bits, why) in [
+            (0o1777, "group/others can write"),
+            (0o770, "group/others can write"),
+            (0o755, "group/others can enter"),
+            (0o701, "group/others can enter"),
+            (0o740, "group/others can list it"),
+        ] {
+            let dir = tmp.0.join(format!("d{mode_bits:o}"));
+            fs::create_dir_all(&dir).unwrap();
+            fs::set_permissions(&dir, fs::Permissions::from_mode(mode_bits)).unwrap();
+            let (to_loop, _seen) = fake_loop(1);
+            let e = spawn(&dir, config(), to_loop).map(|s| s.path().to_path_buf()).unwrap_err();
+            assert_eq!(
+                e.to_string(),
+                format!(
+                    "{} has mode {mode_bits:04o} ({why}): the control socket needs a directory only you \
+                     can enter; choose another --socket-dir or chmod 700 it",
+                    dir.display()
+                )
+            );
+            assert_eq!(mode(&dir), mode_bits, "the refused directory's mode is unchanged");
+            assert!(!dir.join(SOCKET_NAME).exists());
+        }
+        // A private existing directory is used as it is.
+        let private = tmp.0.join("private");
+        fs::create_dir_all(&private).unwrap();
+        fs::set_permissions(&private, fs::Permissions::from_mode(0o700)).unwrap();
+        let (server, _seen) = serve_fake(&private);
+        Client::connect(server.path()).assert_status_works();
+        assert_eq!(mode(&private), 0o700);
+    }
+
+    #[test]
+    fn estop_status_and_shutdown_get_through_when_every_slot_is_held() {
+        let tmp = TempDir::new("held");
+        // Long enough that, were silent clients served one after another, the requests below
+        // would time out behind them.
+        let options = SocketOptions { overflow_read_timeout: 4 * PATIENCE, ..SocketOptions::default() };
+        let (server, seen) = serve_fake_with(&tmp.0, options);
+        let _held: Vec<Client> = (0..MAX_CONNECTIONS)
+            .map(|_| {
+                let mut c = Client::connect(server.path());
+                c.assert_status_works();
+                c
+            })
+            .collect();
+        assert_eq!(seen.try_iter().count(), MAX_CONNECTIONS);
+        // More silent clients beyond the limit than it keeps waiting: the oldest are pushed out.
+        let _silent: Vec<Client> = (0..MAX_OVERFLOW + 8).map(|_| Client::connect(server.path())).collect();
+
+        assert_eq!(request(server.path(), r#"{"cmd":"estop"}"#, PATIENCE).unwrap(), "{\"ok\":true}\n");
+        assert!(matches!(seen.recv_timeout(PATIENCE), Ok(Request::Estop)));
+        let status = request(server.path(), r#"{"cmd":"status"}"#, PATIENCE).unwrap();
+        assert!(status.starts_with(r#"{"ok":true,"status":{"tick":42,"#), "{status}");
+        assert!(matches!(seen.recv_timeout(PATIENCE), Ok(Request::Status)));
+        assert_eq!(request(server.path(), r#"{"cmd":"shutdown"}"#, PATIENCE).unwrap(), "{\"ok\":true}\n");
+        assert!(matches!(seen.recv_timeout(PATIENCE), Ok(Request::Shutdown)));
+
+        // Anything else from beyond the limit is refused, and never reaches the loop.
+        let mut extra = Client::connect(server.path());
+        let e = error_of(&extra.ask(r#"{"cmd":"set_motion","motion":{"kind":"walk","period_s":1.5}}"#));
+        assert_eq!(e, TOO_MANY);
+        assert_eq!(extra.try_line(), None, "closed after its one line");
+        assert!(seen.try_recv().is_err());
+    }
+
+    #[test]
+    fn client_reads_the_refusal_of_a_server_that_closes_without_reading() {
+        let tmp = TempDir::new("refuser");
+        fs::create_dir_all(&tmp.0).unwrap();
+        let path = tmp.0.join(SOCKET_NAME);
+        let listener = UnixListener::bind(&path).unwrap();
+        let refusal = r#"{"ok":false,"error":"too many control connections (16 open)"}"#;
+        let server = thread::spawn(move || {
+            let (mut stream, _) = listener.accept().unwrap();
+            stream.write_all(format!("{refusal}\n").as_bytes()).unwrap();
+            // Closed unread: the client's write of more than a socket buffer then fails (EPIPE).
+        });
+        let padded = format!(r#"{{"cmd":"estop","pad":"{}"}}"#, "x".repeat(4 << 20));
+        let reply = request(&path, &padded, PATIENCE).unwrap();
+        assert_eq!(reply, format!("{refusal}\n"));
+        server.join().unwrap();
     }
 
     #[test]
@@ -925,6 +1357,7 @@ mod tests {
     fn stale_socket_is_replaced_and_a_live_one_refused() {
         let tmp = TempDir::new("stale");
         fs::create_dir_all(&tmp.0).unwrap();
+        fs::set_permissions(&tmp.0, fs::Permissions::from_mode(0o700)).unwrap();
         let path = tmp.0.join(SOCKET_NAME);
         drop(UnixListener::bind(&path).unwrap());
         assert!(path.exists());
@@ -936,7 +1369,11 @@ mod tests {
             Err(e @ SocketError::AlreadyRunning { .. }) => {
                 assert_eq!(
                     e.to_string(),
-                    format!("another flinch is running: something answers on {}", path.display())
+                    format!(
+                        "another flinch (pid {}) is running: it answers on {}",
+                        std::process::id(),
+                        path.display()
+                    )
                 );
             }
             other => panic!("{other:?}"),
@@ -948,6 +1385,26 @@ mod tests {
         fs::write(&path, "not a socket").unwrap();
         let (to_loop, _seen3) = fake_loop(1);
         assert!(matches!(spawn(&tmp.0, config(), to_loop), Err(SocketError::NotASocket { .. })));
+    }
+
+    #[test]
+    fn a_live_socket_names_the_pid_that_serves_it() {
+        let tmp = TempDir::new("peer");
+        fs::create_dir_all(&tmp.0).unwrap();
+        fs::set_permissions(&tmp.0, fs::Permissions::from_mode(0o700)).unwrap();
+        let path = tmp.0.join(SOCKET_NAME);
+        // Served by this process: the message must name this process's pid.
+        let _listener = UnixListener::bind(&path).unwrap();
+        let (to_loop, _seen) = fake_loop(1);
+        let e = spawn(&tmp.0, config(), to_loop).map(|s| s.path().to_path_buf()).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            format!(
+                "another flinch (pid {}) is running: it answers on {}",
+                std::process::id(),
+                path.display()
+            )
+        );
     }
 
     #[test]
@@ -1017,9 +1474,11 @@ mod tests {
     }
 
     #[test]
-    fn connections_beyond_the_limit_are_refused() {
+    fn connections_beyond_the_limit_get_one_line_and_a_silent_one_is_refused_in_time() {
         let tmp = TempDir::new("limit");
-        let (server, _seen) = serve_fake(&tmp.0);
+        let wait = Duration::from_millis(200);
+        let options = SocketOptions { overflow_read_timeout: wait, ..SocketOptions::default() };
+        let (server, seen) = serve_fake_with(&tmp.0, options);
         let mut open: Vec<Client> = (0..MAX_CONNECTIONS)
             .map(|_| {
                 let mut c = Client::connect(server.path());
@@ -1027,26 +1486,88 @@ mod tests {
                 c
             })
             .collect();
+        let start = Instant::now();
+        let mut silent = Client::connect(server.path());
+        assert_eq!(error_of(&silent.line()), TOO_MANY);
+        assert!(start.elapsed() >= wait, "refused after {:?}, before its time", start.elapsed());
+        assert_eq!(silent.try_line(), None);
+        // One line each, then closed; status is served, other commands are not.
         let mut extra = Client::connect(server.path());
-        assert_eq!(error_of(&extra.line()), "too many control connections (16 open); try again later");
+        extra.assert_status_works();
         assert_eq!(extra.try_line(), None);
+        let mut extra = Client::connect(server.path());
+        assert_eq!(error_of(&extra.ask(r#"{"cmd":"remove_hazard","name":"kettle"}"#)), TOO_MANY);
+        assert_eq!(extra.try_line(), None);
+        // A bad line gets its own error, a blank one is skipped.
+        let mut extra = Client::connect(server.path());
+        extra.send(b"\n\r\n");
+        assert!(error_of(&extra.ask("{")).starts_with("not valid JSON for a command: "));
         for c in &mut open {
             c.assert_status_works();
         }
+        assert_eq!(seen.try_iter().count(), 2 * MAX_CONNECTIONS + 1);
 
         // A closed connection frees its slot (once its thread has seen the close).
         drop(open.pop());
         let start = Instant::now();
         loop {
             let mut c = Client::connect(server.path());
-            // While the slot is taken, the server refuses and closes: the write may then fail.
-            let sent = c.stream.write_all(b"{\"cmd\":\"status\"}\n").is_ok();
-            if sent && c.try_line().is_some_and(|l| l.starts_with(r#"{"ok":true"#)) {
+            let reply = c.ask(r#"{"cmd":"remove_hazard","name":"kettle"}"#);
+            if reply == r#"{"ok":false,"error":"no such hazard"}"# {
                 break;
             }
+            assert_eq!(error_of(&reply), TOO_MANY);
             assert!(start.elapsed() < PATIENCE, "the slot was never freed");
             thread::sleep(Duration::from_millis(5));
         }
+    }
+
+    #[test]
+    fn idle_connections_are_closed_and_free_their_slots() {
+        let tmp = TempDir::new("idle");
+        let idle = Duration::from_millis(300);
+        let (to_loop, from_socket) = crossbeam_channel::bounded::<Envelope>(4);
+        // Answers nothing but the hazard removal; the e-stop below waits the whole ANSWER_TIMEOUT.
+        thread::spawn(move || {
+            let mut kept = Vec::new();
+            for envelope in from_socket {
+                if matches!(envelope.request, Request::RemoveHazard { .. }) {
+                    let _ = envelope.reply.try_send(Outcome::Refused("no such hazard"));
+                } else {
+                    kept.push(envelope);
+                }
+            }
+        });
+        let options = SocketOptions { idle_timeout: idle, ..SocketOptions::default() };
+        let server = spawn_with(&tmp.0, config(), to_loop, options).unwrap();
+        let idle_line = "no complete line for 0.3 s: closing the connection";
+
+        let start = Instant::now();
+        let mut silent: Vec<Client> =
+            (0..MAX_CONNECTIONS - 2).map(|_| Client::connect(server.path())).collect();
+        // Half a line is not a line.
+        let mut partial = Client::connect(server.path());
+        partial.send(br#"{"cmd":"#);
+        // Time spent waiting for the loop's answer does not count as idle.
+        let mut waiting = Client::connect(server.path());
+        let asked = Instant::now();
+        assert_eq!(waiting.ask(r#"{"cmd":"estop"}"#), error_line(&CommandError::NoAnswer));
+        for c in silent.iter_mut().chain([&mut partial]) {
+            assert_eq!(error_of(&c.line()), idle_line);
+            assert_eq!(c.try_line(), None);
+        }
+        assert!(start.elapsed() >= idle, "closed after {:?}", start.elapsed());
+        assert_eq!(error_of(&waiting.line()), idle_line);
+        assert_eq!(waiting.try_line(), None);
+        let waited = asked.elapsed();
+        assert!(waited >= ANSWER_TIMEOUT + idle, "closed {waited:?} after asking");
+
+        // Every slot is free again: the loop is reached, not the overflow's refusal.
+        let mut c = Client::connect(server.path());
+        assert_eq!(
+            c.ask(r#"{"cmd":"remove_hazard","name":"kettle"}"#),
+            r#"{"ok":false,"error":"no such hazard"}"#
+        );
     }
 
     #[test]
@@ -1089,15 +1610,14 @@ mod tests {
     #[test]
     fn default_dir_and_socket_path_fallbacks() {
         let tmp = TempDir::new("paths");
-        let run = Path::new("/var/lib/flinch/runs");
         fs::create_dir_all(&tmp.0).unwrap();
         let xdg = || Some(tmp.0.clone().into_os_string());
-        assert_eq!(default_dir_from(xdg(), run), tmp.0.join("flinch"));
-        assert_eq!(default_dir_from(None, run), run);
-        assert_eq!(default_dir_from(Some("".into()), run), run);
-        assert_eq!(default_dir_from(Some("relative".into()), run), run);
+        assert_eq!(runtime_dir_from(xdg()), Some(tmp.0.join("flinch")));
+        assert_eq!(runtime_dir_from(None), None);
+        assert_eq!(runtime_dir_from(Some("".into())), None);
+        assert_eq!(runtime_dir_from(Some("relative".into())), None);
         let missing = tmp.0.join("missing").into_os_string();
-        assert_eq!(default_dir_from(Some(missing), run), run);
+        assert_eq!(runtime_dir_from(Some(missing)), None);
 
         let explicit = Path::new("/x/explicit.sock");
         assert_eq!(
