@@ -9,8 +9,10 @@ use std::time::Duration;
 use crate::config::scenario::Scenario;
 use crate::control::clock::{Clock, MonotonicClock, SimulatedClock};
 use crate::control::command::RequestContext;
+use crate::control::hazards::HazardWorld;
 use crate::control::run::{Inputs, RunError, RunOptions, RunReport, run};
 use crate::control::{notify, rt, socket};
+use crate::proximity::{BodyVolumes, Hazard};
 use crate::record::{Access, RecordError, RunDir};
 use crate::servo::DynamixelBus;
 use crate::servo::bus::{Bus, BusError};
@@ -78,6 +80,8 @@ pub enum DaemonError {
     Sim(#[from] flinch_sim::SimError),
     #[error("control socket")]
     Socket(#[from] socket::SocketError),
+    #[error("hazards")]
+    Hazards(#[from] crate::proximity::ProximityError),
     #[error(transparent)]
     RunDir(#[from] RecordError),
     #[error("cannot handle signal {signal}: {source}")]
@@ -203,10 +207,24 @@ pub fn run_daemon(
         }
     };
 
+    // The scenario's hazards, numbered as the loop's model numbers them; the socket changes them.
+    let hazards = {
+        let list = scenario
+            .hazards
+            .iter()
+            .map(|h| Hazard::from_spec(h, &scenario.base_dir))
+            .collect::<Result<Vec<_>, _>>()?;
+        let body_stack = BodyVolumes::from_config_with_meshes(config)?.stack_capacity();
+        Arc::new(HazardWorld::new(list, body_stack))
+    };
     let (command_tx, command_rx) = crossbeam_channel::bounded(64);
     let server = if options.socket {
         let dir = socket_dir.unwrap_or_else(|| log_dir.clone());
-        let context = RequestContext { config: config.clone(), base_dir: scenario.base_dir.clone() };
+        let context = RequestContext {
+            config: config.clone(),
+            base_dir: scenario.base_dir.clone(),
+            hazards: hazards.clone(),
+        };
         let server = socket::spawn(&dir, Arc::new(context), command_tx)?;
         report.line(&format!("control socket: {}", server.path().display()));
         Some(server)
@@ -226,6 +244,7 @@ pub fn run_daemon(
             let _ = notify::ready();
         })),
         injected,
+        hazards: options.socket.then(|| hazards.clone()),
     };
     let result = run(scenario, bus.as_mut(), clock.as_mut(), &run_options, inputs);
     let _ = notify::stopping();

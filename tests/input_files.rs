@@ -11,7 +11,7 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use flinch::config::Config;
-use flinch::control::command::{Command, CommandError, Request, RequestContext};
+use flinch::control::command::{Command, CommandError, Outcome, Request, RequestContext};
 
 use crate::support::{root, shared_data, temp_dir};
 
@@ -234,7 +234,7 @@ fn a_sparse_file_just_over_its_kinds_limit_is_refused_naming_the_limit() {
 // ---- the control socket's commands ----
 
 fn context(base_dir: &Path) -> RequestContext {
-    RequestContext { config: Config::default_puppet(None).unwrap(), base_dir: base_dir.to_path_buf() }
+    RequestContext::new(Config::default_puppet(None).unwrap(), base_dir.to_path_buf())
 }
 
 fn add_mesh(file: &str) -> String {
@@ -293,7 +293,9 @@ fn socket_paths_resolve_inside_the_scenarios_directory_only() {
     let (base, outside) = socket_dirs("input-socket-paths");
     let ctx = context(&base);
     for ok in ["tetra.obj", "sub/tetra.obj", "./sub/tetra.obj", "in.obj"] {
-        assert!(matches!(request(&ctx, &add_mesh(ok)), Ok(Request::AddHazard(_))), "{ok}");
+        // A fresh context each: the hazard is added (its name is free).
+        let added = request(&context(&base), &add_mesh(ok));
+        assert!(matches!(added, Ok(Request::Answered(Outcome::Done))), "{ok}: {added:?}");
     }
     assert!(matches!(request(&ctx, &set_bvh("walk.bvh")), Ok(Request::SetMotion(_))));
     let absolute = path(&base.join("tetra.obj"));

@@ -98,7 +98,7 @@ fn obj_meshes_never_panic() {
 #[test]
 fn control_socket_lines_never_panic() {
     let config = Config::default_puppet(None).unwrap();
-    let ctx = RequestContext { config, base_dir: root().join("config/scenarios") };
+    let ctx = RequestContext::new(config, root().join("config/scenarios"));
     let lines = [
         r#"{"cmd":"estop"}"#,
         r#"{"cmd":"reset"}"#,

@@ -58,14 +58,29 @@ fn wait_for(path: &Path, child: &mut Child) {
 }
 
 fn wait_exit(child: &mut Child) -> std::process::ExitStatus {
-    let deadline = Instant::now() + PATIENCE;
-    loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            return status;
-        }
-        assert!(Instant::now() < deadline, "flinch did not exit");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    crate::support::wait_exit(child, PATIENCE)
+}
+
+/// `flinch run` of the default scenario for 60 s with its socket in `dir/sock` and its run
+/// directory `dir/run`, once the socket is there: the child and the socket.
+fn run_with_socket(dir: &Path) -> (Child, PathBuf) {
+    let sock_dir = dir.join("sock");
+    let mut child = flinch_cmd(&[
+        "run",
+        "--duration",
+        "60",
+        "--socket-dir",
+        sock_dir.to_str().unwrap(),
+        "--log",
+        dir.join("run").to_str().unwrap(),
+    ])
+    .stdout(Stdio::null())
+    .stderr(Stdio::null())
+    .spawn()
+    .unwrap();
+    let socket = sock_dir.join("flinch.sock");
+    wait_for(&socket, &mut child);
+    (child, socket)
 }
 
 fn ctl(socket: &Path, json: &str) -> (Option<i32>, Value) {
@@ -105,21 +120,7 @@ fn ctl_prints_the_refusal_of_a_server_that_closes_at_once() {
 fn estop_gets_through_sixteen_idle_connections_and_a_second_flinch_is_refused() {
     let dir = temp_dir("lockout");
     let (sock_dir, log) = (dir.join("sock"), dir.join("run"));
-    let mut child = flinch_cmd(&[
-        "run",
-        "--duration",
-        "60",
-        "--socket-dir",
-        sock_dir.to_str().unwrap(),
-        "--log",
-        log.to_str().unwrap(),
-    ])
-    .stdout(Stdio::null())
-    .stderr(Stdio::null())
-    .spawn()
-    .unwrap();
-    let socket = sock_dir.join("flinch.sock");
-    wait_for(&socket, &mut child);
+    let (mut child, socket) = run_with_socket(&dir);
     // Sixteen clients that each asked once and then hold their connection open.
     let idle: Vec<UnixStream> = (0..16)
         .map(|_| {
@@ -275,4 +276,23 @@ fn a_second_run_into_a_finished_run_directory_is_refused_and_changes_nothing() {
         )
     );
     assert_eq!(snapshot(&dir), before, "the first run's files are untouched");
+}
+
+#[test]
+fn sigusr1_latches_the_estop_of_a_running_loop() {
+    let dir = temp_dir("usr1");
+    let (mut child, socket) = run_with_socket(&dir);
+    assert_eq!(ctl(&socket, r#"{"cmd":"status"}"#).1["status"]["estop"], false);
+    // SAFETY: kill on our own child.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGUSR1) }, 0);
+    let deadline = std::time::Instant::now() + PATIENCE;
+    while ctl(&socket, r#"{"cmd":"status"}"#).1["status"]["estop"] != true {
+        assert!(std::time::Instant::now() < deadline, "SIGUSR1 did not latch the e-stop");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    assert_eq!(ctl(&socket, r#"{"cmd":"shutdown"}"#).1["ok"], true);
+    assert_eq!(wait_exit(&mut child).code(), Some(0));
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("run/summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["estop_events"]["events"][0]["type"], "estop", "{}", summary["estop_events"]);
 }

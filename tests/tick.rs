@@ -262,3 +262,41 @@ fn idle_behaviours_plan_and_run_without_allocating_and_start_on_demand() {
     let running = c.idle().unwrap().flags() != flinch::record::sample::Behaviors::default();
     assert!(!running || c.trigger_idle(IdleKind::WeightShift, None).is_err());
 }
+
+#[test]
+fn a_hazard_set_built_elsewhere_swaps_in_without_allocating() {
+    use flinch::config::scenario::HazardKind;
+    use flinch::proximity::{Hazard, HazardId, HazardSet, HazardShape, distance::Sphere};
+    let config = Arc::new(Config::default_puppet(None).unwrap());
+    let mut c = Controller::new(config.clone(), MainMotion::new(&MotionSpec::Rest {}, &config));
+    // 200 hazards around the right hand, built off the loop (as the control socket does).
+    let set = |offset: f64| {
+        let hazards = (0..200u32)
+            .map(|k| {
+                let center = glam::DVec3::new(-0.3 + 0.002 * f64::from(k), 1.0, 0.2 + offset);
+                let shape = HazardShape::Sphere(Sphere { center, radius_m: 0.03 });
+                (HazardId(k), Hazard::new(format!("h{k}"), HazardKind::Heat, 0.5, 0.02, shape))
+            })
+            .collect();
+        Box::new(HazardSet::build(hazards, 0))
+    };
+    let (first, second) = (set(0.0), set(0.05));
+    let r = readings(&config);
+    for k in 0..20 {
+        c.tick(f64::from(k) * 0.01, Measured { readings: &r, ok: true });
+    }
+    let mut old = Vec::with_capacity(2);
+    let n = allocations_during(|| {
+        old.push(c.swap_hazards(first));
+        for k in 20..40 {
+            c.tick(f64::from(k) * 0.01, Measured { readings: &r, ok: true });
+        }
+        old.push(c.swap_hazards(second));
+        for k in 40..60 {
+            c.tick(f64::from(k) * 0.01, Measured { readings: &r, ok: true });
+        }
+    });
+    assert_eq!(n, 0, "swapping in and ticking with 200 hazards allocated {n} times");
+    assert_eq!(c.proximity().hazards().count(), 200);
+    assert!(c.proximity().min_distance_m().is_some(), "the hazards are in sensing range");
+}

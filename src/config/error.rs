@@ -74,6 +74,8 @@ pub enum ConfigErrorKind {
     WatchdogRate(String),
     #[error("only used with on_alert = \"reboot\"")]
     OnlyWithRebootPolicy,
+    #[error("{count} hazards is more than a run holds ({max})")]
+    TooManyHazards { count: usize, max: usize },
     #[error(
         "unknown segment `{0}` (LOA-1 segments: sacrum, pelvis, l_thigh, l_calf, l_hindfoot, l_middistal, l5, skull, l_upperarm, l_forearm, l_hand and the r_ ones)"
     )]

@@ -360,6 +360,15 @@ impl Scenario {
         validate_motion(&motion, &config).map_err(|(key, kind)| at(root.key("motion").join(&key), kind))?;
         load_motion(&mut motion, &config, base_dir)
             .map_err(|(key, kind)| at(root.key("motion").join(&key), kind))?;
+        if raw.hazard.len() > crate::proximity::MAX_HAZARDS {
+            return Err(at(
+                root.key("hazard").index(crate::proximity::MAX_HAZARDS),
+                ConfigErrorKind::TooManyHazards {
+                    count: raw.hazard.len(),
+                    max: crate::proximity::MAX_HAZARDS,
+                },
+            ));
+        }
         for (i, h) in raw.hazard.iter().enumerate() {
             let key = root.key("hazard").index(i);
             validate_hazard(h).map_err(|(k, kind)| at(key.join(&k), kind))?;
@@ -820,6 +829,24 @@ mod tests {
             .to_string();
         assert!(e.ends_with("hazard[0].shape.center: 1e308 is out of range (within ±100 m)"), "{e}");
         assert_eq!(MAX_GEOMETRY_M, 100.0);
+    }
+
+    #[test]
+    fn a_scenario_holds_at_most_max_hazards() {
+        let hazard = |k: usize| {
+            format!(
+                "[[hazard]]\nname = \"h{k}\"\ndanger = 0.5\nshape = {{ type = \"sphere\", center = [0.3, 1.0, {}], radius_m = 0.01 }}\n",
+                k as f64 * 0.01
+            )
+        };
+        let text = |n: usize| format!("name = \"many\"\n{}", (0..n).map(hazard).collect::<String>());
+        let max = crate::proximity::MAX_HAZARDS;
+        Scenario::parse(&text(max), Path::new("m.toml"), Path::new("."), None).unwrap();
+        let e = Scenario::parse(&text(max + 1), Path::new("m.toml"), Path::new("."), None).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            format!("m.toml:{}:1: hazard[256]: 257 hazards is more than a run holds (256)", 2 + 4 * max)
+        );
     }
 
     #[test]

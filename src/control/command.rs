@@ -6,7 +6,9 @@
 use serde::{Deserialize, Serialize};
 
 use std::path::PathBuf;
+use std::sync::Arc;
 
+use super::hazards::HazardWorld;
 use crate::behavior::MainMotion;
 use crate::config::Config;
 use crate::config::scenario::{
@@ -66,15 +68,9 @@ pub enum Request {
     Reset,
     /// Built in the socket thread, so the loop does not allocate for it.
     SetMotion(Box<MainMotion>),
-    /// Built (mesh file read) in the socket thread.
-    AddHazard(Box<Hazard>),
-    MoveHazard {
-        name: String,
-        position: [f64; 3],
-    },
-    RemoveHazard {
-        name: String,
-    },
+    /// Already carried out on the socket's thread (hazard changes, see
+    /// [`super::hazards::HazardWorld`]): the answer to give.
+    Answered(Outcome),
     Trigger {
         behavior: IdleKind,
         side: Option<Side>,
@@ -88,6 +84,16 @@ pub enum Request {
 pub struct RequestContext {
     pub config: Config,
     pub base_dir: PathBuf,
+    /// The run's hazards, which hazard commands change here and hand to the loop ready.
+    pub hazards: Arc<HazardWorld>,
+}
+
+impl RequestContext {
+    /// A context for `config` with its files under `base_dir` and no hazards.
+    #[must_use]
+    pub fn new(config: Config, base_dir: PathBuf) -> RequestContext {
+        RequestContext { config, base_dir, hazards: Arc::new(HazardWorld::new(Vec::new(), 0)) }
+    }
 }
 
 /// Idle behaviours that can be triggered.
@@ -158,7 +164,7 @@ impl Command {
                 }
                 let built = Hazard::from_spec(&hazard, &ctx.base_dir)
                     .map_err(|e| CommandError::Invalid { key: "hazard".into(), message: e.to_string() })?;
-                Request::AddHazard(Box::new(built))
+                Request::Answered(answer(ctx.hazards.add(built)))
             }
             Command::MoveHazard { name, position } => {
                 if position.iter().any(|v| !(v.is_finite() && v.abs() <= MAX_GEOMETRY_M)) {
@@ -167,9 +173,9 @@ impl Command {
                         message: format!("must be finite and within ±{MAX_GEOMETRY_M} m"),
                     });
                 }
-                Request::MoveHazard { name, position }
+                Request::Answered(answer(ctx.hazards.move_to(&name, glam::DVec3::from_array(position))))
             }
-            Command::RemoveHazard { name } => Request::RemoveHazard { name },
+            Command::RemoveHazard { name } => Request::Answered(answer(ctx.hazards.remove(&name))),
             Command::Trigger { behavior, side } => {
                 let behavior = match behavior.as_str() {
                     "weight_shift" => IdleKind::WeightShift,
@@ -195,6 +201,13 @@ impl Command {
                 Request::Trigger { behavior, side }
             }
         })
+    }
+}
+
+fn answer(result: Result<(), &'static str>) -> Outcome {
+    match result {
+        Ok(()) => Outcome::Done,
+        Err(why) => Outcome::Refused(why),
     }
 }
 
@@ -287,7 +300,7 @@ mod tests {
 
     #[test]
     fn commands_parse_and_validate() {
-        let config = RequestContext { config: Config::default_puppet(None).unwrap(), base_dir: ".".into() };
+        let config = RequestContext::new(Config::default_puppet(None).unwrap(), ".".into());
         assert_eq!(Command::parse(r#"{"cmd":"estop"}"#).unwrap(), Command::Estop {});
         let walk = Command::parse(r#"{"cmd":"set_motion","motion":{"kind":"walk","period_s":1.5}}"#).unwrap();
         match walk.into_request(&config).unwrap() {
@@ -377,10 +390,11 @@ mod tests {
 
     #[test]
     fn hazard_positions_are_bounded() {
-        let ctx = RequestContext { config: Config::default_puppet(None).unwrap(), base_dir: ".".into() };
+        let ctx = RequestContext::new(Config::default_puppet(None).unwrap(), ".".into());
         let request = |line: &str| Command::parse(line).and_then(|c| c.into_request(&ctx));
+        // Valid: carried out against the (empty) hazard world, which has no `h`.
         let ok = request(r#"{"cmd":"move_hazard","name":"h","position":[0.3,1.0,-0.2]}"#);
-        assert!(matches!(ok, Ok(Request::MoveHazard { .. })), "{ok:?}");
+        assert!(matches!(ok, Ok(Request::Answered(Outcome::Refused(_)))), "{ok:?}");
         for p in ["[1e308,0,0]", "[0,100.5,0]", "[0,0,-1e200]"] {
             let e = request(&format!(r#"{{"cmd":"move_hazard","name":"h","position":{p}}}"#)).unwrap_err();
             assert!(e.to_string().starts_with("position: ") && e.to_string().contains("100 m"), "{p}: {e}");

@@ -13,7 +13,7 @@ use crate::behavior::idle::{IdleInput, IdleKind, IdleLayer, IdleSettings, Side};
 use crate::behavior::reflex::{ReflexInput, ReflexLayer, ReflexSettings};
 use crate::behavior::weight_shift::translate;
 use crate::config::{AlertPolicy, Config, EstopMode, ReadFailurePolicy};
-use crate::proximity::{Hazard, ProximityError, ProximityModel, ProximitySettings};
+use crate::proximity::{Hazard, HazardSet, ProximityError, ProximityModel, ProximitySettings};
 use crate::record::sample::{Behaviors, Event, MAX_EVENTS, ShutdownReason};
 use crate::servo::Reading;
 use crate::servo::mapping::{angles_from_ticks, pose_from_servo_angles};
@@ -518,7 +518,13 @@ impl Controller {
 
     // ---- hazards (from the control socket) ----
 
-    /// Adds a hazard at run time (rebuilds the hazard BVH: a command, not a tick).
+    /// Puts a hazard set built elsewhere in place (O(1)); hands the old one back.
+    pub fn swap_hazards(&mut self, set: Box<HazardSet>) -> Box<HazardSet> {
+        self.proximity.swap_hazards(set)
+    }
+
+    /// Adds a hazard at run time (rebuilds the hazard BVH: not for the loop, which swaps in
+    /// sets the control socket built).
     pub fn add_hazard(&mut self, hazard: Hazard) -> Result<(), ProximityError> {
         self.proximity.add_hazard(hazard).map(|_| ())
     }

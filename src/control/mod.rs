@@ -3,6 +3,7 @@
 pub mod clock;
 pub mod command;
 pub mod controller;
+pub mod hazards;
 pub mod health;
 pub mod link;
 pub mod notify;

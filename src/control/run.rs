@@ -21,6 +21,7 @@ use crossbeam_channel::{Receiver, Sender, TrySendError};
 use super::clock::Clock;
 use super::command::{Envelope, Outcome, Request, Status};
 use super::controller::{Controller, Measured};
+use super::hazards::HazardWorld;
 use super::health::{Tracking, gap_needs_check};
 use super::link::Link;
 use super::wire::{self, TooSlow};
@@ -29,9 +30,9 @@ use crate::behavior::idle::{IdleKind, IdleRecord, IdleSettings, Side};
 use crate::behavior::reflex::ReflexSettings;
 use crate::config::Config;
 use crate::config::scenario::Scenario;
-use crate::proximity::{ProximityError, ProximityModel, ProximitySettings};
+use crate::proximity::{HazardSet, ProximityError, ProximityModel, ProximitySettings};
 use crate::record::sample::{Event, MAX_SERVOS, Record, RunEnd, RunInfo, Sample, ShutdownReason};
-use crate::record::{self, RecordError, RunSummary};
+use crate::record::{self, RecordError, RunSummary, error_chain};
 use crate::servo::bus::{Bus, BusError, Reading, retry};
 use crate::servo::model::rad_s_to_velocity_units;
 use crate::servo::reg;
@@ -138,6 +139,8 @@ pub struct Inputs {
     /// For the in-process simulator: its injection log's counts, for `summary.json`'s
     /// `injected` (what was done to the run, to hold its fault counts against).
     pub injected: Option<Box<dyn FnOnce() -> serde_json::Value + Send>>,
+    /// The hazards the control socket changes: each new set is swapped in, ready built.
+    pub hazards: Option<Arc<HazardWorld>>,
 }
 
 impl Default for Inputs {
@@ -149,6 +152,7 @@ impl Default for Inputs {
             heartbeat: None,
             on_ready: None,
             injected: None,
+            hazards: None,
         }
     }
 }
@@ -222,18 +226,6 @@ pub fn record_startup_failure(
     let _ = tx.send(Record::End(Box::new(end)));
     drop(tx);
     recorder.finish().map(|_| ())
-}
-
-/// The whole chain of an error, `a: b: c`.
-fn error_chain(err: &dyn std::error::Error) -> String {
-    let mut text = err.to_string();
-    let mut source = err.source();
-    while let Some(e) = source {
-        text.push_str(": ");
-        text.push_str(&e.to_string());
-        source = e.source();
-    }
-    text
 }
 
 /// Runs a scenario on a bus until its duration ends (or a signal, a command, the fault policy or
@@ -335,6 +327,7 @@ pub fn run(
         failing_since: None,
         outage: None,
         poll_fits,
+        retiring: None,
         next_poll: POLL_INTERVAL,
         tx,
         dropped: 0,
@@ -498,6 +491,8 @@ struct Loop {
     outage: Option<Outage>,
     /// The bus has time for the periodic Torque Enable poll at this rate.
     poll_fits: bool,
+    /// A hazard set swapped out that the hazard world could not take back yet.
+    retiring: Option<Box<HazardSet>>,
     next_poll: Duration,
     tx: Sender<Record>,
     dropped: u64,
@@ -576,6 +571,9 @@ impl Loop {
             // During an outage a reading is not trusted until the servos have been rechecked.
             let trusted = read_ok && self.outage.is_none();
             self.handle_commands(link, inputs, t_s, clock, period);
+            if let Some(world) = &inputs.hazards {
+                self.take_hazards(world);
+            }
             let signals = inputs.signals.load(Ordering::SeqCst);
             if signals > signals_seen {
                 signals_seen = signals;
@@ -832,6 +830,23 @@ impl Loop {
         }
     }
 
+    /// Swaps in the hazard set the control socket built last, if there is a new one, and hands
+    /// the old one back to be dropped off the loop: two pointer swaps, nothing built here.
+    fn take_hazards(&mut self, world: &HazardWorld) {
+        if let Some(old) = self.retiring.take()
+            && let Err(old) = world.retire(old)
+        {
+            self.retiring = Some(old);
+            return;
+        }
+        if let Some(set) = world.take() {
+            let old = self.controller.swap_hazards(set);
+            if let Err(old) = world.retire(old) {
+                self.retiring = Some(old);
+            }
+        }
+    }
+
     fn apply(&mut self, link: &mut Link<'_>, request: Request, t_s: f64) -> Outcome {
         match request {
             Request::Status => Outcome::Status(self.status(t_s)),
@@ -852,20 +867,9 @@ impl Loop {
                 let _old = self.controller.set_motion(*motion, t_s);
                 Outcome::Done
             }
-            Request::AddHazard(h) => match self.controller.add_hazard(*h) {
-                Ok(()) => Outcome::Done,
-                Err(_) => Outcome::Refused("a hazard of that name exists"),
-            },
-            Request::MoveHazard { name, position } => {
-                match self.controller.move_hazard(&name, glam::DVec3::from_array(position)) {
-                    Ok(()) => Outcome::Done,
-                    Err(_) => Outcome::Refused("no such hazard"),
-                }
-            }
-            Request::RemoveHazard { name } => match self.controller.remove_hazard(&name) {
-                Ok(_) => Outcome::Done,
-                Err(_) => Outcome::Refused("no such hazard"),
-            },
+            // Hazard changes were carried out on the socket's thread; the set they built comes
+            // through the hazard world (see `take_hazards`).
+            Request::Answered(outcome) => outcome,
             Request::Trigger { behavior, side } => {
                 let kind = match behavior {
                     super::command::IdleKind::WeightShift => IdleKind::WeightShift,
@@ -918,6 +922,36 @@ pub fn default_log_dir() -> PathBuf {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_loop_applies_a_bounded_number_of_requests_per_cycle() {
+        use crate::control::clock::SimulatedClock;
+        use crate::servo::sim::{SimOptions, sim_backend};
+        let scenario = Scenario::default_scenario(None).unwrap();
+        let mut b = sim_backend(&scenario.config, &SimOptions::default()).unwrap();
+        let mut clock = SimulatedClock::new(b.sim.clone(), b.clock.clone());
+        // 40 requests queued before the loop starts, as a burst of clients would leave them.
+        let (tx, rx) = crossbeam_channel::bounded(64);
+        let mut replies = Vec::new();
+        for _ in 0..40 {
+            let (reply, answer) = crossbeam_channel::bounded(1);
+            tx.send(Envelope { request: Request::Status, reply }).unwrap();
+            replies.push(answer);
+        }
+        let dir = std::env::temp_dir().join(format!("flinch-run-bounded-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let options = RunOptions::new(0.3, dir.clone(), "sim");
+        let inputs = Inputs { commands: Some(rx), ..Inputs::default() };
+        run(&scenario, &mut b.bus, &mut clock, &options, inputs).unwrap();
+        let mut per_tick = std::collections::BTreeMap::new();
+        for answer in replies {
+            let Ok(Outcome::Status(status)) = answer.try_recv() else { panic!("every request answered") };
+            *per_tick.entry(status.tick).or_insert(0) += 1;
+        }
+        assert!(per_tick.values().all(|&n| n <= MAX_COMMANDS_PER_CYCLE), "{per_tick:?}");
+        assert_eq!(per_tick.len(), 40usize.div_ceil(MAX_COMMANDS_PER_CYCLE), "{per_tick:?}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     #[test]
     fn axis_names_number_each_joints_servos() {

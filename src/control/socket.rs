@@ -576,6 +576,8 @@ fn parse_line(line: &[u8]) -> Option<Result<Command, CommandError>> {
 fn answer(line: &[u8], shared: &Shared, stop_rx: &Receiver<()>) -> Option<(Reply, After)> {
     let request = parse_line(line)?.and_then(|c| c.into_request(&shared.context));
     Some(match request {
+        // Carried out here already (hazard changes): the loop is not asked.
+        Ok(Request::Answered(outcome)) => (Reply::from_outcome(outcome), After::Continue),
         Ok(request) => ask_loop(request, shared, stop_rx),
         Err(e) => (Reply::from_error(&e), After::Continue),
     })
@@ -970,10 +972,10 @@ mod tests {
     }
 
     fn config() -> Arc<RequestContext> {
-        Arc::new(RequestContext {
-            config: crate::config::Config::default_puppet(None).unwrap(),
-            base_dir: std::path::PathBuf::from("."),
-        })
+        Arc::new(RequestContext::new(
+            crate::config::Config::default_puppet(None).unwrap(),
+            std::path::PathBuf::from("."),
+        ))
     }
 
     /// Answers as the control loop would (Status, Done, or Refused for an unknown hazard) and
@@ -985,7 +987,6 @@ mod tests {
             for envelope in from_socket {
                 let outcome = match &envelope.request {
                     Request::Status => Outcome::Status(STATUS),
-                    Request::RemoveHazard { name } if name != "stove" => Outcome::Refused("no such hazard"),
                     _ => Outcome::Done,
                 };
                 let _ = seen_tx.send(envelope.request.clone());
@@ -1204,31 +1205,25 @@ mod tests {
         assert_eq!(status["status"]["behaviors"], "walk+reflex");
         assert_eq!(status["status"]["min_hazard_distance_m"], 0.25);
 
+        // Hazard commands are carried out on the socket's thread: the loop never sees them.
         let seen: Vec<Request> = seen.try_iter().collect();
-        assert_eq!(seen.len(), cases.len() + 1, "{seen:?}");
+        assert_eq!(seen.len(), cases.len() + 1 - 4, "{seen:?}");
         assert!(matches!(seen[0], Request::Estop));
         assert!(matches!(seen[1], Request::Reset));
         assert!(matches!(seen[2], Request::SetMotion(_)));
-        assert!(matches!(&seen[3], Request::AddHazard(h) if h.name == "stove"));
         assert!(matches!(
-            &seen[4],
-            Request::MoveHazard { name, position } if name == "stove" && *position == [0.2, 1.1, 0.4]
-        ));
-        assert!(matches!(&seen[5], Request::RemoveHazard { name } if name == "stove"));
-        assert!(matches!(&seen[6], Request::RemoveHazard { name } if name == "kettle"));
-        assert!(matches!(
-            seen[7],
+            seen[3],
             Request::Trigger {
                 behavior: crate::control::command::IdleKind::Scratch,
                 side: Some(crate::control::command::Side::Left)
             }
         ));
         assert!(matches!(
-            seen[8],
+            seen[4],
             Request::Trigger { behavior: crate::control::command::IdleKind::WeightShift, side: None }
         ));
-        assert!(matches!(seen[9], Request::Shutdown));
-        assert!(matches!(seen[10], Request::Status));
+        assert!(matches!(seen[5], Request::Shutdown));
+        assert!(matches!(seen[6], Request::Status));
     }
 
     #[test]
@@ -1470,7 +1465,10 @@ mod tests {
         for c in clients {
             c.join().unwrap();
         }
-        assert_eq!(seen.try_iter().count(), MAX_CONNECTIONS * 25);
+        // The status requests reached the loop; the hazard removals were answered here.
+        let statuses: usize =
+            (0..MAX_CONNECTIONS).map(|i| (0..25).filter(|j| (i + j) % 2 == 0).count()).sum();
+        assert_eq!(seen.try_iter().count(), statuses);
     }
 
     #[test]
@@ -1527,16 +1525,10 @@ mod tests {
         let tmp = TempDir::new("idle");
         let idle = Duration::from_millis(300);
         let (to_loop, from_socket) = crossbeam_channel::bounded::<Envelope>(4);
-        // Answers nothing but the hazard removal; the e-stop below waits the whole ANSWER_TIMEOUT.
+        // Answers nothing: the e-stop below waits the whole ANSWER_TIMEOUT.
         thread::spawn(move || {
-            let mut kept = Vec::new();
-            for envelope in from_socket {
-                if matches!(envelope.request, Request::RemoveHazard { .. }) {
-                    let _ = envelope.reply.try_send(Outcome::Refused("no such hazard"));
-                } else {
-                    kept.push(envelope);
-                }
-            }
+            let kept: Vec<Envelope> = from_socket.iter().collect();
+            drop(kept);
         });
         let options = SocketOptions { idle_timeout: idle, ..SocketOptions::default() };
         let server = spawn_with(&tmp.0, config(), to_loop, options).unwrap();
@@ -1562,7 +1554,8 @@ mod tests {
         let waited = asked.elapsed();
         assert!(waited >= ANSWER_TIMEOUT + idle, "closed {waited:?} after asking");
 
-        // Every slot is free again: the loop is reached, not the overflow's refusal.
+        // Every slot is free again: a hazard command is served (the socket's own thread answers
+        // it), not refused as beyond the limit.
         let mut c = Client::connect(server.path());
         assert_eq!(
             c.ask(r#"{"cmd":"remove_hazard","name":"kettle"}"#),
@@ -1583,7 +1576,7 @@ mod tests {
         assert_eq!(reply, "{\"ok\":false,\"error\":\"no such hazard\"}\n");
         assert!(!reply_ok(&reply));
         assert!(!reply_ok("not json"));
-        assert_eq!(seen.try_iter().count(), 2);
+        assert_eq!(seen.try_iter().count(), 1, "the hazard removal is answered on the socket's thread");
         let path = server.path().to_path_buf();
         server.stop();
 

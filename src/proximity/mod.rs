@@ -55,6 +55,8 @@ pub enum ProximityError {
     UnknownHazard(String),
     #[error("position ({0}, {1}, {2}) is not finite")]
     NotFinite(f64, f64, f64),
+    #[error("more than {MAX_HAZARDS} hazards; remove one first")]
+    TooManyHazards,
 }
 
 /// A hazard's identity, stable while it exists (indices shift when hazards are removed).
@@ -195,25 +197,96 @@ impl HazardBvh {
     }
 }
 
+/// Most hazards one model holds (scenario and control socket together).
+pub const MAX_HAZARDS: usize = 256;
+
+/// Hazards with their BVH and every buffer a query needs, sized for them: what changes when a
+/// hazard is added or removed. Built anywhere (the control socket's thread builds them off the
+/// loop) and swapped into a model whole ([`ProximityModel::swap_hazards`]), so the loop never
+/// allocates or rebuilds for a hazard change.
+#[derive(Default)]
+pub struct HazardSet {
+    slots: Vec<Slot>,
+    bvh: HazardBvh,
+    contacts: Vec<Contact>,
+    candidates: Vec<u32>,
+    stack: mesh::Stack,
+}
+
+impl std::fmt::Debug for HazardSet {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("HazardSet").field("hazards", &self.slots.len()).finish()
+    }
+}
+
+impl HazardSet {
+    /// `hazards` with their ids (names unique: the caller checks), buffers sized for them and
+    /// for body meshes needing `body_stack` traversal entries.
+    #[must_use]
+    pub fn build(hazards: Vec<(HazardId, Hazard)>, body_stack: usize) -> HazardSet {
+        let slots: Vec<Slot> = hazards
+            .into_iter()
+            .map(|(id, hazard)| {
+                let (min, max) = hazard.shape.aabb();
+                let offset = hazard.offset_at(0.0);
+                Slot { id, hazard, offset, min: min + offset, max: max + offset }
+            })
+            .collect();
+        let mut set = HazardSet { slots, ..HazardSet::default() };
+        set.rebuild(body_stack);
+        set
+    }
+
+    /// Rebuilds the BVH and sizes every buffer for the current hazards.
+    fn rebuild(&mut self, body_stack: usize) {
+        self.bvh = HazardBvh::build(&self.slots);
+        let n = self.slots.len();
+        self.contacts.reserve(JOINT_COUNT * n);
+        self.candidates.reserve(n);
+        let depth = self
+            .slots
+            .iter()
+            .filter_map(|s| match &s.hazard.shape {
+                HazardShape::Mesh(m) => Some(m.stack_capacity()),
+                _ => None,
+            })
+            .max()
+            .unwrap_or(0)
+            .max(body_stack);
+        self.stack.reserve(depth);
+    }
+
+    /// The hazards, with their ids.
+    pub fn hazards(&self) -> impl Iterator<Item = (HazardId, &Hazard)> {
+        self.slots.iter().map(|s| (s.id, &s.hazard))
+    }
+
+    #[must_use]
+    pub fn len(&self) -> usize {
+        self.slots.len()
+    }
+
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.slots.is_empty()
+    }
+}
+
 /// The body against the hazards: build once, [`update`](Self::update) every tick.
 pub struct ProximityModel {
     volumes: BodyVolumes,
     posed: PosedBody,
     settings: ProximitySettings,
-    slots: Vec<Slot>,
+    hz: Box<HazardSet>,
     next_id: u32,
-    bvh: HazardBvh,
-    contacts: Vec<Contact>,
     min: Option<HazardDistance>,
-    candidates: Vec<u32>,
-    stack: mesh::Stack,
 }
 
 impl std::fmt::Debug for ProximityModel {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("ProximityModel")
-            .field("hazards", &self.slots.len())
-            .field("contacts", &self.contacts.len())
+            .field("hazards", &self.hz.slots.len())
+            .field("contacts", &self.hz.contacts.len())
             .field("min", &self.min)
             .finish()
     }
@@ -250,18 +323,8 @@ impl ProximityModel {
         settings: ProximitySettings,
     ) -> Result<ProximityModel, ProximityError> {
         let posed = volumes.pose(&Frames::default());
-        let mut model = ProximityModel {
-            volumes,
-            posed,
-            settings,
-            slots: Vec::new(),
-            next_id: 0,
-            bvh: HazardBvh::default(),
-            contacts: Vec::new(),
-            min: None,
-            candidates: Vec::new(),
-            stack: Vec::new(),
-        };
+        let mut model =
+            ProximityModel { volumes, posed, settings, hz: Box::default(), next_id: 0, min: None };
         for h in hazards {
             model.insert(h)?;
         }
@@ -270,37 +333,48 @@ impl ProximityModel {
     }
 
     fn insert(&mut self, hazard: Hazard) -> Result<HazardId, ProximityError> {
-        if self.slots.iter().any(|s| s.hazard.name == hazard.name) {
+        if self.hz.slots.iter().any(|s| s.hazard.name == hazard.name) {
             return Err(ProximityError::DuplicateName(hazard.name));
+        }
+        if self.hz.slots.len() >= MAX_HAZARDS {
+            return Err(ProximityError::TooManyHazards);
         }
         let id = HazardId(self.next_id);
         self.next_id += 1;
         let (min, max) = hazard.shape.aabb();
         let offset = hazard.offset_at(0.0);
-        self.slots.push(Slot { id, hazard, offset, min: min + offset, max: max + offset });
+        self.hz.slots.push(Slot { id, hazard, offset, min: min + offset, max: max + offset });
         Ok(id)
     }
 
     /// Rebuilds the hazard BVH and sizes every buffer for the current hazards.
     fn rebuild(&mut self) {
-        self.bvh = HazardBvh::build(&self.slots);
-        let n = self.slots.len();
-        self.contacts.reserve(JOINT_COUNT * n);
-        self.candidates.reserve(n);
-        let depth = self
-            .slots
-            .iter()
-            .filter_map(|s| match &s.hazard.shape {
-                HazardShape::Mesh(m) => Some(m.stack_capacity()),
-                _ => None,
-            })
-            .max()
-            .unwrap_or(0)
-            .max(self.volumes.stack_capacity());
-        self.stack.reserve(depth);
+        let body_stack = self.volumes.stack_capacity();
+        self.hz.rebuild(body_stack);
     }
 
-    /// Adds a hazard (at run time: allocates, rebuilds the hazard BVH).
+    /// Entries a body-mesh query needs on the traversal stack (for [`HazardSet::build`]).
+    #[must_use]
+    pub fn body_stack_capacity(&self) -> usize {
+        self.volumes.stack_capacity()
+    }
+
+    /// Puts `set` in place of the hazards (O(1): nothing is built or allocated here) and hands
+    /// the old set back, for the caller to drop where freeing does not matter. Ids the set
+    /// holds stay reserved; contacts with hazards no longer there are dropped.
+    pub fn swap_hazards(&mut self, set: Box<HazardSet>) -> Box<HazardSet> {
+        if let Some(max) = set.slots.iter().map(|s| s.id.0).max() {
+            self.next_id = self.next_id.max(max + 1);
+        }
+        let old = std::mem::replace(&mut self.hz, set);
+        if self.min.is_some_and(|m| !self.hz.slots.iter().any(|s| s.id == m.hazard)) {
+            self.min = None;
+        }
+        old
+    }
+
+    /// Adds a hazard (allocates, rebuilds the hazard BVH: not for the loop, which swaps in a
+    /// [`HazardSet`] built elsewhere).
     pub fn add_hazard(&mut self, hazard: Hazard) -> Result<HazardId, ProximityError> {
         let id = self.insert(hazard)?;
         self.rebuild();
@@ -310,9 +384,9 @@ impl ProximityModel {
     /// Removes a hazard by name.
     pub fn remove_hazard(&mut self, name: &str) -> Result<Hazard, ProximityError> {
         let i = self.index_of(name)?;
-        let slot = self.slots.remove(i);
+        let slot = self.hz.slots.remove(i);
         self.rebuild();
-        self.contacts.retain(|c| c.hazard != slot.id);
+        self.hz.contacts.retain(|c| c.hazard != slot.id);
         if self.min.is_some_and(|m| m.hazard == slot.id) {
             self.min = None;
         }
@@ -326,12 +400,13 @@ impl ProximityModel {
             return Err(ProximityError::NotFinite(position.x, position.y, position.z));
         }
         let i = self.index_of(name)?;
-        self.slots[i].hazard.move_to(position);
+        self.hz.slots[i].hazard.move_to(position);
         Ok(())
     }
 
     fn index_of(&self, name: &str) -> Result<usize, ProximityError> {
-        self.slots
+        self.hz
+            .slots
             .iter()
             .position(|s| s.hazard.name == name)
             .ok_or_else(|| ProximityError::UnknownHazard(name.into()))
@@ -339,23 +414,23 @@ impl ProximityModel {
 
     /// The hazards, with their ids.
     pub fn hazards(&self) -> impl Iterator<Item = (HazardId, &Hazard)> {
-        self.slots.iter().map(|s| (s.id, &s.hazard))
+        self.hz.hazards()
     }
 
     #[must_use]
     pub fn hazard(&self, id: HazardId) -> Option<&Hazard> {
-        self.slots.iter().find(|s| s.id == id).map(|s| &s.hazard)
+        self.hz.slots.iter().find(|s| s.id == id).map(|s| &s.hazard)
     }
 
     #[must_use]
     pub fn hazard_id(&self, name: &str) -> Option<HazardId> {
-        self.slots.iter().find(|s| s.hazard.name == name).map(|s| s.id)
+        self.hz.slots.iter().find(|s| s.hazard.name == name).map(|s| s.id)
     }
 
     /// A hazard's offset from its rest shape at the last update.
     #[must_use]
     pub fn hazard_offset(&self, id: HazardId) -> Option<DVec3> {
-        self.slots.iter().find(|s| s.id == id).map(|s| s.offset)
+        self.hz.slots.iter().find(|s| s.id == id).map(|s| s.offset)
     }
 
     #[must_use]
@@ -385,7 +460,7 @@ impl ProximityModel {
     /// plus the near band, one per pair (its closest points), ordered by segment then hazard.
     #[must_use]
     pub fn contacts(&self) -> &[Contact] {
-        &self.contacts
+        &self.hz.contacts
     }
 
     /// The closest segment–hazard pair of the last update, if one is within the sense range.
@@ -403,22 +478,25 @@ impl ProximityModel {
     /// Exact signed distance between a free capsule (a planned pose's segment) and one hazard as
     /// placed by the last update.
     pub fn capsule_separation(&mut self, capsule: &Capsule, hazard: HazardId) -> Option<Separation> {
-        let slot = self.slots.iter().find(|s| s.id == hazard)?;
-        measure(capsule, &slot.hazard.shape, slot.offset, f64::INFINITY, &mut self.stack).map(|(sep, _)| sep)
+        let hz = &mut *self.hz;
+        let slot = hz.slots.iter().find(|s| s.id == hazard)?;
+        measure(capsule, &slot.hazard.shape, slot.offset, f64::INFINITY, &mut hz.stack).map(|(sep, _)| sep)
     }
 
     /// Exact signed distance between one segment and one hazard, as posed and placed by the last
     /// update (whatever the distance: not limited to the near band).
     pub fn segment_separation(&mut self, segment: Segment, hazard: HazardId) -> Option<Separation> {
-        let slot = self.slots.iter().find(|s| s.id == hazard)?;
+        let hz = &mut *self.hz;
+        let slot = hz.slots.iter().find(|s| s.id == hazard)?;
         let capsule = *self.posed.capsule(segment);
-        measure(&capsule, &slot.hazard.shape, slot.offset, f64::INFINITY, &mut self.stack).map(|(sep, _)| sep)
+        measure(&capsule, &slot.hazard.shape, slot.offset, f64::INFINITY, &mut hz.stack).map(|(sep, _)| sep)
     }
 
     /// Poses the body from `frames`, moves the hazards to time `t_s`, and finds the contacts.
     pub fn update(&mut self, frames: &Frames, t_s: f64) {
         self.volumes.pose_into(frames, &mut self.posed);
-        for s in &mut self.slots {
+        let hz = &mut *self.hz;
+        for s in &mut hz.slots {
             let offset = s.hazard.offset_at(t_s);
             if offset != s.offset {
                 let (min, max) = s.hazard.shape.aabb();
@@ -427,30 +505,30 @@ impl ProximityModel {
                 s.max = max + offset;
             }
         }
-        self.bvh.refit(&self.slots);
-        self.contacts.clear();
+        hz.bvh.refit(&hz.slots);
+        hz.contacts.clear();
         self.min = None;
         let near = self.settings.near_band_m;
         let range = self.settings.sense_range_m;
-        let reach = self.slots.iter().map(|s| s.hazard.margin_m + near).fold(range, f64::max);
+        let reach = hz.slots.iter().map(|s| s.hazard.margin_m + near).fold(range, f64::max);
         for segment in Segment::ALL {
             let capsule = *self.posed.capsule(segment);
             let (lo, hi) = capsule.aabb(reach.min(1e30));
-            self.candidates.clear();
-            let candidates = &mut self.candidates;
-            self.bvh.bvh.aabb_traverse(mesh::aabb_f32(lo, hi), |bvh, node| {
+            hz.candidates.clear();
+            let candidates = &mut hz.candidates;
+            hz.bvh.bvh.aabb_traverse(mesh::aabb_f32(lo, hi), |bvh, node| {
                 let n = &bvh.nodes[node as usize];
                 let first = n.first_index as usize;
                 candidates.extend_from_slice(&bvh.primitive_indices[first..first + n.prim_count as usize]);
                 true
             });
-            self.candidates.sort_unstable();
-            for k in 0..self.candidates.len() {
-                let slot = &self.slots[self.candidates[k] as usize];
+            hz.candidates.sort_unstable();
+            for k in 0..hz.candidates.len() {
+                let slot = &hz.slots[hz.candidates[k] as usize];
                 let trigger = slot.hazard.margin_m + near;
                 let cutoff = trigger.max(range);
                 let Some((sep, triangle)) =
-                    measure(&capsule, &slot.hazard.shape, slot.offset, cutoff, &mut self.stack)
+                    measure(&capsule, &slot.hazard.shape, slot.offset, cutoff, &mut hz.stack)
                 else {
                     continue;
                 };
@@ -460,9 +538,9 @@ impl ProximityModel {
                 if sep.distance_m <= trigger {
                     let body_triangle = self
                         .volumes
-                        .nearest_segment_triangle(segment, sep.on_other, frames, &mut self.stack)
+                        .nearest_segment_triangle(segment, sep.on_other, frames, &mut hz.stack)
                         .map(|(index, center)| ContactTriangle { index, center });
-                    self.contacts.push(Contact {
+                    hz.contacts.push(Contact {
                         segment,
                         limb: segment.limb_part(),
                         hazard: slot.id,

@@ -311,7 +311,9 @@ fn run(
     }
 }
 
-fn error_chain(err: &dyn std::error::Error) -> String {
+/// The whole chain of an error, `a: b: c`.
+#[must_use]
+pub fn error_chain(err: &dyn std::error::Error) -> String {
     let mut text = err.to_string();
     let mut source = err.source();
     while let Some(e) = source {

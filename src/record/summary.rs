@@ -11,9 +11,11 @@ use serde::{Deserialize, Serialize};
 
 use super::sample::{Event, FaultKind, RunEnd, RunInfo, Sample};
 
-/// Events kept per bounded list (`fault_events`, `overrun_events`, `estop_events`); the rest are
-/// only counted.
+/// Events kept per bounded list (`overrun_events`, `estop_events`); the rest are only counted.
 pub const MAX_LISTED_EVENTS: usize = 1000;
+/// Fault events kept in `fault_events`: enough for hours of a bad bus (every fault is also in
+/// the MCAP `/events`, unbounded).
+pub const MAX_LISTED_FAULTS: usize = 10_000;
 /// Behaviour start/stop events kept in `behavior_events`.
 pub const MAX_BEHAVIOR_EVENTS: usize = 10_000;
 
@@ -103,7 +105,8 @@ pub struct BehaviorEvent {
     pub behavior: String,
 }
 
-/// A bounded list of events: the first [`MAX_LISTED_EVENTS`] and how many there were.
+/// A bounded list of events: the first [`MAX_LISTED_EVENTS`] (or [`MAX_LISTED_FAULTS`]) and how
+/// many there were.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct EventLog {
     pub count: u64,
@@ -111,9 +114,10 @@ pub struct EventLog {
 }
 
 impl EventLog {
-    fn push(&mut self, record: EventRecord) {
+    /// Counts `record`, and keeps it while fewer than `limit` are kept.
+    fn push(&mut self, record: EventRecord, limit: usize) {
         self.count += 1;
-        if self.events.len() < MAX_LISTED_EVENTS {
+        if self.events.len() < limit {
             self.events.push(record);
         }
     }
@@ -383,18 +387,20 @@ impl SummaryBuilder {
             }
             Event::Fault { kind, .. } => {
                 *self.faults.entry(kind.name().to_owned()).or_default() += 1;
-                self.fault_events.push(record());
+                self.fault_events.push(record(), MAX_LISTED_FAULTS);
             }
-            Event::HardwareError { .. } | Event::AlertReboot { .. } => self.fault_events.push(record()),
+            Event::HardwareError { .. } | Event::AlertReboot { .. } => {
+                self.fault_events.push(record(), MAX_LISTED_FAULTS)
+            }
             Event::Reconnected { .. } => {
                 self.reconnects += 1;
-                self.fault_events.push(record());
+                self.fault_events.push(record(), MAX_LISTED_FAULTS);
             }
             Event::Overrun { skipped, .. } => {
                 self.skipped_by_events += u64::from(skipped);
-                self.overrun_events.push(record());
+                self.overrun_events.push(record(), MAX_LISTED_EVENTS);
             }
-            Event::EStop { .. } | Event::Reset => self.estop_events.push(record()),
+            Event::EStop { .. } | Event::Reset => self.estop_events.push(record(), MAX_LISTED_EVENTS),
             Event::ShutdownStart { .. } => {
                 self.shutdown_start_tick.get_or_insert(tick);
             }
