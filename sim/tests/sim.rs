@@ -947,6 +947,52 @@ mod faults {
     }
 
     #[test]
+    fn an_unplugged_adapter_kills_the_port_until_reopened_after_the_window() {
+        let mut bus = faulty("unplug=20ms..60ms", 1);
+        assert_eq!(bus.ping(1).unwrap().id, 1);
+        bus.sleep(Duration::from_millis(25));
+        // The port in use is dead (ENODEV), and stays dead after the window.
+        assert_eq!(bus.port.write(&[0xFF]).unwrap_err().raw_os_error(), Some(19));
+        let (sim, clock) = (bus.sim.clone(), bus.clock.clone());
+        let open = || flinch_sim::SimPort::open(sim.clone(), clock.clone());
+        assert_eq!(open().err().and_then(|e| e.raw_os_error()), Some(2), "no device node while unplugged");
+        bus.sleep(Duration::from_millis(40));
+        assert_eq!(bus.port.read(&mut [0u8; 4]).unwrap_err().raw_os_error(), Some(19));
+        bus.port = open().unwrap();
+        assert_eq!(bus.ping(1).unwrap().id, 1, "a port opened after the window works");
+        let kinds: Vec<FaultKind> = bus.sim.lock().fault_events().iter().map(|e| e.kind).collect();
+        assert_eq!(kinds, [FaultKind::Unplugged, FaultKind::Replugged]);
+    }
+
+    #[test]
+    fn a_spontaneous_reboot_resets_the_servos_ram() {
+        let mut bus = faulty("reboot=2@30ms", 1);
+        bus.write(2, addr::BUS_WATCHDOG, &[10]).unwrap();
+        bus.write(2, addr::TORQUE_ENABLE, &[1]).unwrap();
+        bus.sleep(Duration::from_millis(40));
+        let servo =
+            |bus: &Bus| bus.sim.lock().servo(2).map(|s| (s.torque_enabled(), s.register(addr::BUS_WATCHDOG)));
+        assert_eq!(servo(&bus), Some((false, Some(0))), "torque off, watchdog back at 0");
+        let events = bus.sim.lock().fault_events().to_vec();
+        assert_eq!(events[0].kind, FaultKind::Reboot { id: 2, applied: true });
+        assert_eq!(events[0].at, Duration::from_millis(30));
+    }
+
+    #[test]
+    fn a_host_stall_holds_its_write_back_and_the_watchdog_runs_out() {
+        let mut bus = faulty("stall=10ms..310ms", 1);
+        bus.write(1, addr::BUS_WATCHDOG, &[10]).unwrap(); // 200 ms
+        bus.write(1, addr::TORQUE_ENABLE, &[1]).unwrap();
+        bus.sleep(Duration::from_millis(15));
+        assert_eq!(bus.ping(1).unwrap().id, 1);
+        assert!(bus.clock.now() >= Duration::from_millis(310), "the write waited for the thaw");
+        let expired = bus.sim.lock().servo(1).unwrap().watchdog_expired_at();
+        assert!(expired.is_some_and(|t| t < Duration::from_millis(310)), "{expired:?}");
+        let kinds: Vec<FaultKind> = bus.sim.lock().fault_events().iter().map(|e| e.kind).collect();
+        assert_eq!(kinds, [FaultKind::Stall { duration: Duration::from_millis(300) }]);
+    }
+
+    #[test]
     fn programmatic_controls() {
         let mut bus = faulty("", 1);
         bus.sim.lock().set_drop_probability(1.0);
