@@ -439,3 +439,33 @@ fn a_failed_startup_leaves_its_run_directory_with_the_reason() {
     assert_eq!(s["shutdown"]["reason"], "startup_failed");
     assert!(s["shutdown"]["error"].as_str().unwrap().contains("/nonexistent/ttyUSB9"), "{}", s["shutdown"]);
 }
+
+#[test]
+fn a_servo_that_stops_following_is_found_by_the_tracking_monitor() {
+    // At 250 Hz the bus has no time for the Torque Enable poll: only the tracking monitor can
+    // notice servo 1 (the left shoulder, swinging in the walk) rebooted with torque off.
+    let dir = temp_dir("tracking");
+    let puppet = puppet_with(&dir, "tracking_error_deg = 5\ntracking_time_ms = 100");
+    let out = run_fast(
+        &dir.join("run"),
+        &[
+            "--config",
+            puppet.to_str().unwrap(),
+            "--rate",
+            "250",
+            "--duration",
+            "5",
+            "--faults",
+            "reboot=1@2s",
+        ],
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let s = summary(&dir.join("run"));
+    assert_eq!(s["faults"]["servo_reset"], 1, "{}", s["faults"]);
+    let found = faults_of(&s, "servo_reset")[0]["t_s"].as_f64().unwrap();
+    // The simulator's 2 s are ~1.85 s of the run's scheduled time.
+    assert!((1.85..3.0).contains(&found), "found at {found} s");
+    let csv = Csv::read(&dir.join("run/trajectory.csv"));
+    let config = Config::default_puppet(None).unwrap();
+    assert!(worst_tracking(&csv, &rows_between(&csv, found + 0.8..5.0), &config) <= 40);
+}

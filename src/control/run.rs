@@ -954,6 +954,28 @@ mod tests {
     }
 
     #[test]
+    fn the_heartbeat_stops_once_the_bus_is_lost_for_good() {
+        use crate::control::clock::SimulatedClock;
+        use crate::servo::sim::{SimOptions, sim_backend};
+        let mut scenario = Scenario::default_scenario(None).unwrap();
+        scenario.config.safety.reconnect_timeout_s = 0.5;
+        let faults = flinch_sim::FaultSpec::parse("unplug=1s..60s").unwrap();
+        let mut b = sim_backend(&scenario.config, &SimOptions { faults, ..SimOptions::default() }).unwrap();
+        let mut clock = SimulatedClock::new(b.sim.clone(), b.clock.clone());
+        let heartbeat = Arc::new(AtomicU64::new(0));
+        let dir = std::env::temp_dir().join(format!("flinch-run-heartbeat-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let options = RunOptions::new(30.0, dir.clone(), "sim");
+        let inputs = Inputs { heartbeat: Some(heartbeat.clone()), ..Inputs::default() };
+        let report = run(&scenario, &mut b.bus, &mut clock, &options, inputs).unwrap();
+        assert_eq!(report.reason, ShutdownReason::BusLost);
+        let fed = heartbeat.load(Ordering::Relaxed);
+        // Fed through the outage while reconnecting was still possible, not after.
+        assert!(fed > 100 && fed < report.ticks, "fed up to tick {fed} of {}", report.ticks);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
     fn axis_names_number_each_joints_servos() {
         let config = Config::default_puppet(None).unwrap();
         let names = axis_names(&config);
