@@ -11,7 +11,7 @@
 
 mod recovery;
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::time::Duration;
@@ -157,12 +157,6 @@ impl Default for Inputs {
     }
 }
 
-/// Read timeout for a position read (see [`wire::read_timeout`]).
-#[must_use]
-pub fn read_timeout(config: &Config, fast_sync_read: bool, margin: Duration) -> Duration {
-    wire::read_timeout(config, fast_sync_read, margin)
-}
-
 /// Brings the bus up for the loop: [`prepare`], the read timeout for this rate, Profile
 /// Velocity at each servo's limit, the Bus Watchdog; refuses a rate the wire cannot carry.
 fn start(bus: &mut dyn Bus, config: &Config, options: &RunOptions) -> Result<Prepared, RunError> {
@@ -175,7 +169,7 @@ fn start(bus: &mut dyn Bus, config: &Config, options: &RunOptions) -> Result<Pre
         Err(e) if options.force => tracing::warn!("{e}"),
         Err(e) => return Err(e.into()),
     }
-    bus.set_read_timeout(read_timeout(config, prepared.fast_sync_read, options.read_margin))?;
+    bus.set_read_timeout(wire::read_timeout(config, prepared.fast_sync_read, options.read_margin))?;
     // The guard limits speed; Profile Velocity at each servo's limit is a second fence.
     let ids: Vec<u8> = config.servos.iter().map(|s| s.id).collect();
     let profile: Vec<u32> =
@@ -913,11 +907,6 @@ fn us(d: Duration) -> f64 {
     d.as_secs_f64() * 1e6
 }
 
-/// Where runs go by default: `runs/<UTC timestamp>` under the current directory.
-#[must_use]
-pub fn default_log_dir() -> PathBuf {
-    record::default_run_dir(Path::new("runs"))
-}
 
 #[cfg(test)]
 mod tests {

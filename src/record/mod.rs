@@ -27,7 +27,7 @@ use std::fs::File;
 use std::io::{self, BufWriter};
 use std::path::{Path, PathBuf};
 use std::thread::JoinHandle;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, Sender};
 
@@ -324,24 +324,6 @@ pub fn error_chain(err: &dyn std::error::Error) -> String {
     text
 }
 
-/// A fresh run directory under `base` named by the current UTC time, `base/20261213T221530Z`;
-/// if that exists, `…Z-2`, `…Z-3` and so on. Not created, so a run started in the same second
-/// may pick the same name: [`RunDir::take_default`] decides the name by taking it.
-#[must_use]
-pub fn default_run_dir(base: &Path) -> PathBuf {
-    let secs = SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_secs());
-    unused_dir(base, &utc_stamp(secs))
-}
-
-fn unused_dir(base: &Path, stamp: &str) -> PathBuf {
-    let mut dir = base.join(stamp);
-    let mut n = 2;
-    while dir.exists() {
-        dir = base.join(format!("{stamp}-{n}"));
-        n += 1;
-    }
-    dir
-}
 
 /// `YYYYMMDDTHHMMSSZ` of a Unix time.
 fn utc_stamp(unix_s: u64) -> String {
@@ -686,19 +668,5 @@ mod tests {
         ] {
             assert_eq!(utc_stamp(secs), stamp, "{secs}");
         }
-    }
-
-    #[test]
-    fn run_dirs_get_a_suffix_when_taken() {
-        let base = temp_dir("dirs");
-        assert_eq!(unused_dir(&base, "X"), base.join("X"));
-        std::fs::create_dir_all(base.join("X")).unwrap();
-        std::fs::create_dir_all(base.join("X-2")).unwrap();
-        assert_eq!(unused_dir(&base, "X"), base.join("X-3"));
-        let dir = default_run_dir(&base);
-        let name = dir.file_name().unwrap().to_str().unwrap();
-        assert_eq!(name.len(), 16, "{name}");
-        assert!(name.starts_with("20") && name.ends_with('Z'), "{name}");
-        std::fs::remove_dir_all(base).unwrap();
     }
 }
