@@ -907,7 +907,6 @@ fn us(d: Duration) -> f64 {
     d.as_secs_f64() * 1e6
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -324,7 +324,6 @@ pub fn error_chain(err: &dyn std::error::Error) -> String {
     text
 }
 
-
 /// `YYYYMMDDTHHMMSSZ` of a Unix time.
 fn utc_stamp(unix_s: u64) -> String {
     let (days, secs) = (unix_s / 86_400, unix_s % 86_400);

@@ -170,18 +170,7 @@ impl Bus for DynamixelBus {
             }
         };
         for ((slot, (bytes, status)), &id) in out.iter_mut().zip(&replies).zip(ids) {
-            let code = status.v2_instruction_error();
-            if code != 0 {
-                return Err(BusError::new(ErrorKind::Status { code }, op, Some(id), ""));
-            }
-            let Ok(raw) = <[u8; 4]>::try_from(bytes.as_slice()) else {
-                return Err(BusError::new(
-                    ErrorKind::Malformed,
-                    op,
-                    Some(id),
-                    format!("{} data bytes", bytes.len()),
-                ));
-            };
+            let raw: [u8; 4] = servo_data(&op, id, bytes, status.v2_instruction_error())?;
             *slot = Reading { ticks: i32::from_le_bytes(raw), alert: status.v2_alert() };
         }
         Ok(())
@@ -296,19 +285,8 @@ impl Bus for DynamixelBus {
             .map_err(|e| self.checked(classify(&op, e.as_ref())))
             .map_err(|e| self.settle(e))?;
         for ((slot, (bytes, status)), &id) in out.iter_mut().zip(&replies).zip(ids) {
-            let code = status.v2_instruction_error();
-            if code != 0 {
-                return Err(BusError::new(ErrorKind::Status { code }, op, Some(id), ""));
-            }
-            let [byte] = bytes.as_slice() else {
-                return Err(BusError::new(
-                    ErrorKind::Malformed,
-                    op,
-                    Some(id),
-                    format!("{} data bytes", bytes.len()),
-                ));
-            };
-            *slot = *byte;
+            let [byte] = servo_data(&op, id, bytes, status.v2_instruction_error())?;
+            *slot = byte;
         }
         Ok(())
     }
@@ -426,6 +404,15 @@ impl DynamixelBus {
         self.fast_silences = 0;
         ok
     }
+}
+
+/// One servo's part of a sync read: its status error, or its `N` data bytes.
+fn servo_data<const N: usize>(op: &str, id: u8, bytes: &[u8], code: u8) -> Result<[u8; N], BusError> {
+    if code != 0 {
+        return Err(BusError::new(ErrorKind::Status { code }, op, Some(id), ""));
+    }
+    <[u8; N]>::try_from(bytes)
+        .map_err(|_| BusError::new(ErrorKind::Malformed, op, Some(id), format!("{} data bytes", bytes.len())))
 }
 
 fn with_id(mut e: BusError, id: u8) -> BusError {
