@@ -263,10 +263,10 @@ fn a_restarted_pty_simulator_is_reconnected_through_its_stable_link() {
     assert_eq!(s["shutdown"]["torque_off"], true);
     let config = Config::default_puppet(None).unwrap();
     let mut bus = flinch::daemon::open_port(&second.path, &config).unwrap();
-    use flinch::servo::bus::Bus;
+    use flinch::servo::bus::{Bus, Registers};
     bus.set_read_timeout(Duration::from_millis(50)).unwrap();
     for servo in &config.servos {
-        let torque = bus.read_register(servo.id, flinch::servo::reg::TORQUE_ENABLE, 1).unwrap();
+        let torque = bus.read(servo.id, flinch::servo::reg::TORQUE_ENABLE).unwrap();
         assert_eq!(torque, 0, "servo {} is limp in the new simulator", servo.id);
     }
     drop(bus); // it holds the port's exclusive lock

@@ -14,7 +14,7 @@ use crate::support::{
 };
 use flinch::config::Config;
 use flinch::daemon::open_port;
-use flinch::servo::bus::Bus;
+use flinch::servo::bus::{Bus, Registers};
 use flinch::servo::reg;
 
 #[test]
@@ -89,10 +89,10 @@ fn duration_and_rate_flags() {
     assert!(csv.rows.len() >= 375);
 }
 
-fn torque_states(path: &Path, config: &Config) -> Vec<u32> {
+fn torque_states(path: &Path, config: &Config) -> Vec<u8> {
     let mut bus = open_port(path, config).unwrap();
     bus.set_read_timeout(Duration::from_millis(50)).unwrap();
-    config.servos.iter().map(|s| bus.read_register(s.id, reg::TORQUE_ENABLE, 1).unwrap()).collect()
+    config.servos.iter().map(|s| bus.read(s.id, reg::TORQUE_ENABLE).unwrap()).collect()
 }
 
 #[test]

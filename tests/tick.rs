@@ -153,14 +153,14 @@ fn the_bus_watchdog_stops_the_servos_when_flinch_dies() {
     std::thread::sleep(Duration::from_millis(600));
     let mut bus = flinch::daemon::open_port(&sim.path, &config).unwrap();
     bus.set_read_timeout(Duration::from_millis(50)).unwrap();
-    use flinch::servo::bus::Bus;
+    use flinch::servo::bus::{Bus, Registers};
     for s in &config.servos {
-        let wd = bus.read_register(s.id, flinch::servo::reg::BUS_WATCHDOG, 1).unwrap();
+        let wd = bus.read(s.id, flinch::servo::reg::BUS_WATCHDOG).unwrap();
         assert_eq!(wd, 0xFF, "servo {}'s watchdog has expired (it stopped by itself)", s.id);
-        let torque = bus.read_register(s.id, flinch::servo::reg::TORQUE_ENABLE, 1).unwrap();
+        let torque = bus.read(s.id, flinch::servo::reg::TORQUE_ENABLE).unwrap();
         assert_eq!(torque, 1, "a watchdog stop holds position with torque on");
     }
-    let moving = bus.read_register(1, flinch::servo::reg::MOVING, 1).unwrap();
+    let moving = bus.read(1, flinch::servo::reg::MOVING).unwrap();
     assert_eq!(moving, 0);
 }
 

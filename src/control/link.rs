@@ -11,6 +11,7 @@ use std::time::Duration;
 
 use crate::record::sample::{Event, FaultKind, Sample};
 use crate::servo::bus::{Bus, BusError, ErrorKind, Reading, ServoInfo};
+use crate::servo::reg::Register;
 
 /// Events kept for the next samples; beyond this they are counted lost.
 const QUEUE: usize = 512;
@@ -156,8 +157,8 @@ impl Bus for Link<'_> {
         self.bus.use_fast_sync_read(enabled);
     }
 
-    fn read_u8s(&mut self, ids: &[u8], addr: u8, out: &mut [u8]) -> Result<(), BusError> {
-        let r = self.bus.read_u8s(ids, addr, out);
+    fn read_u8s(&mut self, ids: &[u8], register: Register<u8>, out: &mut [u8]) -> Result<(), BusError> {
+        let r = self.bus.read_u8s(ids, register, out);
         self.record(r)
     }
 

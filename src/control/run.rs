@@ -33,7 +33,7 @@ use crate::config::scenario::Scenario;
 use crate::proximity::{HazardSet, ProximityError, ProximityModel, ProximitySettings};
 use crate::record::sample::{Event, MAX_SERVOS, Record, RunEnd, RunInfo, Sample, ShutdownReason};
 use crate::record::{self, RecordError, RunSummary, error_chain};
-use crate::servo::bus::{Bus, BusError, Reading, retry};
+use crate::servo::bus::{Bus, BusError, Reading, Registers, retry};
 use crate::servo::model::rad_s_to_velocity_units;
 use crate::servo::reg;
 use crate::servo::startup::{Prepared, StartupError, StartupOptions, prepare, rearm_watchdog};
@@ -174,7 +174,7 @@ fn start(bus: &mut dyn Bus, config: &Config, options: &RunOptions) -> Result<Pre
     let ids: Vec<u8> = config.servos.iter().map(|s| s.id).collect();
     let profile: Vec<u32> =
         config.servos.iter().map(|s| rad_s_to_velocity_units(s.velocity_limit_rad_s)).collect();
-    retry(SETUP_ATTEMPTS, || bus.sync_write_register(&ids, reg::PROFILE_VELOCITY, 4, &profile))?;
+    retry(SETUP_ATTEMPTS, || bus.sync_write(&ids, reg::PROFILE_VELOCITY, &profile))?;
     for &id in &ids {
         rearm_watchdog(bus, id, config)?;
     }
@@ -395,7 +395,7 @@ fn confirm_torque_off(link: &mut Link<'_>, ids: &[u8], clock: &dyn Clock) -> Vec
     let deadline = clock.now() + TORQUE_OFF_BUDGET;
     let mut left = ids.to_vec();
     for _ in 0..20 {
-        left.retain(|&id| link.write_register(id, reg::TORQUE_ENABLE, 1, 0).is_err());
+        left.retain(|&id| link.write(id, reg::TORQUE_ENABLE, 0).is_err());
         if left.is_empty() || link.is_gone() || clock.now() >= deadline {
             break;
         }

@@ -5,7 +5,7 @@
 use std::fmt;
 use std::time::Duration;
 
-use super::reg;
+use super::reg::{self, Register, Value};
 
 /// What went wrong on the bus, for code that reacts to it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -140,13 +140,16 @@ pub trait Bus {
     /// Every servo that answers a Broadcast Ping, in ID order.
     fn scan(&mut self) -> Result<Vec<ServoInfo>, BusError>;
 
-    /// Reads a little-endian register of `len` (1, 2 or 4) bytes.
+    /// Reads a little-endian register of `len` (1, 2 or 4) bytes: the wire-level form of
+    /// [`Registers::read`], which callers use.
     fn read_register(&mut self, id: u8, addr: u8, len: u8) -> Result<u32, BusError>;
 
-    /// Writes a little-endian register of `len` bytes and waits for the servo's status.
+    /// Writes a little-endian register of `len` bytes and waits for the servo's status (see
+    /// [`Registers::write`]).
     fn write_register(&mut self, id: u8, addr: u8, len: u8, value: u32) -> Result<(), BusError>;
 
-    /// Writes one register of several servos in one Sync Write (no reply).
+    /// Writes one register of several servos in one Sync Write, no reply (see
+    /// [`Registers::sync_write`]).
     fn sync_write_register(&mut self, ids: &[u8], addr: u8, len: u8, values: &[u32]) -> Result<(), BusError>;
 
     /// Turns torque off on every servo at once (broadcast Write; no reply expected).
@@ -158,11 +161,11 @@ pub trait Bus {
     /// Sets the time a read waits for a reply.
     fn set_read_timeout(&mut self, timeout: Duration) -> Result<(), BusError>;
 
-    /// One byte at `addr` of each of `ids` in one transaction (as [`Bus::read_positions`]
+    /// A one-byte register of each of `ids` in one transaction (as [`Bus::read_positions`]
     /// reads); `out[i]` receives `ids[i]`'s. On error `out` is unspecified.
-    fn read_u8s(&mut self, ids: &[u8], addr: u8, out: &mut [u8]) -> Result<(), BusError> {
+    fn read_u8s(&mut self, ids: &[u8], register: Register<u8>, out: &mut [u8]) -> Result<(), BusError> {
         for (slot, &id) in out.iter_mut().zip(ids) {
-            *slot = self.read_register(id, addr, 1)? as u8;
+            *slot = self.read(id, register)?;
         }
         Ok(())
     }
@@ -180,14 +183,14 @@ pub trait Bus {
     /// Torque on or off for each of `ids`.
     fn set_torque(&mut self, ids: &[u8], on: bool) -> Result<(), BusError> {
         for &id in ids {
-            self.write_register(id, reg::TORQUE_ENABLE, 1, u32::from(on))?;
+            self.write(id, reg::TORQUE_ENABLE, u8::from(on))?;
         }
         Ok(())
     }
 
     /// Hardware Error Status of a servo.
     fn hardware_error_status(&mut self, id: u8) -> Result<u8, BusError> {
-        self.read_register(id, reg::HARDWARE_ERROR_STATUS, 1).map(|v| v as u8)
+        self.read(id, reg::HARDWARE_ERROR_STATUS)
     }
 
     /// Arms (or, with zero, disarms) the Bus Watchdog of `ids`: each stops by itself when no
@@ -195,9 +198,44 @@ pub trait Bus {
     fn set_bus_watchdog(&mut self, ids: &[u8], period: Duration) -> Result<(), BusError> {
         let units = watchdog_units(period);
         for &id in ids {
-            self.write_register(id, reg::BUS_WATCHDOG, 1, units)?;
+            self.write(id, reg::BUS_WATCHDOG, units)?;
         }
         Ok(())
+    }
+}
+
+/// Typed access to [`Register`]s on any bus: the register's type gives the width.
+pub trait Registers {
+    /// Reads a register of one servo.
+    fn read<T: Value>(&mut self, id: u8, register: Register<T>) -> Result<T, BusError>;
+    /// Writes a register of one servo and waits for its status.
+    fn write<T: Value>(&mut self, id: u8, register: Register<T>, value: T) -> Result<(), BusError>;
+    /// Writes a register of several servos in one Sync Write (no reply).
+    fn sync_write<T: Value>(
+        &mut self,
+        ids: &[u8],
+        register: Register<T>,
+        values: &[T],
+    ) -> Result<(), BusError>;
+}
+
+impl<B: Bus + ?Sized> Registers for B {
+    fn read<T: Value>(&mut self, id: u8, register: Register<T>) -> Result<T, BusError> {
+        self.read_register(id, register.addr, register.width()).map(T::from_wire)
+    }
+
+    fn write<T: Value>(&mut self, id: u8, register: Register<T>, value: T) -> Result<(), BusError> {
+        self.write_register(id, register.addr, register.width(), value.to_wire())
+    }
+
+    fn sync_write<T: Value>(
+        &mut self,
+        ids: &[u8],
+        register: Register<T>,
+        values: &[T],
+    ) -> Result<(), BusError> {
+        let wire: Vec<u32> = values.iter().map(|v| v.to_wire()).collect();
+        self.sync_write_register(ids, register.addr, register.width(), &wire)
     }
 }
 
@@ -220,12 +258,12 @@ pub fn retry<T>(attempts: u32, mut f: impl FnMut() -> Result<T, BusError>) -> Re
 
 /// Bus Watchdog register value for a period: 20 ms units, rounded up, 1–127 (0 for zero).
 #[must_use]
-pub fn watchdog_units(period: Duration) -> u32 {
+pub fn watchdog_units(period: Duration) -> u8 {
     if period.is_zero() {
         return 0;
     }
     let ms = period.as_secs_f64() * 1000.0;
-    ((ms / f64::from(reg::BUS_WATCHDOG_UNIT_MS)).ceil() as u32).clamp(1, 127)
+    ((ms / f64::from(reg::BUS_WATCHDOG_UNIT_MS)).ceil() as u8).clamp(1, 127)
 }
 
 #[cfg(test)]

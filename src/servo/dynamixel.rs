@@ -148,7 +148,12 @@ impl Bus for DynamixelBus {
         debug_assert_eq!(ids.len(), out.len());
         let op = self.read_name(ids.len());
         self.port.take_gone();
-        let result = self.dph.sync_read_with_error(&mut self.port, ids, reg::PRESENT_POSITION, 4);
+        let result = self.dph.sync_read_with_error(
+            &mut self.port,
+            ids,
+            reg::PRESENT_POSITION.addr,
+            reg::PRESENT_POSITION.width(),
+        );
         let replies = match result {
             Ok(r) => {
                 self.fast_silences = 0;
@@ -191,7 +196,7 @@ impl Bus for DynamixelBus {
             data.push(goal.clamp(low, high).to_le_bytes().to_vec());
         }
         self.port.take_gone();
-        self.dph.sync_write(&mut self.port, ids, reg::GOAL_POSITION, &data).map_err(|e| {
+        self.dph.sync_write(&mut self.port, ids, reg::GOAL_POSITION.addr, &data).map_err(|e| {
             self.checked(classify_write(&format!("sync write goals of {} servos", ids.len()), e.as_ref()))
         })
     }
@@ -275,8 +280,9 @@ impl Bus for DynamixelBus {
         })
     }
 
-    fn read_u8s(&mut self, ids: &[u8], addr: u8, out: &mut [u8]) -> Result<(), BusError> {
+    fn read_u8s(&mut self, ids: &[u8], register: reg::Register<u8>, out: &mut [u8]) -> Result<(), BusError> {
         debug_assert_eq!(ids.len(), out.len());
+        let addr = register.addr;
         let op = format!("{} of address {addr} from {} servos", self.read_name(ids.len()), ids.len());
         self.port.take_gone();
         let replies = self
@@ -313,7 +319,7 @@ impl Bus for DynamixelBus {
         let timeout = self.port.timeout();
         self.port.take_gone();
         let _ = self.port.set_timeout(Duration::from_millis(1));
-        let result = self.dph.write(&mut self.port, BROADCAST_ID, reg::TORQUE_ENABLE, &[0]);
+        let result = self.dph.write(&mut self.port, BROADCAST_ID, reg::TORQUE_ENABLE.addr, &[0]);
         let _ = self.port.set_timeout(timeout);
         match result {
             Ok(()) => Ok(()),
@@ -351,14 +357,14 @@ impl DynamixelBus {
         let op = format!("read model of {id}");
         let (bytes, status) = self
             .dph
-            .read_with_error(&mut self.port, id, reg::MODEL_NUMBER, 7)
+            .read_with_error(&mut self.port, id, reg::MODEL_NUMBER.addr, reg::IDENTITY_BYTES)
             .map_err(|e| self.checked(with_id(classify(&op, e.as_ref()), id)))
             .map_err(|e| self.settle(e))?;
         let code = status.v2_instruction_error();
         if code != 0 {
             return Err(BusError::new(ErrorKind::Status { code }, op, Some(id), ""));
         }
-        if bytes.len() != 7 {
+        if bytes.len() != usize::from(reg::IDENTITY_BYTES) {
             return Err(BusError::new(
                 ErrorKind::Malformed,
                 op,
@@ -369,7 +375,7 @@ impl DynamixelBus {
         Ok(ServoInfo {
             id,
             model_number: u16::from_le_bytes([bytes[0], bytes[1]]),
-            firmware: bytes[usize::from(reg::FIRMWARE_VERSION)],
+            firmware: bytes[usize::from(reg::FIRMWARE_VERSION.addr)],
         })
     }
 
@@ -394,7 +400,15 @@ impl DynamixelBus {
 
     fn try_sync_read_fallback(&mut self, ids: &[u8]) -> bool {
         self.dph.set_fast_sync_read(false);
-        let ok = self.dph.sync_read_with_error(&mut self.port, ids, reg::PRESENT_POSITION, 4).is_ok();
+        let ok = self
+            .dph
+            .sync_read_with_error(
+                &mut self.port,
+                ids,
+                reg::PRESENT_POSITION.addr,
+                reg::PRESENT_POSITION.width(),
+            )
+            .is_ok();
         if ok {
             self.fast_sync_read = false;
             self.fell_back = true;

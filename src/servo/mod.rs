@@ -11,7 +11,7 @@ pub mod sim;
 mod spec;
 pub mod startup;
 
-pub use bus::{Bus, BusError, ErrorKind, Reading, ServoInfo};
+pub use bus::{Bus, BusError, ErrorKind, Reading, Registers, ServoInfo};
 pub use dynamixel::DynamixelBus;
 pub use model::{Model, UnknownModel};
 pub use spec::ServoSpec;

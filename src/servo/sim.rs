@@ -136,11 +136,11 @@ mod tests {
             let servo = sim.servo(s.id).unwrap();
             let (low, high) = s.limit_ticks();
             assert!(servo.torque_enabled(), "servo {}", s.id);
-            assert_eq!(reg_of(s.id, reg::MIN_POSITION_LIMIT), low, "servo {}", s.id);
-            assert_eq!(reg_of(s.id, reg::MAX_POSITION_LIMIT), high);
-            assert_eq!(reg_of(s.id, reg::RETURN_DELAY_TIME), 0);
-            assert_eq!(reg_of(s.id, reg::OPERATING_MODE), 3);
-            assert_eq!(reg_of(s.id, reg::STATUS_RETURN_LEVEL), 2);
+            assert_eq!(reg_of(s.id, reg::MIN_POSITION_LIMIT.addr), low, "servo {}", s.id);
+            assert_eq!(reg_of(s.id, reg::MAX_POSITION_LIMIT.addr), high);
+            assert_eq!(reg_of(s.id, reg::RETURN_DELAY_TIME.addr), 0);
+            assert_eq!(reg_of(s.id, reg::OPERATING_MODE.addr), 3);
+            assert_eq!(reg_of(s.id, reg::STATUS_RETURN_LEVEL.addr), 2);
             // Every servo holds where it stood (the elbow: at its nearest limit).
             assert_eq!(i64::from(servo.goal_position()), 2048, "servo {}", s.id);
         }
@@ -159,7 +159,7 @@ mod tests {
         let config = Config::default_puppet(None).unwrap();
         let mut b = sim_backend(&config, &SimOptions::default()).unwrap();
         // Pretend servo 4 is an XL330 by rewriting its model number in the sim.
-        b.sim.lock().servo_mut(4).unwrap().poke(u16::from(reg::MODEL_NUMBER), &1200u16.to_le_bytes());
+        b.sim.lock().servo_mut(4).unwrap().poke(u16::from(reg::MODEL_NUMBER.addr), &1200u16.to_le_bytes());
         match prepare(&mut b.bus, &config, StartupOptions::default()) {
             Err(e @ StartupError::ModelMismatch { id: 4, found: 1200, .. }) => {
                 assert!(e.to_string().contains("servo id 4 is model number 1200 (XL330-M288)"), "{e}");

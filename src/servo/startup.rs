@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use super::bus::{Bus, BusError, ErrorKind, Reading, ServoInfo};
+use super::bus::{Bus, BusError, ErrorKind, Reading, Registers, ServoInfo};
 use super::model::{Model, rad_s_to_velocity_units};
 use super::reg;
 use super::spec::ServoSpec;
@@ -101,7 +101,7 @@ pub fn prepare(
     bus.use_fast_sync_read(fast_sync_read);
     let ids: Vec<u8> = config.servos.iter().map(|s| s.id).collect();
     for &id in &ids {
-        retry(|| bus.write_register(id, reg::TORQUE_ENABLE, 1, 0))?;
+        retry(|| bus.write(id, reg::TORQUE_ENABLE, 0))?;
     }
     for spec in &config.servos {
         program_eeprom(bus, spec, config)?;
@@ -119,12 +119,12 @@ pub fn prepare(
             outside_limits.push((spec.id, r.ticks, goal));
         }
         let slow = rad_s_to_velocity_units(spec.velocity_limit_rad_s * options.initial_speed_fraction);
-        retry(|| bus.write_register(spec.id, reg::PROFILE_VELOCITY, 4, slow))?;
-        retry(|| bus.write_register(spec.id, reg::GOAL_POSITION, 4, goal as u32))?;
+        retry(|| bus.write(spec.id, reg::PROFILE_VELOCITY, slow))?;
+        retry(|| bus.write(spec.id, reg::GOAL_POSITION, goal))?;
         present.push(r.ticks);
     }
     for &id in &ids {
-        retry(|| bus.write_register(id, reg::TORQUE_ENABLE, 1, 1))?;
+        retry(|| bus.write(id, reg::TORQUE_ENABLE, 1))?;
     }
     Ok(Prepared { servos, fast_sync_read, present, outside_limits })
 }
@@ -134,19 +134,22 @@ pub fn prepare(
 pub fn program_eeprom(bus: &mut dyn Bus, spec: &ServoSpec, config: &Config) -> Result<(), BusError> {
     let id = spec.id;
     let (low, high) = spec.limit_ticks();
-    let settings: [(u8, u8, u32); 5] = [
-        (reg::STATUS_RETURN_LEVEL, 1, u32::from(reg::STATUS_RETURN_ALL)),
-        (reg::OPERATING_MODE, 1, u32::from(reg::MODE_POSITION)),
-        (reg::RETURN_DELAY_TIME, 1, config.bus.return_delay_us / 2),
-        (reg::MIN_POSITION_LIMIT, 4, low as u32),
-        (reg::MAX_POSITION_LIMIT, 4, high as u32),
-    ];
-    for (addr, len, value) in settings {
-        retry(|| bus.write_register(id, addr, len, value))?;
+    // The bus validated return_delay_us as an even number of µs in 0–508.
+    let return_delay_units = u8::try_from(config.bus.return_delay_us / 2).unwrap_or(u8::MAX);
+    for (register, value) in [
+        (reg::STATUS_RETURN_LEVEL, reg::STATUS_RETURN_ALL),
+        (reg::OPERATING_MODE, reg::MODE_POSITION),
+        (reg::RETURN_DELAY_TIME, return_delay_units),
+    ] {
+        retry(|| bus.write(id, register, value))?;
+    }
+    // Limits are ticks of the servo's range (0–4095), checked by the config.
+    for (register, value) in [(reg::MIN_POSITION_LIMIT, low as u32), (reg::MAX_POSITION_LIMIT, high as u32)] {
+        retry(|| bus.write(id, register, value))?;
     }
     let units =
         rad_s_to_velocity_units(spec.velocity_limit_rad_s).min(spec.model.velocity_limit_register_max());
-    retry(|| bus.write_register(id, reg::VELOCITY_LIMIT, 4, units))
+    retry(|| bus.write(id, reg::VELOCITY_LIMIT, units))
 }
 
 /// Brings a servo whose RAM was reset (a reboot, a power cycle) back to how the loop runs it:
@@ -162,16 +165,16 @@ pub fn restore_servo(
     limp: bool,
 ) -> Result<(), BusError> {
     let id = spec.id;
-    retry(|| bus.write_register(id, reg::TORQUE_ENABLE, 1, 0))?;
+    retry(|| bus.write(id, reg::TORQUE_ENABLE, 0))?;
     program_eeprom(bus, spec, config)?;
     let units = rad_s_to_velocity_units(spec.velocity_limit_rad_s);
-    retry(|| bus.write_register(id, reg::PROFILE_VELOCITY, 4, units))?;
+    retry(|| bus.write(id, reg::PROFILE_VELOCITY, units))?;
     rearm_watchdog(bus, id, config)?;
     let (low, high) = spec.limit_ticks();
-    let goal = i64::from(goal).clamp(low, high) as u32;
-    retry(|| bus.write_register(id, reg::GOAL_POSITION, 4, goal))?;
+    let goal = i64::from(goal).clamp(low, high) as i32;
+    retry(|| bus.write(id, reg::GOAL_POSITION, goal))?;
     if !limp {
-        retry(|| bus.write_register(id, reg::TORQUE_ENABLE, 1, 1))?;
+        retry(|| bus.write(id, reg::TORQUE_ENABLE, 1))?;
     }
     Ok(())
 }

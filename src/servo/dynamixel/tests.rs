@@ -9,6 +9,7 @@ use std::time::Duration;
 use serialport::{ClearBuffer, DataBits, FlowControl, Parity, SerialPort, StopBits};
 
 use super::*;
+use crate::servo::bus::Registers;
 
 fn hex(s: &str) -> Vec<u8> {
     s.split_whitespace().map(|b| u8::from_str_radix(b, 16).unwrap()).collect()
@@ -223,21 +224,21 @@ fn broadcast_ping_sends_the_vector_and_finds_id_2() {
 #[test]
 fn read_present_position_vector() {
     let (mut bus, script) = scripted(vec![Some(hex("FF FF FD 00 01 08 00 55 00 A6 00 00 00 8C C0"))]);
-    assert_eq!(bus.read_register(1, reg::PRESENT_POSITION, 4).unwrap(), 166);
+    assert_eq!(bus.read(1, reg::PRESENT_POSITION).unwrap(), 166);
     assert_eq!(written(&script)[0], hex("FF FF FD 00 01 07 00 02 84 00 04 00 1D 15"));
 }
 
 #[test]
 fn write_goal_vector() {
     let (mut bus, script) = scripted(vec![Some(hex("FF FF FD 00 01 04 00 55 00 A1 0C"))]);
-    bus.write_register(1, reg::GOAL_POSITION, 4, 512).unwrap();
+    bus.write(1, reg::GOAL_POSITION, 512).unwrap();
     assert_eq!(written(&script)[0], hex("FF FF FD 00 01 09 00 03 74 00 00 02 00 00 CA 89"));
 }
 
 #[test]
 fn stuffed_write_vector() {
     let (mut bus, script) = scripted(vec![Some(hex("FF FF FD 00 01 04 00 55 00 A1 0C"))]);
-    bus.write_register(1, reg::GOAL_POSITION, 4, u32::from_le_bytes([0xFF, 0xFF, 0xFD, 0x00])).unwrap();
+    bus.write(1, reg::GOAL_POSITION, i32::from_le_bytes([0xFF, 0xFF, 0xFD, 0x00])).unwrap();
     assert_eq!(written(&script)[0], hex("FF FF FD 00 01 0A 00 03 74 00 FF FF FD FD 00 21 E7"));
 }
 
@@ -331,16 +332,16 @@ fn alert_bit_is_a_fault_not_an_error() {
 fn error_kinds() {
     // A servo refusing a write: Data Limit Error.
     let (mut b, _) = scripted(vec![Some(status(1, 0x06, &[]))]);
-    let e = b.write_register(1, reg::GOAL_POSITION, 4, 5000).unwrap_err();
+    let e = b.write(1, reg::GOAL_POSITION, 5000).unwrap_err();
     assert_eq!((e.kind(), e.id), (ErrorKind::Status { code: 6 }, Some(1)));
     // A corrupted CRC.
     let mut bad = hex("FF FF FD 00 01 08 00 55 00 A6 00 00 00 8C C0");
     *bad.last_mut().unwrap() ^= 0xFF;
     let (mut b, _) = scripted(vec![Some(bad)]);
-    assert_eq!(b.read_register(1, reg::PRESENT_POSITION, 4).unwrap_err().kind(), ErrorKind::Checksum);
+    assert_eq!(b.read(1, reg::PRESENT_POSITION).unwrap_err().kind(), ErrorKind::Checksum);
     // Garbage instead of a header.
     let (mut b, _) = scripted(vec![Some(hex("00 11 22 33 44 55 66 77 88 99 AA BB CC DD"))]);
-    assert_eq!(b.read_register(1, reg::PRESENT_POSITION, 4).unwrap_err().kind(), ErrorKind::Malformed);
+    assert_eq!(b.read(1, reg::PRESENT_POSITION).unwrap_err().kind(), ErrorKind::Malformed);
     // Silence.
     let (mut b, _) = scripted(vec![None]);
     let mut out = [Reading::default(); 2];
