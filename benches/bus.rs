@@ -9,11 +9,13 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use flinch::config::Config;
+use flinch::config::PuppetFile;
 use flinch::daemon::open_port;
+use flinch::puppet::Puppet;
 use flinch::servo::bus::{Bus, Reading};
 use flinch::servo::sim::{SimOptions, sim_config};
 use flinch::servo::startup::{StartupOptions, prepare};
+use flinch::settings::BusSettings;
 use flinch_sim::pty::{PtyOptions, PtyServer};
 
 fn ceiling_hz(n: usize, baud: u32) -> f64 {
@@ -22,8 +24,8 @@ fn ceiling_hz(n: usize, baud: u32) -> f64 {
     f64::from(baud) / (10.0 * bytes)
 }
 
-fn case(config: &Config, wire_time: bool, rounds: usize) -> (f64, u64) {
-    let sim = sim_config(config, &SimOptions { wire_time, ..SimOptions::default() });
+fn case(config: &Puppet, bus_settings: &BusSettings, wire_time: bool, rounds: usize) -> (f64, u64) {
+    let sim = sim_config(&config.servos, bus_settings, &SimOptions { wire_time, ..SimOptions::default() });
     let server =
         Arc::new(PtyServer::open(sim, PtyOptions { wire_time, ..PtyOptions::default() }).expect("open pty"));
     let stop = Arc::new(AtomicBool::new(false));
@@ -31,8 +33,8 @@ fn case(config: &Config, wire_time: bool, rounds: usize) -> (f64, u64) {
         let (server, stop) = (server.clone(), stop.clone());
         std::thread::spawn(move || server.run(&stop))
     };
-    let mut bus = open_port(server.slave_path(), config).expect("open the pty");
-    prepare(&mut bus, config, StartupOptions::default()).expect("start-up");
+    let mut bus = open_port(server.slave_path(), &config.servos, bus_settings).expect("open the pty");
+    prepare(&mut bus, &config.servos, bus_settings, StartupOptions::default()).expect("start-up");
     bus.set_read_timeout(Duration::from_millis(50)).unwrap();
     let ids: Vec<u8> = config.servos.iter().map(|s| s.id).collect();
     let goals: Vec<i32> = config.servos.iter().map(|s| s.limit_ticks().0 as i32 + 10).collect();
@@ -59,7 +61,7 @@ fn case(config: &Config, wire_time: bool, rounds: usize) -> (f64, u64) {
 fn main() {
     let rounds: usize =
         std::env::var("FLINCH_BENCH_ROUNDS").ok().and_then(|v| v.parse().ok()).unwrap_or(2000);
-    let base = Config::default_puppet(None).expect("default puppet");
+    let PuppetFile { puppet: base, settings } = PuppetFile::default_puppet(None).expect("default puppet");
     let n = base.servos.len();
     println!("Sync Write + Fast Sync Read round trips, {n} servos, over a pty ({rounds} per case)");
     println!("{:<28} {:>14} {:>16} {:>9}", "case", "round trips/s", "wire ceiling/s", "failures");
@@ -68,9 +70,8 @@ fn main() {
         ("wire time on, 1 Mbps", true, 1_000_000),
         ("wire time on, 4 Mbps", true, 4_000_000),
     ] {
-        let mut config = base.clone();
-        config.bus.baud_rate = baud;
-        let (per_s, failures) = case(&config, wire, rounds);
+        let bus = BusSettings { baud_rate: baud, ..settings.bus.clone() };
+        let (per_s, failures) = case(&base, &bus, wire, rounds);
         let ceiling = if wire { format!("{:.0}", ceiling_hz(n, baud)) } else { "-".into() };
         println!("{label:<28} {per_s:>14.0} {ceiling:>16} {failures:>9}");
     }

@@ -66,11 +66,11 @@ fn main() {
     let seconds: f64 =
         std::env::var("FLINCH_BENCH_SECONDS").ok().and_then(|v| v.parse().ok()).unwrap_or(30.0);
     let mut scenario = Scenario::default_scenario(None).expect("default scenario");
-    scenario.config.rate_hz = 1000.0;
-    scenario.config.bus.baud_rate = 4_000_000;
+    scenario.settings.rate_hz = 1000.0;
+    scenario.settings.bus.baud_rate = 4_000_000;
     println!(
         "real-clock loop at 1 kHz for {seconds} s, in-process simulator at 4 Mbps, {} servos",
-        scenario.config.servos.len()
+        scenario.puppet.servos.len()
     );
     println!(
         "{:<26} {:>8} {:>9} {:>10} {:>10} {:>12} {:>10} {:>9}",

@@ -15,8 +15,9 @@ use glam::{DQuat, DVec3};
 use k::InverseKinematicsSolver as _;
 use k::nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 
-use flinch::config::Config;
+use flinch::config::PuppetFile;
 use flinch::ik::{Goal, LimbSolver};
+use flinch::puppet::Puppet;
 use flinch::skeleton::{Frames, Limb, Pose};
 
 const TOLERANCE_M: f64 = 1e-3;
@@ -56,7 +57,7 @@ struct Chain {
 }
 
 impl Chain {
-    fn new(config: &Config, limb: Limb) -> Chain {
+    fn new(config: &Puppet, limb: Limb) -> Chain {
         let (root, middle, end) = limb.joints();
         let servos: Vec<usize> =
             [root, middle].iter().flat_map(|j| config.joint_servos[j.index()].as_slice().to_vec()).collect();
@@ -132,7 +133,7 @@ struct Row {
     n: usize,
 }
 
-fn bench(config: &Config, limb: Limb, n: usize) -> Row {
+fn bench(config: &Puppet, limb: Limb, n: usize) -> Row {
     let chain = Chain::new(config, limb);
     let solver = LimbSolver::new(config, limb).expect("the puppet's limbs are solvable");
     let rest: Frames = config.body.frames(&Pose::rest());
@@ -212,8 +213,8 @@ fn main() {
     let n: usize = std::env::var("FLINCH_BENCH_TARGETS").ok().and_then(|v| v.parse().ok()).unwrap_or(2000);
     let op3 = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/robotis-op3.toml");
     let configs = [
-        Config::default_puppet(None).expect("default puppet"),
-        Config::load(&op3, None).expect("OP3 puppet"),
+        PuppetFile::default_puppet(None).expect("default puppet").puppet,
+        PuppetFile::load(&op3, None).expect("OP3 puppet").puppet,
     ];
     // Check the k chain is the puppet's: same end point for random angles.
     for config in &configs {

@@ -15,8 +15,9 @@ use flinch::servo::Reading;
 use flinch::servo::sim::SimOptions;
 
 fn tick_alone(scenario: &Scenario) {
-    let config = Arc::new(scenario.config.clone());
-    let mut c = Controller::new(config.clone(), MainMotion::new(&scenario.motion, &config));
+    let config = Arc::new(scenario.puppet.clone());
+    let mut c =
+        Controller::new(config.clone(), &scenario.settings, MainMotion::new(&scenario.motion, &config));
     let readings: Vec<Reading> =
         config.servos.iter().map(|s| Reading { ticks: s.offset_ticks, alert: false }).collect();
     let dt = 0.001;
@@ -40,7 +41,7 @@ fn main() {
     tick_alone(&base);
     println!(
         "real-clock loop at 1 kHz for {seconds} s, in-process simulator, {} servos",
-        base.config.servos.len()
+        base.puppet.servos.len()
     );
     println!(
         "{:<24} {:>8} {:>10} {:>10} {:>10} {:>9} {:>12} {:>12}",
@@ -50,8 +51,8 @@ fn main() {
         [("wire time off", false, 1_000_000), ("wire time on, 4 Mbps", true, 4_000_000)]
     {
         let mut scenario = base.clone();
-        scenario.config.rate_hz = 1000.0;
-        scenario.config.bus.baud_rate = baud;
+        scenario.settings.rate_hz = 1000.0;
+        scenario.settings.bus.baud_rate = baud;
         let dir = std::env::temp_dir().join(format!("flinch-bench-loop-{}-{}", std::process::id(), wire));
         let options = DaemonOptions {
             duration_s: Some(seconds),

@@ -18,12 +18,13 @@ mod hazard_scene;
 
 use hazard_scene::{scene, walk_frames};
 
-use flinch::config::Config;
+use flinch::config::PuppetFile;
 use flinch::proximity::{Hazard, HazardShape, ProximityModel, ProximitySettings};
+use flinch::puppet::Puppet;
 use flinch::skeleton::{Frames, Pose, Segment};
 
 /// Rest and five walk poses, with the time each is queried at.
-fn poses(config: &Config) -> Vec<(f64, Frames)> {
+fn poses(config: &Puppet) -> Vec<(f64, Frames)> {
     let mut out = vec![(0.0, config.body.frames(&Pose::rest()))];
     out.extend((0..5).map(|k| 0.22 * k as f64).map(|t| (t, walk_frames(config, t))));
     out
@@ -98,7 +99,7 @@ fn time_each(rounds: usize, poses: &[(f64, Frames)], mut f: impl FnMut(f64, &Fra
 
 fn main() {
     let rounds: usize = std::env::var("FLINCH_BENCH_ROUNDS").ok().and_then(|v| v.parse().ok()).unwrap_or(300);
-    let config = Config::default_puppet(None).expect("the default puppet");
+    let config = PuppetFile::default_puppet(None).expect("the default puppet").puppet;
     let hazards = scene(&config);
     let poses = poses(&config);
     let triangles: usize = hazards
@@ -200,7 +201,7 @@ fn main() {
 }
 
 /// Time per hazard of the one-off narrow phase (`FLINCH_BENCH_BREAKDOWN=1`).
-fn breakdown(config: &Config, hazards: &[Hazard], poses: &[(f64, Frames)], rounds: usize) {
+fn breakdown(config: &Puppet, hazards: &[Hazard], poses: &[(f64, Frames)], rounds: usize) {
     let volumes = flinch::proximity::BodyVolumes::from_config(config);
     for h in hazards {
         let start = Instant::now();

@@ -15,9 +15,11 @@ use crate::control::{notify, rt, socket};
 use crate::proximity::{BodyVolumes, Hazard};
 use crate::record::{Access, RecordError, RunDir};
 use crate::servo::DynamixelBus;
+use crate::servo::ServoSpec;
 use crate::servo::bus::{Bus, BusError};
 use crate::servo::dynamixel::latency_timer_warning;
 use crate::servo::sim::{SimOptions, sim_backend, sim_backend_paced};
+use crate::settings::BusSettings;
 
 /// Where the servos are.
 #[derive(Debug, Clone)]
@@ -108,10 +110,11 @@ pub fn run_daemon(
     options: &DaemonOptions,
     report: &mut dyn Reporter,
 ) -> Result<RunReport, DaemonError> {
-    let config = &scenario.config;
+    let config = &scenario.puppet;
+    let settings = &scenario.settings;
     // Before anything starts: a rate the bus cannot carry even with Fast Sync Read (start-up
     // checks again once it knows the firmware).
-    match crate::control::wire::check_rate(config, true) {
+    match crate::control::wire::check_rate(config.servos.len(), settings, true) {
         Ok(_) => {}
         Err(e) if options.force => tracing::warn!("{e}"),
         Err(e) => return Err(e.into()),
@@ -151,9 +154,9 @@ pub fn run_daemon(
         if options.signals { register_estop_signal()? } else { Arc::new(AtomicUsize::new(0)) };
 
     run_options.realtime = rt::RtOptions {
-        priority: config.realtime.priority,
-        cpu: config.realtime.cpu,
-        lock_memory: config.realtime.lock_memory,
+        priority: settings.realtime.priority,
+        cpu: settings.realtime.cpu,
+        lock_memory: settings.realtime.lock_memory,
     };
 
     // Then the bus: the socket does not start if the servos are not there.
@@ -163,12 +166,12 @@ pub fn run_daemon(
             let mut sim_options = sim_options.clone();
             sim_options.seed = scenario.seed;
             let (b, clock): (_, Box<dyn Clock>) = if *fast {
-                let b = sim_backend(config, &sim_options)?;
+                let b = sim_backend(&config.servos, &settings.bus, &sim_options)?;
                 let clock = SimulatedClock::new(b.sim.clone(), b.clock.clone());
                 (b, Box::new(clock))
             } else {
                 let clock = MonotonicClock::new();
-                let b = sim_backend_paced(config, &sim_options, Some(clock.pacer()))?;
+                let b = sim_backend_paced(&config.servos, &settings.bus, &sim_options, Some(clock.pacer()))?;
                 let clock = clock.with_sim(b.sim.clone(), b.clock.clone());
                 (b, Box::new(clock))
             };
@@ -192,7 +195,7 @@ pub fn run_daemon(
                 // A pty has no line rate, but it does have scheduling latency on both sides.
                 run_options.read_margin = Duration::from_millis(3);
             }
-            match open_port(path, config) {
+            match open_port(path, &config.servos, &settings.bus) {
                 Ok(bus) => (Box::new(bus), Box::new(MonotonicClock::new())),
                 Err(e) => {
                     // The run directory was announced: it says why nothing ran.
@@ -299,10 +302,13 @@ fn spawn_watchdog(heartbeat: Arc<AtomicU64>) -> Option<(Arc<AtomicBool>, std::th
 }
 
 /// Opens a serial device for the puppet's bus, with every servo's goal clamp set.
-pub fn open_port(path: &Path, config: &crate::config::Config) -> Result<DynamixelBus, BusError> {
-    let mut bus =
-        DynamixelBus::open(&path.to_string_lossy(), config.bus.baud_rate, Duration::from_millis(20))?;
-    for s in &config.servos {
+pub fn open_port(
+    path: &Path,
+    servos: &[ServoSpec],
+    settings: &BusSettings,
+) -> Result<DynamixelBus, BusError> {
+    let mut bus = DynamixelBus::open(&path.to_string_lossy(), settings.baud_rate, Duration::from_millis(20))?;
+    for s in servos {
         let (low, high) = s.limit_ticks();
         bus.set_limits(s.id, low as i32, high as i32);
     }

@@ -8,7 +8,8 @@ use std::fmt::Write as _;
 
 use serde::Serialize;
 
-use crate::config::Config;
+use crate::puppet::Puppet;
+use crate::settings::RunSettings;
 use crate::skeleton::{Joint, Segment, Skeleton, SkeletonSource};
 
 /// One joint of the puppet's LOA-1 body.
@@ -85,7 +86,7 @@ fn source_label(source: &SkeletonSource) -> String {
 
 impl CheckReport {
     #[must_use]
-    pub fn new(config: &Config) -> CheckReport {
+    pub fn new(config: &Puppet, settings: &RunSettings) -> CheckReport {
         let body = &config.body;
         let joints = body
             .order()
@@ -132,11 +133,11 @@ impl CheckReport {
             puppet: config.name.clone(),
             file: config.file.display().to_string(),
             skeleton: source_label(&config.skeleton.source),
-            rate_hz: config.rate_hz,
+            rate_hz: settings.rate_hz,
             bus: BusReport {
-                port: config.bus.port.clone(),
-                baud_rate: config.bus.baud_rate,
-                return_delay_us: config.bus.return_delay_us,
+                port: settings.bus.port.clone(),
+                baud_rate: settings.bus.baud_rate,
+                return_delay_us: settings.bus.return_delay_us,
             },
             joints,
             servos,

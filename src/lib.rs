@@ -35,8 +35,10 @@ pub mod ik;
 pub mod inspect;
 pub mod mocap;
 pub mod proximity;
+pub mod puppet;
 pub mod record;
 pub mod servo;
+pub mod settings;
 pub mod skeleton;
 #[cfg(test)]
 mod test_rng;

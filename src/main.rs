@@ -10,11 +10,12 @@ use std::time::Duration;
 use anyhow::{Context, bail};
 use clap::{Args, Parser, Subcommand};
 
-use flinch::config::Config;
+use flinch::config::PuppetFile;
 use flinch::config::scenario::{BvhSpec, Invalid, MotionSpec, Scenario, load_motion, validate_motion};
 use flinch::control::socket;
 use flinch::daemon::{Backend, DaemonOptions, run_daemon};
 use flinch::inspect::{CheckReport, SkeletonReport};
+use flinch::puppet::Puppet;
 use flinch::servo::bus::Bus;
 use flinch::servo::sim::SimOptions;
 use flinch::servo::{DynamixelBus, Model};
@@ -189,11 +190,11 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Run(args) => run(args),
         Command::Check { config, skeleton, json } => {
-            let config = match config {
-                Some(path) => Config::load(&path, skeleton.as_deref())?,
-                None => Config::default_puppet(skeleton.as_deref())?,
+            let file = match config {
+                Some(path) => PuppetFile::load(&path, skeleton.as_deref())?,
+                None => PuppetFile::default_puppet(skeleton.as_deref())?,
             };
-            let report = CheckReport::new(&config);
+            let report = CheckReport::new(&file.puppet, &file.settings);
             if json {
                 println!("{}", serde_json::to_string_pretty(&report)?);
             } else {
@@ -219,12 +220,12 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             if !pty {
                 bail!("nothing to do: pass --pty to serve simulated servos on a pseudo-terminal");
             }
-            let config = match config {
-                Some(path) => Config::load(&path, None)?,
-                None => Config::default_puppet(None)?,
+            let file = match config {
+                Some(path) => PuppetFile::load(&path, None)?,
+                None => PuppetFile::default_puppet(None)?,
             };
-            check_fault_ids(&faults, &config)?;
-            serve_pty(&config, faults, wire_time, seed, firmware, link)?;
+            check_fault_ids(&faults, &file.puppet)?;
+            serve_pty(&file, faults, wire_time, seed, firmware, link)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Ctl { json, socket: explicit } => {
@@ -258,9 +259,9 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
                 if key.0.len() > 1 { format!("{key}: {kind}") } else { kind.to_string() }
             )
         };
-        validate_motion(&motion, &scenario.config).map_err(key)?;
+        validate_motion(&motion, &scenario.puppet).map_err(key)?;
         // Relative to the current directory, like any command-line path.
-        load_motion(&mut motion, &scenario.config, Path::new("")).map_err(key)?;
+        load_motion(&mut motion, &scenario.puppet, Path::new("")).map_err(key)?;
         if args.once
             && args.duration.is_none()
             && let Some(clip) = motion.mocap()
@@ -273,12 +274,12 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         if !(rate > 0.0 && rate <= 10_000.0) {
             bail!("--rate {rate}: must be in (0, 10000] Hz");
         }
-        if let Some(why) = scenario.config.safety.rate_too_slow_for_watchdog(rate) {
+        if let Some(why) = scenario.settings.safety.rate_too_slow_for_watchdog(rate) {
             bail!("--rate {rate}: {why}");
         }
-        scenario.config.rate_hz = rate;
+        scenario.settings.rate_hz = rate;
     }
-    check_fault_ids(&args.faults, &scenario.config)?;
+    check_fault_ids(&args.faults, &scenario.puppet)?;
     if let Some(d) = args.duration
         && !(d.is_finite() && d > 0.0)
     {
@@ -374,7 +375,7 @@ fn print_faults(s: &flinch::record::RunSummary) {
 }
 
 /// Faults scheduled for servos the puppet does not have would silently do nothing.
-fn check_fault_ids(faults: &FaultSpec, config: &Config) -> anyhow::Result<()> {
+fn check_fault_ids(faults: &FaultSpec, config: &Puppet) -> anyhow::Result<()> {
     for (name, list) in [("alert", &faults.alerts), ("reboot", &faults.reboots)] {
         if let Some(a) = list.iter().find(|a| config.servo(a.id).is_none()) {
             let ids: Vec<String> = config.servos.iter().map(|s| s.id.to_string()).collect();
@@ -469,9 +470,10 @@ fn ik(
     json: bool,
 ) -> anyhow::Result<ExitCode> {
     let config = match config {
-        Some(path) => Config::load(path, None)?,
-        None => Config::default_puppet(None)?,
-    };
+        Some(path) => PuppetFile::load(path, None)?,
+        None => PuppetFile::default_puppet(None)?,
+    }
+    .puppet;
     let limb = flinch::skeleton::Limb::from_name(limb).context("clap checked the limb name")?;
     let report = flinch::ik::report::IkReport::new(&config, limb, target, swivel)?;
     if json {
@@ -489,7 +491,7 @@ fn ik(
 }
 
 fn serve_pty(
-    config: &Config,
+    file: &PuppetFile,
     faults: FaultSpec,
     wire_time: bool,
     seed: u64,
@@ -500,7 +502,8 @@ fn serve_pty(
     if let Some(f) = firmware {
         options.firmware = f;
     }
-    let sim_config = flinch::servo::sim::sim_config(config, &options);
+    let config = &file.puppet;
+    let sim_config = flinch::servo::sim::sim_config(&config.servos, &file.settings.bus, &options);
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop))

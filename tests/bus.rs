@@ -7,20 +7,20 @@ use std::time::{Duration, Instant};
 use serde_json::Value;
 
 use crate::support::{SimServer, flinch_json, python, root};
-use flinch::config::Config;
+use flinch::config::PuppetFile;
 use flinch::daemon::open_port;
 use flinch::servo::bus::{Bus, ErrorKind, Reading};
 use flinch::servo::startup::{StartupOptions, prepare};
 
 #[test]
 fn official_sdk_pings_writes_and_reads_the_simulated_puppet() {
-    let config = Config::default_puppet(None).unwrap();
+    let PuppetFile { puppet: config, settings } = PuppetFile::default_puppet(None).unwrap();
     let sim = SimServer::start(&[]);
     let ids: Vec<String> = config.servos.iter().map(|s| s.id.to_string()).collect();
     let out = Command::new(python())
         .arg(root().join("tests/python/interop_sdk.py"))
         .arg(&sim.path)
-        .arg(config.bus.baud_rate.to_string())
+        .arg(settings.bus.baud_rate.to_string())
         .arg(ids.join(","))
         .output()
         .expect("run the SDK script");
@@ -44,10 +44,10 @@ fn official_sdk_pings_writes_and_reads_the_simulated_puppet() {
 
 #[test]
 fn flinch_backend_drives_the_sim_over_a_pty() {
-    let config = Config::default_puppet(None).unwrap();
+    let PuppetFile { puppet: config, settings } = PuppetFile::default_puppet(None).unwrap();
     let sim = SimServer::start(&[]);
-    let mut bus = open_port(&sim.path, &config).unwrap();
-    let prepared = prepare(&mut bus, &config, StartupOptions::default()).unwrap();
+    let mut bus = open_port(&sim.path, &config.servos, &settings.bus).unwrap();
+    let prepared = prepare(&mut bus, &config.servos, &settings.bus, StartupOptions::default()).unwrap();
     assert!(prepared.fast_sync_read);
     assert_eq!(prepared.servos.len(), 23);
     bus.set_read_timeout(Duration::from_millis(50)).unwrap();
@@ -86,10 +86,10 @@ fn flinch_backend_drives_the_sim_over_a_pty() {
 
 #[test]
 fn a_killed_sim_is_a_disconnected_error_not_a_hang() {
-    let config = Config::default_puppet(None).unwrap();
+    let PuppetFile { puppet: config, settings } = PuppetFile::default_puppet(None).unwrap();
     let mut sim = SimServer::start(&[]);
-    let mut bus = open_port(&sim.path, &config).unwrap();
-    prepare(&mut bus, &config, StartupOptions::default()).unwrap();
+    let mut bus = open_port(&sim.path, &config.servos, &settings.bus).unwrap();
+    prepare(&mut bus, &config.servos, &settings.bus, StartupOptions::default()).unwrap();
     bus.set_read_timeout(Duration::from_millis(20)).unwrap();
     let ids: Vec<u8> = config.servos.iter().map(|s| s.id).collect();
     let mut out = vec![Reading::default(); ids.len()];
@@ -112,7 +112,7 @@ fn a_killed_sim_is_a_disconnected_error_not_a_hang() {
 
 #[test]
 fn scan_lists_every_servo_with_its_model() {
-    let config = Config::default_puppet(None).unwrap();
+    let config = PuppetFile::default_puppet(None).unwrap().puppet;
     let sim = SimServer::start(&[]);
     let start = Instant::now();
     let found = flinch_json(&["scan", "--port", sim.path.to_str().unwrap(), "--baud", "1000000", "--json"]);

@@ -4,7 +4,8 @@ use glam::{DQuat, DVec3};
 use serde_json::Value;
 
 use crate::support::{Rng, flinch, flinch_json, shared_data};
-use flinch::config::Config;
+use flinch::config::PuppetFile;
+use flinch::puppet::Puppet;
 use flinch::servo::mapping;
 use flinch::skeleton::{Joint, Pose};
 
@@ -48,7 +49,7 @@ fn fk_from_json(report: &Value, ticks: &[i64]) -> Vec<(String, DVec3)> {
     world.into_iter().map(|(n, p, _)| (n, p)).collect()
 }
 
-fn check_fk_matches_library(args: &[&str], config: &Config) {
+fn check_fk_matches_library(args: &[&str], config: &Puppet) {
     let report = flinch_json(args);
     assert_eq!(report["servos"].as_array().unwrap().len(), config.servos.len());
     assert_eq!(report["joints"].as_array().unwrap().len(), 18);
@@ -78,7 +79,7 @@ fn check_fk_matches_library(args: &[&str], config: &Config) {
 
 #[test]
 fn check_json_on_the_default_puppet_is_complete_and_exact() {
-    let config = Config::default_puppet(None).unwrap();
+    let config = PuppetFile::default_puppet(None).unwrap().puppet;
     check_fk_matches_library(&["check", "--json"], &config);
     let report = flinch_json(&["check", "--json"]);
     assert_eq!(report["bus"]["baud_rate"], 1_000_000);
@@ -119,7 +120,7 @@ fn check_json_on_the_default_puppet_is_complete_and_exact() {
 #[test]
 fn check_json_on_the_op3_puppet_is_complete_and_exact() {
     let path = crate::support::root().join("config/robotis-op3.toml");
-    let config = Config::load(&path, None).unwrap();
+    let config = PuppetFile::load(&path, None).unwrap().puppet;
     check_fk_matches_library(&["check", "config/robotis-op3.toml", "--json"], &config);
     let report = flinch_json(&["check", "config/robotis-op3.toml", "--json"]);
     let ids: Vec<u64> =
@@ -198,7 +199,7 @@ fn check_on_the_jin_and_loa3_models() {
     for file in ["hanim/KoreanCharacter01Jin.x3d", "hanim/HAnimSpecificationLOA3Invisible.x3d"] {
         let path = shared_data(file);
         let args = ["check", "--skeleton", path.to_str().unwrap(), "--json"];
-        let config = Config::default_puppet(Some(&path)).unwrap();
+        let config = PuppetFile::default_puppet(Some(&path)).unwrap().puppet;
         check_fk_matches_library(&args, &config);
         let report = flinch_json(&args);
         let skel = flinch_json(&["skeleton", path.to_str().unwrap(), "--json"]);

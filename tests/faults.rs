@@ -11,7 +11,8 @@ use serde_json::Value;
 use crate::support::{
     Csv, SimServer, puppet_with, root, run_fast, signal, spawn_run, summary, temp_dir, wait_exit, wait_rows,
 };
-use flinch::config::Config;
+use flinch::config::PuppetFile;
+use flinch::puppet::Puppet;
 
 fn stderr(out: &Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
@@ -36,7 +37,7 @@ fn rows_between(csv: &Csv, range: std::ops::Range<f64>) -> Vec<&Vec<String>> {
 }
 
 /// The largest |present − goal| over `rows` and every servo with a goal, in ticks.
-fn worst_tracking(csv: &Csv, rows: &[&Vec<String>], config: &Config) -> i64 {
+fn worst_tracking(csv: &Csv, rows: &[&Vec<String>], config: &Puppet) -> i64 {
     let mut worst = 0;
     for s in &config.servos {
         let (g, p) = (csv.col(&format!("goal_{}", s.id)), csv.col(&format!("present_{}", s.id)));
@@ -64,7 +65,7 @@ fn a_host_stall_trips_the_watchdog_and_the_servos_are_recovered() {
     let tick = e[0]["tick"].as_u64().unwrap();
     // The simulator's 2 s are ~1.85 s of the run's scheduled time (start-up comes first).
     assert!((180..=240).contains(&tick), "found at tick {tick}, soon after the stall");
-    let config = Config::default_puppet(None).unwrap();
+    let config = PuppetFile::default_puppet(None).unwrap().puppet;
     let csv = Csv::read(&dir.join("trajectory.csv"));
     // After the recovery the servos follow their goals again (the walk moves every limb).
     let after = rows_between(&csv, 3.5..5.0);
@@ -77,7 +78,7 @@ fn a_host_stall_trips_the_watchdog_and_the_servos_are_recovered() {
 #[test]
 fn sigstop_of_a_real_run_trips_the_watchdog_and_the_servos_are_recovered() {
     // The reproduction: a 0.5 s SIGSTOP of `flinch run` on the real clock.
-    let config = Config::default_puppet(None).unwrap();
+    let config = PuppetFile::default_puppet(None).unwrap().puppet;
     let sim = SimServer::start(&[]);
     let dir = temp_dir("sigstop");
     let mut child = spawn_run(&[
@@ -165,7 +166,7 @@ fn on_alert_reboot_reboots_the_servo_and_gives_up_after_its_budget() {
     assert_eq!(reboots.len(), 2, "two reboots, then the budget is spent: {reboots:?}");
     assert!(reboots.iter().all(|r| r["ok"] == true && r["id"] == 5));
     let csv = Csv::read(&dir.join("run/trajectory.csv"));
-    let config = Config::default_puppet(None).unwrap();
+    let config = PuppetFile::default_puppet(None).unwrap().puppet;
     // Between the alerts servo 5 has goals and follows them (the simulator's servo moved).
     let (g5, p5) = (csv.col("goal_5"), csv.col("present_5"));
     let between = rows_between(&csv, 2.6..3.7);
@@ -205,7 +206,7 @@ fn an_unplugged_adapter_is_reopened_and_the_run_completes() {
     let during = rows_between(&csv, 2.0..2.7);
     assert!(during.iter().all(|r| r[delivered] == "0"), "goals marked undelivered while unplugged");
     assert!(rows_between(&csv, 0.5..1.7).iter().all(|r| r[delivered] == "1"));
-    let config = Config::default_puppet(None).unwrap();
+    let config = PuppetFile::default_puppet(None).unwrap().puppet;
     let after = rows_between(&csv, back[0]["t_s"].as_f64().unwrap() + 0.8..5.0);
     assert!(worst_tracking(&csv, &after, &config) <= 40);
     assert_eq!(s["shutdown"]["torque_off"], true);
@@ -261,8 +262,8 @@ fn a_restarted_pty_simulator_is_reconnected_through_its_stable_link() {
     // again at the end.
     assert!(s["faults"]["servo_reset"].as_u64().unwrap() >= 1, "{}", s["faults"]);
     assert_eq!(s["shutdown"]["torque_off"], true);
-    let config = Config::default_puppet(None).unwrap();
-    let mut bus = flinch::daemon::open_port(&second.path, &config).unwrap();
+    let PuppetFile { puppet: config, settings } = PuppetFile::default_puppet(None).unwrap();
+    let mut bus = flinch::daemon::open_port(&second.path, &config.servos, &settings.bus).unwrap();
     use flinch::servo::bus::{Bus, Registers};
     bus.set_read_timeout(Duration::from_millis(50)).unwrap();
     for servo in &config.servos {
@@ -466,6 +467,6 @@ fn a_servo_that_stops_following_is_found_by_the_tracking_monitor() {
     // The simulator's 2 s are ~1.85 s of the run's scheduled time.
     assert!((1.85..3.0).contains(&found), "found at {found} s");
     let csv = Csv::read(&dir.join("run/trajectory.csv"));
-    let config = Config::default_puppet(None).unwrap();
+    let config = PuppetFile::default_puppet(None).unwrap().puppet;
     assert!(worst_tracking(&csv, &rows_between(&csv, found + 0.8..5.0), &config) <= 40);
 }

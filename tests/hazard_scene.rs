@@ -8,10 +8,10 @@ use std::sync::Arc;
 use glam::{DQuat, DVec3};
 
 use flinch::behavior::MainMotion;
-use flinch::config::Config;
 use flinch::config::scenario::{HazardKind, MotionSpec, PathPoint};
 use flinch::proximity::distance::{Capsule, Obb, Sphere};
 use flinch::proximity::{Hazard, HazardMotion, HazardShape, TriMesh};
+use flinch::puppet::Puppet;
 use flinch::servo::mapping::pose_from_servo_angles;
 use flinch::skeleton::{Frames, Joint, Pose};
 
@@ -40,7 +40,7 @@ pub fn torus(center: DVec3, major: f64, minor: f64, n: usize, m: usize) -> TriMe
 
 /// 2 spheres, 3 boxes, 2 capsules and a torus mesh, placed where a walk brings hands, feet and
 /// head near them.
-pub fn scene(config: &Config) -> Vec<Hazard> {
+pub fn scene(config: &Puppet) -> Vec<Hazard> {
     let c = |j: Joint| config.body.rest_center(j);
     let sphere = |name: &str, center: DVec3, r: f64| {
         Hazard::new(name, HazardKind::Heat, 0.8, 0.03, HazardShape::Sphere(Sphere { center, radius_m: r }))
@@ -116,7 +116,7 @@ pub fn scene(config: &Config) -> Vec<Hazard> {
 }
 
 /// The default puppet at time `t_s` of the benchmark's walk.
-pub fn walk_frames(config: &Config, t_s: f64) -> Frames {
+pub fn walk_frames(config: &Puppet, t_s: f64) -> Frames {
     let walk = MainMotion::new(
         &MotionSpec::Walk { period_s: 1.1, stride: 1.0, arm_swing: 1.5, phase_deg: 0.0 },
         config,

@@ -12,9 +12,9 @@ use crate::support::{root, temp_dir};
 use flinch::behavior::balance::{Foot, centre_of_mass, footprint, ground, support_polygon};
 use flinch::behavior::idle::{IdleInput, IdleKind, IdleLayer, IdleSettings, Side};
 use flinch::behavior::reflex::obstacles;
-use flinch::config::Config;
 use flinch::config::scenario::Scenario;
 use flinch::proximity::{BodyVolumes, SegmentSet};
+use flinch::puppet::Puppet;
 use flinch::skeleton::{Frames, Joint, Limb, Pose, Segment};
 
 fn idle(run: &Run) -> &Vec<Value> {
@@ -51,7 +51,7 @@ fn ankle_gap(frames: &Frames) -> DVec3 {
 fn quantisation_bound(run: &Run, frames: &Frames) -> f64 {
     let half_tick = PI / 4096.0;
     run.scenario
-        .config
+        .puppet
         .servos
         .iter()
         .filter_map(|s| {
@@ -66,7 +66,7 @@ fn quantisation_bound(run: &Run, frames: &Frames) -> f64 {
 }
 
 fn check_planted_feet(run: &Run) {
-    let config = &run.scenario.config;
+    let config = &run.scenario.puppet;
     let rest = config.body.frames(&Pose::rest());
     let gap0 = ankle_gap(&rest);
     let mut shifting = 0;
@@ -138,13 +138,13 @@ fn balance(run: &Run, volumes: &BodyVolumes, k: usize, foot: Foot) -> (f64, f64)
 #[test]
 fn a_full_transfer_brings_the_centre_of_mass_over_the_foot_and_it_never_leaves_the_support() {
     for run in [shipped("idle-calm"), variant("idle-calm", Some("config/robotis-op3.toml"), None)] {
-        let volumes = BodyVolumes::from_config(&run.scenario.config);
+        let volumes = BodyVolumes::from_config(&run.scenario.puppet);
         for k in 0..run.rows.len() {
             let (_, support) = balance(&run, &volumes, k, Foot::Left);
             assert!(support > 0.0, "CoM {support} m outside the support polygon at {} s", run.rows[k].t_s);
         }
         let transfers: Vec<&Value> = idle(&run).iter().filter(|e| e["transfer"] == true).collect();
-        assert!(!transfers.is_empty(), "{}: {:?}", run.scenario.config.name, idle(&run));
+        assert!(!transfers.is_empty(), "{}: {:?}", run.scenario.puppet.name, idle(&run));
         for e in transfers {
             let foot = if e["side"] == "left" { Foot::Left } else { Foot::Right };
             let (t0, t1) = (
@@ -158,7 +158,7 @@ fn a_full_transfer_brings_the_centre_of_mass_over_the_foot_and_it_never_leaves_t
             assert!(
                 over as f64 * run.period() >= 0.25,
                 "{}: the CoM was over the {foot:?} foot for {over} ticks of the transfer at {t0} s",
-                run.scenario.config.name
+                run.scenario.puppet.name
             );
             assert_eq!(e["over_foot"], true);
         }
@@ -175,7 +175,7 @@ fn to_surface(c: &flinch::proximity::distance::Capsule, p: DVec3) -> f64 {
 #[test]
 fn scratches_touch_a_spot_on_the_segment_and_never_enter_the_body() {
     let run = shipped("idle-nervous");
-    let config = &run.scenario.config;
+    let config = &run.scenario.puppet;
     let volumes = BodyVolumes::from_config(config);
     let rest = volumes.pose(&config.body.frames(&Pose::rest()));
     let scratches: Vec<&Value> = idle(&run).iter().filter(|e| e["kind"] == "scratch").collect();
@@ -352,7 +352,7 @@ nervousness = 0.9
 /// Drives a bare idle layer standing at rest until its on-demand scratch has run `after_s`
 /// seconds; returns its record and the targets then. `wait` keeps the clock still while a plan
 /// is out at the worker (ticks go on; time, for this comparison, does not).
-fn scratch_once(layer: &mut IdleLayer, config: &Config, after_s: f64) -> (Value, Vec<f64>) {
+fn scratch_once(layer: &mut IdleLayer, config: &Puppet, after_s: f64) -> (Value, Vec<f64>) {
     let rest: Vec<f64> = config.servos.iter().map(|s| s.clamp_angle(0.0)).collect();
     let mut targets = rest.clone();
     layer.trigger(IdleKind::Scratch, Some(Side::Right)).unwrap();
@@ -388,7 +388,7 @@ fn scratch_once(layer: &mut IdleLayer, config: &Config, after_s: f64) -> (Value,
 #[test]
 fn scratches_planned_on_the_worker_thread_match_those_planned_in_the_tick() {
     let scenario = Scenario::load(&root().join("config/scenarios/idle-nervous.toml"), None).unwrap();
-    let config = Arc::new(scenario.config.clone());
+    let config = Arc::new(scenario.puppet.clone());
     let personality = scenario.personality.as_ref().unwrap();
     let mut compared = 0;
     for seed in [1, 2, 3, 4] {
@@ -418,7 +418,7 @@ fn scratches_planned_on_the_worker_thread_match_those_planned_in_the_tick() {
 #[test]
 fn a_scratch_asked_for_while_the_worker_finishes_a_cancelled_plan_still_starts() {
     let scenario = Scenario::load(&root().join("config/scenarios/idle-nervous.toml"), None).unwrap();
-    let config = Arc::new(scenario.config.clone());
+    let config = Arc::new(scenario.puppet.clone());
     let settings = IdleSettings::from_personality(scenario.personality.as_ref().unwrap(), 5);
     let mut layer = IdleLayer::new(&config, settings, BodyVolumes::from_config(&config));
     layer.plan_in_background(config.clone()).unwrap();

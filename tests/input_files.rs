@@ -10,7 +10,7 @@ use std::process::{Child, Command as Process, Output, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use flinch::config::Config;
+use flinch::config::PuppetFile;
 use flinch::control::command::{Command, CommandError, Outcome, Request, RequestContext};
 
 use crate::support::{root, shared_data, temp_dir};
@@ -234,7 +234,7 @@ fn a_sparse_file_just_over_its_kinds_limit_is_refused_naming_the_limit() {
 // ---- the control socket's commands ----
 
 fn context(base_dir: &Path) -> RequestContext {
-    RequestContext::new(Config::default_puppet(None).unwrap(), base_dir.to_path_buf())
+    RequestContext::new(PuppetFile::default_puppet(None).unwrap().puppet, base_dir.to_path_buf())
 }
 
 fn add_mesh(file: &str) -> String {

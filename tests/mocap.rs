@@ -12,11 +12,12 @@ use crate::alloc_count::allocations_during;
 use crate::runs::{Row, Run, run_scenario};
 use crate::support::{flinch, root, shared_data, temp_dir};
 use flinch::behavior::MainMotion;
-use flinch::config::Config;
+use flinch::config::PuppetFile;
 use flinch::config::scenario::{BvhSpec, MotionSpec, Scenario, load_motion};
 use flinch::control::controller::{Controller, Measured};
 use flinch::mocap::retarget::source_bone_direction;
 use flinch::mocap::{Bvh, MocapClip, MocapOptions, rig};
+use flinch::puppet::Puppet;
 use flinch::servo::Reading;
 use flinch::servo::mapping::{angles_from_ticks, pose_from_servo_angles};
 use flinch::skeleton::{Joint, Pose};
@@ -28,8 +29,8 @@ fn bvh_path(file: &str) -> PathBuf {
     shared_data(&format!("bvh/{file}"))
 }
 
-fn puppet(path: &str) -> Config {
-    Config::load(&root().join(path), None).unwrap()
+fn puppet(path: &str) -> Puppet {
+    PuppetFile::load(&root().join(path), None).unwrap().puppet
 }
 
 /// A scenario playing `file` on `puppet` for `duration_s`.
@@ -90,14 +91,14 @@ impl Run {
     }
 
     fn present_angles(&self, row: &Row) -> Vec<f64> {
-        let config = &self.scenario.config;
+        let config = &self.scenario.puppet;
         let mut a = vec![0.0; config.servos.len()];
         angles_from_ticks(config, &row.present, &mut a);
         a
     }
 }
 
-fn servo_index(config: &Config, joint: Joint) -> usize {
+fn servo_index(config: &Puppet, joint: Joint) -> usize {
     config.servos.iter().position(|s| s.joint == joint).unwrap()
 }
 
@@ -269,7 +270,7 @@ fn a_scenario_map_retargets_a_rig_flinch_does_not_know() {
 /// Every goal and present position of a run within the servos' limits, and the clip's own
 /// table too.
 fn assert_within_limits(run: &Run, what: &str) {
-    let config = &run.scenario.config;
+    let config = &run.scenario.puppet;
     for row in &run.rows {
         for (i, s) in config.servos.iter().enumerate() {
             let (lo, hi) = s.limit_ticks();
@@ -319,7 +320,7 @@ fn every_shared_clip_plays_on_both_puppets_within_limits() {
                 );
             }
             // The motion moves the puppet: some servo travels more than 5° while playing.
-            let config = &r.scenario.config;
+            let config = &r.scenario.puppet;
             let travel = (0..config.servos.len())
                 .map(|i| {
                     let (lo, hi) = r.playing().fold((i32::MAX, i32::MIN), |(a, b), row| {
@@ -366,7 +367,7 @@ fn the_walk_flexes_the_knees_in_phase_with_the_source_and_they_alternate() {
             &format!("knees-{}", p.replace('/', "_")),
         );
         let clip = r.clip();
-        let config = &r.scenario.config;
+        let config = &r.scenario.puppet;
         let t0 = r.motion_start_s();
         let start = 0.1;
         let mut servo = [Vec::new(), Vec::new()];
@@ -498,11 +499,11 @@ fn truncated_and_garbled_shared_files_are_errors_not_panics() {
 #[test]
 fn sampling_a_clip_in_the_tick_allocates_nothing() {
     let s = scenario("cmu_131_01_start_walk_stop.bvh", PUPPETS[0], 5.0, |_| {});
-    let config = Arc::new(s.config.clone());
-    let mut c = Controller::new(config.clone(), MainMotion::new(&s.motion, &config));
+    let config = Arc::new(s.puppet.clone());
+    let mut c = Controller::new(config.clone(), &s.settings, MainMotion::new(&s.motion, &config));
     let r: Vec<Reading> =
         config.servos.iter().map(|s| Reading { ticks: s.offset_ticks, alert: false }).collect();
-    let dt = config.period_s();
+    let dt = s.settings.period_s();
     for k in 0..10 {
         c.tick(f64::from(k) * dt, Measured { readings: &r, ok: true });
     }
@@ -560,7 +561,7 @@ fn the_shipped_mocap_scenarios_load() {
             MotionSpec::Bvh(b) => BvhSpec { clip: None, ..b.clone() },
             _ => unreachable!(),
         });
-        load_motion(&mut again, &s.config, &s.base_dir).unwrap();
+        load_motion(&mut again, &s.puppet, &s.base_dir).unwrap();
         assert_eq!(again.mocap().unwrap().frame(5), clip.frame(5));
     }
     let _ = Path::new("");
@@ -600,12 +601,12 @@ fn a_reflex_layers_over_a_clip() {
     assert_eq!(reflexes[0]["limb"], "r_arm");
     assert!(r.rows.iter().any(|row| row.behaviors.contains("mocap") && row.behaviors.contains("reflex")));
     // The legs kept walking through it: the knees move while the arm withdraws.
-    let knee = servo_index(&r.scenario.config, Joint::LKnee);
+    let knee = servo_index(&r.scenario.puppet, Joint::LKnee);
     let during: Vec<i32> =
         r.rows.iter().filter(|row| row.behaviors.contains("reflex")).map(|row| row.present[knee]).collect();
     let spread = during.iter().max().unwrap() - during.iter().min().unwrap();
     assert!(
-        f64::from(spread) * r.scenario.config.servos[knee].rad_per_tick() > 5f64.to_radians(),
+        f64::from(spread) * r.scenario.puppet.servos[knee].rad_per_tick() > 5f64.to_radians(),
         "knee spread {spread} ticks"
     );
     assert_within_limits(&r, "mocap + reflex");

@@ -9,13 +9,14 @@ use parry3d_f64::query;
 use parry3d_f64::shape as ps;
 
 use crate::hazard_scene::{scene, torus, walk_frames};
-use flinch::config::Config;
+use flinch::config::PuppetFile;
 use flinch::config::scenario::HazardKind;
 use flinch::proximity::distance::{
     Capsule, Obb, Separation, Sphere, Triangle, distance_capsule_box, distance_capsule_capsule,
     distance_capsule_sphere, distance_capsule_triangle,
 };
 use flinch::proximity::{Hazard, HazardShape, ProximityModel, ProximitySettings};
+use flinch::puppet::Puppet;
 use flinch::skeleton::{Frames, Pose};
 
 /// Distances of separated pairs must agree with parry to this, metres.
@@ -305,7 +306,7 @@ fn capsule_mesh_agrees_with_parry_outside_and_knows_inside() {
 
 #[test]
 fn the_update_allocates_nothing_after_warm_up() {
-    let config = Config::default_puppet(None).unwrap();
+    let config = PuppetFile::default_puppet(None).unwrap().puppet;
     let hazards = scene(&config);
     assert_eq!(config.servos.len(), 23);
     for settings in
@@ -337,14 +338,16 @@ fn the_update_allocates_nothing_after_warm_up() {
 }
 
 /// A one-servo puppet on the Jin model with its segment geometry as segment meshes.
-fn jin_with_segment_geometry() -> Config {
+fn jin_with_segment_geometry() -> Puppet {
     let jin = crate::support::shared_data("hanim/KoreanCharacter01Jin.x3d");
     let text = format!(
         "name = \"jin\"\n[skeleton]\nsource = {:?}\n[body]\nsegment_geometry = \"model\"\n\
          [[servo]]\nid = 1\nmodel = \"XM430-W350\"\njoint = \"l_elbow\"\naxis = [-1, 0, 0]\nmin_deg = 0\nmax_deg = 150\n",
         jin.to_str().unwrap()
     );
-    Config::parse(&text, std::path::Path::new("jin.toml"), std::path::Path::new("."), None).unwrap()
+    PuppetFile::parse(&text, std::path::Path::new("jin.toml"), std::path::Path::new("."), None)
+        .unwrap()
+        .puppet
 }
 
 #[test]

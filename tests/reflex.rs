@@ -89,7 +89,7 @@ fn check_reflex_after(run: &Run, reflex: &Value, after_s: f64) {
     assert!(-deepest <= travel + 0.002, "penetrated {:.4} m; the limb travelled {travel:.4} m", -deepest);
 
     // The withdrawal never takes the limb into the trunk, head or twin limb.
-    let config = &run.scenario.config;
+    let config = &run.scenario.puppet;
     let volumes = flinch::proximity::BodyVolumes::from_config(config);
     let among = obstacles(limb);
     let body_clearance = |row: &Row| {
@@ -108,7 +108,7 @@ fn check_reflex_after(run: &Run, reflex: &Value, after_s: f64) {
 }
 
 fn check_limits(run: &Run) {
-    for (i, s) in run.scenario.config.servos.iter().enumerate() {
+    for (i, s) in run.scenario.puppet.servos.iter().enumerate() {
         let (low, high) = s.limit_ticks();
         for row in &run.rows {
             if let Some(g) = row.goals[i] {
@@ -140,7 +140,7 @@ fn touch_heat_static() {
     // After the hold and blend the clip's pose is commanded again.
     let after = run
         .row_at(r["t_s"].as_f64().unwrap() + r["duration_ms"].as_f64().unwrap() / 1000.0 + 0.5 + 0.8 + 0.05);
-    let config = &run.scenario.config;
+    let config = &run.scenario.puppet;
     let shoulder = config.servos.iter().position(|s| s.id == 5).unwrap();
     let elbow = config.servos.iter().position(|s| s.id == 8).unwrap();
     let row = &run.rows[after];
@@ -208,7 +208,7 @@ fn knee_bump_moves_the_knee_by_the_hip_alone() {
     assert_eq!(r["segment"], "l_thigh");
     assert_eq!(r["effector"], "l_knee");
     check_reflex(&run, r);
-    let config = &run.scenario.config;
+    let config = &run.scenario.puppet;
     let t0 = r["t_s"].as_f64().unwrap();
     let (k0, k1) =
         (run.row_at(t0 - 0.02), run.row_at(t0 + r["duration_ms"].as_f64().unwrap() / 1000.0 + 0.1));
@@ -289,7 +289,7 @@ latency_ms = 0
         |name: &str| run.reflexes().iter().find(|r| r["limb"] == name).unwrap()["t_s"].as_f64().unwrap();
     assert!((first("l_arm") - first("r_arm")).abs() < 0.1, "the two reflexes overlap in time");
     // The legs, untouched, never left their main motion (rest).
-    let config = &run.scenario.config;
+    let config = &run.scenario.puppet;
     for row in &run.rows {
         for (i, s) in config.servos.iter().enumerate() {
             if matches!(s.joint, Joint::LKnee | Joint::RKnee) {

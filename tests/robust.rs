@@ -7,7 +7,7 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
 
 use crate::support::{Rng, root};
-use flinch::config::Config;
+use flinch::config::PuppetFile;
 use flinch::config::scenario::Scenario;
 use flinch::control::command::{Command, RequestContext};
 use flinch::proximity::obj::parse_obj;
@@ -60,7 +60,7 @@ fn puppet_files_never_panic() {
     for (i, rel) in ["config/loa1-puppet.toml", "config/robotis-op3.toml"].iter().enumerate() {
         let (path, text) = read(rel);
         let dir = path.parent().unwrap().to_path_buf();
-        let ok = mutate(rel, &text, 11 + i as u64, 600, |t| Config::parse(t, &path, &dir, None).is_ok());
+        let ok = mutate(rel, &text, 11 + i as u64, 600, |t| PuppetFile::parse(t, &path, &dir, None).is_ok());
         assert!(ok > 0, "{rel}: some mutants are harmless (comments, spaces)");
     }
 }
@@ -97,7 +97,7 @@ fn obj_meshes_never_panic() {
 
 #[test]
 fn control_socket_lines_never_panic() {
-    let config = Config::default_puppet(None).unwrap();
+    let config = PuppetFile::default_puppet(None).unwrap().puppet;
     let ctx = RequestContext::new(config, root().join("config/scenarios"));
     let lines = [
         r#"{"cmd":"estop"}"#,

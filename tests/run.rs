@@ -12,8 +12,9 @@ use serde_json::Value;
 use crate::support::{
     Csv, SimServer, run_fast_ok, signal, spawn_run, summary, temp_dir, wait_exit, wait_rows,
 };
-use flinch::config::Config;
+use flinch::config::PuppetFile;
 use flinch::daemon::open_port;
+use flinch::puppet::Puppet;
 use flinch::servo::bus::{Bus, Registers};
 use flinch::servo::reg;
 
@@ -30,11 +31,11 @@ fn fast_default_run_is_contiguous_within_limits_and_deterministic() {
         std::fs::read(b.join("trajectory.mcap")).unwrap()
     );
 
-    let config = Config::default_puppet(None).unwrap();
+    let PuppetFile { puppet: config, settings } = PuppetFile::default_puppet(None).unwrap();
     let csv = Csv::read(&a.join("trajectory.csv"));
     let (tick, t_s, behaviors) = (csv.col("tick"), csv.col("t_s"), csv.col("behaviors"));
     assert!(csv.rows.len() > 1000, "{} rows", csv.rows.len());
-    let period = 1.0 / config.rate_hz;
+    let period = settings.period_s();
     for (k, row) in csv.rows.iter().enumerate() {
         assert_eq!(row[tick].parse::<usize>().unwrap(), k, "ticks are contiguous");
         let t: f64 = row[t_s].parse().unwrap();
@@ -89,15 +90,16 @@ fn duration_and_rate_flags() {
     assert!(csv.rows.len() >= 375);
 }
 
-fn torque_states(path: &Path, config: &Config) -> Vec<u8> {
-    let mut bus = open_port(path, config).unwrap();
+fn torque_states(path: &Path, config: &Puppet) -> Vec<u8> {
+    let settings = PuppetFile::default_puppet(None).unwrap().settings;
+    let mut bus = open_port(path, &config.servos, &settings.bus).unwrap();
     bus.set_read_timeout(Duration::from_millis(50)).unwrap();
     config.servos.iter().map(|s| bus.read(s.id, reg::TORQUE_ENABLE).unwrap()).collect()
 }
 
 #[test]
 fn real_clock_run_against_a_pty_sim_ends_with_torque_off() {
-    let config = Config::default_puppet(None).unwrap();
+    let config = PuppetFile::default_puppet(None).unwrap().puppet;
     let sim = SimServer::start(&[]);
     let dir = temp_dir("pty-run");
     let mut child = spawn_run(&[
@@ -127,7 +129,7 @@ fn real_clock_run_against_a_pty_sim_ends_with_torque_off() {
 
 #[test]
 fn sigterm_ramps_to_rest_and_turns_torque_off_then_exits_0() {
-    let config = Config::default_puppet(None).unwrap();
+    let config = PuppetFile::default_puppet(None).unwrap().puppet;
     let sim = SimServer::start(&[]);
     let dir = temp_dir("sigterm");
     let mut child = spawn_run(&[
@@ -154,7 +156,7 @@ fn sigterm_ramps_to_rest_and_turns_torque_off_then_exits_0() {
 
 #[test]
 fn a_second_signal_turns_torque_off_at_once() {
-    let config = Config::default_puppet(None).unwrap();
+    let config = PuppetFile::default_puppet(None).unwrap().puppet;
     let sim = SimServer::start(&[]);
     let dir = temp_dir("sigterm2");
     let mut child = spawn_run(&[

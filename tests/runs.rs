@@ -47,13 +47,13 @@ pub fn run_scenario(scenario: Scenario, name: &str) -> Run {
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
     let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
-    let n = scenario.config.servos.len();
+    let n = scenario.puppet.servos.len();
     let (t, b) = (col("t_s"), col("behaviors"));
     let root_cols = [col("root_x_m"), col("root_y_m"), col("root_z_m")];
     let goal_cols: Vec<usize> =
-        scenario.config.servos.iter().map(|s| col(&format!("goal_{}", s.id))).collect();
+        scenario.puppet.servos.iter().map(|s| col(&format!("goal_{}", s.id))).collect();
     let present_cols: Vec<usize> =
-        scenario.config.servos.iter().map(|s| col(&format!("present_{}", s.id))).collect();
+        scenario.puppet.servos.iter().map(|s| col(&format!("present_{}", s.id))).collect();
     let rows = lines
         .map(|l| {
             let f: Vec<&str> = l.split(',').collect();
@@ -78,7 +78,7 @@ pub fn shipped(name: &str) -> Run {
 impl Run {
     /// Forward kinematics of the recorded Present Positions.
     pub fn frames(&self, row: &Row) -> Frames {
-        let config = &self.scenario.config;
+        let config = &self.scenario.puppet;
         let mut angles = vec![0.0; config.servos.len()];
         angles_from_ticks(config, &row.present, &mut angles);
         let mut pose = Pose::rest();
@@ -101,7 +101,7 @@ impl Run {
     }
 
     pub fn period(&self) -> f64 {
-        1.0 / self.scenario.config.rate_hz
+        1.0 / self.scenario.settings.rate_hz
     }
 
     /// Distance between `segment` and the first hazard at each tick (servo state).
@@ -123,7 +123,7 @@ impl Run {
 
     /// Forward kinematics of the recorded commanded angles.
     pub fn commanded_frames(&self, row: &Row) -> Frames {
-        let config = &self.scenario.config;
+        let config = &self.scenario.puppet;
         let mut pose = Pose::rest();
         pose_from_servo_angles(config, &row.commanded, &mut pose);
         config.body.frames(&pose)

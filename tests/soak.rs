@@ -10,7 +10,7 @@ use std::fmt::Write as _;
 use serde_json::Value;
 
 use crate::support::{Csv, Rng, puppet_with, run_fast, summary, temp_dir};
-use flinch::config::Config;
+use flinch::config::PuppetFile;
 
 /// A fault spec: reply faults throughout, and scheduled ones at least 8 s apart, in random
 /// order, from 10 s to the last 20 s of the run.
@@ -40,7 +40,7 @@ fn count(v: &Value, key: &str) -> u64 {
 fn ten_simulated_minutes_of_every_fault_at_random() {
     let minutes: f64 = std::env::var("FLINCH_SOAK_MINUTES").ok().and_then(|m| m.parse().ok()).unwrap_or(10.0);
     let seconds = 60.0 * minutes;
-    let config = Config::default_puppet(None).unwrap();
+    let config = PuppetFile::default_puppet(None).unwrap().puppet;
     let ids: Vec<u8> = config.servos.iter().map(|s| s.id).collect();
     let seed = std::env::var("FLINCH_SOAK_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(0x50A4);
     let spec = random_spec(&mut Rng::new(seed), seconds, &ids);
@@ -97,7 +97,7 @@ fn ten_simulated_minutes_of_every_fault_at_random() {
     for (k, row) in csv.rows.iter().enumerate() {
         assert_eq!(row[tick].parse::<usize>().unwrap(), k);
     }
-    let dt = config.period_s();
+    let dt = PuppetFile::default_puppet(None).unwrap().settings.period_s();
     for servo in &config.servos {
         let (low, high) = servo.limit_ticks();
         let step = servo.velocity_limit_rad_s / servo.rad_per_tick();

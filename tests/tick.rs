@@ -7,18 +7,20 @@ use std::time::{Duration, Instant};
 use crate::alloc_count::allocations_during;
 use crate::support::{SimServer, root, temp_dir};
 use flinch::behavior::MainMotion;
-use flinch::config::Config;
+use flinch::config::PuppetFile;
 use flinch::config::scenario::{Interpolation, KeyframeSpec, MotionSpec};
 use flinch::control::controller::{Controller, Measured};
+use flinch::puppet::Puppet;
 use flinch::servo::Reading;
 
-fn readings(config: &Config) -> Vec<Reading> {
+fn readings(config: &Puppet) -> Vec<Reading> {
     config.servos.iter().map(|s| Reading { ticks: s.offset_ticks + 37, alert: false }).collect()
 }
 
 #[test]
 fn the_tick_allocates_nothing() {
-    let config = Arc::new(Config::default_puppet(None).unwrap());
+    let PuppetFile { puppet, settings } = PuppetFile::default_puppet(None).unwrap();
+    let config = Arc::new(puppet);
     let clip = MotionSpec::Clip {
         interpolation: Interpolation::Cubic,
         looping: true,
@@ -38,9 +40,9 @@ fn the_tick_allocates_nothing() {
         clip,
         MotionSpec::Rest {},
     ] {
-        let mut c = Controller::new(config.clone(), MainMotion::new(&spec, &config));
+        let mut c = Controller::new(config.clone(), &settings, MainMotion::new(&spec, &config));
         let r = readings(&config);
-        let dt = config.period_s();
+        let dt = settings.period_s();
         // Warm up (the first good read starts the ramp).
         for k in 0..10 {
             c.tick(f64::from(k) * dt, Measured { readings: &r, ok: true });
@@ -98,7 +100,7 @@ fn bus_faults_are_tolerated_and_never_become_goals() {
     assert!(failed > 5, "faults were injected: {summary}");
     assert!(faults["alert"].as_u64().unwrap() >= 1, "{faults}");
     assert_eq!(summary["shutdown"]["reason"], "completed");
-    let config = Config::default_puppet(None).unwrap();
+    let config = PuppetFile::default_puppet(None).unwrap().puppet;
     let (header, rows) = csv_rows(&dir.join("trajectory.csv"));
     let col = |name: &str| header.iter().position(|h| h == name).unwrap();
     let (tick, behaviors) = (col("tick"), col("behaviors"));
@@ -131,7 +133,7 @@ fn bus_faults_are_tolerated_and_never_become_goals() {
 
 #[test]
 fn the_bus_watchdog_stops_the_servos_when_flinch_dies() {
-    let config = Config::default_puppet(None).unwrap();
+    let config = PuppetFile::default_puppet(None).unwrap().puppet;
     let sim = SimServer::start(&[]);
     let dir = temp_dir("watchdog");
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_flinch"))
@@ -151,7 +153,8 @@ fn the_bus_watchdog_stops_the_servos_when_flinch_dies() {
     child.wait().unwrap();
     // The default Bus Watchdog is 200 ms; give it time to expire.
     std::thread::sleep(Duration::from_millis(600));
-    let mut bus = flinch::daemon::open_port(&sim.path, &config).unwrap();
+    let settings = PuppetFile::default_puppet(None).unwrap().settings;
+    let mut bus = flinch::daemon::open_port(&sim.path, &config.servos, &settings.bus).unwrap();
     bus.set_read_timeout(Duration::from_millis(50)).unwrap();
     use flinch::servo::bus::{Bus, Registers};
     for s in &config.servos {
@@ -172,16 +175,17 @@ fn reflexes_plan_and_run_without_allocating() {
     let mut scenario = Scenario::load(&root().join("config/scenarios/touch-heat-static.toml"), None).unwrap();
     scenario.reflex.latency = None;
     scenario.reflex.latency_ms = Some(0.0);
-    let config = Arc::new(scenario.config.clone());
+    let config = Arc::new(scenario.puppet.clone());
     let proximity = ProximityModel::from_scenario(&scenario, ProximitySettings::default()).unwrap();
     let mut c = Controller::with_layers(
         config.clone(),
+        &scenario.settings,
         MainMotion::new(&scenario.motion, &config),
         proximity,
         ReflexSettings::from_scenario(&scenario),
         None,
     );
-    let n = run_perfect(&mut c, &config, 10, 500, |_, _| {});
+    let n = run_perfect(&mut c, &config, scenario.settings.period_s(), 10, 500, |_, _| {});
     assert!(!c.reflexes().records().is_empty(), "the hand reached the kettle and withdrew");
     assert_eq!(n, 0, "the tick allocated {n} times while reflexes triggered, planned and ran");
 }
@@ -190,14 +194,14 @@ fn reflexes_plan_and_run_without_allocating() {
 /// counting allocations after the first `warmup`.
 fn run_perfect(
     c: &mut Controller,
-    config: &Config,
+    config: &Puppet,
+    dt: f64,
     warmup: u32,
     ticks: u32,
     mut between: impl FnMut(&mut Controller, u32),
 ) -> u64 {
     let mut r: Vec<Reading> =
         config.servos.iter().map(|s| Reading { ticks: s.offset_ticks, alert: false }).collect();
-    let dt = config.period_s();
     let step = |c: &mut Controller, k: u32, r: &mut Vec<Reading>| {
         let out = c.tick(f64::from(k) * dt, Measured { readings: r, ok: true });
         for (reading, g) in r.iter_mut().zip(out.goals) {
@@ -224,18 +228,20 @@ fn idle_behaviours_plan_and_run_without_allocating_and_start_on_demand() {
     use flinch::config::scenario::Scenario;
     use flinch::proximity::{ProximityModel, ProximitySettings};
     let scenario = Scenario::load(&root().join("config/scenarios/idle-nervous.toml"), None).unwrap();
-    let config = Arc::new(scenario.config.clone());
+    let config = Arc::new(scenario.puppet.clone());
     let proximity = ProximityModel::from_scenario(&scenario, ProximitySettings::default()).unwrap();
     let settings = IdleSettings::from_personality(scenario.personality.as_ref().unwrap(), scenario.seed);
     let mut c = Controller::with_layers(
         config.clone(),
+        &scenario.settings,
         MainMotion::new(&scenario.motion, &config),
         proximity,
         ReflexSettings::from_scenario(&scenario),
         Some(settings),
     );
     let mut triggered = None;
-    let n = run_perfect(&mut c, &config, 50, 6000, |c, k| {
+    let dt = scenario.settings.period_s();
+    let n = run_perfect(&mut c, &config, dt, 50, 6000, |c, k| {
         // Ask for a scratch with the left hand once nothing runs.
         if triggered.is_none()
             && k > 100
@@ -257,7 +263,7 @@ fn idle_behaviours_plan_and_run_without_allocating_and_start_on_demand() {
     let asked = records.iter().find(|r| r.on_demand).expect("the triggered scratch ran");
     assert_eq!(asked.kind, IdleKind::Scratch);
     assert_eq!(asked.side, Side::Left);
-    assert!((asked.t_s - f64::from(k) * config.period_s()).abs() < 0.5, "{asked:?} asked at tick {k}");
+    assert!((asked.t_s - f64::from(k) * dt).abs() < 0.5, "{asked:?} asked at tick {k}");
     // A second request while one runs is refused, with the reason.
     let running = c.idle().unwrap().flags() != flinch::record::sample::Behaviors::default();
     assert!(!running || c.trigger_idle(IdleKind::WeightShift, None).is_err());
@@ -267,8 +273,9 @@ fn idle_behaviours_plan_and_run_without_allocating_and_start_on_demand() {
 fn a_hazard_set_built_elsewhere_swaps_in_without_allocating() {
     use flinch::config::scenario::HazardKind;
     use flinch::proximity::{Hazard, HazardId, HazardSet, HazardShape, distance::Sphere};
-    let config = Arc::new(Config::default_puppet(None).unwrap());
-    let mut c = Controller::new(config.clone(), MainMotion::new(&MotionSpec::Rest {}, &config));
+    let PuppetFile { puppet, settings } = PuppetFile::default_puppet(None).unwrap();
+    let config = Arc::new(puppet);
+    let mut c = Controller::new(config.clone(), &settings, MainMotion::new(&MotionSpec::Rest {}, &config));
     // 200 hazards around the right hand, built off the loop (as the control socket does).
     let set = |offset: f64| {
         let hazards = (0..200u32)

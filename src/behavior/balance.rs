@@ -214,12 +214,11 @@ pub fn support_polygon(posed: &PosedBody) -> Polygon {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::Config;
     use crate::proximity::BodyVolumes;
     use crate::skeleton::Frames;
 
     fn rest() -> PosedBody {
-        let config = Config::default_puppet(None).unwrap();
+        let config = crate::config::PuppetFile::default_puppet(None).unwrap().puppet;
         let volumes = BodyVolumes::from_config(&config);
         volumes.pose(&config.body.frames(&crate::skeleton::Pose::rest()))
     }

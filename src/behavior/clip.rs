@@ -1,7 +1,7 @@
 //! Keyframed joint-angle clips: per-servo tracks, linear or Catmull-Rom interpolation, looping.
 
-use crate::config::Config;
 use crate::config::scenario::{Interpolation, KeyframeSpec};
+use crate::puppet::Puppet;
 use crate::skeleton::Joint;
 
 /// One servo's keys: (time s, angle rad), times increasing.
@@ -25,7 +25,7 @@ impl Clip {
     /// keyframe mentions stays at 0.
     #[must_use]
     pub fn new(
-        config: &Config,
+        config: &Puppet,
         keyframes: &[KeyframeSpec],
         interpolation: Interpolation,
         looping: bool,
@@ -150,13 +150,13 @@ mod tests {
             .collect()
     }
 
-    fn elbow_index(config: &Config) -> usize {
+    fn elbow_index(config: &Puppet) -> usize {
         config.servos.iter().position(|s| s.joint == Joint::LElbow).unwrap()
     }
 
     #[test]
     fn linear_interpolation_and_holds_at_the_ends() {
-        let config = Config::default_puppet(None).unwrap();
+        let config = crate::config::PuppetFile::default_puppet(None).unwrap().puppet;
         let clip =
             Clip::new(&config, &keys(&[(0.0, 0.0), (1.0, 90.0), (3.0, 30.0)]), Interpolation::Linear, false);
         let e = elbow_index(&config);
@@ -173,7 +173,7 @@ mod tests {
 
     #[test]
     fn cubic_passes_through_keys_and_is_smooth() {
-        let config = Config::default_puppet(None).unwrap();
+        let config = crate::config::PuppetFile::default_puppet(None).unwrap().puppet;
         let clip = Clip::new(
             &config,
             &keys(&[(0.0, 0.0), (1.0, 90.0), (2.0, 30.0), (3.0, 60.0)]),
@@ -200,7 +200,7 @@ mod tests {
 
     #[test]
     fn looping_wraps_smoothly_from_the_last_key_to_the_first() {
-        let config = Config::default_puppet(None).unwrap();
+        let config = crate::config::PuppetFile::default_puppet(None).unwrap().puppet;
         let clip =
             Clip::new(&config, &keys(&[(0.0, 10.0), (1.0, 50.0), (2.0, 10.0)]), Interpolation::Linear, true);
         let e = elbow_index(&config);

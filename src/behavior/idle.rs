@@ -29,10 +29,10 @@ use super::balance::Foot;
 use super::path::{LimbServos, MAX_LIMB_SERVOS, Path};
 use super::scratch::{Reject, ScratchStyle, Scratcher, Spot};
 use super::weight_shift::{RootTrack, ShiftGoal, WeightShifter};
-use crate::config::Config;
 use crate::config::scenario::PersonalitySpec;
 use crate::ik::LimbSolver;
 use crate::proximity::BodyVolumes;
+use crate::puppet::Puppet;
 use crate::record::sample::Behaviors;
 use crate::skeleton::{Limb, Segment};
 
@@ -202,7 +202,7 @@ impl IdleRecord {
 /// What the idle layer reads and writes each tick.
 pub struct IdleInput<'a> {
     pub now_s: f64,
-    pub config: &'a Config,
+    pub config: &'a Puppet,
     /// Target angle per servo from the main motion; the idle behaviour's limbs are replaced.
     pub targets: &'a mut [f64],
     /// Last commanded angle per servo: where a scratch starts.
@@ -276,7 +276,7 @@ impl IdleLayer {
     /// The layer for a puppet; `volumes` are the body's (with any segment meshes, the
     /// scratch spots' surfaces).
     #[must_use]
-    pub fn new(config: &Config, settings: IdleSettings, volumes: BodyVolumes) -> IdleLayer {
+    pub fn new(config: &Puppet, settings: IdleSettings, volumes: BodyVolumes) -> IdleLayer {
         let arm_servos =
             [Limb::LArm, Limb::RArm].map(|l| LimbSolver::new(config, l).ok().map(|s| LimbServos::of(&s)));
         IdleLayer {
@@ -409,7 +409,7 @@ impl IdleLayer {
 
     /// Plans scratches on a worker thread from now on, so no tick waits for a plan (for the
     /// real clock; a plan then starts when it is ready, not at a set tick). Spawns the thread.
-    pub fn plan_in_background(&mut self, config: Arc<Config>) -> std::io::Result<()> {
+    pub fn plan_in_background(&mut self, config: Arc<Puppet>) -> std::io::Result<()> {
         if !matches!(self.planner, Some(Planner::Inline(_))) {
             return Ok(());
         }
@@ -576,7 +576,7 @@ impl IdleLayer {
         }
     }
 
-    fn style(&mut self, config: &Config) -> ScratchStyle {
+    fn style(&mut self, config: &Puppet) -> ScratchStyle {
         let n = self.settings.nervousness;
         let scale = config.body.scale();
         ScratchStyle {
@@ -794,7 +794,7 @@ struct Job {
 impl Job {
     /// Tries one more spot: picked at random and planned into the path. `true` when the job is
     /// done (planned, or out of tries).
-    fn step(&mut self, scratcher: &mut Scratcher, config: &Config) -> bool {
+    fn step(&mut self, scratcher: &mut Scratcher, config: &Puppet) -> bool {
         match self.try_spot(scratcher, config) {
             Ok(spot) => {
                 self.spot = Some(spot);
@@ -807,7 +807,7 @@ impl Job {
         }
     }
 
-    fn try_spot(&mut self, scratcher: &mut Scratcher, config: &Config) -> Result<Spot, Reject> {
+    fn try_spot(&mut self, scratcher: &mut Scratcher, config: &Puppet) -> Result<Spot, Reject> {
         let candidates = &Scratcher::CANDIDATES;
         let segment = candidates[self.rng.random_range(0..candidates.len())];
         let spot = scratcher

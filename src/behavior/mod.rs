@@ -14,9 +14,9 @@ pub mod weight_shift;
 
 use std::sync::Arc;
 
-use crate::config::Config;
 use crate::config::scenario::MotionSpec;
 use crate::mocap::MocapClip;
+use crate::puppet::Puppet;
 use crate::record::sample::Behaviors;
 
 pub use clip::Clip;
@@ -36,7 +36,7 @@ impl MainMotion {
     /// Builds a validated motion for the puppet. A `bvh` motion must have been loaded
     /// ([`crate::config::scenario::load_motion`]); one that was not stands at rest.
     #[must_use]
-    pub fn new(spec: &MotionSpec, config: &Config) -> MainMotion {
+    pub fn new(spec: &MotionSpec, config: &Puppet) -> MainMotion {
         match spec {
             MotionSpec::Rest {} => MainMotion::Rest,
             MotionSpec::Clip { interpolation, looping, keyframe } => {
@@ -59,7 +59,7 @@ impl MainMotion {
     }
 
     /// Target angle per servo at motion time `t_s` (seconds since the motion started).
-    pub fn sample(&self, config: &Config, t_s: f64, out: &mut [f64]) {
+    pub fn sample(&self, config: &Puppet, t_s: f64, out: &mut [f64]) {
         match self {
             MainMotion::Rest => out.fill(0.0),
             MainMotion::Clip(c) => c.sample(t_s, out),

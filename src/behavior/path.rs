@@ -2,9 +2,9 @@
 //! scratching): waypoints of the limb's servo angles with the times to reach them, timed to
 //! the servos' velocity limits, and the limb's clearance from the rest of the body.
 
-use crate::config::Config;
 use crate::ik::LimbSolver;
 use crate::proximity::{BodyVolumes, PosedBody, SegmentSet};
+use crate::puppet::Puppet;
 use crate::servo::mapping::{joint_rotation, pose_from_servo_angles};
 use crate::skeleton::{Frames, Joint, Limb, Pose, Segment};
 
@@ -57,7 +57,7 @@ impl LimbServos {
     #[must_use]
     pub fn move_time(
         &self,
-        config: &Config,
+        config: &Puppet,
         from: &[f64; MAX_LIMB_SERVOS],
         to: &[f64; MAX_LIMB_SERVOS],
         fraction: f64,
@@ -196,7 +196,7 @@ impl PoseCheck {
     }
 
     /// Poses the body with the servos at `angles` and the root at `root`.
-    pub fn set(&mut self, volumes: &BodyVolumes, config: &Config, angles: &[f64], root: glam::DVec3) {
+    pub fn set(&mut self, volumes: &BodyVolumes, config: &Puppet, angles: &[f64], root: glam::DVec3) {
         pose_from_servo_angles(config, angles, &mut self.pose);
         self.pose.root_translation = root;
         config.body.fk(&self.pose, &mut self.frames);
@@ -206,7 +206,7 @@ impl PoseCheck {
     /// Re-poses only `limb` (its root joint and everything below it) for `angles`: for a body
     /// last [`PoseCheck::set`] with the same angles elsewhere and the same `root`, the result
     /// equals a full `set` at a fraction of its cost (planners move one limb at a time).
-    pub fn set_limb(&mut self, volumes: &BodyVolumes, config: &Config, angles: &[f64], limb: Limb) {
+    pub fn set_limb(&mut self, volumes: &BodyVolumes, config: &Puppet, angles: &[f64], limb: Limb) {
         let mask = config.body.below(limb.joints().0);
         for j in Joint::ALL.iter().filter(|j| mask[j.index()]) {
             self.pose.rotation[j.index()] = joint_rotation(config, *j, angles);
@@ -255,7 +255,10 @@ mod tests {
     #[test]
     fn set_limb_equals_a_full_set() {
         let op3 = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/robotis-op3.toml");
-        for config in [Config::default_puppet(None).unwrap(), Config::load(&op3, None).unwrap()] {
+        for config in [
+            crate::config::PuppetFile::default_puppet(None).unwrap().puppet,
+            crate::config::PuppetFile::load(&op3, None).unwrap().puppet,
+        ] {
             let volumes = BodyVolumes::from_config(&config);
             let mut rng = crate::test_rng::XorShift::new(0x51);
             let mut rnd = || rng.unit();

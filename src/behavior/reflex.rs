@@ -26,9 +26,9 @@ use glam::{DQuat, DVec3};
 use super::latency::{Latency, latency_ms};
 pub use super::path::obstacles;
 use super::path::{LimbServos, MAX_LIMB_SERVOS, Path, PoseCheck};
-use crate::config::Config;
 use crate::ik::{Goal, LimbSolver};
 use crate::proximity::{BodyVolumes, Contact, HazardId, ProximityModel};
+use crate::puppet::Puppet;
 use crate::record::sample::Event;
 use crate::servo::mapping::{decompose_joint, joint_rotation, pose_from_servo_angles};
 use crate::skeleton::{Frames, Joint, Limb, LimbPart, Pose, Segment};
@@ -110,7 +110,7 @@ impl ReflexSettings {
     #[must_use]
     pub fn from_scenario(scenario: &crate::config::scenario::Scenario) -> ReflexSettings {
         let r = &scenario.reflex;
-        let d = ReflexSettings::defaults(scenario.config.body.scale());
+        let d = ReflexSettings::defaults(scenario.puppet.body.scale());
         let latency = match (r.latency.as_deref(), r.latency_ms) {
             (Some("human"), _) => Latency::Human,
             (_, Some(ms)) => Latency::Fixed(ms),
@@ -131,7 +131,7 @@ impl ReflexSettings {
             style,
             predictive: r.predictive.unwrap_or(false),
             // A reading's goal reaches the servos about two periods later (read, tick, write).
-            bus_delay_s: 2.0 * scenario.config.period_s(),
+            bus_delay_s: 2.0 * scenario.settings.period_s(),
             vigour: scenario.personality.as_ref().map_or(1.0, |p| p.reflex_vigour),
             speed_fraction: d.speed_fraction,
         }
@@ -256,7 +256,7 @@ impl std::fmt::Debug for ReflexLayer {
 /// What the reflex layer reads and writes each tick.
 pub struct ReflexInput<'a> {
     pub now_s: f64,
-    pub config: &'a Config,
+    pub config: &'a Puppet,
     /// Contacts and hazards of this tick (from the measured pose).
     pub proximity: &'a mut ProximityModel,
     /// Last commanded angle per servo: where the withdrawal starts.
@@ -272,7 +272,7 @@ pub struct ReflexInput<'a> {
 impl ReflexLayer {
     /// Reflexes for every limb the IK can solve on this puppet.
     #[must_use]
-    pub fn new(config: &Config, settings: ReflexSettings) -> ReflexLayer {
+    pub fn new(config: &Puppet, settings: ReflexSettings) -> ReflexLayer {
         let limbs = Limb::ALL
             .into_iter()
             .filter_map(|limb| {
@@ -595,7 +595,7 @@ impl ReflexLayer {
     fn plan_path(
         &mut self,
         li: usize,
-        config: &Config,
+        config: &Puppet,
         escape: DVec3,
         upper: bool,
         speed_scale: f64,
@@ -664,7 +664,7 @@ impl ReflexLayer {
     fn planned_clearance(
         &mut self,
         li: usize,
-        config: &Config,
+        config: &Puppet,
         contact: Contact,
         proximity: &mut ProximityModel,
     ) -> f64 {
@@ -678,12 +678,12 @@ impl ReflexLayer {
     }
 
     /// The limb's clearance from the rest of the body at the scratch angles.
-    fn check_clearance(&mut self, limb: Limb, config: &Config) -> f64 {
+    fn check_clearance(&mut self, limb: Limb, config: &Puppet) -> f64 {
         self.check.set(&self.volumes, config, &self.angles, self.root);
         self.check.limb_clearance(limb, obstacles(limb))
     }
 
-    fn escape_direction(&mut self, li: usize, contact: &Contact, config: &Config, effector: Joint) -> DVec3 {
+    fn escape_direction(&mut self, li: usize, contact: &Contact, config: &Puppet, effector: Joint) -> DVec3 {
         let normal = contact.normal.try_normalize().unwrap_or(DVec3::Y);
         match self.settings.style {
             EscapeStyle::Normal => normal,
@@ -700,7 +700,7 @@ impl ReflexLayer {
     /// Where the effector goes under the human withdrawal synergy from the commanded pose (in
     /// `self.angles` / `self.frames`): arms flex the elbow and raise the upper arm forward, legs
     /// flex the hip and knee.
-    fn synergy_direction(&mut self, li: usize, config: &Config, effector: Joint) -> Option<DVec3> {
+    fn synergy_direction(&mut self, li: usize, config: &Puppet, effector: Joint) -> Option<DVec3> {
         let limb = self.limbs[li].limb;
         let (root, middle, _) = limb.joints();
         self.synergy.copy_from_slice(&self.angles);

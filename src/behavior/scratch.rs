@@ -14,9 +14,9 @@ use glam::DVec3;
 use rand::Rng;
 
 use super::path::{LimbServos, MAX_LIMB_SERVOS, Path, PoseCheck, obstacles};
-use crate::config::Config;
 use crate::ik::{Goal, LimbSolver};
 use crate::proximity::{BodyVolumes, SegmentSet};
+use crate::puppet::Puppet;
 use crate::servo::mapping::pose_from_servo_angles;
 use crate::skeleton::{Frames, JOINT_COUNT, Joint, Limb, Pose, Segment};
 
@@ -101,7 +101,7 @@ impl std::fmt::Debug for Scratcher {
 impl Scratcher {
     /// `None` when the puppet's arms cannot be solved.
     #[must_use]
-    pub fn new(config: &Config, volumes: BodyVolumes) -> Option<Scratcher> {
+    pub fn new(config: &Puppet, volumes: BodyVolumes) -> Option<Scratcher> {
         let l = LimbSolver::new(config, Limb::LArm).ok()?;
         let r = LimbSolver::new(config, Limb::RArm).ok()?;
         let scale = config.body.scale();
@@ -145,7 +145,7 @@ impl Scratcher {
     /// draws found no such point.
     pub fn pick_spot(
         &mut self,
-        config: &Config,
+        config: &Puppet,
         angles: &[f64],
         segment: Segment,
         stroke_m: f64,
@@ -172,7 +172,7 @@ impl Scratcher {
     /// into `path`: reach, strokes, and back out to the point off the spot.
     pub fn plan(
         &mut self,
-        config: &Config,
+        config: &Puppet,
         start: &[f64],
         arm: Limb,
         spot: &Spot,
@@ -413,7 +413,7 @@ impl Work {
     /// The wrist position with the arm's servos at `arm_angles` (the rest as planned from).
     fn wrist_of(
         &mut self,
-        config: &Config,
+        config: &Puppet,
         solver: &LimbSolver,
         servos: LimbServos,
         arm_angles: &[f64; MAX_LIMB_SERVOS],
@@ -429,7 +429,7 @@ impl Work {
     #[allow(clippy::too_many_arguments)]
     fn place_tip(
         &mut self,
-        config: &Config,
+        config: &Puppet,
         solver: &LimbSolver,
         servos: LimbServos,
         arm: Limb,
@@ -479,7 +479,7 @@ impl Work {
     #[allow(clippy::too_many_arguments)]
     fn solve_clear(
         &mut self,
-        config: &Config,
+        config: &Puppet,
         solver: &LimbSolver,
         servos: LimbServos,
         arm: Limb,
@@ -553,10 +553,17 @@ mod tests {
     use super::*;
     use rand::SeedableRng;
 
-    fn puppet(path: Option<&str>) -> Config {
+    fn puppet(path: Option<&str>) -> Puppet {
         match path {
-            Some(p) => Config::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(p), None).unwrap(),
-            None => Config::default_puppet(None).unwrap(),
+            Some(p) => {
+                crate::config::PuppetFile::load(
+                    &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(p),
+                    None,
+                )
+                .unwrap()
+                .puppet
+            }
+            None => crate::config::PuppetFile::default_puppet(None).unwrap().puppet,
         }
     }
 
@@ -681,7 +688,7 @@ mod mesh_tests {
     /// (the paper's rule), and some are planned.
     #[test]
     fn mesh_spots_are_triangle_centres_with_a_vertex_stroke() {
-        let config = Config::default_puppet(None).unwrap();
+        let config = crate::config::PuppetFile::default_puppet(None).unwrap().puppet;
         let mut volumes = BodyVolumes::from_config(&config);
         let rest = volumes.pose(&config.body.frames(&Pose::rest()));
         let head = rest.capsule(Segment::Skull);

@@ -8,7 +8,7 @@ use std::f64::consts::{PI, TAU};
 
 use glam::{DQuat, DVec3};
 
-use crate::config::Config;
+use crate::puppet::Puppet;
 use crate::servo::mapping::decompose_joint;
 use crate::skeleton::Joint;
 
@@ -79,7 +79,7 @@ impl Walk {
 
     /// Writes every servo's angle at time `t_s` into `out` (servos of joints the walk does not
     /// move are left as they are). `out` also serves as the hint for the decomposition branch.
-    pub fn sample(&self, config: &Config, t_s: f64, out: &mut [f64]) {
+    pub fn sample(&self, config: &Puppet, t_s: f64, out: &mut [f64]) {
         let phase = TAU * t_s / self.period_s + self.phase_rad;
         for (left, phase) in [(true, phase), (false, phase + PI)] {
             let a = self.side(phase);
@@ -111,7 +111,7 @@ mod tests {
 
     #[test]
     fn legs_alternate_and_arms_swing_against_them() {
-        let config = Config::default_puppet(None).unwrap();
+        let config = crate::config::PuppetFile::default_puppet(None).unwrap().puppet;
         let w = walk();
         let mut out = vec![0.0; config.servos.len()];
         // A quarter cycle in: left hip flexed forward, right hip extended, left arm back.
@@ -137,7 +137,7 @@ mod tests {
     #[test]
     fn the_same_cycle_drives_the_op3_exactly() {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/robotis-op3.toml");
-        let config = Config::load(&path, None).unwrap();
+        let config = crate::config::PuppetFile::load(&path, None).unwrap().puppet;
         let w = walk();
         let mut out = vec![0.0; config.servos.len()];
         for i in 0..20 {
@@ -155,7 +155,7 @@ mod tests {
 
     #[test]
     fn the_cycle_is_periodic() {
-        let config = Config::default_puppet(None).unwrap();
+        let config = crate::config::PuppetFile::default_puppet(None).unwrap().puppet;
         let w = Walk { period_s: 1.3, stride: 0.7, arm_swing: 1.2, phase_rad: 0.4 };
         let mut a = vec![0.0; config.servos.len()];
         let mut b = vec![0.0; config.servos.len()];

@@ -15,9 +15,9 @@ use glam::{DQuat, DVec3};
 
 use super::balance::{Foot, centre_of_mass, footprint, ground, support_polygon};
 use super::path::{LimbServos, MAX_LIMB_SERVOS, PoseCheck};
-use crate::config::Config;
 use crate::ik::{Goal, LimbSolver, OrientationOutcome};
 use crate::proximity::BodyVolumes;
+use crate::puppet::Puppet;
 use crate::servo::mapping::pose_from_servo_angles;
 use crate::skeleton::{Frames, Joint, Limb, Pose};
 
@@ -41,7 +41,7 @@ pub struct Stance {
 impl Stance {
     /// The feet as they stand at rest.
     #[must_use]
-    pub fn rest(config: &Config) -> Stance {
+    pub fn rest(config: &Puppet) -> Stance {
         let frames = config.body.frames(&Pose::rest());
         let ankles = [Joint::LTalocrural, Joint::RTalocrural];
         Stance {
@@ -119,7 +119,7 @@ impl std::fmt::Debug for WeightShifter {
 impl WeightShifter {
     /// `None` when a leg cannot keep its foot flat (an ankle with fewer than two servos).
     #[must_use]
-    pub fn new(config: &Config) -> Option<WeightShifter> {
+    pub fn new(config: &Puppet) -> Option<WeightShifter> {
         let solve = |limb| LimbSolver::new(config, limb).ok();
         let (l, r) = (solve(Limb::LLeg)?, solve(Limb::RLeg)?);
         for leg in [&l, &r] {
@@ -159,7 +159,7 @@ impl WeightShifter {
     /// Solves both legs for the root at `root` with the feet on their anchors and level,
     /// writing the legs' entries of `angles` (the other entries give the rest of the pose).
     /// True when both feet are met.
-    pub fn solve(&mut self, config: &Config, root: DVec3, angles: &mut [f64]) -> bool {
+    pub fn solve(&mut self, config: &Puppet, root: DVec3, angles: &mut [f64]) -> bool {
         for (k, (_, servos)) in self.legs.iter().enumerate() {
             if let Some(hint) = &self.last[k] {
                 servos.scatter(hint, angles);
@@ -198,7 +198,7 @@ impl WeightShifter {
 
     /// The centre of mass and the support margin with the root at `root` (legs solved on a copy
     /// of `base`), or `None` when the legs cannot keep the feet.
-    fn balance_at(&mut self, config: &Config, base: &[f64], root: DVec3) -> Option<(DVec3, f64)> {
+    fn balance_at(&mut self, config: &Puppet, base: &[f64], root: DVec3) -> Option<(DVec3, f64)> {
         let mut angles = std::mem::take(&mut self.angles);
         angles.copy_from_slice(base);
         let hints = self.last;
@@ -218,7 +218,7 @@ impl WeightShifter {
     /// pelvis's lateral offset for the wanted centre-of-mass position, kept where both legs are
     /// solvable and the centre of mass stays inside the support polygon. `None` if even a tiny
     /// shift is impossible.
-    pub fn plan(&mut self, config: &Config, base: &[f64], foot: Foot, goal: ShiftGoal) -> Option<ShiftPlan> {
+    pub fn plan(&mut self, config: &Puppet, base: &[f64], foot: Foot, goal: ShiftGoal) -> Option<ShiftPlan> {
         let scale = config.body.scale();
         let (com0, _) = self.balance_at(config, base, DVec3::ZERO)?;
         let side = match foot {
@@ -325,10 +325,17 @@ impl RootTrack {
 mod tests {
     use super::*;
 
-    fn setup(path: Option<&str>) -> (Config, WeightShifter, Vec<f64>) {
+    fn setup(path: Option<&str>) -> (Puppet, WeightShifter, Vec<f64>) {
         let config = match path {
-            Some(p) => Config::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(p), None).unwrap(),
-            None => Config::default_puppet(None).unwrap(),
+            Some(p) => {
+                crate::config::PuppetFile::load(
+                    &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(p),
+                    None,
+                )
+                .unwrap()
+                .puppet
+            }
+            None => crate::config::PuppetFile::default_puppet(None).unwrap().puppet,
         };
         let shifter = WeightShifter::new(&config).expect("both shipped puppets have 2-servo ankles");
         let base = config.servos.iter().map(|s| s.clamp_angle(0.0)).collect();

@@ -1,4 +1,5 @@
-//! The puppet configuration: TOML → raw serde structs (`raw`) → a validated [`Config`].
+//! Reading the files: TOML → raw serde structs (`raw`) → a validated [`PuppetFile`] (the
+//! [`Puppet`] and its [`RunSettings`]) or [`scenario::Scenario`].
 //!
 //! A puppet file names its skeleton, its bus, its control rate, body radii and its servo table.
 //! A joint's servos are listed proximal-first; that order is the joint's Euler decomposition.
@@ -8,7 +9,7 @@ mod raw;
 pub mod scenario;
 pub mod source;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use glam::DVec3;
 
@@ -17,196 +18,18 @@ use raw::{RawPuppet, RawServo};
 use source::{KeyPath, SourceMap, line_col};
 
 use crate::ik::{IkConfig, SwivelTable};
+use crate::puppet::{JointServos, Puppet, SegmentMesh};
 use crate::servo::{Model, ServoSpec, model::VELOCITY_UNIT_RPM, model::rpm_to_rad_s};
+use crate::settings::{
+    AlertPolicy, BusSettings, DEFAULT_ALERT_REBOOT_WINDOW_S, DEFAULT_ALERT_REBOOTS, EstopMode,
+    ReadFailurePolicy, Realtime, RunSettings, Safety, X_SERIES_BAUD_RATES,
+};
 use crate::skeleton::{Body, JOINT_COUNT, Joint, Limb, Segment, SegmentGeometry, Skeleton};
 
 /// The default puppet, compiled in so `flinch check` works from any directory.
 pub const DEFAULT_PUPPET_TOML: &str = include_str!("../../config/loa1-puppet.toml");
 /// The name the default puppet's errors are reported under.
 pub const DEFAULT_PUPPET_PATH: &str = "config/loa1-puppet.toml";
-
-/// Baud rates the X-series Baud Rate register (8) can select.
-pub const X_SERIES_BAUD_RATES: [u32; 8] =
-    [9_600, 57_600, 115_200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000];
-
-/// The serial bus.
-#[derive(Debug, Clone, PartialEq)]
-pub struct BusConfig {
-    /// Serial device, e.g. `/dev/ttyUSB0`.
-    pub port: String,
-    pub baud_rate: u32,
-    /// Return Delay Time to program into every servo, µs (even, 0–508).
-    pub return_delay_us: u32,
-}
-
-/// What an e-stop does to the servos.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum EstopMode {
-    /// Hold the last commanded pose with torque on.
-    Hold,
-    /// Turn torque off (the puppet goes limp).
-    TorqueOff,
-}
-
-/// What repeated failed reads lead to.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ReadFailurePolicy {
-    /// Keep the last commanded pose until reads recover, then ramp on.
-    Hold,
-    /// Turn torque off until reads recover.
-    TorqueOff,
-    /// End the run (ramp to rest, torque off).
-    Stop,
-}
-
-/// What a servo Alert (latched hardware error) leads to.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum AlertPolicy {
-    /// That servo goes limp (until `reset`); the others carry on.
-    ServoLimp,
-    /// Every servo goes limp.
-    AllLimp,
-    /// End the run.
-    Stop,
-    /// Reboot the servo (clears the error), run its start-up again and ramp it on from where it
-    /// is; after `max` reboots within `window_s`, it stays limp like `servo_limp`.
-    Reboot { max: u32, window_s: f64 },
-}
-
-/// Reboots per servo within the window, by default (`alert_reboots`, `alert_reboot_window_s`).
-pub const DEFAULT_ALERT_REBOOTS: u32 = 3;
-pub const DEFAULT_ALERT_REBOOT_WINDOW_S: f64 = 300.0;
-
-/// Safety settings (`[safety]`).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Safety {
-    /// Fraction of each velocity limit used while ramping from the measured pose at start.
-    pub start_speed: f64,
-    pub estop: EstopMode,
-    /// Time allowed to ramp to rest after a signal, before torque goes off.
-    pub shutdown_time_s: f64,
-    /// Consecutive failed reads before `on_read_failure` applies.
-    pub max_failed_reads: u32,
-    pub on_read_failure: ReadFailurePolicy,
-    pub on_alert: AlertPolicy,
-    /// Bus Watchdog period programmed into the servos; 0 = off.
-    pub watchdog_ms: u32,
-    /// A servo with torque on this far from its last delivered goal (rad) …
-    pub tracking_error_rad: f64,
-    /// … for this long (s) is checked: Bus Watchdog, Hardware Error Status, Torque Enable.
-    pub tracking_time_s: f64,
-    /// How often a vanished port is opened again (s) …
-    pub reconnect_interval_s: f64,
-    /// … and for how long before the run ends with `bus_lost` (s; 0: at once).
-    pub reconnect_timeout_s: f64,
-}
-
-/// Periods per Bus Watchdog the control rate must allow, so a late cycle or two never trips it.
-pub const WATCHDOG_PERIODS: f64 = 3.0;
-
-impl Default for Safety {
-    fn default() -> Self {
-        Safety {
-            start_speed: 0.25,
-            estop: EstopMode::Hold,
-            shutdown_time_s: 2.0,
-            max_failed_reads: 5,
-            on_read_failure: ReadFailurePolicy::Hold,
-            on_alert: AlertPolicy::ServoLimp,
-            watchdog_ms: 200,
-            tracking_error_rad: 20f64.to_radians(),
-            tracking_time_s: 0.3,
-            reconnect_interval_s: 0.5,
-            reconnect_timeout_s: 10.0,
-        }
-    }
-}
-
-impl Safety {
-    /// Why `rate_hz` is too slow for the Bus Watchdog (its period is not well inside it), if it is.
-    #[must_use]
-    pub fn rate_too_slow_for_watchdog(&self, rate_hz: f64) -> Option<String> {
-        if self.watchdog_ms == 0 {
-            return None;
-        }
-        let period_ms = 1000.0 / rate_hz;
-        (f64::from(self.watchdog_ms) < WATCHDOG_PERIODS * period_ms).then(|| {
-            format!(
-                "at {rate_hz} Hz a cycle takes {period_ms:.1} ms, but the servos' Bus Watchdog \
-                 (safety.watchdog_ms = {} ms) must span at least {WATCHDOG_PERIODS} cycles, or a late \
-                 cycle makes every servo ignore its goals: use a rate of at least {:.1} Hz, or raise \
-                 safety.watchdog_ms to at least {:.0} ms (0 turns the watchdog off)",
-                self.watchdog_ms,
-                WATCHDOG_PERIODS * 1000.0 / f64::from(self.watchdog_ms),
-                (WATCHDOG_PERIODS * period_ms / 20.0).ceil() * 20.0,
-            )
-        })
-    }
-}
-
-/// Real-time settings of the control thread (`[control]`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct Realtime {
-    pub priority: Option<u8>,
-    pub cpu: Option<usize>,
-    pub lock_memory: bool,
-}
-
-/// A segment's surface mesh (`[body.mesh]`): an OBJ file placed in the humanoid frame at rest.
-#[derive(Debug, Clone, PartialEq)]
-pub struct SegmentMesh {
-    pub segment: Segment,
-    pub file: PathBuf,
-    pub scale: f64,
-    pub translation: DVec3,
-}
-
-/// Up to three servos driving one joint, proximal-first (indices into [`Config::servos`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct JointServos {
-    idx: [usize; 3],
-    len: usize,
-}
-
-impl JointServos {
-    #[must_use]
-    pub fn as_slice(&self) -> &[usize] {
-        &self.idx[..self.len]
-    }
-
-    #[must_use]
-    pub fn is_empty(&self) -> bool {
-        self.len == 0
-    }
-}
-
-/// A validated puppet.
-#[derive(Debug, Clone)]
-pub struct Config {
-    /// The file it was read from.
-    pub file: PathBuf,
-    pub name: String,
-    pub skeleton: Skeleton,
-    pub body: Body,
-    /// Servos in file order.
-    pub servos: Vec<ServoSpec>,
-    /// Per LOA-1 joint, its servos proximal-first; empty for passive joints.
-    pub joint_servos: [JointServos; JOINT_COUNT],
-    pub bus: BusConfig,
-    pub rate_hz: f64,
-    pub realtime: Realtime,
-    pub safety: Safety,
-    /// Capsule radius per LOA-1 segment, metres.
-    pub radius_m: [f64; JOINT_COUNT],
-    /// Optional surface meshes of segments (scratch targets, the triangle-centre escape).
-    pub segment_meshes: Vec<SegmentMesh>,
-    /// With `[body] segment_geometry = "model"`: surface meshes from the model file's segment
-    /// geometry (humanoid frame at rest, scaled with the skeleton), one per LOA-1 segment that
-    /// has some and no `[body.mesh]` entry.
-    pub model_segment_meshes: Vec<SegmentGeometry>,
-    /// Limb IK swivel tables (`[ik.<limb>]`), natural defaults scaled with the body.
-    pub ik: IkConfig,
-}
 
 /// Default segment radii for the default (1.75 m) body, metres; scaled with the body.
 const DEFAULT_RADIUS_M: [(Segment, f64); JOINT_COUNT] = [
@@ -236,18 +59,25 @@ const PARALLEL_SINE: f64 = 1e-3;
 /// decomposition of joint rotations onto servo angles.
 const PERPENDICULAR_COSINE: f64 = 1e-6;
 
-impl Config {
+/// A puppet file read and validated: the puppet, and how to run it.
+#[derive(Debug, Clone)]
+pub struct PuppetFile {
+    pub puppet: Puppet,
+    pub settings: RunSettings,
+}
+
+impl PuppetFile {
     /// The built-in default puppet (`config/loa1-puppet.toml`), optionally on another skeleton.
-    pub fn default_puppet(skeleton_override: Option<&Path>) -> Result<Config, ConfigError> {
+    pub fn default_puppet(skeleton_override: Option<&Path>) -> Result<PuppetFile, ConfigError> {
         let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("config");
-        Config::parse(DEFAULT_PUPPET_TOML, Path::new(DEFAULT_PUPPET_PATH), &base, skeleton_override)
+        PuppetFile::parse(DEFAULT_PUPPET_TOML, Path::new(DEFAULT_PUPPET_PATH), &base, skeleton_override)
     }
 
     /// Reads and validates a puppet file. `skeleton_override` replaces its skeleton source.
-    pub fn load(path: &Path, skeleton_override: Option<&Path>) -> Result<Config, ConfigError> {
+    pub fn load(path: &Path, skeleton_override: Option<&Path>) -> Result<PuppetFile, ConfigError> {
         let text = read_toml(path)?;
         let base = path.parent().unwrap_or(Path::new("."));
-        Config::parse(&text, path, base, skeleton_override)
+        PuppetFile::parse(&text, path, base, skeleton_override)
     }
 
     /// Validates puppet TOML. Relative model paths resolve against `base_dir`.
@@ -256,7 +86,7 @@ impl Config {
         file: &Path,
         base_dir: &Path,
         skeleton_override: Option<&Path>,
-    ) -> Result<Config, ConfigError> {
+    ) -> Result<PuppetFile, ConfigError> {
         let map = SourceMap::new(text);
         let at = |key: KeyPath, kind: ConfigErrorKind| {
             let offset = map.span_of(&key).map_or(0, |s| s.start);
@@ -265,29 +95,6 @@ impl Config {
         };
         let raw: RawPuppet = deserialize(text, file, &map)?;
         Validator { raw: &raw, file, base_dir, skeleton_override, at: &at }.run()
-    }
-
-    /// The servos of a joint, proximal-first.
-    pub fn servos_of(&self, joint: Joint) -> impl Iterator<Item = &ServoSpec> {
-        self.joint_servos[joint.index()].as_slice().iter().map(|&i| &self.servos[i])
-    }
-
-    /// Joints with no servo (kept at rest).
-    #[must_use]
-    pub fn passive_joints(&self) -> Vec<Joint> {
-        Joint::ALL.into_iter().filter(|j| self.joint_servos[j.index()].is_empty()).collect()
-    }
-
-    /// The servo with this ID.
-    #[must_use]
-    pub fn servo(&self, id: u8) -> Option<&ServoSpec> {
-        self.servos.iter().find(|s| s.id == id)
-    }
-
-    /// Control period, seconds.
-    #[must_use]
-    pub fn period_s(&self) -> f64 {
-        1.0 / self.rate_hz
     }
 }
 
@@ -330,7 +137,7 @@ struct Validator<'a, F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> {
 }
 
 impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
-    fn run(&self) -> Result<Config, ConfigError> {
+    fn run(&self) -> Result<PuppetFile, ConfigError> {
         let at = self.at;
         let root = KeyPath::root();
         let skeleton = self.skeleton()?;
@@ -387,7 +194,7 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
         let segment_meshes = self.meshes()?;
         let model_segment_meshes = self.model_meshes(&skeleton)?;
         let ik = self.ik(&body)?;
-        Ok(Config {
+        let puppet = Puppet {
             file: self.file.to_path_buf(),
             name: self.raw.name.clone().unwrap_or_else(|| {
                 self.file.file_stem().map_or_else(|| "puppet".into(), |s| s.to_string_lossy().into_owned())
@@ -396,15 +203,12 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
             body,
             servos,
             joint_servos,
-            bus,
-            rate_hz,
-            realtime,
-            safety,
             radius_m,
             ik,
             segment_meshes,
             model_segment_meshes,
-        })
+        };
+        Ok(PuppetFile { puppet, settings: RunSettings { bus, rate_hz, realtime, safety } })
     }
 
     /// `[body] segment_geometry`: the model's segment meshes not overridden by `[body.mesh]`.
@@ -712,7 +516,7 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
         Ok(skeleton.scaled(scale))
     }
 
-    fn bus(&self) -> Result<BusConfig, ConfigError> {
+    fn bus(&self) -> Result<BusSettings, ConfigError> {
         let key = KeyPath::root().key("bus");
         let b = &self.raw.bus;
         let baud = b.baud_rate.unwrap_or(1_000_000);
@@ -724,7 +528,7 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
         if !(0..=508).contains(&delay) || delay % 2 != 0 {
             return Err((self.at)(key.key("return_delay_us"), ConfigErrorKind::ReturnDelay(delay)));
         }
-        Ok(BusConfig {
+        Ok(BusSettings {
             port: b.port.clone().unwrap_or_else(|| "/dev/ttyUSB0".into()),
             baud_rate,
             return_delay_us: delay as u32,
@@ -849,15 +653,14 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
                     ));
                 }
             }
-            if g.len == 3 {
+            if g.is_full() {
                 let count = servos.iter().filter(|o| o.joint == s.joint).count();
                 return Err((self.at)(
                     key.key("joint"),
                     ConfigErrorKind::TooManyServos { joint: s.joint.name(), count },
                 ));
             }
-            g.idx[g.len] = i;
-            g.len += 1;
+            g.push(i);
         }
         Ok(groups)
     }

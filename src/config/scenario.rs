@@ -9,9 +9,11 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use super::source::{KeyPath, SourceMap, line_col};
-use super::{Config, ConfigError, ConfigErrorKind};
+use super::{ConfigError, ConfigErrorKind, PuppetFile};
 use crate::mocap::{MocapClip, MocapError, MocapOptions};
 use crate::proximity::{Hazard, ProximityError};
+use crate::puppet::Puppet;
+use crate::settings::RunSettings;
 use crate::skeleton::Joint;
 
 /// The default scenario, compiled in.
@@ -297,7 +299,10 @@ struct RawScenario {
 pub struct Scenario {
     pub file: PathBuf,
     pub name: String,
-    pub config: Config,
+    /// The puppet it runs …
+    pub puppet: Puppet,
+    /// … and how.
+    pub settings: RunSettings,
     pub duration_s: f64,
     pub seed: u64,
     pub motion: MotionSpec,
@@ -342,15 +347,15 @@ impl Scenario {
         };
         let raw: RawScenario = super::deserialize(text, file, &map)?;
         let root = KeyPath::root();
-        let config = match (config_override, raw.puppet.as_deref()) {
-            (Some(p), _) => Config::load(p, None)?,
+        let PuppetFile { puppet: config, settings } = match (config_override, raw.puppet.as_deref()) {
+            (Some(p), _) => PuppetFile::load(p, None)?,
             // A puppet file that cannot be read at all is reported at the key naming it; an error
             // inside it keeps its own position.
-            (None, Some(rel)) => Config::load(&base_dir.join(rel), None).map_err(|e| match e.kind {
+            (None, Some(rel)) => PuppetFile::load(&base_dir.join(rel), None).map_err(|e| match e.kind {
                 ConfigErrorKind::File(_) => at(root.key("puppet"), e.kind),
                 _ => e,
             })?,
-            (None, None) => Config::default_puppet(None)?,
+            (None, None) => PuppetFile::default_puppet(None)?,
         };
         let duration_s = raw.duration_s.unwrap_or(10.0);
         if !(duration_s.is_finite() && duration_s > 0.0) {
@@ -399,7 +404,8 @@ impl Scenario {
             name: raw.name.clone().unwrap_or_else(|| {
                 file.file_stem().map_or_else(|| "scenario".into(), |s| s.to_string_lossy().into_owned())
             }),
-            config,
+            puppet: config,
+            settings,
             duration_s,
             seed: raw.seed.unwrap_or(1),
             motion,
@@ -427,7 +433,7 @@ pub type Invalid = (KeyPath, ConfigErrorKind);
 
 /// Checks a main motion against the puppet (keyframe joints exist and are actuated, angle counts
 /// match, times increase).
-pub fn validate_motion(motion: &MotionSpec, config: &Config) -> Result<(), Invalid> {
+pub fn validate_motion(motion: &MotionSpec, config: &Puppet) -> Result<(), Invalid> {
     let root = KeyPath::root();
     match motion {
         MotionSpec::Rest {} => Ok(()),
@@ -533,7 +539,7 @@ pub fn validate_motion(motion: &MotionSpec, config: &Config) -> Result<(), Inval
 
 /// Loads what a validated motion needs from files: a `bvh` motion's clip (file relative to
 /// `base_dir`), parsed and retargeted for the puppet. Other motions need nothing.
-pub fn load_motion(motion: &mut MotionSpec, config: &Config, base_dir: &Path) -> Result<(), Invalid> {
+pub fn load_motion(motion: &mut MotionSpec, config: &Puppet, base_dir: &Path) -> Result<(), Invalid> {
     let MotionSpec::Bvh(b) = motion else { return Ok(()) };
     let root = KeyPath::root();
     let path = base_dir.join(&b.file);

@@ -34,8 +34,8 @@ min_deg = -20
 max_deg = 30
 "#;
 
-fn parse(text: &str) -> Result<Config, ConfigError> {
-    Config::parse(text, Path::new("puppet.toml"), Path::new("."), None)
+fn parse(text: &str) -> Result<PuppetFile, ConfigError> {
+    PuppetFile::parse(text, Path::new("puppet.toml"), Path::new("."), None)
 }
 
 /// Replaces the first occurrence of `from` (which must exist) and expects an error.
@@ -57,14 +57,14 @@ fn assert_at(err: &ConfigError, line: u32, column: u32, key: &str) {
 #[test]
 fn the_fixture_is_valid_and_aliases_resolve() {
     let c = parse(BASE).unwrap();
-    assert_eq!(c.servos.len(), 3);
-    assert_eq!(c.servos[1].joint, Joint::LRadiocarpal);
-    let wrist: Vec<u8> = c.servos_of(Joint::LRadiocarpal).map(|s| s.id).collect();
+    assert_eq!(c.puppet.servos.len(), 3);
+    assert_eq!(c.puppet.servos[1].joint, Joint::LRadiocarpal);
+    let wrist: Vec<u8> = c.puppet.servos_of(Joint::LRadiocarpal).map(|s| s.id).collect();
     assert_eq!(wrist, [2, 3], "proximal-first in file order");
-    assert_eq!(c.rate_hz, 100.0);
-    assert_eq!(c.servos[0].offset_ticks, 2048);
-    assert!((c.servos[0].velocity_limit_rad_s - Model::Xm430W350.max_speed_rad_s()).abs() < 1e-12);
-    assert!(c.passive_joints().contains(&Joint::LShoulder));
+    assert_eq!(c.settings.rate_hz, 100.0);
+    assert_eq!(c.puppet.servos[0].offset_ticks, 2048);
+    assert!((c.puppet.servos[0].velocity_limit_rad_s - Model::Xm430W350.max_speed_rad_s()).abs() < 1e-12);
+    assert!(c.puppet.passive_joints().contains(&Joint::LShoulder));
 }
 
 #[test]
@@ -205,12 +205,12 @@ fn segment_radii() {
     assert!(matches!(e.kind, ConfigErrorKind::UnknownSegment(_)), "{e}");
     assert_at(&e, 4, 13, "body.radius_m.l_uperarm");
     let c = parse(&BASE.replacen("[bus]", "[body.radius_m]\nl_carpal = 0.05\n[bus]", 1)).unwrap();
-    assert_eq!(c.radius_m[Segment::LHand.index()], 0.05);
+    assert_eq!(c.puppet.radius_m[Segment::LHand.index()], 0.05);
 }
 
 #[test]
 fn missing_file_names_it() {
-    let e = Config::load(Path::new("/nonexistent/p.toml"), None).unwrap_err();
+    let e = PuppetFile::load(Path::new("/nonexistent/p.toml"), None).unwrap_err();
     assert!(matches!(e.kind, ConfigErrorKind::File(_)));
     assert!(e.to_string().starts_with("cannot open /nonexistent/p.toml: "), "{e}");
 }
@@ -218,10 +218,10 @@ fn missing_file_names_it() {
 #[test]
 fn shipped_puppets_validate() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let default = Config::default_puppet(None).unwrap();
-    assert_eq!(default.servos.len(), 23);
-    assert_eq!(default.bus.baud_rate, 1_000_000);
-    let count = |c: &Config, j| c.servos_of(j).count();
+    let default = PuppetFile::default_puppet(None).unwrap();
+    assert_eq!(default.puppet.servos.len(), 23);
+    assert_eq!(default.settings.bus.baud_rate, 1_000_000);
+    let count = |c: &PuppetFile, j| c.puppet.servos_of(j).count();
     for (j, n) in [
         (Joint::LShoulder, 3),
         (Joint::RShoulder, 3),
@@ -238,13 +238,13 @@ fn shipped_puppets_validate() {
     ] {
         assert_eq!(count(&default, j), n, "{j}");
     }
-    let from_file = Config::load(&root.join("config/loa1-puppet.toml"), None).unwrap();
-    assert_eq!(from_file.servos, default.servos);
+    let from_file = PuppetFile::load(&root.join("config/loa1-puppet.toml"), None).unwrap().puppet;
+    assert_eq!(from_file.servos, default.puppet.servos);
 
-    let op3 = Config::load(&root.join("config/robotis-op3.toml"), None).unwrap();
-    assert_eq!(op3.servos.len(), 20);
-    assert!(op3.servos.iter().all(|s| s.model == Model::Xm430W350));
-    let ids = |j| op3.servos_of(j).map(|s| s.id).collect::<Vec<_>>();
+    let op3 = PuppetFile::load(&root.join("config/robotis-op3.toml"), None).unwrap();
+    assert_eq!(op3.puppet.servos.len(), 20);
+    assert!(op3.puppet.servos.iter().all(|s| s.model == Model::Xm430W350));
+    let ids = |j| op3.puppet.servos_of(j).map(|s| s.id).collect::<Vec<_>>();
     assert_eq!(ids(Joint::RShoulder), [1, 3]);
     assert_eq!(ids(Joint::LShoulder), [2, 4]);
     assert_eq!(ids(Joint::RElbow), [5]);
@@ -253,20 +253,20 @@ fn shipped_puppets_validate() {
     assert_eq!(ids(Joint::LKnee), [14]);
     assert_eq!(ids(Joint::RTalocrural), [15, 17]);
     assert_eq!(ids(Joint::Skullbase), [19, 20]);
-    assert!((op3.body.scale() - 0.29).abs() < 1e-12);
+    assert!((op3.puppet.body.scale() - 0.29).abs() < 1e-12);
 }
 
 #[test]
 fn safety_and_realtime_settings() {
     let c = parse(BASE).unwrap();
-    assert_eq!(c.safety, Safety::default());
-    assert_eq!(c.realtime, Realtime::default());
+    assert_eq!(c.settings.safety, Safety::default());
+    assert_eq!(c.settings.realtime, Realtime::default());
     let text = BASE.replacen("[bus]", "[safety]\nestop = \"torque_off\"\non_alert = \"all_limp\"\nmax_failed_reads = 3\n[control]\nrealtime_priority = 80\ncpu = 1\n[bus]", 1);
     let c = parse(&text).unwrap();
-    assert_eq!(c.safety.estop, EstopMode::TorqueOff);
-    assert_eq!(c.safety.on_alert, AlertPolicy::AllLimp);
-    assert_eq!(c.safety.max_failed_reads, 3);
-    assert_eq!(c.realtime, Realtime { priority: Some(80), cpu: Some(1), lock_memory: false });
+    assert_eq!(c.settings.safety.estop, EstopMode::TorqueOff);
+    assert_eq!(c.settings.safety.on_alert, AlertPolicy::AllLimp);
+    assert_eq!(c.settings.safety.max_failed_reads, 3);
+    assert_eq!(c.settings.realtime, Realtime { priority: Some(80), cpu: Some(1), lock_memory: false });
     let e = error_with("[bus]", "[safety]\non_read_failure = \"panic\"\n[bus]");
     assert!(matches!(e.kind, ConfigErrorKind::Choice { .. }), "{e}");
     assert_at(&e, 4, 19, "safety.on_read_failure");
@@ -277,20 +277,22 @@ fn safety_and_realtime_settings() {
 #[test]
 fn ik_swivel_tables_default_to_natural_ones_and_errors_name_the_key() {
     let c = parse(BASE).unwrap();
-    assert_eq!(c.ik, IkConfig::natural(&c.body));
+    assert_eq!(c.puppet.ik, IkConfig::natural(&c.puppet.body));
     let half = parse(&BASE.replace("[bus]", "[skeleton]\nscale = 0.5\n\n[bus]")).unwrap();
-    assert!((half.ik.table(Limb::LLeg).cube_m - 0.5 * c.ik.table(Limb::LLeg).cube_m).abs() < 1e-12);
-    assert_eq!(half.ik.table(Limb::LLeg).swivel_rad, c.ik.table(Limb::LLeg).swivel_rad);
+    assert!(
+        (half.puppet.ik.table(Limb::LLeg).cube_m - 0.5 * c.puppet.ik.table(Limb::LLeg).cube_m).abs() < 1e-12
+    );
+    assert_eq!(half.puppet.ik.table(Limb::LLeg).swivel_rad, c.puppet.ik.table(Limb::LLeg).swivel_rad);
 
     let with = |table: &str| format!("{BASE}\n[ik.r_arm]\n{table}");
     let given = parse(&with("cube_m = 0.8\nswivel_deg = [0, 10, 20, 30, 40, 50, 60, 70]\n")).unwrap();
-    let t = given.ik.table(Limb::RArm);
+    let t = given.puppet.ik.table(Limb::RArm);
     assert_eq!(t.cube_m, 0.8);
     assert!((t.swivel_rad[7] - 70f64.to_radians()).abs() < 1e-15);
-    assert_eq!(given.ik.table(Limb::LArm), c.ik.table(Limb::LArm));
+    assert_eq!(given.puppet.ik.table(Limb::LArm), c.puppet.ik.table(Limb::LArm));
     // Only the cube given: the natural values stay.
     let cube_only = parse(&with("cube_m = 0.5\n")).unwrap();
-    assert_eq!(cube_only.ik.table(Limb::RArm).swivel_rad, c.ik.table(Limb::RArm).swivel_rad);
+    assert_eq!(cube_only.puppet.ik.table(Limb::RArm).swivel_rad, c.puppet.ik.table(Limb::RArm).swivel_rad);
 
     let err = |table: &str| match parse(&with(table)) {
         Ok(_) => panic!("{table:?} was accepted"),
@@ -321,17 +323,17 @@ fn segment_meshes_are_read_and_bad_files_named() {
         "[body.mesh]\nl_hand = { file = \"tetrahedron.obj\", scale = 0.05 }\n[bus]",
         1,
     );
-    let c = Config::parse(&text, Path::new("puppet.toml"), &data, None).unwrap();
-    assert_eq!(c.segment_meshes.len(), 1);
-    assert_eq!(c.segment_meshes[0].segment, Segment::LHand);
-    assert_eq!(c.segment_meshes[0].file, data.join("tetrahedron.obj"));
+    let c = PuppetFile::parse(&text, Path::new("puppet.toml"), &data, None).unwrap();
+    assert_eq!(c.puppet.segment_meshes.len(), 1);
+    assert_eq!(c.puppet.segment_meshes[0].segment, Segment::LHand);
+    assert_eq!(c.puppet.segment_meshes[0].file, data.join("tetrahedron.obj"));
     let missing = BASE.replacen("[bus]", "[body.mesh]\nl_hand = { file = \"nope.obj\" }\n[bus]", 1);
-    let e = Config::parse(&missing, Path::new("puppet.toml"), &data, None).unwrap_err();
+    let e = PuppetFile::parse(&missing, Path::new("puppet.toml"), &data, None).unwrap_err();
     assert!(matches!(e.kind, ConfigErrorKind::Mesh(_)), "{e}");
     assert_eq!((e.line, e.key.to_string().as_str()), (4, "body.mesh.l_hand.file"), "{e}");
     let bad = BASE.replacen("[bus]", "[body.mesh]\nl_hnd = { file = \"tetrahedron.obj\" }\n[bus]", 1);
     assert!(matches!(
-        Config::parse(&bad, Path::new("p.toml"), &data, None).unwrap_err().kind,
+        PuppetFile::parse(&bad, Path::new("p.toml"), &data, None).unwrap_err().kind,
         ConfigErrorKind::UnknownSegment(_)
     ));
 }
@@ -344,23 +346,23 @@ fn segment_geometry_from_the_model_with_obj_overrides() {
         let skeleton = format!("[skeleton]\nsource = {:?}\n", hanim.join(model).to_str().unwrap());
         BASE.replacen("[bus]", &format!("{skeleton}[body]\n{body}\n[bus]"), 1)
     };
-    let load = |text: &str| Config::parse(text, Path::new("puppet.toml"), &data, None);
+    let load = |text: &str| PuppetFile::parse(text, Path::new("puppet.toml"), &data, None);
     // Jin: every LOA-1 segment has a mesh, in Segment order; by default none is used.
     let c = load(&puppet("KoreanCharacter01Jin.x3d", "segment_geometry = \"model\"")).unwrap();
-    let segments: Vec<Segment> = c.model_segment_meshes.iter().map(|m| m.segment).collect();
+    let segments: Vec<Segment> = c.puppet.model_segment_meshes.iter().map(|m| m.segment).collect();
     assert_eq!(segments, Segment::ALL);
-    let hand = &c.model_segment_meshes[Segment::LHand.index()];
+    let hand = &c.puppet.model_segment_meshes[Segment::LHand.index()];
     assert_eq!(hand.parts, ["l_carpal"]);
-    assert!(load(&puppet("KoreanCharacter01Jin.x3d", "")).unwrap().model_segment_meshes.is_empty());
+    assert!(load(&puppet("KoreanCharacter01Jin.x3d", "")).unwrap().puppet.model_segment_meshes.is_empty());
     // A [body.mesh] entry takes its segment over (here under its HAnim 2.0 name).
     let text = puppet(
         "KoreanCharacter01Jin.x3d",
         "segment_geometry = \"model\"\n[body.mesh]\nl_carpal = { file = \"tetrahedron.obj\", scale = 0.05 }",
     );
     let c = load(&text).unwrap();
-    assert_eq!(c.model_segment_meshes.len(), 17);
-    assert!(c.model_segment_meshes.iter().all(|m| m.segment != Segment::LHand));
-    assert_eq!(c.segment_meshes[0].segment, Segment::LHand);
+    assert_eq!(c.puppet.model_segment_meshes.len(), 17);
+    assert!(c.puppet.model_segment_meshes.iter().all(|m| m.segment != Segment::LHand));
+    assert_eq!(c.puppet.segment_meshes[0].segment, Segment::LHand);
     // The skeleton's scale scales the meshes too.
     let scaled = load(&puppet("KoreanCharacter01Jin.x3d", "segment_geometry = \"model\"").replacen(
         "[body]",
@@ -369,13 +371,14 @@ fn segment_geometry_from_the_model_with_obj_overrides() {
     ))
     .unwrap();
     let one = load(&puppet("KoreanCharacter01Jin.x3d", "segment_geometry = \"model\"")).unwrap();
-    let (a, b) = (&one.model_segment_meshes[3].vertices, &scaled.model_segment_meshes[3].vertices);
+    let (a, b) =
+        (&one.puppet.model_segment_meshes[3].vertices, &scaled.puppet.model_segment_meshes[3].vertices);
     assert!(a.iter().zip(b).all(|(&a, &b)| (a * 2.0 - b).length() < 1e-12));
     // DiamondMan has a single diamond, on the pelvis.
     let c = load(&puppet("DiamondManLOA-0.wrl", "segment_geometry = \"model\"")).unwrap();
-    assert_eq!(c.model_segment_meshes.len(), 1);
+    assert_eq!(c.puppet.model_segment_meshes.len(), 1);
     assert_eq!(
-        (c.model_segment_meshes[0].segment, c.model_segment_meshes[0].triangles.len()),
+        (c.puppet.model_segment_meshes[0].segment, c.puppet.model_segment_meshes[0].triangles.len()),
         (Segment::Pelvis, 8)
     );
 }
@@ -408,7 +411,7 @@ fn segment_geometry_errors_name_the_key() {
     assert_at(&e, 6, 20, "body.segment_geometry");
     // "none" is the default, and fine with the built-in skeleton.
     let c = parse(&BASE.replacen("[bus]", "[body]\nsegment_geometry = \"none\"\n[bus]", 1)).unwrap();
-    assert!(c.model_segment_meshes.is_empty());
+    assert!(c.puppet.model_segment_meshes.is_empty());
 }
 
 /// A fault in a model's segment geometry costs only the meshes: the puppet loads without them,
@@ -431,7 +434,7 @@ fn faulty_segment_geometry_fails_only_when_the_meshes_are_asked_for() {
         BASE.replacen("[bus]", &format!("{skeleton}[body]\n{body}\n[bus]"), 1)
     };
     let c = parse(&puppet("segment_geometry = \"none\"")).unwrap();
-    assert!(c.model_segment_meshes.is_empty());
+    assert!(c.puppet.model_segment_meshes.is_empty());
     assert!(parse(&puppet("")).is_ok(), "the default uses no meshes");
     let e = parse(&puppet("segment_geometry = \"model\"")).unwrap_err();
     assert!(matches!(e.kind, ConfigErrorKind::SegmentGeometryFault(_)), "{e}");

@@ -10,12 +10,12 @@ use std::sync::Arc;
 
 use super::hazards::HazardWorld;
 use crate::behavior::MainMotion;
-use crate::config::Config;
 use crate::config::scenario::{
     HazardSpec, MAX_GEOMETRY_M, MotionSpec, ShapeSpec, load_motion, validate_hazard, validate_motion,
 };
 use crate::files::resolve_beneath;
 use crate::proximity::Hazard;
+use crate::puppet::Puppet;
 use crate::record::sample::Behaviors;
 
 /// Lines longer than this are refused.
@@ -82,7 +82,7 @@ pub enum Request {
 /// (BVH clips, hazard meshes) must be in (the scenario's).
 #[derive(Debug, Clone)]
 pub struct RequestContext {
-    pub config: Config,
+    pub config: Puppet,
     pub base_dir: PathBuf,
     /// The run's hazards, which hazard commands change here and hand to the loop ready.
     pub hazards: Arc<HazardWorld>,
@@ -91,7 +91,7 @@ pub struct RequestContext {
 impl RequestContext {
     /// A context for `config` with its files under `base_dir` and no hazards.
     #[must_use]
-    pub fn new(config: Config, base_dir: PathBuf) -> RequestContext {
+    pub fn new(config: Puppet, base_dir: PathBuf) -> RequestContext {
         RequestContext { config, base_dir, hazards: Arc::new(HazardWorld::new(Vec::new(), 0)) }
     }
 }
@@ -300,7 +300,8 @@ mod tests {
 
     #[test]
     fn commands_parse_and_validate() {
-        let config = RequestContext::new(Config::default_puppet(None).unwrap(), ".".into());
+        let config =
+            RequestContext::new(crate::config::PuppetFile::default_puppet(None).unwrap().puppet, ".".into());
         assert_eq!(Command::parse(r#"{"cmd":"estop"}"#).unwrap(), Command::Estop {});
         let walk = Command::parse(r#"{"cmd":"set_motion","motion":{"kind":"walk","period_s":1.5}}"#).unwrap();
         match walk.into_request(&config).unwrap() {
@@ -390,7 +391,8 @@ mod tests {
 
     #[test]
     fn hazard_positions_are_bounded() {
-        let ctx = RequestContext::new(Config::default_puppet(None).unwrap(), ".".into());
+        let ctx =
+            RequestContext::new(crate::config::PuppetFile::default_puppet(None).unwrap().puppet, ".".into());
         let request = |line: &str| Command::parse(line).and_then(|c| c.into_request(&ctx));
         // Valid: carried out against the (empty) hazard world, which has no `h`.
         let ok = request(r#"{"cmd":"move_hazard","name":"h","position":[0.3,1.0,-0.2]}"#);

@@ -12,11 +12,12 @@ use crate::behavior::MainMotion;
 use crate::behavior::idle::{IdleInput, IdleKind, IdleLayer, IdleSettings, Side};
 use crate::behavior::reflex::{ReflexInput, ReflexLayer, ReflexSettings};
 use crate::behavior::weight_shift::translate;
-use crate::config::{AlertPolicy, Config, EstopMode, ReadFailurePolicy};
 use crate::proximity::{Hazard, HazardSet, ProximityError, ProximityModel, ProximitySettings};
+use crate::puppet::Puppet;
 use crate::record::sample::{Behaviors, Event, MAX_EVENTS, ShutdownReason};
 use crate::servo::Reading;
 use crate::servo::mapping::{angles_from_ticks, pose_from_servo_angles};
+use crate::settings::{AlertPolicy, EstopMode, ReadFailurePolicy, RunSettings, Safety};
 use crate::skeleton::{Frames, Limb, Pose};
 
 /// This cycle's measurement.
@@ -89,12 +90,13 @@ const RECOVER_READS: u32 = 10;
 
 /// The controller: configuration, behaviours and safety state, all preallocated.
 pub struct Controller {
-    config: Arc<Config>,
+    config: Arc<Puppet>,
     motion: MainMotion,
     motion_t0: f64,
     mode: Mode,
     last_t: Option<f64>,
     period_s: f64,
+    safety: Safety,
     // Per servo, config order.
     measured_ticks: Vec<i32>,
     measured: Vec<f64>,
@@ -135,7 +137,7 @@ pub struct Controller {
 /// walk, those of no keyframed joint in a clip. Over a mocap clip the arms (scratching overrides
 /// the clip's arm and blends back into it) but not the legs (a weight shift needs the feet
 /// planted, and the clip moves them).
-fn free_limbs(motion: &MainMotion, config: &Config) -> [bool; 4] {
+fn free_limbs(motion: &MainMotion, config: &Puppet) -> [bool; 4] {
     Limb::ALL.map(|limb| match motion {
         MainMotion::Rest => true,
         MainMotion::Mocap(_) => limb.is_arm(),
@@ -152,17 +154,18 @@ fn free_limbs(motion: &MainMotion, config: &Config) -> [bool; 4] {
 impl Controller {
     /// A controller with no hazards and default reflex settings.
     #[must_use]
-    pub fn new(config: Arc<Config>, motion: MainMotion) -> Controller {
+    pub fn new(config: Arc<Puppet>, settings: &RunSettings, motion: MainMotion) -> Controller {
         let proximity = ProximityModel::new(&config, Vec::new(), ProximitySettings::default())
             .expect("an empty proximity model always builds");
         let reflex = ReflexSettings::defaults(config.body.scale());
-        Controller::with_layers(config, motion, proximity, reflex, None)
+        Controller::with_layers(config, settings, motion, proximity, reflex, None)
     }
 
     /// A controller with hazards, reflex settings and (with a personality) idle behaviours.
     #[must_use]
     pub fn with_layers(
-        config: Arc<Config>,
+        config: Arc<Puppet>,
+        settings: &RunSettings,
         motion: MainMotion,
         proximity: ProximityModel,
         reflex: ReflexSettings,
@@ -173,8 +176,9 @@ impl Controller {
         let free = free_limbs(&motion, &config);
         let n = config.servos.len();
         let rest = config.servos.iter().map(|s| s.clamp_angle(0.0)).collect();
-        let period_s = config.period_s();
+        let period_s = settings.period_s();
         Controller {
+            safety: settings.safety,
             motion,
             motion_t0: 0.0,
             mode: Mode::WaitingForFirstRead,
@@ -211,7 +215,7 @@ impl Controller {
 
     /// The puppet.
     #[must_use]
-    pub fn config(&self) -> &Config {
+    pub fn config(&self) -> &Puppet {
         &self.config
     }
 
@@ -260,7 +264,7 @@ impl Controller {
             let mut pending = Pending::default();
             // During the start ramp the guard allows only a fraction of each velocity limit, and
             // a withdrawal planned for more would be clipped off its path.
-            let speed_scale = if self.mode == Mode::Startup { self.config.safety.start_speed } else { 1.0 };
+            let speed_scale = if self.mode == Mode::Startup { self.safety.start_speed } else { 1.0 };
             let input = ReflexInput {
                 now_s,
                 config: &self.config,
@@ -372,11 +376,11 @@ impl Controller {
             self.failed_reads = self.failed_reads.saturating_add(1);
             self.total_failed_reads += 1;
             self.good_reads_since_fault = 0;
-            let max = self.config.safety.max_failed_reads;
+            let max = self.safety.max_failed_reads;
             // Each failed read is already a fault of its own kind (the runner's); what happens
             // here shows as the fault_hold or shutdown it starts.
             if self.failed_reads == max && self.is_active() {
-                match self.config.safety.on_read_failure {
+                match self.safety.on_read_failure {
                     ReadFailurePolicy::Hold => self.set_mode(Mode::FaultHold),
                     ReadFailurePolicy::TorqueOff => {
                         self.limp.fill(true);
@@ -396,7 +400,7 @@ impl Controller {
         match self.mode {
             Mode::WaitingForFirstRead | Mode::FaultHold | Mode::EStop | Mode::Finished => {}
             Mode::Startup | Mode::Running => {
-                let fraction = if self.mode == Mode::Startup { self.config.safety.start_speed } else { 1.0 };
+                let fraction = if self.mode == Mode::Startup { self.safety.start_speed } else { 1.0 };
                 let mut converged = true;
                 for ((c, &t), s) in self.commanded.iter_mut().zip(&self.target).zip(servos) {
                     let goal = if t.is_finite() { s.clamp_angle(t) } else { *c };
@@ -556,7 +560,7 @@ impl Controller {
         if matches!(self.mode, Mode::EStop | Mode::Shutdown { .. } | Mode::Finished) {
             return;
         }
-        let torque_off = self.config.safety.estop == EstopMode::TorqueOff;
+        let torque_off = self.safety.estop == EstopMode::TorqueOff;
         if torque_off {
             self.limp.fill(true);
         }
@@ -592,7 +596,7 @@ impl Controller {
             self.finish();
             return;
         }
-        let t = self.config.safety.shutdown_time_s;
+        let t = self.safety.shutdown_time_s;
         for (((v, &c), &r), s) in
             self.shutdown_speed.iter_mut().zip(&self.commanded).zip(&self.rest).zip(&self.config.servos)
         {
@@ -616,7 +620,7 @@ impl Controller {
     /// reboots the servo, or calls [`Controller::limp_for_alert`] once the reboots are used up.
     pub fn on_hardware_error(&mut self, now_s: f64, index: usize, status: u8) -> bool {
         let id = self.config.servos[index].id;
-        let limp = match self.config.safety.on_alert {
+        let limp = match self.safety.on_alert {
             AlertPolicy::ServoLimp => {
                 self.limp_for_alert(index);
                 true

@@ -28,15 +28,16 @@ use super::wire::{self, TooSlow};
 use crate::behavior::MainMotion;
 use crate::behavior::idle::{IdleKind, IdleRecord, IdleSettings, Side};
 use crate::behavior::reflex::ReflexSettings;
-use crate::config::Config;
 use crate::config::scenario::Scenario;
 use crate::proximity::{HazardSet, ProximityError, ProximityModel, ProximitySettings};
+use crate::puppet::Puppet;
 use crate::record::sample::{Event, MAX_SERVOS, Record, RunEnd, RunInfo, Sample, ShutdownReason};
 use crate::record::{self, RecordError, RunSummary, error_chain};
 use crate::servo::bus::{Bus, BusError, Reading, Registers, retry};
 use crate::servo::model::rad_s_to_velocity_units;
 use crate::servo::reg;
 use crate::servo::startup::{Prepared, StartupError, StartupOptions, prepare, rearm_watchdog};
+use crate::settings::RunSettings;
 
 /// Attempts for setup and torque transactions outside the per-cycle read and write.
 const SETUP_ATTEMPTS: u32 = 4;
@@ -159,35 +160,41 @@ impl Default for Inputs {
 
 /// Brings the bus up for the loop: [`prepare`], the read timeout for this rate, Profile
 /// Velocity at each servo's limit, the Bus Watchdog; refuses a rate the wire cannot carry.
-fn start(bus: &mut dyn Bus, config: &Config, options: &RunOptions) -> Result<Prepared, RunError> {
-    let prepared = prepare(bus, config, StartupOptions::default())?;
+fn start(
+    bus: &mut dyn Bus,
+    config: &Puppet,
+    settings: &RunSettings,
+    options: &RunOptions,
+) -> Result<Prepared, RunError> {
+    let n = config.servos.len();
+    let prepared = prepare(bus, &config.servos, &settings.bus, StartupOptions::default())?;
     for w in &prepared.outside_limits {
         tracing::warn!("servo {} is at tick {}, outside its limits: walking it slowly to {}", w.0, w.1, w.2);
     }
-    match wire::check_rate(config, prepared.fast_sync_read) {
+    match wire::check_rate(n, settings, prepared.fast_sync_read) {
         Ok(_) => {}
         Err(e) if options.force => tracing::warn!("{e}"),
         Err(e) => return Err(e.into()),
     }
-    bus.set_read_timeout(wire::read_timeout(config, prepared.fast_sync_read, options.read_margin))?;
+    bus.set_read_timeout(wire::read_timeout(n, settings, prepared.fast_sync_read, options.read_margin))?;
     // The guard limits speed; Profile Velocity at each servo's limit is a second fence.
     let ids: Vec<u8> = config.servos.iter().map(|s| s.id).collect();
     let profile: Vec<u32> =
         config.servos.iter().map(|s| rad_s_to_velocity_units(s.velocity_limit_rad_s)).collect();
     retry(SETUP_ATTEMPTS, || bus.sync_write(&ids, reg::PROFILE_VELOCITY, &profile))?;
     for &id in &ids {
-        rearm_watchdog(bus, id, config)?;
+        rearm_watchdog(bus, id, settings.safety.watchdog_ms)?;
     }
     Ok(prepared)
 }
 
 /// The static facts of a run, for the recorder.
 fn run_info(scenario: &Scenario, options: &RunOptions, simulated_clock: bool) -> RunInfo {
-    let config = &scenario.config;
+    let config = &scenario.puppet;
     RunInfo {
         puppet: config.name.clone(),
         scenario: scenario.name.clone(),
-        rate_hz: config.rate_hz,
+        rate_hz: scenario.settings.rate_hz,
         seed: scenario.seed,
         backend: options.backend.clone(),
         simulated_clock,
@@ -210,7 +217,7 @@ pub fn record_startup_failure(
     let end = RunEnd {
         reason: ShutdownReason::StartupFailed,
         torque_off: false,
-        torque_unconfirmed: scenario.config.servos.iter().map(|s| s.id).collect(),
+        torque_unconfirmed: scenario.puppet.servos.iter().map(|s| s.id).collect(),
         error: Some(error_chain(error)),
         dropped_samples: 0,
         overruns: 0,
@@ -231,24 +238,25 @@ pub fn run(
     options: &RunOptions,
     mut inputs: Inputs,
 ) -> Result<RunReport, RunError> {
-    let config = Arc::new(scenario.config.clone());
+    let config = Arc::new(scenario.puppet.clone());
+    let settings = scenario.settings.clone();
     let n = config.servos.len();
     assert!(n <= MAX_SERVOS, "the config limits servos to {MAX_SERVOS}");
     let ids: Vec<u8> = config.servos.iter().map(|s| s.id).collect();
 
     let reflex = ReflexSettings::from_scenario(scenario);
-    let mut settings = ProximitySettings::default();
+    let mut sensing = ProximitySettings::default();
     if reflex.predictive {
         // The predictive trigger needs to see hazards coming from farther off.
-        settings.near_band_m = settings.near_band_m.max(0.15 * config.body.scale());
+        sensing.near_band_m = sensing.near_band_m.max(0.15 * config.body.scale());
     }
-    let proximity = ProximityModel::from_scenario(scenario, settings)?;
+    let proximity = ProximityModel::from_scenario(scenario, sensing)?;
     // The run directory before the bus: a start-up that fails leaves its reason there.
     let (tx, recorder) = record::spawn(&options.log_dir, options.recorder_capacity)?;
     let _ = tx.send(Record::Start(Box::new(run_info(scenario, options, clock.is_simulated()))));
     let mut link = Link::new(bus);
 
-    let prepared = match start(&mut link, &config, options) {
+    let prepared = match start(&mut link, &config, &settings, options) {
         Ok(p) => p,
         Err(e) => {
             tracing::error!("start-up failed: {}", error_chain(&e));
@@ -272,6 +280,7 @@ pub fn run(
 
     let mut controller = Controller::with_layers(
         config.clone(),
+        &settings,
         MainMotion::new(&scenario.motion, &config),
         proximity,
         reflex,
@@ -292,14 +301,15 @@ pub fn run(
         ready();
     }
 
-    let cycle = wire::CycleWire::of_config(&config, prepared.fast_sync_read);
-    let poll_fits =
-        cycle.total_s() + wire::poll_s(&config, prepared.fast_sync_read) <= 0.8 * config.period_s();
+    let cycle = wire::CycleWire::of_bus(n, &settings.bus, prepared.fast_sync_read);
+    let poll_fits = cycle.total_s() + wire::poll_s(n, &settings.bus, prepared.fast_sync_read)
+        <= 0.8 * settings.period_s();
     let ticks_per_rad: Vec<f64> = config.servos.iter().map(|s| 1.0 / s.rad_per_tick()).collect();
-    let safety = config.safety;
+    let safety = settings.safety;
     let mut lp = Loop {
         controller,
         config: config.clone(),
+        settings,
         ids,
         readings: vec![Reading::default(); n],
         present: vec![0; n],
@@ -429,7 +439,7 @@ fn reflex_summary(controller: &Controller) -> serde_json::Map<String, serde_json
 
 /// Commanded-angle column names: `<joint>_<k>`, k the servo's place among its joint's servos.
 #[must_use]
-pub fn axis_names(config: &Config) -> Vec<String> {
+pub fn axis_names(config: &Puppet) -> Vec<String> {
     config
         .servos
         .iter()
@@ -456,7 +466,8 @@ struct Outage {
 
 struct Loop {
     controller: Controller,
-    config: Arc<Config>,
+    config: Arc<Puppet>,
+    settings: RunSettings,
     ids: Vec<u8>,
     readings: Vec<Reading>,
     /// This cycle's Present Position ticks, for the tracking monitor.
@@ -515,7 +526,7 @@ impl Loop {
         options: &RunOptions,
         inputs: &Inputs,
     ) -> Result<(), RunError> {
-        let period = Duration::from_secs_f64(self.config.period_s());
+        let period = Duration::from_secs_f64(self.settings.period_s());
         let t0 = clock.now();
         let mut slot: u64 = 0;
         let mut sample = Sample::default();
@@ -674,7 +685,7 @@ impl Loop {
     /// Whether the outage has lasted past `reconnect_timeout_s`.
     fn outage_expired(&self, now: Duration) -> bool {
         self.outage.is_some_and(|o| {
-            now.saturating_sub(o.since).as_secs_f64() > self.config.safety.reconnect_timeout_s
+            now.saturating_sub(o.since).as_secs_f64() > self.settings.safety.reconnect_timeout_s
         })
     }
 
@@ -687,7 +698,7 @@ impl Loop {
             // Gone but not yet an outage: the read-failure limit counts these reads too.
             return true;
         };
-        let interval = Duration::from_secs_f64(self.config.safety.reconnect_interval_s);
+        let interval = Duration::from_secs_f64(self.settings.safety.reconnect_interval_s);
         if outage.last_reopen.is_some_and(|t| now.saturating_sub(t) < interval) {
             return false;
         }
@@ -716,14 +727,14 @@ impl Loop {
                 self.read_faults
             );
         }
-        let limit = self.config.safety.max_failed_reads;
+        let limit = self.settings.safety.max_failed_reads;
         if self.outage.is_none() && self.controller.consecutive_failed_reads() + 1 >= limit {
             tracing::error!(
                 "tick {}: the bus has not answered {limit} times in a row{}: {}",
                 self.tick,
                 if link.is_gone() { " (the port is gone)" } else { "" },
-                if self.config.safety.reconnect_timeout_s > 0.0 {
-                    format!("reconnecting for up to {} s", self.config.safety.reconnect_timeout_s)
+                if self.settings.safety.reconnect_timeout_s > 0.0 {
+                    format!("reconnecting for up to {} s", self.settings.safety.reconnect_timeout_s)
                 } else {
                     "reconnect_timeout_s = 0: stopping".to_owned()
                 }
@@ -733,7 +744,7 @@ impl Loop {
         if self.outage_expired(r1) && !self.controller.is_finished() {
             tracing::error!(
                 "the bus did not come back within reconnect_timeout_s = {} s: stopping (bus_lost)",
-                self.config.safety.reconnect_timeout_s
+                self.settings.safety.reconnect_timeout_s
             );
             self.controller.stop_now(ShutdownReason::BusLost);
         }
@@ -744,7 +755,7 @@ impl Loop {
         let gap = self.last_contact.map(|t| r0.saturating_sub(t));
         self.last_contact = Some(r0);
         if let Some(outage) = self.outage {
-            let interval = Duration::from_secs_f64(self.config.safety.reconnect_interval_s);
+            let interval = Duration::from_secs_f64(self.settings.safety.reconnect_interval_s);
             if outage.last_recheck.is_some_and(|t| r0.saturating_sub(t) < interval) {
                 return;
             }
@@ -756,12 +767,12 @@ impl Loop {
             return;
         }
         self.handle_alerts(link, t_s);
-        if gap.is_some_and(|g| gap_needs_check(g, self.config.safety.watchdog_ms)) {
+        if gap.is_some_and(|g| gap_needs_check(g, self.settings.safety.watchdog_ms)) {
             tracing::warn!(
                 "tick {}: {:.0} ms since the servos last answered (Bus Watchdog {} ms): checking them",
                 self.tick,
                 gap.unwrap_or_default().as_secs_f64() * 1e3,
-                self.config.safety.watchdog_ms
+                self.settings.safety.watchdog_ms
             );
             self.check_pending = true;
         }
@@ -889,7 +900,7 @@ impl Loop {
         Status {
             tick: self.tick,
             t_s,
-            rate_hz: self.config.rate_hz,
+            rate_hz: self.settings.rate_hz,
             behaviors: self.controller.behaviors(),
             estop: self.controller.is_estopped(),
             shutting_down: self.controller.is_shutting_down(),
@@ -916,7 +927,8 @@ mod tests {
         use crate::control::clock::SimulatedClock;
         use crate::servo::sim::{SimOptions, sim_backend};
         let scenario = Scenario::default_scenario(None).unwrap();
-        let mut b = sim_backend(&scenario.config, &SimOptions::default()).unwrap();
+        let mut b =
+            sim_backend(&scenario.puppet.servos, &scenario.settings.bus, &SimOptions::default()).unwrap();
         let mut clock = SimulatedClock::new(b.sim.clone(), b.clock.clone());
         // 40 requests queued before the loop starts, as a burst of clients would leave them.
         let (tx, rx) = crossbeam_channel::bounded(64);
@@ -946,9 +958,14 @@ mod tests {
         use crate::control::clock::SimulatedClock;
         use crate::servo::sim::{SimOptions, sim_backend};
         let mut scenario = Scenario::default_scenario(None).unwrap();
-        scenario.config.safety.reconnect_timeout_s = 0.5;
+        scenario.settings.safety.reconnect_timeout_s = 0.5;
         let faults = flinch_sim::FaultSpec::parse("unplug=1s..60s").unwrap();
-        let mut b = sim_backend(&scenario.config, &SimOptions { faults, ..SimOptions::default() }).unwrap();
+        let mut b = sim_backend(
+            &scenario.puppet.servos,
+            &scenario.settings.bus,
+            &SimOptions { faults, ..SimOptions::default() },
+        )
+        .unwrap();
         let mut clock = SimulatedClock::new(b.sim.clone(), b.clock.clone());
         let heartbeat = Arc::new(AtomicU64::new(0));
         let dir = std::env::temp_dir().join(format!("flinch-run-heartbeat-{}", std::process::id()));
@@ -965,7 +982,7 @@ mod tests {
 
     #[test]
     fn axis_names_number_each_joints_servos() {
-        let config = Config::default_puppet(None).unwrap();
+        let config = crate::config::PuppetFile::default_puppet(None).unwrap().puppet;
         let names = axis_names(&config);
         assert_eq!(&names[..4], ["l_shoulder_0", "l_shoulder_1", "l_shoulder_2", "l_elbow_0"]);
         assert_eq!(names[22], "skullbase_1");

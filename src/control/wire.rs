@@ -8,7 +8,7 @@
 
 use std::time::Duration;
 
-use crate::config::{Config, X_SERIES_BAUD_RATES};
+use crate::settings::{BusSettings, RunSettings, X_SERIES_BAUD_RATES};
 
 /// Bytes of one cycle's position read (request and replies).
 fn read_bytes(n: f64, fast_sync_read: bool) -> f64 {
@@ -42,10 +42,10 @@ impl CycleWire {
         }
     }
 
-    /// For the puppet's bus.
+    /// For `n` servos on `bus`.
     #[must_use]
-    pub fn of_config(config: &Config, fast_sync_read: bool) -> CycleWire {
-        CycleWire::of(config.servos.len(), config.bus.baud_rate, config.bus.return_delay_us, fast_sync_read)
+    pub fn of_bus(n: usize, bus: &BusSettings, fast_sync_read: bool) -> CycleWire {
+        CycleWire::of(n, bus.baud_rate, bus.return_delay_us, fast_sync_read)
     }
 
     #[must_use]
@@ -56,20 +56,20 @@ impl CycleWire {
 
 /// Wire time of reading one byte of every servo (the periodic Torque Enable poll).
 #[must_use]
-pub fn poll_s(config: &Config, fast_sync_read: bool) -> f64 {
-    let n = config.servos.len() as f64;
+pub fn poll_s(n: usize, bus: &BusSettings, fast_sync_read: bool) -> f64 {
+    let n = n as f64;
     let reply = if fast_sync_read { 8.0 + 5.0 * n } else { 12.0 * n };
-    seconds(14.0 + n + reply, config.bus.baud_rate) + n * f64::from(config.bus.return_delay_us) * 1e-6
+    seconds(14.0 + n + reply, bus.baud_rate) + n * f64::from(bus.return_delay_us) * 1e-6
 }
 
 /// Read timeout for a position read: the wire time of request and reply plus every servo's
 /// Return Delay Time, with margin, but never more than half the period unless the transaction
 /// itself is longer (then the rate is simply too high for the bus, and overruns will say so).
 #[must_use]
-pub fn read_timeout(config: &Config, fast_sync_read: bool, margin: Duration) -> Duration {
-    let expected = Duration::from_secs_f64(CycleWire::of_config(config, fast_sync_read).read_s);
+pub fn read_timeout(n: usize, settings: &RunSettings, fast_sync_read: bool, margin: Duration) -> Duration {
+    let expected = Duration::from_secs_f64(CycleWire::of_bus(n, &settings.bus, fast_sync_read).read_s);
     let wanted = expected.mul_f64(1.5) + margin;
-    let cap = Duration::from_secs_f64(0.5 * config.period_s()).max(expected + Duration::from_micros(100));
+    let cap = Duration::from_secs_f64(0.5 * settings.period_s()).max(expected + Duration::from_micros(100));
     wanted.min(cap)
 }
 
@@ -93,36 +93,36 @@ pub struct TooSlow {
     pub ways: String,
 }
 
-/// Refuses a rate whose cycle does not fit on the wire.
-pub fn check_rate(config: &Config, fast_sync_read: bool) -> Result<CycleWire, TooSlow> {
-    let wire = CycleWire::of_config(config, fast_sync_read);
-    let period = config.period_s();
+/// Refuses a rate whose cycle of `n` servos does not fit on the wire.
+pub fn check_rate(n: usize, settings: &RunSettings, fast_sync_read: bool) -> Result<CycleWire, TooSlow> {
+    let bus = &settings.bus;
+    let wire = CycleWire::of_bus(n, bus, fast_sync_read);
+    let period = settings.period_s();
     if wire.total_s() <= period {
         return Ok(wire);
     }
-    let n = config.servos.len();
     let mut ways = vec![format!("lower the rate to at most {:.0} Hz", (1.0 / wire.total_s()).floor())];
-    let delay = config.bus.return_delay_us;
-    if let Some(&baud) = X_SERIES_BAUD_RATES.iter().find(|&&b| {
-        b > config.bus.baud_rate && CycleWire::of(n, b, delay, fast_sync_read).total_s() <= period
-    }) {
+    let delay = bus.return_delay_us;
+    if let Some(&baud) = X_SERIES_BAUD_RATES
+        .iter()
+        .find(|&&b| b > bus.baud_rate && CycleWire::of(n, b, delay, fast_sync_read).total_s() <= period)
+    {
         ways.push(format!(
             "raise [bus] baud_rate to {baud} ({:.2} ms a cycle)",
             CycleWire::of(n, baud, delay, fast_sync_read).total_s() * 1e3
         ));
     }
-    let fits = (1..n)
-        .rev()
-        .find(|&k| CycleWire::of(k, config.bus.baud_rate, delay, fast_sync_read).total_s() <= period);
+    let fits =
+        (1..n).rev().find(|&k| CycleWire::of(k, bus.baud_rate, delay, fast_sync_read).total_s() <= period);
     ways.push(match fits {
         Some(k) => format!("or put at most {k} servos on this bus"),
         None => "or split the servos over several buses".to_owned(),
     });
     Err(TooSlow {
-        rate_hz: config.rate_hz,
+        rate_hz: settings.rate_hz,
         period_ms: period * 1e3,
         servos: n,
-        baud: config.bus.baud_rate,
+        baud: bus.baud_rate,
         wire_ms: wire.total_s() * 1e3,
         read_ms: wire.read_s * 1e3,
         write_ms: wire.write_s * 1e3,
@@ -137,33 +137,37 @@ mod tests {
 
     #[test]
     fn read_timeout_follows_the_wire_time_and_the_period() {
-        let mut config = Config::default_puppet(None).unwrap();
+        let crate::config::PuppetFile { puppet, settings: mut config } =
+            crate::config::PuppetFile::default_puppet(None).unwrap();
+        let n = puppet.servos.len();
         // Fast Sync Read of 23 servos at 1 Mbps: (14 + 23) + 8·23 + 8 = 229 bytes = 2.29 ms.
         let margin = Duration::from_micros(500);
-        let t = read_timeout(&config, true, margin);
+        let t = read_timeout(n, &config, true, margin);
         assert_eq!(t, Duration::from_micros(2290).mul_f64(1.5) + margin);
         // Plain Sync Read: (14 + 23) + 15·23 = 382 bytes = 3.82 ms → 1.5× + margin, capped at
         // half the 10 ms period.
-        assert_eq!(read_timeout(&config, false, margin), Duration::from_millis(5));
+        assert_eq!(read_timeout(n, &config, false, margin), Duration::from_millis(5));
         // At 1 kHz the reply alone is longer than half the period: wire time + 0.1 ms.
         config.rate_hz = 1000.0;
-        assert_eq!(read_timeout(&config, true, margin), Duration::from_micros(2390));
+        assert_eq!(read_timeout(n, &config, true, margin), Duration::from_micros(2390));
         // At 4 Mbps the reply takes 0.5725 ms, still more than half the 1 ms period: 0.6725 ms.
         config.bus.baud_rate = 4_000_000;
         assert_eq!(
-            read_timeout(&config, true, margin),
+            read_timeout(n, &config, true, margin),
             Duration::from_micros(673) - Duration::from_nanos(500)
         );
     }
 
     #[test]
     fn a_rate_the_wire_cannot_carry_is_refused_with_the_ways_out() {
-        let mut config = Config::default_puppet(None).unwrap();
+        let crate::config::PuppetFile { puppet, settings: mut config } =
+            crate::config::PuppetFile::default_puppet(None).unwrap();
+        let n = puppet.servos.len();
         // 100 Hz at 1 Mbps: 229 + 129 = 358 bytes = 3.58 ms of a 10 ms period.
-        let wire = check_rate(&config, true).unwrap();
+        let wire = check_rate(n, &config, true).unwrap();
         assert!((wire.total_s() - 3.58e-3).abs() < 1e-12, "{wire:?}");
         config.rate_hz = 1000.0;
-        let e = check_rate(&config, true).unwrap_err();
+        let e = check_rate(n, &config, true).unwrap_err();
         assert!((e.wire_ms - 3.58).abs() < 1e-9);
         let text = e.to_string();
         for part in [
@@ -179,8 +183,8 @@ mod tests {
         }
         // Without Fast Sync Read it says why the read is long.
         config.rate_hz = 250.0;
-        assert!(check_rate(&config, true).is_ok());
-        let e = check_rate(&config, false).unwrap_err();
+        assert!(check_rate(n, &config, true).is_ok());
+        let e = check_rate(n, &config, false).unwrap_err();
         assert!(e.to_string().contains("plain Sync Read"), "{e}");
     }
 }

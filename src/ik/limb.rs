@@ -8,7 +8,7 @@ use super::basis::{BasisFamily, RootBasis};
 use super::limits::{self, Arc, Constraint, Family, JointAxes, Sinusoid, Turn, fit, hint_cost};
 use super::swivel::{self, SwivelTable, TableBlend};
 use super::{Goal, IkError, OrientationOutcome, REACHED_M, Solution, Swivel, nearest};
-use crate::config::Config;
+use crate::puppet::Puppet;
 use crate::servo::decompose::{rotation_angle, wrap};
 use crate::skeleton::{Frames, Joint, Limb, Segment};
 use crate::trig::{angle_of_unit, angle_of_unit_x2, atan2};
@@ -156,7 +156,7 @@ pub(super) struct Hint {
 
 impl LimbSolver {
     /// The solver for `limb` on `config`'s body, servos and swivel table.
-    pub fn new(config: &Config, limb: Limb) -> Result<LimbSolver, IkError> {
+    pub fn new(config: &Puppet, limb: Limb) -> Result<LimbSolver, IkError> {
         let (root, middle, end) = limb.joints();
         let body = &config.body;
         for (joint, expected) in [(middle, root), (end, middle)] {

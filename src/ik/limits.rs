@@ -25,7 +25,7 @@ use std::f64::consts::{FRAC_PI_2, PI, TAU};
 use glam::{DMat3, DQuat, DVec3};
 
 use super::basis::BasisFamily;
-use crate::config::Config;
+use crate::puppet::Puppet;
 use crate::servo::decompose::{decompose, rotation_angle, twist_angle, wrap};
 use crate::skeleton::Joint;
 use crate::trig::{angle_of_unit, atan2, atan2x2};
@@ -376,7 +376,7 @@ struct Crossing {
 
 impl JointAxes {
     #[must_use]
-    pub fn new(config: &Config, joint: Joint) -> JointAxes {
+    pub fn new(config: &Puppet, joint: Joint) -> JointAxes {
         let idx = config.joint_servos[joint.index()].as_slice();
         let mut axes = [DVec3::X, DVec3::Y, DVec3::Z];
         let mut servo = [0; 3];
@@ -1062,7 +1062,7 @@ mod tests {
     fn nearest_feasible_agrees_with_a_dense_sweep() {
         // Random families against the default shoulder's axes and limits: the analytic boundary
         // search and a 0.05° sweep must pick the same φ (to the sweep's step).
-        let config = Config::default_puppet(None).unwrap();
+        let config = crate::config::PuppetFile::default_puppet(None).unwrap().puppet;
         let axes = JointAxes::new(&config, Joint::LShoulder);
         let mut s = XorShift::new(99);
         let mut compared = 0;

@@ -10,7 +10,7 @@ use glam::DVec3;
 use serde::Serialize;
 
 use super::{Goal, IkError, LimbSolver};
-use crate::config::Config;
+use crate::puppet::Puppet;
 use crate::servo::mapping::{angles_from_ticks, pose_from_servo_angles};
 use crate::skeleton::{Limb, Pose};
 
@@ -63,7 +63,7 @@ pub struct IkReport {
 impl IkReport {
     /// Solves `limb` for `target` on the rest pose (hint: every servo at 0).
     pub fn new(
-        config: &Config,
+        config: &Puppet,
         limb: Limb,
         target: DVec3,
         swivel_rad: Option<f64>,
@@ -224,7 +224,7 @@ mod tests {
 
     #[test]
     fn report_ticks_are_within_limits_and_fk_within_the_bound() {
-        let config = Config::default_puppet(None).unwrap();
+        let config = crate::config::PuppetFile::default_puppet(None).unwrap().puppet;
         let target = DVec3::new(0.25, 1.1, 0.25);
         let r = IkReport::new(&config, Limb::LArm, target, None).unwrap();
         assert!(r.reached, "{}", r.to_table());

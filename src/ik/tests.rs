@@ -10,7 +10,7 @@ use glam::{DQuat, DVec3};
 
 use super::*;
 use crate::alloc_count::allocations_during;
-use crate::config::Config;
+use crate::puppet::Puppet;
 use crate::servo::decompose::{rotation_angle, wrap};
 use crate::servo::mapping::pose_from_servo_angles;
 use crate::skeleton::{Frames, Pose};
@@ -19,9 +19,12 @@ use crate::test_rng::XorShift;
 /// Targets per limb per puppet in the property tests.
 const TARGETS: usize = 10_000;
 
-fn puppets() -> [Config; 2] {
+fn puppets() -> [Puppet; 2] {
     let op3 = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/robotis-op3.toml");
-    [Config::default_puppet(None).unwrap(), Config::load(&op3, None).unwrap()]
+    [
+        crate::config::PuppetFile::default_puppet(None).unwrap().puppet,
+        crate::config::PuppetFile::load(&op3, None).unwrap().puppet,
+    ]
 }
 
 /// A uniform random point in the cube of half-edge `r` around `c`.
@@ -30,14 +33,14 @@ fn in_cube(c: DVec3, r: f64, rng: &mut XorShift) -> DVec3 {
 }
 
 /// Random angles within limits for the limb's servos (others stay as they are).
-fn random_limb_angles(config: &Config, solver: &LimbSolver, rng: &mut XorShift, angles: &mut [f64]) {
+fn random_limb_angles(config: &Puppet, solver: &LimbSolver, rng: &mut XorShift, angles: &mut [f64]) {
     for i in solver.servos() {
         let s = &config.servos[i];
         angles[i] = rng.range(s.min_rad, s.max_rad);
     }
 }
 
-fn frames_of(config: &Config, root_pose: &Pose, angles: &[f64]) -> Frames {
+fn frames_of(config: &Puppet, root_pose: &Pose, angles: &[f64]) -> Frames {
     // The root has no servo: its rotation and translation come from `root_pose`.
     let mut pose = *root_pose;
     pose_from_servo_angles(config, angles, &mut pose);
@@ -45,7 +48,7 @@ fn frames_of(config: &Config, root_pose: &Pose, angles: &[f64]) -> Frames {
     config.body.frames(&pose)
 }
 
-fn assert_within_limits(config: &Config, solver: &LimbSolver, angles: &[f64], what: &str) {
+fn assert_within_limits(config: &Puppet, solver: &LimbSolver, angles: &[f64], what: &str) {
     for i in solver.servos() {
         let s = &config.servos[i];
         assert!(
@@ -63,7 +66,7 @@ fn assert_within_limits(config: &Config, solver: &LimbSolver, angles: &[f64], wh
 
 /// FK of the angles quantised to ticks, and the bound rounding may cost: Σ half a tick × the
 /// distance from the servo's joint centre to the effector.
-fn quantised(config: &Config, solver: &LimbSolver, angles: &[f64], effector: Joint) -> (DVec3, f64) {
+fn quantised(config: &Puppet, solver: &LimbSolver, angles: &[f64], effector: Joint) -> (DVec3, f64) {
     let solved = frames_of(config, &Pose::rest(), angles);
     let mut q = angles.to_vec();
     let mut bound = 0.0;
@@ -84,7 +87,7 @@ struct Worst {
     limited: usize,
 }
 
-fn random_reachable(config: &Config, seed: u64) {
+fn random_reachable(config: &Puppet, seed: u64) {
     let rest = config.body.frames(&Pose::rest());
     for limb in Limb::ALL {
         let solver = LimbSolver::new(config, limb).unwrap();
@@ -523,7 +526,7 @@ fn natural_swivel_puts_elbows_down_and_out_and_knees_forward() {
 /// Largest per-step change of any of the limb's servos along a straight path in 1 mm steps,
 /// degrees; every step must be reached.
 fn worst_jump_deg(
-    config: &Config,
+    config: &Puppet,
     solver: &LimbSolver,
     from: DVec3,
     to: DVec3,

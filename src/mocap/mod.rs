@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 use glam::{DQuat, DVec3};
 use serde::Serialize;
 
-use crate::config::Config;
+use crate::puppet::Puppet;
 use crate::skeleton::Joint;
 
 pub use bvh::{Bvh, BvhError};
@@ -170,7 +170,7 @@ impl fmt::Debug for MocapClip {
 
 impl MocapClip {
     /// Reads, parses and retargets a BVH file for the puppet.
-    pub fn load(path: &Path, config: &Config, options: &MocapOptions) -> Result<MocapClip, MocapError> {
+    pub fn load(path: &Path, config: &Puppet, options: &MocapOptions) -> Result<MocapClip, MocapError> {
         let text = crate::files::read_text(path, crate::files::FileKind::Bvh).map_err(MocapError::File)?;
         let bvh = Bvh::parse(&text).map_err(|source| MocapError::Bvh { path: path.to_path_buf(), source })?;
         MocapClip::from_bvh(&bvh, path, config, options)
@@ -180,7 +180,7 @@ impl MocapClip {
     pub fn from_bvh(
         bvh: &Bvh,
         path: &Path,
-        config: &Config,
+        config: &Puppet,
         options: &MocapOptions,
     ) -> Result<MocapClip, MocapError> {
         let map = rig::map_rig(bvh, &options.map, |j| !config.joint_servos[j.index()].is_empty()).map_err(
@@ -412,7 +412,7 @@ Frame Time: 0.5
 ";
 
     /// A puppet of the left leg only: hip flexion and the knee.
-    fn leg_puppet() -> Config {
+    fn leg_puppet() -> Puppet {
         let text = r#"
 name = "leg"
 [skeleton]
@@ -437,13 +437,13 @@ axis = [1, 0, 0]
 min_deg = 0
 max_deg = 50
 "#;
-        Config::parse(text, Path::new("leg.toml"), Path::new("."), None).unwrap()
+        crate::config::PuppetFile::parse(text, Path::new("leg.toml"), Path::new("."), None).unwrap().puppet
     }
 
     #[test]
     fn a_partial_rig_is_an_error_naming_what_is_missing() {
         let bvh = Bvh::parse(TWO_BONES).unwrap();
-        let config = Config::default_puppet(None).unwrap();
+        let config = crate::config::PuppetFile::default_puppet(None).unwrap().puppet;
         let e =
             MocapClip::from_bvh(&bvh, Path::new("legs.bvh"), &config, &MocapOptions::default()).unwrap_err();
         let text = e.to_string();

@@ -18,7 +18,7 @@ use glam::{DQuat, DVec3};
 
 use super::bvh::Bvh;
 use super::rig::RigMap;
-use crate::config::Config;
+use crate::puppet::Puppet;
 use crate::servo::decompose::wrap;
 use crate::servo::mapping::{decompose_joint, joint_rotation};
 use crate::skeleton::{JOINT_COUNT, Joint};
@@ -127,7 +127,7 @@ fn rest_bone(bvh: &Bvh, rest: &[DVec3], map: &RigMap, joint: Joint, end: Joint) 
 
 impl Rest {
     #[must_use]
-    pub fn new(bvh: &Bvh, map: &RigMap, config: &Config) -> Rest {
+    pub fn new(bvh: &Bvh, map: &RigMap, config: &Puppet) -> Rest {
         let rest = bvh.rest_positions();
         let mut own: [Option<DQuat>; JOINT_COUNT] = [None; JOINT_COUNT];
         for (j, end) in ALIGNED {
@@ -191,7 +191,7 @@ pub fn source_bone_direction(bvh: &Bvh, map: &RigMap, f: usize, joint: Joint, en
 pub fn retarget(
     bvh: &Bvh,
     map: &RigMap,
-    config: &Config,
+    config: &Puppet,
     frames: std::ops::Range<usize>,
     in_place: bool,
     unit_m: f64,
@@ -291,7 +291,7 @@ pub fn retarget(
 /// the one that goes least beyond the limits; the previous frame's on a tie. Both branches make
 /// the same rotation (for two servos, the same bone direction), but one can be far outside the
 /// limits: a source upper arm twisted ~180° would otherwise put the shoulder's flexion there.
-fn decompose_within_limits(config: &Config, joint: Joint, local: DQuat, raw: &mut [f64]) {
+fn decompose_within_limits(config: &Puppet, joint: Joint, local: DQuat, raw: &mut [f64]) {
     let servos = config.joint_servos[joint.index()].as_slice();
     let excess = |a: &[f64]| -> f64 {
         servos
@@ -328,7 +328,7 @@ fn decompose_within_limits(config: &Config, joint: Joint, local: DQuat, raw: &mu
 /// `a₁` is unchanged by the first rotation, so `θ₂` solves `A cos θ₂ + B sin θ₂ = a₁ · want`
 /// (two solutions, or the nearest when out of reach), then `θ₁` turns the result about `a₁`. Of
 /// the two, the one least beyond the limits, then the one nearest the previous angles.
-fn point_two_servos(config: &Config, joint: Joint, bone: DVec3, want: DVec3, raw: &mut [f64]) {
+fn point_two_servos(config: &Puppet, joint: Joint, bone: DVec3, want: DVec3, raw: &mut [f64]) {
     let servos = config.joint_servos[joint.index()].as_slice();
     let (i1, i2) = (servos[0], servos[1]);
     let (a1, a2) = (config.servos[i1].axis, config.servos[i2].axis);

@@ -31,7 +31,7 @@ use std::sync::Arc;
 use super::ProximityError;
 use super::distance::{Capsule, Separation, Triangle, distance_capsule_capsule};
 use super::mesh::{MeshError, TriMesh};
-use crate::config::Config;
+use crate::puppet::Puppet;
 use crate::skeleton::{Body, Frames, JOINT_COUNT, Joint, Limb, Segment};
 
 /// Hand length from the wrist to the fingertips, default body (× scale).
@@ -128,14 +128,14 @@ pub struct BodyVolumes {
 impl BodyVolumes {
     /// The puppet's body with its configured radii.
     #[must_use]
-    pub fn from_config(config: &Config) -> BodyVolumes {
+    pub fn from_config(config: &Puppet) -> BodyVolumes {
         BodyVolumes::new(&config.body, &config.radius_m)
     }
 
     /// The puppet's body with its configured radii and surface meshes: the model file's
-    /// segment geometry (`[body] segment_geometry = "model"`, [`Config::model_segment_meshes`])
+    /// segment geometry (`[body] segment_geometry = "model"`, [`Puppet::model_segment_meshes`])
     /// and the `[body.mesh]` OBJ files, which take precedence for their segments.
-    pub fn from_config_with_meshes(config: &Config) -> Result<BodyVolumes, ProximityError> {
+    pub fn from_config_with_meshes(config: &Puppet) -> Result<BodyVolumes, ProximityError> {
         let mut volumes = BodyVolumes::from_config(config);
         let model_file = match &config.skeleton.source {
             crate::skeleton::SkeletonSource::File(p) => p.clone(),
@@ -427,8 +427,8 @@ mod tests {
     use super::*;
     use crate::skeleton::Pose;
 
-    fn volumes() -> (Config, BodyVolumes) {
-        let config = Config::default_puppet(None).unwrap();
+    fn volumes() -> (Puppet, BodyVolumes) {
+        let config = crate::config::PuppetFile::default_puppet(None).unwrap().puppet;
         let v = BodyVolumes::from_config(&config);
         (config, v)
     }

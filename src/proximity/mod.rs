@@ -29,8 +29,8 @@ pub use body::{BodyContact, BodyVolumes, PosedBody, SegmentSet};
 pub use hazard::{Hazard, HazardMotion, HazardShape};
 pub use mesh::{MeshError, MeshHit, TriMesh};
 
-use crate::config::Config;
 use crate::config::scenario::{HazardKind, Scenario};
+use crate::puppet::Puppet;
 use crate::skeleton::{Frames, JOINT_COUNT, Limb, LimbPart, Segment};
 use distance::{
     Capsule, Separation, distance_capsule_box, distance_capsule_capsule, distance_capsule_sphere,
@@ -295,7 +295,7 @@ impl std::fmt::Debug for ProximityModel {
 impl ProximityModel {
     /// The puppet's body against `hazards`.
     pub fn new(
-        config: &Config,
+        config: &Puppet,
         hazards: Vec<Hazard>,
         settings: ProximitySettings,
     ) -> Result<ProximityModel, ProximityError> {
@@ -313,7 +313,7 @@ impl ProximityModel {
             .iter()
             .map(|h| Hazard::from_spec(h, &scenario.base_dir))
             .collect::<Result<Vec<_>, _>>()?;
-        ProximityModel::new(&scenario.config, hazards, settings)
+        ProximityModel::new(&scenario.puppet, hazards, settings)
     }
 
     /// Given body volumes against `hazards`.

@@ -8,11 +8,11 @@ use super::*;
 use crate::config::scenario::{HazardKind, Scenario};
 use crate::skeleton::{Joint, Pose};
 
-fn config() -> Config {
-    Config::default_puppet(None).unwrap()
+fn config() -> Puppet {
+    crate::config::PuppetFile::default_puppet(None).unwrap().puppet
 }
 
-fn rest_frames(config: &Config) -> Frames {
+fn rest_frames(config: &Puppet) -> Frames {
     config.body.frames(&Pose::rest())
 }
 

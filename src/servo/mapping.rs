@@ -5,13 +5,13 @@ use glam::{DQuat, DVec3};
 
 use super::decompose::decompose;
 
-use crate::config::Config;
+use crate::puppet::Puppet;
 use crate::skeleton::{Joint, Pose};
 
 /// The local rotation of `joint` for per-servo angles (`angles[i]` belongs to
 /// `config.servos[i]`).
 #[must_use]
-pub fn joint_rotation(config: &Config, joint: Joint, angles: &[f64]) -> DQuat {
+pub fn joint_rotation(config: &Puppet, joint: Joint, angles: &[f64]) -> DQuat {
     config.joint_servos[joint.index()]
         .as_slice()
         .iter()
@@ -20,7 +20,7 @@ pub fn joint_rotation(config: &Config, joint: Joint, angles: &[f64]) -> DQuat {
 
 /// Writes every joint's rotation for per-servo angles into `pose` (the root translation is
 /// left as it is). Allocation-free.
-pub fn pose_from_servo_angles(config: &Config, angles: &[f64], pose: &mut Pose) {
+pub fn pose_from_servo_angles(config: &Puppet, angles: &[f64], pose: &mut Pose) {
     debug_assert_eq!(angles.len(), config.servos.len());
     for j in Joint::ALL {
         pose.rotation[j.index()] = joint_rotation(config, j, angles);
@@ -31,7 +31,7 @@ pub fn pose_from_servo_angles(config: &Config, angles: &[f64], pose: &mut Pose) 
 /// decomposition onto the servos' axes), written into `angles` at the servos' indices; the
 /// branch nearest the angles already there is chosen. Returns the residual rotation angle the
 /// servos cannot make (0 for a fully actuated joint; passive joints return the whole angle).
-pub fn decompose_joint(config: &Config, joint: Joint, q: DQuat, angles: &mut [f64]) -> f64 {
+pub fn decompose_joint(config: &Puppet, joint: Joint, q: DQuat, angles: &mut [f64]) -> f64 {
     let idx = config.joint_servos[joint.index()].as_slice();
     let mut axes = [DVec3::ZERO; 3];
     let mut hint = [0.0; 3];
@@ -48,7 +48,7 @@ pub fn decompose_joint(config: &Config, joint: Joint, q: DQuat, angles: &mut [f6
 }
 
 /// Per-servo joint angles from tick readings (`ticks[i]` belongs to `config.servos[i]`).
-pub fn angles_from_ticks(config: &Config, ticks: &[i32], angles: &mut [f64]) {
+pub fn angles_from_ticks(config: &Puppet, ticks: &[i32], angles: &mut [f64]) {
     for ((a, &t), s) in angles.iter_mut().zip(ticks).zip(&config.servos) {
         *a = s.angle_from_ticks(t);
     }
@@ -62,7 +62,7 @@ mod tests {
 
     #[test]
     fn elbow_servo_ticks_flex_the_forearm_forward() {
-        let config = Config::default_puppet(None).unwrap();
+        let config = crate::config::PuppetFile::default_puppet(None).unwrap().puppet;
         let elbow = config.servos.iter().position(|s| s.id == 4).unwrap();
         let mut ticks: Vec<i32> = config.servos.iter().map(|s| s.offset_ticks).collect();
         ticks[elbow] = 2048 + 1024; // +90° of flexion
@@ -79,7 +79,7 @@ mod tests {
 
     #[test]
     fn a_joints_servos_compose_proximal_first() {
-        let config = Config::default_puppet(None).unwrap();
+        let config = crate::config::PuppetFile::default_puppet(None).unwrap().puppet;
         let mut angles = vec![0.0; config.servos.len()];
         let idx = |id| config.servos.iter().position(|s| s.id == id).unwrap();
         angles[idx(1)] = 0.3; // flexion about -X

@@ -7,7 +7,8 @@ use flinch_sim::{FaultSpec, Model as SimModel, ServoSetup, SharedSim, Sim, SimCl
 use super::bus::{BusError, ErrorKind};
 use super::dynamixel::DynamixelBus;
 use super::model::Model;
-use crate::config::Config;
+use super::spec::ServoSpec;
+use crate::settings::BusSettings;
 
 /// Options of the simulated bus.
 #[derive(Debug, Clone)]
@@ -43,11 +44,10 @@ fn sim_model(m: Model) -> SimModel {
     }
 }
 
-/// The simulator configuration for `config`'s servos at its baud rate.
+/// The simulator configuration for `servos` at the bus's baud rate.
 #[must_use]
-pub fn sim_config(config: &Config, options: &SimOptions) -> SimConfig {
-    let servos = config
-        .servos
+pub fn sim_config(servos: &[ServoSpec], bus: &BusSettings, options: &SimOptions) -> SimConfig {
+    let servos = servos
         .iter()
         .enumerate()
         .map(|(i, s)| ServoSetup {
@@ -64,26 +64,31 @@ pub fn sim_config(config: &Config, options: &SimOptions) -> SimConfig {
         .collect();
     SimConfig {
         servos,
-        baud_rate: config.bus.baud_rate,
+        baud_rate: bus.baud_rate,
         wire_time: options.wire_time,
         faults: options.faults.clone(),
         seed: options.seed,
     }
 }
 
-/// Builds the simulated servos of `config` at its baud rate, in lock-step with a virtual clock.
-pub fn sim_backend(config: &Config, options: &SimOptions) -> Result<SimBackend, flinch_sim::SimError> {
-    sim_backend_paced(config, options, None)
+/// Builds the simulated `servos` at the bus's baud rate, in lock-step with a virtual clock.
+pub fn sim_backend(
+    servos: &[ServoSpec],
+    bus: &BusSettings,
+    options: &SimOptions,
+) -> Result<SimBackend, flinch_sim::SimError> {
+    sim_backend_paced(servos, bus, options, None)
 }
 
 /// Like [`sim_backend`], with a pacer that makes waiting for replies take real time (for
 /// real-clock runs against the in-process simulator).
 pub fn sim_backend_paced(
-    config: &Config,
+    servos: &[ServoSpec],
+    bus: &BusSettings,
     options: &SimOptions,
     pacer: Option<Pacer>,
 ) -> Result<SimBackend, flinch_sim::SimError> {
-    let sim = Sim::new(sim_config(config, options))?;
+    let sim = Sim::new(sim_config(servos, bus, options))?;
     let shared = SharedSim::new(sim);
     let clock = SimClock::new();
     let paced = move |port: SimPort| match &pacer {
@@ -102,12 +107,13 @@ pub fn sim_backend_paced(
             }
         }
     };
-    let mut bus = DynamixelBus::new(Box::new(port)).with_reopen(Box::new(reopen));
-    for s in &config.servos {
+    let dynamixel = DynamixelBus::new(Box::new(port)).with_reopen(Box::new(reopen));
+    let mut dynamixel = dynamixel;
+    for s in servos {
         let (low, high) = s.limit_ticks();
-        bus.set_limits(s.id, low as i32, high as i32);
+        dynamixel.set_limits(s.id, low as i32, high as i32);
     }
-    Ok(SimBackend { bus, sim: shared, clock })
+    Ok(SimBackend { bus: dynamixel, sim: shared, clock })
 }
 
 #[cfg(test)]
@@ -121,13 +127,14 @@ mod tests {
 
     #[test]
     fn startup_programs_every_servo_and_holds_it() {
-        let config = Config::default_puppet(None).unwrap();
+        let crate::config::PuppetFile { puppet: config, settings } =
+            crate::config::PuppetFile::default_puppet(None).unwrap();
         let elbow = config.servos.iter().position(|s| s.id == 4).unwrap();
         let mut initial = vec![2048; config.servos.len()];
         initial[elbow] = 1500; // outside the elbow's 2048..=3755
         let options = SimOptions { initial_ticks: Some(initial), ..SimOptions::default() };
-        let mut b = sim_backend(&config, &options).unwrap();
-        let prepared = prepare(&mut b.bus, &config, StartupOptions::default()).unwrap();
+        let mut b = sim_backend(&config.servos, &settings.bus, &options).unwrap();
+        let prepared = prepare(&mut b.bus, &config.servos, &settings.bus, StartupOptions::default()).unwrap();
         assert!(prepared.fast_sync_read);
         assert_eq!(prepared.outside_limits, [(4, 1500, 2048)]);
         let sim = b.sim.lock();
@@ -156,11 +163,12 @@ mod tests {
 
     #[test]
     fn a_wrong_model_is_named() {
-        let config = Config::default_puppet(None).unwrap();
-        let mut b = sim_backend(&config, &SimOptions::default()).unwrap();
+        let crate::config::PuppetFile { puppet: config, settings } =
+            crate::config::PuppetFile::default_puppet(None).unwrap();
+        let mut b = sim_backend(&config.servos, &settings.bus, &SimOptions::default()).unwrap();
         // Pretend servo 4 is an XL330 by rewriting its model number in the sim.
         b.sim.lock().servo_mut(4).unwrap().poke(u16::from(reg::MODEL_NUMBER.addr), &1200u16.to_le_bytes());
-        match prepare(&mut b.bus, &config, StartupOptions::default()) {
+        match prepare(&mut b.bus, &config.servos, &settings.bus, StartupOptions::default()) {
             Err(e @ StartupError::ModelMismatch { id: 4, found: 1200, .. }) => {
                 assert!(e.to_string().contains("servo id 4 is model number 1200 (XL330-M288)"), "{e}");
             }
@@ -170,12 +178,13 @@ mod tests {
 
     #[test]
     fn missing_servos_are_listed() {
-        let mut config = Config::default_puppet(None).unwrap();
+        let crate::config::PuppetFile { puppet: mut config, settings } =
+            crate::config::PuppetFile::default_puppet(None).unwrap();
         let sim_config = config.clone();
-        let mut b = sim_backend(&sim_config, &SimOptions::default()).unwrap();
+        let mut b = sim_backend(&sim_config.servos, &settings.bus, &SimOptions::default()).unwrap();
         config.servos[0].id = 40;
         config.servos[1].id = 41;
-        match prepare(&mut b.bus, &config, StartupOptions::default()) {
+        match prepare(&mut b.bus, &config.servos, &settings.bus, StartupOptions::default()) {
             Err(e @ StartupError::Missing { .. }) => {
                 assert!(e.to_string().starts_with("servo id 40, 41 did not answer"), "{e}");
             }
@@ -185,10 +194,11 @@ mod tests {
 
     #[test]
     fn old_firmware_reads_with_sync_read() {
-        let config = Config::default_puppet(None).unwrap();
+        let crate::config::PuppetFile { puppet: config, settings } =
+            crate::config::PuppetFile::default_puppet(None).unwrap();
         let options = SimOptions { firmware: 44, ..SimOptions::default() };
-        let mut b = sim_backend(&config, &options).unwrap();
-        let prepared = prepare(&mut b.bus, &config, StartupOptions::default()).unwrap();
+        let mut b = sim_backend(&config.servos, &settings.bus, &options).unwrap();
+        let prepared = prepare(&mut b.bus, &config.servos, &settings.bus, StartupOptions::default()).unwrap();
         assert!(!prepared.fast_sync_read);
         assert!(!b.bus.fast_sync_read());
         assert_eq!(b.sim.lock().instruction_count(flinch_sim::Instruction::FastSyncRead), 0);

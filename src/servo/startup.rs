@@ -7,7 +7,7 @@ use super::bus::{Bus, BusError, ErrorKind, Reading, Registers, ServoInfo};
 use super::model::{Model, rad_s_to_velocity_units};
 use super::reg;
 use super::spec::ServoSpec;
-use crate::config::Config;
+use crate::settings::{BusSettings, RunSettings};
 
 /// Why the bus could not be brought up.
 #[derive(Debug, thiserror::Error)]
@@ -57,17 +57,19 @@ fn retry<T>(f: impl FnMut() -> Result<T, BusError>) -> Result<T, BusError> {
     super::bus::retry(ATTEMPTS, f)
 }
 
-/// Prepares every servo of `config` on `bus` and enables torque. On return each servo holds its
+/// Prepares every servo of `servos` on `bus` and enables torque. On return each servo holds its
 /// present position (clamped into its limits) at a low Profile Velocity.
 pub fn prepare(
     bus: &mut dyn Bus,
-    config: &Config,
+    servos: &[ServoSpec],
+    settings: &BusSettings,
     options: StartupOptions,
 ) -> Result<Prepared, StartupError> {
     bus.set_read_timeout(options.timeout)?;
-    let mut servos = Vec::with_capacity(config.servos.len());
+    let specs = servos;
+    let mut servos = Vec::with_capacity(specs.len());
     let mut missing = Vec::new();
-    for spec in &config.servos {
+    for spec in specs {
         // A ping without an answer is tried again too before the servo counts as missing.
         let info = retry(|| match bus.ping(spec.id)? {
             None => Err(BusError::new(ErrorKind::Timeout, "ping", Some(spec.id), "no status")),
@@ -90,21 +92,18 @@ pub fn prepare(
         }
     }
     if !missing.is_empty() {
-        return Err(StartupError::Missing { ids: missing, baud_rate: config.bus.baud_rate });
+        return Err(StartupError::Missing { ids: missing, baud_rate: settings.baud_rate });
     }
-    let fast_sync_read = config
-        .servos
-        .iter()
-        .zip(&servos)
-        .all(|(spec, info)| info.firmware >= spec.model.fast_sync_read_firmware());
+    let fast_sync_read =
+        specs.iter().zip(&servos).all(|(spec, info)| info.firmware >= spec.model.fast_sync_read_firmware());
 
     bus.use_fast_sync_read(fast_sync_read);
-    let ids: Vec<u8> = config.servos.iter().map(|s| s.id).collect();
+    let ids: Vec<u8> = specs.iter().map(|s| s.id).collect();
     for &id in &ids {
         retry(|| bus.write(id, reg::TORQUE_ENABLE, 0))?;
     }
-    for spec in &config.servos {
-        program_eeprom(bus, spec, config)?;
+    for spec in specs {
+        program_eeprom(bus, spec, settings)?;
     }
 
     // Hold each servo where it is: goal = present, clamped into its limits, reached slowly.
@@ -112,7 +111,7 @@ pub fn prepare(
     read_positions_retrying(bus, &ids, &mut readings, ATTEMPTS)?;
     let mut present = Vec::with_capacity(ids.len());
     let mut outside_limits = Vec::new();
-    for (spec, r) in config.servos.iter().zip(&readings) {
+    for (spec, r) in specs.iter().zip(&readings) {
         let (low, high) = spec.limit_ticks();
         let goal = i64::from(r.ticks).clamp(low, high) as i32;
         if goal != r.ticks {
@@ -131,11 +130,11 @@ pub fn prepare(
 
 /// Programs what flinch sets in a servo's EEPROM (torque must be off): Status Return Level,
 /// position mode, Return Delay Time, the position limits and the velocity limit.
-pub fn program_eeprom(bus: &mut dyn Bus, spec: &ServoSpec, config: &Config) -> Result<(), BusError> {
+pub fn program_eeprom(bus: &mut dyn Bus, spec: &ServoSpec, settings: &BusSettings) -> Result<(), BusError> {
     let id = spec.id;
     let (low, high) = spec.limit_ticks();
     // The bus validated return_delay_us as an even number of µs in 0–508.
-    let return_delay_units = u8::try_from(config.bus.return_delay_us / 2).unwrap_or(u8::MAX);
+    let return_delay_units = u8::try_from(settings.return_delay_us / 2).unwrap_or(u8::MAX);
     for (register, value) in [
         (reg::STATUS_RETURN_LEVEL, reg::STATUS_RETURN_ALL),
         (reg::OPERATING_MODE, reg::MODE_POSITION),
@@ -160,16 +159,16 @@ pub fn program_eeprom(bus: &mut dyn Bus, spec: &ServoSpec, config: &Config) -> R
 pub fn restore_servo(
     bus: &mut dyn Bus,
     spec: &ServoSpec,
-    config: &Config,
+    settings: &RunSettings,
     goal: i32,
     limp: bool,
 ) -> Result<(), BusError> {
     let id = spec.id;
     retry(|| bus.write(id, reg::TORQUE_ENABLE, 0))?;
-    program_eeprom(bus, spec, config)?;
+    program_eeprom(bus, spec, &settings.bus)?;
     let units = rad_s_to_velocity_units(spec.velocity_limit_rad_s);
     retry(|| bus.write(id, reg::PROFILE_VELOCITY, units))?;
-    rearm_watchdog(bus, id, config)?;
+    rearm_watchdog(bus, id, settings.safety.watchdog_ms)?;
     let (low, high) = spec.limit_ticks();
     let goal = i64::from(goal).clamp(low, high) as i32;
     retry(|| bus.write(id, reg::GOAL_POSITION, goal))?;
@@ -181,10 +180,10 @@ pub fn restore_servo(
 
 /// Clears a servo's Bus Watchdog (0, the only value an expired one takes) and arms it with the
 /// configured period again.
-pub fn rearm_watchdog(bus: &mut dyn Bus, id: u8, config: &Config) -> Result<(), BusError> {
+pub fn rearm_watchdog(bus: &mut dyn Bus, id: u8, watchdog_ms: u32) -> Result<(), BusError> {
     retry(|| bus.set_bus_watchdog(&[id], Duration::ZERO))?;
-    if config.safety.watchdog_ms > 0 {
-        let period = Duration::from_millis(u64::from(config.safety.watchdog_ms));
+    if watchdog_ms > 0 {
+        let period = Duration::from_millis(u64::from(watchdog_ms));
         retry(|| bus.set_bus_watchdog(&[id], period))?;
     }
     Ok(())

@@ -5,16 +5,17 @@ use std::collections::BTreeMap;
 use proptest::prelude::*;
 
 use super::*;
-use crate::config::Safety;
 use crate::config::scenario::{Interpolation, KeyframeSpec, MotionSpec};
+use crate::settings::{RunSettings, Safety};
 
-fn config_with(safety: Safety) -> Arc<Config> {
-    let mut c = Config::default_puppet(None).unwrap();
-    c.safety = safety;
-    Arc::new(c)
+/// The default puppet, run with `safety`.
+fn config_with(safety: Safety) -> (Arc<Puppet>, RunSettings) {
+    let mut file = crate::config::PuppetFile::default_puppet(None).unwrap();
+    file.settings.safety = safety;
+    (Arc::new(file.puppet), file.settings)
 }
 
-fn readings_at(config: &Config, angles: &[f64]) -> Vec<Reading> {
+fn readings_at(config: &Puppet, angles: &[f64]) -> Vec<Reading> {
     config
         .servos
         .iter()
@@ -31,14 +32,14 @@ fn failed() -> Measured<'static> {
     Measured { readings: &[], ok: false }
 }
 
-fn walk(config: &Config) -> MainMotion {
+fn walk(config: &Puppet) -> MainMotion {
     MainMotion::new(&MotionSpec::Walk { period_s: 1.0, stride: 1.0, arm_swing: 1.0, phase_deg: 0.0 }, config)
 }
 
 #[test]
 fn nothing_is_commanded_before_a_good_read() {
-    let config = config_with(Safety::default());
-    let mut c = Controller::new(config.clone(), walk(&config));
+    let (config, settings) = config_with(Safety::default());
+    let mut c = Controller::new(config.clone(), &settings, walk(&config));
     for k in 0..5 {
         let out = c.tick(f64::from(k) * 0.01, failed());
         assert!(out.goals.iter().all(Option::is_none));
@@ -47,14 +48,14 @@ fn nothing_is_commanded_before_a_good_read() {
 
 #[test]
 fn start_ramps_from_the_measured_pose_at_reduced_speed() {
-    let config = config_with(Safety { start_speed: 0.25, ..Safety::default() });
+    let (config, settings) = config_with(Safety { start_speed: 0.25, ..Safety::default() });
     let n = config.servos.len();
     // The puppet starts with every joint at +20° (clamped where that is outside a limit).
     let start: Vec<f64> = config.servos.iter().map(|s| s.clamp_angle(20f64.to_radians())).collect();
     let readings = readings_at(&config, &start);
     let rest = MainMotion::Rest;
-    let mut c = Controller::new(config.clone(), rest);
-    let dt = config.period_s();
+    let mut c = Controller::new(config.clone(), &settings, rest);
+    let dt = settings.period_s();
     let mut prev: Option<Vec<f64>> = None;
     let mut saw_startup = false;
     for k in 0..400 {
@@ -97,18 +98,19 @@ fn start_ramps_from_the_measured_pose_at_reduced_speed() {
 
 #[test]
 fn a_servo_outside_its_limits_gets_the_nearest_limit_and_does_not_block_the_others() {
-    let config = config_with(Safety::default());
+    let (config, settings) = config_with(Safety::default());
     let elbow = config.servos.iter().position(|s| s.id == 4).unwrap();
     let mut angles = vec![0.0; config.servos.len()];
     angles[elbow] = -30f64.to_radians(); // elbow limits are 0–150°
     let readings = readings_at(&config, &angles);
-    let mut c = Controller::new(config.clone(), walk(&config));
+    let mut c = Controller::new(config.clone(), &settings, walk(&config));
     let out = c.tick(0.0, ok(&readings));
     let s = &config.servos[elbow];
     let (low, _) = s.limit_ticks();
     // The nearest limit, plus at most one start-ramp step toward the walk's elbow angle.
-    let step = (s.velocity_limit_rad_s * Safety::default().start_speed * config.period_s() / s.rad_per_tick())
-        .ceil() as i64;
+    let step = (s.velocity_limit_rad_s * Safety::default().start_speed * settings.period_s()
+        / s.rad_per_tick())
+    .ceil() as i64;
     let g = i64::from(out.goals[elbow].unwrap());
     assert!((low..=low + step).contains(&g), "goal {g}, limit {low}");
     // The rest of the body follows the walk even though the elbow's reading stays outside.
@@ -146,7 +148,7 @@ proptest! {
         keys in prop::collection::vec(prop::collection::vec(-720.0f64..720.0, 23), 2..6),
         start in prop::collection::vec(-3.0f64..3.0, 23),
     ) {
-        let config = config_with(Safety::default());
+        let (config, settings) = config_with(Safety::default());
         let frames: Vec<_> = keys
             .iter()
             .enumerate()
@@ -165,12 +167,12 @@ proptest! {
             .collect();
         let spec = clip_of(&frames);
         crate::config::scenario::validate_motion(&spec, &config).unwrap();
-        let mut c = Controller::new(config.clone(), MainMotion::new(&spec, &config));
+        let mut c = Controller::new(config.clone(), &settings, MainMotion::new(&spec, &config));
         // Raw readings anywhere in the servo's range, even outside the limits.
         let readings: Vec<Reading> = config.servos.iter().zip(&start)
             .map(|(s, &a)| Reading { ticks: (s.offset_ticks + (a * 651.9) as i32).clamp(0, 4095), alert: false })
             .collect();
-        let dt = config.period_s();
+        let dt = settings.period_s();
         let mut prev: Option<Vec<Option<i32>>> = None;
         for k in 0..150 {
             let out = c.tick(f64::from(k) * dt, ok(&readings));
@@ -191,9 +193,9 @@ proptest! {
 
 #[test]
 fn estop_hold_freezes_and_reset_ramps_on() {
-    let config = config_with(Safety::default());
+    let (config, settings) = config_with(Safety::default());
     let readings = readings_at(&config, &vec![0.0; config.servos.len()]);
-    let mut c = Controller::new(config.clone(), walk(&config));
+    let mut c = Controller::new(config.clone(), &settings, walk(&config));
     for k in 0..100 {
         c.tick(f64::from(k) * 0.01, ok(&readings));
     }
@@ -215,9 +217,9 @@ fn estop_hold_freezes_and_reset_ramps_on() {
 
 #[test]
 fn estop_torque_off_sends_no_goals_and_goes_limp() {
-    let config = config_with(Safety { estop: EstopMode::TorqueOff, ..Safety::default() });
+    let (config, settings) = config_with(Safety { estop: EstopMode::TorqueOff, ..Safety::default() });
     let readings = readings_at(&config, &vec![0.0; config.servos.len()]);
-    let mut c = Controller::new(config.clone(), walk(&config));
+    let mut c = Controller::new(config.clone(), &settings, walk(&config));
     c.tick(0.0, ok(&readings));
     c.estop();
     let out = c.tick(0.01, ok(&readings));
@@ -231,14 +233,14 @@ fn estop_torque_off_sends_no_goals_and_goes_limp() {
 
 #[test]
 fn shutdown_ramps_to_rest_within_the_time_then_torque_off() {
-    let config = config_with(Safety { shutdown_time_s: 1.5, ..Safety::default() });
+    let (config, settings) = config_with(Safety { shutdown_time_s: 1.5, ..Safety::default() });
     let bent: Vec<f64> = config.servos.iter().map(|s| s.clamp_angle(0.6)).collect();
     let readings = readings_at(&config, &bent);
-    let mut c = Controller::new(config.clone(), MainMotion::Rest);
+    let mut c = Controller::new(config.clone(), &settings, MainMotion::Rest);
     // Hold the bent pose: a clip of constant angles would do; here the first tick commands the
     // measured pose, then shutdown starts at once.
     c.tick(0.0, ok(&readings));
-    let dt = config.period_s();
+    let dt = settings.period_s();
     c.begin_shutdown(dt, ShutdownReason::Signal);
     let mut t = dt;
     let mut finished_at = None;
@@ -260,9 +262,9 @@ fn shutdown_ramps_to_rest_within_the_time_then_torque_off() {
 
 #[test]
 fn failed_reads_hold_then_escalate_and_recover() {
-    let config = config_with(Safety { max_failed_reads: 3, ..Safety::default() });
+    let (config, settings) = config_with(Safety { max_failed_reads: 3, ..Safety::default() });
     let readings = readings_at(&config, &vec![0.0; config.servos.len()]);
-    let mut c = Controller::new(config.clone(), walk(&config));
+    let mut c = Controller::new(config.clone(), &settings, walk(&config));
     let mut t = 0.0;
     for _ in 0..50 {
         c.tick(t, ok(&readings));
@@ -295,13 +297,13 @@ fn failed_reads_hold_then_escalate_and_recover() {
 
 #[test]
 fn read_failure_policy_stop_ends_the_run() {
-    let config = config_with(Safety {
+    let (config, settings) = config_with(Safety {
         max_failed_reads: 2,
         on_read_failure: ReadFailurePolicy::Stop,
         ..Safety::default()
     });
     let readings = readings_at(&config, &vec![0.0; config.servos.len()]);
-    let mut c = Controller::new(config.clone(), walk(&config));
+    let mut c = Controller::new(config.clone(), &settings, walk(&config));
     c.tick(0.0, ok(&readings));
     c.tick(0.01, failed());
     let out = c.tick(0.02, failed());
@@ -311,9 +313,9 @@ fn read_failure_policy_stop_ends_the_run() {
 
 #[test]
 fn an_alert_makes_only_that_servo_limp() {
-    let config = config_with(Safety::default());
+    let (config, settings) = config_with(Safety::default());
     let readings = readings_at(&config, &vec![0.0; config.servos.len()]);
-    let mut c = Controller::new(config.clone(), walk(&config));
+    let mut c = Controller::new(config.clone(), &settings, walk(&config));
     c.tick(0.0, ok(&readings));
     assert!(c.on_hardware_error(0.0, 3, 0x20));
     let out = c.tick(0.01, ok(&readings));

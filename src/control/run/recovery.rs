@@ -6,12 +6,12 @@
 use std::time::Duration;
 
 use super::{Loop, SETUP_ATTEMPTS, join_ids};
-use crate::config::AlertPolicy;
 use crate::control::link::Link;
 use crate::record::sample::{Event, FaultKind};
 use crate::servo::bus::{Bus, BusError, ErrorKind, retry};
 use crate::servo::reg;
 use crate::servo::startup::{rearm_watchdog, restore_servo};
+use crate::settings::AlertPolicy;
 
 /// Bus Watchdog (98) reads this once it has expired.
 const WATCHDOG_EXPIRED: u8 = 0xFF;
@@ -44,7 +44,7 @@ impl Loop {
             return false;
         }
         self.check_pending = false;
-        let watchdog_set = self.config.safety.watchdog_ms > 0;
+        let watchdog_set = self.settings.safety.watchdog_ms > 0;
         let mut recovered = false;
         let mut tripped: Vec<u8> = Vec::new();
         for i in 0..self.ids.len() {
@@ -56,7 +56,7 @@ impl Loop {
                 recovered = true;
             } else if wd == WATCHDOG_EXPIRED {
                 tripped.push(id);
-                match rearm_watchdog(link, id, &self.config) {
+                match rearm_watchdog(link, id, self.settings.safety.watchdog_ms) {
                     Ok(()) => recovered = true,
                     Err(e) => {
                         tracing::error!("servo {id}: cannot clear its Bus Watchdog ({e}); it ignores goals");
@@ -116,7 +116,7 @@ impl Loop {
     /// Sets servo `i` up again after its RAM was reset, holding where it stands; torque as before.
     fn restore(&mut self, link: &mut Link<'_>, i: usize) -> bool {
         let spec = &self.config.servos[i];
-        match restore_servo(link, spec, &self.config, self.readings[i].ticks, self.limp[i]) {
+        match restore_servo(link, spec, &self.settings, self.readings[i].ticks, self.limp[i]) {
             Ok(()) => true,
             Err(e) => {
                 tracing::error!("servo {}: cannot set it up again ({e}); it goes limp until reset", spec.id);
@@ -149,7 +149,7 @@ impl Loop {
             reg::hw::describe(status)
         );
         self.controller.on_hardware_error(t_s, i, status);
-        let AlertPolicy::Reboot { max, window_s } = self.config.safety.on_alert else {
+        let AlertPolicy::Reboot { max, window_s } = self.settings.safety.on_alert else {
             self.alerted[i] = true;
             return;
         };

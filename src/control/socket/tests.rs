@@ -60,7 +60,7 @@ impl Drop for TempDir {
 
 fn config() -> Arc<RequestContext> {
     Arc::new(RequestContext::new(
-        crate::config::Config::default_puppet(None).unwrap(),
+        crate::config::PuppetFile::default_puppet(None).unwrap().puppet,
         std::path::PathBuf::from("."),
     ))
 }

@@ -1,0 +1,98 @@
+//! The validated puppet: its skeleton and body, its servos and which joint axis each drives, its
+//! body radii and meshes, and its swivel tables. Every algorithm takes a [`Puppet`]; how it is
+//! run (bus, rate, safety) is [`crate::settings::RunSettings`], and reading it from a file is
+//! [`crate::config`]'s.
+
+use std::path::PathBuf;
+
+use glam::DVec3;
+
+use crate::ik::IkConfig;
+use crate::servo::ServoSpec;
+use crate::skeleton::{Body, JOINT_COUNT, Joint, Segment, SegmentGeometry, Skeleton};
+
+/// A segment's surface mesh (`[body.mesh]`): an OBJ file placed in the humanoid frame at rest.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SegmentMesh {
+    pub segment: Segment,
+    pub file: PathBuf,
+    pub scale: f64,
+    pub translation: DVec3,
+}
+
+/// Up to three servos driving one joint, proximal-first (indices into [`Puppet::servos`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct JointServos {
+    idx: [usize; 3],
+    len: usize,
+}
+
+impl JointServos {
+    #[must_use]
+    pub fn as_slice(&self) -> &[usize] {
+        &self.idx[..self.len]
+    }
+
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Whether the joint has its three servos (a rotation needs no more).
+    #[must_use]
+    pub fn is_full(&self) -> bool {
+        self.len == self.idx.len()
+    }
+
+    /// Adds servo `index` as the joint's next (more distal) one.
+    ///
+    /// # Panics
+    /// When the joint is full ([`JointServos::is_full`]).
+    pub fn push(&mut self, index: usize) {
+        self.idx[self.len] = index;
+        self.len += 1;
+    }
+}
+
+/// A validated puppet: what it is, apart from how it is run ([`crate::settings::RunSettings`]).
+#[derive(Debug, Clone)]
+pub struct Puppet {
+    /// The file it was read from.
+    pub file: PathBuf,
+    pub name: String,
+    pub skeleton: Skeleton,
+    pub body: Body,
+    /// Servos in file order.
+    pub servos: Vec<ServoSpec>,
+    /// Per LOA-1 joint, its servos proximal-first; empty for passive joints.
+    pub joint_servos: [JointServos; JOINT_COUNT],
+    /// Capsule radius per LOA-1 segment, metres.
+    pub radius_m: [f64; JOINT_COUNT],
+    /// Optional surface meshes of segments (scratch targets, the triangle-centre escape).
+    pub segment_meshes: Vec<SegmentMesh>,
+    /// With `[body] segment_geometry = "model"`: surface meshes from the model file's segment
+    /// geometry (humanoid frame at rest, scaled with the skeleton), one per LOA-1 segment that
+    /// has some and no `[body.mesh]` entry.
+    pub model_segment_meshes: Vec<SegmentGeometry>,
+    /// Limb IK swivel tables (`[ik.<limb>]`), natural defaults scaled with the body.
+    pub ik: IkConfig,
+}
+
+impl Puppet {
+    /// The servos of a joint, proximal-first.
+    pub fn servos_of(&self, joint: Joint) -> impl Iterator<Item = &ServoSpec> {
+        self.joint_servos[joint.index()].as_slice().iter().map(|&i| &self.servos[i])
+    }
+
+    /// Joints with no servo (kept at rest).
+    #[must_use]
+    pub fn passive_joints(&self) -> Vec<Joint> {
+        Joint::ALL.into_iter().filter(|j| self.joint_servos[j.index()].is_empty()).collect()
+    }
+
+    /// The servo with this ID.
+    #[must_use]
+    pub fn servo(&self, id: u8) -> Option<&ServoSpec> {
+        self.servos.iter().find(|s| s.id == id)
+    }
+}

@@ -1,0 +1,149 @@
+//! How a puppet is run, apart from what it is: its bus, control rate, real-time settings and
+//! safety policies (the puppet file's `[bus]`, `[control]` and `[safety]`). Only the control
+//! loop, the hardware layer and the command line take these; every algorithm takes the
+//! [`crate::puppet::Puppet`].
+
+/// Baud rates the X-series Baud Rate register (8) can select.
+pub const X_SERIES_BAUD_RATES: [u32; 8] =
+    [9_600, 57_600, 115_200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000];
+
+/// The serial bus.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BusSettings {
+    /// Serial device, e.g. `/dev/ttyUSB0`.
+    pub port: String,
+    pub baud_rate: u32,
+    /// Return Delay Time to program into every servo, µs (even, 0–508).
+    pub return_delay_us: u32,
+}
+
+/// What an e-stop does to the servos.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EstopMode {
+    /// Hold the last commanded pose with torque on.
+    Hold,
+    /// Turn torque off (the puppet goes limp).
+    TorqueOff,
+}
+
+/// What repeated failed reads lead to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ReadFailurePolicy {
+    /// Keep the last commanded pose until reads recover, then ramp on.
+    Hold,
+    /// Turn torque off until reads recover.
+    TorqueOff,
+    /// End the run (ramp to rest, torque off).
+    Stop,
+}
+
+/// What a servo Alert (latched hardware error) leads to.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum AlertPolicy {
+    /// That servo goes limp (until `reset`); the others carry on.
+    ServoLimp,
+    /// Every servo goes limp.
+    AllLimp,
+    /// End the run.
+    Stop,
+    /// Reboot the servo (clears the error), run its start-up again and ramp it on from where it
+    /// is; after `max` reboots within `window_s`, it stays limp like `servo_limp`.
+    Reboot { max: u32, window_s: f64 },
+}
+
+/// Reboots per servo within the window, by default (`alert_reboots`, `alert_reboot_window_s`).
+pub const DEFAULT_ALERT_REBOOTS: u32 = 3;
+pub const DEFAULT_ALERT_REBOOT_WINDOW_S: f64 = 300.0;
+
+/// Safety settings (`[safety]`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Safety {
+    /// Fraction of each velocity limit used while ramping from the measured pose at start.
+    pub start_speed: f64,
+    pub estop: EstopMode,
+    /// Time allowed to ramp to rest after a signal, before torque goes off.
+    pub shutdown_time_s: f64,
+    /// Consecutive failed reads before `on_read_failure` applies.
+    pub max_failed_reads: u32,
+    pub on_read_failure: ReadFailurePolicy,
+    pub on_alert: AlertPolicy,
+    /// Bus Watchdog period programmed into the servos; 0 = off.
+    pub watchdog_ms: u32,
+    /// A servo with torque on this far from its last delivered goal (rad) …
+    pub tracking_error_rad: f64,
+    /// … for this long (s) is checked: Bus Watchdog, Hardware Error Status, Torque Enable.
+    pub tracking_time_s: f64,
+    /// How often a vanished port is opened again (s) …
+    pub reconnect_interval_s: f64,
+    /// … and for how long before the run ends with `bus_lost` (s; 0: at once).
+    pub reconnect_timeout_s: f64,
+}
+
+/// Periods per Bus Watchdog the control rate must allow, so a late cycle or two never trips it.
+pub const WATCHDOG_PERIODS: f64 = 3.0;
+
+impl Default for Safety {
+    fn default() -> Self {
+        Safety {
+            start_speed: 0.25,
+            estop: EstopMode::Hold,
+            shutdown_time_s: 2.0,
+            max_failed_reads: 5,
+            on_read_failure: ReadFailurePolicy::Hold,
+            on_alert: AlertPolicy::ServoLimp,
+            watchdog_ms: 200,
+            tracking_error_rad: 20f64.to_radians(),
+            tracking_time_s: 0.3,
+            reconnect_interval_s: 0.5,
+            reconnect_timeout_s: 10.0,
+        }
+    }
+}
+
+impl Safety {
+    /// Why `rate_hz` is too slow for the Bus Watchdog (its period is not well inside it), if it is.
+    #[must_use]
+    pub fn rate_too_slow_for_watchdog(&self, rate_hz: f64) -> Option<String> {
+        if self.watchdog_ms == 0 {
+            return None;
+        }
+        let period_ms = 1000.0 / rate_hz;
+        (f64::from(self.watchdog_ms) < WATCHDOG_PERIODS * period_ms).then(|| {
+            format!(
+                "at {rate_hz} Hz a cycle takes {period_ms:.1} ms, but the servos' Bus Watchdog \
+                 (safety.watchdog_ms = {} ms) must span at least {WATCHDOG_PERIODS} cycles, or a late \
+                 cycle makes every servo ignore its goals: use a rate of at least {:.1} Hz, or raise \
+                 safety.watchdog_ms to at least {:.0} ms (0 turns the watchdog off)",
+                self.watchdog_ms,
+                WATCHDOG_PERIODS * 1000.0 / f64::from(self.watchdog_ms),
+                (WATCHDOG_PERIODS * period_ms / 20.0).ceil() * 20.0,
+            )
+        })
+    }
+}
+
+/// Real-time settings of the control thread (`[control]`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Realtime {
+    pub priority: Option<u8>,
+    pub cpu: Option<usize>,
+    pub lock_memory: bool,
+}
+
+/// Everything about running a puppet.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunSettings {
+    pub bus: BusSettings,
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    pub realtime: Realtime,
+    pub safety: Safety,
+}
+
+impl RunSettings {
+    /// Control period, seconds.
+    #[must_use]
+    pub fn period_s(&self) -> f64 {
+        1.0 / self.rate_hz
+    }
+}
