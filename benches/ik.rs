@@ -233,7 +233,7 @@ fn main() {
                     angles[i] = x;
                 }
                 let mut pose = Pose::rest();
-                flinch::servo::mapping::pose_from_servo_angles(config, &angles, &mut pose);
+                flinch::puppet::mapping::pose_from_servo_angles(config, &angles, &mut pose);
                 let end = config.body.frames(&pose).position(limb.joints().2);
                 assert!((end - ours).length() < 1e-12, "bench chain differs from the body");
             }

@@ -16,9 +16,10 @@ use flinch::control::socket;
 use flinch::daemon::{Backend, DaemonOptions, run_daemon};
 use flinch::inspect::{CheckReport, SkeletonReport};
 use flinch::puppet::Puppet;
+use flinch::puppet::ServoModel;
+use flinch::servo::DynamixelBus;
 use flinch::servo::bus::Bus;
 use flinch::servo::sim::SimOptions;
-use flinch::servo::{DynamixelBus, Model};
 use flinch::skeleton::Skeleton;
 use flinch_sim::FaultSpec;
 
@@ -554,7 +555,7 @@ fn scan(port: &Path, rates: &[u32], json: bool) -> anyhow::Result<ExitCode> {
         for s in servos {
             found.push(Found {
                 id: s.id,
-                model: Model::from_model_number(s.model_number).map(Model::name),
+                model: ServoModel::from_model_number(s.model_number).map(ServoModel::name),
                 model_number: s.model_number,
                 firmware: s.firmware,
                 baud,

@@ -6,7 +6,7 @@ use serde_json::Value;
 use crate::support::{Rng, flinch, flinch_json, shared_data};
 use flinch::config::PuppetFile;
 use flinch::puppet::Puppet;
-use flinch::servo::mapping;
+use flinch::puppet::mapping;
 use flinch::skeleton::{Joint, Pose};
 
 fn vec3(v: &Value) -> DVec3 {

@@ -12,7 +12,7 @@ use flinch::config::scenario::{HazardKind, MotionSpec, PathPoint};
 use flinch::proximity::distance::{Capsule, Obb, Sphere};
 use flinch::proximity::{Hazard, HazardMotion, HazardShape, TriMesh};
 use flinch::puppet::Puppet;
-use flinch::servo::mapping::pose_from_servo_angles;
+use flinch::puppet::mapping::pose_from_servo_angles;
 use flinch::skeleton::{Frames, Joint, Pose};
 
 /// A torus in the XZ plane: `n` segments around, `m` around the tube, 2·n·m triangles, wound

@@ -18,8 +18,8 @@ use flinch::control::controller::{Controller, Measured};
 use flinch::mocap::retarget::source_bone_direction;
 use flinch::mocap::{Bvh, MocapClip, MocapOptions, rig};
 use flinch::puppet::Puppet;
+use flinch::puppet::mapping::{angles_from_ticks, pose_from_servo_angles};
 use flinch::servo::Reading;
-use flinch::servo::mapping::{angles_from_ticks, pose_from_servo_angles};
 use flinch::skeleton::{Joint, Pose};
 
 const FILES: [&str; 3] = ["cmu_02_walk.bvh", "cmu_131_01_start_walk_stop.bvh", "reactidle_003_idle.bvh"];

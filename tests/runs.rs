@@ -8,7 +8,7 @@ use crate::support::{root, temp_dir};
 use flinch::config::scenario::Scenario;
 use flinch::daemon::{Backend, DaemonOptions, run_daemon};
 use flinch::proximity::{ProximityModel, ProximitySettings};
-use flinch::servo::mapping::{angles_from_ticks, pose_from_servo_angles};
+use flinch::puppet::mapping::{angles_from_ticks, pose_from_servo_angles};
 use flinch::servo::sim::SimOptions;
 use flinch::skeleton::{Frames, Pose, Segment};
 

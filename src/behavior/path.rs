@@ -5,7 +5,7 @@
 use crate::ik::LimbSolver;
 use crate::proximity::{BodyVolumes, PosedBody, SegmentSet};
 use crate::puppet::Puppet;
-use crate::servo::mapping::{joint_rotation, pose_from_servo_angles};
+use crate::puppet::mapping::{joint_rotation, pose_from_servo_angles};
 use crate::skeleton::{Frames, Joint, Limb, Pose, Segment};
 
 /// Most servos of one limb.

@@ -29,8 +29,8 @@ use super::path::{LimbServos, MAX_LIMB_SERVOS, Path, PoseCheck};
 use crate::ik::{Goal, LimbSolver};
 use crate::proximity::{BodyVolumes, Contact, HazardId, ProximityModel};
 use crate::puppet::Puppet;
+use crate::puppet::mapping::{decompose_joint, joint_rotation, pose_from_servo_angles};
 use crate::record::sample::Event;
-use crate::servo::mapping::{decompose_joint, joint_rotation, pose_from_servo_angles};
 use crate::skeleton::{Frames, Joint, Limb, LimbPart, Pose, Segment};
 
 /// Most waypoints of one withdrawal.

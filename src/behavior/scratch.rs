@@ -17,7 +17,7 @@ use super::path::{LimbServos, MAX_LIMB_SERVOS, Path, PoseCheck, obstacles};
 use crate::ik::{Goal, LimbSolver};
 use crate::proximity::{BodyVolumes, SegmentSet};
 use crate::puppet::Puppet;
-use crate::servo::mapping::pose_from_servo_angles;
+use crate::puppet::mapping::pose_from_servo_angles;
 use crate::skeleton::{Frames, JOINT_COUNT, Joint, Limb, Pose, Segment};
 
 /// Swivel offsets tried, radians, when a waypoint would take the arm into the body.

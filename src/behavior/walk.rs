@@ -9,7 +9,7 @@ use std::f64::consts::{PI, TAU};
 use glam::{DQuat, DVec3};
 
 use crate::puppet::Puppet;
-use crate::servo::mapping::decompose_joint;
+use crate::puppet::mapping::decompose_joint;
 use crate::skeleton::Joint;
 
 /// Walk parameters (validated by the scenario).
@@ -102,7 +102,7 @@ impl Walk {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::servo::mapping::pose_from_servo_angles;
+    use crate::puppet::mapping::pose_from_servo_angles;
     use crate::skeleton::Pose;
 
     fn walk() -> Walk {

@@ -18,7 +18,7 @@ use super::path::{LimbServos, MAX_LIMB_SERVOS, PoseCheck};
 use crate::ik::{Goal, LimbSolver, OrientationOutcome};
 use crate::proximity::BodyVolumes;
 use crate::puppet::Puppet;
-use crate::servo::mapping::pose_from_servo_angles;
+use crate::puppet::mapping::pose_from_servo_angles;
 use crate::skeleton::{Frames, Joint, Limb, Pose};
 
 /// The legs may stretch to this fraction of their reach (a straight knee is a singularity).

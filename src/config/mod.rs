@@ -19,7 +19,7 @@ use source::{KeyPath, SourceMap, line_col};
 
 use crate::ik::{IkConfig, SwivelTable};
 use crate::puppet::{JointServos, Puppet, SegmentMesh};
-use crate::servo::{Model, ServoSpec, model::VELOCITY_UNIT_RPM, model::rpm_to_rad_s};
+use crate::puppet::{ServoModel, ServoSpec, VELOCITY_UNIT_RPM, rpm_to_rad_s};
 use crate::settings::{
     AlertPolicy, BusSettings, DEFAULT_ALERT_REBOOT_WINDOW_S, DEFAULT_ALERT_REBOOTS, EstopMode,
     ReadFailurePolicy, Realtime, RunSettings, Safety, X_SERIES_BAUD_RATES,
@@ -541,7 +541,7 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
             .ok()
             .filter(|&id| id <= 252)
             .ok_or_else(|| at(key.key("id"), ConfigErrorKind::IdOutOfRange(rs.id)))?;
-        let model: Model = rs
+        let model: ServoModel = rs
             .model
             .parse()
             .map_err(|_| at(key.key("model"), ConfigErrorKind::UnknownModel(rs.model.clone())))?;

@@ -63,7 +63,9 @@ fn the_fixture_is_valid_and_aliases_resolve() {
     assert_eq!(wrist, [2, 3], "proximal-first in file order");
     assert_eq!(c.settings.rate_hz, 100.0);
     assert_eq!(c.puppet.servos[0].offset_ticks, 2048);
-    assert!((c.puppet.servos[0].velocity_limit_rad_s - Model::Xm430W350.max_speed_rad_s()).abs() < 1e-12);
+    assert!(
+        (c.puppet.servos[0].velocity_limit_rad_s - ServoModel::Xm430W350.max_speed_rad_s()).abs() < 1e-12
+    );
     assert!(c.puppet.passive_joints().contains(&Joint::LShoulder));
 }
 
@@ -243,7 +245,7 @@ fn shipped_puppets_validate() {
 
     let op3 = PuppetFile::load(&root.join("config/robotis-op3.toml"), None).unwrap();
     assert_eq!(op3.puppet.servos.len(), 20);
-    assert!(op3.puppet.servos.iter().all(|s| s.model == Model::Xm430W350));
+    assert!(op3.puppet.servos.iter().all(|s| s.model == ServoModel::Xm430W350));
     let ids = |j| op3.puppet.servos_of(j).map(|s| s.id).collect::<Vec<_>>();
     assert_eq!(ids(Joint::RShoulder), [1, 3]);
     assert_eq!(ids(Joint::LShoulder), [2, 4]);

@@ -14,9 +14,9 @@ use crate::behavior::reflex::{ReflexInput, ReflexLayer, ReflexSettings};
 use crate::behavior::weight_shift::translate;
 use crate::proximity::{Hazard, HazardSet, ProximityError, ProximityModel, ProximitySettings};
 use crate::puppet::Puppet;
+use crate::puppet::mapping::{angles_from_ticks, pose_from_servo_angles};
 use crate::record::sample::{Behaviors, Event, MAX_EVENTS, ShutdownReason};
 use crate::servo::Reading;
-use crate::servo::mapping::{angles_from_ticks, pose_from_servo_angles};
 use crate::settings::{AlertPolicy, EstopMode, ReadFailurePolicy, RunSettings, Safety};
 use crate::skeleton::{Frames, Limb, Pose};
 

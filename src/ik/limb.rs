@@ -9,7 +9,7 @@ use super::limits::{self, Arc, Constraint, Family, JointAxes, Sinusoid, Turn, fi
 use super::swivel::{self, SwivelTable, TableBlend};
 use super::{Goal, IkError, OrientationOutcome, REACHED_M, Solution, Swivel, nearest};
 use crate::puppet::Puppet;
-use crate::servo::decompose::{rotation_angle, wrap};
+use crate::puppet::decompose::{rotation_angle, wrap};
 use crate::skeleton::{Frames, Joint, Limb, Segment};
 use crate::trig::{angle_of_unit, angle_of_unit_x2, atan2};
 

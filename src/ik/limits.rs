@@ -26,7 +26,7 @@ use glam::{DMat3, DQuat, DVec3};
 
 use super::basis::BasisFamily;
 use crate::puppet::Puppet;
-use crate::servo::decompose::{decompose, rotation_angle, twist_angle, wrap};
+use crate::puppet::decompose::{decompose, rotation_angle, twist_angle, wrap};
 use crate::skeleton::Joint;
 use crate::trig::{angle_of_unit, atan2, atan2x2};
 

@@ -20,7 +20,7 @@
 //!    boundaries on the circle are closed form ([`limits`]); φ is the feasible one nearest the
 //!    wanted φ.
 //! 4. Rotations decompose onto the servos' axes in their configured order
-//!    ([`crate::servo::decompose`]). A two-servo root (OP3's shoulder) fixes φ where the missing
+//!    ([`crate::puppet::decompose`]). A two-servo root (OP3's shoulder) fixes φ where the missing
 //!    third angle is zero; so does a two-servo end joint (an ankle) under an orientation goal; an
 //!    end joint without servos drops the orientation goal and says so.
 //!

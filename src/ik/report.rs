@@ -11,7 +11,7 @@ use serde::Serialize;
 
 use super::{Goal, IkError, LimbSolver};
 use crate::puppet::Puppet;
-use crate::servo::mapping::{angles_from_ticks, pose_from_servo_angles};
+use crate::puppet::mapping::{angles_from_ticks, pose_from_servo_angles};
 use crate::skeleton::{Limb, Pose};
 
 /// One servo's goal.

@@ -11,8 +11,8 @@ use glam::{DQuat, DVec3};
 use super::*;
 use crate::alloc_count::allocations_during;
 use crate::puppet::Puppet;
-use crate::servo::decompose::{rotation_angle, wrap};
-use crate::servo::mapping::pose_from_servo_angles;
+use crate::puppet::decompose::{rotation_angle, wrap};
+use crate::puppet::mapping::pose_from_servo_angles;
 use crate::skeleton::{Frames, Pose};
 use crate::test_rng::XorShift;
 

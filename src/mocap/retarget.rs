@@ -19,8 +19,8 @@ use glam::{DQuat, DVec3};
 use super::bvh::Bvh;
 use super::rig::RigMap;
 use crate::puppet::Puppet;
-use crate::servo::decompose::wrap;
-use crate::servo::mapping::{decompose_joint, joint_rotation};
+use crate::puppet::decompose::wrap;
+use crate::puppet::mapping::{decompose_joint, joint_rotation};
 use crate::skeleton::{JOINT_COUNT, Joint};
 
 /// Bones whose rest direction is matched between the rigs: (joint, the joint at its far end).

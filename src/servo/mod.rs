@@ -1,17 +1,13 @@
-//! Servos: models, the joint-axis ↔ servo mapping, the bus and its Dynamixel backend.
+//! The hardware: the bus (one transaction per tick each way, plus setup and recovery), its
+//! Dynamixel Protocol 2.0 backend over any serial port, the control table, start-up, and the
+//! in-process simulated bus. It takes the puppet's servo specs and the bus settings.
 
 pub mod bus;
-pub mod decompose;
 pub mod dynamixel;
-pub mod mapping;
-pub mod model;
 pub mod port;
 pub mod reg;
 pub mod sim;
-mod spec;
 pub mod startup;
 
 pub use bus::{Bus, BusError, ErrorKind, Reading, Registers, ServoInfo};
 pub use dynamixel::DynamixelBus;
-pub use model::{Model, UnknownModel};
-pub use spec::ServoSpec;

@@ -6,8 +6,8 @@ use flinch_sim::{FaultSpec, Model as SimModel, ServoSetup, SharedSim, Sim, SimCl
 
 use super::bus::{BusError, ErrorKind};
 use super::dynamixel::DynamixelBus;
-use super::model::Model;
-use super::spec::ServoSpec;
+use crate::puppet::ServoModel;
+use crate::puppet::ServoSpec;
 use crate::settings::BusSettings;
 
 /// Options of the simulated bus.
@@ -36,11 +36,11 @@ pub struct SimBackend {
     pub clock: SimClock,
 }
 
-fn sim_model(m: Model) -> SimModel {
+fn sim_model(m: ServoModel) -> SimModel {
     match m {
-        Model::Xm430W350 => SimModel::Xm430W350,
-        Model::Xl430W250 => SimModel::Xl430W250,
-        Model::Xl330M288 => SimModel::Xl330M288,
+        ServoModel::Xm430W350 => SimModel::Xm430W350,
+        ServoModel::Xl430W250 => SimModel::Xl430W250,
+        ServoModel::Xl330M288 => SimModel::Xl330M288,
     }
 }
 

@@ -4,9 +4,9 @@
 use std::time::Duration;
 
 use super::bus::{Bus, BusError, ErrorKind, Reading, Registers, ServoInfo};
-use super::model::{Model, rad_s_to_velocity_units};
 use super::reg;
-use super::spec::ServoSpec;
+use crate::puppet::ServoSpec;
+use crate::puppet::{ServoModel, rad_s_to_velocity_units};
 use crate::settings::{BusSettings, RunSettings};
 
 /// Why the bus could not be brought up.
@@ -14,8 +14,8 @@ use crate::settings::{BusSettings, RunSettings};
 pub enum StartupError {
     #[error("servo id {} did not answer a ping (is it powered, on this bus, at {baud_rate} baud?)", ids.iter().map(u8::to_string).collect::<Vec<_>>().join(", "))]
     Missing { ids: Vec<u8>, baud_rate: u32 },
-    #[error("servo id {id} is model number {found} ({}), but the config says {expected} ({})", Model::from_model_number(*found).map_or("unknown model", Model::name), expected.model_number())]
-    ModelMismatch { id: u8, expected: Model, found: u16 },
+    #[error("servo id {id} is model number {found} ({}), but the config says {expected} ({})", ServoModel::from_model_number(*found).map_or("unknown model", ServoModel::name), expected.model_number())]
+    ModelMismatch { id: u8, expected: ServoModel, found: u16 },
     #[error(transparent)]
     Bus(#[from] BusError),
 }

@@ -1,5 +1,5 @@
 //! Dynamixel X-series models flinch drives, with the facts the controller needs (ROBOTIS
-//! e-manual, each model's page: Model Number, position resolution, Velocity Limit register).
+//! e-manual, each model's page: ServoModel Number, position resolution, Velocity Limit register).
 
 use std::fmt;
 use std::str::FromStr;
@@ -9,39 +9,39 @@ pub const VELOCITY_UNIT_RPM: f64 = 0.229;
 
 /// A servo model.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Model {
+pub enum ServoModel {
     Xm430W350,
     Xl430W250,
     Xl330M288,
 }
 
-impl Model {
-    pub const ALL: [Model; 3] = [Model::Xm430W350, Model::Xl430W250, Model::Xl330M288];
+impl ServoModel {
+    pub const ALL: [ServoModel; 3] = [ServoModel::Xm430W350, ServoModel::Xl430W250, ServoModel::Xl330M288];
 
     /// The name as ROBOTIS spells it.
     #[must_use]
     pub const fn name(self) -> &'static str {
         match self {
-            Model::Xm430W350 => "XM430-W350",
-            Model::Xl430W250 => "XL430-W250",
-            Model::Xl330M288 => "XL330-M288",
+            ServoModel::Xm430W350 => "XM430-W350",
+            ServoModel::Xl430W250 => "XL430-W250",
+            ServoModel::Xl330M288 => "XL330-M288",
         }
     }
 
-    /// Model Number (control table address 0).
+    /// ServoModel Number (control table address 0).
     #[must_use]
     pub const fn model_number(self) -> u16 {
         match self {
-            Model::Xm430W350 => 1020,
-            Model::Xl430W250 => 1060,
-            Model::Xl330M288 => 1200,
+            ServoModel::Xm430W350 => 1020,
+            ServoModel::Xl430W250 => 1060,
+            ServoModel::Xl330M288 => 1200,
         }
     }
 
-    /// The model with this Model Number.
+    /// The model with this ServoModel Number.
     #[must_use]
-    pub fn from_model_number(number: u16) -> Option<Model> {
-        Model::ALL.into_iter().find(|m| m.model_number() == number)
+    pub fn from_model_number(number: u16) -> Option<ServoModel> {
+        ServoModel::ALL.into_iter().find(|m| m.model_number() == number)
     }
 
     /// Encoder ticks per revolution (0.088° per tick).
@@ -60,8 +60,8 @@ impl Model {
     #[must_use]
     pub const fn velocity_limit_register_max(self) -> u32 {
         match self {
-            Model::Xm430W350 | Model::Xl430W250 => 1023,
-            Model::Xl330M288 => 2047,
+            ServoModel::Xm430W350 | ServoModel::Xl430W250 => 1023,
+            ServoModel::Xl330M288 => 2047,
         }
     }
 
@@ -70,9 +70,9 @@ impl Model {
     #[must_use]
     pub const fn no_load_speed_rpm(self) -> f64 {
         match self {
-            Model::Xm430W350 => 46.0,
-            Model::Xl430W250 => 57.0,
-            Model::Xl330M288 => 103.0,
+            ServoModel::Xm430W350 => 46.0,
+            ServoModel::Xl430W250 => 57.0,
+            ServoModel::Xl330M288 => 103.0,
         }
     }
 
@@ -80,8 +80,8 @@ impl Model {
     #[must_use]
     pub const fn fast_sync_read_firmware(self) -> u8 {
         match self {
-            Model::Xm430W350 | Model::Xl430W250 => 45,
-            Model::Xl330M288 => 46,
+            ServoModel::Xm430W350 | ServoModel::Xl430W250 => 45,
+            ServoModel::Xl330M288 => 46,
         }
     }
 
@@ -106,7 +106,7 @@ pub fn rad_s_to_velocity_units(rad_s: f64) -> u32 {
     units.clamp(1.0, f64::from(u32::MAX)) as u32
 }
 
-impl fmt::Display for Model {
+impl fmt::Display for ServoModel {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.name())
     }
@@ -117,13 +117,13 @@ impl fmt::Display for Model {
 #[error("unknown servo model `{0}` (known: XM430-W350, XL430-W250, XL330-M288)")]
 pub struct UnknownModel(pub String);
 
-impl FromStr for Model {
+impl FromStr for ServoModel {
     type Err = UnknownModel;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         // Accept the ROBOTIS spelling and common variants: `XM430-W350-T`, `xm430_w350`.
         let norm: String = s.trim().to_ascii_uppercase().replace('_', "-");
-        Model::ALL
+        ServoModel::ALL
             .into_iter()
             .find(|m| norm == m.name() || norm.starts_with(&format!("{}-", m.name())))
             .ok_or_else(|| UnknownModel(s.to_owned()))
@@ -136,20 +136,20 @@ mod tests {
 
     #[test]
     fn model_numbers_are_the_e_manuals() {
-        assert_eq!(Model::Xm430W350.model_number(), 1020);
-        assert_eq!(Model::Xl430W250.model_number(), 1060);
-        assert_eq!(Model::Xl330M288.model_number(), 1200);
-        assert_eq!(Model::from_model_number(1060), Some(Model::Xl430W250));
-        assert_eq!(Model::from_model_number(1030), None);
+        assert_eq!(ServoModel::Xm430W350.model_number(), 1020);
+        assert_eq!(ServoModel::Xl430W250.model_number(), 1060);
+        assert_eq!(ServoModel::Xl330M288.model_number(), 1200);
+        assert_eq!(ServoModel::from_model_number(1060), Some(ServoModel::Xl430W250));
+        assert_eq!(ServoModel::from_model_number(1030), None);
     }
 
     #[test]
     fn names_parse_in_robotis_spelling_and_variants() {
-        assert_eq!("XM430-W350".parse(), Ok(Model::Xm430W350));
-        assert_eq!("XM430-W350-T".parse(), Ok(Model::Xm430W350));
-        assert_eq!("xl330_m288".parse(), Ok(Model::Xl330M288));
-        assert!("XM430".parse::<Model>().is_err());
-        assert!("XM430-W3500".parse::<Model>().is_err());
+        assert_eq!("XM430-W350".parse(), Ok(ServoModel::Xm430W350));
+        assert_eq!("XM430-W350-T".parse(), Ok(ServoModel::Xm430W350));
+        assert_eq!("xl330_m288".parse(), Ok(ServoModel::Xl330M288));
+        assert!("XM430".parse::<ServoModel>().is_err());
+        assert!("XM430-W3500".parse::<ServoModel>().is_err());
     }
 
     #[test]
@@ -158,6 +158,6 @@ mod tests {
         assert_eq!(rad_s_to_velocity_units(rpm_to_rad_s(0.229 * 200.0) + 1e-9), 200);
         assert_eq!(rad_s_to_velocity_units(rpm_to_rad_s(0.229 * 200.0) - 1e-6), 199);
         assert_eq!(rad_s_to_velocity_units(0.0), 1);
-        assert!((Model::Xm430W350.max_speed_rad_s() - 4.817).abs() < 1e-3);
+        assert!((ServoModel::Xm430W350.max_speed_rad_s() - 4.817).abs() < 1e-3);
     }
 }

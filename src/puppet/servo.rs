@@ -5,7 +5,7 @@ use std::f64::consts::TAU;
 
 use glam::{DQuat, DVec3};
 
-use super::model::Model;
+use super::servo_model::ServoModel;
 use crate::skeleton::Joint;
 
 /// A validated servo entry of the puppet configuration.
@@ -13,7 +13,7 @@ use crate::skeleton::Joint;
 pub struct ServoSpec {
     /// Dynamixel ID, 0–252.
     pub id: u8,
-    pub model: Model,
+    pub model: ServoModel,
     /// The LOA-1 joint it drives.
     pub joint: Joint,
     /// Rotation axis in the joint's rest frame, unit length.
@@ -77,7 +77,7 @@ mod tests {
     fn spec(sign: i8) -> ServoSpec {
         ServoSpec {
             id: 4,
-            model: Model::Xm430W350,
+            model: ServoModel::Xm430W350,
             joint: Joint::LElbow,
             axis: DVec3::NEG_X,
             sign,

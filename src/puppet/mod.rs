@@ -7,8 +7,15 @@ use std::path::PathBuf;
 
 use glam::DVec3;
 
+pub mod decompose;
+pub mod mapping;
+mod servo;
+mod servo_model;
+
+pub use servo::ServoSpec;
+pub use servo_model::{ServoModel, UnknownModel, VELOCITY_UNIT_RPM, rad_s_to_velocity_units, rpm_to_rad_s};
+
 use crate::ik::IkConfig;
-use crate::servo::ServoSpec;
 use crate::skeleton::{Body, JOINT_COUNT, Joint, Segment, SegmentGeometry, Skeleton};
 
 /// A segment's surface mesh (`[body.mesh]`): an OBJ file placed in the humanoid frame at rest.
