@@ -1,203 +1,30 @@
-//! The idle layer: subconscious motions on top of the main motion, shaped by a personality.
-//!
-//! While the puppet stands, a seeded scheduler starts, one at a time, weight shifts
-//! ([`super::weight_shift`]; needs both legs free of the main motion) and scratching
-//! ([`super::scratch`]; needs an arm free). Gaps between behaviours are exponential with the
-//! personality's mean `interval_s` (the human figures of minutes, compressed to seconds); the
-//! personality's `nervousness` makes scratching likelier, sways commoner than full transfers,
-//! moves quicker, holds shorter and strokes more and faster; `amplitude` scales sways and strokes.
-//! Reflexes take priority: a limb under a reflex is never started on, and a behaviour whose limb
-//! a reflex takes is abandoned (a weight shift returns the pelvis). The same seed gives the same
-//! behaviours. Nothing here allocates after construction.
-//!
-//! Planning a scratch (IK and body checks for every waypoint) takes 0.1–1 ms, too long for a
-//! tick. With the simulated clock it runs in the tick, one spot a tick, so runs are
-//! deterministic; on the real clock ([`IdleLayer::plan_in_background`]) a worker thread plans
-//! and the tick only picks the plan up when it is ready. Either way a plan is a [`Job`] seeded
-//! from the layer's generator and planned from the pose when it was asked for, so both give the
-//! same scratches, the worker's starting a few ticks later.
+//! The idle layer: when to start which behaviour (a seeded scheduler with exponential gaps, or
+//! the control socket's `trigger`), and each tick, running the one that runs: the weight shift's
+//! pelvis track, the scratch planned, performed and blended back into the main motion.
 
-use std::sync::Arc;
-use std::thread::JoinHandle;
-
-use crossbeam_channel::{Receiver, Sender};
 use glam::DVec3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::balance::Foot;
-use super::path::{LimbServos, MAX_LIMB_SERVOS, Path};
-use super::scratch::{Reject, ScratchStyle, Scratcher, Spot};
-use super::weight_shift::{RootTrack, ShiftGoal, WeightShifter};
+use super::planner::{Job, Planner, Worker};
+use super::{IdleKind, IdleRecord, IdleSettings, Side};
+use crate::behavior::path::{LimbServos, MAX_LIMB_SERVOS, Path};
+use crate::behavior::scratch::{ScratchStyle, Scratcher};
+use crate::behavior::weight_shift::{RootTrack, ShiftGoal, WeightShifter};
 use crate::config::Config;
-use crate::config::scenario::PersonalitySpec;
 use crate::ik::LimbSolver;
 use crate::proximity::BodyVolumes;
 use crate::record::sample::Behaviors;
-use crate::skeleton::{Limb, Segment};
+use crate::skeleton::Limb;
 
 /// Most idle behaviours a run records (further ones are counted).
 const MAX_RECORDS: usize = 4096;
-/// Spots tried (in the tick, one a tick) before a scratch is given up.
-const MAX_SPOT_TRIES: u32 = 24;
 /// Blend from the end of a scratch back to the main motion, seconds.
 const SCRATCH_BLEND_S: f64 = 0.8;
 /// The human side-to-side centre-of-pressure shift, metres (Duarte & Zatsiorsky 1999).
 const HUMAN_SWAY_M: f64 = 0.022;
 /// Shortest gap between idle behaviours, seconds.
 const MIN_GAP_S: f64 = 0.3;
-
-/// Which idle behaviour.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum IdleKind {
-    WeightShift,
-    Scratch,
-}
-
-impl IdleKind {
-    #[must_use]
-    pub fn name(self) -> &'static str {
-        match self {
-            IdleKind::WeightShift => "weight_shift",
-            IdleKind::Scratch => "scratch",
-        }
-    }
-}
-
-/// Left or right (a foot or an arm).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Side {
-    Left,
-    Right,
-}
-
-impl Side {
-    #[must_use]
-    pub fn name(self) -> &'static str {
-        match self {
-            Side::Left => "left",
-            Side::Right => "right",
-        }
-    }
-
-    fn foot(self) -> Foot {
-        match self {
-            Side::Left => Foot::Left,
-            Side::Right => Foot::Right,
-        }
-    }
-
-    fn arm(self) -> Limb {
-        match self {
-            Side::Left => Limb::LArm,
-            Side::Right => Limb::RArm,
-        }
-    }
-
-    fn other(self) -> Side {
-        match self {
-            Side::Left => Side::Right,
-            Side::Right => Side::Left,
-        }
-    }
-}
-
-/// A character's idle personality, validated.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct IdleSettings {
-    /// Mean seconds between idle behaviours.
-    pub interval_s: f64,
-    /// Scale of sways and scratching strokes.
-    pub amplitude: f64,
-    /// Preferred scratching hand (`None`: either).
-    pub preferred_hand: Option<Side>,
-    /// 0 (calm) to 1 (fidgety).
-    pub nervousness: f64,
-    pub seed: u64,
-}
-
-impl IdleSettings {
-    #[must_use]
-    pub fn from_personality(p: &PersonalitySpec, seed: u64) -> IdleSettings {
-        let preferred_hand = match p.preferred_hand.as_str() {
-            "left" => Some(Side::Left),
-            "right" => Some(Side::Right),
-            _ => None,
-        };
-        IdleSettings {
-            interval_s: p.interval_s,
-            amplitude: p.amplitude,
-            preferred_hand,
-            nervousness: p.nervousness.clamp(0.0, 1.0),
-            seed,
-        }
-    }
-}
-
-/// One idle behaviour, for the run summary.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct IdleRecord {
-    pub t_s: f64,
-    pub kind: IdleKind,
-    /// The foot shifted toward, or the scratching arm.
-    pub side: Side,
-    /// The scratched segment.
-    pub segment: Option<Segment>,
-    /// Weight shift: the centre of mass's horizontal displacement; scratch: the stroke length.
-    pub amplitude_m: f64,
-    /// From start to the end of the return, ms.
-    pub duration_ms: f64,
-    /// Weight shift: whether it was a full transfer, and whether the centre of mass ended over
-    /// the foot.
-    pub transfer: bool,
-    pub over_foot: bool,
-    /// Weight shift: the pelvis at the shift (root translation), metres.
-    pub pelvis: DVec3,
-    /// Scratch: the spot and stroke in the humanoid frame (root at the origin), the strokes.
-    pub target: DVec3,
-    pub normal: DVec3,
-    pub stroke: DVec3,
-    pub strokes: usize,
-    /// Started by the control socket's `trigger`.
-    pub on_demand: bool,
-    /// A reflex (or an e-stop, a shutdown) took the limb before the end.
-    pub aborted: bool,
-}
-
-impl IdleRecord {
-    /// The record as `summary.json` lists it.
-    #[must_use]
-    pub fn to_json(&self) -> serde_json::Value {
-        let v = |d: DVec3| serde_json::json!([d.x, d.y, d.z]);
-        let mut m = serde_json::json!({
-            "t_s": self.t_s,
-            "kind": self.kind.name(),
-            "side": self.side.name(),
-            "segment": self.segment.map(Segment::name),
-            "amplitude_m": self.amplitude_m,
-            "duration_ms": if self.duration_ms.is_finite() { serde_json::json!(self.duration_ms) } else { serde_json::Value::Null },
-            "on_demand": self.on_demand,
-            "aborted": self.aborted,
-        });
-        let extra = match self.kind {
-            IdleKind::WeightShift => serde_json::json!({
-                "transfer": self.transfer,
-                "over_foot": self.over_foot,
-                "pelvis_m": v(self.pelvis),
-            }),
-            IdleKind::Scratch => serde_json::json!({
-                "target": v(self.target),
-                "normal": v(self.normal),
-                "stroke": v(self.stroke),
-                "strokes": self.strokes,
-            }),
-        };
-        if let (Some(m), serde_json::Value::Object(e)) = (m.as_object_mut(), extra) {
-            m.extend(e);
-        }
-        m
-    }
-}
 
 /// What the idle layer reads and writes each tick.
 pub struct IdleInput<'a> {
@@ -247,7 +74,7 @@ pub struct IdleLayer {
     next_s: Option<f64>,
     shifter: Option<WeightShifter>,
     /// `None` when the puppet's arms cannot be solved.
-    planner: Option<Planner>,
+    pub(super) planner: Option<Planner>,
     /// The scratch job, when it is not out at the worker.
     job: Option<Box<Job>>,
     arm_servos: [Option<LimbServos>; 2],
@@ -313,7 +140,7 @@ impl IdleLayer {
 
     /// The planted feet (`None` when the legs cannot keep the feet flat).
     #[must_use]
-    pub fn stance(&self) -> Option<&super::weight_shift::Stance> {
+    pub fn stance(&self) -> Option<&crate::behavior::weight_shift::Stance> {
         self.shifter.as_ref().map(WeightShifter::stance)
     }
 
@@ -405,41 +232,6 @@ impl IdleLayer {
             self.records_lost += 1;
             None
         }
-    }
-
-    /// Plans scratches on a worker thread from now on, so no tick waits for a plan (for the
-    /// real clock; a plan then starts when it is ready, not at a set tick). Spawns the thread.
-    pub fn plan_in_background(&mut self, config: Arc<Config>) -> std::io::Result<()> {
-        if !matches!(self.planner, Some(Planner::Inline(_))) {
-            return Ok(());
-        }
-        // The scratcher goes to the thread only once it runs: if it cannot be spawned, planning
-        // stays in the tick.
-        let (give_tx, give_rx) = crossbeam_channel::bounded::<Box<Scratcher>>(1);
-        let (jobs_tx, jobs_rx) = crossbeam_channel::bounded::<Box<Job>>(1);
-        let (done_tx, done_rx) = crossbeam_channel::bounded::<Box<Job>>(1);
-        let thread = std::thread::Builder::new().name("flinch-planner".into()).spawn(move || {
-            let Ok(mut scratcher) = give_rx.recv() else { return };
-            for mut job in &jobs_rx {
-                while !job.step(&mut scratcher, &config) {}
-                if done_tx.send(job).is_err() {
-                    break;
-                }
-            }
-        })?;
-        if let Some(Planner::Inline(scratcher)) = self.planner.take() {
-            // The thread waits for it on a channel of one: this cannot block or fail.
-            let _ = give_tx.send(scratcher);
-        }
-        self.planner =
-            Some(Planner::Worker(Worker { jobs: Some(jobs_tx), done: done_rx, thread: Some(thread) }));
-        Ok(())
-    }
-
-    /// Whether scratches are planned on the worker thread.
-    #[must_use]
-    pub fn plans_in_background(&self) -> bool {
-        matches!(self.planner, Some(Planner::Worker(_)))
     }
 
     /// One tick: maybe starts a behaviour, and writes the running one's limbs into the targets.
@@ -751,69 +543,5 @@ impl IdleLayer {
 
     fn records_aborted(&self, record: Option<usize>) -> bool {
         record.is_some_and(|r| self.records[r].aborted)
-    }
-}
-
-/// Where scratches are planned.
-enum Planner {
-    /// In the tick, one spot a tick.
-    Inline(Box<Scratcher>),
-    /// On a worker thread.
-    Worker(Worker),
-}
-
-/// The planning thread: jobs go out on `jobs` and come back on `done`.
-struct Worker {
-    jobs: Option<Sender<Box<Job>>>,
-    done: Receiver<Box<Job>>,
-    thread: Option<JoinHandle<()>>,
-}
-
-impl Drop for Worker {
-    fn drop(&mut self) {
-        // Closing the channel ends the worker after its current job.
-        drop(self.jobs.take());
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
-/// One scratch to plan: the pose it starts from, its own generator, and what came of it.
-struct Job {
-    commanded: Vec<f64>,
-    arm: Side,
-    style: ScratchStyle,
-    rng: ChaCha8Rng,
-    /// Spots tried and rejected.
-    tries: u32,
-    spot: Option<Spot>,
-    path: Box<Path>,
-}
-
-impl Job {
-    /// Tries one more spot: picked at random and planned into the path. `true` when the job is
-    /// done (planned, or out of tries).
-    fn step(&mut self, scratcher: &mut Scratcher, config: &Config) -> bool {
-        match self.try_spot(scratcher, config) {
-            Ok(spot) => {
-                self.spot = Some(spot);
-                true
-            }
-            Err(_) => {
-                self.tries += 1;
-                self.tries >= MAX_SPOT_TRIES
-            }
-        }
-    }
-
-    fn try_spot(&mut self, scratcher: &mut Scratcher, config: &Config) -> Result<Spot, Reject> {
-        let candidates = &Scratcher::CANDIDATES;
-        let segment = candidates[self.rng.random_range(0..candidates.len())];
-        let spot = scratcher
-            .pick_spot(config, &self.commanded, segment, self.style.stroke_m, &mut self.rng)
-            .ok_or(Reject::Covered)?;
-        scratcher.plan(config, &self.commanded, self.arm.arm(), &spot, &self.style, &mut self.path)?;
-        Ok(spot)
     }
 }
