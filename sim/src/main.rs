@@ -21,7 +21,7 @@ use flinch_sim::{FaultSpec, SimConfig};
     version,
     about = "Simulated Dynamixel X-series servos (Protocol 2.0) on a pseudo-terminal"
 )]
-struct Args {
+struct Cli {
     /// Serve on a pseudo-terminal (the only mode); the slave path is printed on stdout.
     #[arg(long)]
     pty: bool,
@@ -54,7 +54,7 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    let args = Args::parse();
+    let args = Cli::parse();
     match run(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(message) => {
@@ -75,7 +75,7 @@ fn error_chain(error: &dyn std::error::Error) -> String {
     message
 }
 
-fn run(args: Args) -> Result<(), String> {
+fn run(args: Cli) -> Result<(), String> {
     if !args.pty {
         return Err("nothing to do: pass --pty to serve on a pseudo-terminal".to_string());
     }

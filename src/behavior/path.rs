@@ -74,17 +74,17 @@ impl LimbServos {
 /// Waypoints of a limb's servo angles and the times (from the start) to be at them; linear
 /// between waypoints.
 #[derive(Debug, Clone)]
-pub struct Path {
+pub struct LimbPath {
     angles: [[f64; MAX_LIMB_SERVOS]; MAX_PATH_POINTS],
     times: [f64; MAX_PATH_POINTS],
     len: usize,
 }
 
-impl Path {
+impl LimbPath {
     /// An empty path, on the heap (it is large).
     #[must_use]
-    pub fn boxed() -> Box<Path> {
-        Box::new(Path {
+    pub fn boxed() -> Box<LimbPath> {
+        Box::new(LimbPath {
             angles: [[0.0; MAX_LIMB_SERVOS]; MAX_PATH_POINTS],
             times: [0.0; MAX_PATH_POINTS],
             len: 0,

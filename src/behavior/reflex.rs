@@ -25,7 +25,7 @@ use glam::{DQuat, DVec3};
 
 use super::latency::{Latency, latency_ms};
 pub use super::path::obstacles;
-use super::path::{LimbServos, MAX_LIMB_SERVOS, Path, PoseCheck};
+use super::path::{LimbPath, LimbServos, MAX_LIMB_SERVOS, PoseCheck};
 use crate::config::Config;
 use crate::ik::{Goal, LimbSolver};
 use crate::proximity::{BodyVolumes, Contact, HazardId, ProximityModel};
@@ -219,7 +219,7 @@ struct LimbReflex {
     servos: LimbServos,
     phase: Phase,
     trigger: Option<Contact>,
-    plan: Box<Path>,
+    plan: Box<LimbPath>,
     /// Index of this reflex's record.
     record: Option<usize>,
     /// Previous tick's closest (hazard, distance), for the closing speed.
@@ -284,7 +284,7 @@ impl ReflexLayer {
                     servos,
                     phase: Phase::Idle,
                     trigger: None,
-                    plan: Path::boxed(),
+                    plan: LimbPath::boxed(),
                     record: None,
                     previous: None,
                 })

@@ -13,7 +13,7 @@
 use glam::DVec3;
 use rand::Rng;
 
-use super::path::{LimbServos, MAX_LIMB_SERVOS, Path, PoseCheck, obstacles};
+use super::path::{LimbPath, LimbServos, MAX_LIMB_SERVOS, PoseCheck, obstacles};
 use crate::config::Config;
 use crate::ik::{Goal, LimbSolver};
 use crate::proximity::{BodyVolumes, SegmentSet};
@@ -177,7 +177,7 @@ impl Scratcher {
         arm: Limb,
         spot: &Spot,
         style: &ScratchStyle,
-        path: &mut Path,
+        path: &mut LimbPath,
     ) -> Result<(), Reject> {
         let (solver, servos) = &self.arms[usize::from(arm == Limb::RArm)];
         let servos = *servos;
@@ -573,7 +573,7 @@ mod tests {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
             let style =
                 ScratchStyle { strokes: 3, stroke_m: 0.03 * scale, stroke_period_s: 0.4, reach_speed: 0.4 };
-            let mut path_buf = Path::boxed();
+            let mut path_buf = LimbPath::boxed();
             let mut check = PoseCheck::new(&volumes);
             let (mut ok, mut tried) = (0u32, 0u32);
             let started = std::time::Instant::now();
@@ -691,7 +691,7 @@ mod mesh_tests {
         let angles: Vec<f64> = config.servos.iter().map(|s| s.clamp_angle(0.0)).collect();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         let style = ScratchStyle { strokes: 2, stroke_m: 0.03, stroke_period_s: 0.4, reach_speed: 0.4 };
-        let mut path = Path::boxed();
+        let mut path = LimbPath::boxed();
         let (mut planned, mut drawn) = (0, 0);
         for _ in 0..80 {
             let Some(spot) = scratcher.pick_spot(&config, &angles, Segment::Skull, style.stroke_m, &mut rng)

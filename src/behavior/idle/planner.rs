@@ -9,7 +9,7 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use super::{IdleLayer, Side};
-use crate::behavior::path::Path;
+use crate::behavior::path::LimbPath;
 use crate::behavior::scratch::{Reject, ScratchStyle, Scratcher, Spot};
 use crate::config::Config;
 
@@ -87,7 +87,7 @@ pub(super) struct Job {
     /// Spots tried and rejected.
     pub(super) tries: u32,
     pub(super) spot: Option<Spot>,
-    pub(super) path: Box<Path>,
+    pub(super) path: Box<LimbPath>,
 }
 
 impl Job {

@@ -8,7 +8,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::planner::{Job, Planner, Worker};
 use super::{IdleKind, IdleRecord, IdleSettings, Side};
-use crate::behavior::path::{LimbServos, MAX_LIMB_SERVOS, Path};
+use crate::behavior::path::{LimbPath, LimbServos, MAX_LIMB_SERVOS};
 use crate::behavior::scratch::{ScratchStyle, Scratcher};
 use crate::behavior::weight_shift::{RootTrack, ShiftGoal, WeightShifter};
 use crate::config::Config;
@@ -78,7 +78,7 @@ pub struct IdleLayer {
     /// The scratch job, when it is not out at the worker.
     job: Option<Box<Job>>,
     arm_servos: [Option<LimbServos>; 2],
-    path: Box<Path>,
+    path: Box<LimbPath>,
     activity: Activity,
     /// The running weight shift's pelvis track.
     track: RootTrack,
@@ -119,10 +119,10 @@ impl IdleLayer {
                 rng: ChaCha8Rng::seed_from_u64(0),
                 tries: 0,
                 spot: None,
-                path: Path::boxed(),
+                path: LimbPath::boxed(),
             })),
             arm_servos,
-            path: Path::boxed(),
+            path: LimbPath::boxed(),
             activity: Activity::None,
             track: RootTrack::starting_at(DVec3::ZERO),
             root: DVec3::ZERO,
