@@ -15,7 +15,7 @@ use flinch::behavior::reflex::obstacles;
 use flinch::config::Config;
 use flinch::config::scenario::Scenario;
 use flinch::proximity::{BodyVolumes, SegmentSet};
-use flinch::skeleton::{Frames, Joint, Limb, Pose, Segment};
+use flinch::skeleton::{Frames, Joint, Limb, LimbSet, Pose, Segment};
 
 fn idle(run: &Run) -> &Vec<Value> {
     run.summary["idle"].as_array().expect("a run with a personality lists its idle behaviours")
@@ -365,8 +365,8 @@ fn scratch_once(layer: &mut IdleLayer, config: &Config, after_s: f64) -> (Value,
             config,
             targets: &mut targets,
             commanded: &rest,
-            free: [true; 4],
-            reflexing: [false; 4],
+            free: LimbSet::ALL,
+            reflexing: LimbSet::EMPTY,
         });
         if started.is_none() && !layer.records().is_empty() {
             started = Some(now);
@@ -431,8 +431,8 @@ fn a_scratch_asked_for_while_the_worker_finishes_a_cancelled_plan_still_starts()
             config: &config,
             targets: &mut targets,
             commanded: &rest,
-            free: [true; 4],
-            reflexing: [false; 4],
+            free: LimbSet::ALL,
+            reflexing: LimbSet::EMPTY,
         });
     };
     layer.trigger(IdleKind::Scratch, Some(Side::Right)).unwrap();

@@ -17,7 +17,7 @@ use crate::proximity::{Hazard, HazardSet, ProximityError, ProximityModel, Proxim
 use crate::record::sample::{Behaviors, Event, MAX_EVENTS, ShutdownReason};
 use crate::servo::Reading;
 use crate::servo::mapping::{angles_from_ticks, pose_from_servo_angles};
-use crate::skeleton::{Frames, Limb, Pose};
+use crate::skeleton::{Frames, Limb, LimbSet, Pose};
 
 /// This cycle's measurement.
 #[derive(Debug, Clone, Copy)]
@@ -127,16 +127,16 @@ pub struct Controller {
     reflex: ReflexLayer,
     /// Weight shifts and scratching (with a personality).
     idle: Option<IdleLayer>,
-    /// Limbs the main motion leaves free (`Limb::ALL` order).
-    free: [bool; 4],
+    /// Limbs the main motion leaves free.
+    free: LimbSet,
 }
 
 /// Which limbs idle behaviours may take from the main motion: every one at rest, none in the
 /// walk, those of no keyframed joint in a clip. Over a mocap clip the arms (scratching overrides
 /// the clip's arm and blends back into it) but not the legs (a weight shift needs the feet
 /// planted, and the clip moves them).
-fn free_limbs(motion: &MainMotion, config: &Config) -> [bool; 4] {
-    Limb::ALL.map(|limb| match motion {
+fn free_limbs(motion: &MainMotion, config: &Config) -> LimbSet {
+    LimbSet::from_fn(|limb| match motion {
         MainMotion::Rest => true,
         MainMotion::Mocap(_) => limb.is_arm(),
         MainMotion::Clip(clip) => {
@@ -246,7 +246,7 @@ impl Controller {
         if self.mode == Mode::Running
             && let Some(idle) = self.idle.as_mut()
         {
-            let reflexing = Limb::ALL.map(|l| self.reflex.is_busy(l));
+            let reflexing = LimbSet::from_fn(|l| self.reflex.is_busy(l));
             idle.update(IdleInput {
                 now_s,
                 config: &self.config,
@@ -330,7 +330,7 @@ impl Controller {
     /// source root went; the servos never see it, proximity and the log do.
     fn place_root(&mut self) {
         let root = match self.idle.as_ref().and_then(IdleLayer::stance) {
-            Some(stance) if self.free[2] && self.free[3] => {
+            Some(stance) if self.free.contains_all(LimbSet::LEGS) => {
                 let planted = [!self.reflex.is_busy(Limb::LLeg), !self.reflex.is_busy(Limb::RLeg)];
                 stance.root_from(&self.frames, planted).unwrap_or(self.pose.root_translation)
             }
@@ -665,11 +665,11 @@ impl Controller {
             return Err("idle behaviours run only while the puppet runs its main motion");
         }
         let needs = match kind {
-            IdleKind::WeightShift => [2, 3].iter().all(|&k| self.free[k]),
+            IdleKind::WeightShift => self.free.contains_all(LimbSet::LEGS),
             IdleKind::Scratch => match side {
-                Some(Side::Left) => self.free[0],
-                Some(Side::Right) => self.free[1],
-                None => self.free[0] || self.free[1],
+                Some(Side::Left) => self.free.contains(Limb::LArm),
+                Some(Side::Right) => self.free.contains(Limb::RArm),
+                None => self.free.intersects(LimbSet::ARMS),
             },
         };
         if !needs {

@@ -294,6 +294,12 @@ pub enum LimbPart {
 impl Limb {
     pub const ALL: [Limb; 4] = [Limb::LArm, Limb::RArm, Limb::LLeg, Limb::RLeg];
 
+    /// The limb's place in [`Limb::ALL`].
+    #[must_use]
+    pub const fn index(self) -> usize {
+        self as usize
+    }
+
     /// `l_arm`, `r_arm`, `l_leg`, `r_leg`.
     #[must_use]
     pub const fn name(self) -> &'static str {
@@ -333,6 +339,39 @@ impl fmt::Display for Limb {
     }
 }
 
+/// A set of limbs, e.g. those the main motion leaves free or those under a reflex.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub struct LimbSet([bool; 4]);
+
+impl LimbSet {
+    pub const EMPTY: LimbSet = LimbSet([false; 4]);
+    pub const ALL: LimbSet = LimbSet([true; 4]);
+    pub const ARMS: LimbSet = LimbSet([true, true, false, false]);
+    pub const LEGS: LimbSet = LimbSet([false, false, true, true]);
+
+    /// The limbs for which `f` holds.
+    pub fn from_fn(f: impl FnMut(Limb) -> bool) -> LimbSet {
+        LimbSet(Limb::ALL.map(f))
+    }
+
+    #[must_use]
+    pub const fn contains(self, limb: Limb) -> bool {
+        self.0[limb.index()]
+    }
+
+    /// Whether every limb of `other` is in the set.
+    #[must_use]
+    pub fn contains_all(self, other: LimbSet) -> bool {
+        Limb::ALL.iter().all(|&l| !other.contains(l) || self.contains(l))
+    }
+
+    /// Whether some limb of `other` is in the set.
+    #[must_use]
+    pub fn intersects(self, other: LimbSet) -> bool {
+        Limb::ALL.iter().any(|&l| other.contains(l) && self.contains(l))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -366,6 +405,20 @@ mod tests {
             };
             assert_eq!(loa1_parent, j.standard_parent(), "{j}");
         }
+    }
+
+    #[test]
+    fn limb_sets_are_indexed_by_limb() {
+        for (k, l) in Limb::ALL.into_iter().enumerate() {
+            assert_eq!(l.index(), k);
+            assert_eq!(LimbSet::ARMS.contains(l), l.is_arm());
+            assert_eq!(LimbSet::LEGS.contains(l), !l.is_arm());
+            assert_eq!(LimbSet::from_fn(|m| m == l), LimbSet::from_fn(|m| m.index() == k));
+        }
+        let left_arm = LimbSet::from_fn(|l| l == Limb::LArm);
+        assert!(LimbSet::ALL.contains_all(LimbSet::LEGS) && !LimbSet::ARMS.contains_all(LimbSet::LEGS));
+        assert!(left_arm.intersects(LimbSet::ARMS) && !left_arm.intersects(LimbSet::LEGS));
+        assert!(LimbSet::EMPTY.contains_all(LimbSet::EMPTY) && !LimbSet::EMPTY.intersects(LimbSet::ALL));
     }
 
     #[test]

@@ -14,5 +14,5 @@ pub mod x3d;
 
 pub use body::{Body, BodyError, Frames, Pose};
 pub use humanoid::{SegmentGeometry, Skeleton, SkeletonJoint, SkeletonSource};
-pub use loa1::{JOINT_COUNT, Joint, Limb, LimbPart, Segment};
+pub use loa1::{JOINT_COUNT, Joint, Limb, LimbPart, LimbSet, Segment};
 pub use model::{Model, ModelError, ModelFileError, ModelFormat, ModelJoint, ModelSegment, SourcePos};

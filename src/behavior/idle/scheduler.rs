@@ -15,7 +15,7 @@ use crate::config::Config;
 use crate::ik::LimbSolver;
 use crate::proximity::BodyVolumes;
 use crate::record::sample::Behaviors;
-use crate::skeleton::Limb;
+use crate::skeleton::{Limb, LimbSet};
 
 /// Most idle behaviours a run records (further ones are counted).
 const MAX_RECORDS: usize = 4096;
@@ -34,10 +34,10 @@ pub struct IdleInput<'a> {
     pub targets: &'a mut [f64],
     /// Last commanded angle per servo: where a scratch starts.
     pub commanded: &'a [f64],
-    /// Limbs the main motion leaves free (`Limb::ALL` order).
-    pub free: [bool; 4],
-    /// Limbs under a reflex (`Limb::ALL` order).
-    pub reflexing: [bool; 4],
+    /// Limbs the main motion leaves free.
+    pub free: LimbSet,
+    /// Limbs under a reflex.
+    pub reflexing: LimbSet,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -244,7 +244,7 @@ impl IdleLayer {
         {
             self.job = Some(job);
         }
-        let legs_free = input.free[2] && input.free[3] && !input.reflexing[2] && !input.reflexing[3];
+        let legs_free = input.free.contains_all(LimbSet::LEGS) && !input.reflexing.intersects(LimbSet::LEGS);
         if matches!(self.activity, Activity::None) {
             if let Some((kind, side)) = self.requested.take() {
                 if kind == IdleKind::Scratch && self.job.is_none() {
@@ -278,7 +278,12 @@ impl IdleLayer {
     fn choose(&mut self, input: &IdleInput<'_>, legs_free: bool) -> Option<IdleKind> {
         let can_shift = self.shifter.is_some() && legs_free;
         let can_scratch = self.planner.is_some()
-            && [0, 1].iter().any(|&k| input.free[k] && !input.reflexing[k] && self.arm_servos[k].is_some());
+            && [Side::Left, Side::Right].into_iter().any(|side| {
+                let arm = side.arm();
+                input.free.contains(arm)
+                    && !input.reflexing.contains(arm)
+                    && self.arm_servos[usize::from(side == Side::Right)].is_some()
+            });
         let p_scratch = 0.35 + 0.4 * self.settings.nervousness;
         match (can_shift, can_scratch) {
             (false, false) => None,
@@ -341,7 +346,7 @@ impl IdleLayer {
     fn choose_arm(&mut self, side: Option<Side>, input: &IdleInput<'_>) -> Option<Side> {
         let usable = |s: Side| {
             let k = usize::from(s == Side::Right);
-            input.free[k] && !input.reflexing[k] && self.arm_servos[k].is_some()
+            input.free.contains(s.arm()) && !input.reflexing.contains(s.arm()) && self.arm_servos[k].is_some()
         };
         let wanted = side.unwrap_or_else(|| match self.settings.preferred_hand {
             Some(p) => {
@@ -434,7 +439,7 @@ impl IdleLayer {
             Activity::None => {}
             Activity::Shift { t0, record } => {
                 // A reflex on a leg: the pelvis goes back now (the other leg keeps its foot).
-                if (input.reflexing[2] || input.reflexing[3]) && !self.records_aborted(record) {
+                if input.reflexing.intersects(LimbSet::LEGS) && !self.records_aborted(record) {
                     let mut back = RootTrack::starting_at(self.root);
                     back.then(DVec3::ZERO, 0.8, 0.0);
                     self.track = back;
@@ -458,8 +463,7 @@ impl IdleLayer {
                 }
             }
             Activity::Planning { arm, on_demand } => {
-                let k = usize::from(arm == Side::Right);
-                if !input.free[k] || input.reflexing[k] {
+                if !input.free.contains(arm.arm()) || input.reflexing.contains(arm.arm()) {
                     self.activity = Activity::None;
                     self.next_s = Some(now + self.gap());
                     return;
@@ -505,7 +509,7 @@ impl IdleLayer {
             }
             Activity::Scratching { arm, t0, record } => {
                 let k = usize::from(arm == Side::Right);
-                if input.reflexing[k] || !input.free[k] {
+                if input.reflexing.contains(arm.arm()) || !input.free.contains(arm.arm()) {
                     self.finish(record, now, true);
                     self.activity = Activity::None;
                     self.next_s = Some(now + self.gap());
@@ -522,7 +526,7 @@ impl IdleLayer {
             }
             Activity::Blending { arm, start_s, until_s, record } => {
                 let k = usize::from(arm == Side::Right);
-                if input.reflexing[k] || !input.free[k] || now >= until_s {
+                if input.reflexing.contains(arm.arm()) || !input.free.contains(arm.arm()) || now >= until_s {
                     self.finish(record, now, now < until_s);
                     self.activity = Activity::None;
                     self.next_s = Some(now + self.gap());
