@@ -1,6 +1,7 @@
 //! `flinch run` as a library call: pick the backend and clock, start the control socket,
 //! signals and real-time settings, run the loop.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
@@ -157,7 +158,7 @@ pub fn run_daemon(
     };
 
     // Then the bus: the socket does not start if the servos are not there.
-    let mut injected: Option<Box<dyn FnOnce() -> serde_json::Value + Send>> = None;
+    let mut injected: Option<Box<dyn FnOnce() -> BTreeMap<String, u64> + Send>> = None;
     let (mut bus, mut clock): (Box<dyn Bus>, Box<dyn Clock>) = match backend {
         Backend::Sim { fast, options: sim_options } => {
             let mut sim_options = sim_options.clone();
@@ -176,8 +177,10 @@ pub fn run_daemon(
             run_options.read_margin = Duration::from_micros(200);
             let sim = b.sim.clone();
             injected = Some(Box::new(move || {
-                serde_json::to_value(flinch_sim::faults::injected_counts(sim.lock().fault_events()))
-                    .unwrap_or_default()
+                flinch_sim::faults::injected_counts(sim.lock().fault_events())
+                    .into_iter()
+                    .map(|(kind, n)| (kind.to_owned(), n))
+                    .collect()
             }));
             (Box::new(b.bus), clock)
         }

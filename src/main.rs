@@ -10,11 +10,14 @@ use std::time::Duration;
 use anyhow::{Context, bail};
 use clap::{Args, Parser, Subcommand};
 
+use flinch::behavior::idle::{IdleDetail, IdleEntry};
+use flinch::behavior::reflex::ReflexEntry;
 use flinch::config::Config;
 use flinch::config::scenario::{BvhSpec, Invalid, MotionSpec, Scenario, load_motion, validate_motion};
 use flinch::control::socket;
 use flinch::daemon::{Backend, DaemonOptions, run_daemon};
 use flinch::inspect::{CheckReport, SkeletonReport};
+use flinch::mocap::MocapReport;
 use flinch::servo::bus::Bus;
 use flinch::servo::sim::SimOptions;
 use flinch::servo::{DynamixelBus, Model};
@@ -333,9 +336,9 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         report.reason.name(),
     );
     print_faults(s);
-    print_mocap(s.extra.get("mocap"));
-    print_reflexes(s.extra.get("reflexes"));
-    print_idle(s.extra.get("idle"));
+    print_mocap(s.layers.mocap.as_ref());
+    print_reflexes(s.layers.reflexes.as_deref());
+    print_idle(s.layers.idle.as_deref());
     println!("run directory: {}", report.dir.display());
     if report.succeeded() {
         return Ok(ExitCode::SUCCESS);
@@ -392,71 +395,62 @@ fn check_fault_ids(faults: &FaultSpec, config: &Config) -> anyhow::Result<()> {
 }
 
 /// The mocap clip's line: what was played, and what it wanted beyond the limits.
-fn print_mocap(mocap: Option<&serde_json::Value>) {
+fn print_mocap(mocap: Option<&MocapReport>) {
     let Some(m) = mocap else { return };
-    let text = |key: &str| m.get(key).and_then(|v| v.as_str()).unwrap_or("?").to_owned();
-    let num =
-        |v: &serde_json::Value, key: &str| v.get(key).and_then(serde_json::Value::as_f64).unwrap_or(f64::NAN);
     println!(
         "mocap {} ({} rig): {} frames, {:.2} s{}",
-        text("file"),
-        text("rig"),
-        num(m, "frames"),
-        num(m, "duration_s"),
-        if m.get("looping") == Some(&serde_json::Value::Bool(true)) { ", looping" } else { ", once" }
+        m.file,
+        m.rig,
+        m.frames,
+        m.duration_s,
+        if m.looping { ", looping" } else { ", once" }
     );
-    let clamped = m.get("clamped").and_then(|c| c.as_array()).cloned().unwrap_or_default();
-    if clamped.is_empty() {
+    if m.clamped.is_empty() {
         println!("  within the puppet's limits throughout");
     }
-    for c in &clamped {
+    for c in &m.clamped {
         println!(
             "  clamped {} (id {}): wanted up to {:.1}° beyond its limit, at {:.2} s, {} frames",
-            c.get("axis").and_then(|v| v.as_str()).unwrap_or("?"),
-            num(c, "id"),
-            num(c, "max_excess_deg"),
-            num(c, "t_s"),
-            num(c, "frames"),
+            c.axis, c.id, c.max_excess_deg, c.t_s, c.frames,
         );
     }
 }
 
 /// How many idle behaviours of each kind ran (the summary has them all).
-fn print_idle(idle: Option<&serde_json::Value>) {
-    let Some(list) = idle.and_then(|r| r.as_array()) else { return };
-    let count = |kind: &str| list.iter().filter(|e| e["kind"] == kind).count();
+fn print_idle(idle: Option<&[IdleEntry]>) {
+    let Some(list) = idle else { return };
+    let weight_shifts = list.iter().filter(|e| matches!(e.detail, IdleDetail::WeightShift { .. })).count();
+    let scratches = list.iter().filter(|e| matches!(e.detail, IdleDetail::Scratch { .. })).count();
     let plural = |n: usize, one: &str, many: &str| format!("{n} {}", if n == 1 { one } else { many });
     println!(
         "{}: {}, {}",
         plural(list.len(), "idle behaviour", "idle behaviours"),
-        plural(count("weight_shift"), "weight shift", "weight shifts"),
-        plural(count("scratch"), "scratch", "scratches")
+        plural(weight_shifts, "weight shift", "weight shifts"),
+        plural(scratches, "scratch", "scratches")
     );
 }
 
 /// One line per reflex of the summary: when, which limb from what, and how far it got.
-fn print_reflexes(reflexes: Option<&serde_json::Value>) {
-    let Some(list) = reflexes.and_then(|r| r.as_array()).filter(|l| !l.is_empty()) else { return };
+fn print_reflexes(reflexes: Option<&[ReflexEntry]>) {
+    let Some(list) = reflexes.filter(|l| !l.is_empty()) else { return };
     println!("{} reflex{}:", list.len(), if list.len() == 1 { "" } else { "es" });
-    let num = |r: &serde_json::Value, key: &str| r.get(key).and_then(serde_json::Value::as_f64);
-    let text =
-        |r: &serde_json::Value, key: &str| r.get(key).and_then(|v| v.as_str()).unwrap_or("?").to_owned();
     let or_dash = |v: Option<f64>, scale: f64, unit: &str| {
         v.map_or_else(|| "-".to_owned(), |v| format!("{:.0} {unit}", v * scale))
     };
     for r in list {
         println!(
             "  {:7.2} s  {} {} from {} by {}: latency {}, withdrawn in {}, deepest {}, clearance {}{}",
-            num(r, "t_s").unwrap_or(f64::NAN),
-            text(r, "limb"),
-            text(r, "segment"),
-            text(r, "hazard"),
-            text(r, "effector"),
-            or_dash(num(r, "latency_ms"), 1.0, "ms"),
-            or_dash(num(r, "duration_ms"), 1.0, "ms"),
-            or_dash(num(r, "min_distance_m"), 1000.0, "mm"),
-            or_dash(num(r, "clearance_m"), 1000.0, "mm"),
-            if r.get("shortened") == Some(&serde_json::Value::Bool(true)) { " (shortened)" } else { "" },
+            r.t_s,
+            r.limb,
+            r.segment,
+            r.hazard,
+            r.effector,
+            // As summary.json has it: a latency that is not a number is `null` there.
+            or_dash(Some(r.latency_ms).filter(|v| v.is_finite()), 1.0, "ms"),
+            or_dash(r.duration_ms, 1.0, "ms"),
+            or_dash(r.min_distance_m, 1000.0, "mm"),
+            or_dash(r.clearance_m, 1000.0, "mm"),
+            if r.shortened { " (shortened)" } else { "" },
         );
     }
 }

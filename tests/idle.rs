@@ -374,7 +374,7 @@ fn scratch_once(layer: &mut IdleLayer, config: &Config, after_s: f64) -> (Value,
         if let Some(t0) = started
             && now - t0 >= after_s - 1e-9
         {
-            return (layer.records()[0].to_json(), targets);
+            return (serde_json::to_value(layer.records()[0].entry()).unwrap(), targets);
         }
         if started.is_none() && layer.plans_in_background() {
             assert!(std::time::Instant::now() < deadline, "the worker never delivered a plan");
@@ -446,5 +446,5 @@ fn a_scratch_asked_for_while_the_worker_finishes_a_cancelled_plan_still_starts()
         std::thread::sleep(std::time::Duration::from_millis(1));
     }
     assert_eq!(layer.records().len(), 1);
-    assert!(layer.records()[0].to_json()["on_demand"].as_bool().unwrap());
+    assert!(layer.records()[0].entry().on_demand);
 }

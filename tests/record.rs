@@ -8,8 +8,9 @@ use std::process::Command;
 use serde_json::{Value, json};
 
 use crate::support::{Rng, root};
+use flinch::behavior::idle::{IdleDetail, IdleEntry};
 use flinch::record::sample::{Behaviors, Event, FaultKind, Record, RunEnd, RunInfo, Sample, ShutdownReason};
-use flinch::record::{CSV_FILE, MCAP_FILE, SUMMARY_FILE, spawn};
+use flinch::record::{CSV_FILE, LayerReports, MCAP_FILE, SUMMARY_FILE, spawn};
 
 const SERVOS: [(u8, &str, &str); 5] = [
     (1, "l_hip_0", "l_hip"),
@@ -132,8 +133,21 @@ fn a_recorded_run_reads_back_with_the_python_mcap_reader() {
     for s in &samples {
         tx.send(Record::Sample(*s)).unwrap();
     }
-    let mut extra = serde_json::Map::new();
-    extra.insert("idle".into(), json!([{"tick": 10, "motion": "blink"}]));
+    let idle = IdleEntry {
+        t_s: 0.1,
+        side: "left".into(),
+        segment: Some("r_thigh".into()),
+        amplitude_m: 0.03,
+        duration_ms: None,
+        on_demand: false,
+        aborted: true,
+        detail: IdleDetail::Scratch {
+            target: [0.1, 0.5, 0.05],
+            normal: [0.0, 0.0, 1.0],
+            stroke: [0.03, 0.0, 0.0],
+            strokes: 4,
+        },
+    };
     tx.send(Record::End(Box::new(RunEnd {
         reason: ShutdownReason::Completed,
         torque_off: true,
@@ -142,7 +156,7 @@ fn a_recorded_run_reads_back_with_the_python_mcap_reader() {
         dropped_samples: 0,
         overruns: 24,
         events: Vec::new(),
-        extra,
+        layers: LayerReports { idle: Some(vec![idle]), ..LayerReports::default() },
     })))
     .unwrap();
     let summary = handle.finish().unwrap();
@@ -265,7 +279,10 @@ fn a_recorded_run_reads_back_with_the_python_mcap_reader() {
                "start_tick": TICKS - 100, "torque_off_tick": TICKS - 1})
     );
     assert_eq!(s["behavior_events"][1]["event"], "stop");
-    assert_eq!(s["idle"][0]["motion"], "blink");
+    assert_eq!(s["idle"][0]["kind"], "scratch");
+    assert_eq!(s["idle"][0]["segment"], "r_thigh");
+    assert!(s["idle"][0]["duration_ms"].is_null());
+    assert!(s.get("reflexes").is_none() && s.get("mocap").is_none(), "unreported layers are left out");
     let late = &s["lateness_us"];
     assert_eq!(late["max"], 3400.0);
     assert!(late["p50"].as_f64().unwrap() > 15.0 && late["p50"].as_f64().unwrap() < 27.0);

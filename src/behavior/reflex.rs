@@ -22,6 +22,7 @@
 //! the main motion. Nothing here allocates after construction.
 
 use glam::{DQuat, DVec3};
+use serde::{Deserialize, Serialize};
 
 use super::latency::{Latency, latency_ms};
 pub use super::path::obstacles;
@@ -141,26 +142,50 @@ impl ReflexSettings {
 impl ReflexRecord {
     /// The record as `summary.json` lists it, with the hazard's name.
     #[must_use]
-    pub fn to_json(&self, hazard_name: &str) -> serde_json::Value {
-        serde_json::json!({
-            "t_s": self.t_s,
-            "limb": self.limb.name(),
-            "segment": self.segment.name(),
-            "effector": self.effector.name(),
-            "hazard": hazard_name,
-            "escape": self.escape.to_array(),
-            "latency_ms": self.latency_ms,
-            "duration_ms": finite_or_null(self.duration_ms),
-            "min_distance_m": finite_or_null(self.min_distance_m),
-            "clearance_m": finite_or_null(self.clearance_m),
-            "limb_clearance_m": finite_or_null(self.limb_clearance_m),
-            "shortened": self.shortened,
-        })
+    pub fn entry(&self, hazard_name: &str) -> ReflexEntry {
+        ReflexEntry {
+            t_s: self.t_s,
+            limb: self.limb.name().to_owned(),
+            segment: self.segment.name().to_owned(),
+            effector: self.effector.name().to_owned(),
+            hazard: hazard_name.to_owned(),
+            escape: self.escape.to_array(),
+            latency_ms: self.latency_ms,
+            duration_ms: finite(self.duration_ms),
+            min_distance_m: finite(self.min_distance_m),
+            clearance_m: finite(self.clearance_m),
+            limb_clearance_m: finite(self.limb_clearance_m),
+            shortened: self.shortened,
+        }
     }
 }
 
-fn finite_or_null(v: f64) -> serde_json::Value {
-    if v.is_finite() { serde_json::json!(v) } else { serde_json::Value::Null }
+/// `None` (JSON `null`) for a value not measured (NaN) or unbounded.
+fn finite(v: f64) -> Option<f64> {
+    v.is_finite().then_some(v)
+}
+
+/// One reflex as `summary.json`'s `reflexes` lists it: a [`ReflexRecord`] with names for its
+/// limb, segment, joint and hazard, and `null` for what was not measured.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ReflexEntry {
+    pub t_s: f64,
+    /// [`Limb::name`].
+    pub limb: String,
+    /// [`Segment::name`] of the touching segment.
+    pub segment: String,
+    /// [`Joint::name`] of the limb's end effector.
+    pub effector: String,
+    /// The hazard's name (`(removed hazard N)` for one removed since).
+    pub hazard: String,
+    /// The planned escape vector, metres.
+    pub escape: [f64; 3],
+    pub latency_ms: f64,
+    pub duration_ms: Option<f64>,
+    pub min_distance_m: Option<f64>,
+    pub clearance_m: Option<f64>,
+    pub limb_clearance_m: Option<f64>,
+    pub shortened: bool,
 }
 
 /// One reflex, as `summary.json` lists it.

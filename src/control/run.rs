@@ -138,7 +138,7 @@ pub struct Inputs {
     pub on_ready: Option<Box<dyn FnOnce() + Send>>,
     /// For the in-process simulator: its injection log's counts, for `summary.json`'s
     /// `injected` (what was done to the run, to hold its fault counts against).
-    pub injected: Option<Box<dyn FnOnce() -> serde_json::Value + Send>>,
+    pub injected: Option<Box<dyn FnOnce() -> std::collections::BTreeMap<String, u64> + Send>>,
     /// The hazards the control socket changes: each new set is swapped in, ready built.
     pub hazards: Option<Arc<HazardWorld>>,
 }
@@ -215,7 +215,7 @@ pub fn record_startup_failure(
         dropped_samples: 0,
         overruns: 0,
         events: Vec::new(),
-        extra: serde_json::Map::new(),
+        layers: record::LayerReports::default(),
     };
     let _ = tx.send(Record::End(Box::new(end)));
     drop(tx);
@@ -261,7 +261,7 @@ pub fn run(
                 dropped_samples: 0,
                 overruns: 0,
                 events: link.take_events(),
-                extra: serde_json::Map::new(),
+                layers: record::LayerReports::default(),
             };
             let _ = tx.send(Record::End(Box::new(end)));
             drop(tx);
@@ -350,17 +350,12 @@ pub fn run(
         dropped_samples: lp.dropped,
         overruns: lp.overruns,
         events: link.take_events(),
-        extra: {
-            let mut extra = reflex_summary(&lp.controller);
-            if let Some(clip) = scenario.motion.mocap() {
-                // What the clip asked beyond the limits, as loaded (a motion set over the socket
-                // later is not reported here).
-                extra.insert("mocap".into(), serde_json::to_value(clip.report()).unwrap_or_default());
-            }
-            if let Some(injected) = inputs.injected.take() {
-                extra.insert("injected".into(), injected());
-            }
-            extra
+        layers: record::LayerReports {
+            // What the clip asked beyond the limits, as loaded (a motion set over the socket
+            // later is not reported here).
+            mocap: scenario.motion.mocap().map(|clip| clip.report().clone()),
+            injected: inputs.injected.take().map(|injected| injected()),
+            ..reflex_summary(&lp.controller)
         },
     };
     let _ = lp.tx.send(Record::End(Box::new(end)));
@@ -403,10 +398,10 @@ fn confirm_torque_off(link: &mut Link<'_>, ids: &[u8], clock: &dyn Clock) -> Vec
     left
 }
 
-/// `summary.json`'s `reflexes` list.
-fn reflex_summary(controller: &Controller) -> serde_json::Map<String, serde_json::Value> {
+/// `summary.json`'s `reflexes` list, and with idle behaviours `idle` and `idle_spots_rejected`.
+fn reflex_summary(controller: &Controller) -> record::LayerReports {
     let proximity = controller.proximity();
-    let list: Vec<serde_json::Value> = controller
+    let reflexes = controller
         .reflexes()
         .records()
         .iter()
@@ -414,17 +409,16 @@ fn reflex_summary(controller: &Controller) -> serde_json::Map<String, serde_json
             let name = proximity
                 .hazard(r.hazard)
                 .map_or_else(|| format!("(removed hazard {})", r.hazard.0), |h| h.name.clone());
-            r.to_json(&name)
+            r.entry(&name)
         })
         .collect();
-    let mut extra = serde_json::Map::new();
-    extra.insert("reflexes".into(), serde_json::Value::Array(list));
-    if let Some(idle) = controller.idle() {
-        let list = idle.records().iter().map(IdleRecord::to_json).collect();
-        extra.insert("idle".into(), serde_json::Value::Array(list));
-        extra.insert("idle_spots_rejected".into(), idle.spots_rejected().into());
+    let idle = controller.idle();
+    record::LayerReports {
+        reflexes: Some(reflexes),
+        idle: idle.map(|idle| idle.records().iter().map(IdleRecord::entry).collect()),
+        idle_spots_rejected: idle.map(|idle| idle.spots_rejected()),
+        ..record::LayerReports::default()
     }
-    extra
 }
 
 /// Commanded-angle column names: `<joint>_<k>`, k the servo's place among its joint's servos.

@@ -19,7 +19,7 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 
 use glam::{DQuat, DVec3};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::config::Config;
 use crate::skeleton::Joint;
@@ -101,7 +101,7 @@ pub fn detect_unit_m(leg: f64) -> Option<f64> {
 }
 
 /// One servo the clip wanted beyond a limit.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Clamped {
     pub id: u8,
     /// Commanded-angle column name, `<joint>_<k>`.
@@ -114,7 +114,7 @@ pub struct Clamped {
 }
 
 /// What was loaded, for `summary.json`'s `mocap` member.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MocapReport {
     pub file: String,
     /// The naming scheme the rig was recognised as.
@@ -130,7 +130,7 @@ pub struct MocapReport {
     /// LOA-1 joint → BVH joint.
     pub mapped: BTreeMap<String, String>,
     /// Actuated joints the rig has no joint for (held at rest).
-    pub held_at_rest: Vec<&'static str>,
+    pub held_at_rest: Vec<String>,
     /// BVH joints no name map recognised (ignored).
     pub unrecognised: Vec<String>,
     /// Servos the clip wanted beyond a limit: soft-clamped, with the largest excess.
@@ -245,7 +245,7 @@ impl MocapClip {
             speed: options.speed,
             unit_m,
             mapped,
-            held_at_rest: r.held_at_rest.iter().map(|j| j.name()).collect(),
+            held_at_rest: r.held_at_rest.iter().map(|j| j.name().to_owned()).collect(),
             unrecognised: map.unrecognised.clone(),
             clamped,
         };

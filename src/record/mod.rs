@@ -35,7 +35,7 @@ use self::csv::CsvWriter;
 use self::mcap::McapWriter;
 pub use self::run_dir::{Access, RunDir};
 use self::sample::{MAX_SERVOS, Record, RunEnd, RunInfo, Sample};
-pub use self::summary::RunSummary;
+pub use self::summary::{LayerReports, RunSummary};
 use self::summary::{RecorderStats, SummaryBuilder};
 
 pub const CSV_FILE: &str = "trajectory.csv";
@@ -463,8 +463,20 @@ pub(crate) mod synthetic {
     }
 
     pub fn end() -> RunEnd {
-        let mut extra = serde_json::Map::new();
-        extra.insert("reflexes".into(), serde_json::json!([{"tick": 1500, "limb": "r_arm"}]));
+        let reflex = crate::behavior::reflex::ReflexEntry {
+            t_s: 3.0,
+            limb: "r_arm".into(),
+            segment: "r_hand".into(),
+            effector: "r_radiocarpal".into(),
+            hazard: "kettle".into(),
+            escape: [0.0, 0.05, -0.1],
+            latency_ms: 60.0,
+            duration_ms: Some(410.0),
+            min_distance_m: Some(-0.002),
+            clearance_m: None,
+            limb_clearance_m: None,
+            shortened: false,
+        };
         RunEnd {
             reason: ShutdownReason::Signal,
             torque_off: true,
@@ -473,7 +485,7 @@ pub(crate) mod synthetic {
             dropped_samples: 0,
             overruns: 24,
             events: Vec::new(),
-            extra,
+            layers: super::LayerReports { reflexes: Some(vec![reflex]), ..super::LayerReports::default() },
         }
     }
 }
@@ -517,7 +529,7 @@ mod tests {
         assert_eq!((shutdown.reason.as_str(), shutdown.torque_off), ("signal", true));
         assert_eq!(shutdown.start_tick, Some(2800));
         assert_eq!(shutdown.torque_off_tick, Some(2999));
-        assert_eq!(summary.extra["reflexes"][0]["limb"], "r_arm");
+        assert_eq!(summary.layers.reflexes.as_ref().unwrap()[0].limb, "r_arm");
 
         let text = std::fs::read_to_string(dir.join(SUMMARY_FILE)).unwrap();
         assert_eq!(
@@ -543,7 +555,7 @@ mod tests {
         assert_eq!(summary.lateness_us.max, 3.0 + 16.0 * 1.37);
         assert_eq!(summary.phase_us.compute.p50, 40.5);
         let back: RunSummary = serde_json::from_str(&text).unwrap();
-        assert_eq!(back.extra.len(), 1);
+        assert_eq!(back.layers, summary.layers);
 
         let csv = std::fs::read_to_string(dir.join(CSV_FILE)).unwrap();
         assert_eq!(csv.lines().count(), 3001);

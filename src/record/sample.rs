@@ -345,8 +345,8 @@ pub struct RunEnd {
     /// Events after the last sample (faults while turning torque off, or of a failed start-up),
     /// counted with the last sample's tick.
     pub events: Vec<Event>,
-    /// Extra JSON members for `summary.json` from later layers (`reflexes`, `idle`).
-    pub extra: serde_json::Map<String, serde_json::Value>,
+    /// What the layers above the loop report, for `summary.json` (`reflexes`, `idle`, …).
+    pub layers: super::summary::LayerReports,
 }
 
 /// A message to the recorder thread. Samples travel by value: a bounded channel's slots are

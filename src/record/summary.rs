@@ -10,6 +10,9 @@ use hdrhistogram::Histogram;
 use serde::{Deserialize, Serialize};
 
 use super::sample::{Event, FaultKind, RunEnd, RunInfo, Sample};
+use crate::behavior::idle::IdleEntry;
+use crate::behavior::reflex::ReflexEntry;
+use crate::mocap::MocapReport;
 
 /// Events kept per bounded list (`overrun_events`, `estop_events`); the rest are only counted.
 pub const MAX_LISTED_EVENTS: usize = 1000;
@@ -58,9 +61,32 @@ pub struct RunSummary {
     pub shutdown: Option<ShutdownRecord>,
     /// Wall-clock facts of the recorder itself (not deterministic).
     pub recorder: RecorderStats,
-    /// Members from `RunEnd::extra` (`reflexes`, `idle`, …), merged at the top level.
+    /// What the layers above the loop reported in the `RunEnd` (`reflexes`, `idle`, …), at the
+    /// top level.
     #[serde(flatten)]
-    pub extra: serde_json::Map<String, serde_json::Value>,
+    pub layers: LayerReports,
+}
+
+/// What the layers above the control loop report at the end of a run, for `summary.json`
+/// (top-level members there; each is left out when its layer did not report).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct LayerReports {
+    // In the order summary.json has always had them (alphabetical).
+    /// The idle behaviours, with a personality.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub idle: Option<Vec<IdleEntry>>,
+    /// Scratch spots tried and rejected, with a personality.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub idle_spots_rejected: Option<u64>,
+    /// Faults the in-process simulator injected, by kind (to hold the fault counts against).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub injected: Option<BTreeMap<String, u64>>,
+    /// The mocap clip the scenario loaded: what it is, and what it wanted beyond the limits.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mocap: Option<MocapReport>,
+    /// Every reflex of the run (`None` only when the run never started).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reflexes: Option<Vec<ReflexEntry>>,
 }
 
 /// The static facts of a run, from [`RunInfo`].
@@ -407,13 +433,12 @@ impl SummaryBuilder {
             Event::TorqueOff => {
                 self.torque_off_tick.get_or_insert(tick);
             }
-            // Reflexes are summarised by the behaviour layer (`RunEnd::extra`).
+            // Reflexes are summarised by the behaviour layer (`RunEnd::layers`).
             Event::Reflex { .. } => {}
         }
     }
 
-    /// The summary, with `end`'s facts and extra members when the run ended with a `RunEnd`.
-    /// An extra member whose name is one of the summary's own is dropped with a warning.
+    /// The summary, with `end`'s facts and layer reports when the run ended with a `RunEnd`.
     #[must_use]
     pub fn finish(mut self, end: Option<&RunEnd>, recorder: RecorderStats) -> RunSummary {
         if let Some(end) = end {
@@ -422,7 +447,7 @@ impl SummaryBuilder {
                 self.event(tick, t_s, event);
             }
         }
-        let mut summary = RunSummary {
+        RunSummary {
             run: self.run,
             ticks: self.ticks,
             duration_s: self.duration_s,
@@ -454,22 +479,8 @@ impl SummaryBuilder {
                 torque_off_tick: self.torque_off_tick,
             }),
             recorder,
-            extra: serde_json::Map::new(),
-        };
-        if let Some(end) = end.filter(|e| !e.extra.is_empty()) {
-            let own = serde_json::to_value(&summary).expect("a summary serializes");
-            let own = own.as_object().expect("a summary serializes to an object");
-            for (key, value) in &end.extra {
-                if own.contains_key(key) {
-                    tracing::warn!(
-                        "summary.json: extra member {key:?} clashes with a summary member, dropped"
-                    );
-                } else {
-                    summary.extra.insert(key.clone(), value.clone());
-                }
-            }
+            layers: end.map(|e| e.layers.clone()).unwrap_or_default(),
         }
-        summary
     }
 }
 
@@ -578,9 +589,11 @@ mod tests {
             s.push_event(Event::Overrun { skipped: 1, late_us: 2100.0 });
             b.sample(&s);
         }
-        let mut extra = serde_json::Map::new();
-        extra.insert("reflexes".into(), serde_json::json!([{"tick": 4}]));
-        extra.insert("ticks".into(), serde_json::json!("clash"));
+        let layers = LayerReports {
+            idle_spots_rejected: Some(5),
+            injected: Some(BTreeMap::from([("dropped_reply".to_owned(), 3)])),
+            ..LayerReports::default()
+        };
         let end = RunEnd {
             reason: ShutdownReason::Signal,
             torque_off: true,
@@ -589,7 +602,7 @@ mod tests {
             events: Vec::new(),
             dropped_samples: 2,
             overruns: 1500,
-            extra,
+            layers,
         };
         let sum = b.finish(Some(&end), RecorderStats::default());
         assert_eq!(sum.behavior_event_count, 2);
@@ -610,15 +623,17 @@ mod tests {
         assert_eq!(sum.ticks, 1501);
 
         let json = serde_json::to_value(&sum).unwrap();
-        assert_eq!(json["reflexes"][0]["tick"], 4, "extra merged at the top");
-        assert_eq!(json["ticks"], 1501, "a clashing extra member is dropped");
+        assert_eq!(json["injected"]["dropped_reply"], 3, "layer reports at the top");
+        assert_eq!(json["idle_spots_rejected"], 5);
+        assert!(json.get("reflexes").is_none() && json.get("idle").is_none(), "unreported ones left out");
+        assert_eq!(json["ticks"], 1501);
         assert_eq!(
             json["fault_events"]["events"][0],
             serde_json::json!({"tick": 0, "t_s": 0.0, "type": "fault", "kind": "timeout", "id": 3, "code": 0})
         );
         assert_eq!(json["estop_events"]["events"][1]["type"], "reset");
         let back: RunSummary = serde_json::from_value(json).unwrap();
-        assert_eq!(back.extra.len(), 1);
+        assert_eq!(back.layers, sum.layers);
         assert_eq!(back.fault_events, sum.fault_events);
     }
 

@@ -26,7 +26,7 @@ mod planner;
 mod record;
 mod scheduler;
 
-pub use record::IdleRecord;
+pub use record::{IdleDetail, IdleEntry, IdleRecord};
 pub use scheduler::{IdleInput, IdleLayer};
 
 use super::balance::Foot;

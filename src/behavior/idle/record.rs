@@ -1,6 +1,7 @@
 //! What the run summary lists of each idle behaviour.
 
 use glam::DVec3;
+use serde::{Deserialize, Serialize};
 
 use super::{IdleKind, Side};
 use crate::skeleton::Segment;
@@ -38,34 +39,70 @@ pub struct IdleRecord {
 impl IdleRecord {
     /// The record as `summary.json` lists it.
     #[must_use]
-    pub fn to_json(&self) -> serde_json::Value {
-        let v = |d: DVec3| serde_json::json!([d.x, d.y, d.z]);
-        let mut m = serde_json::json!({
-            "t_s": self.t_s,
-            "kind": self.kind.name(),
-            "side": self.side.name(),
-            "segment": self.segment.map(Segment::name),
-            "amplitude_m": self.amplitude_m,
-            "duration_ms": if self.duration_ms.is_finite() { serde_json::json!(self.duration_ms) } else { serde_json::Value::Null },
-            "on_demand": self.on_demand,
-            "aborted": self.aborted,
-        });
-        let extra = match self.kind {
-            IdleKind::WeightShift => serde_json::json!({
-                "transfer": self.transfer,
-                "over_foot": self.over_foot,
-                "pelvis_m": v(self.pelvis),
-            }),
-            IdleKind::Scratch => serde_json::json!({
-                "target": v(self.target),
-                "normal": v(self.normal),
-                "stroke": v(self.stroke),
-                "strokes": self.strokes,
-            }),
-        };
-        if let (Some(m), serde_json::Value::Object(e)) = (m.as_object_mut(), extra) {
-            m.extend(e);
+    pub fn entry(&self) -> IdleEntry {
+        let v = |d: DVec3| d.to_array();
+        IdleEntry {
+            t_s: self.t_s,
+            side: self.side.name().to_owned(),
+            segment: self.segment.map(|s| s.name().to_owned()),
+            amplitude_m: self.amplitude_m,
+            duration_ms: self.duration_ms.is_finite().then_some(self.duration_ms),
+            on_demand: self.on_demand,
+            aborted: self.aborted,
+            detail: match self.kind {
+                IdleKind::WeightShift => IdleDetail::WeightShift {
+                    transfer: self.transfer,
+                    over_foot: self.over_foot,
+                    pelvis_m: v(self.pelvis),
+                },
+                IdleKind::Scratch => IdleDetail::Scratch {
+                    target: v(self.target),
+                    normal: v(self.normal),
+                    stroke: v(self.stroke),
+                    strokes: self.strokes,
+                },
+            },
         }
-        m
     }
+}
+
+/// One idle behaviour as `summary.json`'s `idle` lists it: the members every kind has, and
+/// `kind` with that kind's own members.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct IdleEntry {
+    pub t_s: f64,
+    /// [`Side::name`]: the foot shifted toward, or the scratching arm.
+    pub side: String,
+    /// The scratched segment's name (`null` for a weight shift).
+    pub segment: Option<String>,
+    /// Weight shift: the centre of mass's horizontal displacement; scratch: the stroke length.
+    pub amplitude_m: f64,
+    /// From start to the end of the return (`null` while it runs).
+    pub duration_ms: Option<f64>,
+    pub on_demand: bool,
+    pub aborted: bool,
+    #[serde(flatten)]
+    pub detail: IdleDetail,
+}
+
+/// What is particular to one kind of idle behaviour; `kind` is [`IdleKind::name`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum IdleDetail {
+    WeightShift {
+        /// A full transfer (not a sway).
+        transfer: bool,
+        /// The centre of mass ended over the foot.
+        over_foot: bool,
+        /// The pelvis at the shift (root translation).
+        pelvis_m: [f64; 3],
+    },
+    Scratch {
+        /// The spot, its surface normal and the stroke, in the humanoid frame (root at the
+        /// origin).
+        target: [f64; 3],
+        normal: [f64; 3],
+        stroke: [f64; 3],
+        strokes: usize,
+    },
 }
