@@ -1,9 +1,9 @@
 //! The syntax tree the parser builds: nodes (each once, however often it is USEd) with their
 //! fields and values, and the PROTO declarations, all in one arena ([`Ast`]) indexed by id.
 
-use super::super::model::SourcePos;
 use super::lexer::Num;
 use super::proto::Proto;
+use crate::skeleton::model::SourcePos;
 
 /// What a node type means to the loader.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -6,16 +6,16 @@ use std::collections::HashMap;
 
 use glam::{DAffine3, DQuat, DVec3};
 
-use super::super::geometry::{
-    Collected, GeometryKind, MAX_GEOMETRY_WORK, NODE_WORK, too_much_geometry, triangles,
-};
-use super::super::model::{GeometryError, ModelError, ModelJoint, ModelSegment, SourcePos};
-use super::super::transform::{TransformFields, rotation_from_axis_angle};
 use super::MAX_DEPTH;
 use super::ast::{Ast, Field, Kind, Node, NodeRef, Value};
 use super::lexer::{NumKind, Tok, Token};
 use super::parser::{Parsed, Parser};
 use super::proto::{Base, FieldType};
+use crate::skeleton::geometry::{
+    Collected, GeometryKind, MAX_GEOMETRY_WORK, NODE_WORK, too_much_geometry, triangles,
+};
+use crate::skeleton::model::{GeometryError, ModelError, ModelJoint, ModelSegment, SourcePos};
+use crate::skeleton::transform::{TransformFields, rotation_from_axis_angle};
 
 pub(super) struct Walk<'a, 't> {
     pub(super) ast: &'a Ast<'t>,

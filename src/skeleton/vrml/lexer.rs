@@ -2,8 +2,8 @@
 //! and the punctuation `{ } [ ] .`, each with its source position. Comments, commas and white
 //! space separate tokens and are dropped.
 
-use super::super::model::{ModelError, SourcePos};
-use super::super::transform::parse_float;
+use crate::skeleton::model::{ModelError, SourcePos};
+use crate::skeleton::transform::parse_float;
 
 #[derive(Debug, Clone, PartialEq)]
 pub(super) enum Tok<'t> {

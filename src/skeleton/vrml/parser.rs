@@ -5,11 +5,11 @@
 
 use std::collections::HashMap;
 
-use super::super::model::{ModelError, SourcePos};
 use super::MAX_DEPTH;
 use super::ast::{Ast, Field, Kind, Node, NodeRef, Value};
 use super::lexer::{Tok, Token, clip, describe};
 use super::proto::builtin_field_type;
+use crate::skeleton::model::{ModelError, SourcePos};
 
 /// DEF names and PROTO names visible at one level: the file, or one PROTO's body.
 #[derive(Default)]

@@ -3,11 +3,11 @@
 //! Group fields, and the parser's statements that declare them (a PROTO body is parsed in its
 //! own DEF scope and then ignored).
 
-use super::super::model::ModelError;
 use super::MAX_DEPTH;
 use super::ast::{Field, Value};
 use super::lexer::{NumKind, Tok, clip};
 use super::parser::{Parsed, Parser, Scope};
+use crate::skeleton::model::ModelError;
 
 #[derive(Debug)]
 pub(super) struct Proto<'t> {
