@@ -15,7 +15,7 @@ use flinch::behavior::reflex::obstacles;
 use flinch::config::scenario::Scenario;
 use flinch::proximity::{BodyVolumes, SegmentSet};
 use flinch::puppet::Puppet;
-use flinch::skeleton::{Frames, Joint, Limb, Pose, Segment};
+use flinch::skeleton::{Frames, Joint, Limb, LimbSet, Pose, Segment};
 
 fn idle(run: &Run) -> &Vec<Value> {
     run.summary["idle"].as_array().expect("a run with a personality lists its idle behaviours")
@@ -365,8 +365,8 @@ fn scratch_once(layer: &mut IdleLayer, config: &Puppet, after_s: f64) -> (Value,
             config,
             targets: &mut targets,
             commanded: &rest,
-            free: [true; 4],
-            reflexing: [false; 4],
+            free: LimbSet::ALL,
+            reflexing: LimbSet::EMPTY,
         });
         if started.is_none() && !layer.records().is_empty() {
             started = Some(now);
@@ -374,7 +374,7 @@ fn scratch_once(layer: &mut IdleLayer, config: &Puppet, after_s: f64) -> (Value,
         if let Some(t0) = started
             && now - t0 >= after_s - 1e-9
         {
-            return (layer.records()[0].to_json(), targets);
+            return (serde_json::to_value(layer.records()[0].entry()).unwrap(), targets);
         }
         if started.is_none() && layer.plans_in_background() {
             assert!(std::time::Instant::now() < deadline, "the worker never delivered a plan");
@@ -431,8 +431,8 @@ fn a_scratch_asked_for_while_the_worker_finishes_a_cancelled_plan_still_starts()
             config: &config,
             targets: &mut targets,
             commanded: &rest,
-            free: [true; 4],
-            reflexing: [false; 4],
+            free: LimbSet::ALL,
+            reflexing: LimbSet::EMPTY,
         });
     };
     layer.trigger(IdleKind::Scratch, Some(Side::Right)).unwrap();
@@ -446,5 +446,5 @@ fn a_scratch_asked_for_while_the_worker_finishes_a_cancelled_plan_still_starts()
         std::thread::sleep(std::time::Duration::from_millis(1));
     }
     assert_eq!(layer.records().len(), 1);
-    assert!(layer.records()[0].to_json()["on_demand"].as_bool().unwrap());
+    assert!(layer.records()[0].entry().on_demand);
 }
