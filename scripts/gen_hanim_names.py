@@ -1,15 +1,18 @@
 #!/usr/bin/env python3
 """Generates src/skeleton/names_table.rs from the HAnim 2.0 joint table.
 
-Input: ../shared/reference/hanim/hanim2_joints_loa_parent_default__from_X3DUOM4.tsv (derived from
-the X3D Unified Object Model 4.0). Run from the project root:
+Input: data/reference/hanim2_joints_loa_parent_default__from_X3DUOM4.tsv (derived from the X3D
+Unified Object Model 4.0; source and licence in data/README.md). Run from the project root:
     python3 scripts/gen_hanim_names.py > src/skeleton/names_table.rs
 """
 import sys
 
-TSV = "../shared/reference/hanim/hanim2_joints_loa_parent_default__from_X3DUOM4.tsv"
+TSV = "data/reference/hanim2_joints_loa_parent_default__from_X3DUOM4.tsv"
 
-# Spellings seen in real files but missing from the UOM alias column (see LOA1_tables.md notes).
+# Spellings seen in real files but missing from the UOM alias column: HumanoidRoot (every H-Anim
+# 1.1/200x file, e.g. data/hanim/DiamondManLOA-0.wrl), l_metatarsophalangeal_ (sic, the HAnim 2.0
+# spec's LOA-1 example as converted to X3D JSON), l_metatarsal (200x files, e.g.
+# data/hanim/HAnimSpecificationLOA3Invisible.x3d).
 EXTRA_ALIASES = {
     "humanoid_root": ["HumanoidRoot"],
     "l_metatarsophalangeal_2": ["l_metatarsophalangeal_"],

@@ -3,7 +3,7 @@
 use glam::{DQuat, DVec3};
 use serde_json::Value;
 
-use crate::support::{Rng, flinch, flinch_json, shared_data};
+use crate::support::{Rng, data_file, flinch, flinch_json};
 use flinch::config::Config;
 use flinch::servo::mapping;
 use flinch::skeleton::{Joint, Pose};
@@ -142,7 +142,7 @@ fn check_table_lists_servos_and_passive_joints() {
 #[test]
 fn check_warns_of_faulty_segment_geometry_and_still_succeeds() {
     let dir = crate::support::temp_dir("cli-faulty-geometry");
-    let jin = std::fs::read_to_string(shared_data("hanim/KoreanCharacter01Jin.x3d")).unwrap();
+    let jin = std::fs::read_to_string(data_file("hanim/KoreanCharacter01Jin.x3d")).unwrap();
     let model = dir.join("faulty.x3d");
     std::fs::write(&model, jin.replacen("coordIndex='0 1 2 -1", "coordIndex='0 1 99999 -1", 1)).unwrap();
     let puppet_text =
@@ -168,7 +168,7 @@ fn skeleton_json_on_each_shared_model() {
         ("hanim/HAnimSpecificationLOA3Invisible.x3d", 94, 0),
         ("hanim/DiamondManLOA-0.wrl", 17, 3),
     ] {
-        let path = shared_data(file);
+        let path = data_file(file);
         let report = flinch_json(&["skeleton", path.to_str().unwrap(), "--json"]);
         let joints = report["joints"].as_array().unwrap();
         assert_eq!(joints.len(), count, "{file}");
@@ -183,11 +183,11 @@ fn skeleton_json_on_each_shared_model() {
     }
     // Spot values (the loaders' own tests check every centre against independent numbers).
     let jin =
-        flinch_json(&["skeleton", shared_data("hanim/KoreanCharacter01Jin.x3d").to_str().unwrap(), "--json"]);
+        flinch_json(&["skeleton", data_file("hanim/KoreanCharacter01Jin.x3d").to_str().unwrap(), "--json"]);
     let root = jin["joints"].as_array().unwrap().iter().find(|j| j["name"] == "humanoid_root").unwrap();
     // center='0 35.799999 -0.707600' times the humanoid scale 0.0225.
     assert!((vec3(&root["center"]) - DVec3::new(0.0, 35.799999 * 0.0225, -0.7076 * 0.0225)).length() < 1e-9);
-    let dm = flinch_json(&["skeleton", shared_data("hanim/DiamondManLOA-0.wrl").to_str().unwrap(), "--json"]);
+    let dm = flinch_json(&["skeleton", data_file("hanim/DiamondManLOA-0.wrl").to_str().unwrap(), "--json"]);
     let ankle = dm["joints"].as_array().unwrap().iter().find(|j| j["name"] == "l_ankle").unwrap();
     assert_eq!(ankle["canonical"], "l_talocrural");
     assert_eq!(vec3(&ankle["center"]), DVec3::new(0.1101, 0.0656, -0.0736));
@@ -196,7 +196,7 @@ fn skeleton_json_on_each_shared_model() {
 #[test]
 fn check_on_the_jin_and_loa3_models() {
     for file in ["hanim/KoreanCharacter01Jin.x3d", "hanim/HAnimSpecificationLOA3Invisible.x3d"] {
-        let path = shared_data(file);
+        let path = data_file(file);
         let args = ["check", "--skeleton", path.to_str().unwrap(), "--json"];
         let config = Config::default_puppet(Some(&path)).unwrap();
         check_fk_matches_library(&args, &config);
@@ -212,7 +212,7 @@ fn check_on_the_jin_and_loa3_models() {
         }
     }
     // Jin's own tree: hips hang from the root, shoulders and vl5 from the sacroiliac.
-    let jin = shared_data("hanim/KoreanCharacter01Jin.x3d");
+    let jin = data_file("hanim/KoreanCharacter01Jin.x3d");
     let report = flinch_json(&["check", "--skeleton", jin.to_str().unwrap(), "--json"]);
     let parent = |n: &str| {
         report["joints"].as_array().unwrap().iter().find(|j| j["name"] == n).unwrap()["parent"].clone()
@@ -224,7 +224,7 @@ fn check_on_the_jin_and_loa3_models() {
 
 #[test]
 fn check_on_diamondman_fails_naming_vl5() {
-    let path = shared_data("hanim/DiamondManLOA-0.wrl");
+    let path = data_file("hanim/DiamondManLOA-0.wrl");
     let out = flinch(&["check", "--skeleton", path.to_str().unwrap()]);
     assert!(!out.status.success());
     let err = String::from_utf8(out.stderr).unwrap();

@@ -307,7 +307,7 @@ escape_m = 0.08
 
 #[test]
 fn scratching_layers_over_a_mocap_clip_and_weight_shifts_leave_its_legs_alone() {
-    let bvh = crate::support::shared_data("bvh/reactidle_003_idle.bvh");
+    let bvh = crate::support::data_file("bvh/reactidle_003_idle.bvh");
     let text = format!(
         r#"
 name = "mocap-idle-scratch"

@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use flinch::config::Config;
 use flinch::control::command::{Command, CommandError, Outcome, Request, RequestContext};
 
-use crate::support::{root, shared_data, temp_dir};
+use crate::support::{data_file, root, temp_dir};
 
 /// Long enough for a debug build on a loaded machine; a blocking open never gets there.
 const DEADLINE: Duration = Duration::from_secs(30);
@@ -279,7 +279,7 @@ fn socket_dirs(name: &str) -> (PathBuf, PathBuf) {
         std::fs::copy(root().join("tests/data/hazards/tetrahedron.obj"), d.join("tetra.obj")).unwrap();
     }
     for d in [&base, &outside] {
-        std::fs::copy(shared_data("bvh/cmu_02_walk.bvh"), d.join("walk.bvh")).unwrap();
+        std::fs::copy(data_file("bvh/cmu_02_walk.bvh"), d.join("walk.bvh")).unwrap();
     }
     std::os::unix::fs::symlink(outside.join("tetra.obj"), base.join("out.obj")).unwrap();
     std::os::unix::fs::symlink(outside.join("walk.bvh"), base.join("out.bvh")).unwrap();

@@ -1,4 +1,4 @@
-//! Mocap main motions: the three shared BVH files (CMU MotionBuilder and 3dsMax naming, a
+//! Mocap main motions: the three real BVH files of data/bvh/ (CMU MotionBuilder and 3dsMax naming, a
 //! Blender rig) retargeted onto both shipped puppets and played on the simulator; checks on the
 //! servos' state (present positions), against the source clip.
 
@@ -10,7 +10,7 @@ use serde_json::Value;
 
 use crate::alloc_count::allocations_during;
 use crate::runs::{Row, Run, run_scenario};
-use crate::support::{flinch, root, shared_data, temp_dir};
+use crate::support::{data_file, flinch, root, temp_dir};
 use flinch::behavior::MainMotion;
 use flinch::config::Config;
 use flinch::config::scenario::{BvhSpec, MotionSpec, Scenario, load_motion};
@@ -25,7 +25,7 @@ const FILES: [&str; 3] = ["cmu_02_walk.bvh", "cmu_131_01_start_walk_stop.bvh", "
 const PUPPETS: [&str; 2] = ["config/loa1-puppet.toml", "config/robotis-op3.toml"];
 
 fn bvh_path(file: &str) -> PathBuf {
-    shared_data(&format!("bvh/{file}"))
+    data_file(&format!("bvh/{file}"))
 }
 
 fn puppet(path: &str) -> Config {

@@ -338,7 +338,7 @@ fn the_update_allocates_nothing_after_warm_up() {
 
 /// A one-servo puppet on the Jin model with its segment geometry as segment meshes.
 fn jin_with_segment_geometry() -> Config {
-    let jin = crate::support::shared_data("hanim/KoreanCharacter01Jin.x3d");
+    let jin = crate::support::data_file("hanim/KoreanCharacter01Jin.x3d");
     let text = format!(
         "name = \"jin\"\n[skeleton]\nsource = {:?}\n[body]\nsegment_geometry = \"model\"\n\
          [[servo]]\nid = 1\nmodel = \"XM430-W350\"\njoint = \"l_elbow\"\naxis = [-1, 0, 0]\nmin_deg = 0\nmax_deg = 150\n",

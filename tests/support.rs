@@ -11,9 +11,9 @@ pub fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
 }
 
-/// A file of the shared test data (`../shared/data/...`).
-pub fn shared_data(rel: &str) -> PathBuf {
-    root().join("../shared/data").join(rel)
+/// A file of the repository's real test data (`data/...`, see `data/README.md`).
+pub fn data_file(rel: &str) -> PathBuf {
+    root().join("data").join(rel)
 }
 
 /// Runs the `flinch` binary with `args` from the project root.

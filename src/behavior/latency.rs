@@ -1,5 +1,5 @@
 //! How long after contact a withdrawal starts: fixed, or a "human" preset that depends on what
-//! was touched and where (figures in ../shared/reference/motion-and-geometry.md).
+//! was touched and where (the figures and their sources below).
 //!
 //! - Sharp, electric, impact and other pain-like contacts: the arm withdrawal reflex onset,
 //!   74 ms (Liebermann & Defrin 2009, unaware subjects).

@@ -1,4 +1,4 @@
-//! The withdrawal reflex (Hsu & Li; summary in ../shared/reference/motion-and-geometry.md).
+//! The withdrawal reflex (Hsu & Li, "Procedural Animation for Human Subconscious Motions").
 //!
 //! A limb segment whose signed distance to a dangerous hazard falls below the hazard's margin
 //! (or, with the predictive trigger, would fall below it within the reflex latency plus the bus

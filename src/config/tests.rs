@@ -338,7 +338,7 @@ fn segment_meshes_are_read_and_bad_files_named() {
 
 #[test]
 fn segment_geometry_from_the_model_with_obj_overrides() {
-    let hanim = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/hanim");
+    let hanim = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/hanim");
     let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/hazards");
     let puppet = |model: &str, body: &str| {
         let skeleton = format!("[skeleton]\nsource = {:?}\n", hanim.join(model).to_str().unwrap());
@@ -393,8 +393,7 @@ fn segment_geometry_errors_name_the_key() {
     assert!(matches!(&e.kind, ConfigErrorKind::Schema(m) if m.contains("segment_geometri")), "{e}");
     assert_eq!(e.line, 5, "{e}");
     // A model file without shapes has nothing to give.
-    let loa3 = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/data/hanim/HAnimSpecificationLOA3Invisible.x3d");
+    let loa3 = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/hanim/HAnimSpecificationLOA3Invisible.x3d");
     let text = BASE.replacen(
         "[bus]",
         &format!(
@@ -416,7 +415,7 @@ fn segment_geometry_errors_name_the_key() {
 #[test]
 fn faulty_segment_geometry_fails_only_when_the_meshes_are_asked_for() {
     let jin = std::fs::read_to_string(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/hanim/KoreanCharacter01Jin.x3d"),
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("data/hanim/KoreanCharacter01Jin.x3d"),
     )
     .unwrap();
     let faulty = jin.replacen("coordIndex='0 1 2 -1", "coordIndex='0 1 99999 -1", 1);

@@ -1482,8 +1482,7 @@ mod tests {
     };
     use super::*;
 
-    const DIAMOND_MAN: &str =
-        concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/hanim/DiamondManLOA-0.wrl");
+    const DIAMOND_MAN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/data/hanim/DiamondManLOA-0.wrl");
 
     fn read(path: &str) -> String {
         std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{path}: {e}"))

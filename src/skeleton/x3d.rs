@@ -739,9 +739,8 @@ mod tests {
     };
     use super::*;
 
-    const JIN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/hanim/KoreanCharacter01Jin.x3d");
-    const LOA3: &str =
-        concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/hanim/HAnimSpecificationLOA3Invisible.x3d");
+    const JIN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/data/hanim/KoreanCharacter01Jin.x3d");
+    const LOA3: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/data/hanim/HAnimSpecificationLOA3Invisible.x3d");
 
     fn read(path: &str) -> String {
         std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{path}: {e}"))

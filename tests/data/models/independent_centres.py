@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Independent check of the H-Anim loaders' world joint centres (standard library only).
 
-Reads the three real files in ../shared/data/hanim/ without any of flinch's code: X3D with
+Reads the three real files in the repository's data/hanim/ without any of flinch's code: X3D with
 xml.etree, VRML97 with a regex tokenizer and brace matching. Transforms are 4x4 row-major
 matrices built from Rodrigues' formula (not quaternions), composed as the X3D Transform:
     M = T * C * R * SR * S * SR^-1 * C^-1
@@ -15,7 +15,7 @@ import sys
 import xml.etree.ElementTree as ET
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-DATA = os.path.normpath(os.path.join(HERE, "..", "..", "..", "..", "shared", "data", "hanim"))
+DATA = os.path.normpath(os.path.join(HERE, "..", "..", "..", "data", "hanim"))
 
 
 def mat_mul(a, b):
