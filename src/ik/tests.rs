@@ -1,7 +1,7 @@
 //! The limb solver against the puppet itself: forward kinematics of the written servo angles
 //! (and of their quantised ticks) through the whole body, on both shipped puppets.
 //!
-//! Worst numbers are printed (`cargo test --lib ik:: -- --nocapture`) for the README.
+//! Worst numbers are printed (`cargo test --lib ik:: -- --nocapture`) for docs/verification.md.
 
 use std::f64::consts::{PI, TAU};
 use std::path::Path;
