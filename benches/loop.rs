@@ -9,10 +9,10 @@ use std::time::Instant;
 
 use flinch::behavior::MainMotion;
 use flinch::config::scenario::Scenario;
-use flinch::control::controller::{Controller, Measured};
 use flinch::daemon::{Backend, DaemonOptions, run_daemon};
 use flinch::servo::Reading;
 use flinch::servo::sim::SimOptions;
+use flinch::tick::{Controller, Measured};
 
 fn tick_alone(scenario: &Scenario) {
     let config = Arc::new(scenario.puppet.clone());

@@ -13,7 +13,7 @@ use crate::control::command::RequestContext;
 use crate::control::hazards::HazardWorld;
 use crate::control::run::{Inputs, RunError, RunOptions, RunReport, run};
 use crate::control::{notify, rt, socket};
-use crate::proximity::{BodyVolumes, Hazard};
+use crate::proximity::BodyVolumes;
 use crate::puppet::ServoSpec;
 use crate::record::{Access, RecordError, RunDir};
 use crate::servo::DynamixelBus;
@@ -215,11 +215,7 @@ pub fn run_daemon(
 
     // The scenario's hazards, numbered as the loop's model numbers them; the socket changes them.
     let hazards = {
-        let list = scenario
-            .hazards
-            .iter()
-            .map(|h| Hazard::from_spec(h, &scenario.base_dir))
-            .collect::<Result<Vec<_>, _>>()?;
+        let list = scenario.build_hazards()?;
         let body_stack = BodyVolumes::from_config_with_meshes(config)?.stack_capacity();
         Arc::new(HazardWorld::new(list, body_stack))
     };

@@ -34,6 +34,7 @@ pub mod files;
 pub mod ik;
 pub mod inspect;
 pub mod mocap;
+pub mod number;
 pub mod proximity;
 pub mod puppet;
 pub mod record;
@@ -42,4 +43,5 @@ pub mod settings;
 pub mod skeleton;
 #[cfg(test)]
 mod test_rng;
+pub mod tick;
 pub mod trig;

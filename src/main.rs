@@ -12,8 +12,9 @@ use clap::{Args, Parser, Subcommand};
 
 use flinch::behavior::idle::{IdleDetail, IdleEntry};
 use flinch::behavior::reflex::ReflexEntry;
+use flinch::behavior::{BvhSpec, MotionSpec};
 use flinch::config::PuppetFile;
-use flinch::config::scenario::{BvhSpec, Invalid, MotionSpec, Scenario, load_motion, validate_motion};
+use flinch::config::scenario::{Invalid, Scenario, load_motion, validate_motion};
 use flinch::control::socket;
 use flinch::daemon::{Backend, DaemonOptions, run_daemon};
 use flinch::inspect::{CheckReport, SkeletonReport};

@@ -8,9 +8,10 @@ use std::sync::Arc;
 use glam::{DQuat, DVec3};
 
 use flinch::behavior::MainMotion;
-use flinch::config::scenario::{HazardKind, MotionSpec, PathPoint};
+use flinch::behavior::MotionSpec;
 use flinch::proximity::distance::{Capsule, Obb, Sphere};
 use flinch::proximity::{Hazard, HazardMotion, HazardShape, TriMesh};
+use flinch::proximity::{HazardKind, PathPoint};
 use flinch::puppet::Puppet;
 use flinch::puppet::mapping::pose_from_servo_angles;
 use flinch::skeleton::{Frames, Joint, Pose};

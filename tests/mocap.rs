@@ -12,15 +12,16 @@ use crate::alloc_count::allocations_during;
 use crate::runs::{Row, Run, run_scenario};
 use crate::support::{data_file, flinch, root, temp_dir};
 use flinch::behavior::MainMotion;
+use flinch::behavior::{BvhSpec, MotionSpec};
 use flinch::config::PuppetFile;
-use flinch::config::scenario::{BvhSpec, MotionSpec, Scenario, load_motion};
-use flinch::control::controller::{Controller, Measured};
+use flinch::config::scenario::{Scenario, load_motion};
 use flinch::mocap::retarget::source_bone_direction;
 use flinch::mocap::{Bvh, MocapClip, MocapOptions, rig};
 use flinch::puppet::Puppet;
 use flinch::puppet::mapping::{angles_from_ticks, pose_from_servo_angles};
 use flinch::servo::Reading;
 use flinch::skeleton::{Joint, Pose};
+use flinch::tick::{Controller, Measured};
 
 const FILES: [&str; 3] = ["cmu_02_walk.bvh", "cmu_131_01_start_walk_stop.bvh", "reactidle_003_idle.bvh"];
 const PUPPETS: [&str; 2] = ["config/loa1-puppet.toml", "config/robotis-op3.toml"];

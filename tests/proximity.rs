@@ -10,7 +10,7 @@ use parry3d_f64::shape as ps;
 
 use crate::hazard_scene::{scene, torus, walk_frames};
 use flinch::config::PuppetFile;
-use flinch::config::scenario::HazardKind;
+use flinch::proximity::HazardKind;
 use flinch::proximity::distance::{
     Capsule, Obb, Separation, Sphere, Triangle, distance_capsule_box, distance_capsule_capsule,
     distance_capsule_sphere, distance_capsule_triangle,

@@ -9,8 +9,9 @@ use serde_json::{Value, json};
 
 use crate::support::{Rng, root};
 use flinch::behavior::idle::{IdleDetail, IdleEntry};
-use flinch::record::sample::{Behaviors, Event, FaultKind, Record, RunEnd, RunInfo, Sample, ShutdownReason};
+use flinch::record::sample::{Record, RunEnd, RunInfo, Sample};
 use flinch::record::{CSV_FILE, LayerReports, MCAP_FILE, SUMMARY_FILE, spawn};
+use flinch::tick::{Behaviors, Event, FaultKind, ShutdownReason};
 
 const SERVOS: [(u8, &str, &str); 5] = [
     (1, "l_hip_0", "l_hip"),

@@ -10,7 +10,8 @@ use serde_json::Value;
 use crate::runs::{Row, Run, run_scenario, shipped, vec3};
 use crate::support::root;
 use flinch::behavior::reflex::obstacles;
-use flinch::config::scenario::{PathPoint, Scenario};
+use flinch::config::scenario::Scenario;
+use flinch::proximity::PathPoint;
 use flinch::skeleton::{Joint, Limb, Segment};
 
 fn limb_segments(limb: Limb) -> Vec<Segment> {

@@ -89,7 +89,7 @@ impl Run {
     /// An independent proximity model of the scenario, updated from the servos' state.
     pub fn proximity(&self) -> ProximityModel {
         let settings = ProximitySettings { near_band_m: 2.0, sense_range_m: f64::INFINITY };
-        ProximityModel::from_scenario(&self.scenario, settings).unwrap()
+        self.scenario.proximity_model(settings).unwrap()
     }
 
     pub fn reflexes(&self) -> &Vec<Value> {

@@ -7,11 +7,11 @@ use std::time::{Duration, Instant};
 use crate::alloc_count::allocations_during;
 use crate::support::{SimServer, root, temp_dir};
 use flinch::behavior::MainMotion;
+use flinch::behavior::{Interpolation, KeyframeSpec, MotionSpec};
 use flinch::config::PuppetFile;
-use flinch::config::scenario::{Interpolation, KeyframeSpec, MotionSpec};
-use flinch::control::controller::{Controller, Measured};
 use flinch::puppet::Puppet;
 use flinch::servo::Reading;
+use flinch::tick::{Controller, Measured};
 
 fn readings(config: &Puppet) -> Vec<Reading> {
     config.servos.iter().map(|s| Reading { ticks: s.offset_ticks + 37, alert: false }).collect()
@@ -56,7 +56,7 @@ fn the_tick_allocates_nothing() {
             c.estop();
             c.tick(20.0, Measured { readings: &r, ok: true });
             c.reset();
-            c.begin_shutdown(20.01, flinch::record::sample::ShutdownReason::Signal);
+            c.begin_shutdown(20.01, flinch::tick::ShutdownReason::Signal);
             for k in 0..300 {
                 c.tick(20.02 + f64::from(k) * dt, Measured { readings: &r, ok: true });
             }
@@ -169,20 +169,19 @@ fn the_bus_watchdog_stops_the_servos_when_flinch_dies() {
 
 #[test]
 fn reflexes_plan_and_run_without_allocating() {
-    use flinch::behavior::reflex::ReflexSettings;
     use flinch::config::scenario::Scenario;
-    use flinch::proximity::{ProximityModel, ProximitySettings};
+    use flinch::proximity::ProximitySettings;
     let mut scenario = Scenario::load(&root().join("config/scenarios/touch-heat-static.toml"), None).unwrap();
     scenario.reflex.latency = None;
     scenario.reflex.latency_ms = Some(0.0);
     let config = Arc::new(scenario.puppet.clone());
-    let proximity = ProximityModel::from_scenario(&scenario, ProximitySettings::default()).unwrap();
+    let proximity = scenario.proximity_model(ProximitySettings::default()).unwrap();
     let mut c = Controller::with_layers(
         config.clone(),
         &scenario.settings,
         MainMotion::new(&scenario.motion, &config),
         proximity,
-        ReflexSettings::from_scenario(&scenario),
+        scenario.reflex_settings(),
         None,
     );
     let n = run_perfect(&mut c, &config, scenario.settings.period_s(), 10, 500, |_, _| {});
@@ -224,19 +223,19 @@ fn run_perfect(
 #[test]
 fn idle_behaviours_plan_and_run_without_allocating_and_start_on_demand() {
     use flinch::behavior::idle::{IdleKind, IdleSettings, Side};
-    use flinch::behavior::reflex::ReflexSettings;
+
     use flinch::config::scenario::Scenario;
-    use flinch::proximity::{ProximityModel, ProximitySettings};
+    use flinch::proximity::ProximitySettings;
     let scenario = Scenario::load(&root().join("config/scenarios/idle-nervous.toml"), None).unwrap();
     let config = Arc::new(scenario.puppet.clone());
-    let proximity = ProximityModel::from_scenario(&scenario, ProximitySettings::default()).unwrap();
+    let proximity = scenario.proximity_model(ProximitySettings::default()).unwrap();
     let settings = IdleSettings::from_personality(scenario.personality.as_ref().unwrap(), scenario.seed);
     let mut c = Controller::with_layers(
         config.clone(),
         &scenario.settings,
         MainMotion::new(&scenario.motion, &config),
         proximity,
-        ReflexSettings::from_scenario(&scenario),
+        scenario.reflex_settings(),
         Some(settings),
     );
     let mut triggered = None;
@@ -245,7 +244,7 @@ fn idle_behaviours_plan_and_run_without_allocating_and_start_on_demand() {
         // Ask for a scratch with the left hand once nothing runs.
         if triggered.is_none()
             && k > 100
-            && c.behaviors() == flinch::record::sample::Behaviors::REST
+            && c.behaviors() == flinch::tick::Behaviors::REST
             && c.trigger_idle(IdleKind::Scratch, Some(Side::Left)).is_ok()
         {
             triggered = Some(k);
@@ -265,13 +264,13 @@ fn idle_behaviours_plan_and_run_without_allocating_and_start_on_demand() {
     assert_eq!(asked.side, Side::Left);
     assert!((asked.t_s - f64::from(k) * dt).abs() < 0.5, "{asked:?} asked at tick {k}");
     // A second request while one runs is refused, with the reason.
-    let running = c.idle().unwrap().flags() != flinch::record::sample::Behaviors::default();
+    let running = c.idle().unwrap().running().is_some();
     assert!(!running || c.trigger_idle(IdleKind::WeightShift, None).is_err());
 }
 
 #[test]
 fn a_hazard_set_built_elsewhere_swaps_in_without_allocating() {
-    use flinch::config::scenario::HazardKind;
+    use flinch::proximity::HazardKind;
     use flinch::proximity::{Hazard, HazardId, HazardSet, HazardShape, distance::Sphere};
     let PuppetFile { puppet, settings } = PuppetFile::default_puppet(None).unwrap();
     let config = Arc::new(puppet);

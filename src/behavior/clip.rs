@@ -1,6 +1,6 @@
 //! Keyframed joint-angle clips: per-servo tracks, linear or Catmull-Rom interpolation, looping.
 
-use crate::config::scenario::{Interpolation, KeyframeSpec};
+use crate::behavior::{Interpolation, KeyframeSpec};
 use crate::puppet::Puppet;
 use crate::skeleton::Joint;
 

@@ -8,7 +8,7 @@
 //!   leg) at 51 °C (Campbell & LaMotte 1983); cooler surfaces are felt at the 39 °C figure, hotter
 //!   ones no sooner than the 51 °C one, and never sooner than the spinal onset.
 
-use crate::config::scenario::HazardKind;
+use crate::proximity::HazardKind;
 use crate::skeleton::Segment;
 
 /// Arm withdrawal reflex onset for a painful stimulus, unaware subjects, ms.

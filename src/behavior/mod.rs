@@ -6,6 +6,7 @@ pub mod balance;
 pub mod clip;
 pub mod idle;
 pub mod latency;
+mod motion_spec;
 pub mod path;
 pub mod reflex;
 pub mod scratch;
@@ -14,12 +15,11 @@ pub mod weight_shift;
 
 use std::sync::Arc;
 
-use crate::config::scenario::MotionSpec;
 use crate::mocap::MocapClip;
 use crate::puppet::Puppet;
-use crate::record::sample::Behaviors;
 
 pub use clip::Clip;
+pub use motion_spec::{BvhSpec, Interpolation, KeyframeSpec, MotionSpec};
 pub use walk::Walk;
 
 /// A main motion, ready to sample without allocating.
@@ -34,7 +34,7 @@ pub enum MainMotion {
 
 impl MainMotion {
     /// Builds a validated motion for the puppet. A `bvh` motion must have been loaded
-    /// ([`crate::config::scenario::load_motion`]); one that was not stands at rest.
+    /// ([`MotionSpec::load`]); one that was not stands at rest.
     #[must_use]
     pub fn new(spec: &MotionSpec, config: &Puppet) -> MainMotion {
         match spec {
@@ -68,17 +68,6 @@ impl MainMotion {
                 w.sample(config, t_s, out);
             }
             MainMotion::Mocap(m) => m.sample(t_s, out),
-        }
-    }
-
-    /// The behaviour flag of this motion.
-    #[must_use]
-    pub fn flag(&self) -> Behaviors {
-        match self {
-            MainMotion::Rest => Behaviors::REST,
-            MainMotion::Clip(_) => Behaviors::CLIP,
-            MainMotion::Walk(_) => Behaviors::WALK,
-            MainMotion::Mocap(_) => Behaviors::MOCAP,
         }
     }
 }

@@ -31,8 +31,14 @@ use crate::ik::{Goal, LimbSolver};
 use crate::proximity::{BodyVolumes, Contact, HazardId, ProximityModel};
 use crate::puppet::Puppet;
 use crate::puppet::mapping::{decompose_joint, joint_rotation, pose_from_servo_angles};
-use crate::record::sample::Event;
 use crate::skeleton::{Frames, Joint, Limb, LimbPart, Pose, Segment};
+
+/// A reflex started: which limb, from which hazard.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ReflexStart {
+    pub limb: Limb,
+    pub hazard: HazardId,
+}
 
 /// Most waypoints of one withdrawal.
 pub const MAX_WAYPOINTS: usize = 64;
@@ -102,39 +108,6 @@ impl ReflexSettings {
             bus_delay_s: 0.02,
             vigour: 1.0,
             speed_fraction: 0.95,
-        }
-    }
-}
-
-impl ReflexSettings {
-    /// The scenario's `[reflex]` (validated) on its puppet, with the personality's vigour.
-    #[must_use]
-    pub fn from_scenario(scenario: &crate::config::scenario::Scenario) -> ReflexSettings {
-        let r = &scenario.reflex;
-        let d = ReflexSettings::defaults(scenario.puppet.body.scale());
-        let latency = match (r.latency.as_deref(), r.latency_ms) {
-            (Some("human"), _) => Latency::Human,
-            (_, Some(ms)) => Latency::Fixed(ms),
-            _ => d.latency,
-        };
-        let style = match r.style.as_deref() {
-            Some("triangle") => EscapeStyle::TriangleCentre,
-            Some("synergy") => EscapeStyle::Synergy(r.synergy_weight.unwrap_or(0.5)),
-            _ => EscapeStyle::Normal,
-        };
-        ReflexSettings {
-            latency,
-            escape_m: r.escape_m.unwrap_or(d.escape_m),
-            spacing_m: r.spacing_m.unwrap_or(d.spacing_m),
-            hold_s: r.hold_s.unwrap_or(d.hold_s),
-            blend_s: r.blend_s.unwrap_or(d.blend_s),
-            refractory_s: r.refractory_s.unwrap_or(d.refractory_s),
-            style,
-            predictive: r.predictive.unwrap_or(false),
-            // A reading's goal reaches the servos about two periods later (read, tick, write).
-            bus_delay_s: 2.0 * scenario.settings.period_s(),
-            vigour: scenario.personality.as_ref().map_or(1.0, |p| p.reflex_vigour),
-            speed_fraction: d.speed_fraction,
         }
     }
 }
@@ -381,7 +354,7 @@ impl ReflexLayer {
 
     /// One tick: triggers, plans, and overrides the reflexing limbs' targets. Events (reflex
     /// starts) are passed to `emit`.
-    pub fn update(&mut self, mut input: ReflexInput<'_>, dt: f64, mut emit: impl FnMut(Event)) {
+    pub fn update(&mut self, mut input: ReflexInput<'_>, dt: f64, mut emit: impl FnMut(ReflexStart)) {
         let now = input.now_s;
         for li in 0..self.limbs.len() {
             self.track_min_distance(li, input.proximity);
@@ -442,7 +415,7 @@ impl ReflexLayer {
         c: Contact,
         input: &mut ReflexInput<'_>,
         now: f64,
-        emit: &mut impl FnMut(Event),
+        emit: &mut impl FnMut(ReflexStart),
     ) {
         let hazard = input.proximity.hazard(c.hazard);
         let temperature = hazard.and_then(|h| h.temperature_c);
@@ -479,7 +452,7 @@ impl ReflexLayer {
             self.records_lost += 1;
             None
         };
-        emit(Event::Reflex { limb: limb_index(l.limb), hazard: c.hazard.0.min(u32::from(u16::MAX)) as u16 });
+        emit(ReflexStart { limb: l.limb, hazard: c.hazard });
         // A zero latency withdraws in this very tick.
         if latency_s <= 0.0 {
             self.start_withdrawal(li, input, now);
@@ -775,15 +748,4 @@ fn closest(contacts: &[Contact], limb: Limb) -> Option<(HazardId, f64)> {
         .filter(|c| c.limb.is_some_and(|(l, _)| l == limb))
         .min_by(|a, b| a.distance_m.total_cmp(&b.distance_m))
         .map(|c| (c.hazard, c.distance_m))
-}
-
-/// `l_arm` 0, `r_arm` 1, `l_leg` 2, `r_leg` 3 (as in [`Event::Reflex`]).
-#[must_use]
-pub fn limb_index(limb: Limb) -> u8 {
-    match limb {
-        Limb::LArm => 0,
-        Limb::RArm => 1,
-        Limb::LLeg => 2,
-        Limb::RLeg => 3,
-    }
 }

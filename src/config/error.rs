@@ -4,6 +4,7 @@ use std::fmt;
 use std::path::PathBuf;
 
 use super::source::KeyPath;
+use crate::number::Number;
 use crate::skeleton::{BodyError, ModelFileError};
 
 /// What is wrong with a configuration value.
@@ -129,20 +130,6 @@ pub enum ConfigErrorKind {
     Choice { value: String, choices: &'static str },
     #[error("{0}")]
     Mocap(#[source] Box<crate::mocap::MocapError>),
-}
-
-/// A number for a message: huge and tiny ones in exponent form (1e308, not 309 digits).
-struct Number(f64);
-
-impl fmt::Display for Number {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let v = self.0;
-        if v != 0.0 && v.is_finite() && !(1e-6..1e9).contains(&v.abs()) {
-            write!(f, "{v:e}")
-        } else {
-            write!(f, "{v}")
-        }
-    }
 }
 
 /// A configuration error at a place in a file.

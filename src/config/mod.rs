@@ -169,13 +169,10 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
             }
             servos.push(spec);
         }
-        if servos.len() > crate::record::sample::MAX_SERVOS {
+        if servos.len() > crate::puppet::MAX_SERVOS {
             return Err(at(
                 root.key("servo"),
-                ConfigErrorKind::PuppetTooLarge {
-                    count: servos.len(),
-                    max: crate::record::sample::MAX_SERVOS,
-                },
+                ConfigErrorKind::PuppetTooLarge { count: servos.len(), max: crate::puppet::MAX_SERVOS },
             ));
         }
         let joint_servos = self.group(&servos)?;

@@ -2,16 +2,21 @@
 //! with which seed. TOML → raw serde structs → validated [`Scenario`]; errors name file, line,
 //! column and key like the puppet file's.
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
 use super::source::{KeyPath, SourceMap, line_col};
 use super::{ConfigError, ConfigErrorKind, PuppetFile};
-use crate::mocap::{MocapClip, MocapError, MocapOptions};
-use crate::proximity::{Hazard, ProximityError};
+use crate::behavior::MotionSpec;
+use crate::behavior::idle::PersonalitySpec;
+use crate::behavior::latency::Latency;
+use crate::behavior::reflex::{EscapeStyle, ReflexSettings};
+use crate::mocap::MocapError;
+use crate::proximity::{
+    Hazard, HazardSpec, InvalidSpec, MAX_GEOMETRY_M, ProximityError, ProximityModel, ProximitySettings,
+    ShapeSpec, SpecProblem,
+};
 use crate::puppet::Puppet;
 use crate::settings::RunSettings;
 use crate::skeleton::Joint;
@@ -19,242 +24,6 @@ use crate::skeleton::Joint;
 /// The default scenario, compiled in.
 pub const DEFAULT_SCENARIO_TOML: &str = include_str!("../../config/scenarios/default.toml");
 pub const DEFAULT_SCENARIO_PATH: &str = "config/scenarios/default.toml";
-
-/// How a keyframed clip interpolates between keyframes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Interpolation {
-    Linear,
-    /// Catmull-Rom: continuous velocity through the keyframes.
-    #[default]
-    Cubic,
-}
-
-/// One keyframe: joint angles in degrees per joint, in the order of that joint's servos.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct KeyframeSpec {
-    pub t_s: f64,
-    pub joints_deg: std::collections::BTreeMap<String, Vec<f64>>,
-}
-
-/// The main motion as written in a scenario or sent over the control socket.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
-pub enum MotionSpec {
-    /// Standing at rest (every joint angle zero, within limits). An empty struct, not a unit
-    /// variant, so `deny_unknown_fields` applies to it (`kind = "rest"` with a stray key).
-    Rest {},
-    /// Keyframed joint angles over time.
-    Clip {
-        #[serde(default)]
-        interpolation: Interpolation,
-        /// Repeat from the start after the last keyframe.
-        #[serde(default, rename = "loop")]
-        looping: bool,
-        keyframe: Vec<KeyframeSpec>,
-    },
-    /// The built-in in-place walk cycle in joint space.
-    Walk {
-        /// Duration of one full stride (two steps), seconds.
-        #[serde(default = "default_walk_period")]
-        period_s: f64,
-        /// Scale of the hip/knee/ankle swing (1 = a normal walk).
-        #[serde(default = "one")]
-        stride: f64,
-        /// Scale of the arm swing.
-        #[serde(default = "one")]
-        arm_swing: f64,
-        /// Where in the cycle the walk starts, degrees (0: left leg starting forward, right arm
-        /// at the bottom of its swing; 90: left leg forward, right arm back).
-        #[serde(default)]
-        phase_deg: f64,
-    },
-    /// A BVH motion-capture clip, retargeted onto the puppet when the scenario loads.
-    Bvh(BvhSpec),
-}
-
-/// `[motion] kind = "bvh"`: which file, how to play it, and an optional name map.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct BvhSpec {
-    /// The BVH file, relative to the scenario file.
-    pub file: String,
-    /// Repeat, crossfading the wrap (default); false plays once and holds the last frame.
-    #[serde(default = "yes", rename = "loop")]
-    pub looping: bool,
-    /// Drop the root translation (a puppet on a stand; default).
-    #[serde(default = "yes")]
-    pub in_place: bool,
-    #[serde(default = "one")]
-    pub speed: f64,
-    /// BVH joint name → H-Anim joint name ("" ignores it), for rigs flinch does not know.
-    #[serde(default)]
-    pub map: BTreeMap<String, String>,
-    /// Part of the file to play, seconds.
-    #[serde(default)]
-    pub start_s: Option<f64>,
-    #[serde(default)]
-    pub end_s: Option<f64>,
-    /// Metres per file unit (default: detected from the leg length).
-    #[serde(default)]
-    pub unit_m: Option<f64>,
-    /// The retargeted clip, filled by [`load_motion`].
-    #[serde(skip)]
-    pub clip: Option<Arc<MocapClip>>,
-}
-
-impl BvhSpec {
-    /// A spec for `file` with the defaults.
-    #[must_use]
-    pub fn new(file: impl Into<String>) -> BvhSpec {
-        // The defaults are the player's.
-        let MocapOptions { looping, in_place, speed, map, start_s, end_s, unit_m } = MocapOptions::default();
-        BvhSpec { file: file.into(), looping, in_place, speed, map, start_s, end_s, unit_m, clip: None }
-    }
-
-    /// The playing options.
-    #[must_use]
-    pub fn options(&self) -> MocapOptions {
-        MocapOptions {
-            looping: self.looping,
-            in_place: self.in_place,
-            speed: self.speed,
-            map: self.map.clone(),
-            start_s: self.start_s,
-            end_s: self.end_s,
-            unit_m: self.unit_m,
-        }
-    }
-}
-
-impl MotionSpec {
-    /// The loaded mocap clip of a `bvh` motion.
-    #[must_use]
-    pub fn mocap(&self) -> Option<&Arc<MocapClip>> {
-        match self {
-            MotionSpec::Bvh(b) => b.clip.as_ref(),
-            _ => None,
-        }
-    }
-}
-
-fn yes() -> bool {
-    true
-}
-
-fn default_walk_period() -> f64 {
-    1.1
-}
-
-fn one() -> f64 {
-    1.0
-}
-
-/// What a hazard is, for the reflex's latency and style.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum HazardKind {
-    #[default]
-    Heat,
-    Sharp,
-    Cold,
-    Electric,
-    Impact,
-    Other,
-}
-
-/// A hazard's shape, in the humanoid frame at rest (metres).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
-pub enum ShapeSpec {
-    Sphere {
-        center: [f64; 3],
-        radius_m: f64,
-    },
-    /// An oriented box: centre, half extents, and a rotation (axis, degrees).
-    Box {
-        center: [f64; 3],
-        half_extents_m: [f64; 3],
-        #[serde(default)]
-        axis: Option<[f64; 3]>,
-        #[serde(default)]
-        angle_deg: f64,
-    },
-    Capsule {
-        a: [f64; 3],
-        b: [f64; 3],
-        radius_m: f64,
-    },
-    /// A triangle mesh from an OBJ file (relative to the scenario), placed by translation and scale.
-    Mesh {
-        file: String,
-        #[serde(default)]
-        translation: [f64; 3],
-        #[serde(default = "one")]
-        scale: f64,
-    },
-}
-
-/// A point of a hazard's path: where its reference point is at `t_s`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PathPoint {
-    pub t_s: f64,
-    pub offset: [f64; 3],
-}
-
-/// A hazard as written in a scenario or sent over the control socket.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct HazardSpec {
-    pub name: String,
-    #[serde(default)]
-    pub kind: HazardKind,
-    /// 0 (harmless) to 1; scales the escape distance.
-    pub danger: f64,
-    /// Contact is declared when the signed distance falls below this, metres.
-    #[serde(default)]
-    pub margin_m: f64,
-    /// Surface temperature for heat hazards, °C (hotter is felt sooner).
-    #[serde(default)]
-    pub temperature_c: Option<f64>,
-    pub shape: ShapeSpec,
-    /// Optional motion: offsets of the shape over time (linear between points).
-    #[serde(default)]
-    pub path: Vec<PathPoint>,
-    #[serde(default, rename = "loop")]
-    pub path_loop: bool,
-}
-
-/// A character's idle personality (used by the idle behaviours).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PersonalitySpec {
-    /// Mean seconds between idle behaviours.
-    #[serde(default = "default_idle_interval")]
-    pub interval_s: f64,
-    /// Scale of weight shifts and scratching strokes.
-    #[serde(default = "one")]
-    pub amplitude: f64,
-    /// `left`, `right` or `either`.
-    #[serde(default = "either")]
-    pub preferred_hand: String,
-    /// 0 (calm) to 1 (fidgety).
-    #[serde(default)]
-    pub nervousness: f64,
-    /// Scale of reflex escape distance and speed.
-    #[serde(default = "one")]
-    pub reflex_vigour: f64,
-}
-
-fn default_idle_interval() -> f64 {
-    8.0
-}
-
-fn either() -> String {
-    "either".into()
-}
 
 /// The reflex layer's settings (`[reflex]`); unset keys take the defaults.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
@@ -330,6 +99,48 @@ impl Scenario {
         let text = super::read_toml(path)?;
         let base = path.parent().unwrap_or(Path::new("."));
         Scenario::parse(&text, path, base, config_override)
+    }
+
+    /// The reflex layer's settings: `[reflex]` on the puppet's scale, with the personality's
+    /// vigour and the bus delay of the control rate.
+    #[must_use]
+    pub fn reflex_settings(&self) -> ReflexSettings {
+        let r = &self.reflex;
+        let d = ReflexSettings::defaults(self.puppet.body.scale());
+        let latency = match (r.latency.as_deref(), r.latency_ms) {
+            (Some("human"), _) => Latency::Human,
+            (_, Some(ms)) => Latency::Fixed(ms),
+            _ => d.latency,
+        };
+        let style = match r.style.as_deref() {
+            Some("triangle") => EscapeStyle::TriangleCentre,
+            Some("synergy") => EscapeStyle::Synergy(r.synergy_weight.unwrap_or(0.5)),
+            _ => EscapeStyle::Normal,
+        };
+        ReflexSettings {
+            latency,
+            escape_m: r.escape_m.unwrap_or(d.escape_m),
+            spacing_m: r.spacing_m.unwrap_or(d.spacing_m),
+            hold_s: r.hold_s.unwrap_or(d.hold_s),
+            blend_s: r.blend_s.unwrap_or(d.blend_s),
+            refractory_s: r.refractory_s.unwrap_or(d.refractory_s),
+            style,
+            predictive: r.predictive.unwrap_or(false),
+            // A reading's goal reaches the servos about two periods later (read, tick, write).
+            bus_delay_s: 2.0 * self.settings.period_s(),
+            vigour: self.personality.as_ref().map_or(1.0, |p| p.reflex_vigour),
+            speed_fraction: d.speed_fraction,
+        }
+    }
+
+    /// The scenario's hazards, built (mesh files relative to the scenario).
+    pub fn build_hazards(&self) -> Result<Vec<Hazard>, ProximityError> {
+        self.hazards.iter().map(|h| Hazard::from_spec(h, &self.base_dir)).collect()
+    }
+
+    /// The proximity model of the scenario's puppet and hazards.
+    pub fn proximity_model(&self, settings: ProximitySettings) -> Result<ProximityModel, ProximityError> {
+        ProximityModel::new(&self.puppet, self.build_hazards()?, settings)
     }
 
     /// Validates scenario TOML.
@@ -416,17 +227,6 @@ impl Scenario {
         })
     }
 }
-
-/// The bound on hazard geometry and reflex lengths, metres: coordinates within ±this, sizes,
-/// radii and margins at most this. A puppet reaches a metre or two; far beyond that a number
-/// is a mistake, and huge ones overflow the geometry (1e308 gave NaN escape directions).
-pub const MAX_GEOMETRY_M: f64 = 100.0;
-
-/// The largest scale of a hazard mesh (a mesh in kilometres is not one).
-const MAX_MESH_SCALE: f64 = 1000.0;
-
-/// Surface temperatures a hazard may give, °C.
-const TEMPERATURE_RANGE_C: std::ops::RangeInclusive<f64> = -273.15..=2000.0;
 
 /// A validation failure inside a structure: the key path below it and what is wrong.
 pub type Invalid = (KeyPath, ConfigErrorKind);
@@ -537,23 +337,18 @@ pub fn validate_motion(motion: &MotionSpec, config: &Puppet) -> Result<(), Inval
     }
 }
 
-/// Loads what a validated motion needs from files: a `bvh` motion's clip (file relative to
-/// `base_dir`), parsed and retargeted for the puppet. Other motions need nothing.
+/// Loads what a validated motion needs from files ([`MotionSpec::load`]), a failure placed at
+/// the key it concerns.
 pub fn load_motion(motion: &mut MotionSpec, config: &Puppet, base_dir: &Path) -> Result<(), Invalid> {
-    let MotionSpec::Bvh(b) = motion else { return Ok(()) };
     let root = KeyPath::root();
-    let path = base_dir.join(&b.file);
-    let clip = MocapClip::load(&path, config, &b.options()).map_err(|e| {
+    motion.load(config, base_dir).map_err(|e| {
         let key = match &e {
             MocapError::Rig { map_key: Some(k), .. } => root.key("map").key(k),
             MocapError::Trim { key, .. } => root.key(key),
-            MocapError::Unit { .. } => root.key("file"),
             _ => root.key("file"),
         };
         (key, ConfigErrorKind::Mocap(Box::new(e)))
-    })?;
-    b.clip = Some(Arc::new(clip));
-    Ok(())
+    })
 }
 
 fn positive(key: KeyPath, v: f64) -> Result<(), Invalid> {
@@ -564,15 +359,7 @@ fn positive(key: KeyPath, v: f64) -> Result<(), Invalid> {
     }
 }
 
-/// A point: every coordinate finite and within ±[`MAX_GEOMETRY_M`].
-fn coordinates(key: KeyPath, v: &[f64]) -> Result<(), Invalid> {
-    match v.iter().find(|x| !(x.is_finite() && x.abs() <= MAX_GEOMETRY_M)) {
-        Some(&x) => Err((key, ConfigErrorKind::Bounded { value: x, range: "within ±", max: MAX_GEOMETRY_M })),
-        None => Ok(()),
-    }
-}
-
-/// A size or radius: in (0, [`MAX_GEOMETRY_M`]].
+/// A size or length: in (0, [`MAX_GEOMETRY_M`]].
 fn size(key: KeyPath, v: f64) -> Result<(), Invalid> {
     if v.is_finite() && v > 0.0 && v <= MAX_GEOMETRY_M {
         Ok(())
@@ -581,84 +368,21 @@ fn size(key: KeyPath, v: f64) -> Result<(), Invalid> {
     }
 }
 
-/// Checks a hazard's numbers.
+/// Checks a hazard's numbers ([`HazardSpec::validate`]).
 pub fn validate_hazard(h: &HazardSpec) -> Result<(), Invalid> {
-    let root = KeyPath::root();
-    if h.name.is_empty() {
-        return Err((root.key("name"), ConfigErrorKind::EmptyName));
-    }
-    if !(0.0..=1.0).contains(&h.danger) {
-        return Err((root.key("danger"), ConfigErrorKind::OutOfRange { value: h.danger, range: "0–1" }));
-    }
-    if !(h.margin_m.is_finite() && (0.0..=MAX_GEOMETRY_M).contains(&h.margin_m)) {
-        return Err((
-            root.key("margin_m"),
-            ConfigErrorKind::Bounded { value: h.margin_m, range: "≥ 0 and ≤ ", max: MAX_GEOMETRY_M },
-        ));
-    }
-    if let Some(t) = h.temperature_c
-        && !TEMPERATURE_RANGE_C.contains(&t)
-    {
-        return Err((
-            root.key("temperature_c"),
-            ConfigErrorKind::OutOfRange { value: t, range: "−273.15–2000 °C" },
-        ));
-    }
-    let shape = root.key("shape");
-    let finite = |key: KeyPath, v: &[f64]| match v.iter().find(|x| !x.is_finite()) {
-        Some(x) => Err((key, ConfigErrorKind::OutOfRange { value: *x, range: "finite" })),
-        None => Ok(()),
+    h.validate().map_err(|e| spec_invalid(&KeyPath::root(), e))
+}
+
+/// A hazard spec's refusal as a config error at `base` and the key below it.
+fn spec_invalid(base: &KeyPath, e: InvalidSpec) -> Invalid {
+    let kind = match e.problem {
+        SpecProblem::EmptyName => ConfigErrorKind::EmptyName,
+        SpecProblem::OutOfRange { value, range } => ConfigErrorKind::OutOfRange { value, range },
+        SpecProblem::Bounded { value, range, max } => ConfigErrorKind::Bounded { value, range, max },
+        SpecProblem::ZeroAxis(x, y, z) => ConfigErrorKind::ZeroAxis(x, y, z),
+        SpecProblem::PathTime { t_s, previous } => ConfigErrorKind::KeyframeTime { t_s, previous },
     };
-    match &h.shape {
-        ShapeSpec::Sphere { center, radius_m } => {
-            coordinates(shape.key("center"), center)?;
-            size(shape.key("radius_m"), *radius_m)?;
-        }
-        ShapeSpec::Box { center, half_extents_m, axis, angle_deg } => {
-            coordinates(shape.key("center"), center)?;
-            for v in half_extents_m {
-                size(shape.key("half_extents_m"), *v)?;
-            }
-            if let Some(a) = axis {
-                let len = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
-                if !(len.is_finite() && len > 1e-9) {
-                    return Err((shape.key("axis"), ConfigErrorKind::ZeroAxis(a[0], a[1], a[2])));
-                }
-            }
-            finite(shape.key("angle_deg"), &[*angle_deg])?;
-        }
-        ShapeSpec::Capsule { a, b, radius_m } => {
-            coordinates(shape.key("a"), a)?;
-            coordinates(shape.key("b"), b)?;
-            size(shape.key("radius_m"), *radius_m)?;
-        }
-        ShapeSpec::Mesh { file, translation, scale } => {
-            if file.is_empty() {
-                return Err((shape.key("file"), ConfigErrorKind::EmptyName));
-            }
-            coordinates(shape.key("translation"), translation)?;
-            // A millimetre mesh takes 0.001; the built mesh's extent is checked against the
-            // bound too (`Hazard::from_spec`), as only then is it known.
-            if !(scale.is_finite() && *scale > 0.0 && *scale <= MAX_MESH_SCALE) {
-                return Err((
-                    shape.key("scale"),
-                    ConfigErrorKind::OutOfRange { value: *scale, range: "(0, 1000]" },
-                ));
-            }
-        }
-    }
-    let mut last = f64::NEG_INFINITY;
-    for (i, p) in h.path.iter().enumerate() {
-        if !(p.t_s.is_finite() && p.t_s > last) {
-            return Err((
-                root.key("path").index(i).key("t_s"),
-                ConfigErrorKind::KeyframeTime { t_s: p.t_s, previous: last },
-            ));
-        }
-        last = p.t_s;
-        coordinates(root.key("path").index(i).key("offset"), &p.offset)?;
-    }
-    Ok(())
+    (base.join(&KeyPath::parse(&e.key)), kind)
 }
 
 fn validate_reflex(r: &ReflexSpec) -> Result<(), Invalid> {
@@ -747,6 +471,7 @@ fn validate_personality(p: &PersonalitySpec) -> Result<(), Invalid> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::proximity::HazardKind;
 
     /// A scenario with one hazard given as TOML (the `[[hazard]]` table's body), and a
     /// personality and reflex section.

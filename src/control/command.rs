@@ -10,13 +10,13 @@ use std::sync::Arc;
 
 use super::hazards::HazardWorld;
 use crate::behavior::MainMotion;
-use crate::config::scenario::{
-    HazardSpec, MAX_GEOMETRY_M, MotionSpec, ShapeSpec, load_motion, validate_hazard, validate_motion,
-};
+use crate::behavior::MotionSpec;
+use crate::config::scenario::{load_motion, validate_hazard, validate_motion};
 use crate::files::resolve_beneath;
 use crate::proximity::Hazard;
+use crate::proximity::{HazardSpec, MAX_GEOMETRY_M, ShapeSpec};
 use crate::puppet::Puppet;
-use crate::record::sample::Behaviors;
+use crate::tick::Behaviors;
 
 /// Lines longer than this are refused.
 pub const MAX_LINE_BYTES: usize = 64 * 1024;

@@ -154,7 +154,7 @@ impl HazardWorld {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::scenario::HazardKind;
+    use crate::proximity::HazardKind;
     use crate::proximity::HazardShape;
     use crate::proximity::distance::Sphere;
 

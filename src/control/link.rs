@@ -9,9 +9,11 @@
 use std::collections::VecDeque;
 use std::time::Duration;
 
-use crate::record::sample::{Event, FaultKind, Sample};
+use crate::record::sample::Sample;
+
 use crate::servo::bus::{Bus, BusError, ErrorKind, Reading, ServoInfo};
 use crate::servo::reg::Register;
+use crate::tick::{Event, FaultKind};
 
 /// Events kept for the next samples; beyond this they are counted lost.
 const QUEUE: usize = 512;
@@ -271,7 +273,7 @@ mod tests {
             link.drain_into(&mut s);
             assert_eq!(s.events_lost, 0);
             let n = kinds(&s).len();
-            assert!(n > 0 && n <= crate::record::sample::MAX_EVENTS);
+            assert!(n > 0 && n <= crate::tick::MAX_EVENTS);
             total += n;
         }
         assert_eq!(total, 40);

@@ -2,7 +2,6 @@
 
 pub mod clock;
 pub mod command;
-pub mod controller;
 pub mod hazards;
 pub mod health;
 pub mod link;

@@ -20,24 +20,25 @@ use crossbeam_channel::{Receiver, Sender, TrySendError};
 
 use super::clock::Clock;
 use super::command::{Envelope, Outcome, Request, Status};
-use super::controller::{Controller, Measured};
 use super::hazards::HazardWorld;
 use super::health::{Tracking, gap_needs_check};
 use super::link::Link;
 use super::wire::{self, TooSlow};
 use crate::behavior::MainMotion;
 use crate::behavior::idle::{IdleKind, IdleRecord, IdleSettings, Side};
-use crate::behavior::reflex::ReflexSettings;
 use crate::config::scenario::Scenario;
-use crate::proximity::{HazardSet, ProximityError, ProximityModel, ProximitySettings};
+use crate::proximity::{HazardSet, ProximityError, ProximitySettings};
+use crate::puppet::MAX_SERVOS;
 use crate::puppet::Puppet;
 use crate::puppet::rad_s_to_velocity_units;
-use crate::record::sample::{Event, MAX_SERVOS, Record, RunEnd, RunInfo, Sample, ShutdownReason};
+use crate::record::sample::{Record, RunEnd, RunInfo, Sample};
 use crate::record::{self, RecordError, RunSummary, error_chain};
 use crate::servo::bus::{Bus, BusError, Reading, Registers, retry};
 use crate::servo::reg;
 use crate::servo::startup::{Prepared, StartupError, StartupOptions, prepare, rearm_watchdog};
 use crate::settings::RunSettings;
+use crate::tick::{Controller, Measured};
+use crate::tick::{Event, ShutdownReason};
 
 /// Attempts for setup and torque transactions outside the per-cycle read and write.
 const SETUP_ATTEMPTS: u32 = 4;
@@ -199,7 +200,7 @@ fn run_info(scenario: &Scenario, options: &RunOptions, simulated_clock: bool) ->
         backend: options.backend.clone(),
         simulated_clock,
         servo_ids: config.servos.iter().map(|s| s.id).collect(),
-        axis_names: axis_names(config),
+        axis_names: config.axis_names(),
         joints: config.servos.iter().map(|s| s.joint.name().to_owned()).collect(),
     }
 }
@@ -244,13 +245,13 @@ pub fn run(
     assert!(n <= MAX_SERVOS, "the config limits servos to {MAX_SERVOS}");
     let ids: Vec<u8> = config.servos.iter().map(|s| s.id).collect();
 
-    let reflex = ReflexSettings::from_scenario(scenario);
+    let reflex = scenario.reflex_settings();
     let mut sensing = ProximitySettings::default();
     if reflex.predictive {
         // The predictive trigger needs to see hazards coming from farther off.
         sensing.near_band_m = sensing.near_band_m.max(0.15 * config.body.scale());
     }
-    let proximity = ProximityModel::from_scenario(scenario, sensing)?;
+    let proximity = scenario.proximity_model(sensing)?;
     // The run directory before the bus: a start-up that fails leaves its reason there.
     let (tx, recorder) = record::spawn(&options.log_dir, options.recorder_capacity)?;
     let _ = tx.send(Record::Start(Box::new(run_info(scenario, options, clock.is_simulated()))));
@@ -431,20 +432,6 @@ fn reflex_summary(controller: &Controller) -> record::LayerReports {
     }
 }
 
-/// Commanded-angle column names: `<joint>_<k>`, k the servo's place among its joint's servos.
-#[must_use]
-pub fn axis_names(config: &Puppet) -> Vec<String> {
-    config
-        .servos
-        .iter()
-        .enumerate()
-        .map(|(i, s)| {
-            let k = config.joint_servos[s.joint.index()].as_slice().iter().position(|&j| j == i).unwrap_or(0);
-            format!("{}_{k}", s.joint.name())
-        })
-        .collect()
-}
-
 /// The bus not answering, from the read-failure limit on.
 #[derive(Debug, Clone, Copy)]
 struct Outage {
@@ -541,7 +528,7 @@ impl Loop {
                 self.overruns += missed;
             }
             let t_s = period.as_secs_f64() * slot as f64;
-            sample.events = [None; crate::record::sample::MAX_EVENTS];
+            sample.events = [None; crate::tick::MAX_EVENTS];
             sample.events_lost = 0;
             if skipped > 0 {
                 sample.push_event(Event::Overrun {
@@ -791,7 +778,7 @@ impl Loop {
                 continue;
             }
             let id = self.ids[i];
-            link.push(Event::Fault { kind: crate::record::sample::FaultKind::Alert, id: Some(id), code: 0 });
+            link.push(Event::Fault { kind: crate::tick::FaultKind::Alert, id: Some(id), code: 0 });
             let status = retry(SETUP_ATTEMPTS, || link.hardware_error_status(id)).unwrap_or(0);
             self.on_alert(link, i, status, t_s);
         }
@@ -977,7 +964,7 @@ mod tests {
     #[test]
     fn axis_names_number_each_joints_servos() {
         let config = crate::config::PuppetFile::default_puppet(None).unwrap().puppet;
-        let names = axis_names(&config);
+        let names = config.axis_names();
         assert_eq!(&names[..4], ["l_shoulder_0", "l_shoulder_1", "l_shoulder_2", "l_elbow_0"]);
         assert_eq!(names[22], "skullbase_1");
     }

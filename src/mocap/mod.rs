@@ -216,7 +216,7 @@ impl MocapClip {
         let r = retarget::retarget(bvh, &map, config, first..end, options.in_place, unit_m);
         let frames = end - first;
         let duration_s = (frames - 1) as f64 * dt;
-        let axis = crate::control::run::axis_names(config);
+        let axis = config.axis_names();
         let clamped = r
             .excess
             .iter()

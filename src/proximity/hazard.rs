@@ -10,9 +10,7 @@ use super::ProximityError;
 use super::distance::{Capsule, Obb, Sphere};
 use super::mesh::TriMesh;
 use super::obj;
-use crate::config::scenario::{
-    HazardKind, HazardSpec, MAX_GEOMETRY_M, PathPoint, ShapeSpec, validate_hazard,
-};
+use super::spec::{HazardKind, HazardSpec, MAX_GEOMETRY_M, PathPoint, ShapeSpec};
 
 /// A hazard's volume at rest (before its path's offset).
 #[derive(Debug, Clone)]
@@ -102,10 +100,10 @@ impl Hazard {
     /// Builds a hazard from its scenario (or control socket) form; mesh files resolve against
     /// `base_dir`.
     pub fn from_spec(spec: &HazardSpec, base_dir: &Path) -> Result<Hazard, ProximityError> {
-        validate_hazard(spec).map_err(|(key, kind)| ProximityError::InvalidHazard {
+        spec.validate().map_err(|e| ProximityError::InvalidHazard {
             name: spec.name.clone(),
-            key: key.to_string(),
-            message: kind.to_string(),
+            key: e.key,
+            message: e.problem.to_string(),
         })?;
         let v = DVec3::from_array;
         let shape = match &spec.shape {

@@ -16,6 +16,7 @@ pub mod distance;
 mod hazard;
 mod mesh;
 pub mod obj;
+mod spec;
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -28,8 +29,11 @@ use obvhs::bvh2::Bvh2;
 pub use body::{BodyContact, BodyVolumes, PosedBody, SegmentSet};
 pub use hazard::{Hazard, HazardMotion, HazardShape};
 pub use mesh::{MeshError, MeshHit, TriMesh};
+pub use spec::{
+    HazardKind, HazardSpec, InvalidSpec, MAX_GEOMETRY_M, MAX_MESH_SCALE, PathPoint, ShapeSpec, SpecProblem,
+    TEMPERATURE_RANGE_C,
+};
 
-use crate::config::scenario::{HazardKind, Scenario};
 use crate::puppet::Puppet;
 use crate::skeleton::{Frames, JOINT_COUNT, Limb, LimbPart, Segment};
 use distance::{
@@ -301,19 +305,6 @@ impl ProximityModel {
     ) -> Result<ProximityModel, ProximityError> {
         let volumes = BodyVolumes::from_config_with_meshes(config)?;
         ProximityModel::with_volumes(volumes, hazards, settings)
-    }
-
-    /// A scenario's puppet and hazards (mesh files relative to the scenario).
-    pub fn from_scenario(
-        scenario: &Scenario,
-        settings: ProximitySettings,
-    ) -> Result<ProximityModel, ProximityError> {
-        let hazards = scenario
-            .hazards
-            .iter()
-            .map(|h| Hazard::from_spec(h, &scenario.base_dir))
-            .collect::<Result<Vec<_>, _>>()?;
-        ProximityModel::new(&scenario.puppet, hazards, settings)
     }
 
     /// Given body volumes against `hazards`.

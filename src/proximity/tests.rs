@@ -5,7 +5,8 @@ use glam::{DQuat, DVec3};
 
 use super::distance::{Obb, Sphere};
 use super::*;
-use crate::config::scenario::{HazardKind, Scenario};
+use crate::config::scenario::Scenario;
+use crate::proximity::HazardKind;
 use crate::skeleton::{Joint, Pose};
 
 fn config() -> Puppet {
@@ -83,19 +84,19 @@ fn a_hazard_on_a_path_arrives_and_a_moved_one_leaves() {
     let config = config();
     let frames = rest_frames(&config);
     let head = config.body.rest_center(Joint::Skullbase);
-    let spec = crate::config::scenario::HazardSpec {
+    let spec = crate::proximity::HazardSpec {
         name: "swing".into(),
         kind: HazardKind::Impact,
         danger: 1.0,
         margin_m: 0.01,
         temperature_c: None,
-        shape: crate::config::scenario::ShapeSpec::Sphere {
+        shape: crate::proximity::ShapeSpec::Sphere {
             center: (head + DVec3::new(0.0, 0.1, 1.0)).to_array(),
             radius_m: 0.05,
         },
         path: vec![
-            crate::config::scenario::PathPoint { t_s: 0.0, offset: [0.0; 3] },
-            crate::config::scenario::PathPoint { t_s: 1.0, offset: [0.0, 0.0, -1.0] },
+            crate::proximity::PathPoint { t_s: 0.0, offset: [0.0; 3] },
+            crate::proximity::PathPoint { t_s: 1.0, offset: [0.0, 0.0, -1.0] },
         ],
         path_loop: false,
     };
@@ -201,7 +202,7 @@ fn scenario_hazards_build_the_model() {
     "#;
     let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/hazards");
     let scenario = Scenario::parse(text, Path::new("kitchen.toml"), &base, None).unwrap();
-    let model = ProximityModel::from_scenario(&scenario, ProximitySettings::default()).unwrap();
+    let model = scenario.proximity_model(ProximitySettings::default()).unwrap();
     let names: Vec<&str> = model.hazards().map(|(_, h)| h.name.as_str()).collect();
     assert_eq!(names, ["stove", "spikes"]);
     let spikes = model.hazard(model.hazard_id("spikes").unwrap()).unwrap();

@@ -1,7 +1,7 @@
 //! The validated puppet: its skeleton and body, its servos and which joint axis each drives, its
 //! body radii and meshes, and its swivel tables. Every algorithm takes a [`Puppet`]; how it is
-//! run (bus, rate, safety) is [`crate::settings::RunSettings`], and reading it from a file is
-//! [`crate::config`]'s.
+//! run (bus, rate, safety) is the `settings` module's, and reading it from a file is `config`'s.
+//! This module imports nothing above the skeleton.
 
 use std::path::PathBuf;
 
@@ -17,6 +17,9 @@ pub use servo_model::{ServoModel, UnknownModel, VELOCITY_UNIT_RPM, rad_s_to_velo
 
 use crate::ik::IkConfig;
 use crate::skeleton::{Body, JOINT_COUNT, Joint, Segment, SegmentGeometry, Skeleton};
+
+/// Most servos one puppet can have (the recorder's samples are sized for them).
+pub const MAX_SERVOS: usize = 64;
 
 /// A segment's surface mesh (`[body.mesh]`): an OBJ file placed in the humanoid frame at rest.
 #[derive(Debug, Clone, PartialEq)]
@@ -61,7 +64,7 @@ impl JointServos {
     }
 }
 
-/// A validated puppet: what it is, apart from how it is run ([`crate::settings::RunSettings`]).
+/// A validated puppet: what it is, apart from how it is run.
 #[derive(Debug, Clone)]
 pub struct Puppet {
     /// The file it was read from.
@@ -86,6 +89,21 @@ pub struct Puppet {
 }
 
 impl Puppet {
+    /// One name per servo, in servo order: its joint and its place among the joint's servos
+    /// (`l_shoulder_0`, `l_shoulder_1`, …), as the trajectory logs name their columns.
+    #[must_use]
+    pub fn axis_names(&self) -> Vec<String> {
+        self.servos
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                let k =
+                    self.joint_servos[s.joint.index()].as_slice().iter().position(|&j| j == i).unwrap_or(0);
+                format!("{}_{k}", s.joint.name())
+            })
+            .collect()
+    }
+
     /// The servos of a joint, proximal-first.
     pub fn servos_of(&self, joint: Joint) -> impl Iterator<Item = &ServoSpec> {
         self.joint_servos[joint.index()].as_slice().iter().map(|&i| &self.servos[i])

@@ -132,8 +132,9 @@ impl<W: Write> CsvWriter<W> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::record::sample::{Behaviors, MAX_SERVOS};
+    use crate::puppet::MAX_SERVOS;
     use crate::record::synthetic;
+    use crate::tick::Behaviors;
 
     fn write(info: &RunInfo, samples: &[Sample]) -> Vec<u8> {
         let mut w = CsvWriter::new(Vec::new(), "trajectory.csv");

@@ -29,8 +29,9 @@ use serde::Serialize;
 use serde::ser::{SerializeSeq, Serializer};
 
 use super::RecordError;
-use super::sample::{Behaviors, RunInfo, Sample};
+use super::sample::{RunInfo, Sample};
 use super::summary::EventData;
+use crate::tick::Behaviors;
 
 /// The topics, in the order their channels are created.
 pub const TOPICS: [&str; 8] = [
@@ -349,7 +350,7 @@ mod tests {
     use std::io::Cursor;
 
     use super::*;
-    use crate::record::sample::MAX_SERVOS;
+    use crate::puppet::MAX_SERVOS;
     use crate::record::synthetic;
 
     fn write(info: &RunInfo, samples: &[Sample]) -> Vec<u8> {

@@ -34,9 +34,10 @@ use crossbeam_channel::{Receiver, Sender};
 use self::csv::CsvWriter;
 use self::mcap::McapWriter;
 pub use self::run_dir::{Access, RunDir};
-use self::sample::{MAX_SERVOS, Record, RunEnd, RunInfo, Sample};
+use self::sample::{Record, RunEnd, RunInfo, Sample};
 pub use self::summary::{LayerReports, RunSummary};
 use self::summary::{RecorderStats, SummaryBuilder};
+use crate::puppet::MAX_SERVOS;
 
 pub const CSV_FILE: &str = "trajectory.csv";
 pub const MCAP_FILE: &str = "trajectory.mcap";
@@ -350,7 +351,8 @@ fn civil_from_days(days: i64) -> (i64, u32, u32) {
 /// A synthetic run for the recorder's tests.
 #[cfg(test)]
 pub(crate) mod synthetic {
-    use super::sample::{Behaviors, Event, FaultKind, RunEnd, RunInfo, Sample, ShutdownReason};
+    use super::sample::{RunEnd, RunInfo, Sample};
+    use crate::tick::{Behaviors, Event, FaultKind, ShutdownReason};
 
     /// A run of `n` servos at 500 Hz; the first six are named like a puppet's arms.
     pub fn info(n: usize) -> RunInfo {
@@ -445,8 +447,8 @@ pub(crate) mod synthetic {
                     1500 => s.push_event(Event::BehaviorStart(Behaviors::REFLEX)),
                     1600 => s.push_event(Event::BehaviorStop(Behaviors::REFLEX)),
                     1800 => {
-                        for hazard in 0..=crate::record::sample::MAX_EVENTS as u16 {
-                            s.push_event(Event::Reflex { limb: 1, hazard });
+                        for hazard in 0..=crate::tick::MAX_EVENTS as u16 {
+                            s.push_event(Event::Reflex { limb: crate::skeleton::Limb::RArm, hazard });
                         }
                     }
                     _ => {}
@@ -492,8 +494,8 @@ pub(crate) mod synthetic {
 
 #[cfg(test)]
 mod tests {
-    use super::sample::MAX_SERVOS;
     use super::*;
+    use crate::puppet::MAX_SERVOS;
 
     fn temp_dir(name: &str) -> PathBuf {
         let dir = std::env::temp_dir().join(format!("flinch-record-{}-{name}", std::process::id()));

@@ -9,10 +9,11 @@ use std::collections::BTreeMap;
 use hdrhistogram::Histogram;
 use serde::{Deserialize, Serialize};
 
-use super::sample::{Event, FaultKind, RunEnd, RunInfo, Sample};
+use super::sample::{RunEnd, RunInfo, Sample};
 use crate::behavior::idle::IdleEntry;
 use crate::behavior::reflex::ReflexEntry;
 use crate::mocap::MocapReport;
+use crate::tick::{Event, FaultKind};
 
 /// Events kept per bounded list (`overrun_events`, `estop_events`); the rest are only counted.
 pub const MAX_LISTED_EVENTS: usize = 1000;
@@ -225,7 +226,7 @@ impl EventData {
             Event::Reset => EventData::Reset,
             Event::ShutdownStart { reason } => EventData::ShutdownStart { reason: reason.name().to_owned() },
             Event::TorqueOff => EventData::TorqueOff,
-            Event::Reflex { limb, hazard } => EventData::Reflex { limb, hazard },
+            Event::Reflex { limb, hazard } => EventData::Reflex { limb: limb.index() as u8, hazard },
         }
     }
 }
@@ -233,7 +234,7 @@ impl EventData {
 /// How the run ended.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ShutdownRecord {
-    /// [`ShutdownReason::name`](super::sample::ShutdownReason::name).
+    /// [`ShutdownReason::name`](crate::tick::ShutdownReason::name).
     pub reason: String,
     pub torque_off: bool,
     /// Servos whose torque could not be confirmed off (empty when `torque_off`).
@@ -487,7 +488,7 @@ impl SummaryBuilder {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::record::sample::{Behaviors, ShutdownReason};
+    use crate::tick::{Behaviors, ShutdownReason};
 
     /// Exact nearest-rank percentile: the smallest value with at least `q` of them at or below.
     fn nearest_rank(sorted: &[f64], q: f64) -> f64 {
@@ -579,8 +580,8 @@ mod tests {
         s.push_event(Event::Reset);
         s.push_event(Event::ShutdownStart { reason: ShutdownReason::Signal });
         s.push_event(Event::TorqueOff);
-        for hazard in 0..=(crate::record::sample::MAX_EVENTS - 8) as u16 {
-            s.push_event(Event::Reflex { limb: 0, hazard });
+        for hazard in 0..=(crate::tick::MAX_EVENTS - 8) as u16 {
+            s.push_event(Event::Reflex { limb: crate::skeleton::Limb::LArm, hazard });
         }
         assert_eq!(s.events_lost, 1);
         b.sample(&s);

@@ -20,17 +20,18 @@
 //! Its files: `scheduler.rs` has the layer itself ([`IdleLayer`]: when to start which
 //! behaviour, and running it each tick); `planner.rs` where scratches are planned (in the tick,
 //! or on the worker thread) and the planning job; `record.rs` what the run summary lists of
-//! each behaviour ([`IdleRecord`]). This file has the vocabulary they share and the settings.
+//! each behaviour ([`IdleRecord`]); `personality.rs` the scenario's `[personality]`. This file has the vocabulary they share and the settings.
 
+mod personality;
 mod planner;
 mod record;
 mod scheduler;
 
+pub use personality::PersonalitySpec;
 pub use record::{IdleDetail, IdleEntry, IdleRecord};
 pub use scheduler::{IdleInput, IdleLayer};
 
 use super::balance::Foot;
-use crate::config::scenario::PersonalitySpec;
 use crate::skeleton::Limb;
 
 /// Which idle behaviour.

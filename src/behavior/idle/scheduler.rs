@@ -14,7 +14,6 @@ use crate::behavior::weight_shift::{RootTrack, ShiftGoal, WeightShifter};
 use crate::ik::LimbSolver;
 use crate::proximity::BodyVolumes;
 use crate::puppet::Puppet;
-use crate::record::sample::Behaviors;
 use crate::skeleton::{Limb, LimbSet};
 
 /// Most idle behaviours a run records (further ones are counted).
@@ -166,13 +165,13 @@ impl IdleLayer {
         self.spots_rejected
     }
 
-    /// The behaviour flag of what is running now.
+    /// The behaviour running now (a scratch still being planned is not).
     #[must_use]
-    pub fn flags(&self) -> Behaviors {
+    pub fn running(&self) -> Option<IdleKind> {
         match self.activity {
-            Activity::Shift { .. } => Behaviors::WEIGHT_SHIFT,
-            Activity::Scratching { .. } | Activity::Blending { .. } => Behaviors::SCRATCH,
-            Activity::None | Activity::Planning { .. } => Behaviors::default(),
+            Activity::Shift { .. } => Some(IdleKind::WeightShift),
+            Activity::Scratching { .. } | Activity::Blending { .. } => Some(IdleKind::Scratch),
+            Activity::None | Activity::Planning { .. } => None,
         }
     }
 

@@ -7,11 +7,11 @@ use std::time::Duration;
 
 use super::{Loop, SETUP_ATTEMPTS, join_ids};
 use crate::control::link::Link;
-use crate::record::sample::{Event, FaultKind};
 use crate::servo::bus::{Bus, BusError, ErrorKind, retry};
 use crate::servo::reg;
 use crate::servo::startup::{rearm_watchdog, restore_servo};
 use crate::settings::AlertPolicy;
+use crate::tick::{Event, FaultKind};
 
 /// Bus Watchdog (98) reads this once it has expired.
 const WATCHDOG_EXPIRED: u8 = 0xFF;
@@ -195,7 +195,7 @@ impl Loop {
                         info.model_number,
                         spec.model.name()
                     );
-                    self.controller.begin_shutdown(t_s, crate::record::sample::ShutdownReason::Fault);
+                    self.controller.begin_shutdown(t_s, crate::tick::ShutdownReason::Fault);
                     return true;
                 }
                 Ok(_) => {}

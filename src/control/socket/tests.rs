@@ -20,7 +20,7 @@ use crossbeam_channel::{Receiver, Sender};
 use crate::control::command::{CommandError, Envelope, MAX_LINE_BYTES, RequestContext};
 
 use crate::control::command::{Outcome, Request, Status};
-use crate::record::sample::Behaviors;
+use crate::tick::Behaviors;
 
 const STATUS: Status = Status {
     tick: 42,

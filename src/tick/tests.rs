@@ -4,9 +4,10 @@ use std::collections::BTreeMap;
 
 use proptest::prelude::*;
 
+use super::supervisor::RECOVER_READS;
 use super::*;
-use crate::config::scenario::{Interpolation, KeyframeSpec, MotionSpec};
-use crate::settings::{RunSettings, Safety};
+use crate::behavior::{Interpolation, KeyframeSpec, MotionSpec};
+use crate::settings::{EstopMode, ReadFailurePolicy, RunSettings, Safety};
 
 /// The default puppet, run with `safety`.
 fn config_with(safety: Safety) -> (Arc<Puppet>, RunSettings) {
