@@ -40,4 +40,3 @@ pub mod servo;
 pub mod skeleton;
 #[cfg(test)]
 mod test_rng;
-pub mod trig;

@@ -4,14 +4,15 @@ use std::f64::consts::TAU;
 
 use glam::{DMat3, DQuat, DVec3};
 
-use super::basis::{BasisFamily, RootBasis};
-use super::limits::{self, Arc, Constraint, Family, JointAxes, Sinusoid, Turn, fit, hint_cost};
-use super::swivel::{self, SwivelTable, TableBlend};
+use super::angle::{Turn, fit};
+use super::family::{Family, Sinusoid};
+use super::joint_axes::{JointAxes, hint_cost};
+use super::limit_search::{self, Constraint};
+use super::swivel::{self, SwivelTable};
 use super::{Goal, IkError, OrientationOutcome, REACHED_M, Solution, Swivel, nearest};
 use crate::config::Config;
 use crate::servo::decompose::{rotation_angle, wrap};
 use crate::skeleton::{Frames, Joint, Limb, Segment};
-use crate::trig::{angle_of_unit, angle_of_unit_x2, atan2};
 
 /// An analytic solver for one root–middle–end limb of one puppet.
 ///
@@ -34,33 +35,27 @@ pub struct LimbSolver {
     pub(super) d1: DVec3,
     pub(super) d2: DVec3,
     pub(super) root_axes: JointAxes,
-    /// The rest geometry in the root's servo basis, when its axes are orthogonal
-    /// ([`super::basis`]).
-    pub(super) root_basis: Option<RootBasis>,
     pub(super) end_axes: JointAxes,
     pub(super) mid_servo: usize,
     pub(super) mid_axis: DVec3,
     pub(super) mid_lo: f64,
     pub(super) mid_hi: f64,
-    mid_arc: Arc,
     /// `d₁ · R(a, θ)·d₂`: the distance term of the law of cosines.
     mid_term: Sinusoid,
+    /// θ₀, where the distance term peaks (the straightest limb).
+    mid_peak: f64,
     /// `|d₁|² + |d₂|²`.
     lengths_sq: f64,
     pub(super) reach_max: f64,
     pub(super) reach_min: f64,
-    /// θ₀, where the distance term peaks (the straightest limb), as an angle and a turn.
-    mid_peak_rad: f64,
-    mid_peak: Turn,
-    mid_inv_amplitude: f64,
-    /// `a × d₂` and `a · d₂`, for `R(a, θ)·d₂` without trigonometry.
-    mid_cross: DVec3,
-    mid_along: f64,
     /// Sign making `σ·(a × v)` point from the root–end line toward the middle joint.
     sigma: f64,
     table: SwivelTable,
-    /// The table, precomputed for blending.
-    blend: TableBlend,
+    /// The table's corner values as turns, for [`swivel::blend`].
+    table_turns: [Turn; 8],
+    /// A two-servo root solves a position goal in closed form ([`super::two_servo_root`]); the
+    /// tests turn this off to compare it with the general path.
+    pub(super) closed_form: bool,
 }
 
 /// The swivel chosen within limits and the servo angles it gives.
@@ -82,73 +77,9 @@ impl Chosen {
     }
 }
 
-/// A two-servo root's solution: angles, their turns, and `R(a₂, β)·v` (servo basis).
+/// The limb's current angles, read from the caller's slice: the hint of a solve.
 #[derive(Debug, Clone, Copy)]
-struct Candidate {
-    root: [f64; 3],
-    alpha: Turn,
-    beta: Turn,
-    w: DVec3,
-}
-
-impl Candidate {
-    /// Where the angles put the end joint: `R(e₀, α)·w` (servo basis).
-    fn end(&self) -> DVec3 {
-        let (w, a) = (self.w, self.alpha);
-        DVec3::new(w.x, w.y * a.c - w.z * a.s, w.y * a.s + w.z * a.c)
-    }
-
-    /// `R(e₀, α)·R(e₁, β)·x` in the servo basis.
-    fn turned(&self, x: DVec3) -> DVec3 {
-        let (b, a) = (self.beta, self.alpha);
-        let y = DVec3::new(x.x * b.c + x.z * b.s, x.y, x.z * b.c - x.x * b.s);
-        DVec3::new(y.x, y.y * a.c - y.z * a.s, y.y * a.s + y.z * a.c)
-    }
-}
-
-/// One of a two-servo root's two solutions before its angles: where `R(e₁, β)·v` crosses
-/// `e₀`'s plane (`(g₀, v₁, q)`), and α's and β's turns unnormalised (cos, sin).
-#[derive(Debug, Clone, Copy)]
-struct Root {
-    q: f64,
-    alpha: [f64; 2],
-    beta: [f64; 2],
-}
-
-impl Root {
-    /// The solution, given the reciprocal lengths of α's and β's vectors and `(g₀, v₁)`; the
-    /// vectors' directions are within the limits. Always inlined: a closure calling it twice
-    /// was compiled out of line.
-    #[inline(always)]
-    fn solution(self, axes: &JointAxes, inv_r: f64, inv_m2: f64, [g0, v1]: [f64; 2]) -> Candidate {
-        let Root { q, alpha: [c, s], beta: [bc, bs] } = self;
-        let alpha = Turn { c: c * inv_r, s: s * inv_r };
-        let beta = Turn { c: bc * inv_m2, s: bs * inv_m2 };
-        let [a, b] = angle_of_unit_x2([alpha.c, beta.c], [alpha.s, beta.s]);
-        Candidate {
-            root: [axes.angle_within(0, a), axes.angle_within(1, b), 0.0],
-            alpha,
-            beta,
-            w: DVec3::new(g0, v1, q),
-        }
-    }
-}
-
-/// What [`LimbSolver::solve`] computes before choosing a path.
-#[derive(Debug, Clone, Copy)]
-struct Prelude {
-    parent: DQuat,
-    /// The goal in the root's parent frame, from the root; its unit direction.
-    g_req: DVec3,
-    dir: DVec3,
-    theta_mid: f64,
-    mid_turn: Turn,
-    want: Turn,
-}
-
-/// The limb's current angles, read from the caller's slice.
-#[derive(Debug, Clone, Copy)]
-pub(super) struct Hint {
+pub(super) struct CurrentAngles {
     pub root: [f64; 3],
     pub mid: f64,
     pub end: [f64; 3],
@@ -195,7 +126,6 @@ impl LimbSolver {
         // d₁ · R(a, θ)·d₂ = (d₁·a)(a·d₂) + cos θ (d₁·d₂ − (d₁·a)(a·d₂)) + sin θ d₁·(a × d₂)
         let along = d1.dot(a) * d2.dot(a);
         let mid_term = Sinusoid { c: along, a: d1.dot(d2) - along, b: d1.dot(a.cross(d2)) };
-        let mid_peak = Turn::normalized(mid_term.a, mid_term.b);
         let degenerate = IkError::Degenerate { limb, joint: middle, root, end };
         if mid_term.amplitude() < 1e-9 * d1.length_squared().max(1e-12) {
             return Err(degenerate);
@@ -215,6 +145,7 @@ impl LimbSolver {
         let v = d1 + DQuat::from_axis_angle(a, theta) * d2;
         let perp = d1 - d1.dot(v) / v.length_squared() * v;
         let sigma = if a.cross(v).dot(perp) < 0.0 { -1.0 } else { 1.0 };
+        let table = *config.ik.table(limb);
         Ok(LimbSolver {
             limb,
             root,
@@ -223,26 +154,21 @@ impl LimbSolver {
             parent,
             d1,
             d2,
-            root_basis: root_axes.basis().map(|b| RootBasis::new(b, d1, d2, a, sigma, mid_peak)),
             root_axes,
             end_axes: JointAxes::new(config, end),
             mid_servo,
             mid_axis: a,
             mid_lo: lo,
             mid_hi: hi,
-            mid_arc: Arc::new(lo, hi),
             mid_term,
+            mid_peak: mid_term.b.atan2(mid_term.a),
             lengths_sq,
             reach_max,
             reach_min,
-            mid_peak_rad: mid_term.b.atan2(mid_term.a),
-            mid_peak,
-            mid_inv_amplitude: 1.0 / mid_term.amplitude(),
-            mid_cross: a.cross(d2),
-            mid_along: a.dot(d2),
             sigma,
-            table: *config.ik.table(limb),
-            blend: TableBlend::new(config.ik.table(limb)),
+            table,
+            table_turns: table.swivel_rad.map(Turn::from_angle),
+            closed_form: true,
         })
     }
 
@@ -333,7 +259,7 @@ impl LimbSolver {
         let dir = (q * v).normalize();
         let bend = q * self.bend(v);
         let (u, w) = swivel::reference(self.limb, dir);
-        atan2(bend.dot(w), bend.dot(u))
+        bend.dot(w).atan2(bend.dot(u))
     }
 
     /// Solves for the end joint's centre (and orientation, if asked) in world coordinates, with
@@ -341,8 +267,7 @@ impl LimbSolver {
     /// Writes the limb's servo angles into `angles`; without an orientation goal the end joint's
     /// servos are left as they are (they do not move the end joint's centre).
     pub fn solve(&self, frames: &Frames, goal: &Goal, angles: &mut [f64]) -> Solution {
-        // The end joint's angles are the general path's alone: it reads them itself.
-        let hint = self.root_hint(angles);
+        let hint = self.hint(angles);
         let origin = frames.position(self.root);
         let parent = frames.orientation(self.parent);
         let g_req = parent.inverse() * (goal.position - origin);
@@ -358,95 +283,55 @@ impl LimbSolver {
         }
         let dist = sol.target_distance_m;
         let dir = if dist > 1e-9 * self.reach_max {
-            g_req * (1.0 / dist)
+            g_req / dist
         } else {
             // At the root itself: keep the limb's current direction.
             (self.root_axes.rotation(&hint.root) * self.v(hint.mid)).normalize()
         };
         let d = dist.clamp(self.reach_min, self.reach_max);
-        let (over, under) = (dist - self.reach_max, self.reach_min - dist);
-        sol.shortfall_m = if over > under { over } else { under }.max(0.0);
-        // The middle angle from the squared distance: no square root on its way.
-        let d_sq = dist_sq.clamp(self.reach_min * self.reach_min, self.reach_max * self.reach_max);
-        // Within reach the goal is itself: what starts from it need not wait for `dir`.
-        let g = if d_sq == dist_sq { g_req } else { dir * d };
+        sol.shortfall_m = (dist - self.reach_max).max(self.reach_min - dist).max(0.0);
+        // The goal, moved onto the reachable shell when it is off it.
+        let g = if d == dist { g_req } else { dir * d };
 
-        let (theta_mid, mid_turn, mid_rq) = self.middle_angle(d_sq, hint.mid);
-        let exact_length = mid_rq.is_some();
+        let theta_mid = self.middle_angle(d * d, hint.mid);
+        // The rest root→end vector.
+        let v = self.v(theta_mid);
         let two_servo_root = self.root_axes.count == 2;
         let want = match goal.swivel {
             Swivel::Angle(phi) => Turn::from_angle(phi),
             // A two-servo root sets the swivel itself: the table has no say.
             Swivel::Table if two_servo_root => Turn::ZERO,
-            Swivel::Table => self.blend.at(g),
+            Swivel::Table => swivel::blend(&self.table_turns, self.table.cube_m, g),
         };
         sol.swivel_wanted = want;
 
-        // The common cases in closed form; what they cannot settle takes the general path below.
-        let rb = self.root_basis.as_ref().filter(|_| goal.orientation.is_none());
-        if let (Some(rb), true) = (rb, two_servo_root) {
-            let v = rest_v(rb, mid_turn, mid_rq, d_sq);
-            if let Some((phi, chosen)) = self.two_servo_root(rb, g, v, dir, want, &hint.root) {
+        if self.closed_form && two_servo_root && goal.orientation.is_none() {
+            if let Some((phi, root, end)) = self.two_servo_root(g, v, dir, want, &hint.root) {
                 sol.swivel_forced = true;
                 sol.swivel = phi;
                 if goal.swivel == Swivel::Table {
                     sol.swivel_wanted = phi;
                 }
-                self.write(angles, &chosen.root, theta_mid, None);
-                // The two equations are solved exactly, so R·v = g when |v| = |g|; else (the
-                // middle angle at a limit) the end point the angles make.
-                sol.position_error_m =
-                    if exact_length { (d - dist).abs() } else { (rb.b * chosen.end() - g_req).length() };
-                sol.reached = sol.position_error_m <= REACHED_M;
-                return sol;
-            }
-        }
-        if let (Some(rb), false) = (rb, two_servo_root) {
-            let u = swivel::reference_u(self.limb, g_req, dist, dir);
-            let (v, v_sq) = rest_v(rb, mid_turn, mid_rq, d_sq);
-            let v_len = v_sq.sqrt();
-            let family = BasisFamily::new(rb.t * dir, rb.t * u, v * (1.0 / v_len), rb.bend_of(v, v_sq));
-            if let Some((turn, root)) = self.fit_in_basis(&family, want, &hint.root) {
-                sol.swivel_limited = turn != want;
-                sol.swivel = turn;
                 self.write(angles, &root, theta_mid, None);
-                // Every rotation of the family maps v to |v|·ĝ (the angles make the rotation to
-                // within the decomposition's rounding, < 1e-9 rad), and the goal is at ĝ·|g|.
-                sol.position_error_m = (v_len - sol.target_distance_m).abs();
+                sol.position_error_m = (end - g_req).length();
                 sol.reached = sol.position_error_m <= REACHED_M;
                 return sol;
             }
         }
 
-        let prelude = Prelude { parent, g_req, dir, theta_mid, mid_turn, want };
-        self.solve_general(goal, angles, sol, &prelude)
-    }
-
-    /// The general path of [`LimbSolver::solve`]: the swivel family as matrices, any constraint
-    /// (orientation goals, non-orthogonal axes), and the nearest pose within limits. Kept out of
-    /// line so the position-only solves stay compact (not `#[cold]`: feet held flat take it every
-    /// tick).
-    #[inline(never)]
-    fn solve_general(&self, goal: &Goal, angles: &mut [f64], mut sol: Solution, p: &Prelude) -> Solution {
-        let Prelude { parent, g_req, dir, theta_mid, mid_turn, want } = *p;
-        // Nothing is written before this path: the slice still holds the current angles.
-        let hint = self.hint(angles);
-        let v = self.d1
-            + self.d2 * mid_turn.c
-            + self.mid_cross * mid_turn.s
-            + self.mid_axis * (self.mid_along * (1.0 - mid_turn.c));
+        // The general path: the swivel family as matrices, any constraint (orientation goals,
+        // three root servos, non-orthogonal axes), and the nearest pose within limits.
         let root_family = self.root_family(dir, v);
-
         let end_family = match goal.orientation {
             Some(_) if self.end_axes.count == 0 => {
                 sol.orientation = OrientationOutcome::Dropped;
                 None
             }
-            Some(target) => Some(Family::new(
-                DMat3::from_axis_angle(self.mid_axis, -theta_mid) * root_family.b.transpose(),
-                -dir,
-                DMat3::from_quat(parent.inverse() * target),
-            )),
+            Some(target) => Some(Family {
+                a: DMat3::from_axis_angle(self.mid_axis, -theta_mid) * root_family.b.transpose(),
+                n: -dir,
+                b: DMat3::from_quat(parent.inverse() * target),
+            }),
             None => None,
         };
         let root_c = Constraint { family: &root_family, axes: &self.root_axes, hint: hint.root };
@@ -464,7 +349,7 @@ impl LimbSolver {
                 if let Some(f) = end_family.filter(|_| !ch.end_fits) {
                     // Position comes first: the end joint's limits could not be kept as well, so
                     // its angles are clamped and the orientation goal is met only in part.
-                    self.end_axes.clamped(f.at(ch.turn.angle()), &hint.end, &mut end);
+                    self.end_axes.clamped(&f.matrix(ch.turn), &hint.end, &mut end);
                 }
                 (ch.root, theta_mid, Some(ch.m_root))
             }
@@ -488,12 +373,12 @@ impl LimbSolver {
                     let q_root = self.root_axes.rotation(&near.root);
                     let q_mid = DQuat::from_axis_angle(self.mid_axis, near.mid);
                     let local = (parent * q_root * q_mid).inverse() * target;
-                    self.end_axes.clamped(local, &hint.end, &mut end);
+                    self.end_axes.clamped(&DMat3::from_quat(local), &hint.end, &mut end);
                 }
                 (near.root, near.mid, None)
             }
         };
-        if self.root_axes.count == 2 && goal.swivel == Swivel::Table {
+        if two_servo_root && goal.swivel == Swivel::Table {
             sol.swivel_wanted = sol.swivel;
         }
         self.write(angles, &root, mid, end_family.is_some().then_some(&end));
@@ -565,127 +450,17 @@ impl LimbSolver {
         }
         sol.swivel_limited = true;
         // `want` was just found infeasible (for the root, or for the end joint).
-        let turn = match limits::nearest_feasible_other(want, constraints) {
+        let turn = match limit_search::nearest_feasible_other(want, constraints) {
             Some(t) => t,
-            None if constraints.len() > 1 => limits::nearest_feasible(want, root_only)?,
+            None if constraints.len() > 1 => limit_search::nearest_feasible(want, root_only)?,
             None => return None,
         };
         ch.turn = turn;
         if !self.evaluate(&mut ch, constraints) {
             // Rounding at a limit crossing: clamp the hair's breadth.
-            let q = DQuat::from_mat3(&ch.m_root).normalize();
-            self.root_axes.clamped(q, &constraints[0].hint, &mut ch.root);
+            self.root_axes.clamped(&ch.m_root, &constraints[0].hint, &mut ch.root);
         }
         Some(ch)
-    }
-
-    /// A two-servo root without the swivel family, in the servo basis (`a₁ = e₀`, `a₂ = e₁`):
-    /// `R(e₀, α)·R(e₁, β)·v = g` keeps `g`'s first component, so `v₀ cos β + v₂ sin β = g₀` — a
-    /// sinusoid with two roots — and α turns `R(e₁, β)·v` about `e₀` onto `g`. The same solutions
-    /// as the family's exact swivels, chosen alike (the one nearest the hint; the wanted swivel
-    /// breaks near-ties), for a fraction of the work. `g` is in the root's parent frame, `v` (the
-    /// rest root→end vector, of squared length `v_sq`) in the basis. Returns the swivel the
-    /// chosen solution makes, and the solution; `None` when neither fits the limits or `g` lies
-    /// on `a₁`.
-    fn two_servo_root(
-        &self,
-        rb: &RootBasis,
-        g: DVec3,
-        (v, v_sq): (DVec3, f64),
-        dir: DVec3,
-        want: Turn,
-        hint: &[f64; 3],
-    ) -> Option<(Turn, Candidate)> {
-        let axes = &self.root_axes;
-        let g = rb.t * g;
-        let across = g.y * g.y + g.z * g.z;
-        if across <= 1e-18 * (across + g.x * g.x) {
-            return None;
-        }
-        // β: v₀ cos β + v₂ sin β = g₀, at (v₀g₀ ∓ v₂q, v₂g₀ ± v₀q)/m² with m² = v₀² + v₂² and
-        // q = √(m² − g₀²). R(e₁, β)·v is then (g₀, v₁, ∓q) exactly, so α turns (v₁, ∓q) onto
-        // (g₁, g₂): along (v₁g₁ ∓ qg₂, v₁g₂ ± qg₁), of length r = √((|v|² − g₀²)·(g₁² + g₂²)) for
-        // both, known before v is. The limits are tested on the unnormalised vectors; the one
-        // division (1/(r·m²), off the critical path: neither r nor m² waits for q) makes them
-        // unit vectors, whose angles need no atan2's division (angle_of_unit).
-        let m2 = v.x * v.x + v.z * v.z;
-        if m2 < 1e-28 {
-            return None;
-        }
-        let disc = m2 - g.x * g.x;
-        if disc < -1e-12 * m2 {
-            return None;
-        }
-        // At the tangent (disc ≤ 0, to rounding) the two roots are one.
-        let (q, n) = if disc > 0.0 { (disc.sqrt(), 2) } else { (0.0, 1) };
-        let r = ((v_sq - g.x * g.x) * across).sqrt();
-        if r <= 0.0 || r.is_nan() {
-            return None;
-        }
-        let inv = 1.0 / (r * m2);
-        let (inv_r, inv_m2) = (m2 * inv, r * inv);
-        // The root at ∓q when α and β are within limits (tested without trigonometry).
-        let within = |q: f64| {
-            let beta = [v.x * g.x + v.z * q, v.z * g.x - v.x * q];
-            let alpha = [v.y * g.y + q * g.z, v.y * g.z - q * g.y];
-            (axes.within_direction(1, beta[0], beta[1], m2)
-                && axes.within_direction(0, alpha[0], alpha[1], r))
-            .then_some(Root { q, alpha, beta })
-        };
-        // Its solution: the angles' directions are within the limits.
-        let candidate = |root: Root| root.solution(axes, inv_r, inv_m2, [g.x, v.y]);
-        let second = if n == 2 { within(q) } else { None };
-        let found = match (within(-q), second) {
-            (Some(a), b) => (candidate(a), b.map(candidate)),
-            (None, Some(b)) => (candidate(b), None),
-            (None, None) => return None,
-        };
-        let bend = rb.bend_of(v, v_sq);
-        let (u, x) = swivel::reference(self.limb, dir);
-        let to_parent = &rb.b;
-        let chosen = match found {
-            (a, Some(b)) => {
-                let costs = [&a, &b].map(|c| hint_cost(&c.root, hint, 2));
-                let take_b = if (costs[0] - costs[1]).abs() > 2.0e-3 {
-                    costs[1] < costs[0]
-                } else {
-                    // The wanted swivel only breaks near-ties: its term is at most 2e-3.
-                    let toward = u * want.c + x * want.s;
-                    let cost = |k: usize, c: &Candidate| {
-                        costs[k] + 1e-3 * (1.0 - (to_parent * c.turned(bend)).dot(toward))
-                    };
-                    cost(1, &b) < cost(0, &a)
-                };
-                if take_b { b } else { a }
-            }
-            (a, None) => a,
-        };
-        // The bend direction is a unit vector across ĝ, so its parts along u and ĝ × u are
-        // already a unit turn.
-        let bend = to_parent * chosen.turned(bend);
-        Some((Turn { c: bend.dot(u), s: bend.dot(x) }, chosen))
-    }
-
-    /// The choice of [`LimbSolver::choose_swivel`] for a position goal and three orthogonal root
-    /// axes, in the servo basis: the feasible swivel nearest the wanted one. `None` when no
-    /// swivel is within limits (or rounding at a limit crossing needs the general path's clamp).
-    fn fit_in_basis(&self, family: &BasisFamily, want: Turn, hint: &[f64; 3]) -> Option<(Turn, [f64; 3])> {
-        let axes = &self.root_axes;
-        let mut out = [0.0; 3];
-        // Limits first, without trigonometry: the wanted swivel often misses them.
-        let mut entries = family.entries(want);
-        let mut within = axes.branches_within(&entries);
-        let turn = if within[0] || within[1] {
-            want
-        } else {
-            let turn = limits::nearest_feasible_in_basis(want, family, axes)?;
-            entries = family.entries(turn);
-            within = axes.branches_within(&entries);
-            turn
-        };
-        // Only the branches within limits are decomposed. A crossing's rounding may fall the
-        // wrong way (none within): the general path clamps it.
-        axes.fit_branches(&entries, within, hint, &mut out).then_some((turn, out))
     }
 
     /// Decomposes the constrained joints' rotations at `ch.turn` into `ch`; `false` when the
@@ -693,11 +468,11 @@ impl LimbSolver {
     fn evaluate(&self, ch: &mut Chosen, constraints: &[Constraint<'_>]) -> bool {
         let c = &constraints[0];
         ch.m_root = c.family.matrix(ch.turn);
-        if !c.axes.fit_matrix(&ch.m_root, &c.hint, &mut ch.root) {
+        if !c.axes.fit(&ch.m_root, &c.hint, &mut ch.root) {
             return false;
         }
         ch.end_fits = match constraints.get(1) {
-            Some(e) => e.axes.fit_matrix(&e.family.matrix(ch.turn), &e.hint, &mut ch.end),
+            Some(e) => e.axes.fit(&e.family.matrix(ch.turn), &e.hint, &mut ch.end),
             None => true,
         };
         true
@@ -734,11 +509,11 @@ impl LimbSolver {
         let (u, _) = swivel::reference(self.limb, dir);
         let rest = DMat3::from_cols(v_hat, w, v_hat.cross(w));
         let goal = DMat3::from_cols(dir, u, dir.cross(u));
-        Family::new(DMat3::IDENTITY, dir, goal * rest.transpose())
+        Family { a: DMat3::IDENTITY, n: dir, b: goal * rest.transpose() }
     }
 
     /// The unit bend direction `σ·(a × v)` in the root's rest frame.
-    fn bend(&self, v: DVec3) -> DVec3 {
+    pub(super) fn bend(&self, v: DVec3) -> DVec3 {
         (self.mid_axis.cross(v) * self.sigma).normalize()
     }
 
@@ -747,59 +522,41 @@ impl LimbSolver {
         self.d1 + DQuat::from_axis_angle(self.mid_axis, theta) * self.d2
     }
 
-    /// The middle angle putting the end at distance `√d_sq` from the root (within reach),
-    /// within limits, nearest `hint`; with its cosine and sine, and, when it puts the end at
-    /// that distance, `[cos δ, ±sin δ]` for the angle θ₀ ± δ (`None`: it is the limit that
-    /// comes nearest).
-    fn middle_angle(&self, d_sq: f64, hint: f64) -> (f64, Turn, Option<[f64; 2]>) {
-        // A + M cos(θ − θ₀) = k: θ = θ₀ ± δ with cos δ = r.
+    /// The middle angle putting the end at distance `√d_sq` from the root (within reach), within
+    /// limits, nearest `hint`.
+    fn middle_angle(&self, d_sq: f64, hint: f64) -> f64 {
+        // The law of cosines: L₁² + L₂² + 2(c + M cos(θ − θ₀)) = d², so θ = θ₀ ± δ with cos δ = r.
         let k = 0.5 * (d_sq - self.lengths_sq);
-        let r = ((k - self.mid_term.c) * self.mid_inv_amplitude).clamp(-1.0, 1.0);
-        let q = (1.0 - r * r).max(0.0).sqrt();
-        let delta = angle_of_unit(r, q);
-        let p = self.mid_peak;
-        let turn_plus = Turn { c: p.c * r - p.s * q, s: p.s * r + p.c * q };
-        let turn_minus = Turn { c: p.c * r + p.s * q, s: p.s * r - p.c * q };
-        // Which roots are within limits, from their turns (no search for the angle's turn);
-        // usually one is; of two, the one nearer the hint.
-        let arc = &self.mid_arc;
-        let plus = || arc.angle(self.mid_peak_rad + delta);
-        let minus = || arc.angle(self.mid_peak_rad - delta);
-        match (arc.contains(turn_plus.c, turn_plus.s, 1.0), arc.contains(turn_minus.c, turn_minus.s, 1.0)) {
-            (true, false) => (plus(), turn_plus, Some([r, q])),
-            (false, true) => (minus(), turn_minus, Some([r, -q])),
-            (true, true) => {
-                let (a, b) = (plus(), minus());
+        let r = ((k - self.mid_term.c) / self.mid_term.amplitude()).clamp(-1.0, 1.0);
+        let delta = r.acos();
+        let within = |theta: f64| fit(theta, self.mid_lo, self.mid_hi);
+        // Usually one root is within limits; of two, the one nearer the hint.
+        match (within(self.mid_peak + delta), within(self.mid_peak - delta)) {
+            (Some(a), None) => a,
+            (None, Some(b)) => b,
+            (Some(a), Some(b)) => {
                 if wrap(b - hint).abs() < wrap(a - hint).abs() {
-                    (b, turn_minus, Some([r, -q]))
+                    b
                 } else {
-                    (a, turn_plus, Some([r, q]))
+                    a
                 }
             }
             // Only rounding at the ends of the reach can leave no root inside: take the limit
             // whose distance is nearest.
-            (false, false) => {
+            (None, None) => {
                 let err = |t: f64| (self.mid_term.at(t) - k).abs();
-                let t = if err(self.mid_lo) <= err(self.mid_hi) { self.mid_lo } else { self.mid_hi };
-                (t, Turn::from_angle(t), None)
+                if err(self.mid_lo) <= err(self.mid_hi) { self.mid_lo } else { self.mid_hi }
             }
         }
     }
 
-    pub(super) fn hint(&self, angles: &[f64]) -> Hint {
-        let mut h = self.root_hint(angles);
-        for k in 0..self.end_axes.count {
-            h.end[k] = angles[self.end_axes.servo[k]];
-        }
-        h
-    }
-
-    /// [`LimbSolver::hint`] without the end joint's angles (left zero).
-    #[inline]
-    fn root_hint(&self, angles: &[f64]) -> Hint {
-        let mut h = Hint { root: [0.0; 3], mid: angles[self.mid_servo], end: [0.0; 3] };
+    pub(super) fn hint(&self, angles: &[f64]) -> CurrentAngles {
+        let mut h = CurrentAngles { root: [0.0; 3], mid: angles[self.mid_servo], end: [0.0; 3] };
         for k in 0..self.root_axes.count {
             h.root[k] = angles[self.root_axes.servo[k]];
+        }
+        for k in 0..self.end_axes.count {
+            h.end[k] = angles[self.end_axes.servo[k]];
         }
         h
     }
@@ -834,21 +591,6 @@ impl LimbSolver {
             orientation: OrientationOutcome::NotRequested,
             position_error_m: 0.0,
             orientation_error_rad: 0.0,
-        }
-    }
-}
-
-/// The rest root→end vector in the servo basis for the middle angle, and its squared length.
-/// When the angle is a root (`rq`: its cosine and signed sine about the peak) the vector comes
-/// from them, and its squared length is the one the angle was solved for, so v̂ and the bend
-/// direction need no square root after v; at a limit, from the turn.
-#[inline]
-fn rest_v(rb: &RootBasis, mid: Turn, rq: Option<[f64; 2]>, d_sq: f64) -> (DVec3, f64) {
-    match rq {
-        Some([r, q]) => (rb.v_at(r, q), d_sq),
-        None => {
-            let v = rb.v(mid);
-            (v, v.length_squared())
         }
     }
 }

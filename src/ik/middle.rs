@@ -9,8 +9,11 @@
 
 use glam::DQuat;
 
+use super::angle::Turn;
+use super::family::Family;
+use super::joint_axes::hint_cost;
 use super::limb::LimbSolver;
-use super::limits::{self, Constraint, Family, Turn};
+use super::limit_search::{self, Constraint};
 use super::{REACHED_M, Solution, nearest};
 use crate::skeleton::Frames;
 
@@ -51,8 +54,8 @@ impl LimbSolver {
             let mut best_cost = f64::INFINITY;
             for &psi in &roots[..n] {
                 let mut out = [0.0; 3];
-                if self.root_axes.fit_matrix(&family.matrix(psi), &hint.root, &mut out) {
-                    let cost = limits::hint_cost(&out, &hint.root, 2);
+                if self.root_axes.fit(&family.matrix(psi), &hint.root, &mut out) {
+                    let cost = hint_cost(&out, &hint.root, 2);
                     if cost < best_cost {
                         best_cost = cost;
                         best = Some((psi, out));
@@ -61,12 +64,12 @@ impl LimbSolver {
             }
             best
         } else {
-            limits::nearest_feasible(Turn::ZERO, &constraints).map(|psi| {
+            limit_search::nearest_feasible(Turn::ZERO, &constraints).map(|psi| {
                 sol.swivel_limited = psi != Turn::ZERO;
-                let mut out = [0.0; 3];
-                if !self.root_axes.fit_matrix(&family.matrix(psi), &hint.root, &mut out) {
+                let (m, mut out) = (family.matrix(psi), [0.0; 3]);
+                if !self.root_axes.fit(&m, &hint.root, &mut out) {
                     // Rounding at a limit crossing: clamp the hair's breadth.
-                    self.root_axes.clamped(family.at(psi.angle()), &hint.root, &mut out);
+                    self.root_axes.clamped(&m, &hint.root, &mut out);
                 }
                 (psi, out)
             })

@@ -17,19 +17,31 @@
 //!    trilinear table ([`swivel`]).
 //! 3. Joint limits: each servo angle of the root (and of the end joint under an orientation goal)
 //!    crosses a limit where a sinusoid `c + a cos φ + b sin φ` takes a fixed value, so the limit
-//!    boundaries on the circle are closed form ([`limits`]); φ is the feasible one nearest the
-//!    wanted φ.
-//! 4. Rotations decompose onto the servos' axes in their configured order
-//!    ([`crate::servo::decompose`]). A two-servo root (OP3's shoulder) fixes φ where the missing
-//!    third angle is zero; so does a two-servo end joint (an ankle) under an orientation goal; an
-//!    end joint without servos drops the orientation goal and says so.
+//!    boundaries on the circle are closed form (`limit_search.rs`); φ is the feasible one nearest
+//!    the wanted φ.
+//! 4. Rotations decompose onto the servos' axes in their configured order (`joint_axes.rs`). A
+//!    two-servo root (OP3's shoulder) fixes φ where the missing third angle is zero; so does a
+//!    two-servo end joint (an ankle) under an orientation goal; an end joint without servos drops
+//!    the orientation goal and says so.
 //!
-//! The common solves — a position goal, orthogonal root axes (every shipped puppet) — take closed
-//! forms of the same steps: three root servos read their limits and angles from seven entries of
-//! the swivel family written in the servos' own basis (`ik/basis.rs`), boundaries included; two root
-//! servos solve `R(a₁, α)·R(a₂, β)·v = g` directly (a sinusoid in β, then α). Orientation goals,
-//! other axes and every case the closed forms cannot settle (no swivel within limits, rounding at
-//! a limit crossing) take the general path; both choose the same angles (a test).
+//! A two-servo root under a position goal takes a closed form of the same steps
+//! (`two_servo_root.rs`: `R(a₁, α)·R(a₂, β)·v = g` solved directly, a sinusoid in β, then α);
+//! everything else, and whatever the closed form cannot settle (no solution within limits, `g`
+//! on `a₁`), takes the general path; both choose the same angles (a test).
+//!
+//! # Files
+//!
+//! - `limb.rs`: [`LimbSolver`], its geometry and the general solve; `two_servo_root.rs` the
+//!   closed form; `middle.rs` middle-joint mode; `nearest.rs` the nearest pose within limits
+//!   when no swivel reaches the goal.
+//! - `angle.rs`: angles on the circle ([`Turn`], a servo's limits as angles and as directions).
+//! - `family.rs`: one-parameter families of rotations (the swivel circle) and the sinusoids
+//!   their entries are.
+//! - `joint_axes.rs`: a joint's servo axes and limits, and rotations decomposed onto them.
+//! - `limit_search.rs`: where the servos reach their limits on the swivel circle, and the search
+//!   for the feasible swivel nearest the wanted one.
+//! - `swivel.rs`: the swivel's reference direction and the trilinear table; `report.rs` what
+//!   `flinch ik` prints.
 //!
 //! # Swivel convention
 //!
@@ -54,21 +66,24 @@
 //! Only the limb is solved: no whole-body balance, no self-collision (a solution may put the wrist
 //! inside the torso), and no redundancy beyond the swivel.
 
-mod basis;
+mod angle;
+mod family;
+mod joint_axes;
 mod limb;
-pub mod limits;
+mod limit_search;
 mod middle;
 mod nearest;
 pub mod report;
 pub mod swivel;
+mod two_servo_root;
 
 #[cfg(test)]
 mod tests;
 
 use glam::{DQuat, DVec3};
 
+pub use angle::Turn;
 pub use limb::LimbSolver;
-pub use limits::Turn;
 pub use swivel::{IkConfig, SwivelTable};
 
 use crate::skeleton::{Joint, Limb};
@@ -158,8 +173,8 @@ pub struct Solution {
     /// How far the goal lies outside the reachable shell (0 when inside), metres.
     pub shortfall_m: f64,
     /// The swivel used and the one wanted (table, request or orientation; for a two-servo root
-    /// without a request, the one its servos make), as `(cos φ, sin φ)`: the angles, from
-    /// [`Solution::swivel_rad`], cost an `atan2` few callers need.
+    /// without a request, the one its servos make), as `(cos φ, sin φ)`; the angles are
+    /// [`Solution::swivel_rad`] and [`Solution::swivel_wanted_rad`].
     pub swivel: Turn,
     pub swivel_wanted: Turn,
     /// The swivel was set by the servo layout (a two-servo root) or by an orientation goal on a

@@ -9,8 +9,9 @@ use std::f64::consts::TAU;
 
 use glam::{DMat3, DQuat, DVec3};
 
-use super::limb::{Hint, LimbSolver};
-use super::limits::{Family, Turn};
+use super::angle::Turn;
+use super::family::Family;
+use super::limb::{CurrentAngles, LimbSolver};
 
 /// Swivel samples of the starting sweep.
 const SWEEP: usize = 24;
@@ -40,7 +41,7 @@ pub(super) fn within_limits(
     goal: DVec3,
     mid: f64,
     family: &Family,
-    hint: &Hint,
+    hint: &CurrentAngles,
 ) -> Near {
     let n_root = solver.root_axes.count;
     let n = match effector {
@@ -51,7 +52,8 @@ pub(super) fn within_limits(
     // middle angles across its range (the nearest pose within limits often bends the limb
     // otherwise); both decomposition branches of each sample, clamped, judged by where they put
     // the effector. The best start of each middle angle descends; the best result counts.
-    // (A single start, the matching middle angle's, was up to 188 mm behind a random search.)
+    // (A single start, the matching middle angle's, can end in a local optimum far from the
+    // nearest pose.)
     let (lo_m, hi_m) = (solver.mid_lo, solver.mid_hi.min(solver.mid_lo + TAU));
     let mut mids = [mid; 1 + MID_STARTS];
     for (k, m) in mids.iter_mut().skip(1).enumerate() {
@@ -104,8 +106,8 @@ pub(super) fn within_limits(
 
 /// Middle angles, evenly over the middle servo's range, whose swivel circles give starts.
 const MID_STARTS: usize = 9;
-/// Starts that descend: all of them (fewer left local optima up to 11 mm behind a random
-/// search in the tests).
+/// Starts that descend: all of them (fewer can end in local optima millimetres behind a random
+/// search).
 const DESCENTS: usize = 1 + MID_STARTS;
 
 /// Damped least squares from `x` (error `err`), every step clamped into limits and joints held

@@ -11,7 +11,7 @@
 
 use glam::{DQuat, DVec3};
 
-use super::limits::Turn;
+use super::angle::Turn;
 use crate::skeleton::{Body, Limb};
 
 /// Per-limb swivel tables (`[ik.l_arm]` … `[ik.r_leg]` in the puppet file).
@@ -109,61 +109,6 @@ pub fn blend(corners: &[Turn; 8], cube_m: f64, offset: DVec3) -> Turn {
     Turn::normalized(c, s)
 }
 
-/// [`blend`] precomputed for one table: the trilinear form as a polynomial in the cube
-/// coordinates `(x, y, z) ∈ [0, 1]³`, `k₀ + kₓx + k_y y + k_z z + k_xy xy + k_xz xz + k_yz yz +
-/// k_xyz xyz` for the cosine and the sine parts, and a table whose corners are all equal (the
-/// natural legs') as that one turn.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TableBlend {
-    inv_cube_m: f64,
-    uniform: Option<Turn>,
-    /// Coefficients in the order 1, x, y, z, xy, xz, yz, xyz.
-    c: [f64; 8],
-    s: [f64; 8],
-}
-
-impl TableBlend {
-    #[must_use]
-    pub fn new(table: &SwivelTable) -> TableBlend {
-        let corners = table.swivel_rad.map(Turn::from_angle);
-        let poly = |f: [f64; 8]| {
-            // f[4i + 2j + k] is the value at x = i, y = j, z = k.
-            [
-                f[0],
-                f[4] - f[0],
-                f[2] - f[0],
-                f[1] - f[0],
-                f[6] - f[4] - f[2] + f[0],
-                f[5] - f[4] - f[1] + f[0],
-                f[3] - f[2] - f[1] + f[0],
-                f[7] - f[6] - f[5] - f[3] + f[4] + f[2] + f[1] - f[0],
-            ]
-        };
-        let uniform = table.swivel_rad.iter().all(|&phi| phi == table.swivel_rad[0]).then_some(corners[0]);
-        TableBlend {
-            inv_cube_m: 1.0 / table.cube_m,
-            uniform,
-            c: poly(corners.map(|t| t.c)),
-            s: poly(corners.map(|t| t.s)),
-        }
-    }
-
-    /// The table's swivel at `offset` from the root, as [`blend`] gives it.
-    #[must_use]
-    pub fn at(&self, offset: DVec3) -> Turn {
-        if let Some(t) = self.uniform {
-            return t;
-        }
-        let t = (offset * self.inv_cube_m + DVec3::splat(0.5)).clamp(DVec3::ZERO, DVec3::ONE);
-        let (xy, xz, yz) = (t.x * t.y, t.x * t.z, t.y * t.z);
-        let xyz = xy * t.z;
-        let eval = |k: &[f64; 8]| {
-            k[0] + k[1] * t.x + k[2] * t.y + k[3] * t.z + k[4] * xy + k[5] * xz + k[6] * yz + k[7] * xyz
-        };
-        Turn::normalized(eval(&self.c), eval(&self.s))
-    }
-}
-
 /// Offset of corner `i` from the cube's centre.
 #[must_use]
 pub fn corner_offset(i: usize, cube_m: f64) -> DVec3 {
@@ -173,7 +118,6 @@ pub fn corner_offset(i: usize, cube_m: f64) -> DVec3 {
 
 /// The pole `b` and the reference `u₀` at it (module docs of [`crate::ik`]).
 #[must_use]
-#[inline]
 pub fn pole(limb: Limb) -> (DVec3, DVec3) {
     match limb {
         Limb::LArm | Limb::RArm => (DVec3::Z, DVec3::NEG_Y),
@@ -184,25 +128,11 @@ pub fn pole(limb: Limb) -> (DVec3, DVec3) {
 /// The swivel reference `(u, ĝ × u)` for the unit root→end direction `dir`: `u₀` carried by the
 /// shortest rotation from the pole to `dir`.
 #[must_use]
-#[inline]
 pub fn reference(limb: Limb, dir: DVec3) -> (DVec3, DVec3) {
-    // One copy per pole (the arms', the legs'), so the pole's zeros fold away.
-    match limb {
-        Limb::LArm | Limb::RArm => reference_at(pole(Limb::LArm), dir),
-        Limb::LLeg | Limb::RLeg => reference_at(pole(Limb::LLeg), dir),
-    }
-}
-
-/// `b · ĝ` below which [`reference`] projects and normalises `u` again.
-const FAR_POLE: f64 = -0.9;
-
-/// [`reference`] about pole `b` with reference `u0` there.
-#[inline(always)]
-fn reference_at((b, u0): (DVec3, DVec3), dir: DVec3) -> (DVec3, DVec3) {
+    let (b, u0) = pole(limb);
     // The shortest rotation from b to ĝ takes u₀ ⟂ b to u₀ − (ĝ·u₀)/(1 + b·ĝ)·(b + ĝ): a unit
     // vector ⟂ ĝ to rounding, which 1/(1 + b·ĝ) amplifies only near the far pole (by at most
-    // ~20 ulp down to b·ĝ = −0.9), where it is projected and normalised again. Beyond −0.9
-    // only: the test then rarely goes that way, so it is predicted (directions fall anywhere).
+    // ~20 ulp down to b·ĝ = −0.9). Past −0.9 it is projected and normalised again.
     let c = b.dot(dir);
     let u = if c > FAR_POLE {
         u0 - (dir.dot(u0) / (1.0 + c)) * (b + dir)
@@ -217,29 +147,8 @@ fn reference_at((b, u0): (DVec3, DVec3), dir: DVec3) -> (DVec3, DVec3) {
     (u, dir.cross(u))
 }
 
-/// [`reference`]'s `u` for the unnormalised root→end vector `g` of length `dist` (direction
-/// `dir`): the same vector, with its one division taken on `g` and `dist` rather than after
-/// `dir` (it is on the solve's critical path).
-#[must_use]
-#[inline]
-pub fn reference_u(limb: Limb, g: DVec3, dist: f64, dir: DVec3) -> DVec3 {
-    match limb {
-        Limb::LArm | Limb::RArm => reference_u_at(pole(Limb::LArm), g, dist, dir),
-        Limb::LLeg | Limb::RLeg => reference_u_at(pole(Limb::LLeg), g, dist, dir),
-    }
-}
-
-/// [`reference_u`] about pole `b` with reference `u0` there.
-#[inline(always)]
-fn reference_u_at((b, u0): (DVec3, DVec3), g: DVec3, dist: f64, dir: DVec3) -> DVec3 {
-    // u₀ − (ĝ·u₀)/(1 + b·ĝ)·(b + ĝ) with ĝ = g/|g|, multiplied out.
-    let along = dist + b.dot(g);
-    if along > (1.0 + FAR_POLE) * dist {
-        u0 - (g.dot(u0) / (dist * along)) * (b * dist + g)
-    } else {
-        reference_at((b, u0), dir).0
-    }
-}
+/// `b · ĝ` below which [`reference`] projects and normalises `u` again.
+const FAR_POLE: f64 = -0.9;
 
 /// The swivel that points the bend direction (perpendicular to `dir`, the unit root→end
 /// direction in the root's parent frame) toward `prefer`: e.g. an elbow away from a hazard.
@@ -304,30 +213,6 @@ mod tests {
     }
 
     #[test]
-    fn the_precomputed_blend_is_the_blend() {
-        let mut tables = vec![SwivelTable { cube_m: 0.7, swivel_rad: [0.4; 8] }];
-        let mut table = SwivelTable { cube_m: 1.3, swivel_rad: [0.0; 8] };
-        for (i, v) in table.swivel_rad.iter_mut().enumerate() {
-            *v = -3.0 + 0.77 * i as f64;
-        }
-        tables.push(table);
-        let body = Body::builtin();
-        tables.extend(Limb::ALL.map(|l| SwivelTable::natural(l, &body)));
-        let mut rng = crate::test_rng::XorShift::new(11);
-        let mut next = || rng.range(-1.0, 1.0);
-        for table in &tables {
-            let fast = TableBlend::new(table);
-            let corners = table.swivel_rad.map(Turn::from_angle);
-            for _ in 0..2_000 {
-                // Inside the cube and beyond it (clamped).
-                let offset = DVec3::new(next(), next(), next()) * table.cube_m;
-                let (a, b) = (fast.at(offset), blend(&corners, table.cube_m, offset));
-                assert!((a.c - b.c).abs() < 1e-12 && (a.s - b.s).abs() < 1e-12, "{a:?} vs {b:?}");
-            }
-        }
-    }
-
-    #[test]
     fn reference_is_down_for_horizontal_arm_reach_and_forward_for_legs() {
         for dir in [DVec3::Z, DVec3::X, DVec3::NEG_X, DVec3::new(-0.6, 0.0, 0.8)] {
             let (u, v) = reference(Limb::LArm, dir);
@@ -343,14 +228,6 @@ mod tests {
         let dir = DVec3::new(0.0, -0.8, 0.6);
         let (u, _) = reference(Limb::LLeg, dir);
         assert!(u.dot(dir).abs() < 1e-12 && u.y > 0.0 && u.z > 0.0, "{u}");
-        for dir in [DVec3::new(0.3, -0.8, 0.52), DVec3::new(-0.9, 0.1, -0.42), DVec3::NEG_Z, DVec3::Y] {
-            for limb in Limb::ALL {
-                let dir = dir.normalize();
-                let (u, _) = reference(limb, dir);
-                let g = dir * 0.37;
-                assert!((reference_u(limb, g, 0.37, dir) - u).length() < 1e-15, "{limb} {dir}");
-            }
-        }
         // Round trip of the bend direction.
         let phi = swivel_toward(Limb::RArm, dir, DVec3::new(0.3, -1.0, 0.2));
         let bend = bend_direction(Limb::RArm, dir, phi);
@@ -377,8 +254,6 @@ mod tests {
                 let (u, x) = reference(limb, dir);
                 assert!((u.length() - 1.0).abs() < 1e-14, "{limb} {dir}: |u| = {}", u.length());
                 assert!(u.dot(dir).abs() < 1e-14 && (x.length() - 1.0).abs() < 1e-14, "{limb} {dir}");
-                let g = dir * 0.37;
-                assert!((reference_u(limb, g, 0.37, dir) - u).length() < 1e-14, "{limb} {dir}");
             }
         }
     }

@@ -628,7 +628,7 @@ fn solving_allocates_nothing() {
 /// When no swivel reaches the goal within limits, the solution is the nearest pose within
 /// limits: against the best of 4,000 random poses within limits, never worse than it by more
 /// than 0.5 mm, and better in at least 57 of 60 targets per limb (measured: 479 of 480, the
-/// worst 0.04 mm behind; before the fallback started from several middle angles, up to 188 mm).
+/// worst 0.04 mm behind).
 #[test]
 fn the_fallback_within_limits_is_as_near_as_a_dense_random_search() {
     for config in puppets() {
@@ -683,20 +683,23 @@ fn the_fallback_within_limits_is_as_near_as_a_dense_random_search() {
     }
 }
 
-/// The closed forms of the common solves (`super::basis`, `LimbSolver::two_servo_root`) choose
-/// what the general path chooses: same angles, swivel and flags for reachable, out-of-reach and
+/// The closed form of a two-servo root (`super::two_servo_root`, the OP3's arms) chooses what the
+/// general path chooses: same angles, swivel and flags for reachable, out-of-reach and
 /// limit-bound targets, table and requested swivels, from hints along a path.
 #[test]
 fn closed_forms_agree_with_the_general_path() {
     let mut worst = 0.0f64;
-    let mut limited = 0;
+    let (mut limbs, mut closed, mut fallen_back) = (0, 0, 0);
     for config in puppets() {
         let rest = config.body.frames(&Pose::rest());
         for limb in Limb::ALL {
             let fast = LimbSolver::new(&config, limb).unwrap();
-            assert!(fast.root_basis.is_some(), "{limb}: the shipped roots are orthogonal");
+            if fast.root_axes.count != 2 {
+                continue;
+            }
+            limbs += 1;
             let mut general = fast.clone();
-            general.root_basis = None;
+            general.closed_form = false;
             let mut rng = XorShift::new(0xC105ED ^ limb as u64);
             let (mut a_fast, mut a_general) =
                 (vec![0.0; config.servos.len()], vec![0.0; config.servos.len()]);
@@ -708,6 +711,9 @@ fn closed_forms_agree_with_the_general_path() {
                 if k % 10 == 0 {
                     // Beyond the reach.
                     target = root + (target - root) * 1.5;
+                } else if k % 10 == 1 {
+                    // Anywhere near the limb: often beyond its limits.
+                    target = in_cube(root, fast.reach_m(), &mut rng);
                 }
                 let goal = match k % 3 {
                     0 => Goal::at(target).with_swivel(rng.range(-PI, PI)),
@@ -726,7 +732,13 @@ fn closed_forms_agree_with_the_general_path() {
                     (s_general.reached, s_general.clamped, s_general.swivel_limited, s_general.swivel_forced),
                     "{what}"
                 );
-                limited += usize::from(s_fast.swivel_limited);
+                // Within limits, or the nearest pose within them (which the closed form leaves
+                // to the general path).
+                if s_fast.clamped {
+                    fallen_back += 1;
+                } else {
+                    closed += 1;
+                }
                 for i in fast.servos() {
                     let d = wrap(a_fast[i] - a_general[i]).abs();
                     worst = worst.max(d);
@@ -744,7 +756,8 @@ fn closed_forms_agree_with_the_general_path() {
         }
     }
     println!(
-        "closed forms vs general path: worst angle difference {worst:.1e} rad, {limited} limited swivels"
+        "closed form vs general path: worst angle difference {worst:.1e} rad, {closed} solved in closed form, {fallen_back} beyond the limits"
     );
-    assert!(limited > 500, "the limit search is exercised");
+    assert_eq!(limbs, 2, "the OP3's arms have two-servo shoulders");
+    assert!(closed > 4_000 && fallen_back > 50, "{closed} closed, {fallen_back} beyond the limits");
 }

@@ -6,8 +6,6 @@ use std::f64::consts::{PI, TAU};
 
 use glam::{DMat3, DQuat, DVec3};
 
-use crate::trig::atan2;
-
 /// Below this sine the middle axis is (nearly) aligned with the first: gimbal lock.
 const GIMBAL_EPS: f64 = 1e-9;
 
@@ -57,7 +55,7 @@ pub fn rotation_angle(q: DQuat) -> f64 {
 /// The angle of the twist of `q` about `axis` (swing–twist decomposition), in (−π, π].
 #[must_use]
 pub fn twist_angle(q: DQuat, axis: DVec3) -> f64 {
-    wrap(2.0 * atan2(q.xyz().dot(axis), q.w))
+    wrap(2.0 * q.xyz().dot(axis).atan2(q.w))
 }
 
 /// Wraps an angle into (−π, π].
