@@ -65,7 +65,8 @@ impl LimbSolver {
         if disc < -1e-12 * m2 {
             return None;
         }
-        if !((v.length_squared() - g.x * g.x) * across > 0.0) {
+        if v.length_squared() <= g.x * g.x {
+            // R(e₁, β)·v on e₀: no direction for α to turn.
             return None;
         }
         // The solution at ∓q, when its angles are within limits.
