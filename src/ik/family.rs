@@ -62,28 +62,28 @@ impl Sinusoid {
 /// The rotations `a · R(n, φ) · b`, φ free (as matrices).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Family {
-    pub a: DMat3,
+    /// `None` for the identity (the root's swivel circles, `R(n, φ)·b`).
+    pub a: Option<DMat3>,
     /// Unit axis.
     pub n: DVec3,
     pub b: DMat3,
 }
 
 impl Family {
-    #[must_use]
-    pub fn from_quats(a: DQuat, n: DVec3, b: DQuat) -> Family {
-        Family { a: DMat3::from_quat(a), n, b: DMat3::from_quat(b) }
-    }
-
     /// The rotation matrix at `t`.
     #[must_use]
     pub fn matrix(&self, t: Turn) -> DMat3 {
-        self.a * (rodrigues(self.n, t) * self.b)
+        let r = rodrigues(self.n, t) * self.b;
+        match self.a {
+            Some(a) => a * r,
+            None => r,
+        }
     }
 
     /// `p · q(φ)·q` as a sinusoid in φ.
     #[must_use]
     pub fn bilinear(&self, p: DVec3, q: DVec3) -> Sinusoid {
-        let p = self.a.transpose() * p;
+        let p = self.a.map_or(p, |a| a.transpose() * p);
         let q = self.b * q;
         let pn = p.dot(self.n);
         let qn = q.dot(self.n);
@@ -94,7 +94,8 @@ impl Family {
     pub fn twist_root(&self, axis: DVec3, angle: f64) -> Turn {
         // q(φ) = cos(φ/2)·Q₀ + sin(φ/2)·Q₁; the twist is `angle` where
         // (Q⃗·axis)·cos(angle/2) − Q_w·sin(angle/2) vanishes: φ/2 along (f₁, −f₀), φ its double.
-        let (a, b) = (DQuat::from_mat3(&self.a), DQuat::from_mat3(&self.b));
+        let a = self.a.map_or(DQuat::IDENTITY, |a| DQuat::from_mat3(&a));
+        let b = DQuat::from_mat3(&self.b);
         let q0 = a * b;
         let q1 = a * DQuat::from_xyzw(self.n.x, self.n.y, self.n.z, 0.0) * b;
         let (s, c) = (0.5 * angle).sin_cos();
@@ -136,6 +137,11 @@ pub(super) mod tests {
         DQuat::from_axis_angle(unit(s), s.unit() * TAU)
     }
 
+    /// The family `a · R(n, φ) · b` of quaternions `a`, `b`.
+    pub fn of_quats(a: DQuat, n: DVec3, b: DQuat) -> Family {
+        Family { a: Some(DMat3::from_quat(a)), n, b: DMat3::from_quat(b) }
+    }
+
     /// The family's rotation at `phi`, as a quaternion.
     fn at(f: &Family, phi: f64) -> DQuat {
         DQuat::from_mat3(&f.matrix(Turn::from_angle(phi))).normalize()
@@ -146,7 +152,7 @@ pub(super) mod tests {
         let mut s = XorShift::new(7);
         for _ in 0..200 {
             let (a, n, b) = (quat(&mut s), unit(&mut s), quat(&mut s));
-            let f = Family::from_quats(a, n, b);
+            let f = of_quats(a, n, b);
             let (p, q) = (unit(&mut s), unit(&mut s));
             let sin = f.bilinear(p, q);
             for k in 0..8 {

@@ -41,6 +41,16 @@ pub struct JointAxes {
     s3: f64,
     /// Per servo, its limits as directions.
     ranges: [AngleRange; 3],
+    /// Per servo and limit, where its angle reaches the limit (`ik/limit_search.rs`).
+    pub crossings: [[Crossing; 2]; 3],
+}
+
+/// Where a servo's angle reaches a limit, for the rotations `R` of a joint: `p · R·q = k`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Crossing {
+    pub p: DVec3,
+    pub q: DVec3,
+    pub k: f64,
 }
 
 /// The entries `Mᵣ꜀` (row r, column c) of a rotation matrix in a joint's servo basis that its
@@ -91,6 +101,14 @@ impl JointAxes {
         }
         let e3 = axes[0].cross(axes[1]);
         let lambda = if count >= 2 { axes[2].dot(e3).atan2(axes[2].dot(axes[0])) } else { FRAC_PI_2 };
+        // θ₁ = L ⇒ (R(a₁, L)·a₂) · R·a₃ = 0; θ₂ = L ⇒ a₁ · R·a₃ = (a₁·a₃) cos L + (a₁·(a₂×a₃)) sin L;
+        // θ₃ = L ⇒ a₁ · R·(R(a₃, −L)·a₂) = 0.
+        let [a1, a2, a3] = axes;
+        let crossing = |k: usize, limit: f64| match k {
+            0 => Crossing { p: DQuat::from_axis_angle(a1, limit) * a2, q: a3, k: 0.0 },
+            1 => Crossing { p: a1, q: a3, k: a1.dot(a3) * limit.cos() + a1.dot(a2.cross(a3)) * limit.sin() },
+            _ => Crossing { p: a1, q: DQuat::from_axis_angle(a3, -limit) * a2, k: 0.0 },
+        };
         JointAxes {
             count,
             servo,
@@ -103,6 +121,7 @@ impl JointAxes {
             s3: if axes[2].dot(e3) < 0.0 { -1.0 } else { 1.0 },
             ranges: [0, 1, 2]
                 .map(|k| if k < count { AngleRange::new(lo[k], hi[k]) } else { AngleRange::new(-PI, PI) }),
+            crossings: [0, 1, 2].map(|k| [crossing(k, lo[k]), crossing(k, hi[k])]),
         }
     }
 
@@ -137,6 +156,12 @@ impl JointAxes {
                 self.pick(&branches, usable, hint, out)
             }
         }
+    }
+
+    /// Whether the angle of `t` is within servo `k`'s limits, tested on the turn.
+    #[must_use]
+    pub fn within(&self, k: usize, t: Turn) -> bool {
+        self.ranges[k].contains(t.c, t.s, 1.0)
     }
 
     /// Whether some branch of `m`'s decomposition fits the limits, as [`JointAxes::fit`] decides;

@@ -42,8 +42,9 @@ pub struct LimbSolver {
     pub(super) mid_hi: f64,
     /// `d₁ · R(a, θ)·d₂`: the distance term of the law of cosines.
     mid_term: Sinusoid,
-    /// θ₀, where the distance term peaks (the straightest limb).
+    /// θ₀, where the distance term peaks (the straightest limb), as an angle and a turn.
     mid_peak: f64,
+    mid_peak_turn: Turn,
     /// `|d₁|² + |d₂|²`.
     lengths_sq: f64,
     pub(super) reach_max: f64,
@@ -162,6 +163,7 @@ impl LimbSolver {
             mid_hi: hi,
             mid_term,
             mid_peak: mid_term.b.atan2(mid_term.a),
+            mid_peak_turn: Turn::normalized(mid_term.a, mid_term.b),
             lengths_sq,
             reach_max,
             reach_min,
@@ -293,9 +295,9 @@ impl LimbSolver {
         // The goal, moved onto the reachable shell when it is off it.
         let g = if d == dist { g_req } else { dir * d };
 
-        let theta_mid = self.middle_angle(d * d, hint.mid);
+        let (theta_mid, mid_turn) = self.middle_angle(d * d, hint.mid);
         // The rest root→end vector.
-        let v = self.v(theta_mid);
+        let v = self.v_at(mid_turn);
         let two_servo_root = self.root_axes.count == 2;
         let want = match goal.swivel {
             Swivel::Angle(phi) => Turn::from_angle(phi),
@@ -328,7 +330,7 @@ impl LimbSolver {
                 None
             }
             Some(target) => Some(Family {
-                a: DMat3::from_axis_angle(self.mid_axis, -theta_mid) * root_family.b.transpose(),
+                a: Some(DMat3::from_axis_angle(self.mid_axis, -theta_mid) * root_family.b.transpose()),
                 n: -dir,
                 b: DMat3::from_quat(parent.inverse() * target),
             }),
@@ -509,7 +511,7 @@ impl LimbSolver {
         let (u, _) = swivel::reference(self.limb, dir);
         let rest = DMat3::from_cols(v_hat, w, v_hat.cross(w));
         let goal = DMat3::from_cols(dir, u, dir.cross(u));
-        Family { a: DMat3::IDENTITY, n: dir, b: goal * rest.transpose() }
+        Family { a: None, n: dir, b: goal * rest.transpose() }
     }
 
     /// The unit bend direction `σ·(a × v)` in the root's rest frame.
@@ -519,23 +521,33 @@ impl LimbSolver {
 
     /// Root→end vector in the root's rest frame for middle angle `theta`.
     pub(super) fn v(&self, theta: f64) -> DVec3 {
-        self.d1 + DQuat::from_axis_angle(self.mid_axis, theta) * self.d2
+        self.v_at(Turn::from_angle(theta))
+    }
+
+    /// [`LimbSolver::v`] for the middle angle's turn `t`: `d₁ + R(a, θ)·d₂` by Rodrigues' formula.
+    fn v_at(&self, t: Turn) -> DVec3 {
+        let (a, d2) = (self.mid_axis, self.d2);
+        self.d1 + d2 * t.c + a.cross(d2) * t.s + a * (a.dot(d2) * (1.0 - t.c))
     }
 
     /// The middle angle putting the end at distance `√d_sq` from the root (within reach), within
-    /// limits, nearest `hint`.
-    fn middle_angle(&self, d_sq: f64, hint: f64) -> f64 {
+    /// limits, nearest `hint`; and its turn.
+    fn middle_angle(&self, d_sq: f64, hint: f64) -> (f64, Turn) {
         // The law of cosines: L₁² + L₂² + 2(c + M cos(θ − θ₀)) = d², so θ = θ₀ ± δ with cos δ = r.
         let k = 0.5 * (d_sq - self.lengths_sq);
         let r = ((k - self.mid_term.c) / self.mid_term.amplitude()).clamp(-1.0, 1.0);
-        let delta = r.acos();
-        let within = |theta: f64| fit(theta, self.mid_lo, self.mid_hi);
+        let (delta, q) = (r.acos(), (1.0 - r * r).max(0.0).sqrt());
+        // The root θ₀ ± δ when it is within limits; its turn is θ₀'s turned by (cos δ, ±sin δ).
+        let root = |sign: f64| {
+            let theta = fit(self.mid_peak + sign * delta, self.mid_lo, self.mid_hi)?;
+            Some((theta, self.mid_peak_turn.plus(Turn { c: r, s: sign * q })))
+        };
         // Usually one root is within limits; of two, the one nearer the hint.
-        match (within(self.mid_peak + delta), within(self.mid_peak - delta)) {
+        match (root(1.0), root(-1.0)) {
             (Some(a), None) => a,
             (None, Some(b)) => b,
             (Some(a), Some(b)) => {
-                if wrap(b - hint).abs() < wrap(a - hint).abs() {
+                if wrap(b.0 - hint).abs() < wrap(a.0 - hint).abs() {
                     b
                 } else {
                     a
@@ -545,7 +557,8 @@ impl LimbSolver {
             // whose distance is nearest.
             (None, None) => {
                 let err = |t: f64| (self.mid_term.at(t) - k).abs();
-                if err(self.mid_lo) <= err(self.mid_hi) { self.mid_lo } else { self.mid_hi }
+                let t = if err(self.mid_lo) <= err(self.mid_hi) { self.mid_lo } else { self.mid_hi };
+                (t, Turn::from_angle(t))
             }
         }
     }

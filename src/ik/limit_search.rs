@@ -4,7 +4,7 @@
 //! The rotations IK leaves free form a [`Family`] `q(φ) = a·R(n, φ)·b`. Any element
 //! `p·q(φ)·q'` of such a rotation is a sinusoid `c + α cos φ + β sin φ`, and every Davenport angle
 //! of a joint (consecutive axes perpendicular) reaches a value `L` only where one such sinusoid
-//! takes a fixed value:
+//! takes a fixed value (`JointAxes::crossings`):
 //!
 //! - θ₁ = L ⇒ `(R(a₁, L)·a₂) · q(φ)·a₃ = 0` (since `R₂·a₃ ⟂ a₂`);
 //! - θ₂ = L ⇒ `a₁ · q(φ)·a₃ = (a₁·a₃) cos L + (a₁·(a₂×a₃)) sin L`;
@@ -21,8 +21,6 @@
 //! [`JointAxes::fits`]: for orthogonal axes, straight from the rotation matrix's entries.
 
 use std::f64::consts::TAU;
-
-use glam::DQuat;
 
 use super::angle::Turn;
 use super::family::Family;
@@ -100,7 +98,7 @@ impl JointAxes {
     /// Appends the φ where any of this joint's servo angles, for the rotations `family`, may
     /// reach a limit or change Euler branch.
     pub fn boundaries(&self, family: &Family, out: &mut Boundaries) {
-        let [a1, a2, a3] = self.axes;
+        let [a1, _, a3] = self.axes;
         let mut roots = [Turn::ZERO; 2];
         if self.count == 1 {
             if self.hi[0] - self.lo[0] < TAU {
@@ -118,14 +116,10 @@ impl JointAxes {
             if self.hi[k] - self.lo[k] >= TAU {
                 continue;
             }
-            for limit in [self.lo[k], self.hi[k]] {
-                let n = match k {
-                    0 => family.bilinear(DQuat::from_axis_angle(a1, limit) * a2, a3).solve(0.0, &mut roots),
-                    1 => {
-                        tilt.solve(a1.dot(a3) * limit.cos() + a1.dot(a2.cross(a3)) * limit.sin(), &mut roots)
-                    }
-                    _ => family.bilinear(a1, DQuat::from_axis_angle(a3, -limit) * a2).solve(0.0, &mut roots),
-                };
+            for x in &self.crossings[k] {
+                // θ₂'s crossings are all of a₁ · q·a₃.
+                let equation = if k == 1 { tilt } else { family.bilinear(x.p, x.q) };
+                let n = equation.solve(x.k, &mut roots);
                 out.extend(&roots[..n]);
             }
         }
@@ -200,7 +194,9 @@ fn bisector(a: Turn, b: Turn, longer_than_half: bool) -> Turn {
 mod tests {
     use std::f64::consts::PI;
 
-    use super::super::family::tests::{quat, unit};
+    use glam::DQuat;
+
+    use super::super::family::tests::{of_quats, quat, unit};
     use super::*;
     use crate::config::Config;
     use crate::servo::decompose::wrap;
@@ -224,7 +220,7 @@ mod tests {
         let mut s = XorShift::new(99);
         let mut compared = 0;
         for _ in 0..60 {
-            let family = Family::from_quats(DQuat::IDENTITY, unit(&mut s), quat(&mut s));
+            let family = of_quats(DQuat::IDENTITY, unit(&mut s), quat(&mut s));
             let c = [Constraint { family: &family, axes: &axes, hint: [0.0; 3] }];
             let want = s.unit() * TAU - PI;
             let got = nearest_feasible(Turn::from_angle(want), &c).map(Turn::angle);

@@ -7,7 +7,7 @@
 //! about the upper segment) is 0 when that is within limits, else the nearest feasible twist, and
 //! for a two-servo root the one its servos can make.
 
-use glam::DQuat;
+use glam::{DMat3, DQuat};
 
 use super::angle::Turn;
 use super::family::Family;
@@ -44,7 +44,8 @@ impl LimbSolver {
         if sol.shortfall_m < 1e-12 {
             sol.shortfall_m = 0.0;
         }
-        let family = Family::from_quats(DQuat::IDENTITY, dir, DQuat::from_rotation_arc(current, dir) * q_cur);
+        let b = DMat3::from_quat(DQuat::from_rotation_arc(current, dir) * q_cur);
+        let family = Family { a: None, n: dir, b };
         let constraints = [Constraint { family: &family, axes: &self.root_axes, hint: hint.root }];
         let choice = if self.root_axes.count == 2 {
             sol.swivel_forced = true;

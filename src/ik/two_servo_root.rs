@@ -73,6 +73,9 @@ impl LimbSolver {
         let solution = |q: f64| -> Option<Candidate> {
             let beta = Turn::normalized(v.x * g.x + v.z * q, v.z * g.x - v.x * q);
             let alpha = Turn::normalized(v.y * g.y + q * g.z, v.y * g.z - q * g.y);
+            if !(axes.within(0, alpha) && axes.within(1, beta)) {
+                return None;
+            }
             let a = fit(alpha.angle(), axes.lo[0], axes.hi[0])?;
             let b = fit(beta.angle(), axes.lo[1], axes.hi[1])?;
             Some(Candidate { root: [a, b, 0.0], alpha, beta })
