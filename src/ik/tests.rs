@@ -687,7 +687,7 @@ fn the_fallback_within_limits_is_as_near_as_a_dense_random_search() {
 /// general path chooses: same angles, swivel and flags for reachable, out-of-reach and
 /// limit-bound targets, table and requested swivels, from hints along a path.
 #[test]
-fn closed_forms_agree_with_the_general_path() {
+fn the_two_servo_closed_form_agrees_with_the_general_path() {
     let mut worst = 0.0f64;
     let (mut limbs, mut closed, mut fallen_back) = (0, 0, 0);
     for config in puppets() {

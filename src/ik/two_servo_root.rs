@@ -1,6 +1,6 @@
 //! The closed form for a two-servo root (the OP3's shoulder) under a position goal, beside the
 //! general path of [`LimbSolver::solve`], which chooses the same angles (the test
-//! `closed_forms_agree_with_the_general_path`).
+//! `the_two_servo_closed_form_agrees_with_the_general_path`).
 //!
 //! Two servos leave no swivel free: of the swivel circle only the (at most two) rotations whose
 //! missing third angle is zero remain. In the servo basis (`a₁ = e₀`, `a₂ = e₁`, `a₁ × a₂ = e₂`)
@@ -69,7 +69,8 @@ impl LimbSolver {
             // R(e₁, β)·v on e₀: no direction for α to turn.
             return None;
         }
-        // The solution at ∓q, when its angles are within limits.
+        // The solution at ∓q, when its angles are within limits: tested on their turns, then
+        // the angles taken and shifted into the limits.
         let solution = |q: f64| -> Option<Candidate> {
             let beta = Turn::normalized(v.x * g.x + v.z * q, v.z * g.x - v.x * q);
             let alpha = Turn::normalized(v.y * g.y + q * g.z, v.y * g.z - q * g.y);
