@@ -285,7 +285,7 @@ impl LimbSolver {
         }
         let dist = sol.target_distance_m;
         let dir = if dist > 1e-9 * self.reach_max {
-            g_req / dist
+            g_req * (1.0 / dist)
         } else {
             // At the root itself: keep the limb's current direction.
             (self.root_axes.rotation(&hint.root) * self.v(hint.mid)).normalize()

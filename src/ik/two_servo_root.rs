@@ -56,7 +56,7 @@ impl LimbSolver {
         }
         // β: v₀ cos β + v₂ sin β = g₀, at (v₀g₀ ∓ v₂q, v₂g₀ ± v₀q)/m² with m² = v₀² + v₂² and
         // q = √(m² − g₀²). R(e₁, β)·v is then (g₀, v₁, ∓q), so α turns (v₁, ∓q) onto (g₁, g₂):
-        // along (v₁g₁ ∓ qg₂, v₁g₂ ± qg₁), a vector of squared length (|v|² − g₀²)·(g₁² + g₂²).
+        // along (v₁g₁ ∓ qg₂, v₁g₂ ± qg₁), a vector of length r = √((|v|² − g₀²)·(g₁² + g₂²)).
         let m2 = v.x * v.x + v.z * v.z;
         if m2 < 1e-28 {
             return None;
@@ -65,15 +65,17 @@ impl LimbSolver {
         if disc < -1e-12 * m2 {
             return None;
         }
-        if v.length_squared() <= g.x * g.x {
+        let r2 = (v.length_squared() - g.x * g.x) * across;
+        if r2 <= 0.0 {
             // R(e₁, β)·v on e₀: no direction for α to turn.
             return None;
         }
+        let (inv_m2, inv_r) = (1.0 / m2, 1.0 / r2.sqrt());
         // The solution at ∓q, when its angles are within limits: tested on their turns, then
         // the angles taken and shifted into the limits.
         let solution = |q: f64| -> Option<Candidate> {
-            let beta = Turn::normalized(v.x * g.x + v.z * q, v.z * g.x - v.x * q);
-            let alpha = Turn::normalized(v.y * g.y + q * g.z, v.y * g.z - q * g.y);
+            let beta = Turn { c: (v.x * g.x + v.z * q) * inv_m2, s: (v.z * g.x - v.x * q) * inv_m2 };
+            let alpha = Turn { c: (v.y * g.y + q * g.z) * inv_r, s: (v.y * g.z - q * g.y) * inv_r };
             if !(axes.within(0, alpha) && axes.within(1, beta)) {
                 return None;
             }
