@@ -44,4 +44,3 @@ pub mod skeleton;
 #[cfg(test)]
 mod test_rng;
 pub mod tick;
-pub mod trig;

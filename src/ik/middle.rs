@@ -7,10 +7,13 @@
 //! about the upper segment) is 0 when that is within limits, else the nearest feasible twist, and
 //! for a two-servo root the one its servos can make.
 
-use glam::DQuat;
+use glam::{DMat3, DQuat};
 
+use super::angle::Turn;
+use super::family::Family;
+use super::joint_axes::hint_cost;
 use super::limb::LimbSolver;
-use super::limits::{self, Constraint, Family, Turn};
+use super::limit_search::{self, Constraint};
 use super::{REACHED_M, Solution, nearest};
 use crate::skeleton::Frames;
 
@@ -41,7 +44,8 @@ impl LimbSolver {
         if sol.shortfall_m < 1e-12 {
             sol.shortfall_m = 0.0;
         }
-        let family = Family::from_quats(DQuat::IDENTITY, dir, DQuat::from_rotation_arc(current, dir) * q_cur);
+        let b = DMat3::from_quat(DQuat::from_rotation_arc(current, dir) * q_cur);
+        let family = Family { a: None, n: dir, b };
         let constraints = [Constraint { family: &family, axes: &self.root_axes, hint: hint.root }];
         let choice = if self.root_axes.count == 2 {
             sol.swivel_forced = true;
@@ -51,8 +55,8 @@ impl LimbSolver {
             let mut best_cost = f64::INFINITY;
             for &psi in &roots[..n] {
                 let mut out = [0.0; 3];
-                if self.root_axes.fit_matrix(&family.matrix(psi), &hint.root, &mut out) {
-                    let cost = limits::hint_cost(&out, &hint.root, 2);
+                if self.root_axes.fit(&family.matrix(psi), &hint.root, &mut out) {
+                    let cost = hint_cost(&out, &hint.root, 2);
                     if cost < best_cost {
                         best_cost = cost;
                         best = Some((psi, out));
@@ -61,12 +65,12 @@ impl LimbSolver {
             }
             best
         } else {
-            limits::nearest_feasible(Turn::ZERO, &constraints).map(|psi| {
+            limit_search::nearest_feasible(Turn::ZERO, &constraints).map(|psi| {
                 sol.swivel_limited = psi != Turn::ZERO;
-                let mut out = [0.0; 3];
-                if !self.root_axes.fit_matrix(&family.matrix(psi), &hint.root, &mut out) {
+                let (m, mut out) = (family.matrix(psi), [0.0; 3]);
+                if !self.root_axes.fit(&m, &hint.root, &mut out) {
                     // Rounding at a limit crossing: clamp the hair's breadth.
-                    self.root_axes.clamped(family.at(psi.angle()), &hint.root, &mut out);
+                    self.root_axes.clamped(&m, &hint.root, &mut out);
                 }
                 (psi, out)
             })
