@@ -17,8 +17,7 @@ pub use error::{ConfigError, ConfigErrorKind};
 use raw::{RawPuppet, RawServo};
 use source::{KeyPath, SourceMap, line_col};
 
-use crate::ik::{IkConfig, SwivelTable};
-use crate::puppet::{JointServos, Puppet, SegmentMesh};
+use crate::puppet::{JointServos, Puppet, SegmentMesh, SwivelTables};
 use crate::puppet::{ServoModel, ServoSpec, VELOCITY_UNIT_RPM, rpm_to_rad_s};
 use crate::settings::{
     AlertPolicy, BusSettings, DEFAULT_ALERT_REBOOT_WINDOW_S, DEFAULT_ALERT_REBOOTS, EstopMode,
@@ -190,7 +189,7 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
         }
         let segment_meshes = self.meshes()?;
         let model_segment_meshes = self.model_meshes(&skeleton)?;
-        let ik = self.ik(&body)?;
+        let swivel = self.swivel_tables(&body)?;
         let puppet = Puppet {
             file: self.file.to_path_buf(),
             name: self.raw.name.clone().unwrap_or_else(|| {
@@ -201,7 +200,7 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
             servos,
             joint_servos,
             radius_m,
-            ik,
+            swivel,
             segment_meshes,
             model_segment_meshes,
         };
@@ -280,13 +279,13 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
         Ok(meshes)
     }
 
-    fn ik(&self, body: &Body) -> Result<IkConfig, ConfigError> {
-        let mut ik = IkConfig::natural(body);
+    fn swivel_tables(&self, body: &Body) -> Result<SwivelTables, ConfigError> {
+        let mut tables = SwivelTables::natural(body);
         let r = &self.raw.ik;
         for (limb, raw) in Limb::ALL.into_iter().zip([&r.l_arm, &r.r_arm, &r.l_leg, &r.r_leg]) {
             let Some(raw) = raw else { continue };
             let key = KeyPath::root().key("ik").key(limb.name());
-            let table: &mut SwivelTable = &mut ik.tables[crate::ik::swivel::limb_index(limb)];
+            let table = tables.table_mut(limb);
             if let Some(cube) = raw.cube_m {
                 if !(cube.is_finite() && cube > 0.0) {
                     return Err((self.at)(
@@ -311,7 +310,7 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
                 }
             }
         }
-        Ok(ik)
+        Ok(tables)
     }
 
     fn realtime(&self) -> Result<Realtime, ConfigError> {

@@ -279,22 +279,26 @@ fn safety_and_realtime_settings() {
 #[test]
 fn ik_swivel_tables_default_to_natural_ones_and_errors_name_the_key() {
     let c = parse(BASE).unwrap();
-    assert_eq!(c.puppet.ik, IkConfig::natural(&c.puppet.body));
+    assert_eq!(c.puppet.swivel, SwivelTables::natural(&c.puppet.body));
     let half = parse(&BASE.replace("[bus]", "[skeleton]\nscale = 0.5\n\n[bus]")).unwrap();
     assert!(
-        (half.puppet.ik.table(Limb::LLeg).cube_m - 0.5 * c.puppet.ik.table(Limb::LLeg).cube_m).abs() < 1e-12
+        (half.puppet.swivel.table(Limb::LLeg).cube_m - 0.5 * c.puppet.swivel.table(Limb::LLeg).cube_m).abs()
+            < 1e-12
     );
-    assert_eq!(half.puppet.ik.table(Limb::LLeg).swivel_rad, c.puppet.ik.table(Limb::LLeg).swivel_rad);
+    assert_eq!(half.puppet.swivel.table(Limb::LLeg).swivel_rad, c.puppet.swivel.table(Limb::LLeg).swivel_rad);
 
     let with = |table: &str| format!("{BASE}\n[ik.r_arm]\n{table}");
     let given = parse(&with("cube_m = 0.8\nswivel_deg = [0, 10, 20, 30, 40, 50, 60, 70]\n")).unwrap();
-    let t = given.puppet.ik.table(Limb::RArm);
+    let t = given.puppet.swivel.table(Limb::RArm);
     assert_eq!(t.cube_m, 0.8);
     assert!((t.swivel_rad[7] - 70f64.to_radians()).abs() < 1e-15);
-    assert_eq!(given.puppet.ik.table(Limb::LArm), c.puppet.ik.table(Limb::LArm));
+    assert_eq!(given.puppet.swivel.table(Limb::LArm), c.puppet.swivel.table(Limb::LArm));
     // Only the cube given: the natural values stay.
     let cube_only = parse(&with("cube_m = 0.5\n")).unwrap();
-    assert_eq!(cube_only.puppet.ik.table(Limb::RArm).swivel_rad, c.puppet.ik.table(Limb::RArm).swivel_rad);
+    assert_eq!(
+        cube_only.puppet.swivel.table(Limb::RArm).swivel_rad,
+        c.puppet.swivel.table(Limb::RArm).swivel_rad
+    );
 
     let err = |table: &str| match parse(&with(table)) {
         Ok(_) => panic!("{table:?} was accepted"),

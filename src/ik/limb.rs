@@ -8,9 +8,10 @@ use super::angle::{Turn, fit};
 use super::family::{Family, Sinusoid};
 use super::joint_axes::{JointAxes, hint_cost};
 use super::limit_search::{self, Constraint};
-use super::swivel::{self, SwivelTable};
+use super::swivel;
 use super::{Goal, IkError, OrientationOutcome, REACHED_M, Solution, Swivel, nearest};
 use crate::puppet::Puppet;
+use crate::puppet::SwivelTable;
 use crate::puppet::decompose::{rotation_angle, wrap};
 use crate::skeleton::{Frames, Joint, Limb, Segment};
 
@@ -146,7 +147,7 @@ impl LimbSolver {
         let v = d1 + DQuat::from_axis_angle(a, theta) * d2;
         let perp = d1 - d1.dot(v) / v.length_squared() * v;
         let sigma = if a.cross(v).dot(perp) < 0.0 { -1.0 } else { 1.0 };
-        let table = *config.ik.table(limb);
+        let table = *config.swivel.table(limb);
         Ok(LimbSolver {
             limb,
             root,

@@ -84,7 +84,6 @@ use glam::{DQuat, DVec3};
 
 pub use angle::Turn;
 pub use limb::LimbSolver;
-pub use swivel::{IkConfig, SwivelTable};
 
 use crate::skeleton::{Joint, Limb};
 

@@ -2,96 +2,21 @@
 //! 2000; the seed paper sets the swivel by trilinear interpolation of hand-set values at the
 //! corners of a cube centred on the limb's root).
 //!
-//! A table holds the swivel at the 8 corners of an axis-aligned cube of edge `cube_m` centred on
-//! the root joint, in the root's parent frame. Corner `4x + 2y + z` (x, y, z ∈ {0, 1}) is the one
-//! on the +X side when x = 1 (the humanoid's left), the +Y side (up) when y = 1 and the +Z side
-//! (front) when z = 1; corner 0 is right–down–back, corner 7 left–up–front. A target's cube
-//! coordinates are clamped to [0, 1], and `(cos φ, sin φ)` is interpolated, not φ, so the wrap at
-//! ±π does not corrupt the blend.
+//! A table ([`SwivelTable`], the puppet's) holds the swivel at the 8 corners of a cube around the
+//! root joint. A target's cube coordinates are clamped to [0, 1], and `(cos φ, sin φ)` is
+//! interpolated, not φ, so the wrap at ±π does not corrupt the blend.
 
 use glam::{DQuat, DVec3};
 
 use super::angle::Turn;
-use crate::skeleton::{Body, Limb};
+use crate::puppet::SwivelTable;
+use crate::skeleton::Limb;
 
-/// Per-limb swivel tables (`[ik.l_arm]` … `[ik.r_leg]` in the puppet file).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct IkConfig {
-    /// Indexed like [`Limb::ALL`].
-    pub tables: [SwivelTable; 4],
-}
-
-impl IkConfig {
-    /// The natural tables for a body.
-    #[must_use]
-    pub fn natural(body: &Body) -> IkConfig {
-        IkConfig { tables: Limb::ALL.map(|l| SwivelTable::natural(l, body)) }
-    }
-
-    #[must_use]
-    pub fn table(&self, limb: Limb) -> &SwivelTable {
-        &self.tables[limb_index(limb)]
-    }
-}
-
-pub(crate) fn limb_index(limb: Limb) -> usize {
-    match limb {
-        Limb::LArm => 0,
-        Limb::RArm => 1,
-        Limb::LLeg => 2,
-        Limb::RLeg => 3,
-    }
-}
-
-/// Natural cube edges for the default (1.75 m) body, metres: twice each limb's reach, so the
-/// cube spans the workspace. Scaled with the body.
-pub const NATURAL_ARM_CUBE_M: f64 = 1.2;
-pub const NATURAL_LEG_CUBE_M: f64 = 1.7;
-
-/// Swivel values at the corners of a cube centred on a limb's root.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SwivelTable {
-    /// Edge length, metres.
-    pub cube_m: f64,
-    /// Swivel at corner `4x + 2y + z`, radians.
-    pub swivel_rad: [f64; 8],
-}
-
-impl SwivelTable {
-    /// The natural table: elbows down and slightly out — 15° out from the reference on the
-    /// cube's lower corners, 30° on its upper ones, as the elbow swings out more for a high reach
-    /// — and knees forward, 5° out; on a cube scaled with the body.
-    ///
-    /// The reference itself is already natural (module docs of [`crate::ik`]): φ = 0 puts the
-    /// elbow below the line for a horizontal reach, behind it for a hanging arm and in front of
-    /// it for a raised one, and the knee in front of the line. "Out" is +φ for the left arm and
-    /// −φ for the right one (v = ĝ × u points to the humanoid's left for a forward reach), and
-    /// the other way round for the legs.
-    #[must_use]
-    pub fn natural(limb: Limb, body: &Body) -> SwivelTable {
-        let left = matches!(limb, Limb::LArm | Limb::LLeg);
-        let mut swivel_rad = [0.0; 8];
-        let cube = if limb.is_arm() {
-            let out = if left { 1.0 } else { -1.0 };
-            for (i, phi) in swivel_rad.iter_mut().enumerate() {
-                let high = i & 2 != 0;
-                *phi = out * if high { 30f64 } else { 15f64 }.to_radians();
-            }
-            NATURAL_ARM_CUBE_M
-        } else {
-            let out = if left { -1.0 } else { 1.0 };
-            swivel_rad = [out * 5f64.to_radians(); 8];
-            NATURAL_LEG_CUBE_M
-        };
-        SwivelTable { cube_m: cube * body.scale(), swivel_rad }
-    }
-
-    /// The swivel for a target at `offset` from the root (root's parent frame), radians in
-    /// (−π, π].
-    #[must_use]
-    pub fn swivel_at(&self, offset: DVec3) -> f64 {
-        blend(&self.swivel_rad.map(Turn::from_angle), self.cube_m, offset).angle()
-    }
+/// The table's swivel for a target at `offset` from the root (root's parent frame), radians in
+/// (−π, π].
+#[must_use]
+pub fn table_swivel(table: &SwivelTable, offset: DVec3) -> f64 {
+    blend(&table.swivel_rad.map(Turn::from_angle), table.cube_m, offset).angle()
 }
 
 /// The trilinear blend of corner values (as turns, corner `4x + 2y + z`) at `offset` from the
@@ -189,10 +114,10 @@ mod tests {
             *v = -3.0 + 0.7 * i as f64;
         }
         for i in 0..8 {
-            let got = table.swivel_at(corner_offset(i, 1.0));
+            let got = table_swivel(&table, corner_offset(i, 1.0));
             assert!((got - table.swivel_rad[i]).abs() < 1e-12, "corner {i}");
             // Outside the cube, clamped to the nearest corner.
-            let got = table.swivel_at(corner_offset(i, 3.0));
+            let got = table_swivel(&table, corner_offset(i, 3.0));
             assert!((got - table.swivel_rad[i]).abs() < 1e-12, "beyond corner {i}");
         }
         // 170° and −170° blend to 180°, not to 0° (what averaging φ would give).
@@ -209,7 +134,7 @@ mod tests {
                 -170f64.to_radians(),
             ],
         };
-        assert!((wrap.swivel_at(DVec3::ZERO).abs() - PI).abs() < 1e-12);
+        assert!((table_swivel(&wrap, DVec3::ZERO).abs() - PI).abs() < 1e-12);
     }
 
     #[test]
@@ -255,26 +180,6 @@ mod tests {
                 assert!((u.length() - 1.0).abs() < 1e-14, "{limb} {dir}: |u| = {}", u.length());
                 assert!(u.dot(dir).abs() < 1e-14 && (x.length() - 1.0).abs() < 1e-14, "{limb} {dir}");
             }
-        }
-    }
-
-    #[test]
-    fn natural_tables_scale_with_the_body_and_mirror_left_to_right() {
-        let body = Body::builtin();
-        let l = SwivelTable::natural(Limb::LArm, &body);
-        let r = SwivelTable::natural(Limb::RArm, &body);
-        assert_eq!(l.cube_m, NATURAL_ARM_CUBE_M);
-        assert_eq!(SwivelTable::natural(Limb::LLeg, &body).cube_m, NATURAL_LEG_CUBE_M);
-        // Mirroring x flips the right-hand rule: corner 4x+2y+z of the left arm is corner
-        // 4(1−x)+2y+z of the right one, with the opposite sign.
-        for i in 0..8 {
-            let mirrored = i ^ 4;
-            assert!(
-                (l.swivel_rad[i] + r.swivel_rad[mirrored]).abs() < 1e-12,
-                "corner {i}: {} vs {}",
-                l.swivel_rad[i],
-                r.swivel_rad[mirrored]
-            );
         }
     }
 }

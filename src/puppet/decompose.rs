@@ -61,7 +61,7 @@ pub fn twist_angle(q: DQuat, axis: DVec3) -> f64 {
 /// Wraps an angle into (−π, π].
 #[must_use]
 pub fn wrap(a: f64) -> f64 {
-    // The usual cases by comparison: `rem_euclid` is an fmod call.
+    // Within a turn of the range by one added or subtracted turn, farther by the remainder.
     if a > -PI && a <= PI {
         return a;
     }

@@ -11,11 +11,12 @@ pub mod decompose;
 pub mod mapping;
 mod servo;
 mod servo_model;
+mod swivel;
 
 pub use servo::ServoSpec;
 pub use servo_model::{ServoModel, UnknownModel, VELOCITY_UNIT_RPM, rad_s_to_velocity_units, rpm_to_rad_s};
+pub use swivel::{NATURAL_ARM_CUBE_M, NATURAL_LEG_CUBE_M, SwivelTable, SwivelTables};
 
-use crate::ik::IkConfig;
 use crate::skeleton::{Body, JOINT_COUNT, Joint, Segment, SegmentGeometry, Skeleton};
 
 /// Most servos one puppet can have (the recorder's samples are sized for them).
@@ -85,7 +86,7 @@ pub struct Puppet {
     /// has some and no `[body.mesh]` entry.
     pub model_segment_meshes: Vec<SegmentGeometry>,
     /// Limb IK swivel tables (`[ik.<limb>]`), natural defaults scaled with the body.
-    pub ik: IkConfig,
+    pub swivel: SwivelTables,
 }
 
 impl Puppet {
