@@ -46,6 +46,31 @@ fn without_tests(text: &str) -> String {
     kept.join("\n")
 }
 
+/// The first path segments after a `crate::`: one name, or each one of a braced group
+/// (`crate::{a::X, b}` names `a` and `b`).
+fn first_segments(rest: &str) -> Vec<String> {
+    let ident = |s: &str| -> String { s.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect() };
+    let Some(group) = rest.strip_prefix('{') else { return vec![ident(rest)] };
+    let mut names = Vec::new();
+    let (mut depth, mut start) = (0usize, 0usize);
+    for (k, c) in group.char_indices() {
+        match c {
+            '{' => depth += 1,
+            '}' if depth == 0 => {
+                names.push(ident(group[start..k].trim_start()));
+                break;
+            }
+            '}' => depth -= 1,
+            ',' if depth == 0 => {
+                names.push(ident(group[start..k].trim_start()));
+                start = k + 1;
+            }
+            _ => {}
+        }
+    }
+    names
+}
+
 /// The top-level modules each top-level module uses.
 fn module_graph() -> BTreeMap<String, BTreeSet<String>> {
     let src = root().join("src");
@@ -63,7 +88,9 @@ fn module_graph() -> BTreeMap<String, BTreeSet<String>> {
         let Some(top) = top_of(file) else { continue };
         let rel = file.strip_prefix(&src).unwrap();
         // Test files: `tests.rs`, anything under a `tests/` directory.
-        if rel.file_name().is_some_and(|n| n == "tests.rs") || rel.components().any(|c| c.as_os_str() == "tests") {
+        if rel.file_name().is_some_and(|n| n == "tests.rs")
+            || rel.components().any(|c| c.as_os_str() == "tests")
+        {
             continue;
         }
         let text = without_tests(&std::fs::read_to_string(file).unwrap());
@@ -75,10 +102,10 @@ fn module_graph() -> BTreeMap<String, BTreeSet<String>> {
                 continue;
             }
             for (i, _) in text.match_indices(prefix) {
-                let rest = &text[i + prefix.len()..];
-                let name: String = rest.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect();
-                if name != top && modules.contains(&name) {
-                    uses.insert(name);
+                for name in first_segments(&text[i + prefix.len()..]) {
+                    if name != top && modules.contains(&name) {
+                        uses.insert(name);
+                    }
                 }
             }
         }
@@ -134,7 +161,10 @@ fn the_graph_reader_sees_a_cycle() {
     assert_eq!(cycle_from(&graph, "a").unwrap(), ["a", "b", "c", "a"]);
     graph.get_mut("c").unwrap().clear();
     assert!(cycle_from(&graph, "a").is_none());
-    let text = "use crate::x;\n#[cfg(test)]\nmod tests {\n    use crate::y;\n}\n#[cfg(test)]\nmod more;\nfn f() {}";
+    let text =
+        "use crate::x;\n#[cfg(test)]\nmod tests {\n    use crate::y;\n}\n#[cfg(test)]\nmod more;\nfn f() {}";
+    assert_eq!(first_segments("{a::X, b, c::{d, e}};"), ["a", "b", "c"]);
+    assert_eq!(first_segments("tick::Event;"), ["tick"]);
     let kept = without_tests(text);
     assert!(kept.contains("crate::x") && !kept.contains("crate::y") && !kept.contains("more"), "{kept}");
     assert!(kept.contains("fn f()"));

@@ -9,6 +9,7 @@ mod hazard_scene;
 mod idle;
 mod ik;
 mod input_files;
+mod layout;
 mod mocap;
 mod proximity;
 mod record;
