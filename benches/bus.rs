@@ -10,8 +10,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use flinch::config::PuppetFile;
-use flinch::daemon::open_port;
 use flinch::puppet::Puppet;
+use flinch::runtime::daemon::open_port;
 use flinch::servo::bus::{Bus, Reading};
 use flinch::servo::sim::{SimOptions, sim_config};
 use flinch::servo::startup::{StartupOptions, prepare};

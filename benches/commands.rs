@@ -14,7 +14,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use flinch::config::scenario::Scenario;
-use flinch::daemon::{Backend, DaemonOptions, run_daemon};
+use flinch::runtime::daemon::{Backend, DaemonOptions, run_daemon};
 use flinch::servo::sim::SimOptions;
 
 /// Clients, each sending its share of the rate.

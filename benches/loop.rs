@@ -9,7 +9,7 @@ use std::time::Instant;
 
 use flinch::behavior::MainMotion;
 use flinch::config::scenario::Scenario;
-use flinch::daemon::{Backend, DaemonOptions, run_daemon};
+use flinch::runtime::daemon::{Backend, DaemonOptions, run_daemon};
 use flinch::servo::Reading;
 use flinch::servo::sim::SimOptions;
 use flinch::tick::{Controller, Measured};

@@ -28,8 +28,6 @@
 mod alloc_count;
 pub mod behavior;
 pub mod config;
-pub mod control;
-pub mod daemon;
 pub mod files;
 pub mod ik;
 pub mod inspect;
@@ -38,6 +36,7 @@ pub mod number;
 pub mod proximity;
 pub mod puppet;
 pub mod record;
+pub mod runtime;
 pub mod servo;
 pub mod settings;
 pub mod skeleton;

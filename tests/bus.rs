@@ -8,7 +8,7 @@ use serde_json::Value;
 
 use crate::support::{SimServer, flinch_json, python, root};
 use flinch::config::PuppetFile;
-use flinch::daemon::open_port;
+use flinch::runtime::daemon::open_port;
 use flinch::servo::bus::{Bus, ErrorKind, Reading};
 use flinch::servo::startup::{StartupOptions, prepare};
 

@@ -11,7 +11,7 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use flinch::config::PuppetFile;
-use flinch::control::command::{Command, CommandError, Outcome, Request, RequestContext};
+use flinch::runtime::command::{Command, CommandError, Outcome, Request, RequestContext};
 
 use crate::support::{data_file, root, temp_dir};
 

@@ -9,8 +9,8 @@ use std::path::{Path, PathBuf};
 use crate::support::{Rng, root};
 use flinch::config::PuppetFile;
 use flinch::config::scenario::Scenario;
-use flinch::control::command::{Command, RequestContext};
 use flinch::proximity::obj::parse_obj;
+use flinch::runtime::command::{Command, RequestContext};
 
 /// Bytes a mutation writes: syntax of TOML, JSON and OBJ, digits and signs.
 const ALPHABET: &[u8] = b"0123456789 .,-+eE\"'[]{}=#:/\\\ntrufalsninfvf";

@@ -13,8 +13,8 @@ use crate::support::{
     Csv, SimServer, run_fast_ok, signal, spawn_run, summary, temp_dir, wait_exit, wait_rows,
 };
 use flinch::config::PuppetFile;
-use flinch::daemon::open_port;
 use flinch::puppet::Puppet;
+use flinch::runtime::daemon::open_port;
 use flinch::servo::bus::{Bus, Registers};
 use flinch::servo::reg;
 

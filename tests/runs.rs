@@ -6,9 +6,9 @@ use serde_json::Value;
 
 use crate::support::{root, temp_dir};
 use flinch::config::scenario::Scenario;
-use flinch::daemon::{Backend, DaemonOptions, run_daemon};
 use flinch::proximity::{ProximityModel, ProximitySettings};
 use flinch::puppet::mapping::{angles_from_ticks, pose_from_servo_angles};
+use flinch::runtime::daemon::{Backend, DaemonOptions, run_daemon};
 use flinch::servo::sim::SimOptions;
 use flinch::skeleton::{Frames, Pose, Segment};
 

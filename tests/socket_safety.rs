@@ -202,7 +202,7 @@ fn estop_gets_through_sixteen_idle_connections_and_a_second_flinch_is_refused() 
 
 #[test]
 fn sigusr1_is_counted_for_the_loop() {
-    let estops = flinch::daemon::register_estop_signal().unwrap();
+    let estops = flinch::runtime::daemon::register_estop_signal().unwrap();
     for _ in 0..2 {
         // SAFETY: raise delivers to this thread, whose handler (just registered) only counts.
         assert_eq!(unsafe { libc::raise(libc::SIGUSR1) }, 0);

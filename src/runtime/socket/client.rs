@@ -6,7 +6,7 @@ use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use crate::control::command::MAX_LINE_BYTES;
+use crate::runtime::command::MAX_LINE_BYTES;
 
 use super::*;
 

@@ -905,7 +905,7 @@ mod tests {
 
     #[test]
     fn the_loop_applies_a_bounded_number_of_requests_per_cycle() {
-        use crate::control::clock::SimulatedClock;
+        use crate::runtime::clock::SimulatedClock;
         use crate::servo::sim::{SimOptions, sim_backend};
         let scenario = Scenario::default_scenario(None).unwrap();
         let mut b =
@@ -936,7 +936,7 @@ mod tests {
 
     #[test]
     fn the_heartbeat_stops_once_the_bus_is_lost_for_good() {
-        use crate::control::clock::SimulatedClock;
+        use crate::runtime::clock::SimulatedClock;
         use crate::servo::sim::{SimOptions, sim_backend};
         let mut scenario = Scenario::default_scenario(None).unwrap();
         scenario.settings.safety.reconnect_timeout_s = 0.5;

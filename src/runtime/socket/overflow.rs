@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 
-use crate::control::command::{Command, CommandError, MAX_LINE_BYTES, Reply};
+use crate::runtime::command::{Command, CommandError, MAX_LINE_BYTES, Reply};
 
 use super::server::{Shared, ask_loop, parse_line, refuse, send};
 use super::*;
@@ -40,7 +40,7 @@ impl Overflow {
             .name("flinch-ctl-overflow".into())
             .stack_size(THREAD_STACK_BYTES)
             .spawn(move || {
-                crate::control::rt::demote_current_thread();
+                crate::runtime::rt::demote_current_thread();
                 overflow_loop(&incoming, &woken, &shared, &stop_rx);
             })?;
         Ok(Overflow { to_thread, wake, thread })

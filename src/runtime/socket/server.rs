@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 
-use crate::control::command::{
+use crate::runtime::command::{
     Command, CommandError, Envelope, MAX_LINE_BYTES, Reply, Request, RequestContext,
 };
 
@@ -93,7 +93,7 @@ pub fn spawn_with(
         let shared = Arc::clone(&shared);
         thread::Builder::new().name("flinch-ctl-accept".into()).stack_size(THREAD_STACK_BYTES).spawn(
             move || {
-                crate::control::rt::demote_current_thread();
+                crate::runtime::rt::demote_current_thread();
                 accept_loop(&listener, &shared, &stop_rx, overflow);
             },
         )
@@ -267,7 +267,7 @@ fn admit(
         thread::Builder::new().name("flinch-ctl".into()).stack_size(THREAD_STACK_BYTES).spawn(move || {
             // Inherited from the accept thread, which has already left any real-time
             // priority; cheap, and keeps this true however the thread came to be.
-            crate::control::rt::demote_current_thread();
+            crate::runtime::rt::demote_current_thread();
             let _registered = Registered { shared: &shared, id };
             serve(&stream, &shared, &stop_rx);
         })

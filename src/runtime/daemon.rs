@@ -7,12 +7,12 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::time::Duration;
 
+use super::clock::{Clock, MonotonicClock, SimulatedClock};
+use super::command::RequestContext;
+use super::hazards::HazardWorld;
+use super::run::{Inputs, RunError, RunOptions, RunReport, run};
+use super::{notify, rt, socket};
 use crate::config::scenario::Scenario;
-use crate::control::clock::{Clock, MonotonicClock, SimulatedClock};
-use crate::control::command::RequestContext;
-use crate::control::hazards::HazardWorld;
-use crate::control::run::{Inputs, RunError, RunOptions, RunReport, run};
-use crate::control::{notify, rt, socket};
 use crate::proximity::BodyVolumes;
 use crate::puppet::ServoSpec;
 use crate::record::{Access, RecordError, RunDir};
@@ -90,7 +90,7 @@ pub enum DaemonError {
     #[error("cannot handle signal {signal}: {source}")]
     Signal { signal: i32, source: std::io::Error },
     #[error(transparent)]
-    TooSlow(#[from] crate::control::wire::TooSlow),
+    TooSlow(#[from] crate::runtime::wire::TooSlow),
 }
 
 /// What the daemon prints at start.
@@ -115,7 +115,7 @@ pub fn run_daemon(
     let settings = &scenario.settings;
     // Before anything starts: a rate the bus cannot carry even with Fast Sync Read (start-up
     // checks again once it knows the firmware).
-    match crate::control::wire::check_rate(config.servos.len(), settings, true) {
+    match crate::runtime::wire::check_rate(config.servos.len(), settings, true) {
         Ok(_) => {}
         Err(e) if options.force => tracing::warn!("{e}"),
         Err(e) => return Err(e.into()),
@@ -203,7 +203,7 @@ pub fn run_daemon(
                 Err(e) => {
                     // The run directory was announced: it says why nothing ran.
                     if let Err(r) =
-                        crate::control::run::record_startup_failure(scenario, &run_options, false, &e)
+                        crate::runtime::run::record_startup_failure(scenario, &run_options, false, &e)
                     {
                         tracing::warn!("cannot record the failed start in {}: {r}", log_dir.display());
                     }

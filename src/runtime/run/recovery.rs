@@ -6,7 +6,7 @@
 use std::time::Duration;
 
 use super::{Loop, SETUP_ATTEMPTS, join_ids};
-use crate::control::link::Link;
+use crate::runtime::link::Link;
 use crate::servo::bus::{Bus, BusError, ErrorKind, retry};
 use crate::servo::reg;
 use crate::servo::startup::{rearm_watchdog, restore_servo};

@@ -17,9 +17,9 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, Sender};
 
-use crate::control::command::{CommandError, Envelope, MAX_LINE_BYTES, RequestContext};
+use crate::runtime::command::{CommandError, Envelope, MAX_LINE_BYTES, RequestContext};
 
-use crate::control::command::{Outcome, Request, Status};
+use crate::runtime::command::{Outcome, Request, Status};
 use crate::tick::Behaviors;
 
 const STATUS: Status = Status {
@@ -301,13 +301,13 @@ fn every_command_kind_round_trips() {
     assert!(matches!(
         seen[3],
         Request::Trigger {
-            behavior: crate::control::command::IdleKind::Scratch,
-            side: Some(crate::control::command::Side::Left)
+            behavior: crate::runtime::command::IdleKind::Scratch,
+            side: Some(crate::runtime::command::Side::Left)
         }
     ));
     assert!(matches!(
         seen[4],
-        Request::Trigger { behavior: crate::control::command::IdleKind::WeightShift, side: None }
+        Request::Trigger { behavior: crate::runtime::command::IdleKind::WeightShift, side: None }
     ));
     assert!(matches!(seen[5], Request::Shutdown));
     assert!(matches!(seen[6], Request::Status));
