@@ -122,7 +122,7 @@ fn main() {
     if std::env::var_os("FLINCH_BENCH_BREAKDOWN").is_some() {
         breakdown(&config, &hazards, &poses, rounds);
     }
-    let volumes = flinch::proximity::BodyVolumes::from_config(&config);
+    let volumes = flinch::proximity::BodyVolumes::from_puppet(&config);
     let near = ProximitySettings::default();
     let exact = ProximitySettings { sense_range_m: f64::INFINITY, ..near };
     let contacts_only = ProximitySettings { sense_range_m: 0.0, ..near };
@@ -202,7 +202,7 @@ fn main() {
 
 /// Time per hazard of the one-off narrow phase (`FLINCH_BENCH_BREAKDOWN=1`).
 fn breakdown(config: &Puppet, hazards: &[Hazard], poses: &[(f64, Frames)], rounds: usize) {
-    let volumes = flinch::proximity::BodyVolumes::from_config(config);
+    let volumes = flinch::proximity::BodyVolumes::from_puppet(config);
     for h in hazards {
         let start = Instant::now();
         for _ in 0..rounds {

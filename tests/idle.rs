@@ -138,7 +138,7 @@ fn balance(run: &Run, volumes: &BodyVolumes, k: usize, foot: Foot) -> (f64, f64)
 #[test]
 fn a_full_transfer_brings_the_centre_of_mass_over_the_foot_and_it_never_leaves_the_support() {
     for run in [shipped("idle-calm"), variant("idle-calm", Some("config/robotis-op3.toml"), None)] {
-        let volumes = BodyVolumes::from_config(&run.scenario.puppet);
+        let volumes = BodyVolumes::from_puppet(&run.scenario.puppet);
         for k in 0..run.rows.len() {
             let (_, support) = balance(&run, &volumes, k, Foot::Left);
             assert!(support > 0.0, "CoM {support} m outside the support polygon at {} s", run.rows[k].t_s);
@@ -176,7 +176,7 @@ fn to_surface(c: &flinch::proximity::distance::Capsule, p: DVec3) -> f64 {
 fn scratches_touch_a_spot_on_the_segment_and_never_enter_the_body() {
     let run = shipped("idle-nervous");
     let config = &run.scenario.puppet;
-    let volumes = BodyVolumes::from_config(config);
+    let volumes = BodyVolumes::from_puppet(config);
     let rest = volumes.pose(&config.body.frames(&Pose::rest()));
     let scratches: Vec<&Value> = idle(&run).iter().filter(|e| e["kind"] == "scratch").collect();
     assert!(scratches.len() >= 3, "{:?}", idle(&run));
@@ -393,7 +393,7 @@ fn scratches_planned_on_the_worker_thread_match_those_planned_in_the_tick() {
     let mut compared = 0;
     for seed in [1, 2, 3, 4] {
         let settings = IdleSettings::from_personality(personality, seed);
-        let volumes = BodyVolumes::from_config(&config);
+        let volumes = BodyVolumes::from_puppet(&config);
         let mut inline = IdleLayer::new(&config, settings, volumes.clone());
         let mut worker = IdleLayer::new(&config, settings, volumes);
         worker.plan_in_background(config.clone()).unwrap();
@@ -420,7 +420,7 @@ fn a_scratch_asked_for_while_the_worker_finishes_a_cancelled_plan_still_starts()
     let scenario = Scenario::load(&root().join("config/scenarios/idle-nervous.toml"), None).unwrap();
     let config = Arc::new(scenario.puppet.clone());
     let settings = IdleSettings::from_personality(scenario.personality.as_ref().unwrap(), 5);
-    let mut layer = IdleLayer::new(&config, settings, BodyVolumes::from_config(&config));
+    let mut layer = IdleLayer::new(&config, settings, BodyVolumes::from_puppet(&config));
     layer.plan_in_background(config.clone()).unwrap();
     let rest: Vec<f64> = config.servos.iter().map(|s| s.clamp_angle(0.0)).collect();
     let mut targets = rest.clone();

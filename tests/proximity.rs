@@ -356,7 +356,7 @@ fn model_segment_geometry_gives_every_segment_a_mesh_near_its_capsule() {
     use flinch::proximity::distance::closest_point_on_segment;
     use flinch::skeleton::Segment;
     let config = jin_with_segment_geometry();
-    let volumes = BodyVolumes::from_config_with_meshes(&config).unwrap();
+    let volumes = BodyVolumes::from_puppet_with_meshes(&config).unwrap();
     let skeleton_segments = &config.skeleton.segments;
     for seg in Segment::ALL {
         let mesh = volumes.segment_mesh(seg).unwrap_or_else(|| panic!("{seg} has no mesh"));

@@ -91,7 +91,7 @@ fn check_reflex_after(run: &Run, reflex: &Value, after_s: f64) {
 
     // The withdrawal never takes the limb into the trunk, head or twin limb.
     let config = &run.scenario.puppet;
-    let volumes = flinch::proximity::BodyVolumes::from_config(config);
+    let volumes = flinch::proximity::BodyVolumes::from_puppet(config);
     let among = obstacles(limb);
     let body_clearance = |row: &Row| {
         let posed = volumes.pose(&run.frames(row));

@@ -219,7 +219,7 @@ mod tests {
 
     fn rest() -> PosedBody {
         let config = crate::config::PuppetFile::default_puppet(None).unwrap().puppet;
-        let volumes = BodyVolumes::from_config(&config);
+        let volumes = BodyVolumes::from_puppet(&config);
         volumes.pose(&config.body.frames(&crate::skeleton::Pose::rest()))
     }
 

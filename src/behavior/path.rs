@@ -259,7 +259,7 @@ mod tests {
             crate::config::PuppetFile::default_puppet(None).unwrap().puppet,
             crate::config::PuppetFile::load(&op3, None).unwrap().puppet,
         ] {
-            let volumes = BodyVolumes::from_config(&config);
+            let volumes = BodyVolumes::from_puppet(&config);
             let mut rng = crate::test_rng::XorShift::new(0x51);
             let mut rnd = || rng.unit();
             let root = glam::DVec3::new(0.03, -0.01, 0.02);

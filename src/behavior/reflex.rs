@@ -288,7 +288,7 @@ impl ReflexLayer {
                 })
             })
             .collect();
-        let volumes = BodyVolumes::from_config(config);
+        let volumes = BodyVolumes::from_puppet(config);
         let check = PoseCheck::new(&volumes);
         ReflexLayer {
             settings,

@@ -574,7 +574,7 @@ mod tests {
         for path in [None, Some("config/robotis-op3.toml")] {
             let config = puppet(path);
             let scale = config.body.scale();
-            let volumes = BodyVolumes::from_config(&config);
+            let volumes = BodyVolumes::from_puppet(&config);
             let mut scratcher = Scratcher::new(&config, volumes.clone()).unwrap();
             let rest: Vec<f64> = config.servos.iter().map(|s| s.clamp_angle(0.0)).collect();
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
@@ -689,7 +689,7 @@ mod mesh_tests {
     #[test]
     fn mesh_spots_are_triangle_centres_with_a_vertex_stroke() {
         let config = crate::config::PuppetFile::default_puppet(None).unwrap().puppet;
-        let mut volumes = BodyVolumes::from_config(&config);
+        let mut volumes = BodyVolumes::from_puppet(&config);
         let rest = volumes.pose(&config.body.frames(&Pose::rest()));
         let head = rest.capsule(Segment::Skull);
         let mesh = sphere(head.a.lerp(head.b, 0.5), head.radius_m + 0.015, 10, 16);

@@ -130,7 +130,7 @@ impl WeightShifter {
         }
         let frames = config.body.frames(&Pose::rest());
         let hips = [frames.position(Joint::LHip), frames.position(Joint::RHip)];
-        let volumes = BodyVolumes::from_config(config);
+        let volumes = BodyVolumes::from_puppet(config);
         let check = PoseCheck::new(&volumes);
         let (ls, rs) = (LimbServos::of(&l), LimbServos::of(&r));
         Some(WeightShifter {

@@ -266,15 +266,11 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
                 return Err((self.at)(k.key("scale"), ConfigErrorKind::Scale(scale)));
             }
             let file = self.base_dir.join(&m.file);
-            // Read it now, so a bad file is reported against this key.
-            crate::proximity::obj::read_obj(&file)
+            let obj = crate::proximity::obj::read_obj(&file)
                 .map_err(|e| (self.at)(k.key("file"), ConfigErrorKind::Mesh(e.to_string())))?;
-            meshes.push(SegmentMesh {
-                segment,
-                file,
-                scale,
-                translation: DVec3::from_array(m.translation.unwrap_or([0.0; 3])),
-            });
+            let translation = DVec3::from_array(m.translation.unwrap_or([0.0; 3]));
+            let vertices = obj.vertices.into_iter().map(|v| v * scale + translation).collect();
+            meshes.push(SegmentMesh { segment, file, vertices, triangles: obj.triangles });
         }
         Ok(meshes)
     }

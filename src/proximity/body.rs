@@ -16,7 +16,7 @@
 //! stored in the joint's frame at rest, so posing is `p_j + R_j · local`.
 //!
 //! A segment may also carry a surface mesh ([`BodyVolumes::set_segment_mesh`], e.g. from an
-//! OBJ file or the model file's segment geometry, see [`BodyVolumes::from_config_with_meshes`]):
+//! OBJ file or the model file's segment geometry, see [`BodyVolumes::from_puppet_with_meshes`]):
 //! distances still use the capsule, the mesh supplies surface triangles.
 //!
 //! Self-clearance skips *excluded* pairs: segments whose joints are parent and child (they
@@ -128,15 +128,15 @@ pub struct BodyVolumes {
 impl BodyVolumes {
     /// The puppet's body with its configured radii.
     #[must_use]
-    pub fn from_config(config: &Puppet) -> BodyVolumes {
+    pub fn from_puppet(config: &Puppet) -> BodyVolumes {
         BodyVolumes::new(&config.body, &config.radius_m)
     }
 
     /// The puppet's body with its configured radii and surface meshes: the model file's
     /// segment geometry (`[body] segment_geometry = "model"`, [`Puppet::model_segment_meshes`])
     /// and the `[body.mesh]` OBJ files, which take precedence for their segments.
-    pub fn from_config_with_meshes(config: &Puppet) -> Result<BodyVolumes, ProximityError> {
-        let mut volumes = BodyVolumes::from_config(config);
+    pub fn from_puppet_with_meshes(config: &Puppet) -> Result<BodyVolumes, ProximityError> {
+        let mut volumes = BodyVolumes::from_puppet(config);
         let model_file = match &config.skeleton.source {
             crate::skeleton::SkeletonSource::File(p) => p.clone(),
             crate::skeleton::SkeletonSource::Builtin => PathBuf::from("builtin"),
@@ -147,7 +147,9 @@ impl BodyVolumes {
                 .map_err(|source| ProximityError::Mesh { file: model_file.clone(), source })?;
         }
         for m in &config.segment_meshes {
-            volumes.load_segment_obj(m.segment, &m.file, m.scale, m.translation)?;
+            TriMesh::new(m.vertices.clone(), m.triangles.clone())
+                .and_then(|mesh| volumes.set_segment_mesh(m.segment, &mesh))
+                .map_err(|source| ProximityError::Mesh { file: m.file.clone(), source })?;
         }
         Ok(volumes)
     }
@@ -429,7 +431,7 @@ mod tests {
 
     fn volumes() -> (Puppet, BodyVolumes) {
         let config = crate::config::PuppetFile::default_puppet(None).unwrap().puppet;
-        let v = BodyVolumes::from_config(&config);
+        let v = BodyVolumes::from_puppet(&config);
         (config, v)
     }
 

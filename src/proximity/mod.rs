@@ -303,7 +303,7 @@ impl ProximityModel {
         hazards: Vec<Hazard>,
         settings: ProximitySettings,
     ) -> Result<ProximityModel, ProximityError> {
-        let volumes = BodyVolumes::from_config_with_meshes(config)?;
+        let volumes = BodyVolumes::from_puppet_with_meshes(config)?;
         ProximityModel::with_volumes(volumes, hazards, settings)
     }
 

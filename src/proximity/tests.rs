@@ -25,7 +25,7 @@ fn sphere(name: &str, center: DVec3, radius_m: f64, margin_m: f64) -> Hazard {
 fn a_ball_beside_the_left_hand_is_a_lower_arm_contact() {
     let config = config();
     let frames = rest_frames(&config);
-    let volumes = BodyVolumes::from_config(&config);
+    let volumes = BodyVolumes::from_puppet(&config);
     let hand = *volumes.pose(&frames).capsule(Segment::LHand);
     // 3 cm from the hand's surface, straight out to the left of its axis midpoint.
     let mid = (hand.a + hand.b) * 0.5;
@@ -217,7 +217,7 @@ fn a_segment_mesh_gives_the_body_triangle_and_follows_the_joint() {
     let wrist = config.body.rest_center(Joint::LRadiocarpal);
     let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/hazards/tetrahedron.obj");
     // A 6 cm tetrahedron as the hand's surface, just below the wrist; a hazard mesh beside it.
-    let mut volumes = BodyVolumes::from_config(&config);
+    let mut volumes = BodyVolumes::from_puppet(&config);
     volumes.load_segment_obj(Segment::LHand, &fixture, 0.06, wrist + DVec3::new(-0.03, -0.1, -0.03)).unwrap();
     let hazard_mesh =
         TriMesh::from_obj(obj::read_obj(&fixture).unwrap(), 0.1, wrist + DVec3::new(0.06, -0.12, -0.05))

@@ -22,13 +22,15 @@ use crate::skeleton::{Body, JOINT_COUNT, Joint, Segment, SegmentGeometry, Skelet
 /// Most servos one puppet can have (the recorder's samples are sized for them).
 pub const MAX_SERVOS: usize = 64;
 
-/// A segment's surface mesh (`[body.mesh]`): an OBJ file placed in the humanoid frame at rest.
+/// A segment's surface mesh (`[body.mesh]`), read from its OBJ file once, when the puppet is
+/// loaded: vertices in the humanoid frame at rest (the file's scaled, then translated).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SegmentMesh {
     pub segment: Segment,
+    /// The OBJ file it was read from.
     pub file: PathBuf,
-    pub scale: f64,
-    pub translation: DVec3,
+    pub vertices: Vec<DVec3>,
+    pub triangles: Vec<[u32; 3]>,
 }
 
 /// Up to three servos driving one joint, proximal-first (indices into [`Puppet::servos`]).

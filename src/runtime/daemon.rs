@@ -216,7 +216,7 @@ pub fn run_daemon(
     // The scenario's hazards, numbered as the loop's model numbers them; the socket changes them.
     let hazards = {
         let list = scenario.build_hazards()?;
-        let body_stack = BodyVolumes::from_config_with_meshes(config)?.stack_capacity();
+        let body_stack = BodyVolumes::from_puppet_with_meshes(config)?.stack_capacity();
         Arc::new(HazardWorld::new(list, body_stack))
     };
     let (command_tx, command_rx) = crossbeam_channel::bounded(64);

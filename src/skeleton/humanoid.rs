@@ -7,7 +7,8 @@ use glam::DVec3;
 
 use super::loa1::{Joint, Segment};
 use super::model::{
-    GeometryError, Model, ModelError, ModelFileError, ModelJoint, ModelSegment, SourcePos, load_model_file,
+    GeometryError, ModelError, ModelFile, ModelFileError, ModelJoint, ModelSegment, SourcePos,
+    load_model_file,
 };
 use super::names;
 
@@ -104,7 +105,7 @@ impl Skeleton {
 
     /// Resolves the names of a parsed model. Two joints that name the same H-Anim joint (say
     /// `l_ankle` and `l_talocrural`) are an error.
-    pub fn from_model(model: Model, source: SkeletonSource) -> Result<Skeleton, ModelError> {
+    pub fn from_model(model: ModelFile, source: SkeletonSource) -> Result<Skeleton, ModelError> {
         let mut joints: Vec<SkeletonJoint> = Vec::with_capacity(model.joints.len());
         for ModelJoint { name, parent, center, pos } in model.joints {
             let canonical = names::canonical(&name);
@@ -233,7 +234,7 @@ mod tests {
 
     #[test]
     fn aliases_and_extra_joints_are_resolved_and_kept() {
-        let model = Model {
+        let model = ModelFile {
             name: "m".into(),
             format: ModelFormat::Vrml97,
             joints: vec![
@@ -258,7 +259,7 @@ mod tests {
 
     #[test]
     fn two_spellings_of_one_joint_are_an_error() {
-        let model = Model {
+        let model = ModelFile {
             name: "m".into(),
             format: ModelFormat::X3d,
             joints: vec![
@@ -285,7 +286,7 @@ mod tests {
             triangles: vec![[0, 1, 2]],
             pos: SourcePos::default(),
         };
-        let model = Model {
+        let model = ModelFile {
             name: "m".into(),
             format: ModelFormat::X3d,
             joints: vec![

@@ -15,4 +15,4 @@ pub mod x3d;
 pub use body::{Body, BodyError, Frames, Pose};
 pub use humanoid::{SegmentGeometry, Skeleton, SkeletonJoint, SkeletonSource};
 pub use loa1::{JOINT_COUNT, Joint, Limb, LimbPart, LimbSet, Segment};
-pub use model::{Model, ModelError, ModelFileError, ModelFormat, ModelJoint, ModelSegment, SourcePos};
+pub use model::{ModelError, ModelFile, ModelFileError, ModelFormat, ModelJoint, ModelSegment, SourcePos};

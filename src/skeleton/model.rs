@@ -32,7 +32,7 @@ pub enum ModelFormat {
 pub struct ModelJoint {
     /// The name as spelled in the file (`l_ankle`, `HumanoidRoot`, …).
     pub name: String,
-    /// Index of the parent joint in [`Model::joints`]; parents always come before children.
+    /// Index of the parent joint in [`ModelFile::joints`]; parents always come before children.
     pub parent: Option<usize>,
     /// World centre in metres: the joint's `translation + center` carried through the
     /// transforms of every ancestor joint and of the humanoid itself.
@@ -49,7 +49,7 @@ pub struct ModelJoint {
 pub struct ModelSegment {
     /// The segment's `name` (or its DEF without `hanim_`; empty if it has neither).
     pub name: String,
-    /// Index in [`Model::joints`] of the joint the segment is attached to (the nearest above it).
+    /// Index in [`ModelFile::joints`] of the joint the segment is attached to (the nearest above it).
     pub joint: usize,
     /// That joint's name as spelled in the file.
     pub joint_name: String,
@@ -61,7 +61,7 @@ pub struct ModelSegment {
 
 /// A humanoid read from a file: its joints in depth-first order.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Model {
+pub struct ModelFile {
     /// The humanoid's `name` field (may be empty).
     pub name: String,
     pub format: ModelFormat,
@@ -148,7 +148,7 @@ impl std::error::Error for ModelFileError {}
 
 /// Reads a model file, choosing the parser by extension (`.x3d`, `.wrl`) or, failing that, by
 /// the first bytes (`<` for XML, `#VRML` for VRML97).
-pub fn load_model_file(path: &Path) -> Result<Model, ModelFileError> {
+pub fn load_model_file(path: &Path) -> Result<ModelFile, ModelFileError> {
     let wrap = |err| ModelFileError { path: path.to_path_buf(), err };
     let text = read_text(path, FileKind::Model).map_err(|e| wrap(ModelError::File(Box::new(e))))?;
     let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
@@ -175,7 +175,7 @@ pub fn load_model_file(path: &Path) -> Result<Model, ModelFileError> {
 }
 
 /// Parses model text in the given encoding.
-pub fn parse_model(text: &str, format: ModelFormat) -> Result<Model, ModelError> {
+pub fn parse_model(text: &str, format: ModelFormat) -> Result<ModelFile, ModelError> {
     match format {
         ModelFormat::X3d => super::x3d::parse_x3d(text),
         ModelFormat::Vrml97 => super::vrml::parse_vrml(text),

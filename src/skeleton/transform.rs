@@ -116,7 +116,7 @@ pub(super) mod test_support {
     use std::ops::Range;
     use std::panic::{AssertUnwindSafe, catch_unwind};
 
-    use super::super::model::{Model, ModelError};
+    use super::super::model::{ModelError, ModelFile};
     use crate::test_rng::XorShift;
 
     /// A joint as an independent computation gives it: name, parent name, world centre (m).
@@ -125,7 +125,7 @@ pub(super) mod test_support {
     /// A model whose segment geometry is faulty: the skeleton loaded, without meshes, and the
     /// fault kept, as `("Invalid", position, message)` like the loaders' error helpers.
     pub fn geometry_fault(
-        parsed: Result<Model, ModelError>,
+        parsed: Result<ModelFile, ModelError>,
     ) -> (&'static str, super::super::model::SourcePos, String) {
         let m = parsed.unwrap_or_else(|e| panic!("the skeleton should load: {e}"));
         assert!(!m.joints.is_empty() && m.segments.is_empty());
@@ -134,7 +134,7 @@ pub(super) mod test_support {
     }
 
     /// The model has exactly these joints, in this (depth-first) order, with centres within 1e-9 m.
-    pub fn assert_joints(model: &Model, expected: &[Expected]) {
+    pub fn assert_joints(model: &ModelFile, expected: &[Expected]) {
         let names: Vec<&str> = model.joints.iter().map(|j| j.name.as_str()).collect();
         let want: Vec<&str> = expected.iter().map(|e| e.0).collect();
         assert_eq!(names, want, "joint names in depth-first order");
@@ -147,7 +147,7 @@ pub(super) mod test_support {
     }
 
     /// Calls `parse` on every prefix of `text` that ends on a character boundary.
-    pub fn every_prefix(text: &str, parse: impl Fn(&str) -> Result<Model, ModelError>) {
+    pub fn every_prefix(text: &str, parse: impl Fn(&str) -> Result<ModelFile, ModelError>) {
         for end in (0..=text.len()).filter(|&e| text.is_char_boundary(e)) {
             let prefix = &text[..end];
             if catch_unwind(AssertUnwindSafe(|| drop(parse(prefix)))).is_err() {
@@ -164,7 +164,7 @@ pub(super) mod test_support {
         hot: &[Range<usize>],
         seed: u64,
         count: usize,
-        parse: impl Fn(&str) -> Result<Model, ModelError>,
+        parse: impl Fn(&str) -> Result<ModelFile, ModelError>,
     ) -> usize {
         const ALPHABET: &[u8] = b"0123456789 .,-+eE\"'<>/=#{}[]\\\nxDEFUSEIS&;!?:";
         let mut rng = XorShift::new(seed);

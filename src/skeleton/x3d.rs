@@ -24,7 +24,7 @@ use glam::{DAffine3, DQuat, DVec3};
 use roxmltree::{Document, Node, NodeId, ParsingOptions};
 
 use super::geometry::{Collected, GeometryKind, MAX_GEOMETRY_WORK, NODE_WORK, too_much_geometry, triangles};
-use super::model::{GeometryError, Model, ModelError, ModelFormat, ModelJoint, ModelSegment, SourcePos};
+use super::model::{GeometryError, ModelError, ModelFile, ModelFormat, ModelJoint, ModelSegment, SourcePos};
 use super::transform::{TransformFields, parse_float, rotation_from_axis_angle};
 
 /// Deepest element nesting (counting USE hops) followed below the humanoid.
@@ -46,7 +46,7 @@ const OPAQUE: &[&str] = &[
 ];
 
 /// Parses X3D XML text and returns its first humanoid.
-pub fn parse_x3d(text: &str) -> Result<Model, ModelError> {
+pub fn parse_x3d(text: &str) -> Result<ModelFile, ModelError> {
     let lines = LineIndex::new(text);
     // X3D files normally carry a DOCTYPE; roxmltree reads its internal subset, never fetches it.
     let options = ParsingOptions { allow_dtd: true, ..ParsingOptions::default() };
@@ -79,7 +79,7 @@ pub fn parse_x3d(text: &str) -> Result<Model, ModelError> {
             message: "the HAnimHumanoid has no skeleton joints".into(),
         });
     }
-    Ok(Model {
+    Ok(ModelFile {
         name: humanoid.attribute("name").unwrap_or_default().to_string(),
         format: ModelFormat::X3d,
         joints: loader.joints,

@@ -24,7 +24,7 @@
 //! The loader's files, by concept: `lexer.rs` (text to tokens), `ast.rs` (the syntax tree:
 //! nodes, fields, values), `parser.rs` (tokens to the tree, checking fields), `proto.rs` (PROTO
 //! and EXTERNPROTO declarations and the field types they declare), `humanoid.rs` (the first
-//! humanoid of the tree to a [`Model`]: joints, centres, segment geometry). [`parse_vrml`], here,
+//! humanoid of the tree to a [`ModelFile`]: joints, centres, segment geometry). [`parse_vrml`], here,
 //! runs them in turn.
 
 mod ast;
@@ -39,7 +39,7 @@ use std::collections::HashMap;
 
 use glam::DAffine3;
 
-use super::model::{Model, ModelError, ModelFormat, SourcePos};
+use super::model::{ModelError, ModelFile, ModelFormat, SourcePos};
 use ast::Value;
 use humanoid::Walk;
 use lexer::tokenize;
@@ -49,7 +49,7 @@ use parser::Parser;
 const MAX_DEPTH: usize = 256;
 
 /// Parses VRML97 text and returns its first humanoid.
-pub fn parse_vrml(text: &str) -> Result<Model, ModelError> {
+pub fn parse_vrml(text: &str) -> Result<ModelFile, ModelError> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(text); // a UTF-8 byte-order mark
     if text.starts_with("#VRML V1.0") {
         return Err(ModelError::Syntax {
@@ -92,7 +92,7 @@ pub fn parse_vrml(text: &str) -> Result<Model, ModelError> {
             message: format!("the {} has no skeleton joints", node.type_name),
         });
     }
-    Ok(Model {
+    Ok(ModelFile {
         name: ast.string_field(node, "name").unwrap_or_default().to_string(),
         format: ModelFormat::Vrml97,
         joints: walk.joints,
