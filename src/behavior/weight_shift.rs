@@ -182,7 +182,7 @@ impl WeightShifter {
     }
 
     /// The root translation for a lateral pelvis offset `dx`: lowered just enough that both legs
-    /// stay within [`REACH_FRACTION`] of their reach.
+    /// stay within `REACH_FRACTION` (0.985) of their reach.
     #[must_use]
     pub fn root_for(&self, dx: f64) -> DVec3 {
         let mut dy = 0.0f64;

@@ -111,7 +111,7 @@ pub enum ConfigErrorKind {
     Duration(f64),
     #[error("{} is out of range ({range})", Number(*value))]
     OutOfRange { value: f64, range: &'static str },
-    /// Out of a range bounded by a constant, e.g. `within ±` [`MAX_GEOMETRY_M`](super::scenario::MAX_GEOMETRY_M).
+    /// Out of a range bounded by a constant, e.g. `within ±` [`MAX_GEOMETRY_M`](crate::proximity::MAX_GEOMETRY_M).
     #[error("{} is out of range ({range}{max} m)", Number(*value))]
     Bounded { value: f64, range: &'static str, max: f64 },
     #[error("a clip needs at least one keyframe")]

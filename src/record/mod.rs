@@ -169,7 +169,7 @@ impl RunWriter {
         })
     }
 
-    /// Hands the CSV rows written so far to the file when [`CSV_FLUSH_INTERVAL`] has passed.
+    /// Hands the CSV rows written so far to the file when `CSV_FLUSH_INTERVAL` (1 s) has passed.
     pub fn flush_if_due(&mut self) -> Result<(), RecordError> {
         if self.csv_flushed.elapsed() >= CSV_FLUSH_INTERVAL {
             let t = Instant::now();

@@ -5,7 +5,7 @@
 //! Every bus transaction goes through a [`Link`], so each failure is a fault event with its
 //! tick. Beyond the tick itself the loop watches the servos (see [`super::health`]): a gap near
 //! the Bus Watchdog, a servo that stops following its goals, or a poll that finds torque off
-//! leads to a check and, where needed, a recovery ([`recovery`]); a bus that stays silent past
+//! leads to a check and, where needed, a recovery (`run/recovery.rs`); a bus that stays silent past
 //! the read-failure limit is an outage, reconnected (the port reopened when it vanished) until
 //! `reconnect_timeout_s`, then the run ends with `bus_lost`.
 

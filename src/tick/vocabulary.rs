@@ -6,7 +6,7 @@ use std::fmt;
 
 use crate::skeleton::Limb;
 
-/// Most events one cycle can carry; further ones are counted in [`Sample::events_lost`].
+/// Most events one cycle can carry; further ones are counted in the sample's `events_lost`.
 pub const MAX_EVENTS: usize = 16;
 
 /// Behaviour layers active in a cycle, as bit flags (the `behaviors` column joins their names
