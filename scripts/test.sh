@@ -4,7 +4,7 @@
 # - A Python virtual environment in .venv with the pinned packages of
 #   tests/python/requirements.txt (the official ROBOTIS SDK, the MCAP reader), for the interop
 #   tests; they find it through FLINCH_PYTHON.
-# - rustfmt and clippy checks (FLINCH_SKIP_LINT=1 skips them).
+# - rustfmt, clippy and rustdoc checks (FLINCH_SKIP_LINT=1 skips them).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -20,5 +20,6 @@ export FLINCH_PYTHON="$PWD/$venv/bin/python"
 if [ "${FLINCH_SKIP_LINT:-0}" != 1 ]; then
     cargo fmt --all -- --check
     cargo clippy --workspace --all-targets -- -D warnings
+    RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --quiet
 fi
 cargo test --workspace "$@"
