@@ -40,7 +40,7 @@ impl Channel {
 
     /// The channel's axis.
     #[must_use]
-    pub fn axis(self) -> DVec3 {
+    pub(crate) fn axis(self) -> DVec3 {
         match self {
             Channel::Xposition | Channel::Xrotation => DVec3::X,
             Channel::Yposition | Channel::Yrotation => DVec3::Y,
@@ -49,7 +49,7 @@ impl Channel {
     }
 
     #[must_use]
-    pub fn is_rotation(self) -> bool {
+    pub(crate) fn is_rotation(self) -> bool {
         matches!(self, Channel::Xrotation | Channel::Yrotation | Channel::Zrotation)
     }
 }
@@ -136,10 +136,10 @@ pub enum BvhErrorKind {
 
 /// The most joints a file may have: far above any motion-capture rig (CMU's has 31, a full
 /// hand-and-face rig a few hundred).
-pub const MAX_JOINTS: usize = 1024;
+pub(crate) const MAX_JOINTS: usize = 1024;
 
 /// The longest frame time read, seconds.
-pub const MAX_FRAME_TIME_S: f64 = 1.0;
+pub(crate) const MAX_FRAME_TIME_S: f64 = 1.0;
 
 /// At most this many channels on one joint (3 positions and 3 rotations).
 const MAX_CHANNELS: usize = 6;
@@ -245,13 +245,13 @@ impl Bvh {
 
     /// The joint named exactly `name`.
     #[must_use]
-    pub fn joint_index(&self, name: &str) -> Option<usize> {
+    pub(crate) fn joint_index(&self, name: &str) -> Option<usize> {
         self.joints.iter().position(|j| j.name == name)
     }
 
     /// True when `ancestor` is `joint` or above it.
     #[must_use]
-    pub fn is_ancestor(&self, ancestor: usize, joint: usize) -> bool {
+    pub(crate) fn is_ancestor(&self, ancestor: usize, joint: usize) -> bool {
         let mut j = Some(joint);
         while let Some(k) = j {
             if k == ancestor {
@@ -264,7 +264,7 @@ impl Bvh {
 
     /// World positions of the joints at rest (every rotation zero), file units.
     #[must_use]
-    pub fn rest_positions(&self) -> Vec<DVec3> {
+    pub(crate) fn rest_positions(&self) -> Vec<DVec3> {
         let mut p = vec![DVec3::ZERO; self.joints.len()];
         for (i, j) in self.joints.iter().enumerate() {
             p[i] = j.parent.map_or(DVec3::ZERO, |q| p[q]) + j.offset;
@@ -274,7 +274,7 @@ impl Bvh {
 
     /// A joint's local translation and rotation in frame `f`.
     #[must_use]
-    pub fn local(&self, f: usize, joint: usize) -> (DVec3, DQuat) {
+    pub(crate) fn local(&self, f: usize, joint: usize) -> (DVec3, DQuat) {
         let j = &self.joints[joint];
         let values = &self.frame(f)[j.first_channel..j.first_channel + j.channels.len()];
         let mut t = j.offset;
@@ -305,7 +305,7 @@ impl Bvh {
 
     /// World positions and orientations of every joint in frame `f` (file units), into the
     /// given buffers (one entry per joint).
-    pub fn world(&self, f: usize, positions: &mut [DVec3], orientations: &mut [DQuat]) {
+    pub(crate) fn world(&self, f: usize, positions: &mut [DVec3], orientations: &mut [DQuat]) {
         for (i, j) in self.joints.iter().enumerate() {
             let (t, q) = self.local(f, i);
             match j.parent {

@@ -28,11 +28,11 @@ pub use bvh::{Bvh, BvhError};
 pub use rig::{RigError, RigMap};
 
 /// Metres per unit of the CMU motion-capture database (its ASF length unit: 1/0.45 inch).
-pub const CMU_UNIT_M: f64 = 0.0254 / 0.45;
+pub(crate) const CMU_UNIT_M: f64 = 0.0254 / 0.45;
 
 /// Where a looping clip wraps, the last this-many seconds crossfade into the start (at most a
 /// quarter of the clip).
-pub const LOOP_BLEND_S: f64 = 0.3;
+pub(crate) const LOOP_BLEND_S: f64 = 0.3;
 
 /// How a clip is played and where it comes from.
 #[derive(Debug, Clone, PartialEq)]
@@ -87,7 +87,7 @@ pub enum MocapError {
 
 /// The length unit for a leg of `leg` file units (hip to ankle; an adult's is 0.7–0.95 m).
 #[must_use]
-pub fn detect_unit_m(leg: f64) -> Option<f64> {
+pub(crate) fn detect_unit_m(leg: f64) -> Option<f64> {
     [
         (1.0, 0.2, 2.0),
         (CMU_UNIT_M, 8.0, 25.0),

@@ -44,12 +44,12 @@ const UNCORRECTED: [Joint; 4] =
     [Joint::LTalocrural, Joint::LMetatarsophalangeal2, Joint::RTalocrural, Joint::RMetatarsophalangeal2];
 
 /// Width of the soft limit: within this of a limit, angles bend smoothly (tanh) toward it.
-pub const SOFT_LIMIT_RAD: f64 = 0.087_266_462_599_716_48; // 5°
+pub(crate) const SOFT_LIMIT_RAD: f64 = 0.087_266_462_599_716_48; // 5°
 
 /// The clamp: the identity inside `[lo + w, hi − w]`, `tanh` toward the limit beyond, with
 /// continuous slope; never reaches the limit. `w` is 5° or a quarter of the range if smaller.
 #[must_use]
-pub fn soft_clamp(x: f64, lo: f64, hi: f64) -> f64 {
+pub(crate) fn soft_clamp(x: f64, lo: f64, hi: f64) -> f64 {
     let w = SOFT_LIMIT_RAD.min((hi - lo) / 4.0);
     if w <= 0.0 {
         return lo;
@@ -65,7 +65,7 @@ pub fn soft_clamp(x: f64, lo: f64, hi: f64) -> f64 {
 
 /// How far a servo's wanted angle went beyond its limits.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Excess {
+pub(crate) struct Excess {
     /// Largest excess beyond either limit, radians (0 when never beyond).
     pub max_rad: f64,
     /// Frame of the largest excess.
@@ -76,7 +76,7 @@ pub struct Excess {
 
 /// The retargeted clip.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Retargeted {
+pub(crate) struct Retargeted {
     /// `frames × servos` joint angles, radians, within limits.
     pub angles: Vec<f64>,
     /// Per servo.
@@ -92,7 +92,7 @@ pub struct Retargeted {
 }
 
 /// Rest-pose geometry shared by every frame.
-pub struct Rest {
+pub(crate) struct Rest {
     /// Rest correction per LOA-1 joint (humanoid frame).
     correction: [DQuat; JOINT_COUNT],
     /// Per hinge of [`HINGES`]: the source's rest bone directions (upper, lower; file frame)
@@ -127,7 +127,7 @@ fn rest_bone(bvh: &Bvh, rest: &[DVec3], map: &RigMap, joint: Joint, end: Joint) 
 
 impl Rest {
     #[must_use]
-    pub fn new(bvh: &Bvh, map: &RigMap, config: &Puppet) -> Rest {
+    pub(crate) fn new(bvh: &Bvh, map: &RigMap, config: &Puppet) -> Rest {
         let rest = bvh.rest_positions();
         let mut own: [Option<DQuat>; JOINT_COUNT] = [None; JOINT_COUNT];
         for (j, end) in ALIGNED {
@@ -188,7 +188,7 @@ pub fn source_bone_direction(bvh: &Bvh, map: &RigMap, f: usize, joint: Joint, en
 
 /// Retargets frames `first..end` of `bvh`. `unit_m` is metres per file unit.
 #[must_use]
-pub fn retarget(
+pub(crate) fn retarget(
     bvh: &Bvh,
     map: &RigMap,
     config: &Puppet,
@@ -363,7 +363,7 @@ fn point_two_servos(config: &Puppet, joint: Joint, bone: DVec3, want: DVec3, raw
 
 /// The source's leg at rest, hip to knee to ankle (file units; either side, the longer).
 #[must_use]
-pub fn leg_length(bvh: &Bvh, map: &RigMap) -> f64 {
+pub(crate) fn leg_length(bvh: &Bvh, map: &RigMap) -> f64 {
     let rest = bvh.rest_positions();
     let at = |j: Joint| map.source[j.index()].map(|s| rest[s]);
     let side = |hip, knee, ankle| match (at(hip), at(knee), at(ankle)) {

@@ -16,7 +16,7 @@ use crate::skeleton::{JOINT_COUNT, Joint};
 
 /// The naming scheme a rig was recognised as (informational: the mapping is per name).
 #[must_use]
-pub fn scheme_name(bvh: &Bvh) -> &'static str {
+pub(crate) fn scheme_name(bvh: &Bvh) -> &'static str {
     let has = |f: &dyn Fn(&str) -> bool| bvh.joints.iter().any(|j| f(&j.name));
     let lower = |s: &str| s.to_ascii_lowercase();
     if has(&|n| lower(n).starts_with("mixamorig")) {
@@ -294,7 +294,7 @@ fn list(names: &[String]) -> String {
 
 /// Which LOA-1 joints a mapped rig must provide: the root and the puppet's actuated limb joints
 /// (shoulders, elbows, hips, knees). Others with no BVH joint are held at rest.
-pub const REQUIRED: [Joint; 8] = [
+pub(crate) const REQUIRED: [Joint; 8] = [
     Joint::LHip,
     Joint::LKnee,
     Joint::RHip,

@@ -25,7 +25,7 @@
 
 use glam::DVec3;
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 
 use super::ProximityError;
@@ -85,12 +85,12 @@ impl SegmentSet {
     }
 
     #[must_use]
-    pub const fn union(self, other: SegmentSet) -> SegmentSet {
+    pub(crate) const fn union(self, other: SegmentSet) -> SegmentSet {
         SegmentSet(self.0 | other.0)
     }
 
     #[must_use]
-    pub const fn complement(self) -> SegmentSet {
+    pub(crate) const fn complement(self) -> SegmentSet {
         SegmentSet(!self.0 & SegmentSet::ALL.0)
     }
 
@@ -280,10 +280,11 @@ impl BodyVolumes {
 
     /// Reads a segment's surface mesh from an OBJ file (scaled about the origin, then
     /// translated, into the humanoid frame at rest).
-    pub fn load_segment_obj(
+    #[cfg(test)]
+    pub(crate) fn load_segment_obj(
         &mut self,
         segment: Segment,
-        path: &Path,
+        path: &std::path::Path,
         scale: f64,
         translation: DVec3,
     ) -> Result<(), ProximityError> {
@@ -311,7 +312,7 @@ impl BodyVolumes {
 
     /// The triangle of a segment's mesh nearest to a world point, with its world centre.
     /// `stack` is reused scratch space (no allocation once it has grown to the mesh's depth).
-    pub fn nearest_segment_triangle(
+    pub(crate) fn nearest_segment_triangle(
         &self,
         segment: Segment,
         point: DVec3,
@@ -331,13 +332,18 @@ impl BodyVolumes {
     }
 
     /// Poses the capsules with the joints' world frames.
-    pub fn pose_into(&self, frames: &Frames, posed: &mut PosedBody) {
+    pub(crate) fn pose_into(&self, frames: &Frames, posed: &mut PosedBody) {
         self.pose_masked_into(frames, posed, &[true; JOINT_COUNT]);
         posed.excluded = self.excluded;
     }
 
     /// Like [`BodyVolumes::pose_into`] for the segments of the joints in `mask` only.
-    pub fn pose_masked_into(&self, frames: &Frames, posed: &mut PosedBody, mask: &[bool; JOINT_COUNT]) {
+    pub(crate) fn pose_masked_into(
+        &self,
+        frames: &Frames,
+        posed: &mut PosedBody,
+        mask: &[bool; JOINT_COUNT],
+    ) {
         for i in (0..JOINT_COUNT).filter(|&i| mask[i]) {
             let (p, q) = (frames.position[i], frames.orientation[i]);
             let l = self.local[i];

@@ -25,7 +25,7 @@ pub enum HazardShape {
 impl HazardShape {
     /// Bounds (min, max) at rest.
     #[must_use]
-    pub fn aabb(&self) -> (DVec3, DVec3) {
+    pub(crate) fn aabb(&self) -> (DVec3, DVec3) {
         match self {
             HazardShape::Sphere(s) => {
                 (s.center - DVec3::splat(s.radius_m), s.center + DVec3::splat(s.radius_m))
@@ -39,7 +39,7 @@ impl HazardShape {
     /// The point a run-time move places: the centre (sphere, box), the middle of the axis
     /// (capsule), the centre of the bounds (mesh).
     #[must_use]
-    pub fn reference_point(&self) -> DVec3 {
+    pub(crate) fn reference_point(&self) -> DVec3 {
         match self {
             HazardShape::Sphere(s) => s.center,
             HazardShape::Box(b) => b.center,
@@ -99,7 +99,7 @@ impl Hazard {
 
     /// Builds a hazard from its scenario (or control socket) form; mesh files resolve against
     /// `base_dir`.
-    pub fn from_spec(spec: &HazardSpec, base_dir: &Path) -> Result<Hazard, ProximityError> {
+    pub(crate) fn from_spec(spec: &HazardSpec, base_dir: &Path) -> Result<Hazard, ProximityError> {
         spec.validate().map_err(|e| ProximityError::InvalidHazard {
             name: spec.name.clone(),
             key: e.key,
@@ -166,7 +166,7 @@ impl Hazard {
     }
 
     /// Stops following the path and holds the reference point at `position`.
-    pub fn move_to(&mut self, position: DVec3) {
+    pub(crate) fn move_to(&mut self, position: DVec3) {
         self.motion = HazardMotion::Fixed(position - self.shape.reference_point());
     }
 }

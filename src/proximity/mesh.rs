@@ -62,7 +62,7 @@ impl std::fmt::Debug for TriMesh {
 
 /// The closest triangle of a mesh to a segment.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct MeshHit {
+pub(crate) struct MeshHit {
     pub triangle: u32,
     pub closest: SegmentTriangle,
 }
@@ -149,7 +149,7 @@ impl TriMesh {
     }
 
     /// A mesh from an OBJ file's vertices, scaled about the origin then translated.
-    pub fn from_obj(obj: ObjMesh, scale: f64, translation: DVec3) -> Result<TriMesh, MeshError> {
+    pub(crate) fn from_obj(obj: ObjMesh, scale: f64, translation: DVec3) -> Result<TriMesh, MeshError> {
         let vertices = obj.vertices.into_iter().map(|v| v * scale + translation).collect();
         TriMesh::new(vertices, obj.triangles)
     }
@@ -190,7 +190,7 @@ impl TriMesh {
 
     /// Bounds (min, max) in the mesh's frame.
     #[must_use]
-    pub fn aabb(&self) -> (DVec3, DVec3) {
+    pub(crate) fn aabb(&self) -> (DVec3, DVec3) {
         (self.min, self.max)
     }
 
@@ -201,7 +201,7 @@ impl TriMesh {
 
     /// The pseudonormal at a feature of triangle `i`.
     #[must_use]
-    pub fn pseudonormal(&self, i: u32, feature: TriangleFeature) -> DVec3 {
+    pub(crate) fn pseudonormal(&self, i: u32, feature: TriangleFeature) -> DVec3 {
         match feature {
             TriangleFeature::Face => self.face_normals[i as usize],
             TriangleFeature::Edge(k) => self.edge_normals[i as usize][k as usize],

@@ -28,11 +28,9 @@ use obvhs::bvh2::Bvh2;
 
 pub use body::{BodyContact, BodyVolumes, PosedBody, SegmentSet};
 pub use hazard::{Hazard, HazardMotion, HazardShape};
-pub use mesh::{MeshError, MeshHit, TriMesh};
-pub use spec::{
-    HazardKind, HazardSpec, InvalidSpec, MAX_GEOMETRY_M, MAX_MESH_SCALE, PathPoint, ShapeSpec, SpecProblem,
-    TEMPERATURE_RANGE_C,
-};
+pub use mesh::{MeshError, TriMesh};
+pub(crate) use spec::MAX_GEOMETRY_M;
+pub use spec::{HazardKind, HazardSpec, InvalidSpec, PathPoint, ShapeSpec, SpecProblem};
 
 use crate::puppet::Puppet;
 use crate::skeleton::{Frames, JOINT_COUNT, Limb, LimbPart, Segment};
@@ -202,7 +200,7 @@ impl HazardBvh {
 }
 
 /// Most hazards one model holds (scenario and control socket together).
-pub const MAX_HAZARDS: usize = 256;
+pub(crate) const MAX_HAZARDS: usize = 256;
 
 /// Hazards with their BVH and every buffer a query needs, sized for them: what changes when a
 /// hazard is added or removed. Built anywhere (the control socket's thread builds them off the
@@ -308,7 +306,7 @@ impl ProximityModel {
     }
 
     /// Given body volumes against `hazards`.
-    pub fn with_volumes(
+    pub(crate) fn with_volumes(
         volumes: BodyVolumes,
         hazards: Vec<Hazard>,
         settings: ProximitySettings,
@@ -413,14 +411,14 @@ impl ProximityModel {
         self.hz.slots.iter().find(|s| s.id == id).map(|s| &s.hazard)
     }
 
-    #[must_use]
-    pub fn hazard_id(&self, name: &str) -> Option<HazardId> {
+    #[cfg(test)]
+    pub(crate) fn hazard_id(&self, name: &str) -> Option<HazardId> {
         self.hz.slots.iter().find(|s| s.hazard.name == name).map(|s| s.id)
     }
 
     /// A hazard's offset from its rest shape at the last update.
-    #[must_use]
-    pub fn hazard_offset(&self, id: HazardId) -> Option<DVec3> {
+    #[cfg(test)]
+    pub(crate) fn hazard_offset(&self, id: HazardId) -> Option<DVec3> {
         self.hz.slots.iter().find(|s| s.id == id).map(|s| s.offset)
     }
 
@@ -468,7 +466,7 @@ impl ProximityModel {
 
     /// Exact signed distance between a free capsule (a planned pose's segment) and one hazard as
     /// placed by the last update.
-    pub fn capsule_separation(&mut self, capsule: &Capsule, hazard: HazardId) -> Option<Separation> {
+    pub(crate) fn capsule_separation(&mut self, capsule: &Capsule, hazard: HazardId) -> Option<Separation> {
         let hz = &mut *self.hz;
         let slot = hz.slots.iter().find(|s| s.id == hazard)?;
         measure(capsule, &slot.hazard.shape, slot.offset, f64::INFINITY, &mut hz.stack).map(|(sep, _)| sep)

@@ -75,7 +75,7 @@ pub struct ObjMesh {
 }
 
 /// Reads an OBJ file.
-pub fn read_obj(path: &Path) -> Result<ObjMesh, ObjError> {
+pub(crate) fn read_obj(path: &Path) -> Result<ObjMesh, ObjError> {
     let text = read_text(path, FileKind::Obj).map_err(ObjError::File)?;
     parse_obj(&text, path)
 }

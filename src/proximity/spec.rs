@@ -8,13 +8,13 @@ use crate::number::Number;
 /// The bound on hazard geometry and reflex lengths, metres: coordinates within ±this, sizes,
 /// radii and margins at most this. A puppet reaches a metre or two; far beyond that a number
 /// is a mistake, and huge ones overflow the geometry (1e308 gave NaN escape directions).
-pub const MAX_GEOMETRY_M: f64 = 100.0;
+pub(crate) const MAX_GEOMETRY_M: f64 = 100.0;
 
 /// The largest scale of a hazard mesh (a mesh in kilometres is not one).
-pub const MAX_MESH_SCALE: f64 = 1000.0;
+pub(crate) const MAX_MESH_SCALE: f64 = 1000.0;
 
 /// Surface temperatures a hazard may give, °C.
-pub const TEMPERATURE_RANGE_C: std::ops::RangeInclusive<f64> = -273.15..=2000.0;
+pub(crate) const TEMPERATURE_RANGE_C: std::ops::RangeInclusive<f64> = -273.15..=2000.0;
 
 /// What a hazard is, for the reflex's latency and style.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]

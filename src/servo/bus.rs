@@ -30,7 +30,7 @@ pub enum ErrorKind {
 impl ErrorKind {
     /// A short lower-case name, used as a key in fault counts.
     #[must_use]
-    pub const fn name(self) -> &'static str {
+    pub(crate) const fn name(self) -> &'static str {
         match self {
             ErrorKind::Timeout => "timeout",
             ErrorKind::Checksum => "checksum",
@@ -45,7 +45,7 @@ impl ErrorKind {
 
 /// A status error code's name (Protocol 2.0 status packet, bits 0–6 of ERR).
 #[must_use]
-pub const fn status_code_name(code: u8) -> &'static str {
+pub(crate) const fn status_code_name(code: u8) -> &'static str {
     match code {
         1 => "result fail",
         2 => "instruction error",
@@ -241,12 +241,12 @@ impl<B: Bus + ?Sized> Registers for B {
 
 /// Whether an error may go away by itself on a second try (a dropped or corrupted reply).
 #[must_use]
-pub fn is_transient(e: &BusError) -> bool {
+pub(crate) fn is_transient(e: &BusError) -> bool {
     matches!(e.kind(), ErrorKind::Timeout | ErrorKind::Checksum | ErrorKind::Malformed)
 }
 
 /// Runs `f` until it succeeds, fails with a non-transient error, or `attempts` are used up.
-pub fn retry<T>(attempts: u32, mut f: impl FnMut() -> Result<T, BusError>) -> Result<T, BusError> {
+pub(crate) fn retry<T>(attempts: u32, mut f: impl FnMut() -> Result<T, BusError>) -> Result<T, BusError> {
     let mut n = 1;
     loop {
         match f() {
@@ -258,7 +258,7 @@ pub fn retry<T>(attempts: u32, mut f: impl FnMut() -> Result<T, BusError>) -> Re
 
 /// Bus Watchdog register value for a period: 20 ms units, rounded up, 1–127 (0 for zero).
 #[must_use]
-pub fn watchdog_units(period: Duration) -> u8 {
+pub(crate) fn watchdog_units(period: Duration) -> u8 {
     if period.is_zero() {
         return 0;
     }

@@ -15,7 +15,7 @@ use super::port::{ObservedPort, ReplyFault, io_error_is_gone, serial_error_is_go
 use super::reg;
 
 /// Opens the bus's port again after it vanished (the same device path, a new simulator port).
-pub type Reopen = Box<dyn FnMut() -> Result<Box<dyn SerialPort>, BusError> + Send>;
+pub(crate) type Reopen = Box<dyn FnMut() -> Result<Box<dyn SerialPort>, BusError> + Send>;
 
 /// Protocol 2.0 broadcast ID.
 const BROADCAST_ID: u8 = 0xFE;
@@ -39,7 +39,7 @@ pub struct DynamixelBus {
 impl DynamixelBus {
     /// A bus over an open port.
     #[must_use]
-    pub fn new(port: Box<dyn SerialPort>) -> DynamixelBus {
+    pub(crate) fn new(port: Box<dyn SerialPort>) -> DynamixelBus {
         DynamixelBus {
             port: ObservedPort::new(port),
             reopen: None,
@@ -66,13 +66,13 @@ impl DynamixelBus {
 
     /// The same bus, able to open its port again with `reopen`.
     #[must_use]
-    pub fn with_reopen(mut self, reopen: Reopen) -> DynamixelBus {
+    pub(crate) fn with_reopen(mut self, reopen: Reopen) -> DynamixelBus {
         self.reopen = Some(reopen);
         self
     }
 
     /// Sets the tick range goals for `id` are clamped to (inclusive, low <= high).
-    pub fn set_limits(&mut self, id: u8, low: i32, high: i32) {
+    pub(crate) fn set_limits(&mut self, id: u8, low: i32, high: i32) {
         if let Some(slot) = self.limits.get_mut(usize::from(id)) {
             *slot = Some((low.min(high), low.max(high)));
         }
@@ -80,12 +80,12 @@ impl DynamixelBus {
 
     /// The clamp range of `id`, if configured.
     #[must_use]
-    pub fn limits(&self, id: u8) -> Option<(i32, i32)> {
+    pub(crate) fn limits(&self, id: u8) -> Option<(i32, i32)> {
         self.limits.get(usize::from(id)).copied().flatten()
     }
 
     /// Chooses Fast Sync Read (firmware v45+/v46+) or plain Sync Read for position reads.
-    pub fn set_fast_sync_read(&mut self, enabled: bool) {
+    pub(crate) fn set_fast_sync_read(&mut self, enabled: bool) {
         self.fast_sync_read = enabled;
         self.dph.set_fast_sync_read(enabled);
     }
@@ -495,7 +495,7 @@ fn io_kind(e: &io::Error) -> ErrorKind {
 /// exposes it (`/sys/bus/usb-serial/devices/<tty>/latency_timer`, FTDI adapters such as the
 /// U2D2).
 #[must_use]
-pub fn usb_latency_timer_ms(port_path: &Path) -> Option<u32> {
+pub(crate) fn usb_latency_timer_ms(port_path: &Path) -> Option<u32> {
     let real = std::fs::canonicalize(port_path).ok()?;
     let tty = real.file_name()?.to_str()?;
     let text = std::fs::read_to_string(format!("/sys/bus/usb-serial/devices/{tty}/latency_timer")).ok()?;

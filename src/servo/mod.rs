@@ -4,7 +4,7 @@
 
 pub mod bus;
 pub mod dynamixel;
-pub mod port;
+pub(crate) mod port;
 pub mod reg;
 pub mod sim;
 pub mod startup;

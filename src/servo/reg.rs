@@ -58,7 +58,7 @@ impl Value for i32 {
 /// A control-table item holding a `T`.
 #[derive(Debug, PartialEq, Eq)]
 pub struct Register<T> {
-    pub addr: u8,
+    pub(crate) addr: u8,
     _value: PhantomData<fn() -> T>,
 }
 
@@ -77,7 +77,7 @@ impl<T: Value> Register<T> {
 
     /// Its width on the wire, bytes.
     #[must_use]
-    pub const fn width(self) -> u8 {
+    pub(crate) const fn width(self) -> u8 {
         T::WIDTH
     }
 }
@@ -121,17 +121,17 @@ pub const PRESENT_TEMPERATURE: Register<u8> = Register::at(146);
 
 /// The first bytes of the control table flinch reads to identify a servo: Model Number (0–1),
 /// Model Information (2–5), Firmware Version (6).
-pub const IDENTITY_BYTES: u8 = 7;
+pub(crate) const IDENTITY_BYTES: u8 = 7;
 
 /// Operating Mode value for position control.
-pub const MODE_POSITION: u8 = 3;
+pub(crate) const MODE_POSITION: u8 = 3;
 /// Status Return Level value: reply to every instruction.
-pub const STATUS_RETURN_ALL: u8 = 2;
+pub(crate) const STATUS_RETURN_ALL: u8 = 2;
 /// Bus Watchdog unit.
-pub const BUS_WATCHDOG_UNIT_MS: u32 = 20;
+pub(crate) const BUS_WATCHDOG_UNIT_MS: u32 = 20;
 
 /// Hardware Error Status bits.
-pub mod hw {
+pub(crate) mod hw {
     pub const INPUT_VOLTAGE: u8 = 1 << 0;
     pub const OVERHEATING: u8 = 1 << 2;
     pub const ENCODER: u8 = 1 << 3;

@@ -30,7 +30,7 @@ impl Default for SimOptions {
 }
 
 /// A simulated puppet: the bus flinch talks to, the servos tests inspect, the shared clock.
-pub struct SimBackend {
+pub(crate) struct SimBackend {
     pub bus: DynamixelBus,
     pub sim: SharedSim,
     pub clock: SimClock,
@@ -72,7 +72,7 @@ pub fn sim_config(servos: &[ServoSpec], bus: &BusSettings, options: &SimOptions)
 }
 
 /// Builds the simulated `servos` at the bus's baud rate, in lock-step with a virtual clock.
-pub fn sim_backend(
+pub(crate) fn sim_backend(
     servos: &[ServoSpec],
     bus: &BusSettings,
     options: &SimOptions,
@@ -82,7 +82,7 @@ pub fn sim_backend(
 
 /// Like [`sim_backend`], with a pacer that makes waiting for replies take real time (for
 /// real-clock runs against the in-process simulator).
-pub fn sim_backend_paced(
+pub(crate) fn sim_backend_paced(
     servos: &[ServoSpec],
     bus: &BusSettings,
     options: &SimOptions,

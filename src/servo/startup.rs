@@ -130,7 +130,11 @@ pub fn prepare(
 
 /// Programs what flinch sets in a servo's EEPROM (torque must be off): Status Return Level,
 /// position mode, Return Delay Time, the position limits and the velocity limit.
-pub fn program_eeprom(bus: &mut dyn Bus, spec: &ServoSpec, settings: &BusSettings) -> Result<(), BusError> {
+pub(crate) fn program_eeprom(
+    bus: &mut dyn Bus,
+    spec: &ServoSpec,
+    settings: &BusSettings,
+) -> Result<(), BusError> {
     let id = spec.id;
     let (low, high) = spec.limit_ticks();
     // The bus validated return_delay_us as an even number of µs in 0–508.
@@ -156,7 +160,7 @@ pub fn program_eeprom(bus: &mut dyn Bus, spec: &ServoSpec, settings: &BusSetting
 /// the velocity limit, Goal Position = `goal` (clamped into the limits: where it stands, so it
 /// does not move), torque on unless `limp`, and the Bus Watchdog armed again (cleared first: a
 /// tripped watchdog takes only 0).
-pub fn restore_servo(
+pub(crate) fn restore_servo(
     bus: &mut dyn Bus,
     spec: &ServoSpec,
     settings: &RunSettings,
@@ -180,7 +184,7 @@ pub fn restore_servo(
 
 /// Clears a servo's Bus Watchdog (0, the only value an expired one takes) and arms it with the
 /// configured period again.
-pub fn rearm_watchdog(bus: &mut dyn Bus, id: u8, watchdog_ms: u32) -> Result<(), BusError> {
+pub(crate) fn rearm_watchdog(bus: &mut dyn Bus, id: u8, watchdog_ms: u32) -> Result<(), BusError> {
     retry(|| bus.set_bus_watchdog(&[id], Duration::ZERO))?;
     if watchdog_ms > 0 {
         let period = Duration::from_millis(u64::from(watchdog_ms));
@@ -190,7 +194,7 @@ pub fn rearm_watchdog(bus: &mut dyn Bus, id: u8, watchdog_ms: u32) -> Result<(),
 }
 
 /// A position read tried up to `attempts` times (start-up tolerates a transient fault).
-pub fn read_positions_retrying(
+pub(crate) fn read_positions_retrying(
     bus: &mut dyn Bus,
     ids: &[u8],
     out: &mut [Reading],

@@ -126,7 +126,7 @@ impl Controller {
 
     /// Replaces the main motion; it starts from its beginning at `now_s`, reached through the
     /// velocity guard.
-    pub fn set_motion(&mut self, motion: MainMotion, now_s: f64) -> MainMotion {
+    pub(crate) fn set_motion(&mut self, motion: MainMotion, now_s: f64) -> MainMotion {
         self.motion_t0 = now_s;
         self.free = free_limbs(&motion, &self.config);
         std::mem::replace(&mut self.motion, motion)
@@ -155,7 +155,7 @@ impl Controller {
     /// Plans idle behaviours on a worker thread, so no tick waits for a plan (for the real clock;
     /// with the simulated clock planning stays in the tick, deterministic). Spawns the thread:
     /// call it before the loop thread takes a real-time priority, which threads inherit.
-    pub fn plan_in_background(&mut self) -> std::io::Result<()> {
+    pub(crate) fn plan_in_background(&mut self) -> std::io::Result<()> {
         match self.idle.as_mut() {
             Some(idle) => idle.plan_in_background(self.config.clone()),
             None => Ok(()),

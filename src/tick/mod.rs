@@ -30,7 +30,7 @@ use std::sync::Arc;
 use crate::behavior::MainMotion;
 use crate::behavior::idle::{IdleLayer, IdleSettings};
 use crate::behavior::reflex::{ReflexLayer, ReflexSettings};
-use crate::proximity::{Hazard, HazardSet, ProximityError, ProximityModel, ProximitySettings};
+use crate::proximity::{HazardSet, ProximityModel, ProximitySettings};
 use crate::puppet::Puppet;
 use crate::servo::Reading;
 use crate::settings::{RunSettings, Safety};
@@ -177,12 +177,6 @@ impl Controller {
         }
     }
 
-    /// The puppet.
-    #[must_use]
-    pub fn config(&self) -> &Puppet {
-        &self.config
-    }
-
     /// One control step at scheduled time `now_s` (seconds since the run started).
     pub fn tick(&mut self, now_s: f64, measured: Measured<'_>) -> Output<'_> {
         let dt = self.last_t.map_or(self.period_s, |t| (now_s - t).clamp(0.0, 2.0 * self.period_s));
@@ -233,22 +227,6 @@ impl Controller {
         self.proximity.swap_hazards(set)
     }
 
-    /// Adds a hazard at run time (rebuilds the hazard BVH: not for the loop, which swaps in
-    /// sets the control socket built).
-    pub fn add_hazard(&mut self, hazard: Hazard) -> Result<(), ProximityError> {
-        self.proximity.add_hazard(hazard).map(|_| ())
-    }
-
-    /// Moves a hazard's reference point to `position` (metres, humanoid frame).
-    pub fn move_hazard(&mut self, name: &str, position: glam::DVec3) -> Result<(), ProximityError> {
-        self.proximity.move_hazard(name, position)
-    }
-
-    /// Removes a hazard; hands it back so the caller decides where it is dropped.
-    pub fn remove_hazard(&mut self, name: &str) -> Result<Hazard, ProximityError> {
-        self.proximity.remove_hazard(name)
-    }
-
     /// The proximity model (contacts and hazards of the last tick).
     #[must_use]
     pub fn proximity(&self) -> &ProximityModel {
@@ -267,53 +245,37 @@ impl Controller {
         self.idle.as_ref()
     }
 
-    /// Adds an event from outside the tick (bus faults seen by the runner) to the next output.
-    pub fn note(&mut self, event: Event) {
-        self.push(event);
-    }
-
     // ---- state for status and tests ----
 
     /// Which servos must have torque off.
     #[must_use]
-    pub fn limp(&self) -> &[bool] {
+    pub(crate) fn limp(&self) -> &[bool] {
         &self.limp
     }
 
     #[must_use]
-    pub fn is_estopped(&self) -> bool {
+    pub(crate) fn is_estopped(&self) -> bool {
         self.mode == Mode::EStop
     }
 
     #[must_use]
-    pub fn is_shutting_down(&self) -> bool {
+    pub(crate) fn is_shutting_down(&self) -> bool {
         matches!(self.mode, Mode::Shutdown { .. } | Mode::Finished)
     }
 
     #[must_use]
-    pub fn is_finished(&self) -> bool {
+    pub(crate) fn is_finished(&self) -> bool {
         self.mode == Mode::Finished
     }
 
     #[must_use]
-    pub fn shutdown_reason(&self) -> Option<ShutdownReason> {
+    pub(crate) fn shutdown_reason(&self) -> Option<ShutdownReason> {
         self.shutdown_reason
     }
 
     #[must_use]
-    pub fn consecutive_failed_reads(&self) -> u32 {
+    pub(crate) fn consecutive_failed_reads(&self) -> u32 {
         self.failed_reads
-    }
-
-    #[must_use]
-    pub fn total_failed_reads(&self) -> u64 {
-        self.total_failed_reads
-    }
-
-    /// Forward kinematics of the last good measurement.
-    #[must_use]
-    pub fn measured_frames(&self) -> &Frames {
-        &self.frames
     }
 
     /// Active behaviour flags (without the main motion's).

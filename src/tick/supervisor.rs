@@ -188,7 +188,7 @@ impl Controller {
         self.set_mode(Mode::Shutdown { deadline_s: now_s + t });
     }
     /// Ends at once: torque off (a second signal).
-    pub fn stop_now(&mut self, reason: ShutdownReason) {
+    pub(crate) fn stop_now(&mut self, reason: ShutdownReason) {
         self.shutdown_reason = Some(reason);
         if self.mode != Mode::Finished {
             self.finish();
@@ -197,7 +197,7 @@ impl Controller {
     /// A servo reported a latched hardware error (read after its Alert bit); applies the policy.
     /// Returns true when the servo was made limp. Under `reboot` nothing happens here: the runner
     /// reboots the servo, or calls [`Controller::limp_for_alert`] once the reboots are used up.
-    pub fn on_hardware_error(&mut self, now_s: f64, index: usize, status: u8) -> bool {
+    pub(crate) fn on_hardware_error(&mut self, now_s: f64, index: usize, status: u8) -> bool {
         let id = self.config.servos[index].id;
         let limp = match self.safety.on_alert {
             AlertPolicy::ServoLimp => {
@@ -219,13 +219,13 @@ impl Controller {
         limp
     }
     /// Servo `index` goes limp for an Alert and stays limp until `reset`.
-    pub fn limp_for_alert(&mut self, index: usize) {
+    pub(crate) fn limp_for_alert(&mut self, index: usize) {
         self.limp[index] = true;
         self.alert_limp[index] = true;
     }
     /// The next tick with a good reading starts from the measured pose (after a bus recovery:
     /// a cleared Bus Watchdog, a rebooted servo, a reconnected port), ramping on when running.
-    pub fn resync_to_measured(&mut self) {
+    pub(crate) fn resync_to_measured(&mut self) {
         self.resync = true;
     }
 }

@@ -167,7 +167,7 @@ pub fn distance_capsule_box(capsule: &Capsule, obb: &Obb) -> Separation {
 /// Exact squared distance between the segment `a`–`b` and the axis-aligned box `min`–`max`
 /// (the broad phase's lower bound for a BVH node).
 #[must_use]
-pub fn distance_segment_aabb_sq(a: DVec3, b: DVec3, min: DVec3, max: DVec3) -> f64 {
+pub(crate) fn distance_segment_aabb_sq(a: DVec3, b: DVec3, min: DVec3, max: DVec3) -> f64 {
     let c = (min + max) * 0.5;
     let h = (max - min) * 0.5;
     segment_box_min_sq(a - c, b - a, h).1

@@ -20,13 +20,12 @@ pub(crate) mod segment;
 
 use glam::{DQuat, DVec3};
 
-pub use capsule_box::{distance_capsule_box, distance_segment_aabb_sq};
+pub use capsule_box::distance_capsule_box;
+pub(crate) use capsule_box::distance_segment_aabb_sq;
 pub use capsule_capsule::distance_capsule_capsule;
 pub use capsule_sphere::distance_capsule_sphere;
 pub use capsule_triangle::{distance_capsule_triangle, distance_segment_triangle};
-pub use segment::{
-    TriangleFeature, closest_point_on_segment, closest_point_on_triangle, closest_points_segment_segment,
-};
+pub use segment::{TriangleFeature, closest_point_on_segment, closest_point_on_triangle};
 
 /// A capsule: the points within `radius_m` of the segment `a`–`b`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -80,14 +79,14 @@ impl Capsule {
 
     /// Axis-aligned bounds (min, max), grown by `margin`.
     #[must_use]
-    pub fn aabb(&self, margin: f64) -> (DVec3, DVec3) {
+    pub(crate) fn aabb(&self, margin: f64) -> (DVec3, DVec3) {
         let r = DVec3::splat(self.radius_m + margin);
         (self.a.min(self.b) - r, self.a.max(self.b) + r)
     }
 
     /// The same capsule moved by `offset`.
     #[must_use]
-    pub fn translated(&self, offset: DVec3) -> Capsule {
+    pub(crate) fn translated(&self, offset: DVec3) -> Capsule {
         Capsule { a: self.a + offset, b: self.b + offset, radius_m: self.radius_m }
     }
 }
@@ -95,7 +94,7 @@ impl Capsule {
 impl Obb {
     /// Axis-aligned bounds (min, max).
     #[must_use]
-    pub fn aabb(&self) -> (DVec3, DVec3) {
+    pub(crate) fn aabb(&self) -> (DVec3, DVec3) {
         let m = glam::DMat3::from_quat(self.rotation);
         let e = DVec3::new(
             m.row(0).abs().dot(self.half_extents_m),

@@ -29,7 +29,7 @@ pub fn closest_point_on_segment(p: DVec3, a: DVec3, b: DVec3) -> (f64, DVec3) {
 /// Closest points of segments `p1`–`q1` and `p2`–`q2`, as (s, t, point on first, point on
 /// second). Parallel segments get one of their (many) closest pairs.
 #[must_use]
-pub fn closest_points_segment_segment(
+pub(crate) fn closest_points_segment_segment(
     p1: DVec3,
     q1: DVec3,
     p2: DVec3,
