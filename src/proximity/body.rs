@@ -48,9 +48,12 @@ const HEAD_HEIGHT_M: f64 = 0.20;
 pub struct SegmentSet(u32);
 
 impl SegmentSet {
+    /// No segment.
     pub const EMPTY: SegmentSet = SegmentSet(0);
+    /// Every segment of LOA-1.
     pub const ALL: SegmentSet = SegmentSet((1 << JOINT_COUNT) - 1);
 
+    /// The set of the given segments.
     #[must_use]
     pub const fn of(segments: &[Segment]) -> SegmentSet {
         let mut bits = 0;
@@ -74,11 +77,13 @@ impl SegmentSet {
         }
     }
 
+    /// Whether `s` is in the set.
     #[must_use]
     pub const fn contains(self, s: Segment) -> bool {
         self.0 & (1 << s.index()) != 0
     }
 
+    /// The set with `s` added.
     #[must_use]
     pub const fn with(self, s: Segment) -> SegmentSet {
         SegmentSet(self.0 | (1 << s.index()))
@@ -94,11 +99,13 @@ impl SegmentSet {
         SegmentSet(!self.0 & SegmentSet::ALL.0)
     }
 
+    /// Whether the set holds no segment.
     #[must_use]
     pub const fn is_empty(self) -> bool {
         self.0 == 0
     }
 
+    /// The segments in the set, in [`Segment::ALL`] order.
     pub fn iter(self) -> impl Iterator<Item = Segment> {
         Segment::ALL.into_iter().filter(move |&s| self.contains(s))
     }
@@ -368,11 +375,13 @@ pub struct PosedBody {
 }
 
 impl PosedBody {
+    /// A segment's capsule in the pose.
     #[must_use]
     pub fn capsule(&self, segment: Segment) -> &Capsule {
         &self.capsules[segment.index()]
     }
 
+    /// Every segment's capsule in the pose, indexed by [`Segment::index`].
     #[must_use]
     pub fn capsules(&self) -> &[Capsule; JOINT_COUNT] {
         &self.capsules

@@ -15,8 +15,11 @@ use super::spec::{HazardKind, HazardSpec, MAX_GEOMETRY_M, PathPoint, ShapeSpec};
 /// A hazard's volume at rest (before its path's offset).
 #[derive(Debug, Clone)]
 pub enum HazardShape {
+    /// A sphere.
     Sphere(Sphere),
+    /// An oriented box.
     Box(Obb),
+    /// A capsule (a segment swept by a sphere).
     Capsule(Capsule),
     /// A closed, outward-wound mesh (shared: moving a hazard never copies it).
     Mesh(Arc<TriMesh>),
@@ -57,7 +60,12 @@ impl HazardShape {
 pub enum HazardMotion {
     /// Offsets over time, linear between points, held before the first and after the last
     /// (or repeated with period `last.t_s − first.t_s` when looping).
-    Path { points: Vec<PathPoint>, looping: bool },
+    Path {
+        /// The path's points, in increasing time.
+        points: Vec<PathPoint>,
+        /// Whether the path repeats.
+        looping: bool,
+    },
     /// Held at a fixed offset (a run-time move).
     Fixed(DVec3),
 }
@@ -65,14 +73,19 @@ pub enum HazardMotion {
 /// A hazard.
 #[derive(Debug, Clone)]
 pub struct Hazard {
+    /// Unique among the run's hazards.
     pub name: String,
+    /// What it is (sets the reflex's latency under `latency = "human"`).
     pub kind: HazardKind,
     /// 0 (harmless) to 1.
     pub danger: f64,
     /// Contact is declared when the signed distance falls below this, metres.
     pub margin_m: f64,
+    /// Surface temperature of a heat hazard, °C.
     pub temperature_c: Option<f64>,
+    /// Its volume at rest.
     pub shape: HazardShape,
+    /// How it moves from there.
     pub motion: HazardMotion,
 }
 

@@ -25,10 +25,23 @@ use super::obj::ObjMesh;
 /// Why a mesh cannot be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum MeshError {
+    /// A triangle names a vertex that does not exist.
     #[error("triangle {triangle} refers to vertex {index}, but the mesh has {count} vertices")]
-    BadIndex { triangle: usize, index: u32, count: usize },
+    BadIndex {
+        /// The triangle (0-based).
+        triangle: usize,
+        /// The vertex index it names (0-based).
+        index: u32,
+        /// How many vertices there are.
+        count: usize,
+    },
+    /// A vertex coordinate is NaN or infinite.
     #[error("vertex {index} is not finite")]
-    NotFinite { index: usize },
+    NotFinite {
+        /// The vertex (0-based).
+        index: usize,
+    },
+    /// Every triangle is degenerate (or there are none).
     #[error("the mesh has no triangle of non-zero area")]
     NoTriangles,
 }
@@ -160,16 +173,19 @@ impl TriMesh {
         self.triangles.len()
     }
 
+    /// Whether the mesh has no triangle.
     #[must_use]
     pub fn is_empty(&self) -> bool {
         self.triangles.is_empty()
     }
 
+    /// Vertex positions in the mesh's frame, metres.
     #[must_use]
     pub fn vertices(&self) -> &[DVec3] {
         &self.vertices
     }
 
+    /// Triangles as indices into [`TriMesh::vertices`].
     #[must_use]
     pub fn triangle_indices(&self) -> &[[u32; 3]] {
         &self.triangles

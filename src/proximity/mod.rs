@@ -29,7 +29,7 @@ use obvhs::bvh2::Bvh2;
 pub use body::{BodyContact, BodyVolumes, PosedBody, SegmentSet};
 pub use hazard::{Hazard, HazardMotion, HazardShape};
 pub use mesh::{MeshError, TriMesh};
-pub(crate) use spec::MAX_GEOMETRY_M;
+pub use spec::MAX_GEOMETRY_M;
 pub use spec::{HazardKind, HazardSpec, InvalidSpec, PathPoint, ShapeSpec, SpecProblem};
 
 use crate::puppet::Puppet;
@@ -41,22 +41,38 @@ use distance::{
 /// Why a proximity model or hazard cannot be built or changed.
 #[derive(Debug, thiserror::Error)]
 pub enum ProximityError {
+    /// A hazard spec refused by its bounds.
     #[error("hazard {name:?}: {key}: {message}")]
-    InvalidHazard { name: String, key: String, message: String },
+    InvalidHazard {
+        /// The hazard's name.
+        name: String,
+        /// The key below the hazard, e.g. `shape.radius_m`.
+        key: String,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// A mesh's OBJ file could not be read.
     #[error(transparent)]
     Obj(#[from] obj::ObjError),
+    /// A mesh's triangles are unusable.
     #[error("{}: {source}", file.display())]
     Mesh {
+        /// The OBJ file.
         file: PathBuf,
+        /// What is wrong with its mesh.
         #[source]
         source: MeshError,
     },
+    /// A hazard of that name is already in the set.
     #[error("a hazard named {0:?} already exists")]
     DuplicateName(String),
+    /// No hazard of that name is in the set.
     #[error("no hazard named {0:?}")]
     UnknownHazard(String),
+    /// A move to a position with a NaN or infinite coordinate (x, y, z given).
     #[error("position ({0}, {1}, {2}) is not finite")]
     NotFinite(f64, f64, f64),
+    /// The set already holds the most hazards a run may have.
     #[error("more than {MAX_HAZARDS} hazards; remove one first")]
     TooManyHazards,
 }
@@ -77,11 +93,15 @@ pub struct ContactTriangle {
 /// A body segment touching or near a hazard.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Contact {
+    /// The body segment.
     pub segment: Segment,
     /// The limb and which part of it (`None` for sacrum, pelvis, l5, skull).
     pub limb: Option<(Limb, LimbPart)>,
+    /// The hazard.
     pub hazard: HazardId,
+    /// The hazard's kind.
     pub kind: HazardKind,
+    /// The hazard's danger, 0–1.
     pub danger: f64,
     /// Signed surface distance, metres (negative = penetration depth).
     pub distance_m: f64,
@@ -114,8 +134,11 @@ impl Contact {
 /// The closest segment–hazard pair of a tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HazardDistance {
+    /// The body segment.
     pub segment: Segment,
+    /// The hazard.
     pub hazard: HazardId,
+    /// Signed surface distance, metres (negative = penetration depth).
     pub distance_m: f64,
 }
 
@@ -263,11 +286,13 @@ impl HazardSet {
         self.slots.iter().map(|s| (s.id, &s.hazard))
     }
 
+    /// How many hazards the set holds.
     #[must_use]
     pub fn len(&self) -> usize {
         self.slots.len()
     }
 
+    /// Whether the set holds no hazard.
     #[must_use]
     pub fn is_empty(&self) -> bool {
         self.slots.is_empty()
@@ -382,8 +407,9 @@ impl ProximityModel {
         Ok(slot.hazard)
     }
 
-    /// Moves a hazard's reference point (see [`HazardShape::reference_point`]) to `position`;
-    /// it stops following its path. Takes effect at the next update.
+    /// Moves a hazard's reference point (a sphere's or box's centre, the middle of a capsule's
+    /// axis, the centre of a mesh's bounds) to `position`; it stops following its path. Takes
+    /// effect at the next update.
     pub fn move_hazard(&mut self, name: &str, position: DVec3) -> Result<(), ProximityError> {
         if !position.is_finite() {
             return Err(ProximityError::NotFinite(position.x, position.y, position.z));
@@ -406,6 +432,7 @@ impl ProximityModel {
         self.hz.hazards()
     }
 
+    /// The hazard with this id, if it is still in the set.
     #[must_use]
     pub fn hazard(&self, id: HazardId) -> Option<&Hazard> {
         self.hz.slots.iter().find(|s| s.id == id).map(|s| &s.hazard)
@@ -422,11 +449,13 @@ impl ProximityModel {
         self.hz.slots.iter().find(|s| s.id == id).map(|s| s.offset)
     }
 
+    /// The query's tuning.
     #[must_use]
     pub fn settings(&self) -> &ProximitySettings {
         &self.settings
     }
 
+    /// The body's volumes at rest.
     #[must_use]
     pub fn volumes(&self) -> &BodyVolumes {
         &self.volumes

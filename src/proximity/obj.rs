@@ -59,18 +59,38 @@ pub enum ObjError {
     /// The file itself could not be read (its message names it).
     #[error("{0}")]
     File(FileError),
+    /// The file is something else (a line no OBJ file has).
     #[error("{}: not an OBJ file (line {line} is not an OBJ statement)", file.display())]
-    NotObj { file: PathBuf, line: usize },
+    NotObj {
+        /// The file.
+        file: PathBuf,
+        /// The first line that is not OBJ (1-based).
+        line: usize,
+    },
+    /// A statement that cannot be read (a bad number, a face naming no vertex).
     #[error("{}:{line}: {message}", file.display())]
-    Syntax { file: PathBuf, line: usize, message: String },
+    Syntax {
+        /// The file.
+        file: PathBuf,
+        /// The line (1-based).
+        line: usize,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// The file has no face.
     #[error("{}: no faces", file.display())]
-    Empty { file: PathBuf },
+    Empty {
+        /// The file.
+        file: PathBuf,
+    },
 }
 
 /// Vertices and triangles read from an OBJ file.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct ObjMesh {
+    /// Vertex positions, in the file's units.
     pub vertices: Vec<DVec3>,
+    /// Triangles (polygons fanned), as 0-based indices into `vertices`.
     pub triangles: Vec<[u32; 3]>,
 }
 

@@ -8,7 +8,7 @@ use crate::number::Number;
 /// The bound on hazard geometry and reflex lengths, metres: coordinates within ±this, sizes,
 /// radii and margins at most this. A puppet reaches a metre or two; far beyond that a number
 /// is a mistake, and huge ones overflow the geometry (1e308 gave NaN escape directions).
-pub(crate) const MAX_GEOMETRY_M: f64 = 100.0;
+pub const MAX_GEOMETRY_M: f64 = 100.0;
 
 /// The largest scale of a hazard mesh (a mesh in kilometres is not one).
 pub(crate) const MAX_MESH_SCALE: f64 = 1000.0;
@@ -20,12 +20,18 @@ pub(crate) const TEMPERATURE_RANGE_C: std::ops::RangeInclusive<f64> = -273.15..=
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum HazardKind {
+    /// Something hot: with human latency, felt after a delay that shrinks with `temperature_c`.
     #[default]
     Heat,
+    /// Something that cuts or pricks (felt at pain onset, as are the kinds below).
     Sharp,
+    /// Something cold.
     Cold,
+    /// A live conductor.
     Electric,
+    /// Something that strikes the body.
     Impact,
+    /// Anything else to withdraw from.
     Other,
 }
 
@@ -33,29 +39,43 @@ pub enum HazardKind {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ShapeSpec {
+    /// A sphere.
     Sphere {
+        /// Centre, metres.
         center: [f64; 3],
+        /// Radius, metres.
         radius_m: f64,
     },
     /// An oriented box: centre, half extents, and a rotation (axis, degrees).
     Box {
+        /// Centre, metres.
         center: [f64; 3],
+        /// Half the box's size along its own x, y and z, metres.
         half_extents_m: [f64; 3],
+        /// Rotation axis (any length but zero); none: axis-aligned.
         #[serde(default)]
         axis: Option<[f64; 3]>,
+        /// Rotation about `axis`, degrees.
         #[serde(default)]
         angle_deg: f64,
     },
+    /// The points within `radius_m` of the segment from `a` to `b`.
     Capsule {
+        /// One end of the axis, metres.
         a: [f64; 3],
+        /// The other end of the axis, metres.
         b: [f64; 3],
+        /// Radius, metres.
         radius_m: f64,
     },
     /// A triangle mesh from an OBJ file (relative to the scenario), placed by translation and scale.
     Mesh {
+        /// The OBJ file.
         file: String,
+        /// Added to every vertex after scaling, metres.
         #[serde(default)]
         translation: [f64; 3],
+        /// Factor on the file's coordinates (default 1).
         #[serde(default = "one")]
         scale: f64,
     },
@@ -69,7 +89,9 @@ fn one() -> f64 {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PathPoint {
+    /// Seconds since the run started.
     pub t_s: f64,
+    /// The shape's displacement from where it is written, metres.
     pub offset: [f64; 3],
 }
 
@@ -77,7 +99,9 @@ pub struct PathPoint {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct HazardSpec {
+    /// Unique among the run's hazards; commands name hazards by it.
     pub name: String,
+    /// What it is (default heat).
     #[serde(default)]
     pub kind: HazardKind,
     /// 0 (harmless) to 1; scales the escape distance.
@@ -88,10 +112,12 @@ pub struct HazardSpec {
     /// Surface temperature for heat hazards, °C (hotter is felt sooner).
     #[serde(default)]
     pub temperature_c: Option<f64>,
+    /// Its shape at rest.
     pub shape: ShapeSpec,
     /// Optional motion: offsets of the shape over time (linear between points).
     #[serde(default)]
     pub path: Vec<PathPoint>,
+    /// Repeat the path (`loop` in files) instead of stopping at its last point.
     #[serde(default, rename = "loop")]
     pub path_loop: bool,
 }
@@ -99,24 +125,47 @@ pub struct HazardSpec {
 /// What is wrong with a number or name of a hazard spec.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SpecProblem {
+    /// The name is empty.
     #[error("the name must not be empty")]
     EmptyName,
+    /// A number outside its range.
     #[error("{} is out of range ({range})", Number(*value))]
-    OutOfRange { value: f64, range: &'static str },
+    OutOfRange {
+        /// The number given.
+        value: f64,
+        /// The range it must lie in, as text (e.g. `0–1`).
+        range: &'static str,
+    },
     /// Out of a range bounded by [`MAX_GEOMETRY_M`].
     #[error("{} is out of range ({range}{max} m)", Number(*value))]
-    Bounded { value: f64, range: &'static str, max: f64 },
+    Bounded {
+        /// The number given.
+        value: f64,
+        /// The start of the range, as text (e.g. `> 0 and ≤ `).
+        range: &'static str,
+        /// The bound, metres.
+        max: f64,
+    },
+    /// A box's rotation axis of zero length (x, y, z given).
     #[error("axis [{0}, {1}, {2}] has zero length")]
     ZeroAxis(f64, f64, f64),
+    /// A path point's time that does not increase.
     #[error("time {t_s} s must be after the previous one ({previous} s) and not negative")]
-    PathTime { t_s: f64, previous: f64 },
+    PathTime {
+        /// The point's time, seconds.
+        t_s: f64,
+        /// The previous point's time, seconds.
+        previous: f64,
+    },
 }
 
 /// A hazard spec refused: the key below the hazard (`shape.center`, `path[1].t_s`) and why.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{key}: {problem}")]
 pub struct InvalidSpec {
+    /// The key below the hazard, e.g. `shape.radius_m`.
     pub key: String,
+    /// What is wrong with it.
     pub problem: SpecProblem,
 }
 
@@ -146,7 +195,7 @@ fn size(key: impl Into<String>, value: f64) -> Result<(), InvalidSpec> {
 impl HazardSpec {
     /// Checks the hazard's numbers: every one finite, geometry within ±[`MAX_GEOMETRY_M`],
     /// danger 0–1, path times increasing. A mesh's extent is checked when it is built
-    /// ([`Hazard::from_spec`](super::Hazard::from_spec)), as only then is it known.
+    /// (when the hazard is built from the spec), as only then is it known.
     pub fn validate(&self) -> Result<(), InvalidSpec> {
         use SpecProblem::{Bounded, OutOfRange};
         if self.name.is_empty() {

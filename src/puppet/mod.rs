@@ -26,10 +26,13 @@ pub const MAX_SERVOS: usize = 64;
 /// loaded: vertices in the humanoid frame at rest (the file's scaled, then translated).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SegmentMesh {
+    /// The segment the mesh covers.
     pub segment: Segment,
     /// The OBJ file it was read from.
     pub file: PathBuf,
+    /// Vertex positions, metres, humanoid frame at rest.
     pub vertices: Vec<DVec3>,
+    /// Triangles as indices into `vertices`.
     pub triangles: Vec<[u32; 3]>,
 }
 
@@ -41,11 +44,13 @@ pub struct JointServos {
 }
 
 impl JointServos {
+    /// The servos' indices, proximal-first.
     #[must_use]
     pub fn as_slice(&self) -> &[usize] {
         &self.idx[..self.len]
     }
 
+    /// Whether no servo drives the joint (it is passive).
     #[must_use]
     pub fn is_empty(&self) -> bool {
         self.len == 0
@@ -72,8 +77,11 @@ impl JointServos {
 pub struct Puppet {
     /// The file it was read from.
     pub file: PathBuf,
+    /// The puppet's name (`name` in its file).
     pub name: String,
+    /// The humanoid's joints and segments (from the model file, or the built-in one).
     pub skeleton: Skeleton,
+    /// The kinematic body built from the skeleton (rest centres, parents, FK).
     pub body: Body,
     /// Servos in file order.
     pub servos: Vec<ServoSpec>,

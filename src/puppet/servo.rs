@@ -13,6 +13,7 @@ use crate::skeleton::Joint;
 pub struct ServoSpec {
     /// Dynamixel ID, 0–252.
     pub id: u8,
+    /// Which X-series model it is (resolution, velocity units).
     pub model: ServoModel,
     /// The LOA-1 joint it drives.
     pub joint: Joint,
@@ -24,6 +25,7 @@ pub struct ServoSpec {
     pub offset_ticks: i32,
     /// Joint angle limits, radians (`min_rad <= max_rad`), inside the servo's tick range.
     pub min_rad: f64,
+    /// Upper joint angle limit, radians.
     pub max_rad: f64,
     /// Largest joint speed the controller may command, rad/s.
     pub velocity_limit_rad_s: f64,

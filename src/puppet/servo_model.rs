@@ -10,12 +10,16 @@ pub const VELOCITY_UNIT_RPM: f64 = 0.229;
 /// A servo model.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum ServoModel {
+    /// XM430-W350 (model number 1020).
     Xm430W350,
+    /// XL430-W250 (model number 1060).
     Xl430W250,
+    /// XL330-M288 (model number 1200).
     Xl330M288,
 }
 
 impl ServoModel {
+    /// Every model flinch knows.
     pub const ALL: [ServoModel; 3] = [ServoModel::Xm430W350, ServoModel::Xl430W250, ServoModel::Xl330M288];
 
     /// The name as ROBOTIS spells it.

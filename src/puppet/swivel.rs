@@ -18,11 +18,13 @@ impl SwivelTables {
         SwivelTables(Limb::ALL.map(|l| SwivelTable::natural(l, body)))
     }
 
+    /// The table of one limb.
     #[must_use]
     pub fn table(&self, limb: Limb) -> &SwivelTable {
         &self.0[limb.index()]
     }
 
+    /// The table of one limb, to edit.
     pub fn table_mut(&mut self, limb: Limb) -> &mut SwivelTable {
         &mut self.0[limb.index()]
     }
@@ -31,6 +33,7 @@ impl SwivelTables {
 /// Natural cube edges for the default (1.75 m) body, metres: twice each limb's reach, so the
 /// cube spans the workspace. Scaled with the body.
 pub const NATURAL_ARM_CUBE_M: f64 = 1.2;
+/// The legs' natural cube edge, metres (see [`NATURAL_ARM_CUBE_M`]).
 pub const NATURAL_LEG_CUBE_M: f64 = 1.7;
 
 /// Swivel values at the corners of a cube centred on a limb's root.

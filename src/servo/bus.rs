@@ -18,7 +18,10 @@ pub enum ErrorKind {
     Malformed,
     /// The servo answered with an error code in bits 0–6 of its status (1 Result Fail,
     /// 2 Instruction, 3 CRC, 4 Data Range, 5 Data Length, 6 Data Limit, 7 Access).
-    Status { code: u8 },
+    Status {
+        /// The error code (bits 0–6 of ERR).
+        code: u8,
+    },
     /// The port is gone (unplugged adapter, closed pty).
     Disconnected,
     /// Any other I/O error of the port.
@@ -71,6 +74,7 @@ pub struct BusError {
 }
 
 impl BusError {
+    /// An error of `kind` in operation `op` (e.g. `sync read`), for servo `id` when one is known.
     #[must_use]
     pub fn new(
         kind: ErrorKind,
@@ -81,6 +85,7 @@ impl BusError {
         BusError { kind, op: op.into(), id, detail: detail.into() }
     }
 
+    /// What went wrong.
     #[must_use]
     pub fn kind(&self) -> ErrorKind {
         self.kind
@@ -109,6 +114,7 @@ impl std::error::Error for BusError {}
 /// One servo's Present Position reading.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Reading {
+    /// Present Position, ticks.
     pub ticks: i32,
     /// The status packet's Alert bit: a hardware error is latched (read Hardware Error Status).
     /// Not a communication error: the reading is valid.
@@ -118,8 +124,11 @@ pub struct Reading {
 /// What a servo says about itself.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 pub struct ServoInfo {
+    /// Its ID on the bus.
     pub id: u8,
+    /// Model Number (register 0), e.g. 1020 for the XM430-W350.
     pub model_number: u16,
+    /// Firmware Version (register 6).
     pub firmware: u8,
 }
 

@@ -15,7 +15,9 @@ use crate::settings::BusSettings;
 pub struct SimOptions {
     /// Model wire time (bytes at the baud rate, Return Delay Time).
     pub wire_time: bool,
+    /// Faults to inject (dropped and corrupted replies, alerts, disconnects, reboots, stalls).
     pub faults: FaultSpec,
+    /// Seed of the fault injector's random numbers (a run is reproducible from it).
     pub seed: u64,
     /// Firmware every simulated servo reports (below 45/46 there is no Fast Sync Read).
     pub firmware: u8,

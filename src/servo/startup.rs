@@ -12,10 +12,25 @@ use crate::settings::{BusSettings, RunSettings};
 /// Why the bus could not be brought up.
 #[derive(Debug, thiserror::Error)]
 pub enum StartupError {
+    /// Servos of the configuration that did not answer a ping.
     #[error("servo id {} did not answer a ping (is it powered, on this bus, at {baud_rate} baud?)", ids.iter().map(u8::to_string).collect::<Vec<_>>().join(", "))]
-    Missing { ids: Vec<u8>, baud_rate: u32 },
+    Missing {
+        /// The servos that did not answer.
+        ids: Vec<u8>,
+        /// The baud rate tried.
+        baud_rate: u32,
+    },
+    /// A servo of another model than configured.
     #[error("servo id {id} is model number {found} ({}), but the config says {expected} ({})", ServoModel::from_model_number(*found).map_or("unknown model", ServoModel::name), expected.model_number())]
-    ModelMismatch { id: u8, expected: ServoModel, found: u16 },
+    ModelMismatch {
+        /// The servo.
+        id: u8,
+        /// The model the configuration names.
+        expected: ServoModel,
+        /// The Model Number the servo reported.
+        found: u16,
+    },
+    /// A bus transaction failed.
     #[error(transparent)]
     Bus(#[from] BusError),
 }

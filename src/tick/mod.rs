@@ -56,6 +56,7 @@ pub struct Output<'a> {
     pub commanded: &'a [f64],
     /// Servos that must have torque off (the runner switches them as this changes).
     pub limp: &'a [bool],
+    /// Behaviour layers active in this cycle, the main motion's included.
     pub behaviors: Behaviors,
     /// Events of this cycle.
     pub events: &'a [Option<Event>],

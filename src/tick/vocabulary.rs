@@ -15,19 +15,27 @@ pub const MAX_EVENTS: usize = 16;
 pub struct Behaviors(pub u32);
 
 impl Behaviors {
+    /// Main motion: holding the rest pose.
     pub const REST: Behaviors = Behaviors(1 << 0);
+    /// Main motion: a keyframed clip.
     pub const CLIP: Behaviors = Behaviors(1 << 1);
+    /// Main motion: the walk cycle.
     pub const WALK: Behaviors = Behaviors(1 << 2);
     /// Ramping from the measured pose to the first commanded one.
     pub const STARTUP: Behaviors = Behaviors(1 << 3);
+    /// The e-stop is latched (holding, or torque off).
     pub const ESTOP: Behaviors = Behaviors(1 << 4);
     /// Ramping to rest after a signal, then torque off.
     pub const SHUTDOWN: Behaviors = Behaviors(1 << 5);
     /// Holding after repeated failed reads (fault policy).
     pub const FAULT_HOLD: Behaviors = Behaviors(1 << 6);
+    /// A withdrawal reflex moves at least one limb.
     pub const REFLEX: Behaviors = Behaviors(1 << 7);
+    /// The idle layer shifts the weight between the feet.
     pub const WEIGHT_SHIFT: Behaviors = Behaviors(1 << 8);
+    /// The idle layer scratches a spot on the upper body.
     pub const SCRATCH: Behaviors = Behaviors(1 << 9);
+    /// Main motion: a retargeted motion-capture clip.
     pub const MOCAP: Behaviors = Behaviors(1 << 10);
 
     const NAMES: [(Behaviors, &'static str); 11] = [
@@ -44,15 +52,18 @@ impl Behaviors {
         (Behaviors::SHUTDOWN, "shutdown"),
     ];
 
+    /// Whether every flag of `other` is set.
     #[must_use]
     pub const fn contains(self, other: Behaviors) -> bool {
         self.0 & other.0 == other.0
     }
 
+    /// Sets the flags of `other`.
     pub fn insert(&mut self, other: Behaviors) {
         self.0 |= other.0;
     }
 
+    /// Clears the flags of `other`.
     pub fn remove(&mut self, other: Behaviors) {
         self.0 &= !other.0;
     }
@@ -88,12 +99,17 @@ impl fmt::Display for Behaviors {
 /// transaction succeeds again); the others are what the servos were found doing.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum FaultKind {
+    /// No (complete) reply within the timeout.
     Timeout,
+    /// A reply whose CRC did not match.
     Checksum,
+    /// A reply that is not a well-formed status packet for the request.
     Malformed,
+    /// A reply whose status packet carried an error code.
     Status,
     /// The port vanished (unplugged adapter, closed pty).
     Disconnected,
+    /// Another I/O error of the port.
     Io,
     /// A servo's status carried the Alert bit.
     Alert,
@@ -121,6 +137,7 @@ impl FaultKind {
         FaultKind::Tracking,
     ];
 
+    /// The kind's key in the summary's `faults` (e.g. `servo_reset`).
     #[must_use]
     pub const fn name(self) -> &'static str {
         match self {
@@ -158,6 +175,7 @@ pub enum ShutdownReason {
 }
 
 impl ShutdownReason {
+    /// The reason as the summary's `shutdown_reason` spells it (e.g. `bus_lost`).
     #[must_use]
     pub const fn name(self) -> &'static str {
         match self {
@@ -187,51 +205,74 @@ impl ShutdownReason {
 /// Something that happened in a cycle. Plain data, no heap.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Event {
+    /// A behaviour layer became active.
     BehaviorStart(Behaviors),
+    /// A behaviour layer ended.
     BehaviorStop(Behaviors),
     /// A fault; `id` is the servo when known, `code` the status error code for `Status`, the
     /// number of servos found for `Watchdog`, the tracking error in degrees (saturating at
     /// 255) for `Tracking`.
     Fault {
+        /// What went wrong.
         kind: FaultKind,
+        /// The servo, when one is known.
         id: Option<u8>,
+        /// Kind-specific number (see the variant).
         code: u8,
     },
     /// The bus answers again after an outage of `outage_ms` (the port was opened anew when
     /// `reopened`); the servos were checked and resume from where they are.
     Reconnected {
+        /// How long the bus was lost, milliseconds.
         outage_ms: u32,
+        /// Whether the port had to be opened anew.
         reopened: bool,
     },
     /// A servo was rebooted after an Alert (`on_alert = "reboot"`): its `attempt`-th within the
     /// window; `ok` false when the reboot or its start-up failed (it stays limp).
     AlertReboot {
+        /// The servo.
         id: u8,
+        /// Which reboot of this servo within the window (1-based).
         attempt: u8,
+        /// Whether the reboot and its start-up succeeded.
         ok: bool,
     },
     /// A servo's Hardware Error Status after an Alert, and what the policy did.
     HardwareError {
+        /// The servo.
         id: u8,
+        /// Hardware Error Status (register 70) bits.
         status: u8,
+        /// Whether the servo was made limp (torque off) for it.
         limp: bool,
     },
     /// Cycles skipped because this one started late.
     Overrun {
+        /// Whole periods skipped.
         skipped: u32,
+        /// How late this cycle started, microseconds.
         late_us: f64,
     },
+    /// The e-stop latched.
     EStop {
+        /// Torque went off (`estop = "torque_off"`) rather than holding the pose.
         torque_off: bool,
     },
+    /// A latched e-stop or limp servos were cleared; the puppet ramps on from where it is.
     Reset,
+    /// The ramp to rest began.
     ShutdownStart {
+        /// Why the run is ending.
         reason: ShutdownReason,
     },
+    /// Torque went off on every servo (the run is finished).
     TorqueOff,
     /// A reflex of `limb` started, from hazard number `hazard`.
     Reflex {
+        /// The withdrawing limb.
         limb: Limb,
+        /// The hazard's id within the run (saturating at 65535).
         hazard: u16,
     },
 }

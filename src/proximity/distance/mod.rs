@@ -30,29 +30,38 @@ pub use segment::{TriangleFeature, closest_point_on_segment, closest_point_on_tr
 /// A capsule: the points within `radius_m` of the segment `a`–`b`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Capsule {
+    /// One end of the core segment, metres.
     pub a: DVec3,
+    /// The other end of the core segment, metres.
     pub b: DVec3,
+    /// Radius, metres.
     pub radius_m: f64,
 }
 
 /// A ball.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sphere {
+    /// Centre, metres.
     pub center: DVec3,
+    /// Radius, metres.
     pub radius_m: f64,
 }
 
 /// An oriented box: `center + rotation · p` for `|p_i| ≤ half_extents_m_i`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Obb {
+    /// Centre, metres.
     pub center: DVec3,
+    /// The box's axes relative to the frame's.
     pub rotation: DQuat,
+    /// Half the size along each of the box's axes, metres.
     pub half_extents_m: DVec3,
 }
 
 /// A triangle by its three corners.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Triangle {
+    /// The corners a, b, c (counter-clockwise seen from outside, for a mesh's faces).
     pub vertices: [DVec3; 3],
 }
 
@@ -72,6 +81,7 @@ pub struct Separation {
 }
 
 impl Capsule {
+    /// The capsule around segment `a`–`b`.
     #[must_use]
     pub const fn new(a: DVec3, b: DVec3, radius_m: f64) -> Capsule {
         Capsule { a, b, radius_m }
@@ -106,11 +116,13 @@ impl Obb {
 }
 
 impl Triangle {
+    /// The triangle with corners `a`, `b`, `c`.
     #[must_use]
     pub const fn new(a: DVec3, b: DVec3, c: DVec3) -> Triangle {
         Triangle { vertices: [a, b, c] }
     }
 
+    /// The centroid.
     #[must_use]
     pub fn center(&self) -> DVec3 {
         (self.vertices[0] + self.vertices[1] + self.vertices[2]) / 3.0

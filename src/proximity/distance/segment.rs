@@ -9,8 +9,11 @@ use super::{LENGTH_SQ_EPS, Triangle};
 /// to corner `(i + 1) % 3`) or the interior.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum TriangleFeature {
+    /// Corner `i` (0–2).
     Vertex(u8),
+    /// The edge from corner `i` to corner `(i + 1) % 3`.
     Edge(u8),
+    /// The interior.
     Face,
 }
 
