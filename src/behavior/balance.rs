@@ -53,11 +53,14 @@ pub fn centre_of_mass(posed: &PosedBody) -> DVec3 {
 /// Which foot.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Foot {
+    /// The left foot (+X side).
     Left,
+    /// The right foot (−X side).
     Right,
 }
 
 impl Foot {
+    /// `left` or `right`.
     #[must_use]
     pub fn name(self) -> &'static str {
         match self {
@@ -66,6 +69,7 @@ impl Foot {
         }
     }
 
+    /// The opposite foot.
     #[must_use]
     pub fn other(self) -> Foot {
         match self {
@@ -124,6 +128,7 @@ impl Polygon {
         Polygon { points, len }
     }
 
+    /// The hull's vertices (x, z), metres, counter-clockwise seen from above.
     #[must_use]
     pub fn points(&self) -> &[DVec2] {
         &self.points[..self.len]
@@ -148,6 +153,7 @@ impl Polygon {
         m
     }
 
+    /// Whether `p` (x, z) lies inside the polygon or on its boundary.
     #[must_use]
     pub fn contains(&self, p: DVec2) -> bool {
         self.margin(p) >= 0.0

@@ -25,8 +25,11 @@ pub use walk::Walk;
 /// A main motion, ready to sample without allocating.
 #[derive(Debug, Clone, PartialEq)]
 pub enum MainMotion {
+    /// Standing at rest: every servo at angle 0.
     Rest,
+    /// A keyframed clip.
     Clip(Clip),
+    /// The built-in walk cycle.
     Walk(Walk),
     /// A retargeted BVH clip (shared: the table is built once, at load).
     Mocap(Arc<MocapClip>),

@@ -14,6 +14,7 @@ use crate::puppet::Puppet;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Interpolation {
+    /// Straight lines between keyframes: velocity jumps at each keyframe.
     Linear,
     /// Catmull-Rom: continuous velocity through the keyframes.
     #[default]
@@ -24,7 +25,9 @@ pub enum Interpolation {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct KeyframeSpec {
+    /// Time of the keyframe from the clip's start, seconds.
     pub t_s: f64,
+    /// Joint name (H-Anim, aliases accepted) → angles of its servos, degrees.
     pub joints_deg: BTreeMap<String, Vec<f64>>,
 }
 
@@ -37,11 +40,13 @@ pub enum MotionSpec {
     Rest {},
     /// Keyframed joint angles over time.
     Clip {
+        /// How to interpolate between keyframes (default: cubic).
         #[serde(default)]
         interpolation: Interpolation,
         /// Repeat from the start after the last keyframe.
         #[serde(default, rename = "loop")]
         looping: bool,
+        /// The keyframes (`[[motion.keyframe]]`).
         keyframe: Vec<KeyframeSpec>,
     },
     /// The built-in in-place walk cycle in joint space.
@@ -76,6 +81,7 @@ pub struct BvhSpec {
     /// Drop the root translation (a puppet on a stand; default).
     #[serde(default = "yes")]
     pub in_place: bool,
+    /// Playback speed (1 = as captured; default).
     #[serde(default = "one")]
     pub speed: f64,
     /// BVH joint name → H-Anim joint name ("" ignores it), for rigs flinch does not know.
@@ -84,6 +90,7 @@ pub struct BvhSpec {
     /// Part of the file to play, seconds.
     #[serde(default)]
     pub start_s: Option<f64>,
+    /// End of the part to play, seconds of the file (default: the last frame).
     #[serde(default)]
     pub end_s: Option<f64>,
     /// Metres per file unit (default: detected from the leg length).

@@ -16,7 +16,9 @@ pub const MAX_PATH_POINTS: usize = 160;
 /// A limb's servos: indices into the config's servo list, proximal first.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct LimbServos {
+    /// The servo indices; only the first `n` are the limb's.
     pub index: [usize; MAX_LIMB_SERVOS],
+    /// How many servos the limb has.
     pub n: usize,
 }
 
@@ -114,11 +116,13 @@ impl LimbPath {
         self.len = self.len.min(len);
     }
 
+    /// Number of waypoints, the start included.
     #[must_use]
     pub fn len(&self) -> usize {
         self.len
     }
 
+    /// Whether the path has no waypoints (not even a start).
     #[must_use]
     pub fn is_empty(&self) -> bool {
         self.len == 0
@@ -130,16 +134,19 @@ impl LimbPath {
         self.len >= MAX_PATH_POINTS
     }
 
+    /// Seconds from the start to the last waypoint (0 when empty).
     #[must_use]
     pub fn duration(&self) -> f64 {
         if self.len == 0 { 0.0 } else { self.times[self.len - 1] }
     }
 
+    /// The start's angles, radians (limb order, as [`LimbServos`]).
     #[must_use]
     pub fn first(&self) -> &[f64; MAX_LIMB_SERVOS] {
         &self.angles[0]
     }
 
+    /// The last waypoint's angles, radians.
     #[must_use]
     pub fn last(&self) -> &[f64; MAX_LIMB_SERVOS] {
         &self.angles[self.len.saturating_sub(1)]
@@ -183,12 +190,16 @@ impl LimbPath {
 /// Scratch space for body checks of planned poses: a pose, its frames and posed capsules.
 #[derive(Debug, Clone)]
 pub struct PoseCheck {
+    /// The joint rotations and root translation last set.
     pub pose: Pose,
+    /// Forward kinematics of `pose`.
     pub frames: Frames,
+    /// The body's capsules placed by `frames`.
     pub posed: PosedBody,
 }
 
 impl PoseCheck {
+    /// Scratch space for `volumes`' body; meaningless until the first [`PoseCheck::set`].
     #[must_use]
     pub fn new(volumes: &BodyVolumes) -> PoseCheck {
         let frames = Frames::default();

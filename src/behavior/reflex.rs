@@ -36,7 +36,9 @@ use crate::skeleton::{Frames, Joint, Limb, LimbPart, Pose, Segment};
 /// A reflex started: which limb, from which hazard.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ReflexStart {
+    /// The limb that withdraws.
     pub limb: Limb,
+    /// The hazard it touched (or was about to).
     pub hazard: HazardId,
 }
 
@@ -73,14 +75,20 @@ pub enum EscapeStyle {
 /// Reflex settings (scenario `[reflex]`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ReflexSettings {
+    /// Delay from contact to the start of the withdrawal.
     pub latency: Latency,
     /// Escape distance at danger 1, metres.
     pub escape_m: f64,
     /// Distance between waypoints, metres.
     pub spacing_m: f64,
+    /// Seconds the withdrawn pose is held.
     pub hold_s: f64,
+    /// Seconds of the blend from the withdrawn pose back to the main motion.
     pub blend_s: f64,
+    /// Seconds after the blend during which only a real contact (not a prediction) triggers
+    /// the limb again.
     pub refractory_s: f64,
+    /// How the escape direction is chosen.
     pub style: EscapeStyle,
     /// Trigger on the predicted distance (closing speed × (latency + bus delay)).
     pub predictive: bool,
@@ -142,6 +150,7 @@ fn finite(v: f64) -> Option<f64> {
 /// limb, segment, joint and hazard, and `null` for what was not measured.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ReflexEntry {
+    /// When the contact triggered it, run time in seconds.
     pub t_s: f64,
     /// [`Limb::name`].
     pub limb: String,
@@ -153,11 +162,18 @@ pub struct ReflexEntry {
     pub hazard: String,
     /// The planned escape vector, metres.
     pub escape: [f64; 3],
+    /// Delay from contact to the start of the withdrawal, ms.
     pub latency_ms: f64,
+    /// Trigger to the withdrawn pose (latency + movement), without hold and blend, ms.
     pub duration_ms: Option<f64>,
+    /// Smallest signed distance between the limb and the hazard from trigger to the end of the
+    /// withdrawal (negative = deepest penetration), metres.
     pub min_distance_m: Option<f64>,
+    /// Distance between the touching segment and the hazard at the end of the hold, metres.
     pub clearance_m: Option<f64>,
+    /// The same for the whole limb (its closest segment), metres.
     pub limb_clearance_m: Option<f64>,
+    /// The withdrawal stopped early to keep out of the body.
     pub shortened: bool,
 }
 
@@ -166,12 +182,18 @@ pub struct ReflexEntry {
 pub struct ReflexRecord {
     /// When the contact triggered it.
     pub t_s: f64,
+    /// The limb that withdrew.
     pub limb: Limb,
+    /// The limb segment that touched the hazard.
     pub segment: Segment,
+    /// The joint the withdrawal moves: the middle joint (elbow, knee) for a contact on the
+    /// upper segment, else the end joint (wrist, ankle).
     pub effector: Joint,
+    /// The hazard touched.
     pub hazard: HazardId,
     /// The planned escape vector, metres.
     pub escape: DVec3,
+    /// Delay from contact to the start of the withdrawal, ms.
     pub latency_ms: f64,
     /// Trigger to the withdrawn pose (latency + movement), without hold and blend.
     pub duration_ms: f64,
@@ -253,7 +275,9 @@ impl std::fmt::Debug for ReflexLayer {
 
 /// What the reflex layer reads and writes each tick.
 pub struct ReflexInput<'a> {
+    /// Run time, seconds.
     pub now_s: f64,
+    /// The puppet.
     pub config: &'a Puppet,
     /// Contacts and hazards of this tick (from the measured pose).
     pub proximity: &'a mut ProximityModel,
@@ -305,6 +329,7 @@ impl ReflexLayer {
         }
     }
 
+    /// The settings the layer was built with.
     #[must_use]
     pub fn settings(&self) -> &ReflexSettings {
         &self.settings

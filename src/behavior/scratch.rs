@@ -55,7 +55,9 @@ pub struct ScratchStyle {
 /// A spot on the body surface, in the world for the pose it was chosen on.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Spot {
+    /// The segment the spot is on.
     pub segment: Segment,
+    /// The spot, world coordinates, metres.
     pub point: DVec3,
     /// Outward surface normal.
     pub normal: DVec3,
@@ -128,6 +130,7 @@ impl Scratcher {
         self.gap_m
     }
 
+    /// The body's volumes the spots are chosen on and the paths checked against.
     #[must_use]
     pub fn volumes(&self) -> &BodyVolumes {
         &self.work.volumes

@@ -15,8 +15,11 @@ use crate::skeleton::Joint;
 /// Walk parameters (validated by the scenario).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Walk {
+    /// Duration of one full stride (two steps), seconds.
     pub period_s: f64,
+    /// Scale of the hip/knee/ankle swing (1 = a normal walk).
     pub stride: f64,
+    /// Scale of the arm swing (1 = a normal walk).
     pub arm_swing: f64,
     /// Phase at time 0, radians.
     pub phase_rad: f64,
@@ -40,11 +43,17 @@ const ANKLE_LEVELLING: f64 = 0.8;
 /// Anatomical angles of one side at one phase, radians.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SideAngles {
+    /// About −X: positive swings the thigh forward.
     pub hip_flexion: f64,
+    /// About +X: positive bends the knee (the shank back).
     pub knee_flexion: f64,
+    /// About −X: positive lifts the toes.
     pub ankle_dorsiflexion: f64,
+    /// About −X: positive swings the arm forward.
     pub shoulder_flexion: f64,
+    /// About +Z on the left, −Z on the right: positive lifts the arm out to the side.
     pub shoulder_abduction: f64,
+    /// About −X: positive bends the elbow.
     pub elbow_flexion: f64,
 }
 

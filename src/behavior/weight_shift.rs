@@ -34,7 +34,9 @@ const ANCHOR_TOLERANCE_M: f64 = 1e-6;
 /// rest and the root at the origin. Index 0 is the left foot.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Stance {
+    /// Each ankle's centre, metres.
     pub anchors: [DVec3; 2],
+    /// Each ankle's frame orientation (level soles at rest).
     pub orientations: [DQuat; 2],
 }
 
@@ -86,8 +88,12 @@ pub enum ShiftGoal {
 /// A planned shift: where the root goes and what that does to the centre of mass.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ShiftPlan {
+    /// The foot the weight shifts toward.
     pub foot: Foot,
+    /// What the shift was to reach.
     pub goal: ShiftGoal,
+    /// The root translation at the shifted pose, metres (from the pose with the root at the
+    /// origin).
     pub root: DVec3,
     /// Horizontal displacement of the centre of mass, metres.
     pub com_shift_m: f64,
@@ -146,6 +152,7 @@ impl WeightShifter {
         })
     }
 
+    /// Where the feet are planted.
     #[must_use]
     pub fn stance(&self) -> &Stance {
         &self.stance
@@ -292,6 +299,7 @@ impl RootTrack {
         self.len += 2;
     }
 
+    /// Time of the last key, seconds since the start.
     #[must_use]
     pub fn duration(&self) -> f64 {
         self.keys[self.len - 1].0

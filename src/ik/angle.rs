@@ -11,13 +11,17 @@ pub const LIMIT_TOLERANCE_RAD: f64 = 1e-9;
 /// An angle carried as its unit vector `(cos φ, sin φ)`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Turn {
+    /// cos φ.
     pub c: f64,
+    /// sin φ.
     pub s: f64,
 }
 
 impl Turn {
+    /// The angle 0: `(1, 0)`.
     pub const ZERO: Turn = Turn { c: 1.0, s: 0.0 };
 
+    /// The turn of the angle `phi`, radians.
     #[must_use]
     pub fn from_angle(phi: f64) -> Turn {
         let (s, c) = phi.sin_cos();
@@ -48,11 +52,13 @@ impl Turn {
         self.c * o.c + self.s * o.s
     }
 
+    /// The sum of the two angles.
     #[must_use]
     pub fn plus(self, o: Turn) -> Turn {
         Turn { c: self.c * o.c - self.s * o.s, s: self.s * o.c + self.c * o.s }
     }
 
+    /// This angle less `o`'s.
     #[must_use]
     pub fn minus(self, o: Turn) -> Turn {
         Turn { c: self.c * o.c + self.s * o.s, s: self.s * o.c - self.c * o.s }

@@ -175,6 +175,7 @@ impl LimbSolver {
         })
     }
 
+    /// The limb this solver solves.
     #[must_use]
     pub fn limb(&self) -> Limb {
         self.limb

@@ -100,6 +100,7 @@ pub struct Goal {
     ///
     /// [`Frames::orientation`]: crate::skeleton::Frames::orientation
     pub orientation: Option<DQuat>,
+    /// Which swivel to aim for.
     pub swivel: Swivel,
     /// When no swivel reaches the goal within limits, search for the nearest pose within
     /// limits (the default), or give up at once: the angles are left as they were, the solution
@@ -115,11 +116,14 @@ impl Goal {
         Goal { position, orientation: None, swivel: Swivel::Table, nearest_fallback: true }
     }
 
+    /// The same goal with an orientation goal for the end joint's frame (see
+    /// [`Goal::orientation`]).
     #[must_use]
     pub fn with_orientation(self, orientation: DQuat) -> Goal {
         Goal { orientation: Some(orientation), ..self }
     }
 
+    /// The same goal aiming for the swivel `swivel_rad`, radians (see [`Swivel::Angle`]).
     #[must_use]
     pub fn with_swivel(self, swivel_rad: f64) -> Goal {
         Goal { swivel: Swivel::Angle(swivel_rad), ..self }
@@ -159,6 +163,7 @@ pub enum OrientationOutcome {
 /// The outcome of one solve. The servo angles themselves are written into the caller's slice.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Solution {
+    /// The limb solved.
     pub limb: Limb,
     /// The joint whose centre was placed: the end joint, or the middle joint in middle-joint mode.
     pub effector: Joint,
@@ -168,6 +173,7 @@ pub struct Solution {
     pub target_distance_m: f64,
     /// The effector's farthest and nearest distances from the root, metres.
     pub reach_m: f64,
+    /// See `reach_m`.
     pub min_reach_m: f64,
     /// How far the goal lies outside the reachable shell (0 when inside), metres.
     pub shortfall_m: f64,
@@ -175,6 +181,7 @@ pub struct Solution {
     /// without a request, the one its servos make), as `(cos φ, sin φ)`; the angles are
     /// [`Solution::swivel_rad`] and [`Solution::swivel_wanted_rad`].
     pub swivel: Turn,
+    /// See `swivel`.
     pub swivel_wanted: Turn,
     /// The swivel was set by the servo layout (a two-servo root) or by an orientation goal on a
     /// two-servo end joint, not by the table or the request.
@@ -184,6 +191,7 @@ pub struct Solution {
     /// No swivel kept every servo within its limits: the angles are the nearest solution within
     /// limits, and the goal is missed by `position_error_m`.
     pub clamped: bool,
+    /// What became of the orientation goal.
     pub orientation: OrientationOutcome,
     /// Distance from the effector to the goal, metres: forward kinematics of the solved joint
     /// rotations, which the written angles make to within 1e-9 rad (of the angles themselves
@@ -238,22 +246,84 @@ impl Solution {
 /// Why a limb cannot be solved, or why a goal was not reached.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum IkError {
+    /// The goal is farther from the limb's root than the effector can reach.
     #[error("target is {target_distance_m:.3} m from {root}, reach is {reach_m:.3} m")]
-    Unreachable { limb: Limb, root: Joint, target_distance_m: f64, reach_m: f64 },
+    Unreachable {
+        /// The limb.
+        limb: Limb,
+        /// The limb's root joint (shoulder or hip).
+        root: Joint,
+        /// Distance from the root's centre to the goal, metres.
+        target_distance_m: f64,
+        /// The effector's farthest distance from the root, metres.
+        reach_m: f64,
+    },
+    /// The goal is nearer the limb's root than the effector can come.
     #[error(
         "target is {target_distance_m:.3} m from {root}, the {effector} comes no closer than {min_reach_m:.3} m"
     )]
-    TooClose { limb: Limb, root: Joint, effector: Joint, target_distance_m: f64, min_reach_m: f64 },
+    TooClose {
+        /// The limb.
+        limb: Limb,
+        /// The limb's root joint (shoulder or hip).
+        root: Joint,
+        /// The joint placed on the goal.
+        effector: Joint,
+        /// Distance from the root's centre to the goal, metres.
+        target_distance_m: f64,
+        /// The effector's nearest distance from the root, metres.
+        min_reach_m: f64,
+    },
+    /// The goal is within reach, but no pose within the servo limits reaches it.
     #[error(
         "no pose of {limb} within its servo limits reaches the target; the nearest misses it by {error_m:.4} m"
     )]
-    Limits { limb: Limb, error_m: f64 },
+    Limits {
+        /// The limb.
+        limb: Limb,
+        /// Distance from the nearest pose's effector to the goal, metres.
+        error_m: f64,
+    },
+    /// The goal position is NaN or infinite.
     #[error("the target of {limb} is not a finite point")]
-    NotFinite { limb: Limb },
+    NotFinite {
+        /// The limb.
+        limb: Limb,
+    },
+    /// A joint of the limb has a number of servos the solver cannot work with.
     #[error("{limb}: {joint} has {found} servos; the limb solver needs {needed}")]
-    Servos { limb: Limb, joint: Joint, found: usize, needed: &'static str },
+    Servos {
+        /// The limb.
+        limb: Limb,
+        /// The joint (the root or the middle joint).
+        joint: Joint,
+        /// Servos the puppet has on it.
+        found: usize,
+        /// What the solver needs, in words.
+        needed: &'static str,
+    },
+    /// The body does not chain the limb's joints: `joint`'s parent is not `expected` (for the
+    /// root joint: it has no parent).
     #[error("{limb}: {joint}'s parent in this body is not {expected}")]
-    Topology { limb: Limb, joint: Joint, expected: Joint },
+    Topology {
+        /// The limb.
+        limb: Limb,
+        /// The joint whose parent is wrong.
+        joint: Joint,
+        /// The parent it should have.
+        expected: Joint,
+    },
+    /// The middle joint's servo axis cannot bend the limb: turning it leaves the root–end
+    /// distance unchanged (or the bend direction undefined).
     #[error("{limb}: the {joint} servo's axis cannot change the distance from {root} to {end}")]
-    Degenerate { limb: Limb, joint: Joint, root: Joint, end: Joint },
+    Degenerate {
+        /// The limb.
+        limb: Limb,
+        /// The middle joint (elbow or knee).
+        joint: Joint,
+        /// The limb's root joint.
+        root: Joint,
+        /// The limb's end joint.
+        end: Joint,
+    },
 }

@@ -17,7 +17,9 @@ use crate::skeleton::{Limb, Pose};
 /// One servo's goal.
 #[derive(Debug, Clone, Serialize)]
 pub struct ServoGoal {
+    /// The servo's Dynamixel ID.
     pub id: u8,
+    /// H-Anim name of the joint it drives.
     pub joint: &'static str,
     /// Joint angle the solver asked for, radians.
     pub angle_rad: f64,
@@ -28,20 +30,32 @@ pub struct ServoGoal {
 /// `flinch ik --json`.
 #[derive(Debug, Clone, Serialize)]
 pub struct IkReport {
+    /// The puppet's name.
     pub puppet: String,
+    /// The limb solved, e.g. `l_arm`.
     pub limb: &'static str,
     /// Goal for the end joint's centre, metres.
     pub target: [f64; 3],
     /// The joint placed on the target (wrist or ankle).
     pub effector: &'static str,
+    /// The solver's solution is within [`REACHED_M`](super::REACHED_M) of the target.
     pub reached: bool,
+    /// How far the target lies outside the reachable shell (0 when inside), metres.
     pub shortfall_m: f64,
+    /// Distance from the limb's root joint to the target, metres.
     pub target_distance_m: f64,
+    /// The effector's farthest distance from the root, metres.
     pub reach_m: f64,
+    /// The swivel used, radians in (−π, π] (convention of the [`ik`](super) module docs).
     pub swivel_rad: f64,
+    /// The swivel wanted (requested, or the table's), radians in (−π, π].
     pub swivel_wanted_rad: f64,
+    /// The swivel was set by the servo layout (a two-servo root), not by the table or request.
     pub swivel_forced: bool,
+    /// Servo limits moved the swivel away from the wanted one.
     pub swivel_limited: bool,
+    /// No swivel kept every servo within its limits: the angles are the nearest pose within
+    /// limits.
     pub clamped: bool,
     /// Joint name → its servos' angles, proximal-first, radians.
     pub joints: BTreeMap<&'static str, Vec<f64>>,

@@ -16,11 +16,17 @@ use glam::{DQuat, DVec3};
 /// One channel of a joint.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Channel {
+    /// Translation along the file's X axis, file units.
     Xposition,
+    /// Translation along the file's Y axis, file units.
     Yposition,
+    /// Translation along the file's Z axis, file units.
     Zposition,
+    /// Rotation about the X axis, degrees.
     Xrotation,
+    /// Rotation about the Y axis, degrees.
     Yrotation,
+    /// Rotation about the Z axis, degrees.
     Zrotation,
 }
 
@@ -65,6 +71,7 @@ pub struct BvhJoint {
     pub depth: usize,
     /// Translation from the parent at rest, file units.
     pub offset: DVec3,
+    /// The joint's channels in the order listed (the order its values appear in a frame).
     pub channels: Vec<Channel>,
     /// Index of the first of this joint's channels in a frame's values.
     pub first_channel: usize,
@@ -79,6 +86,7 @@ pub struct BvhJoint {
 pub struct Bvh {
     /// Every joint, parents before children (file order).
     pub joints: Vec<BvhJoint>,
+    /// Seconds between frames (`Frame Time`).
     pub frame_time_s: f64,
     /// Channels per frame (the sum over the joints).
     pub channel_count: usize,
@@ -92,45 +100,102 @@ pub struct Bvh {
 pub struct BvhError {
     /// 1-based line number.
     pub line: u32,
+    /// What is wrong.
     pub kind: BvhErrorKind,
 }
 
+/// The ways a BVH file can be malformed ([`BvhError::kind`]).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum BvhErrorKind {
     /// Said without quoting the file: it may be any file at all.
     #[error("not a BVH file (it does not start with HIERARCHY)")]
     NotBvh,
     #[error("expected {expected}, found {found}")]
-    Expected { expected: &'static str, found: String },
+    /// A keyword or value other than the one the grammar needs here.
+    Expected {
+        /// What the grammar needs, e.g. `CHANNELS n …`.
+        expected: &'static str,
+        /// The word found instead, quoted (clipped to 40 bytes).
+        found: String,
+    },
     #[error("the file ends inside {0}")]
+    /// The file ends before a construct is complete; the construct it ends inside.
     UnexpectedEnd(&'static str),
     #[error("`{0}` is not a number")]
+    /// A word that should be a finite number is not (the word, clipped to 40 bytes).
     Number(String),
     #[error("{what} {value} must be {range}")]
-    OutOfRange { what: &'static str, value: f64, range: &'static str },
+    /// A number outside the range it must lie in.
+    OutOfRange {
+        /// What the number is, e.g. `Frame Time`.
+        what: &'static str,
+        /// The number as read.
+        value: f64,
+        /// The allowed range, in words (e.g. `in (0, 1] s`).
+        range: &'static str,
+    },
     #[error(
         "unknown channel `{0}` (known: Xposition, Yposition, Zposition, Xrotation, Yrotation, Zrotation)"
     )]
+    /// A channel name other than the six BVH knows (the name as written).
     UnknownChannel(String),
     #[error("channel {channel:?} is listed twice")]
-    DuplicateChannel { channel: Channel },
+    /// A joint lists the same channel twice.
+    DuplicateChannel {
+        /// The repeated channel.
+        channel: Channel,
+    },
     #[error("CHANNELS says {declared} but lists {listed}")]
-    ChannelCount { declared: usize, listed: usize },
+    /// A `CHANNELS` line's count differs from the channels it lists.
+    ChannelCount {
+        /// The count given after `CHANNELS`.
+        declared: usize,
+        /// How many channel names follow it.
+        listed: usize,
+    },
     #[error("joint `{0}` has no name")]
+    /// A `ROOT` or `JOINT` keyword (the one given) without a name after it.
     MissingName(&'static str),
     #[error("a second ROOT; flinch reads one skeleton per file")]
+    /// The file has more than one `ROOT`.
     SecondRoot,
     #[error("frame {frame} has {found} values; the hierarchy has {expected} channels")]
-    FrameValues { frame: usize, found: usize, expected: usize },
+    /// A frame line has a different number of values than the hierarchy has channels.
+    FrameValues {
+        /// The frame's index, 0-based.
+        frame: usize,
+        /// Values on the line.
+        found: usize,
+        /// Channels in the hierarchy.
+        expected: usize,
+    },
     #[error("the file ends after {found} of the {declared} frames it declares")]
-    MissingFrames { found: usize, declared: usize },
+    /// The file ends before the declared number of frames.
+    MissingFrames {
+        /// Frames present.
+        found: usize,
+        /// Frames the `Frames:` line declares.
+        declared: usize,
+    },
     #[error("more frames than the {declared} declared")]
-    ExtraFrames { declared: usize },
+    /// More frame lines follow than the `Frames:` line declares.
+    ExtraFrames {
+        /// Frames the `Frames:` line declares.
+        declared: usize,
+    },
     #[error("no frames: a clip needs at least one")]
+    /// The file declares zero frames.
     NoFrames,
     #[error("joint `{name}` is defined twice (first on line {first})")]
-    DuplicateJoint { name: String, first: u32 },
+    /// Two joints have the same name.
+    DuplicateJoint {
+        /// The name (clipped to 40 bytes).
+        name: String,
+        /// Line of the first joint with that name.
+        first: u32,
+    },
     #[error("more than {MAX_JOINTS} joints")]
+    /// The hierarchy has more than `MAX_JOINTS` (1024) joints.
     TooManyJoints,
 }
 

@@ -47,6 +47,7 @@ pub struct MocapOptions {
     pub map: BTreeMap<String, String>,
     /// Part of the clip to play, seconds of the file.
     pub start_s: Option<f64>,
+    /// End of the part to play, seconds of the file (the last frame when absent).
     pub end_s: Option<f64>,
     /// Metres per file unit; detected from the leg length when absent.
     pub unit_m: Option<f64>,
@@ -72,17 +73,45 @@ pub enum MocapError {
     /// The file itself could not be read (its message names it).
     #[error("{0}")]
     File(crate::files::FileError),
+    /// The file is not valid BVH.
     #[error("{}:{}: {}", path.display(), source.line, source.kind)]
-    Bvh { path: PathBuf, source: BvhError },
+    Bvh {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong, and on which line.
+        source: BvhError,
+    },
+    /// The file's rig cannot be mapped onto the puppet's joints.
     #[error("{}: {source}", path.display())]
-    Rig { path: PathBuf, source: Box<RigError>, map_key: Option<String> },
+    Rig {
+        /// The file.
+        path: PathBuf,
+        /// Why the mapping failed.
+        source: Box<RigError>,
+        /// The entry of the options' `map` (its BVH joint name) at fault, if one is.
+        map_key: Option<String>,
+    },
+    /// `start_s` or `end_s` lies outside the file's frames (or `end_s` is not after `start_s`).
     #[error("{key} {value} s is outside the clip's 0–{duration_s:.3} s (or not after start_s)")]
-    Trim { key: &'static str, value: f64, duration_s: f64 },
+    Trim {
+        /// Which option: `start_s` or `end_s`.
+        key: &'static str,
+        /// The value given, seconds.
+        value: f64,
+        /// The file's duration, seconds.
+        duration_s: f64,
+    },
+    /// No `unit_m` was given and the leg length fits no known length unit.
     #[error(
         "{}: cannot tell the file's length unit from its leg ({leg:.3} units hip to ankle); give unit_m (metres per unit)",
         path.display()
     )]
-    Unit { path: PathBuf, leg: f64 },
+    Unit {
+        /// The file.
+        path: PathBuf,
+        /// The rest leg length, hip to ankle, in file units.
+        leg: f64,
+    },
 }
 
 /// The length unit for a leg of `leg` file units (hip to ankle; an adult's is 0.7–0.95 m).
@@ -103,9 +132,11 @@ pub(crate) fn detect_unit_m(leg: f64) -> Option<f64> {
 /// One servo the clip wanted beyond a limit.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Clamped {
+    /// The servo's bus ID.
     pub id: u8,
     /// Commanded-angle column name, `<joint>_<k>`.
     pub axis: String,
+    /// The largest angle beyond the limit the clip asked for, degrees.
     pub max_excess_deg: f64,
     /// Clip time of the largest excess (seconds from the played part's start, at speed 1).
     pub t_s: f64,
@@ -116,16 +147,23 @@ pub struct Clamped {
 /// What was loaded, for `summary.json`'s `mocap` member.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MocapReport {
+    /// The BVH file's path, as given.
     pub file: String,
     /// The naming scheme the rig was recognised as.
     pub rig: String,
     /// Frames played (after start_s/end_s) and the file's frame time.
     pub frames: usize,
+    /// Seconds between frames, as in the file.
     pub frame_time_s: f64,
+    /// Seconds of the played part, at speed 1.
     pub duration_s: f64,
+    /// Whether the clip repeats ([`MocapOptions::looping`]).
     pub looping: bool,
+    /// Whether the root translation is dropped ([`MocapOptions::in_place`]).
     pub in_place: bool,
+    /// Playback speed (1 = as captured).
     pub speed: f64,
+    /// Metres per file unit, given or detected.
     pub unit_m: f64,
     /// LOA-1 joint → BVH joint.
     pub mapped: BTreeMap<String, String>,
@@ -291,6 +329,7 @@ impl MocapClip {
         self.duration_s() / self.speed
     }
 
+    /// Frames in the played part (after `start_s`/`end_s`).
     #[must_use]
     pub fn frame_count(&self) -> usize {
         self.frames

@@ -265,22 +265,57 @@ pub struct RigMap {
 /// Why a rig could not be mapped.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum RigError {
+    /// Joints the puppet actuates have no BVH joint driving them.
     #[error(
         "cannot map the rig ({scheme} naming) onto the puppet: no BVH joint for {}{}; give the scenario a `map = {{ \"<BVH joint>\" = \"<H-Anim joint>\", … }}`",
         missing.join(", "),
         if unrecognised.is_empty() { String::new() } else { format!(" (not recognised: {})", list(unrecognised)) }
     )]
-    Unmapped { scheme: String, missing: Vec<&'static str>, unrecognised: Vec<String> },
+    Unmapped {
+        /// The naming scheme the rig was recognised as.
+        scheme: String,
+        /// H-Anim names of the required joints left without a BVH joint.
+        missing: Vec<&'static str>,
+        /// BVH joints whose names nothing recognised.
+        unrecognised: Vec<String>,
+    },
+    /// A custom map entry names a BVH joint the file does not have.
     #[error("the BVH has no joint `{name}`")]
-    NoSuchJoint { name: String },
+    NoSuchJoint {
+        /// The BVH joint name given.
+        name: String,
+    },
+    /// A custom map entry's value is not an LOA-1 joint name (nor "").
     #[error(
         "`{value}` is not an LOA-1 joint name (H-Anim names and aliases, or \"\" to ignore the BVH joint)"
     )]
-    NotLoa1 { value: String },
+    NotLoa1 {
+        /// The value given.
+        value: String,
+    },
+    /// Two custom map entries name the same LOA-1 joint.
     #[error("{joint} is mapped from both `{first}` and `{second}`")]
-    Twice { joint: &'static str, first: String, second: String },
+    Twice {
+        /// The LOA-1 joint's H-Anim name.
+        joint: &'static str,
+        /// The BVH joint mapped onto it first.
+        first: String,
+        /// The BVH joint mapped onto it again.
+        second: String,
+    },
+    /// A joint's BVH joint is not a descendant of its parent joint's BVH joint, so its local
+    /// rotation would mean nothing.
     #[error("{joint}'s BVH joint `{child}` is not below {parent}'s `{parent_source}` in the BVH hierarchy")]
-    NotBelow { joint: &'static str, child: String, parent: &'static str, parent_source: String },
+    NotBelow {
+        /// The LOA-1 joint's H-Anim name.
+        joint: &'static str,
+        /// The BVH joint mapped onto it.
+        child: String,
+        /// H-Anim name of its nearest mapped LOA-1 ancestor.
+        parent: &'static str,
+        /// The BVH joint mapped onto that ancestor.
+        parent_source: String,
+    },
 }
 
 fn list(names: &[String]) -> String {
@@ -307,8 +342,8 @@ pub(crate) const REQUIRED: [Joint; 8] = [
 
 /// Maps `bvh`'s joints onto LOA-1 joints. `custom` (BVH name → H-Anim name, or "" to ignore a
 /// joint) is applied first; its entries must name joints of the file. `needed(j)` tells whether
-/// the puppet actuates `j`: a needed [`REQUIRED`] joint left without a source is an error
-/// listing every such joint and the names nobody recognised.
+/// the puppet actuates `j`: a needed required joint (hip, knee, shoulder, elbow) left without a
+/// source is an error listing every such joint and the names nobody recognised.
 pub fn map_rig(
     bvh: &Bvh,
     custom: &BTreeMap<String, String>,

@@ -37,11 +37,14 @@ use crate::skeleton::Limb;
 /// Which idle behaviour.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum IdleKind {
+    /// Shifting the weight toward one foot (a sway or a full transfer).
     WeightShift,
+    /// Scratching a spot of the body with one hand.
     Scratch,
 }
 
 impl IdleKind {
+    /// The name `summary.json` and the control socket use: `weight_shift` or `scratch`.
     #[must_use]
     pub fn name(self) -> &'static str {
         match self {
@@ -54,11 +57,14 @@ impl IdleKind {
 /// Left or right (a foot or an arm).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Side {
+    /// The humanoid's left (+X).
     Left,
+    /// The humanoid's right (−X).
     Right,
 }
 
 impl Side {
+    /// `left` or `right`, as `summary.json` lists it.
     #[must_use]
     pub fn name(self) -> &'static str {
         match self {
@@ -100,10 +106,13 @@ pub struct IdleSettings {
     pub preferred_hand: Option<Side>,
     /// 0 (calm) to 1 (fidgety).
     pub nervousness: f64,
+    /// Seed of the scheduler's random generator: the same seed gives the same behaviours.
     pub seed: u64,
 }
 
 impl IdleSettings {
+    /// The settings of a scenario's `[personality]` (nervousness clamped to 0–1; a
+    /// `preferred_hand` other than `left` or `right` prefers neither), with the run's seed.
     #[must_use]
     pub fn from_personality(p: &PersonalitySpec, seed: u64) -> IdleSettings {
         let preferred_hand = match p.preferred_hand.as_str() {

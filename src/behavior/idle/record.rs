@@ -9,7 +9,9 @@ use crate::skeleton::Segment;
 /// One idle behaviour, for the run summary.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IdleRecord {
+    /// When it started, run time in seconds.
     pub t_s: f64,
+    /// Which behaviour.
     pub kind: IdleKind,
     /// The foot shifted toward, or the scratching arm.
     pub side: Side,
@@ -22,13 +24,17 @@ pub struct IdleRecord {
     /// Weight shift: whether it was a full transfer, and whether the centre of mass ended over
     /// the foot.
     pub transfer: bool,
+    /// See `transfer`.
     pub over_foot: bool,
     /// Weight shift: the pelvis at the shift (root translation), metres.
     pub pelvis: DVec3,
     /// Scratch: the spot and stroke in the humanoid frame (root at the origin), the strokes.
     pub target: DVec3,
+    /// Scratch: the surface normal at the spot (unit vector).
     pub normal: DVec3,
+    /// Scratch: one stroke's displacement, metres.
     pub stroke: DVec3,
+    /// Scratch: how many strokes.
     pub strokes: usize,
     /// Started by the control socket's `trigger`.
     pub on_demand: bool,
@@ -70,6 +76,7 @@ impl IdleRecord {
 /// `kind` with that kind's own members.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct IdleEntry {
+    /// When it started, run time in seconds.
     pub t_s: f64,
     /// [`Side::name`]: the foot shifted toward, or the scratching arm.
     pub side: String,
@@ -79,8 +86,11 @@ pub struct IdleEntry {
     pub amplitude_m: f64,
     /// From start to the end of the return (`null` while it runs).
     pub duration_ms: Option<f64>,
+    /// Started by the control socket's `trigger`.
     pub on_demand: bool,
+    /// A reflex (or an e-stop, a shutdown) took the limb before the end.
     pub aborted: bool,
+    /// `kind` and the kind's own members.
     #[serde(flatten)]
     pub detail: IdleDetail,
 }
@@ -89,6 +99,7 @@ pub struct IdleEntry {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum IdleDetail {
+    /// A weight shift.
     WeightShift {
         /// A full transfer (not a sway).
         transfer: bool,
@@ -97,12 +108,16 @@ pub enum IdleDetail {
         /// The pelvis at the shift (root translation).
         pelvis_m: [f64; 3],
     },
+    /// A scratch.
     Scratch {
         /// The spot, its surface normal and the stroke, in the humanoid frame (root at the
         /// origin).
         target: [f64; 3],
+        /// The surface normal at the spot (unit vector).
         normal: [f64; 3],
+        /// One stroke's displacement, metres.
         stroke: [f64; 3],
+        /// How many strokes.
         strokes: usize,
     },
 }

@@ -27,7 +27,9 @@ const MIN_GAP_S: f64 = 0.3;
 
 /// What the idle layer reads and writes each tick.
 pub struct IdleInput<'a> {
+    /// Run time, seconds.
     pub now_s: f64,
+    /// The puppet.
     pub config: &'a Puppet,
     /// Target angle per servo from the main motion; the idle behaviour's limbs are replaced.
     pub targets: &'a mut [f64],
@@ -132,6 +134,7 @@ impl IdleLayer {
         }
     }
 
+    /// The personality the layer was built with.
     #[must_use]
     pub fn settings(&self) -> &IdleSettings {
         &self.settings
@@ -149,11 +152,13 @@ impl IdleLayer {
         self.root
     }
 
+    /// The behaviours started so far, oldest first (at most 4096).
     #[must_use]
     pub fn records(&self) -> &[IdleRecord] {
         &self.records
     }
 
+    /// Behaviours started after the record list was full, so not in [`IdleLayer::records`].
     #[must_use]
     pub fn records_lost(&self) -> u64 {
         self.records_lost
