@@ -156,7 +156,8 @@ pub struct ReflexEntry {
     pub limb: String,
     /// [`Segment::name`] of the touching segment.
     pub segment: String,
-    /// [`Joint::name`] of the limb's end effector.
+    /// [`Joint::name`] of the joint the withdrawal moves: the elbow or knee for a contact on the
+    /// upper arm or thigh, the wrist or ankle otherwise.
     pub effector: String,
     /// The hazard's name (`(removed hazard N)` for one removed since).
     pub hazard: String,

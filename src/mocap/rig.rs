@@ -327,8 +327,9 @@ fn list(names: &[String]) -> String {
     s
 }
 
-/// Which LOA-1 joints a mapped rig must provide: the root and the puppet's actuated limb joints
-/// (shoulders, elbows, hips, knees). Others with no BVH joint are held at rest.
+/// Which LOA-1 joints a mapped rig must provide: the puppet's actuated limb joints (shoulders,
+/// elbows, hips, knees). The root always has a source (the file's root when none is named so);
+/// others with no BVH joint are held at rest.
 pub(crate) const REQUIRED: [Joint; 8] = [
     Joint::LHip,
     Joint::LKnee,
