@@ -47,6 +47,7 @@ pub struct CsvWriter<W: Write> {
 }
 
 impl<W: Write> CsvWriter<W> {
+    /// A writer to `out`; `path` names the file in error messages.
     pub fn new(out: W, path: impl Into<PathBuf>) -> CsvWriter<W> {
         CsvWriter { out, path: path.into(), line: String::with_capacity(4096), n_servos: None }
     }

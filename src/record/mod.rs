@@ -39,8 +39,11 @@ pub use self::summary::{LayerReports, RunSummary};
 use self::summary::{RecorderStats, SummaryBuilder};
 use crate::puppet::MAX_SERVOS;
 
+/// File name of the per-cycle CSV in a run directory ([`csv`]).
 pub const CSV_FILE: &str = "trajectory.csv";
+/// File name of the MCAP recording in a run directory ([`mcap`]).
 pub const MCAP_FILE: &str = "trajectory.mcap";
+/// File name of the run's summary in a run directory ([`summary`]).
 pub const SUMMARY_FILE: &str = "summary.json";
 
 /// Output buffer per trajectory file.
@@ -52,77 +55,154 @@ const CSV_FLUSH_INTERVAL: Duration = Duration::from_secs(1);
 /// Why recording failed.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
+    /// The run directory (or a parent of it) could not be made.
     #[error("cannot create run directory {}", path.display())]
     CreateDir {
+        /// The directory that could not be made.
         path: PathBuf,
+        /// The OS's error.
         #[source]
         source: io::Error,
     },
+    /// The run directory's path names something that is not a directory.
     #[error("run directory {} exists and is not a directory", path.display())]
-    NotADirectory { path: PathBuf },
+    NotADirectory {
+        /// The path given for the run directory.
+        path: PathBuf,
+    },
+    /// The run directory already holds files (a finished run's, or not a run's) and no run
+    /// holds its lock.
     #[error(
         "run directory {} already exists (it holds {}); pass another --log",
         path.display(),
         run_dir::list_entries(entries)
     )]
-    Exists { path: PathBuf, entries: Vec<String> },
+    Exists {
+        /// The run directory.
+        path: PathBuf,
+        /// What it holds besides the lock file, sorted.
+        entries: Vec<String>,
+    },
+    /// Another run holds the run directory's lock.
     #[error("run directory {} is in use by {}; pass another --log", path.display(), run_dir::holder(*pid))]
-    InUse { path: PathBuf, pid: Option<u32> },
+    InUse {
+        /// The run directory.
+        path: PathBuf,
+        /// The process holding the lock, when its lock file says.
+        pid: Option<u32>,
+    },
+    /// The run directory's entries could not be listed.
     #[error("cannot read run directory {}", path.display())]
     ReadDir {
+        /// The run directory.
         path: PathBuf,
+        /// The OS's error.
         #[source]
         source: io::Error,
     },
+    /// The run directory's lock file could not be opened, locked or written.
     #[error("cannot lock {}", path.display())]
     Lock {
+        /// The lock file.
         path: PathBuf,
+        /// The OS's error.
         #[source]
         source: io::Error,
     },
+    /// A file of the run could not be created.
     #[error("cannot create {}", path.display())]
     Create {
+        /// The file.
         path: PathBuf,
+        /// The OS's error.
         #[source]
         source: io::Error,
     },
+    /// Writing or flushing a file of the run failed.
     #[error("cannot write {}", path.display())]
     Write {
+        /// The file.
         path: PathBuf,
+        /// The OS's error.
         #[source]
         source: io::Error,
     },
+    /// The MCAP writer failed on `trajectory.mcap`.
     #[error("cannot write {}", path.display())]
     Mcap {
+        /// The MCAP file.
         path: PathBuf,
+        /// The MCAP library's error.
         #[source]
         source: ::mcap::McapError,
     },
+    /// `summary.json` could not be serialized.
     #[error("cannot write {}", path.display())]
     Json {
+        /// The summary file.
         path: PathBuf,
+        /// serde_json's error.
         #[source]
         source: serde_json::Error,
     },
+    /// A CSV column name would need quoting (it is empty or holds a comma, quote or line
+    /// break).
     #[error("{}: column name {name:?} would need quoting", path.display())]
-    BadColumnName { path: PathBuf, name: String },
+    BadColumnName {
+        /// The CSV file.
+        path: PathBuf,
+        /// The offending column name.
+        name: String,
+    },
+    /// Two CSV columns have the same name.
     #[error("{}: column {name:?} appears twice", path.display())]
-    DuplicateColumn { path: PathBuf, name: String },
+    DuplicateColumn {
+        /// The CSV file.
+        path: PathBuf,
+        /// The repeated column name.
+        name: String,
+    },
+    /// The run's axis names and servo IDs differ in number.
     #[error("the run has {axes} axis names for {servos} servos")]
-    AxisCount { axes: usize, servos: usize },
+    AxisCount {
+        /// Axis names in the [`RunInfo`].
+        axes: usize,
+        /// Servo IDs in the [`RunInfo`].
+        servos: usize,
+    },
+    /// The run has more servos than a [`Sample`] can carry.
     #[error("the run has {servos} servos, at most {MAX_SERVOS} can be recorded")]
-    TooManyServos { servos: usize },
+    TooManyServos {
+        /// Servos in the run.
+        servos: usize,
+    },
+    /// A sample's servo count differs from the run's.
     #[error("the sample of tick {tick} has {got} servos, the run has {expected}")]
-    ServoCount { tick: u64, got: u16, expected: usize },
+    ServoCount {
+        /// The sample's tick.
+        tick: u64,
+        /// The sample's `n_servos`.
+        got: u16,
+        /// Servos in the run's [`RunInfo`].
+        expected: usize,
+    },
+    /// A sample arrived before the [`Record::Start`].
     #[error("the sample of tick {tick} arrived before the run's start record")]
-    SampleBeforeStart { tick: u64 },
+    SampleBeforeStart {
+        /// The sample's tick.
+        tick: u64,
+    },
+    /// A second [`Record::Start`] arrived.
     #[error("a second start record arrived")]
     SecondStart,
+    /// The recorder thread could not be started.
     #[error("cannot start the recorder thread")]
     Spawn {
+        /// The OS's error.
         #[source]
         source: io::Error,
     },
+    /// The recorder thread panicked (no summary came back).
     #[error("the recorder thread panicked")]
     Panicked,
 }

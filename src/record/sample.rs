@@ -26,6 +26,7 @@ pub struct Sample {
     pub present: [i32; MAX_SERVOS],
     /// Whether this cycle's read succeeded (false: `present` holds older values).
     pub read_ok: bool,
+    /// Behaviour layers active in the cycle (the CSV's `behaviors` column).
     pub behaviors: Behaviors,
     /// Smallest signed distance from the body to any hazard, metres (infinite without hazards).
     pub min_hazard_distance_m: f64,
@@ -35,6 +36,8 @@ pub struct Sample {
     pub root_m: [f64; 3],
     /// Time spent reading, computing and writing, µs (from the loop's clock).
     pub phase_us: [f64; 3],
+    /// What happened in the cycle, in order: the filled slots come first, the rest are `None`
+    /// (add with [`Sample::push_event`]).
     pub events: [Option<Event>; MAX_EVENTS],
     /// Events that did not fit.
     pub events_lost: u16,
@@ -80,9 +83,13 @@ impl Sample {
 /// Static facts of a run, sent once before the first sample.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunInfo {
+    /// The puppet's name (`name` in its file).
     pub puppet: String,
+    /// The scenario's name (`name` in its file, else the file's stem).
     pub scenario: String,
+    /// Control rate, cycles per second (Hz).
     pub rate_hz: f64,
+    /// The scenario's random seed (idle behaviours, simulated faults).
     pub seed: u64,
     /// `sim`, `sim-pty` or `hardware`.
     pub backend: String,
@@ -100,6 +107,7 @@ pub struct RunInfo {
 /// Sent once after the last sample.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunEnd {
+    /// Why the run ended.
     pub reason: ShutdownReason,
     /// Whether torque was confirmed off at the end, on every servo.
     pub torque_off: bool,
@@ -123,7 +131,10 @@ pub struct RunEnd {
 #[derive(Debug, Clone)]
 #[allow(clippy::large_enum_variant)]
 pub enum Record {
+    /// The run's static facts; first, and only once.
     Start(Box<RunInfo>),
+    /// One executed cycle.
     Sample(Sample),
+    /// The run's end; the recorder writes `summary.json` and stops.
     End(Box<RunEnd>),
 }

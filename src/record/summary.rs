@@ -32,6 +32,7 @@ pub struct RunSummary {
     pub ticks: u64,
     /// Scheduled time of the last recorded cycle, s.
     pub duration_s: f64,
+    /// Control rate, Hz (0 when no `Start` arrived).
     pub rate_hz: f64,
     /// Samples the loop could not hand over (from `RunEnd`; 0 without one).
     pub dropped_samples: u64,
@@ -39,7 +40,9 @@ pub struct RunSummary {
     pub overruns: u64,
     /// Cycles whose read failed (`Sample::read_ok` false).
     pub failed_reads: u64,
+    /// How late the cycles started after their scheduled times, µs.
     pub lateness_us: Percentiles,
+    /// How long the cycles spent reading, computing and writing, µs.
     pub phase_us: Phases,
     /// Fault events by [`FaultKind::name`]; every kind is present.
     pub faults: BTreeMap<String, u64>,
@@ -53,6 +56,7 @@ pub struct RunSummary {
     pub reconnects: u64,
     /// Cycles whose goals did not go out (the write failed, or the bus was lost).
     pub undelivered: u64,
+    /// `overrun` events (a cycle started so late that whole periods were skipped).
     pub overrun_events: EventLog,
     /// `estop` and `reset` events.
     pub estop_events: EventLog,
@@ -93,38 +97,54 @@ pub struct LayerReports {
 /// The static facts of a run, from [`RunInfo`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunMeta {
+    /// The puppet's name.
     pub puppet: String,
+    /// The scenario's name.
     pub scenario: String,
+    /// The scenario's random seed.
     pub seed: u64,
+    /// `sim`, `sim-pty` or `hardware`.
     pub backend: String,
+    /// Whether times came from the simulated clock (`--fast`) rather than the monotonic one.
     pub simulated_clock: bool,
+    /// Servo IDs in config order.
     pub servo_ids: Vec<u8>,
 }
 
 /// Distribution of a duration, µs. All zero when `count` is 0.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct Percentiles {
+    /// Durations recorded (one per cycle; NaN ones are left out).
     pub count: u64,
+    /// The exact mean, µs.
     pub mean: f64,
+    /// The median, µs.
     pub p50: f64,
+    /// The 99th percentile, µs.
     pub p99: f64,
     /// The 99.9th percentile.
     pub p99_9: f64,
+    /// The exact maximum, µs.
     pub max: f64,
 }
 
 /// Per-phase durations of the cycles, µs.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct Phases {
+    /// Reading the servos' Present Position.
     pub read: Percentiles,
+    /// The tick: behaviours, kinematics and goals.
     pub compute: Percentiles,
+    /// Writing the goals (and any torque change).
     pub write: Percentiles,
 }
 
 /// A behaviour layer starting or stopping.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BehaviorEvent {
+    /// The cycle's tick (executed cycles from 0).
     pub tick: u64,
+    /// The cycle's scheduled time since the start of the run, s.
     pub t_s: f64,
     /// `start` or `stop`.
     pub event: String,
@@ -136,7 +156,9 @@ pub struct BehaviorEvent {
 /// many there were.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct EventLog {
+    /// Events of the run, listed or not.
     pub count: u64,
+    /// The first of them, in order.
     pub events: Vec<EventRecord>,
 }
 
@@ -154,8 +176,11 @@ impl EventLog {
 /// the same shape as the MCAP `/events` messages.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EventRecord {
+    /// The cycle's tick (executed cycles from 0).
     pub tick: u64,
+    /// The cycle's scheduled time since the start of the run, s.
     pub t_s: f64,
+    /// The event: its `type` and fields, flattened into this object.
     #[serde(flatten)]
     pub data: EventData,
 }
@@ -164,54 +189,90 @@ pub struct EventRecord {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum EventData {
+    /// A behaviour layer became active.
     BehaviorStart {
+        /// The layer(s), joined with `+` as in the `behaviors` column.
         behavior: String,
     },
+    /// A behaviour layer ended.
     BehaviorStop {
+        /// The layer(s), joined with `+` as in the `behaviors` column.
         behavior: String,
     },
+    /// A fault.
     Fault {
+        /// [`FaultKind::name`], e.g. `timeout`.
         kind: String,
+        /// The servo, when one is known.
         id: Option<u8>,
+        /// The status error code for `status`, the number of servos found for `watchdog`, the
+        /// tracking error in degrees (saturating at 255) for `tracking`; 0 otherwise.
         code: u8,
     },
+    /// The bus answers again after an outage.
     Reconnected {
+        /// How long the bus was lost, milliseconds.
         outage_ms: u32,
+        /// Whether the port had to be opened anew.
         reopened: bool,
     },
+    /// A servo was rebooted after an Alert (`on_alert = "reboot"`).
     AlertReboot {
+        /// The servo.
         id: u8,
+        /// Which reboot of this servo within the window (1-based).
         attempt: u8,
+        /// Whether the reboot and its start-up succeeded (false: it stays limp).
         ok: bool,
     },
+    /// A servo's Hardware Error Status after an Alert, and what the policy did.
     HardwareError {
+        /// The servo.
         id: u8,
+        /// Hardware Error Status (register 70) bits.
         status: u8,
+        /// Whether the servo was made limp (torque off) for it.
         limp: bool,
     },
+    /// Cycles skipped because this one started late.
     Overrun {
+        /// Whole periods skipped.
         skipped: u32,
+        /// How late this cycle started, µs.
         late_us: f64,
     },
+    /// The e-stop latched.
     Estop {
+        /// Torque went off (`estop = "torque_off"`) rather than holding the pose.
         torque_off: bool,
     },
+    /// A latched e-stop or limp servos were cleared.
     Reset,
+    /// The ramp to rest began.
     ShutdownStart {
+        /// [`ShutdownReason::name`](crate::tick::ShutdownReason::name), e.g. `signal`.
         reason: String,
     },
+    /// Torque went off on every servo (the run is finished).
     TorqueOff,
+    /// A withdrawal reflex started.
     Reflex {
+        /// The limb's place in [`Limb::ALL`](crate::skeleton::Limb::ALL): 0 `l_arm`, 1 `r_arm`,
+        /// 2 `l_leg`, 3 `r_leg`.
         limb: u8,
+        /// The hazard's id within the run: the scenario's are 0, 1, … in file order, added ones
+        /// count on (saturating at 65535).
         hazard: u16,
     },
     /// Events of the cycle that did not fit in its sample.
     EventsLost {
+        /// How many.
         count: u16,
     },
 }
 
 impl EventData {
+    /// The JSON form of `event`.
     #[must_use]
     pub fn from_event(event: &Event) -> EventData {
         match *event {
@@ -236,6 +297,7 @@ impl EventData {
 pub struct ShutdownRecord {
     /// [`ShutdownReason::name`](crate::tick::ShutdownReason::name).
     pub reason: String,
+    /// Whether torque was confirmed off on every servo at the end.
     pub torque_off: bool,
     /// Servos whose torque could not be confirmed off (empty when `torque_off`).
     pub torque_unconfirmed: Vec<u8>,
@@ -339,6 +401,7 @@ impl Default for SummaryBuilder {
 }
 
 impl SummaryBuilder {
+    /// A builder that has seen no record yet.
     #[must_use]
     pub fn new() -> SummaryBuilder {
         SummaryBuilder {
@@ -365,6 +428,7 @@ impl SummaryBuilder {
         }
     }
 
+    /// Takes the run's static facts from its `Start` record.
     pub fn start(&mut self, info: &RunInfo) {
         self.rate_hz = info.rate_hz;
         self.run = Some(RunMeta {
@@ -377,6 +441,7 @@ impl SummaryBuilder {
         });
     }
 
+    /// Counts one cycle: its read and write, latencies and events.
     pub fn sample(&mut self, s: &Sample) {
         self.ticks += 1;
         self.last = (s.tick, s.t_s);

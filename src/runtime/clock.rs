@@ -9,6 +9,7 @@ use super::rt::{monotonic_now, sleep_until_monotonic};
 
 /// Time for the control loop: durations since the clock's own start.
 pub trait Clock {
+    /// Time since the clock's start.
     fn now(&self) -> Duration;
     /// Waits until `t`; returns at once when `t` has passed.
     fn sleep_until(&mut self, t: Duration);
@@ -24,6 +25,7 @@ pub struct MonotonicClock {
 }
 
 impl MonotonicClock {
+    /// A clock starting now, keeping no simulator in step.
     #[must_use]
     pub fn new() -> MonotonicClock {
         MonotonicClock { epoch: monotonic_now(), sim: None }
@@ -78,6 +80,7 @@ pub struct SimulatedClock {
 }
 
 impl SimulatedClock {
+    /// The virtual clock `clock` of the simulator `sim`.
     #[must_use]
     pub fn new(sim: SharedSim, clock: SimClock) -> SimulatedClock {
         SimulatedClock { clock, sim }

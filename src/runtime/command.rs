@@ -37,22 +37,32 @@ pub enum Command {
     Reset {},
     /// Replace the main motion.
     SetMotion {
+        /// The new main motion, as a scenario's `[motion]` gives it.
         motion: MotionSpec,
     },
+    /// Add a hazard to the run.
     AddHazard {
+        /// The hazard, as a scenario's `[[hazard]]` gives it (a mesh file must be inside the
+        /// scenario's directory).
         hazard: HazardSpec,
     },
     /// Move a hazard so its reference point is at `position` (metres, humanoid frame).
     MoveHazard {
+        /// The hazard's name.
         name: String,
+        /// Where its reference point goes, metres (humanoid frame).
         position: [f64; 3],
     },
+    /// Remove a hazard from the run.
     RemoveHazard {
+        /// The hazard's name.
         name: String,
     },
     /// Start an idle behaviour now: `weight_shift` or `scratch`, optionally on a side.
     Trigger {
+        /// `weight_shift` or `scratch`.
         behavior: String,
+        /// `left` or `right`; absent: the behaviour picks.
         #[serde(default)]
         side: Option<String>,
     },
@@ -63,18 +73,25 @@ pub enum Command {
 /// What the loop is asked to do: validated, owning everything it needs.
 #[derive(Debug, Clone)]
 pub enum Request {
+    /// Answer with the loop's [`Status`].
     Status,
+    /// Latch the e-stop.
     Estop,
+    /// Clear a latched e-stop.
     Reset,
     /// Built in the socket thread, so the loop does not allocate for it.
     SetMotion(Box<MainMotion>),
     /// Already carried out on the socket's thread (hazard changes, see
     /// [`super::hazards::HazardWorld`]): the answer to give.
     Answered(Outcome),
+    /// Start an idle behaviour now.
     Trigger {
+        /// Which behaviour.
         behavior: IdleKind,
+        /// On which side; `None`: the behaviour picks.
         side: Option<Side>,
     },
+    /// Ramp to rest and turn torque off, as a signal would.
     Shutdown,
 }
 
@@ -82,7 +99,9 @@ pub enum Request {
 /// (BVH clips, hazard meshes) must be in (the scenario's).
 #[derive(Debug, Clone)]
 pub struct RequestContext {
+    /// The puppet commands are checked against.
     pub config: Puppet,
+    /// The scenario's directory: files that commands name must be inside it.
     pub base_dir: PathBuf,
     /// The run's hazards, which hazard commands change here and hand to the loop ready.
     pub hazards: Arc<HazardWorld>,
@@ -100,28 +119,44 @@ impl RequestContext {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum IdleKind {
+    /// Shift the weight toward one foot (`weight_shift`).
     WeightShift,
+    /// Scratch a spot of the body with one hand (`scratch`).
     Scratch,
 }
 
+/// The side of a triggered idle behaviour: the foot a weight shift goes toward first, or the
+/// scratching hand.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Side {
+    /// The humanoid's left, +X (`left`).
     Left,
+    /// The humanoid's right, −X (`right`).
     Right,
 }
 
 /// Why a command was refused before reaching the loop.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum CommandError {
+    /// The line is longer than [`MAX_LINE_BYTES`].
     #[error("line is longer than {MAX_LINE_BYTES} bytes")]
     TooLong,
+    /// The line is not a command's JSON; serde_json's message.
     #[error("not valid JSON for a command: {0}")]
     Parse(String),
+    /// The command is well-formed but names something invalid for this puppet or run.
     #[error("{key}: {message}")]
-    Invalid { key: String, message: String },
+    Invalid {
+        /// Where in the command, e.g. `motion.period_s` or `side`.
+        key: String,
+        /// What is wrong there.
+        message: String,
+    },
+    /// The loop's request queue is full.
     #[error("the control loop is busy; try again")]
     Busy,
+    /// The loop did not answer within [`ANSWER_TIMEOUT`](super::socket::ANSWER_TIMEOUT).
     #[error("the control loop did not answer")]
     NoAnswer,
 }
@@ -224,18 +259,31 @@ fn beneath(ctx: &RequestContext, file: &str, key: &str) -> Result<String, Comman
 /// The loop's state, as `status` reports it. Plain data: the loop fills it without allocating.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Status {
+    /// Cycles executed so far.
     pub tick: u64,
+    /// The current cycle's scheduled time since the start of the run, s.
     pub t_s: f64,
+    /// Control rate, Hz.
     pub rate_hz: f64,
+    /// Active behaviour layers, joined with `+` (e.g. `walk+reflex`).
     #[serde(serialize_with = "behaviors_as_string")]
     pub behaviors: Behaviors,
+    /// Whether the e-stop is latched.
     pub estop: bool,
+    /// Whether the shutdown ramp (or torque off) has begun.
     pub shutting_down: bool,
+    /// Cycles skipped by overruns so far.
     pub overruns: u64,
+    /// Samples the loop could not hand to the recorder so far.
     pub dropped_samples: u64,
+    /// Failed position reads so far.
     pub read_faults: u64,
+    /// Failed position reads in a row, up to now.
     pub consecutive_read_faults: u32,
+    /// Hazards in the loop's model.
     pub hazards: usize,
+    /// Smallest body–hazard distance of the last cycle, metres; `None` when no hazard is within
+    /// the sense range.
     pub min_hazard_distance_m: Option<f64>,
 }
 
@@ -246,22 +294,29 @@ fn behaviors_as_string<S: serde::Serializer>(b: &Behaviors, s: S) -> Result<S::O
 /// The loop's answer to a request.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Outcome {
+    /// Carried out.
     Done,
+    /// The answer to [`Request::Status`].
     Status(Status),
+    /// Not carried out, and why (e.g. "no such hazard").
     Refused(&'static str),
 }
 
 /// One reply line: `{"ok": true, ...}` or `{"ok": false, "error": "..."}`.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Reply {
+    /// Whether the command was carried out.
     pub ok: bool,
+    /// Why not, when `ok` is false.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
+    /// The loop's state, for `status`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub status: Option<Status>,
 }
 
 impl Reply {
+    /// The reply for the loop's answer.
     #[must_use]
     pub fn from_outcome(outcome: Outcome) -> Reply {
         match outcome {
@@ -271,6 +326,7 @@ impl Reply {
         }
     }
 
+    /// The reply for a command refused before reaching the loop.
     #[must_use]
     pub fn from_error(e: &CommandError) -> Reply {
         Reply { ok: false, error: Some(e.to_string()), status: None }
@@ -290,7 +346,9 @@ impl Reply {
 /// `try_send` on a channel of capacity one, so it never blocks.
 #[derive(Debug)]
 pub struct Envelope {
+    /// What the loop is asked to do.
     pub request: Request,
+    /// Where the loop sends its answer.
     pub reply: crossbeam_channel::Sender<Outcome>,
 }
 

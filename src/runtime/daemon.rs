@@ -26,14 +26,27 @@ use crate::settings::BusSettings;
 #[derive(Debug, Clone)]
 pub enum Backend {
     /// The in-process simulator; `fast` runs it on its virtual clock as fast as possible.
-    Sim { fast: bool, options: SimOptions },
+    Sim {
+        /// Run on the simulator's virtual clock as fast as possible (`--fast`), not in real
+        /// time.
+        fast: bool,
+        /// The simulator's settings (its seed is replaced by the scenario's).
+        options: SimOptions,
+    },
     /// A pseudo-terminal served by `flinch sim --pty`.
-    SimPty { path: PathBuf },
+    SimPty {
+        /// The pseudo-terminal's device path.
+        path: PathBuf,
+    },
     /// A real serial device (a U2D2).
-    Port { path: PathBuf },
+    Port {
+        /// The serial device's path, e.g. `/dev/ttyUSB0`.
+        path: PathBuf,
+    },
 }
 
 impl Backend {
+    /// `sim`, `sim-pty` or `hardware`, as the records name the backend.
     #[must_use]
     pub fn name(&self) -> &'static str {
         match self {
@@ -47,10 +60,14 @@ impl Backend {
 /// Daemon settings beyond the scenario.
 #[derive(Debug, Clone)]
 pub struct DaemonOptions {
+    /// Seconds of main motion before the shutdown ramp; `None`: the scenario's `duration_s`.
     pub duration_s: Option<f64>,
+    /// The run directory; `None`: a new `runs/<UTC time>` under the current directory.
     pub log_dir: Option<PathBuf>,
     /// Serve the control socket (in this directory, or the default one).
     pub socket: bool,
+    /// The control socket's directory; `None`: `$XDG_RUNTIME_DIR/flinch` when it exists, else
+    /// the run directory.
     pub socket_dir: Option<PathBuf>,
     /// Handle SIGINT/SIGTERM (ramp to rest, torque off; a second one: torque off at once) and
     /// SIGUSR1 (latch the e-stop).
@@ -75,26 +92,40 @@ impl Default for DaemonOptions {
 /// Why `flinch run` failed.
 #[derive(Debug, thiserror::Error)]
 pub enum DaemonError {
+    /// The run itself failed.
     #[error(transparent)]
     Run(#[from] RunError),
+    /// The serial port or pseudo-terminal could not be opened.
     #[error("opening the bus")]
     Open(#[from] BusError),
+    /// The in-process simulator could not be set up.
     #[error("simulator")]
     Sim(#[from] flinch_sim::SimError),
+    /// The control socket could not be set up.
     #[error("control socket")]
     Socket(#[from] socket::SocketError),
+    /// The scenario's hazards or the body's meshes could not be built.
     #[error("hazards")]
     Hazards(#[from] crate::proximity::ProximityError),
+    /// The run directory could not be taken.
     #[error(transparent)]
     RunDir(#[from] RecordError),
+    /// A signal handler could not be installed.
     #[error("cannot handle signal {signal}: {source}")]
-    Signal { signal: i32, source: std::io::Error },
+    Signal {
+        /// The signal's number (SIGINT, SIGTERM or SIGUSR1).
+        signal: i32,
+        /// The OS's error.
+        source: std::io::Error,
+    },
+    /// The rate cannot fit on the bus (and `force` was not set).
     #[error(transparent)]
     TooSlow(#[from] crate::runtime::wire::TooSlow),
 }
 
 /// What the daemon prints at start.
 pub trait Reporter {
+    /// Reports one line of text (no newline).
     fn line(&mut self, text: &str);
 }
 

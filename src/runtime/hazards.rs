@@ -14,9 +14,11 @@ use glam::DVec3;
 
 use crate::proximity::{Hazard, HazardId, HazardSet, MAX_HAZARDS};
 
-/// Why a hazard command was refused.
+/// Why `add_hazard` was refused: the name is taken.
 pub const DUPLICATE: &str = "a hazard of that name exists";
+/// Why `move_hazard` or `remove_hazard` was refused: no hazard has that name.
 pub const UNKNOWN: &str = "no such hazard";
+/// Why `add_hazard` was refused: the run already holds the most hazards it can (256).
 pub const FULL: &str = "the run has 256 hazards, the most it can hold: remove one first";
 
 struct Mirror {
@@ -109,6 +111,7 @@ impl HazardWorld {
         self.mirror().hazards.len()
     }
 
+    /// Whether there are no hazards now.
     #[must_use]
     pub fn is_empty(&self) -> bool {
         self.len() == 0

@@ -41,6 +41,7 @@ pub struct Link<'a> {
 }
 
 impl<'a> Link<'a> {
+    /// Wraps `bus`, with no events queued.
     #[must_use]
     pub fn new(bus: &'a mut dyn Bus) -> Link<'a> {
         Link { bus, queue: VecDeque::with_capacity(QUEUE), lost: 0, gone: false }

@@ -22,8 +22,11 @@ pub struct RtOptions {
 /// One setup step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RtStep {
+    /// SCHED_FIFO at this priority (1–99).
     Priority(u8),
+    /// Affinity to this CPU.
     Cpu(usize),
+    /// `mlockall(MCL_CURRENT | MCL_FUTURE)`.
     LockMemory,
 }
 
@@ -40,8 +43,11 @@ impl fmt::Display for RtStep {
 /// A step that did not happen, with the OS's reason and what would make it work.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RtWarning {
+    /// The step that failed.
     pub step: RtStep,
+    /// The OS's error number (`errno`).
     pub errno: i32,
+    /// What would make the step work, ending in "continuing without".
     pub hint: &'static str,
 }
 
@@ -97,7 +103,9 @@ fn hint(step: RtStep, errno: i32) -> &'static str {
 /// What [`apply`] did.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct RtReport {
+    /// The steps that took effect.
     pub applied: Vec<RtStep>,
+    /// The steps that did not, with why.
     pub warnings: Vec<RtWarning>,
 }
 

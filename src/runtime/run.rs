@@ -72,6 +72,9 @@ pub struct RunOptions {
 }
 
 impl RunOptions {
+    /// Options for `duration_s` seconds of motion recorded in `log_dir` on `backend`; the rest
+    /// are the defaults (4096 samples of recorder capacity, 0.5 ms read margin, no real-time
+    /// setup, no `force`).
     #[must_use]
     pub fn new(duration_s: f64, log_dir: PathBuf, backend: &str) -> RunOptions {
         RunOptions {
@@ -89,14 +92,19 @@ impl RunOptions {
 /// Why a run could not be carried out.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
+    /// Preparing the servos failed.
     #[error("start-up")]
     Startup(#[from] StartupError),
+    /// A bus transaction outside the cycle's read and write failed.
     #[error("bus")]
     Bus(#[from] BusError),
+    /// The recorder failed.
     #[error("recorder")]
     Record(#[from] RecordError),
+    /// The scenario's hazards or the body's volumes could not be built.
     #[error("hazards")]
     Proximity(#[from] ProximityError),
+    /// The rate cannot fit on the bus with the firmware found (and `force` was not set).
     #[error(transparent)]
     TooSlow(#[from] TooSlow),
 }
@@ -104,16 +112,23 @@ pub enum RunError {
 /// What a finished run reports.
 #[derive(Debug, Clone)]
 pub struct RunReport {
+    /// The run directory.
     pub dir: PathBuf,
+    /// What the recorder wrote to `summary.json`.
     pub summary: RunSummary,
+    /// Why the run ended.
     pub reason: ShutdownReason,
     /// Torque confirmed off on every servo.
     pub torque_off: bool,
     /// Servos whose torque could not be confirmed off.
     pub torque_unconfirmed: Vec<u8>,
+    /// Cycles executed.
     pub ticks: u64,
+    /// Cycles skipped by overruns.
     pub overruns: u64,
+    /// Samples the loop could not hand to the recorder (channel full).
     pub dropped_samples: u64,
+    /// What start-up found and did.
     pub prepared: Prepared,
 }
 

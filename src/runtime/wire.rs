@@ -27,7 +27,10 @@ fn seconds(bytes: f64, baud: u32) -> f64 {
 /// One cycle's time on the wire.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CycleWire {
+    /// The position read: Sync Read request and replies, plus every servo's Return Delay Time,
+    /// seconds.
     pub read_s: f64,
+    /// The Sync Write of the goals, seconds.
     pub write_s: f64,
 }
 
@@ -48,6 +51,7 @@ impl CycleWire {
         CycleWire::of(n, bus.baud_rate, bus.return_delay_us, fast_sync_read)
     }
 
+    /// Read and write together, seconds.
     #[must_use]
     pub fn total_s(&self) -> f64 {
         self.read_s + self.write_s
@@ -81,15 +85,24 @@ pub fn read_timeout(n: usize, settings: &RunSettings, fast_sync_read: bool, marg
      --force runs anyway"
 )]
 pub struct TooSlow {
+    /// The control rate asked for, Hz.
     pub rate_hz: f64,
+    /// Its period, milliseconds.
     pub period_ms: f64,
+    /// Servos on the bus.
     pub servos: usize,
+    /// The bus's baud rate.
     pub baud: u32,
+    /// A cycle's read and write on the wire, milliseconds.
     pub wire_ms: f64,
+    /// The read's share, milliseconds.
     pub read_ms: f64,
+    /// The write's share, milliseconds.
     pub write_ms: f64,
     /// ", plain Sync Read: the firmware has no Fast Sync Read" when that is why.
     pub sync: &'static str,
+    /// What would make the cycle fit (a lower rate, a higher baud rate, fewer servos per bus),
+    /// joined with `, `.
     pub ways: String,
 }
 

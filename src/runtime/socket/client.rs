@@ -13,27 +13,59 @@ use super::*;
 /// Why `flinch ctl` got no reply.
 #[derive(Debug, thiserror::Error)]
 pub enum CtlError {
+    /// Nothing is at the socket's path.
     #[error("no control socket at {path} (is flinch running? pass --socket or set FLINCH_SOCKET)")]
-    NotFound { path: PathBuf },
+    NotFound {
+        /// The socket's path.
+        path: PathBuf,
+    },
+    /// The socket file is there but nobody listens on it.
     #[error("nothing is listening on {path} (flinch is not running; the socket is stale)")]
-    Refused { path: PathBuf },
+    Refused {
+        /// The socket's path.
+        path: PathBuf,
+    },
+    /// Connecting failed otherwise.
     #[error("cannot connect to {path}")]
     Connect {
+        /// The socket's path.
         path: PathBuf,
+        /// The OS's error.
         #[source]
         source: io::Error,
     },
+    /// The exchange took longer than its timeout.
     #[error("no reply from {path} within {} ms", timeout.as_millis())]
-    Timeout { path: PathBuf, timeout: Duration },
+    Timeout {
+        /// The socket's path.
+        path: PathBuf,
+        /// The timeout the exchange had.
+        timeout: Duration,
+    },
+    /// The server closed the connection before a whole reply line.
     #[error("{path} closed the connection without replying")]
-    Closed { path: PathBuf },
+    Closed {
+        /// The socket's path.
+        path: PathBuf,
+    },
+    /// The reply line is longer than [`MAX_LINE_BYTES`].
     #[error("the reply from {path} is longer than {MAX_LINE_BYTES} bytes")]
-    ReplyTooLong { path: PathBuf },
+    ReplyTooLong {
+        /// The socket's path.
+        path: PathBuf,
+    },
+    /// The reply line is not UTF-8.
     #[error("the reply from {path} is not valid UTF-8")]
-    ReplyNotUtf8 { path: PathBuf },
+    ReplyNotUtf8 {
+        /// The socket's path.
+        path: PathBuf,
+    },
+    /// Reading or writing the connection failed.
     #[error("talking to {path}")]
     Io {
+        /// The socket's path.
         path: PathBuf,
+        /// The OS's error.
         #[source]
         source: io::Error,
     },

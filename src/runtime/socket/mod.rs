@@ -75,47 +75,93 @@ impl Default for SocketOptions {
 /// Why the control socket could not be set up.
 #[derive(Debug, thiserror::Error)]
 pub enum SocketError {
+    /// The socket's directory (or a parent of it) could not be made or looked at.
     #[error("cannot create the control socket directory {path}")]
     CreateDir {
+        /// The socket's directory.
         path: PathBuf,
+        /// The OS's error.
         #[source]
         source: io::Error,
     },
+    /// The socket's directory path names something that is not a directory.
     #[error("{path} is not a directory")]
-    NotADirectory { path: PathBuf },
+    NotADirectory {
+        /// The path given for the directory.
+        path: PathBuf,
+    },
+    /// The existing socket directory belongs to another user.
     #[error("the control socket directory {path} belongs to uid {owner}, not to this user (uid {uid})")]
-    ForeignDir { path: PathBuf, owner: u32, uid: u32 },
+    ForeignDir {
+        /// The socket's directory.
+        path: PathBuf,
+        /// The directory's owner.
+        owner: u32,
+        /// This process's effective uid.
+        uid: u32,
+    },
+    /// The existing socket directory lets group or others in (flinch does not change its mode).
     #[error(
         "{path} has mode {mode:04o} (group/others can {access}): the control socket needs a directory \
          only you can enter; choose another --socket-dir or chmod 700 it"
     )]
-    OpenDir { path: PathBuf, mode: u32, access: &'static str },
+    OpenDir {
+        /// The socket's directory.
+        path: PathBuf,
+        /// Its permission bits.
+        mode: u32,
+        /// What group or others can do there: `write`, `enter` or `list it`.
+        access: &'static str,
+    },
+    /// The socket file's mode could not be set.
     #[error("cannot set the mode of {path} to {mode:o}")]
     Chmod {
+        /// The file.
         path: PathBuf,
+        /// The permission bits asked for.
         mode: u32,
+        /// The OS's error.
         #[source]
         source: io::Error,
     },
+    /// Another process answers on the socket.
     #[error("another flinch{} is running: it answers on {path}", pid_note(*pid))]
-    AlreadyRunning { path: PathBuf, pid: Option<u32> },
+    AlreadyRunning {
+        /// The socket.
+        path: PathBuf,
+        /// The listening process, when the kernel says (`SO_PEERCRED`).
+        pid: Option<u32>,
+    },
+    /// Something other than a socket is at the socket's path.
     #[error("{path} exists and is not a socket; not replacing it")]
-    NotASocket { path: PathBuf },
+    NotASocket {
+        /// The socket's path.
+        path: PathBuf,
+    },
+    /// A socket file nobody listens on could not be removed.
     #[error("cannot remove the stale socket {path}")]
     RemoveStale {
+        /// The stale socket.
         path: PathBuf,
+        /// The OS's error.
         #[source]
         source: io::Error,
     },
+    /// The socket could not be bound.
     #[error("cannot listen on {path}")]
     Bind {
+        /// The socket's path.
         path: PathBuf,
+        /// The OS's error.
         #[source]
         source: io::Error,
     },
+    /// The socket's threads could not be started.
     #[error("cannot start the control socket's thread for {path}")]
     Thread {
+        /// The socket's path.
         path: PathBuf,
+        /// The OS's error.
         #[source]
         source: io::Error,
     },
