@@ -57,34 +57,84 @@ impl FileKind {
 #[derive(Debug, thiserror::Error)]
 pub enum FileError {
     // The I/O error is in the message, so it is not also a `source` (a chain would repeat it).
+    /// The file cannot be opened (or, for a path from the control socket, resolved).
     #[error("cannot open {}: {cause}", path.display())]
-    Open { path: PathBuf, cause: io::Error },
+    Open {
+        /// The file, as named.
+        path: PathBuf,
+        /// The operating system's reason.
+        cause: io::Error,
+    },
+    /// The path names a directory, device, FIFO or socket, not a regular file.
     #[error("{} is not a regular file ({what})", path.display())]
-    NotRegular { path: PathBuf, what: &'static str },
+    NotRegular {
+        /// The file, as named.
+        path: PathBuf,
+        /// What it is instead (`a directory`, `a FIFO`, …).
+        what: &'static str,
+    },
+    /// The file is larger than its kind's limit ([`FileKind::limit`]).
     #[error(
         "{} is {}, over the {} MiB limit for {} files",
         path.display(), Size { bytes: *size, limit: kind.limit() }, kind.limit() / MIB, kind.name()
     )]
-    TooLarge { path: PathBuf, size: u64, kind: FileKind },
+    TooLarge {
+        /// The file, as named.
+        path: PathBuf,
+        /// Its size, bytes (what was read, if it grew while being read).
+        size: u64,
+        /// What it was read as, which sets the limit.
+        kind: FileKind,
+    },
+    /// The file was opened but reading it failed.
     #[error("cannot read {}: {cause}", path.display())]
-    Read { path: PathBuf, cause: io::Error },
+    Read {
+        /// The file, as named.
+        path: PathBuf,
+        /// The operating system's reason.
+        cause: io::Error,
+    },
+    /// The file holds a NUL byte or is not valid UTF-8.
     #[error("{} is not a text file (byte {offset} is {why})", path.display())]
-    NotText { path: PathBuf, offset: usize, why: &'static str },
+    NotText {
+        /// The file, as named.
+        path: PathBuf,
+        /// Offset of the first offending byte, 0-based, bytes.
+        offset: usize,
+        /// What is wrong with it (`NUL` or `not UTF-8`).
+        why: &'static str,
+    },
+    /// A path from the control socket is absolute.
     #[error(
         "`{}` is an absolute path; a file named over the control socket must be relative to the scenario's directory",
         path.display()
     )]
-    Absolute { path: PathBuf },
+    Absolute {
+        /// The path, as given.
+        path: PathBuf,
+    },
+    /// A path from the control socket contains a `..` component.
     #[error(
         "`{}` contains `..`; a file named over the control socket must be inside the scenario's directory",
         path.display()
     )]
-    ParentDir { path: PathBuf },
+    ParentDir {
+        /// The path, as given.
+        path: PathBuf,
+    },
+    /// A path from the control socket leads (through symlinks) outside the scenario's directory.
     #[error(
         "`{}` resolves to {}, outside the scenario's directory {}",
         path.display(), resolved.display(), base.display()
     )]
-    Outside { path: PathBuf, resolved: PathBuf, base: PathBuf },
+    Outside {
+        /// The path, as given.
+        path: PathBuf,
+        /// Where it leads, canonical.
+        resolved: PathBuf,
+        /// The scenario's directory, canonical.
+        base: PathBuf,
+    },
 }
 
 /// A size for a message: MiB to one decimal, or bytes where that would not show it is over

@@ -17,6 +17,7 @@ use crate::skeleton::{Joint, Segment, Skeleton, SkeletonSource};
 pub struct JointReport {
     /// Canonical HAnim 2.0 name.
     pub name: &'static str,
+    /// The parent joint in the body's tree (canonical name); null for `humanoid_root`.
     pub parent: Option<&'static str>,
     /// World centre at rest, metres.
     pub center: [f64; 3],
@@ -29,48 +30,76 @@ pub struct JointReport {
 /// One servo of the puppet.
 #[derive(Debug, Clone, Serialize)]
 pub struct ServoReport {
+    /// Dynamixel ID, 0–252.
     pub id: u8,
+    /// The servo model's name (`XM430-W350`, …).
     pub model: &'static str,
+    /// The model's Dynamixel model number (control table address 0).
     pub model_number: u16,
+    /// The LOA-1 joint it drives (canonical name).
     pub joint: &'static str,
+    /// Rotation axis in the joint's rest frame (aligned with the humanoid frame), unit length.
     pub axis: [f64; 3],
+    /// +1 when increasing ticks turn the joint positively about `axis`, −1 otherwise.
     pub sign: i8,
+    /// Tick reading at which the joint angle is zero.
     pub offset_ticks: i32,
+    /// Ticks in one full turn of the servo.
     pub ticks_per_rev: u32,
+    /// Lower joint angle limit, radians.
     pub min_rad: f64,
+    /// Upper joint angle limit, radians.
     pub max_rad: f64,
     /// The limits in ticks, low <= high.
     pub min_ticks: i64,
+    /// The higher of the two limits, ticks.
     pub max_ticks: i64,
+    /// Largest joint speed the controller may command, rad/s.
     pub velocity_limit_rad_s: f64,
 }
 
+/// One LOA-1 segment of the puppet's body.
 #[derive(Debug, Clone, Serialize)]
 pub struct SegmentReport {
+    /// The segment's LOA-1 name (`l_thigh`, …).
     pub name: &'static str,
+    /// The joint that moves it (canonical name).
     pub joint: &'static str,
+    /// The radius of its collision capsule, metres.
     pub radius_m: f64,
 }
 
+/// The servo bus a puppet is run on.
 #[derive(Debug, Clone, Serialize)]
 pub struct BusReport {
+    /// The serial port (`/dev/ttyUSB0`, …).
     pub port: String,
+    /// The bus speed, bits per second.
     pub baud_rate: u32,
+    /// The servos' return delay, microseconds.
     pub return_delay_us: u32,
 }
 
 /// `flinch check --json`.
 #[derive(Debug, Clone, Serialize)]
 pub struct CheckReport {
+    /// The puppet's name.
     pub puppet: String,
+    /// The puppet file it was read from.
     pub file: String,
     /// `builtin` or the model file path.
     pub skeleton: String,
+    /// The control rate, hertz.
     pub rate_hz: f64,
+    /// The servo bus.
     pub bus: BusReport,
+    /// The 18 LOA-1 joints, parents before children.
     pub joints: Vec<JointReport>,
+    /// The servos, in file order.
     pub servos: Vec<ServoReport>,
+    /// LOA-1 joints no servo drives, kept at rest (canonical names).
     pub passive_joints: Vec<&'static str>,
+    /// The 18 LOA-1 segments, in [`Segment::ALL`] order.
     pub segments: Vec<SegmentReport>,
     /// A fault in the model file's segment geometry (`line:column: what`): the skeleton is fine,
     /// but `segment_geometry = "model"` would fail. `null` when there is none.
@@ -85,6 +114,7 @@ fn source_label(source: &SkeletonSource) -> String {
 }
 
 impl CheckReport {
+    /// The report of a validated puppet and its run settings.
     #[must_use]
     pub fn new(config: &Puppet, settings: &RunSettings) -> CheckReport {
         let body = &config.body;
@@ -225,6 +255,8 @@ pub struct SkeletonJointReport {
     pub canonical: Option<&'static str>,
     /// The parent as spelled in the file.
     pub parent: Option<String>,
+    /// The parent's canonical HAnim 2.0 name (null for the root, or a parent that is not an
+    /// H-Anim joint).
     pub parent_canonical: Option<&'static str>,
     /// World centre at rest, metres.
     pub center: [f64; 3],
@@ -232,22 +264,27 @@ pub struct SkeletonJointReport {
     pub loa1: bool,
     /// For LOA-1 joints, the nearest LOA-1 ancestor (canonical name).
     pub loa1_parent: Option<&'static str>,
-    /// 1-based line and column of the joint in the file.
+    /// 1-based line of the joint in the file (0 for the built-in body).
     pub line: u32,
+    /// 1-based column of the joint in the file, in characters (0 for the built-in body).
     pub column: u32,
 }
 
 /// `flinch skeleton --json`.
 #[derive(Debug, Clone, Serialize)]
 pub struct SkeletonReport {
+    /// The humanoid's name in the model file (may be empty).
     pub model: String,
+    /// `builtin` or the model file path.
     pub file: String,
+    /// Every joint of the model, parents before children.
     pub joints: Vec<SkeletonJointReport>,
     /// LOA-1 joints the model lacks.
     pub missing_loa1: Vec<&'static str>,
 }
 
 impl SkeletonReport {
+    /// The report of a skeleton.
     #[must_use]
     pub fn new(skeleton: &Skeleton) -> SkeletonReport {
         let joints = skeleton
@@ -277,6 +314,7 @@ impl SkeletonReport {
         }
     }
 
+    /// The human-readable table.
     #[must_use]
     pub fn to_table(&self) -> String {
         let mut out = String::new();

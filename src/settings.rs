@@ -12,6 +12,7 @@ pub const X_SERIES_BAUD_RATES: [u32; 8] =
 pub struct BusSettings {
     /// Serial device, e.g. `/dev/ttyUSB0`.
     pub port: String,
+    /// Bus speed, bits per second: one of [`X_SERIES_BAUD_RATES`].
     pub baud_rate: u32,
     /// Return Delay Time to program into every servo, µs (even, 0–508).
     pub return_delay_us: u32,
@@ -48,11 +49,17 @@ pub enum AlertPolicy {
     Stop,
     /// Reboot the servo (clears the error), run its start-up again and ramp it on from where it
     /// is; after `max` reboots within `window_s`, it stays limp like `servo_limp`.
-    Reboot { max: u32, window_s: f64 },
+    Reboot {
+        /// Reboots a servo may have within `window_s` (1–100).
+        max: u32,
+        /// The sliding window the reboots are counted in, seconds.
+        window_s: f64,
+    },
 }
 
 /// Reboots per servo within the window, by default (`alert_reboots`, `alert_reboot_window_s`).
 pub const DEFAULT_ALERT_REBOOTS: u32 = 3;
+/// The window those reboots are counted in, seconds, by default (`alert_reboot_window_s`).
 pub const DEFAULT_ALERT_REBOOT_WINDOW_S: f64 = 300.0;
 
 /// Safety settings (`[safety]`).
@@ -60,12 +67,15 @@ pub const DEFAULT_ALERT_REBOOT_WINDOW_S: f64 = 300.0;
 pub struct Safety {
     /// Fraction of each velocity limit used while ramping from the measured pose at start.
     pub start_speed: f64,
+    /// What an e-stop does to the servos.
     pub estop: EstopMode,
     /// Time allowed to ramp to rest after a signal, before torque goes off.
     pub shutdown_time_s: f64,
     /// Consecutive failed reads before `on_read_failure` applies.
     pub max_failed_reads: u32,
+    /// What happens after `max_failed_reads` consecutive failed reads.
     pub on_read_failure: ReadFailurePolicy,
+    /// What a servo's Alert (latched hardware error) leads to.
     pub on_alert: AlertPolicy,
     /// Bus Watchdog period programmed into the servos; 0 = off.
     pub watchdog_ms: u32,
@@ -125,18 +135,24 @@ impl Safety {
 /// Real-time settings of the control thread (`[control]`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Realtime {
+    /// SCHED_FIFO priority of the control thread, 1–99; `None` leaves the normal scheduler.
     pub priority: Option<u8>,
+    /// The CPU (0-based) to pin the control thread to; `None` lets it run on any.
     pub cpu: Option<usize>,
+    /// Lock the process's memory (`mlockall`), so the loop never waits for a page from disk.
     pub lock_memory: bool,
 }
 
 /// Everything about running a puppet.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunSettings {
+    /// The serial bus (`[bus]`).
     pub bus: BusSettings,
     /// Control rate, Hz.
     pub rate_hz: f64,
+    /// Real-time settings of the control thread (`[control]`).
     pub realtime: Realtime,
+    /// Safety settings (`[safety]`).
     pub safety: Safety,
 }
 

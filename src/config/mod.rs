@@ -61,7 +61,9 @@ const PERPENDICULAR_COSINE: f64 = 1e-6;
 /// A puppet file read and validated: the puppet, and how to run it.
 #[derive(Debug, Clone)]
 pub struct PuppetFile {
+    /// The puppet: its skeleton, body and servos.
     pub puppet: Puppet,
+    /// How to run it: bus, control rate, real-time and safety settings.
     pub settings: RunSettings,
 }
 

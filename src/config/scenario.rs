@@ -23,6 +23,7 @@ use crate::skeleton::Joint;
 
 /// The default scenario, compiled in.
 pub const DEFAULT_SCENARIO_TOML: &str = include_str!("../../config/scenarios/default.toml");
+/// The name the default scenario's errors are reported under.
 pub const DEFAULT_SCENARIO_PATH: &str = "config/scenarios/default.toml";
 
 /// The reflex layer's settings (`[reflex]`); unset keys take the defaults.
@@ -37,8 +38,13 @@ pub struct ReflexSpec {
     pub escape_m: Option<f64>,
     /// Waypoint spacing, metres (default 0.01 × scale).
     pub spacing_m: Option<f64>,
+    /// How long a withdrawn limb holds its escape pose before blending back, seconds
+    /// (0–60; default 0.5).
     pub hold_s: Option<f64>,
+    /// How long the limb takes to blend back into the main motion, seconds (0–60; default 0.8).
     pub blend_s: Option<f64>,
+    /// After blending back, how long only a real contact (not a prediction) triggers the
+    /// limb again, seconds (0–60; default 1.0).
     pub refractory_s: Option<f64>,
     /// `normal` (the paper), `triangle` (the paper's triangle-centre variant), `synergy`.
     pub style: Option<String>,
@@ -66,17 +72,25 @@ struct RawScenario {
 /// A validated scenario.
 #[derive(Debug, Clone)]
 pub struct Scenario {
+    /// The scenario file it was read from (the compiled-in default's name for the default).
     pub file: PathBuf,
+    /// The scenario's `name`, or else the file name without its extension.
     pub name: String,
     /// The puppet it runs …
     pub puppet: Puppet,
     /// … and how.
     pub settings: RunSettings,
+    /// How long a run lasts, seconds (default 10).
     pub duration_s: f64,
+    /// Seed of the run's random choices (idle behaviours, simulated servos); default 1.
     pub seed: u64,
+    /// The main motion (`[motion]`; default: rest), with any clip file it names loaded.
     pub motion: MotionSpec,
+    /// The hazards (`[[hazard]]`), validated but not yet built ([`Scenario::build_hazards`]).
     pub hazards: Vec<HazardSpec>,
+    /// The idle-behaviour personality (`[personality]`); `None` for no idle behaviours.
     pub personality: Option<PersonalitySpec>,
+    /// The reflex layer's settings as written (`[reflex]`); see [`Scenario::reflex_settings`].
     pub reflex: ReflexSpec,
     /// Directory relative paths in the scenario resolve against.
     pub base_dir: PathBuf,

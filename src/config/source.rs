@@ -9,7 +9,9 @@ use toml::de::{DeTable, DeValue};
 /// One step of a key path: a table key or an array index.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum PathSeg {
+    /// A table key, as written (without quotes).
     Key(String),
+    /// An index into an array (of tables), 0-based.
     Index(usize),
 }
 
@@ -18,6 +20,7 @@ pub enum PathSeg {
 pub struct KeyPath(pub Vec<PathSeg>);
 
 impl KeyPath {
+    /// The empty path: the document's top level.
     #[must_use]
     pub fn root() -> KeyPath {
         KeyPath(Vec::new())

@@ -25,10 +25,15 @@ pub struct Body {
 /// Why an LOA-1 body cannot be built from a skeleton.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum BodyError {
+    /// The skeleton has no `humanoid_root` joint (under any accepted spelling).
     #[error("the skeleton has no humanoid_root (HumanoidRoot) joint")]
     NoRoot,
+    /// An LOA-1 joint of the model has no chain of parents up to `humanoid_root`.
     #[error("LOA-1 joint {joint} is not below humanoid_root in the model's tree")]
-    Detached { joint: Joint },
+    Detached {
+        /// The first LOA-1 joint found cut off from the root.
+        joint: Joint,
+    },
 }
 
 impl Body {
@@ -212,7 +217,10 @@ fn parent_first_order(parent: &[Option<Joint>; JOINT_COUNT]) -> Result<[Joint; J
 /// translation from its rest centre.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pose {
+    /// Offset of `humanoid_root` from its rest centre, in metres, in the world frame.
     pub root_translation: DVec3,
+    /// Each joint's rotation about its centre relative to its parent's frame (the root's:
+    /// relative to the world), indexed by [`Joint::index`]; identity is the rest pose.
     pub rotation: [DQuat; JOINT_COUNT],
 }
 
@@ -229,11 +237,13 @@ impl Pose {
         Pose { root_translation: DVec3::ZERO, rotation: [DQuat::IDENTITY; JOINT_COUNT] }
     }
 
+    /// The rotation of `joint` relative to its parent's frame.
     #[must_use]
     pub fn get(&self, joint: Joint) -> DQuat {
         self.rotation[joint.index()]
     }
 
+    /// Sets the rotation of `joint` relative to its parent's frame.
     pub fn set(&mut self, joint: Joint, rotation: DQuat) {
         self.rotation[joint.index()] = rotation;
     }
@@ -242,7 +252,10 @@ impl Pose {
 /// World frames of every joint, the output of forward kinematics.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Frames {
+    /// Each joint's centre in world coordinates, metres, indexed by [`Joint::index`].
     pub position: [DVec3; JOINT_COUNT],
+    /// Each joint's orientation relative to the world (its rest orientation is identity),
+    /// indexed by [`Joint::index`].
     pub orientation: [DQuat; JOINT_COUNT],
 }
 
@@ -253,11 +266,13 @@ impl Default for Frames {
 }
 
 impl Frames {
+    /// The centre of `joint` in world coordinates, metres.
     #[must_use]
     pub fn position(&self, joint: Joint) -> DVec3 {
         self.position[joint.index()]
     }
 
+    /// The orientation of `joint` relative to the world.
     #[must_use]
     pub fn orientation(&self, joint: Joint) -> DQuat {
         self.orientation[joint.index()]

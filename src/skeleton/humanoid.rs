@@ -49,8 +49,11 @@ impl SkeletonJoint {
 /// A humanoid's joints with resolved names, parents first.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Skeleton {
+    /// The humanoid's name from the model file (may be empty; `builtin LOA-1` for the built-in body).
     pub name: String,
+    /// Where the skeleton was read from.
     pub source: SkeletonSource,
+    /// Every joint of the model, LOA-1 or not, parents before children.
     pub joints: Vec<SkeletonJoint>,
     /// The model file's segments that carry triangle geometry (humanoid frame at rest); their
     /// `joint` indexes [`Skeleton::joints`]. Empty for the built-in body.
@@ -64,10 +67,13 @@ pub struct Skeleton {
 /// (humanoid frame at rest, counter-clockwise triangles).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SegmentGeometry {
+    /// The LOA-1 segment this surface moves with.
     pub segment: Segment,
     /// The model segments merged into it, as named in the file, in file order.
     pub parts: Vec<String>,
+    /// Vertex positions in metres, in the humanoid frame at rest.
     pub vertices: Vec<DVec3>,
+    /// Triangles as indices into `vertices`, counter-clockwise seen from the front.
     pub triangles: Vec<[u32; 3]>,
 }
 

@@ -10,23 +10,41 @@ use glam::DVec3;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 #[repr(u8)]
 pub enum Joint {
+    /// humanoid_root: the root of the body, between the hips; it places and turns the whole body.
     HumanoidRoot,
+    /// sacroiliac: the joint between sacrum and pelvis; it turns the pelvis (and the legs with it).
     Sacroiliac,
+    /// l_hip: the left hip joint.
     LHip,
+    /// l_knee: the left knee joint.
     LKnee,
+    /// l_talocrural: the left ankle joint.
     LTalocrural,
+    /// l_metatarsophalangeal_2: the left ball-of-foot joint, at the base of the second toe.
     LMetatarsophalangeal2,
+    /// r_hip: the right hip joint.
     RHip,
+    /// r_knee: the right knee joint.
     RKnee,
+    /// r_talocrural: the right ankle joint.
     RTalocrural,
+    /// r_metatarsophalangeal_2: the right ball-of-foot joint, at the base of the second toe.
     RMetatarsophalangeal2,
+    /// vl5: the joint at the fifth lumbar vertebra, low in the back; it bends the whole upper body.
     Vl5,
+    /// skullbase: the joint between neck and skull; it turns the head.
     Skullbase,
+    /// l_shoulder: the left shoulder joint.
     LShoulder,
+    /// l_elbow: the left elbow joint.
     LElbow,
+    /// l_radiocarpal: the left wrist joint.
     LRadiocarpal,
+    /// r_shoulder: the right shoulder joint.
     RShoulder,
+    /// r_elbow: the right elbow joint.
     RElbow,
+    /// r_radiocarpal: the right wrist joint.
     RRadiocarpal,
 }
 
@@ -148,23 +166,41 @@ impl fmt::Display for Joint {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 #[repr(u8)]
 pub enum Segment {
+    /// sacrum: the base of the spine, moved by humanoid_root; the root segment of the body.
     Sacrum,
+    /// pelvis: the hip bones, moved by sacroiliac; the legs hang from it.
     Pelvis,
+    /// l_thigh: the left thigh, from hip to knee.
     LThigh,
+    /// l_calf: the left lower leg (shank), from knee to ankle.
     LCalf,
+    /// l_hindfoot: the back of the left foot (heel and ankle bone), from ankle to ball of foot.
     LHindfoot,
+    /// l_middistal: the front of the left foot: the toes beyond the ball of the foot.
     LMiddistal,
+    /// r_thigh: the right thigh, from hip to knee.
     RThigh,
+    /// r_calf: the right lower leg (shank), from knee to ankle.
     RCalf,
+    /// r_hindfoot: the back of the right foot (heel and ankle bone), from ankle to ball of foot.
     RHindfoot,
+    /// r_middistal: the front of the right foot: the toes beyond the ball of the foot.
     RMiddistal,
+    /// l5: the upper body (torso, from the fifth lumbar vertebra up), moved by vl5; arms and head hang from it.
     L5,
+    /// skull: the head, moved by skullbase.
     Skull,
+    /// l_upperarm: the left upper arm, from shoulder to elbow.
     LUpperarm,
+    /// l_forearm: the left forearm, from elbow to wrist.
     LForearm,
+    /// l_hand: the left hand, from the wrist on.
     LHand,
+    /// r_upperarm: the right upper arm, from shoulder to elbow.
     RUpperarm,
+    /// r_forearm: the right forearm, from elbow to wrist.
     RForearm,
+    /// r_hand: the right hand, from the wrist on.
     RHand,
 }
 
@@ -191,6 +227,7 @@ impl Segment {
         Segment::RHand,
     ];
 
+    /// Index into per-segment arrays; equal to the index of the segment's [`Joint`].
     #[must_use]
     pub const fn index(self) -> usize {
         self as usize
@@ -276,9 +313,13 @@ impl fmt::Display for Segment {
 /// A root–middle–end limb.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Limb {
+    /// The left arm: l_shoulder–l_elbow–l_radiocarpal.
     LArm,
+    /// The right arm: r_shoulder–r_elbow–r_radiocarpal.
     RArm,
+    /// The left leg: l_hip–l_knee–l_talocrural.
     LLeg,
+    /// The right leg: r_hip–r_knee–r_talocrural.
     RLeg,
 }
 
@@ -292,6 +333,7 @@ pub enum LimbPart {
 }
 
 impl Limb {
+    /// All four limbs, in declaration order (left arm, right arm, left leg, right leg).
     pub const ALL: [Limb; 4] = [Limb::LArm, Limb::RArm, Limb::LLeg, Limb::RLeg];
 
     /// The limb's place in [`Limb::ALL`].
@@ -311,6 +353,7 @@ impl Limb {
         }
     }
 
+    /// The limb named `l_arm`, `r_arm`, `l_leg` or `r_leg`; `None` for any other name.
     #[must_use]
     pub fn from_name(name: &str) -> Option<Limb> {
         Limb::ALL.into_iter().find(|l| l.name() == name)
@@ -327,6 +370,7 @@ impl Limb {
         }
     }
 
+    /// Whether the limb is an arm (not a leg).
     #[must_use]
     pub const fn is_arm(self) -> bool {
         matches!(self, Limb::LArm | Limb::RArm)
@@ -344,9 +388,13 @@ impl fmt::Display for Limb {
 pub struct LimbSet([bool; 4]);
 
 impl LimbSet {
+    /// No limb.
     pub const EMPTY: LimbSet = LimbSet([false; 4]);
+    /// All four limbs.
     pub const ALL: LimbSet = LimbSet([true; 4]);
+    /// Both arms.
     pub const ARMS: LimbSet = LimbSet([true, true, false, false]);
+    /// Both legs.
     pub const LEGS: LimbSet = LimbSet([false, false, true, true]);
 
     /// The limbs for which `f` holds.
@@ -354,6 +402,7 @@ impl LimbSet {
         LimbSet(Limb::ALL.map(f))
     }
 
+    /// Whether `limb` is in the set.
     #[must_use]
     pub const fn contains(self, limb: Limb) -> bool {
         self.0[limb.index()]

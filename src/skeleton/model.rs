@@ -10,7 +10,9 @@ use crate::files::{FileError, FileKind, read_text};
 /// Where something is in a source text: 1-based line and column (columns count characters).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct SourcePos {
+    /// The line, 1-based.
     pub line: u32,
+    /// The column, 1-based, counted in characters (not bytes).
     pub column: u32,
 }
 
@@ -23,7 +25,9 @@ impl fmt::Display for SourcePos {
 /// The encoding a model was read from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ModelFormat {
+    /// X3D in its XML encoding (`.x3d`, `.xml`).
     X3d,
+    /// VRML97 (`.wrl`, `.vrml`; the text starts with `#VRML V2.0`).
     Vrml97,
 }
 
@@ -53,7 +57,9 @@ pub struct ModelSegment {
     pub joint: usize,
     /// That joint's name as spelled in the file.
     pub joint_name: String,
+    /// Vertex positions in metres, in the humanoid frame at rest.
     pub vertices: Vec<DVec3>,
+    /// Triangles as indices into `vertices`, counter-clockwise seen from the front.
     pub triangles: Vec<[u32; 3]>,
     /// Where the segment is defined in the file.
     pub pos: SourcePos,
@@ -64,7 +70,9 @@ pub struct ModelSegment {
 pub struct ModelFile {
     /// The humanoid's `name` field (may be empty).
     pub name: String,
+    /// The encoding the file was read in.
     pub format: ModelFormat,
+    /// The humanoid's joints in depth-first order, parents before children.
     pub joints: Vec<ModelJoint>,
     /// The segments below a joint that have triangle geometry, in depth-first order (a segment
     /// without shapes, or with only other geometry, is left out).
@@ -78,7 +86,9 @@ pub struct ModelFile {
 /// A fault in a segment's geometry, where it is in the file.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct GeometryError {
+    /// Where the fault is in the file (line and column 0 when the error has no position).
     pub pos: SourcePos,
+    /// What is wrong, without the position.
     pub message: String,
 }
 
@@ -107,13 +117,29 @@ pub enum ModelError {
     File(Box<FileError>),
     /// The text is not well-formed XML or VRML.
     #[error("{pos}: syntax error: {message}")]
-    Syntax { pos: SourcePos, message: String },
+    Syntax {
+        /// Where the syntax error is in the file.
+        pos: SourcePos,
+        /// What is wrong, without the position.
+        message: String,
+    },
     /// Well-formed, but not a usable humanoid (bad field value, dangling USE, duplicate joint…).
     #[error("{pos}: {message}")]
-    Invalid { pos: SourcePos, message: String },
+    Invalid {
+        /// Where the offending node or field is in the file.
+        pos: SourcePos,
+        /// What is wrong, without the position.
+        message: String,
+    },
     /// No HAnimHumanoid / Humanoid node with a skeleton was found.
     #[error("{pos}: no H-Anim humanoid found ({message})")]
-    NoHumanoid { pos: SourcePos, message: String },
+    NoHumanoid {
+        /// The humanoid node without joints; or, when there is no humanoid node, the document's
+        /// root (or an unsupported prototype humanoid).
+        pos: SourcePos,
+        /// What is missing, without the position.
+        message: String,
+    },
 }
 
 impl ModelError {
@@ -131,7 +157,9 @@ impl ModelError {
 /// that cannot be read is named by its own message).
 #[derive(Debug)]
 pub struct ModelFileError {
+    /// The model file, as given.
     pub path: PathBuf,
+    /// What went wrong in it.
     pub err: ModelError,
 }
 
