@@ -24,6 +24,8 @@
 //! It does not plan whole-body motion or balance dynamically: main motions are given (rest, a
 //! keyframed clip, a walk cycle, mocap), and behaviours layer on top of them kinematically.
 
+#![warn(missing_docs)]
+
 #[cfg(test)]
 mod alloc_count;
 pub mod behavior;
