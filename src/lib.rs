@@ -45,3 +45,4 @@ pub mod skeleton;
 #[cfg(test)]
 mod test_rng;
 pub mod tick;
+pub mod urdf;

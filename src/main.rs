@@ -112,6 +112,9 @@ enum Command {
         #[arg(long, value_name = "PATH")]
         link: Option<PathBuf>,
     },
+    /// Write the puppet in another tool's format.
+    #[command(subcommand)]
+    Export(Export),
     /// Send one JSON command to a running flinch, e.g. `flinch ctl '{"cmd":"estop"}'`.
     Ctl {
         /// The command line, JSON.
@@ -119,6 +122,18 @@ enum Command {
         /// The control socket (default: $FLINCH_SOCKET, else $XDG_RUNTIME_DIR/flinch/flinch.sock).
         #[arg(long)]
         socket: Option<PathBuf>,
+    },
+}
+
+#[derive(Subcommand)]
+enum Export {
+    /// A URDF: a link per segment, a revolute joint per servo (for RViz, Foxglove, MoveIt).
+    Urdf {
+        /// Puppet file (default: the built-in config/loa1-puppet.toml).
+        config: Option<PathBuf>,
+        /// Write to this file instead of standard output.
+        #[arg(short, long)]
+        output: Option<PathBuf>,
     },
 }
 
@@ -231,6 +246,20 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             };
             check_fault_ids(&faults, &file.puppet)?;
             serve_pty(&file, faults, wire_time, seed, firmware, link)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Export(Export::Urdf { config, output }) => {
+            let file = match config {
+                Some(path) => PuppetFile::load(&path, None)?,
+                None => PuppetFile::default_puppet(None)?,
+            };
+            let urdf = flinch::urdf::urdf(&file.puppet);
+            match output {
+                Some(path) => {
+                    std::fs::write(&path, urdf).with_context(|| format!("cannot write {}", path.display()))?
+                }
+                None => print!("{urdf}"),
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Ctl { json, socket: explicit } => {

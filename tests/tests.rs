@@ -21,3 +21,4 @@ mod soak;
 mod socket_safety;
 mod support;
 mod tick;
+mod urdf;

@@ -80,6 +80,17 @@ impl ServoModel {
         }
     }
 
+    /// Stall torque at the same voltages, N·m (XM430-W350 4.1 at 12 V, XL430-W250 1.4 at
+    /// 11.1 V, XL330-M288 0.52 at 5 V): the effort limit a URDF gives the joint.
+    #[must_use]
+    pub const fn stall_torque_nm(self) -> f64 {
+        match self {
+            ServoModel::Xm430W350 => 4.1,
+            ServoModel::Xl430W250 => 1.4,
+            ServoModel::Xl330M288 => 0.52,
+        }
+    }
+
     /// Firmware version from which Fast Sync Read (0x8A) is supported.
     #[must_use]
     pub const fn fast_sync_read_firmware(self) -> u8 {
