@@ -34,6 +34,7 @@ fn info() -> RunInfo {
         servo_ids: SERVOS.iter().map(|s| s.0).collect(),
         axis_names: SERVOS.iter().map(|s| s.1.to_owned()).collect(),
         joints: SERVOS.iter().map(|s| s.2.to_owned()).collect(),
+        scene: None,
     }
 }
 

@@ -184,7 +184,10 @@ impl Hazard {
     }
 }
 
-fn path_offset(points: &[PathPoint], looping: bool, t_s: f64) -> DVec3 {
+/// A path's offset at `t_s`: linear between points, held before the first and after the last, or
+/// repeated with period `last.t_s − first.t_s` when `looping`.
+#[must_use]
+pub fn path_offset(points: &[PathPoint], looping: bool, t_s: f64) -> DVec3 {
     let (Some(first), Some(last)) = (points.first(), points.last()) else {
         return DVec3::ZERO;
     };

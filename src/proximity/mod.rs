@@ -27,7 +27,7 @@ use obvhs::aabb::Aabb;
 use obvhs::bvh2::Bvh2;
 
 pub use body::{BodyContact, BodyVolumes, PosedBody, SegmentSet};
-pub use hazard::{Hazard, HazardMotion, HazardShape};
+pub use hazard::{Hazard, HazardMotion, HazardShape, path_offset};
 pub use mesh::{MeshError, TriMesh};
 pub use spec::MAX_GEOMETRY_M;
 pub use spec::{HazardKind, HazardSpec, InvalidSpec, PathPoint, ShapeSpec, SpecProblem};

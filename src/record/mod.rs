@@ -21,6 +21,7 @@ pub mod csv;
 pub mod mcap;
 pub mod run_dir;
 pub mod sample;
+pub mod scene;
 pub mod summary;
 
 use std::fs::File;
@@ -278,6 +279,13 @@ impl RunWriter {
         }
         self.csv.write_header(info)?;
         self.mcap.start(info)?;
+        if let Some(scene) = &info.scene {
+            let path = self.dir.path().join(scene::SCENE_FILE);
+            let mut text = serde_json::to_string(scene)
+                .map_err(|source| RecordError::Json { path: path.clone(), source })?;
+            text.push('\n');
+            std::fs::write(&path, text).map_err(|source| RecordError::Write { path, source })?;
+        }
         self.summary.start(info);
         self.n_servos = Some(servos);
         self.busy += t.elapsed();
@@ -469,6 +477,7 @@ pub(crate) mod synthetic {
             servo_ids,
             axis_names,
             joints,
+            scene: None,
         }
     }
 

@@ -102,6 +102,8 @@ pub struct RunInfo {
     pub axis_names: Vec<String>,
     /// Canonical joint name of each servo, in config order.
     pub joints: Vec<String>,
+    /// The puppet's body and the hazards, for pictures of the run (`scene.json`).
+    pub scene: Option<super::scene::Scene>,
 }
 
 /// Sent once after the last sample.

@@ -27,11 +27,12 @@ use super::wire::{self, TooSlow};
 use crate::behavior::MainMotion;
 use crate::behavior::idle::{IdleKind, IdleRecord, IdleSettings, Side};
 use crate::config::scenario::Scenario;
-use crate::proximity::{HazardSet, ProximityError, ProximitySettings};
+use crate::proximity::{HazardId, HazardSet, ProximityError, ProximitySettings};
 use crate::puppet::MAX_SERVOS;
 use crate::puppet::Puppet;
 use crate::puppet::rad_s_to_velocity_units;
 use crate::record::sample::{Record, RunEnd, RunInfo, Sample};
+use crate::record::scene::Scene;
 use crate::record::{self, RecordError, RunSummary, error_chain};
 use crate::servo::bus::{Bus, BusError, Reading, Registers, retry};
 use crate::servo::reg;
@@ -204,8 +205,13 @@ fn start(
     Ok(prepared)
 }
 
-/// The static facts of a run, for the recorder.
-fn run_info(scenario: &Scenario, options: &RunOptions, simulated_clock: bool) -> RunInfo {
+/// The static facts of a run, for the recorder; `scene` is the puppet among the run's hazards.
+fn run_info(
+    scenario: &Scenario,
+    options: &RunOptions,
+    simulated_clock: bool,
+    scene: Option<Scene>,
+) -> RunInfo {
     let config = &scenario.puppet;
     RunInfo {
         puppet: config.name.clone(),
@@ -217,6 +223,7 @@ fn run_info(scenario: &Scenario, options: &RunOptions, simulated_clock: bool) ->
         servo_ids: config.servos.iter().map(|s| s.id).collect(),
         axis_names: config.axis_names(),
         joints: config.servos.iter().map(|s| s.joint.name().to_owned()).collect(),
+        scene,
     }
 }
 
@@ -229,7 +236,11 @@ pub fn record_startup_failure(
     error: &dyn std::error::Error,
 ) -> Result<(), RecordError> {
     let (tx, recorder) = record::spawn(&options.log_dir, options.recorder_capacity)?;
-    let _ = tx.send(Record::Start(Box::new(run_info(scenario, options, simulated_clock))));
+    // The hazards as far as they can be built (a start-up failure may be a hazard's).
+    let hazards = scenario.build_hazards().unwrap_or_default();
+    let ids = (0u32..).map(HazardId);
+    let scene = Scene::new(&scenario.puppet, ids.zip(hazards.iter()));
+    let _ = tx.send(Record::Start(Box::new(run_info(scenario, options, simulated_clock, Some(scene)))));
     let end = RunEnd {
         reason: ShutdownReason::StartupFailed,
         torque_off: false,
@@ -269,7 +280,8 @@ pub fn run(
     let proximity = scenario.proximity_model(sensing)?;
     // The run directory before the bus: a start-up that fails leaves its reason there.
     let (tx, recorder) = record::spawn(&options.log_dir, options.recorder_capacity)?;
-    let _ = tx.send(Record::Start(Box::new(run_info(scenario, options, clock.is_simulated()))));
+    let scene = Scene::new(&scenario.puppet, proximity.hazards());
+    let _ = tx.send(Record::Start(Box::new(run_info(scenario, options, clock.is_simulated(), Some(scene)))));
     let mut link = Link::new(bus);
 
     let prepared = match start(&mut link, &config, &settings, options) {

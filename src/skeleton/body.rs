@@ -75,8 +75,7 @@ impl Body {
                 (d_default > 1e-9 && d_model > 1e-12).then_some(d_model / d_default)
             })
             .collect();
-        ratios.sort_by(f64::total_cmp);
-        let scale = ratios.get(ratios.len() / 2).copied().unwrap_or(1.0);
+        let scale = median(&mut ratios).unwrap_or(1.0);
 
         let mut synthesized = [false; JOINT_COUNT];
         // Declaration order is parent-first for the standard tree, which is what synthesis uses.
@@ -91,6 +90,33 @@ impl Body {
         }
         let order = parent_first_order(&parent)?;
         Ok(Body { rest, parent, order, synthesized, scale })
+    }
+
+    /// A body from a complete tree: every joint's rest centre and parent (as a run's
+    /// `scene.json` lists them). Its scale is measured as [`Body::from_skeleton`] does.
+    pub fn from_tree(
+        rest: [DVec3; JOINT_COUNT],
+        parent: [Option<Joint>; JOINT_COUNT],
+    ) -> Result<Body, BodyError> {
+        let root = Joint::HumanoidRoot;
+        if parent[root.index()].is_some() {
+            return Err(BodyError::NoRoot);
+        }
+        if let Some(&joint) = Joint::ALL.iter().find(|&&j| j != root && parent[j.index()].is_none()) {
+            return Err(BodyError::Detached { joint });
+        }
+        let mut ratios: Vec<f64> = Joint::ALL
+            .into_iter()
+            .filter(|&j| j != root)
+            .filter_map(|j| {
+                let d_default = (j.default_center() - root.default_center()).length();
+                let d = (rest[j.index()] - rest[root.index()]).length();
+                (d_default > 1e-9 && d > 1e-12).then_some(d / d_default)
+            })
+            .collect();
+        let scale = median(&mut ratios).unwrap_or(1.0);
+        let order = parent_first_order(&parent)?;
+        Ok(Body { rest, parent, order, synthesized: [false; JOINT_COUNT], scale })
     }
 
     /// World centre of a joint at rest.
@@ -186,6 +212,12 @@ impl Body {
         self.fk(pose, &mut frames);
         frames
     }
+}
+
+/// The median (the upper one of an even count), so one odd joint does not skew a scale.
+fn median(values: &mut [f64]) -> Option<f64> {
+    values.sort_by(f64::total_cmp);
+    values.get(values.len() / 2).copied()
 }
 
 fn parent_first_order(parent: &[Option<Joint>; JOINT_COUNT]) -> Result<[Joint; JOINT_COUNT], BodyError> {
