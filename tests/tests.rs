@@ -5,6 +5,7 @@ mod alloc_count;
 mod bus;
 mod cli;
 mod faults;
+mod foxglove;
 mod hazard_scene;
 mod idle;
 mod ik;

@@ -513,13 +513,13 @@ impl Request {
             Instruction::SyncWrite if p.len() >= 4 => {
                 let (addr, len) = (u16_at(p, 0), usize::from(u16_at(p, 2)));
                 let rest = &p[4..];
-                if rest.len() % (len + 1) != 0 {
+                if !rest.len().is_multiple_of(len + 1) {
                     return None;
                 }
                 let entries = rest.chunks(len + 1).map(|chunk| (chunk[0], chunk[1..].to_vec())).collect();
                 Request::SyncWrite { addr, entries }
             }
-            Instruction::BulkRead | Instruction::FastBulkRead if p.len() % 5 == 0 => {
+            Instruction::BulkRead | Instruction::FastBulkRead if p.len().is_multiple_of(5) => {
                 let entries = p
                     .chunks(5)
                     .map(|c| BulkReadEntry { id: c[0], addr: u16_at(c, 1), len: u16_at(c, 3) })

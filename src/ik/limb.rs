@@ -309,18 +309,20 @@ impl LimbSolver {
         };
         sol.swivel_wanted = want;
 
-        if self.closed_form && two_servo_root && goal.orientation.is_none() {
-            if let Some((phi, root, end)) = self.two_servo_root(g, v, dir, want, &hint.root) {
-                sol.swivel_forced = true;
-                sol.swivel = phi;
-                if goal.swivel == Swivel::Table {
-                    sol.swivel_wanted = phi;
-                }
-                self.write(angles, &root, theta_mid, None);
-                sol.position_error_m = (end - g_req).length();
-                sol.reached = sol.position_error_m <= REACHED_M;
-                return sol;
+        if self.closed_form
+            && two_servo_root
+            && goal.orientation.is_none()
+            && let Some((phi, root, end)) = self.two_servo_root(g, v, dir, want, &hint.root)
+        {
+            sol.swivel_forced = true;
+            sol.swivel = phi;
+            if goal.swivel == Swivel::Table {
+                sol.swivel_wanted = phi;
             }
+            self.write(angles, &root, theta_mid, None);
+            sol.position_error_m = (end - g_req).length();
+            sol.reached = sol.position_error_m <= REACHED_M;
+            return sol;
         }
 
         // The general path: the swivel family as matrices, any constraint (orientation goals,

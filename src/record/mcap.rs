@@ -14,6 +14,14 @@
 //! | `/root` | `flinch.Root` | `timestamp`, `tick`, `translation_m[3]` (the humanoid root: the pelvis over the planted feet) |
 //! | `/events` | `flinch.Event` | one per event: `timestamp`, `tick`, `t_s`, `type`, the event's fields |
 //!
+//! With the run's [`Scene`](super::scene::Scene) (every run has one), two channels in
+//! Foxglove's own protobuf schemas show the body in Foxglove's 3D panel:
+//!
+//! | topic | schema | messages |
+//! |---|---|---|
+//! | `/tf` | `foxglove.FrameTransforms` | one per sample: a transform per joint, from its present positions |
+//! | `/scene` | `foxglove.SceneUpdate` | the body's capsules, the hazards, contacts as arrows (when they change, and every second) |
+//!
 //! A metadata record `run` holds the [`RunInfo`] (lists as JSON text). Log and publish times are
 //! `t_s` in ns, and nothing else time-dependent is written, so the same samples give the same
 //! bytes. Phase times are left out: they are the only per-sample values not fixed by the
@@ -29,9 +37,11 @@ use serde::Serialize;
 use serde::ser::{SerializeSeq, Serializer};
 
 use super::RecordError;
+use super::foxglove::Foxglove;
 use super::sample::{RunInfo, Sample};
 use super::summary::EventData;
 use crate::tick::Behaviors;
+use foxglove::Encode as _;
 
 /// The topics, in the order their channels are created.
 pub const TOPICS: [&str; 8] = [
@@ -47,6 +57,14 @@ pub const TOPICS: [&str; 8] = [
 
 /// The topics with one message per sample (all but `/events`).
 pub const PER_SAMPLE_TOPICS: usize = 7;
+
+/// The topics in Foxglove's schemas, after [`TOPICS`], when the run has a scene.
+pub const FOXGLOVE_TOPICS: [&str; 2] = ["/tf", "/scene"];
+
+/// Channel indices of the Foxglove topics.
+const TF: usize = TOPICS.len();
+const SCENE: usize = TOPICS.len() + 1;
+const CHANNELS: usize = TOPICS.len() + FOXGLOVE_TOPICS.len();
 
 const TIME: &str = r#"{"type":"object","title":"time","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}}}"#;
 
@@ -206,10 +224,10 @@ struct Out<W: Write + Seek> {
     writer: Writer<W>,
     /// The file, for error messages.
     path: PathBuf,
-    /// Channel IDs, in [`TOPICS`] order.
-    channels: [u16; 8],
+    /// Channel IDs, in [`TOPICS`] then [`FOXGLOVE_TOPICS`] order.
+    channels: [u16; CHANNELS],
     /// Next sequence number per channel.
-    sequence: [u32; 8],
+    sequence: [u32; CHANNELS],
     /// The message being encoded, reused.
     buf: Vec<u8>,
 }
@@ -222,6 +240,24 @@ impl<W: Write + Seek> Out<W> {
     fn put<T: Serialize>(&mut self, channel: usize, ns: u64, msg: &T) -> Result<(), RecordError> {
         self.buf.clear();
         serde_json::to_writer(&mut self.buf, msg).expect("messages serialize to JSON");
+        self.write(channel, ns)
+    }
+
+    /// Writes a message in a Foxglove schema (protobuf).
+    fn put_protobuf<T: foxglove::Encode>(
+        &mut self,
+        channel: usize,
+        ns: u64,
+        msg: &T,
+    ) -> Result<(), RecordError> {
+        self.buf.clear();
+        // Encoding into a growing Vec cannot run out of room.
+        msg.encode(&mut self.buf).unwrap_or_else(|_| unreachable!("a Vec grows as needed"));
+        self.write(channel, ns)
+    }
+
+    /// Writes the message in `buf`.
+    fn write(&mut self, channel: usize, ns: u64) -> Result<(), RecordError> {
         let header = MessageHeader {
             channel_id: self.channels[channel],
             sequence: self.sequence[channel],
@@ -243,6 +279,8 @@ pub struct McapWriter<W: Write + Seek> {
     started: bool,
     names: Vec<String>,
     ids: Vec<u8>,
+    /// `/tf` and `/scene`, when the run has a scene.
+    foxglove: Option<Foxglove>,
 }
 
 impl<W: Write + Seek> McapWriter<W> {
@@ -258,10 +296,17 @@ impl<W: Write + Seek> McapWriter<W> {
             .create(out)
             .map_err(|source| RecordError::Mcap { path: path.clone(), source })?;
         Ok(McapWriter {
-            out: Out { writer, path, channels: [0; 8], sequence: [0; 8], buf: Vec::with_capacity(8192) },
+            out: Out {
+                writer,
+                path,
+                channels: [0; CHANNELS],
+                sequence: [0; CHANNELS],
+                buf: Vec::with_capacity(8192),
+            },
             started: false,
             names: Vec::new(),
             ids: Vec::new(),
+            foxglove: None,
         })
     }
 
@@ -274,6 +319,27 @@ impl<W: Write + Seek> McapWriter<W> {
                 out.writer.add_schema(name, "jsonschema", schema.as_bytes()).map_err(out.err())?;
             out.channels[i] =
                 out.writer.add_channel(schema_id, topic, "json", &BTreeMap::new()).map_err(out.err())?;
+        }
+        if let Some(scene) = &info.scene {
+            let foxglove = Foxglove::new(scene)
+                .map_err(|e| RecordError::Scene { path: out.path.clone(), message: e.to_string() })?;
+            for (i, (topic, schema)) in FOXGLOVE_TOPICS
+                .iter()
+                .zip([
+                    foxglove::messages::FrameTransforms::get_schema(),
+                    foxglove::messages::SceneUpdate::get_schema(),
+                ])
+                .enumerate()
+            {
+                let schema = schema.expect("Foxglove's messages have schemas");
+                let schema_id =
+                    out.writer.add_schema(&schema.name, &schema.encoding, &schema.data).map_err(out.err())?;
+                out.channels[TF + i] = out
+                    .writer
+                    .add_channel(schema_id, topic, "protobuf", &BTreeMap::new())
+                    .map_err(out.err())?;
+            }
+            self.foxglove = Some(foxglove);
         }
         let metadata = BTreeMap::from([
             ("puppet".to_owned(), info.puppet.clone()),
@@ -331,6 +397,12 @@ impl<W: Write + Seek> McapWriter<W> {
         let lost = (s.events_lost > 0).then_some(EventData::EventsLost { count: s.events_lost });
         for data in s.events().map(EventData::from_event).chain(lost) {
             out.put(7, ns, &EventMsg { timestamp, tick, t_s: s.t_s, data: &data })?;
+        }
+        if let Some(fox) = &mut self.foxglove {
+            out.put_protobuf(TF, ns, fox.transforms(s, ns))?;
+            if let Some(update) = fox.scene_update(s, ns) {
+                out.put_protobuf(SCENE, ns, &update)?;
+            }
         }
         Ok(())
     }

@@ -18,6 +18,7 @@
 //! the error.
 
 pub mod csv;
+pub mod foxglove;
 pub mod mcap;
 pub mod run_dir;
 pub mod sample;
@@ -136,6 +137,14 @@ pub enum RecordError {
         /// The MCAP library's error.
         #[source]
         source: ::mcap::McapError,
+    },
+    /// The run's scene cannot be posed (its joints are not an LOA-1 tree).
+    #[error("{}: {message}", path.display())]
+    Scene {
+        /// The file that was to show it.
+        path: PathBuf,
+        /// What is wrong with the scene.
+        message: String,
     },
     /// `summary.json` could not be serialized.
     #[error("cannot write {}", path.display())]

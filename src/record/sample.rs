@@ -2,7 +2,26 @@
 //! sending it never allocates), bracketed by a [`RunInfo`] and a [`RunEnd`].
 
 use crate::puppet::MAX_SERVOS;
+use crate::skeleton::Segment;
 use crate::tick::{Behaviors, Event, MAX_EVENTS, ShutdownReason};
+
+/// Most contacts one sample carries (the closest first); a limb has few segments to touch with.
+pub const MAX_CONTACTS: usize = 4;
+
+/// A body segment within a hazard's margin in a cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactSample {
+    /// The touching segment.
+    pub segment: Segment,
+    /// The hazard's id in the run.
+    pub hazard: u32,
+    /// Signed surface distance, metres (negative: penetration depth).
+    pub distance_m: f64,
+    /// The closest point on the hazard's surface, metres (humanoid frame).
+    pub hazard_point: [f64; 3],
+    /// The escape normal: unit vector from the hazard toward the body.
+    pub normal: [f64; 3],
+}
 
 /// One executed control cycle.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -36,6 +55,8 @@ pub struct Sample {
     pub root_m: [f64; 3],
     /// Time spent reading, computing and writing, µs (from the loop's clock).
     pub phase_us: [f64; 3],
+    /// Segments within a hazard's margin, closest first; the filled slots come first.
+    pub contacts: [Option<ContactSample>; MAX_CONTACTS],
     /// What happened in the cycle, in order: the filled slots come first, the rest are `None`
     /// (add with [`Sample::push_event`]).
     pub events: [Option<Event>; MAX_EVENTS],
@@ -59,6 +80,7 @@ impl Default for Sample {
             min_hazard_distance_m: f64::INFINITY,
             root_m: [0.0; 3],
             phase_us: [0.0; 3],
+            contacts: [None; MAX_CONTACTS],
             events: [None; MAX_EVENTS],
             events_lost: 0,
         }

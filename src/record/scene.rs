@@ -294,6 +294,11 @@ impl ScenePoser {
 
     /// The body's frames for present ticks (config order) and a root translation, metres.
     pub fn frames(&mut self, ticks: &[i32], root_m: DVec3, frames: &mut Frames) {
+        self.pose(ticks, root_m, frames);
+    }
+
+    /// Like [`ScenePoser::frames`], also handing back the pose: each joint's local rotation.
+    pub fn pose(&mut self, ticks: &[i32], root_m: DVec3, frames: &mut Frames) -> &Pose {
         self.pose = Pose::rest();
         self.pose.root_translation = root_m;
         // Servos are listed proximal-first within a joint, so right-multiplying composes them
@@ -304,6 +309,7 @@ impl ScenePoser {
             self.pose.set(j, q);
         }
         self.body.fk(&self.pose, frames);
+        &self.pose
     }
 
     /// The body (rest centres and tree).

@@ -27,11 +27,11 @@ use super::wire::{self, TooSlow};
 use crate::behavior::MainMotion;
 use crate::behavior::idle::{IdleKind, IdleRecord, IdleSettings, Side};
 use crate::config::scenario::Scenario;
-use crate::proximity::{HazardId, HazardSet, ProximityError, ProximitySettings};
+use crate::proximity::{Contact, HazardId, HazardSet, ProximityError, ProximitySettings};
 use crate::puppet::MAX_SERVOS;
 use crate::puppet::Puppet;
 use crate::puppet::rad_s_to_velocity_units;
-use crate::record::sample::{Record, RunEnd, RunInfo, Sample};
+use crate::record::sample::{ContactSample, MAX_CONTACTS, Record, RunEnd, RunInfo, Sample};
 use crate::record::scene::Scene;
 use crate::record::{self, RecordError, RunSummary, error_chain};
 use crate::servo::bus::{Bus, BusError, Reading, Registers, retry};
@@ -203,6 +203,26 @@ fn start(
         rearm_watchdog(bus, id, settings.safety.watchdog_ms)?;
     }
     Ok(prepared)
+}
+
+/// The contacts within their hazard's margin, closest first, as many as a sample holds.
+fn fill_contacts(slots: &mut [Option<ContactSample>; MAX_CONTACTS], contacts: &[Contact]) {
+    *slots = [None; MAX_CONTACTS];
+    for c in contacts.iter().filter(|c| c.within_margin) {
+        let new = ContactSample {
+            segment: c.segment,
+            hazard: c.hazard.0,
+            distance_m: c.distance_m,
+            hazard_point: c.hazard_point.to_array(),
+            normal: c.normal.to_array(),
+        };
+        // Insertion into a short sorted array: no allocation, the farthest falls off the end.
+        let at = slots.iter().position(|s| s.is_none_or(|s| new.distance_m < s.distance_m));
+        if let Some(at) = at {
+            slots[at..].rotate_right(1);
+            slots[at] = Some(new);
+        }
+    }
 }
 
 /// The static facts of a run, for the recorder; `scene` is the puppet among the run's hazards.
@@ -671,6 +691,7 @@ impl Loop {
             sample.read_ok = read_ok;
             sample.min_hazard_distance_m = min_hazard_distance;
             sample.root_m = root_m;
+            fill_contacts(&mut sample.contacts, self.controller.proximity().contacts());
             sample.phase_us = [us(r1 - r0), us(c1 - c0), us(w1 - c1)];
             link.drain_into(&mut sample);
             match self.tx.try_send(Record::Sample(sample)) {

@@ -159,7 +159,7 @@ pub(super) fn triangles(
             }
         }
         GeometryKind::IndexedTriangleSet => {
-            if index.len() % 3 != 0 {
+            if !index.len().is_multiple_of(3) {
                 return Err(ConnectivityError::NotMultiple { field, len: index.len(), of: 3 });
             }
             for (t, tri) in index.chunks_exact(3).enumerate() {
@@ -167,7 +167,7 @@ pub(super) fn triangles(
             }
         }
         GeometryKind::TriangleSet => {
-            if vertex_count % 3 != 0 {
+            if !vertex_count.is_multiple_of(3) {
                 return Err(ConnectivityError::NotMultiple { field: "point", len: vertex_count, of: 3 });
             }
             let n = u32::try_from(vertex_count / 3).unwrap_or(u32::MAX / 3);

@@ -138,10 +138,11 @@ impl SocketServer {
             tracing::warn!("the control socket's accept thread panicked");
         }
         let ours = fs::symlink_metadata(&self.path).ok().map(|m| (m.dev(), m.ino()));
-        if ours.is_some() && ours == self.identity {
-            if let Err(e) = fs::remove_file(&self.path) {
-                tracing::warn!("cannot remove {}: {e}", self.path.display());
-            }
+        if ours.is_some()
+            && ours == self.identity
+            && let Err(e) = fs::remove_file(&self.path)
+        {
+            tracing::warn!("cannot remove {}: {e}", self.path.display());
         }
     }
 }
