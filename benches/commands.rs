@@ -89,6 +89,7 @@ fn main() {
             socket_dir: Some(socket_dir.clone()),
             signals: false,
             force: false,
+            foxglove: None,
         };
         let backend = Backend::Sim { fast: false, options: SimOptions::default() };
         let stop = Arc::new(AtomicBool::new(false));

@@ -61,6 +61,7 @@ fn main() {
             socket_dir: None,
             signals: false,
             force: false,
+            foxglove: None,
         };
         let backend =
             Backend::Sim { fast: false, options: SimOptions { wire_time: wire, ..SimOptions::default() } };

@@ -174,6 +174,10 @@ struct RunArgs {
     /// Do not serve the control socket.
     #[arg(long)]
     no_socket: bool,
+    /// Serve the run live to Foxglove over its WebSocket protocol (default address
+    /// 127.0.0.1:8765; port 0 picks a free one).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = flinch::record::live::DEFAULT_ADDR)]
+    foxglove: Option<std::net::SocketAddr>,
     /// Directory for the control socket (default: $XDG_RUNTIME_DIR/flinch, else the run directory).
     #[arg(long)]
     socket_dir: Option<PathBuf>,
@@ -192,7 +196,8 @@ fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_env("FLINCH_LOG").unwrap_or_else(|_| "info".into()),
+            tracing_subscriber::EnvFilter::try_from_env("FLINCH_LOG")
+                .unwrap_or_else(|_| "info,foxglove=warn".into()),
         )
         .with_target(false)
         .init();
@@ -341,6 +346,7 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         socket_dir: args.socket_dir.clone(),
         signals: true,
         force: args.force,
+        foxglove: args.foxglove,
     };
     let mut say = |line: &str| eprintln!("flinch: {line}");
     let report = run_daemon(&scenario, &backend, &options, &mut say)?;

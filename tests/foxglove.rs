@@ -96,3 +96,60 @@ fn the_shipped_layout_shows_topics_the_run_writes() {
     let follow = panels.values().find_map(|p| p["followTf"].as_str()).unwrap();
     assert_eq!(follow, flinch::record::foxglove::BASE_FRAME);
 }
+
+#[test]
+fn a_foxglove_websocket_client_receives_the_body_while_the_puppet_runs() {
+    use std::io::{BufRead, BufReader};
+    let dir = std::env::temp_dir().join(format!("flinch-it-foxglove-live-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    // A real-clock run: the viewer connects while it goes.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_flinch"))
+        .args(["run", "--duration", "4", "--no-socket", "--foxglove", "127.0.0.1:0", "--log"])
+        .arg(dir.join("run"))
+        .current_dir(root())
+        .stderr(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .expect("start flinch run");
+    let mut stderr = BufReader::new(child.stderr.take().unwrap());
+    let mut url = None;
+    let mut line = String::new();
+    while url.is_none() && stderr.read_line(&mut line).unwrap() > 0 {
+        url = line.split_whitespace().find(|w| w.starts_with("ws://")).map(str::to_owned);
+        line.clear();
+    }
+    let url = url.expect("flinch says where it serves");
+    // Keep reading stderr so the child never blocks on a full pipe.
+    let drain = std::thread::spawn(move || std::io::copy(&mut stderr, &mut std::io::sink()));
+    let out = Command::new(python())
+        .arg(root().join("tests/python/foxglove_live.py"))
+        .args([&url, "1.5"])
+        .output()
+        .expect("run foxglove_live.py");
+    let status = child.wait().unwrap();
+    let _ = drain.join();
+    assert!(out.status.success(), "foxglove_live.py: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(status.success(), "flinch run --foxglove: {status}");
+    let r: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let topics: Vec<(String, String)> = serde_json::from_value(r["topics"].clone()).unwrap();
+    for topic in flinch::record::mcap::TOPICS {
+        assert!(topics.contains(&(topic.to_owned(), "json".to_owned())), "{topic} advertised: {topics:?}");
+    }
+    for topic in flinch::record::mcap::FOXGLOVE_TOPICS {
+        assert!(
+            topics.contains(&(topic.to_owned(), "protobuf".to_owned())),
+            "{topic} advertised: {topics:?}"
+        );
+    }
+    // About 150 at 100 Hz in 1.5 s; any steady stream will do.
+    let tf = r["counts"]["/tf"].as_u64().unwrap_or(0);
+    assert!(tf >= 50, "/tf messages received: {r}");
+    assert!(r["counts"]["/joint_states"].as_u64().unwrap_or(0) >= 50, "{r}");
+    assert_eq!(r["tf_ok"], true, "every /tf decodes as foxglove.FrameTransforms with every joint");
+    assert_eq!(r["tf_in_order"], true);
+    let frames = r["frames"].as_array().unwrap();
+    for j in flinch::skeleton::Joint::ALL {
+        assert!(frames.iter().any(|f| f == j.name()), "{} in /tf", j.name());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -38,6 +38,7 @@ pub fn run_scenario(scenario: Scenario, name: &str) -> Run {
         socket_dir: None,
         signals: false,
         force: false,
+        foxglove: None,
     };
     let backend = Backend::Sim { fast: true, options: SimOptions::default() };
     run_daemon(&scenario, &backend, &options, &mut |_: &str| {}).expect("run");

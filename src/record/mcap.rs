@@ -30,6 +30,7 @@
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
 use std::path::PathBuf;
+use std::sync::Arc;
 
 use ::mcap::records::{MessageHeader, Metadata};
 use ::mcap::{McapError, WriteOptions, Writer};
@@ -38,6 +39,7 @@ use serde::ser::{SerializeSeq, Serializer};
 
 use super::RecordError;
 use super::foxglove::Foxglove;
+use super::live::{self, LiveServer};
 use super::sample::{RunInfo, Sample};
 use super::summary::EventData;
 use crate::tick::Behaviors;
@@ -230,6 +232,8 @@ struct Out<W: Write + Seek> {
     sequence: [u32; CHANNELS],
     /// The message being encoded, reused.
     buf: Vec<u8>,
+    /// The live server's channel per channel, with `--foxglove`.
+    live: [Option<Arc<foxglove::RawChannel>>; CHANNELS],
 }
 
 impl<W: Write + Seek> Out<W> {
@@ -265,6 +269,9 @@ impl<W: Write + Seek> Out<W> {
             publish_time: ns,
         };
         self.sequence[channel] = self.sequence[channel].wrapping_add(1);
+        if let Some(live) = &self.live[channel] {
+            live::log(live, &self.buf, ns);
+        }
         self.writer
             .write_to_known_channel(&header, &self.buf)
             .map_err(|source| RecordError::Mcap { path: self.path.clone(), source })
@@ -281,6 +288,8 @@ pub struct McapWriter<W: Write + Seek> {
     ids: Vec<u8>,
     /// `/tf` and `/scene`, when the run has a scene.
     foxglove: Option<Foxglove>,
+    /// Serves every channel live too, from [`McapWriter::serve`].
+    server: Option<Arc<LiveServer>>,
 }
 
 impl<W: Write + Seek> McapWriter<W> {
@@ -302,23 +311,34 @@ impl<W: Write + Seek> McapWriter<W> {
                 channels: [0; CHANNELS],
                 sequence: [0; CHANNELS],
                 buf: Vec::with_capacity(8192),
+                live: std::array::from_fn(|_| None),
             },
             started: false,
             names: Vec::new(),
             ids: Vec::new(),
             foxglove: None,
+            server: None,
         })
+    }
+
+    /// Also serves every channel on `server` from [`McapWriter::start`] on (`--foxglove`).
+    pub fn serve(&mut self, server: Arc<LiveServer>) {
+        self.server = Some(server);
     }
 
     /// Creates the schemas and channels and writes the `run` metadata.
     pub fn start(&mut self, info: &RunInfo) -> Result<(), RecordError> {
         let out = &mut self.out;
+        let server = self.server.as_deref();
         for (i, (topic, (name, members))) in TOPICS.iter().zip(SCHEMAS).enumerate() {
             let schema = schema_json(name, members);
             let schema_id =
                 out.writer.add_schema(name, "jsonschema", schema.as_bytes()).map_err(out.err())?;
             out.channels[i] =
                 out.writer.add_channel(schema_id, topic, "json", &BTreeMap::new()).map_err(out.err())?;
+            out.live[i] = server.and_then(|s| {
+                s.channel(topic, foxglove::Schema::new(name, "jsonschema", schema.into_bytes()), "json")
+            });
         }
         if let Some(scene) = &info.scene {
             let foxglove = Foxglove::new(scene)
@@ -338,6 +358,7 @@ impl<W: Write + Seek> McapWriter<W> {
                     .writer
                     .add_channel(schema_id, topic, "protobuf", &BTreeMap::new())
                     .map_err(out.err())?;
+                out.live[TF + i] = server.and_then(|s| s.channel(topic, schema.clone(), "protobuf"));
             }
             self.foxglove = Some(foxglove);
         }

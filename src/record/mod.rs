@@ -19,6 +19,7 @@
 
 pub mod csv;
 pub mod foxglove;
+pub mod live;
 pub mod mcap;
 pub mod run_dir;
 pub mod sample;
@@ -370,11 +371,23 @@ impl RecorderHandle {
 /// `dir` is the run directory this process took there with [`RunDir::take`] (handed to one
 /// recorder only), or else is taken now.
 pub fn spawn(dir: &Path, capacity: usize) -> Result<(Sender<Record>, RecorderHandle), RecordError> {
+    spawn_serving(dir, capacity, None)
+}
+
+/// Like [`spawn`], also serving every channel of `trajectory.mcap` on a live Foxglove server.
+pub fn spawn_serving(
+    dir: &Path,
+    capacity: usize,
+    live: Option<std::sync::Arc<live::LiveServer>>,
+) -> Result<(Sender<Record>, RecorderHandle), RecordError> {
     let dir = match RunDir::hand_over(dir) {
         Some(taken) => taken,
         None => RunDir::take(dir)?,
     };
-    let writer = RunWriter::create(&dir)?;
+    let mut writer = RunWriter::create(&dir)?;
+    if let Some(server) = live {
+        writer.mcap.serve(server);
+    }
     let (tx, rx) = crossbeam_channel::bounded(capacity.max(1));
     let thread = std::thread::Builder::new()
         .name("flinch-recorder".to_owned())

@@ -15,6 +15,7 @@ use super::{notify, rt, socket};
 use crate::config::scenario::Scenario;
 use crate::proximity::BodyVolumes;
 use crate::puppet::ServoSpec;
+use crate::record::live::LiveServer;
 use crate::record::{Access, RecordError, RunDir};
 use crate::servo::DynamixelBus;
 use crate::servo::bus::{Bus, BusError};
@@ -74,6 +75,8 @@ pub struct DaemonOptions {
     pub signals: bool,
     /// Run even when a cycle cannot fit the period on the bus.
     pub force: bool,
+    /// Serve the run live over the Foxglove WebSocket protocol at this address (`--foxglove`).
+    pub foxglove: Option<std::net::SocketAddr>,
 }
 
 impl Default for DaemonOptions {
@@ -85,6 +88,7 @@ impl Default for DaemonOptions {
             socket_dir: None,
             signals: true,
             force: false,
+            foxglove: None,
         }
     }
 }
@@ -110,6 +114,9 @@ pub enum DaemonError {
     /// The run directory could not be taken.
     #[error(transparent)]
     RunDir(#[from] RecordError),
+    /// The live Foxglove server could not start.
+    #[error(transparent)]
+    Live(#[from] crate::record::live::LiveError),
     /// A signal handler could not be installed.
     #[error("cannot handle signal {signal}: {source}")]
     Signal {
@@ -166,6 +173,11 @@ pub fn run_daemon(
     let duration_s = options.duration_s.unwrap_or(scenario.duration_s);
     let mut run_options = RunOptions::new(duration_s, log_dir.clone(), backend.name());
     run_options.force = options.force;
+    if let Some(addr) = options.foxglove {
+        let server = LiveServer::start(addr)?;
+        report.line(&format!("foxglove: ws://{}:{}", addr.ip(), server.port()));
+        run_options.live = Some(Arc::new(server));
+    }
 
     let signals = Arc::new(AtomicUsize::new(0));
     if options.signals {

@@ -31,6 +31,7 @@ use crate::proximity::{Contact, HazardId, HazardSet, ProximityError, ProximitySe
 use crate::puppet::MAX_SERVOS;
 use crate::puppet::Puppet;
 use crate::puppet::rad_s_to_velocity_units;
+use crate::record::live::LiveServer;
 use crate::record::sample::{ContactSample, MAX_CONTACTS, Record, RunEnd, RunInfo, Sample};
 use crate::record::scene::Scene;
 use crate::record::{self, RecordError, RunSummary, error_chain};
@@ -70,6 +71,8 @@ pub struct RunOptions {
     pub realtime: super::rt::RtOptions,
     /// Run even when a cycle cannot fit its period on the wire.
     pub force: bool,
+    /// A Foxglove WebSocket server the recorder also serves every channel on (`--foxglove`).
+    pub live: Option<Arc<LiveServer>>,
 }
 
 impl RunOptions {
@@ -86,6 +89,7 @@ impl RunOptions {
             read_margin: Duration::from_micros(500),
             realtime: super::rt::RtOptions::default(),
             force: false,
+            live: None,
         }
     }
 }
@@ -299,7 +303,8 @@ pub fn run(
     }
     let proximity = scenario.proximity_model(sensing)?;
     // The run directory before the bus: a start-up that fails leaves its reason there.
-    let (tx, recorder) = record::spawn(&options.log_dir, options.recorder_capacity)?;
+    let (tx, recorder) =
+        record::spawn_serving(&options.log_dir, options.recorder_capacity, options.live.clone())?;
     let scene = Scene::new(&scenario.puppet, proximity.hazards());
     let _ = tx.send(Record::Start(Box::new(run_info(scenario, options, clock.is_simulated(), Some(scene)))));
     let mut link = Link::new(bus);
