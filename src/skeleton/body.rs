@@ -63,19 +63,7 @@ impl Body {
                 return Err(BodyError::Detached { joint: j });
             }
         }
-        // Scale of the model against the default body, from the present joints' distances to
-        // the root (median, so one odd joint does not skew it).
-        let root = Joint::HumanoidRoot;
-        let mut ratios: Vec<f64> = Joint::ALL
-            .into_iter()
-            .filter(|&j| j != root && present[j.index()])
-            .filter_map(|j| {
-                let d_default = (j.default_center() - root.default_center()).length();
-                let d_model = (rest[j.index()] - rest[root.index()]).length();
-                (d_default > 1e-9 && d_model > 1e-12).then_some(d_model / d_default)
-            })
-            .collect();
-        let scale = median(&mut ratios).unwrap_or(1.0);
+        let scale = measured_scale(&rest, &present);
 
         let mut synthesized = [false; JOINT_COUNT];
         // Declaration order is parent-first for the standard tree, which is what synthesis uses.
@@ -105,16 +93,7 @@ impl Body {
         if let Some(&joint) = Joint::ALL.iter().find(|&&j| j != root && parent[j.index()].is_none()) {
             return Err(BodyError::Detached { joint });
         }
-        let mut ratios: Vec<f64> = Joint::ALL
-            .into_iter()
-            .filter(|&j| j != root)
-            .filter_map(|j| {
-                let d_default = (j.default_center() - root.default_center()).length();
-                let d = (rest[j.index()] - rest[root.index()]).length();
-                (d_default > 1e-9 && d > 1e-12).then_some(d / d_default)
-            })
-            .collect();
-        let scale = median(&mut ratios).unwrap_or(1.0);
+        let scale = measured_scale(&rest, &[true; JOINT_COUNT]);
         let order = parent_first_order(&parent)?;
         Ok(Body { rest, parent, order, synthesized: [false; JOINT_COUNT], scale })
     }
@@ -214,10 +193,22 @@ impl Body {
     }
 }
 
-/// The median (the upper one of an even count), so one odd joint does not skew a scale.
-fn median(values: &mut [f64]) -> Option<f64> {
-    values.sort_by(f64::total_cmp);
-    values.get(values.len() / 2).copied()
+/// The scale of a model against the default body: the median (the upper one of an even count,
+/// so one odd joint does not skew it) of the `present` joints' distances to the root over the
+/// default body's; 1 when none can be measured.
+fn measured_scale(rest: &[DVec3; JOINT_COUNT], present: &[bool; JOINT_COUNT]) -> f64 {
+    let root = Joint::HumanoidRoot;
+    let mut ratios: Vec<f64> = Joint::ALL
+        .into_iter()
+        .filter(|&j| j != root && present[j.index()])
+        .filter_map(|j| {
+            let d_default = (j.default_center() - root.default_center()).length();
+            let d_model = (rest[j.index()] - rest[root.index()]).length();
+            (d_default > 1e-9 && d_model > 1e-12).then_some(d_model / d_default)
+        })
+        .collect();
+    ratios.sort_by(f64::total_cmp);
+    ratios.get(ratios.len() / 2).copied().unwrap_or(1.0)
 }
 
 fn parent_first_order(parent: &[Option<Joint>; JOINT_COUNT]) -> Result<[Joint; JOINT_COUNT], BodyError> {
