@@ -4,7 +4,9 @@
 //! reads (a stalled viewer). Reports the compute phase's percentiles and the overruns, which the
 //! viewer must not change, and what the reading client received.
 //!
-//! `cargo bench --bench live` (FLINCH_BENCH_SECONDS sets each run's length, default 20).
+//! `cargo bench --bench live` (FLINCH_BENCH_SECONDS sets each run's length, default 20;
+//! FLINCH_BENCH_PRIORITY=N runs the loop thread at SCHED_FIFO priority N, which needs the
+//! privilege to).
 
 use std::net::TcpStream;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -82,9 +84,15 @@ fn main() {
     let mut scenario = Scenario::default_scenario(None).expect("default scenario");
     scenario.settings.rate_hz = 1000.0;
     scenario.settings.bus.baud_rate = 4_000_000;
+    scenario.settings.realtime.priority =
+        std::env::var("FLINCH_BENCH_PRIORITY").ok().and_then(|v| v.parse().ok());
     println!(
-        "real-clock loop at 1 kHz for {seconds} s, in-process simulator at 4 Mbps, {} servos",
-        scenario.puppet.servos.len()
+        "real-clock loop at 1 kHz for {seconds} s, in-process simulator at 4 Mbps, {} servos, {}",
+        scenario.puppet.servos.len(),
+        match scenario.settings.realtime.priority {
+            Some(p) => format!("SCHED_FIFO priority {p}"),
+            None => "normal scheduling".to_owned(),
+        }
     );
     println!(
         "{:<30} {:>8} {:>11} {:>10} {:>10} {:>10} {:>10} {:>9}",
