@@ -137,6 +137,9 @@ impl ReflexRecord {
             clearance_m: finite(self.clearance_m),
             limb_clearance_m: finite(self.limb_clearance_m),
             shortened: self.shortened,
+            contact_point: Some(self.contact_point.to_array()),
+            hazard_point: Some(self.hazard_point.to_array()),
+            normal: Some(self.normal.to_array()),
         }
     }
 }
@@ -176,6 +179,16 @@ pub struct ReflexEntry {
     pub limb_clearance_m: Option<f64>,
     /// The withdrawal stopped early to keep out of the body.
     pub shortened: bool,
+    /// The touching segment's surface point at the trigger, metres (humanoid frame); `None` in
+    /// summaries written before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub contact_point: Option<[f64; 3]>,
+    /// The hazard's surface point nearest it at the trigger, metres (humanoid frame).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hazard_point: Option<[f64; 3]>,
+    /// The contact normal at the trigger: unit vector from the hazard toward the body.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub normal: Option<[f64; 3]>,
 }
 
 /// One reflex, as `summary.json` lists it.
@@ -208,6 +221,12 @@ pub struct ReflexRecord {
     pub limb_clearance_m: f64,
     /// The withdrawal stopped early to keep out of the body.
     pub shortened: bool,
+    /// The touching segment's surface point at the trigger ([`Contact::body_point`]).
+    pub contact_point: DVec3,
+    /// The hazard's surface point nearest it ([`Contact::hazard_point`]).
+    pub hazard_point: DVec3,
+    /// The contact normal, hazard → body ([`Contact::normal`]).
+    pub normal: DVec3,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -472,6 +491,9 @@ impl ReflexLayer {
                 clearance_m: f64::NAN,
                 limb_clearance_m: f64::NAN,
                 shortened: false,
+                contact_point: c.body_point,
+                hazard_point: c.hazard_point,
+                normal: c.normal,
             });
             Some(self.records.len() - 1)
         } else {

@@ -6,7 +6,9 @@
 //! root's translation: the pelvis over the planted feet during weight shifts), `read_ok` (1 when
 //! this cycle's read succeeded, else the `present_` cells hold older values) and `delivered`
 //! (1 when this cycle's goals went out on the bus, 0 when the write failed or the bus was lost,
-//! empty when there were no goals). Servos are in config order.
+//! empty when there were no goals), then `read_us`, `compute_us`, `write_us` (the cycle's time
+//! reading, computing and writing, from the loop's clock: the simulated one under `--fast`, so
+//! they repeat too). Servos are in config order.
 //!
 //! Numbers are written with Rust's `Display`: integers plainly, floats as the shortest decimal
 //! that parses back to the same `f64`, never in exponent form (`0.0005`, `-0`, `NaN`), so equal
@@ -31,6 +33,8 @@ pub fn columns(info: &RunInfo) -> Vec<String> {
     cols.push("behaviors".to_owned());
     cols.push("min_hazard_distance_m".to_owned());
     cols.extend(["root_x_m", "root_y_m", "root_z_m", "read_ok", "delivered"].map(str::to_owned));
+    // Appended after the original columns, so readers that index them keep working.
+    cols.extend(["read_us", "compute_us", "write_us"].map(str::to_owned));
     cols
 }
 
@@ -108,6 +112,8 @@ impl<W: Write> CsvWriter<W> {
         if let Some(delivered) = s.delivered {
             let _ = write!(line, "{}", u8::from(delivered));
         }
+        let [read, compute, write] = s.phase_us;
+        let _ = write!(line, ",{read},{compute},{write}");
         line.push('\n');
         self.flush_line()
     }
@@ -190,6 +196,9 @@ mod tests {
                 "root_z_m",
                 "read_ok",
                 "delivered",
+                "read_us",
+                "compute_us",
+                "write_us",
             ]
         );
         let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
@@ -220,6 +229,9 @@ mod tests {
             assert_eq!(cell(row, 26), Some(f64::from(u8::from(s.read_ok))));
             assert_eq!(cell(row, 27), s.delivered.map(|d| f64::from(u8::from(d))));
             undelivered += usize::from(row[27] == "0");
+            for k in 0..3 {
+                assert_eq!(cell(row, 28 + k), Some(s.phase_us[k]), "phase {k}");
+            }
             empty_goals += row[9..15].iter().filter(|c| c.is_empty()).count();
             if i > 0 && cell(row, 1).unwrap() - cell(&rows[i - 1], 1).unwrap() > 1.5 * period {
                 gaps += 1;
@@ -256,7 +268,7 @@ mod tests {
         let text = String::from_utf8(write(&info, &[s])).unwrap();
         assert_eq!(
             text.lines().nth(1).unwrap(),
-            "7,0.0035,12.25,-0,0.0000001,-12,,2048,4095,walk+reflex,-0.015,0.0125,-0.003,0,1,"
+            "7,0.0035,12.25,-0,0.0000001,-12,,2048,4095,walk+reflex,-0.015,0.0125,-0.003,0,1,,0,0,0"
         );
         s.behaviors = Behaviors::default();
         s.min_hazard_distance_m = f64::INFINITY;
@@ -264,7 +276,7 @@ mod tests {
         s.read_ok = false;
         s.delivered = Some(false);
         let text = String::from_utf8(write(&info, &[s])).unwrap();
-        assert!(text.ends_with(",2048,4095,,,0,0,0,0,0\n"), "{text}");
+        assert!(text.ends_with(",2048,4095,,,0,0,0,0,0,0,0,0\n"), "{text}");
     }
 
     #[test]

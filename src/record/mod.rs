@@ -567,6 +567,9 @@ pub(crate) mod synthetic {
             clearance_m: None,
             limb_clearance_m: None,
             shortened: false,
+            contact_point: Some([-0.3, 0.8, 0.1]),
+            hazard_point: Some([-0.3, 0.79, 0.1]),
+            normal: Some([0.0, 1.0, 0.0]),
         };
         RunEnd {
             reason: ShutdownReason::Signal,
