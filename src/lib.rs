@@ -38,6 +38,7 @@ pub mod number;
 pub mod proximity;
 pub mod puppet;
 pub mod record;
+pub mod report;
 pub mod runtime;
 pub mod servo;
 pub mod settings;

@@ -115,6 +115,18 @@ enum Command {
     /// Write the puppet in another tool's format.
     #[command(subcommand)]
     Export(Export),
+    /// Draw a run directory: one self-contained report.html and a PNG per figure.
+    Report {
+        /// The run directory (`flinch run --log DIR`).
+        run_dir: PathBuf,
+        /// Where to write (default: the run directory).
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        /// Filmstrip moments, seconds of run time, comma-separated (default: each reflex's
+        /// just before contact, contact, mid-withdrawal, withdrawn, resumed).
+        #[arg(long, value_delimiter = ',', value_name = "T1,T2,…")]
+        at: Option<Vec<f64>>,
+    },
     /// Send one JSON command to a running flinch, e.g. `flinch ctl '{"cmd":"estop"}'`.
     Ctl {
         /// The command line, JSON.
@@ -260,6 +272,21 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
                 }
                 None => print!("{urdf}"),
             }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Report { run_dir, out, at } => {
+            let files = flinch::report::write_report(&run_dir, &flinch::report::ReportOptions { out_dir: out, at })?;
+            let t = files.timings;
+            println!(
+                "{} ({} figures as PNG beside it) in {:.2} s: read {:.2} s, draw {:.2} s, render {:.2} s, write {:.2} s",
+                files.html.display(),
+                files.figures.len(),
+                t.read_s + t.draw_s + t.render_s + t.write_s,
+                t.read_s,
+                t.draw_s,
+                t.render_s,
+                t.write_s
+            );
             Ok(ExitCode::SUCCESS)
         }
         Command::Ctl { json, socket: explicit } => {

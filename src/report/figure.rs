@@ -1,6 +1,7 @@
 //! A figure of the report: its SVG as drawn (text as text, in the embedded font's family), and
 //! where it goes.
 
+
 /// Which part of the report a figure belongs to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub(crate) enum Section {
@@ -37,4 +38,6 @@ pub(crate) struct Figure {
     pub(crate) section: Section,
     /// The SVG as drawn.
     pub(crate) svg: String,
+    /// A filmstrip's panels (empty for charts).
+    pub(crate) panels: Vec<super::PanelLayout>,
 }

@@ -9,6 +9,7 @@ use super::figure::{Figure, Section};
 use super::project::{Bounds, View, Viewport};
 use super::run_data::RunData;
 use super::svg::{Rgb, Svg};
+use super::{PanelLayout, ViewLayout};
 use crate::behavior::idle::{IdleDetail, IdleEntry};
 use crate::behavior::reflex::ReflexEntry;
 use crate::skeleton::{Joint, Limb, Segment};
@@ -64,6 +65,8 @@ struct Strip {
     highlight: Option<Limb>,
     overlays: Vec<Overlay>,
     legend: Vec<(Swatch, String)>,
+    /// The segment whose pixel each panel reports (the touching or scratching hand).
+    tracked: Option<Segment>,
 }
 
 #[derive(Clone, Copy)]
@@ -137,6 +140,7 @@ pub(crate) fn reflex_strips(data: &RunData, at: Option<&[f64]>) -> Vec<Figure> {
             highlight: limb,
             overlays,
             legend,
+            tracked: Segment::from_name(&r.segment),
         });
     }
     if reflexes.is_empty() {
@@ -151,6 +155,7 @@ pub(crate) fn reflex_strips(data: &RunData, at: Option<&[f64]>) -> Vec<Figure> {
                 highlight: None,
                 overlays: Vec::new(),
                 legend: vec![(Swatch::Body, "body".into()), (Swatch::Hazard, "hazard (dashed: margin)".into())],
+                tracked: None,
             });
         }
     }
@@ -207,6 +212,7 @@ pub(crate) fn idle_strips(data: &RunData) -> Vec<Figure> {
             highlight: None,
             overlays,
             legend: vec![(Swatch::Body, "body".into()), (Swatch::Path, "pelvis track".into())],
+            tracked: None,
         });
     }
 
@@ -215,7 +221,7 @@ pub(crate) fn idle_strips(data: &RunData) -> Vec<Figure> {
     if !scratches.is_empty() {
         let mut moments = Vec::new();
         let mut overlays = Vec::new();
-        let mut limb = None;
+        let (mut limb, mut tracked) = (None, None);
         for (k, e) in scratches.iter().enumerate() {
             let IdleDetail::Scratch { target, normal, stroke, strokes } = &e.detail else { continue };
             let (first, last) = span(e);
@@ -223,6 +229,7 @@ pub(crate) fn idle_strips(data: &RunData) -> Vec<Figure> {
             let spot = DVec3::from_array(*target) + root;
             let hand = if e.side == "left" { Segment::LHand } else { Segment::RHand };
             limb = hand.limb_part().map(|(l, _)| l);
+            tracked = Some(hand);
             let path: Vec<DVec3> = (first..=last)
                 .filter_map(|r| {
                     let caps = poser.capsules(r);
@@ -269,6 +276,7 @@ pub(crate) fn idle_strips(data: &RunData) -> Vec<Figure> {
                 (Swatch::Path, "hand path".into()),
                 (Swatch::Spot, "spot, normal and stroke".into()),
             ],
+            tracked,
         });
     }
     strips.into_iter().map(|s| draw_strip(data, &mut poser, s)).collect()
@@ -373,6 +381,11 @@ fn draw_strip(data: &RunData, poser: &mut BodyPoser<'_>, s: Strip) -> Figure {
         .map(|(_, b)| Viewport::fit(*b, (0.0, 0.0, panel_w - 8.0, VIEW_H - 4.0)).scale)
         .fold(f64::INFINITY, f64::min);
 
+    let mut panels: Vec<PanelLayout> = s
+        .moments
+        .iter()
+        .map(|m| PanelLayout { label: m.label.clone(), t_s: data.trajectory.t_s[m.row], views: Vec::new() })
+        .collect();
     for (vi, (&(view, focus), b)) in s.views.iter().zip(&bounds).enumerate() {
         let y0 = TITLE_H + vi as f64 * (LABEL_H + VIEW_H);
         // The feet view is zoomed on its own; body views share the strip's scale.
@@ -394,6 +407,12 @@ fn draw_strip(data: &RunData, poser: &mut BodyPoser<'_>, s: Strip) -> Figure {
                 floor_y,
             };
             draw_view(&mut svg, view, &vp, rect, &poses[pi], &scenery);
+            let tracked_px = s.tracked.and_then(|seg| poses[pi].iter().find(|c| c.segment == seg)).map(|c| {
+                let (u, v, _) = view.project((c.a + c.b) / 2.0);
+                let p = vp.px((u, v));
+                [p.0, p.1]
+            });
+            panels[pi].views.push(ViewLayout { view: view.caption().to_owned(), rect_px: [rect.0, rect.1, rect.2, rect.3], tracked_px });
             draw_overlays(&mut svg, view, &vp, &s.overlays, pi);
             if pi == 0 {
                 let zoom = if focus == Focus::Feet { format!(" · {:.0} px/m", s_px) } else { String::new() };
@@ -410,7 +429,7 @@ fn draw_strip(data: &RunData, poser: &mut BodyPoser<'_>, s: Strip) -> Figure {
     // The body views' scale (a zoomed feet view prints its own).
     scale_bar(&mut svg, (width - MARGIN - 4.0, TITLE_H - 10.0), scale, 0.5);
     legend(&mut svg, (MARGIN, height - LEGEND_H + 14.0), width - 2.0 * MARGIN, &s.legend);
-    Figure { stem: s.stem, title: s.title, caption: s.caption, section: s.section, svg: svg.finish() }
+    Figure { stem: s.stem, title: s.title, caption: s.caption, section: s.section, svg: svg.finish(), panels }
 }
 
 fn draw_overlays(svg: &mut Svg, view: View, vp: &Viewport, overlays: &[Overlay], panel: usize) {

@@ -4,6 +4,7 @@
 //! (keeping each column's extremes), which looks the same and keeps the files small.
 
 use plotters::coord::Shift;
+use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 
 use super::figure::{Figure, Section};
@@ -279,6 +280,7 @@ pub(crate) fn joint_figures(data: &RunData) -> Result<Vec<Figure>, (String, Stri
             stem,
             section: Section::Joints,
             svg,
+            panels: Vec::new(),
         });
     }
     Ok(out)
@@ -385,6 +387,7 @@ pub(crate) fn hazard_figure(data: &RunData) -> Result<Figure, (String, String)> 
         ),
         section: Section::Hazards,
         svg,
+        panels: Vec::new(),
     })
 }
 
@@ -460,6 +463,7 @@ pub(crate) fn timing_figures(data: &RunData) -> Result<Vec<Figure>, (String, Str
         ),
         section: Section::Timing,
         svg: lateness,
+        panels: Vec::new(),
     }];
 
     let mut series: Vec<(&str, Vec<f64>)> = vec![("lateness", t.lateness_us.clone())];
@@ -500,6 +504,7 @@ pub(crate) fn timing_figures(data: &RunData) -> Result<Vec<Figure>, (String, Str
         },
         section: Section::Timing,
         svg: hist,
+        panels: Vec::new(),
     });
     Ok(out)
 }
@@ -569,7 +574,7 @@ pub(crate) fn fault_figure(data: &RunData) -> Result<Figure, (String, String)> {
     let t = &data.trajectory;
     let mut rows: Vec<String> = Vec::new();
     let mut marks: Vec<(f64, usize)> = Vec::new();
-    let mut row_of = |name: String, rows: &mut Vec<String>| -> usize {
+    let row_of = |name: String, rows: &mut Vec<String>| -> usize {
         match rows.iter().position(|r| *r == name) {
             Some(k) => k,
             None => {
@@ -649,6 +654,7 @@ pub(crate) fn fault_figure(data: &RunData) -> Result<Figure, (String, String)> {
         ),
         section: Section::Faults,
         svg,
+        panels: Vec::new(),
     })
 }
 

@@ -11,8 +11,6 @@ pub(crate) const FONT: &str = "DejaVu Sans";
 pub(crate) struct Rgb(pub(crate) f64, pub(crate) f64, pub(crate) f64);
 
 impl Rgb {
-    pub(crate) const INK: Rgb = Rgb(0.13, 0.13, 0.13);
-
     /// Mixed toward `other` by `t` (0: self, 1: other).
     pub(crate) fn mix(self, other: Rgb, t: f64) -> Rgb {
         let t = t.clamp(0.0, 1.0);
@@ -242,7 +240,7 @@ mod tests {
         s.body.push_str(&format!("<path d=\"{}\" fill=\"url(#{g})\"/>", stadium((10.0, 10.0), (50.0, 40.0), 5.0)));
         s.body.push_str(&format!("<path d=\"{}\"/>", stadium((10.0, 10.0), (10.0, 10.0), 5.0)));
         s.text((5.0, 5.0), 12.0, "start", "", "t < 1 s & \"x\"");
-        s.arrow((0.0, 0.0), (30.0, 40.0), 2.0, Rgb::INK);
+        s.arrow((0.0, 0.0), (30.0, 40.0), 2.0, Rgb(0.1, 0.1, 0.1));
         let text = s.finish();
         let doc = roxmltree::Document::parse(&text).unwrap();
         assert_eq!(doc.root_element().tag_name().name(), "svg");
