@@ -53,6 +53,8 @@ enum Focus {
 struct Moment {
     label: String,
     row: usize,
+    /// The limb drawn highlighted (withdrawing, scratching).
+    highlight: Option<Limb>,
 }
 
 struct Strip {
@@ -62,8 +64,8 @@ struct Strip {
     section: Section,
     moments: Vec<Moment>,
     views: Vec<(View, Focus)>,
-    highlight: Option<Limb>,
-    overlays: Vec<Overlay>,
+    /// Overlays, each in one panel (`Some(k)`) or in all.
+    overlays: Vec<(Option<usize>, Overlay)>,
     legend: Vec<(Swatch, String)>,
     /// The segment whose pixel each panel reports (the touching or scratching hand).
     tracked: Option<Segment>,
@@ -88,11 +90,14 @@ pub(crate) fn reflex_strips(data: &RunData, at: Option<&[f64]>) -> Vec<Figure> {
     let mut poser = BodyPoser::new(data);
     let mut out = Vec::new();
     for (k, r) in reflexes.iter().enumerate() {
-        let moments = match at {
-            Some(times) => custom_moments(data, times),
-            None => reflex_moments(data, r),
-        };
         let limb = Limb::from_name(&r.limb);
+        let mut moments = match at {
+            Some(times) => custom_moments(data, times),
+            None => reflex_moments(data, r, reflexes),
+        };
+        for m in &mut moments {
+            m.highlight = limb;
+        }
         let mut overlays = Vec::new();
         let contact_panel = if at.is_some() {
             moments.iter().position(|m| t.t_s[m.row] >= r.t_s - 1e-9).unwrap_or(moments.len())
@@ -105,10 +110,10 @@ pub(crate) fn reflex_strips(data: &RunData, at: Option<&[f64]>) -> Vec<Figure> {
         }
         legend.push((Swatch::Hazard, format!("hazard ({}; dashed: margin)", r.hazard)));
         if let Some(p) = r.contact_point.map(DVec3::from_array) {
-            overlays.push(Overlay::Contact { p, from: contact_panel });
+            overlays.push((None, Overlay::Contact { p, from: contact_panel }));
             let escape = DVec3::from_array(r.escape);
             if escape.length() > 0.0 {
-                overlays.push(Overlay::Arrow { a: p, b: p + escape, from: contact_panel });
+                overlays.push((None, Overlay::Arrow { a: p, b: p + escape, from: contact_panel }));
                 legend.push((Swatch::Contact, "contact point".into()));
                 legend.push((Swatch::Arrow, format!("escape, {:.2} m", escape.length())));
             }
@@ -118,7 +123,7 @@ pub(crate) fn reflex_strips(data: &RunData, at: Option<&[f64]>) -> Vec<Figure> {
                 let (first, last) = (moments.first().map_or(0, |m| m.row), moments.last().map_or(0, |m| m.row));
                 let path = carried_path(&mut poser, seg.joint(), p, trigger_row, first.min(trigger_row), last);
                 if path.len() > 1 {
-                    overlays.push(Overlay::Path(path));
+                    overlays.push((None, Overlay::Path(path)));
                     legend.push((Swatch::Path, format!("path of the touched spot of {}", seg.name())));
                 }
             }
@@ -137,7 +142,6 @@ pub(crate) fn reflex_strips(data: &RunData, at: Option<&[f64]>) -> Vec<Figure> {
             section: Section::Filmstrips,
             moments,
             views: vec![(View::Front, Focus::Body), (View::Side, Focus::Body)],
-            highlight: limb,
             overlays,
             legend,
             tracked: Segment::from_name(&r.segment),
@@ -152,7 +156,6 @@ pub(crate) fn reflex_strips(data: &RunData, at: Option<&[f64]>) -> Vec<Figure> {
                 section: Section::Filmstrips,
                 moments: custom_moments(data, times),
                 views: vec![(View::Front, Focus::Body), (View::Side, Focus::Body)],
-                highlight: None,
                 overlays: Vec::new(),
                 legend: vec![(Swatch::Body, "body".into()), (Swatch::Hazard, "hazard (dashed: margin)".into())],
                 tracked: None,
@@ -191,11 +194,12 @@ pub(crate) fn idle_strips(data: &RunData) -> Vec<Figure> {
             moments.push(Moment {
                 label: format!("{}: toward {}, {:.1} s, {:.0} mm", k + 1, e.side, e.t_s, e.amplitude_m * 1e3),
                 row: first + far,
+                highlight: None,
             });
             if let Some(&a) = track.first() {
-                overlays.push(Overlay::Ends(a, track[far]));
+                overlays.push((Some(k), Overlay::Ends(a, track[far])));
             }
-            overlays.push(Overlay::Path(track));
+            overlays.push((Some(k), Overlay::Path(track)));
         }
         strips.push(Strip {
             stem: "idle-weight-shift".into(),
@@ -209,7 +213,6 @@ pub(crate) fn idle_strips(data: &RunData) -> Vec<Figure> {
             section: Section::Idle,
             moments,
             views: vec![(View::Front, Focus::Body), (View::Top, Focus::Feet)],
-            highlight: None,
             overlays,
             legend: vec![(Swatch::Body, "body".into()), (Swatch::Path, "pelvis track".into())],
             tracked: None,
@@ -221,14 +224,13 @@ pub(crate) fn idle_strips(data: &RunData) -> Vec<Figure> {
     if !scratches.is_empty() {
         let mut moments = Vec::new();
         let mut overlays = Vec::new();
-        let (mut limb, mut tracked) = (None, None);
+        let mut tracked = None;
         for (k, e) in scratches.iter().enumerate() {
             let IdleDetail::Scratch { target, normal, stroke, strokes } = &e.detail else { continue };
             let (first, last) = span(e);
             let root = DVec3::from_array(t.root_m[first]);
             let spot = DVec3::from_array(*target) + root;
             let hand = if e.side == "left" { Segment::LHand } else { Segment::RHand };
-            limb = hand.limb_part().map(|(l, _)| l);
             tracked = Some(hand);
             let path: Vec<DVec3> = (first..=last)
                 .filter_map(|r| {
@@ -249,13 +251,13 @@ pub(crate) fn idle_strips(data: &RunData) -> Vec<Figure> {
                     e.t_s
                 ),
                 row: first + near,
+                highlight: hand.limb_part().map(|(l, _)| l),
             });
-            overlays.push(Overlay::Spot {
-                p: spot,
-                normal: DVec3::from_array(*normal),
-                stroke: DVec3::from_array(*stroke),
-            });
-            overlays.push(Overlay::Path(path));
+            overlays.push((
+                Some(k),
+                Overlay::Spot { p: spot, normal: DVec3::from_array(*normal), stroke: DVec3::from_array(*stroke) },
+            ));
+            overlays.push((Some(k), Overlay::Path(path)));
         }
         strips.push(Strip {
             stem: "idle-scratch".into(),
@@ -268,7 +270,6 @@ pub(crate) fn idle_strips(data: &RunData) -> Vec<Figure> {
             section: Section::Idle,
             moments,
             views: vec![(View::Front, Focus::Body), (View::Side, Focus::Body)],
-            highlight: limb,
             overlays,
             legend: vec![
                 (Swatch::Body, "body".into()),
@@ -282,29 +283,44 @@ pub(crate) fn idle_strips(data: &RunData) -> Vec<Figure> {
     strips.into_iter().map(|s| draw_strip(data, &mut poser, s)).collect()
 }
 
-/// Just before contact (0.1 s), contact, mid-withdrawal, withdrawn, resumed (the first row after
-/// the reflex without the reflex layer).
-fn reflex_moments(data: &RunData, r: &ReflexEntry) -> Vec<Moment> {
+/// Just before contact (0.1 s), contact, mid-withdrawal, withdrawn, resumed: the first row
+/// after the withdrawal without the reflex layer, or, when the limb touches again before that
+/// (a contact while blending back), just before that next reflex.
+fn reflex_moments(data: &RunData, r: &ReflexEntry, all: &[ReflexEntry]) -> Vec<Moment> {
     let t = &data.trajectory;
     let contact = t.row_at(r.t_s);
     let withdrawn_s = r.t_s + r.duration_ms.unwrap_or(r.latency_ms + 300.0) / 1000.0;
     let start_s = r.t_s + r.latency_ms / 1000.0;
     let withdrawn = t.row_at(withdrawn_s).max(contact);
     let mid = t.row_at((start_s + withdrawn_s) / 2.0).clamp(contact, withdrawn);
-    let resumed = (withdrawn..t.len())
-        .find(|&k| !t.behaviors[k].contains(Behaviors::REFLEX))
-        .unwrap_or(t.len() - 1)
-        .max(withdrawn);
+    let ended = (withdrawn..t.len()).find(|&k| !t.behaviors[k].contains(Behaviors::REFLEX));
+    let next = all.iter().filter(|x| x.limb == r.limb && x.t_s > r.t_s + 1e-9).map(|x| x.t_s).reduce(f64::min);
+    let (last_name, last) = match (ended, next) {
+        (Some(k), Some(n)) if t.t_s[k] >= n => ("before the next reflex", t.row_at(n - 0.1)),
+        (None, Some(n)) => ("before the next reflex", t.row_at(n - 0.1)),
+        (Some(k), _) => ("resumed", k),
+        (None, None) => ("end of the run", t.len() - 1),
+    };
     let before = t.row_at(r.t_s - 0.1).min(contact);
-    [("just before contact", before), ("contact", contact), ("mid-withdrawal", mid), ("withdrawn", withdrawn), ("resumed", resumed)]
-        .into_iter()
-        .map(|(name, row)| Moment { label: format!("{name} · {:.2} s", t.t_s[row]), row })
-        .collect()
+    [
+        ("just before contact", before),
+        ("contact", contact),
+        ("mid-withdrawal", mid),
+        ("withdrawn", withdrawn),
+        (last_name, last.max(withdrawn)),
+    ]
+    .into_iter()
+    .map(|(name, row)| Moment { label: format!("{name} · {:.2} s", t.t_s[row]), row, highlight: None })
+    .collect()
 }
 
 fn custom_moments(data: &RunData, times: &[f64]) -> Vec<Moment> {
     let t = &data.trajectory;
-    times.iter().map(|&s| t.row_at(s)).map(|row| Moment { label: format!("{:.2} s", t.t_s[row]), row }).collect()
+    times
+        .iter()
+        .map(|&s| t.row_at(s))
+        .map(|row| Moment { label: format!("{:.2} s", t.t_s[row]), row, highlight: None })
+        .collect()
 }
 
 /// A point fixed to `joint`'s frame, placed at `p` at row `at`, over rows `first..=last`.
@@ -350,22 +366,10 @@ fn draw_strip(data: &RunData, poser: &mut BodyPoser<'_>, s: Strip) -> Figure {
             for caps in &poses {
                 match focus {
                     Focus::Body => body_bounds(view, caps, &mut b),
-                    Focus::Feet => {
-                        let feet: Vec<WorldCapsule> = caps
-                            .iter()
-                            .copied()
-                            .filter(|c| {
-                                matches!(
-                                    c.segment,
-                                    Segment::LHindfoot | Segment::LMiddistal | Segment::RHindfoot | Segment::RMiddistal
-                                )
-                            })
-                            .collect();
-                        body_bounds(view, &feet, &mut b);
-                    }
+                    Focus::Feet => body_bounds(view, &feet(caps), &mut b),
                 }
             }
-            for o in &s.overlays {
+            for (_, o) in &s.overlays {
                 for p in overlay_points(o) {
                     let (u, v, _) = view.project(p);
                     b.add((u, v), 0.0);
@@ -403,10 +407,12 @@ fn draw_strip(data: &RunData, poser: &mut BodyPoser<'_>, s: Strip) -> Figure {
             let scenery = Scenery {
                 hazards: &data.scene.hazards,
                 t_s: data.trajectory.t_s[m.row],
-                highlight: s.highlight,
+                highlight: m.highlight,
                 floor_y,
             };
-            draw_view(&mut svg, view, &vp, rect, &poses[pi], &scenery);
+            // From above, the legs and trunk would hide the feet the pelvis moves over.
+            let shown = if focus == Focus::Feet { feet(&poses[pi]) } else { poses[pi].clone() };
+            draw_view(&mut svg, view, &vp, rect, &shown, &scenery);
             let tracked_px = s.tracked.and_then(|seg| poses[pi].iter().find(|c| c.segment == seg)).map(|c| {
                 let (u, v, _) = view.project((c.a + c.b) / 2.0);
                 let p = vp.px((u, v));
@@ -432,12 +438,24 @@ fn draw_strip(data: &RunData, poser: &mut BodyPoser<'_>, s: Strip) -> Figure {
     Figure { stem: s.stem, title: s.title, caption: s.caption, section: s.section, svg: svg.finish(), panels }
 }
 
-fn draw_overlays(svg: &mut Svg, view: View, vp: &Viewport, overlays: &[Overlay], panel: usize) {
+/// The feet's capsules.
+fn feet(capsules: &[WorldCapsule]) -> Vec<WorldCapsule> {
+    capsules
+        .iter()
+        .copied()
+        .filter(|c| matches!(c.segment, Segment::LHindfoot | Segment::LMiddistal | Segment::RHindfoot | Segment::RMiddistal))
+        .collect()
+}
+
+fn draw_overlays(svg: &mut Svg, view: View, vp: &Viewport, overlays: &[(Option<usize>, Overlay)], panel: usize) {
     let px = |p: DVec3| {
         let (u, v, _) = view.project(p);
         vp.px((u, v))
     };
-    for o in overlays {
+    for (only, o) in overlays {
+        if only.is_some_and(|k| k != panel) {
+            continue;
+        }
         match o {
             Overlay::Path(points) => {
                 let pts: Vec<(f64, f64)> = points.iter().map(|&p| px(p)).collect();

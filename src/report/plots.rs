@@ -23,7 +23,7 @@ const GRID: RGBColor = RGBColor(232, 232, 232);
 /// The shaded spans of behaviours: (flag, label, colour); lightnesses differ so they part in
 /// greyscale too.
 const SPANS: [(Behaviors, &str, RGBColor); 3] = [
-    (Behaviors::REFLEX, "reflex", RGBColor(250, 190, 120)),
+    (Behaviors::REFLEX, "reflex", RGBColor(252, 214, 165)),
     (Behaviors::WEIGHT_SHIFT, "weight shift", RGBColor(205, 225, 250)),
     (Behaviors::SCRATCH, "scratch", RGBColor(170, 215, 160)),
 ];
@@ -212,12 +212,13 @@ pub(crate) fn joint_figures(data: &RunData) -> Result<Vec<Figure>, (String, Stri
                     .map_err(e)?;
                 chart
                     .configure_mesh()
-                    .light_line_style(GRID)
-                    .bold_line_style(RGBColor(215, 215, 215))
+                    .light_line_style(WHITE)
+                    .bold_line_style(GRID)
                     .label_style((FONT, 11).into_font().color(&INK))
                     .axis_desc_style((FONT, 12).into_font().color(&INK))
                     .x_desc("run time (s)")
                     .y_desc("angle (°)")
+                    .y_label_formatter(&|v| format!("{v:.0}"))
                     .draw()
                     .map_err(e)?;
                 let first = k == members[0];
@@ -308,12 +309,13 @@ pub(crate) fn hazard_figure(data: &RunData) -> Result<Figure, (String, String)> 
             .map_err(e)?;
         chart
             .configure_mesh()
-            .light_line_style(GRID)
-            .bold_line_style(RGBColor(215, 215, 215))
+            .light_line_style(WHITE)
+            .bold_line_style(GRID)
             .label_style((FONT, 12).into_font().color(&INK))
             .axis_desc_style((FONT, 13).into_font().color(&INK))
             .x_desc("run time (s)")
             .y_desc("signed distance (mm; < 0: penetration)")
+            .y_label_formatter(&|v| format!("{v:.0}"))
             .draw()
             .map_err(e)?;
         let reflex_spans = spans(t, Behaviors::REFLEX);
@@ -414,12 +416,13 @@ pub(crate) fn timing_figures(data: &RunData) -> Result<Vec<Figure>, (String, Str
             .map_err(e)?;
         chart
             .configure_mesh()
-            .light_line_style(GRID)
-            .bold_line_style(RGBColor(215, 215, 215))
+            .light_line_style(WHITE)
+            .bold_line_style(GRID)
             .label_style((FONT, 12).into_font().color(&INK))
             .axis_desc_style((FONT, 13).into_font().color(&INK))
             .x_desc("run time (s)")
             .y_desc("start after its deadline (µs)")
+            .y_label_formatter(&|v| format!("{v:.0}"))
             .draw()
             .map_err(e)?;
         for (k, run) in thin(&t.t_s, &t.lateness_us, 1100).into_iter().enumerate() {
@@ -522,6 +525,8 @@ fn histogram(cell: &Area<'_>, name: &str, values: &[f64], period_us: f64) -> Res
     }
     let over = if period_us.is_finite() { values.iter().filter(|&&v| v > period_us).count() } else { 0 };
     let top = counts.iter().copied().max().unwrap_or(1).max(1) as f64 * 2.0;
+    let digits = if hi < 10.0 { 1 } else { 0 };
+    let x_fmt = move |v: &f64| format!("{v:.digits$}");
     let mut chart = ChartBuilder::on(cell)
         .caption(
             format!("{name}: {} cycles, {over} over one period", values.len()),
@@ -534,12 +539,14 @@ fn histogram(cell: &Area<'_>, name: &str, values: &[f64], period_us: f64) -> Res
         .map_err(e)?;
     chart
         .configure_mesh()
-        .light_line_style(GRID)
-        .bold_line_style(RGBColor(215, 215, 215))
+        .light_line_style(WHITE)
+        .bold_line_style(GRID)
         .label_style((FONT, 11).into_font().color(&INK))
         .axis_desc_style((FONT, 12).into_font().color(&INK))
         .x_desc(format!("{name} (µs)"))
         .y_desc("cycles")
+        .x_label_formatter(&x_fmt)
+        .y_label_formatter(&|v| format!("{v:.0}"))
         .draw()
         .map_err(e)?;
     chart
@@ -618,8 +625,8 @@ pub(crate) fn fault_figure(data: &RunData) -> Result<Figure, (String, String)> {
             .map_err(e)?;
         chart
             .configure_mesh()
-            .light_line_style(GRID)
-            .bold_line_style(RGBColor(215, 215, 215))
+            .light_line_style(WHITE)
+            .bold_line_style(GRID)
             .y_labels(n)
             .y_label_formatter(&fmt)
             .label_style((FONT, 12).into_font().color(&INK))
