@@ -275,7 +275,8 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Report { run_dir, out, at } => {
-            let files = flinch::report::write_report(&run_dir, &flinch::report::ReportOptions { out_dir: out, at })?;
+            let files =
+                flinch::report::write_report(&run_dir, &flinch::report::ReportOptions { out_dir: out, at })?;
             let t = files.timings;
             println!(
                 "{} ({} figures as PNG beside it) in {:.2} s: read {:.2} s, draw {:.2} s, render {:.2} s, write {:.2} s",

@@ -14,6 +14,7 @@ mod mocap;
 mod proximity;
 mod record;
 mod reflex;
+mod report;
 mod robust;
 mod run;
 mod runs;

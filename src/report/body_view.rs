@@ -8,7 +8,7 @@ use glam::{DQuat, DVec3};
 use super::project::{Bounds, View, Viewport};
 use super::run_data::RunData;
 use super::svg::{Rgb, Svg, stadium};
-use crate::record::scene::{SceneHazard, SceneShape, ScenePoser};
+use crate::record::scene::{SceneHazard, ScenePoser, SceneShape};
 use crate::skeleton::{Frames, Joint, Limb, Segment};
 
 /// The body's colour; the highlighted limb's is much darker, so the two part in greyscale too.
@@ -134,7 +134,8 @@ pub(crate) fn draw_view(
     }
     items.sort_by(|a, b| a.0.total_cmp(&b.0));
     let depths: Vec<f64> = items.iter().map(|i| i.0).collect();
-    let (near, far) = depths.iter().fold((f64::NEG_INFINITY, f64::INFINITY), |(n, f), &d| (n.max(d), f.min(d)));
+    let (near, far) =
+        depths.iter().fold((f64::NEG_INFINITY, f64::INFINITY), |(n, f), &d| (n.max(d), f.min(d)));
     for (depth, item) in items {
         // Nearer is a little lighter: overlapping limbs part.
         let lift = if near > far { 0.25 * (depth - far) / (near - far) } else { 0.0 };
@@ -218,8 +219,16 @@ fn hazard(svg: &mut Svg, view: View, vp: &Viewport, h: &SceneHazard, offset: DVe
             let (a, b) = (DVec3::from_array(*a) + offset, DVec3::from_array(*b) + offset);
             capsule(svg, view, vp, (a, b, *radius_m), HAZARD, 1.0);
             let (pa, pb) = (vp.px(uv(view, a)), vp.px(uv(view, b)));
-            let _ = write!(svg.body, "<path d=\"{}\" fill=\"url(#{hatch})\"/>", stadium(pa, pb, radius_m * vp.scale));
-            let _ = write!(svg.body, "<path d=\"{}\" {dashed}/>", stadium(pa, pb, (radius_m + h.margin_m) * vp.scale));
+            let _ = write!(
+                svg.body,
+                "<path d=\"{}\" fill=\"url(#{hatch})\"/>",
+                stadium(pa, pb, radius_m * vp.scale)
+            );
+            let _ = write!(
+                svg.body,
+                "<path d=\"{}\" {dashed}/>",
+                stadium(pa, pb, (radius_m + h.margin_m) * vp.scale)
+            );
         }
         SceneShape::Box { center, half_extents_m, rotation } => {
             let q = DQuat::from_array(*rotation);
@@ -270,7 +279,8 @@ pub(crate) fn convex_hull(mut pts: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
     if pts.len() < 3 {
         return pts;
     }
-    let cross = |o: (f64, f64), a: (f64, f64), b: (f64, f64)| (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0);
+    let cross =
+        |o: (f64, f64), a: (f64, f64), b: (f64, f64)| (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0);
     let mut hull: Vec<(f64, f64)> = Vec::with_capacity(2 * pts.len());
     for pass in 0..2 {
         let start = hull.len();

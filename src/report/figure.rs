@@ -1,7 +1,6 @@
 //! A figure of the report: its SVG as drawn (text as text, in the embedded font's family), and
 //! where it goes.
 
-
 /// Which part of the report a figure belongs to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub(crate) enum Section {

@@ -120,8 +120,10 @@ pub(crate) fn reflex_strips(data: &RunData, at: Option<&[f64]>) -> Vec<Figure> {
             // The touched spot of the segment, carried along with it: the path of the withdrawal.
             if let Some(seg) = Segment::from_name(&r.segment) {
                 let trigger_row = t.row_at(r.t_s);
-                let (first, last) = (moments.first().map_or(0, |m| m.row), moments.last().map_or(0, |m| m.row));
-                let path = carried_path(&mut poser, seg.joint(), p, trigger_row, first.min(trigger_row), last);
+                let (first, last) =
+                    (moments.first().map_or(0, |m| m.row), moments.last().map_or(0, |m| m.row));
+                let path =
+                    carried_path(&mut poser, seg.joint(), p, trigger_row, first.min(trigger_row), last);
                 if path.len() > 1 {
                     overlays.push((None, Overlay::Path(path)));
                     legend.push((Swatch::Path, format!("path of the touched spot of {}", seg.name())));
@@ -157,7 +159,10 @@ pub(crate) fn reflex_strips(data: &RunData, at: Option<&[f64]>) -> Vec<Figure> {
                 moments: custom_moments(data, times),
                 views: vec![(View::Front, Focus::Body), (View::Side, Focus::Body)],
                 overlays: Vec::new(),
-                legend: vec![(Swatch::Body, "body".into()), (Swatch::Hazard, "hazard (dashed: margin)".into())],
+                legend: vec![
+                    (Swatch::Body, "body".into()),
+                    (Swatch::Hazard, "hazard (dashed: margin)".into()),
+                ],
                 tracked: None,
             });
         }
@@ -178,8 +183,11 @@ pub(crate) fn idle_strips(data: &RunData) -> Vec<Figure> {
     };
     let mut strips = Vec::new();
 
-    let shifts: Vec<&IdleEntry> =
-        idle.iter().filter(|e| matches!(e.detail, IdleDetail::WeightShift { .. })).take(MAX_IDLE_PANELS).collect();
+    let shifts: Vec<&IdleEntry> = idle
+        .iter()
+        .filter(|e| matches!(e.detail, IdleDetail::WeightShift { .. }))
+        .take(MAX_IDLE_PANELS)
+        .collect();
     if !shifts.is_empty() {
         let mut moments = Vec::new();
         let mut overlays = Vec::new();
@@ -219,8 +227,11 @@ pub(crate) fn idle_strips(data: &RunData) -> Vec<Figure> {
         });
     }
 
-    let scratches: Vec<&IdleEntry> =
-        idle.iter().filter(|e| matches!(e.detail, IdleDetail::Scratch { .. })).take(MAX_IDLE_PANELS).collect();
+    let scratches: Vec<&IdleEntry> = idle
+        .iter()
+        .filter(|e| matches!(e.detail, IdleDetail::Scratch { .. }))
+        .take(MAX_IDLE_PANELS)
+        .collect();
     if !scratches.is_empty() {
         let mut moments = Vec::new();
         let mut overlays = Vec::new();
@@ -255,7 +266,11 @@ pub(crate) fn idle_strips(data: &RunData) -> Vec<Figure> {
             });
             overlays.push((
                 Some(k),
-                Overlay::Spot { p: spot, normal: DVec3::from_array(*normal), stroke: DVec3::from_array(*stroke) },
+                Overlay::Spot {
+                    p: spot,
+                    normal: DVec3::from_array(*normal),
+                    stroke: DVec3::from_array(*stroke),
+                },
             ));
             overlays.push((Some(k), Overlay::Path(path)));
         }
@@ -294,7 +309,8 @@ fn reflex_moments(data: &RunData, r: &ReflexEntry, all: &[ReflexEntry]) -> Vec<M
     let withdrawn = t.row_at(withdrawn_s).max(contact);
     let mid = t.row_at((start_s + withdrawn_s) / 2.0).clamp(contact, withdrawn);
     let ended = (withdrawn..t.len()).find(|&k| !t.behaviors[k].contains(Behaviors::REFLEX));
-    let next = all.iter().filter(|x| x.limb == r.limb && x.t_s > r.t_s + 1e-9).map(|x| x.t_s).reduce(f64::min);
+    let next =
+        all.iter().filter(|x| x.limb == r.limb && x.t_s > r.t_s + 1e-9).map(|x| x.t_s).reduce(f64::min);
     let (last_name, last) = match (ended, next) {
         (Some(k), Some(n)) if t.t_s[k] >= n => ("before the next reflex", t.row_at(n - 0.1)),
         (None, Some(n)) => ("before the next reflex", t.row_at(n - 0.1)),
@@ -324,7 +340,14 @@ fn custom_moments(data: &RunData, times: &[f64]) -> Vec<Moment> {
 }
 
 /// A point fixed to `joint`'s frame, placed at `p` at row `at`, over rows `first..=last`.
-fn carried_path(poser: &mut BodyPoser<'_>, joint: Joint, p: DVec3, at: usize, first: usize, last: usize) -> Vec<DVec3> {
+fn carried_path(
+    poser: &mut BodyPoser<'_>,
+    joint: Joint,
+    p: DVec3,
+    at: usize,
+    first: usize,
+    last: usize,
+) -> Vec<DVec3> {
     let f = poser.frames(at);
     let local = f.orientation(joint).inverse() * (p - f.position(joint));
     (first..=last.max(first))
@@ -397,7 +420,10 @@ fn draw_strip(data: &RunData, poser: &mut BodyPoser<'_>, s: Strip) -> Figure {
         let s_px = if focus == Focus::Feet { own.scale } else { scale };
         let centre = ((b.min.0 + b.max.0) / 2.0, (b.min.1 + b.max.1) / 2.0);
         let half = ((panel_w - 8.0) / s_px / 2.0, (VIEW_H - 4.0) / s_px / 2.0);
-        let fitted = Bounds { min: (centre.0 - half.0, centre.1 - half.1), max: (centre.0 + half.0, centre.1 + half.1) };
+        let fitted = Bounds {
+            min: (centre.0 - half.0, centre.1 - half.1),
+            max: (centre.0 + half.0, centre.1 + half.1),
+        };
         for (pi, m) in s.moments.iter().enumerate() {
             let x0 = MARGIN + pi as f64 * panel_w;
             svg.text((x0 + 4.0, y0 + 14.0), 11.5, "start", "fill=\"#222\"", &m.label);
@@ -418,7 +444,11 @@ fn draw_strip(data: &RunData, poser: &mut BodyPoser<'_>, s: Strip) -> Figure {
                 let p = vp.px((u, v));
                 [p.0, p.1]
             });
-            panels[pi].views.push(ViewLayout { view: view.caption().to_owned(), rect_px: [rect.0, rect.1, rect.2, rect.3], tracked_px });
+            panels[pi].views.push(ViewLayout {
+                view: view.caption().to_owned(),
+                rect_px: [rect.0, rect.1, rect.2, rect.3],
+                tracked_px,
+            });
             draw_overlays(&mut svg, view, &vp, &s.overlays, pi);
             if pi == 0 {
                 let zoom = if focus == Focus::Feet { format!(" · {:.0} px/m", s_px) } else { String::new() };
@@ -443,11 +473,22 @@ fn feet(capsules: &[WorldCapsule]) -> Vec<WorldCapsule> {
     capsules
         .iter()
         .copied()
-        .filter(|c| matches!(c.segment, Segment::LHindfoot | Segment::LMiddistal | Segment::RHindfoot | Segment::RMiddistal))
+        .filter(|c| {
+            matches!(
+                c.segment,
+                Segment::LHindfoot | Segment::LMiddistal | Segment::RHindfoot | Segment::RMiddistal
+            )
+        })
         .collect()
 }
 
-fn draw_overlays(svg: &mut Svg, view: View, vp: &Viewport, overlays: &[(Option<usize>, Overlay)], panel: usize) {
+fn draw_overlays(
+    svg: &mut Svg,
+    view: View,
+    vp: &Viewport,
+    overlays: &[(Option<usize>, Overlay)],
+    panel: usize,
+) {
     let px = |p: DVec3| {
         let (u, v, _) = view.project(p);
         vp.px((u, v))
@@ -465,7 +506,11 @@ fn draw_overlays(svg: &mut Svg, view: View, vp: &Viewport, overlays: &[(Option<u
                 );
             }
             Overlay::Ends(a, b) => {
-                svg.circle(px(*a), 3.5, &format!("fill=\"#ffffff\" stroke=\"{}\" stroke-width=\"1.5\"", MARK.hex()));
+                svg.circle(
+                    px(*a),
+                    3.5,
+                    &format!("fill=\"#ffffff\" stroke=\"{}\" stroke-width=\"1.5\"", MARK.hex()),
+                );
                 let c = px(*b);
                 svg.rect((c.0 - 3.5, c.1 - 3.5, 7.0, 7.0), &format!("fill=\"{}\"", MARK.hex()));
             }
@@ -481,7 +526,10 @@ fn draw_overlays(svg: &mut Svg, view: View, vp: &Viewport, overlays: &[(Option<u
                 svg.line(
                     px(*p - *stroke * 0.5),
                     px(*p + *stroke * 0.5),
-                    &format!("stroke=\"{}\" stroke-width=\"3\" stroke-linecap=\"round\"", HIGHLIGHT.shade(0.4).hex()),
+                    &format!(
+                        "stroke=\"{}\" stroke-width=\"3\" stroke-linecap=\"round\"",
+                        HIGHLIGHT.shade(0.4).hex()
+                    ),
                 );
                 svg.circle(c, 4.5, &format!("fill=\"#ffffff\" stroke=\"{}\" stroke-width=\"2\"", MARK.hex()));
             }
@@ -512,18 +560,28 @@ fn legend(svg: &mut Svg, (x, y): (f64, f64), width: f64, items: &[(Swatch, Strin
         match swatch {
             Swatch::Body | Swatch::Limb => {
                 let c = if matches!(swatch, Swatch::Body) { super::body_view::BODY } else { HIGHLIGHT };
-                svg.rect((cx, cy - 10.0, 20.0, 11.0), &format!("fill=\"{}\" stroke=\"{}\" rx=\"5\"", c.hex(), c.shade(0.6).hex()));
+                svg.rect(
+                    (cx, cy - 10.0, 20.0, 11.0),
+                    &format!("fill=\"{}\" stroke=\"{}\" rx=\"5\"", c.hex(), c.shade(0.6).hex()),
+                );
             }
             Swatch::Hazard => {
                 let c = super::body_view::HAZARD;
-                svg.rect((cx, cy - 10.0, 20.0, 11.0), &format!("fill=\"{}\" stroke=\"{}\"", c.hex(), c.shade(0.5).hex()));
+                svg.rect(
+                    (cx, cy - 10.0, 20.0, 11.0),
+                    &format!("fill=\"{}\" stroke=\"{}\"", c.hex(), c.shade(0.5).hex()),
+                );
                 for k in 0..4 {
                     let x0 = cx + 2.0 + 5.0 * k as f64;
                     svg.line((x0, cy + 1.0), (x0 + 5.0, cy - 10.0), "stroke=\"#5a1a12\" stroke-width=\"1\"");
                 }
             }
             Swatch::Contact => {
-                svg.circle(mid, 5.0, &format!("fill=\"#ffffff\" stroke=\"{}\" stroke-width=\"2\"", MARK.hex()));
+                svg.circle(
+                    mid,
+                    5.0,
+                    &format!("fill=\"#ffffff\" stroke=\"{}\" stroke-width=\"2\"", MARK.hex()),
+                );
                 svg.circle(mid, 2.0, &format!("fill=\"{}\"", MARK.hex()));
             }
             Swatch::Arrow => svg.arrow((cx, mid.1), (cx + 22.0, mid.1), 2.0, MARK),
@@ -533,8 +591,16 @@ fn legend(svg: &mut Svg, (x, y): (f64, f64), width: f64, items: &[(Swatch, Strin
                 &format!("stroke=\"{}\" stroke-width=\"1.6\" stroke-dasharray=\"4 2\"", TRAIL.hex()),
             ),
             Swatch::Spot => {
-                svg.line((cx, mid.1), (cx + 20.0, mid.1), &format!("stroke=\"{}\" stroke-width=\"3\"", HIGHLIGHT.shade(0.4).hex()));
-                svg.circle(mid, 4.0, &format!("fill=\"#ffffff\" stroke=\"{}\" stroke-width=\"2\"", MARK.hex()));
+                svg.line(
+                    (cx, mid.1),
+                    (cx + 20.0, mid.1),
+                    &format!("stroke=\"{}\" stroke-width=\"3\"", HIGHLIGHT.shade(0.4).hex()),
+                );
+                svg.circle(
+                    mid,
+                    4.0,
+                    &format!("fill=\"#ffffff\" stroke=\"{}\" stroke-width=\"2\"", MARK.hex()),
+                );
             }
         }
         svg.text((cx + 26.0, cy), 11.0, "start", "fill=\"#222\"", label);

@@ -21,7 +21,8 @@ footer{margin-top:36px;font-size:.8em;color:#555}";
 
 /// The page: run facts, then each section's figures and tables.
 pub(crate) fn page(data: &RunData, figures: &[Figure], rendered: &[Rendered]) -> String {
-    let mut out = String::with_capacity(rendered.iter().map(|r| r.inline_svg.len()).sum::<usize>() + 64 * 1024);
+    let mut out =
+        String::with_capacity(rendered.iter().map(|r| r.inline_svg.len()).sum::<usize>() + 64 * 1024);
     let scenario = data.summary.run.as_ref().map_or("run", |m| m.scenario.as_str());
     let _ = write!(
         out,
@@ -48,7 +49,14 @@ pub(crate) fn page(data: &RunData, figures: &[Figure], rendered: &[Rendered]) ->
     out.push_str("</nav><h2 id=\"run\">Run</h2>");
     tables::run_table(data, &mut out);
 
-    for section in [Section::Filmstrips, Section::Idle, Section::Joints, Section::Hazards, Section::Timing, Section::Faults] {
+    for section in [
+        Section::Filmstrips,
+        Section::Idle,
+        Section::Joints,
+        Section::Hazards,
+        Section::Timing,
+        Section::Faults,
+    ] {
         let id = match section {
             Section::Filmstrips => "filmstrips",
             Section::Idle => "idle",

@@ -161,15 +161,22 @@ pub fn write_report_of(data: &RunData, options: &ReportOptions) -> Result<Report
     }
     let page = html::page(data, &figures, &rendered);
     let html_path = out_dir.join(HTML_FILE);
-    std::fs::write(&html_path, page).map_err(|cause| ReportError::Write { path: html_path.clone(), cause })?;
+    std::fs::write(&html_path, page)
+        .map_err(|cause| ReportError::Write { path: html_path.clone(), cause })?;
     let write_s = t2.elapsed().as_secs_f64();
-    Ok(ReportFiles { html: html_path, figures: written, timings: ReportTimings { read_s: 0.0, draw_s, render_s, write_s } })
+    Ok(ReportFiles {
+        html: html_path,
+        figures: written,
+        timings: ReportTimings { read_s: 0.0, draw_s, render_s, write_s },
+    })
 }
 
 /// Every figure, in page order.
 fn figures(data: &RunData, at: Option<&[f64]>) -> Result<Vec<Figure>, ReportError> {
-    let chart = |r: Result<Figure, (String, String)>| r.map_err(|(stem, what)| ReportError::figure(&stem, what));
-    let charts = |r: Result<Vec<Figure>, (String, String)>| r.map_err(|(stem, what)| ReportError::figure(&stem, what));
+    let chart =
+        |r: Result<Figure, (String, String)>| r.map_err(|(stem, what)| ReportError::figure(&stem, what));
+    let charts =
+        |r: Result<Vec<Figure>, (String, String)>| r.map_err(|(stem, what)| ReportError::figure(&stem, what));
     let mut out = filmstrip::reflex_strips(data, at);
     out.extend(filmstrip::idle_strips(data));
     out.extend(charts(plots::joint_figures(data))?);
@@ -183,7 +190,8 @@ fn figures(data: &RunData, at: Option<&[f64]>) -> Result<Vec<Figure>, ReportErro
 fn render_all(figures: &[Figure]) -> Result<Vec<Rendered>, ReportError> {
     let workers = std::thread::available_parallelism().map_or(1, |n| n.get()).min(figures.len()).max(1);
     let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<Result<Rendered, String>>>> = Mutex::new((0..figures.len()).map(|_| None).collect());
+    let results: Mutex<Vec<Option<Result<Rendered, String>>>> =
+        Mutex::new((0..figures.len()).map(|_| None).collect());
     std::thread::scope(|scope| {
         for _ in 0..workers {
             scope.spawn(|| {
@@ -193,7 +201,12 @@ fn render_all(figures: &[Figure]) -> Result<Vec<Rendered>, ReportError> {
                     let t = Instant::now();
                     let r = render::render(&f.svg, &format!("f{k}-"));
                     if std::env::var_os("FLINCH_REPORT_DEBUG").is_some() {
-                        eprintln!("{:?} {} {:.3}", std::thread::current().id(), f.stem, t.elapsed().as_secs_f64());
+                        eprintln!(
+                            "{:?} {} {:.3}",
+                            std::thread::current().id(),
+                            f.stem,
+                            t.elapsed().as_secs_f64()
+                        );
                     }
                     results.lock().unwrap_or_else(std::sync::PoisonError::into_inner)[k] = Some(r);
                 }

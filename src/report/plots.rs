@@ -125,8 +125,9 @@ pub(crate) fn spans(t: &Trajectory, flag: Behaviors) -> Vec<(f64, f64)> {
 
 /// The range of values, padded by 5 % (a flat series gets ±1).
 fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (lo, hi) =
-        values.filter(|v| v.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
     if !(lo <= hi) {
         return (0.0, 1.0);
     }
@@ -204,7 +205,10 @@ pub(crate) fn joint_figures(data: &RunData) -> Result<Vec<Figure>, (String, Stri
                 let (lo_deg, hi_deg) = (s.min_rad.to_degrees(), s.max_rad.to_degrees());
                 let (y0, y1) = range(commanded.iter().chain(&present).copied().chain([lo_deg, hi_deg]));
                 let mut chart = ChartBuilder::on(cell)
-                    .caption(format!("{} (servo {})", t.axis_names[k], s.id), (FONT, 14).into_font().color(&INK))
+                    .caption(
+                        format!("{} (servo {})", t.axis_names[k], s.id),
+                        (FONT, 14).into_font().color(&INK),
+                    )
                     .margin(6)
                     .x_label_area_size(30)
                     .y_label_area_size(52)
@@ -224,16 +228,25 @@ pub(crate) fn joint_figures(data: &RunData) -> Result<Vec<Figure>, (String, Stri
                 let first = k == members[0];
                 for (list, label, colour) in &span_list {
                     let series = chart
-                        .draw_series(list.iter().map(|&(a, b)| Rectangle::new([(a, y0), (b, y1)], colour.filled())))
+                        .draw_series(
+                            list.iter().map(|&(a, b)| Rectangle::new([(a, y0), (b, y1)], colour.filled())),
+                        )
                         .map_err(e)?;
                     if first && !list.is_empty() {
                         let c = *colour;
-                        series.label(*label).legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 18, y + 5)], c.filled()));
+                        series
+                            .label(*label)
+                            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 18, y + 5)], c.filled()));
                     }
                 }
                 for (limit, label) in [(lo_deg, "limits"), (hi_deg, "")] {
                     let series = chart
-                        .draw_series(DashedLineSeries::new(vec![(t0, limit), (t1, limit)], 7, 5, LIMIT.stroke_width(1)))
+                        .draw_series(DashedLineSeries::new(
+                            vec![(t0, limit), (t1, limit)],
+                            7,
+                            5,
+                            LIMIT.stroke_width(1),
+                        ))
                         .map_err(e)?;
                     if first && !label.is_empty() {
                         series.label(label).legend(|(x, y)| {
@@ -243,19 +256,20 @@ pub(crate) fn joint_figures(data: &RunData) -> Result<Vec<Figure>, (String, Stri
                 }
                 let buckets = (w as usize / cols).max(100);
                 for (k2, run) in thin(&t.t_s, &present, buckets).into_iter().enumerate() {
-                    let series = chart.draw_series(LineSeries::new(run, PRESENT.stroke_width(3))).map_err(e)?;
+                    let series =
+                        chart.draw_series(LineSeries::new(run, PRESENT.stroke_width(3))).map_err(e)?;
                     if first && k2 == 0 {
-                        series
-                            .label("present")
-                            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], PRESENT.stroke_width(3)));
+                        series.label("present").legend(|(x, y)| {
+                            PathElement::new(vec![(x, y), (x + 18, y)], PRESENT.stroke_width(3))
+                        });
                     }
                 }
                 for (k2, run) in thin(&t.t_s, &commanded, buckets).into_iter().enumerate() {
                     let series = chart.draw_series(LineSeries::new(run, INK.stroke_width(1))).map_err(e)?;
                     if first && k2 == 0 {
-                        series
-                            .label("commanded")
-                            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], INK.stroke_width(1)));
+                        series.label("commanded").legend(|(x, y)| {
+                            PathElement::new(vec![(x, y), (x + 18, y)], INK.stroke_width(1))
+                        });
                     }
                 }
                 if first {
@@ -293,7 +307,8 @@ pub(crate) fn hazard_figure(data: &RunData) -> Result<Figure, (String, String)> 
     let t = &data.trajectory;
     let mm: Vec<f64> = t.min_hazard_m.iter().map(|d| d * 1e3).collect();
     let reflexes = data.summary.layers.reflexes.as_deref().unwrap_or(&[]);
-    let margins: Vec<(String, f64)> = data.scene.hazards.iter().map(|h| (h.name.clone(), h.margin_m * 1e3)).collect();
+    let margins: Vec<(String, f64)> =
+        data.scene.hazards.iter().map(|h| (h.name.clone(), h.margin_m * 1e3)).collect();
     let (t0, t1) = (t.t_s[0], t.t_s[t.len() - 1].max(t.t_s[0] + 1e-3));
     // Far distances would flatten the contacts: the scale stops at 400 mm (the line is clipped).
     let (lo, hi) = range(mm.iter().copied().chain(margins.iter().map(|m| m.1)).chain([-5.0, 20.0]));
@@ -301,7 +316,10 @@ pub(crate) fn hazard_figure(data: &RunData) -> Result<Figure, (String, String)> 
     let has_distance = mm.iter().any(|d| d.is_finite());
     let svg = svg(1100, 420, |root| {
         let mut chart = ChartBuilder::on(root)
-            .caption("Smallest body–hazard distance", (FONT, 19).into_font().style(FontStyle::Bold).color(&INK))
+            .caption(
+                "Smallest body–hazard distance",
+                (FONT, 19).into_font().style(FontStyle::Bold).color(&INK),
+            )
             .margin(12)
             .x_label_area_size(34)
             .y_label_area_size(60)
@@ -324,7 +342,9 @@ pub(crate) fn hazard_figure(data: &RunData) -> Result<Figure, (String, String)> 
             .draw_series(reflex_spans.iter().map(|&(a, b)| Rectangle::new([(a, y0), (b, y1)], c.filled())))
             .map_err(e)?;
         if !reflex_spans.is_empty() {
-            series.label("reflex active").legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 18, y + 5)], c.filled()));
+            series
+                .label("reflex active")
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 18, y + 5)], c.filled()));
         }
         chart
             .draw_series(LineSeries::new(vec![(t0, 0.0), (t1, 0.0)], RGBColor(120, 120, 120).stroke_width(1)))
@@ -337,7 +357,9 @@ pub(crate) fn hazard_figure(data: &RunData) -> Result<Figure, (String, String)> 
                 .draw_series(DashedLineSeries::new(vec![(t0, *m), (t1, *m)], dash, gap, grey.stroke_width(2)))
                 .map_err(e)?
                 .label(format!("margin of {name} ({m:.0} mm)"))
-                .legend(move |(x, y)| DashedPathElement::new(vec![(x, y), (x + 18, y)], dash, gap, grey.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    DashedPathElement::new(vec![(x, y), (x + 18, y)], dash, gap, grey.stroke_width(2))
+                });
         }
         for (k, run) in thin(&t.t_s, &mm, 1100).into_iter().enumerate() {
             let run: Vec<(f64, f64)> = run.into_iter().map(|(x, y)| (x, y.clamp(y0, y1))).collect();
@@ -360,12 +382,18 @@ pub(crate) fn hazard_figure(data: &RunData) -> Result<Figure, (String, String)> 
                 .legend(|(x, y)| TriangleMarker::new((x + 9, y), 6, INK.filled()));
             for r in reflexes {
                 chart
-                    .draw_series(DashedLineSeries::new(vec![(r.t_s, y0), (r.t_s, y1)], 2, 3, INK.stroke_width(1)))
+                    .draw_series(DashedLineSeries::new(
+                        vec![(r.t_s, y0), (r.t_s, y1)],
+                        2,
+                        3,
+                        INK.stroke_width(1),
+                    ))
                     .map_err(e)?;
             }
         }
         if !has_distance {
-            root.draw_text("no hazards in this run", &(FONT, 16).into_font().color(&INK), (480, 200)).map_err(e)?;
+            root.draw_text("no hazards in this run", &(FONT, 16).into_font().color(&INK), (480, 200))
+                .map_err(e)?;
         }
         chart
             .configure_series_labels()
@@ -434,13 +462,22 @@ pub(crate) fn timing_figures(data: &RunData) -> Result<Vec<Figure>, (String, Str
         }
         if period_us.is_finite() && period_us <= y1 {
             chart
-                .draw_series(DashedLineSeries::new(vec![(t0, period_us), (t1, period_us)], 8, 4, LIMIT.stroke_width(2)))
+                .draw_series(DashedLineSeries::new(
+                    vec![(t0, period_us), (t1, period_us)],
+                    8,
+                    4,
+                    LIMIT.stroke_width(2),
+                ))
                 .map_err(e)?
                 .label(format!("one period ({period_us:.0} µs)"))
-                .legend(|(x, y)| DashedPathElement::new(vec![(x, y), (x + 18, y)], 8, 4, LIMIT.stroke_width(2)));
+                .legend(|(x, y)| {
+                    DashedPathElement::new(vec![(x, y), (x + 18, y)], 8, 4, LIMIT.stroke_width(2))
+                });
         }
         let s = chart
-            .draw_series(overruns.iter().map(|r| TriangleMarker::new((r.t_s, late_of(r).min(y1)), 7, LIMIT.filled())))
+            .draw_series(
+                overruns.iter().map(|r| TriangleMarker::new((r.t_s, late_of(r).min(y1)), 7, LIMIT.filled())),
+            )
             .map_err(e)?;
         s.label(format!("overrun ({} in all)", data.summary.overrun_events.count))
             .legend(|(x, y)| TriangleMarker::new((x + 9, y), 6, LIMIT.filled()));
@@ -557,7 +594,12 @@ fn histogram(cell: &Area<'_>, name: &str, values: &[f64], period_us: f64) -> Res
         .map_err(e)?;
     if show_period {
         chart
-            .draw_series(DashedLineSeries::new(vec![(period_us, 0.8), (period_us, top)], 8, 4, LIMIT.stroke_width(2)))
+            .draw_series(DashedLineSeries::new(
+                vec![(period_us, 0.8), (period_us, top)],
+                8,
+                4,
+                LIMIT.stroke_width(2),
+            ))
             .map_err(e)?
             .label(format!("one period ({period_us:.0} µs): overrun beyond"))
             .legend(|(x, y)| DashedPathElement::new(vec![(x, y), (x + 18, y)], 8, 4, LIMIT.stroke_width(2)));
@@ -611,11 +653,18 @@ pub(crate) fn fault_figure(data: &RunData) -> Result<Figure, (String, String)> {
     let svg = svg(1100, height, |root| {
         let fmt = |y: &f64| -> String {
             let k = y.round();
-            if (y - k).abs() < 1e-6 && k >= 0.0 { labels.get(k as usize).cloned().unwrap_or_default() } else { String::new() }
+            if (y - k).abs() < 1e-6 && k >= 0.0 {
+                labels.get(k as usize).cloned().unwrap_or_default()
+            } else {
+                String::new()
+            }
         };
         let mut chart = ChartBuilder::on(root)
             .caption(
-                format!("Fault timeline ({} fault events, {} overruns)", s.fault_events.count, s.overrun_events.count),
+                format!(
+                    "Fault timeline ({} fault events, {} overruns)",
+                    s.fault_events.count, s.overrun_events.count
+                ),
                 (FONT, 19).into_font().style(FontStyle::Bold).color(&INK),
             )
             .margin(12)
@@ -639,14 +688,26 @@ pub(crate) fn fault_figure(data: &RunData) -> Result<Figure, (String, String)> {
             let y = k as f64;
             match k % 3 {
                 0 => chart.draw_series(std::iter::once(Circle::new((x, y), 5, INK.filled()))).map(|_| ()),
-                1 => chart.draw_series(std::iter::once(TriangleMarker::new((x, y), 6, LIMIT.filled()))).map(|_| ()),
-                _ => chart.draw_series(std::iter::once(Cross::new((x, y), 5, RGBColor(40, 70, 140).stroke_width(2)))).map(|_| ()),
+                1 => chart
+                    .draw_series(std::iter::once(TriangleMarker::new((x, y), 6, LIMIT.filled())))
+                    .map(|_| ()),
+                _ => chart
+                    .draw_series(std::iter::once(Cross::new(
+                        (x, y),
+                        5,
+                        RGBColor(40, 70, 140).stroke_width(2),
+                    )))
+                    .map(|_| ()),
             }
             .map_err(e)?;
         }
         if marks.is_empty() {
-            root.draw_text("no faults, overruns or e-stops in this run", &(FONT, 16).into_font().color(&INK), (420, height as i32 / 2))
-                .map_err(e)?;
+            root.draw_text(
+                "no faults, overruns or e-stops in this run",
+                &(FONT, 16).into_font().color(&INK),
+                (420, height as i32 / 2),
+            )
+            .map_err(e)?;
         }
         Ok(())
     })

@@ -49,7 +49,8 @@ pub(crate) struct Bounds {
 
 impl Bounds {
     /// Nothing yet: the first [`Bounds::add`] sets it.
-    pub(crate) const EMPTY: Bounds = Bounds { min: (f64::INFINITY, f64::INFINITY), max: (f64::NEG_INFINITY, f64::NEG_INFINITY) };
+    pub(crate) const EMPTY: Bounds =
+        Bounds { min: (f64::INFINITY, f64::INFINITY), max: (f64::NEG_INFINITY, f64::NEG_INFINITY) };
 
     /// Grows to hold a disc of radius `r` around `(x, y)` (non-finite points are left out).
     pub(crate) fn add(&mut self, (x, y): (f64, f64), r: f64) {

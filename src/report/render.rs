@@ -55,7 +55,8 @@ pub(crate) fn render(svg: &str, id_prefix: &str) -> Result<Rendered, String> {
     let t1 = std::time::Instant::now();
     let size = tree.size().to_int_size();
     let (width, height) = (size.width(), size.height());
-    let mut pixmap = Pixmap::new(width, height).ok_or_else(|| format!("cannot make a {width} × {height} picture"))?;
+    let mut pixmap =
+        Pixmap::new(width, height).ok_or_else(|| format!("cannot make a {width} × {height} picture"))?;
     pixmap.fill(Color::WHITE);
     resvg::render(&tree, Transform::identity(), &mut pixmap.as_mut());
     let t2 = std::time::Instant::now();
@@ -71,7 +72,15 @@ pub(crate) fn render(svg: &str, id_prefix: &str) -> Result<Rendered, String> {
     };
     let inline_svg = tree.to_string(&write);
     if std::env::var_os("FLINCH_REPORT_DEBUG").is_some() {
-        eprintln!("parse {:.3} render {:.3} png {:.3} write {:.3} svg {} -> {}", (t1-t0).as_secs_f64(), (t2-t1).as_secs_f64(), (t3-t2).as_secs_f64(), t3.elapsed().as_secs_f64(), svg.len(), inline_svg.len());
+        eprintln!(
+            "parse {:.3} render {:.3} png {:.3} write {:.3} svg {} -> {}",
+            (t1 - t0).as_secs_f64(),
+            (t2 - t1).as_secs_f64(),
+            (t3 - t2).as_secs_f64(),
+            t3.elapsed().as_secs_f64(),
+            svg.len(),
+            inline_svg.len()
+        );
     }
     Ok(Rendered { png, width, height, inline_svg })
 }

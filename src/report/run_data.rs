@@ -273,8 +273,19 @@ mod tests {
             cells.extend(scene.servos.iter().map(|s| s.offset_ticks.to_string()));
             cells.extend(scene.servos.iter().map(|s| (s.offset_ticks + r as i32).to_string()));
             cells.extend(
-                ["walk+reflex", if r == 0 { "" } else { "0.125" }, "0.01", "0", "-0.02", "1", "1", "10", "20", "30"]
-                    .map(str::to_owned),
+                [
+                    "walk+reflex",
+                    if r == 0 { "" } else { "0.125" },
+                    "0.01",
+                    "0",
+                    "-0.02",
+                    "1",
+                    "1",
+                    "10",
+                    "20",
+                    "30",
+                ]
+                .map(str::to_owned),
             );
             text += &(cells.join(",") + "\n");
         }

@@ -121,7 +121,8 @@ impl Svg {
     }
 
     pub(crate) fn rect(&mut self, (x, y, w, h): (f64, f64, f64, f64), attrs: &str) {
-        let _ = write!(self.body, "<rect x=\"{x:.1}\" y=\"{y:.1}\" width=\"{w:.1}\" height=\"{h:.1}\" {attrs}/>");
+        let _ =
+            write!(self.body, "<rect x=\"{x:.1}\" y=\"{y:.1}\" width=\"{w:.1}\" height=\"{h:.1}\" {attrs}/>");
     }
 
     pub(crate) fn line(&mut self, a: (f64, f64), b: (f64, f64), attrs: &str) {
@@ -177,7 +178,10 @@ impl Svg {
         let hw = head * 0.5;
         let c = colour.hex();
         self.line(a, base, &format!("stroke=\"{c}\" stroke-width=\"{width}\" stroke-linecap=\"round\""));
-        self.polygon(&[b, (base.0 - uy * hw, base.1 + ux * hw), (base.0 + uy * hw, base.1 - ux * hw)], &format!("fill=\"{c}\""));
+        self.polygon(
+            &[b, (base.0 - uy * hw, base.1 + ux * hw), (base.0 + uy * hw, base.1 - ux * hw)],
+            &format!("fill=\"{c}\""),
+        );
     }
 
     /// The finished document.
@@ -237,7 +241,10 @@ mod tests {
     fn a_document_parses_as_xml() {
         let mut s = Svg::new(200.0, 100.0);
         let g = s.cylinder_gradient((0.0, 0.0), (0.0, 10.0), Rgb(0.5, 0.5, 0.5));
-        s.body.push_str(&format!("<path d=\"{}\" fill=\"url(#{g})\"/>", stadium((10.0, 10.0), (50.0, 40.0), 5.0)));
+        s.body.push_str(&format!(
+            "<path d=\"{}\" fill=\"url(#{g})\"/>",
+            stadium((10.0, 10.0), (50.0, 40.0), 5.0)
+        ));
         s.body.push_str(&format!("<path d=\"{}\"/>", stadium((10.0, 10.0), (10.0, 10.0), 5.0)));
         s.text((5.0, 5.0), 12.0, "start", "", "t < 1 s & \"x\"");
         s.arrow((0.0, 0.0), (30.0, 40.0), 2.0, Rgb(0.1, 0.1, 0.1));

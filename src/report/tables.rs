@@ -53,7 +53,10 @@ pub(crate) fn run_table(data: &RunData, out: &mut String) {
         row("scenario", m.scenario.clone());
         row("puppet", m.puppet.clone());
         row("seed", m.seed.to_string());
-        row("backend", format!("{}{}", m.backend, if m.simulated_clock { ", simulated clock (--fast)" } else { "" }));
+        row(
+            "backend",
+            format!("{}{}", m.backend, if m.simulated_clock { ", simulated clock (--fast)" } else { "" }),
+        );
     }
     row("rate", format!("{} Hz", s.rate_hz));
     row("duration", format!("{:.2} s, {} cycles", s.duration_s, s.ticks));
@@ -62,9 +65,14 @@ pub(crate) fn run_table(data: &RunData, out: &mut String) {
     row("failed reads / undelivered writes", format!("{} / {}", s.failed_reads, s.undelivered));
     row(
         "lateness",
-        format!("p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs", s.lateness_us.p50, s.lateness_us.p99, s.lateness_us.p99_9, s.lateness_us.max),
+        format!(
+            "p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs",
+            s.lateness_us.p50, s.lateness_us.p99, s.lateness_us.p99_9, s.lateness_us.max
+        ),
     );
-    for (name, p) in [("read", &s.phase_us.read), ("compute", &s.phase_us.compute), ("write", &s.phase_us.write)] {
+    for (name, p) in
+        [("read", &s.phase_us.read), ("compute", &s.phase_us.compute), ("write", &s.phase_us.write)]
+    {
         row(name, format!("p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs", p.p50, p.p99, p.max));
     }
     table(out, "The run", &["", ""], &rows);
@@ -141,7 +149,12 @@ pub(crate) fn idle_table(data: &RunData, out: &mut String) {
                 ),
                 IdleDetail::Scratch { target, normal, stroke, strokes } => (
                     "scratch",
-                    format!("spot {} m, normal {}, stroke {} m × {strokes}", vec3(target, 3), vec3(normal, 2), vec3(stroke, 3)),
+                    format!(
+                        "spot {} m, normal {}, stroke {} m × {strokes}",
+                        vec3(target, 3),
+                        vec3(normal, 2),
+                        vec3(stroke, 3)
+                    ),
                 ),
             };
             vec![
@@ -164,25 +177,40 @@ pub(crate) fn idle_table(data: &RunData, out: &mut String) {
             "Idle behaviours (summary.json idle; spots rejected: {})",
             data.summary.layers.idle_spots_rejected.unwrap_or(0)
         ),
-        &["#", "t (s)", "kind", "side", "segment", "amplitude (mm)", "duration (ms)", "on demand", "aborted", "detail"],
+        &[
+            "#",
+            "t (s)",
+            "kind",
+            "side",
+            "segment",
+            "amplitude (mm)",
+            "duration (ms)",
+            "on demand",
+            "aborted",
+            "detail",
+        ],
         &rows,
     );
 }
 
 fn event_detail(ev: &EventRecord) -> (String, String) {
     match &ev.data {
-        EventData::Fault { kind, id, code } => {
-            (format!("fault: {kind}"), format!("servo {}, code {code}", id.map_or("–".into(), |i| i.to_string())))
-        }
-        EventData::HardwareError { id, status, limp } => {
-            ("hardware error".into(), format!("servo {id}, status 0x{status:02x}{}", if *limp { ", made limp" } else { "" }))
-        }
-        EventData::Reconnected { outage_ms, reopened } => {
-            ("reconnected".into(), format!("after {outage_ms} ms{}", if *reopened { ", port reopened" } else { "" }))
-        }
-        EventData::AlertReboot { id, attempt, ok } => {
-            ("alert reboot".into(), format!("servo {id}, attempt {attempt}, {}", if *ok { "ok" } else { "failed (limp)" }))
-        }
+        EventData::Fault { kind, id, code } => (
+            format!("fault: {kind}"),
+            format!("servo {}, code {code}", id.map_or("–".into(), |i| i.to_string())),
+        ),
+        EventData::HardwareError { id, status, limp } => (
+            "hardware error".into(),
+            format!("servo {id}, status 0x{status:02x}{}", if *limp { ", made limp" } else { "" }),
+        ),
+        EventData::Reconnected { outage_ms, reopened } => (
+            "reconnected".into(),
+            format!("after {outage_ms} ms{}", if *reopened { ", port reopened" } else { "" }),
+        ),
+        EventData::AlertReboot { id, attempt, ok } => (
+            "alert reboot".into(),
+            format!("servo {id}, attempt {attempt}, {}", if *ok { "ok" } else { "failed (limp)" }),
+        ),
         other => (format!("{other:?}"), String::new()),
     }
 }
@@ -195,10 +223,19 @@ pub(crate) fn fault_tables(data: &RunData, out: &mut String) {
         .faults
         .iter()
         .map(|(kind, n)| {
-            vec![html(kind), n.to_string(), injected.and_then(|m| m.get(kind)).map_or("–".into(), |v| v.to_string())]
+            vec![
+                html(kind),
+                n.to_string(),
+                injected.and_then(|m| m.get(kind)).map_or("–".into(), |v| v.to_string()),
+            ]
         })
         .collect();
-    table(out, "Faults by kind (summary.json faults; injected by the simulator)", &["kind", "events", "injected"], &rows);
+    table(
+        out,
+        "Faults by kind (summary.json faults; injected by the simulator)",
+        &["kind", "events", "injected"],
+        &rows,
+    );
     let rows: Vec<Vec<String>> = s
         .fault_events
         .events
@@ -228,12 +265,21 @@ pub(crate) fn mocap_table(data: &RunData, out: &mut String) {
         .clamped
         .iter()
         .map(|c| {
-            vec![c.id.to_string(), html(&c.axis), format!("{:.1}", c.max_excess_deg), format!("{:.2}", c.t_s), c.frames.to_string()]
+            vec![
+                c.id.to_string(),
+                html(&c.axis),
+                format!("{:.1}", c.max_excess_deg),
+                format!("{:.2}", c.t_s),
+                c.frames.to_string(),
+            ]
         })
         .collect();
     table(
         out,
-        &format!("Mocap clamps: {} ({} rig, {} frames), servos soft-clamped at their limits", m.file, m.rig, m.frames),
+        &format!(
+            "Mocap clamps: {} ({} rig, {} frames), servos soft-clamped at their limits",
+            m.file, m.rig, m.frames
+        ),
         &["servo", "axis", "largest excess (°)", "at clip time (s)", "frames beyond"],
         &rows,
     );
