@@ -29,6 +29,8 @@ const SPANS: [(Behaviors, &str, RGBColor); 3] = [
 ];
 
 type Area<'a> = DrawingArea<SVGBackend<'a>, Shift>;
+/// A behaviour's spans (from, to), its label and its colour.
+type Spans<'a> = (Vec<(f64, f64)>, &'a str, RGBColor);
 
 /// A drawing error as text (the figure is named by the caller).
 fn e<E: std::fmt::Display>(err: E) -> String {
@@ -128,7 +130,7 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     let (lo, hi) = values
         .filter(|v| v.is_finite())
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
-    if !(lo <= hi) {
+    if lo > hi {
         return (0.0, 1.0);
     }
     if hi - lo < 1e-9 {
@@ -174,8 +176,7 @@ pub(crate) fn joint_figures(data: &RunData) -> Result<Vec<Figure>, (String, Stri
         }
     }
     groups.sort_by_key(|g| g.0);
-    let span_list: Vec<(Vec<(f64, f64)>, &str, RGBColor)> =
-        SPANS.iter().map(|&(f, label, c)| (spans(t, f), label, c)).collect();
+    let span_list: Vec<Spans<'_>> = SPANS.iter().map(|&(f, label, c)| (spans(t, f), label, c)).collect();
     let (t0, t1) = (t.t_s[0], t.t_s[t.len() - 1].max(t.t_s[0] + 1e-3));
     let mut out = Vec::new();
     for (_, name, members) in groups {

@@ -63,7 +63,8 @@ impl Bounds {
 
     /// Whether nothing was added.
     pub(crate) fn is_empty(&self) -> bool {
-        !(self.min.0 <= self.max.0)
+        // Only finite points are added, so nothing added is the only way min exceeds max.
+        self.min.0 > self.max.0
     }
 
     /// Grown by `m` on every side.

@@ -50,18 +50,14 @@ pub(crate) fn render(svg: &str, id_prefix: &str) -> Result<Rendered, String> {
         },
         ..usvg::Options::default()
     };
-    let t0 = std::time::Instant::now();
     let tree = usvg::Tree::from_str(svg, &opt).map_err(|e| format!("the SVG does not parse: {e}"))?;
-    let t1 = std::time::Instant::now();
     let size = tree.size().to_int_size();
     let (width, height) = (size.width(), size.height());
     let mut pixmap =
         Pixmap::new(width, height).ok_or_else(|| format!("cannot make a {width} × {height} picture"))?;
     pixmap.fill(Color::WHITE);
     resvg::render(&tree, Transform::identity(), &mut pixmap.as_mut());
-    let t2 = std::time::Instant::now();
     let png = encode_png(&pixmap).map_err(|e| format!("PNG encoding: {e}"))?;
-    let t3 = std::time::Instant::now();
     // Tenths of a pixel are finer than a screen shows, and keep the page a third the size.
     let write = usvg::WriteOptions {
         id_prefix: Some(id_prefix.to_owned()),
@@ -71,17 +67,6 @@ pub(crate) fn render(svg: &str, id_prefix: &str) -> Result<Rendered, String> {
         ..Default::default()
     };
     let inline_svg = tree.to_string(&write);
-    if std::env::var_os("FLINCH_REPORT_DEBUG").is_some() {
-        eprintln!(
-            "parse {:.3} render {:.3} png {:.3} write {:.3} svg {} -> {}",
-            (t1 - t0).as_secs_f64(),
-            (t2 - t1).as_secs_f64(),
-            (t3 - t2).as_secs_f64(),
-            t3.elapsed().as_secs_f64(),
-            svg.len(),
-            inline_svg.len()
-        );
-    }
     Ok(Rendered { png, width, height, inline_svg })
 }
 
@@ -107,11 +92,9 @@ mod tests {
 
     #[test]
     fn text_is_drawn_with_the_embedded_font_and_written_as_paths() {
-        let svg = format!(
-            "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"200\" height=\"60\">\
-             <text x=\"10\" y=\"40\" font-family=\"sans-serif\" font-size=\"30\">Reflex</text></svg>"
-        );
-        let r = render(&svg, "t-").unwrap();
+        let svg = "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"200\" height=\"60\">\
+             <text x=\"10\" y=\"40\" font-family=\"sans-serif\" font-size=\"30\">Reflex</text></svg>";
+        let r = render(svg, "t-").unwrap();
         assert_eq!((r.width, r.height), (200, 60));
         let img = Pixmap::decode_png(&r.png).unwrap();
         let dark = img.pixels().iter().filter(|p| p.red() < 100).count();

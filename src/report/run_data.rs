@@ -185,7 +185,7 @@ pub fn parse_trajectory(text: &str, scene: &Scene, path: &Path) -> Result<Trajec
         cells[tick].parse::<u64>().map_err(|_| err(line, "tick: not a tick number".into()))?;
         let t_s = num(t)?;
         if let Some(&prev) = out.t_s.last() {
-            if !(t_s >= prev) {
+            if t_s.is_nan() || t_s < prev {
                 return Err(err(line, format!("t_s {t_s} is before the previous row's {prev}")));
             }
         }
