@@ -127,6 +127,19 @@ pub fn write_report(run_dir: &Path, options: &ReportOptions) -> Result<ReportFil
 /// Writes the report of `data` (already read).
 pub fn write_report_of(data: &RunData, options: &ReportOptions) -> Result<ReportFiles, ReportError> {
     let t = &data.trajectory;
+    // What the parsers guarantee, checked again for data built by other means.
+    let scene_path = data.dir.join(crate::record::scene::SCENE_FILE);
+    data.scene.poser().map_err(|source| ReportError::Scene { path: scene_path, source })?;
+    let csv_path = data.dir.join(crate::record::CSV_FILE);
+    if !t.is_consistent(data.scene.servos.len()) {
+        let what = format!(
+            "{} rows of {} servos, scene.json has {} servos",
+            t.len(),
+            t.servos(),
+            data.scene.servos.len()
+        );
+        return Err(ReportError::Csv { path: csv_path, line: 1, what });
+    }
     let (first_s, last_s) = (t.t_s[0], t.t_s[t.len() - 1]);
     if let Some(at) = &options.at {
         // Half a period of slack at the ends: the nearest row is still the end row.

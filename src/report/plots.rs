@@ -183,7 +183,8 @@ pub(crate) fn joint_figures(data: &RunData) -> Result<Vec<Figure>, (String, Stri
         let stem = format!("joints-{name}");
         let cols = if members.len() > 1 { 2 } else { 1 };
         let rows = members.len().div_ceil(cols);
-        let (w, h) = (1100u32, 40 + 200 * rows as u32);
+        // At least 300 px tall, even for a group of one axis.
+        let (w, h) = (1100u32, (40 + 200 * rows as u32).max(300));
         let svg = svg(w, h, |root| {
             let (title, body) = root.split_vertically(36);
             title

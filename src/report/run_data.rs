@@ -46,9 +46,10 @@ pub struct RunData {
 }
 
 impl RunData {
-    /// A poser of the scene's puppet (checked when the data was parsed).
+    /// A poser of the scene's puppet (the scene is checked when it is parsed, and again by
+    /// [`super::write_report_of`] before anything is drawn).
     pub(crate) fn poser(&self) -> ScenePoser {
-        self.scene.poser().expect("the scene was checked when it was parsed")
+        self.scene.poser().expect("the scene was checked before drawing")
     }
 }
 
@@ -69,6 +70,20 @@ impl Trajectory {
     #[must_use]
     pub fn servos(&self) -> usize {
         self.axis_names.len()
+    }
+
+    /// Whether it has rows, every column as many, and `servos` servos.
+    pub(crate) fn is_consistent(&self, servos: usize) -> bool {
+        let n = self.len();
+        n > 0
+            && self.servos() == servos
+            && self.present.len() == n * servos
+            && self.commanded_rad.len() == servos
+            && self.commanded_rad.iter().all(|c| c.len() == n)
+            && [self.lateness_us.len(), self.behaviors.len(), self.min_hazard_m.len(), self.root_m.len()]
+                .iter()
+                .all(|&l| l == n)
+            && self.phase_us.as_ref().is_none_or(|p| p.len() == n)
     }
 
     /// Row `r`'s present ticks.
@@ -199,7 +214,15 @@ pub fn parse_trajectory(text: &str, scene: &Scene, path: &Path) -> Result<Trajec
         }
         out.behaviors.push(parse_behaviors(cells[beh]));
         out.min_hazard_m.push(if cells[dist].is_empty() { f64::NAN } else { num(dist)? });
-        out.root_m.push([num(root[0])?, num(root[1])?, num(root[2])?]);
+        let finite = |c: usize| -> Result<f64, ReportError> {
+            let v = num(c)?;
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(err(line, format!("{}: {v} is not a position", header[c])))
+            }
+        };
+        out.root_m.push([finite(root[0])?, finite(root[1])?, finite(root[2])?]);
         if let (Some([r, c, w]), Some(v)) = (phases, out.phase_us.as_mut()) {
             v.push([num(r)?, num(c)?, num(w)?]);
         }

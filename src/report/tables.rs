@@ -18,11 +18,16 @@ pub(crate) fn html(text: &str) -> String {
 
 /// A table: a caption, a header row and rows of cells already in HTML.
 fn table(out: &mut String, caption: &str, header: &[&str], rows: &[Vec<String>]) {
-    let _ = write!(out, "<table><caption>{}</caption><thead><tr>", html(caption));
-    for h in header {
-        let _ = write!(out, "<th>{}</th>", html(h));
+    let _ = write!(out, "<table><caption>{}</caption>", html(caption));
+    // A key–value table has no header row.
+    if header.iter().any(|h| !h.is_empty()) {
+        out.push_str("<thead><tr>");
+        for h in header {
+            let _ = write!(out, "<th>{}</th>", html(h));
+        }
+        out.push_str("</tr></thead>");
     }
-    out.push_str("</tr></thead><tbody>");
+    out.push_str("<tbody>");
     if rows.is_empty() {
         let _ = write!(out, "<tr><td colspan=\"{}\" class=\"none\">none</td></tr>", header.len());
     }
