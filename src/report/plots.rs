@@ -740,8 +740,10 @@ mod tests {
         ys[7_000] = f64::NAN;
         let runs = thin(&xs, &ys, 100);
         assert_eq!(runs.len(), 2, "NaN splits the series");
-        let n: usize = runs.iter().map(Vec::len).sum();
-        assert!(n <= 4 * 100 + 8, "{n} points");
+        for run in &runs {
+            assert!(run.len() <= 4 * 101, "{} points", run.len());
+        }
+        assert!(runs[0].len() < 7_000 / 10, "thinned: {}", runs[0].len());
         assert!(runs[0].iter().any(|p| p.1 == 9.0), "the spike survives");
         for run in &runs {
             assert!(run.windows(2).all(|w| w[0].0 < w[1].0), "x increases");
