@@ -111,10 +111,10 @@ pub(crate) fn reflex_strips(data: &RunData, at: Option<&[f64]>) -> Vec<Figure> {
         legend.push((Swatch::Hazard, format!("hazard ({}; dashed: margin)", r.hazard)));
         if let Some(p) = r.contact_point.map(DVec3::from_array) {
             overlays.push((None, Overlay::Contact { p, from: contact_panel }));
+            legend.push((Swatch::Contact, "contact point".into()));
             let escape = DVec3::from_array(r.escape);
             if escape.length() > 0.0 {
                 overlays.push((None, Overlay::Arrow { a: p, b: p + escape, from: contact_panel }));
-                legend.push((Swatch::Contact, "contact point".into()));
                 legend.push((Swatch::Arrow, format!("escape, {:.2} m", escape.length())));
             }
             // The touched spot of the segment, carried along with it: the path of the withdrawal.

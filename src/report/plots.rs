@@ -20,12 +20,12 @@ const PRESENT: RGBColor = RGBColor(120, 160, 215);
 const LIMIT: RGBColor = RGBColor(150, 40, 30);
 const GRID: RGBColor = RGBColor(232, 232, 232);
 
-/// The shaded spans of behaviours: (flag, label, colour); lightnesses differ so they part in
-/// greyscale too.
+/// The shaded spans of behaviours: (flag, label, colour); their luminances (0.82, 0.92, 0.71)
+/// differ, so they part in greyscale too.
 const SPANS: [(Behaviors, &str, RGBColor); 3] = [
-    (Behaviors::REFLEX, "reflex", RGBColor(252, 214, 165)),
-    (Behaviors::WEIGHT_SHIFT, "weight shift", RGBColor(205, 225, 250)),
-    (Behaviors::SCRATCH, "scratch", RGBColor(170, 215, 160)),
+    (Behaviors::REFLEX, "reflex", RGBColor(250, 205, 150)),
+    (Behaviors::WEIGHT_SHIFT, "weight shift", RGBColor(225, 235, 250)),
+    (Behaviors::SCRATCH, "scratch", RGBColor(150, 195, 140)),
 ];
 
 type Area<'a> = DrawingArea<SVGBackend<'a>, Shift>;
