@@ -243,7 +243,8 @@ fn a_recorded_run_reads_back_with_the_python_mcap_reader() {
         lines.next().unwrap(),
         "tick,t_s,lateness_us,l_hip_0_rad,l_hip_1_rad,l_knee_0_rad,skullbase_0_rad,\
          skullbase_1_rad,goal_1,goal_2,goal_3,goal_7,goal_8,present_1,present_2,present_3,\
-         present_7,present_8,behaviors,min_hazard_distance_m,root_x_m,root_y_m,root_z_m,read_ok,delivered"
+         present_7,present_8,behaviors,min_hazard_distance_m,root_x_m,root_y_m,root_z_m,read_ok,delivered,\
+         read_us,compute_us,write_us"
     );
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     assert_eq!(rows.len(), TICKS as usize);

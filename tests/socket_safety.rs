@@ -270,8 +270,8 @@ fn a_second_run_into_a_finished_run_directory_is_refused_and_changes_nothing() {
     assert_eq!(
         stderr(&second),
         format!(
-            "flinch: run directory {} already exists (it holds summary.json, trajectory.csv, \
-             trajectory.mcap); pass another --log\n",
+            "flinch: run directory {} already exists (it holds scene.json, summary.json, \
+             trajectory.csv, trajectory.mcap); pass another --log\n",
             dir.display()
         )
     );
