@@ -15,6 +15,7 @@ mod mocap;
 mod proximity;
 mod record;
 mod reflex;
+mod report;
 mod robust;
 mod run;
 mod runs;
