@@ -317,21 +317,4 @@ mod tests {
         let err = w.write_row(&s).unwrap_err();
         assert_eq!(err.to_string(), "the sample of tick 3 has 3 servos, the run has 2");
     }
-
-    /// How long formatting takes for 64 servos (run with `--nocapture` to see it).
-    #[test]
-    fn throughput_64_servos() {
-        let info = synthetic::info(MAX_SERVOS);
-        let samples = synthetic::samples(&info, 4000);
-        let t = std::time::Instant::now();
-        let bytes = write(&info, &samples);
-        let dt = t.elapsed().as_secs_f64();
-        println!(
-            "csv: {} rows of 64 servos in {:.1} ms ({:.0} rows/s, {} bytes)",
-            samples.len(),
-            dt * 1e3,
-            samples.len() as f64 / dt,
-            bytes.len()
-        );
-    }
 }

@@ -609,21 +609,4 @@ mod tests {
         let t = time(time_ns(12.000_000_5));
         assert_eq!((t.sec, t.nsec), (12, 500));
     }
-
-    /// How long encoding takes for 64 servos (run with `--nocapture` to see it).
-    #[test]
-    fn throughput_64_servos() {
-        let info = synthetic::info(MAX_SERVOS);
-        let samples = synthetic::samples(&info, 4000);
-        let t = std::time::Instant::now();
-        let bytes = write(&info, &samples);
-        let dt = t.elapsed().as_secs_f64();
-        println!(
-            "mcap: {} samples of 64 servos in {:.1} ms ({:.0} samples/s, {} bytes)",
-            samples.len(),
-            dt * 1e3,
-            samples.len() as f64 / dt,
-            bytes.len()
-        );
-    }
 }

@@ -738,6 +738,7 @@ mod tests {
         Expected, assert_joints, every_prefix, geometry_fault, lines_with, mutations,
     };
     use super::*;
+    use crate::skeleton::{JOINT_COUNT, Joint};
 
     const JIN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/data/hanim/KoreanCharacter01Jin.x3d");
     const LOA3: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/data/hanim/HAnimSpecificationLOA3Invisible.x3d");
@@ -1140,15 +1141,41 @@ mod tests {
         assert_eq!(parse_x3d(&text).unwrap().joints.len(), 1);
     }
 
-    /// Every prefix of both files: O(n²) bytes of XML, about six minutes in a debug build with
-    /// unoptimised dependencies (`cargo test -- --ignored`). The default test below takes a
-    /// sample of the same prefixes.
-    #[test]
-    #[ignore = "minutes in a debug build; no_panic_on_sampled_prefixes runs by default"]
-    fn no_panic_on_any_prefix() {
-        for path in [JIN, LOA3] {
-            every_prefix(&read(path), parse_x3d);
+    /// An LOA-1 humanoid in a few kilobytes, with what the real files have (segments with
+    /// geometry, DEF and USE, a site, comments, both quote styles): small enough that every one
+    /// of its prefixes is parsed (the real files' prefixes are sampled below).
+    fn small_humanoid() -> String {
+        fn joint(j: Joint, out: &mut String) {
+            let c = j.default_center();
+            out.push_str(&format!(
+                "<HAnimJoint DEF=\"hanim_{0}\" name='{0}' center='{1} {2} {3}'>\n",
+                j.name(),
+                c.x,
+                c.y,
+                c.z
+            ));
+            out.push_str(&format!(
+                "<HAnimSegment name='{}'><Shape USE='bone'/></HAnimSegment>\n",
+                j.segment().name()
+            ));
+            for child in Joint::ALL.into_iter().filter(|c| c.standard_parent() == Some(j)) {
+                joint(child, out);
+            }
+            out.push_str("</HAnimJoint>\n");
         }
+        let mut body = String::from("<!-- a bone shape, used by every segment -->\n");
+        body.push_str("<Shape DEF='bone'><Box size='0.02 0.1 0.02'/></Shape>\n");
+        joint(Joint::HumanoidRoot, &mut body);
+        body.push_str("<HAnimSite name='l_hand_tip' translation='0.2 0.8 0'/>\n");
+        doc(&body)
+    }
+
+    #[test]
+    fn no_panic_on_any_prefix() {
+        let text = small_humanoid();
+        // The whole document loads: the prefixes end in a real humanoid, not in an error.
+        assert_eq!(parse_x3d(&text).unwrap().joints.len(), JOINT_COUNT);
+        every_prefix(&text, parse_x3d);
     }
 
     /// Every 89th prefix, and every one of the last 512 (only those can be well-formed XML:
