@@ -9,19 +9,36 @@ use serde_json::Value;
 use crate::support::{SimServer, flinch_json, python, root};
 use flinch::config::PuppetFile;
 use flinch::runtime::daemon::open_port;
-use flinch::servo::bus::{Bus, ErrorKind, Reading};
+use flinch::servo::bus::{Bus, ErrorKind, Reading, Registers};
+use flinch::servo::reg;
 use flinch::servo::startup::{StartupOptions, prepare};
 
 #[test]
 fn official_sdk_pings_writes_and_reads_the_simulated_puppet() {
     let PuppetFile { puppet: config, settings } = PuppetFile::default_puppet(None).unwrap();
     let sim = SimServer::start(&[]);
-    let ids: Vec<String> = config.servos.iter().map(|s| s.id.to_string()).collect();
+    // Goals chosen here, each inside its servo's limits and none at the start position (2048),
+    // all different, so a script that wrote nothing, or one goal to all, cannot pass.
+    let goals: Vec<i32> = config
+        .servos
+        .iter()
+        .enumerate()
+        .map(|(k, s)| {
+            let (lo, hi) = s.limit_ticks();
+            let g = (lo + 30 + 11 * k as i64).min(hi - 1) as i32;
+            if g == 2048 { g + 1 } else { g }
+        })
+        .collect();
+    let mut distinct = goals.clone();
+    distinct.sort_unstable();
+    distinct.dedup();
+    assert_eq!(distinct.len(), goals.len(), "goals all different: {goals:?}");
+    let arg: Vec<String> = config.servos.iter().zip(&goals).map(|(s, g)| format!("{}:{g}", s.id)).collect();
     let out = Command::new(python())
         .arg(root().join("tests/python/interop_sdk.py"))
         .arg(&sim.path)
         .arg(settings.bus.baud_rate.to_string())
-        .arg(ids.join(","))
+        .arg(arg.join(","))
         .output()
         .expect("run the SDK script");
     assert!(
@@ -31,14 +48,38 @@ fn official_sdk_pings_writes_and_reads_the_simulated_puppet() {
         String::from_utf8_lossy(&out.stderr)
     );
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
-    for s in &config.servos {
+    // The pinned SDK, from the test venv, not a copy lying in the repository.
+    let pinned = std::fs::read_to_string(root().join("tests/python/requirements.txt")).unwrap();
+    let version = v["sdk"]["version"].as_str().unwrap();
+    assert!(
+        pinned.lines().any(|l| l == format!("dynamixel-sdk=={version}")),
+        "imported dynamixel-sdk {version}"
+    );
+    let sdk_path = std::path::Path::new(v["sdk"]["path"].as_str().unwrap());
+    let installed = sdk_path.components().any(|c| c.as_os_str() == "site-packages");
+    assert!(installed, "dynamixel_sdk imported from {}, not an installed package", sdk_path.display());
+    assert!(
+        sdk_path.contains("site-packages") && !sdk_path.starts_with(root().to_str().unwrap())
+            || sdk_path.contains(".venv"),
+        "imported from {sdk_path}"
+    );
+    for (s, &goal) in config.servos.iter().zip(&goals) {
         let id = s.id.to_string();
         assert_eq!(v["models"][&id], u64::from(s.model.model_number()), "servo {id}'s model number");
-        let goal = v["goals"][&id].as_i64().unwrap();
+        assert_eq!(v["start"][&id], 2048, "servo {id} started at the centre");
+        assert_eq!(v["goals_read"][&id], i64::from(goal), "servo {id}'s Goal Position read by the SDK");
         for mode in ["sync_read", "fast_sync_read"] {
             let present = v[mode][&id].as_i64().unwrap();
-            assert!((present - goal).abs() <= 1, "{mode}: servo {id} at {present}, goal {goal}");
+            assert!((present - i64::from(goal)).abs() <= 1, "{mode}: servo {id} at {present}, goal {goal}");
         }
+    }
+    // Then flinch's own backend on the same simulated servos: what they hold is what was chosen.
+    let mut bus = open_port(&sim.path, &config.servos, &settings.bus).unwrap();
+    bus.set_read_timeout(Duration::from_millis(50)).unwrap();
+    for (s, &goal) in config.servos.iter().zip(&goals) {
+        assert_eq!(bus.read(s.id, reg::GOAL_POSITION).unwrap(), goal, "servo {}'s Goal Position", s.id);
+        let present = bus.read(s.id, reg::PRESENT_POSITION).unwrap();
+        assert!((present - goal).abs() <= 1, "servo {} at {present}, goal {goal}", s.id);
     }
 }
 
