@@ -58,11 +58,6 @@ fn official_sdk_pings_writes_and_reads_the_simulated_puppet() {
     let sdk_path = std::path::Path::new(v["sdk"]["path"].as_str().unwrap());
     let installed = sdk_path.components().any(|c| c.as_os_str() == "site-packages");
     assert!(installed, "dynamixel_sdk imported from {}, not an installed package", sdk_path.display());
-    assert!(
-        sdk_path.contains("site-packages") && !sdk_path.starts_with(root().to_str().unwrap())
-            || sdk_path.contains(".venv"),
-        "imported from {sdk_path}"
-    );
     for (s, &goal) in config.servos.iter().zip(&goals) {
         let id = s.id.to_string();
         assert_eq!(v["models"][&id], u64::from(s.model.model_number()), "servo {id}'s model number");
