@@ -5,6 +5,9 @@
 use super::Controller;
 use super::supervisor::Mode;
 
+/// How near rest, in ticks, every servo must stand before the shutdown turns torque off.
+pub(super) const SETTLED_TICKS: f64 = 2.0;
+
 impl Controller {
     /// Limits, velocity limits, start ramp, e-stop and shutdown: from targets to commanded angles.
     pub(super) fn guard(&mut self, now_s: f64, dt: f64) {
@@ -28,19 +31,26 @@ impl Controller {
                 }
             }
             Mode::Shutdown { deadline_s } => {
-                let mut done = true;
+                // Torque goes off once rest has been commanded (by an earlier cycle's goals) and
+                // every servo stands within SETTLED_TICKS of it, so the puppet is not dropped
+                // mid-motion; or at the deadline, whatever it is doing.
+                let commanded_rest =
+                    self.commanded.iter().zip(&self.rest).all(|(c, r)| (r - c).abs() <= 1e-12);
+                // A limp servo cannot get there: it does not hold the others up.
+                let settled =
+                    self.commanded.iter().zip(&self.measured).zip(servos).zip(&self.limp).all(
+                        |(((c, m), s), &limp)| limp || (c - m).abs() <= SETTLED_TICKS * s.rad_per_tick(),
+                    );
+                if (commanded_rest && settled) || now_s >= deadline_s {
+                    self.finish();
+                    return;
+                }
                 for (((c, &r), &v), s) in
                     self.commanded.iter_mut().zip(&self.rest).zip(&self.shutdown_speed).zip(servos)
                 {
                     let step = v * dt;
                     let delta = (r - *c).clamp(-step, step);
                     *c = s.clamp_angle(*c + delta);
-                    if (r - *c).abs() > 1e-12 {
-                        done = false;
-                    }
-                }
-                if done || now_s >= deadline_s {
-                    self.finish();
                 }
             }
         }
