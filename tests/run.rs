@@ -151,6 +151,28 @@ fn sigterm_ramps_to_rest_and_turns_torque_off_then_exits_0() {
     let csv = Csv::read(&dir.join("trajectory.csv"));
     let behaviors = csv.col("behaviors");
     assert!(csv.rows.iter().any(|r| r[behaviors].contains("shutdown")));
+    // The ramp ends at rest: the last row with goals, before torque-off, commands the rest pose
+    // (each axis at 0, or its limit nearest 0) and the servos stand there.
+    let last = csv
+        .rows
+        .iter()
+        .rposition(|r| config.servos.iter().all(|s| !r[csv.col(&format!("goal_{}", s.id))].is_empty()))
+        .expect("rows with goals");
+    assert!(last + 1 < csv.rows.len(), "torque-off follows the ramp");
+    let row = &csv.rows[last];
+    let names = config.axis_names();
+    for (s, name) in config.servos.iter().zip(&names) {
+        let rest = 0.0_f64.clamp(s.min_rad, s.max_rad);
+        let commanded: f64 = row[csv.col(&format!("{name}_rad"))].parse().unwrap();
+        assert!(
+            (commanded - rest).abs() <= 1e-6,
+            "{name} commanded {commanded} rad at the end of the ramp, rest {rest}"
+        );
+        let rest_ticks = s.ticks_from_angle(rest);
+        // Read in the cycle that turned torque off.
+        let present: i64 = csv.rows[last + 1][csv.col(&format!("present_{}", s.id))].parse().unwrap();
+        assert!((present - rest_ticks).abs() <= 2, "servo {} at {present} ticks, rest {rest_ticks}", s.id);
+    }
     assert!(torque_states(&sim.path, &config).iter().all(|&t| t == 0), "torque is off in the sim");
 }
 
@@ -176,6 +198,14 @@ fn a_second_signal_turns_torque_off_at_once() {
     assert_eq!(status.code(), Some(0));
     let s = summary(&dir);
     assert_eq!(s["shutdown"]["reason"], "second_signal");
+    // At once: torque goes off within 200 ms of the second signal (sent 50 ms after the first,
+    // whose tick starts the shutdown), not after the 2 s ramp.
+    let csv = Csv::read(&dir.join("trajectory.csv"));
+    let t = csv.col("t_s");
+    let at = |tick: &Value| -> f64 { csv.rows[tick.as_u64().unwrap() as usize][t].parse().unwrap() };
+    let start = at(&s["shutdown"]["start_tick"]);
+    let off = at(&s["shutdown"]["torque_off_tick"]);
+    assert!(off - start <= 0.05 + 0.2, "torque off {:.3} s after the first signal's tick", off - start);
     assert!(torque_states(&sim.path, &config).iter().all(|&t| t == 0));
 }
 
