@@ -8,6 +8,7 @@ use std::fmt::Write as _;
 
 use serde::Serialize;
 
+use crate::proximity::BodyVolumes;
 use crate::puppet::Puppet;
 use crate::settings::RunSettings;
 use crate::skeleton::{Joint, Segment, Skeleton, SkeletonSource};
@@ -67,6 +68,9 @@ pub struct SegmentReport {
     pub joint: &'static str,
     /// The radius of its collision capsule, metres.
     pub radius_m: f64,
+    /// The ends of the capsule's core at rest, world positions in metres (the capsule moves with
+    /// its joint: posed, a point `p` is at `p_j + R_j · (p − c_j)`).
+    pub capsule: [[f64; 3]; 2],
 }
 
 /// The servo bus a puppet is run on.
@@ -151,12 +155,17 @@ impl CheckReport {
                 }
             })
             .collect();
+        let volumes = BodyVolumes::from_puppet(config);
         let segments = Segment::ALL
             .into_iter()
-            .map(|s| SegmentReport {
-                name: s.name(),
-                joint: s.joint().name(),
-                radius_m: config.radius_m[s.index()],
+            .map(|s| {
+                let (c, center) = (volumes.local_capsule(s), config.body.rest_center(s.joint()));
+                SegmentReport {
+                    name: s.name(),
+                    joint: s.joint().name(),
+                    radius_m: config.radius_m[s.index()],
+                    capsule: [(c.a + center).to_array(), (c.b + center).to_array()],
+                }
             })
             .collect();
         CheckReport {

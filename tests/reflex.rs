@@ -1,12 +1,14 @@
-//! Reflexes end to end, judged on the simulator's servo state: every check below takes forward
-//! kinematics from the recorded Present Position ticks (not from commands) and measures with a
-//! proximity model of its own.
+//! Reflexes end to end, judged on the simulator's servo state: contact, escape, clearance and
+//! penetration are measured by the independent body of `tests/oracle.rs` (forward kinematics
+//! written there from `flinch check --json`, distances from parry3d) on the recorded Present
+//! Position ticks, not by flinch's own kinematics or proximity model.
 
 use std::path::Path;
 
 use glam::DVec3;
 use serde_json::Value;
 
+use crate::oracle::{Oracle, separation};
 use crate::runs::{Row, Run, run_scenario, shipped, vec3};
 use crate::support::root;
 use flinch::behavior::reflex::obstacles;
@@ -33,7 +35,16 @@ fn check_reflex_after(run: &Run, reflex: &Value, after_s: f64) {
     let latency_s = reflex["latency_ms"].as_f64().unwrap() / 1000.0;
     let t_withdrawn = t_trigger + reflex["duration_ms"].as_f64().unwrap() / 1000.0;
     let t_hold_end = t_withdrawn + run.scenario.reflex.hold_s.unwrap_or(0.5);
-    let d = run.distances(&limb_segments(limb));
+    let oracle = Oracle::of(run.scenario.puppet.file.to_str());
+    let posed = |row: &Row| oracle.pose(&row.present, row.root);
+    let apart =
+        |row: &Row, seg: Segment| separation(oracle.capsule(&posed(row), seg.name()), hazard, row.t_s);
+    let segments = limb_segments(limb);
+    let d: Vec<f64> = run
+        .rows
+        .iter()
+        .map(|row| segments.iter().map(|&s| apart(row, s).0).fold(f64::INFINITY, f64::min))
+        .collect();
 
     // Detected within one tick of geometric contact (of the servos' state).
     let first_contact = run
@@ -54,19 +65,15 @@ fn check_reflex_after(run: &Run, reflex: &Value, after_s: f64) {
 
     // The escape is within 30° of the hazard normal where the limb touched when it started.
     let start = run.row_at(t_trigger + latency_s);
-    let mut model = run.proximity();
-    model.update(&run.frames(&run.rows[start]), run.rows[start].t_s);
-    let (id, _) = model.hazards().next().unwrap();
-    let sep = model.segment_separation(segment, id).unwrap();
+    let (_, normal) = apart(&run.rows[start], segment);
     let escape = vec3(&reflex["escape"]);
-    let angle = escape.angle_between(sep.normal).to_degrees();
-    assert!(angle < 30.0, "escape {escape} is {angle:.1}° from the normal {}", sep.normal);
+    let angle = escape.angle_between(normal).to_degrees();
+    assert!(angle < 30.0, "escape {escape} is {angle:.1}° from the normal {normal}");
 
     // Clearance after the withdrawal (end of the hold) is the escape distance, less 5 mm.
     let wanted = run.scenario.reflex.escape_m.unwrap() * hazard.danger;
     let end = run.row_at(t_hold_end - period);
-    model.update(&run.frames(&run.rows[end]), run.rows[end].t_s);
-    let clearance = model.segment_separation(segment, id).unwrap().distance_m;
+    let (clearance, _) = apart(&run.rows[end], segment);
     if reflex["shortened"] == true {
         // The body or the limits cut the path short: the summary says so.
         assert!(clearance < wanted, "shortened, yet clearance {clearance:.4} m ≥ escape {wanted:.4} m");
@@ -80,10 +87,9 @@ fn check_reflex_after(run: &Run, reflex: &Value, after_s: f64) {
     let (_, elbow, wrist) = limb.joints();
     let mut travel = 0.0;
     for k in trigger.max(1)..=until {
-        let (a, b) = (run.frames(&run.rows[k - 1]), run.frames(&run.rows[k]));
-        travel += (b.position(wrist) - a.position(wrist))
-            .length()
-            .max((b.position(elbow) - a.position(elbow)).length());
+        let (a, b) = (posed(&run.rows[k - 1]), posed(&run.rows[k]));
+        let moved = |j: Joint| (oracle.joint(&b, j.name()) - oracle.joint(&a, j.name())).length();
+        travel += moved(wrist).max(moved(elbow));
     }
     let t_end = run.row_at(t_withdrawn);
     let deepest = d[trigger..=t_end].iter().copied().fold(f64::INFINITY, f64::min);

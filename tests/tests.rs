@@ -12,6 +12,8 @@ mod ik;
 mod input_files;
 mod layout;
 mod mocap;
+mod oracle;
+
 mod proximity;
 mod record;
 mod reflex;

@@ -1,0 +1,189 @@
+//! An independent judge of a run's body: forward kinematics written here from `flinch check
+//! --json` alone (joint centres and parents, servo axes, signs and offsets, segment capsules and
+//! radii), hazards moved along their paths here, and signed distances from parry3d. Nothing of
+//! flinch's own kinematics or proximity code is used, so a bug there cannot pass unseen.
+
+use std::collections::HashMap;
+
+use glam::{DQuat, DVec3};
+use parry3d_f64::math::Pose as PPose;
+use parry3d_f64::query;
+use parry3d_f64::shape as ps;
+use serde_json::Value;
+
+use crate::support::flinch_json;
+use flinch::proximity::{HazardSpec, ShapeSpec};
+
+fn v3(v: &Value) -> DVec3 {
+    let a: Vec<f64> = v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    assert_eq!(a.len(), 3, "a 3-vector: {v}");
+    DVec3::new(a[0], a[1], a[2])
+}
+
+struct Joint {
+    parent: Option<usize>,
+    center: DVec3,
+}
+
+struct Servo {
+    joint: usize,
+    axis: DVec3,
+    sign: f64,
+    offset: f64,
+    ticks_per_rev: f64,
+}
+
+struct Segment {
+    joint: usize,
+    a: DVec3,
+    b: DVec3,
+    radius_m: f64,
+}
+
+/// The puppet as `flinch check --json` describes it.
+pub struct Oracle {
+    joints: Vec<Joint>,
+    joint_index: HashMap<String, usize>,
+    servos: Vec<Servo>,
+    segments: HashMap<String, Segment>,
+}
+
+/// Every joint's world position and orientation in one sample.
+pub struct Posed {
+    position: Vec<DVec3>,
+    orientation: Vec<DQuat>,
+}
+
+impl Oracle {
+    /// The oracle of a puppet file (`None`: the default puppet).
+    pub fn of(config: Option<&str>) -> Oracle {
+        let mut args = vec!["check", "--json"];
+        args.extend(config);
+        let v = flinch_json(&args);
+        let mut joint_index = HashMap::new();
+        let mut joints = Vec::new();
+        for j in v["joints"].as_array().unwrap() {
+            let parent = j["parent"].as_str().map(|p| joint_index[p]);
+            joint_index.insert(j["name"].as_str().unwrap().to_owned(), joints.len());
+            joints.push(Joint { parent, center: v3(&j["center"]) });
+        }
+        let servos = v["servos"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| Servo {
+                joint: joint_index[s["joint"].as_str().unwrap()],
+                axis: v3(&s["axis"]),
+                sign: s["sign"].as_f64().unwrap(),
+                offset: s["offset_ticks"].as_f64().unwrap(),
+                ticks_per_rev: s["ticks_per_rev"].as_f64().unwrap(),
+            })
+            .collect();
+        let segments = v["segments"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| {
+                let ends = s["capsule"].as_array().unwrap();
+                let seg = Segment {
+                    joint: joint_index[s["joint"].as_str().unwrap()],
+                    a: v3(&ends[0]),
+                    b: v3(&ends[1]),
+                    radius_m: s["radius_m"].as_f64().unwrap(),
+                };
+                (s["name"].as_str().unwrap().to_owned(), seg)
+            })
+            .collect();
+        Oracle { joints, joint_index, servos, segments }
+    }
+
+    /// Forward kinematics of present ticks (in the servos' order) and a root translation.
+    pub fn pose(&self, present: &[i32], root: DVec3) -> Posed {
+        assert_eq!(present.len(), self.servos.len(), "a tick per servo");
+        let mut local = vec![DQuat::IDENTITY; self.joints.len()];
+        for (s, &t) in self.servos.iter().zip(present) {
+            let angle = s.sign * (f64::from(t) - s.offset) * std::f64::consts::TAU / s.ticks_per_rev;
+            local[s.joint] *= DQuat::from_axis_angle(s.axis, angle);
+        }
+        let mut position = vec![DVec3::ZERO; self.joints.len()];
+        let mut orientation = vec![DQuat::IDENTITY; self.joints.len()];
+        // check --json lists parents first.
+        for (i, j) in self.joints.iter().enumerate() {
+            match j.parent {
+                None => {
+                    position[i] = j.center + root;
+                    orientation[i] = local[i];
+                }
+                Some(p) => {
+                    position[i] = position[p] + orientation[p] * (j.center - self.joints[p].center);
+                    orientation[i] = orientation[p] * local[i];
+                }
+            }
+        }
+        Posed { position, orientation }
+    }
+
+    /// A joint's world position.
+    pub fn joint(&self, posed: &Posed, name: &str) -> DVec3 {
+        posed.position[self.joint_index[name]]
+    }
+
+    /// A segment's capsule in the world: its core's ends and radius.
+    pub fn capsule(&self, posed: &Posed, segment: &str) -> (DVec3, DVec3, f64) {
+        let s = &self.segments[segment];
+        let c = self.joints[s.joint].center;
+        let (p, q) = (posed.position[s.joint], posed.orientation[s.joint]);
+        (p + q * (s.a - c), p + q * (s.b - c), s.radius_m)
+    }
+}
+
+/// Where a hazard's shape is `t_s` into the run: its path's offset, linear between points, held
+/// outside them, repeated when it loops.
+pub fn hazard_offset(h: &HazardSpec, t_s: f64) -> DVec3 {
+    let p = &h.path;
+    let (Some(first), Some(last)) = (p.first(), p.last()) else { return DVec3::ZERO };
+    let period = last.t_s - first.t_s;
+    let t = if h.path_loop && period > 0.0 { first.t_s + (t_s - first.t_s).rem_euclid(period) } else { t_s };
+    if t <= first.t_s {
+        return DVec3::from_array(first.offset);
+    }
+    for w in p.windows(2) {
+        if t <= w[1].t_s {
+            let u = (t - w[0].t_s) / (w[1].t_s - w[0].t_s);
+            return DVec3::from_array(w[0].offset).lerp(DVec3::from_array(w[1].offset), u);
+        }
+    }
+    DVec3::from_array(last.offset)
+}
+
+/// The signed distance between a capsule and a hazard at `t_s` (negative: penetration depth),
+/// and the contact normal from the hazard toward the capsule.
+pub fn separation(capsule: (DVec3, DVec3, f64), h: &HazardSpec, t_s: f64) -> (f64, DVec3) {
+    let offset = hazard_offset(h, t_s);
+    let (a, b, r) = capsule;
+    let body = ps::Capsule::new(a, b, r);
+    let id = PPose::identity();
+    let contact = |shape: &dyn ps::Shape, pose: PPose| {
+        let c = query::contact(&pose, shape, &id, &body, 100.0).unwrap().expect("within 100 m");
+        (c.dist, c.normal1)
+    };
+    match &h.shape {
+        ShapeSpec::Sphere { center, radius_m } => {
+            contact(&ps::Ball::new(*radius_m), PPose::from_translation(DVec3::from_array(*center) + offset))
+        }
+        ShapeSpec::Capsule { a, b, radius_m } => contact(
+            &ps::Capsule::new(DVec3::from_array(*a) + offset, DVec3::from_array(*b) + offset, *radius_m),
+            PPose::identity(),
+        ),
+        ShapeSpec::Box { center, half_extents_m, axis, angle_deg } => {
+            let rotation = axis.map_or(DQuat::IDENTITY, |ax| {
+                DQuat::from_axis_angle(DVec3::from_array(ax).normalize(), angle_deg.to_radians())
+            });
+            contact(
+                &ps::Cuboid::new(DVec3::from_array(*half_extents_m)),
+                PPose::from_parts(DVec3::from_array(*center) + offset, rotation),
+            )
+        }
+        ShapeSpec::Mesh { .. } => panic!("the oracle judges sphere, capsule and box hazards"),
+    }
+}
