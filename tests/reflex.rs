@@ -29,7 +29,9 @@ fn check_reflex(run: &Run, reflex: &Value) {
 fn check_reflex_after(run: &Run, reflex: &Value, after_s: f64) {
     let limb = Limb::from_name(reflex["limb"].as_str().unwrap()).unwrap();
     let segment = Segment::from_name(reflex["segment"].as_str().unwrap()).unwrap();
-    let hazard = &run.scenario.hazards[0];
+    let name = reflex["hazard"].as_str().unwrap();
+    let hazard =
+        run.scenario.hazards.iter().find(|h| h.name == name).unwrap_or_else(|| panic!("hazard {name}"));
     let period = run.period();
     let t_trigger = reflex["t_s"].as_f64().unwrap();
     let latency_s = reflex["latency_ms"].as_f64().unwrap() / 1000.0;
@@ -70,8 +72,9 @@ fn check_reflex_after(run: &Run, reflex: &Value, after_s: f64) {
     let angle = escape.angle_between(normal).to_degrees();
     assert!(angle < 30.0, "escape {escape} is {angle:.1}° from the normal {normal}");
 
-    // Clearance after the withdrawal (end of the hold) is the escape distance, less 5 mm.
-    let wanted = run.scenario.reflex.escape_m.unwrap() * hazard.danger;
+    // Clearance after the withdrawal (end of the hold) is the escape distance (the scenario's, or
+    // its default for the body), less 5 mm.
+    let wanted = run.scenario.reflex_settings().escape_m * hazard.danger;
     let end = run.row_at(t_hold_end - period);
     let (clearance, _) = apart(&run.rows[end], segment);
     if reflex["shortened"] == true {
@@ -295,6 +298,10 @@ latency_ms = 0
     let first =
         |name: &str| run.reflexes().iter().find(|r| r["limb"] == name).unwrap()["t_s"].as_f64().unwrap();
     assert!((first("l_arm") - first("r_arm")).abs() < 0.1, "the two reflexes overlap in time");
+    // Each withdrawal meets the checks, judged against its own kettle.
+    for limb in ["l_arm", "r_arm"] {
+        check_reflex(&run, run.reflexes().iter().find(|r| r["limb"] == limb).unwrap());
+    }
     // The legs, untouched, never left their main motion (rest).
     let config = &run.scenario.puppet;
     for row in &run.rows {
