@@ -27,6 +27,12 @@ fn check_reflex(run: &Run, reflex: &Value) {
 
 /// Checks one reflex; the geometric contact that triggered it is the first after `after_s`.
 fn check_reflex_after(run: &Run, reflex: &Value, after_s: f64) {
+    check_reflex_within(run, reflex, after_s, 30.0);
+}
+
+/// [`check_reflex_after`] with the escape allowed `max_angle_deg` from the hazard normal (a
+/// synergy blend leans away from it by design).
+fn check_reflex_within(run: &Run, reflex: &Value, after_s: f64, max_angle_deg: f64) {
     let limb = Limb::from_name(reflex["limb"].as_str().unwrap()).unwrap();
     let segment = Segment::from_name(reflex["segment"].as_str().unwrap()).unwrap();
     let name = reflex["hazard"].as_str().unwrap();
@@ -70,7 +76,7 @@ fn check_reflex_after(run: &Run, reflex: &Value, after_s: f64) {
     let (_, normal) = apart(&run.rows[start], segment);
     let escape = vec3(&reflex["escape"]);
     let angle = escape.angle_between(normal).to_degrees();
-    assert!(angle < 30.0, "escape {escape} is {angle:.1}° from the normal {normal}");
+    assert!(angle < max_angle_deg, "escape {escape} is {angle:.1}° from the normal {normal}");
 
     // Clearance after the withdrawal (end of the hold) is the escape distance (the scenario's, or
     // its default for the body), less 5 mm.
@@ -331,8 +337,10 @@ fn synergy_style_blends_the_normal_with_the_withdrawal_pattern() {
     let e1 = vec3(&blended.reflexes()[0]["escape"]);
     let angle = e0.angle_between(e1).to_degrees();
     assert!(angle > 5.0 && angle < 80.0, "synergy escape {e1} is {angle:.1}° from the normal escape {e0}");
-    // Still a withdrawal: the hand moves away from the kettle and ends clear of it.
+    // Still a withdrawal: the hand moves away from the kettle and ends clear of it, as the
+    // independent body measures it (the escape leaning up to 80° off the normal).
     let r = &blended.reflexes()[0];
+    check_reflex_within(&blended, r, f64::NEG_INFINITY, 80.0);
     assert!(e1.normalize().dot(e0.normalize()) > 0.0);
     assert!(r["clearance_m"].as_f64().unwrap() > 0.05, "{r}");
 }
