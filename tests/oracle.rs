@@ -187,3 +187,10 @@ pub fn separation(capsule: (DVec3, DVec3, f64), h: &HazardSpec, t_s: f64) -> (f6
         ShapeSpec::Mesh { .. } => panic!("the oracle judges sphere, capsule and box hazards"),
     }
 }
+
+/// The signed distance between two capsules (negative: penetration depth).
+pub fn capsules_apart(a: (DVec3, DVec3, f64), b: (DVec3, DVec3, f64)) -> f64 {
+    let id = PPose::identity();
+    let (x, y) = (ps::Capsule::new(a.0, a.1, a.2), ps::Capsule::new(b.0, b.1, b.2));
+    query::contact(&id, &x, &id, &y, 100.0).unwrap().expect("within 100 m").dist
+}

@@ -8,7 +8,7 @@ use std::path::Path;
 use glam::DVec3;
 use serde_json::Value;
 
-use crate::oracle::{Oracle, separation};
+use crate::oracle::{Oracle, capsules_apart, separation};
 use crate::runs::{Row, Run, run_scenario, shipped, vec3};
 use crate::support::root;
 use flinch::behavior::reflex::obstacles;
@@ -84,8 +84,32 @@ fn check_reflex_within(run: &Run, reflex: &Value, after_s: f64, max_angle_deg: f
     let end = run.row_at(t_hold_end - period);
     let (clearance, _) = apart(&run.rows[end], segment);
     if reflex["shortened"] == true {
-        // The body or the limits cut the path short: the summary says so.
+        // The body or the limits cut the path short: the summary says so. It still ends clear of
+        // the hazard, and the servos show why it stopped: one of the limb's within a tick of its
+        // limit, or the limb within one waypoint (spacing_m, the planner's step) and 2 mm of the
+        // trunk, head or another limb.
         assert!(clearance < wanted, "shortened, yet clearance {clearance:.4} m ≥ escape {wanted:.4} m");
+        assert!(clearance > 0.0, "shortened and still touching ({clearance:.4} m)");
+        let row = &run.rows[end];
+        let (root_joint, middle, end_joint) = limb.joints();
+        let config = &run.scenario.puppet;
+        let at_limit = config.servos.iter().zip(&row.present).any(|(s, &p)| {
+            let (low, high) = s.limit_ticks();
+            [root_joint, middle, end_joint].contains(&s.joint)
+                && (i64::from(p) - low <= 1 || high - i64::from(p) <= 1)
+        });
+        let p = posed(row);
+        let body = segments
+            .iter()
+            .flat_map(|&a| obstacles(limb).iter().map(move |b| (a, b)))
+            .map(|(a, b)| capsules_apart(oracle.capsule(&p, a.name()), oracle.capsule(&p, b.name())))
+            .fold(f64::INFINITY, f64::min);
+        let step = run.scenario.reflex_settings().spacing_m;
+        assert!(
+            at_limit || body <= step + 0.002,
+            "shortened at {} s with no servo at a limit and the body {body:.4} m away",
+            row.t_s
+        );
     } else {
         assert!(clearance >= wanted - 0.005, "clearance {clearance:.4} m, escape {wanted:.4} m");
     }
@@ -121,6 +145,30 @@ fn check_reflex_within(run: &Run, reflex: &Value, after_s: f64, max_angle_deg: f
         let c = body_clearance(row);
         assert!(c >= before.min(0.0) - 0.002, "at {} s the {limb} is {c:.4} m from the body", row.t_s);
     }
+}
+
+/// A reflex cut off by the run's end: from its latency until the shutdown ramp starts, the
+/// touching segment gets farther from the hazard, as the independent body measures it.
+fn check_withdrawing(run: &Run, reflex: &Value) {
+    let segment = Segment::from_name(reflex["segment"].as_str().unwrap()).unwrap();
+    let name = reflex["hazard"].as_str().unwrap();
+    let hazard = run.scenario.hazards.iter().find(|h| h.name == name).unwrap();
+    let oracle = Oracle::of(run.scenario.puppet.file.to_str());
+    let start_s = reflex["t_s"].as_f64().unwrap() + reflex["latency_ms"].as_f64().unwrap() / 1000.0;
+    let distance = |row: &Row| {
+        separation(oracle.capsule(&oracle.pose(&row.present, row.root), segment.name()), hazard, row.t_s).0
+    };
+    let from = run.row_at(start_s + run.period());
+    let until = run.rows.iter().position(|r| r.behaviors.contains("shutdown")).unwrap_or(run.rows.len()) - 1;
+    if until <= from {
+        // Its latency outlasted the run: the shutdown ramp began before the withdrawal could.
+        return;
+    }
+    let (first, last) = (distance(&run.rows[from]), distance(&run.rows[until]));
+    assert!(
+        last > first + 0.01,
+        "cut off at the end, yet {segment:?} went from {first:.4} m to {last:.4} m of {name}"
+    );
 }
 
 fn check_limits(run: &Run) {
@@ -387,8 +435,10 @@ fn every_reflex_of_the_shipped_scenarios() {
         assert!(reflexes.len() >= 2, "{name}: {reflexes:?}");
         let mut after = f64::NEG_INFINITY;
         for r in reflexes {
-            // One cut short by the end of the run has no withdrawn pose to check.
+            // One cut off by the end of the run has no withdrawn pose: it is withdrawing, the
+            // touching segment farther from the hazard at the last tick than when it started.
             if r["clearance_m"].is_null() {
+                check_withdrawing(&run, r);
                 continue;
             }
             check_reflex_after(&run, r, after);
