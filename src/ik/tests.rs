@@ -197,9 +197,14 @@ fn unreachable_targets_give_the_closest_point_and_the_shortfall() {
     assert!(((got - s).length() - solver.reach_m()).abs() < 1e-9);
     assert!((got - s).normalize().dot(DVec3::Z) > 1.0 - 1e-12);
     assert!((sol.position_error_m - sol.shortfall_m).abs() < 1e-9);
+    // The reach, derived here: the elbow's straightest allowed angle is its rest (0°, its lower
+    // limit), so the wrist reaches no farther from the shoulder than it is at rest.
+    let elbow = config.servos_of(Joint::LElbow).next().unwrap();
+    assert_eq!(elbow.min_rad, 0.0);
+    let reach = (config.body.rest_center(Joint::LRadiocarpal) - s).length();
+    assert!((solver.reach_m() - reach).abs() < 1e-12, "reach {} vs {reach}", solver.reach_m());
     let text = sol.error().unwrap().to_string();
-    assert_eq!(text, format!("target is 0.912 m from l_shoulder, reach is {:.3} m", solver.reach_m()));
-    assert_eq!(text, "target is 0.912 m from l_shoulder, reach is 0.572 m");
+    assert_eq!(text, format!("target is 0.912 m from l_shoulder, reach is {reach:.3} m"));
 
     // Too near the root: as close as the elbow's limit allows, in the target's direction.
     let near = s + DVec3::new(0.0, -0.01, 0.01);
