@@ -170,14 +170,26 @@ fn an_unreachable_target_reports_the_shortfall() {
     let r: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(r["reached"], false);
     let reach = r["reach_m"].as_f64().unwrap();
+    // Derived from check --json: the elbow's straightest allowed angle is its rest (its lower
+    // limit, 0), so the reach is the shoulder–wrist distance at rest.
+    let check = flinch_json(&["check", "--json"]);
+    let centre = |name: &str| {
+        let j = check["joints"].as_array().unwrap().iter().find(|j| j["name"] == name).unwrap();
+        let c: Vec<f64> = j["center"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+        DVec3::new(c[0], c[1], c[2])
+    };
+    let derived = (centre("l_radiocarpal") - centre("l_shoulder")).length();
+    assert!((reach - derived).abs() < 1e-9, "reach {reach} m, the rest shoulder–wrist distance {derived} m");
     assert!((r["shortfall_m"].as_f64().unwrap() - (0.912 - reach)).abs() < 1e-9, "{r:#}");
     assert!((r["fk_error_m"].as_f64().unwrap() - (0.912 - reach)).abs() < 2e-3, "{r:#}");
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("flinch: target is 0.912 m from l_shoulder, reach is 0.572 m"), "{stderr}");
+    let says = format!("flinch: target is 0.912 m from l_shoulder, reach is {derived:.3} m");
+    assert!(stderr.contains(&says), "{stderr}");
     // The table says so too.
     let out = flinch(&["ik", "--limb", "l_arm", "--target", "0.2029,1.4376,0.8733"]);
     assert_eq!(out.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&out.stdout).contains("reached: no, short by 0.3403 m"));
+    let short = format!("reached: no, short by {:.4} m", 0.912 - derived);
+    assert!(String::from_utf8_lossy(&out.stdout).contains(&short), "{short}");
 }
 
 #[test]
