@@ -557,17 +557,7 @@ mod tests {
     use rand::SeedableRng;
 
     fn puppet(path: Option<&str>) -> Puppet {
-        match path {
-            Some(p) => {
-                crate::config::PuppetFile::load(
-                    &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(p),
-                    None,
-                )
-                .unwrap()
-                .puppet
-            }
-            None => crate::config::PuppetFile::default_puppet(None).unwrap().puppet,
-        }
+        crate::config::test_puppet(path)
     }
 
     /// Most random spots can be planned; every planned waypoint keeps the arm out of the body

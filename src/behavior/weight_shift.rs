@@ -334,17 +334,7 @@ mod tests {
     use super::*;
 
     fn setup(path: Option<&str>) -> (Puppet, WeightShifter, Vec<f64>) {
-        let config = match path {
-            Some(p) => {
-                crate::config::PuppetFile::load(
-                    &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(p),
-                    None,
-                )
-                .unwrap()
-                .puppet
-            }
-            None => crate::config::PuppetFile::default_puppet(None).unwrap().puppet,
-        };
+        let config = crate::config::test_puppet(path);
         let shifter = WeightShifter::new(&config).expect("both shipped puppets have 2-servo ankles");
         let base = config.servos.iter().map(|s| s.clamp_angle(0.0)).collect();
         (config, shifter, base)

@@ -688,3 +688,14 @@ fn skeleton_label(skeleton: &Skeleton) -> String {
 
 #[cfg(test)]
 mod tests;
+
+/// (tests only) A shipped puppet by its path in the repository (`None`: the default puppet).
+#[cfg(test)]
+pub(crate) fn test_puppet(path: Option<&str>) -> crate::puppet::Puppet {
+    match path {
+        Some(p) => PuppetFile::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join(p), None),
+        None => PuppetFile::default_puppet(None),
+    }
+    .unwrap_or_else(|e| panic!("{path:?}: {e}"))
+    .puppet
+}

@@ -4,7 +4,6 @@
 //! Worst numbers are printed (`cargo test --lib ik:: -- --nocapture`) for docs/verification.md.
 
 use std::f64::consts::{PI, TAU};
-use std::path::Path;
 
 use glam::{DQuat, DVec3};
 
@@ -20,11 +19,7 @@ use crate::test_rng::XorShift;
 const TARGETS: usize = 10_000;
 
 fn puppets() -> [Puppet; 2] {
-    let op3 = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/robotis-op3.toml");
-    [
-        crate::config::PuppetFile::default_puppet(None).unwrap().puppet,
-        crate::config::PuppetFile::load(&op3, None).unwrap().puppet,
-    ]
+    [crate::config::test_puppet(None), crate::config::test_puppet(Some("config/robotis-op3.toml"))]
 }
 
 /// A uniform random point in the cube of half-edge `r` around `c`.
