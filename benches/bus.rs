@@ -34,7 +34,8 @@ fn case(config: &Puppet, bus_settings: &BusSettings, wire_time: bool, rounds: us
         std::thread::spawn(move || server.run(&stop))
     };
     let mut bus = open_port(server.slave_path(), &config.servos, bus_settings).expect("open the pty");
-    prepare(&mut bus, &config.servos, bus_settings, StartupOptions::default()).expect("start-up");
+    prepare(&mut bus, &config.servos, std::slice::from_ref(bus_settings), StartupOptions::default())
+        .expect("start-up");
     bus.set_read_timeout(Duration::from_millis(50)).unwrap();
     let ids: Vec<u8> = config.servos.iter().map(|s| s.id).collect();
     let goals: Vec<i32> = config.servos.iter().map(|s| s.limit_ticks().0 as i32 + 10).collect();
@@ -70,7 +71,7 @@ fn main() {
         ("wire time on, 1 Mbps", true, 1_000_000),
         ("wire time on, 4 Mbps", true, 4_000_000),
     ] {
-        let bus = BusSettings { baud_rate: baud, ..settings.bus.clone() };
+        let bus = BusSettings { baud_rate: baud, ..settings.buses[0].clone() };
         let (per_s, failures) = case(&base, &bus, wire, rounds);
         let ceiling = if wire { format!("{:.0}", ceiling_hz(n, baud)) } else { "-".into() };
         println!("{label:<28} {per_s:>14.0} {ceiling:>16} {failures:>9}");

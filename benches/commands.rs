@@ -15,7 +15,6 @@ use std::time::{Duration, Instant};
 
 use flinch::config::scenario::Scenario;
 use flinch::runtime::daemon::{Backend, DaemonOptions, run_daemon};
-use flinch::servo::sim::SimOptions;
 
 /// Clients, each sending its share of the rate.
 const CLIENTS: usize = 4;
@@ -67,7 +66,7 @@ fn main() {
         std::env::var("FLINCH_BENCH_SECONDS").ok().and_then(|v| v.parse().ok()).unwrap_or(30.0);
     let mut scenario = Scenario::default_scenario(None).expect("default scenario");
     scenario.settings.rate_hz = 1000.0;
-    scenario.settings.bus.baud_rate = 4_000_000;
+    scenario.settings.buses[0].baud_rate = 4_000_000;
     println!(
         "real-clock loop at 1 kHz for {seconds} s, in-process simulator at 4 Mbps, {} servos",
         scenario.puppet.servos.len()
@@ -91,7 +90,7 @@ fn main() {
             force: false,
             foxglove: None,
         };
-        let backend = Backend::Sim { fast: false, options: SimOptions::default() };
+        let backend = Backend::Sim { fast: false, options: Box::default() };
         let stop = Arc::new(AtomicBool::new(false));
         let sent = Arc::new(AtomicU64::new(0));
         let clients = Arc::new(Mutex::new(Vec::new()));

@@ -15,7 +15,6 @@ use std::time::Duration;
 
 use flinch::config::scenario::Scenario;
 use flinch::runtime::daemon::{Backend, DaemonOptions, run_daemon};
-use flinch::servo::sim::SimOptions;
 use tungstenite::client::IntoClientRequest;
 use tungstenite::{Message, WebSocket};
 
@@ -83,7 +82,7 @@ fn main() {
         std::env::var("FLINCH_BENCH_SECONDS").ok().and_then(|v| v.parse().ok()).unwrap_or(20.0);
     let mut scenario = Scenario::default_scenario(None).expect("default scenario");
     scenario.settings.rate_hz = 1000.0;
-    scenario.settings.bus.baud_rate = 4_000_000;
+    scenario.settings.buses[0].baud_rate = 4_000_000;
     scenario.settings.realtime.priority =
         std::env::var("FLINCH_BENCH_PRIORITY").ok().and_then(|v| v.parse().ok());
     println!(
@@ -110,7 +109,7 @@ fn main() {
             force: false,
             foxglove: (case != Viewer::None).then(|| "127.0.0.1:0".parse().expect("an address")),
         };
-        let backend = Backend::Sim { fast: false, options: SimOptions::default() };
+        let backend = Backend::Sim { fast: false, options: Box::default() };
         let stop = Arc::new(AtomicBool::new(false));
         let received = Arc::new(AtomicU64::new(0));
         let client = Arc::new(Mutex::new(None));

@@ -52,7 +52,7 @@ fn main() {
     {
         let mut scenario = base.clone();
         scenario.settings.rate_hz = 1000.0;
-        scenario.settings.bus.baud_rate = baud;
+        scenario.settings.buses[0].baud_rate = baud;
         let dir = std::env::temp_dir().join(format!("flinch-bench-loop-{}-{}", std::process::id(), wire));
         let options = DaemonOptions {
             duration_s: Some(seconds),
@@ -63,8 +63,10 @@ fn main() {
             force: false,
             foxglove: None,
         };
-        let backend =
-            Backend::Sim { fast: false, options: SimOptions { wire_time: wire, ..SimOptions::default() } };
+        let backend = Backend::Sim {
+            fast: false,
+            options: Box::new(SimOptions { wire_time: wire, ..SimOptions::default() }),
+        };
         let report = run_daemon(&scenario, &backend, &options, &mut |_: &str| {}).expect("run");
         let s = &report.summary;
         println!(

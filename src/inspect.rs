@@ -82,6 +82,8 @@ pub struct BusReport {
     pub baud_rate: u32,
     /// The servos' return delay, microseconds.
     pub return_delay_us: u32,
+    /// The IDs of the servos on it.
+    pub servos: Vec<u8>,
 }
 
 /// `flinch check --json`.
@@ -95,8 +97,8 @@ pub struct CheckReport {
     pub skeleton: String,
     /// The control rate, hertz.
     pub rate_hz: f64,
-    /// The servo bus.
-    pub bus: BusReport,
+    /// The servo buses, in bus order.
+    pub buses: Vec<BusReport>,
     /// The 18 LOA-1 joints, parents before children.
     pub joints: Vec<JointReport>,
     /// The servos, in file order.
@@ -173,11 +175,16 @@ impl CheckReport {
             file: config.file.display().to_string(),
             skeleton: source_label(&config.skeleton.source),
             rate_hz: settings.rate_hz,
-            bus: BusReport {
-                port: settings.bus.port.clone(),
-                baud_rate: settings.bus.baud_rate,
-                return_delay_us: settings.bus.return_delay_us,
-            },
+            buses: settings
+                .buses
+                .iter()
+                .map(|b| BusReport {
+                    port: b.port.clone(),
+                    baud_rate: b.baud_rate,
+                    return_delay_us: b.return_delay_us,
+                    servos: b.servos.clone(),
+                })
+                .collect(),
             joints,
             servos,
             passive_joints: config.passive_joints().into_iter().map(Joint::name).collect(),
@@ -192,12 +199,24 @@ impl CheckReport {
         let mut out = String::new();
         let _ = writeln!(
             out,
-            "puppet {} ({}): skeleton {}, bus {} at {} baud, {} Hz, {} servos",
+            "puppet {} ({}): skeleton {}, {}, {} Hz, {} servos",
             self.puppet,
             self.file,
             self.skeleton,
-            self.bus.port,
-            self.bus.baud_rate,
+            match &self.buses[..] {
+                [b] => format!("bus {} at {} baud", b.port, b.baud_rate),
+                buses => buses
+                    .iter()
+                    .enumerate()
+                    .map(|(i, b)| format!(
+                        "bus {i} {} at {} baud ({} servos)",
+                        b.port,
+                        b.baud_rate,
+                        b.servos.len()
+                    ))
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            },
             self.rate_hz,
             self.servos.len()
         );

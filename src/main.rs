@@ -78,10 +78,11 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// List the servos answering on a serial port, at each baud rate tried.
+    /// List the servos answering on serial ports, at each baud rate tried.
     Scan {
-        #[arg(long)]
-        port: PathBuf,
+        /// A serial port; give it once per bus to scan several.
+        #[arg(long, required = true)]
+        port: Vec<PathBuf>,
         /// Baud rates to try, comma-separated (default: the X-series rates, 1 Mbps first).
         #[arg(long, value_delimiter = ',')]
         baud: Vec<u32>,
@@ -159,7 +160,8 @@ enum Command {
         #[arg(long, default_value_t = 5.0)]
         deg: f64,
     },
-    /// Serve simulated servos on a pseudo-terminal (prints its path on the first line).
+    /// Serve simulated servos on a pseudo-terminal per bus (prints their paths, one per line in
+    /// bus order).
     Sim {
         /// Serve on a new pseudo-terminal (the only mode).
         #[arg(long)]
@@ -186,6 +188,8 @@ enum Command {
         hand: flinch_sim::cli::HandArgs,
         #[command(flatten)]
         adapter: flinch_sim::cli::AdapterArgs,
+        #[command(flatten)]
+        split: BusesArg,
     },
     /// Write the puppet in another tool's format.
     #[command(subcommand)]
@@ -224,32 +228,103 @@ enum Export {
     },
 }
 
-/// The bus of a bring-up command: hardware or a simulator's pty.
+/// The buses of a bring-up command: hardware or a simulator's ptys, one per bus in bus order.
+#[derive(Args)]
+struct PortArgs {
+    #[command(flatten)]
+    devices: Devices,
+    #[command(flatten)]
+    split: BusesArg,
+}
+
 #[derive(Args)]
 #[group(required = true, multiple = false)]
-struct PortArgs {
-    /// The serial device of the puppet's bus (a U2D2), e.g. /dev/ttyUSB0.
+struct Devices {
+    /// The serial device of the puppet's bus (a U2D2), e.g. /dev/ttyUSB0; once per bus, in bus
+    /// order, for a puppet on several.
     #[arg(long)]
-    port: Option<PathBuf>,
-    /// A simulator served on this pty by `flinch sim --pty`.
+    port: Vec<PathBuf>,
+    /// A simulator's pty from `flinch sim --pty` (once per bus, in the order it prints them).
     #[arg(long)]
-    sim_pty: Option<PathBuf>,
+    sim_pty: Vec<PathBuf>,
+}
+
+/// `--buses N`: split a one-bus puppet's servos over N buses by limb.
+#[derive(Args)]
+struct BusesArg {
+    /// Split the puppet's one bus into N by limb (the legs, the arms, then the trunk and head,
+    /// each to the bus with the fewest servos so far), as `flinch sim --pty --buses N` serves it.
+    #[arg(long, value_name = "N")]
+    buses: Option<usize>,
+}
+
+impl BusesArg {
+    /// Applies the split to `file`'s settings.
+    fn apply(&self, puppet: &Puppet, settings: &mut flinch::settings::RunSettings) -> anyhow::Result<()> {
+        if let Some(n) = self.buses {
+            settings.split_buses(n, |id| puppet.bus_group(id)).map_err(anyhow::Error::msg)?;
+        }
+        Ok(())
+    }
 }
 
 impl PortArgs {
-    /// The bus of `file`'s puppet on this device, at its baud rate.
-    fn open(&self, file: &PuppetFile, read_timeout: Duration) -> anyhow::Result<DynamixelBus> {
-        let (device, _) = self.device();
-        Ok(DynamixelBus::open(&device.to_string_lossy(), file.settings.bus.baud_rate, read_timeout)?)
+    /// The puppet file (or the built-in one), its bus split as `--buses` says.
+    fn puppet(&self, config: Option<&Path>) -> anyhow::Result<PuppetFile> {
+        let mut file = puppet_file(config)?;
+        self.split.apply(&file.puppet, &mut file.settings)?;
+        Ok(file)
     }
 
-    /// The device, and whether it may be a USB serial adapter.
-    fn device(&self) -> (&Path, bool) {
-        match (&self.port, &self.sim_pty) {
-            (Some(p), _) => (p, true),
-            (None, Some(p)) => (p, false),
-            (None, None) => unreachable!("clap requires one of --port and --sim-pty"),
+    /// The devices, and whether they may be USB serial adapters.
+    fn devices(&self) -> (&[PathBuf], bool) {
+        let d = &self.devices;
+        if d.port.is_empty() { (&d.sim_pty, false) } else { (&d.port, true) }
+    }
+
+    /// The devices, one per bus of `file`'s puppet.
+    fn per_bus(&self, file: &PuppetFile) -> anyhow::Result<(&[PathBuf], bool)> {
+        let (devices, usb) = self.devices();
+        let buses = &file.settings.buses;
+        if devices.len() != buses.len() {
+            let flag = if usb { "--port" } else { "--sim-pty" };
+            let list: Vec<String> = buses
+                .iter()
+                .enumerate()
+                .map(|(i, b)| format!("bus {i} {} ({} servos)", b.port, b.servos.len()))
+                .collect();
+            bail!(
+                "the puppet has {} bus(es) ({}) and {} {flag} given: give {flag} once per bus, in bus order",
+                buses.len(),
+                list.join(", "),
+                devices.len()
+            );
         }
+        Ok((devices, usb))
+    }
+
+    /// Each bus of `file`'s puppet on its device, at its baud rate.
+    fn open_each(&self, file: &PuppetFile, read_timeout: Duration) -> anyhow::Result<Vec<DynamixelBus>> {
+        let (devices, _) = self.per_bus(file)?;
+        devices
+            .iter()
+            .zip(&file.settings.buses)
+            .map(|(d, b)| Ok(DynamixelBus::open(&d.to_string_lossy(), b.baud_rate, read_timeout)?))
+            .collect()
+    }
+
+    /// The puppet's buses as one.
+    fn open(&self, file: &PuppetFile, read_timeout: Duration) -> anyhow::Result<Box<dyn Bus + Send>> {
+        let mut each = self.open_each(file, read_timeout)?;
+        if each.len() == 1 {
+            return Ok(Box::new(each.remove(0)));
+        }
+        let ports = each
+            .into_iter()
+            .zip(&file.settings.buses)
+            .map(|(b, s)| (Box::new(b) as Box<dyn Bus + Send>, s.servos.clone()))
+            .collect();
+        Ok(Box::new(flinch::servo::multi::MultiBus::new(ports)?))
     }
 }
 
@@ -260,15 +335,22 @@ struct RunArgs {
     /// Puppet file, replacing the scenario's.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Drive hardware on this serial device.
+    /// Drive hardware on this serial device (once per bus, in bus order, for a puppet on several).
     #[arg(long, conflicts_with_all = ["sim", "sim_pty"])]
-    port: Option<PathBuf>,
+    port: Vec<PathBuf>,
     /// The in-process simulated bus (the default).
     #[arg(long)]
     sim: bool,
-    /// A simulator served on this pty by `flinch sim --pty`.
+    /// A simulator served on this pty by `flinch sim --pty` (once per bus, in the order it
+    /// prints them).
     #[arg(long, conflicts_with = "sim")]
-    sim_pty: Option<PathBuf>,
+    sim_pty: Vec<PathBuf>,
+    #[command(flatten)]
+    split: BusesArg,
+    /// Faults on one bus of the in-process simulator only, `BUS:SPEC` (e.g. `1:unplug=2s..3s`);
+    /// may be given once per bus.
+    #[arg(long, value_name = "BUS:SPEC", value_parser = parse_bus_faults)]
+    bus_faults: Vec<(usize, FaultSpec)>,
     /// Run on the simulator's clock as fast as possible (in-process simulator only).
     #[arg(long)]
     fast: bool,
@@ -374,11 +456,12 @@ fn dispatch(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             jog(config.as_deref(), &port, &joint, &[deg, -deg], 10.0)
         }
-        Command::Sim { pty, config, faults, wire_time, seed, firmware, link, hand, adapter } => {
+        Command::Sim { pty, config, faults, wire_time, seed, firmware, link, hand, adapter, split } => {
             if !pty {
                 bail!("nothing to do: pass --pty to serve simulated servos on a pseudo-terminal");
             }
-            let file = puppet_file(config.as_deref())?;
+            let mut file = puppet_file(config.as_deref())?;
+            split.apply(&file.puppet, &mut file.settings)?;
             check_fault_ids(&faults, &file.puppet)?;
             let options =
                 SimOptions { wire_time, faults, seed, adapter: adapter.adapter, ..SimOptions::default() };
@@ -464,24 +547,52 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         scenario.settings.rate_hz = rate;
     }
     check_fault_ids(&args.faults, &scenario.puppet)?;
+    args.split.apply(&scenario.puppet, &mut scenario.settings)?;
+    for (bus, faults) in &args.bus_faults {
+        check_fault_ids(faults, &scenario.puppet)?;
+        if *bus >= scenario.settings.buses.len() {
+            bail!(
+                "--bus-faults {bus}:…: the puppet has {} bus(es), 0–{}",
+                scenario.settings.buses.len(),
+                scenario.settings.buses.len() - 1
+            );
+        }
+    }
     if let Some(d) = args.duration
         && !(d.is_finite() && d > 0.0)
     {
         bail!("--duration {d}: must be a positive number of seconds");
     }
-    let backend = match (&args.port, &args.sim_pty) {
-        (Some(path), _) => Backend::Port { path: path.clone() },
-        (None, Some(path)) => Backend::SimPty { path: path.clone() },
-        (None, None) => Backend::Sim {
+    let ports = |flag: &str, paths: &[PathBuf]| -> anyhow::Result<Vec<PathBuf>> {
+        let buses = &scenario.settings.buses;
+        if paths.len() != buses.len() {
+            bail!(
+                "the puppet has {} bus(es) and {} {flag} given: give {flag} once per bus, in bus order",
+                buses.len(),
+                paths.len()
+            );
+        }
+        Ok(paths.to_vec())
+    };
+    let backend = match (&args.port[..], &args.sim_pty[..]) {
+        ([_, ..], _) => Backend::Port { paths: ports("--port", &args.port)? },
+        ([], [_, ..]) => Backend::SimPty { paths: ports("--sim-pty", &args.sim_pty)? },
+        ([], []) => Backend::Sim {
             fast: args.fast,
-            options: SimOptions {
+            options: Box::new(SimOptions {
                 wire_time: !args.no_wire_time,
                 adapter: args.adapter.adapter,
                 faults: args.faults.clone(),
+                bus_faults: args.bus_faults.clone(),
                 ..SimOptions::default()
-            },
+            }),
         },
     };
+    if !args.bus_faults.is_empty() && !matches!(backend, Backend::Sim { .. }) {
+        bail!(
+            "--bus-faults injects into the in-process simulator; for ptys give --faults to `flinch sim --pty`"
+        );
+    }
     if args.adapter.adapter != flinch_sim::Adapter::Ideal && !matches!(backend, Backend::Sim { .. }) {
         bail!(
             "--adapter {} models the in-process simulator's USB adapter; for a pty give it to `flinch sim --pty`, \
@@ -681,42 +792,89 @@ fn serve_pty(
         options.firmware = f;
     }
     let config = &file.puppet;
-    let mut sim_config = flinch::servo::sim::sim_config(&config.servos, &file.settings.bus, &options);
-    if let Some(assembly) = hand.assembly() {
-        assembly.apply(&mut sim_config.servos, &flinch::servo::sim::sim_nominal(&config.servos))?;
+    let buses = &file.settings.buses;
+    let several = buses.len() > 1;
+    // With several buses, each has its own simulator, pty, link (PATH.0, PATH.1, …) and hand
+    // socket; servo faults go to the bus the servo is on.
+    let suffixed = |p: &Option<PathBuf>, i: usize| {
+        p.as_ref().map(|p| if several { PathBuf::from(format!("{}.{i}", p.display())) } else { p.clone() })
+    };
+    let mut servers = Vec::with_capacity(buses.len());
+    for (i, bus) in buses.iter().enumerate() {
+        let servos: Vec<_> = config.servos.iter().filter(|s| bus.servos.contains(&s.id)).cloned().collect();
+        let mut bus_options = options.clone();
+        bus_options.seed = options.seed.wrapping_add(i as u64);
+        bus_options.faults.alerts.retain(|a| bus.servos.contains(&a.id));
+        bus_options.faults.reboots.retain(|a| bus.servos.contains(&a.id));
+        let mut sim_config = flinch::servo::sim::sim_config(&servos, bus, &bus_options);
+        if let Some(assembly) = hand.assembly() {
+            assembly.apply(&mut sim_config.servos, &flinch::servo::sim::sim_nominal(&servos))?;
+        }
+        let server = flinch_sim::pty::PtyServer::open(
+            sim_config,
+            flinch_sim::pty::PtyOptions {
+                wire_time: options.wire_time,
+                link: suffixed(&link, i),
+                hand: suffixed(&hand.hand, i),
+                ..flinch_sim::pty::PtyOptions::default()
+            },
+        )?;
+        servers.push((server, servos.len()));
     }
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop))
             .with_context(|| format!("cannot handle signal {signal}"))?;
     }
-    let n = config.servos.len();
-    let adapter = sim_config.adapter;
-    flinch_sim::pty::serve(
-        sim_config,
-        flinch_sim::pty::PtyOptions {
-            wire_time: options.wire_time,
-            link,
-            hand: hand.hand.clone(),
-            ..flinch_sim::pty::PtyOptions::default()
-        },
-        &stop,
-        |path| {
-            let mut out = std::io::stdout().lock();
-            let _ = writeln!(out, "{}", path.display());
-            let _ = out.flush();
-            eprintln!(
-                "flinch: {n} simulated servos of {} on {}{}",
-                config.name,
-                path.display(),
-                match adapter {
-                    flinch_sim::Adapter::Ideal => String::new(),
-                    a => format!(", adapter {a}"),
-                }
-            );
-        },
-    )?;
-    Ok(())
+    // The paths alone on stdout, one per line in bus order: what `--sim-pty` takes.
+    {
+        let mut out = std::io::stdout().lock();
+        for (server, _) in &servers {
+            let _ = writeln!(out, "{}", server.slave_path().display());
+        }
+        let _ = out.flush();
+    }
+    let adapter = match options.adapter {
+        flinch_sim::Adapter::Ideal => String::new(),
+        a => format!(", adapter {a}"),
+    };
+    for (i, (server, n)) in servers.iter().enumerate() {
+        let bus = if several { format!("bus {i}: ") } else { String::new() };
+        eprintln!(
+            "flinch: {bus}{n} simulated servos of {} on {}{adapter}",
+            config.name,
+            server.slave_path().display()
+        );
+    }
+    let mut last = servers.pop().map(|(s, _)| s);
+    let threads: Vec<_> = servers
+        .into_iter()
+        .map(|(server, _)| {
+            let stop = stop.clone();
+            std::thread::spawn(move || server.run(&stop))
+        })
+        .collect();
+    let mut result = match last.take() {
+        Some(server) => server.run(&stop).map_err(anyhow::Error::from),
+        None => Ok(()),
+    };
+    // One bus ending ends them all.
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    for t in threads {
+        let r = t.join().map_err(|_| anyhow::anyhow!("a bus's simulator panicked"))?;
+        if result.is_ok() {
+            result = r.map_err(anyhow::Error::from);
+        }
+    }
+    result
+}
+
+/// `BUS:SPEC` of `--bus-faults`.
+fn parse_bus_faults(text: &str) -> Result<(usize, FaultSpec), String> {
+    let (bus, spec) =
+        text.split_once(':').ok_or_else(|| format!("`{text}`: expected BUS:SPEC, e.g. 1:unplug=2s..3s"))?;
+    let bus = bus.trim().parse::<usize>().map_err(|_| format!("`{bus}` is not a bus number"))?;
+    Ok((bus, spec.parse::<FaultSpec>().map_err(|e| e.to_string())?))
 }
 
 /// The X-series rates, fastest common ones first.
@@ -724,6 +882,7 @@ const SCAN_RATES: [u32; 8] = [1_000_000, 57_600, 2_000_000, 3_000_000, 4_000_000
 
 #[derive(serde::Serialize)]
 struct Found {
+    port: String,
     id: u8,
     model: Option<&'static str>,
     model_number: u16,
@@ -741,26 +900,48 @@ fn puppet_file(config: Option<&Path>) -> Result<PuppetFile, flinch::config::Conf
 
 fn doctor(config: Option<&Path>, port: &PortArgs, json: bool) -> anyhow::Result<ExitCode> {
     use flinch::bringup::doctor::{DoctorOptions, diagnose, passes};
-    let file = puppet_file(config)?;
-    let (device, usb) = port.device();
-    let mut bus = port.open(&file, Duration::from_millis(20))?;
-    let options = DoctorOptions {
-        port: device.to_path_buf(),
-        usb,
-        sysfs_root: std::env::var_os("FLINCH_SYSFS_ROOT")
-            .map_or_else(|| PathBuf::from("/sys"), PathBuf::from),
-    };
-    let findings = diagnose(&mut bus, &file.puppet, &file.settings, &options);
-    let ok = passes(&findings);
+    let file = port.puppet(config)?;
+    let (devices, usb) = port.per_bus(&file)?;
+    let several = devices.len() > 1;
+    let (mut ok, mut failed, mut warned) = (true, 0, 0);
+    let mut reports = Vec::new();
+    for (i, (device, mut bus)) in
+        devices.iter().zip(port.open_each(&file, Duration::from_millis(20))?).enumerate()
+    {
+        let options = DoctorOptions {
+            port: device.clone(),
+            usb,
+            sysfs_root: std::env::var_os("FLINCH_SYSFS_ROOT")
+                .map_or_else(|| PathBuf::from("/sys"), PathBuf::from),
+        };
+        let findings = diagnose(&mut bus, &file.puppet, &file.settings, i, &options);
+        ok &= passes(&findings);
+        failed += findings.iter().filter(|f| f.status == flinch::bringup::doctor::Status::Fail).count();
+        warned += findings.iter().filter(|f| f.status == flinch::bringup::doctor::Status::Warn).count();
+        if json {
+            reports.push(serde_json::json!({ "bus": i, "port": device, "passed": passes(&findings), "findings": findings }));
+            continue;
+        }
+        if several {
+            println!("bus {i} on {} ({} servos):", device.display(), file.settings.buses[i].servos.len());
+        }
+        for f in &findings {
+            println!("{}{}", if several { "  " } else { "" }, f.line());
+        }
+    }
     if json {
-        let report = serde_json::json!({ "puppet": file.puppet.name, "port": device, "passed": ok, "findings": findings });
+        let report = if let [one] = &reports[..] {
+            let mut one = one.clone();
+            one["puppet"] = file.puppet.name.clone().into();
+            if let Some(o) = one.as_object_mut() {
+                o.remove("bus");
+            }
+            one
+        } else {
+            serde_json::json!({ "puppet": file.puppet.name, "passed": ok, "buses": reports })
+        };
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
-        for f in &findings {
-            println!("{}", f.line());
-        }
-        let failed = findings.iter().filter(|f| f.status == flinch::bringup::doctor::Status::Fail).count();
-        let warned = findings.iter().filter(|f| f.status == flinch::bringup::doctor::Status::Warn).count();
         println!("{}: {failed} failed, {warned} warning(s)", if ok { "ready" } else { "not ready" });
     }
     Ok(if ok { ExitCode::SUCCESS } else { ExitCode::from(1) })
@@ -825,7 +1006,7 @@ fn calibrate(
     if !(margin_deg.is_finite() && (0.0..=20.0).contains(&margin_deg)) {
         bail!("--margin-deg {margin_deg}: must be 0–20°");
     }
-    let file = puppet_file(config)?;
+    let file = port.puppet(config)?;
     let text = match config {
         Some(path) => std::fs::read_to_string(path).with_context(|| format!("read {}", path.display()))?,
         None => flinch::config::DEFAULT_PUPPET_TOML.to_owned(),
@@ -836,7 +1017,7 @@ fn calibrate(
     let mut bus = port.open(&file, Duration::from_millis(50))?;
     let mut terminal = Terminal::new();
     let options = CalibrateOptions { margin_deg, ..CalibrateOptions::default() };
-    let calibration = calibrate(&mut bus, &file.puppet, &mut terminal, &options)?;
+    let calibration = calibrate(bus.as_mut(), &file.puppet, &mut terminal, &options)?;
     let changes = diff(&file.puppet, &calibration);
     println!("{}: {} servo(s) change", target.display(), changes.len());
     for line in &changes {
@@ -866,7 +1047,7 @@ fn teach(config: Option<&Path>, port: &PortArgs, out: &Path, every: Option<f64>)
     {
         bail!("--every {e}: must be 0.01–60 seconds");
     }
-    let file = puppet_file(config)?;
+    let file = port.puppet(config)?;
     let puppet_path = match config {
         Some(path) => std::fs::canonicalize(path)?,
         None => Path::new(env!("CARGO_MANIFEST_DIR")).join(flinch::config::DEFAULT_PUPPET_PATH),
@@ -874,7 +1055,7 @@ fn teach(config: Option<&Path>, port: &PortArgs, out: &Path, every: Option<f64>)
     let mut bus = port.open(&file, Duration::from_millis(50))?;
     let mut terminal = Terminal::new();
     let start = std::time::Instant::now();
-    let poses = teach(&mut bus, &file.puppet, &mut terminal, every, &|| start.elapsed())?;
+    let poses = teach(bus.as_mut(), &file.puppet, &mut terminal, every, &|| start.elapsed())?;
     if poses.is_empty() {
         bail!("no pose recorded: nothing written");
     }
@@ -909,7 +1090,7 @@ fn jog(
     if let Some(m) = moves.iter().find(|m| !m.is_finite()) {
         bail!("{m}: not a number of degrees");
     }
-    let file = puppet_file(config)?;
+    let file = port.puppet(config)?;
     let servos = resolve(&file.puppet, name)?;
     if moves.len() == 1 && servos.len() > 1 {
         let axes = file.puppet.axis_names();
@@ -926,7 +1107,14 @@ fn jog(
     for &i in &servos {
         let spec = &file.puppet.servos[i];
         for &deg in moves {
-            let done = jog(&mut bus, spec, &file.settings.bus, deg, &options, &mut std::thread::sleep)?;
+            let done = jog(
+                bus.as_mut(),
+                spec,
+                file.settings.bus_of(spec.id),
+                deg,
+                &options,
+                &mut std::thread::sleep,
+            )?;
             let a = spec.axis;
             println!(
                 "servo {} ({}, axis [{:.0}, {:.0}, {:.0}]): {deg:+.1}° asked, moved {:+.1}° ({} → {} ticks){}",
@@ -945,43 +1133,48 @@ fn jog(
     Ok(ExitCode::SUCCESS)
 }
 
-fn scan(port: &Path, rates: &[u32], json: bool) -> anyhow::Result<ExitCode> {
+fn scan(ports: &[PathBuf], rates: &[u32], json: bool) -> anyhow::Result<ExitCode> {
     let rates = if rates.is_empty() { &SCAN_RATES[..] } else { rates };
-    if let Some(w) = flinch::servo::dynamixel::latency_timer_warning(port) {
-        eprintln!("flinch: warning: {w}");
-    }
-    let mut bus = DynamixelBus::open(&port.to_string_lossy(), rates[0], Duration::from_millis(20))?;
     let mut found = Vec::new();
-    for &baud in rates {
-        bus.port_mut()
-            .set_baud_rate(baud)
-            .with_context(|| format!("set {} to {baud} baud", port.display()))?;
-        let servos = bus.scan().with_context(|| format!("broadcast ping at {baud} baud"))?;
-        if !json {
-            eprintln!("flinch: {baud} baud: {} servo(s)", servos.len());
+    for port in ports {
+        if let Some(w) = flinch::servo::dynamixel::latency_timer_warning(port) {
+            eprintln!("flinch: warning: {w}");
         }
-        for s in servos {
-            found.push(Found {
-                id: s.id,
-                model: ServoModel::from_model_number(s.model_number).map(ServoModel::name),
-                model_number: s.model_number,
-                firmware: s.firmware,
-                baud,
-            });
+        let mut bus = DynamixelBus::open(&port.to_string_lossy(), rates[0], Duration::from_millis(20))?;
+        for &baud in rates {
+            bus.port_mut()
+                .set_baud_rate(baud)
+                .with_context(|| format!("set {} to {baud} baud", port.display()))?;
+            let servos =
+                bus.scan().with_context(|| format!("broadcast ping on {} at {baud} baud", port.display()))?;
+            if !json {
+                eprintln!("flinch: {}: {baud} baud: {} servo(s)", port.display(), servos.len());
+            }
+            for s in servos {
+                found.push(Found {
+                    port: port.display().to_string(),
+                    id: s.id,
+                    model: ServoModel::from_model_number(s.model_number).map(ServoModel::name),
+                    model_number: s.model_number,
+                    firmware: s.firmware,
+                    baud,
+                });
+            }
         }
     }
     if json {
         println!("{}", serde_json::to_string_pretty(&found)?);
     } else {
-        println!("{:>4}  {:<12}  {:>6}  {:>8}  {:>9}", "id", "model", "number", "firmware", "baud");
+        println!("{:>4}  {:<12}  {:>6}  {:>8}  {:>9}  port", "id", "model", "number", "firmware", "baud");
         for f in &found {
             println!(
-                "{:>4}  {:<12}  {:>6}  {:>8}  {:>9}",
+                "{:>4}  {:<12}  {:>6}  {:>8}  {:>9}  {}",
                 f.id,
                 f.model.unwrap_or("unknown"),
                 f.model_number,
                 f.firmware,
-                f.baud
+                f.baud,
+                f.port
             );
         }
     }

@@ -7,11 +7,13 @@
 pub const X_SERIES_BAUD_RATES: [u32; 8] =
     [9_600, 57_600, 115_200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000];
 
-/// The serial bus.
+/// One serial bus of the puppet.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BusSettings {
     /// Serial device, e.g. `/dev/ttyUSB0`.
     pub port: String,
+    /// The IDs of the servos on this bus, in the puppet's servo order.
+    pub servos: Vec<u8>,
     /// Bus speed, bits per second: one of [`X_SERIES_BAUD_RATES`].
     pub baud_rate: u32,
     /// Return Delay Time to program into every servo, µs (even, 0–508).
@@ -146,8 +148,9 @@ pub struct Realtime {
 /// Everything about running a puppet.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunSettings {
-    /// The serial bus (`[bus]`).
-    pub bus: BusSettings,
+    /// The serial buses (`[bus]`, or several `[[bus]]`), at least one; every servo is on
+    /// exactly one.
+    pub buses: Vec<BusSettings>,
     /// Control rate, Hz.
     pub rate_hz: f64,
     /// Real-time settings of the control thread (`[control]`).
@@ -161,5 +164,56 @@ impl RunSettings {
     #[must_use]
     pub fn period_s(&self) -> f64 {
         1.0 / self.rate_hz
+    }
+
+    /// The bus servo `id` is on (the first bus for an ID on none).
+    #[must_use]
+    pub fn bus_of(&self, id: u8) -> &BusSettings {
+        self.buses.iter().find(|b| b.servos.contains(&id)).unwrap_or(&self.buses[0])
+    }
+
+    /// Splits a one-bus puppet's servos over `n` buses by limb (`--buses N`). The groups — each
+    /// leg, each arm, and the trunk with the head — are dealt largest first, each to the bus
+    /// with the fewest servos so far (the lowest-numbered on a tie); the buses keep the first
+    /// bus's baud rate and Return Delay Time, and the ports are named `<port>.<index>`.
+    /// `joint_group(id)` says which group a servo belongs to (0 left leg, 1 right leg, 2 left
+    /// arm, 3 right arm, 4 trunk).
+    pub fn split_buses(&mut self, n: usize, joint_group: impl Fn(u8) -> usize) -> Result<(), String> {
+        if self.buses.len() != 1 {
+            return Err(format!("--buses splits a one-bus puppet; this one has {} buses", self.buses.len()));
+        }
+        if n == 0 || n > crate::servo::multi::MAX_BUSES {
+            return Err(format!("--buses {n}: must be 1–{}", crate::servo::multi::MAX_BUSES));
+        }
+        let first = self.buses[0].clone();
+        let mut groups: Vec<Vec<u8>> = vec![Vec::new(); 5];
+        for &id in &first.servos {
+            groups[joint_group(id).min(4)].push(id);
+        }
+        let mut order: Vec<usize> = (0..groups.len()).filter(|&g| !groups[g].is_empty()).collect();
+        // Largest first; equal sizes keep the group order.
+        order.sort_by_key(|&g| std::cmp::Reverse(groups[g].len()));
+        if n > order.len() {
+            return Err(format!("--buses {n}: this puppet's servos form only {} limb groups", order.len()));
+        }
+        let mut members: Vec<Vec<u8>> = vec![Vec::new(); n];
+        for g in order {
+            let bus = (0..n).min_by_key(|&b| (members[b].len(), b)).unwrap_or(0);
+            members[bus].extend_from_slice(&groups[g]);
+        }
+        self.buses = members
+            .into_iter()
+            .enumerate()
+            .map(|(i, mut ids)| {
+                // In the puppet's servo order.
+                ids.sort_by_key(|id| first.servos.iter().position(|s| s == id));
+                BusSettings {
+                    port: if n == 1 { first.port.clone() } else { format!("{}.{i}", first.port) },
+                    servos: ids,
+                    ..first.clone()
+                }
+            })
+            .collect();
+        Ok(())
     }
 }

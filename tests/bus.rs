@@ -38,7 +38,7 @@ fn official_sdk_pings_writes_and_reads_the_simulated_puppet() {
     let out = Command::new(python())
         .arg(root().join("tests/python/interop_sdk.py"))
         .arg(&sim.path)
-        .arg(settings.bus.baud_rate.to_string())
+        .arg(settings.buses[0].baud_rate.to_string())
         .arg(arg.join(","))
         .output()
         .expect("run the SDK script");
@@ -70,7 +70,7 @@ fn official_sdk_pings_writes_and_reads_the_simulated_puppet() {
         }
     }
     // Then flinch's own backend on the same simulated servos: what they hold is what was chosen.
-    let mut bus = open_port(&sim.path, &config.servos, &settings.bus).unwrap();
+    let mut bus = open_port(&sim.path, &config.servos, &settings.buses[0]).unwrap();
     bus.set_read_timeout(Duration::from_millis(50)).unwrap();
     for (s, &goal) in config.servos.iter().zip(&goals) {
         assert_eq!(bus.read(s.id, reg::GOAL_POSITION).unwrap(), goal, "servo {}'s Goal Position", s.id);
@@ -83,8 +83,8 @@ fn official_sdk_pings_writes_and_reads_the_simulated_puppet() {
 fn flinch_backend_drives_the_sim_over_a_pty() {
     let PuppetFile { puppet: config, settings } = PuppetFile::default_puppet(None).unwrap();
     let sim = SimServer::start(&[]);
-    let mut bus = open_port(&sim.path, &config.servos, &settings.bus).unwrap();
-    let prepared = prepare(&mut bus, &config.servos, &settings.bus, StartupOptions::default()).unwrap();
+    let mut bus = open_port(&sim.path, &config.servos, &settings.buses[0]).unwrap();
+    let prepared = prepare(&mut bus, &config.servos, &settings.buses, StartupOptions::default()).unwrap();
     assert!(prepared.fast_sync_read);
     assert_eq!(prepared.servos.len(), 23);
     bus.set_read_timeout(Duration::from_millis(50)).unwrap();
@@ -125,8 +125,8 @@ fn flinch_backend_drives_the_sim_over_a_pty() {
 fn a_killed_sim_is_a_disconnected_error_not_a_hang() {
     let PuppetFile { puppet: config, settings } = PuppetFile::default_puppet(None).unwrap();
     let mut sim = SimServer::start(&[]);
-    let mut bus = open_port(&sim.path, &config.servos, &settings.bus).unwrap();
-    prepare(&mut bus, &config.servos, &settings.bus, StartupOptions::default()).unwrap();
+    let mut bus = open_port(&sim.path, &config.servos, &settings.buses[0]).unwrap();
+    prepare(&mut bus, &config.servos, &settings.buses, StartupOptions::default()).unwrap();
     bus.set_read_timeout(Duration::from_millis(20)).unwrap();
     let ids: Vec<u8> = config.servos.iter().map(|s| s.id).collect();
     let mut out = vec![Reading::default(); ids.len()];
@@ -194,7 +194,7 @@ fn a_hand_moves_the_randomly_assembled_sim_and_flinch_reads_it() {
     // stands at its true rest pose, which is not flinch's 2048.
     let expected = flinch_sim::truth::random_truths(11, &flinch::servo::sim::sim_nominal(&config.servos));
     let states = hand(&socket, r#"{"get":{}}"#);
-    let mut bus = open_port(&sim.path, &config.servos, &settings.bus).unwrap();
+    let mut bus = open_port(&sim.path, &config.servos, &settings.buses[0]).unwrap();
     bus.set_read_timeout(Duration::from_millis(50)).unwrap();
     for (k, (id, truth)) in expected.iter().enumerate() {
         let state = &states["servos"][k];
@@ -218,7 +218,7 @@ fn a_hand_moves_the_randomly_assembled_sim_and_flinch_reads_it() {
     assert_eq!((reply["ticks"].clone(), reply["clamped"].clone()), (landed.into(), (landed != 2500).into()));
     assert_eq!(bus.read(7, reg::PRESENT_POSITION).unwrap(), landed);
     // Once flinch holds the servos, a hand cannot move them.
-    prepare(&mut bus, &config.servos, &settings.bus, StartupOptions::default()).unwrap();
+    prepare(&mut bus, &config.servos, &settings.buses, StartupOptions::default()).unwrap();
     let reply = hand(&socket, r#"{"move":{"id":4,"deg":10}}"#);
     assert_eq!(reply["ok"], false);
     assert!(reply["error"].as_str().unwrap().starts_with("servo 4 has torque on"), "{reply}");

@@ -263,7 +263,8 @@ fn a_restarted_pty_simulator_is_reconnected_through_its_stable_link() {
     assert!(s["faults"]["servo_reset"].as_u64().unwrap() >= 1, "{}", s["faults"]);
     assert_eq!(s["shutdown"]["torque_off"], true);
     let PuppetFile { puppet: config, settings } = PuppetFile::default_puppet(None).unwrap();
-    let mut bus = flinch::runtime::daemon::open_port(&second.path, &config.servos, &settings.bus).unwrap();
+    let mut bus =
+        flinch::runtime::daemon::open_port(&second.path, &config.servos, &settings.buses[0]).unwrap();
     use flinch::servo::bus::{Bus, Registers};
     bus.set_read_timeout(Duration::from_millis(50)).unwrap();
     for servo in &config.servos {

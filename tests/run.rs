@@ -92,7 +92,7 @@ fn duration_and_rate_flags() {
 
 fn torque_states(path: &Path, config: &Puppet) -> Vec<u8> {
     let settings = PuppetFile::default_puppet(None).unwrap().settings;
-    let mut bus = open_port(path, &config.servos, &settings.bus).unwrap();
+    let mut bus = open_port(path, &config.servos, &settings.buses[0]).unwrap();
     bus.set_read_timeout(Duration::from_millis(50)).unwrap();
     config.servos.iter().map(|s| bus.read(s.id, reg::TORQUE_ENABLE).unwrap()).collect()
 }

@@ -9,7 +9,6 @@ use flinch::config::scenario::Scenario;
 use flinch::proximity::{ProximityModel, ProximitySettings};
 use flinch::puppet::mapping::{angles_from_ticks, pose_from_servo_angles};
 use flinch::runtime::daemon::{Backend, DaemonOptions, run_daemon};
-use flinch::servo::sim::SimOptions;
 use flinch::skeleton::{Frames, Pose, Segment};
 
 /// One recorded tick.
@@ -40,7 +39,7 @@ pub fn run_scenario(scenario: Scenario, name: &str) -> Run {
         force: false,
         foxglove: None,
     };
-    let backend = Backend::Sim { fast: true, options: SimOptions::default() };
+    let backend = Backend::Sim { fast: true, options: Box::default() };
     run_daemon(&scenario, &backend, &options, &mut |_: &str| {}).expect("run");
     let summary: Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("run/summary.json")).unwrap()).unwrap();

@@ -176,7 +176,7 @@ fn the_bus_watchdog_stops_the_servos_when_flinch_dies() {
     // The default Bus Watchdog is 200 ms; give it time to expire.
     std::thread::sleep(Duration::from_millis(600));
     let settings = PuppetFile::default_puppet(None).unwrap().settings;
-    let mut bus = flinch::runtime::daemon::open_port(&sim.path, &config.servos, &settings.bus).unwrap();
+    let mut bus = flinch::runtime::daemon::open_port(&sim.path, &config.servos, &settings.buses[0]).unwrap();
     bus.set_read_timeout(Duration::from_millis(50)).unwrap();
     use flinch::servo::bus::{Bus, Registers};
     for s in &config.servos {

@@ -50,6 +50,10 @@ pub enum ConfigError {
     BadTruth { origin: String, id: u8, error: TruthError },
     #[error("{origin}: servo {id} is not on the simulated bus")]
     TruthForNoServo { origin: String, id: u8 },
+    #[error(
+        "{origin}: the puppet has {count} buses; flinch-sim serves one: use `flinch sim --pty`, which serves a pty per bus"
+    )]
+    SeveralBuses { origin: String, count: usize },
 }
 
 /// Servos and line rate read from a puppet file.
@@ -150,7 +154,15 @@ fn toml_error(e: &toml::de::Error, text: &str, origin: &str) -> ConfigError {
 struct RawPuppet {
     #[serde(default)]
     servo: Vec<RawServo>,
-    bus: Option<RawBus>,
+    bus: Option<RawBuses>,
+}
+
+/// `[bus]`, or `[[bus]]` tables (of which flinch-sim serves only a single one).
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum RawBuses {
+    One(RawBus),
+    Many(Vec<RawBus>),
 }
 
 #[derive(Deserialize)]
@@ -200,7 +212,15 @@ impl PuppetBus {
             });
         }
         check_unique(&servos, origin)?;
-        Ok(PuppetBus { servos, baud_rate: raw.bus.and_then(|bus| bus.baud_rate), nominal })
+        let baud_rate = match raw.bus {
+            None => None,
+            Some(RawBuses::One(bus)) => bus.baud_rate,
+            Some(RawBuses::Many(buses)) if buses.len() == 1 => buses[0].baud_rate,
+            Some(RawBuses::Many(buses)) => {
+                return Err(ConfigError::SeveralBuses { origin: origin.to_string(), count: buses.len() });
+            }
+        };
+        Ok(PuppetBus { servos, baud_rate, nominal })
     }
 
     /// Reads a puppet TOML file.

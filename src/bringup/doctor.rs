@@ -149,16 +149,20 @@ fn answering(bus: &mut DynamixelBus, baud: u32) -> Result<Vec<ServoInfo>, BusErr
     Ok(found)
 }
 
-/// Runs every check. Failed transactions become findings, not errors: doctor reports what it
-/// could not read and goes on.
+/// Runs every check of the puppet's bus `which` (counted from 0) on `bus`. Failed transactions
+/// become findings, not errors: doctor reports what it could not read and goes on.
 pub fn diagnose(
     bus: &mut DynamixelBus,
     puppet: &Puppet,
     settings: &RunSettings,
+    which: usize,
     options: &DoctorOptions,
 ) -> Vec<Finding> {
     let mut out = vec![latency_finding(options)];
-    let wanted = settings.bus.baud_rate;
+    let this = &settings.buses[which.min(settings.buses.len() - 1)];
+    let key = if settings.buses.len() > 1 { format!("bus[{which}]") } else { "[bus]".to_owned() };
+    let on_bus: Vec<&ServoSpec> = puppet.servos.iter().filter(|s| this.servos.contains(&s.id)).collect();
+    let wanted = this.baud_rate;
 
     // Baud rate: the puppet's first, then every X-series rate.
     let mut found = match answering(bus, wanted) {
@@ -204,17 +208,17 @@ pub fn diagnose(
             Status::Fail,
             "baud_rate",
             None,
-            format!("the servos answer at {baud} baud, the puppet says [bus] baud_rate = {wanted}"),
+            format!("the servos answer at {baud} baud, the puppet says {key} baud_rate = {wanted}"),
         )
         .fix(format!(
-            "set [bus] baud_rate = {baud} in the puppet file, or set each servo's Baud Rate (register 8) \
+            "set {key} baud_rate = {baud} in the puppet file, or set each servo's Baud Rate (register 8) \
              to {wanted} baud with Dynamixel Wizard"
         ))
     });
 
     // IDs and models.
     let mut present: Vec<(&ServoSpec, ServoInfo)> = Vec::new();
-    for spec in &puppet.servos {
+    for &spec in &on_bus {
         match found.iter().find(|f| f.id == spec.id) {
             None => out.push(
                 Finding::new(
@@ -244,13 +248,20 @@ pub fn diagnose(
             Some(info) => present.push((spec, *info)),
         }
     }
-    for f in found.iter().filter(|f| !puppet.servos.iter().any(|s| s.id == f.id)) {
+    for f in found.iter().filter(|f| !on_bus.iter().any(|s| s.id == f.id)) {
+        let elsewhere = settings.buses.iter().position(|b| b.servos.contains(&f.id));
         out.push(
             Finding::new(
                 Status::Warn,
                 "servo",
                 Some(f.id),
-                format!("answers (model number {}) but is not in the puppet", f.model_number),
+                match elsewhere {
+                    Some(b) => format!(
+                        "answers (model number {}) here, but the puppet has it on bus {b}",
+                        f.model_number
+                    ),
+                    None => format!("answers (model number {}) but is not in the puppet", f.model_number),
+                },
             )
             .fix("add it to the puppet file, or give it another ID or bus if it belongs elsewhere"),
         );
@@ -260,11 +271,7 @@ pub fn diagnose(
             Status::Pass,
             "servo",
             None,
-            format!(
-                "{} of {} configured servos found with the right model",
-                present.len(),
-                puppet.servos.len()
-            ),
+            format!("{} of {} configured servos found with the right model", present.len(), on_bus.len()),
         ));
     }
 
@@ -272,16 +279,16 @@ pub fn diagnose(
     let mut fast_sync = true;
     for (spec, info) in &present {
         fast_sync &= info.firmware >= spec.model.fast_sync_read_firmware();
-        out.extend(servo_findings(bus, spec, info, settings));
+        out.extend(servo_findings(bus, spec, info, this));
     }
 
     // What this bus can carry for this puppet.
     let at_found = RunSettings {
-        bus: crate::settings::BusSettings { baud_rate: baud, ..settings.bus.clone() },
+        buses: vec![crate::settings::BusSettings { baud_rate: baud, ..this.clone() }],
         ..settings.clone()
     };
-    let n = puppet.servos.len();
-    out.push(match check_rate(n, &at_found, fast_sync) {
+    let n = on_bus.len();
+    out.push(match check_rate(&at_found, fast_sync) {
         Ok(wire) => Finding::new(
             Status::Pass,
             "cycle_time",
@@ -296,7 +303,7 @@ pub fn diagnose(
         Err(too_slow) => Finding::new(Status::Fail, "cycle_time", None, too_slow.to_string()),
     });
     if !fast_sync {
-        let fast = CycleWire::of(n, baud, settings.bus.return_delay_us, true).total_s();
+        let fast = CycleWire::of(n, baud, this.return_delay_us, true).total_s();
         out.push(
             Finding::new(
                 Status::Warn,
@@ -314,7 +321,7 @@ fn servo_findings(
     bus: &mut DynamixelBus,
     spec: &ServoSpec,
     info: &ServoInfo,
-    settings: &RunSettings,
+    settings: &crate::settings::BusSettings,
 ) -> Vec<Finding> {
     let id = spec.id;
     let mut out = Vec::new();
@@ -339,7 +346,7 @@ fn servo_findings(
 
     // EEPROM values start-up programs: warnings, since `flinch run` writes them.
     let (low, high) = spec.limit_ticks();
-    let delay = settings.bus.return_delay_us / 2;
+    let delay = settings.return_delay_us / 2;
     let velocity =
         rad_s_to_velocity_units(spec.velocity_limit_rad_s).min(spec.model.velocity_limit_register_max());
     let wanted: [(&str, u32, Result<u32, BusError>); 6] = [

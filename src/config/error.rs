@@ -136,6 +136,65 @@ pub enum ConfigErrorKind {
         "baud rate {0} is not an X-series rate (9600, 57600, 115200, 1000000, 2000000, 3000000, 4000000, 4500000)"
     )]
     BaudRate(i64),
+    /// `[[bus]]` is an empty array.
+    #[error("no bus: give one [bus] table, or a [[bus]] table per bus")]
+    NoBuses,
+    /// More `[[bus]]` tables than flinch drives.
+    #[error("{count} buses, at most {max}")]
+    TooManyBuses {
+        /// The buses given.
+        count: usize,
+        /// The most flinch drives.
+        max: usize,
+    },
+    /// A bus of several names no port.
+    #[error("bus {bus} has no port (several buses need one each)")]
+    BusPortMissing {
+        /// The bus, counted from 0.
+        bus: usize,
+    },
+    /// Two buses name the same port.
+    #[error("bus {bus}'s port {port} is bus {first}'s too")]
+    BusPortShared {
+        /// The bus, counted from 0.
+        bus: usize,
+        /// The bus that named it first.
+        first: usize,
+        /// The port.
+        port: String,
+    },
+    /// A bus of several does not list its servos.
+    #[error("bus {bus} lists no servos (with several buses each says which servos are on it)")]
+    BusServosMissing {
+        /// The bus, counted from 0.
+        bus: usize,
+    },
+    /// A bus lists an ID no `[[servo]]` has.
+    #[error("bus {bus} lists servo {id}, which no [[servo]] has")]
+    BusUnknownServo {
+        /// The bus, counted from 0.
+        bus: usize,
+        /// The ID listed.
+        id: i64,
+    },
+    /// A servo listed on two buses (or twice on one).
+    #[error("bus {bus} lists servo {id}, which is on bus {other} already")]
+    BusServoTwice {
+        /// The bus, counted from 0.
+        bus: usize,
+        /// The servo.
+        id: u8,
+        /// The bus it is on already.
+        other: usize,
+    },
+    /// A servo on none of the buses.
+    #[error("servo {id} is on none of the {buses} buses")]
+    ServoOnNoBus {
+        /// The servo.
+        id: u8,
+        /// How many buses there are.
+        buses: usize,
+    },
     /// `[bus] return_delay_us` is odd or outside 0–508; the delay given, microseconds.
     #[error("return delay {0} µs must be an even number of µs in 0–508")]
     ReturnDelay(i64),

@@ -144,7 +144,6 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
         let skeleton = self.skeleton()?;
         let body = Body::from_skeleton(&skeleton)
             .map_err(|e| at(root.key("skeleton").key("source"), ConfigErrorKind::Body(e)))?;
-        let bus = self.bus()?;
         let rate_hz = self.raw.control.rate_hz.unwrap_or(100.0);
         if !(rate_hz > 0.0 && rate_hz <= 10_000.0) {
             return Err(at(root.key("control").key("rate_hz"), ConfigErrorKind::Rate(rate_hz)));
@@ -176,6 +175,7 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
                 ConfigErrorKind::PuppetTooLarge { count: servos.len(), max: crate::puppet::MAX_SERVOS },
             ));
         }
+        let buses = self.buses(&servos)?;
         let joint_servos = self.group(&servos)?;
         let radius_m = self.radii(&body)?;
         let realtime = self.realtime()?;
@@ -206,7 +206,7 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
             segment_meshes,
             model_segment_meshes,
         };
-        Ok(PuppetFile { puppet, settings: RunSettings { bus, rate_hz, realtime, safety } })
+        Ok(PuppetFile { puppet, settings: RunSettings { buses, rate_hz, realtime, safety } })
     }
 
     /// `[body] segment_geometry`: the model's segment meshes not overridden by `[body.mesh]`.
@@ -510,23 +510,77 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
         Ok(skeleton.scaled(scale))
     }
 
-    fn bus(&self) -> Result<BusSettings, ConfigError> {
-        let key = KeyPath::root().key("bus");
-        let b = &self.raw.bus;
-        let baud = b.baud_rate.unwrap_or(1_000_000);
-        let baud_rate = u32::try_from(baud)
-            .ok()
-            .filter(|r| X_SERIES_BAUD_RATES.contains(r))
-            .ok_or_else(|| (self.at)(key.key("baud_rate"), ConfigErrorKind::BaudRate(baud)))?;
-        let delay = b.return_delay_us.unwrap_or(0);
-        if !(0..=508).contains(&delay) || delay % 2 != 0 {
-            return Err((self.at)(key.key("return_delay_us"), ConfigErrorKind::ReturnDelay(delay)));
+    /// The buses, each servo of `servos` on exactly one.
+    fn buses(&self, servos: &[ServoSpec]) -> Result<Vec<BusSettings>, ConfigError> {
+        let at = self.at;
+        let (raw, array) = self.raw.bus.list();
+        let root = KeyPath::root().key("bus");
+        if raw.is_empty() {
+            return Err(at(root, ConfigErrorKind::NoBuses));
         }
-        Ok(BusSettings {
-            port: b.port.clone().unwrap_or_else(|| "/dev/ttyUSB0".into()),
-            baud_rate,
-            return_delay_us: delay as u32,
-        })
+        if raw.len() > crate::servo::multi::MAX_BUSES {
+            return Err(at(
+                root,
+                ConfigErrorKind::TooManyBuses { count: raw.len(), max: crate::servo::multi::MAX_BUSES },
+            ));
+        }
+        let mut buses: Vec<BusSettings> = Vec::with_capacity(raw.len());
+        for (i, b) in raw.iter().enumerate() {
+            let key = if array { root.index(i) } else { root.clone() };
+            let baud = b.baud_rate.unwrap_or(1_000_000);
+            let baud_rate = u32::try_from(baud)
+                .ok()
+                .filter(|r| X_SERIES_BAUD_RATES.contains(r))
+                .ok_or_else(|| at(key.key("baud_rate"), ConfigErrorKind::BaudRate(baud)))?;
+            let delay = b.return_delay_us.unwrap_or(0);
+            if !(0..=508).contains(&delay) || delay % 2 != 0 {
+                return Err(at(key.key("return_delay_us"), ConfigErrorKind::ReturnDelay(delay)));
+            }
+            let port = match &b.port {
+                Some(p) => p.clone(),
+                None if raw.len() == 1 => "/dev/ttyUSB0".into(),
+                None => return Err(at(key.clone(), ConfigErrorKind::BusPortMissing { bus: i })),
+            };
+            if let Some(first) = buses.iter().position(|o| o.port == port) {
+                return Err(at(key.key("port"), ConfigErrorKind::BusPortShared { bus: i, first, port }));
+            }
+            let ids = match &b.servos {
+                None if raw.len() == 1 => servos.iter().map(|s| s.id).collect(),
+                None => return Err(at(key.clone(), ConfigErrorKind::BusServosMissing { bus: i })),
+                Some(list) => {
+                    let mut ids = Vec::with_capacity(list.len());
+                    for &id in list {
+                        let Some(spec) = servos.iter().find(|s| i64::from(s.id) == id) else {
+                            return Err(at(
+                                key.key("servos"),
+                                ConfigErrorKind::BusUnknownServo { bus: i, id },
+                            ));
+                        };
+                        if let Some(other) = buses.iter().position(|o| o.servos.contains(&spec.id)) {
+                            return Err(at(
+                                key.key("servos"),
+                                ConfigErrorKind::BusServoTwice { bus: i, id: spec.id, other },
+                            ));
+                        }
+                        if ids.contains(&spec.id) {
+                            return Err(at(
+                                key.key("servos"),
+                                ConfigErrorKind::BusServoTwice { bus: i, id: spec.id, other: i },
+                            ));
+                        }
+                        ids.push(spec.id);
+                    }
+                    // In the puppet's servo order, whatever the list's.
+                    ids.sort_by_key(|id| servos.iter().position(|s| s.id == *id));
+                    ids
+                }
+            };
+            buses.push(BusSettings { port, servos: ids, baud_rate, return_delay_us: delay as u32 });
+        }
+        if let Some(s) = servos.iter().find(|s| !buses.iter().any(|b| b.servos.contains(&s.id))) {
+            return Err(at(root, ConfigErrorKind::ServoOnNoBus { id: s.id, buses: buses.len() }));
+        }
+        Ok(buses)
     }
 
     fn servo(&self, key: &KeyPath, rs: &RawServo) -> Result<ServoSpec, ConfigError> {

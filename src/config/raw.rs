@@ -11,7 +11,7 @@ pub struct RawPuppet {
     #[serde(default)]
     pub skeleton: RawSkeleton,
     #[serde(default)]
-    pub bus: RawBus,
+    pub bus: RawBuses,
     #[serde(default)]
     pub control: RawControl,
     #[serde(default)]
@@ -39,6 +39,53 @@ pub struct RawBus {
     pub port: Option<String>,
     pub baud_rate: Option<i64>,
     pub return_delay_us: Option<i64>,
+    /// The IDs of the servos on this bus (required with several buses; one bus has them all).
+    pub servos: Option<Vec<i64>>,
+}
+
+/// `[bus]` (one table) or `[[bus]]` (several).
+#[derive(Debug, Clone)]
+pub enum RawBuses {
+    One(RawBus),
+    Many(Vec<RawBus>),
+}
+
+impl Default for RawBuses {
+    fn default() -> Self {
+        RawBuses::One(RawBus::default())
+    }
+}
+
+impl RawBuses {
+    /// The buses as written, and whether the file wrote an array of them.
+    pub fn list(&self) -> (&[RawBus], bool) {
+        match self {
+            RawBuses::One(b) => (std::slice::from_ref(b), false),
+            RawBuses::Many(v) => (v, true),
+        }
+    }
+}
+
+// By hand rather than `#[serde(untagged)]`, so that an error inside a bus (an unknown key, a
+// wrong type) keeps its own message and position.
+impl<'de> Deserialize<'de> for RawBuses {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Visitor;
+        impl<'de> serde::de::Visitor<'de> for Visitor {
+            type Value = RawBuses;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a [bus] table or [[bus]] tables")
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, map: A) -> Result<RawBuses, A::Error> {
+                RawBus::deserialize(serde::de::value::MapAccessDeserializer::new(map)).map(RawBuses::One)
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, seq: A) -> Result<RawBuses, A::Error> {
+                Vec::<RawBus>::deserialize(serde::de::value::SeqAccessDeserializer::new(seq))
+                    .map(RawBuses::Many)
+            }
+        }
+        d.deserialize_any(Visitor)
+    }
 }
 
 #[derive(Debug, Clone, Default, Deserialize)]

@@ -222,7 +222,7 @@ fn shipped_puppets_validate() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let default = PuppetFile::default_puppet(None).unwrap();
     assert_eq!(default.puppet.servos.len(), 23);
-    assert_eq!(default.settings.bus.baud_rate, 1_000_000);
+    assert_eq!(default.settings.buses[0].baud_rate, 1_000_000);
     let count = |c: &PuppetFile, j| c.puppet.servos_of(j).count();
     for (j, n) in [
         (Joint::LShoulder, 3),

@@ -100,6 +100,22 @@ pub struct Puppet {
 }
 
 impl Puppet {
+    /// The limb group servo `id` belongs to, for splitting a bus by limb
+    /// ([`crate::settings::RunSettings::split_buses`]): 0 left leg, 1 right leg, 2 left arm,
+    /// 3 right arm, 4 the trunk and head (and an unknown ID).
+    #[must_use]
+    pub fn bus_group(&self, id: u8) -> usize {
+        use crate::skeleton::Limb;
+        let limb = self.servos.iter().find(|s| s.id == id).and_then(|s| s.joint.segment().limb_part());
+        match limb.map(|(l, _)| l) {
+            Some(Limb::LLeg) => 0,
+            Some(Limb::RLeg) => 1,
+            Some(Limb::LArm) => 2,
+            Some(Limb::RArm) => 3,
+            None => 4,
+        }
+    }
+
     /// One name per servo, in servo order: its joint and its place among the joint's servos
     /// (`l_shoulder_0`, `l_shoulder_1`, …), as the trajectory logs name their columns.
     #[must_use]

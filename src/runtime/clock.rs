@@ -20,23 +20,29 @@ pub trait Clock {
 /// CLOCK_MONOTONIC, counted from when the clock was made.
 pub struct MonotonicClock {
     epoch: Duration,
-    /// An in-process simulator to keep in step with real time, if any.
-    sim: Option<(SharedSim, SimClock)>,
+    /// In-process simulators (one per bus) to keep in step with real time, if any.
+    sims: Vec<(SharedSim, SimClock)>,
 }
 
 impl MonotonicClock {
     /// A clock starting now, keeping no simulator in step.
     #[must_use]
     pub fn new() -> MonotonicClock {
-        MonotonicClock { epoch: monotonic_now(), sim: None }
+        MonotonicClock { epoch: monotonic_now(), sims: Vec::new() }
     }
 
     /// This clock, also dragging an in-process simulator's virtual clock along so the simulated
     /// servos move in real time; give the simulator's port [`MonotonicClock::pacer`] so that
     /// wire time costs real time too.
     #[must_use]
-    pub fn with_sim(mut self, sim: SharedSim, clock: SimClock) -> MonotonicClock {
-        self.sim = Some((sim, clock));
+    pub fn with_sim(self, sim: SharedSim, clock: SimClock) -> MonotonicClock {
+        self.with_sims(vec![(sim, clock)])
+    }
+
+    /// Like [`MonotonicClock::with_sim`], for a simulator per bus.
+    #[must_use]
+    pub fn with_sims(mut self, sims: Vec<(SharedSim, SimClock)>) -> MonotonicClock {
+        self.sims = sims;
         self
     }
 
@@ -61,8 +67,8 @@ impl Clock for MonotonicClock {
 
     fn sleep_until(&mut self, t: Duration) {
         sleep_until_monotonic(self.epoch + t);
-        if let Some((sim, clock)) = &self.sim {
-            let now = self.now();
+        let now = self.now();
+        for (sim, clock) in &self.sims {
             clock.advance_to(now);
             sim.lock().advance_to(clock.now());
         }
@@ -74,27 +80,38 @@ impl Clock for MonotonicClock {
 }
 
 /// The simulator's virtual clock: sleeping jumps to the deadline and brings the servos there.
+/// With a simulator per bus, each has its own clock (the buses work at once) and the time is
+/// the latest of them.
 pub struct SimulatedClock {
-    clock: SimClock,
-    sim: SharedSim,
+    sims: Vec<(SharedSim, SimClock)>,
 }
 
 impl SimulatedClock {
     /// The virtual clock `clock` of the simulator `sim`.
     #[must_use]
     pub fn new(sim: SharedSim, clock: SimClock) -> SimulatedClock {
-        SimulatedClock { clock, sim }
+        SimulatedClock::several(vec![(sim, clock)])
+    }
+
+    /// The clocks of a simulator per bus (at least one).
+    #[must_use]
+    pub fn several(sims: Vec<(SharedSim, SimClock)>) -> SimulatedClock {
+        assert!(!sims.is_empty(), "a simulated clock needs a simulator");
+        SimulatedClock { sims }
     }
 }
 
 impl Clock for SimulatedClock {
     fn now(&self) -> Duration {
-        self.clock.now()
+        self.sims.iter().map(|(_, c)| c.now()).max().unwrap_or_default()
     }
 
     fn sleep_until(&mut self, t: Duration) {
-        self.clock.advance_to(t);
-        self.sim.lock().advance_to(self.clock.now());
+        let t = t.max(self.now());
+        for (sim, clock) in &self.sims {
+            clock.advance_to(t);
+            sim.lock().advance_to(clock.now());
+        }
     }
 
     fn is_simulated(&self) -> bool {

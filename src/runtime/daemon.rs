@@ -20,7 +20,8 @@ use crate::record::{Access, RecordError, RunDir};
 use crate::servo::DynamixelBus;
 use crate::servo::bus::{Bus, BusError};
 use crate::servo::dynamixel::latency_timer_warning;
-use crate::servo::sim::{SimOptions, sim_backend, sim_backend_paced};
+use crate::servo::multi::MultiBus;
+use crate::servo::sim::{SimBusesError, SimOptions, sim_buses};
 use crate::settings::BusSettings;
 
 /// Where the servos are.
@@ -32,17 +33,17 @@ pub enum Backend {
         /// time.
         fast: bool,
         /// The simulator's settings (its seed is replaced by the scenario's).
-        options: SimOptions,
+        options: Box<SimOptions>,
     },
-    /// A pseudo-terminal served by `flinch sim --pty`.
+    /// Pseudo-terminals served by `flinch sim --pty`, one per bus in bus order.
     SimPty {
-        /// The pseudo-terminal's device path.
-        path: PathBuf,
+        /// The pseudo-terminals' device paths.
+        paths: Vec<PathBuf>,
     },
-    /// A real serial device (a U2D2).
+    /// Real serial devices (U2D2s), one per bus in bus order.
     Port {
-        /// The serial device's path, e.g. `/dev/ttyUSB0`.
-        path: PathBuf,
+        /// The serial devices' paths, e.g. `/dev/ttyUSB0`.
+        paths: Vec<PathBuf>,
     },
 }
 
@@ -105,6 +106,9 @@ pub enum DaemonError {
     /// The in-process simulator could not be set up.
     #[error("simulator")]
     Sim(#[from] flinch_sim::SimError),
+    /// The in-process buses could not be driven together.
+    #[error("simulated buses")]
+    SimBuses(#[from] SimBusesError),
     /// The control socket could not be set up.
     #[error("control socket")]
     Socket(#[from] socket::SocketError),
@@ -153,7 +157,7 @@ pub fn run_daemon(
     let settings = &scenario.settings;
     // Before anything starts: a rate the bus cannot carry even with Fast Sync Read (start-up
     // checks again once it knows the firmware).
-    match crate::runtime::wire::check_rate(config.servos.len(), settings, true) {
+    match crate::runtime::wire::check_rate(settings, true) {
         Ok(_) => {}
         Err(e) if options.force => tracing::warn!("{e}"),
         Err(e) => return Err(e.into()),
@@ -207,43 +211,48 @@ pub fn run_daemon(
     let mut injected: Option<Box<dyn FnOnce() -> BTreeMap<String, u64> + Send>> = None;
     let (mut bus, mut clock): (Box<dyn Bus>, Box<dyn Clock>) = match backend {
         Backend::Sim { fast, options: sim_options } => {
-            let mut sim_options = sim_options.clone();
+            let mut sim_options = (**sim_options).clone();
             sim_options.seed = scenario.seed;
             let (b, clock): (_, Box<dyn Clock>) = if *fast {
-                let b = sim_backend(&config.servos, &settings.bus, &sim_options)?;
-                let clock = SimulatedClock::new(b.sim.clone(), b.clock.clone());
+                let b = sim_buses(&config.servos, &settings.buses, &sim_options, None)?;
+                let clock = SimulatedClock::several(b.sims.clone());
                 (b, Box::new(clock))
             } else {
                 let clock = MonotonicClock::new();
-                let b = sim_backend_paced(&config.servos, &settings.bus, &sim_options, Some(clock.pacer()))?;
-                let clock = clock.with_sim(b.sim.clone(), b.clock.clone());
+                let b = sim_buses(&config.servos, &settings.buses, &sim_options, Some(clock.pacer()))?;
+                let clock = clock.with_sims(b.sims.clone());
                 (b, Box::new(clock))
             };
             // The in-process wire model is exact: no OS latency to allow for, only the modelled
             // USB adapter's delivery.
             run_options.read_margin = Duration::from_micros(200) + sim_options.adapter.worst_delay();
-            let sim = b.sim.clone();
+            let sims: Vec<_> = b.sims.iter().map(|(sim, _)| sim.clone()).collect();
             injected = Some(Box::new(move || {
-                flinch_sim::faults::injected_counts(sim.lock().fault_events())
-                    .into_iter()
-                    .map(|(kind, n)| (kind.to_owned(), n))
-                    .collect()
+                let mut counts = BTreeMap::new();
+                for sim in &sims {
+                    for (kind, n) in flinch_sim::faults::injected_counts(sim.lock().fault_events()) {
+                        *counts.entry(kind.to_owned()).or_insert(0) += n;
+                    }
+                }
+                counts
             }));
-            (Box::new(b.bus), clock)
+            (b.bus, clock)
         }
-        Backend::SimPty { path } | Backend::Port { path } => {
-            if matches!(backend, Backend::Port { .. })
-                && let Some(w) = latency_timer_warning(path)
-            {
-                tracing::warn!("{w}");
-                report.line(&format!("warning: {w}"));
+        Backend::SimPty { paths } | Backend::Port { paths } => {
+            if matches!(backend, Backend::Port { .. }) {
+                for path in paths {
+                    if let Some(w) = latency_timer_warning(path) {
+                        tracing::warn!("{w}");
+                        report.line(&format!("warning: {w}"));
+                    }
+                }
             }
             if matches!(backend, Backend::SimPty { .. }) {
                 // A pty has no line rate, but it does have scheduling latency on both sides.
                 run_options.read_margin = Duration::from_millis(3);
             }
-            match open_port(path, &config.servos, &settings.bus) {
-                Ok(bus) => (Box::new(bus), Box::new(MonotonicClock::new())),
+            match open_ports(paths, &config.servos, &settings.buses) {
+                Ok(bus) => (bus, Box::new(MonotonicClock::new())),
                 Err(e) => {
                     // The run directory was announced: it says why nothing ran.
                     if let Err(r) =
@@ -344,7 +353,43 @@ fn spawn_watchdog(heartbeat: Arc<AtomicU64>) -> Option<(Arc<AtomicBool>, std::th
     Some((stop, thread))
 }
 
-/// Opens a serial device for the puppet's bus, with every servo's goal clamp set.
+/// Opens the puppet's buses on `paths` (one per bus, in bus order), every servo's goal clamp
+/// set: one bus as it is, several driven together.
+pub fn open_ports(
+    paths: &[PathBuf],
+    servos: &[ServoSpec],
+    buses: &[BusSettings],
+) -> Result<Box<dyn Bus + Send>, BusError> {
+    if paths.len() != buses.len() {
+        return Err(BusError::new(
+            crate::servo::ErrorKind::Invalid,
+            "open the buses",
+            None,
+            format!(
+                "the puppet has {} buses and {} ports were given (one per bus, in bus order)",
+                buses.len(),
+                paths.len()
+            ),
+        ));
+    }
+    let on = |bus: &BusSettings| -> Vec<ServoSpec> {
+        servos.iter().filter(|s| bus.servos.contains(&s.id)).cloned().collect()
+    };
+    if let ([path], [bus]) = (paths, buses) {
+        return Ok(Box::new(open_port(path, &on(bus), bus)?));
+    }
+    let mut ports: Vec<(Box<dyn Bus + Send>, Vec<u8>)> = Vec::with_capacity(buses.len());
+    for (i, (path, bus)) in paths.iter().zip(buses).enumerate() {
+        let b = open_port(path, &on(bus), bus).map_err(|mut e| {
+            e.bus = Some(i);
+            e
+        })?;
+        ports.push((Box::new(b), bus.servos.clone()));
+    }
+    Ok(Box::new(MultiBus::new(ports)?))
+}
+
+/// Opens a serial device for one bus, with every servo's goal clamp set.
 pub fn open_port(
     path: &Path,
     servos: &[ServoSpec],

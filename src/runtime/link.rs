@@ -4,7 +4,8 @@
 //!
 //! A port that has vanished fails every transaction until it is reopened; that is one
 //! `disconnected` fault, not one per attempt: the count restarts only after a transaction
-//! succeeds. A ping nobody answers is a `timeout`.
+//! succeeds. A ping nobody answers is a `timeout`. On a puppet of several buses each port's
+//! failures are faults of their own, and the link is gone only when every port is.
 
 use std::collections::VecDeque;
 use std::time::Duration;
@@ -36,15 +37,24 @@ pub struct Link<'a> {
     bus: &'a mut dyn Bus,
     queue: VecDeque<Event>,
     lost: u64,
-    /// The port failed as gone, and nothing has succeeded since.
+    /// The port failed as gone, and nothing has succeeded since (with several ports: all of
+    /// them).
     gone: bool,
+    /// With several ports, which were gone after the last transaction.
+    ports_gone: [bool; crate::servo::multi::MAX_BUSES],
 }
 
 impl<'a> Link<'a> {
     /// Wraps `bus`, with no events queued.
     #[must_use]
     pub fn new(bus: &'a mut dyn Bus) -> Link<'a> {
-        Link { bus, queue: VecDeque::with_capacity(QUEUE), lost: 0, gone: false }
+        Link {
+            bus,
+            queue: VecDeque::with_capacity(QUEUE),
+            lost: 0,
+            gone: false,
+            ports_gone: [false; crate::servo::multi::MAX_BUSES],
+        }
     }
 
     /// Whether the port has vanished (a transaction failed as `Disconnected` and none has
@@ -52,6 +62,12 @@ impl<'a> Link<'a> {
     #[must_use]
     pub fn is_gone(&self) -> bool {
         self.gone
+    }
+
+    /// Whether some of several ports have vanished but not all (the others still work).
+    #[must_use]
+    pub fn is_partly_gone(&self) -> bool {
+        !self.gone && self.ports_gone.iter().any(|&g| g)
     }
 
     /// Adds an event of the loop's own (an alert, a recovery) in order with the bus's.
@@ -83,7 +99,16 @@ impl<'a> Link<'a> {
         self.queue.drain(..).collect()
     }
 
+    fn fault(&mut self, e: &BusError) {
+        let code = if let ErrorKind::Status { code } = e.kind() { code } else { 0 };
+        self.push(Event::Fault { kind: fault_kind(e.kind()), id: e.id, code });
+    }
+
     fn record<T>(&mut self, result: Result<T, BusError>) -> Result<T, BusError> {
+        let ports = self.bus.port_count();
+        if ports > 1 {
+            return self.record_ports(result, ports);
+        }
         match &result {
             Ok(_) => self.gone = false,
             Err(e) => {
@@ -98,6 +123,31 @@ impl<'a> Link<'a> {
                 self.push(Event::Fault { kind, id: e.id, code });
             }
         }
+        result
+    }
+
+    /// [`Link::record`] for a bus of several ports: each failing port's error is a fault, a
+    /// vanished port once per outage of its own.
+    fn record_ports<T>(&mut self, result: Result<T, BusError>, ports: usize) -> Result<T, BusError> {
+        let was = self.ports_gone;
+        let seen = |link: &mut Link<'_>, e: &BusError| {
+            let port = e.bus.unwrap_or(0).min(ports - 1);
+            if !(e.kind() == ErrorKind::Disconnected && was[port]) {
+                link.fault(e);
+            }
+        };
+        if let Err(e) = &result {
+            seen(self, e);
+        }
+        let mut more = Vec::new();
+        self.bus.drain_more_errors(&mut |e| more.push(e));
+        for e in &more {
+            seen(self, e);
+        }
+        for (p, g) in self.ports_gone.iter_mut().enumerate().take(ports) {
+            *g = self.bus.port_gone(p);
+        }
+        self.gone = self.ports_gone[..ports].iter().all(|&g| g);
         result
     }
 }
@@ -158,6 +208,14 @@ impl Bus for Link<'_> {
 
     fn use_fast_sync_read(&mut self, enabled: bool) {
         self.bus.use_fast_sync_read(enabled);
+    }
+
+    fn port_count(&self) -> usize {
+        self.bus.port_count()
+    }
+
+    fn port_gone(&self, port: usize) -> bool {
+        self.bus.port_gone(port)
     }
 
     fn read_u8s(&mut self, ids: &[u8], register: Register<u8>, out: &mut [u8]) -> Result<(), BusError> {

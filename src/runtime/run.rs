@@ -187,17 +187,16 @@ fn start(
     settings: &RunSettings,
     options: &RunOptions,
 ) -> Result<Prepared, RunError> {
-    let n = config.servos.len();
-    let prepared = prepare(bus, &config.servos, &settings.bus, StartupOptions::default())?;
+    let prepared = prepare(bus, &config.servos, &settings.buses, StartupOptions::default())?;
     for w in &prepared.outside_limits {
         tracing::warn!("servo {} is at tick {}, outside its limits: walking it slowly to {}", w.0, w.1, w.2);
     }
-    match wire::check_rate(n, settings, prepared.fast_sync_read) {
+    match wire::check_rate(settings, prepared.fast_sync_read) {
         Ok(_) => {}
         Err(e) if options.force => tracing::warn!("{e}"),
         Err(e) => return Err(e.into()),
     }
-    bus.set_read_timeout(wire::read_timeout(n, settings, prepared.fast_sync_read, options.read_margin))?;
+    bus.set_read_timeout(wire::read_timeout(settings, prepared.fast_sync_read, options.read_margin))?;
     // The guard limits speed; Profile Velocity at each servo's limit is a second fence.
     let ids: Vec<u8> = config.servos.iter().map(|s| s.id).collect();
     let profile: Vec<u32> =
@@ -361,9 +360,12 @@ pub fn run(
         ready();
     }
 
-    let cycle = wire::CycleWire::of_bus(n, &settings.bus, prepared.fast_sync_read);
-    let poll_fits = cycle.total_s() + wire::poll_s(n, &settings.bus, prepared.fast_sync_read)
-        <= 0.8 * settings.period_s();
+    // Every bus must have time for the poll (the buses work at once).
+    let poll_fits = settings.buses.iter().all(|b| {
+        wire::CycleWire::of_bus(b, prepared.fast_sync_read).total_s()
+            + wire::poll_s(b, prepared.fast_sync_read)
+            <= 0.8 * settings.period_s()
+    });
     let ticks_per_rad: Vec<f64> = config.servos.iter().map(|s| 1.0 / s.rad_per_tick()).collect();
     let safety = settings.safety;
     let mut lp = Loop {
@@ -733,8 +735,19 @@ impl Loop {
     /// Whether a read is worth trying: the port is there, or has just been opened again.
     fn port_usable(&mut self, link: &mut Link<'_>, now: Duration) -> bool {
         if !link.is_gone() {
+            // Of several ports some vanished: the others go on being read and written while
+            // the gone ones are opened again, as a whole bus would be.
+            if link.is_partly_gone() {
+                let _ = self.try_reopen(link, now);
+            }
             return true;
         }
+        self.try_reopen(link, now)
+    }
+
+    /// During an outage, opens the vanished port(s) again at most once a reconnect interval;
+    /// whether the bus is usable now.
+    fn try_reopen(&mut self, link: &mut Link<'_>, now: Duration) -> bool {
         let Some(outage) = self.outage.as_mut() else {
             // Gone but not yet an outage: the read-failure limit counts these reads too.
             return true;
@@ -968,8 +981,8 @@ mod tests {
         use crate::runtime::clock::SimulatedClock;
         use crate::servo::sim::{SimOptions, sim_backend};
         let scenario = Scenario::default_scenario(None).unwrap();
-        let mut b =
-            sim_backend(&scenario.puppet.servos, &scenario.settings.bus, &SimOptions::default()).unwrap();
+        let mut b = sim_backend(&scenario.puppet.servos, &scenario.settings.buses[0], &SimOptions::default())
+            .unwrap();
         let mut clock = SimulatedClock::new(b.sim.clone(), b.clock.clone());
         // 40 requests queued before the loop starts, as a burst of clients would leave them.
         let (tx, rx) = crossbeam_channel::bounded(64);
@@ -1003,7 +1016,7 @@ mod tests {
         let faults = flinch_sim::FaultSpec::parse("unplug=1s..60s").unwrap();
         let mut b = sim_backend(
             &scenario.puppet.servos,
-            &scenario.settings.bus,
+            &scenario.settings.buses[0],
             &SimOptions { faults, ..SimOptions::default() },
         )
         .unwrap();

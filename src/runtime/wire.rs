@@ -45,10 +45,22 @@ impl CycleWire {
         }
     }
 
-    /// For `n` servos on `bus`.
+    /// For the servos on `bus`.
     #[must_use]
-    pub fn of_bus(n: usize, bus: &BusSettings, fast_sync_read: bool) -> CycleWire {
-        CycleWire::of(n, bus.baud_rate, bus.return_delay_us, fast_sync_read)
+    pub fn of_bus(bus: &BusSettings, fast_sync_read: bool) -> CycleWire {
+        CycleWire::of(bus.servos.len(), bus.baud_rate, bus.return_delay_us, fast_sync_read)
+    }
+
+    /// The slowest of the puppet's buses (they work at once, so it sets the cycle) and its index.
+    #[must_use]
+    pub fn slowest(settings: &RunSettings, fast_sync_read: bool) -> (usize, CycleWire) {
+        settings
+            .buses
+            .iter()
+            .map(|b| CycleWire::of_bus(b, fast_sync_read))
+            .enumerate()
+            .max_by(|a, b| a.1.total_s().total_cmp(&b.1.total_s()))
+            .unwrap_or((0, CycleWire { read_s: 0.0, write_s: 0.0 }))
     }
 
     /// Read and write together, seconds.
@@ -58,10 +70,10 @@ impl CycleWire {
     }
 }
 
-/// Wire time of reading one byte of every servo (the periodic Torque Enable poll).
+/// Wire time of reading one byte of every servo on `bus` (the periodic Torque Enable poll).
 #[must_use]
-pub fn poll_s(n: usize, bus: &BusSettings, fast_sync_read: bool) -> f64 {
-    let n = n as f64;
+pub fn poll_s(bus: &BusSettings, fast_sync_read: bool) -> f64 {
+    let n = bus.servos.len() as f64;
     let reply = if fast_sync_read { 8.0 + 5.0 * n } else { 12.0 * n };
     seconds(14.0 + n + reply, bus.baud_rate) + n * f64::from(bus.return_delay_us) * 1e-6
 }
@@ -70,8 +82,10 @@ pub fn poll_s(n: usize, bus: &BusSettings, fast_sync_read: bool) -> f64 {
 /// Return Delay Time, with margin, but never more than half the period unless the transaction
 /// itself is longer (then the rate is simply too high for the bus, and overruns will say so).
 #[must_use]
-pub fn read_timeout(n: usize, settings: &RunSettings, fast_sync_read: bool, margin: Duration) -> Duration {
-    let expected = Duration::from_secs_f64(CycleWire::of_bus(n, &settings.bus, fast_sync_read).read_s);
+pub fn read_timeout(settings: &RunSettings, fast_sync_read: bool, margin: Duration) -> Duration {
+    let read_s =
+        settings.buses.iter().map(|b| CycleWire::of_bus(b, fast_sync_read).read_s).fold(0.0, f64::max);
+    let expected = Duration::from_secs_f64(read_s);
     let wanted = expected.mul_f64(1.5) + margin;
     let cap = Duration::from_secs_f64(0.5 * settings.period_s()).max(expected + Duration::from_micros(100));
     wanted.min(cap)
@@ -80,7 +94,7 @@ pub fn read_timeout(n: usize, settings: &RunSettings, fast_sync_read: bool, marg
 /// A cycle that cannot fit its period: the numbers and the ways out.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error(
-    "at {rate_hz} Hz a cycle has {period_ms:.2} ms, but reading and writing {servos} servos at {baud} baud \
+    "at {rate_hz} Hz a cycle has {period_ms:.2} ms, but reading and writing {servos} servos{on} at {baud} baud \
      takes {wire_ms:.2} ms on the wire (read {read_ms:.2} ms{sync}, write {write_ms:.2} ms): {ways}; \
      --force runs anyway"
 )]
@@ -91,6 +105,8 @@ pub struct TooSlow {
     pub period_ms: f64,
     /// Servos on the bus.
     pub servos: usize,
+    /// " on bus 1 (/dev/ttyUSB1)" on a puppet of several buses: the slowest one.
+    pub on: String,
     /// The bus's baud rate.
     pub baud: u32,
     /// A cycle's read and write on the wire, milliseconds.
@@ -106,10 +122,11 @@ pub struct TooSlow {
     pub ways: String,
 }
 
-/// Refuses a rate whose cycle of `n` servos does not fit on the wire.
-pub fn check_rate(n: usize, settings: &RunSettings, fast_sync_read: bool) -> Result<CycleWire, TooSlow> {
-    let bus = &settings.bus;
-    let wire = CycleWire::of_bus(n, bus, fast_sync_read);
+/// Refuses a rate whose cycle does not fit on the wire of the slowest bus.
+pub fn check_rate(settings: &RunSettings, fast_sync_read: bool) -> Result<CycleWire, TooSlow> {
+    let (index, wire) = CycleWire::slowest(settings, fast_sync_read);
+    let bus = &settings.buses[index];
+    let n = bus.servos.len();
     let period = settings.period_s();
     if wire.total_s() <= period {
         return Ok(wire);
@@ -121,7 +138,8 @@ pub fn check_rate(n: usize, settings: &RunSettings, fast_sync_read: bool) -> Res
         .find(|&&b| b > bus.baud_rate && CycleWire::of(n, b, delay, fast_sync_read).total_s() <= period)
     {
         ways.push(format!(
-            "raise [bus] baud_rate to {baud} ({:.2} ms a cycle)",
+            "raise {} baud_rate to {baud} ({:.2} ms a cycle)",
+            if settings.buses.len() > 1 { format!("bus[{index}]") } else { "[bus]".to_owned() },
             CycleWire::of(n, baud, delay, fast_sync_read).total_s() * 1e3
         ));
     }
@@ -135,6 +153,7 @@ pub fn check_rate(n: usize, settings: &RunSettings, fast_sync_read: bool) -> Res
         rate_hz: settings.rate_hz,
         period_ms: period * 1e3,
         servos: n,
+        on: if settings.buses.len() > 1 { format!(" on bus {index} ({})", bus.port) } else { String::new() },
         baud: bus.baud_rate,
         wire_ms: wire.total_s() * 1e3,
         read_ms: wire.read_s * 1e3,
@@ -152,21 +171,21 @@ mod tests {
     fn read_timeout_follows_the_wire_time_and_the_period() {
         let crate::config::PuppetFile { puppet, settings: mut config } =
             crate::config::PuppetFile::default_puppet(None).unwrap();
-        let n = puppet.servos.len();
+        assert_eq!(puppet.servos.len(), 23);
         // Fast Sync Read of 23 servos at 1 Mbps: (14 + 23) + 8·23 + 8 = 229 bytes = 2.29 ms.
         let margin = Duration::from_micros(500);
-        let t = read_timeout(n, &config, true, margin);
+        let t = read_timeout(&config, true, margin);
         assert_eq!(t, Duration::from_micros(2290).mul_f64(1.5) + margin);
         // Plain Sync Read: (14 + 23) + 15·23 = 382 bytes = 3.82 ms → 1.5× + margin, capped at
         // half the 10 ms period.
-        assert_eq!(read_timeout(n, &config, false, margin), Duration::from_millis(5));
+        assert_eq!(read_timeout(&config, false, margin), Duration::from_millis(5));
         // At 1 kHz the reply alone is longer than half the period: wire time + 0.1 ms.
         config.rate_hz = 1000.0;
-        assert_eq!(read_timeout(n, &config, true, margin), Duration::from_micros(2390));
+        assert_eq!(read_timeout(&config, true, margin), Duration::from_micros(2390));
         // At 4 Mbps the reply takes 0.5725 ms, still more than half the 1 ms period: 0.6725 ms.
-        config.bus.baud_rate = 4_000_000;
+        config.buses[0].baud_rate = 4_000_000;
         assert_eq!(
-            read_timeout(n, &config, true, margin),
+            read_timeout(&config, true, margin),
             Duration::from_micros(673) - Duration::from_nanos(500)
         );
     }
@@ -175,12 +194,12 @@ mod tests {
     fn a_rate_the_wire_cannot_carry_is_refused_with_the_ways_out() {
         let crate::config::PuppetFile { puppet, settings: mut config } =
             crate::config::PuppetFile::default_puppet(None).unwrap();
-        let n = puppet.servos.len();
+        assert_eq!(puppet.servos.len(), 23);
         // 100 Hz at 1 Mbps: 229 + 129 = 358 bytes = 3.58 ms of a 10 ms period.
-        let wire = check_rate(n, &config, true).unwrap();
+        let wire = check_rate(&config, true).unwrap();
         assert!((wire.total_s() - 3.58e-3).abs() < 1e-12, "{wire:?}");
         config.rate_hz = 1000.0;
-        let e = check_rate(n, &config, true).unwrap_err();
+        let e = check_rate(&config, true).unwrap_err();
         assert!((e.wire_ms - 3.58).abs() < 1e-9);
         let text = e.to_string();
         for part in [
@@ -196,8 +215,38 @@ mod tests {
         }
         // Without Fast Sync Read it says why the read is long.
         config.rate_hz = 250.0;
-        assert!(check_rate(n, &config, true).is_ok());
-        let e = check_rate(n, &config, false).unwrap_err();
+        assert!(check_rate(&config, true).is_ok());
+        let e = check_rate(&config, false).unwrap_err();
         assert!(e.to_string().contains("plain Sync Read"), "{e}");
+    }
+
+    #[test]
+    fn several_buses_are_as_slow_as_the_slowest() {
+        let crate::config::PuppetFile { puppet, settings: mut config } =
+            crate::config::PuppetFile::default_puppet(None).unwrap();
+        config.buses[0].baud_rate = 4_000_000;
+        config.rate_hz = 1000.0;
+        // 23 servos at 4 Mbps: 229 + 129 = 358 bytes = 0.895 ms, fits 1 ms.
+        assert!(check_rate(&config, true).is_ok());
+        config.rate_hz = 1500.0;
+        assert!(check_rate(&config, true).is_err());
+        config.split_buses(4, |id| puppet.bus_group(id)).unwrap();
+        // Dealt largest first: legs (6 each) to buses 0 and 1, arms (4 each) to 2 and 3, the
+        // trunk's 3 to bus 2: the slowest bus has 7 servos.
+        let sizes: Vec<usize> = config.buses.iter().map(|b| b.servos.len()).collect();
+        assert_eq!(sizes, [6, 6, 7, 4]);
+        let (slowest, wire) = CycleWire::slowest(&config, true);
+        assert_eq!(slowest, 2);
+        // 7 servos: (14 + 7) + 8·7 + 8 = 85 bytes, 14 + 35 = 49 bytes: 134 bytes = 0.335 ms.
+        assert!((wire.total_s() - 0.335e-3).abs() < 1e-12, "{wire:?}");
+        assert!(check_rate(&config, true).is_ok());
+        config.rate_hz = 4000.0;
+        let e = check_rate(&config, true).unwrap_err().to_string();
+        assert!(e.contains("7 servos on bus 2 (/dev/ttyUSB0.2) at 4000000 baud takes 0.34 ms"), "{e}");
+        assert!(!e.contains("raise"), "no X-series rate fits 4000 Hz: {e}");
+        // At 3000 Hz (0.333 ms) 4.5 Mbps would fit the slowest bus (0.298 ms); it is named.
+        config.rate_hz = 3000.0;
+        let e = check_rate(&config, true).unwrap_err().to_string();
+        assert!(e.contains("raise bus[2] baud_rate to 4500000 (0.30 ms a cycle)"), "{e}");
     }
 }

@@ -71,6 +71,8 @@ pub struct BusError {
     pub id: Option<u8>,
     /// Lower-level detail (the I/O error text, the bytes' problem).
     pub detail: String,
+    /// Which of several buses it happened on (counted from 0); `None` on a puppet's only bus.
+    pub bus: Option<usize>,
 }
 
 impl BusError {
@@ -82,7 +84,7 @@ impl BusError {
         id: Option<u8>,
         detail: impl Into<String>,
     ) -> BusError {
-        BusError { kind, op: op.into(), id, detail: detail.into() }
+        BusError { kind, op: op.into(), id, detail: detail.into(), bus: None }
     }
 
     /// What went wrong.
@@ -94,6 +96,9 @@ impl BusError {
 
 impl fmt::Display for BusError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if let Some(bus) = self.bus {
+            write!(f, "bus {bus}: ")?;
+        }
         write!(f, "{}", self.op)?;
         if let Some(id) = self.id {
             write!(f, ": servo {id}")?;
@@ -184,6 +189,21 @@ pub trait Bus {
     fn reopen(&mut self) -> Result<(), BusError> {
         Err(BusError::new(ErrorKind::Invalid, "reopen the port", None, "this bus cannot be reopened"))
     }
+
+    /// The ports this bus drives: more than one for a puppet on several buses.
+    fn port_count(&self) -> usize {
+        1
+    }
+
+    /// Whether port `port` has vanished (a transaction on it failed as `Disconnected`, and none
+    /// has succeeded since). Only buses of several ports track it per port.
+    fn port_gone(&self, _port: usize) -> bool {
+        false
+    }
+
+    /// The failures of the last transaction beyond the error it returned (on a bus of several
+    /// ports, the other ports that failed), handed to `f` in port order.
+    fn drain_more_errors(&mut self, _f: &mut dyn FnMut(BusError)) {}
 
     /// Chooses Fast Sync Read (when every servo's firmware has it) or Sync Read for
     /// [`Bus::read_positions`]. Buses with only one way of reading ignore it.

@@ -4,6 +4,7 @@
 
 pub mod bus;
 pub mod dynamixel;
+pub mod multi;
 pub(crate) mod port;
 pub mod reg;
 pub mod sim;

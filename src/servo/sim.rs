@@ -6,8 +6,9 @@ use flinch_sim::{
     Adapter, FaultSpec, Model as SimModel, ServoSetup, SharedSim, Sim, SimClock, SimConfig, SimPort,
 };
 
-use super::bus::{BusError, ErrorKind};
+use super::bus::{Bus, BusError, ErrorKind};
 use super::dynamixel::DynamixelBus;
+use super::multi::MultiBus;
 use crate::puppet::ServoModel;
 use crate::puppet::ServoSpec;
 use crate::settings::BusSettings;
@@ -19,8 +20,11 @@ pub struct SimOptions {
     pub wire_time: bool,
     /// The USB adapter between the bus and flinch (`--adapter`; default the wire alone).
     pub adapter: Adapter,
-    /// Faults to inject (dropped and corrupted replies, alerts, disconnects, reboots, stalls).
+    /// Faults to inject (dropped and corrupted replies, alerts, disconnects, reboots, stalls), on
+    /// every bus (a servo's own faults on the bus it is on).
     pub faults: FaultSpec,
+    /// Faults of one bus only, by bus index (`--bus-faults 1:unplug=2s..3s`).
+    pub bus_faults: Vec<(usize, FaultSpec)>,
     /// Seed of the fault injector's random numbers (a run is reproducible from it).
     pub seed: u64,
     /// Firmware every simulated servo reports (below 45/46 there is no Fast Sync Read).
@@ -40,6 +44,7 @@ impl Default for SimOptions {
             wire_time: true,
             adapter: Adapter::Ideal,
             faults: FaultSpec::none(),
+            bus_faults: Vec::new(),
             seed: 1,
             firmware: 52,
             initial_ticks: None,
@@ -104,7 +109,94 @@ pub fn sim_nominal(servos: &[ServoSpec]) -> Vec<flinch_sim::Nominal> {
         .collect()
 }
 
+/// A simulated puppet on one or several buses: one simulator and virtual clock per bus.
+pub(crate) struct SimBuses {
+    pub bus: Box<dyn Bus + Send>,
+    pub sims: Vec<(SharedSim, SimClock)>,
+}
+
+/// Builds the simulated `servos` on their `buses`, each bus its own simulator in lock-step with
+/// its own virtual clock (several buses work at once; before each transaction the clocks are
+/// brought to the latest of them, so one phase's transactions start together). `options`'
+/// faults apply to every bus (servo faults to their servo's bus), its `bus_faults` to theirs;
+/// bus `i` draws its random faults from seed + `i`.
+pub(crate) fn sim_buses(
+    servos: &[ServoSpec],
+    buses: &[BusSettings],
+    options: &SimOptions,
+    pacer: Option<Pacer>,
+) -> Result<SimBuses, SimBusesError> {
+    if let [bus] = buses {
+        let mut options = options.clone();
+        if let Some((_, extra)) = options.bus_faults.iter().find(|(i, _)| *i == 0) {
+            options.faults = merged(&options.faults, extra);
+        }
+        let b = sim_backend_paced(servos, bus, &options, pacer)?;
+        return Ok(SimBuses { bus: Box::new(b.bus), sims: vec![(b.sim, b.clock)] });
+    }
+    let mut ports: Vec<(Box<dyn Bus + Send>, Vec<u8>)> = Vec::with_capacity(buses.len());
+    let mut sims = Vec::with_capacity(buses.len());
+    for (i, bus) in buses.iter().enumerate() {
+        let index: Vec<usize> =
+            servos.iter().enumerate().filter(|(_, s)| bus.servos.contains(&s.id)).map(|(k, _)| k).collect();
+        let subset: Vec<ServoSpec> = index.iter().map(|&k| servos[k].clone()).collect();
+        let ids: Vec<u8> = subset.iter().map(|s| s.id).collect();
+        let mut faults = options.faults.clone();
+        for (_, extra) in options.bus_faults.iter().filter(|(b, _)| *b == i) {
+            faults = merged(&faults, extra);
+        }
+        faults.alerts.retain(|a| ids.contains(&a.id));
+        faults.reboots.retain(|a| ids.contains(&a.id));
+        let part = SimOptions {
+            faults,
+            bus_faults: Vec::new(),
+            seed: options.seed.wrapping_add(i as u64),
+            initial_ticks: options.initial_ticks.as_ref().map(|t| index.iter().map(|&k| t[k]).collect()),
+            ..options.clone()
+        };
+        let b = sim_backend_paced(&subset, bus, &part, pacer.clone())?;
+        ports.push((Box::new(b.bus), ids));
+        sims.push((b.sim, b.clock));
+    }
+    let clocks: Vec<SimClock> = sims.iter().map(|(_, c)| c.clone()).collect();
+    let together = Box::new(move || {
+        let latest = clocks.iter().map(SimClock::now).max().unwrap_or_default();
+        for c in &clocks {
+            c.advance_to(latest);
+        }
+    });
+    let bus = MultiBus::new(ports)?.with_before_each(together);
+    Ok(SimBuses { bus: Box::new(bus), sims })
+}
+
+/// Why the simulated buses could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum SimBusesError {
+    /// A simulator refused its configuration.
+    #[error("simulator")]
+    Sim(#[from] flinch_sim::SimError),
+    /// The buses could not be driven together (their I/O threads).
+    #[error(transparent)]
+    Bus(#[from] BusError),
+}
+
+/// `a` with `b`'s faults added (`b`'s probabilities where it sets them).
+fn merged(a: &FaultSpec, b: &FaultSpec) -> FaultSpec {
+    let pick = |x: f64, y: f64| if y > 0.0 { y } else { x };
+    let mut m = a.clone();
+    m.timeout = pick(a.timeout, b.timeout);
+    m.crc = pick(a.crc, b.crc);
+    m.garbage = pick(a.garbage, b.garbage);
+    m.alerts.extend_from_slice(&b.alerts);
+    m.disconnects.extend_from_slice(&b.disconnects);
+    m.reboots.extend_from_slice(&b.reboots);
+    m.unplugs.extend_from_slice(&b.unplugs);
+    m.stalls.extend_from_slice(&b.stalls);
+    m
+}
+
 /// Builds the simulated `servos` at the bus's baud rate, in lock-step with a virtual clock.
+#[cfg(test)]
 pub(crate) fn sim_backend(
     servos: &[ServoSpec],
     bus: &BusSettings,
@@ -164,7 +256,7 @@ mod tests {
             crate::config::PuppetFile::default_puppet(None).unwrap();
         let truths = flinch_sim::truth::random_truths(3, &sim_nominal(&config.servos));
         let options = SimOptions { truths: truths.clone(), ..SimOptions::default() };
-        let b = sim_backend(&config.servos, &settings.bus, &options).unwrap();
+        let b = sim_backend(&config.servos, &settings.buses[0], &options).unwrap();
         let mut sim = b.sim.lock();
         for (id, truth) in &truths {
             let servo = sim.servo(*id).unwrap();
@@ -185,8 +277,9 @@ mod tests {
         let mut initial = vec![2048; config.servos.len()];
         initial[elbow] = 1500; // outside the elbow's 2048..=3755
         let options = SimOptions { initial_ticks: Some(initial), ..SimOptions::default() };
-        let mut b = sim_backend(&config.servos, &settings.bus, &options).unwrap();
-        let prepared = prepare(&mut b.bus, &config.servos, &settings.bus, StartupOptions::default()).unwrap();
+        let mut b = sim_backend(&config.servos, &settings.buses[0], &options).unwrap();
+        let prepared =
+            prepare(&mut b.bus, &config.servos, &settings.buses, StartupOptions::default()).unwrap();
         assert!(prepared.fast_sync_read);
         assert_eq!(prepared.outside_limits, [(4, 1500, 2048)]);
         let sim = b.sim.lock();
@@ -219,9 +312,9 @@ mod tests {
     fn read_cycle_us(adapter: Adapter, fast_sync_read: bool) -> u128 {
         let crate::config::PuppetFile { puppet: config, settings } =
             crate::config::PuppetFile::default_puppet(None).unwrap();
-        assert_eq!((config.servos.len(), settings.bus.baud_rate), (23, 1_000_000));
+        assert_eq!((config.servos.len(), settings.buses[0].baud_rate), (23, 1_000_000));
         let options = SimOptions { adapter, ..SimOptions::default() };
-        let mut b = sim_backend(&config.servos, &settings.bus, &options).unwrap();
+        let mut b = sim_backend(&config.servos, &settings.buses[0], &options).unwrap();
         b.bus.set_fast_sync_read(fast_sync_read);
         {
             let mut sim = b.sim.lock();
@@ -262,10 +355,10 @@ mod tests {
     fn a_wrong_model_is_named() {
         let crate::config::PuppetFile { puppet: config, settings } =
             crate::config::PuppetFile::default_puppet(None).unwrap();
-        let mut b = sim_backend(&config.servos, &settings.bus, &SimOptions::default()).unwrap();
+        let mut b = sim_backend(&config.servos, &settings.buses[0], &SimOptions::default()).unwrap();
         // Pretend servo 4 is an XL330 by rewriting its model number in the sim.
         b.sim.lock().servo_mut(4).unwrap().poke(u16::from(reg::MODEL_NUMBER.addr), &1200u16.to_le_bytes());
-        match prepare(&mut b.bus, &config.servos, &settings.bus, StartupOptions::default()) {
+        match prepare(&mut b.bus, &config.servos, &settings.buses, StartupOptions::default()) {
             Err(e @ StartupError::ModelMismatch { id: 4, found: 1200, .. }) => {
                 assert!(e.to_string().contains("servo id 4 is model number 1200 (XL330-M288)"), "{e}");
             }
@@ -278,10 +371,10 @@ mod tests {
         let crate::config::PuppetFile { puppet: mut config, settings } =
             crate::config::PuppetFile::default_puppet(None).unwrap();
         let sim_config = config.clone();
-        let mut b = sim_backend(&sim_config.servos, &settings.bus, &SimOptions::default()).unwrap();
+        let mut b = sim_backend(&sim_config.servos, &settings.buses[0], &SimOptions::default()).unwrap();
         config.servos[0].id = 40;
         config.servos[1].id = 41;
-        match prepare(&mut b.bus, &config.servos, &settings.bus, StartupOptions::default()) {
+        match prepare(&mut b.bus, &config.servos, &settings.buses, StartupOptions::default()) {
             Err(e @ StartupError::Missing { .. }) => {
                 assert!(e.to_string().starts_with("servo id 40, 41 did not answer"), "{e}");
             }
@@ -294,8 +387,9 @@ mod tests {
         let crate::config::PuppetFile { puppet: config, settings } =
             crate::config::PuppetFile::default_puppet(None).unwrap();
         let options = SimOptions { firmware: 44, ..SimOptions::default() };
-        let mut b = sim_backend(&config.servos, &settings.bus, &options).unwrap();
-        let prepared = prepare(&mut b.bus, &config.servos, &settings.bus, StartupOptions::default()).unwrap();
+        let mut b = sim_backend(&config.servos, &settings.buses[0], &options).unwrap();
+        let prepared =
+            prepare(&mut b.bus, &config.servos, &settings.buses, StartupOptions::default()).unwrap();
         assert!(!prepared.fast_sync_read);
         assert!(!b.bus.fast_sync_read());
         assert_eq!(b.sim.lock().instruction_count(flinch_sim::Instruction::FastSyncRead), 0);

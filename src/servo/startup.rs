@@ -72,14 +72,16 @@ fn retry<T>(f: impl FnMut() -> Result<T, BusError>) -> Result<T, BusError> {
     super::bus::retry(ATTEMPTS, f)
 }
 
-/// Prepares every servo of `servos` on `bus` and enables torque. On return each servo holds its
-/// present position (clamped into its limits) at a low Profile Velocity.
+/// Prepares every servo of `servos` on `bus` (one bus, or several as one) and enables torque;
+/// `buses` says which bus each servo is on, for its Return Delay Time. On return each servo
+/// holds its present position (clamped into its limits) at a low Profile Velocity.
 pub fn prepare(
     bus: &mut dyn Bus,
     servos: &[ServoSpec],
-    settings: &BusSettings,
+    buses: &[BusSettings],
     options: StartupOptions,
 ) -> Result<Prepared, StartupError> {
+    let bus_of = |id: u8| buses.iter().find(|b| b.servos.contains(&id)).unwrap_or(&buses[0]);
     bus.set_read_timeout(options.timeout)?;
     let specs = servos;
     let mut servos = Vec::with_capacity(specs.len());
@@ -107,7 +109,8 @@ pub fn prepare(
         }
     }
     if !missing.is_empty() {
-        return Err(StartupError::Missing { ids: missing, baud_rate: settings.baud_rate });
+        let baud_rate = bus_of(missing[0]).baud_rate;
+        return Err(StartupError::Missing { ids: missing, baud_rate });
     }
     let fast_sync_read =
         specs.iter().zip(&servos).all(|(spec, info)| info.firmware >= spec.model.fast_sync_read_firmware());
@@ -118,7 +121,7 @@ pub fn prepare(
         retry(|| bus.write(id, reg::TORQUE_ENABLE, 0))?;
     }
     for spec in specs {
-        program_eeprom(bus, spec, settings)?;
+        program_eeprom(bus, spec, bus_of(spec.id))?;
     }
 
     // Hold each servo where it is: goal = present, clamped into its limits, reached slowly.
@@ -184,7 +187,7 @@ pub(crate) fn restore_servo(
 ) -> Result<(), BusError> {
     let id = spec.id;
     retry(|| bus.write(id, reg::TORQUE_ENABLE, 0))?;
-    program_eeprom(bus, spec, &settings.bus)?;
+    program_eeprom(bus, spec, settings.bus_of(id))?;
     let units = rad_s_to_velocity_units(spec.velocity_limit_rad_s);
     retry(|| bus.write(id, reg::PROFILE_VELOCITY, units))?;
     rearm_watchdog(bus, id, settings.safety.watchdog_ms)?;

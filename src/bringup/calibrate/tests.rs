@@ -84,7 +84,7 @@ fn assembled(seed: u64) -> (Puppet, Vec<(u8, Truth)>, SimBackend) {
     let file = PuppetFile::default_puppet(None).unwrap();
     let truths = flinch_sim::truth::random_truths(seed, &sim_nominal(&file.puppet.servos));
     let options = SimOptions { truths: truths.clone(), ..SimOptions::default() };
-    let sim = sim_backend(&file.puppet.servos, &file.settings.bus, &options).unwrap();
+    let sim = sim_backend(&file.puppet.servos, &file.settings.buses[0], &options).unwrap();
     (file.puppet, truths, sim)
 }
 

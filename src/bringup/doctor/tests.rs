@@ -15,7 +15,7 @@ fn default() -> (Puppet, RunSettings) {
 
 /// A simulated bus of `servos` at `baud`.
 fn bus_of(servos: &[ServoSpec], settings: &RunSettings, baud: u32, options: &SimOptions) -> SimBackend {
-    let bus = BusSettings { baud_rate: baud, ..settings.bus.clone() };
+    let bus = BusSettings { baud_rate: baud, ..settings.buses[0].clone() };
     sim_backend(servos, &bus, options).unwrap()
 }
 
@@ -30,8 +30,8 @@ fn failures(findings: &[Finding]) -> Vec<&Finding> {
 #[test]
 fn a_fresh_simulated_puppet_passes_with_eeprom_warnings_only() {
     let (puppet, settings) = default();
-    let mut sim = bus_of(&puppet.servos, &settings, settings.bus.baud_rate, &SimOptions::default());
-    let findings = diagnose(&mut sim.bus, &puppet, &settings, &no_usb());
+    let mut sim = bus_of(&puppet.servos, &settings, settings.buses[0].baud_rate, &SimOptions::default());
+    let findings = diagnose(&mut sim.bus, &puppet, &settings, 0, &no_usb());
     assert!(passes(&findings), "{findings:#?}");
     assert!(failures(&findings).is_empty());
     let check = |c: &'static str| findings.iter().filter(move |f| f.check == c);
@@ -66,14 +66,14 @@ fn each_planted_problem_is_found_and_named() {
     let mut extra = servos[0].clone();
     extra.id = 40;
     servos.push(extra);
-    let mut sim = bus_of(&servos, &settings, settings.bus.baud_rate, &SimOptions::default());
+    let mut sim = bus_of(&servos, &settings, settings.buses[0].baud_rate, &SimOptions::default());
     sim.sim.lock().inject_alert(7);
     sim.sim.lock().servo_mut(9).unwrap().poke(6, &[40]);
     // Servo 11's Min Voltage Limit above its supply; servo 12's Temperature Limit 5 °C above
     // its 30 °C.
     sim.sim.lock().servo_mut(11).unwrap().poke(34, &160u16.to_le_bytes());
     sim.sim.lock().servo_mut(12).unwrap().poke(31, &[35]);
-    let findings = diagnose(&mut sim.bus, &puppet, &settings, &no_usb());
+    let findings = diagnose(&mut sim.bus, &puppet, &settings, 0, &no_usb());
     assert!(!passes(&findings));
     let about = |id: u8, check: &str| {
         findings
@@ -120,7 +120,7 @@ fn each_planted_problem_is_found_and_named() {
 fn servos_at_another_baud_rate_are_found_there() {
     let (puppet, settings) = default();
     let mut sim = bus_of(&puppet.servos, &settings, 57_600, &SimOptions::default());
-    let findings = diagnose(&mut sim.bus, &puppet, &settings, &no_usb());
+    let findings = diagnose(&mut sim.bus, &puppet, &settings, 0, &no_usb());
     let baud = findings.iter().find(|f| f.check == "baud_rate").unwrap();
     assert_eq!(baud.status, Status::Fail);
     assert!(
@@ -143,9 +143,9 @@ fn servos_at_another_baud_rate_are_found_there() {
 #[test]
 fn nothing_answering_is_one_failure() {
     let (puppet, settings) = default();
-    let mut sim = bus_of(&puppet.servos[..1], &settings, settings.bus.baud_rate, &SimOptions::default());
+    let mut sim = bus_of(&puppet.servos[..1], &settings, settings.buses[0].baud_rate, &SimOptions::default());
     sim.sim.lock().start_disconnect();
-    let findings = diagnose(&mut sim.bus, &puppet, &settings, &no_usb());
+    let findings = diagnose(&mut sim.bus, &puppet, &settings, 0, &no_usb());
     assert_eq!(failures(&findings).len(), 1, "{findings:#?}");
     assert!(failures(&findings)[0].detail.contains("no servo answers at any X-series baud rate"));
 }

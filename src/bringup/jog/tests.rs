@@ -8,8 +8,8 @@ use crate::servo::sim::{SimBackend, SimOptions, sim_backend};
 
 fn setup() -> (Puppet, BusSettings, SimBackend) {
     let file = PuppetFile::default_puppet(None).unwrap();
-    let sim = sim_backend(&file.puppet.servos, &file.settings.bus, &SimOptions::default()).unwrap();
-    (file.puppet, file.settings.bus, sim)
+    let sim = sim_backend(&file.puppet.servos, &file.settings.buses[0], &SimOptions::default()).unwrap();
+    (file.puppet, file.settings.buses[0].clone(), sim)
 }
 
 /// A sleep on the simulator's clock, counting the time it spent.
