@@ -172,6 +172,18 @@ impl RunSettings {
         self.buses.iter().find(|b| b.servos.contains(&id)).unwrap_or(&self.buses[0])
     }
 
+    /// The bus all of `ids` are on, on a puppet of several buses; `None` with one bus or when
+    /// they are spread over several.
+    #[must_use]
+    pub fn bus_index_of_all(&self, ids: &[u8]) -> Option<u8> {
+        if self.buses.len() < 2 {
+            return None;
+        }
+        let of = |id: &u8| self.buses.iter().position(|b| b.servos.contains(id));
+        let first = of(ids.first()?)?;
+        ids.iter().all(|id| of(id) == Some(first)).then(|| u8::try_from(first).ok()).flatten()
+    }
+
     /// Splits a one-bus puppet's servos over `n` buses by limb (`--buses N`). The groups — each
     /// leg, each arm, and the trunk with the head — are dealt largest first, each to the bus
     /// with the fewest servos so far (the lowest-numbered on a tie); the buses keep the first

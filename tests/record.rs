@@ -81,7 +81,7 @@ fn samples() -> Vec<Sample> {
                 0 => s.push_event(Event::BehaviorStart(Behaviors::WALK)),
                 1234 => {
                     s.read_ok = false;
-                    s.push_event(Event::Fault { kind: FaultKind::Checksum, id: Some(3), code: 0 });
+                    s.push_event(Event::Fault { kind: FaultKind::Checksum, id: Some(3), code: 0, bus: None });
                 }
                 2000 => s.push_event(Event::EStop { torque_off: true }),
                 2100 => s.push_event(Event::Reset),

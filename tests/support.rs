@@ -62,11 +62,19 @@ pub fn python() -> String {
 pub struct SimServer {
     pub child: std::process::Child,
     pub path: PathBuf,
+    /// Every bus's pty, in bus order (`path` is the first).
+    pub paths: Vec<PathBuf>,
 }
 
 impl SimServer {
     /// Starts `flinch sim --pty` with extra arguments and waits for its path.
     pub fn start(extra: &[&str]) -> SimServer {
+        SimServer::start_buses(1, extra)
+    }
+
+    /// Starts `flinch sim --pty` with extra arguments that give its puppet `buses` buses and
+    /// waits for their paths, one a line.
+    pub fn start_buses(buses: usize, extra: &[&str]) -> SimServer {
         use std::io::BufRead;
         let mut child = Command::new(env!("CARGO_BIN_EXE_flinch"))
             .args(["sim", "--pty"])
@@ -76,12 +84,16 @@ impl SimServer {
             .stderr(std::process::Stdio::null())
             .spawn()
             .expect("start flinch sim --pty");
-        let stdout = child.stdout.take().unwrap();
-        let mut line = String::new();
-        std::io::BufReader::new(stdout).read_line(&mut line).expect("read the pty path");
-        let path = PathBuf::from(line.trim());
-        assert!(path.exists(), "flinch sim printed {line:?}");
-        SimServer { child, path }
+        let mut stdout = std::io::BufReader::new(child.stdout.take().unwrap());
+        let mut paths = Vec::new();
+        for _ in 0..buses {
+            let mut line = String::new();
+            stdout.read_line(&mut line).expect("read the pty path");
+            let path = PathBuf::from(line.trim());
+            assert!(path.exists(), "flinch sim printed {line:?}");
+            paths.push(path);
+        }
+        SimServer { child, path: paths[0].clone(), paths }
     }
 }
 

@@ -4,6 +4,7 @@
 mod alloc_count;
 mod bringup;
 mod bus;
+mod buses;
 mod cli;
 mod faults;
 mod foxglove;

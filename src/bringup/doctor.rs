@@ -250,21 +250,28 @@ pub fn diagnose(
     }
     for f in found.iter().filter(|f| !on_bus.iter().any(|s| s.id == f.id)) {
         let elsewhere = settings.buses.iter().position(|b| b.servos.contains(&f.id));
-        out.push(
-            Finding::new(
+        let finding = match elsewhere {
+            Some(b) => Finding::new(
                 Status::Warn,
                 "servo",
                 Some(f.id),
-                match elsewhere {
-                    Some(b) => format!(
-                        "answers (model number {}) here, but the puppet has it on bus {b}",
-                        f.model_number
-                    ),
-                    None => format!("answers (model number {}) but is not in the puppet", f.model_number),
-                },
+                format!(
+                    "answers (model number {}) here, but the puppet has it on bus {b} ({})",
+                    f.model_number, settings.buses[b].port
+                ),
             )
-            .fix("add it to the puppet file, or give it another ID or bus if it belongs elsewhere"),
-        );
+            .fix(format!(
+                "give the ports in bus order (is this the adapter of bus {b}?), or list the servo in {key} servos"
+            )),
+            None => Finding::new(
+                Status::Warn,
+                "servo",
+                Some(f.id),
+                format!("answers (model number {}) but is not in the puppet", f.model_number),
+            )
+            .fix("add it to the puppet file, or give it another ID if it belongs elsewhere"),
+        };
+        out.push(finding);
     }
     if !present.is_empty() {
         out.push(Finding::new(

@@ -449,3 +449,77 @@ fn faulty_segment_geometry_fails_only_when_the_meshes_are_asked_for() {
     assert!(text.contains("99999"), "{text}");
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+/// `[bus]` replaced by two `[[bus]]` tables with `first` and `second` as their bodies.
+fn two_buses(first: &str, second: &str) -> String {
+    BASE.replacen("[bus]\nbaud_rate = 1_000_000\n", &format!("[[bus]]\n{first}\n\n[[bus]]\n{second}\n"), 1)
+}
+
+#[test]
+fn several_buses_each_with_port_rate_and_servos() {
+    let text = two_buses(
+        "port = \"/dev/ttyUSB0\"\nbaud_rate = 4_000_000\nservos = [3, 1]",
+        "port = \"/dev/ttyUSB1\"\nservos = [2]",
+    );
+    let c = parse(&text).unwrap();
+    let buses: Vec<(&str, u32, &[u8])> =
+        c.settings.buses.iter().map(|b| (b.port.as_str(), b.baud_rate, b.servos.as_slice())).collect();
+    // A bus's servos are kept in the puppet's servo order, whatever the list's.
+    assert_eq!(buses, [("/dev/ttyUSB0", 4_000_000, &[1, 3][..]), ("/dev/ttyUSB1", 1_000_000, &[2][..])]);
+    assert_eq!(c.settings.bus_of(2).port, "/dev/ttyUSB1");
+}
+
+#[test]
+fn several_buses_errors_name_the_bus() {
+    let cases: [(String, u32, u32, &str, &str); 6] = [
+        (
+            two_buses("port = \"/dev/a\"\nservos = [1, 2]", "servos = [3]"),
+            7,
+            1,
+            "bus[1]",
+            "bus 1 has no port",
+        ),
+        (
+            two_buses("port = \"/dev/a\"\nservos = [1, 2]", "port = \"/dev/a\"\nservos = [3]"),
+            8,
+            8,
+            "bus[1].port",
+            "bus 1's port /dev/a is bus 0's too",
+        ),
+        (
+            two_buses("port = \"/dev/a\"\nservos = [1, 2]", "port = \"/dev/b\""),
+            7,
+            1,
+            "bus[1]",
+            "bus 1 lists no servos",
+        ),
+        (
+            two_buses("port = \"/dev/a\"\nservos = [1, 2]", "port = \"/dev/b\"\nservos = [3, 9]"),
+            9,
+            10,
+            "bus[1].servos",
+            "bus 1 lists servo 9, which no [[servo]] has",
+        ),
+        (
+            two_buses("port = \"/dev/a\"\nservos = [1, 2]", "port = \"/dev/b\"\nservos = [2, 3]"),
+            9,
+            10,
+            "bus[1].servos",
+            "bus 1 lists servo 2, which is on bus 0 already",
+        ),
+        (
+            two_buses("port = \"/dev/a\"\nservos = [1]", "port = \"/dev/b\"\nservos = [3]"),
+            3,
+            1,
+            "bus",
+            "servo 2 is on none of the 2 buses",
+        ),
+    ];
+    for (text, line, column, key, message) in cases {
+        let e = parse(&text).map(|_| ()).unwrap_err();
+        assert!(e.to_string().contains(message), "{e}");
+        assert_at(&e, line, column, key);
+    }
+    let e = error_with("[bus]\nbaud_rate = 1_000_000", "bus = []");
+    assert!(matches!(e.kind, ConfigErrorKind::NoBuses), "{e}");
+}

@@ -551,7 +551,12 @@ pub(crate) mod synthetic {
                 match tick {
                     700 => {
                         s.read_ok = false;
-                        s.push_event(Event::Fault { kind: FaultKind::Timeout, id: Some(12), code: 0 });
+                        s.push_event(Event::Fault {
+                            kind: FaultKind::Timeout,
+                            id: Some(12),
+                            code: 0,
+                            bus: None,
+                        });
                     }
                     1000 => s.push_event(Event::EStop { torque_off: false }),
                     1100 => s.push_event(Event::Reset),

@@ -208,6 +208,9 @@ pub enum EventData {
         /// The status error code for `status`, the number of servos found for `watchdog`, the
         /// tracking error in degrees (saturating at 255) for `tracking`; 0 otherwise.
         code: u8,
+        /// The bus whose transaction failed, on a puppet of several (counted from 0).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        bus: Option<u8>,
     },
     /// The bus answers again after an outage.
     Reconnected {
@@ -278,7 +281,9 @@ impl EventData {
         match *event {
             Event::BehaviorStart(b) => EventData::BehaviorStart { behavior: b.to_string() },
             Event::BehaviorStop(b) => EventData::BehaviorStop { behavior: b.to_string() },
-            Event::Fault { kind, id, code } => EventData::Fault { kind: kind.name().to_owned(), id, code },
+            Event::Fault { kind, id, code, bus } => {
+                EventData::Fault { kind: kind.name().to_owned(), id, code, bus }
+            }
             Event::Reconnected { outage_ms, reopened } => EventData::Reconnected { outage_ms, reopened },
             Event::AlertReboot { id, attempt, ok } => EventData::AlertReboot { id, attempt, ok },
             Event::HardwareError { id, status, limp } => EventData::HardwareError { id, status, limp },
@@ -639,7 +644,7 @@ mod tests {
         let mut s = Sample::default();
         s.push_event(Event::BehaviorStart(Behaviors::WALK));
         s.push_event(Event::BehaviorStop(Behaviors(Behaviors::WALK.0 | Behaviors::REFLEX.0)));
-        s.push_event(Event::Fault { kind: FaultKind::Timeout, id: Some(3), code: 0 });
+        s.push_event(Event::Fault { kind: FaultKind::Timeout, id: Some(3), code: 0, bus: None });
         s.push_event(Event::HardwareError { id: 3, status: 0x20, limp: true });
         s.push_event(Event::EStop { torque_off: false });
         s.push_event(Event::Reset);

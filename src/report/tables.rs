@@ -200,9 +200,13 @@ pub(crate) fn idle_table(data: &RunData, out: &mut String) {
 
 fn event_detail(ev: &EventRecord) -> (String, String) {
     match &ev.data {
-        EventData::Fault { kind, id, code } => (
+        EventData::Fault { kind, id, code, bus } => (
             format!("fault: {kind}"),
-            format!("servo {}, code {code}", id.map_or("–".into(), |i| i.to_string())),
+            format!(
+                "{}servo {}, code {code}",
+                bus.map_or(String::new(), |b| format!("bus {b}, ")),
+                id.map_or("–".into(), |i| i.to_string())
+            ),
         ),
         EventData::HardwareError { id, status, limp } => (
             "hardware error".into(),

@@ -32,6 +32,10 @@ pub fn fault_kind(kind: ErrorKind) -> FaultKind {
     }
 }
 
+fn port_number(e: &BusError) -> Option<u8> {
+    e.bus.and_then(|b| u8::try_from(b).ok())
+}
+
 /// A bus whose failures are recorded as events for the samples.
 pub struct Link<'a> {
     bus: &'a mut dyn Bus,
@@ -42,6 +46,8 @@ pub struct Link<'a> {
     gone: bool,
     /// With several ports, which were gone after the last transaction.
     ports_gone: [bool; crate::servo::multi::MAX_BUSES],
+    /// With several ports, which failed in the last transaction.
+    ports_failed: [bool; crate::servo::multi::MAX_BUSES],
 }
 
 impl<'a> Link<'a> {
@@ -54,6 +60,7 @@ impl<'a> Link<'a> {
             lost: 0,
             gone: false,
             ports_gone: [false; crate::servo::multi::MAX_BUSES],
+            ports_failed: [false; crate::servo::multi::MAX_BUSES],
         }
     }
 
@@ -68,6 +75,19 @@ impl<'a> Link<'a> {
     #[must_use]
     pub fn is_partly_gone(&self) -> bool {
         !self.gone && self.ports_gone.iter().any(|&g| g)
+    }
+
+    /// " on bus 1" (" on buses 1, 3") when the last transaction failed on some of several
+    /// ports; empty otherwise. For log messages.
+    #[must_use]
+    pub fn failed_ports(&self) -> String {
+        let failed: Vec<String> =
+            self.ports_failed.iter().enumerate().filter(|(_, f)| **f).map(|(p, _)| p.to_string()).collect();
+        match failed.len() {
+            0 => String::new(),
+            1 => format!(" on bus {}", failed[0]),
+            _ => format!(" on buses {}", failed.join(", ")),
+        }
     }
 
     /// Adds an event of the loop's own (an alert, a recovery) in order with the bus's.
@@ -101,7 +121,7 @@ impl<'a> Link<'a> {
 
     fn fault(&mut self, e: &BusError) {
         let code = if let ErrorKind::Status { code } = e.kind() { code } else { 0 };
-        self.push(Event::Fault { kind: fault_kind(e.kind()), id: e.id, code });
+        self.push(Event::Fault { kind: fault_kind(e.kind()), id: e.id, code, bus: port_number(e) });
     }
 
     fn record<T>(&mut self, result: Result<T, BusError>) -> Result<T, BusError> {
@@ -120,7 +140,7 @@ impl<'a> Link<'a> {
                     self.gone = true;
                 }
                 let code = if let ErrorKind::Status { code } = e.kind() { code } else { 0 };
-                self.push(Event::Fault { kind, id: e.id, code });
+                self.push(Event::Fault { kind, id: e.id, code, bus: port_number(e) });
             }
         }
         result
@@ -130,8 +150,10 @@ impl<'a> Link<'a> {
     /// vanished port once per outage of its own.
     fn record_ports<T>(&mut self, result: Result<T, BusError>, ports: usize) -> Result<T, BusError> {
         let was = self.ports_gone;
+        self.ports_failed = [false; crate::servo::multi::MAX_BUSES];
         let seen = |link: &mut Link<'_>, e: &BusError| {
             let port = e.bus.unwrap_or(0).min(ports - 1);
+            link.ports_failed[port] = true;
             if !(e.kind() == ErrorKind::Disconnected && was[port]) {
                 link.fault(e);
             }
@@ -166,7 +188,7 @@ impl Bus for Link<'_> {
     fn ping(&mut self, id: u8) -> Result<Option<ServoInfo>, BusError> {
         let r = self.bus.ping(id);
         if let Ok(None) = r {
-            self.push(Event::Fault { kind: FaultKind::Timeout, id: Some(id), code: 0 });
+            self.push(Event::Fault { kind: FaultKind::Timeout, id: Some(id), code: 0, bus: None });
         }
         self.record(r)
     }

@@ -680,7 +680,7 @@ impl Loop {
             } else {
                 let ok = link.write_goals(&self.goal_ids, &self.goal_ticks).is_ok();
                 if !ok && rate_limited(&mut self.last_fault_log, c1) {
-                    tracing::warn!("tick {}: the goals did not go out", self.tick);
+                    tracing::warn!("tick {}: the goals did not go out{}", self.tick, link.failed_ports());
                 }
                 Some(ok)
             };
@@ -775,8 +775,9 @@ impl Loop {
         let since = *self.failing_since.get_or_insert(r0);
         if rate_limited(&mut self.last_fault_log, r1) {
             tracing::warn!(
-                "tick {}: read failed{} ({} failed reads so far)",
+                "tick {}: read failed{}{} ({} failed reads so far)",
                 self.tick,
+                link.failed_ports(),
                 if link.is_gone() { ": the port is gone" } else { "" },
                 self.read_faults
             );
@@ -784,8 +785,9 @@ impl Loop {
         let limit = self.settings.safety.max_failed_reads;
         if self.outage.is_none() && self.controller.consecutive_failed_reads() + 1 >= limit {
             tracing::error!(
-                "tick {}: the bus has not answered {limit} times in a row{}: {}",
+                "tick {}: the bus has not answered {limit} times in a row{}{}: {}",
                 self.tick,
+                link.failed_ports(),
                 if link.is_gone() { " (the port is gone)" } else { "" },
                 if self.settings.safety.reconnect_timeout_s > 0.0 {
                     format!("reconnecting for up to {} s", self.settings.safety.reconnect_timeout_s)
@@ -851,7 +853,7 @@ impl Loop {
                 continue;
             }
             let id = self.ids[i];
-            link.push(Event::Fault { kind: crate::tick::FaultKind::Alert, id: Some(id), code: 0 });
+            link.push(Event::Fault { kind: crate::tick::FaultKind::Alert, id: Some(id), code: 0, bus: None });
             let status = retry(SETUP_ATTEMPTS, || link.hardware_error_status(id)).unwrap_or(0);
             self.on_alert(link, i, status, t_s);
         }

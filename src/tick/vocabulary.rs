@@ -219,6 +219,8 @@ pub enum Event {
         id: Option<u8>,
         /// Kind-specific number (see the variant).
         code: u8,
+        /// The bus whose transaction failed, on a puppet of several (counted from 0).
+        bus: Option<u8>,
     },
     /// The bus answers again after an outage of `outage_ms` (the port was opened anew when
     /// `reopened`); the servos were checked and resume from where they are.

@@ -51,7 +51,7 @@ impl Loop {
             let id = self.ids[i];
             let (torque, hw, wd) = (self.check[0][i], self.check[1][i], self.check[2][i]);
             if hw != 0 && !self.alerted[i] {
-                link.push(Event::Fault { kind: FaultKind::Alert, id: Some(id), code: 0 });
+                link.push(Event::Fault { kind: FaultKind::Alert, id: Some(id), code: 0, bus: None });
                 self.on_alert(link, i, hw, t_s);
                 recovered = true;
             } else if wd == WATCHDOG_EXPIRED {
@@ -68,7 +68,7 @@ impl Loop {
                 tracing::error!(
                     "servo {id} lost its settings (torque off, Bus Watchdog 0): it rebooted or lost power; setting it up again"
                 );
-                link.push(Event::Fault { kind: FaultKind::ServoReset, id: Some(id), code: 0 });
+                link.push(Event::Fault { kind: FaultKind::ServoReset, id: Some(id), code: 0, bus: None });
                 self.restore(link, i);
                 recovered = true;
             } else if suspects.is_some_and(|s| s[i]) {
@@ -84,6 +84,7 @@ impl Loop {
                     kind: FaultKind::Tracking,
                     id: Some(id),
                     code: error_deg.round().clamp(0.0, 255.0) as u8,
+                    bus: None,
                 });
             }
         }
@@ -97,6 +98,7 @@ impl Loop {
                 kind: FaultKind::Watchdog,
                 id: tripped.first().copied().filter(|_| tripped.len() == 1),
                 code: u8::try_from(tripped.len()).unwrap_or(u8::MAX),
+                bus: self.settings.bus_index_of_all(&tripped),
             });
         }
         if recovered {
