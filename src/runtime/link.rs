@@ -232,6 +232,10 @@ impl Bus for Link<'_> {
         self.bus.use_fast_sync_read(enabled);
     }
 
+    fn set_io_priority(&mut self, priority: u8) -> Result<(), BusError> {
+        self.bus.set_io_priority(priority)
+    }
+
     fn port_count(&self) -> usize {
         self.bus.port_count()
     }

@@ -165,7 +165,8 @@ fn pin_to_cpu(cpu: usize) -> Result<(), i32> {
     if rc == 0 { Ok(()) } else { Err(errno()) }
 }
 
-fn set_fifo_priority(priority: u8) -> Result<(), i32> {
+/// Puts the calling thread under `SCHED_FIFO` at `priority`; the error number when refused.
+pub(crate) fn set_fifo_priority(priority: u8) -> Result<(), i32> {
     // SAFETY: these take a policy and return a number.
     let (min, max) = unsafe {
         (libc::sched_get_priority_min(libc::SCHED_FIFO), libc::sched_get_priority_max(libc::SCHED_FIFO))

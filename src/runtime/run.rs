@@ -356,6 +356,13 @@ pub fn run(
     for w in &rt_report.warnings {
         tracing::warn!("{w}");
     }
+    // The buses' I/O threads (several buses) are waited for every cycle: they run as the loop.
+    if let Some(priority) = options.realtime.priority
+        && rt_report.applied.contains(&super::rt::RtStep::Priority(priority))
+        && let Err(e) = link.set_io_priority(priority)
+    {
+        tracing::warn!("{e}; the bus I/O threads continue without");
+    }
     if let Some(ready) = inputs.on_ready.take() {
         ready();
     }

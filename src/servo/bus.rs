@@ -205,6 +205,13 @@ pub trait Bus {
     /// ports, the other ports that failed), handed to `f` in port order.
     fn drain_more_errors(&mut self, _f: &mut dyn FnMut(BusError)) {}
 
+    /// Runs the bus's own I/O threads (a bus of several ports has one per port) at
+    /// `SCHED_FIFO` priority `priority`, as the control thread that waits for them. A bus
+    /// without threads of its own has nothing to do.
+    fn set_io_priority(&mut self, _priority: u8) -> Result<(), BusError> {
+        Ok(())
+    }
+
     /// Chooses Fast Sync Read (when every servo's firmware has it) or Sync Read for
     /// [`Bus::read_positions`]. Buses with only one way of reading ignore it.
     fn use_fast_sync_read(&mut self, _enabled: bool) {}

@@ -42,6 +42,8 @@ enum Job {
     Read,
     Write,
     ReadU8s(Register<u8>),
+    /// Run at this SCHED_FIFO priority.
+    Priority(u8),
     Stop,
 }
 
@@ -118,6 +120,14 @@ fn worker(shared: &Shared) {
             Job::Read => bus.read_positions(ids, readings),
             Job::Write => bus.write_goals(ids, goals),
             Job::ReadU8s(register) => bus.read_u8s(ids, register, bytes),
+            Job::Priority(p) => crate::runtime::rt::set_fifo_priority(p).map_err(|errno| {
+                BusError::new(
+                    ErrorKind::Io,
+                    "raise the I/O thread's priority",
+                    None,
+                    format!("SCHED_FIFO priority {p}: {}", std::io::Error::from_raw_os_error(errno)),
+                )
+            }),
             Job::Stop => return,
         };
         port.done = true;
@@ -457,6 +467,18 @@ impl Bus for MultiBus {
 
     fn set_bus_watchdog(&mut self, ids: &[u8], period: Duration) -> Result<(), BusError> {
         self.on_ids(ids, &[], "bus watchdog", |b, ids, _| b.set_bus_watchdog(ids, period))
+    }
+
+    fn set_io_priority(&mut self, priority: u8) -> Result<(), BusError> {
+        let mut first = None;
+        for p in 0..self.workers.len() {
+            let port = self.workers[p].port();
+            self.workers[p].start(port, Job::Priority(priority));
+            if let Err(e) = self.workers[p].finish() {
+                first.get_or_insert(on_port(e, p));
+            }
+        }
+        first.map_or(Ok(()), Err)
     }
 
     fn port_count(&self) -> usize {

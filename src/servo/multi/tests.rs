@@ -174,3 +174,36 @@ fn a_failing_bus_fails_alone() {
     assert!(!b.bus.port_gone(1));
     b.bus.read_positions(&ids, &mut readings).unwrap();
 }
+
+/// The scheduling policy of this process's threads named `name` (field 41 of their stat).
+fn policies_of(name: &str) -> Vec<u32> {
+    let mut out = Vec::new();
+    for task in std::fs::read_dir("/proc/self/task").unwrap().flatten() {
+        let comm = std::fs::read_to_string(task.path().join("comm")).unwrap_or_default();
+        if comm.trim() != name {
+            continue;
+        }
+        let stat = std::fs::read_to_string(task.path().join("stat")).unwrap();
+        // Fields after the parenthesised name, which may hold spaces.
+        let rest = &stat[stat.rfind(')').unwrap() + 2..];
+        out.push(rest.split(' ').nth(38).unwrap().parse().unwrap());
+    }
+    out
+}
+
+#[test]
+fn the_io_threads_follow_the_loop_to_sched_fifo_or_say_why_not() {
+    let (_, mut three) = puppet_on(3, &SimOptions::default());
+    // Other tests' buses have threads of these names too; this bus's are among them.
+    assert!(!policies_of("flinch-bus2").is_empty());
+    match three.bus.set_io_priority(1) {
+        Ok(()) => assert!(policies_of("flinch-bus2").contains(&(libc::SCHED_FIFO as u32))),
+        Err(e) => {
+            let text = e.to_string();
+            assert!(text.starts_with("bus 0: ") && text.contains("SCHED_FIFO priority 1: "), "{text}");
+        }
+    }
+    // Out of range is refused by the kernel, on each port; the first is reported.
+    let e = three.bus.set_io_priority(0).unwrap_err();
+    assert!(e.to_string().contains("SCHED_FIFO priority 0: Invalid argument"), "{e}");
+}
