@@ -59,6 +59,18 @@ impl Backend {
     }
 }
 
+/// The longest the USB adapter behind `path` holds a reply back: an FTDI chip's latency timer
+/// (from sysfs) and two 125 µs microframes; a CDC-ACM board (`ttyACM*`) two 1 ms frames;
+/// nothing for other devices.
+fn adapter_delay(path: &std::path::Path) -> Duration {
+    if let Some(ms) = crate::servo::dynamixel::usb_latency_timer_ms(path) {
+        return Duration::from_millis(u64::from(ms)) + Duration::from_micros(250);
+    }
+    let real = std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf());
+    let acm = real.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("ttyACM"));
+    if acm { Duration::from_millis(2) } else { Duration::ZERO }
+}
+
 /// Daemon settings beyond the scenario.
 #[derive(Debug, Clone)]
 pub struct DaemonOptions {
@@ -225,7 +237,8 @@ pub fn run_daemon(
             };
             // The in-process wire model is exact: no OS latency to allow for, only the modelled
             // USB adapter's delivery.
-            run_options.read_margin = Duration::from_micros(200) + sim_options.adapter.worst_delay();
+            run_options.read_margin = Duration::from_micros(200);
+            run_options.adapter_delay = sim_options.adapter.worst_delay();
             let sims: Vec<_> = b.sims.iter().map(|(sim, _)| sim.clone()).collect();
             injected = Some(Box::new(move || {
                 let mut counts = BTreeMap::new();
@@ -246,6 +259,8 @@ pub fn run_daemon(
                         report.line(&format!("warning: {w}"));
                     }
                 }
+                run_options.adapter_delay =
+                    paths.iter().map(|p| adapter_delay(p)).max().unwrap_or(Duration::ZERO);
             }
             if matches!(backend, Backend::SimPty { .. }) {
                 // A pty has no line rate, but it does have scheduling latency on both sides.

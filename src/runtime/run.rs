@@ -64,8 +64,11 @@ pub struct RunOptions {
     pub recorder_capacity: usize,
     /// `sim`, `sim-pty` or `hardware`, for the records.
     pub backend: String,
-    /// Extra margin for a reply beyond its wire time (USB latency, scheduling).
+    /// Extra margin for a reply beyond its wire time (scheduling).
     pub read_margin: Duration,
+    /// The longest the USB adapter holds a reply back (an FTDI latency timer, a CDC board's
+    /// next frame): a read waits this long on top of the wire, whatever the period.
+    pub adapter_delay: Duration,
     /// SCHED_FIFO, CPU pinning and mlockall for the loop thread, applied after the helper
     /// threads exist so they do not inherit them.
     pub realtime: super::rt::RtOptions,
@@ -87,6 +90,7 @@ impl RunOptions {
             recorder_capacity: 4096,
             backend: backend.to_owned(),
             read_margin: Duration::from_micros(500),
+            adapter_delay: Duration::ZERO,
             realtime: super::rt::RtOptions::default(),
             force: false,
             live: None,
@@ -196,7 +200,12 @@ fn start(
         Err(e) if options.force => tracing::warn!("{e}"),
         Err(e) => return Err(e.into()),
     }
-    bus.set_read_timeout(wire::read_timeout(settings, prepared.fast_sync_read, options.read_margin))?;
+    bus.set_read_timeout(wire::read_timeout(
+        settings,
+        prepared.fast_sync_read,
+        options.read_margin,
+        options.adapter_delay,
+    ))?;
     // The guard limits speed; Profile Velocity at each servo's limit is a second fence.
     let ids: Vec<u8> = config.servos.iter().map(|s| s.id).collect();
     let profile: Vec<u32> =
@@ -367,10 +376,12 @@ pub fn run(
         ready();
     }
 
-    // Every bus must have time for the poll (the buses work at once).
+    // Every bus must have time for the poll (the buses work at once), the adapter's hold on
+    // both replies (the read's and the poll's) included.
     let poll_fits = settings.buses.iter().all(|b| {
         wire::CycleWire::of_bus(b, prepared.fast_sync_read).total_s()
             + wire::poll_s(b, prepared.fast_sync_read)
+            + 2.0 * options.adapter_delay.as_secs_f64()
             <= 0.8 * settings.period_s()
     });
     let ticks_per_rad: Vec<f64> = config.servos.iter().map(|s| 1.0 / s.rad_per_tick()).collect();

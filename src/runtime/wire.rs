@@ -79,14 +79,20 @@ pub fn poll_s(bus: &BusSettings, fast_sync_read: bool) -> f64 {
 }
 
 /// Read timeout for a position read: the wire time of request and reply plus every servo's
-/// Return Delay Time, with margin, but never more than half the period unless the transaction
-/// itself is longer (then the rate is simply too high for the bus, and overruns will say so).
+/// Return Delay Time, with margin, plus the longest the USB adapter holds a reply back
+/// (`adapter_delay`), but never more than half the period unless the transaction itself is
+/// longer (then the rate is simply too high for the bus, and overruns will say so).
 #[must_use]
-pub fn read_timeout(settings: &RunSettings, fast_sync_read: bool, margin: Duration) -> Duration {
+pub fn read_timeout(
+    settings: &RunSettings,
+    fast_sync_read: bool,
+    margin: Duration,
+    adapter_delay: Duration,
+) -> Duration {
     let read_s =
         settings.buses.iter().map(|b| CycleWire::of_bus(b, fast_sync_read).read_s).fold(0.0, f64::max);
-    let expected = Duration::from_secs_f64(read_s);
-    let wanted = expected.mul_f64(1.5) + margin;
+    let expected = Duration::from_secs_f64(read_s) + adapter_delay;
+    let wanted = Duration::from_secs_f64(read_s).mul_f64(1.5) + adapter_delay + margin;
     let cap = Duration::from_secs_f64(0.5 * settings.period_s()).max(expected + Duration::from_micros(100));
     wanted.min(cap)
 }
@@ -174,19 +180,25 @@ mod tests {
         assert_eq!(puppet.servos.len(), 23);
         // Fast Sync Read of 23 servos at 1 Mbps: (14 + 23) + 8·23 + 8 = 229 bytes = 2.29 ms.
         let margin = Duration::from_micros(500);
-        let t = read_timeout(&config, true, margin);
+        let t = read_timeout(&config, true, margin, Duration::ZERO);
         assert_eq!(t, Duration::from_micros(2290).mul_f64(1.5) + margin);
         // Plain Sync Read: (14 + 23) + 15·23 = 382 bytes = 3.82 ms → 1.5× + margin, capped at
         // half the 10 ms period.
-        assert_eq!(read_timeout(&config, false, margin), Duration::from_millis(5));
+        assert_eq!(read_timeout(&config, false, margin, Duration::ZERO), Duration::from_millis(5));
         // At 1 kHz the reply alone is longer than half the period: wire time + 0.1 ms.
         config.rate_hz = 1000.0;
-        assert_eq!(read_timeout(&config, true, margin), Duration::from_micros(2390));
+        assert_eq!(read_timeout(&config, true, margin, Duration::ZERO), Duration::from_micros(2390));
         // At 4 Mbps the reply takes 0.5725 ms, still more than half the 1 ms period: 0.6725 ms.
         config.buses[0].baud_rate = 4_000_000;
         assert_eq!(
-            read_timeout(&config, true, margin),
+            read_timeout(&config, true, margin, Duration::ZERO),
             Duration::from_micros(673) - Duration::from_nanos(500)
+        );
+        // Behind a U2D2 (1 ms latency timer, two 125 µs microframes) the reply may come 1.25 ms
+        // later, whatever the period: 0.5725 + 1.25 + 0.1 ms.
+        assert_eq!(
+            read_timeout(&config, true, margin, Duration::from_micros(1250)),
+            Duration::from_micros(1923) - Duration::from_nanos(500)
         );
     }
 
