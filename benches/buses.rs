@@ -137,10 +137,12 @@ fn main() {
     let mut fifo = scenario(&base, 4_000_000, 1, 1000.0);
     fifo.settings.realtime.priority = Some(80);
     fifo.settings.realtime.lock_memory = true;
+    fifo.settings.realtime.cpu =
+        (std::thread::available_parallelism().map_or(1, usize::from) > 1).then_some(1);
     let r = run(&fifo, Adapter::Ideal, false, 6.0 * seconds, "fifo");
     let s = &r.summary;
     println!(
-        "1 kHz, one 4 Mbps bus, SCHED_FIFO 80 + mlockall, {} s: {} ticks, {} overruns, lateness p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs, read p50 {:.0} µs",
+        "1 kHz, one 4 Mbps bus, SCHED_FIFO 80, CPU 1, mlockall, {} s: {} ticks, {} overruns, lateness p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs, read p50 {:.0} µs",
         6.0 * seconds,
         r.ticks,
         r.overruns,

@@ -3,6 +3,9 @@
 //! loop, the hardware layer and the command line take these; every algorithm takes the
 //! [`crate::puppet::Puppet`].
 
+/// The most buses a puppet may have.
+pub const MAX_BUSES: usize = 8;
+
 /// Baud rates the X-series Baud Rate register (8) can select.
 pub const X_SERIES_BAUD_RATES: [u32; 8] =
     [9_600, 57_600, 115_200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000];
@@ -194,8 +197,8 @@ impl RunSettings {
         if self.buses.len() != 1 {
             return Err(format!("--buses splits a one-bus puppet; this one has {} buses", self.buses.len()));
         }
-        if n == 0 || n > crate::servo::multi::MAX_BUSES {
-            return Err(format!("--buses {n}: must be 1–{}", crate::servo::multi::MAX_BUSES));
+        if n == 0 || n > MAX_BUSES {
+            return Err(format!("--buses {n}: must be 1–{MAX_BUSES}"));
         }
         let first = self.buses[0].clone();
         let mut groups: Vec<Vec<u8>> = vec![Vec::new(); 5];

@@ -84,7 +84,8 @@ fn check_json_on_the_default_puppet_is_complete_and_exact() {
     let config = PuppetFile::default_puppet(None).unwrap().puppet;
     check_fk_matches_library(&["check", "--json"], &config);
     let report = flinch_json(&["check", "--json"]);
-    assert_eq!(report["bus"]["baud_rate"], 1_000_000);
+    assert_eq!(report["buses"][0]["baud_rate"], 1_000_000);
+    assert_eq!(report["buses"][0]["servos"].as_array().unwrap().len(), 23);
     let s0 = &report["servos"][0];
     for key in [
         "id",
@@ -129,7 +130,7 @@ fn check_json_on_the_op3_puppet_is_complete_and_exact() {
         report["servos"].as_array().unwrap().iter().map(|s| s["id"].as_u64().unwrap()).collect();
     assert_eq!(ids, (1..=20).collect::<Vec<_>>());
     assert_eq!(report["servos"][18]["joint"], "skullbase");
-    assert_eq!(report["bus"]["baud_rate"], 2_000_000);
+    assert_eq!(report["buses"][0]["baud_rate"], 2_000_000);
 }
 
 #[test]

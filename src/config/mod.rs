@@ -518,10 +518,10 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
         if raw.is_empty() {
             return Err(at(root, ConfigErrorKind::NoBuses));
         }
-        if raw.len() > crate::servo::multi::MAX_BUSES {
+        if raw.len() > crate::settings::MAX_BUSES {
             return Err(at(
                 root,
-                ConfigErrorKind::TooManyBuses { count: raw.len(), max: crate::servo::multi::MAX_BUSES },
+                ConfigErrorKind::TooManyBuses { count: raw.len(), max: crate::settings::MAX_BUSES },
             ));
         }
         let mut buses: Vec<BusSettings> = Vec::with_capacity(raw.len());

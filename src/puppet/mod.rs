@@ -101,7 +101,7 @@ pub struct Puppet {
 
 impl Puppet {
     /// The limb group servo `id` belongs to, for splitting a bus by limb
-    /// ([`crate::settings::RunSettings::split_buses`]): 0 left leg, 1 right leg, 2 left arm,
+    /// (`RunSettings::split_buses` in the settings): 0 left leg, 1 right leg, 2 left arm,
     /// 3 right arm, 4 the trunk and head (and an unknown ID).
     #[must_use]
     pub fn bus_group(&self, id: u8) -> usize {

@@ -45,9 +45,9 @@ pub struct Link<'a> {
     /// them).
     gone: bool,
     /// With several ports, which were gone after the last transaction.
-    ports_gone: [bool; crate::servo::multi::MAX_BUSES],
+    ports_gone: [bool; crate::settings::MAX_BUSES],
     /// With several ports, which failed in the last transaction.
-    ports_failed: [bool; crate::servo::multi::MAX_BUSES],
+    ports_failed: [bool; crate::settings::MAX_BUSES],
 }
 
 impl<'a> Link<'a> {
@@ -59,8 +59,8 @@ impl<'a> Link<'a> {
             queue: VecDeque::with_capacity(QUEUE),
             lost: 0,
             gone: false,
-            ports_gone: [false; crate::servo::multi::MAX_BUSES],
-            ports_failed: [false; crate::servo::multi::MAX_BUSES],
+            ports_gone: [false; crate::settings::MAX_BUSES],
+            ports_failed: [false; crate::settings::MAX_BUSES],
         }
     }
 
@@ -150,7 +150,7 @@ impl<'a> Link<'a> {
     /// vanished port once per outage of its own.
     fn record_ports<T>(&mut self, result: Result<T, BusError>, ports: usize) -> Result<T, BusError> {
         let was = self.ports_gone;
-        self.ports_failed = [false; crate::servo::multi::MAX_BUSES];
+        self.ports_failed = [false; crate::settings::MAX_BUSES];
         let seen = |link: &mut Link<'_>, e: &BusError| {
             let port = e.bus.unwrap_or(0).min(ports - 1);
             link.ports_failed[port] = true;
@@ -232,8 +232,8 @@ impl Bus for Link<'_> {
         self.bus.use_fast_sync_read(enabled);
     }
 
-    fn set_io_priority(&mut self, priority: u8) -> Result<(), BusError> {
-        self.bus.set_io_priority(priority)
+    fn set_io_priority(&mut self, priority: u8, set: fn(u8) -> Result<(), i32>) -> Result<(), BusError> {
+        self.bus.set_io_priority(priority, set)
     }
 
     fn port_count(&self) -> usize {

@@ -368,7 +368,7 @@ pub fn run(
     // The buses' I/O threads (several buses) are waited for every cycle: they run as the loop.
     if let Some(priority) = options.realtime.priority
         && rt_report.applied.contains(&super::rt::RtStep::Priority(priority))
-        && let Err(e) = link.set_io_priority(priority)
+        && let Err(e) = link.set_io_priority(priority, super::rt::set_fifo_priority)
     {
         tracing::warn!("{e}; the bus I/O threads continue without");
     }

@@ -206,9 +206,10 @@ pub trait Bus {
     fn drain_more_errors(&mut self, _f: &mut dyn FnMut(BusError)) {}
 
     /// Runs the bus's own I/O threads (a bus of several ports has one per port) at
-    /// `SCHED_FIFO` priority `priority`, as the control thread that waits for them. A bus
-    /// without threads of its own has nothing to do.
-    fn set_io_priority(&mut self, _priority: u8) -> Result<(), BusError> {
+    /// `SCHED_FIFO` priority `priority`, as the control thread that waits for them: each thread
+    /// calls `set` (which sets the calling thread's priority, or says the error number). A
+    /// bus without threads of its own has nothing to do.
+    fn set_io_priority(&mut self, _priority: u8, _set: fn(u8) -> Result<(), i32>) -> Result<(), BusError> {
         Ok(())
     }
 

@@ -15,8 +15,7 @@ use std::time::Duration;
 use super::bus::{Bus, BusError, ErrorKind, Reading, ServoInfo};
 use super::reg::Register;
 
-/// The most buses a puppet may have.
-pub const MAX_BUSES: usize = 8;
+pub use crate::settings::MAX_BUSES;
 
 /// IDs a bus can address (0–252).
 const IDS: usize = 253;
@@ -42,8 +41,8 @@ enum Job {
     Read,
     Write,
     ReadU8s(Register<u8>),
-    /// Run at this SCHED_FIFO priority.
-    Priority(u8),
+    /// Run at this SCHED_FIFO priority, set by this function (the runtime's).
+    Priority(fn(u8) -> Result<(), i32>, u8),
     Stop,
 }
 
@@ -120,7 +119,7 @@ fn worker(shared: &Shared) {
             Job::Read => bus.read_positions(ids, readings),
             Job::Write => bus.write_goals(ids, goals),
             Job::ReadU8s(register) => bus.read_u8s(ids, register, bytes),
-            Job::Priority(p) => crate::runtime::rt::set_fifo_priority(p).map_err(|errno| {
+            Job::Priority(set, p) => set(p).map_err(|errno| {
                 BusError::new(
                     ErrorKind::Io,
                     "raise the I/O thread's priority",
@@ -469,11 +468,11 @@ impl Bus for MultiBus {
         self.on_ids(ids, &[], "bus watchdog", |b, ids, _| b.set_bus_watchdog(ids, period))
     }
 
-    fn set_io_priority(&mut self, priority: u8) -> Result<(), BusError> {
+    fn set_io_priority(&mut self, priority: u8, set: fn(u8) -> Result<(), i32>) -> Result<(), BusError> {
         let mut first = None;
         for p in 0..self.workers.len() {
             let port = self.workers[p].port();
-            self.workers[p].start(port, Job::Priority(priority));
+            self.workers[p].start(port, Job::Priority(set, priority));
             if let Err(e) = self.workers[p].finish() {
                 first.get_or_insert(on_port(e, p));
             }

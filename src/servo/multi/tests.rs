@@ -196,7 +196,7 @@ fn the_io_threads_follow_the_loop_to_sched_fifo_or_say_why_not() {
     let (_, mut three) = puppet_on(3, &SimOptions::default());
     // Other tests' buses have threads of these names too; this bus's are among them.
     assert!(!policies_of("flinch-bus2").is_empty());
-    match three.bus.set_io_priority(1) {
+    match three.bus.set_io_priority(1, crate::runtime::rt::set_fifo_priority) {
         Ok(()) => assert!(policies_of("flinch-bus2").contains(&(libc::SCHED_FIFO as u32))),
         Err(e) => {
             let text = e.to_string();
@@ -204,6 +204,6 @@ fn the_io_threads_follow_the_loop_to_sched_fifo_or_say_why_not() {
         }
     }
     // Out of range is refused by the kernel, on each port; the first is reported.
-    let e = three.bus.set_io_priority(0).unwrap_err();
+    let e = three.bus.set_io_priority(0, crate::runtime::rt::set_fifo_priority).unwrap_err();
     assert!(e.to_string().contains("SCHED_FIFO priority 0: Invalid argument"), "{e}");
 }
