@@ -94,7 +94,9 @@ fn trigger_ticks() {
     };
     type Build = Box<dyn FnMut() -> Controller>;
     let mut cases: Vec<(String, Build, Vec<Reading>, u32)> = Vec::new();
-    for name in ["touch-heat-static", "walk-into-heat", "walk-into-heat-midline", "knee-bump", "moving-hazard"] {
+    for name in
+        ["touch-heat-static", "walk-into-heat", "walk-into-heat-midline", "knee-bump", "moving-hazard"]
+    {
         let mut scenario = Scenario::load(&dir.join(format!("{name}.toml")), None).expect("scenario");
         scenario.settings.rate_hz = 1000.0;
         let ticks = (scenario.duration_s * 1000.0) as u32;

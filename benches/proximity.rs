@@ -3,8 +3,10 @@
 //! flinch's `ProximityModel::update` and by parry3d-f64 doing the same 144 pairs (`distance`
 //! per pair, and `contact` with the same trigger distance, its own BVH for the `TriMesh`).
 //!
+//! Also the same scene tick to tick: one walk period at 1 kHz and at 100 Hz, queried in order.
+//!
 //! `cargo bench --bench proximity` (FLINCH_BENCH_ROUNDS sets the rounds, default 300; parry's
-//! `contact`, a hundred times slower, runs a tenth of them).
+//! `contact`, a hundred times slower, runs a tenth of them; each walk sequence a hundredth).
 
 use std::hint::black_box;
 use std::time::Instant;
@@ -69,6 +71,7 @@ struct Stats {
     mean_us: f64,
     median_us: f64,
     p99_us: f64,
+    max_us: f64,
 }
 
 fn stats(mut samples_ns: Vec<u64>) -> Stats {
@@ -79,6 +82,7 @@ fn stats(mut samples_ns: Vec<u64>) -> Stats {
         mean_us: mean / 1e3,
         median_us: samples_ns[n / 2] as f64 / 1e3,
         p99_us: samples_ns[(n * 99 / 100).min(n - 1)] as f64 / 1e3,
+        max_us: samples_ns[n - 1] as f64 / 1e3,
     }
 }
 
@@ -146,6 +150,37 @@ fn main() {
             "flinch update ({label}): mean {:.2} µs, median {:.2} µs, p99 {:.2} µs per full-body query; {} contacts over the poses",
             s.mean_us, s.median_us, s.p99_us, contacts
         );
+    }
+
+    // Tick to tick: one walk period sampled at 1 kHz (and at 100 Hz), in order, so each query
+    // starts from the last one's nearest triangles; "fresh" forgets them before each query.
+    let sequence_rounds = rounds.div_ceil(100).max(1);
+    for (step_ms, count) in [(1, 1100), (10, 110)] {
+        let seq: Vec<(f64, Frames)> = (0..count)
+            .map(|k| f64::from(k * step_ms) / 1000.0)
+            .map(|t| (t, walk_frames(&config, t)))
+            .collect();
+        for (label, settings) in [("default", near), ("exact min distance", exact)] {
+            for fresh in [false, true] {
+                let mut model = ProximityModel::new(&config, hazards.clone(), settings).expect("the model");
+                let s = time_each(sequence_rounds, &seq, |t, f| {
+                    if fresh {
+                        model.reset_coherence();
+                    }
+                    model.update(f, t);
+                    black_box(model.contacts());
+                });
+                println!(
+                    "flinch update ({label}), consecutive {step_ms} ms walk poses{}: mean {:.2} µs, median {:.2} µs, p99 {:.2} µs, max {:.2} µs ({} queries)",
+                    if fresh { ", searched fresh" } else { "" },
+                    s.mean_us,
+                    s.median_us,
+                    s.p99_us,
+                    s.max_us,
+                    seq.len() * sequence_rounds
+                );
+            }
+        }
     }
 
     let parry = parry_hazards(&hazards);

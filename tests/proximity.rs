@@ -372,6 +372,91 @@ fn the_update_allocates_nothing_after_warm_up() {
     }
 }
 
+/// Tick to tick at 1 kHz, through the walk's swing of the right hand into the coil, the update
+/// (each mesh search starting from the last tick's nearest triangle) finds what measuring every
+/// pair from scratch finds: the same contacts at the same distances, the same closest pair; and
+/// parry agrees on the mesh contacts' distances.
+#[test]
+fn coherent_updates_find_what_every_pair_measured_from_scratch_finds() {
+    let config = PuppetFile::default_puppet(None).unwrap().puppet;
+    let hazards = scene(&config);
+    let parry: Vec<Option<ps::TriMesh>> = hazards
+        .iter()
+        .map(|h| match &h.shape {
+            HazardShape::Mesh(m) => {
+                Some(ps::TriMesh::new(m.vertices().to_vec(), m.triangle_indices().to_vec()).unwrap())
+            }
+            _ => None,
+        })
+        .collect();
+    let near = ProximitySettings::default();
+    let (mut mesh_contacts, mut parry_checked, mut mins) = (0, 0, 0);
+    for settings in [near, ProximitySettings { sense_range_m: f64::INFINITY, ..near }] {
+        let mut model = ProximityModel::new(&config, hazards.clone(), settings).unwrap();
+        // 0.25 s at 1 kHz, and every tenth tick of the rest of the walk's period.
+        let times = (0..250).map(|k| 0.2 + f64::from(k) * 0.001).chain((0..110).map(|k| f64::from(k) * 0.01));
+        for t in times {
+            let frames = walk_frames(&config, t);
+            model.update(&frames, t);
+            let mut expected = Vec::new();
+            let mut min: Option<(f64, usize)> = None;
+            for (si, segment) in flinch::skeleton::Segment::ALL.into_iter().enumerate() {
+                let capsule = *model.body().capsule(segment);
+                for (hi, h) in hazards.iter().enumerate() {
+                    let offset = h.offset_at(t);
+                    let (sep, tri) = flinch::proximity::distance_to_hazard(&capsule, &h.shape, offset);
+                    if sep.distance_m <= settings.sense_range_m && min.is_none_or(|(d, _)| sep.distance_m < d)
+                    {
+                        min = Some((sep.distance_m, si));
+                    }
+                    if sep.distance_m <= h.margin_m + settings.near_band_m {
+                        expected.push((segment, hi, sep.distance_m, tri.map(|t| t.index)));
+                        if let Some(trimesh) = &parry[hi]
+                            && sep.distance_m > 0.0
+                        {
+                            let pose = PPose::from_translation(offset);
+                            let core = ps::Segment::new(capsule.a, capsule.b);
+                            let d =
+                                query::distance(&PPose::identity(), &core, &pose, trimesh).unwrap().distance
+                                    - capsule.radius_m;
+                            assert!(
+                                (d - sep.distance_m).abs() <= TOL,
+                                "t {t}: {segment}: ours {sep:?}, parry {d}"
+                            );
+                            parry_checked += 1;
+                        }
+                    }
+                }
+            }
+            let got: Vec<_> = model
+                .contacts()
+                .iter()
+                .map(|c| (c.segment, c.hazard.0 as usize, c.distance_m, c.triangle.map(|t| t.index)))
+                .collect();
+            assert_eq!(got.len(), expected.len(), "t {t}: {got:?} against {expected:?}");
+            for (g, e) in got.iter().zip(&expected) {
+                assert!(
+                    (g.0, g.1, g.3) == (e.0, e.1, e.3) && (g.2 - e.2).abs() <= 1e-9,
+                    "t {t}: {g:?} against {e:?}"
+                );
+            }
+            mesh_contacts += got.iter().filter(|c| c.3.is_some()).count();
+            match (model.min_distance(), min) {
+                (None, None) => {}
+                (Some(m), Some((d, si))) => {
+                    assert!((m.distance_m - d).abs() <= 1e-9, "t {t}: {m:?} against {d} ({si})");
+                    mins += 1;
+                }
+                (m, e) => panic!("t {t}: closest pair {m:?} against {e:?}"),
+            }
+        }
+    }
+    assert!(
+        mesh_contacts > 100 && parry_checked > 100 && mins > 300,
+        "{mesh_contacts} {parry_checked} {mins}"
+    );
+}
+
 /// A one-servo puppet on the Jin model with its segment geometry as segment meshes.
 fn jin_with_segment_geometry() -> Puppet {
     let jin = crate::support::data_file("hanim/KoreanCharacter01Jin.x3d");

@@ -720,7 +720,8 @@ impl ReflexLayer {
         // Right after `plan_path`: only the limb differs from the pose checked last.
         self.check.set_limb(&self.volumes, config, &self.synergy, l.limb);
         let capsule = *self.check.posed.capsule(contact.segment);
-        proximity.capsule_separation(&capsule, contact.hazard).map_or(f64::INFINITY, |s| s.distance_m)
+        let near = contact.triangle.map(|t| t.index);
+        proximity.capsule_separation(&capsule, contact.hazard, near).map_or(f64::INFINITY, |s| s.distance_m)
     }
 
     /// The limb's clearance from the rest of the body at the scratch angles.

@@ -58,6 +58,8 @@ pub struct TriMesh {
     bvh: Bvh2,
     /// Longest root-to-leaf path, bounding the traversal stack.
     depth: usize,
+    /// See [`TriMesh::is_closed`].
+    closed: bool,
     min: DVec3,
     max: DVec3,
 }
@@ -79,6 +81,30 @@ pub(crate) struct MeshHit {
     pub triangle: u32,
     pub closest: SegmentTriangle,
 }
+
+/// A branch-and-bound search's answer.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Search {
+    /// The nearest triangle, if one is within the search's distance.
+    pub hit: Option<MeshHit>,
+    /// The least squared bound of what the search skipped; without a hit, every triangle is at
+    /// least this far (up to rounding).
+    pub floor_sq: f64,
+}
+
+/// A capsule–mesh query's answer.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct CapsuleQuery {
+    /// (separation, hazard triangle, whether the core is outside), within the query's distance.
+    pub found: Option<(Separation, u32, bool)>,
+    /// The core segment's distance to the surface when found; else a lower bound of it, beyond
+    /// the query's distance plus the radius.
+    pub core_floor_m: f64,
+}
+
+/// Added to a seed's squared distance: covers the rounding of the bounds it is compared with
+/// (squared metres; 1e-9 m).
+const SEED_SLACK_SQ: f64 = 1e-18;
 
 /// A traversal stack: (node, squared lower bound). Reserved once, so queries never allocate.
 pub(crate) type Stack = Vec<(u32, f64)>;
@@ -114,6 +140,7 @@ impl TriMesh {
             .collect();
         let mut vertex_normals = vec![DVec3::ZERO; vertices.len()];
         let mut edges: HashMap<(u32, u32), DVec3> = HashMap::new();
+        let mut directed: HashMap<(u32, u32), u32> = HashMap::new();
         for (t, tri) in triangles.iter().enumerate() {
             let n = face_normals[t];
             for k in 0..3 {
@@ -122,8 +149,10 @@ impl TriMesh {
                 let angle = (q - p).angle_between(r - p);
                 vertex_normals[i as usize] += n * angle;
                 *edges.entry((i.min(j), i.max(j))).or_insert(DVec3::ZERO) += n;
+                *directed.entry((i, j)).or_insert(0) += 1;
             }
         }
+        let closed = directed.iter().all(|(&(i, j), &k)| k == 1 && directed.get(&(j, i)) == Some(&1));
         for n in &mut vertex_normals {
             *n = n.normalize_or_zero();
         }
@@ -158,7 +187,18 @@ impl TriMesh {
                 max = max.max(vertices[i as usize]);
             }
         }
-        Ok(TriMesh { vertices, triangles, face_normals, edge_normals, vertex_normals, bvh, depth, min, max })
+        Ok(TriMesh {
+            vertices,
+            triangles,
+            face_normals,
+            edge_normals,
+            vertex_normals,
+            bvh,
+            depth,
+            closed,
+            min,
+            max,
+        })
     }
 
     /// A mesh from an OBJ file's vertices, scaled about the origin then translated.
@@ -237,9 +277,43 @@ impl TriMesh {
         max_distance: f64,
         stack: &mut Stack,
     ) -> Option<MeshHit> {
+        self.closest_to_segment_from(p, q, max_distance, None, stack)
+    }
+
+    /// Squared distance from the segment `p`–`q` to triangle `i`, if the mesh has it.
+    pub(crate) fn triangle_distance_sq(&self, p: DVec3, q: DVec3, i: u32) -> Option<f64> {
+        ((i as usize) < self.triangles.len())
+            .then(|| closest_segment_triangle(p, q, &self.triangle(i)).distance_sq)
+    }
+
+    /// [`Self::closest_to_segment`], bounded from the start by the distance to triangle `seed`
+    /// (last tick's nearest, say). The answer is the same triangle as without the seed: the
+    /// first one in traversal order at the least distance, because only nodes and triangles
+    /// farther than some triangle are skipped.
+    pub(crate) fn closest_to_segment_from(
+        &self,
+        p: DVec3,
+        q: DVec3,
+        max_distance: f64,
+        seed: Option<u32>,
+        stack: &mut Stack,
+    ) -> Option<MeshHit> {
+        self.search(p, q, max_distance, seed, stack).hit
+    }
+
+    /// [`Self::closest_to_segment_from`], with a lower bound of the distance when nothing is
+    /// that near.
+    pub(crate) fn search(
+        &self,
+        p: DVec3,
+        q: DVec3,
+        max_distance: f64,
+        seed: Option<u32>,
+        stack: &mut Stack,
+    ) -> Search {
         let nodes = &self.bvh.nodes;
         if nodes.is_empty() {
-            return None;
+            return Search { hit: None, floor_sq: f64::INFINITY };
         }
         // Node bound: the exact segment–box distance (a cheaper box-gap bound opens twice as
         // many nodes and ends up slower); triangles get a cheap bound before the exact test.
@@ -249,11 +323,19 @@ impl TriMesh {
             distance_segment_aabb_sq(p, q, vec_f64(b.min), vec_f64(b.max))
         };
         let mut best_sq = max_distance * max_distance;
+        if let Some(d) = seed.and_then(|i| self.triangle_distance_sq(p, q, i)) {
+            // Slack for the rounding of node and triangle bounds, so the seed itself (or a
+            // nearer triangle) is never pruned and always found.
+            best_sq = best_sq.min(d * (1.0 + 1e-9) + SEED_SLACK_SQ);
+        }
         let mut hit: Option<MeshHit> = None;
+        // The least bound of what was skipped: all that matters when nothing is found.
+        let mut floor_sq = f64::INFINITY;
         stack.clear();
         stack.push((0, bound(0)));
         while let Some((node, lb)) = stack.pop() {
             if lb > best_sq || (hit.is_some() && lb >= best_sq) {
+                floor_sq = floor_sq.min(lb);
                 continue;
             }
             let n = &nodes[node as usize];
@@ -261,13 +343,17 @@ impl TriMesh {
                 let first = n.first_index as usize;
                 for &prim in &self.bvh.primitive_indices[first..first + n.prim_count as usize] {
                     let tri = self.triangle(prim);
-                    if self.triangle_bound_sq(prim, &tri, p, q, smin, smax) > best_sq {
+                    let tb = self.triangle_bound_sq(prim, &tri, p, q, smin, smax);
+                    if tb > best_sq {
+                        floor_sq = floor_sq.min(tb);
                         continue;
                     }
                     let st = closest_segment_triangle(p, q, &tri);
                     if st.distance_sq < best_sq || (hit.is_none() && st.distance_sq <= best_sq) {
                         best_sq = st.distance_sq;
                         hit = Some(MeshHit { triangle: prim, closest: st });
+                    } else {
+                        floor_sq = floor_sq.min(st.distance_sq);
                     }
                 }
             } else {
@@ -276,13 +362,17 @@ impl TriMesh {
                 let (near, far) = if b0 <= b1 { ((c0, b0), (c1, b1)) } else { ((c1, b1), (c0, b0)) };
                 if far.1 <= best_sq {
                     stack.push(far);
+                } else {
+                    floor_sq = floor_sq.min(far.1);
                 }
                 if near.1 <= best_sq {
                     stack.push(near);
+                } else {
+                    floor_sq = floor_sq.min(near.1);
                 }
             }
         }
-        hit
+        Search { hit, floor_sq }
     }
 
     /// Signed distance between a capsule and this mesh as a solid, when the surface distance
@@ -292,29 +382,50 @@ impl TriMesh {
     /// depth is that of the deeper segment end below the surface (plus the radius), escaping
     /// toward the surface point nearest that end; a segment that pokes through a thin part
     /// with both ends outside gets depth = radius and the pierced face's normal.
+    ///
+    /// The searches start bounded by triangle `seed`, if given (same answer, see
+    /// [`Self::closest_to_segment_from`]).
     pub(crate) fn distance_capsule(
         &self,
         capsule: &Capsule,
         max_distance_m: f64,
+        seed: Option<u32>,
         stack: &mut Stack,
     ) -> Option<(Separation, u32)> {
+        self.measure_capsule(capsule, max_distance_m, seed, stack).found.map(|(sep, tri, _)| (sep, tri))
+    }
+
+    /// [`Self::distance_capsule`], with what the next query of a nearby capsule can start from:
+    /// whether the core was found outside, and a lower bound of the core's distance to the
+    /// surface (exact when found).
+    pub(crate) fn measure_capsule(
+        &self,
+        capsule: &Capsule,
+        max_distance_m: f64,
+        seed: Option<u32>,
+        stack: &mut Stack,
+    ) -> CapsuleQuery {
         let r = capsule.radius_m;
-        let hit = self.closest_to_segment(capsule.a, capsule.b, max_distance_m + r, stack)?;
+        let search = self.search(capsule.a, capsule.b, max_distance_m + r, seed, stack);
+        let Some(hit) = search.hit else {
+            return CapsuleQuery { found: None, core_floor_m: search.floor_sq.sqrt() };
+        };
         let c = hit.closest;
         let d = c.distance_sq.sqrt();
+        let found = |sep, tri, outside| CapsuleQuery { found: Some((sep, tri, outside)), core_floor_m: d };
         if d > TOUCH_EPS {
             let v = c.on_segment - c.on_triangle;
             if v.dot(self.pseudonormal(hit.triangle, c.feature)) >= 0.0 {
-                return Some((
-                    super::distance::separation_from_core(c.on_segment, c.on_triangle, v / d, d, r),
-                    hit.triangle,
-                ));
+                let sep = super::distance::separation_from_core(c.on_segment, c.on_triangle, v / d, d, r);
+                return found(sep, hit.triangle, true);
             }
         }
         // Inside or crossing: the deeper end decides.
         let mut deepest: Option<(f64, DVec3, MeshHit)> = None;
         for end in [capsule.a, capsule.b] {
-            let Some(h) = self.closest_to_segment(end, end, f64::INFINITY, stack) else {
+            // The segment's nearest triangle bounds each end's search.
+            let Some(h) = self.closest_to_segment_from(end, end, f64::INFINITY, Some(hit.triangle), stack)
+            else {
                 continue;
             };
             let v = end - h.closest.on_triangle;
@@ -324,22 +435,26 @@ impl TriMesh {
                 deepest = Some((depth, end, h));
             }
         }
-        Some(match deepest {
-            Some((depth, end, h)) => (
-                super::distance::separation_from_core(
-                    end,
-                    h.closest.on_triangle,
-                    (h.closest.on_triangle - end) / depth,
-                    -depth,
-                    r,
-                ),
-                h.triangle,
-            ),
+        match deepest {
+            Some((depth, end, h)) => {
+                let n = (h.closest.on_triangle - end) / depth;
+                let sep = super::distance::separation_from_core(end, h.closest.on_triangle, n, -depth, r);
+                found(sep, h.triangle, false)
+            }
             None => {
                 let n = self.face_normals[hit.triangle as usize];
-                (super::distance::separation_from_core(c.on_segment, c.on_triangle, n, 0.0, r), hit.triangle)
+                let sep = super::distance::separation_from_core(c.on_segment, c.on_triangle, n, 0.0, r);
+                found(sep, hit.triangle, false)
             }
-        })
+        }
+    }
+
+    /// Whether the mesh is closed and consistently wound: every edge shared by exactly two
+    /// triangles that run it in opposite directions. Only then does inside and outside change
+    /// nowhere but at the surface.
+    #[must_use]
+    pub(crate) fn is_closed(&self) -> bool {
+        self.closed
     }
 }
 
@@ -461,6 +576,9 @@ mod tests {
             let t = m.triangle(i);
             assert!(m.face_normal(i).dot(t.center()) > 0.0, "triangle {i}");
         }
+        assert!(m.is_closed());
+        let [a, b, c] = m.triangle(0).vertices;
+        assert!(!TriMesh::new(vec![a, b, c], vec![[0, 1, 2]]).unwrap().is_closed());
     }
 
     #[test]
@@ -469,26 +587,78 @@ mod tests {
         let mut stack = Vec::with_capacity(m.stack_capacity());
         // Above the top face, 0.5 off, parallel.
         let c = Capsule::new(DVec3::new(-0.5, 1.6, 0.0), DVec3::new(0.5, 1.6, 0.0), 0.1);
-        let (s, _) = m.distance_capsule(&c, 10.0, &mut stack).unwrap();
+        let (s, _) = m.distance_capsule(&c, 10.0, None, &mut stack).unwrap();
         assert!((s.distance_m - 0.5).abs() < 1e-12, "{s:?}");
         assert!((s.normal - DVec3::Y).length() < 1e-12);
         // Past a corner: the vertex pseudonormal keeps the sign right.
         let c = Capsule::new(DVec3::splat(2.0), DVec3::splat(3.0), 0.0);
-        let (s, _) = m.distance_capsule(&c, 10.0, &mut stack).unwrap();
+        let (s, _) = m.distance_capsule(&c, 10.0, None, &mut stack).unwrap();
         assert!((s.distance_m - 3f64.sqrt()).abs() < 1e-12, "{s:?}");
         // Fully inside: one end is 0.7 below the +x face, the other 0.9 above the −y face.
         let c = Capsule::new(DVec3::new(0.3, 0.0, 0.0), DVec3::new(0.0, -0.1, 0.0), 0.05);
-        let (s, _) = m.distance_capsule(&c, 10.0, &mut stack).unwrap();
+        let (s, _) = m.distance_capsule(&c, 10.0, None, &mut stack).unwrap();
         assert!((s.distance_m + 0.95).abs() < 1e-12, "{s:?}");
         // Crossing the +x face, inner end 0.2 deep.
         let c = Capsule::new(DVec3::new(0.8, 0.1, 0.2), DVec3::new(1.5, 0.1, 0.2), 0.05);
-        let (s, tri) = m.distance_capsule(&c, 10.0, &mut stack).unwrap();
+        let (s, tri) = m.distance_capsule(&c, 10.0, None, &mut stack).unwrap();
         assert!((s.distance_m + 0.25).abs() < 1e-12, "{s:?}");
         assert!((s.normal - DVec3::X).length() < 1e-12);
         assert!(m.face_normal(tri).dot(DVec3::X) > 0.99);
         // Beyond the cut-off: nothing.
         let c = Capsule::new(DVec3::new(5.0, 0.0, 0.0), DVec3::new(6.0, 0.0, 0.0), 0.1);
-        assert!(m.distance_capsule(&c, 3.0, &mut stack).is_none());
+        assert!(m.distance_capsule(&c, 3.0, None, &mut stack).is_none());
+        assert!(stack.capacity() <= m.stack_capacity());
+    }
+
+    /// A torus about the y axis, `n` × `m` quads, wound outward.
+    fn torus(major: f64, minor: f64, n: usize, m: usize) -> TriMesh {
+        let tau = std::f64::consts::TAU;
+        let v = (0..n * m)
+            .map(|k| {
+                let (u, w) = (tau * (k / m) as f64 / n as f64, tau * (k % m) as f64 / m as f64);
+                let ring = major + minor * w.cos();
+                DVec3::new(ring * u.cos(), minor * w.sin(), ring * u.sin())
+            })
+            .collect();
+        let k = |i: usize, j: usize| ((i % n) * m + j % m) as u32;
+        let t = (0..n * m)
+            .flat_map(|q| {
+                let (i, j) = (q / m, q % m);
+                [[k(i, j), k(i, j + 1), k(i + 1, j + 1)], [k(i, j), k(i + 1, j + 1), k(i + 1, j)]]
+            })
+            .collect();
+        TriMesh::new(v, t).unwrap()
+    }
+
+    #[test]
+    fn a_seeded_search_finds_the_triangle_an_unseeded_one_finds() {
+        let m = torus(0.15, 0.04, 50, 50);
+        let mut stack = Vec::with_capacity(m.stack_capacity());
+        // Segments along the axis (hundreds of triangles almost equally near), through the tube,
+        // and around it; seeds anywhere on the mesh.
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for i in 0..3000 {
+            let mut point = || DVec3::new(next() - 0.5, next() - 0.5, next() - 0.5) * 0.5;
+            let (p, q) = match i % 3 {
+                0 => {
+                    (DVec3::new(0.0, -0.2, 0.0) + point() * 0.05, DVec3::new(0.0, 0.2, 0.0) + point() * 0.05)
+                }
+                1 => (DVec3::new(0.15, 0.0, 0.0) + point() * 0.3, DVec3::new(0.15, 0.0, 0.0) + point() * 0.3),
+                _ => (point(), point()),
+            };
+            let cutoff = if i % 4 == 0 { 0.05 } else { f64::INFINITY };
+            let cold = m.closest_to_segment(p, q, cutoff, &mut stack);
+            for seed in [(next() * m.len() as f64) as u32, cold.map_or(0, |h| h.triangle)] {
+                let warm = m.closest_to_segment_from(p, q, cutoff, Some(seed), &mut stack);
+                assert_eq!(warm, cold, "{p} {q}, seed {seed}");
+            }
+        }
         assert!(stack.capacity() <= m.stack_capacity());
     }
 

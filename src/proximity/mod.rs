@@ -236,6 +236,61 @@ pub struct HazardSet {
     contacts: Vec<Contact>,
     candidates: Vec<u32>,
     stack: mesh::Stack,
+    /// Per segment and hazard (`segment × slots + slot`), what the last measurement of the
+    /// pair left for the next one.
+    coherence: Vec<Coherence>,
+    /// This update's segment–hazard pairs, in contact order, with primitives' separations.
+    pairs: Vec<Pair>,
+}
+
+/// A segment–mesh pair as last measured, in the mesh's frame. The core's distance to the
+/// surface moves no faster than the core's ends, so `floor_m` less their displacement since
+/// stays a lower bound of it; `triangle` (any of the mesh's) starts the next search bounded.
+#[derive(Clone, Copy)]
+struct Coherence {
+    /// The nearest triangle found, or [`NO_TRIANGLE`].
+    triangle: u32,
+    /// Lower bound of the core's distance to the surface at `a`–`b` (exact when found).
+    floor_m: f64,
+    /// The core's ends when measured.
+    a: DVec3,
+    b: DVec3,
+    /// The core was found outside the mesh.
+    outside: bool,
+}
+
+impl Default for Coherence {
+    fn default() -> Self {
+        Coherence {
+            triangle: NO_TRIANGLE,
+            floor_m: f64::NEG_INFINITY,
+            a: DVec3::ZERO,
+            b: DVec3::ZERO,
+            outside: false,
+        }
+    }
+}
+
+/// No triangle remembered for a segment–mesh pair.
+const NO_TRIANGLE: u32 = u32::MAX;
+
+/// What a skipped pair must clear by, metres: far above the rounding of the distances and
+/// bounds compared, so a pair is skipped only when measuring it could not change the result.
+const SKIP_SLACK_M: f64 = 1e-9;
+
+/// One segment–hazard pair of an update.
+#[derive(Clone, Copy)]
+struct Pair {
+    segment: u8,
+    slot: u32,
+    /// Primitives: measured in the first pass. Meshes: the core's distance floor.
+    kind: PairKind,
+}
+
+#[derive(Clone, Copy)]
+enum PairKind {
+    Primitive(Separation),
+    Mesh { floor_m: f64 },
 }
 
 impl std::fmt::Debug for HazardSet {
@@ -268,6 +323,9 @@ impl HazardSet {
         let n = self.slots.len();
         self.contacts.reserve(JOINT_COUNT * n);
         self.candidates.reserve(n);
+        self.pairs.reserve(JOINT_COUNT * n);
+        self.coherence.clear();
+        self.coherence.resize(JOINT_COUNT * n, Coherence::default());
         let depth = self
             .slots
             .iter()
@@ -494,23 +552,47 @@ impl ProximityModel {
     }
 
     /// Exact signed distance between a free capsule (a planned pose's segment) and one hazard as
-    /// placed by the last update.
-    pub(crate) fn capsule_separation(&mut self, capsule: &Capsule, hazard: HazardId) -> Option<Separation> {
+    /// placed by the last update. A mesh's search starts bounded by triangle `near` (a contact's
+    /// triangle, say); the answer is the same without it.
+    pub(crate) fn capsule_separation(
+        &mut self,
+        capsule: &Capsule,
+        hazard: HazardId,
+        near: Option<u32>,
+    ) -> Option<Separation> {
         let hz = &mut *self.hz;
         let slot = hz.slots.iter().find(|s| s.id == hazard)?;
-        measure(capsule, &slot.hazard.shape, slot.offset, f64::INFINITY, &mut hz.stack).map(|(sep, _)| sep)
+        measure(capsule, &slot.hazard.shape, slot.offset, f64::INFINITY, near, &mut hz.stack)
+            .map(|(sep, _)| sep)
     }
 
     /// Exact signed distance between one segment and one hazard, as posed and placed by the last
     /// update (whatever the distance: not limited to the near band).
     pub fn segment_separation(&mut self, segment: Segment, hazard: HazardId) -> Option<Separation> {
         let hz = &mut *self.hz;
-        let slot = hz.slots.iter().find(|s| s.id == hazard)?;
+        let k = hz.slots.iter().position(|s| s.id == hazard)?;
+        let slot = &hz.slots[k];
         let capsule = *self.posed.capsule(segment);
-        measure(&capsule, &slot.hazard.shape, slot.offset, f64::INFINITY, &mut hz.stack).map(|(sep, _)| sep)
+        let seed = hz.coherence[segment.index() * hz.slots.len() + k].triangle;
+        let seed = (seed != NO_TRIANGLE).then_some(seed);
+        measure(&capsule, &slot.hazard.shape, slot.offset, f64::INFINITY, seed, &mut hz.stack)
+            .map(|(sep, _)| sep)
+    }
+
+    /// Forgets what the last updates found of the meshes: the next update measures every
+    /// segment–mesh pair from scratch (same results, slower).
+    pub fn reset_coherence(&mut self) {
+        self.hz.coherence.fill(Coherence::default());
     }
 
     /// Poses the body from `frames`, moves the hazards to time `t_s`, and finds the contacts.
+    ///
+    /// Each segment–mesh pair is measured as if from scratch, to its trigger distance or the
+    /// sense range, but starts from what the last measurement of the pair left
+    /// ([`Coherence`]): its nearest triangle bounds the search, and the pair is not measured at
+    /// all while its distance floor shows it beyond the search, or (outside a closed mesh)
+    /// beyond its trigger distance and farther than some pair already measured or bounded.
+    /// Either way measuring it could change neither the contacts nor the closest pair.
     pub fn update(&mut self, frames: &Frames, t_s: f64) {
         self.volumes.pose_into(frames, &mut self.posed);
         let hz = &mut *self.hz;
@@ -525,11 +607,15 @@ impl ProximityModel {
         }
         hz.bvh.refit(&hz.slots);
         hz.contacts.clear();
+        hz.pairs.clear();
         self.min = None;
         let near = self.settings.near_band_m;
         let range = self.settings.sense_range_m;
         let reach = hz.slots.iter().map(|s| s.hazard.margin_m + near).fold(range, f64::max);
-        for segment in Segment::ALL {
+        let n = hz.slots.len();
+        // At least the closest pair's distance, once below the sense range.
+        let mut bound = range;
+        for (si, segment) in Segment::ALL.into_iter().enumerate() {
             let capsule = *self.posed.capsule(segment);
             let (lo, hi) = capsule.aabb(reach.min(1e30));
             hz.candidates.clear();
@@ -541,38 +627,102 @@ impl ProximityModel {
                 true
             });
             hz.candidates.sort_unstable();
-            for k in 0..hz.candidates.len() {
-                let slot = &hz.slots[hz.candidates[k] as usize];
-                let trigger = slot.hazard.margin_m + near;
-                let cutoff = trigger.max(range);
-                let Some((sep, triangle)) =
-                    measure(&capsule, &slot.hazard.shape, slot.offset, cutoff, &mut hz.stack)
-                else {
-                    continue;
+            for &k in &hz.candidates {
+                let slot = &hz.slots[k as usize];
+                let kind = match &slot.hazard.shape {
+                    HazardShape::Mesh(m) => {
+                        let local = capsule.translated(-slot.offset);
+                        let c = &hz.coherence[si * n + k as usize];
+                        let moved = (local.a - c.a).length().max((local.b - c.b).length());
+                        let floor_m = c.floor_m - moved;
+                        let cutoff = slot.hazard.margin_m + near;
+                        if floor_m > cutoff.max(range) + capsule.radius_m + SKIP_SLACK_M {
+                            continue;
+                        }
+                        // The remembered triangle's distance less the radius bounds the pair's
+                        // signed distance from above (inside, that is negative anyway).
+                        if let Some(d_sq) = m.triangle_distance_sq(local.a, local.b, c.triangle) {
+                            bound = bound.min(d_sq.sqrt() - capsule.radius_m);
+                        }
+                        PairKind::Mesh { floor_m }
+                    }
+                    shape => {
+                        let Some((sep, _)) =
+                            measure(&capsule, shape, slot.offset, f64::INFINITY, None, &mut hz.stack)
+                        else {
+                            continue;
+                        };
+                        bound = bound.min(sep.distance_m);
+                        PairKind::Primitive(sep)
+                    }
                 };
-                if sep.distance_m <= range && self.min.is_none_or(|m| sep.distance_m < m.distance_m) {
+                hz.pairs.push(Pair { segment: si as u8, slot: k, kind });
+            }
+        }
+        for p in 0..hz.pairs.len() {
+            let Pair { segment: si, slot: k, kind } = hz.pairs[p];
+            let segment = Segment::ALL[si as usize];
+            let capsule = *self.posed.capsule(segment);
+            let slot = &hz.slots[k as usize];
+            let trigger = slot.hazard.margin_m + near;
+            let (sep, triangle) = match (kind, &slot.hazard.shape) {
+                (PairKind::Primitive(sep), _) => (sep, None),
+                (PairKind::Mesh { floor_m }, HazardShape::Mesh(m)) => {
+                    let c = &mut hz.coherence[si as usize * n + k as usize];
+                    // Outside a closed mesh and not nearer its surface than `floor_m` on the way
+                    // here, the core is outside still: the signed distance is at least
+                    // `floor_m` less the radius.
+                    if c.outside
+                        && m.is_closed()
+                        && floor_m - capsule.radius_m > trigger.max(bound) + SKIP_SLACK_M
+                    {
+                        continue;
+                    }
+                    let local = capsule.translated(-slot.offset);
+                    let seed = (c.triangle != NO_TRIANGLE).then_some(c.triangle);
+                    let q = m.measure_capsule(&local, trigger.max(range), seed, &mut hz.stack);
+                    *c = Coherence {
+                        triangle: q.found.map_or(c.triangle, |(_, t, _)| t),
+                        floor_m: q.core_floor_m,
+                        a: local.a,
+                        b: local.b,
+                        outside: q.found.is_some_and(|(_, _, outside)| outside),
+                    };
+                    let Some((mut sep, tri, _)) = q.found else {
+                        continue;
+                    };
+                    let o = slot.offset;
+                    sep.on_capsule += o;
+                    sep.on_other += o;
+                    (sep, Some(ContactTriangle { index: tri, center: m.triangle(tri).center() + o }))
+                }
+                (PairKind::Mesh { .. }, _) => continue,
+            };
+            if sep.distance_m <= range {
+                bound = bound.min(sep.distance_m);
+                if self.min.is_none_or(|m| sep.distance_m < m.distance_m) {
                     self.min = Some(HazardDistance { segment, hazard: slot.id, distance_m: sep.distance_m });
                 }
-                if sep.distance_m <= trigger {
-                    let body_triangle = self
-                        .volumes
-                        .nearest_segment_triangle(segment, sep.on_other, frames, &mut hz.stack)
-                        .map(|(index, center)| ContactTriangle { index, center });
-                    hz.contacts.push(Contact {
-                        segment,
-                        limb: segment.limb_part(),
-                        hazard: slot.id,
-                        kind: slot.hazard.kind,
-                        danger: slot.hazard.danger,
-                        distance_m: sep.distance_m,
-                        within_margin: sep.distance_m <= slot.hazard.margin_m,
-                        body_point: sep.on_capsule,
-                        hazard_point: sep.on_other,
-                        normal: sep.normal,
-                        triangle,
-                        body_triangle,
-                    });
-                }
+            }
+            if sep.distance_m <= trigger {
+                let body_triangle = self
+                    .volumes
+                    .nearest_segment_triangle(segment, sep.on_other, frames, &mut hz.stack)
+                    .map(|(index, center)| ContactTriangle { index, center });
+                hz.contacts.push(Contact {
+                    segment,
+                    limb: segment.limb_part(),
+                    hazard: slot.id,
+                    kind: slot.hazard.kind,
+                    danger: slot.hazard.danger,
+                    distance_m: sep.distance_m,
+                    within_margin: sep.distance_m <= slot.hazard.margin_m,
+                    body_point: sep.on_capsule,
+                    hazard_point: sep.on_other,
+                    normal: sep.normal,
+                    triangle,
+                    body_triangle,
+                });
             }
         }
     }
@@ -580,12 +730,14 @@ impl ProximityModel {
 
 /// Exact signed distance from a capsule to a hazard shape placed at `offset`, or `None` when
 /// a mesh is farther than `cutoff` (primitives are always measured: that is cheaper than
-/// bounding them). `stack` is the mesh traversal's scratch space.
+/// bounding them). A mesh's search starts bounded by triangle `seed`. `stack` is the mesh
+/// traversal's scratch space.
 fn measure(
     capsule: &Capsule,
     shape: &HazardShape,
     offset: DVec3,
     cutoff: f64,
+    seed: Option<u32>,
     stack: &mut mesh::Stack,
 ) -> Option<(Separation, Option<ContactTriangle>)> {
     let o = offset;
@@ -604,7 +756,7 @@ fn measure(
         HazardShape::Mesh(m) => {
             // Query in the mesh's rest frame: hazards only translate.
             let local = capsule.translated(-o);
-            let (mut sep, tri) = m.distance_capsule(&local, cutoff, stack)?;
+            let (mut sep, tri) = m.distance_capsule(&local, cutoff, seed, stack)?;
             sep.on_capsule += o;
             sep.on_other += o;
             Some((sep, Some(ContactTriangle { index: tri, center: m.triangle(tri).center() + o })))
@@ -621,7 +773,8 @@ pub fn distance_to_hazard(
     offset: DVec3,
 ) -> (Separation, Option<ContactTriangle>) {
     let mut stack = Vec::new();
-    measure(capsule, shape, offset, f64::INFINITY, &mut stack).expect("an unbounded query always measures")
+    measure(capsule, shape, offset, f64::INFINITY, None, &mut stack)
+        .expect("an unbounded query always measures")
 }
 
 #[cfg(test)]
