@@ -588,9 +588,9 @@ impl ProximityModel {
     /// Poses the body from `frames`, moves the hazards to time `t_s`, and finds the contacts.
     ///
     /// Each segment–mesh pair is measured as if from scratch, to its trigger distance or the
-    /// sense range, but starts from what the last measurement of the pair left
-    /// ([`Coherence`]): its nearest triangle bounds the search, and the pair is not measured at
-    /// all while its distance floor shows it beyond the search, or (outside a closed mesh)
+    /// sense range, but starts from what the last measurement of the pair left: its nearest
+    /// triangle bounds the search, and the pair is not measured at all while its distance floor
+    /// shows it beyond the search, or (outside a closed mesh)
     /// beyond its trigger distance and farther than some pair already measured or bounded.
     /// Either way measuring it could change neither the contacts nor the closest pair.
     pub fn update(&mut self, frames: &Frames, t_s: f64) {
