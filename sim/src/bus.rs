@@ -24,10 +24,10 @@ use std::time::Duration;
 use crate::adapter::{Adapter, AdapterRx};
 use crate::clock::to_ns;
 use crate::control_table::{Model, hardware_error};
+use crate::crc;
 use crate::faults::{Due, FaultEvent, FaultInjector, FaultKind, FaultSpec};
 use crate::packet::{
-    self, BROADCAST_ID, ErrorCode, FastSlot, Frame, Instruction, InstructionPacket, Parser, ParserStats,
-    Request,
+    self, BROADCAST_ID, ErrorCode, Frame, Instruction, InstructionPacket, Parser, ParserStats, Request,
 };
 use crate::servo::{STEP_NS, Servo, ServoSetup};
 use crate::truth::TruthError;
@@ -156,6 +156,8 @@ pub struct Sim {
     stats: BusStats,
     /// The servos have been advanced through the motion step before this time.
     servos_next_step_ns: u64,
+    /// A Fast Sync/Bulk Read reply being built (reused).
+    reply_buf: Vec<u8>,
 }
 
 impl Sim {
@@ -199,6 +201,7 @@ impl Sim {
             faults: FaultInjector::new(&config.faults, config.seed),
             stats: BusStats::default(),
             servos_next_step_ns: 0,
+            reply_buf: Vec::new(),
         })
     }
 
@@ -442,7 +445,10 @@ impl Sim {
 
     fn bytes_ns(&self, n: usize) -> u64 {
         // Each byte is 1 start bit, 8 data bits and 1 stop bit.
-        (n as u128 * 10 * 1_000_000_000 / u128::from(self.baud_rate)) as u64
+        match (n as u64).checked_mul(10 * 1_000_000_000) {
+            Some(bits_ns) => bits_ns / u64::from(self.baud_rate),
+            None => (n as u128 * 10 * 1_000_000_000 / u128::from(self.baud_rate)) as u64,
+        }
     }
 
     // ----- faults -----
@@ -571,9 +577,14 @@ impl Sim {
         })
     }
 
+    /// Whether servo `i` has this id and hears the line.
+    fn listens(&self, i: usize, id: u8) -> bool {
+        self.servos[i].id() == id && self.hears(&self.servos[i])
+    }
+
     /// Indices of servos that hear the line and have this id.
     fn listeners(&self, id: u8) -> Vec<usize> {
-        (0..self.servos.len()).filter(|&i| self.hears(&self.servos[i]) && self.servos[i].id() == id).collect()
+        (0..self.servos.len()).filter(|&i| self.listens(i, id)).collect()
     }
 
     fn receive(&mut self, byte: u8, at_ns: u64) {
@@ -615,9 +626,12 @@ impl Sim {
         // Watchdog; a status packet on the host's line is not an instruction.
         let instruction = packet.instruction != Instruction::Status.code();
         for i in 0..self.servos.len() {
-            if instruction && self.hears(&self.servos[i]) && (broadcast || self.servos[i].id() == packet.id) {
+            if instruction && (broadcast || self.servos[i].id() == packet.id) && self.hears(&self.servos[i]) {
                 self.servos[i].note_instruction(t_ns);
             }
+        }
+        if broadcast && self.handle_sync(packet, t_ns) {
+            return;
         }
         let request = Request::parse(packet);
         let replies = match request {
@@ -629,19 +643,16 @@ impl Sim {
                 self.read_each(entries.iter().map(|e| (e.id, e.addr, e.len)))
             }
             Request::FastSyncRead { addr, len, ids } if broadcast => {
-                let entries: Vec<_> = ids.iter().map(|&id| (id, addr, len)).collect();
-                self.fast_read(&entries)
+                self.fast_read(ids.iter().map(|&id| (id, addr, len)), t_ns);
+                Vec::new()
             }
             Request::FastBulkRead { entries } if broadcast => {
-                let entries: Vec<_> = entries.iter().map(|e| (e.id, e.addr, e.len)).collect();
-                self.fast_read(&entries)
+                self.fast_read(entries.iter().map(|e| (e.id, e.addr, e.len)), t_ns);
+                Vec::new()
             }
             Request::SyncWrite { addr, entries } if broadcast => {
                 for (id, data) in &entries {
-                    for i in self.listeners(*id) {
-                        // Sync Write never replies, so rejections are silent.
-                        let _ = self.servos[i].write(addr, data, t_ns);
-                    }
+                    self.sync_write_one(*id, addr, data, t_ns);
                 }
                 Vec::new()
             }
@@ -724,66 +735,121 @@ impl Sim {
         replies
     }
 
-    /// Fast Sync Read and Fast Bulk Read: one packet from ID 0xFE that the listed servos build
-    /// in turn. The first servo announces LEN for all of them; a servo that is absent, too old
-    /// for fast reads or at Status Return Level 0 stays silent, and the packet ends there.
-    fn fast_read(&mut self, entries: &[(u8, u16, u16)]) -> Vec<Reply> {
-        let declared = packet::fast_reply_len(entries.iter().map(|e| usize::from(e.2)));
-        if declared + 7 > MAX_FAST_REPLY_BYTES {
-            return Vec::new();
+    /// The two instructions a control loop sends every cycle, Sync Write and Fast Sync Read
+    /// (broadcast, well-formed), handled straight from the packet's parameters; false for any
+    /// other packet, which [`Request::parse`] then decodes.
+    fn handle_sync(&mut self, packet: &InstructionPacket, t_ns: u64) -> bool {
+        let p = &packet.params[..];
+        if p.len() < 4 {
+            return false;
         }
-        let mut slots: Vec<(u8, u8, Vec<u8>)> = Vec::new();
+        let (addr, len) = (u16::from_le_bytes([p[0], p[1]]), u16::from_le_bytes([p[2], p[3]]));
+        let rest = &p[4..];
+        if packet.instruction == Instruction::SyncWrite.code() {
+            let chunk = usize::from(len) + 1;
+            if !rest.len().is_multiple_of(chunk) {
+                return false;
+            }
+            for entry in rest.chunks(chunk) {
+                self.sync_write_one(entry[0], addr, &entry[1..], t_ns);
+            }
+            true
+        } else if packet.instruction == Instruction::FastSyncRead.code() {
+            self.fast_read(rest.iter().map(|&id| (id, addr, len)), t_ns);
+            true
+        } else {
+            false
+        }
+    }
+
+    /// One servo's part of a Sync Write: every servo with the id that hears it.
+    fn sync_write_one(&mut self, id: u8, addr: u16, data: &[u8], t_ns: u64) {
+        for i in 0..self.servos.len() {
+            if self.listens(i, id) {
+                // Sync Write never replies, so rejections are silent.
+                let _ = self.servos[i].write(addr, data, t_ns);
+            }
+        }
+    }
+
+    /// Fast Sync Read and Fast Bulk Read: one packet from ID 0xFE that the listed servos build
+    /// in turn, put on the line. The first servo announces LEN for all of them; a servo that is
+    /// absent, too old for fast reads or at Status Return Level 0 stays silent, and the packet
+    /// ends there. Its layout is [`packet::encode_fast_reply`]'s.
+    fn fast_read(&mut self, entries: impl Iterator<Item = (u8, u16, u16)> + Clone, t_ns: u64) {
+        let declared = packet::fast_reply_len(entries.clone().map(|e| usize::from(e.2)));
+        if declared + 7 > MAX_FAST_REPLY_BYTES {
+            return;
+        }
+        let mut out = std::mem::take(&mut self.reply_buf);
+        out.clear();
+        out.extend_from_slice(&packet::HEADER);
+        out.push(BROADCAST_ID);
+        out.extend_from_slice(&(declared as u16).to_le_bytes());
+        out.push(Instruction::Status.code());
+        let mut running = crc::checksum(&out);
         let mut delay_ns = None;
-        for &(id, address, len) in entries {
-            let Some(i) = self
-                .listeners(id)
-                .into_iter()
-                .find(|&i| self.servos[i].supports_fast_read() && self.servos[i].status_return_level() >= 1)
-            else {
+        for (id, address, len) in entries {
+            let Some(i) = (0..self.servos.len()).find(|&i| {
+                self.listens(i, id)
+                    && self.servos[i].supports_fast_read()
+                    && self.servos[i].status_return_level() >= 1
+            }) else {
                 break;
             };
             let servo = &mut self.servos[i];
             delay_ns.get_or_insert(servo.return_delay_ns());
-            match servo.read(address, len) {
-                Ok(data) => slots.push((servo.ok_byte(), id, data)),
-                Err(e) => slots.push((servo.error_byte(e), id, vec![0; usize::from(len)])),
-            }
+            let start = out.len();
+            out.extend_from_slice(&[0, id]);
+            out[start] = match servo.read_into(address, len, &mut out) {
+                Ok(()) => servo.ok_byte(),
+                Err(e) => {
+                    out.resize(start + 2 + usize::from(len), 0);
+                    servo.error_byte(e)
+                }
+            };
+            running = crc::update(running, &out[start..]);
+            out.extend_from_slice(&running.to_le_bytes());
+            running = crc::update(running, &running.to_le_bytes());
         }
-        let Some(delay_ns) = delay_ns else {
-            return Vec::new();
-        };
-        let slots: Vec<FastSlot<'_>> =
-            slots.iter().map(|(error, id, data)| FastSlot { error: *error, id: *id, data }).collect();
-        vec![Reply { id: BROADCAST_ID, bytes: packet::encode_fast_reply(declared as u16, &slots), delay_ns }]
+        if let Some(delay_ns) = delay_ns {
+            let mut cursor = t_ns;
+            self.transmit_one(&mut cursor, t_ns, BROADCAST_ID, &mut out, delay_ns);
+        }
+        self.reply_buf = out;
     }
 
     /// Puts replies on the RX line one after another, through the fault injector.
     fn transmit(&mut self, replies: Vec<Reply>, t_ns: u64) {
         let mut cursor = t_ns;
-        for reply in replies {
-            self.stats.replies += 1;
-            let fate = self.faults.decide();
-            let mut start =
-                if self.wire_time { (cursor + reply.delay_ns).max(self.rx_free_ns) } else { t_ns };
-            let mut bytes = reply.bytes;
-            if fate.drop {
-                // Lost on the way: the line was busy, the host saw nothing.
-                self.faults.log(start, FaultKind::DroppedReply { id: reply.id });
-                cursor = start + self.bytes_ns(bytes.len());
-                self.rx_free_ns = self.rx_free_ns.max(cursor);
-                continue;
-            }
-            if let Some(garbage) = fate.garbage {
-                self.faults.log(start, FaultKind::Garbage { id: reply.id, len: garbage.len() });
-                start = self.push_rx(start, &garbage);
-            }
-            if fate.corrupt_crc {
-                let last = bytes.len() - 1;
-                bytes[last] ^= 0x5A;
-                self.faults.log(start, FaultKind::CorruptedCrc { id: reply.id });
-            }
-            cursor = self.push_rx(start, &bytes);
+        for mut reply in replies {
+            self.transmit_one(&mut cursor, t_ns, reply.id, &mut reply.bytes, reply.delay_ns);
         }
+    }
+
+    /// Puts one reply on the RX line after the replies before it (`cursor`: when the previous
+    /// one ended), through the fault injector.
+    fn transmit_one(&mut self, cursor: &mut u64, t_ns: u64, id: u8, bytes: &mut [u8], delay_ns: u64) {
+        self.stats.replies += 1;
+        let fate = self.faults.decide();
+        let mut start = if self.wire_time { (*cursor + delay_ns).max(self.rx_free_ns) } else { t_ns };
+        if fate.drop {
+            // Lost on the way: the line was busy, the host saw nothing.
+            self.faults.log(start, FaultKind::DroppedReply { id });
+            *cursor = start + self.bytes_ns(bytes.len());
+            self.rx_free_ns = self.rx_free_ns.max(*cursor);
+            return;
+        }
+        if let Some(garbage) = fate.garbage {
+            self.faults.log(start, FaultKind::Garbage { id, len: garbage.len() });
+            start = self.push_rx(start, &garbage);
+        }
+        if fate.corrupt_crc {
+            let last = bytes.len() - 1;
+            bytes[last] ^= 0x5A;
+            self.faults.log(start, FaultKind::CorruptedCrc { id });
+        }
+        *cursor = self.push_rx(start, bytes);
     }
 
     /// Queues bytes whose transmission starts at `start_ns`, through the adapter; returns when

@@ -96,6 +96,10 @@ pub struct Servo {
     table: &'static ControlTable,
     firmware: u8,
     mem: Vec<u8>,
+    /// The table as a write being checked would leave it, then the table before it (reused).
+    staged: Vec<u8>,
+    /// The items a write touches (start address, a bit per byte covered), reused.
+    covered: Vec<(u16, u8)>,
     /// Raw encoder position (Present Position minus Homing Offset), ticks.
     pos: f64,
     /// ticks/s.
@@ -124,6 +128,8 @@ impl Servo {
             table,
             firmware: setup.firmware,
             mem: Vec::new(),
+            staged: Vec::new(),
+            covered: Vec::new(),
             pos: start,
             vel: 0.0,
             stepped_ns: now_ns - now_ns % STEP_NS,

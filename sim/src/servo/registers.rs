@@ -58,32 +58,57 @@ impl Servo {
         let touched: Vec<u16> =
             (start..end).filter_map(|a| self.table.item_at(a as u16).map(|item| item.addr)).collect();
         let now = self.now_ns;
-        self.apply_side_effects(&old, &touched, now);
+        self.apply_side_effects(&old, touched, now);
     }
 
     /// Read (0x02): `len` bytes from `address`.
     pub(crate) fn read(&mut self, address: u16, len: u16) -> Result<Vec<u8>, ErrorCode> {
+        let mut out = Vec::with_capacity(usize::from(len));
+        self.read_into(address, len, &mut out)?;
+        Ok(out)
+    }
+
+    /// Read (0x02) appending the `len` bytes from `address` to `out`; on an error `out` is left
+    /// as it was.
+    pub(crate) fn read_into(&mut self, address: u16, len: u16, out: &mut Vec<u8>) -> Result<(), ErrorCode> {
         if len == 0 {
             return Err(ErrorCode::DataLengthError);
         }
         if usize::from(address) + usize::from(len) > usize::from(self.table.len()) {
             return Err(ErrorCode::AccessError);
         }
-        self.refresh_live();
-        Ok((address..address + len).map(|a| self.mem[self.resolve(a)]).collect())
+        out.reserve(usize::from(len));
+        // Live items are written into the table as they are read (the others keep whatever the
+        // last read of them left: nothing but a read looks at their bytes).
+        let mut refreshed = None;
+        for a in address..address + len {
+            let physical = self.resolve(a);
+            if let Some(item) = self.table.item_at(physical as u16)
+                && refreshed != Some(item.addr)
+            {
+                refreshed = Some(item.addr);
+                self.refresh_live_item(item);
+            }
+            out.push(self.mem[physical]);
+        }
+        Ok(())
     }
 
     /// Write (0x03): validates every item the bytes touch, then applies them all or none.
     pub(crate) fn write(&mut self, address: u16, data: &[u8], t_ns: u64) -> Result<(), ErrorCode> {
-        let (staged, touched) = self.stage_write(address, data)?;
-        let old = std::mem::replace(&mut self.mem, staged);
-        if old[usize::from(addr::BUS_WATCHDOG)] == BUS_WATCHDOG_ERROR
+        self.stage_write(address, data)?;
+        std::mem::swap(&mut self.mem, &mut self.staged);
+        if self.staged[usize::from(addr::BUS_WATCHDOG)] == BUS_WATCHDOG_ERROR
             && self.mem[usize::from(addr::BUS_WATCHDOG)] != 0
         {
             // Only 0 clears a Bus Watchdog Error; other values are ignored meanwhile.
             self.mem[usize::from(addr::BUS_WATCHDOG)] = BUS_WATCHDOG_ERROR;
         }
-        self.apply_side_effects(&old, &touched, t_ns);
+        let old = std::mem::take(&mut self.staged);
+        let covered = std::mem::take(&mut self.covered);
+        self.apply_side_effects(&old, covered.iter().map(|&(start, _)| start), t_ns);
+        self.staged = old;
+        self.covered = covered;
         Ok(())
     }
 
@@ -93,17 +118,33 @@ impl Servo {
         Ok(())
     }
 
-    /// The table as it would be after the write, and the items touched (by start address).
-    fn stage_write(&self, address: u16, data: &[u8]) -> Result<(Vec<u8>, Vec<u16>), ErrorCode> {
+    /// Stages a write: `staged` becomes the table as it would be after it, `covered` the items
+    /// it touches (start address and a bit per byte covered), in address order.
+    fn stage_write(&mut self, address: u16, data: &[u8]) -> Result<(), ErrorCode> {
+        let mut staged = std::mem::take(&mut self.staged);
+        let mut covered = std::mem::take(&mut self.covered);
+        let result = self.stage_into(address, data, &mut staged, &mut covered);
+        self.staged = staged;
+        self.covered = covered;
+        result
+    }
+
+    fn stage_into(
+        &self,
+        address: u16,
+        data: &[u8],
+        staged: &mut Vec<u8>,
+        covered: &mut Vec<(u16, u8)>,
+    ) -> Result<(), ErrorCode> {
         if data.is_empty() {
             return Err(ErrorCode::DataLengthError);
         }
         if usize::from(address) + data.len() > usize::from(self.table.len()) {
             return Err(ErrorCode::AccessError);
         }
-        let mut staged = self.mem.clone();
-        // (item start, bytes of it covered)
-        let mut covered: Vec<(u16, u8)> = Vec::new();
+        staged.clear();
+        staged.extend_from_slice(&self.mem);
+        covered.clear();
         for (offset, &byte) in data.iter().enumerate() {
             let physical = self.resolve(address + offset as u16);
             let item = self.table.item_at(physical as u16).ok_or(ErrorCode::AccessError)?;
@@ -115,24 +156,24 @@ impl Servo {
             }
         }
         covered.sort_by_key(|&(start, _)| start);
-        let items: Vec<&Item> = covered.iter().filter_map(|&(start, _)| self.table.item(start)).collect();
+        let items = || covered.iter().filter_map(|&(start, mask)| Some((self.table.item(start)?, mask)));
         let torque_on = self.torque_enabled();
-        for item in &items {
+        for (item, _) in items() {
             if item.access == Access::ReadOnly || (item.area == Area::Eeprom && torque_on) {
                 return Err(ErrorCode::AccessError);
             }
         }
-        for (item, &(_, mask)) in items.iter().zip(&covered) {
+        for (item, mask) in items() {
             let full = ((1u16 << item.size) - 1) as u8;
             if mask != full {
                 return Err(ErrorCode::DataLengthError);
             }
         }
-        for item in &items {
+        for (item, _) in items() {
             let value = item.decode(&staged[span(item)]);
-            self.check_value(item, value, &staged)?;
+            self.check_value(item, value, staged)?;
         }
-        Ok((staged, covered.iter().map(|&(start, _)| start).collect()))
+        Ok(())
     }
 
     fn check_value(&self, item: &Item, value: i64, staged: &[u8]) -> Result<(), ErrorCode> {
@@ -173,10 +214,10 @@ impl Servo {
         if ok { Ok(()) } else { Err(ErrorCode::DataRangeError) }
     }
 
-    fn apply_side_effects(&mut self, old: &[u8], touched: &[u16], t_ns: u64) {
-        let old_value =
-            |a: u16| -> i64 { self.table.item(a).map_or(0, |item| item.decode(&old[span(item)])) };
-        for &item_addr in touched {
+    fn apply_side_effects(&mut self, old: &[u8], touched: impl IntoIterator<Item = u16>, t_ns: u64) {
+        let table = self.table;
+        let old_value = |a: u16| -> i64 { table.item(a).map_or(0, |item| item.decode(&old[span(item)])) };
+        for item_addr in touched {
             match item_addr {
                 addr::TORQUE_ENABLE => {
                     let (was, now) = (old_value(addr::TORQUE_ENABLE), self.get(addr::TORQUE_ENABLE));
@@ -274,14 +315,10 @@ impl Servo {
         }
     }
 
-    /// Writes the live items into the table before a read.
-    fn refresh_live(&mut self) {
-        for &address in &LIVE_ITEMS {
-            if let (Some(item), Some(value)) = (self.table.item(address), self.live_value(address)) {
-                let s = span(item);
-                let size = usize::from(item.size);
-                self.mem[s].copy_from_slice(&value.to_le_bytes()[..size]);
-            }
+    /// Writes `item` into the table if it is a live item.
+    fn refresh_live_item(&mut self, item: &Item) {
+        if let Some(value) = self.live_value(item.addr) {
+            self.mem[span(item)].copy_from_slice(&value.to_le_bytes()[..usize::from(item.size)]);
         }
     }
 
