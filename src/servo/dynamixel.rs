@@ -7,9 +7,12 @@ use std::io::{self, Read as _};
 use std::path::Path;
 use std::time::Duration;
 
-use rustypot::{CommunicationErrorKind, DynamixelProtocolHandler, StatusPacketError, SyncReadError};
+use rustypot::{
+    CommunicationErrorKind, DynamixelProtocolHandler, StatusError, StatusPacketError, SyncReadError,
+};
 use serialport::SerialPort;
 
+use self::cycle::Cycle;
 use super::bus::{Bus, BusError, ErrorKind, Reading, ServoInfo};
 use super::port::{ObservedPort, ReplyFault, io_error_is_gone, serial_error_is_gone};
 use super::reg;
@@ -34,6 +37,8 @@ pub struct DynamixelBus {
     fast_silences: u32,
     /// Fast Sync Read was abandoned for Sync Read at runtime.
     fell_back: bool,
+    /// The buffers of the goal writes and position reads.
+    cycle: Cycle,
 }
 
 impl DynamixelBus {
@@ -48,6 +53,7 @@ impl DynamixelBus {
             fast_sync_read: true,
             fast_silences: 0,
             fell_back: false,
+            cycle: Cycle::default(),
         }
     }
 
@@ -146,20 +152,20 @@ impl DynamixelBus {
 impl Bus for DynamixelBus {
     fn read_positions(&mut self, ids: &[u8], out: &mut [Reading]) -> Result<(), BusError> {
         debug_assert_eq!(ids.len(), out.len());
-        let op = self.read_name(ids.len());
         self.port.take_gone();
-        let result = self.dph.sync_read_with_error(
-            &mut self.port,
-            ids,
-            reg::PRESENT_POSITION.addr,
-            reg::PRESENT_POSITION.width(),
-        );
+        let (addr, width) = (reg::PRESENT_POSITION.addr, reg::PRESENT_POSITION.width());
+        let result = if self.dph.fast_sync_read_enabled() {
+            self.cycle.fast_sync_read(&mut self.port, ids, addr, width).map(|()| None)
+        } else {
+            self.dph.sync_read_with_error(&mut self.port, ids, addr, width).map(Some)
+        };
         let replies = match result {
             Ok(r) => {
                 self.fast_silences = 0;
                 r
             }
             Err(e) => {
+                let op = self.read_name(ids.len());
                 let err = self.checked(classify(&op, e.as_ref()));
                 let silent = err.kind() == ErrorKind::Timeout && err.id == ids.first().copied();
                 if self.fast_sync_read && silent {
@@ -174,8 +180,16 @@ impl Bus for DynamixelBus {
                 return Err(self.settle(err));
             }
         };
-        for ((slot, (bytes, status)), &id) in out.iter_mut().zip(&replies).zip(ids) {
-            let raw: [u8; 4] = servo_data(&op, id, bytes, status.v2_instruction_error())?;
+        let n = ids.len();
+        for (i, (slot, &id)) in out.iter_mut().zip(ids).enumerate() {
+            let (bytes, status) = match &replies {
+                Some(replies) => match replies.get(i) {
+                    Some((bytes, status)) => (&bytes[..], *status),
+                    None => break,
+                },
+                None => (self.cycle.data(i, width), StatusError::new(self.cycle.error_byte(i, width))),
+            };
+            let raw: [u8; 4] = servo_data(|| self.read_name(n), id, bytes, status.v2_instruction_error())?;
             *slot = Reading { ticks: i32::from_le_bytes(raw), alert: status.v2_alert() };
         }
         Ok(())
@@ -183,20 +197,35 @@ impl Bus for DynamixelBus {
 
     fn write_goals(&mut self, ids: &[u8], goals: &[i32]) -> Result<(), BusError> {
         debug_assert_eq!(ids.len(), goals.len());
-        let mut data = Vec::with_capacity(ids.len());
-        for (&id, &goal) in ids.iter().zip(goals) {
-            let Some((low, high)) = self.limits(id) else {
+        for &id in ids.iter().take(goals.len()) {
+            if self.limits(id).is_none() {
                 return Err(BusError::new(
                     ErrorKind::Invalid,
                     "sync write goals",
                     Some(id),
                     "no limits configured",
                 ));
-            };
-            data.push(goal.clamp(low, high).to_le_bytes().to_vec());
+            }
         }
         self.port.take_gone();
-        self.dph.sync_write(&mut self.port, ids, reg::GOAL_POSITION.addr, &data).map_err(|e| {
+        let limits = &self.limits;
+        let clamped = ids.iter().zip(goals).map(|(&id, &goal)| {
+            let (low, high) = limits[usize::from(id)].expect("checked above");
+            goal.clamp(low, high) as u32
+        });
+        let result = if ids.is_empty() || goals.is_empty() {
+            // rustypot's own path, whatever it does with no servos.
+            self.dph.sync_write(&mut self.port, ids, reg::GOAL_POSITION.addr, &[])
+        } else {
+            self.cycle.sync_write(
+                &mut self.port,
+                ids,
+                reg::GOAL_POSITION.addr,
+                reg::GOAL_POSITION.width(),
+                clamped,
+            )
+        };
+        result.map_err(|e| {
             self.checked(classify_write(&format!("sync write goals of {} servos", ids.len()), e.as_ref()))
         })
     }
@@ -291,7 +320,7 @@ impl Bus for DynamixelBus {
             .map_err(|e| self.checked(classify(&op, e.as_ref())))
             .map_err(|e| self.settle(e))?;
         for ((slot, (bytes, status)), &id) in out.iter_mut().zip(&replies).zip(ids) {
-            let [byte] = servo_data(&op, id, bytes, status.v2_instruction_error())?;
+            let [byte] = servo_data(|| op.clone(), id, bytes, status.v2_instruction_error())?;
             *slot = byte;
         }
         Ok(())
@@ -420,13 +449,20 @@ impl DynamixelBus {
     }
 }
 
-/// One servo's part of a sync read: its status error, or its `N` data bytes.
-fn servo_data<const N: usize>(op: &str, id: u8, bytes: &[u8], code: u8) -> Result<[u8; N], BusError> {
+/// One servo's part of a sync read: its status error, or its `N` data bytes (`op` names the
+/// read in an error).
+fn servo_data<const N: usize>(
+    op: impl FnOnce() -> String,
+    id: u8,
+    bytes: &[u8],
+    code: u8,
+) -> Result<[u8; N], BusError> {
     if code != 0 {
-        return Err(BusError::new(ErrorKind::Status { code }, op, Some(id), ""));
+        return Err(BusError::new(ErrorKind::Status { code }, op(), Some(id), ""));
     }
-    <[u8; N]>::try_from(bytes)
-        .map_err(|_| BusError::new(ErrorKind::Malformed, op, Some(id), format!("{} data bytes", bytes.len())))
+    <[u8; N]>::try_from(bytes).map_err(|_| {
+        BusError::new(ErrorKind::Malformed, op(), Some(id), format!("{} data bytes", bytes.len()))
+    })
 }
 
 fn with_id(mut e: BusError, id: u8) -> BusError {
@@ -521,5 +557,6 @@ pub fn latency_timer_warning(port_path: &Path) -> Option<String> {
     })
 }
 
+mod cycle;
 #[cfg(test)]
 mod tests;

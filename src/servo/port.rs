@@ -117,15 +117,31 @@ pub fn serial_error_is_gone(e: &serialport::Error) -> bool {
 /// CRC-16/BUYPASS (polynomial 0x8005), the Protocol 2.0 packet CRC.
 #[must_use]
 pub fn crc16(data: &[u8]) -> u16 {
-    let mut crc: u16 = 0;
-    for &b in data {
-        crc ^= u16::from(b) << 8;
-        for _ in 0..8 {
-            crc = if crc & 0x8000 != 0 { (crc << 1) ^ 0x8005 } else { crc << 1 };
-        }
-    }
-    crc
+    crc16_update(0, data)
 }
+
+/// [`crc16`] continued over more bytes.
+#[must_use]
+pub fn crc16_update(crc: u16, data: &[u8]) -> u16 {
+    data.iter().fold(crc, |crc, &b| (crc << 8) ^ CRC16_TABLE[usize::from((crc >> 8) as u8 ^ b)])
+}
+
+/// [`crc16`] a byte at a time: entry `i` is the CRC register after shifting `i` through it.
+const CRC16_TABLE: [u16; 256] = {
+    let mut table = [0u16; 256];
+    let mut i = 0;
+    while i < 256 {
+        let mut crc = (i as u16) << 8;
+        let mut bit = 0;
+        while bit < 8 {
+            crc = if crc & 0x8000 != 0 { (crc << 1) ^ 0x8005 } else { crc << 1 };
+            bit += 1;
+        }
+        table[i] = crc;
+        i += 1;
+    }
+    table
+};
 
 impl Read for ObservedPort {
     fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {

@@ -391,3 +391,83 @@ fn device_gone_errors_are_disconnections() {
     let eof = classify("read", &io::Error::from(io::ErrorKind::UnexpectedEof));
     assert_eq!(eof.kind(), ErrorKind::Disconnected);
 }
+
+/// The cycle's Sync Write and Fast Sync Read against rustypot's over the same replies: the
+/// same request bytes, and the same data or the same error for every truncation and every
+/// one-byte corruption of a reply.
+#[test]
+fn cycle_matches_rustypot() {
+    let dph = DynamixelProtocolHandler::v2().with_fast_sync_read();
+    let mut cycle = cycle::Cycle::default();
+    let run = |f: &mut dyn FnMut(&mut dyn SerialPort) -> String, reply: Option<Vec<u8>>| {
+        let (mut port, script) = ScriptedPort::new(vec![reply]);
+        let outcome = f(&mut port);
+        (outcome, written(&script))
+    };
+    // Goals that need stuffing (FF FF FD) and ones that do not.
+    for (ids, goals) in [
+        (vec![1u8, 2, 3], vec![0u32, 0xFDFF_FF00, 4095]),
+        (vec![0xFF, 0xFF, 0xFD], vec![0xFFFF_FFFF, 0xFD, 1]),
+        (vec![7], vec![0x00FD_FFFF]),
+    ] {
+        let data: Vec<Vec<u8>> = goals.iter().map(|g| g.to_le_bytes().to_vec()).collect();
+        let theirs = run(
+            &mut |p| format!("{:?}", dph.sync_write(p, &ids, 116, &data).map_err(|e| e.to_string())),
+            None,
+        );
+        let ours = run(
+            &mut |p| {
+                format!(
+                    "{:?}",
+                    cycle.sync_write(p, &ids, 116, 4, goals.iter().copied()).map_err(|e| e.to_string())
+                )
+            },
+            None,
+        );
+        assert_eq!(ours, theirs, "{ids:?} {goals:?}");
+    }
+    let ids = [3u8, 7, 4];
+    let good = hex(
+        "FF FF FD 00 FE 19 00 55 00 03 A6 00 00 00 84 08 00 07 1F 08 00 00 16 CA 00 04 FF 03 00 00 D1 9E",
+    );
+    let mut replies = vec![None, Some(good.clone())];
+    replies.extend((0..good.len()).map(|n| Some(good[..n].to_vec())));
+    for i in 0..good.len() {
+        for flip in [0x01, 0x80, 0xFF] {
+            let mut bad = good.clone();
+            bad[i] ^= flip;
+            replies.push(Some(bad));
+        }
+    }
+    replies.push(Some([&good[..], &[0x00]].concat()));
+    for reply in replies {
+        let theirs = run(
+            &mut |p| match dph.sync_read_with_error(p, &ids, 132, 4) {
+                Ok(r) => format!(
+                    "{:?}",
+                    r.iter()
+                        .map(|(d, s)| (d.clone(), s.v2_instruction_error(), s.v2_alert()))
+                        .collect::<Vec<_>>()
+                ),
+                Err(e) => format!("{e:?}"),
+            },
+            reply.clone(),
+        );
+        let ours = run(
+            &mut |p| match cycle.fast_sync_read(p, &ids, 132, 4) {
+                Ok(()) => format!(
+                    "{:?}",
+                    (0..ids.len())
+                        .map(|i| {
+                            let s = rustypot::StatusError::new(cycle.error_byte(i, 4));
+                            (cycle.data(i, 4).to_vec(), s.v2_instruction_error(), s.v2_alert())
+                        })
+                        .collect::<Vec<_>>()
+                ),
+                Err(e) => format!("{e:?}"),
+            },
+            reply.clone(),
+        );
+        assert_eq!(ours, theirs, "{reply:02X?}");
+    }
+}
