@@ -89,31 +89,37 @@ impl<W: Write> CsvWriter<W> {
         }
         let line = &mut self.line;
         line.clear();
-        // Writing to a String cannot fail.
-        let _ = write!(line, "{},{},{}", s.tick, s.t_s, s.lateness_us);
-        for rad in &s.commanded_rad[..n] {
-            let _ = write!(line, ",{rad}");
+        push_int(line, s.tick);
+        push_f64(line.push_comma(), s.t_s);
+        push_f64(line.push_comma(), s.lateness_us);
+        for &rad in &s.commanded_rad[..n] {
+            push_f64(line.push_comma(), rad);
         }
         for goal in &s.goal[..n] {
             line.push(',');
-            if let Some(goal) = goal {
-                let _ = write!(line, "{goal}");
+            if let Some(goal) = *goal {
+                push_int(line, goal);
             }
         }
-        for present in &s.present[..n] {
-            let _ = write!(line, ",{present}");
+        for &present in &s.present[..n] {
+            push_int(line.push_comma(), present);
         }
+        // Writing to a String cannot fail.
         let _ = write!(line, ",{},", s.behaviors);
         if s.min_hazard_distance_m.is_finite() {
-            let _ = write!(line, "{}", s.min_hazard_distance_m);
+            push_f64(line, s.min_hazard_distance_m);
         }
-        let [x, y, z] = s.root_m;
-        let _ = write!(line, ",{x},{y},{z},{},", u8::from(s.read_ok));
+        for v in s.root_m {
+            push_f64(line.push_comma(), v);
+        }
+        push_int(line.push_comma(), u8::from(s.read_ok));
+        line.push(',');
         if let Some(delivered) = s.delivered {
-            let _ = write!(line, "{}", u8::from(delivered));
+            push_int(line, u8::from(delivered));
         }
-        let [read, compute, write] = s.phase_us;
-        let _ = write!(line, ",{read},{compute},{write}");
+        for v in s.phase_us {
+            push_f64(line.push_comma(), v);
+        }
         line.push('\n');
         self.flush_line()
     }
@@ -136,6 +142,126 @@ impl<W: Write> CsvWriter<W> {
     }
 }
 
+/// `,` then the cell.
+trait PushComma {
+    fn push_comma(&mut self) -> &mut Self;
+}
+
+impl PushComma for String {
+    fn push_comma(&mut self) -> &mut String {
+        self.push(',');
+        self
+    }
+}
+
+/// An integer as `Display` writes it.
+fn push_int(line: &mut String, v: impl itoa::Integer) {
+    line.push_str(itoa::Buffer::new().format(v));
+}
+
+/// `v` as `Display` writes it (the shortest decimal that parses back to `v`, never in exponent
+/// form): zmij's shortest digits laid out positionally, formatting floats being most of the
+/// CSV's cost. The two pick different digits only when `v` lies exactly halfway between two
+/// shortest candidates (zmij rounds to even, `Display` up), which needs `v`'s exact decimal
+/// expansion to be at most 18 digits long; such values, and the non-finite, go to `Display`.
+fn push_f64(line: &mut String, v: f64) {
+    // Whole numbers (zero most often) are their integer's digits.
+    if v.fract() == 0.0 && v.abs() < 9e15 {
+        if v.is_sign_negative() {
+            line.push('-');
+        }
+        push_int(line, v.abs() as u64);
+        return;
+    }
+    if !v.is_finite() || may_be_a_tie(v) {
+        let _ = write!(line, "{v}");
+        return;
+    }
+    let mut buf = zmij::Buffer::new();
+    let text = buf.format_finite(v).as_bytes();
+    let (negative, text) = match text.split_first() {
+        Some((b'-', rest)) => (true, rest),
+        _ => (false, text),
+    };
+    let (mantissa, exponent) = match text.iter().position(|&b| b == b'e') {
+        Some(e) => (&text[..e], parse_exponent(&text[e + 1..])),
+        None => (text, 0),
+    };
+    // The mantissa's digits without its point, and where the point goes among them.
+    let mut digits = [0u8; 32];
+    let mut len = 0;
+    let mut point = None;
+    for &b in mantissa {
+        if b == b'.' {
+            point = Some(len);
+        } else {
+            digits[len] = b;
+            len += 1;
+        }
+    }
+    let mut point = point.unwrap_or(len) as i32 + exponent;
+    let leading = digits[..len].iter().take_while(|&&d| d == b'0').count();
+    let digits = &digits[leading..len];
+    point -= leading as i32;
+    let digits = &digits[..digits.len() - digits.iter().rev().take_while(|&&d| d == b'0').count()];
+    if negative {
+        line.push('-');
+    }
+    if digits.is_empty() {
+        line.push('0');
+        return;
+    }
+    if point <= 0 {
+        line.push_str("0.");
+        line.extend(std::iter::repeat_n('0', point.unsigned_abs() as usize));
+        line.push_str(ascii(digits));
+    } else if point as usize >= digits.len() {
+        line.push_str(ascii(digits));
+        line.extend(std::iter::repeat_n('0', point as usize - digits.len()));
+    } else {
+        let (whole, fraction) = digits.split_at(point as usize);
+        line.push_str(ascii(whole));
+        line.push('.');
+        line.push_str(ascii(fraction));
+    }
+}
+
+/// Whether `v`'s exact decimal expansion could be 18 significant digits or fewer: it has `f`
+/// digits after the point when its lowest set bit is worth 2^-f, of which about
+/// log10(1/|v|) are leading zeros below 1. Conservative by a few digits.
+fn may_be_a_tie(v: f64) -> bool {
+    let bits = v.to_bits();
+    let biased = ((bits >> 52) & 0x7FF) as i32;
+    let (mantissa, exponent) = if biased == 0 {
+        (bits & ((1 << 52) - 1), -1074)
+    } else {
+        ((bits & ((1 << 52) - 1)) | (1 << 52), biased - 1075)
+    };
+    if mantissa == 0 {
+        return true;
+    }
+    // v = odd × 2^lowest.
+    let lowest = exponent + mantissa.trailing_zeros() as i32;
+    let fraction_digits = (-lowest).max(0);
+    // Leading zeros after the point, at most: |v| ≥ 2^(exponent of its top bit).
+    let top = exponent + 63 - mantissa.leading_zeros() as i32;
+    let leading_zeros = if top < 0 { (-top * 31 + 99) / 100 } else { 0 };
+    fraction_digits <= 20 + leading_zeros
+}
+
+fn ascii(digits: &[u8]) -> &str {
+    std::str::from_utf8(digits).expect("digits are ASCII")
+}
+
+fn parse_exponent(text: &[u8]) -> i32 {
+    let (sign, digits) = match text.split_first() {
+        Some((b'-', rest)) => (-1, rest),
+        Some((b'+', rest)) => (1, rest),
+        _ => (1, text),
+    };
+    sign * digits.iter().fold(0i32, |n, &d| n * 10 + i32::from(d - b'0'))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -156,6 +282,48 @@ mod tests {
     fn cell(row: &[&str], col: usize) -> Option<f64> {
         let c = row[col];
         (!c.is_empty()).then(|| c.parse().unwrap())
+    }
+
+    #[test]
+    fn numbers_as_display_writes_them() {
+        let mut rng = crate::test_rng::XorShift::new(7);
+        let mut specials = vec![
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            0.1,
+            0.5,
+            1e-7,
+            1e21,
+            1e22,
+            123_456_789.0,
+            f64::MAX,
+            f64::MIN_POSITIVE,
+        ];
+        specials.extend([
+            5e-324,
+            0.000_123,
+            1.5e300,
+            2.0f64.powi(60),
+            f64::NAN,
+            f64::INFINITY,
+            -f64::INFINITY,
+        ]);
+        let randoms: Vec<f64> = (0..200_000).map(|_| f64::from_bits(rng.next())).collect();
+        let typical: Vec<f64> =
+            (0..200_000).map(|_| (rng.unit() - 0.5) * 10f64.powi(rng.below(16) as i32 - 6)).collect();
+        let mut line = String::new();
+        for v in specials.into_iter().chain(randoms).chain(typical) {
+            line.clear();
+            push_f64(&mut line, v);
+            assert_eq!(line, v.to_string(), "{:#x}", v.to_bits());
+        }
+        for v in [0i64, -1, 7, i64::MIN, i64::MAX] {
+            line.clear();
+            push_int(&mut line, v);
+            assert_eq!(line, v.to_string());
+        }
     }
 
     #[test]
