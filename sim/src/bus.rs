@@ -331,8 +331,9 @@ impl Sim {
         let usb_ns = self.adapter.adapter().write_reaches_wire_ns(t_ns);
         if self.wire_time {
             let start = usb_ns.max(self.tx_free_ns);
-            for (k, &byte) in bytes.iter().enumerate() {
-                self.tx.push_back((start + self.bytes_ns(k + 1), byte));
+            let mut ends = ByteEnds::new(self.baud_rate);
+            for &byte in bytes {
+                self.tx.push_back((start + ends.next(), byte));
             }
             self.tx_free_ns = start + self.bytes_ns(bytes.len());
         } else {
@@ -861,13 +862,41 @@ impl Sim {
             }
             return start_ns;
         }
-        for (k, &byte) in bytes.iter().enumerate() {
-            let arrival = start_ns + self.bytes_ns(k + 1);
-            self.adapter.push(&mut self.rx, arrival, byte);
+        let mut ends = ByteEnds::new(self.baud_rate);
+        for &byte in bytes {
+            self.adapter.push(&mut self.rx, start_ns + ends.next(), byte);
         }
         let end = start_ns + self.bytes_ns(bytes.len());
         self.rx_free_ns = self.rx_free_ns.max(end);
         end
+    }
+}
+
+/// [`Sim::bytes_ns`] of 1, 2, 3, … bytes in turn, by adding one byte's quotient and remainder
+/// instead of dividing for every byte of a packet: the same floors.
+struct ByteEnds {
+    baud: u64,
+    step: (u64, u64),
+    ns: u64,
+    remainder: u64,
+}
+
+impl ByteEnds {
+    fn new(baud_rate: u32) -> ByteEnds {
+        let baud = u64::from(baud_rate);
+        let bit_ns = 10 * 1_000_000_000;
+        ByteEnds { baud, step: (bit_ns / baud, bit_ns % baud), ns: 0, remainder: 0 }
+    }
+
+    /// When the next byte has come off the wire, ns after the first started.
+    fn next(&mut self) -> u64 {
+        self.ns += self.step.0;
+        self.remainder += self.step.1;
+        if self.remainder >= self.baud {
+            self.remainder -= self.baud;
+            self.ns += 1;
+        }
+        self.ns
     }
 }
 
@@ -900,5 +929,24 @@ impl SharedSim {
     /// Runs `f` with the sim locked.
     pub fn with<R>(&self, f: impl FnOnce(&mut Sim) -> R) -> R {
         f(&mut self.lock())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ByteEnds;
+
+    #[test]
+    fn byte_ends_are_the_divided_times() {
+        for baud in [1, 7, 9_600, 57_600, 1_000_000, 3_000_000, 4_000_000, 4_500_000, 10_500_000, u32::MAX] {
+            let mut ends = ByteEnds::new(baud);
+            for n in 1..2_000u64 {
+                assert_eq!(
+                    ends.next(),
+                    (u128::from(n) * 10_000_000_000 / u128::from(baud)) as u64,
+                    "{baud} {n}"
+                );
+            }
+        }
     }
 }

@@ -257,9 +257,18 @@ impl Item {
     /// Decodes this item's little-endian bytes.
     #[must_use]
     pub fn decode(&self, bytes: &[u8]) -> i64 {
-        let mut raw = [0u8; 8];
-        raw[..bytes.len()].copy_from_slice(bytes);
-        let unsigned = u64::from_le_bytes(raw);
+        // The widths items have, without a copy of variable length (the motion model decodes
+        // registers in every step).
+        let unsigned = match *bytes {
+            [a] => u64::from(a),
+            [a, b] => u64::from(u16::from_le_bytes([a, b])),
+            [a, b, c, d] => u64::from(u32::from_le_bytes([a, b, c, d])),
+            _ => {
+                let mut raw = [0u8; 8];
+                raw[..bytes.len()].copy_from_slice(bytes);
+                u64::from_le_bytes(raw)
+            }
+        };
         let bits = u32::from(self.size) * 8;
         if self.signed && bits < 64 && unsigned & (1 << (bits - 1)) != 0 {
             (unsigned | (u64::MAX << bits)) as i64
