@@ -175,6 +175,9 @@ pub struct Parser {
     buf: Vec<u8>,
     last_byte_ns: Option<u64>,
     stats: ParserStats,
+    /// The buffer starts with a valid header of a packet this long, still arriving (0: not
+    /// known): until then [`Parser::next_frame`] has nothing to look at anew.
+    awaiting: usize,
 }
 
 impl Parser {
@@ -191,6 +194,7 @@ impl Parser {
         {
             self.stats.timeouts += 1;
             self.buf.clear();
+            self.awaiting = 0;
         }
         self.last_byte_ns = Some(at_ns);
         self.buf.push(byte);
@@ -205,6 +209,10 @@ impl Parser {
 
     /// The next complete frame in the buffer, if any.
     pub fn next_frame(&mut self) -> Option<Frame> {
+        if self.buf.len() < self.awaiting {
+            return None;
+        }
+        self.awaiting = 0;
         loop {
             let Some(start) = find_header(&self.buf) else {
                 // Keep a tail that could be the start of a header.
@@ -226,6 +234,7 @@ impl Parser {
             }
             let total = PREFIX_BYTES + len;
             if self.buf.len() < total {
+                self.awaiting = total;
                 return None;
             }
             let computed = crc::checksum(&self.buf[..total - 2]);
@@ -245,6 +254,7 @@ impl Parser {
     /// Drops everything buffered (a port flush, a disconnect).
     pub fn reset(&mut self) {
         self.buf.clear();
+        self.awaiting = 0;
         self.last_byte_ns = None;
     }
 
