@@ -266,3 +266,141 @@ impl Foxglove {
         self.contacts = now.into_iter().map(|(id, _)| id).collect();
     }
 }
+
+/// `tf` in protobuf, the bytes prost gives it (fields in tag order, proto3 defaults left out),
+/// with each nested message's length worked out once rather than again at every level: `/tf`
+/// is the largest message of every sample.
+pub(crate) fn encode_transforms(tf: &FrameTransforms, out: &mut Vec<u8>) {
+    for t in &tf.transforms {
+        let stamp = t.timestamp.map(|s| [(0x08, s.sec()), (0x10, s.nsec())]);
+        let translation = t.translation.map(|v| [(0x09, v.x), (0x11, v.y), (0x19, v.z)]);
+        let rotation = t.rotation.map(|q| [(0x09, q.x), (0x11, q.y), (0x19, q.z), (0x21, q.w)]);
+        let stamp_len = stamp.as_ref().map(|f| varints_len(f));
+        let translation_len = translation.as_ref().map(|f| doubles_len(f));
+        let rotation_len = rotation.as_ref().map(|f| doubles_len(f));
+        let len = stamp_len.map_or(0, nested_len)
+            + string_len(&t.parent_frame_id)
+            + string_len(&t.child_frame_id)
+            + translation_len.map_or(0, nested_len)
+            + rotation_len.map_or(0, nested_len);
+        out.push(0x0A);
+        put_varint(out, len as u64);
+        if let (Some(fields), Some(len)) = (stamp, stamp_len) {
+            out.push(0x0A);
+            put_varint(out, len as u64);
+            for (key, v) in fields.into_iter().filter(|&(_, v)| v != 0) {
+                out.push(key);
+                put_varint(out, u64::from(v));
+            }
+        }
+        put_string(out, 0x12, &t.parent_frame_id);
+        put_string(out, 0x1A, &t.child_frame_id);
+        if let (Some(fields), Some(len)) = (translation, translation_len) {
+            put_doubles(out, 0x22, len, &fields);
+        }
+        if let (Some(fields), Some(len)) = (rotation, rotation_len) {
+            put_doubles(out, 0x2A, len, &fields);
+        }
+    }
+}
+
+fn varint_len(v: u64) -> usize {
+    (64 - (v | 1).leading_zeros() as usize).div_ceil(7)
+}
+
+fn put_varint(out: &mut Vec<u8>, mut v: u64) {
+    while v >= 0x80 {
+        out.push(v as u8 | 0x80);
+        v >>= 7;
+    }
+    out.push(v as u8);
+}
+
+/// A length-delimited field's size, key and length included.
+fn nested_len(len: usize) -> usize {
+    1 + varint_len(len as u64) + len
+}
+
+fn string_len(s: &str) -> usize {
+    if s.is_empty() { 0 } else { nested_len(s.len()) }
+}
+
+fn put_string(out: &mut Vec<u8>, key: u8, s: &str) {
+    if !s.is_empty() {
+        out.push(key);
+        put_varint(out, s.len() as u64);
+        out.extend_from_slice(s.as_bytes());
+    }
+}
+
+fn varints_len(fields: &[(u8, u32)]) -> usize {
+    fields.iter().filter(|&&(_, v)| v != 0).map(|&(_, v)| 1 + varint_len(u64::from(v))).sum()
+}
+
+/// `double` fields at 0 (either sign) are left out, as prost does.
+fn doubles_len(fields: &[(u8, f64)]) -> usize {
+    fields.iter().filter(|&&(_, v)| v != 0.0).count() * 9
+}
+
+fn put_doubles(out: &mut Vec<u8>, key: u8, len: usize, fields: &[(u8, f64)]) {
+    out.push(key);
+    put_varint(out, len as u64);
+    for &(key, v) in fields.iter().filter(|&&(_, v)| v != 0.0) {
+        out.push(key);
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use foxglove::Encode as _;
+
+    use super::*;
+
+    fn prost(tf: &FrameTransforms) -> Vec<u8> {
+        let mut out = Vec::new();
+        tf.encode(&mut out).unwrap();
+        out
+    }
+
+    fn ours(tf: &FrameTransforms) -> Vec<u8> {
+        let mut out = Vec::new();
+        encode_transforms(tf, &mut out);
+        out
+    }
+
+    #[test]
+    fn transforms_encode_as_prost_does() {
+        let mut rng = crate::test_rng::XorShift::new(3);
+        let values = [0.0, -0.0, 1.0, -2.5, f64::NAN, f64::INFINITY, 1e-300];
+        let pick = |rng: &mut crate::test_rng::XorShift| {
+            if rng.below(3) == 0 { values[rng.below(values.len())] } else { rng.range(-2.0, 2.0) }
+        };
+        let names = ["", "world", "l_hip", &"x".repeat(200)];
+        for _ in 0..2_000 {
+            let transforms = (0..rng.below(30))
+                .map(|_| FrameTransform {
+                    timestamp: (rng.below(4) != 0).then(|| {
+                        let sec = [0, 1, 127, 128, 300_000, u32::MAX][rng.below(6)];
+                        Timestamp::new(sec, [0, 5, 999_999_999][rng.below(3)])
+                    }),
+                    parent_frame_id: names[rng.below(names.len())].to_owned(),
+                    child_frame_id: names[rng.below(names.len())].to_owned(),
+                    translation: (rng.below(4) != 0).then(|| Vector3 {
+                        x: pick(&mut rng),
+                        y: pick(&mut rng),
+                        z: pick(&mut rng),
+                    }),
+                    rotation: (rng.below(4) != 0).then(|| Quaternion {
+                        x: pick(&mut rng),
+                        y: pick(&mut rng),
+                        z: pick(&mut rng),
+                        w: pick(&mut rng),
+                    }),
+                })
+                .collect();
+            let tf = FrameTransforms { transforms };
+            assert_eq!(ours(&tf), prost(&tf));
+        }
+    }
+}

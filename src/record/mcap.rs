@@ -458,7 +458,9 @@ impl<W: Write + Seek> McapWriter<W> {
             out.put(7, ns, &EventMsg { timestamp, tick, t_s: s.t_s, data: &data })?;
         }
         if let Some(fox) = &mut self.foxglove {
-            out.put_protobuf(TF, ns, fox.transforms(s, ns))?;
+            out.buf.clear();
+            super::foxglove::encode_transforms(fox.transforms(s, ns), &mut out.buf);
+            out.write(TF, ns)?;
             if let Some(update) = fox.scene_update(s, ns) {
                 out.put_protobuf(SCENE, ns, &update)?;
             }
