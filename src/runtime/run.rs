@@ -64,8 +64,11 @@ pub struct RunOptions {
     pub recorder_capacity: usize,
     /// `sim`, `sim-pty` or `hardware`, for the records.
     pub backend: String,
-    /// Extra margin for a reply beyond its wire time (USB latency, scheduling).
+    /// Extra margin for a reply beyond its wire time (scheduling).
     pub read_margin: Duration,
+    /// The longest the USB adapter holds a reply back (an FTDI latency timer, a CDC board's
+    /// next frame): a read waits this long on top of the wire, whatever the period.
+    pub adapter_delay: Duration,
     /// SCHED_FIFO, CPU pinning and mlockall for the loop thread, applied after the helper
     /// threads exist so they do not inherit them.
     pub realtime: super::rt::RtOptions,
@@ -87,6 +90,7 @@ impl RunOptions {
             recorder_capacity: 4096,
             backend: backend.to_owned(),
             read_margin: Duration::from_micros(500),
+            adapter_delay: Duration::ZERO,
             realtime: super::rt::RtOptions::default(),
             force: false,
             live: None,
@@ -196,7 +200,12 @@ fn start(
         Err(e) if options.force => tracing::warn!("{e}"),
         Err(e) => return Err(e.into()),
     }
-    bus.set_read_timeout(wire::read_timeout(settings, prepared.fast_sync_read, options.read_margin))?;
+    bus.set_read_timeout(wire::read_timeout(
+        settings,
+        prepared.fast_sync_read,
+        options.read_margin,
+        options.adapter_delay,
+    ))?;
     // The guard limits speed; Profile Velocity at each servo's limit is a second fence.
     let ids: Vec<u8> = config.servos.iter().map(|s| s.id).collect();
     let profile: Vec<u32> =
@@ -356,14 +365,23 @@ pub fn run(
     for w in &rt_report.warnings {
         tracing::warn!("{w}");
     }
+    // The buses' I/O threads (several buses) are waited for every cycle: they run as the loop.
+    if let Some(priority) = options.realtime.priority
+        && rt_report.applied.contains(&super::rt::RtStep::Priority(priority))
+        && let Err(e) = link.set_io_priority(priority)
+    {
+        tracing::warn!("{e}; the bus I/O threads continue without");
+    }
     if let Some(ready) = inputs.on_ready.take() {
         ready();
     }
 
-    // Every bus must have time for the poll (the buses work at once).
+    // Every bus must have time for the poll (the buses work at once), the adapter's hold on
+    // both replies (the read's and the poll's) included.
     let poll_fits = settings.buses.iter().all(|b| {
         wire::CycleWire::of_bus(b, prepared.fast_sync_read).total_s()
             + wire::poll_s(b, prepared.fast_sync_read)
+            + 2.0 * options.adapter_delay.as_secs_f64()
             <= 0.8 * settings.period_s()
     });
     let ticks_per_rad: Vec<f64> = config.servos.iter().map(|s| 1.0 / s.rad_per_tick()).collect();
@@ -680,7 +698,7 @@ impl Loop {
             } else {
                 let ok = link.write_goals(&self.goal_ids, &self.goal_ticks).is_ok();
                 if !ok && rate_limited(&mut self.last_fault_log, c1) {
-                    tracing::warn!("tick {}: the goals did not go out", self.tick);
+                    tracing::warn!("tick {}: the goals did not go out{}", self.tick, link.failed_ports());
                 }
                 Some(ok)
             };
@@ -775,8 +793,9 @@ impl Loop {
         let since = *self.failing_since.get_or_insert(r0);
         if rate_limited(&mut self.last_fault_log, r1) {
             tracing::warn!(
-                "tick {}: read failed{} ({} failed reads so far)",
+                "tick {}: read failed{}{} ({} failed reads so far)",
                 self.tick,
+                link.failed_ports(),
                 if link.is_gone() { ": the port is gone" } else { "" },
                 self.read_faults
             );
@@ -784,8 +803,9 @@ impl Loop {
         let limit = self.settings.safety.max_failed_reads;
         if self.outage.is_none() && self.controller.consecutive_failed_reads() + 1 >= limit {
             tracing::error!(
-                "tick {}: the bus has not answered {limit} times in a row{}: {}",
+                "tick {}: the bus has not answered {limit} times in a row{}{}: {}",
                 self.tick,
+                link.failed_ports(),
                 if link.is_gone() { " (the port is gone)" } else { "" },
                 if self.settings.safety.reconnect_timeout_s > 0.0 {
                     format!("reconnecting for up to {} s", self.settings.safety.reconnect_timeout_s)
@@ -851,7 +871,7 @@ impl Loop {
                 continue;
             }
             let id = self.ids[i];
-            link.push(Event::Fault { kind: crate::tick::FaultKind::Alert, id: Some(id), code: 0 });
+            link.push(Event::Fault { kind: crate::tick::FaultKind::Alert, id: Some(id), code: 0, bus: None });
             let status = retry(SETUP_ATTEMPTS, || link.hardware_error_status(id)).unwrap_or(0);
             self.on_alert(link, i, status, t_s);
         }
