@@ -11,7 +11,8 @@
 //!    can beat the ceiling by the one frame): the highest rate of a sweep that runs with no
 //!    overrun and no failed read.
 //! 2. On the real clock (the simulator paced by it, the host's own time included), at the
-//!    ceiling: the rate reached (cycles run over the run's time), overruns, lateness, the read.
+//!    ceiling, under SCHED_FIFO as in 3: the rate reached (cycles run over the run's time),
+//!    overruns, lateness, the read.
 //! 3. The 1 kHz real-clock loop on one 4 Mbps bus with the ideal adapter under SCHED_FIFO (when
 //!    permitted): lateness and overruns.
 //!
@@ -44,6 +45,14 @@ const RATES: [f64; 16] = [
     225.0,
     200.0,
 ];
+
+/// SCHED_FIFO at 80 for the loop (and the buses' I/O threads), pinned to CPU 1 when there is
+/// one, memory locked: how a puppet at 1 kHz is run.
+fn realtime(s: &mut Scenario) {
+    s.settings.realtime.priority = Some(80);
+    s.settings.realtime.lock_memory = true;
+    s.settings.realtime.cpu = (std::thread::available_parallelism().map_or(1, usize::from) > 1).then_some(1);
+}
 
 fn scenario(base: &Scenario, baud: u32, buses: usize, rate_hz: f64) -> Scenario {
     let mut s = base.clone();
@@ -91,7 +100,7 @@ fn main() {
     let base = Scenario::default_scenario(None).expect("default scenario");
     println!("default puppet ({} servos), default scenario", base.puppet.servos.len());
     println!(
-        "{:<6} {:>8} {:>5} {:>8} {:>10} {:>10} | real clock at the ceiling, {seconds} s: {:>8} {:>9} {:>8} {:>8} {:>8}",
+        "{:<6} {:>8} {:>5} {:>8} {:>10} {:>10} | real clock at the ceiling, SCHED_FIFO, {seconds} s: {:>8} {:>9} {:>8} {:>8} {:>8}",
         "model",
         "baud",
         "buses",
@@ -116,7 +125,9 @@ fn main() {
                     let r = run(&scenario(&base, baud, buses, rate), adapter, true, 2.0, "sweep");
                     r.overruns == 0 && r.summary.failed_reads == 0
                 });
-                let real = run(&scenario(&base, baud, buses, ceiling), adapter, false, seconds, "real");
+                let mut at_ceiling = scenario(&base, baud, buses, ceiling);
+                realtime(&mut at_ceiling);
+                let real = run(&at_ceiling, adapter, false, seconds, "real");
                 let s = &real.summary;
                 let reached = ceiling * real.ticks as f64 / (real.ticks + real.overruns) as f64;
                 println!(
@@ -135,10 +146,7 @@ fn main() {
 
     // 1 kHz on one 4 Mbps bus under SCHED_FIFO, the ideal adapter (the wire alone).
     let mut fifo = scenario(&base, 4_000_000, 1, 1000.0);
-    fifo.settings.realtime.priority = Some(80);
-    fifo.settings.realtime.lock_memory = true;
-    fifo.settings.realtime.cpu =
-        (std::thread::available_parallelism().map_or(1, usize::from) > 1).then_some(1);
+    realtime(&mut fifo);
     let r = run(&fifo, Adapter::Ideal, false, 6.0 * seconds, "fifo");
     let s = &r.summary;
     println!(
