@@ -44,6 +44,7 @@ fn four_buses_cost_their_slowest_and_a_lost_one_leaves_the_others_driven() {
     assert_eq!(lost.len(), 1, "{lost:?}");
     assert_eq!(lost[0]["bus"], 1);
     assert!(stderr(&out).contains("read failed on bus 1"), "{}", stderr(&out));
+    assert!(stderr(&out).contains("bus 1 has not answered 5 times in a row"), "{}", stderr(&out));
     // Only bus 1's servos missed their goals long enough for their Bus Watchdog to expire:
     // the other buses were written every cycle of the outage.
     let watchdog = events(&s, "watchdog");

@@ -802,10 +802,12 @@ impl Loop {
         }
         let limit = self.settings.safety.max_failed_reads;
         if self.outage.is_none() && self.controller.consecutive_failed_reads() + 1 >= limit {
+            // "bus 1" on a puppet of several buses when only some failed.
+            let ports = link.failed_ports();
             tracing::error!(
-                "tick {}: the bus has not answered {limit} times in a row{}{}: {}",
+                "tick {}: {} has not answered {limit} times in a row{}: {}",
                 self.tick,
-                link.failed_ports(),
+                ports.strip_prefix(" on ").unwrap_or("the bus"),
                 if link.is_gone() { " (the port is gone)" } else { "" },
                 if self.settings.safety.reconnect_timeout_s > 0.0 {
                     format!("reconnecting for up to {} s", self.settings.safety.reconnect_timeout_s)
