@@ -139,8 +139,7 @@ impl<'a> Link<'a> {
                     }
                     self.gone = true;
                 }
-                let code = if let ErrorKind::Status { code } = e.kind() { code } else { 0 };
-                self.push(Event::Fault { kind, id: e.id, code, bus: port_number(e) });
+                self.fault(e);
             }
         }
         result

@@ -183,6 +183,14 @@ impl MultiBus {
         })
     }
 
+    /// `ports` as one bus: a single port as it is, several driven together.
+    pub fn joined(mut ports: Vec<(Box<dyn Bus + Send>, Vec<u8>)>) -> Result<Box<dyn Bus + Send>, BusError> {
+        if ports.len() == 1 {
+            return Ok(ports.remove(0).0);
+        }
+        Ok(Box::new(MultiBus::new(ports)?))
+    }
+
     /// The same buses, calling `before` ahead of every transaction.
     #[must_use]
     pub fn with_before_each(mut self, before: BeforeEach) -> MultiBus {
@@ -202,6 +210,11 @@ impl MultiBus {
             Some(&p) if p != NONE => Ok(usize::from(p)),
             _ => Err(BusError::new(ErrorKind::Invalid, op, Some(id), "the servo is on none of the buses")),
         }
+    }
+
+    /// Refuses `ids` unless every one is on a bus.
+    fn all_routed(&self, ids: &[u8], op: &str) -> Result<(), BusError> {
+        ids.iter().try_for_each(|&id| self.port_of(id, op).map(|_| ()))
     }
 
     /// Notes port `p`'s outcome; an error is returned tagged with its port.
@@ -264,9 +277,7 @@ impl MultiBus {
         mut f: impl FnMut(&mut dyn Bus, &[u8], &[u32]) -> Result<(), BusError>,
     ) -> Result<(), BusError> {
         self.before();
-        if let Some(&id) = ids.iter().find(|&&id| self.port_of(id, op).is_err()) {
-            return Err(BusError::new(ErrorKind::Invalid, op, Some(id), "the servo is on none of the buses"));
-        }
+        self.all_routed(ids, op)?;
         let mut first = None;
         for p in 0..self.workers.len() {
             self.scratch_ids.clear();
@@ -299,15 +310,7 @@ impl MultiBus {
         mut fill: impl FnMut(&mut Port, usize),
     ) -> Result<(), BusError> {
         self.before();
-        if let Some(&id) = ids.iter().find(|&&id| self.route.get(usize::from(id)).is_none_or(|&p| p == NONE))
-        {
-            return Err(BusError::new(
-                ErrorKind::Invalid,
-                "bus transaction",
-                Some(id),
-                "the servo is on none of the buses",
-            ));
-        }
+        self.all_routed(ids, "bus transaction")?;
         let mut started = [false; MAX_BUSES];
         for (p, w) in self.workers.iter().enumerate() {
             let mut port = w.port();
