@@ -315,16 +315,13 @@ impl PortArgs {
 
     /// The puppet's buses as one.
     fn open(&self, file: &PuppetFile, read_timeout: Duration) -> anyhow::Result<Box<dyn Bus + Send>> {
-        let mut each = self.open_each(file, read_timeout)?;
-        if each.len() == 1 {
-            return Ok(Box::new(each.remove(0)));
-        }
-        let ports = each
+        let ports = self
+            .open_each(file, read_timeout)?
             .into_iter()
             .zip(&file.settings.buses)
             .map(|(b, s)| (Box::new(b) as Box<dyn Bus + Send>, s.servos.clone()))
             .collect();
-        Ok(Box::new(flinch::servo::multi::MultiBus::new(ports)?))
+        Ok(flinch::servo::multi::MultiBus::joined(ports)?)
     }
 }
 

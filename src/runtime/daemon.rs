@@ -390,18 +390,16 @@ pub fn open_ports(
     let on = |bus: &BusSettings| -> Vec<ServoSpec> {
         servos.iter().filter(|s| bus.servos.contains(&s.id)).cloned().collect()
     };
-    if let ([path], [bus]) = (paths, buses) {
-        return Ok(Box::new(open_port(path, &on(bus), bus)?));
-    }
     let mut ports: Vec<(Box<dyn Bus + Send>, Vec<u8>)> = Vec::with_capacity(buses.len());
     for (i, (path, bus)) in paths.iter().zip(buses).enumerate() {
         let b = open_port(path, &on(bus), bus).map_err(|mut e| {
-            e.bus = Some(i);
+            // Which bus, when there are several.
+            e.bus = (buses.len() > 1).then_some(i);
             e
         })?;
         ports.push((Box::new(b), bus.servos.clone()));
     }
-    Ok(Box::new(MultiBus::new(ports)?))
+    MultiBus::joined(ports)
 }
 
 /// Opens a serial device for one bus, with every servo's goal clamp set.

@@ -126,14 +126,6 @@ pub(crate) fn sim_buses(
     options: &SimOptions,
     pacer: Option<Pacer>,
 ) -> Result<SimBuses, SimBusesError> {
-    if let [bus] = buses {
-        let mut options = options.clone();
-        if let Some((_, extra)) = options.bus_faults.iter().find(|(i, _)| *i == 0) {
-            options.faults = merged(&options.faults, extra);
-        }
-        let b = sim_backend_paced(servos, bus, &options, pacer)?;
-        return Ok(SimBuses { bus: Box::new(b.bus), sims: vec![(b.sim, b.clock)] });
-    }
     let mut ports: Vec<(Box<dyn Bus + Send>, Vec<u8>)> = Vec::with_capacity(buses.len());
     let mut sims = Vec::with_capacity(buses.len());
     for (i, bus) in buses.iter().enumerate() {
@@ -145,8 +137,11 @@ pub(crate) fn sim_buses(
         for (_, extra) in options.bus_faults.iter().filter(|(b, _)| *b == i) {
             faults = merged(&faults, extra);
         }
-        faults.alerts.retain(|a| ids.contains(&a.id));
-        faults.reboots.retain(|a| ids.contains(&a.id));
+        if buses.len() > 1 {
+            // Each bus's simulator gets the servo faults of its own servos.
+            faults.alerts.retain(|a| ids.contains(&a.id));
+            faults.reboots.retain(|a| ids.contains(&a.id));
+        }
         let part = SimOptions {
             faults,
             bus_faults: Vec::new(),
@@ -157,6 +152,9 @@ pub(crate) fn sim_buses(
         let b = sim_backend_paced(&subset, bus, &part, pacer.clone())?;
         ports.push((Box::new(b.bus), ids));
         sims.push((b.sim, b.clock));
+    }
+    if ports.len() == 1 {
+        return Ok(SimBuses { bus: ports.remove(0).0, sims });
     }
     let clocks: Vec<SimClock> = sims.iter().map(|(_, c)| c.clone()).collect();
     let together = Box::new(move || {
