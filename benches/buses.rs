@@ -71,10 +71,9 @@ fn run(scenario: &Scenario, adapter: Adapter, fast: bool, seconds: f64, tag: &st
         duration_s: Some(seconds),
         log_dir: Some(dir.clone()),
         socket: false,
-        socket_dir: None,
         signals: false,
         force: true,
-        foxglove: None,
+        ..DaemonOptions::default()
     };
     let backend = Backend::Sim { fast, options: Box::new(SimOptions { adapter, ..SimOptions::default() }) };
     let report = run_daemon(scenario, &backend, &options, &mut |_: &str| {}).expect("run");

@@ -175,10 +175,8 @@ fn main() {
             duration_s: Some(seconds),
             log_dir: Some(dir.clone()),
             socket: false,
-            socket_dir: None,
             signals: false,
-            force: false,
-            foxglove: None,
+            ..DaemonOptions::default()
         };
         let backend = Backend::Sim {
             fast: false,

@@ -6,16 +6,10 @@ use std::path::PathBuf;
 
 use serde_json::Value;
 
-use crate::support::{Csv, SimServer, flinch, flinch_json, run_fast, summary, temp_dir};
+use crate::support::{
+    Csv, SimServer, faults_of, flinch, flinch_json, reconnections, run_fast, stderr, summary, temp_dir,
+};
 use flinch::config::PuppetFile;
-
-fn stderr(out: &std::process::Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-fn events<'a>(s: &'a Value, kind: &str) -> Vec<&'a Value> {
-    s["fault_events"]["events"].as_array().unwrap().iter().filter(|e| e["kind"] == kind).collect()
-}
 
 fn read_p50_us(s: &Value) -> f64 {
     s["phase_us"]["read"]["p50"].as_f64().unwrap()
@@ -40,25 +34,20 @@ fn four_buses_cost_their_slowest_and_a_lost_one_leaves_the_others_driven() {
     assert!(split < 0.45 * single, "four buses read in {split} µs, one in {single} µs");
 
     // Bus 1 (the right leg: servos 15–20) was unplugged: one disconnect, on bus 1.
-    let lost = events(&s, "disconnected");
+    let lost = faults_of(&s, "disconnected");
     assert_eq!(lost.len(), 1, "{lost:?}");
     assert_eq!(lost[0]["bus"], 1);
     assert!(stderr(&out).contains("read failed on bus 1"), "{}", stderr(&out));
     assert!(stderr(&out).contains("bus 1 has not answered 5 times in a row"), "{}", stderr(&out));
     // Only bus 1's servos missed their goals long enough for their Bus Watchdog to expire:
     // the other buses were written every cycle of the outage.
-    let watchdog = events(&s, "watchdog");
+    let watchdog = faults_of(&s, "watchdog");
     assert_eq!(watchdog.len(), 1, "{watchdog:?}");
     assert_eq!(watchdog[0]["bus"], 1);
     assert_eq!(watchdog[0]["code"], 6, "the six servos of bus 1 tripped, no others");
     assert!(stderr(&out).contains("servo 15, 16, 17, 18, 19, 20 had expired"), "{}", stderr(&out));
     assert_eq!(s["reconnects"], 1);
-    let back: Vec<&Value> = s["fault_events"]["events"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|e| e["type"] == "reconnected")
-        .collect();
+    let back = reconnections(&s);
     assert_eq!(back[0]["reopened"], true, "bus 1's port was opened again");
 
     // After the outage every servo follows its goal again.

@@ -3,29 +3,17 @@
 //! Judged from the simulator's servos (the `present_` columns are what they reported) and the
 //! run's records.
 
-use std::process::{Command, Output};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
 use crate::support::{
-    Csv, SimServer, puppet_with, root, run_fast, signal, spawn_run, summary, temp_dir, wait_exit, wait_rows,
+    Csv, SimServer, faults_of, puppet_with, reconnections, root, run_fast, signal, spawn_run, stderr,
+    summary, temp_dir, wait_exit, wait_rows,
 };
 use flinch::config::PuppetFile;
 use flinch::puppet::Puppet;
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-fn faults_of<'a>(s: &'a Value, kind: &str) -> Vec<&'a Value> {
-    s["fault_events"]["events"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|e| e["type"] == "fault" && e["kind"] == kind)
-        .collect()
-}
 
 /// Rows whose scheduled time is in `range` and that are not part of the shutdown ramp.
 fn rows_between(csv: &Csv, range: std::ops::Range<f64>) -> Vec<&Vec<String>> {
@@ -189,12 +177,7 @@ fn an_unplugged_adapter_is_reopened_and_the_run_completes() {
     assert_eq!(s["faults"]["disconnected"], 1, "one disconnect, not one per failed attempt");
     assert_eq!(s["faults"]["timeout"], 0);
     assert_eq!(s["reconnects"], 1);
-    let back: Vec<&Value> = s["fault_events"]["events"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|e| e["type"] == "reconnected")
-        .collect();
+    let back = reconnections(&s);
     assert_eq!(back[0]["reopened"], true);
     let outage = back[0]["outage_ms"].as_u64().unwrap();
     assert!((900..=1600).contains(&outage), "outage {outage} ms");

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-use crate::support::{root, temp_dir};
+use crate::support::{root, stderr, temp_dir};
 
 /// Generous deadline for things that should happen soon.
 const PATIENCE: Duration = Duration::from_secs(30);
@@ -40,10 +40,6 @@ fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
 
 fn mode(path: &Path) -> u32 {
     std::fs::metadata(path).unwrap().permissions().mode() & 0o7777
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
 fn wait_for(path: &Path, child: &mut Child) {

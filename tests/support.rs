@@ -216,3 +216,23 @@ pub fn puppet_with(dir: &Path, safety: &str) -> PathBuf {
     std::fs::write(&path, text).unwrap();
     path
 }
+
+/// A command's stderr as text.
+pub fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// The summary's fault events of `kind`.
+pub fn faults_of<'a>(s: &'a serde_json::Value, kind: &str) -> Vec<&'a serde_json::Value> {
+    s["fault_events"]["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["type"] == "fault" && e["kind"] == kind)
+        .collect()
+}
+
+/// The summary's `reconnected` events.
+pub fn reconnections(s: &serde_json::Value) -> Vec<&serde_json::Value> {
+    s["fault_events"]["events"].as_array().unwrap().iter().filter(|e| e["type"] == "reconnected").collect()
+}
