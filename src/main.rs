@@ -249,6 +249,33 @@ struct Devices {
     sim_pty: Vec<PathBuf>,
 }
 
+/// Refuses `paths` (given with `flag`) unless there is one per bus of `buses`, each a device
+/// of its own.
+fn one_per_bus(flag: &str, paths: &[PathBuf], buses: &[flinch::settings::BusSettings]) -> anyhow::Result<()> {
+    if paths.len() != buses.len() {
+        let list: Vec<String> = buses
+            .iter()
+            .enumerate()
+            .map(|(i, b)| format!("bus {i} {} ({} servos)", b.port, b.servos.len()))
+            .collect();
+        bail!(
+            "the puppet has {} bus(es) ({}) and {} {flag} given: give {flag} once per bus, in bus order",
+            buses.len(),
+            list.join(", "),
+            paths.len()
+        );
+    }
+    distinct(flag, paths)
+}
+
+/// Refuses a device given twice: two buses (or two scans) cannot share one.
+fn distinct(flag: &str, paths: &[PathBuf]) -> anyhow::Result<()> {
+    if let Some((_, p)) = paths.iter().enumerate().find(|(i, p)| paths[..*i].contains(p)) {
+        bail!("{flag} {} is given twice: each bus needs a device of its own", p.display());
+    }
+    Ok(())
+}
+
 /// `--buses N`: split a one-bus puppet's servos over N buses by limb.
 #[derive(Args)]
 struct BusesArg {
@@ -285,21 +312,7 @@ impl PortArgs {
     /// The devices, one per bus of `file`'s puppet.
     fn per_bus(&self, file: &PuppetFile) -> anyhow::Result<(&[PathBuf], bool)> {
         let (devices, usb) = self.devices();
-        let buses = &file.settings.buses;
-        if devices.len() != buses.len() {
-            let flag = if usb { "--port" } else { "--sim-pty" };
-            let list: Vec<String> = buses
-                .iter()
-                .enumerate()
-                .map(|(i, b)| format!("bus {i} {} ({} servos)", b.port, b.servos.len()))
-                .collect();
-            bail!(
-                "the puppet has {} bus(es) ({}) and {} {flag} given: give {flag} once per bus, in bus order",
-                buses.len(),
-                list.join(", "),
-                devices.len()
-            );
-        }
+        one_per_bus(if usb { "--port" } else { "--sim-pty" }, devices, &file.settings.buses)?;
         Ok((devices, usb))
     }
 
@@ -561,14 +574,7 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         bail!("--duration {d}: must be a positive number of seconds");
     }
     let ports = |flag: &str, paths: &[PathBuf]| -> anyhow::Result<Vec<PathBuf>> {
-        let buses = &scenario.settings.buses;
-        if paths.len() != buses.len() {
-            bail!(
-                "the puppet has {} bus(es) and {} {flag} given: give {flag} once per bus, in bus order",
-                buses.len(),
-                paths.len()
-            );
-        }
+        one_per_bus(flag, paths, &scenario.settings.buses)?;
         Ok(paths.to_vec())
     };
     let backend = match (&args.port[..], &args.sim_pty[..]) {
@@ -1131,6 +1137,7 @@ fn jog(
 }
 
 fn scan(ports: &[PathBuf], rates: &[u32], json: bool) -> anyhow::Result<ExitCode> {
+    distinct("--port", ports)?;
     let rates = if rates.is_empty() { &SCAN_RATES[..] } else { rates };
     let mut found = Vec::new();
     for port in ports {

@@ -134,6 +134,21 @@ fn sim_serves_a_pty_per_bus_and_doctor_scan_and_run_use_them_all() {
         "{text}"
     );
 
+    // One pty for both buses, or scanned twice: refused before anything is opened.
+    let twice = [sim.paths[0].clone(), sim.paths[0].clone()];
+    for mut cmd in [vec!["run", "--no-socket", "--buses", "2"], vec!["doctor", "--buses", "2"]] {
+        cmd.extend(args("--sim-pty", &twice));
+        let out = flinch(&cmd);
+        assert!(!out.status.success(), "{cmd:?}");
+        let want = format!("--sim-pty {} is given twice", sim.paths[0].display());
+        assert!(stderr(&out).contains(&want), "{cmd:?}: {}", stderr(&out));
+    }
+    let mut cmd = vec!["scan", "--baud", "1000000"];
+    cmd.extend(args("--port", &twice));
+    let out = flinch(&cmd);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("is given twice"), "{}", stderr(&out));
+
     // run: start-up on both, then the loop drives both ptys.
     let dir = temp_dir("pty-buses");
     let mut cmd =
