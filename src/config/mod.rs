@@ -547,6 +547,10 @@ impl<F: Fn(KeyPath, ConfigErrorKind) -> ConfigError> Validator<'_, F> {
             let ids = match &b.servos {
                 None if raw.len() == 1 => servos.iter().map(|s| s.id).collect(),
                 None => return Err(at(key.clone(), ConfigErrorKind::BusServosMissing { bus: i })),
+                // A bus that carries nothing is a mistake (an adapter named for a limb left out).
+                Some(list) if list.is_empty() => {
+                    return Err(at(key.key("servos"), ConfigErrorKind::BusServosMissing { bus: i }));
+                }
                 Some(list) => {
                     let mut ids = Vec::with_capacity(list.len());
                     for &id in list {

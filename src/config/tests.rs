@@ -520,6 +520,11 @@ fn several_buses_errors_name_the_bus() {
         assert!(e.to_string().contains(message), "{e}");
         assert_at(&e, line, column, key);
     }
+    let e = parse(&two_buses("port = \"/dev/a\"\nservos = [1, 2, 3]", "port = \"/dev/b\"\nservos = []"))
+        .map(|_| ())
+        .unwrap_err();
+    assert!(e.to_string().contains("bus 1 lists no servos"), "{e}");
+    assert_at(&e, 9, 10, "bus[1].servos");
     let e = error_with("[bus]\nbaud_rate = 1_000_000", "bus = []");
     assert!(matches!(e.kind, ConfigErrorKind::NoBuses), "{e}");
 }
