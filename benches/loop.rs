@@ -44,7 +44,8 @@ fn tick_alone(scenario: &Scenario) {
 }
 
 /// Each tick's compute, best of `runs` identical runs (the clock is simulated, so tick `k` does
-/// the same work every run), with the ticks in which a reflex triggered or started withdrawing.
+/// the same work every run), with the ticks in which a reflex triggered, planned or started
+/// withdrawing.
 fn tick_times(
     mut build: impl FnMut() -> Controller,
     rest: &[Reading],
@@ -59,6 +60,8 @@ fn tick_times(
         let mut r = rest.to_vec();
         let (mut records, mut active) = (0, false);
         for k in 0..ticks {
+            // A plan that did not fit its tick goes on in this one.
+            let planning = c.reflexes().is_planning();
             let start = Instant::now();
             let out = c.tick(f64::from(k) * dt, Measured { readings: &r, ok: true });
             let ns = start.elapsed().as_nanos() as u64;
@@ -69,7 +72,7 @@ fn tick_times(
             }
             best[k as usize] = best[k as usize].min(ns);
             let (n, a) = (c.reflexes().records().len(), c.reflexes().is_active());
-            if run == 0 && (n > records || (a && !active)) {
+            if run == 0 && (n > records || (a && !active) || planning) {
                 planned.push(k as usize);
             }
             (records, active) = (n, a);

@@ -21,17 +21,20 @@
 //! Each limb has its own reflex (two limbs touching at once both withdraw); the others keep
 //! the main motion. Nothing here allocates after construction.
 
-use glam::{DQuat, DVec3};
+use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
 use super::latency::{Latency, latency_ms};
 pub use super::path::obstacles;
-use super::path::{LimbPath, LimbServos, MAX_LIMB_SERVOS, PoseCheck};
-use crate::ik::{Goal, LimbSolver};
+use super::path::{LimbPath, LimbServos, MAX_LIMB_SERVOS};
+use crate::ik::LimbSolver;
 use crate::proximity::{BodyVolumes, Contact, HazardId, ProximityModel};
 use crate::puppet::Puppet;
-use crate::puppet::mapping::{decompose_joint, joint_rotation, pose_from_servo_angles};
-use crate::skeleton::{Frames, Joint, Limb, LimbPart, Pose, Segment};
+use crate::skeleton::{Joint, Limb, LimbPart, Segment};
+
+mod plan;
+pub use plan::PlanBudget;
+use plan::{PlanInput, Planner};
 
 /// A reflex started: which limb, from which hazard.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -46,17 +49,8 @@ pub struct ReflexStart {
 pub const MAX_WAYPOINTS: usize = 64;
 /// Most reflexes a run records (further ones are counted).
 const MAX_RECORDS: usize = 1024;
-/// Swivel offsets tried, radians, when a waypoint would take the limb into the body.
-const SWIVEL_TRIES: [f64; 6] = [0.35, -0.35, 0.7, -0.7, 1.05, -1.05];
-/// Plans per withdrawal: the first, then corrections toward the wanted clearance.
-const REFINE_PASSES: usize = 3;
 /// Clearance a plan may fall short of the wanted one, metres.
 const CLEARANCE_SLACK_M: f64 = 0.0005;
-/// Most a correction may lengthen the escape, as a factor.
-const MAX_ESCAPE_GROWTH: f64 = 2.5;
-/// The synergy's shoulder or hip flexion and elbow or knee flexion, radians (direction only).
-const SYNERGY_ROOT_RAD: f64 = 0.35;
-const SYNERGY_MIDDLE_RAD: f64 = 0.5;
 
 /// How the escape direction is chosen.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -132,6 +126,7 @@ impl ReflexRecord {
             hazard: hazard_name.to_owned(),
             escape: self.escape.to_array(),
             latency_ms: self.latency_ms,
+            plan_ms: finite(self.plan_ms),
             duration_ms: finite(self.duration_ms),
             min_distance_m: finite(self.min_distance_m),
             clearance_m: finite(self.clearance_m),
@@ -168,7 +163,11 @@ pub struct ReflexEntry {
     pub escape: [f64; 3],
     /// Delay from contact to the start of the withdrawal, ms.
     pub latency_ms: f64,
-    /// Trigger to the withdrawn pose (latency + movement), without hold and blend, ms.
+    /// Time the plan took after the latency, ms (0 for a plan made in the tick it began);
+    /// `null` for a plan not finished; missing in summaries written before it was recorded.
+    #[serde(default)]
+    pub plan_ms: Option<f64>,
+    /// Trigger to the withdrawn pose (latency + plan + movement), without hold and blend, ms.
     pub duration_ms: Option<f64>,
     /// Smallest signed distance between the limb and the hazard from trigger to the end of the
     /// withdrawal (negative = deepest penetration), metres.
@@ -209,7 +208,10 @@ pub struct ReflexRecord {
     pub escape: DVec3,
     /// Delay from contact to the start of the withdrawal, ms.
     pub latency_ms: f64,
-    /// Trigger to the withdrawn pose (latency + movement), without hold and blend.
+    /// Time the plan took after the latency (the limb held still), ms: 0 for a plan made in
+    /// the tick it began.
+    pub plan_ms: f64,
+    /// Trigger to the withdrawn pose (latency + plan + movement), without hold and blend.
     pub duration_ms: f64,
     /// Smallest signed distance between the limb and the hazard from trigger to the end of the
     /// withdrawal (negative = deepest penetration).
@@ -238,6 +240,11 @@ enum Phase {
         start_s: f64,
         blend: Option<(f64, f64)>,
     },
+    /// The withdrawal's plan, begun at `began_s`, did not fit one tick: the limb holds the
+    /// pose it starts from until the plan is made.
+    Planning {
+        began_s: f64,
+    },
     Withdrawing {
         start_s: f64,
     },
@@ -260,6 +267,7 @@ struct LimbReflex {
     phase: Phase,
     trigger: Option<Contact>,
     plan: Box<LimbPath>,
+    planner: Box<Planner>,
     /// Index of this reflex's record.
     record: Option<usize>,
     /// Previous tick's closest (hazard, distance), for the closing speed.
@@ -271,15 +279,10 @@ pub struct ReflexLayer {
     settings: ReflexSettings,
     limbs: Vec<LimbReflex>,
     volumes: BodyVolumes,
-    // Scratch, sized once: the commanded pose being planned from (`angles`, `pose`, `frames`),
-    // a second pose for checks, and the synergy's angles.
-    angles: Vec<f64>,
-    pose: Pose,
-    frames: Frames,
-    check: PoseCheck,
-    /// Root translation of the pose being planned from.
-    root: DVec3,
-    synergy: Vec<f64>,
+    /// Planning work a tick allows, shared by the limbs in order.
+    budget: PlanBudget,
+    /// Planning work done in the last tick.
+    spent: u32,
     records: Vec<ReflexRecord>,
     records_lost: u64,
 }
@@ -315,6 +318,7 @@ impl ReflexLayer {
     /// Reflexes for every limb the IK can solve on this puppet.
     #[must_use]
     pub fn new(config: &Puppet, settings: ReflexSettings) -> ReflexLayer {
+        let volumes = BodyVolumes::from_puppet(config);
         let limbs = Limb::ALL
             .into_iter()
             .filter_map(|limb| {
@@ -327,26 +331,29 @@ impl ReflexLayer {
                     phase: Phase::Idle,
                     trigger: None,
                     plan: LimbPath::boxed(),
+                    planner: Box::new(Planner::new(config, &volumes)),
                     record: None,
                     previous: None,
                 })
             })
             .collect();
-        let volumes = BodyVolumes::from_puppet(config);
-        let check = PoseCheck::new(&volumes);
         ReflexLayer {
             settings,
             limbs,
             volumes,
-            angles: vec![0.0; config.servos.len()],
-            pose: Pose::rest(),
-            frames: Frames::default(),
-            check,
-            root: DVec3::ZERO,
-            synergy: vec![0.0; config.servos.len()],
+            budget: PlanBudget::UNLIMITED,
+            spent: 0,
             records: Vec::with_capacity(MAX_RECORDS),
             records_lost: 0,
         }
+    }
+
+    /// The same layer with a bound on the planning work of a tick (the controller gives its
+    /// period's, [`PlanBudget::for_period`]; a layer is [`PlanBudget::UNLIMITED`] otherwise).
+    #[must_use]
+    pub fn with_budget(mut self, budget: PlanBudget) -> ReflexLayer {
+        self.budget = budget;
+        self
     }
 
     /// The settings the layer was built with.
@@ -355,12 +362,30 @@ impl ReflexLayer {
         &self.settings
     }
 
-    /// Whether any limb is withdrawing, holding or blending back.
+    /// Whether any limb is planning (holding still for it), withdrawing, holding or blending back.
     #[must_use]
     pub fn is_active(&self) -> bool {
         self.limbs.iter().any(|l| {
-            matches!(l.phase, Phase::Withdrawing { .. } | Phase::Holding { .. } | Phase::Blending { .. })
+            matches!(
+                l.phase,
+                Phase::Planning { .. }
+                    | Phase::Withdrawing { .. }
+                    | Phase::Holding { .. }
+                    | Phase::Blending { .. }
+            )
         })
+    }
+
+    /// Planning work done in the last tick, in the units of [`PlanBudget`].
+    #[must_use]
+    pub fn last_plan_work(&self) -> u32 {
+        self.spent
+    }
+
+    /// Whether a limb's withdrawal is being planned: begun in an earlier tick and not yet made.
+    #[must_use]
+    pub fn is_planning(&self) -> bool {
+        self.limbs.iter().any(|l| matches!(l.phase, Phase::Planning { .. }))
     }
 
     /// Whether `limb` is under a reflex (including its latency), so idle layers leave it alone.
@@ -394,6 +419,7 @@ impl ReflexLayer {
             l.phase = Phase::Idle;
             l.trigger = None;
             l.record = None;
+            l.planner.cancel();
         }
     }
 
@@ -401,6 +427,7 @@ impl ReflexLayer {
     /// starts) are passed to `emit`.
     pub fn update(&mut self, mut input: ReflexInput<'_>, dt: f64, mut emit: impl FnMut(ReflexStart)) {
         let now = input.now_s;
+        let mut budget = self.budget.per_tick();
         for li in 0..self.limbs.len() {
             self.track_min_distance(li, input.proximity);
             let phase = self.limbs[li].phase;
@@ -423,15 +450,16 @@ impl ReflexLayer {
                     // must never rest on a hazard, but a prediction may not re-fire at once.
                     let contact_only = self.limbs[li].phase != Phase::Idle;
                     if let Some(c) = self.triggering_contact(li, input.proximity, dt, contact_only) {
-                        self.trigger(li, c, &mut input, now, &mut emit);
+                        self.trigger(li, c, &mut input, now, &mut budget, &mut emit);
                     }
                     self.limbs[li].previous = closest(input.proximity.contacts(), self.limbs[li].limb);
                 }
                 Phase::Latent { start_s, .. } => {
                     if now >= start_s {
-                        self.start_withdrawal(li, &mut input, now);
+                        self.start_withdrawal(li, &mut input, now, &mut budget);
                     }
                 }
+                Phase::Planning { began_s } => self.plan(li, &mut input, now, began_s, &mut budget),
                 Phase::Withdrawing { start_s } => {
                     if now - start_s >= self.limbs[li].plan.duration() {
                         self.limbs[li].phase = Phase::Holding { until_s: now + self.settings.hold_s };
@@ -450,6 +478,7 @@ impl ReflexLayer {
             }
             self.apply(li, now, input.targets);
         }
+        self.spent = self.budget.per_tick() - budget;
     }
 
     /// Starts a reflex of limb `li` from contact `c`: records it, and after the latency (at once
@@ -460,6 +489,7 @@ impl ReflexLayer {
         c: Contact,
         input: &mut ReflexInput<'_>,
         now: f64,
+        budget: &mut u32,
         emit: &mut impl FnMut(ReflexStart),
     ) {
         let hazard = input.proximity.hazard(c.hazard);
@@ -486,6 +516,7 @@ impl ReflexLayer {
                 hazard: c.hazard,
                 escape: DVec3::ZERO,
                 latency_ms: latency_s * 1000.0,
+                plan_ms: f64::NAN,
                 duration_ms: f64::NAN,
                 min_distance_m: c.distance_m,
                 clearance_m: f64::NAN,
@@ -501,9 +532,56 @@ impl ReflexLayer {
             None
         };
         emit(ReflexStart { limb: l.limb, hazard: c.hazard });
-        // A zero latency withdraws in this very tick.
+        // A zero latency withdraws in this very tick (if its plan fits the tick).
         if latency_s <= 0.0 {
-            self.start_withdrawal(li, input, now);
+            self.start_withdrawal(li, input, now, budget);
+        }
+    }
+
+    /// Begins planning the withdrawal of limb `li` from its trigger contact, from the commanded
+    /// pose, and goes on with it in this tick. With no budget left to begin, the limb stays
+    /// latent a tick longer, following the layers below.
+    fn start_withdrawal(&mut self, li: usize, input: &mut ReflexInput<'_>, now: f64, budget: &mut u32) {
+        let Some(trigger) = self.limbs[li].trigger else { return };
+        // The contact as it is now (the limb moved during the latency), else as it was.
+        let limb = self.limbs[li].limb;
+        let contact = input
+            .proximity
+            .contacts()
+            .iter()
+            .filter(|c| c.hazard == trigger.hazard && c.limb.is_some_and(|(l, _)| l == limb))
+            .min_by(|a, b| a.distance_m.total_cmp(&b.distance_m))
+            .copied()
+            .unwrap_or(trigger);
+        let plan = PlanInput { config: input.config, volumes: &self.volumes, settings: &self.settings };
+        let begun = self.limbs[li].begin_plan(
+            &plan,
+            contact,
+            input.commanded,
+            input.root_translation,
+            input.proximity,
+            input.speed_scale,
+            budget,
+        );
+        if begun {
+            self.limbs[li].phase = Phase::Planning { began_s: now };
+            self.plan(li, input, now, now, budget);
+        }
+    }
+
+    /// Goes on with limb `li`'s plan; once it is made, the withdrawal starts.
+    fn plan(&mut self, li: usize, input: &mut ReflexInput<'_>, now: f64, began_s: f64, budget: &mut u32) {
+        let plan = PlanInput { config: input.config, volumes: &self.volumes, settings: &self.settings };
+        let l = &mut self.limbs[li];
+        let fresh = self.budget.per_tick();
+        let Some(planned) = l.continue_plan(&plan, input.proximity, budget, fresh) else { return };
+        l.phase = Phase::Withdrawing { start_s: now };
+        if let Some(r) = l.record {
+            let rec = &mut self.records[r];
+            rec.escape = planned.escape;
+            rec.shortened = planned.shortened;
+            rec.effector = planned.effector;
+            rec.plan_ms = (now - began_s) * 1000.0;
         }
     }
 
@@ -545,7 +623,7 @@ impl ReflexLayer {
     fn track_min_distance(&mut self, li: usize, proximity: &ProximityModel) {
         let l = &self.limbs[li];
         let (Some(r), Some(t)) = (l.record, l.trigger) else { return };
-        if !matches!(l.phase, Phase::Latent { .. } | Phase::Withdrawing { .. }) {
+        if !matches!(l.phase, Phase::Latent { .. } | Phase::Planning { .. } | Phase::Withdrawing { .. }) {
             return;
         }
         for c in proximity.contacts() {
@@ -575,200 +653,12 @@ impl ReflexLayer {
         rec.limb_clearance_m = limb_clearance;
     }
 
-    /// Plans the withdrawal of limb `li` from its trigger contact, starting from the commanded
-    /// angles, and starts it.
-    fn start_withdrawal(&mut self, li: usize, input: &mut ReflexInput<'_>, now: f64) {
-        let config = input.config;
-        let Some(trigger) = self.limbs[li].trigger else { return };
-        // The contact as it is now (the limb moved during the latency), else as it was.
-        let limb = self.limbs[li].limb;
-        let contact = input
-            .proximity
-            .contacts()
-            .iter()
-            .filter(|c| c.hazard == trigger.hazard && c.limb.is_some_and(|(l, _)| l == limb))
-            .min_by(|a, b| a.distance_m.total_cmp(&b.distance_m))
-            .copied()
-            .unwrap_or(trigger);
-        // The commanded pose: where the withdrawal starts, and the frame the IK works in.
-        self.angles.copy_from_slice(input.commanded);
-        self.root = input.root_translation;
-        pose_from_servo_angles(config, &self.angles, &mut self.pose);
-        self.pose.root_translation = self.root;
-        config.body.fk(&self.pose, &mut self.frames);
-
-        let upper = matches!(contact.limb, Some((_, LimbPart::Upper)));
-        let (_, middle, end) = limb.joints();
-        let effector = if upper { middle } else { end };
-        let direction = self.escape_direction(li, &contact, config, effector);
-        // The touching segment should end this far from the hazard.
-        let wanted = self.settings.escape_m * contact.danger * self.settings.vigour;
-        let margin = input.proximity.hazard(contact.hazard).map_or(0.0, |h| h.margin_m);
-        // The touching point moves less than the effector when it lies between the root and the
-        // effector: start from the lever ratio, then correct by the planned pose's clearance.
-        let start = self.frames.position(effector);
-        let root = self.frames.position(limb.joints().0);
-        let reach = (start - root).length();
-        let lever =
-            if reach > 1e-9 { ((contact.body_point - root).length() / reach).clamp(0.3, 1.0) } else { 1.0 };
-        let mut length = (wanted + (margin - contact.distance_m).max(0.0)) / lever;
-        let mut shortened = false;
-        let mut cleared = contact.distance_m;
-        for _ in 0..REFINE_PASSES {
-            shortened = self.plan_path(li, config, direction * length, upper, input.speed_scale);
-            cleared = self.planned_clearance(li, config, contact, input.proximity);
-            if shortened || cleared >= wanted - CLEARANCE_SLACK_M || cleared <= contact.distance_m {
-                break;
-            }
-            // Distance gained grows about linearly with the escape length near the contact.
-            let gain = (cleared - contact.distance_m) / length;
-            length = ((wanted - contact.distance_m) / gain).min(MAX_ESCAPE_GROWTH * length);
-        }
-        let l = &mut self.limbs[li];
-        l.phase = Phase::Withdrawing { start_s: now };
-        if let Some(r) = l.record {
-            let rec = &mut self.records[r];
-            rec.escape = direction * length;
-            // Short of the escape distance: the body in the way, or the limb at its reach or limits.
-            rec.shortened = shortened || cleared < wanted - CLEARANCE_SLACK_M;
-            rec.effector = effector;
-        }
-    }
-
-    /// Fills limb `li`'s plan with waypoints moving its effector by `escape` from the commanded
-    /// pose (in `self.angles` / `self.frames`). Returns true when the path had to stop early to
-    /// keep the limb out of the body.
-    fn plan_path(
-        &mut self,
-        li: usize,
-        config: &Puppet,
-        escape: DVec3,
-        upper: bool,
-        speed_scale: f64,
-    ) -> bool {
-        let limb = self.limbs[li].limb;
-        let (_, middle, end) = limb.joints();
-        let start = self.frames.position(if upper { middle } else { end });
-        let steps = ((escape.length() / self.settings.spacing_m).ceil() as usize).clamp(1, MAX_WAYPOINTS);
-        // The path may not take the limb deeper into the body than it already is.
-        let allowed = self.check_clearance(limb, config).min(0.0) - 1e-3;
-        let among = obstacles(limb);
-        let l = &mut self.limbs[li];
-        let servos = l.servos;
-        l.plan.start(&servos.gather(&self.angles));
-        let mut table_swivel = l.solver.swivel_of(&self.angles);
-        // A foot keeps its orientation as it withdraws.
-        let foot = (!limb.is_arm()).then(|| self.frames.orientation(end));
-        let mut shortened = false;
-        for step in 1..=steps {
-            let target = start + escape * (step as f64 / steps as f64);
-            let previous = *l.plan.last();
-            let mut placed = false;
-            let tries = if upper { &SWIVEL_TRIES[..0] } else { &SWIVEL_TRIES[..] };
-            for &offset in std::iter::once(&0.0).chain(tries) {
-                // Each try starts from the previous waypoint, so the branch stays continuous.
-                servos.scatter(&previous, &mut self.angles);
-                if upper {
-                    l.solver.solve_middle(&self.frames, target, &mut self.angles);
-                } else {
-                    // The table's natural swivel first; offsets from it if the limb would go
-                    // into the body.
-                    let mut goal = if offset == 0.0 {
-                        Goal::at(target)
-                    } else {
-                        Goal::at(target).with_swivel(table_swivel + offset)
-                    };
-                    if let Some(q) = foot {
-                        goal = goal.with_orientation(q);
-                    }
-                    let sol = l.solver.solve(&self.frames, &goal, &mut self.angles);
-                    if offset == 0.0 {
-                        table_swivel = sol.swivel_wanted_rad();
-                    }
-                }
-                // Only the limb moved since the full set in `check_clearance` above.
-                self.check.set_limb(&self.volumes, config, &self.angles, limb);
-                if self.check.limb_clearance(limb, among) >= allowed {
-                    placed = true;
-                    break;
-                }
-            }
-            if !placed {
-                shortened = true;
-                break;
-            }
-            let next = servos.gather(&self.angles);
-            let dt = servos.move_time(config, &previous, &next, self.settings.speed_fraction * speed_scale);
-            l.plan.push(&next, dt);
-        }
-        // Leave the scratch angles at the commanded pose for the next pass.
-        servos.scatter(l.plan.first(), &mut self.angles);
-        shortened
-    }
-
-    /// The touching segment's distance from the hazard at the plan's last waypoint.
-    fn planned_clearance(
-        &mut self,
-        li: usize,
-        config: &Puppet,
-        contact: Contact,
-        proximity: &mut ProximityModel,
-    ) -> f64 {
-        let l = &self.limbs[li];
-        self.synergy.copy_from_slice(&self.angles);
-        l.servos.scatter(l.plan.last(), &mut self.synergy);
-        // Right after `plan_path`: only the limb differs from the pose checked last.
-        self.check.set_limb(&self.volumes, config, &self.synergy, l.limb);
-        let capsule = *self.check.posed.capsule(contact.segment);
-        let near = contact.triangle.map(|t| t.index);
-        proximity.capsule_separation(&capsule, contact.hazard, near).map_or(f64::INFINITY, |s| s.distance_m)
-    }
-
-    /// The limb's clearance from the rest of the body at the scratch angles.
-    fn check_clearance(&mut self, limb: Limb, config: &Puppet) -> f64 {
-        self.check.set(&self.volumes, config, &self.angles, self.root);
-        self.check.limb_clearance(limb, obstacles(limb))
-    }
-
-    fn escape_direction(&mut self, li: usize, contact: &Contact, config: &Puppet, effector: Joint) -> DVec3 {
-        let normal = contact.normal.try_normalize().unwrap_or(DVec3::Y);
-        match self.settings.style {
-            EscapeStyle::Normal => normal,
-            EscapeStyle::TriangleCentre => {
-                contact.triangle_escape().and_then(DVec3::try_normalize).unwrap_or(normal)
-            }
-            EscapeStyle::Synergy(w) => {
-                let s = self.synergy_direction(li, config, effector).unwrap_or(normal);
-                ((1.0 - w) * normal + w * s).try_normalize().unwrap_or(normal)
-            }
-        }
-    }
-
-    /// Where the effector goes under the human withdrawal synergy from the commanded pose (in
-    /// `self.angles` / `self.frames`): arms flex the elbow and raise the upper arm forward, legs
-    /// flex the hip and knee.
-    fn synergy_direction(&mut self, li: usize, config: &Puppet, effector: Joint) -> Option<DVec3> {
-        let limb = self.limbs[li].limb;
-        let (root, middle, _) = limb.joints();
-        self.synergy.copy_from_slice(&self.angles);
-        // Shoulder and hip flexion are about −X; elbow flexion about −X, knee flexion about +X
-        // (H-Anim frame; see behavior::walk).
-        let q_root = DQuat::from_axis_angle(DVec3::NEG_X, SYNERGY_ROOT_RAD)
-            * joint_rotation(config, root, &self.synergy);
-        decompose_joint(config, root, q_root, &mut self.synergy);
-        let axis = if limb.is_arm() { DVec3::NEG_X } else { DVec3::X };
-        let q_mid =
-            DQuat::from_axis_angle(axis, SYNERGY_MIDDLE_RAD) * joint_rotation(config, middle, &self.synergy);
-        decompose_joint(config, middle, q_mid, &mut self.synergy);
-        self.check.set(&self.volumes, config, &self.synergy, self.root);
-        (self.check.frames.position(effector) - self.frames.position(effector)).try_normalize()
-    }
-
     /// Writes this limb's reflex targets.
     fn apply(&self, li: usize, now: f64, targets: &mut [f64]) {
         let l = &self.limbs[li];
         let mut a = [0.0; MAX_LIMB_SERVOS];
         match l.phase {
+            Phase::Planning { .. } => a = *l.plan.first(),
             Phase::Withdrawing { start_s } => l.plan.at(now - start_s, &mut a),
             Phase::Holding { .. } => a = *l.plan.last(),
             Phase::Blending { start_s, until_s } | Phase::Latent { blend: Some((start_s, until_s)), .. } => {

@@ -33,7 +33,7 @@ pub use spec::MAX_GEOMETRY_M;
 pub use spec::{HazardKind, HazardSpec, InvalidSpec, PathPoint, ShapeSpec, SpecProblem};
 
 use crate::puppet::Puppet;
-use crate::skeleton::{Frames, JOINT_COUNT, Limb, LimbPart, Segment};
+use crate::skeleton::{Frames, JOINT_COUNT, Limb, LimbPart, Pose, Segment};
 use distance::{
     Capsule, Separation, distance_capsule_box, distance_capsule_capsule, distance_capsule_sphere,
 };
@@ -385,7 +385,13 @@ impl ProximityModel {
         settings: ProximitySettings,
     ) -> Result<ProximityModel, ProximityError> {
         let volumes = BodyVolumes::from_puppet_with_meshes(config)?;
-        ProximityModel::with_volumes(volumes, hazards, settings)
+        let mut model = ProximityModel::with_volumes(volumes, hazards, settings)?;
+        // The meshes' searches start from the rest pose's nearest triangles, so that the first
+        // tick is not measured from scratch; the contacts wait for the first real update.
+        model.update(&config.body.frames(&Pose::rest()), 0.0);
+        model.hz.contacts.clear();
+        model.min = None;
+        Ok(model)
     }
 
     /// Given body volumes against `hazards`.

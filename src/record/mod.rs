@@ -589,6 +589,7 @@ pub(crate) mod synthetic {
             hazard: "kettle".into(),
             escape: [0.0, 0.05, -0.1],
             latency_ms: 60.0,
+            plan_ms: Some(0.0),
             duration_ms: Some(410.0),
             min_distance_m: Some(-0.002),
             clearance_m: None,

@@ -29,7 +29,7 @@ use std::sync::Arc;
 
 use crate::behavior::MainMotion;
 use crate::behavior::idle::{IdleLayer, IdleSettings};
-use crate::behavior::reflex::{ReflexLayer, ReflexSettings};
+use crate::behavior::reflex::{PlanBudget, ReflexLayer, ReflexSettings};
 use crate::proximity::{HazardSet, ProximityModel, ProximitySettings};
 use crate::puppet::Puppet;
 use crate::servo::Reading;
@@ -136,7 +136,9 @@ impl Controller {
         reflex: ReflexSettings,
         idle: Option<IdleSettings>,
     ) -> Controller {
-        let reflex = ReflexLayer::new(&config, reflex);
+        // The reflexes plan within a share of the period, in steps if need be.
+        let reflex =
+            ReflexLayer::new(&config, reflex).with_budget(PlanBudget::for_period(settings.period_s()));
         let idle = idle.map(|s| IdleLayer::new(&config, s, proximity.volumes().clone()));
         let free = free_limbs(&motion, &config);
         let n = config.servos.len();

@@ -5,8 +5,11 @@
 use glam::DVec3;
 
 use super::*;
+use crate::behavior::path::PoseCheck;
 use crate::proximity::distance::{Capsule, Sphere};
 use crate::proximity::{Hazard, HazardKind, HazardMotion, HazardShape, PathPoint, ProximitySettings};
+use crate::puppet::mapping::pose_from_servo_angles;
+use crate::skeleton::{Frames, Pose};
 
 const DT: f64 = 0.01;
 const BALL_R: f64 = 0.05;
@@ -220,6 +223,59 @@ fn a_forearm_contact_withdraws_that_arm_along_the_normal() {
         "clearance {} for {wanted}",
         r.clearance_m
     );
+}
+
+/// A plan that does not fit a tick's budget (1 kHz's, smaller than this plan) is made
+/// over several ticks within the budget each, the arm holding still meanwhile. It is the plan
+/// one tick makes, and the withdrawal is that one's, the planning ticks later.
+#[test]
+fn a_plan_too_big_for_a_tick_is_made_in_steps_while_the_limb_holds_still() {
+    let (ball, _) = ball_by("ball", Segment::LForearm, DVec3::NEG_Z, 0.01, 0.8);
+    let mut whole = Sim::new(settings(), vec![ball.clone()]);
+    let mut stepped = Sim::new(settings(), vec![ball]);
+    let budget = PlanBudget::for_period(0.001);
+    stepped.layer = ReflexLayer::new(&stepped.config, settings()).with_budget(budget);
+    let arm = limb_indices(&stepped, Limb::LArm);
+
+    whole.step();
+    assert!(matches!(whole.phase(Limb::LArm), Phase::Withdrawing { start_s } if start_s == 0.0));
+    let mut ticks = 0;
+    let mut work = 0;
+    loop {
+        stepped.step();
+        ticks += 1;
+        let spent = stepped.layer.last_plan_work();
+        assert!(spent <= budget.per_tick(), "tick {ticks}: {spent} units of {}", budget.per_tick());
+        work += spent;
+        if !matches!(stepped.phase(Limb::LArm), Phase::Planning { .. }) {
+            break;
+        }
+        // Holding still at the pose the withdrawal starts from (the rest pose here).
+        assert!(arm.iter().all(|&i| stepped.commanded[i] == 0.0), "tick {ticks}");
+        assert!(stepped.layer.is_planning() && stepped.layer.is_active() && ticks < 100);
+    }
+    assert!(ticks >= 2 && work > budget.per_tick(), "{ticks} ticks, {work} units");
+    assert!(matches!(stepped.phase(Limb::LArm), Phase::Withdrawing { .. }));
+    assert!(!stepped.layer.is_planning());
+    assert_eq!(stepped.starts.len(), 1);
+
+    let (a, b) = (whole.layer.records()[0], stepped.layer.records()[0]);
+    assert_eq!((a.escape, a.shortened, a.effector), (b.escape, b.shortened, b.effector));
+    assert_eq!(a.plan_ms, 0.0);
+    assert!((b.plan_ms - (ticks - 1) as f64 * DT * 1000.0).abs() < 1e-9, "{}", b.plan_ms);
+    let (pa, pb) = (&whole.layer.limbs[0].plan, &stepped.layer.limbs[0].plan);
+    assert_eq!(pa.len(), pb.len());
+    for k in 0..pa.len() {
+        assert_eq!((pa.point(k), pa.time(k)), (pb.point(k), pb.time(k)), "waypoint {k}");
+    }
+    // The same withdrawal, `ticks - 1` ticks later: tick `ticks` of one is tick 1 of the other.
+    for _ in 0..60 {
+        for &i in &arm {
+            assert!((whole.commanded[i] - stepped.commanded[i]).abs() < 1e-9, "servo {i}");
+        }
+        whole.step();
+        stepped.step();
+    }
 }
 
 /// The forearm's final distance is escape_m × danger × vigour: four settings, two distances.
