@@ -554,15 +554,7 @@ impl ReflexLayer {
             .copied()
             .unwrap_or(trigger);
         let plan = PlanInput { config: input.config, volumes: &self.volumes, settings: &self.settings };
-        let begun = self.limbs[li].begin_plan(
-            &plan,
-            contact,
-            input.commanded,
-            input.root_translation,
-            input.proximity,
-            input.speed_scale,
-            budget,
-        );
+        let begun = self.limbs[li].begin_plan(&plan, contact, input, budget);
         if begun {
             self.limbs[li].phase = Phase::Planning { began_s: now };
             self.plan(li, input, now, now, budget);

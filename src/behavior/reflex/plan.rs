@@ -10,7 +10,7 @@
 
 use glam::{DQuat, DVec3};
 
-use super::{CLEARANCE_SLACK_M, EscapeStyle, LimbReflex, ReflexSettings};
+use super::{CLEARANCE_SLACK_M, EscapeStyle, LimbReflex, ReflexInput, ReflexSettings};
 use crate::behavior::path::{PoseCheck, obstacles};
 use crate::ik::Goal;
 use crate::proximity::{BodyVolumes, Contact, ProximityModel};
@@ -168,22 +168,21 @@ pub(super) struct PlanInput<'a> {
 }
 
 impl LimbReflex {
-    /// Begins the plan of a withdrawal from `contact`, starting from the commanded angles at
-    /// `root`, if `budget` affords it (else the limb waits a tick). Returns whether it began.
+    /// Begins the plan of a withdrawal from `contact`, starting from the tick's commanded angles
+    /// and root, if `budget` affords it (else the limb waits a tick). Returns whether it began.
     pub(super) fn begin_plan(
         &mut self,
         input: &PlanInput<'_>,
         contact: Contact,
-        commanded: &[f64],
-        root: DVec3,
-        proximity: &ProximityModel,
-        speed_scale: f64,
+        from: &ReflexInput<'_>,
         budget: &mut u32,
     ) -> bool {
         if *budget < COST_BEGIN {
             return false;
         }
         *budget -= COST_BEGIN;
+        let (commanded, root, proximity, speed_scale) =
+            (from.commanded, from.root_translation, &*from.proximity, from.speed_scale);
         let config = input.config;
         let p = &mut self.planner;
         p.angles.copy_from_slice(commanded);
