@@ -121,9 +121,11 @@ fn check_reflex_within(run: &Run, reflex: &Value, after_s: f64, max_angle_deg: f
         assert!(clearance >= wanted - 0.005, "clearance {clearance:.4} m, escape {wanted:.4} m");
     }
 
-    // Penetration is never deeper than the limb travels in the latency plus one tick.
+    // Penetration is never deeper than the limb travels in the latency, the plan (its goals
+    // held, the servos may still close on them) and one tick.
+    let plan_s = reflex["plan_ms"].as_f64().unwrap() / 1000.0;
     let trigger = run.row_at(t_trigger);
-    let until = run.row_at(t_trigger + latency_s + period);
+    let until = run.row_at(t_trigger + latency_s + plan_s + period);
     let (_, elbow, wrist) = limb.joints();
     let mut travel = 0.0;
     for k in trigger.max(1)..=until {
@@ -446,6 +448,29 @@ fn triangle_centre_style_on_a_mesh_hazard() {
 
 /// Every reflex of the shipped scenarios, not only the first: the main motions bring the limb
 /// back onto the hazard, and each contact (also while blending back) is withdrawn from again.
+/// At 1 kHz the midline rail's withdrawal (three passes of 64 waypoints) is planned over several
+/// ticks, each within its share, and passes every check of the 100 Hz one; the hand still ends
+/// beside the head on its right.
+#[test]
+fn at_1_khz_a_plan_in_steps_passes_the_same_checks() {
+    let path = root().join("config/scenarios/walk-into-heat-midline.toml");
+    let mut scenario = Scenario::load(&path, None).unwrap();
+    scenario.settings.rate_hz = 1000.0;
+    scenario.settings.buses[0].baud_rate = 4_000_000;
+    scenario.duration_s = 3.5;
+    let run = run_scenario(scenario, "midline-1khz");
+    check_limits(&run);
+    let r = &run.reflexes()[0];
+    assert_eq!(r["limb"], "r_arm");
+    let plan_ms = r["plan_ms"].as_f64().unwrap();
+    assert!(plan_ms >= 2.0 && plan_ms < 50.0, "planned in {plan_ms} ms");
+    check_reflex(&run, r);
+    let (wrist, head) = withdrawn_wrist(&run);
+    assert!(wrist.x - head.x < -0.05 && (wrist.y - head.y).abs() < 0.3, "wrist {wrist}, head {head}");
+    // The 100 Hz run plans in the tick it begins.
+    assert_eq!(shipped("walk-into-heat-midline").reflexes()[0]["plan_ms"], 0.0);
+}
+
 #[test]
 fn every_reflex_of_the_shipped_scenarios() {
     for name in ["touch-heat-static", "walk-into-heat", "walk-into-heat-midline", "knee-bump"] {
