@@ -34,14 +34,14 @@ const PLAN_SHARE: f64 = 0.08;
 /// (the worst seen of each, docs/benchmarks.md "Reflex planning").
 /// The start: the commanded pose's kinematics, the escape direction, the body check.
 const COST_BEGIN: u32 = 15;
-/// One IK try of the end joint (wrist, ankle) with the limb's body check.
-const COST_END_TRY: u32 = 4;
-/// One solve of the middle joint (elbow, knee) by the root alone, with the body check; its
-/// limit search makes it the dearer one.
-const COST_MIDDLE_TRY: u32 = 12;
-/// One try of the end joint that no swivel keeps within the servo limits: the IK's search for
-/// the nearest pose within them. Such a try waits for a tick of its own.
-const COST_NEAREST_TRY: u32 = 130;
+/// One IK try of a waypoint with the limb's body check.
+const COST_TRY: u32 = 4;
+/// One try of the middle joint (elbow, knee, moved by the root alone) that the servo limits
+/// stop: the IK's search for the nearest root angles within them.
+const COST_MIDDLE_NEAREST: u32 = 12;
+/// One try of the end joint (wrist, ankle) that no swivel keeps within the servo limits: the
+/// IK's search for the nearest limb pose within them. Such a try waits for a tick of its own.
+const COST_END_NEAREST: u32 = 130;
 /// A pass's end: the planned pose's clearance from the hazard (a mesh query at worst) and
 /// the next pass's body check.
 const COST_PASS_END: u32 = 30;
@@ -60,7 +60,7 @@ impl PlanBudget {
     #[must_use]
     pub fn for_period(period_s: f64) -> PlanBudget {
         let units = (PLAN_SHARE * period_s * 1e6).clamp(0.0, f64::from(u32::MAX)) as u32;
-        PlanBudget { per_tick: units.max(COST_BEGIN.max(COST_PASS_END).max(COST_MIDDLE_TRY)) }
+        PlanBudget { per_tick: units.max(COST_BEGIN.max(COST_PASS_END).max(COST_MIDDLE_NEAREST)) }
     }
 
     /// Work units per tick.
@@ -247,15 +247,22 @@ impl LimbReflex {
         let done = loop {
             match g.stage {
                 Stage::Waypoints => {
-                    let cost = if g.upper { COST_MIDDLE_TRY } else { COST_END_TRY };
+                    // A middle joint's try is afforded at its dearest; an end joint's search for
+                    // the nearest pose waits for a fresh tick once one try has needed it.
+                    let worst = if g.upper { COST_MIDDLE_NEAREST } else { COST_TRY };
                     if g.step == g.steps {
                         g.stage = Stage::PassEnd;
-                    } else if *budget < cost || (g.dear && *budget < fresh.min(COST_NEAREST_TRY)) {
+                    } else if *budget < worst || (g.dear && *budget < fresh.min(COST_END_NEAREST)) {
                         break false;
                     } else {
-                        let (outcome, dear) = self.try_waypoint(input, &mut g);
-                        g.dear = dear;
-                        *budget = budget.saturating_sub(if dear { COST_NEAREST_TRY } else { cost });
+                        let (outcome, clamped) = self.try_waypoint(input, &mut g);
+                        g.dear = clamped && !g.upper;
+                        let cost = match (clamped, g.upper) {
+                            (false, _) => COST_TRY,
+                            (true, true) => COST_MIDDLE_NEAREST,
+                            (true, false) => COST_END_NEAREST,
+                        };
+                        *budget = budget.saturating_sub(cost);
                         match outcome {
                             Try::Placed => {
                                 g.step += 1;
@@ -326,7 +333,7 @@ impl LimbReflex {
 
     /// One IK try of waypoint `g.step + 1`, at swivel offset `g.offset`: appended to the path
     /// if the limb stays out of the body. Also returns whether the try needed the search for
-    /// the nearest pose within limits.
+    /// the nearest pose within limits (the IK's `clamped`).
     fn try_waypoint(&mut self, input: &PlanInput<'_>, g: &mut Progress) -> (Try, bool) {
         let config = input.config;
         let step = g.step + 1;
@@ -353,7 +360,7 @@ impl LimbReflex {
             }
             sol
         };
-        let dear = !g.upper && sol.clamped;
+        let clamped = sol.clamped;
         // Only the limb moved since the full set at the pass's start.
         p.check.set_limb(input.volumes, config, &p.angles, self.limb);
         if p.check.limb_clearance(self.limb, obstacles(self.limb)) >= g.allowed {
@@ -361,10 +368,10 @@ impl LimbReflex {
             let speed = input.settings.speed_fraction * g.speed_scale;
             let dt = self.servos.move_time(config, &previous, &next, speed);
             self.plan.push(&next, dt);
-            return (Try::Placed, dear);
+            return (Try::Placed, clamped);
         }
         let offsets = if g.upper { 0 } else { SWIVEL_TRIES.len() };
-        (if g.offset < offsets { Try::Again } else { Try::Blocked }, dear)
+        (if g.offset < offsets { Try::Again } else { Try::Blocked }, clamped)
     }
 
     /// The touching segment's distance from the hazard at the path's last waypoint.
