@@ -463,7 +463,7 @@ fn at_1_khz_a_plan_in_steps_passes_the_same_checks() {
     let r = &run.reflexes()[0];
     assert_eq!(r["limb"], "r_arm");
     let plan_ms = r["plan_ms"].as_f64().unwrap();
-    assert!(plan_ms >= 2.0 && plan_ms < 50.0, "planned in {plan_ms} ms");
+    assert!((2.0..50.0).contains(&plan_ms), "planned in {plan_ms} ms");
     check_reflex(&run, r);
     let (wrist, head) = withdrawn_wrist(&run);
     assert!(wrist.x - head.x < -0.05 && (wrist.y - head.y).abs() < 0.3, "wrist {wrist}, head {head}");
