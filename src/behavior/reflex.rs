@@ -15,7 +15,8 @@
 //!    the limb into the trunk, the head or its twin limb — [`obstacles`]; the path stops before a
 //!    waypoint that cannot be kept out), and timed so
 //!    the fastest servo moves at `speed_fraction` of its velocity limit: the guard never has to
-//!    clip the path.
+//!    clip the path. The plan is made in steps within a share of each tick ([`PlanBudget`]); one that
+//!    does not fit its tick goes on in the next, the limb holding still.
 //! 3. **Withdraw, hold, blend back** to the main motion, then a refractory period.
 //!
 //! Each limb has its own reflex (two limbs touching at once both withdraw); the others keep
