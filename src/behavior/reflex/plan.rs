@@ -56,7 +56,7 @@ impl PlanBudget {
     /// No bound: every plan is made in the tick it starts in.
     pub const UNLIMITED: PlanBudget = PlanBudget { per_tick: u32::MAX };
 
-    /// [`PLAN_SHARE`] of a control period `period_s`, never less than the dearest single step.
+    /// 8 % of a control period `period_s`, never less than the dearest single step.
     #[must_use]
     pub fn for_period(period_s: f64) -> PlanBudget {
         let units = (PLAN_SHARE * period_s * 1e6).clamp(0.0, f64::from(u32::MAX)) as u32;
