@@ -318,9 +318,13 @@ impl TriMesh {
         // Node bound: the exact segment–box distance (a cheaper box-gap bound opens twice as
         // many nodes and ends up slower); triangles get a cheap bound before the exact test.
         let (smin, smax) = (p.min(q), p.max(q));
-        let bound = |node: u32| {
+        // The gap between the segment's box and the node's, a weaker bound, first: a node it
+        // already puts beyond `best_sq` is pruned without the exact distance.
+        let bound = |node: u32, best_sq: f64| {
             let b = nodes[node as usize].aabb();
-            distance_segment_aabb_sq(p, q, vec_f64(b.min), vec_f64(b.max))
+            let (lo, hi) = (vec_f64(b.min), vec_f64(b.max));
+            let gap = (lo - smax).max(smin - hi).max(DVec3::ZERO).length_squared();
+            if gap > best_sq { gap } else { distance_segment_aabb_sq(p, q, lo, hi) }
         };
         let mut best_sq = max_distance * max_distance;
         if let Some(d) = seed.and_then(|i| self.triangle_distance_sq(p, q, i)) {
@@ -332,7 +336,7 @@ impl TriMesh {
         // The least bound of what was skipped: all that matters when nothing is found.
         let mut floor_sq = f64::INFINITY;
         stack.clear();
-        stack.push((0, bound(0)));
+        stack.push((0, bound(0, best_sq)));
         while let Some((node, lb)) = stack.pop() {
             if lb > best_sq || (hit.is_some() && lb >= best_sq) {
                 floor_sq = floor_sq.min(lb);
@@ -358,7 +362,7 @@ impl TriMesh {
                 }
             } else {
                 let (c0, c1) = (n.first_index, n.first_index + 1);
-                let (b0, b1) = (bound(c0), bound(c1));
+                let (b0, b1) = (bound(c0, best_sq), bound(c1, best_sq));
                 let (near, far) = if b0 <= b1 { ((c0, b0), (c1, b1)) } else { ((c1, b1), (c0, b0)) };
                 if far.1 <= best_sq {
                     stack.push(far);
