@@ -40,6 +40,7 @@ pub mod proximity;
 pub mod puppet;
 pub mod record;
 pub mod report;
+pub mod ros;
 pub mod runtime;
 pub mod servo;
 pub mod settings;
