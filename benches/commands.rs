@@ -89,6 +89,7 @@ fn main() {
             signals: false,
             force: false,
             foxglove: None,
+            zenoh: None,
         };
         let backend = Backend::Sim { fast: false, options: Box::default() };
         let stop = Arc::new(AtomicBool::new(false));

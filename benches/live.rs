@@ -108,6 +108,7 @@ fn main() {
             signals: false,
             force: false,
             foxglove: (case != Viewer::None).then(|| "127.0.0.1:0".parse().expect("an address")),
+            zenoh: None,
         };
         let backend = Backend::Sim { fast: false, options: Box::default() };
         let stop = Arc::new(AtomicBool::new(false));

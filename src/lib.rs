@@ -35,6 +35,7 @@ pub mod files;
 pub mod ik;
 pub mod inspect;
 pub mod mocap;
+pub mod network;
 pub mod number;
 pub mod proximity;
 pub mod puppet;

@@ -389,6 +389,10 @@ struct RunArgs {
     /// 127.0.0.1:8765; port 0 picks a free one).
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = flinch::record::live::DEFAULT_ADDR)]
     foxglove: Option<std::net::SocketAddr>,
+    /// Publish the puppet's ROS 2 topics over Zenoh, as rmw_zenoh does, connecting to ENDPOINT
+    /// (default tcp/127.0.0.1:7447; the ROS domain from ROS_DOMAIN_ID, else 0).
+    #[arg(long, value_name = "ENDPOINT", num_args = 0..=1, default_missing_value = flinch::network::DEFAULT_ENDPOINT)]
+    zenoh: Option<String>,
     /// Directory for the control socket (default: $XDG_RUNTIME_DIR/flinch, else the run directory).
     #[arg(long)]
     socket_dir: Option<PathBuf>,
@@ -408,7 +412,7 @@ fn main() -> ExitCode {
         .with_writer(std::io::stderr)
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_env("FLINCH_LOG")
-                .unwrap_or_else(|_| "info,foxglove=warn".into()),
+                .unwrap_or_else(|_| "info,foxglove=warn,zenoh=warn".into()),
         )
         .with_target(false)
         .init();
@@ -614,6 +618,10 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         signals: true,
         force: args.force,
         foxglove: args.foxglove,
+        zenoh: args
+            .zenoh
+            .as_deref()
+            .map(|e| flinch::network::NetworkOptions::connecting(e, flinch::network::domain_from_env())),
     };
     let mut say = |line: &str| eprintln!("flinch: {line}");
     let report = run_daemon(&scenario, &backend, &options, &mut say)?;

@@ -38,6 +38,7 @@ pub fn run_scenario(scenario: Scenario, name: &str) -> Run {
         signals: false,
         force: false,
         foxglove: None,
+        zenoh: None,
     };
     let backend = Backend::Sim { fast: true, options: Box::default() };
     run_daemon(&scenario, &backend, &options, &mut |_: &str| {}).expect("run");

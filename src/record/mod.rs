@@ -233,6 +233,8 @@ pub struct RunWriter {
     busy: Duration,
     /// When the CSV was last handed to the file.
     csv_flushed: Instant,
+    /// Where the run also goes.
+    outlets: Vec<std::sync::Arc<dyn Outlet>>,
 }
 
 fn create_file(path: PathBuf) -> Result<(BufWriter<File>, PathBuf), RecordError> {
@@ -257,6 +259,7 @@ impl RunWriter {
             created,
             busy: created.elapsed(),
             csv_flushed: created,
+            outlets: Vec::new(),
         })
     }
 
@@ -297,6 +300,9 @@ impl RunWriter {
             std::fs::write(&path, text).map_err(|source| RecordError::Write { path, source })?;
         }
         self.summary.start(info);
+        for o in &self.outlets {
+            o.start(info);
+        }
         self.n_servos = Some(servos);
         self.busy += t.elapsed();
         Ok(())
@@ -314,6 +320,9 @@ impl RunWriter {
         self.csv.write_row(s)?;
         self.mcap.sample(s)?;
         self.summary.sample(s);
+        for o in &self.outlets {
+            o.sample(s);
+        }
         self.busy += t.elapsed();
         self.flush_if_due()
     }
@@ -371,14 +380,25 @@ impl RecorderHandle {
 /// `dir` is the run directory this process took there with [`RunDir::take`] (handed to one
 /// recorder only), or else is taken now.
 pub fn spawn(dir: &Path, capacity: usize) -> Result<(Sender<Record>, RecorderHandle), RecordError> {
-    spawn_serving(dir, capacity, None)
+    spawn_serving(dir, capacity, None, Vec::new())
 }
 
-/// Like [`spawn`], also serving every channel of `trajectory.mcap` on a live Foxglove server.
+/// Where the recorder hands each run's start and samples besides its files (the network).
+/// Called on the recorder thread: an outlet must not block.
+pub trait Outlet: Send + Sync + std::fmt::Debug {
+    /// The run starts.
+    fn start(&self, info: &RunInfo);
+    /// One cycle.
+    fn sample(&self, s: &Sample);
+}
+
+/// Like [`spawn`], also serving every channel of `trajectory.mcap` on a live Foxglove server,
+/// and handing the run to `outlets`.
 pub fn spawn_serving(
     dir: &Path,
     capacity: usize,
     live: Option<std::sync::Arc<live::LiveServer>>,
+    outlets: Vec<std::sync::Arc<dyn Outlet>>,
 ) -> Result<(Sender<Record>, RecorderHandle), RecordError> {
     let dir = match RunDir::hand_over(dir) {
         Some(taken) => taken,
@@ -388,6 +408,7 @@ pub fn spawn_serving(
     if let Some(server) = live {
         writer.mcap.serve(server);
     }
+    writer.outlets = outlets;
     let (tx, rx) = crossbeam_channel::bounded(capacity.max(1));
     let thread = std::thread::Builder::new()
         .name("flinch-recorder".to_owned())

@@ -90,6 +90,8 @@ pub struct DaemonOptions {
     pub force: bool,
     /// Serve the run live over the Foxglove WebSocket protocol at this address (`--foxglove`).
     pub foxglove: Option<std::net::SocketAddr>,
+    /// Publish the puppet's ROS 2 topics over Zenoh (`--zenoh`; needs the `zenoh` feature).
+    pub zenoh: Option<crate::network::NetworkOptions>,
 }
 
 impl Default for DaemonOptions {
@@ -102,6 +104,7 @@ impl Default for DaemonOptions {
             signals: true,
             force: false,
             foxglove: None,
+            zenoh: None,
         }
     }
 }
@@ -133,6 +136,13 @@ pub enum DaemonError {
     /// The live Foxglove server could not start.
     #[error(transparent)]
     Live(#[from] crate::record::live::LiveError),
+    /// `--zenoh` on a build without the `zenoh` feature.
+    #[error("this flinch was built without the `zenoh` feature: rebuild with it (the default) for --zenoh")]
+    NoZenoh,
+    /// The Zenoh session did not open.
+    #[cfg(feature = "zenoh")]
+    #[error(transparent)]
+    Network(#[from] crate::network::NetworkError),
     /// A signal handler could not be installed.
     #[error("cannot handle signal {signal}: {source}")]
     Signal {
@@ -193,6 +203,22 @@ pub fn run_daemon(
         let server = LiveServer::start(addr)?;
         report.line(&format!("foxglove: ws://{}:{}", addr.ip(), server.port()));
         run_options.live = Some(Arc::new(server));
+    }
+    #[cfg(not(feature = "zenoh"))]
+    if options.zenoh.is_some() {
+        return Err(DaemonError::NoZenoh);
+    }
+    #[cfg(feature = "zenoh")]
+    if let Some(net) = &options.zenoh {
+        let network = crate::network::Network::open(net)?;
+        report.line(&format!(
+            "zenoh: session {} (connect {:?}, listen {:?}, ROS domain {})",
+            network.zid(),
+            net.connect,
+            net.listen,
+            net.domain
+        ));
+        run_options.outlets.push(Arc::new(network));
     }
 
     let signals = Arc::new(AtomicUsize::new(0));

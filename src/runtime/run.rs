@@ -76,6 +76,8 @@ pub struct RunOptions {
     pub force: bool,
     /// A Foxglove WebSocket server the recorder also serves every channel on (`--foxglove`).
     pub live: Option<Arc<LiveServer>>,
+    /// Where the recorder also hands the run (the network).
+    pub outlets: Vec<Arc<dyn crate::record::Outlet>>,
 }
 
 impl RunOptions {
@@ -94,6 +96,7 @@ impl RunOptions {
             realtime: super::rt::RtOptions::default(),
             force: false,
             live: None,
+            outlets: Vec::new(),
         }
     }
 }
@@ -326,8 +329,12 @@ pub fn run(
 
     let mut controller = controller_for(scenario)?;
     // The run directory before the bus: a start-up that fails leaves its reason there.
-    let (tx, recorder) =
-        record::spawn_serving(&options.log_dir, options.recorder_capacity, options.live.clone())?;
+    let (tx, recorder) = record::spawn_serving(
+        &options.log_dir,
+        options.recorder_capacity,
+        options.live.clone(),
+        options.outlets.clone(),
+    )?;
     let scene = Scene::new(&scenario.puppet, controller.proximity().hazards());
     let _ = tx.send(Record::Start(Box::new(run_info(scenario, options, clock.is_simulated(), Some(scene)))));
     let mut link = Link::new(bus);

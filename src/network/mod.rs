@@ -1,0 +1,47 @@
+//! The puppet on a stage (`flinch run --zenoh [ENDPOINT]`): its measured joints and posed frames
+//! as ROS 2 topics over Zenoh, the rmw_zenoh way ([`crate::ros`]), so a ROS 2 machine running
+//! rmw_zenoh sees them.
+//!
+//! The recorder thread offers each cycle's sample; a bounded queue takes it to the
+//! `flinch-network` thread, which encodes and puts it, and a full queue drops the sample and
+//! counts it. The control loop never sees the network: a slow, flooded or unplugged network
+//! costs the recorder a failed `try_send` at most.
+//!
+//! Topics, on the puppet's ROS name (`loa1-puppet` → `loa1_puppet`), as node `<puppet>`:
+//! `/<puppet>/joint_states` (`sensor_msgs/msg/JointState`: H-Anim joint and servo axis names,
+//! measured positions and velocities) and `/tf` (`tf2_msgs/msg/TFMessage`: every joint's frame,
+//! named `<puppet>/<joint>`, from the measured pose).
+
+#[cfg(feature = "zenoh")]
+mod bridge;
+#[cfg(feature = "zenoh")]
+pub use bridge::{Network, NetworkError};
+
+/// Where `--zenoh` connects when given no endpoint: a router (or peer) on this computer at
+/// Zenoh's default port, as rmw_zenoh's sessions do.
+pub const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";
+
+/// How the puppet joins the stage.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct NetworkOptions {
+    /// Endpoints to connect to (`tcp/HOST:PORT`).
+    pub connect: Vec<String>,
+    /// Endpoints to listen on.
+    pub listen: Vec<String>,
+    /// ROS domain id (`ROS_DOMAIN_ID`).
+    pub domain: u32,
+}
+
+impl NetworkOptions {
+    /// Connecting to `endpoint` only, in `domain`.
+    #[must_use]
+    pub fn connecting(endpoint: &str, domain: u32) -> NetworkOptions {
+        NetworkOptions { connect: vec![endpoint.to_owned()], listen: Vec::new(), domain }
+    }
+}
+
+/// The ROS domain id from `ROS_DOMAIN_ID`, 0 when it is unset or not a number.
+#[must_use]
+pub fn domain_from_env() -> u32 {
+    std::env::var("ROS_DOMAIN_ID").ok().and_then(|v| v.trim().parse().ok()).unwrap_or(0)
+}
