@@ -25,6 +25,8 @@ mod run;
 mod runs;
 mod soak;
 mod socket_safety;
+#[cfg(feature = "zenoh")]
+mod stage;
 mod support;
 mod tick;
 mod urdf;

@@ -1,0 +1,162 @@
+//! A stage of puppets over Zenoh, judged by an independent ROS 2 client (`ros_stage.py`:
+//! eclipse-zenoh and rosbags from PyPI): three `flinch run` daemons on the simulator, real clock,
+//! each connecting to the client's loopback endpoint (no multicast scouting).
+
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use serde_json::Value;
+
+use crate::support::{Csv, python, root, spawn_run, temp_dir, wait_exit};
+
+/// The keys rmw_zenoh puts these types' samples on (its design document's form, with the ROS 2
+/// Jazzy type hashes that rmw_zenoh sessions announce for them).
+const JOINT_STATE_TYPE: &str = "sensor_msgs::msg::dds_::JointState_/\
+                                RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e";
+const TF_KEY: &str = "0/tf/tf2_msgs::msg::dds_::TFMessage_/\
+                      RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087";
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// Three puppets' joint states and frames reach the client, each under its own ROS name, with
+/// rmw_zenoh's keys, attachments and liveliness tokens, and equal to the puppets' own logs.
+#[test]
+fn three_puppets_reach_a_ros_2_client_as_rmw_zenoh_would_send_them() {
+    let dir = temp_dir("stage");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let mut client = Command::new(python())
+        .arg(root().join("tests/python/ros_stage.py"))
+        .args([&endpoint, "6"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run ros_stage.py");
+    let mut out = BufReader::new(client.stdout.take().unwrap());
+    let mut line = String::new();
+    out.read_line(&mut line).unwrap();
+    assert_eq!(line.trim(), "ready", "ros_stage.py did not start");
+
+    let names = ["left-puppet", "centre puppet", "right_puppet"];
+    let ros_names = ["left_puppet", "centre_puppet", "right_puppet"];
+    let mut runs = Vec::new();
+    for name in names {
+        let sub = dir.join(name.replace(' ', "_"));
+        std::fs::create_dir_all(&sub).unwrap();
+        let puppet = sub.join("puppet.toml");
+        let text = flinch::config::DEFAULT_PUPPET_TOML.replacen(
+            "name = \"loa1-puppet\"",
+            &format!("name = \"{name}\""),
+            1,
+        );
+        std::fs::write(&puppet, text).unwrap();
+        let log = sub.join("run");
+        let child = spawn_run(&[
+            "--config",
+            puppet.to_str().unwrap(),
+            "--no-socket",
+            "--duration",
+            "1.5",
+            "--zenoh",
+            &endpoint,
+            "--log",
+            log.to_str().unwrap(),
+        ]);
+        runs.push((child, log, puppet));
+    }
+    for (child, _, _) in &mut runs {
+        let status = wait_exit(child, Duration::from_secs(60));
+        let mut err = String::new();
+        let _ = std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err);
+        assert!(status.success(), "flinch run --zenoh: {status}: {err}");
+    }
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut out, &mut rest).unwrap();
+    let status = client.wait().unwrap();
+    let mut err = String::new();
+    let _ = std::io::Read::read_to_string(client.stderr.as_mut().unwrap(), &mut err);
+    assert!(status.success(), "ros_stage.py: {err}");
+    let seen: Value = serde_json::from_str(rest.trim()).expect("ros_stage.py's JSON");
+    let keys = seen["keys"].as_object().unwrap();
+
+    for ((_, log, puppet), ros) in runs.iter().zip(ros_names) {
+        let key = format!("0/{ros}/joint_states/{JOINT_STATE_TYPE}");
+        let samples = keys.get(&key).unwrap_or_else(|| panic!("no samples on {key}: {:?}", keys.keys()));
+        let samples = samples.as_array().unwrap();
+        // Every cycle of the run, in order, each with rmw_zenoh's attachment.
+        let csv = Csv::read(&log.join("trajectory.csv"));
+        assert_eq!(samples.len(), csv.rows.len(), "{ros}: samples received vs cycles logged");
+        let config = flinch::config::PuppetFile::load(puppet, None).unwrap().puppet;
+        let axis_names = config.axis_names();
+        let t_col = csv.col("t_s");
+        let present: Vec<usize> =
+            config.servos.iter().map(|s| csv.col(&format!("present_{}", s.id))).collect();
+        for (k, (s, row)) in samples.iter().zip(&csv.rows).enumerate() {
+            let a = &s["attachment"];
+            assert_eq!((a["length"].as_u64(), a["gid_length"].as_u64()), (Some(33), Some(16)), "{a}");
+            assert_eq!(a["sequence"].as_i64(), Some(k as i64 + 1), "{ros} sample {k}");
+            let m = &s["message"];
+            let t: f64 = row[t_col].parse().unwrap();
+            let ns = (t * 1e9).round() as u64;
+            let stamp = [ns / 1_000_000_000, ns % 1_000_000_000];
+            assert_eq!(m["stamp"], serde_json::json!(stamp), "{ros} sample {k}");
+            let names: Vec<&str> =
+                m["name"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
+            assert_eq!(names, axis_names, "{ros}");
+            for (i, servo) in config.servos.iter().enumerate() {
+                let ticks: i32 = row[present[i]].parse().unwrap();
+                let want = servo.angle_from_ticks(ticks);
+                let got = m["position"][i].as_f64().unwrap();
+                assert!((got - want).abs() < 1e-12, "{ros} {} at {t} s: {got} vs the log's {want}", names[i]);
+            }
+        }
+        // The liveliness tokens that make the node and its topics visible to `ros2 topic list`.
+        let tokens: Vec<&str> = seen["tokens"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|t| t[0] == "SampleKind.PUT")
+            .map(|t| t[1].as_str().unwrap())
+            .collect();
+        let node: Vec<&&str> = tokens.iter().filter(|t| t.ends_with(&format!("/NN/%/%/{ros}"))).collect();
+        assert_eq!(node.len(), 1, "{ros}'s node token in {tokens:?}");
+        let zid = node[0].split('/').nth(2).unwrap();
+        assert_eq!(node[0], &format!("@ros2_lv/0/{zid}/0/0/NN/%/%/{ros}"));
+        let publisher = format!(
+            "@ros2_lv/0/{zid}/0/1/MP/%/%/{ros}/%{ros}%joint_states/{}/::,10:,:,:,,",
+            JOINT_STATE_TYPE
+        );
+        assert!(tokens.contains(&publisher.as_str()), "{publisher} in {tokens:?}");
+        let tf = format!(
+            "@ros2_lv/0/{zid}/0/2/MP/%/%/{ros}/%tf/{}/::,100:,:,:,,",
+            TF_KEY.trim_start_matches("0/tf/")
+        );
+        assert!(tokens.contains(&tf.as_str()), "{tf} in {tokens:?}");
+    }
+
+    // One /tf for the stage, every puppet's frames under its own name.
+    let tf = keys.get(TF_KEY).unwrap_or_else(|| panic!("no /tf: {:?}", keys.keys())).as_array().unwrap();
+    for ros in ros_names {
+        let theirs = tf
+            .iter()
+            .filter(|s| {
+                s["message"]["frames"][0][0].as_str().is_some_and(|f| f.starts_with(&format!("{ros}/")))
+            })
+            .count();
+        assert!(theirs > 100, "{ros}: {theirs} /tf messages");
+        let frames = tf
+            .iter()
+            .find(|s| {
+                s["message"]["frames"][0][0].as_str().is_some_and(|f| f.starts_with(&format!("{ros}/")))
+            })
+            .unwrap()["message"]["frames"]
+            .clone();
+        for j in flinch::skeleton::Joint::ALL {
+            let child = format!("{ros}/{}", j.name());
+            assert!(frames.as_array().unwrap().iter().any(|f| f[1] == child.as_str()), "{child} in /tf");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
