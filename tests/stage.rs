@@ -14,6 +14,8 @@ use crate::support::{Csv, python, root, spawn_run, temp_dir, wait_exit};
 /// Jazzy type hashes that rmw_zenoh sessions announce for them).
 const JOINT_STATE_TYPE: &str = "sensor_msgs::msg::dds_::JointState_/\
                                 RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e";
+const STRING_TYPE: &str = "std_msgs::msg::dds_::String_/\
+                           RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18";
 const TF_KEY: &str = "0/tf/tf2_msgs::msg::dds_::TFMessage_/\
                       RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087";
 
@@ -112,6 +114,33 @@ fn three_puppets_reach_a_ros_2_client_as_rmw_zenoh_would_send_them() {
                 assert!((got - want).abs() < 1e-12, "{ros} {} at {t} s: {got} vs the log's {want}", names[i]);
             }
         }
+        // Its events: the behaviour starts and stops its summary lists, at the same ticks.
+        let events = keys
+            .get(&format!("0/{ros}/events/{STRING_TYPE}"))
+            .unwrap_or_else(|| panic!("no events of {ros}: {:?}", keys.keys()))
+            .as_array()
+            .unwrap();
+        let got: Vec<(u64, String, String)> = events
+            .iter()
+            .map(|e| &e["message"]["data"])
+            .filter(|d| d["type"] == "behavior_start" || d["type"] == "behavior_stop")
+            .map(|d| {
+                let kind = d["type"].as_str().unwrap().trim_start_matches("behavior_").to_owned();
+                (d["tick"].as_u64().unwrap(), kind, d["behavior"].as_str().unwrap().to_owned())
+            })
+            .collect();
+        let summary = crate::support::summary(log);
+        let want: Vec<(u64, String, String)> = summary["behavior_events"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|e| {
+                let (kind, b) = (e["event"].as_str().unwrap(), e["behavior"].as_str().unwrap());
+                (e["tick"].as_u64().unwrap(), kind.to_owned(), b.to_owned())
+            })
+            .collect();
+        assert!(!want.is_empty());
+        assert_eq!(got, want, "{ros}'s events");
         // The liveliness tokens that make the node and its topics visible to `ros2 topic list`.
         let tokens: Vec<&str> = seen["tokens"]
             .as_array()

@@ -13,12 +13,24 @@ const QUEUE: usize = 1024;
 /// History depths the tokens announce, as ROS's own publishers of these topics use.
 const JOINT_STATES_DEPTH: u32 = 10;
 const TF_DEPTH: u32 = 100;
+const EVENTS_DEPTH: u32 = 100;
+
+/// An event as `/<puppet>/events` carries it: the tick, its time, and the event as the MCAP's
+/// `/events` and `summary.json` write it.
+#[derive(serde::Serialize)]
+struct EventText<'a> {
+    tick: u64,
+    t_s: f64,
+    #[serde(flatten)]
+    data: &'a EventData,
+}
 
 use super::NetworkOptions;
 use crate::record::foxglove::Foxglove;
 use crate::record::sample::{RunInfo, Sample};
+use crate::record::summary::EventData;
 use crate::ros::msg::{
-    Header, JointState, Quaternion, TfMessage, Time, Transform, TransformStamped, Vector3, to_cdr,
+    Header, JointState, Quaternion, StringMsg, TfMessage, Time, Transform, TransformStamped, Vector3, to_cdr,
 };
 use crate::ros::{Node, Topic, attachment, gid, ros_name};
 
@@ -177,6 +189,7 @@ impl Outlet {
 struct Stage {
     joints: Outlet,
     tf: Outlet,
+    events: Outlet,
     names: Vec<String>,
     /// Per servo: sign × 2π / ticks per turn, and the offset.
     scale: Vec<(f64, i32)>,
@@ -215,6 +228,8 @@ fn declare(session: &zenoh::Session, zid: &str, domain: u32, info: &RunInfo) -> 
     let tf_topic = Topic::new("/tf", "tf2_msgs/msg/TFMessage", TF_DEPTH)?;
     let joints = Outlet::declare(session, &node, 1, &joints_topic)?;
     let tf = Outlet::declare(session, &node, 2, &tf_topic)?;
+    let events_topic = Topic::new(&format!("/{name}/events"), "std_msgs/msg/String", EVENTS_DEPTH)?;
+    let events = Outlet::declare(session, &node, 3, &events_topic)?;
     let scale = info.scene.as_ref().map_or_else(Vec::new, |scene| {
         scene
             .servos
@@ -226,6 +241,7 @@ fn declare(session: &zenoh::Session, zid: &str, domain: u32, info: &RunInfo) -> 
     Ok(Stage {
         joints,
         tf,
+        events,
         names: info.axis_names.clone(),
         scale,
         previous: None,
@@ -261,6 +277,14 @@ impl Stage {
         self.msg.velocity = velocity;
         to_cdr(&self.msg, &mut self.bytes);
         self.joints.put(&self.bytes);
+        for e in s.events() {
+            let data = EventData::from_event(e);
+            let text = EventText { tick: s.tick, t_s: s.t_s, data: &data };
+            if let Ok(json) = serde_json::to_string(&text) {
+                to_cdr(&StringMsg { data: json }, &mut self.bytes);
+                self.events.put(&self.bytes);
+            }
+        }
 
         let Some(poser) = self.poser.as_mut() else { return };
         let ns = (s.t_s.max(0.0) * 1e9) as u64;

@@ -10,7 +10,9 @@
 //! Topics, on the puppet's ROS name (`loa1-puppet` → `loa1_puppet`), as node `<puppet>`:
 //! `/<puppet>/joint_states` (`sensor_msgs/msg/JointState`: H-Anim joint and servo axis names,
 //! measured positions and velocities) and `/tf` (`tf2_msgs/msg/TFMessage`: every joint's frame,
-//! named `<puppet>/<joint>`, from the measured pose).
+//! named `<puppet>/<joint>`, from the measured pose) and `/<puppet>/events` (`std_msgs/msg/String`:
+//! each event of the run — reflexes, idle behaviours, faults — as the JSON of the MCAP's
+//! `/events`, with its tick).
 
 #[cfg(feature = "zenoh")]
 mod bridge;

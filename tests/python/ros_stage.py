@@ -3,7 +3,7 @@
 Listens on ENDPOINT (peer mode, no multicast scouting) for SECONDS and prints one JSON object:
 for every key a sample arrived on, each sample's attachment (sequence number, time, GID length)
 and, for JointState and TFMessage keys, the message decoded by rosbags for ROS 2 Jazzy; and every
-liveliness token seen under @ros2_lv.
+liveliness token seen under @ros2_lv. String messages (flinch's events) are JSON, decoded too.
 
     ros_stage.py ENDPOINT SECONDS
 """
@@ -54,6 +54,9 @@ def decode(key, payload):
             else None,
             "frames": [[t.header.frame_id, t.child_frame_id] for t in m.transforms],
         }
+    if "::String_/" in key:
+        m = typestore.deserialize_cdr(payload, "std_msgs/msg/String")
+        return {"data": json.loads(m.data)}
     return None
 
 
