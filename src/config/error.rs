@@ -288,6 +288,12 @@ pub enum ConfigErrorKind {
         /// The bound, metres.
         max: f64,
     },
+    /// A `[network]` endpoint that is not `PROTOCOL/ADDRESS`; the text given.
+    #[error("`{0}` is not a Zenoh endpoint (PROTOCOL/ADDRESS, e.g. tcp/127.0.0.1:7447)")]
+    Endpoint(String),
+    /// A `[network] hazards` key that is not a plain Zenoh key; the text given.
+    #[error("`{0}` is not a plain Zenoh key (chunks of letters, digits, `_`, `-` and `.` joined by `/`)")]
+    ZenohKey(String),
     /// A keyframe clip without keyframes.
     #[error("a clip needs at least one keyframe")]
     NoKeyframes,

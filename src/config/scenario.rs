@@ -54,6 +54,25 @@ pub struct ReflexSpec {
     pub predictive: Option<bool>,
 }
 
+/// How the puppet joins a stage over Zenoh (`[network]`); its presence turns the network on, as
+/// `flinch run --zenoh` does.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NetworkSpec {
+    /// Endpoints to connect to (`tcp/HOST:PORT`); default `tcp/127.0.0.1:7447` when `listen` is
+    /// not given either.
+    pub connect: Option<Vec<String>>,
+    /// Endpoints to listen on.
+    pub listen: Option<Vec<String>>,
+    /// ROS domain id, 0–232 (default: `ROS_DOMAIN_ID`, else 0).
+    pub domain: Option<u32>,
+    /// The key hazard commands in world coordinates come from (default `flinch/world/hazards`).
+    pub hazards: Option<String>,
+    /// Where the puppet stands in the world, metres (the humanoid frame's axes; default the
+    /// origin).
+    pub world_position: Option<[f64; 3]>,
+}
+
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawScenario {
@@ -67,6 +86,7 @@ struct RawScenario {
     hazard: Vec<HazardSpec>,
     personality: Option<PersonalitySpec>,
     reflex: Option<ReflexSpec>,
+    network: Option<NetworkSpec>,
 }
 
 /// A validated scenario.
@@ -92,6 +112,8 @@ pub struct Scenario {
     pub personality: Option<PersonalitySpec>,
     /// The reflex layer's settings as written (`[reflex]`); see [`Scenario::reflex_settings`].
     pub reflex: ReflexSpec,
+    /// The stage (`[network]`), if the puppet joins one.
+    pub network: Option<NetworkSpec>,
     /// Directory relative paths in the scenario resolve against.
     pub base_dir: PathBuf,
 }
@@ -224,6 +246,9 @@ impl Scenario {
         }
         let reflex = raw.reflex.clone().unwrap_or_default();
         validate_reflex(&reflex).map_err(|(key, kind)| at(root.key("reflex").join(&key), kind))?;
+        if let Some(n) = &raw.network {
+            validate_network(n).map_err(|(key, kind)| at(root.key("network").join(&key), kind))?;
+        }
         Ok(Scenario {
             file: file.to_path_buf(),
             name: raw.name.clone().unwrap_or_else(|| {
@@ -237,6 +262,7 @@ impl Scenario {
             hazards: raw.hazard,
             personality: raw.personality,
             reflex,
+            network: raw.network,
             base_dir: base_dir.to_path_buf(),
         })
     }
@@ -397,6 +423,46 @@ fn spec_invalid(base: &KeyPath, e: InvalidSpec) -> Invalid {
         SpecProblem::PathTime { t_s, previous } => ConfigErrorKind::KeyframeTime { t_s, previous },
     };
     (base.join(&KeyPath::parse(&e.key)), kind)
+}
+
+/// Checks `[network]`: endpoints are `PROTOCOL/ADDRESS`, the domain is ROS's, the hazard key a
+/// plain key, the world position finite and within the geometry bound.
+pub fn validate_network(n: &NetworkSpec) -> Result<(), Invalid> {
+    let root = KeyPath::root();
+    for (name, list) in [("connect", &n.connect), ("listen", &n.listen)] {
+        for (i, e) in list.iter().flatten().enumerate() {
+            let ok = e.split_once('/').is_some_and(|(proto, addr)| {
+                !proto.is_empty() && proto.chars().all(|c| c.is_ascii_alphanumeric()) && !addr.is_empty()
+            }) && !e.chars().any(char::is_whitespace);
+            if !ok {
+                return Err((root.key(name).index(i), ConfigErrorKind::Endpoint(e.clone())));
+            }
+        }
+    }
+    if let Some(d) = n.domain
+        && d > 232
+    {
+        return Err((
+            root.key("domain"),
+            ConfigErrorKind::OutOfRange { value: f64::from(d), range: "0–232" },
+        ));
+    }
+    if let Some(k) = &n.hazards {
+        let chunk_ok =
+            |c: &str| !c.is_empty() && c.chars().all(|ch| ch.is_ascii_alphanumeric() || "_-.".contains(ch));
+        if !k.split('/').all(chunk_ok) {
+            return Err((root.key("hazards"), ConfigErrorKind::ZenohKey(k.clone())));
+        }
+    }
+    for (i, v) in n.world_position.iter().flatten().enumerate() {
+        if !(v.is_finite() && v.abs() <= MAX_GEOMETRY_M) {
+            return Err((
+                root.key("world_position").index(i),
+                ConfigErrorKind::Bounded { value: *v, range: "within ±", max: MAX_GEOMETRY_M },
+            ));
+        }
+    }
+    Ok(())
 }
 
 fn validate_reflex(r: &ReflexSpec) -> Result<(), Invalid> {

@@ -26,6 +26,7 @@ struct EventText<'a> {
 }
 
 use super::NetworkOptions;
+use super::world::WorldCounts;
 use crate::record::foxglove::Foxglove;
 use crate::record::sample::{RunInfo, Sample};
 use crate::record::summary::EventData;
@@ -33,6 +34,8 @@ use crate::ros::msg::{
     Header, JointState, Quaternion, StringMsg, TfMessage, Time, Transform, TransformStamped, Vector3, to_cdr,
 };
 use crate::ros::{Node, Topic, attachment, gid, ros_name};
+use crate::runtime::command::RequestContext;
+use glam::DVec3;
 
 /// Why the network could not start.
 #[derive(Debug, thiserror::Error)]
@@ -62,8 +65,12 @@ enum Message {
 
 /// The running network side of a puppet.
 pub struct Network {
+    session: zenoh::Session,
     tx: Sender<Message>,
     thread: Option<JoinHandle<()>>,
+    /// The hazard subscription and its worker, once taken.
+    world: std::sync::Mutex<Option<(zenoh::pubsub::Subscriber<()>, JoinHandle<()>)>>,
+    counts: Arc<WorldCounts>,
     dropped: Arc<AtomicU64>,
     zid: String,
 }
@@ -100,11 +107,49 @@ impl Network {
         let (tx, rx) = crossbeam_channel::bounded(QUEUE);
         let domain = options.domain;
         let id = zid.clone();
+        let s = session.clone();
         let thread = std::thread::Builder::new()
             .name("flinch-network".to_owned())
-            .spawn(move || serve(&session, &id, domain, &rx))
+            .spawn(move || serve(&s, &id, domain, &rx))
             .map_err(NetworkError::Spawn)?;
-        Ok(Network { tx, thread: Some(thread), dropped: Arc::new(AtomicU64::new(0)), zid })
+        Ok(Network {
+            session,
+            tx,
+            thread: Some(thread),
+            world: std::sync::Mutex::new(None),
+            counts: Arc::new(WorldCounts::default()),
+            dropped: Arc::new(AtomicU64::new(0)),
+            zid,
+        })
+    }
+
+    /// Takes hazard commands from `key` (world coordinates; the puppet stands at `world`) into
+    /// `ctx`'s hazards ([`super::world`]).
+    ///
+    /// # Errors
+    /// [`NetworkError`] when the subscription or its worker cannot start.
+    pub fn take_hazards(
+        &self,
+        ctx: Arc<RequestContext>,
+        key: &str,
+        world: DVec3,
+    ) -> Result<(), NetworkError> {
+        let (intake, worker) =
+            super::world::start(ctx, world, self.counts.clone()).map_err(NetworkError::Spawn)?;
+        let subscriber = self
+            .session
+            .declare_subscriber(key.to_owned())
+            .callback(move |sample| intake.take(&sample.payload().to_bytes()))
+            .wait()
+            .map_err(|e| NetworkError::Open(format!("subscribing to {key}: {e}")))?;
+        *self.world.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some((subscriber, worker));
+        Ok(())
+    }
+
+    /// What the hazard commands from the network did so far.
+    #[must_use]
+    pub fn world_counts(&self) -> &WorldCounts {
+        &self.counts
     }
 
     /// The Zenoh session's id.
@@ -143,6 +188,14 @@ impl Network {
 
 impl Drop for Network {
     fn drop(&mut self) {
+        // The subscription first: its callback holds the worker's queue, so the worker ends.
+        let world = self.world.lock().unwrap_or_else(std::sync::PoisonError::into_inner).take();
+        if let Some((subscriber, worker)) = world {
+            if let Err(e) = subscriber.undeclare().wait() {
+                tracing::debug!("network: undeclaring the hazard subscription: {e}");
+            }
+            let _ = worker.join();
+        }
         // Hang up: the thread ends once it has sent what is queued.
         let (dead, _) = crossbeam_channel::bounded(1);
         drop(std::mem::replace(&mut self.tx, dead));

@@ -16,6 +16,9 @@
 
 #[cfg(feature = "zenoh")]
 mod bridge;
+pub mod world;
+
+use crate::config::scenario::NetworkSpec;
 #[cfg(feature = "zenoh")]
 pub use bridge::{Network, NetworkError};
 
@@ -24,7 +27,7 @@ pub use bridge::{Network, NetworkError};
 pub const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";
 
 /// How the puppet joins the stage.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct NetworkOptions {
     /// Endpoints to connect to (`tcp/HOST:PORT`).
     pub connect: Vec<String>,
@@ -32,13 +35,44 @@ pub struct NetworkOptions {
     pub listen: Vec<String>,
     /// ROS domain id (`ROS_DOMAIN_ID`).
     pub domain: u32,
+    /// The key hazard commands come from.
+    pub hazards: String,
+    /// Where the puppet stands in the world, metres.
+    pub world_position: [f64; 3],
 }
 
 impl NetworkOptions {
-    /// Connecting to `endpoint` only, in `domain`.
+    /// Connecting to `endpoint` only, in `domain`, at the world's origin.
     #[must_use]
     pub fn connecting(endpoint: &str, domain: u32) -> NetworkOptions {
-        NetworkOptions { connect: vec![endpoint.to_owned()], listen: Vec::new(), domain }
+        NetworkOptions {
+            connect: vec![endpoint.to_owned()],
+            listen: Vec::new(),
+            domain,
+            hazards: world::DEFAULT_HAZARD_KEY.to_owned(),
+            world_position: [0.0; 3],
+        }
+    }
+
+    /// The stage a run joins: the scenario's `[network]`, with `--zenoh`'s endpoint (`cli`)
+    /// replacing its `connect`; `None` when neither asks for the network.
+    #[must_use]
+    pub fn of(spec: Option<&NetworkSpec>, cli: Option<&NetworkOptions>) -> Option<NetworkOptions> {
+        let Some(spec) = spec else { return cli.cloned() };
+        let listen = spec.listen.clone().unwrap_or_default();
+        let connect = match (cli, &spec.connect) {
+            (Some(c), _) => c.connect.clone(),
+            (None, Some(c)) => c.clone(),
+            (None, None) if listen.is_empty() => vec![DEFAULT_ENDPOINT.to_owned()],
+            (None, None) => Vec::new(),
+        };
+        Some(NetworkOptions {
+            connect,
+            listen,
+            domain: spec.domain.unwrap_or_else(|| cli.map_or_else(domain_from_env, |c| c.domain)),
+            hazards: spec.hazards.clone().unwrap_or_else(|| world::DEFAULT_HAZARD_KEY.to_owned()),
+            world_position: spec.world_position.unwrap_or([0.0; 3]),
+        })
     }
 }
 

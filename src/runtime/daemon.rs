@@ -204,22 +204,6 @@ pub fn run_daemon(
         report.line(&format!("foxglove: ws://{}:{}", addr.ip(), server.port()));
         run_options.live = Some(Arc::new(server));
     }
-    #[cfg(not(feature = "zenoh"))]
-    if options.zenoh.is_some() {
-        return Err(DaemonError::NoZenoh);
-    }
-    #[cfg(feature = "zenoh")]
-    if let Some(net) = &options.zenoh {
-        let network = crate::network::Network::open(net)?;
-        report.line(&format!(
-            "zenoh: session {} (connect {:?}, listen {:?}, ROS domain {})",
-            network.zid(),
-            net.connect,
-            net.listen,
-            net.domain
-        ));
-        run_options.outlets.push(Arc::new(network));
-    }
 
     let signals = Arc::new(AtomicUsize::new(0));
     if options.signals {
@@ -313,6 +297,31 @@ pub fn run_daemon(
         let body_stack = BodyVolumes::from_puppet_with_meshes(config)?.stack_capacity();
         Arc::new(HazardWorld::new(list, body_stack))
     };
+    // The stage, with the hazards it moves.
+    let network = crate::network::NetworkOptions::of(scenario.network.as_ref(), options.zenoh.as_ref());
+    #[cfg(not(feature = "zenoh"))]
+    if network.is_some() {
+        return Err(DaemonError::NoZenoh);
+    }
+    #[cfg(feature = "zenoh")]
+    if let Some(net) = &network {
+        let session = crate::network::Network::open(net)?;
+        let context = RequestContext {
+            config: config.clone(),
+            base_dir: scenario.base_dir.clone(),
+            hazards: hazards.clone(),
+        };
+        session.take_hazards(Arc::new(context), &net.hazards, glam::DVec3::from_array(net.world_position))?;
+        report.line(&format!(
+            "zenoh: session {} (connect {:?}, listen {:?}, ROS domain {}, hazards from {})",
+            session.zid(),
+            net.connect,
+            net.listen,
+            net.domain,
+            net.hazards
+        ));
+        run_options.outlets.push(Arc::new(session));
+    }
     let (command_tx, command_rx) = crossbeam_channel::bounded(64);
     let server = if options.socket {
         let dir = socket_dir.unwrap_or_else(|| log_dir.clone());
@@ -340,7 +349,7 @@ pub fn run_daemon(
             let _ = notify::ready();
         })),
         injected,
-        hazards: options.socket.then(|| hazards.clone()),
+        hazards: (options.socket || network.is_some()).then(|| hazards.clone()),
     };
     let result = run(scenario, bus.as_mut(), clock.as_mut(), &run_options, inputs);
     let _ = notify::stopping();
