@@ -23,15 +23,41 @@ fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }
 
-/// Three puppets' joint states and frames reach the client, each under its own ROS name, with
-/// rmw_zenoh's keys, attachments and liveliness tokens, and equal to the puppets' own logs.
+/// Three puppets' joint states, frames and events reach the client, each under its own ROS name,
+/// with rmw_zenoh's keys, attachments and liveliness tokens, and equal to the puppets' own logs;
+/// one ball the client moves through the world makes the two puppets it reaches withdraw.
 #[test]
 fn three_puppets_reach_a_ros_2_client_as_rmw_zenoh_would_send_them() {
     let dir = temp_dir("stage");
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    // One ball through the world: past the left puppet's right wrist, then the centre one's,
+    // never near the right one (the puppets stand 2 m apart along x).
+    let wrist = flinch::config::PuppetFile::default_puppet(None)
+        .unwrap()
+        .puppet
+        .body
+        .rest_center(flinch::skeleton::Joint::RRadiocarpal);
+    let hazards = "flinch/world/hazards";
+    // A little outside the wrist (−x is the puppet's right), so the hand meets it first.
+    let at = |x: f64| serde_json::json!([wrist.x - 0.03 + x, wrist.y, wrist.z]);
+    let far = serde_json::json!([-10.0, 1.0, 0.0]);
+    let add = serde_json::json!({"cmd": "add_hazard", "hazard": {
+        "name": "ball", "kind": "sharp", "danger": 1.0, "margin_m": 0.02,
+        "shape": {"type": "sphere", "center": far, "radius_m": 0.03}}});
+    let mv = |p: &Value| serde_json::json!({"cmd": "move_hazard", "name": "ball", "position": p}).to_string();
+    let commands = serde_json::json!([
+        [0.0, hazards, add.to_string()],
+        [0.5, hazards, mv(&at(0.0))],
+        [1.3, hazards, mv(&at(2.0))],
+        [2.1, hazards, mv(&far)],
+    ]);
+    let commands_path = dir.join("commands.json");
+    std::fs::write(&commands_path, commands.to_string()).unwrap();
+
     let mut client = Command::new(python())
         .arg(root().join("tests/python/ros_stage.py"))
-        .args([&endpoint, "6"])
+        .args([&endpoint, "9", "3"])
+        .arg(&commands_path)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -44,7 +70,7 @@ fn three_puppets_reach_a_ros_2_client_as_rmw_zenoh_would_send_them() {
     let names = ["left-puppet", "centre puppet", "right_puppet"];
     let ros_names = ["left_puppet", "centre_puppet", "right_puppet"];
     let mut runs = Vec::new();
-    for name in names {
+    for (k, name) in names.iter().enumerate() {
         let sub = dir.join(name.replace(' ', "_"));
         std::fs::create_dir_all(&sub).unwrap();
         let puppet = sub.join("puppet.toml");
@@ -54,18 +80,18 @@ fn three_puppets_reach_a_ros_2_client_as_rmw_zenoh_would_send_them() {
             1,
         );
         std::fs::write(&puppet, text).unwrap();
+        let scenario = sub.join("stage.toml");
+        std::fs::write(
+            &scenario,
+            format!(
+                "puppet = \"puppet.toml\"\nduration_s = 4.0\n[motion]\nkind = \"rest\"\n\
+                 [network]\nconnect = [\"{endpoint}\"]\nworld_position = [{}, 0.0, 0.0]\n",
+                2.0 * k as f64
+            ),
+        )
+        .unwrap();
         let log = sub.join("run");
-        let child = spawn_run(&[
-            "--config",
-            puppet.to_str().unwrap(),
-            "--no-socket",
-            "--duration",
-            "1.5",
-            "--zenoh",
-            &endpoint,
-            "--log",
-            log.to_str().unwrap(),
-        ]);
+        let child = spawn_run(&[scenario.to_str().unwrap(), "--no-socket", "--log", log.to_str().unwrap()]);
         runs.push((child, log, puppet));
     }
     for (child, _, _) in &mut runs {
@@ -114,6 +140,22 @@ fn three_puppets_reach_a_ros_2_client_as_rmw_zenoh_would_send_them() {
                 assert!((got - want).abs() < 1e-12, "{ros} {} at {t} s: {got} vs the log's {want}", names[i]);
             }
         }
+        // The ball reached the left and centre puppets, which withdrew from it, and not the
+        // right one.
+        let summary = crate::support::summary(log);
+        let reflexes = summary["reflexes"].as_array().unwrap();
+        if ros == "right_puppet" {
+            assert!(reflexes.is_empty(), "{ros}: {reflexes:?}");
+        } else {
+            assert!(
+                reflexes.iter().any(|r| r["limb"] == "r_arm"),
+                "{ros} did not withdraw its arm: {reflexes:?}"
+            );
+            for r in reflexes {
+                assert_eq!(r["hazard"], "ball", "{ros}");
+                assert!(r["limb"] == "r_arm" || r["limb"] == "r_leg", "{ros}: {r}");
+            }
+        }
         // Its events: the behaviour starts and stops its summary lists, at the same ticks.
         let events = keys
             .get(&format!("0/{ros}/events/{STRING_TYPE}"))
@@ -129,7 +171,6 @@ fn three_puppets_reach_a_ros_2_client_as_rmw_zenoh_would_send_them() {
                 (d["tick"].as_u64().unwrap(), kind, d["behavior"].as_str().unwrap().to_owned())
             })
             .collect();
-        let summary = crate::support::summary(log);
         let want: Vec<(u64, String, String)> = summary["behavior_events"]
             .as_array()
             .unwrap()

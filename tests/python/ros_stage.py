@@ -5,7 +5,10 @@ for every key a sample arrived on, each sample's attachment (sequence number, ti
 and, for JointState and TFMessage keys, the message decoded by rosbags for ROS 2 Jazzy; and every
 liveliness token seen under @ros2_lv. String messages (flinch's events) are JSON, decoded too.
 
-    ros_stage.py ENDPOINT SECONDS
+    ros_stage.py ENDPOINT SECONDS [PUPPETS COMMANDS.json]
+
+With PUPPETS and a command file (a list of [seconds, key, JSON text]), once JointState samples
+of PUPPETS puppets have arrived, it puts each command's text on its key that many seconds later.
 """
 
 import json
@@ -17,6 +20,8 @@ import zenoh
 from rosbags.typesys import Stores, get_typestore
 
 endpoint, seconds = sys.argv[1], float(sys.argv[2])
+puppets = int(sys.argv[3]) if len(sys.argv) > 3 else 0
+commands = json.load(open(sys.argv[4])) if len(sys.argv) > 4 else []
 typestore = get_typestore(Stores.ROS2_JAZZY)
 lock = threading.Lock()
 keys = {}
@@ -84,7 +89,19 @@ with zenoh.open(conf) as session:
     subscriber = session.declare_subscriber("**", on_sample)
     liveliness = session.liveliness().declare_subscriber("@ros2_lv/**", on_token, history=True)
     print("ready", flush=True)
-    time.sleep(seconds)
+    start = time.monotonic()
+    if commands:
+        def joint_keys():
+            with lock:
+                return sum(1 for k in keys if "::JointState_/" in k)
+
+        while joint_keys() < puppets and time.monotonic() - start < seconds:
+            time.sleep(0.01)
+        t0 = time.monotonic()
+        for at, key, text in commands:
+            time.sleep(max(0.0, t0 + at - time.monotonic()))
+            session.put(key, text.encode())
+    time.sleep(max(0.0, start + seconds - time.monotonic()))
     with lock:
         out = json.dumps({"keys": keys, "tokens": tokens})
 print(out)
