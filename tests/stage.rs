@@ -230,3 +230,65 @@ fn three_puppets_reach_a_ros_2_client_as_rmw_zenoh_would_send_them() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A client flooding the stage with 10,000 hazard moves a second: the puppet's loop keeps its
+/// time (no overrun, lateness p99 under 10 % of the 10 ms period), every move reaches the
+/// puppet's intake, and the run's log says what became of them.
+#[test]
+fn a_flood_of_hazard_moves_leaves_the_loop_on_time() {
+    let dir = temp_dir("stage-flood");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let mut client = Command::new(python())
+        .arg(root().join("tests/python/flood.py"))
+        .args([&endpoint, "flinch/world/hazards", "10000", "3"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run flood.py");
+    let mut out = BufReader::new(client.stdout.take().unwrap());
+    let mut line = String::new();
+    out.read_line(&mut line).unwrap();
+    assert_eq!(line.trim(), "ready", "flood.py did not start");
+    let scenario = dir.join("flood.toml");
+    std::fs::write(
+        &scenario,
+        format!(
+            "duration_s = 5.0\n[motion]\nkind = \"walk\"\nperiod_s = 1.1\nstride = 1.0\narm_swing = 1.0\n\
+             [network]\nconnect = [\"{endpoint}\"]\n"
+        ),
+    )
+    .unwrap();
+    let log = dir.join("run");
+    let mut run = spawn_run(&[scenario.to_str().unwrap(), "--no-socket", "--log", log.to_str().unwrap()]);
+    let status = wait_exit(&mut run, Duration::from_secs(60));
+    let mut err = String::new();
+    let _ = std::io::Read::read_to_string(run.stderr.as_mut().unwrap(), &mut err);
+    assert!(status.success(), "flinch run: {err}");
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut out, &mut rest).unwrap();
+    assert!(client.wait().unwrap().success());
+    let flood: Value = serde_json::from_str(rest.trim()).unwrap();
+    let moves = flood["moves"].as_u64().unwrap();
+    assert!(moves >= 25_000, "the client put only {moves} moves in 3 s");
+
+    let summary = crate::support::summary(&log);
+    assert_eq!(summary["overruns"], 0, "{}", summary["lateness_us"]);
+    let p99 = summary["lateness_us"]["p99"].as_f64().unwrap();
+    assert!(p99 < 1000.0, "lateness p99 {p99} µs under the flood");
+    // "network: N hazard commands received, M merged into later moves, D dropped, R refused"
+    let counts: Vec<u64> = err
+        .lines()
+        .find_map(|l| {
+            l.split_once("network: ").map(|(_, r)| r).filter(|r| r.contains("hazard commands received"))
+        })
+        .unwrap_or_else(|| panic!("no network counts in {err}"))
+        .split(|c: char| !c.is_ascii_digit())
+        .filter(|w| !w.is_empty())
+        .map(|w| w.parse().unwrap())
+        .collect();
+    let [received, merged, dropped, refused] = counts[..] else { panic!("{counts:?}") };
+    assert_eq!(received, moves + 1, "the add and every move reach the intake");
+    assert_eq!(refused, 0);
+    assert!(merged + dropped > 0 && merged <= received, "{counts:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

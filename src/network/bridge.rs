@@ -195,6 +195,15 @@ impl Drop for Network {
                 tracing::debug!("network: undeclaring the hazard subscription: {e}");
             }
             let _ = worker.join();
+            let c = &self.counts;
+            let n = |a: &AtomicU64| a.load(Ordering::Relaxed);
+            tracing::info!(
+                "network: {} hazard commands received, {} merged into later moves, {} dropped, {} refused",
+                n(&c.received),
+                n(&c.merged),
+                n(&c.dropped),
+                n(&c.refused)
+            );
         }
         // Hang up: the thread ends once it has sent what is queued.
         let (dead, _) = crossbeam_channel::bounded(1);
