@@ -61,7 +61,8 @@ pub fn urdf(puppet: &Puppet) -> String {
                 if !last {
                     line(w, 1, &format!(r#"<link name="{child}"/>"#));
                 }
-                line(w, 1, &format!(r#"<joint name="{}_{k}_id{}" type="revolute">"#, joint.name(), s.id));
+                let name = servo_joint_name(&format!("{}_{k}", joint.name()), s.id);
+                line(w, 1, &format!(r#"<joint name="{name}" type="revolute">"#));
                 line(w, 2, &format!(r#"<parent link="{parent}"/>"#));
                 line(w, 2, &format!(r#"<child link="{child}"/>"#));
                 let at = if k == 0 { origin } else { DVec3::ZERO };
@@ -154,4 +155,11 @@ fn escape(s: &str) -> String {
         }
     }
     out
+}
+
+/// The URDF's revolute joint of a servo: its axis name (`<joint>_<k>`, as the logs name it)
+/// and its ID, `<joint>_<k>_id<ID>`; the network's `JointState` names the servos so too.
+#[must_use]
+pub fn servo_joint_name(axis_name: &str, id: u8) -> String {
+    format!("{axis_name}_id{id}")
 }

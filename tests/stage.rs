@@ -117,7 +117,15 @@ fn three_puppets_reach_a_ros_2_client_as_rmw_zenoh_would_send_them() {
         let csv = Csv::read(&log.join("trajectory.csv"));
         assert_eq!(samples.len(), csv.rows.len(), "{ros}: samples received vs cycles logged");
         let config = flinch::config::PuppetFile::load(puppet, None).unwrap().puppet;
-        let axis_names = config.axis_names();
+        // Each servo named as `flinch export urdf` names its revolute joint.
+        let urdf = crate::support::flinch(&["export", "urdf", puppet.to_str().unwrap()]);
+        assert!(urdf.status.success());
+        let urdf = String::from_utf8(urdf.stdout).unwrap();
+        let axis_names: Vec<String> =
+            config.axis_names().iter().zip(&config.servos).map(|(a, s)| format!("{a}_id{}", s.id)).collect();
+        for n in &axis_names {
+            assert!(urdf.contains(&format!("<joint name=\"{n}\" type=\"revolute\">")), "{n} in the URDF");
+        }
         let t_col = csv.col("t_s");
         let present: Vec<usize> =
             config.servos.iter().map(|s| csv.col(&format!("present_{}", s.id))).collect();

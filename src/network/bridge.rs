@@ -304,7 +304,12 @@ fn declare(session: &zenoh::Session, zid: &str, domain: u32, info: &RunInfo) -> 
         joints,
         tf,
         events,
-        names: info.axis_names.clone(),
+        names: info
+            .axis_names
+            .iter()
+            .zip(&info.servo_ids)
+            .map(|(axis, &id)| crate::urdf::servo_joint_name(axis, id))
+            .collect(),
         scale,
         previous: None,
         poser,

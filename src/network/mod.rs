@@ -8,8 +8,9 @@
 //! costs the recorder a failed `try_send` at most.
 //!
 //! Topics, on the puppet's ROS name (`loa1-puppet` → `loa1_puppet`), as node `<puppet>`:
-//! `/<puppet>/joint_states` (`sensor_msgs/msg/JointState`: H-Anim joint and servo axis names,
-//! measured positions and velocities) and `/tf` (`tf2_msgs/msg/TFMessage`: every joint's frame,
+//! `/<puppet>/joint_states` (`sensor_msgs/msg/JointState`: measured positions and velocities,
+//! each servo named as the revolute joint of `flinch export urdf`, `<H-Anim joint>_<axis>_id<ID>`,
+//! so `robot_state_publisher` with that URDF poses the puppet's links) and `/tf` (`tf2_msgs/msg/TFMessage`: every joint's frame,
 //! named `<puppet>/<joint>`, from the measured pose) and `/<puppet>/events` (`std_msgs/msg/String`:
 //! each event of the run — reflexes, idle behaviours, faults — as the JSON of the MCAP's
 //! `/events`, with its tick).
