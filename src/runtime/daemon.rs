@@ -205,6 +205,20 @@ pub fn run_daemon(
         run_options.live = Some(Arc::new(server));
     }
 
+    // The stage, opened before the bus: Zenoh's session starts its threads and, with an endpoint
+    // not answering yet, waits out its scouting delay here rather than with the servos armed.
+    let network_options =
+        crate::network::NetworkOptions::of(scenario.network.as_ref(), options.zenoh.as_ref());
+    #[cfg(not(feature = "zenoh"))]
+    if network_options.is_some() {
+        return Err(DaemonError::NoZenoh);
+    }
+    #[cfg(feature = "zenoh")]
+    let network = match &network_options {
+        Some(net) => Some(Arc::new(crate::network::Network::open(net)?)),
+        None => None,
+    };
+
     let signals = Arc::new(AtomicUsize::new(0));
     if options.signals {
         for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
@@ -297,15 +311,9 @@ pub fn run_daemon(
         let body_stack = BodyVolumes::from_puppet_with_meshes(config)?.stack_capacity();
         Arc::new(HazardWorld::new(list, body_stack))
     };
-    // The stage, with the hazards it moves.
-    let network = crate::network::NetworkOptions::of(scenario.network.as_ref(), options.zenoh.as_ref());
-    #[cfg(not(feature = "zenoh"))]
-    if network.is_some() {
-        return Err(DaemonError::NoZenoh);
-    }
+    // The stage takes the hazards the loop swaps in.
     #[cfg(feature = "zenoh")]
-    if let Some(net) = &network {
-        let session = crate::network::Network::open(net)?;
+    if let (Some(session), Some(net)) = (&network, &network_options) {
         let context = RequestContext {
             config: config.clone(),
             base_dir: scenario.base_dir.clone(),
@@ -320,7 +328,7 @@ pub fn run_daemon(
             net.domain,
             net.hazards
         ));
-        run_options.outlets.push(Arc::new(session));
+        run_options.outlets.push(session.clone());
     }
     let (command_tx, command_rx) = crossbeam_channel::bounded(64);
     let server = if options.socket {
@@ -349,7 +357,7 @@ pub fn run_daemon(
             let _ = notify::ready();
         })),
         injected,
-        hazards: (options.socket || network.is_some()).then(|| hazards.clone()),
+        hazards: (options.socket || network_options.is_some()).then(|| hazards.clone()),
     };
     let result = run(scenario, bus.as_mut(), clock.as_mut(), &run_options, inputs);
     let _ = notify::stopping();
