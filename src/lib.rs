@@ -35,7 +35,6 @@ pub mod files;
 pub mod ik;
 pub mod inspect;
 pub mod mocap;
-pub mod network;
 pub mod number;
 pub mod proximity;
 pub mod puppet;

@@ -391,7 +391,7 @@ struct RunArgs {
     foxglove: Option<std::net::SocketAddr>,
     /// Publish the puppet's ROS 2 topics over Zenoh, as rmw_zenoh does, connecting to ENDPOINT
     /// (default tcp/127.0.0.1:7447; the ROS domain from ROS_DOMAIN_ID, else 0).
-    #[arg(long, value_name = "ENDPOINT", num_args = 0..=1, default_missing_value = flinch::network::DEFAULT_ENDPOINT)]
+    #[arg(long, value_name = "ENDPOINT", num_args = 0..=1, default_missing_value = flinch::runtime::network::DEFAULT_ENDPOINT)]
     zenoh: Option<String>,
     /// Directory for the control socket (default: $XDG_RUNTIME_DIR/flinch, else the run directory).
     #[arg(long)]
@@ -618,10 +618,12 @@ fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         signals: true,
         force: args.force,
         foxglove: args.foxglove,
-        zenoh: args
-            .zenoh
-            .as_deref()
-            .map(|e| flinch::network::NetworkOptions::connecting(e, flinch::network::domain_from_env())),
+        zenoh: args.zenoh.as_deref().map(|e| {
+            flinch::runtime::network::NetworkOptions::connecting(
+                e,
+                flinch::runtime::network::domain_from_env(),
+            )
+        }),
     };
     let mut say = |line: &str| eprintln!("flinch: {line}");
     let report = run_daemon(&scenario, &backend, &options, &mut say)?;

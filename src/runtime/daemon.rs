@@ -91,7 +91,7 @@ pub struct DaemonOptions {
     /// Serve the run live over the Foxglove WebSocket protocol at this address (`--foxglove`).
     pub foxglove: Option<std::net::SocketAddr>,
     /// Publish the puppet's ROS 2 topics over Zenoh (`--zenoh`; needs the `zenoh` feature).
-    pub zenoh: Option<crate::network::NetworkOptions>,
+    pub zenoh: Option<crate::runtime::network::NetworkOptions>,
 }
 
 impl Default for DaemonOptions {
@@ -142,7 +142,7 @@ pub enum DaemonError {
     /// The Zenoh session did not open.
     #[cfg(feature = "zenoh")]
     #[error(transparent)]
-    Network(#[from] crate::network::NetworkError),
+    Network(#[from] crate::runtime::network::NetworkError),
     /// A signal handler could not be installed.
     #[error("cannot handle signal {signal}: {source}")]
     Signal {
@@ -208,14 +208,14 @@ pub fn run_daemon(
     // The stage, opened before the bus: Zenoh's session starts its threads and, with an endpoint
     // not answering yet, waits out its scouting delay here rather than with the servos armed.
     let network_options =
-        crate::network::NetworkOptions::of(scenario.network.as_ref(), options.zenoh.as_ref());
+        crate::runtime::network::NetworkOptions::of(scenario.network.as_ref(), options.zenoh.as_ref());
     #[cfg(not(feature = "zenoh"))]
     if network_options.is_some() {
         return Err(DaemonError::NoZenoh);
     }
     #[cfg(feature = "zenoh")]
     let network = match &network_options {
-        Some(net) => Some(Arc::new(crate::network::Network::open(net)?)),
+        Some(net) => Some(Arc::new(crate::runtime::network::Network::open(net)?)),
         None => None,
     };
 

@@ -10,6 +10,7 @@ pub mod daemon;
 pub mod hazards;
 pub mod health;
 pub mod link;
+pub mod network;
 pub mod notify;
 pub mod rt;
 pub mod run;
