@@ -21,6 +21,8 @@ export FLINCH_PYTHON="$PWD/$venv/bin/python"
 if [ "${FLINCH_SKIP_LINT:-0}" != 1 ]; then
     cargo fmt --all -- --check
     cargo clippy --workspace --all-targets -- -D warnings
+    # The build without the network (cargo feature `zenoh` off) stays clean too.
+    cargo clippy --workspace --all-targets --no-default-features -- -D warnings
     RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --quiet
 fi
 cargo test --workspace "$@"
