@@ -129,15 +129,18 @@ fn three_puppets_reach_a_ros_2_client_as_rmw_zenoh_would_send_them() {
         let t_col = csv.col("t_s");
         let present: Vec<usize> =
             config.servos.iter().map(|s| csv.col(&format!("present_{}", s.id))).collect();
+        let mut epoch: Option<f64> = None;
         for (k, (s, row)) in samples.iter().zip(&csv.rows).enumerate() {
             let a = &s["attachment"];
             assert_eq!((a["length"].as_u64(), a["gid_length"].as_u64()), (Some(33), Some(16)), "{a}");
             assert_eq!(a["sequence"].as_i64(), Some(k as i64 + 1), "{ros} sample {k}");
             let m = &s["message"];
             let t: f64 = row[t_col].parse().unwrap();
-            let ns = (t * 1e9).round() as u64;
-            let stamp = [ns / 1_000_000_000, ns % 1_000_000_000];
-            assert_eq!(m["stamp"], serde_json::json!(stamp), "{ros} sample {k}");
+            // Stamped with the run's start in Unix time plus the cycle's run time.
+            let stamp_s = m["stamp"][0].as_f64().unwrap() + m["stamp"][1].as_f64().unwrap() * 1e-9;
+            let epoch = *epoch.get_or_insert(stamp_s - t);
+            assert!(epoch > 1.7e9, "{ros}: a stamp of {stamp_s} s is no Unix time");
+            assert!((stamp_s - epoch - t).abs() < 2e-6, "{ros} sample {k}: stamp {stamp_s} for t {t}");
             let names: Vec<&str> =
                 m["name"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
             assert_eq!(names, axis_names, "{ros}");

@@ -14,8 +14,8 @@ pub struct Time {
 }
 
 impl Time {
-    /// The time `t_s` seconds after the epoch (run time, for flinch's messages), rounded to the
-    /// nanosecond; negative times are clamped to 0.
+    /// The time `t_s` seconds after the epoch, rounded to the nanosecond; negative times are
+    /// clamped to 0.
     #[must_use]
     pub fn from_secs(t_s: f64) -> Time {
         let ns = (t_s.max(0.0) * 1e9).round() as u64;

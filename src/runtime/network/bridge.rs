@@ -258,6 +258,9 @@ struct Stage {
     previous: Option<(f64, Vec<f64>)>,
     poser: Option<Foxglove>,
     prefix: String,
+    /// Unix time of the run's start: messages are stamped with it plus the cycle's run time, as
+    /// ROS tools expect of a stamp (and a `--fast` run's stamps advance faster than the clock).
+    epoch_s: f64,
     msg: JointState,
     tf_msg: TfMessage,
     bytes: Vec<u8>,
@@ -314,6 +317,9 @@ fn declare(session: &zenoh::Session, zid: &str, domain: u32, info: &RunInfo) -> 
         previous: None,
         poser,
         prefix: format!("{name}/"),
+        epoch_s: std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0.0, |d| d.as_secs_f64()),
         msg: JointState::default(),
         tf_msg: TfMessage::default(),
         bytes: Vec::new(),
@@ -324,7 +330,7 @@ fn declare(session: &zenoh::Session, zid: &str, domain: u32, info: &RunInfo) -> 
 impl Stage {
     fn publish(&mut self, s: &Sample) {
         let n = usize::from(s.n_servos).min(self.scale.len());
-        let stamp = Time::from_secs(s.t_s);
+        let stamp = Time::from_secs(self.epoch_s + s.t_s);
         let position: Vec<f64> =
             (0..n).map(|i| self.scale[i].0 * f64::from(s.present[i] - self.scale[i].1)).collect();
         let velocity = match &self.previous {
