@@ -315,3 +315,24 @@ fn a_flood_of_hazard_moves_leaves_the_loop_on_time() {
     assert!(merged + dropped > 0 && merged <= received, "{counts:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// With nothing behind its endpoint the puppet runs as without the network: the whole run, no
+/// fault, no sample lost (Zenoh retries in the background).
+#[test]
+fn an_endpoint_with_nothing_behind_it_changes_nothing() {
+    let dir = temp_dir("stage-unplugged");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let log = dir.join("run");
+    let mut run =
+        spawn_run(&["--no-socket", "--duration", "1", "--zenoh", &endpoint, "--log", log.to_str().unwrap()]);
+    let status = wait_exit(&mut run, Duration::from_secs(60));
+    let mut err = String::new();
+    let _ = std::io::Read::read_to_string(run.stderr.as_mut().unwrap(), &mut err);
+    assert!(status.success(), "flinch run: {err}");
+    let summary = crate::support::summary(&log);
+    let faults = summary["faults"].as_object().unwrap();
+    assert!(faults.values().all(|n| n == 0), "faults: {faults:?}");
+    assert_eq!(summary["dropped_samples"], 0);
+    assert_eq!(summary["shutdown"]["reason"], "completed", "{}", summary["shutdown"]);
+    let _ = std::fs::remove_dir_all(&dir);
+}

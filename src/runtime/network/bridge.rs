@@ -213,6 +213,10 @@ impl Drop for Network {
         {
             tracing::error!("network: the network thread panicked");
         }
+        let dropped = self.dropped();
+        if dropped > 0 {
+            tracing::warn!("network: {dropped} samples were not sent: the network thread fell behind");
+        }
     }
 }
 
