@@ -85,8 +85,9 @@ fn three_puppets_reach_a_ros_2_client_as_rmw_zenoh_would_send_them() {
             &scenario,
             format!(
                 "puppet = \"puppet.toml\"\nduration_s = 4.0\n[motion]\nkind = \"rest\"\n\
-                 [network]\nconnect = [\"{endpoint}\"]\nworld_position = [{}, 0.0, 0.0]\n",
-                2.0 * k as f64
+                 [network]\nconnect = [\"{endpoint}\"]\nworld_position = [{}, 0.0, 0.0]\nworld_yaw_deg = {}\n",
+                2.0 * k as f64,
+                if k == 2 { 90.0 } else { 0.0 }
             ),
         )
         .unwrap();
@@ -217,23 +218,27 @@ fn three_puppets_reach_a_ros_2_client_as_rmw_zenoh_would_send_them() {
         assert!(tokens.contains(&tf.as_str()), "{tf} in {tokens:?}");
     }
 
-    // One /tf for the stage, every puppet's frames under its own name.
+    // One /tf for the stage: each puppet's base_link in the stage's `world` where it stands (ROS
+    // axes: the humanoid's +Z front is +X, its +X left is +Y; the right puppet turned 90° about
+    // the vertical), and its frames under its name.
     let tf = keys.get(TF_KEY).unwrap_or_else(|| panic!("no /tf: {:?}", keys.keys())).as_array().unwrap();
-    for ros in ros_names {
-        let theirs = tf
-            .iter()
-            .filter(|s| {
-                s["message"]["frames"][0][0].as_str().is_some_and(|f| f.starts_with(&format!("{ros}/")))
-            })
-            .count();
-        assert!(theirs > 100, "{ros}: {theirs} /tf messages");
-        let frames = tf
-            .iter()
-            .find(|s| {
-                s["message"]["frames"][0][0].as_str().is_some_and(|f| f.starts_with(&format!("{ros}/")))
-            })
-            .unwrap()["message"]["frames"]
-            .clone();
+    let half = std::f64::consts::FRAC_1_SQRT_2;
+    for (k, ros) in ros_names.iter().enumerate() {
+        let base = format!("{ros}/base_link");
+        let theirs: Vec<&Value> =
+            tf.iter().filter(|s| s["message"]["frames"][0][1] == base.as_str()).collect();
+        assert!(theirs.len() > 100, "{ros}: {} /tf messages", theirs.len());
+        let m = &theirs[0]["message"];
+        assert_eq!(m["frames"][0][0], "world");
+        let at: Vec<f64> = m["first"][0].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        assert!(
+            at[0].abs() < 1e-12 && (at[1] - 2.0 * k as f64).abs() < 1e-12 && at[2].abs() < 1e-12,
+            "{at:?}"
+        );
+        let q: Vec<f64> = m["first"][1].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        let want = if k == 2 { [0.0, 0.0, half, half] } else { [0.0, 0.0, 0.0, 1.0] };
+        assert!(q.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-12), "{ros} turned {q:?}");
+        let frames = m["frames"].clone();
         for j in flinch::skeleton::Joint::ALL {
             let child = format!("{ros}/{}", j.name());
             assert!(frames.as_array().unwrap().iter().any(|f| f[1] == child.as_str()), "{child} in /tf");

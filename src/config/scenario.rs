@@ -71,6 +71,9 @@ pub struct NetworkSpec {
     /// Where the puppet stands in the world, metres (the humanoid frame's axes; default the
     /// origin).
     pub world_position: Option<[f64; 3]>,
+    /// How far the puppet is turned about the world's up axis (+Y), degrees (default 0: it
+    /// faces the world's +Z).
+    pub world_yaw_deg: Option<f64>,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -453,6 +456,14 @@ pub fn validate_network(n: &NetworkSpec) -> Result<(), Invalid> {
         if !k.split('/').all(chunk_ok) {
             return Err((root.key("hazards"), ConfigErrorKind::ZenohKey(k.clone())));
         }
+    }
+    if let Some(y) = n.world_yaw_deg
+        && !(y.is_finite() && y.abs() <= 360.0)
+    {
+        return Err((
+            root.key("world_yaw_deg"),
+            ConfigErrorKind::OutOfRange { value: y, range: "−360–360°" },
+        ));
     }
     for (i, v) in n.world_position.iter().flatten().enumerate() {
         if !(v.is_finite() && v.abs() <= MAX_GEOMETRY_M) {

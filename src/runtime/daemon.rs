@@ -319,7 +319,7 @@ pub fn run_daemon(
             base_dir: scenario.base_dir.clone(),
             hazards: hazards.clone(),
         };
-        session.take_hazards(Arc::new(context), &net.hazards, glam::DVec3::from_array(net.world_position))?;
+        session.take_hazards(Arc::new(context), &net.hazards, net.world_pose())?;
         report.line(&format!(
             "zenoh: session {} (connect {:?}, listen {:?}, ROS domain {}, hazards from {})",
             session.zid(),

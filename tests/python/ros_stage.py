@@ -58,6 +58,14 @@ def decode(key, payload):
             if len(m.transforms)
             else None,
             "frames": [[t.header.frame_id, t.child_frame_id] for t in m.transforms],
+            "first": [
+                [m.transforms[0].transform.translation.x, m.transforms[0].transform.translation.y,
+                 m.transforms[0].transform.translation.z],
+                [m.transforms[0].transform.rotation.x, m.transforms[0].transform.rotation.y,
+                 m.transforms[0].transform.rotation.z, m.transforms[0].transform.rotation.w],
+            ]
+            if len(m.transforms)
+            else None,
         }
     if "::String_/" in key:
         m = typestore.deserialize_cdr(payload, "std_msgs/msg/String")

@@ -15,6 +15,20 @@ const JOINT_STATES_DEPTH: u32 = 10;
 const TF_DEPTH: u32 = 100;
 const EVENTS_DEPTH: u32 = 100;
 
+/// The frame every puppet of a stage stands in on `/tf` (ROS's axes: +Z up).
+pub const STAGE_FRAME: &str = "world";
+
+/// Where a puppet's `base_link` is in the stage's frame: its world position and turn, from the
+/// humanoid frame's axes (+Y up, +Z front, +X left) into ROS's (+Z up, +X front, +Y left).
+fn stage_frame(pose: WorldPose) -> Transform {
+    let p = pose.position;
+    let q = glam::DQuat::from_rotation_z(pose.yaw_rad);
+    Transform {
+        translation: Vector3 { x: p.z, y: p.x, z: p.y },
+        rotation: Quaternion { x: q.x, y: q.y, z: q.z, w: q.w },
+    }
+}
+
 /// An event as `/<puppet>/events` carries it: the tick, its time, and the event as the MCAP's
 /// `/events` and `summary.json` write it.
 #[derive(serde::Serialize)]
@@ -26,7 +40,7 @@ struct EventText<'a> {
 }
 
 use super::NetworkOptions;
-use super::world::WorldCounts;
+use super::world::{WorldCounts, WorldPose};
 use crate::record::foxglove::Foxglove;
 use crate::record::sample::{RunInfo, Sample};
 use crate::record::summary::EventData;
@@ -35,7 +49,6 @@ use crate::ros::msg::{
 };
 use crate::ros::{Node, Topic, attachment, gid, ros_name};
 use crate::runtime::command::RequestContext;
-use glam::DVec3;
 
 /// Why the network could not start.
 #[derive(Debug, thiserror::Error)]
@@ -106,11 +119,12 @@ impl Network {
         let zid = session.zid().to_string();
         let (tx, rx) = crossbeam_channel::bounded(QUEUE);
         let domain = options.domain;
+        let pose = options.world_pose();
         let id = zid.clone();
         let s = session.clone();
         let thread = std::thread::Builder::new()
             .name("flinch-network".to_owned())
-            .spawn(move || serve(&s, &id, domain, &rx))
+            .spawn(move || serve(&s, &id, domain, pose, &rx))
             .map_err(NetworkError::Spawn)?;
         Ok(Network {
             session,
@@ -132,7 +146,7 @@ impl Network {
         &self,
         ctx: Arc<RequestContext>,
         key: &str,
-        world: DVec3,
+        world: super::world::WorldPose,
     ) -> Result<(), NetworkError> {
         let (intake, worker) =
             super::world::start(ctx, world, self.counts.clone()).map_err(NetworkError::Spawn)?;
@@ -262,6 +276,8 @@ struct Stage {
     previous: Option<(f64, Vec<f64>)>,
     poser: Option<Foxglove>,
     prefix: String,
+    /// The stage's `world` → this puppet's `base_link`.
+    stage_frame: Transform,
     /// Unix time of the run's start: messages are stamped with it plus the cycle's run time, as
     /// ROS tools expect of a stamp (and a `--fast` run's stamps advance faster than the clock).
     epoch_s: f64,
@@ -271,11 +287,11 @@ struct Stage {
     _node_token: zenoh::liveliness::LivelinessToken,
 }
 
-fn serve(session: &zenoh::Session, zid: &str, domain: u32, rx: &Receiver<Message>) {
+fn serve(session: &zenoh::Session, zid: &str, domain: u32, pose: WorldPose, rx: &Receiver<Message>) {
     let mut stage: Option<Stage> = None;
     while let Ok(m) = rx.recv() {
         match m {
-            Message::Start(info) => match declare(session, zid, domain, &info) {
+            Message::Start(info) => match declare(session, zid, domain, pose, &info) {
                 Ok(s) => stage = Some(s),
                 Err(e) => tracing::error!("network: cannot declare the puppet's topics: {e}"),
             },
@@ -288,7 +304,13 @@ fn serve(session: &zenoh::Session, zid: &str, domain: u32, rx: &Receiver<Message
     }
 }
 
-fn declare(session: &zenoh::Session, zid: &str, domain: u32, info: &RunInfo) -> zenoh::Result<Stage> {
+fn declare(
+    session: &zenoh::Session,
+    zid: &str,
+    domain: u32,
+    pose: WorldPose,
+    info: &RunInfo,
+) -> zenoh::Result<Stage> {
     let name = ros_name(&info.puppet);
     let node = Node { domain, zid: zid.to_owned(), id: 0, namespace: "/".into(), name: name.clone() };
     let node_token = session.liveliness().declare_token(node.token()).wait()?;
@@ -321,6 +343,7 @@ fn declare(session: &zenoh::Session, zid: &str, domain: u32, info: &RunInfo) -> 
         previous: None,
         poser,
         prefix: format!("{name}/"),
+        stage_frame: stage_frame(pose),
         epoch_s: std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0.0, |d| d.as_secs_f64()),
@@ -367,6 +390,11 @@ impl Stage {
         let ns = (s.t_s.max(0.0) * 1e9) as u64;
         let frames = poser.transforms(s, ns);
         self.tf_msg.transforms.clear();
+        self.tf_msg.transforms.push(TransformStamped {
+            header: Header { stamp, frame_id: STAGE_FRAME.to_owned() },
+            child_frame_id: format!("{}base_link", self.prefix),
+            transform: self.stage_frame,
+        });
         for t in &frames.transforms {
             let (tr, q) = (t.translation.unwrap_or_default(), t.rotation.unwrap_or_default());
             self.tf_msg.transforms.push(TransformStamped {

@@ -40,6 +40,19 @@ pub struct NetworkOptions {
     pub hazards: String,
     /// Where the puppet stands in the world, metres.
     pub world_position: [f64; 3],
+    /// How far it is turned about the world's +Y, degrees.
+    pub world_yaw_deg: f64,
+}
+
+impl NetworkOptions {
+    /// Where the puppet stands, for bringing world commands into its frame.
+    #[must_use]
+    pub fn world_pose(&self) -> world::WorldPose {
+        world::WorldPose {
+            position: glam::DVec3::from_array(self.world_position),
+            yaw_rad: self.world_yaw_deg.to_radians(),
+        }
+    }
 }
 
 impl NetworkOptions {
@@ -52,6 +65,7 @@ impl NetworkOptions {
             domain,
             hazards: world::DEFAULT_HAZARD_KEY.to_owned(),
             world_position: [0.0; 3],
+            world_yaw_deg: 0.0,
         }
     }
 
@@ -73,6 +87,7 @@ impl NetworkOptions {
             domain: spec.domain.unwrap_or_else(|| cli.map_or_else(domain_from_env, |c| c.domain)),
             hazards: spec.hazards.clone().unwrap_or_else(|| world::DEFAULT_HAZARD_KEY.to_owned()),
             world_position: spec.world_position.unwrap_or([0.0; 3]),
+            world_yaw_deg: spec.world_yaw_deg.unwrap_or(0.0),
         })
     }
 }

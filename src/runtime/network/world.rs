@@ -1,10 +1,12 @@
 //! Hazards from the network: the control socket's hazard commands (`add_hazard`, `move_hazard`,
 //! `remove_hazard`, one JSON object per sample) on the stage's hazard key, in world coordinates.
 //!
-//! Each puppet stands at its `world_position`, facing the world's +Z with the humanoid frame's
-//! axes, so a command is brought into the puppet's frame by subtracting that position (a path's
-//! offsets are relative and stay as they are). It is then checked and applied exactly as the
-//! socket's would be, to the same [`HazardWorld`](crate::runtime::hazards::HazardWorld), off
+//! Each puppet stands at its `world_position`, turned by `world_yaw_deg` about the world's up
+//! axis (+Y: the world has the humanoid frame's axes), so a point `p` of the world is
+//! `R(−yaw) · (p − position)` in the puppet's frame, and a path's offsets and a box's rotation
+//! turn with it. A mesh, which a hazard places by translation alone, can be added only to a
+//! puppet that is not turned. A command is then checked and applied exactly as the socket's
+//! would be, to the same [`HazardWorld`](crate::runtime::hazards::HazardWorld), off
 //! the loop: the loop takes the newest hazard set at its next cycle, as it does for the socket.
 //!
 //! Zenoh's callback only parses and queues (bounded: a full queue drops the command and counts
@@ -15,7 +17,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use crossbeam_channel::{Receiver, Sender, TrySendError};
-use glam::DVec3;
+use glam::{DQuat, DVec3};
 
 use crate::proximity::ShapeSpec;
 use crate::runtime::command::{Command, CommandError, Outcome, Request, RequestContext};
@@ -39,26 +41,83 @@ pub struct WorldCounts {
     pub merged: AtomicU64,
 }
 
+/// Where a puppet stands in the world: its position, and its turn about the world's +Y.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WorldPose {
+    /// Metres, world frame.
+    pub position: DVec3,
+    /// Radians about +Y.
+    pub yaw_rad: f64,
+}
+
+impl WorldPose {
+    /// The world's rotation into the puppet's frame.
+    fn inverse_turn(&self) -> DQuat {
+        DQuat::from_rotation_y(-self.yaw_rad)
+    }
+
+    /// A world point in the puppet's frame.
+    #[must_use]
+    pub fn point(&self, p: DVec3) -> DVec3 {
+        self.inverse_turn() * (p - self.position)
+    }
+
+    /// A world direction or displacement in the puppet's frame.
+    #[must_use]
+    pub fn vector(&self, v: DVec3) -> DVec3 {
+        self.inverse_turn() * v
+    }
+}
+
 /// A world command in the puppet's frame, `world` being where the puppet stands.
 ///
 /// # Errors
-/// [`CommandError`] for a line that is not a hazard command.
-pub fn to_puppet_frame(line: &str, world: DVec3) -> Result<Command, CommandError> {
-    let shift = |p: &mut [f64; 3]| *p = (DVec3::from_array(*p) - world).to_array();
+/// [`CommandError`] for a line that is not a hazard command, or a mesh for a turned puppet.
+pub fn to_puppet_frame(line: &str, world: WorldPose) -> Result<Command, CommandError> {
+    let point = |p: &mut [f64; 3]| *p = world.point(DVec3::from_array(*p)).to_array();
     match Command::parse(line)? {
         Command::AddHazard { mut hazard } => {
             match &mut hazard.shape {
-                ShapeSpec::Sphere { center, .. } | ShapeSpec::Box { center, .. } => shift(center),
-                ShapeSpec::Capsule { a, b, .. } => {
-                    shift(a);
-                    shift(b);
+                ShapeSpec::Sphere { center, .. } => point(center),
+                ShapeSpec::Box { center, axis, angle_deg, .. } => {
+                    point(center);
+                    let q = match *axis {
+                        Some(a) if DVec3::from_array(a).length() > 0.0 => {
+                            DQuat::from_axis_angle(DVec3::from_array(a).normalize(), angle_deg.to_radians())
+                        }
+                        _ => DQuat::IDENTITY,
+                    };
+                    let (a, angle) = (world.inverse_turn() * q).to_axis_angle();
+                    if angle.abs() > 1e-12 {
+                        *axis = Some(a.to_array());
+                        *angle_deg = angle.to_degrees();
+                    } else {
+                        (*axis, *angle_deg) = (None, 0.0);
+                    }
                 }
-                ShapeSpec::Mesh { translation, .. } => shift(translation),
+                ShapeSpec::Capsule { a, b, .. } => {
+                    point(a);
+                    point(b);
+                }
+                ShapeSpec::Mesh { translation, .. } => {
+                    if world.yaw_rad != 0.0 {
+                        return Err(CommandError::Invalid {
+                            key: "hazard.shape".into(),
+                            message: "a mesh is placed by translation alone, so it cannot be added to a \
+                                      puppet turned in the world (world_yaw_deg ≠ 0)"
+                                .into(),
+                        });
+                    }
+                    point(translation);
+                }
+            }
+            for p in &mut hazard.path {
+                p.offset = world.vector(DVec3::from_array(p.offset)).to_array();
             }
             Ok(Command::AddHazard { hazard })
         }
         Command::MoveHazard { name, mut position } => {
-            shift(&mut position);
+            point(&mut position);
             Ok(Command::MoveHazard { name, position })
         }
         c @ Command::RemoveHazard { .. } => Ok(c),
@@ -72,7 +131,7 @@ pub fn to_puppet_frame(line: &str, world: DVec3) -> Result<Command, CommandError
 /// The parsing side, for the subscription's callback: queues a command or counts why not.
 pub struct Intake {
     tx: Sender<Command>,
-    world: DVec3,
+    world: WorldPose,
     counts: Arc<WorldCounts>,
 }
 
@@ -112,7 +171,7 @@ fn refused(counts: &WorldCounts, e: &CommandError) {
 /// and the worker's thread.
 pub fn start(
     ctx: Arc<RequestContext>,
-    world: DVec3,
+    world: WorldPose,
     counts: Arc<WorldCounts>,
 ) -> std::io::Result<(Intake, std::thread::JoinHandle<()>)> {
     let (tx, rx) = crossbeam_channel::bounded(QUEUE);
@@ -170,7 +229,7 @@ mod tests {
 
     #[test]
     fn world_commands_come_into_the_puppet_frame() {
-        let at = DVec3::new(2.0, 0.0, -1.0);
+        let at = WorldPose { position: DVec3::new(2.0, 0.0, -1.0), yaw_rad: 0.0 };
         let add = r#"{"cmd":"add_hazard","hazard":{"name":"b","kind":"sharp","danger":1,"margin_m":0.02,
             "shape":{"type":"sphere","center":[2.5,1.0,-1.0],"radius_m":0.1}}}"#;
         let Command::AddHazard { hazard } = to_puppet_frame(&add.replace('\n', ""), at).unwrap() else {
@@ -182,6 +241,31 @@ mod tests {
         let e = to_puppet_frame(r#"{"cmd":"estop"}"#, at).unwrap_err();
         assert!(e.to_string().contains("only add_hazard"), "{e}");
         assert!(to_puppet_frame("{not json", at).is_err());
+    }
+
+    /// A puppet turned a quarter turn: a world point ahead of it along world +X is ahead of it
+    /// (+Z) in its own frame; a box and a path turn with it; a mesh is refused.
+    #[test]
+    fn a_turned_puppet_sees_the_world_turned() {
+        let at = WorldPose { position: DVec3::new(1.0, 0.0, 0.0), yaw_rad: std::f64::consts::FRAC_PI_2 };
+        let mv = to_puppet_frame(r#"{"cmd":"move_hazard","name":"b","position":[2,1,0]}"#, at).unwrap();
+        let Command::MoveHazard { position, .. } = mv else { panic!() };
+        assert!((DVec3::from_array(position) - DVec3::new(0.0, 1.0, 1.0)).length() < 1e-12, "{position:?}");
+        let add = r#"{"cmd":"add_hazard","hazard":{"name":"b","kind":"sharp","danger":1,"margin_m":0.02,
+            "shape":{"type":"box","center":[1,1,1],"half_extents_m":[0.1,0.2,0.3]},
+            "path":[{"t_s":0,"offset":[0,0,0]},{"t_s":1,"offset":[1,0,0]}]}}"#;
+        let Command::AddHazard { hazard } = to_puppet_frame(add, at).unwrap() else { panic!() };
+        let ShapeSpec::Box { center, axis, angle_deg, .. } = hazard.shape else { panic!() };
+        assert!((DVec3::from_array(center) - DVec3::new(-1.0, 1.0, 0.0)).length() < 1e-12);
+        // The box turns by −90° about +Y in the puppet's frame.
+        let q = DQuat::from_axis_angle(DVec3::from_array(axis.unwrap()), angle_deg.to_radians());
+        assert!(q.angle_between(DQuat::from_rotation_y(-std::f64::consts::FRAC_PI_2)) < 1e-12);
+        let offset = DVec3::from_array(hazard.path[1].offset);
+        assert!((offset - DVec3::new(0.0, 0.0, 1.0)).length() < 1e-12, "{offset}");
+        let mesh = r#"{"cmd":"add_hazard","hazard":{"name":"m","kind":"sharp","danger":1,"margin_m":0.02,
+            "shape":{"type":"mesh","file":"a.obj"}}}"#;
+        let e = to_puppet_frame(mesh, at).unwrap_err();
+        assert!(e.to_string().contains("cannot be added to a puppet turned"), "{e}");
     }
 
     #[test]
