@@ -23,6 +23,7 @@ mod report;
 mod robust;
 mod run;
 mod runs;
+mod service;
 mod soak;
 mod socket_safety;
 #[cfg(feature = "zenoh")]
