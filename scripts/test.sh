@@ -5,6 +5,7 @@
 #   tests/python/requirements.txt (the official ROBOTIS SDK, the MCAP reader, a URDF reader,
 #   Foxglove's schemas), for the interop tests; they find it through FLINCH_PYTHON.
 # - rustfmt, clippy and rustdoc checks (FLINCH_SKIP_LINT=1 skips them).
+# - cargo-deny's licence and duplicate checks (deny.toml), installing cargo-deny if missing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -25,4 +26,11 @@ if [ "${FLINCH_SKIP_LINT:-0}" != 1 ]; then
     cargo clippy --workspace --all-targets --no-default-features -- -D warnings
     RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --quiet
 fi
+
+# Every dependency's licence within deny.toml's allow-list; duplicate major versions reported.
+# cargo-deny is installed once per machine when missing.
+if ! command -v cargo-deny > /dev/null; then
+    cargo install --locked cargo-deny
+fi
+cargo deny --offline check licenses bans
 cargo test --workspace "$@"
