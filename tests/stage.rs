@@ -152,6 +152,14 @@ fn three_puppets_reach_a_ros_2_client_as_rmw_zenoh_would_send_them() {
                 assert!((got - want).abs() < 1e-12, "{ros} {} at {t} s: {got} vs the log's {want}", names[i]);
             }
         }
+        // Every sample went out, and the ball's commands all arrived and were valid.
+        let net = &crate::support::summary(log)["network"];
+        assert_eq!(net["samples_unsent"], 0, "{ros}: {net}");
+        assert_eq!(
+            (net["hazard_commands_received"].as_u64(), net["hazard_commands_refused"].as_u64()),
+            (Some(4), Some(0)),
+            "{ros}: {net}"
+        );
         // The ball reached the left and centre puppets, which withdrew from it, and not the
         // right one.
         let summary = crate::support::summary(log);
@@ -248,7 +256,7 @@ fn three_puppets_reach_a_ros_2_client_as_rmw_zenoh_would_send_them() {
 }
 
 /// A client flooding the stage with 10,000 hazard moves a second: every move reaches the
-/// puppet's intake, the run's log says what became of them, no sample is lost, and lateness p99
+/// puppet's intake, the summary counts what became of them, no sample is lost, and lateness p99
 /// stays under 10 % of the 10 ms period. The loop runs at SCHED_FIFO, as a deployed puppet's
 /// does, so the test's own load (other daemons, debug builds) does not decide the timing; where
 /// SCHED_FIFO is not permitted the timing is not judged (the benchmarks document has it
@@ -306,21 +314,18 @@ fn a_flood_of_hazard_moves_leaves_the_loop_on_time() {
         // document measures the flood against no flood on a quiet machine (0 and 0).
         eprintln!("flood: {} overruns, lateness {}", summary["overruns"], summary["lateness_us"]);
     }
-    // "network: N hazard commands received, M merged into later moves, D dropped, R refused"
-    let counts: Vec<u64> = err
-        .lines()
-        .find_map(|l| {
-            l.split_once("network: ").map(|(_, r)| r).filter(|r| r.contains("hazard commands received"))
-        })
-        .unwrap_or_else(|| panic!("no network counts in {err}"))
-        .split(|c: char| !c.is_ascii_digit())
-        .filter(|w| !w.is_empty())
-        .map(|w| w.parse().unwrap())
-        .collect();
-    let [received, merged, dropped, refused] = counts[..] else { panic!("{counts:?}") };
-    assert_eq!(received, moves + 1, "the add and every move reach the intake");
-    assert_eq!(refused, 0);
-    assert!(merged + dropped > 0 && merged <= received, "{counts:?}");
+    // What the network counted, in the summary.
+    let net = &summary["network"];
+    let count = |k: &str| net[k].as_u64().unwrap_or_else(|| panic!("no {k} in {net}"));
+    let (received, merged, dropped) = (
+        count("hazard_commands_received"),
+        count("hazard_commands_merged"),
+        count("hazard_commands_dropped"),
+    );
+    assert_eq!(received, moves + 1, "the add and every move reach the intake: {net}");
+    assert_eq!(count("hazard_commands_refused"), 0, "{net}");
+    assert_eq!(count("samples_unsent"), 0, "{net}");
+    assert!(merged + dropped > 0 && merged <= received, "{net}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

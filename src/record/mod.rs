@@ -334,10 +334,17 @@ impl RunWriter {
         drop(self.csv.finish()?);
         drop(self.mcap.finish()?);
         let busy = self.busy + t.elapsed();
-        let summary = self.summary.finish(
+        let mut summary = self.summary.finish(
             end,
             RecorderStats { busy_s: busy.as_secs_f64(), wall_s: self.created.elapsed().as_secs_f64() },
         );
+        if !self.outlets.is_empty() {
+            let mut counts = std::collections::BTreeMap::new();
+            for (key, n) in self.outlets.iter().flat_map(|o| o.counts()) {
+                *counts.entry(key.to_owned()).or_insert(0) += n;
+            }
+            summary.layers.network = Some(counts);
+        }
         let path = self.dir.path().join(SUMMARY_FILE);
         let mut text = serde_json::to_string_pretty(&summary)
             .map_err(|source| RecordError::Json { path: path.clone(), source })?;
@@ -390,6 +397,10 @@ pub trait Outlet: Send + Sync + std::fmt::Debug {
     fn start(&self, info: &RunInfo);
     /// One cycle.
     fn sample(&self, s: &Sample);
+    /// What it counted, for `summary.json`'s `network` (read when the recorder finishes).
+    fn counts(&self) -> Vec<(&'static str, u64)> {
+        Vec::new()
+    }
 }
 
 /// Like [`spawn`], also serving every channel of `trajectory.mcap` on a live Foxglove server,

@@ -92,6 +92,10 @@ pub struct LayerReports {
     /// Every reflex of the run (`None` only when the run never started).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reflexes: Option<Vec<ReflexEntry>>,
+    /// What the network did, by count (`--zenoh`, `[network]`): hazard commands received,
+    /// merged into later moves, dropped and refused, and samples not sent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub network: Option<BTreeMap<String, u64>>,
 }
 
 /// The static facts of a run, from [`RunInfo`].

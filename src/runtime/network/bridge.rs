@@ -418,4 +418,15 @@ impl crate::record::Outlet for Network {
     fn sample(&self, s: &Sample) {
         Network::sample(self, s);
     }
+    fn counts(&self) -> Vec<(&'static str, u64)> {
+        let c = &self.counts;
+        let n = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        vec![
+            ("hazard_commands_received", n(&c.received)),
+            ("hazard_commands_merged", n(&c.merged)),
+            ("hazard_commands_dropped", n(&c.dropped)),
+            ("hazard_commands_refused", n(&c.refused)),
+            ("samples_unsent", self.dropped()),
+        ]
+    }
 }
