@@ -315,15 +315,15 @@ impl TriMesh {
         if nodes.is_empty() {
             return Search { hit: None, floor_sq: f64::INFINITY };
         }
-        // Node bound: the exact segment–box distance (a cheaper box-gap bound opens twice as
-        // many nodes and ends up slower); triangles get a cheap bound before the exact test.
+        // Node bound: the exact segment–box distance (the box gap alone as the bound opens twice
+        // as many nodes and ends up slower). The gap comes first, as a filter: a node it already
+        // puts beyond `best_sq` is pruned without the exact distance. Triangles get a cheap bound
+        // before the exact test.
         let (smin, smax) = (p.min(q), p.max(q));
-        // The gap between the segment's box and the node's, a weaker bound, first: a node it
-        // already puts beyond `best_sq` is pruned without the exact distance.
         let bound = |node: u32, best_sq: f64| {
             let b = nodes[node as usize].aabb();
             let (lo, hi) = (vec_f64(b.min), vec_f64(b.max));
-            let gap = (lo - smax).max(smin - hi).max(DVec3::ZERO).length_squared();
+            let gap = box_gap_sq(smin, smax, lo, hi);
             if gap > best_sq { gap } else { distance_segment_aabb_sq(p, q, lo, hi) }
         };
         let mut best_sq = max_distance * max_distance;

@@ -308,22 +308,19 @@ impl Node {
     /// The liveliness token of its publisher `entity` of `topic`.
     #[must_use]
     pub fn publisher_token(&self, entity: u32, topic: &Topic) -> String {
-        format!(
-            "{}/{}/{}/{}/{}",
-            self.prefix(entity, "MP"),
-            mangle(&topic.name),
-            mangle(&dds_type_name(topic.type_name)),
-            mangle(&topic.type_hash),
-            topic.qos.keyexpr()
-        )
+        self.topic_token(entity, "MP", topic)
     }
 
     /// The liveliness token of its subscription `entity` of `topic`.
     #[must_use]
     pub fn subscription_token(&self, entity: u32, topic: &Topic) -> String {
+        self.topic_token(entity, "MS", topic)
+    }
+
+    fn topic_token(&self, entity: u32, kind: &str, topic: &Topic) -> String {
         format!(
             "{}/{}/{}/{}/{}",
-            self.prefix(entity, "MS"),
+            self.prefix(entity, kind),
             mangle(&topic.name),
             mangle(&dds_type_name(topic.type_name)),
             mangle(&topic.type_hash),
