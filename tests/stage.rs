@@ -23,6 +23,50 @@ fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }
 
+/// A Python client of `tests/python/`, started and past its `ready` line.
+struct Client {
+    child: std::process::Child,
+    out: BufReader<std::process::ChildStdout>,
+    script: &'static str,
+}
+
+impl Client {
+    fn start(script: &'static str, args: &[&std::ffi::OsStr]) -> Client {
+        let mut child = Command::new(python())
+            .arg(root().join("tests/python").join(script))
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("run {script}: {e}"));
+        let mut out = BufReader::new(child.stdout.take().unwrap());
+        let mut line = String::new();
+        out.read_line(&mut line).unwrap();
+        assert_eq!(line.trim(), "ready", "{script} did not start");
+        Client { child, out, script }
+    }
+
+    /// Waits for it to end by itself, and returns the JSON it printed.
+    fn finish(mut self) -> Value {
+        let mut rest = String::new();
+        std::io::Read::read_to_string(&mut self.out, &mut rest).unwrap();
+        let status = self.child.wait().unwrap();
+        let mut err = String::new();
+        let _ = std::io::Read::read_to_string(self.child.stderr.as_mut().unwrap(), &mut err);
+        assert!(status.success(), "{}: {err}", self.script);
+        serde_json::from_str(rest.trim()).unwrap_or_else(|e| panic!("{}'s JSON: {e}", self.script))
+    }
+}
+
+/// Waits for a `flinch run` to end, which must succeed; returns its stderr.
+fn finish_run(child: &mut std::process::Child) -> String {
+    let status = wait_exit(child, Duration::from_secs(60));
+    let mut err = String::new();
+    let _ = std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err);
+    assert!(status.success(), "flinch run: {status}: {err}");
+    err
+}
+
 /// Three puppets' joint states, frames and events reach the client, each under its own ROS name,
 /// with rmw_zenoh's keys, attachments and liveliness tokens, and equal to the puppets' own logs;
 /// one ball the client moves through the world makes the two puppets it reaches withdraw.
@@ -54,18 +98,10 @@ fn three_puppets_reach_a_ros_2_client_as_rmw_zenoh_would_send_them() {
     let commands_path = dir.join("commands.json");
     std::fs::write(&commands_path, commands.to_string()).unwrap();
 
-    let mut client = Command::new(python())
-        .arg(root().join("tests/python/ros_stage.py"))
-        .args([&endpoint, "9", "3"])
-        .arg(&commands_path)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("run ros_stage.py");
-    let mut out = BufReader::new(client.stdout.take().unwrap());
-    let mut line = String::new();
-    out.read_line(&mut line).unwrap();
-    assert_eq!(line.trim(), "ready", "ros_stage.py did not start");
+    let client = Client::start(
+        "ros_stage.py",
+        &[endpoint.as_ref(), "9".as_ref(), "3".as_ref(), commands_path.as_ref()],
+    );
 
     let names = ["left-puppet", "centre puppet", "right_puppet"];
     let ros_names = ["left_puppet", "centre_puppet", "right_puppet"];
@@ -96,18 +132,9 @@ fn three_puppets_reach_a_ros_2_client_as_rmw_zenoh_would_send_them() {
         runs.push((child, log, puppet));
     }
     for (child, _, _) in &mut runs {
-        let status = wait_exit(child, Duration::from_secs(60));
-        let mut err = String::new();
-        let _ = std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err);
-        assert!(status.success(), "flinch run --zenoh: {status}: {err}");
+        finish_run(child);
     }
-    let mut rest = String::new();
-    std::io::Read::read_to_string(&mut out, &mut rest).unwrap();
-    let status = client.wait().unwrap();
-    let mut err = String::new();
-    let _ = std::io::Read::read_to_string(client.stderr.as_mut().unwrap(), &mut err);
-    assert!(status.success(), "ros_stage.py: {err}");
-    let seen: Value = serde_json::from_str(rest.trim()).expect("ros_stage.py's JSON");
+    let seen = client.finish();
     let keys = seen["keys"].as_object().unwrap();
 
     for ((_, log, puppet), ros) in runs.iter().zip(ros_names) {
@@ -265,17 +292,8 @@ fn three_puppets_reach_a_ros_2_client_as_rmw_zenoh_would_send_them() {
 fn a_flood_of_hazard_moves_leaves_the_loop_on_time() {
     let dir = temp_dir("stage-flood");
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let mut client = Command::new(python())
-        .arg(root().join("tests/python/flood.py"))
-        .args([&endpoint, "flinch/world/hazards", "10000", "3"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("run flood.py");
-    let mut out = BufReader::new(client.stdout.take().unwrap());
-    let mut line = String::new();
-    out.read_line(&mut line).unwrap();
-    assert_eq!(line.trim(), "ready", "flood.py did not start");
+    let args = [endpoint.as_str(), "flinch/world/hazards", "10000", "3"];
+    let client = Client::start("flood.py", &args.map(std::ffi::OsStr::new));
     let puppet = dir.join("puppet.toml");
     let text =
         flinch::config::DEFAULT_PUPPET_TOML.replacen("[control]\n", "[control]\nrealtime_priority = 50\n", 1);
@@ -291,14 +309,8 @@ fn a_flood_of_hazard_moves_leaves_the_loop_on_time() {
     .unwrap();
     let log = dir.join("run");
     let mut run = spawn_run(&[scenario.to_str().unwrap(), "--no-socket", "--log", log.to_str().unwrap()]);
-    let status = wait_exit(&mut run, Duration::from_secs(60));
-    let mut err = String::new();
-    let _ = std::io::Read::read_to_string(run.stderr.as_mut().unwrap(), &mut err);
-    assert!(status.success(), "flinch run: {err}");
-    let mut rest = String::new();
-    std::io::Read::read_to_string(&mut out, &mut rest).unwrap();
-    assert!(client.wait().unwrap().success());
-    let flood: Value = serde_json::from_str(rest.trim()).unwrap();
+    let err = finish_run(&mut run);
+    let flood = client.finish();
     let moves = flood["moves"].as_u64().unwrap();
     assert!(moves >= 25_000, "the client put only {moves} moves in 3 s");
 
@@ -338,10 +350,7 @@ fn an_endpoint_with_nothing_behind_it_changes_nothing() {
     let log = dir.join("run");
     let mut run =
         spawn_run(&["--no-socket", "--duration", "1", "--zenoh", &endpoint, "--log", log.to_str().unwrap()]);
-    let status = wait_exit(&mut run, Duration::from_secs(60));
-    let mut err = String::new();
-    let _ = std::io::Read::read_to_string(run.stderr.as_mut().unwrap(), &mut err);
-    assert!(status.success(), "flinch run: {err}");
+    finish_run(&mut run);
     let summary = crate::support::summary(&log);
     let faults = summary["faults"].as_object().unwrap();
     assert!(faults.values().all(|n| n == 0), "faults: {faults:?}");
