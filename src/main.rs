@@ -391,7 +391,8 @@ struct RunArgs {
     foxglove: Option<std::net::SocketAddr>,
     /// Publish the puppet's ROS 2 topics over Zenoh, as rmw_zenoh does, connecting to ENDPOINT
     /// (default tcp/127.0.0.1:7447; the ROS domain from ROS_DOMAIN_ID, else 0).
-    #[arg(long, value_name = "ENDPOINT", num_args = 0..=1, default_missing_value = flinch::runtime::network::DEFAULT_ENDPOINT)]
+    #[arg(long, value_name = "ENDPOINT", num_args = 0..=1, value_parser = zenoh_endpoint,
+          default_missing_value = flinch::runtime::network::DEFAULT_ENDPOINT)]
     zenoh: Option<String>,
     /// Directory for the control socket (default: $XDG_RUNTIME_DIR/flinch, else the run directory).
     #[arg(long)]
@@ -1193,4 +1194,13 @@ fn scan(ports: &[PathBuf], rates: &[u32], json: bool) -> anyhow::Result<ExitCode
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// `--zenoh`'s endpoint, checked as `[network]`'s are.
+fn zenoh_endpoint(e: &str) -> Result<String, String> {
+    if flinch::config::scenario::is_endpoint(e) {
+        Ok(e.to_owned())
+    } else {
+        Err(format!("`{e}` is not a Zenoh endpoint (PROTOCOL/ADDRESS, e.g. tcp/127.0.0.1:7447)"))
+    }
 }

@@ -358,3 +358,24 @@ fn an_endpoint_with_nothing_behind_it_changes_nothing() {
     assert_eq!(summary["shutdown"]["reason"], "completed", "{}", summary["shutdown"]);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `--zenoh` with something that is no endpoint is refused before anything starts: exit 2, the
+/// reason, no run directory.
+#[test]
+fn a_bad_endpoint_is_refused_up_front() {
+    let dir = temp_dir("stage-bad-endpoint");
+    let log = dir.join("run");
+    let out = crate::support::flinch(&[
+        "run",
+        "--no-socket",
+        "--zenoh",
+        "nonsense",
+        "--log",
+        log.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("`nonsense` is not a Zenoh endpoint (PROTOCOL/ADDRESS"), "{err}");
+    assert!(!log.exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -428,16 +428,22 @@ fn spec_invalid(base: &KeyPath, e: InvalidSpec) -> Invalid {
     (base.join(&KeyPath::parse(&e.key)), kind)
 }
 
+/// Whether `e` has a Zenoh endpoint's form, `PROTOCOL/ADDRESS` (`tcp/127.0.0.1:7447`): Zenoh
+/// itself checks the rest when the session opens.
+#[must_use]
+pub fn is_endpoint(e: &str) -> bool {
+    e.split_once('/').is_some_and(|(proto, addr)| {
+        !proto.is_empty() && proto.chars().all(|c| c.is_ascii_alphanumeric()) && !addr.is_empty()
+    }) && !e.chars().any(char::is_whitespace)
+}
+
 /// Checks `[network]`: endpoints are `PROTOCOL/ADDRESS`, the domain is ROS's, the hazard key a
 /// plain key, the world position finite and within the geometry bound.
 pub fn validate_network(n: &NetworkSpec) -> Result<(), Invalid> {
     let root = KeyPath::root();
     for (name, list) in [("connect", &n.connect), ("listen", &n.listen)] {
         for (i, e) in list.iter().flatten().enumerate() {
-            let ok = e.split_once('/').is_some_and(|(proto, addr)| {
-                !proto.is_empty() && proto.chars().all(|c| c.is_ascii_alphanumeric()) && !addr.is_empty()
-            }) && !e.chars().any(char::is_whitespace);
-            if !ok {
+            if !is_endpoint(e) {
                 return Err((root.key(name).index(i), ConfigErrorKind::Endpoint(e.clone())));
             }
         }
@@ -651,6 +657,37 @@ mod tests {
             .to_string();
         assert!(e.ends_with("hazard[0].shape.center: 1e308 is out of range (within ±100 m)"), "{e}");
         assert_eq!(MAX_GEOMETRY_M, 100.0);
+    }
+
+    /// `[network]` errors name their key, with the line and column, and say what is wrong.
+    #[test]
+    fn network_errors_name_their_key() {
+        let ok =
+            scenario(SPHERE, "[network]\nconnect = [\"tcp/10.0.0.2:7447\"]\nworld_yaw_deg = 90").unwrap();
+        assert_eq!(ok.network.unwrap().world_yaw_deg, Some(90.0));
+        for (extra, key, says) in [
+            (
+                "[network]\nconnect = [\"tcp/a:1\", \"nonsense\"]",
+                "network.connect[1]",
+                "not a Zenoh endpoint",
+            ),
+            ("[network]\nlisten = [\"tcp/ a:1\"]", "network.listen[0]", "not a Zenoh endpoint"),
+            ("[network]\ndomain = 233", "network.domain", "out of range (0–232)"),
+            ("[network]\nhazards = \"flinch/**\"", "network.hazards", "not a plain Zenoh key"),
+            ("[network]\nhazards = \"a//b\"", "network.hazards", "not a plain Zenoh key"),
+            ("[network]\nworld_position = [0, 1e308, 0]", "network.world_position[1]", "within ±100 m"),
+            ("[network]\nworld_yaw_deg = nan", "network.world_yaw_deg", "out of range"),
+            ("[network]\nport = 7447", "network", "unknown field `port`"),
+        ] {
+            let e = scenario(SPHERE, extra).unwrap_err();
+            let text = e.to_string();
+            let at: Vec<&str> = text.splitn(4, ':').collect();
+            assert!(
+                at[0] == "b.toml" && at[1].parse::<u32>().is_ok() && at[2].parse::<u32>().is_ok(),
+                "{text}"
+            );
+            assert!(e.key.to_string().starts_with(key) && text.contains(says), "{extra}: {text}");
+        }
     }
 
     #[test]
